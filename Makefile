@@ -1,0 +1,34 @@
+# jou — the two commands: `make report` and `make test` (see README). Both set up .venv first.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-$(shell cat environment.txt pyproject.toml | cksum | cut -d' ' -f1)
+
+.DEFAULT_GOAL := help
+.PHONY: help venv data report test lab clean
+
+help:  ## list the targets
+	@awk 'BEGIN {FS = ":.*## "} /^[a-z-]+:.*## / {printf "  make %-8s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+$(STAMP): environment.txt pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r environment.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@rm -f $(VENV)/.installed-* && touch $@
+
+venv: $(STAMP)  ## create .venv from environment.txt (exact pins) and install jou_lib editable
+
+data: $(STAMP)  ## make the default datasets under data/ (simulated bags; skipped when present)
+	$(PY) tools/make_data.py
+
+report: data  ## run every notebook in order (fresh kernel each), write figures/ and build/report/
+	$(PY) tools/report.py
+
+test: data  ## unit tests, notebook checks (nbval, lax) and structure checks
+	$(PY) -m pytest -q tests notebooks --nbval-lax --sanitize-with tests/nbval_sanitize.cfg -p no:cacheprovider
+
+lab: $(STAMP)  ## open JupyterLab on the notebooks
+	$(VENV)/bin/jupyter lab notebooks/
+
+clean:  ## remove build/ and the simulated data (keeps .venv)
+	rm -rf build data/sim

@@ -1,0 +1,62 @@
+"""The `jou` command line: outputs, and user errors as one line with exit status 1 and no output file."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jou_lib.cli import main
+from jou_lib.model import fit_model, read_model
+from jou_lib.published import PUBLISHED_STATISTICS
+from jou_lib.statistics import read_stats
+
+
+def test_fit_writes_the_model(tmp_path, capsys):
+    out = tmp_path / "MODEL.yaml"
+    assert main(["fit", str(PUBLISHED_STATISTICS), "--out", str(out)]) == 0
+    m = read_model(out)
+    want = fit_model(read_stats(PUBLISHED_STATISTICS))
+    np.testing.assert_array_equal(m.forward.coefficients, want.forward.coefficients)
+    np.testing.assert_array_equal(m.backward.residuals, want.backward.residuals)
+    assert "8 IMU-initialised groups of 14" in capsys.readouterr().out
+
+
+def _bad_stats(tmp_path, edit):
+    path = tmp_path / "STATS.csv"
+    path.write_text(edit(PUBLISHED_STATISTICS.read_text()))
+    return path
+
+
+@pytest.mark.parametrize(
+    "make, expect",
+    [
+        (lambda d: d / "missing.csv", "missing.csv: no such file"),
+        (lambda d: _bad_stats(d, lambda t: t.replace("-0.0086", "-0.00.86")), "STATS.csv: row 1: could not convert"),
+        (lambda d: _bad_stats(d, lambda t: "\n".join(ln for ln in t.splitlines() if "vtheta_+0.2" not in ln and "vtheta_+0.1" not in ln)),
+         "STATS.csv: forward (vx >= 0): 2 distinct vtheta"),
+    ],
+)  # fmt: skip
+def test_user_errors_are_one_line_exit_1_and_write_nothing(tmp_path, capsys, make, expect):
+    out = tmp_path / "MODEL.yaml"
+    assert main(["fit", str(make(tmp_path)), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("jou: error: ") and expect in err
+    assert not out.exists() and not list(tmp_path.glob(".MODEL.yaml*"))
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["fit"])
+    assert e.value.code == 2
+
+
+def test_python_m_jou_lib_runs_the_cli(tmp_path):
+    out = tmp_path / "m.yaml"
+    r = subprocess.run([sys.executable, "-m", "jou_lib", "fit", str(PUBLISHED_STATISTICS), "--out", str(out)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0 and out.exists(), r.stderr
+    r = subprocess.run([sys.executable, "-m", "jou_lib", "fit", "nope.csv", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 1 and r.stderr == "jou: error: nope.csv: no such file\n"

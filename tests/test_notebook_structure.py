@@ -1,0 +1,40 @@
+"""Structure of the committed notebooks: a clean top-to-bottom run, the report's conventions."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import nbformat
+import pytest
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+MACHINE_PATH = re.compile(r"(^|[^A-Za-z0-9_.~-])/(work|tmp|root|home|farm|opt|srv|mnt|usr)/[A-Za-z0-9_.]")
+
+
+def test_there_are_notebooks():
+    assert NOTEBOOKS
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_structure(path):
+    nb = nbformat.read(path, as_version=4)
+    first = nb.cells[0]
+    assert first.cell_type == "markdown" and first.source.startswith(f"# {path.name[:2]} · "), "cell 1: '# NN · Title'"
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert "parameters" in code[0].metadata.get("tags", []), "the first code cell is the tagged parameters cell"
+    assert sum("parameters" in c.metadata.get("tags", []) for c in code) == 1
+    counts = [c.execution_count for c in code]
+    assert counts == list(range(1, len(code) + 1)), "executed top to bottom in one clean run (counts 1..N)"
+    for c in code:
+        for o in c.outputs:
+            assert o.output_type != "error", f"error output in cell {c.execution_count}"
+            assert not (o.output_type == "stream" and o.name == "stderr"), f"stderr in cell {c.execution_count}"
+    assert "# NBVAL_CHECK_OUTPUT" in code[-1].source, "the last code cell is the checked summary"
+    for c in code:  # base64 images may contain anything; check the text only
+        for o in c.outputs:
+            for mime in [k for k in o.get("data", {}) if k.startswith("image/")]:
+                del o["data"][mime]
+    text = nbformat.writes(nb)
+    m = MACHINE_PATH.search(text)
+    assert m is None, f"machine path in the notebook: {text[max(m.start() - 30, 0):m.end() + 30]!r}"

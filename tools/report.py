@@ -1,0 +1,97 @@
+"""Build the report (``make report``): execute every notebook in order, each in a fresh kernel,
+in place (the committed notebooks carry these outputs), then export HTML into build/report/
+with an index linking each notebook and every figure.
+
+Usage: ``python tools/report.py [--only 04] [--no-execute]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+from nbconvert import HTMLExporter
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = ROOT / "notebooks"
+FIGURES = ROOT / "figures"
+OUT = ROOT / "build" / "report"
+
+
+def execute(path: Path) -> float:
+    """Run a notebook top to bottom in a fresh kernel with cwd notebooks/; write it back normalised."""
+    nb = nbformat.read(path, as_version=4)
+    t0 = time.perf_counter()
+    client = NotebookClient(
+        nb, timeout=3600, kernel_name="python3", record_timing=False, resources={"metadata": {"path": str(path.parent)}}
+    )
+    client.execute()
+    nbformat.write(nb, path)
+    # normalise as committed: outputs and counts kept, volatile metadata stripped
+    subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count", str(path)], check=True)
+    return time.perf_counter() - t0
+
+
+def title_of(path: Path) -> str:
+    nb = nbformat.read(path, as_version=4)
+    first = nb.cells[0].source.splitlines()[0] if nb.cells else path.stem
+    return first.lstrip("# ").strip()
+
+
+def export(paths: list[Path]) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    exporter = HTMLExporter(template_name="lab")
+    for path in paths:
+        body, _ = exporter.from_filename(str(path))
+        (OUT / f"{path.stem}.html").write_text(body, encoding="utf-8")
+    if (OUT / "figures").exists():
+        shutil.rmtree(OUT / "figures")
+    shutil.copytree(FIGURES, OUT / "figures")
+    items = "\n".join(f'<li><a href="{p.stem}.html">{html.escape(title_of(p))}</a></li>' for p in paths)
+    figs = "\n".join(
+        f'<figure><a href="figures/{f.name}"><img src="figures/{f.name}" alt="{f.stem}" width="360"></a>'
+        f'<figcaption>{f.stem} (<a href="figures/{f.stem}.pdf">PDF</a>)</figcaption></figure>'
+        for f in sorted((OUT / "figures").glob("*.png"))
+    )
+    (OUT / "index.html").write_text(
+        f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>jou — report</title>
+<style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}}
+figure{{display:inline-block;margin:.5em;vertical-align:top}}figcaption{{font-size:small}}</style></head>
+<body><h1>jou — odometry uncertainty of a wheeled robot</h1>
+<p>The report's notebooks, executed top to bottom by <code>make report</code>, and every figure they saved.</p>
+<h2>Notebooks</h2><ol>
+{items}
+</ol><h2>Figures</h2>
+{figs}
+</body></html>
+""",
+        encoding="utf-8",
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*", default=None, help="notebook numbers to run, e.g. 04")
+    ap.add_argument("--no-execute", action="store_true", help="only export the committed notebooks")
+    args = ap.parse_args(argv)
+    paths = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+    if not args.no_execute:
+        run = [p for p in paths if args.only is None or p.name[:2] in args.only]
+        for p in run:
+            print(f"report: {p.name} ...", flush=True)
+            print(f"report: {p.name} ran in {execute(p):.0f} s", flush=True)
+    export(paths)
+    print(f"report: build/report/index.html ({len(paths)} notebooks)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
