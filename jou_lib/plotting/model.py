@@ -1,57 +1,16 @@
-"""Figures for the report: one style applied explicitly, one function that saves each figure.
-
-Plot functions take ``ax=None`` (a new figure is made when it is None) and return the Axes;
-none calls ``plt.show()``. pyplot is imported lazily, inside the functions, and only here.
-``save_figure`` writes PDF and PNG with fixed metadata, so the files are byte-stable.
-"""
+"""Figures of the quadratic velocity model (notebook 04)."""
 
 from __future__ import annotations
 
-import contextlib
-import os
-from collections.abc import Iterator, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 
-from .model import COMPONENTS, QuadraticModel, SideFit
-from .statistics import GroupStats
+from ..model import COMPONENTS, QuadraticModel, SideFit
+from ..statistics import GroupStats
+from .core import SIDE_COLOURS, axes_or_new
 
-__all__ = [
-    "STYLE",
-    "style",
-    "use_style",
-    "save_figure",
-    "COMPONENT_LABELS",
-    "plot_component_fit",
-    "plot_model_components",
-    "plot_per_metre_model",
-]
-
-#: The report's matplotlib style (rcParams), applied by :func:`use_style` or :func:`style`.
-STYLE = {
-    "figure.dpi": 110,
-    "savefig.dpi": 200,
-    "savefig.bbox": "tight",
-    "font.size": 9,
-    "axes.titlesize": 9,
-    "axes.labelsize": 9,
-    "legend.fontsize": 8,
-    "xtick.labelsize": 8,
-    "ytick.labelsize": 8,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "lines.linewidth": 1.4,
-    "lines.markersize": 5,
-    "figure.constrained_layout.use": True,
-    "svg.hashsalt": "jou",
-    "pdf.fonttype": 42,
-}
-
-#: Colours of the two directions of travel.
-SIDE_COLOURS = {"forward": "#1f77b4", "backward": "#d62728"}
+__all__ = ["COMPONENT_LABELS", "plot_component_fit", "plot_model_components", "plot_per_metre_model"]
 
 #: Axis labels with the units of the per-d0 model components, and the factor to show them in.
 COMPONENT_LABELS = {
@@ -65,45 +24,6 @@ COMPONENT_LABELS = {
     "c_ytheta": (r"$\Sigma_{y\theta}$ (mm·mrad)", 1e6),
     "c_thetatheta": (r"$\Sigma_{\theta\theta}$ (mrad$^2$)", 1e6),
 }
-
-
-def use_style() -> None:
-    """Apply :data:`STYLE` to matplotlib's rcParams (call once at the top of a notebook)."""
-    import matplotlib as mpl
-
-    mpl.rcParams.update(STYLE)
-
-
-@contextlib.contextmanager
-def style() -> Iterator[None]:
-    """Context manager applying :data:`STYLE` temporarily."""
-    import matplotlib as mpl
-
-    with mpl.rc_context(STYLE):
-        yield
-
-
-def save_figure(fig, name: str, folder: str | os.PathLike = "figures") -> tuple[Path, Path]:
-    """Save a figure once as ``<folder>/<name>.pdf`` and ``.png`` with fixed metadata.
-
-    The PNG carries no ``Software`` entry and the PDF no creator, producer or creation date,
-    so the same figure gives the same bytes on every run. ``name`` should start with the
-    notebook's number (``04_…``).
-    """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    pdf, png = folder / f"{name}.pdf", folder / f"{name}.png"
-    fig.savefig(pdf, metadata={"Creator": None, "Producer": None, "CreationDate": None})
-    fig.savefig(png, metadata={"Software": None})
-    return pdf, png
-
-
-def _axes(ax):
-    if ax is None:
-        import matplotlib.pyplot as plt
-
-        _, ax = plt.subplots(figsize=(3.4, 2.6))
-    return ax
 
 
 def plot_component_fit(
@@ -120,7 +40,7 @@ def plot_component_fit(
 
     ``published`` adds the thesis's published parabola as a dashed line for comparison.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     label, k = COMPONENT_LABELS[component]
     i = COMPONENTS.index(component)
     colour = SIDE_COLOURS[side]

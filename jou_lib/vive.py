@@ -1,0 +1,251 @@
+"""Accuracy of the HTC Vive tracking system against the Leica laser tracker (thesis §6.3, §4.5).
+
+At each stop of the robot the Leica measures the triplet of retroreflectors facing it; the Vive
+gives the tracker's pose ``T_V_T``. The guidance calibration (4.37)–(4.42) from the first stop
+yields ``T̂_LV``; at every stop the triplet is estimated from the Vive pose (4.43)–(4.44) and
+compared with the Leica's: the error vector between the centroids (4.30) is
+``v = ĉ − c`` (eq. 6.2 draws it ×25), its length is the Vive's error, growing with the distance
+from the calibration pose (≈ 90 mm at most in the thesis).
+
+Pure apart from :func:`load_vive_leica` / a path given to :func:`vive_errors`, which read the
+files that :func:`jou_lib.simulate.vive_leica.simulate_vive_leica` writes (and the same layout of
+real data): a bag with ``/vive/pose`` and ``/leica/reflectors``, ``reflectors_T.csv`` and
+``vive_leica.yaml``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+
+from . import robot
+from .errors import JouError
+from .geometry import estimate_reflectors, guidance_calibration
+
+__all__ = [
+    "pose_table_to_matrices",
+    "read_reflectors_T",
+    "load_vive_leica",
+    "vive_errors",
+    "VIVE_ERRORS_COLUMNS",
+]
+
+VIVE_ERRORS_COLUMNS = [
+    "stop", "stamp_ns", "c_x", "c_y", "c_z", "chat_x", "chat_y", "chat_z",
+    "v_x", "v_y", "v_z", "error", "error_xy", "distance", "max_reflector_error",
+]
+
+
+def _quat_to_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) ``[qx, qy, qz, qw]`` (normalised here)."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def pose_table_to_matrices(df: pd.DataFrame) -> NDArray[np.float64]:
+    """4 × 4 transforms (n, 4, 4) of a PoseStamped table (``x y z qx qy qz qw``)."""
+    q = df[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float)
+    T = np.zeros((len(df), 4, 4))
+    T[:, :3, :3] = _quat_to_matrix(q)
+    T[:, :3, 3] = df[["x", "y", "z"]].to_numpy(dtype=float)
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def read_reflectors_T(path: str | os.PathLike) -> NDArray[np.float64]:
+    """The reflectors' positions in the tracker frame T from ``reflectors_T.csv``.
+
+    Columns ``reflector, x, y, z`` (m), reflectors numbered 1 … 6 as in the thesis; returns (6, 3)
+    rows in reflector order.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise JouError(str(path), "no such file")
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise JouError(str(path), f"not a CSV table: {err}") from err
+    need = ["reflector", "x", "y", "z"]
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise JouError(str(path), f"missing column(s) {', '.join(missing)}")
+    df = df.sort_values("reflector")
+    if list(df["reflector"]) != list(range(1, len(df) + 1)) or len(df) not in (3, 6):
+        raise JouError(str(path), "reflectors must be numbered 1 … 6 (or 1 … 3), one row each")
+    vals = df[["x", "y", "z"]].to_numpy(dtype=float)
+    if not np.all(np.isfinite(vals)):
+        raise JouError(str(path), "non-numeric or missing reflector coordinates")
+    return vals
+
+
+def load_vive_leica(data_dir: str | os.PathLike) -> tuple[Path, NDArray[np.float64], str]:
+    """The bag, the reflectors in T and the measured side of an experiment-2 data folder.
+
+    Reads ``vive_leica.yaml`` (keys ``bag``, ``side``, ``reflectors_T``: the CSV's file name)
+    if present; otherwise takes the folder's only ``*.bag``, ``reflectors_T.csv`` and side RIGHT
+    (the thesis's setup).
+    """
+    import yaml
+
+    d = Path(data_dir)
+    if not d.is_dir():
+        raise JouError(str(d), "not a directory")
+    meta_path = d / "vive_leica.yaml"
+    meta: dict = {}
+    if meta_path.exists():
+        try:
+            meta = yaml.safe_load(meta_path.read_text()) or {}
+        except yaml.YAMLError as err:
+            raise JouError(str(meta_path), f"not valid YAML: {err}") from err
+        if not isinstance(meta, dict):
+            raise JouError(str(meta_path), "expected a mapping")
+    if "bag" in meta:
+        bag = d / str(meta["bag"])
+    else:
+        bags = sorted(d.glob("*.bag"))
+        if len(bags) != 1:
+            raise JouError(str(d), f"expected exactly one *.bag, found {len(bags)}")
+        bag = bags[0]
+    refl = read_reflectors_T(d / str(meta.get("reflectors_T", "reflectors_T.csv")))
+    side = str(meta.get("side", "RIGHT")).upper()
+    if side not in ("LEFT", "RIGHT"):
+        raise JouError(str(meta_path), f"side must be LEFT or RIGHT, got {side!r}")
+    return bag, refl, side
+
+
+def _triplet(reflectors_T: NDArray[np.float64], side: str) -> NDArray[np.float64]:
+    r = np.asarray(reflectors_T, dtype=float)
+    if r.shape == (3, 3):
+        return r
+    if r.shape == (6, 3):
+        return r[list(robot.triplet_indices(side))]
+    raise ValueError(f"reflectors_T must have shape (6, 3) or (3, 3), got {r.shape}")
+
+
+def _vive_at(vive: pd.DataFrame, stamps: NDArray[np.int64], window_s: float) -> NDArray[np.float64]:
+    """Vive pose per stamp: the last sample at or before it, or the mean over a window before it."""
+    vs = vive["stamp_ns"].to_numpy(dtype=np.int64)
+    order = np.argsort(vs, kind="stable")
+    vive = vive.iloc[order]
+    vs = vs[order]
+    T_all = pose_table_to_matrices(vive)
+    q_all = vive[["qx", "qy", "qz", "qw"]].to_numpy(dtype=float)
+    p_all = vive[["x", "y", "z"]].to_numpy(dtype=float)
+    out = np.empty((len(stamps), 4, 4))
+    for i, s in enumerate(stamps.tolist()):
+        j = int(np.searchsorted(vs, s, side="right")) - 1
+        if j < 0:
+            raise JouError(vive.attrs.get("topic") or robot.TOPIC_VIVE, "no Vive pose before a Leica measurement")
+        if window_s <= 0:
+            out[i] = T_all[j]
+            continue
+        j0 = int(np.searchsorted(vs, s - int(window_s * 1e9), side="left"))
+        q = q_all[j0 : j + 1].copy()
+        q[np.sum(q * q[-1], axis=1) < 0] *= -1  # one hemisphere
+        qm = q.mean(axis=0)
+        out[i] = np.eye(4)
+        out[i, :3, :3] = _quat_to_matrix(qm[None])[0]
+        out[i, :3, 3] = p_all[j0 : j + 1].mean(axis=0)
+    return out
+
+
+def vive_errors(
+    bag_or_tables: str | os.PathLike | dict[str, pd.DataFrame],
+    reflectors_T: ArrayLike | str | os.PathLike | None = None,
+    side: str = "RIGHT",
+    calibration_stop: int = 0,
+    vive_window_s: float = 0.0,
+) -> pd.DataFrame:
+    """Vive errors at every stop: calibrate from one stop, compare estimated and measured triplets.
+
+    Parameters
+    ----------
+    bag_or_tables : a data folder (see :func:`load_vive_leica`; then ``reflectors_T`` and ``side``
+        default to the folder's), a bag path, or ``{topic: table}`` with ``/vive/pose``
+        (PoseStamped ``T_V_T``) and ``/leica/reflectors`` (PoseArray of the measured triplet in L,
+        one message per stop, in the triplet's order).
+    reflectors_T : (6, 3) all reflectors in the tracker frame T (the triplet is chosen by ``side``),
+        (3, 3) the measured triplet only, or a path to ``reflectors_T.csv``.
+    side : ``'RIGHT'`` (the thesis's §6.3) or ``'LEFT'``: which triplet the Leica measured.
+    calibration_stop : index of the stop the guidance calibration (4.42) uses (the first).
+    vive_window_s : 0: the last Vive pose at or before each Leica stamp; > 0: the mean Vive pose
+        over that many seconds before it (the robot stands still).
+
+    Returns
+    -------
+    DataFrame, one row per stop (:data:`VIVE_ERRORS_COLUMNS`): measured centroid ``c`` and
+    estimated centroid ``ĉ`` in L (m), ``v = ĉ − c`` (eq. 6.2, unscaled), ``error = ‖v‖``,
+    ``error_xy``, ``distance`` (m, ‖c − c_calibration‖ in xy) and the largest single-reflector
+    error. ``attrs['T_L_V']`` holds the calibrated transform (nested lists).
+    """
+    if isinstance(bag_or_tables, dict):
+        tables = bag_or_tables
+        where = "tables"
+    else:
+        path = Path(bag_or_tables)
+        if path.is_dir():
+            bag, refl_dir, side_dir = load_vive_leica(path)
+            if reflectors_T is None:
+                reflectors_T, side = refl_dir, side_dir
+            path = bag
+        from .bags import read_topics
+
+        tables = read_topics(path, [robot.TOPIC_VIVE, robot.TOPIC_LEICA])
+        where = path.name
+    if reflectors_T is None:
+        raise ValueError("reflectors_T is required unless a data folder is given")
+    if isinstance(reflectors_T, (str, os.PathLike)):
+        reflectors_T = read_reflectors_T(reflectors_T)
+    rT = _triplet(np.asarray(reflectors_T, dtype=float), side)
+    for topic in (robot.TOPIC_VIVE, robot.TOPIC_LEICA):
+        if topic not in tables:
+            raise JouError(f"{where}: {topic}", "topic missing")
+    vive, leica = tables[robot.TOPIC_VIVE], tables[robot.TOPIC_LEICA]
+    cols = [f"{c}{i}" for i in (1, 2, 3) for c in "xyz"]
+    if any(c not in leica.columns for c in cols):
+        raise JouError(f"{where}: {robot.TOPIC_LEICA}", "expected 3 reflectors (x1 … z3) per message")
+    leica = leica.sort_values("stamp_ns", kind="stable")
+    r_L = leica[cols].to_numpy(dtype=float).reshape(-1, 3, 3)
+    ok = np.all(np.isfinite(r_L), axis=(1, 2))
+    if not np.all(ok):
+        raise JouError(f"{where}: {robot.TOPIC_LEICA}", f"{int((~ok).sum())} measurement(s) lack a reflector")
+    n = len(r_L)
+    if n == 0 or not 0 <= calibration_stop < n:
+        raise JouError(f"{where}: {robot.TOPIC_LEICA}", f"no measurement {calibration_stop} to calibrate from ({n} stops)")
+    if len(vive) == 0:
+        raise JouError(f"{where}: {robot.TOPIC_VIVE}", "no Vive poses")
+    stamps = leica["stamp_ns"].to_numpy(dtype=np.int64)
+    T_V_T = _vive_at(vive, stamps, vive_window_s)
+    T_L_V = guidance_calibration(rT, r_L[calibration_stop], T_V_T[calibration_stop])  # (4.42)
+    r_hat = estimate_reflectors(T_L_V, T_V_T, rT)  # (4.43)–(4.44), (n, 3, 3)
+    c = r_L.mean(axis=1)  # (4.30)
+    c_hat = r_hat.mean(axis=1)
+    v = c_hat - c  # (6.2) without the ×25
+    dist = np.linalg.norm((c - c[calibration_stop])[:, :2], axis=1)
+    out = pd.DataFrame(
+        {
+            "stop": np.arange(n), "stamp_ns": stamps,
+            "c_x": c[:, 0], "c_y": c[:, 1], "c_z": c[:, 2],
+            "chat_x": c_hat[:, 0], "chat_y": c_hat[:, 1], "chat_z": c_hat[:, 2],
+            "v_x": v[:, 0], "v_y": v[:, 1], "v_z": v[:, 2],
+            "error": np.linalg.norm(v, axis=1), "error_xy": np.linalg.norm(v[:, :2], axis=1),
+            "distance": dist, "max_reflector_error": np.linalg.norm(r_hat - r_L, axis=2).max(axis=1),
+        }
+    )
+    out.attrs.update({"T_L_V": T_L_V.tolist(), "calibration_stop": int(calibration_stop), "side": side})
+    return out
