@@ -32,6 +32,69 @@ def _cmd_fit(args: argparse.Namespace) -> str:
     return f"jou fit: {n_used} IMU-initialised groups of {len(groups)} -> {args.out}"
 
 
+def _cmd_simulate(args: argparse.Namespace) -> str:
+    from . import simulate
+
+    if args.experiment == "uncertainty":
+        res = simulate.simulate_uncertainty(
+            args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None
+        )
+        return f"jou simulate uncertainty: {res.n_legs} legs in {len(res.bags)} bags, {len(res.baglists)} baglists -> {args.out}"
+    for flag in ("truth", "loops", "compression"):
+        if getattr(args, flag) is not None:
+            raise JouError(f"--{flag}", f"applies to 'jou simulate uncertainty' only, not to {args.experiment}")
+    fn = simulate.simulate_sensors if args.experiment == "sensors" else simulate.simulate_vive_leica
+    paths = fn(args.out, seed=args.seed)
+    return f"jou simulate {args.experiment}: {len(paths)} files -> {args.out}"
+
+
+def _cmd_extract(args: argparse.Namespace) -> str:
+    from .legs import extract_legs, write_legs
+
+    legs = extract_legs(args.baglists, progress=None)
+    for note in legs.attrs.get("notes", []):
+        print(f"jou extract: {note}", file=sys.stderr)
+    write_legs(legs, args.out)
+    return f"jou extract: {len(legs)} legs from {len(args.baglists)} baglist(s) -> {args.out}"
+
+
+def _cmd_stats(args: argparse.Namespace) -> str:
+    from ._io import atomic_write
+    from .legs import group_statistics
+    from .statistics import write_stats
+
+    groups, removals = group_statistics(
+        args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=None if args.d0 == 0 else args.d0
+    )
+    for r in removals.itertuples():
+        if r.reason == "outlier":
+            print(
+                f"jou stats: removed outlier {r.bag} leg {r.leg} ({r.trajectory}, vx {r.vx:g}, vtheta {r.vtheta:g}, "
+                f"imu_ok {r.imu_ok}): p = {r.p_value:.2g} < {r.threshold:.2g}",
+                file=sys.stderr,
+            )
+        else:
+            print(f"jou stats: {r.trajectory} (vx {r.vx:g}, vtheta {r.vtheta:g}, imu_ok {r.imu_ok}): {r.reason}", file=sys.stderr)
+    write_stats(groups, args.out)
+    removed = Path(args.out).with_suffix(".removed.csv")
+    with atomic_write(removed, "w", newline="", encoding="utf-8") as fh:
+        removals.to_csv(fh, index=False, lineterminator="\n")
+    n_out = int((removals["reason"] == "outlier").sum())
+    return f"jou stats: {len(groups)} groups, {n_out} outliers removed (listed in {removed.name}) -> {args.out}"
+
+
+def _cmd_vive(args: argparse.Namespace) -> str:
+    from ._io import atomic_write
+    from .vive import vive_errors
+
+    errors = vive_errors(args.data)
+    out = Path(args.out)
+    table = out / "vive_errors.csv"
+    with atomic_write(table, "w", newline="", encoding="utf-8") as fh:
+        errors.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
+    return f"jou vive: {len(errors)} stops, largest centroid error {errors['error'].max() * 1e3:.1f} mm -> {table}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jou", description="Odometry uncertainty from ROS bags and a reference tracker (see README)."
@@ -43,6 +106,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("stats", metavar="STATS.csv", help="group statistics (SPEC §4 schema)")
     p.add_argument("--out", required=True, metavar="MODEL.yaml", help="where to write the model")
     p.set_defaults(func=_cmd_fit)
+
+    p = sub.add_parser("simulate", help="write simulated experiments as ROS1 bags with a known ground truth")
+    p.add_argument("experiment", choices=("uncertainty", "sensors", "vive-leica"))
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--truth", metavar="STATS.csv|MODEL.yaml", help="uncertainty: the ground truth (default: the thesis's statistics)")
+    p.add_argument("--loops", type=int, help="uncertainty: loops per trajectory and IMU state")
+    p.add_argument("--compression", choices=("bz2", "lz4"), help="uncertainty: chunk compression")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3)")
+    p.add_argument("baglists", nargs="+", metavar="BAGLIST")
+    p.add_argument("--out", required=True, metavar="LEGS.csv")
+    p.set_defaults(func=_cmd_extract)
+
+    p = sub.add_parser("stats", help="mean error and covariance per group (eqs. 4.55-4.56), outliers removed")
+    p.add_argument("legs", nargs="+", metavar="LEGS.csv")
+    p.add_argument("--out", required=True, metavar="STATS.csv")
+    p.add_argument("--alpha", type=float, default=0.01, help="outlier test level per group (0: keep every leg)")
+    p.add_argument("--ddof", type=int, choices=(0, 1), default=1, help="covariance normalisation n - ddof")
+    p.add_argument("--d0", type=float, default=3.0, help="leg length in m the statistics refer to (0: median distance)")
+    p.set_defaults(func=_cmd_stats)
+
+    p = sub.add_parser("vive", help="Vive tracker errors against the Leica (experiment 2, eqs. 4.42, 6.2)")
+    p.add_argument("data", metavar="DATA", help="experiment-2 folder (a bag and reflectors_T.csv)")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_cmd_vive)
     return parser
 
 

@@ -60,3 +60,43 @@ def test_python_m_jou_lib_runs_the_cli(tmp_path):
     assert r.returncode == 0 and out.exists(), r.stderr
     r = subprocess.run([sys.executable, "-m", "jou_lib", "fit", "nope.csv", "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr == "jou: error: nope.csv: no such file\n"
+
+
+def test_simulate_extract_stats_fit_chain(tmp_path, capsys):
+    sim = tmp_path / "sim"
+    assert main(["simulate", "uncertainty", "--out", str(sim), "--loops", "5", "--seed", "11"]) == 0
+    baglists = sorted(str(p) for p in sim.glob("*.baglist"))
+    assert len(baglists) == 5
+    assert main(["extract", *baglists, "--out", str(tmp_path / "legs.csv")]) == 0
+    assert main(["stats", str(tmp_path / "legs.csv"), "--out", str(tmp_path / "stats.csv")]) == 0
+    assert (tmp_path / "stats.removed.csv").exists()
+    assert main(["fit", str(tmp_path / "stats.csv"), "--out", str(tmp_path / "model.yaml")]) == 0
+    groups = read_stats(tmp_path / "stats.csv")
+    assert len(groups) == 14 and all(g.n + g.n_outliers == 5 for g in groups)
+    out = capsys.readouterr().out
+    assert "70 legs" in out and "14 groups" in out
+
+
+def test_extract_errors_name_the_baglist_line(tmp_path, capsys):
+    bl = tmp_path / "bad.baglist"
+    bl.write_text('LEFT "t"\nmissing.bag 3\n')
+    out = tmp_path / "legs.csv"
+    assert main(["extract", str(bl), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{bl}:2:" in err
+    assert not out.exists()
+
+
+def test_simulate_rejects_options_of_another_experiment(tmp_path, capsys):
+    assert main(["simulate", "sensors", "--out", str(tmp_path / "s"), "--loops", "3"]) == 1
+    assert "--loops: applies to 'jou simulate uncertainty' only" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_vive_writes_the_error_table(tmp_path, capsys):
+    assert main(["simulate", "vive-leica", "--out", str(tmp_path / "vl"), "--seed", "4"]) == 0
+    assert main(["vive", str(tmp_path / "vl"), "--out", str(tmp_path / "out")]) == 0
+    import pandas as pd
+
+    errors = pd.read_csv(tmp_path / "out" / "vive_errors.csv")
+    assert len(errors) == 24 and errors["error"].max() < 0.2

@@ -27,11 +27,7 @@ def main() -> int:
         out = SIM / folder
         if (out / ".complete").exists():
             continue
-        try:
-            fn = getattr(importlib.import_module(module), func)
-        except (ImportError, AttributeError):
-            print(f"make data: {func} is not available yet; skipping data/sim/{folder}")
-            continue
+        fn = getattr(importlib.import_module(module), func)
         t0 = time.perf_counter()
         fn(out, **kwargs)
         (out / ".complete").write_text("")
