@@ -45,22 +45,22 @@ def title_of(path: Path) -> str:
     return first.lstrip("# ").strip()
 
 
-def export(paths: list[Path]) -> None:
-    OUT.mkdir(parents=True, exist_ok=True)
+def export(paths: list[Path], out: Path = OUT) -> None:
+    out.mkdir(parents=True, exist_ok=True)
     exporter = HTMLExporter(template_name="lab")
     for path in paths:
         body, _ = exporter.from_filename(str(path))
-        (OUT / f"{path.stem}.html").write_text(body, encoding="utf-8")
-    if (OUT / "figures").exists():
-        shutil.rmtree(OUT / "figures")
-    shutil.copytree(FIGURES, OUT / "figures")
+        (out / f"{path.stem}.html").write_text(body, encoding="utf-8")
+    if (out / "figures").exists():
+        shutil.rmtree(out / "figures")
+    shutil.copytree(FIGURES, out / "figures")
     items = "\n".join(f'<li><a href="{p.stem}.html">{html.escape(title_of(p))}</a></li>' for p in paths)
     figs = "\n".join(
         f'<figure><a href="figures/{f.name}"><img src="figures/{f.name}" alt="{f.stem}" width="360"></a>'
         f'<figcaption>{f.stem} (<a href="figures/{f.stem}.pdf">PDF</a>)</figcaption></figure>'
-        for f in sorted((OUT / "figures").glob("*.png"))
+        for f in sorted((out / "figures").glob("*.png"))
     )
-    (OUT / "index.html").write_text(
+    (out / "index.html").write_text(
         f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>jou — report</title>
 <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}}
@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", default=None, help="notebook numbers to run, e.g. 04")
     ap.add_argument("--no-execute", action="store_true", help="only export the committed notebooks")
+    ap.add_argument("--out", type=Path, default=OUT, help="the report folder (default build/report)")
     args = ap.parse_args(argv)
     paths = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
     if not args.no_execute:
@@ -88,8 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         for p in run:
             print(f"report: {p.name} ...", flush=True)
             print(f"report: {p.name} ran in {execute(p):.0f} s", flush=True)
-    export(paths)
-    print(f"report: build/report/index.html ({len(paths)} notebooks)")
+    export(paths, args.out)
+    print(f"report: {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out.name}/index.html ({len(paths)} notebooks)")
     return 0
 
 
