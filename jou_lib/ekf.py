@@ -46,6 +46,7 @@ __all__ = [
     "imu_acceleration_means",
     "odometry_increments",
     "standstill_mask",
+    "standstill_at",
     "estimate_gyro_bias",
     "gyro_heading",
     "integrate_imu",
@@ -253,15 +254,30 @@ def estimate_gyro_bias(
     still = standstill_mask(odom_df, v_eps, w_eps)
     if len(still) == 0 or len(b) == 0:
         return 0.0, 0.0
-    ti = b["stamp_ns"].to_numpy(dtype=np.int64)
-    k = np.searchsorted(stamp, ti, side="right") - 1  # interval index of each IMU sample
-    inside = (k >= 0) & (k < len(still))
-    sel = np.zeros(len(ti), dtype=bool)
-    sel[inside] = still[k[inside]]
+    sel = standstill_at(b["stamp_ns"].to_numpy(dtype=np.int64), odom_df, v_eps, w_eps)
     still_s = float(np.sum(np.diff(stamp)[still]) * 1e-9)
     if still_s < min_still_s or sel.sum() == 0:
         return 0.0, still_s
     return float(b["wz"].to_numpy()[sel].mean()), still_s
+
+
+def standstill_at(
+    stamps_ns: ArrayLike, odom_df: pd.DataFrame, v_eps: float = 1e-3, w_eps: float = 1e-3
+) -> NDArray[np.bool_]:
+    """True for each stamp that falls inside an odometry interval of standstill (:func:`standstill_mask`).
+
+    Stamps before the first or after the last odometry message are False. Use it to select the
+    IMU samples recorded while the robot stands still (gyro bias, gravity at rest).
+    """
+    odom_df = _sorted_by_stamp(odom_df)
+    stamp = odom_df["stamp_ns"].to_numpy(dtype=np.int64)
+    still = standstill_mask(odom_df, v_eps, w_eps)
+    ti = np.asarray(stamps_ns, dtype=np.int64)
+    k = np.searchsorted(stamp, ti, side="right") - 1  # interval index of each stamp
+    inside = (k >= 0) & (k < len(still))
+    sel = np.zeros(len(ti), dtype=bool)
+    sel[inside] = still[k[inside]]
+    return sel
 
 
 def gyro_heading(imu_base: pd.DataFrame, gyro_bias: float = 0.0) -> tuple[NDArray[np.int64], NDArray[np.float64]]:

@@ -69,6 +69,8 @@ __all__ = [
     "triplet_problem",
     "extract_legs",
     "extract_bag_legs",
+    "LegTrack",
+    "leg_track",
     "pair_loops",
     "write_legs",
     "read_legs",
@@ -487,6 +489,66 @@ def extract_bag_legs(
     return legs, skipped
 
 
+class LegTrack(NamedTuple):
+    """The raw and the filtered odometry during one leg, each reset to the null pose at its start.
+
+    The samples run from each odometry's pose at the leg's start Leica message to its pose at
+    the end one (the pose-at-a-measurement rule of the module docstring), so the first pose is
+    exactly [0, 0, 0] and the last one is the leg's ``raw_*`` / ``filt_*`` columns. Times are bag
+    receive times (int ns); θ is continuous (unwrapped) over the leg.
+    """
+
+    bag: str
+    leg: int
+    t_start_ns: int
+    raw_time_ns: NDArray[np.int64]  # (k,)
+    raw: NDArray[np.float64]  # (k, 3): x, y (m), θ (rad) in the leg's start frame
+    filt_time_ns: NDArray[np.int64]  # (m,)
+    filt: NDArray[np.float64]  # (m, 3)
+
+
+def _reset_series(track: _Track, i0: int, i1: int) -> NDArray[np.float64]:
+    pose = p(se2_inv(track.T[i0]) @ track.T[i0 : i1 + 1])
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    return pose
+
+
+def leg_track(
+    tables: dict[str, pd.DataFrame], t_start_ns: int, t_end_ns: int, *, bag: str = "", leg: int = 0
+) -> LegTrack:
+    """The odometries of one leg (for the report's path and θ(t) plots), reset at the leg start.
+
+    Parameters
+    ----------
+    tables : dict
+        The bag's tables by topic (at least the raw and the filtered odometry), as read by
+        :func:`jou_lib.bags.read_topics`.
+    t_start_ns, t_end_ns : int
+        Receive times of the leg's start and end Leica messages (``LEGS.csv`` ``t_start_ns``,
+        ``t_end_ns``).
+    bag, leg : optional
+        Labels carried into the result.
+
+    Returns
+    -------
+    LegTrack
+        Each odometry from its last message at or before ``t_start_ns`` to its last one at or
+        before ``t_end_ns``, as ``T_start⁻¹ T`` (the reset of §6.4.1).
+    """
+    return _leg_track(_Track(tables[robot.TOPIC_ODOM_RAW]), _Track(tables[robot.TOPIC_ODOM_FILTERED]),
+                      t_start_ns, t_end_ns, bag, leg)  # fmt: skip
+
+
+def _leg_track(raw: _Track, filt: _Track, t_start_ns: int, t_end_ns: int, bag: str, leg: int) -> LegTrack:
+    out = {}
+    for name, track, topic in (("raw", raw, robot.TOPIC_ODOM_RAW), ("filt", filt, robot.TOPIC_ODOM_FILTERED)):
+        i0, i1 = track.at(t_start_ns), track.at(t_end_ns)
+        if i0 < 0 or i1 < i0:
+            raise JouError(f"{bag or 'bag'}: {topic}", f"no odometry message at the start of leg {leg}")
+        out[name] = (track.time_ns[i0 : i1 + 1].copy(), _reset_series(track, i0, i1))
+    return LegTrack(bag, int(leg), int(t_start_ns), out["raw"][0], out["raw"][1], out["filt"][0], out["filt"][1])
+
+
 def pair_loops(legs: Sequence[dict]) -> tuple[list[tuple[dict, dict]], list[dict]]:
     """Complete loops of one bag: a forward leg immediately followed by a backward leg.
 
@@ -510,8 +572,12 @@ def pair_loops(legs: Sequence[dict]) -> tuple[list[tuple[dict, dict]], list[dict
 
 
 def extract_legs(
-    baglists: Iterable[Baglist | str | os.PathLike], progress: bool = False, cmd_decimals: int = 3
-) -> pd.DataFrame:
+    baglists: Iterable[Baglist | str | os.PathLike],
+    progress: bool = False,
+    cmd_decimals: int = 3,
+    *,
+    return_tracks: bool = False,
+) -> pd.DataFrame | tuple[pd.DataFrame, list[LegTrack]]:
     """One row per leg of the baglists' bags (§5.4.3, §6.4.2), columns :data:`LEG_COLUMNS`.
 
     Each bag is read once. From each bag at most the baglist's wanted count of complete loops
@@ -530,6 +596,9 @@ def extract_legs(
         Show a progress bar over the bags (stderr).
     cmd_decimals : int
         Decimals the median commanded velocities are rounded to.
+    return_tracks : bool
+        Also return the odometry time series of every leg (:func:`leg_track`), read from the
+        same pass over the bags: ``(df, tracks)`` with ``tracks[i]`` the leg of row ``i``.
 
     Raises
     ------
@@ -551,8 +620,12 @@ def extract_legs(
     skipped: list[dict] = []
     notes: list[str] = []
     loop_no: dict[str, int] = {}
+    tracks: list[LegTrack] = []
     for bl, entry in jobs:
-        legs, skip = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals)
+        tables = _read_bag(entry.bag)
+        legs, skip = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables)
+        if return_tracks:
+            odo = (_Track(tables[robot.TOPIC_ODOM_RAW]), _Track(tables[robot.TOPIC_ODOM_FILTERED]))
         for s in skip:
             skipped.append({"baglist": bl.path.name, **s})
             notes.append(f"{entry.bag.name}: leg {s['leg']} skipped: {s['reason']}")
@@ -579,6 +652,8 @@ def extract_legs(
                 rows.append(
                     {"trajectory": bl.title, "side": bl.side, "baglist": bl.path.name, "loop": loop_no[bl.title], **leg}
                 )
+                if return_tracks:
+                    tracks.append(_leg_track(*odo, leg["t_start_ns"], leg["t_end_ns"], entry.bag.name, leg["leg"]))
     if not rows:
         why = "; ".join(sorted({s["reason"] for s in skipped})) or "no Leica measurements"
         raise JouError(", ".join(str(b.path) for b in lists), f"no complete loop of legs found ({why})")
@@ -587,7 +662,7 @@ def extract_legs(
     df.attrs["skipped"] = skipped
     df.attrs["notes"] = notes
     df.attrs["source_files"] = [b.path.name for b in lists]
-    return df
+    return (df, tracks) if return_tracks else df
 
 
 # --- LEGS.csv ----------------------------------------------------------------------------------

@@ -18,10 +18,12 @@ from jou_lib.legs import (
     LEG_COLUMNS,
     REMOVAL_COLUMNS,
     Baglist,
+    LegTrack,
     extract_legs,
     group_d0,
     group_statistics,
     leave_one_out_outlier_test,
+    leg_track,
     pair_loops,
     parse_baglist,
     read_legs,
@@ -306,6 +308,38 @@ def test_imu_state_both_ways_and_loops_across_bags(tmp_path):
     b = df[df.bag == "b.bag"]
     e, e_raw = b[["e_x", "e_y", "e_theta"]].to_numpy(), b[["raw_e_x", "raw_e_y", "raw_e_theta"]].to_numpy()
     np.testing.assert_allclose(e, e_raw, atol=1e-8)
+
+
+def test_tracks_are_the_reset_odometries_of_each_row(tmp_path):
+    # the tracks come from the same pass over the bags: one per row, starting at the null pose
+    # and ending at the row's final poses; an improper IMU gives identical raw and filtered tracks
+    rng = np.random.default_rng(22)
+    make_legs_bag(tmp_path / "a.bag", _random_loops(rng, 2, vtheta=0.2, imu_ok=True))
+    make_legs_bag(tmp_path / "b.bag", _random_loops(rng, 1, vtheta=0.2, imu_ok=False), seed=5)
+    lists = [_baglist(tmp_path, "l.baglist", ["a.bag 2", "b.bag 1"])]
+    df, tracks = extract_legs(lists, return_tracks=True)
+    pd.testing.assert_frame_equal(df, extract_legs(lists))
+    assert len(tracks) == len(df) == 6 and all(isinstance(t, LegTrack) for t in tracks)
+    for row, tr in zip(df.itertuples(), tracks, strict=True):
+        assert (tr.bag, tr.leg, tr.t_start_ns) == (row.bag, row.leg, row.t_start_ns)
+        for series, times, cols in ((tr.raw, tr.raw_time_ns, ("raw_x", "raw_y", "raw_theta")),
+                                    (tr.filt, tr.filt_time_ns, ("filt_x", "filt_y", "filt_theta"))):  # fmt: skip
+            assert series.shape == (len(times), 3) and len(times) > 300
+            np.testing.assert_allclose(series[0], 0.0, atol=1e-12)
+            np.testing.assert_allclose(series[-1], [getattr(row, c) for c in cols], atol=1e-12)
+            assert times[0] <= row.t_start_ns < times[1] and times[-1] <= row.t_end_ns
+            assert np.all(np.diff(times) > 0)
+        if not row.imu_ok:
+            np.testing.assert_allclose(tr.filt, tr.raw, atol=1e-8)
+        else:
+            assert np.abs(tr.filt[:, :2] - tr.raw[:, :2]).max() > 1e-3
+    # the single-leg function on tables gives the same track
+    from jou_lib.bags import read_topics
+
+    tables = read_topics(tmp_path / "a.bag", [robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED])
+    one = leg_track(tables, int(df.t_start_ns[1]), int(df.t_end_ns[1]), bag="a.bag", leg=2)
+    np.testing.assert_array_equal(one.filt, tracks[1].filt)
+    np.testing.assert_array_equal(one.raw_time_ns, tracks[1].raw_time_ns)
 
 
 def test_imu_state_with_offset_sample_grids(tmp_path):
