@@ -1,9 +1,15 @@
 """ROS bags in and out: stamped tables per topic, and ROS1 bags written from such tables.
 
-This is the only module of jou_lib that imports :mod:`rosbags`. Reading goes through rosbags'
-``AnyReader`` and therefore accepts ROS1 bags (``*.bag``, any chunk compression) and ROS2 bags
-(a directory with ``metadata.yaml``, or a single ``*.db3`` / ``*.mcap`` file). Writing produces
-ROS1 bags only.
+This is the only module of jou_lib that imports :mod:`rosbags`. Reading accepts ROS1 bags
+(``*.bag``, chunks uncompressed, bz2 or lz4) and ROS2 bags (a directory with ``metadata.yaml``,
+or a single ``*.db3`` / ``*.mcap`` file). ROS1 bags of the supported types are read by a fast
+reader of this module: it streams the chunks (decompressed by a pool of threads) and decodes
+all messages of one connection in a group of chunks at once with numpy, reading every string
+length prefix and checking every record. Anything it does not handle — ROS2 bags, unindexed
+or damaged bags, a connection whose message definition is not the standard one, a record that
+does not repeat the layout of its connection — is read by rosbags' ``AnyReader``, message by
+message; the two give identical tables (``tests/test_bags_fast.py``). Writing produces ROS1
+bags only; :func:`export_bag` writes the tables of a bag to Parquet or CSV files.
 
 Every table is a :class:`pandas.DataFrame` with the schema of ``docs/CONTRACTS.md``:
 
@@ -30,24 +36,31 @@ longitude). ``df.attrs`` holds ``bag`` (the file name only), ``topic``, ``msgtyp
 ``frame_id`` and ``child_frame_id`` (those of the first message; ``''`` when the type has no
 such field or the topic is empty), and for PoseArray ``n_poses`` (the largest pose count k).
 
-The decoding of each message type is one small function (``_decode_*``) and its encoding one
-more (``_encode_*``), so that a vectorised fast path can replace them type by type.
+On the rosbags path the decoding of each message type is one small function (``_decode_*``)
+and its encoding one more (``_encode_*``); on the fast path each type is a ``_FastCodec``, its
+serialized layout (``_FAST_CODECS``).
 """
 
 from __future__ import annotations
 
+import bz2
+import contextlib
+import json
 import os
 import shutil
 import sqlite3
 import struct
 import sys
 import tempfile
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import lz4.frame
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
@@ -57,13 +70,18 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag1 import WriterError as Ros1WriterError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.serde import SerdeError
+from rosbags.rosbag1.reader import normalize as _normalize_topic
 from rosbags.typesys import Stores, TypesysError, get_typestore
+from rosbags.typesys.msg import normalize_msgtype as _normalize_ros1_msgtype
 
 from .errors import JouError
 
 __all__ = [
     "SUPPORTED_MSGTYPES",
+    "EXPORT_FORMATS",
     "columns",
+    "export_bag",
+    "export_name",
     "list_topics",
     "read_topics",
     "read_topic",
@@ -345,6 +363,11 @@ def list_topics(path: str | os.PathLike) -> dict[str, str]:
     JouError
         If the file is missing or is not a readable bag.
     """
+    if FAST_READER:
+        try:
+            return _index_topics(_read_ros1_index(Path(path)))
+        except _Surprise:
+            pass
     with _Bag(path) as bag:
         return bag.topics()
 
@@ -407,6 +430,32 @@ def _want_progress(progress: bool | None, path: Path) -> bool:
     return _bag_size(path) > PROGRESS_MIN_BYTES and sys.stderr.isatty()
 
 
+def _check_topics(path: str | os.PathLike, present: dict[str, str], wanted: list[str]) -> dict[str, str]:
+    """Topic → msgtype of the topics asked for; :class:`JouError` if one is absent or unsupported."""
+    specs: dict[str, str] = {}
+    for topic in wanted:
+        if topic not in present:
+            listing = ", ".join(present) if present else "none"
+            raise JouError(_where_topic(path, topic), f"topic not in the bag; topics present: {listing}")
+        msgtype = present[topic]
+        if " | " in msgtype:
+            raise JouError(_where_topic(path, topic), f"the topic is recorded with several types: {msgtype}")
+        if msgtype not in _CODECS:
+            raise JouError(_where_topic(path, topic), f"message type {msgtype} is not supported; {_supported_text()}")
+        specs[topic] = msgtype
+    return specs
+
+
+#: Use the fast ROS1 reader (``False``: every bag is read by rosbags, message by message).
+FAST_READER = True
+
+#: Threads that read and decompress chunks ahead of the decoding (at most the CPUs available).
+FAST_THREADS = 2
+
+#: The fast reader decodes the chunks in groups of about this many (decompressed) bytes.
+FAST_GROUP_BYTES = 4 * 1024 * 1024
+
+
 def read_topics(
     path: str | os.PathLike, topics: Iterable[str], progress: bool | None = None
 ) -> dict[str, pd.DataFrame]:
@@ -440,21 +489,29 @@ def read_topics(
         topic is absent or of an unsupported type (``where`` is ``'<bag name>: <topic>'``).
     """
     wanted = [topics] if isinstance(topics, str) else list(dict.fromkeys(topics))
+    try:
+        if not FAST_READER:
+            raise _Surprise
+        index = _read_ros1_index(Path(path))
+    except _Surprise:
+        return _read_rosbags(path, wanted, progress)
+    specs = _check_topics(path, _index_topics(index), wanted)
+    if not specs:
+        return {}
+    try:
+        tables, slow = _read_fast(path, index, specs, progress)
+    except _Surprise:
+        return _read_rosbags(path, wanted, progress)
+    if slow:
+        tables.update(_read_rosbags(path, slow, progress))
+    return {topic: tables[topic] for topic in specs}
+
+
+def _read_rosbags(path: str | os.PathLike, wanted: list[str], progress: bool | None) -> dict[str, pd.DataFrame]:
+    """:func:`read_topics` through rosbags' ``AnyReader``, deserialising message by message."""
     with _Bag(path) as bag:
-        present = bag.topics()
-        tables: dict[str, _Table] = {}
-        for topic in wanted:
-            if topic not in present:
-                listing = ", ".join(present) if present else "none"
-                raise JouError(_where_topic(path, topic), f"topic not in the bag; topics present: {listing}")
-            msgtype = present[topic]
-            if " | " in msgtype:
-                raise JouError(_where_topic(path, topic), f"the topic is recorded with several types: {msgtype}")
-            if msgtype not in _CODECS:
-                raise JouError(
-                    _where_topic(path, topic), f"message type {msgtype} is not supported; {_supported_text()}"
-                )
-            tables[topic] = _Table(topic, msgtype, _CODECS[msgtype], [], [], [])
+        specs = _check_topics(path, bag.topics(), wanted)
+        tables = {topic: _Table(topic, mt, _CODECS[mt], [], [], []) for topic, mt in specs.items()}
         if not tables:
             return {}
         conns = [c for c in bag.reader.connections if c.topic in tables]
@@ -506,6 +563,738 @@ def read_topic(path: str | os.PathLike, topic: str, progress: bool | None = None
         As :func:`read_topics`.
     """
     return read_topics(path, [topic], progress=progress)[topic]
+
+
+# --------------------------------------------------------------------------------------------
+# The ROS1 fast path: whole connections of a chunk decoded at once with numpy
+# --------------------------------------------------------------------------------------------
+#
+# A ROS1 bag (format 2.0) is: the magic line, a bag header record (op 0x03: index_pos,
+# conn_count, chunk_count), chunk records (op 0x05: compression none/bz2/lz4, the message data
+# records op 0x02 inside), each chunk followed by one index data record per connection in it
+# (op 0x04: count × (time sec, time nsec, offset of the record in the decompressed chunk)), and
+# at index_pos the connection records (op 0x07) and chunk info records (op 0x06: the message
+# count per connection of each chunk). Every record is ``u32 header_len, header (u32 len,
+# "name=value")…, u32 data_len, data``.
+#
+# The fast path reads that index, then streams the chunks (bz2/lz4 decompressed in a pool of
+# threads: both decompressors release the GIL) and, per chunk and connection, gathers the
+# message records at the offsets of the index data record with numpy. Every record header is
+# checked against the first one of the batch (same fields, op = 0x02, the connection and time of
+# the index), every length prefix is read (the header's frame_id, Odometry's child_frame_id,
+# PoseArray's pose count), and the data length must be exactly what the message type needs,
+# so a message that rosbags would decode differently or reject never passes.
+#
+# Anything the fast path does not handle raises _Surprise: a damaged or unusual bag index or
+# chunk (→ the whole request is read by rosbags, which also produces its error message), a
+# connection whose md5sum is not the standard one of its type, or a message that fails a check
+# (→ that topic is read by rosbags). Results are identical to rosbags' (tests/test_bags_fast.py).
+
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_OP_MSGDATA, _OP_BAGHEADER, _OP_INDEXDATA, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION = 2, 3, 4, 5, 6, 7
+
+_DECOMPRESS: dict[str, Callable[[Any], bytes]] = {"bz2": bz2.decompress, "lz4": lz4.frame.decompress}
+
+
+class _Surprise(Exception):
+    """Something the fast path does not handle; the caller falls back to rosbags."""
+
+
+class _R1Conn(NamedTuple):
+    """A connection record of the bag index."""
+
+    id: int
+    rank: int  # position among the index's connection records: rosbags' order on equal times
+    topic: str
+    msgtype: str
+    md5sum: str
+
+
+class _R1Chunk(NamedTuple):
+    """A chunk info record, with the end of the chunk's byte span in the file."""
+
+    pos: int  # the chunk record; its index data records follow it
+    end: int  # where the next chunk (or the index) begins
+    counts: dict[int, int]  # connection id → message count
+
+
+class _R1Index(NamedTuple):
+    connections: list[_R1Conn]
+    chunks: list[_R1Chunk]
+
+
+def _need(ok: bool) -> None:
+    """Raise :class:`_Surprise` unless ``ok``."""
+    if not ok:
+        raise _Surprise
+
+
+def _need_all(ok: NDArray[np.bool_]) -> None:
+    """Raise :class:`_Surprise` unless ``ok`` holds for every message."""
+    if not ok.all():
+        raise _Surprise
+
+
+def _fields(raw: bytes | memoryview, pos: int, end: int) -> dict[str, bytes]:
+    """The ``u32 len, name=value`` fields of a record header in ``raw[pos:end]`` (as rosbags)."""
+    out: dict[str, bytes] = {}
+    while pos < end:
+        _need(pos + 4 <= end)
+        (size,) = struct.unpack_from("<I", raw, pos)
+        pos += 4
+        _need(pos + size <= end)
+        name, sep, value = bytes(raw[pos : pos + size]).partition(b"=")
+        _need(sep)
+        try:
+            out[name.decode()] = value
+        except UnicodeDecodeError:
+            raise _Surprise from None
+        pos += size
+    return out
+
+
+def _record(raw: bytes | memoryview, pos: int, op: int | None) -> tuple[dict[str, bytes], int, int]:
+    """Parse the record at ``pos``: (header fields, data start, data end); check its op."""
+    _need(pos + 4 <= len(raw))
+    (hlen,) = struct.unpack_from("<I", raw, pos)
+    hend = pos + 4 + hlen
+    _need(hend + 4 <= len(raw))
+    fields = _fields(raw, pos + 4, hend)
+    (dlen,) = struct.unpack_from("<I", raw, hend)
+    _need(hend + 4 + dlen <= len(raw))
+    if op is not None:
+        _need(_field_int(fields, "op", "<B") == op)
+    return fields, hend + 4, hend + 4 + dlen
+
+
+def _field_int(fields: dict[str, bytes], name: str, fmt: str) -> int:
+    value = fields.get(name)
+    _need(value is not None and len(value) == struct.calcsize(fmt))
+    return int(struct.unpack(fmt, value)[0])  # type: ignore[arg-type]
+
+
+def _field_str(fields: dict[str, bytes], name: str) -> str:
+    value = fields.get(name)
+    _need(value is not None)
+    try:
+        return value.decode()  # type: ignore[union-attr]
+    except UnicodeDecodeError:
+        raise _Surprise from None
+
+
+def _read_ros1_index(path: Path) -> _R1Index:
+    """The connections and chunk infos of a ROS1 bag, as rosbags' ``Reader.open`` reads them.
+
+    Raises :class:`_Surprise` for anything else than a readable, indexed, unencrypted ROS1 bag
+    (including a missing or truncated index): rosbags then reads it, or says why it cannot.
+    """
+    if path.suffix != ".bag" or not path.is_file():
+        raise _Surprise
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(13 + 8192)
+            _need(head[:13] == _ROS1_MAGIC)
+            fields, _, _ = _record(head, 13, _OP_BAGHEADER)
+            index_pos = _field_int(fields, "index_pos", "<Q")
+            conn_count = _field_int(fields, "conn_count", "<I")
+            chunk_count = _field_int(fields, "chunk_count", "<I")
+            _need(not fields.get("encryptor"))
+            _need(index_pos > 0)  # not indexed: rosbags says "reindex"
+            if chunk_count == 0:
+                return _R1Index([], [])  # rosbags: no chunks, no connections
+            fh.seek(index_pos)
+            raw = fh.read()
+    except OSError:
+        raise _Surprise from None
+    pos = 0
+    conns: list[_R1Conn] = []
+    for rank in range(conn_count):
+        fields, start, end = _record(raw, pos, _OP_CONNECTION)
+        conn = _field_int(fields, "conn", "<I")
+        topic = _normalize_topic(_field_str(fields, "topic"))
+        data = _fields(raw, start, end)
+        msgtype = _normalize_ros1_msgtype(_field_str(data, "type"))
+        md5 = _field_str(data, "md5sum")
+        _field_str(data, "message_definition")
+        conns.append(_R1Conn(conn, rank, topic, msgtype, md5))
+        pos = end
+    infos: list[tuple[int, dict[int, int]]] = []
+    for _ in range(chunk_count):
+        fields, start, end = _record(raw, pos, _OP_CHUNKINFO)
+        _need(_field_int(fields, "ver", "<I") == 1)
+        chunk_pos = _field_int(fields, "chunk_pos", "<Q")
+        count = _field_int(fields, "count", "<I")
+        _need(end - start == 8 * count)
+        pairs = struct.unpack_from(f"<{2 * count}I", raw, start)
+        infos.append((chunk_pos, dict(zip(pairs[0::2], pairs[1::2], strict=True))))
+        pos = end
+    _need(len({c.id for c in conns}) == len(conns))
+    starts = sorted({p for p, _ in infos})
+    _need(len(starts) == len(infos) and starts[0] > 13 and starts[-1] < index_pos)
+    ends = dict(zip(starts, [*starts[1:], index_pos], strict=True))
+    return _R1Index(conns, [_R1Chunk(p, ends[p], counts) for p, counts in infos])
+
+
+def _index_topics(index: _R1Index) -> dict[str, str]:
+    """Topic → msgtype as :meth:`_Bag.topics` gives it (sorted; several types joined)."""
+    types: dict[str, set[str]] = {}
+    for c in index.connections:
+        types.setdefault(c.topic, set()).add(c.msgtype)
+    return {t: " | ".join(sorted(types[t])) for t in sorted(types)}
+
+
+@cache
+def _standard_md5(msgtype: str) -> str:
+    return str(_ros1_typestore().generate_msgdef(msgtype)[1])
+
+
+class _FastCodec(NamedTuple):
+    """The serialized layout of one message type, after its length-prefixed strings."""
+
+    stamped: bool  # starts with std_msgs/Header: u32 seq, i32 sec, u32 nsec, string frame_id
+    strings: int  # length-prefixed strings before the fixed block (frame_id, child_frame_id)
+    block: int  # exact size of the fixed-size block after the strings (-1: PoseArray)
+    runs: tuple[tuple[int, tuple[str, ...], str], ...]  # (offset in the block, columns, dtype)
+
+
+def _run(offset: int, names: Iterable[str], dtype: str = "<f8") -> tuple[int, tuple[str, ...], str]:
+    return (offset, tuple(names), dtype)
+
+
+_FAST_CODECS: dict[str, _FastCodec] = {
+    # PoseWithCovariance (pose 56 + covariance 288) then TwistWithCovariance (twist 48 + 288)
+    "nav_msgs/msg/Odometry": _FastCodec(True, 2, 680, (_run(0, ("x", "y", "z", *_Q)), _run(344, _TWIST))),
+    # orientation 32 + covariance 72, angular_velocity 24 + 72, linear_acceleration 24 + 72
+    "sensor_msgs/msg/Imu": _FastCodec(
+        True, 1, 296, (_run(0, _Q), _run(104, ("wx", "wy", "wz")), _run(200, ("ax", "ay", "az")))
+    ),
+    "geometry_msgs/msg/Twist": _FastCodec(False, 0, 48, (_run(0, _TWIST),)),
+    "geometry_msgs/msg/TwistStamped": _FastCodec(True, 1, 48, (_run(0, _TWIST),)),
+    "geometry_msgs/msg/PoseStamped": _FastCodec(True, 1, 56, (_run(0, ("x", "y", "z", *_Q)),)),
+    "geometry_msgs/msg/PoseArray": _FastCodec(True, 1, -1, ()),  # u32 count, count × Pose (56 bytes)
+    # NavSatStatus (i8 status, u16 service), latitude, longitude, altitude, covariance 72, u8 type
+    "sensor_msgs/msg/NavSatFix": _FastCodec(
+        True, 1, 100, (_run(3, ("latitude", "longitude", "altitude")), _run(0, ("status",), "i1"))
+    ),
+}
+
+def _block(fields: Iterable[tuple[str, int, str]], itemsize: int) -> np.dtype:
+    """A structured dtype of ``(name, offset, format)`` fields and ``itemsize`` bytes."""
+    names, offsets, formats = zip(*fields, strict=True)
+    return np.dtype({"names": list(names), "formats": list(formats), "offsets": list(offsets), "itemsize": itemsize})
+
+
+_INDEX_ENTRY = _block([("rtime", 0, "<u8"), ("offset", 8, "<u4")], 12)  # time: u32 sec, u32 nsec
+
+
+def _gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: np.dtype) -> NDArray[Any]:
+    """``dtype`` items read at the byte positions ``pos`` of ``buf`` (bounds checked by the caller).
+
+    The items are copied as opaque ``V<itemsize>`` (a memcpy each, several times faster than a
+    structured gather) and then viewed as ``dtype``.
+    """
+    size = dtype.itemsize
+    if not len(pos):
+        return np.empty(0, dtype)
+    windows = np.ndarray((buf.size - size + 1,), np.dtype(f"V{size}"), buffer=buf, strides=(1,))
+    return windows[pos].view(dtype)
+
+
+class _Layout(NamedTuple):
+    """The layout of a message record, taken from one record and checked on the others.
+
+    The *prefix* of a record runs from its header to the message's fixed block (record header,
+    data length, message header, strings, pose count). Records of one layout have the same
+    prefix but for the record time and the header's seq and stamp: the same header fields, the
+    same data length, the same frame ids, so the same field offsets.
+    """
+
+    words: int  # the prefix length in 8-byte words (rounded up)
+    template: NDArray[np.uint64]  # the prefix's words with the varying bytes zeroed
+    fields: np.dtype  # the varying fields: rtime (record time), seq, stamp = sec, nsec; tail
+    tail: int  # mask of the last word (the bytes after the prefix are not compared)
+    block: int  # offset of the fixed block (PoseArray: of the first pose) in the record
+    size: int  # the record's length
+    poses: int  # PoseArray: the pose count
+    text: tuple[str, ...]  # frame_id (and child_frame_id)
+
+
+def _layout(buf: NDArray[np.uint8], o: int, limit: int, conn_id: int, codec: _FastCodec) -> _Layout:
+    """Parse the message record at ``o`` (which must end by ``limit``) as rosbags would."""
+    mv = memoryview(buf)
+
+    def u32(at: int) -> int:
+        _need(at + 4 <= limit)
+        return int(struct.unpack_from("<I", mv, at)[0])
+
+    hlen = u32(o)
+    names: dict[bytes, tuple[int, bytes]] = {}
+    pos = o + 4
+    while pos < o + 4 + hlen:
+        size = u32(pos)
+        _need(pos + 4 + size <= o + 4 + hlen)
+        name, sep, value = bytes(mv[pos + 4 : pos + 4 + size]).partition(b"=")
+        _need(bool(sep) and name not in names)
+        names[name] = (pos + 4 + len(name) + 1 - o, value)
+        pos += 4 + size
+    _need(names.get(b"op", (0, b""))[1] == bytes([_OP_MSGDATA]))
+    _need(names.get(b"conn", (0, b""))[1] == struct.pack("<I", conn_id))
+    rtime, value = names.get(b"time", (0, b""))
+    _need(len(value) == 8)
+    start = o + 8 + hlen
+    end = start + u32(o + 4 + hlen)
+    _need(end <= limit)
+    varying = [("rtime", rtime, "<u8")]
+    text: list[str] = []
+    pos = start
+    if codec.stamped:
+        varying += [("seq", start - o, "<u4"), ("stamp", start - o + 4, "<u8")]
+        varying += [("sec", start - o + 4, "<i4"), ("nsec", start - o + 8, "<u4")]  # the stamp, read
+        pos = start + 12
+        for _ in range(codec.strings):
+            length = u32(pos)
+            _need(pos + 4 + length <= end)
+            try:
+                text.append(bytes(mv[pos + 4 : pos + 4 + length]).decode())  # as rosbags: UTF-8
+            except UnicodeDecodeError:
+                raise _Surprise from None
+            pos += 4 + length
+    poses = 0
+    if codec.block < 0:  # PoseArray
+        poses = u32(pos)
+        pos += 4
+        _need(end - pos == 56 * poses)
+    else:
+        _need(end - pos == codec.block)
+    width = pos - o
+    words = -(-width // 8)
+    _need(o + 8 * words <= buf.size)
+    template = np.frombuffer(buf[o : o + 8 * words].tobytes(), "<u8").copy()
+    fields = _block(varying, 8 * words)
+    var = template.view(fields)
+    for name in ("rtime", "seq", "stamp"):
+        if name in fields.names:
+            var[name] = 0
+    tail = (1 << 8 * (width - 8 * (words - 1))) - 1 if width % 8 else 0
+    template[-1] &= np.uint64(tail or 2**64 - 1)
+    return _Layout(words, template, fields, tail, width, end - o, poses, tuple(text))
+
+
+#: At most this many different layouts per connection and group (say, frame ids that change).
+_MAX_LAYOUTS = 16
+
+
+class _Batch(NamedTuple):
+    """The messages of one connection in one group of chunks, decoded, in index order."""
+
+    times: NDArray[np.int64]
+    stamps: NDArray[np.int64] | None  # None: unstamped (the stamp is the record time)
+    runs: list[NDArray[Any]]  # per run of the codec: (m, k) values
+    poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]]  # PoseArray: (rows, (m, k, 3))
+    text: Callable[[int], tuple[str, ...]]  # the frame ids of message i
+    layouts: list[_Layout]
+
+
+def _matching(
+    buf: NDArray[np.uint8], o: NDArray[np.int64], rtime: NDArray[np.uint64], lay: _Layout
+) -> tuple[NDArray[np.bool_] | None, NDArray[np.int64] | None]:
+    """Which records at ``o`` have the layout ``lay`` (None: all), and their header stamps.
+
+    Also checks that the record times are those of the index (rosbags asserts it).
+    """
+    _need(int(o.max()) + 8 * lay.words <= buf.size)
+    prefix = _gather(buf, o, np.dtype(f"V{8 * lay.words}"))
+    var = prefix.view(lay.fields)
+    in_time = var["rtime"] == rtime
+    var["rtime"] = 0
+    stamps = None
+    if "sec" in lay.fields.names:
+        stamps = var["sec"].astype(np.int64) * _NS + var["nsec"]
+        var["seq"] = 0
+        var["stamp"] = 0
+    words = prefix.view("<u8").reshape(len(o), lay.words)
+    if lay.tail:
+        words[:, -1] &= np.uint64(lay.tail)
+    same = words == lay.template
+    if same.all():
+        _need_all(in_time)
+        return None, stamps
+    match = same.all(axis=1)
+    _need_all(in_time[match])
+    return match, stamps
+
+
+def _decode_batch(
+    buf: NDArray[np.uint8],
+    off: NDArray[np.int64],
+    rtime: NDArray[np.uint64],
+    limit: NDArray[np.int64] | int,
+    conn_id: int,
+    codec: _FastCodec,
+    known: list[_Layout],
+) -> _Batch:
+    """Decode the messages of one connection in a group of chunks.
+
+    ``off`` are the positions of their records in ``buf``, ``rtime`` their index times
+    (``sec | nsec << 32``), ``limit`` the end of each one's chunk, ``known`` the layouts of the
+    connection seen so far. The messages are taken layout by layout: the first message that
+    matches none gives the next layout.
+    """
+    n = len(off)
+    _need(int(off.max()) + 8 <= buf.size)
+    parts = []  # (rows or None for all, layout, record positions, chunk ends, stamps)
+    rows: NDArray[np.int64] | None = None  # the messages not yet decoded (None: all)
+    candidates = list(known)
+    for _ in range(_MAX_LAYOUTS):
+        o = off if rows is None else off[rows]
+        r = rtime if rows is None else rtime[rows]
+        lim = limit if rows is None or isinstance(limit, int) else limit[rows]
+        if candidates:
+            lay = candidates.pop(0)
+        else:
+            lay = _layout(buf, int(o[0]), int(lim if isinstance(lim, int) else lim[0]), conn_id, codec)
+        match, stamps = _matching(buf, o, r, lay)
+        if match is None:
+            parts.append((rows, lay, o, lim, stamps))
+            break
+        if match.any():
+            idx = np.flatnonzero(match)
+            parts.append((idx if rows is None else rows[idx], lay, o[idx],
+                          lim if isinstance(lim, int) else lim[idx], None if stamps is None else stamps[idx]))  # fmt: skip
+        elif all(lay is not k for k in known):
+            raise _Surprise  # pragma: no cover - a layout matches the record it was taken from
+        rest = np.flatnonzero(~match)
+        rows = rest if rows is None else rows[rest]
+    else:
+        raise _Surprise  # the layout does not repeat: rosbags decodes this topic
+
+    times = _rtime_ns(rtime)
+    layouts = [lay for _, lay, _, _, _ in parts]
+    poses = []
+    if len(parts) == 1:  # the usual case: one layout
+        _, lay, _, _, stamps = parts[0]
+        _need_all(off + lay.size <= limit)
+        runs = _values(buf, off + lay.block, codec)
+        if lay.poses:
+            poses.append((np.arange(n), _positions(buf, off + lay.block, lay.poses)))
+        return _Batch(times, stamps, runs, poses, lambda i: lay.text, layouts)
+    stamps = np.empty(n, np.int64) if codec.stamped else None
+    runs = [np.empty((n, len(names)), dtype) for _, names, dtype in codec.runs]
+    which = np.empty(n, np.int64)
+    for k, (sel, lay, o, lim, stamp) in enumerate(parts):
+        _need_all(o + lay.size <= lim)
+        which[sel] = k
+        if stamps is not None:
+            stamps[sel] = stamp
+        for run, values in zip(runs, _values(buf, o + lay.block, codec), strict=True):
+            run[sel] = values
+        if lay.poses:
+            poses.append((sel, _positions(buf, o + lay.block, lay.poses)))
+    return _Batch(times, stamps, runs, poses, lambda i: parts[int(which[i])][1].text, layouts)
+
+
+def _rtime_ns(rtime: NDArray[np.uint64]) -> NDArray[np.int64]:
+    """ROS1 times (``u32 sec | u32 nsec << 32``) → int64 ns."""
+    return (rtime & 0xFFFFFFFF).astype(np.int64) * _NS + (rtime >> 32).astype(np.int64)
+
+
+def _values(buf: NDArray[np.uint8], pos: NDArray[np.int64], codec: _FastCodec) -> list[NDArray[Any]]:
+    """The table's values from the fixed blocks at ``pos``: one (m, k) gather per run of fields."""
+    out = []
+    for offset, names, dtype in codec.runs:
+        size = np.dtype(dtype).itemsize * len(names)
+        out.append(_gather(buf, pos + offset, np.dtype(f"V{size}")).view(dtype).reshape(len(pos), len(names)))
+    return out
+
+
+def _positions(buf: NDArray[np.uint8], pos: NDArray[np.int64], k: int) -> NDArray[np.float64]:
+    """The positions (m, k, 3) of the k poses (geometry_msgs/Pose, 56 bytes each) at ``pos``."""
+    block = _gather(buf, pos, np.dtype(f"V{56 * k}"))
+    return block.view("<f8").reshape(len(pos), k, 7)[:, :, :3].copy()
+
+
+class _FastTable:
+    """The arrays of one topic, allocated up front from the chunk infos' message counts.
+
+    The values of each run of fields (say Odometry's pose) are one (n, k) array; the table's
+    columns are views of them.
+    """
+
+    def __init__(self, topic: str, msgtype: str, conns: list[_R1Conn], n: int) -> None:
+        self.topic, self.msgtype, self.n = topic, msgtype, n
+        self.codec = _FAST_CODECS[msgtype]
+        self.rank = {c.id: c.rank for c in conns}
+        self.layouts: dict[int, list[_Layout]] = {c.id: [] for c in conns}
+        self.times = np.empty(n, np.int64)
+        self.stamps = np.empty(n, np.int64)
+        self.runs = [np.empty((n, len(names)), dtype) for _, names, dtype in self.codec.runs]
+        self.ranks = np.empty(n, np.int32) if len(conns) > 1 else None
+        self.poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+        self.fill = 0
+        self.first: tuple[int, int, int] | None = None  # (time, rank, row) of the first message
+        self.frame_id = self.child_frame_id = ""
+        self.failed = False
+
+    def add(self, conn_id: int, b: _Batch) -> None:
+        m = len(b.times)
+        lo, hi = self.fill, self.fill + m
+        _need(hi <= self.n)
+        self.times[lo:hi] = b.times
+        self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
+        for run, values in zip(self.runs, b.runs, strict=True):
+            run[lo:hi] = values
+        self.poses += [(rows + lo, xyz) for rows, xyz in b.poses]
+        rank = self.rank[conn_id]
+        if self.ranks is not None:
+            self.ranks[lo:hi] = rank
+        i = int(np.argmin(b.times))  # the first of this batch in rosbags' order
+        key = (int(b.times[i]), rank, lo + i)
+        if self.first is None or key < self.first:
+            self.first = key
+            text = b.text(i)
+            self.frame_id = text[0] if text else ""
+            self.child_frame_id = text[1] if len(text) > 1 else ""
+        known = self.layouts[conn_id]
+        used = {id(lay) for lay in b.layouts}
+        known[:] = (b.layouts + [lay for lay in known if id(lay) not in used])[:_MAX_LAYOUTS]
+        self.fill = hi
+
+    def frame(self, bag_name: str) -> pd.DataFrame:
+        """The table; rows in rosbags' order (by time; equal times by connection, then bag order)."""
+        _need(self.fill == self.n)  # the index data agree with the chunk infos
+        order = None
+        if self.ranks is not None:
+            order = np.lexsort((self.ranks, self.times))  # stable: bag order within a connection
+            if np.array_equal(order, np.arange(self.n)):
+                order = None
+        elif np.any(self.times[1:] < self.times[:-1]):
+            order = np.argsort(self.times, kind="stable")
+        runs = self.runs if order is None else [run[order] for run in self.runs]
+        data: dict[str, Any] = {"stamp_ns": self.stamps, "time_ns": self.times}
+        for (_, names, _), run in zip(self.codec.runs, runs, strict=True):
+            data.update(zip(names, run.T, strict=True))
+        attrs: dict[str, Any] = {"bag": bag_name, "topic": self.topic, "msgtype": self.msgtype,
+                                 "frame_id": self.frame_id, "child_frame_id": self.child_frame_id}  # fmt: skip
+        if self.codec.block < 0:  # PoseArray: NaN-padded to the largest pose count
+            k = max((xyz.shape[1] for _, xyz in self.poses), default=0)
+            block = np.full((3 * k, self.n), np.nan)
+            for rows, xyz in self.poses:
+                block[: 3 * xyz.shape[1], rows] = xyz.reshape(len(rows), -1).T
+            data.update(zip(columns(self.msgtype, k)[2:], block if order is None else block[:, order], strict=True))
+            attrs["n_poses"] = k
+        if order is not None:
+            data["stamp_ns"], data["time_ns"] = self.stamps[order], self.times[order]
+        self.times = self.stamps = self.runs = self.poses = None  # type: ignore[assignment]
+        df = pd.DataFrame(data, copy=False)
+        df.attrs.update(attrs)
+        return df
+
+
+def _worker_count() -> int:
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(FAST_THREADS, cpus))
+
+
+class _ChunkLayout(NamedTuple):
+    compression: str
+    data: int  # file position of the chunk's (compressed) data
+    dlen: int  # its length in the file
+    size: int  # its decompressed length
+    entries: list[tuple[int, NDArray[Any]]]  # the wanted connections' index entries
+
+
+def _read_into(fd: int, view: memoryview, pos: int) -> None:
+    """Fill ``view`` with the file's bytes at ``pos`` (``os.preadv``: thread-safe, no GIL)."""
+    while len(view):
+        got = os.preadv(fd, [view], pos)
+        _need(got > 0)
+        view, pos = view[got:], pos + got
+
+
+def _fill(fd: int, dst: memoryview, compression: str, pos: int, size: int) -> None:
+    """Read a chunk's data (``size`` bytes at ``pos``) and decompress it into ``dst``."""
+    if compression == "none":
+        _read_into(fd, dst, pos)
+        return
+    data = os.pread(fd, size, pos)
+    _need(len(data) == size)
+    out = _DECOMPRESS[compression](data)
+    _need(len(out) == len(dst))  # the chunk header's uncompressed size
+    dst[:] = out
+
+
+def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
+    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
+    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+    _need(len(head) >= 4)
+    (hlen,) = struct.unpack_from("<I", head, 0)
+    if 8 + hlen > len(head):
+        head = os.pread(fd, 8 + hlen, chunk.pos)
+    _need(len(head) >= 8 + hlen)
+    fields = _fields(head, 4, 4 + hlen)
+    _need(_field_int(fields, "op", "<B") == _OP_CHUNK)
+    compression = _field_str(fields, "compression")
+    _need(compression == "none" or compression in _DECOMPRESS)
+    size = _field_int(fields, "size", "<I")
+    (dlen,) = struct.unpack_from("<I", head, 4 + hlen)
+    data = chunk.pos + 8 + hlen
+    _need(data + dlen <= chunk.end and (compression != "none" or dlen == size))
+    tail = os.pread(fd, chunk.end - data - dlen, data + dlen)
+    _need(len(tail) == chunk.end - data - dlen)
+    pos, entries = 0, []
+    for _ in range(len(chunk.counts)):
+        f, a, b = _record(tail, pos, _OP_INDEXDATA)
+        _need(_field_int(f, "ver", "<I") == 1)
+        conn, count = _field_int(f, "conn", "<I"), _field_int(f, "count", "<I")
+        _need(b - a == 12 * count)
+        if conn in wanted and count:
+            entries.append((conn, np.frombuffer(tail, _INDEX_ENTRY, count, a)))
+        pos = b
+    return _ChunkLayout(compression, data, dlen, size, entries)
+
+
+_Decoded = list[tuple[int, "_Batch | _Surprise"]]
+
+
+def _group_job(
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], tables: dict[int, _FastTable]
+) -> _Decoded:
+    """Job of the pool: read and decompress the chunks of a group side by side into one
+    buffer, then decode every wanted connection in it (the layouts known so far are a hint)."""
+    buf = np.empty(sum(layout.size for _, layout in members) + 8, np.uint8)
+    buf[-8:] = 0  # the records' prefixes are read in whole 8-byte words
+    view, at = memoryview(buf), 0
+    pieces: dict[int, list[tuple[int, int, NDArray[Any]]]] = {}
+    for pos, layout in members:
+        try:
+            _fill(fd, view[at : at + layout.size], layout.compression, layout.data, layout.dlen)
+        except _Surprise:
+            raise
+        except Exception as err:  # noqa: BLE001 - whatever bz2 / lz4 / the read raise on bad data
+            reason = str(err) or type(err).__name__
+            raise JouError(given, "cannot read as a ROS bag (not a bag, truncated or corrupt): "
+                                  f"chunk at byte {pos}: {reason}") from err  # fmt: skip
+        for conn, entries in layout.entries:
+            pieces.setdefault(conn, []).append((at, at + layout.size, entries))
+        at += layout.size
+    out: _Decoded = []
+    for conn, parts in pieces.items():
+        tab = tables[conn]
+        if tab.failed:
+            continue
+        limit: NDArray[np.int64] | int
+        if len(parts) == 1:
+            at, end, entries = parts[0]
+            off, rtime, limit = entries["offset"] + np.int64(at), entries["rtime"], end
+        else:
+            off = np.concatenate([e["offset"] + np.int64(at) for at, _, e in parts])
+            rtime = np.concatenate([e["rtime"] for _, _, e in parts])
+            limit = np.repeat([end for _, end, _ in parts], [len(e) for _, _, e in parts])
+        try:
+            out.append((conn, _decode_batch(buf, off, rtime, limit, conn, tab.codec, list(tab.layouts[conn]))))
+        except _Surprise as err:
+            out.append((conn, err))
+    return out
+
+
+def _groups(fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any) -> Iterator[_Decoded]:
+    """The chunks decoded in groups of about :data:`FAST_GROUP_BYTES` (decompressed), in order.
+
+    The pool's threads read, decompress and decode the groups (the decompressors and most of
+    numpy release the GIL); at most ``2 × workers`` groups are in flight.
+    """
+    pending: deque[Any] = deque()
+    members: list[tuple[int, _ChunkLayout]] = []
+    total = 0
+    for chunk in chunks:
+        layout = _chunk_layout(fd, chunk, tables)
+        if members and total + layout.size > FAST_GROUP_BYTES:
+            pending.append(pool.submit(_group_job, fd, given, members, tables))
+            members, total = [], 0
+            while len(pending) >= 2 * _worker_count():
+                yield pending.popleft().result()
+        members.append((chunk.pos, layout))
+        total += layout.size
+    if members:
+        pending.append(pool.submit(_group_job, fd, given, members, tables))
+    while pending:
+        yield pending.popleft().result()
+
+
+def _read_fast(
+    path: str | os.PathLike, index: _R1Index, specs: dict[str, str], progress: bool | None, strict: bool = False
+) -> tuple[dict[str, pd.DataFrame], list[str]]:
+    """Read the topics ``specs`` (topic → msgtype) with the fast path.
+
+    Returns the tables read and the topics left for rosbags (non-standard md5sum, or a message
+    that failed a check; with ``strict``, :class:`_Surprise` is raised instead). Raises
+    :class:`_Surprise` when the bag's chunks are not as expected.
+    """
+    given, p = os.fspath(path), Path(path)
+    tables: dict[str, _FastTable] = {}
+    by_conn: dict[int, _FastTable] = {}
+    slow: list[str] = []
+    for topic, msgtype in specs.items():
+        conns = [c for c in index.connections if c.topic == topic]
+        if msgtype not in _FAST_CODECS or any(c.md5sum != _standard_md5(msgtype) for c in conns):
+            if strict:
+                raise _Surprise
+            slow.append(topic)
+            continue
+        ids = {c.id for c in conns}
+        n = sum(k for ch in index.chunks for cid, k in ch.counts.items() if cid in ids)
+        tables[topic] = _FastTable(topic, msgtype, conns, n)
+        by_conn.update(dict.fromkeys(ids, tables[topic]))
+    needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]
+    _need(hasattr(os, "preadv"))
+    bar = None
+    if _want_progress(progress, p):
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(t.n for t in tables.values()), unit="msg", unit_scale=True, desc=p.name, file=sys.stderr)
+    try:  # the pool starts its threads only when a compressed chunk is submitted
+        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count()) as pool:
+            try:
+                for decoded in _groups(fh.fileno(), needed, by_conn, given, pool):
+                    done = 0
+                    for conn_id, batch in decoded:
+                        tab = by_conn[conn_id]
+                        if tab.failed:
+                            continue
+                        try:
+                            if isinstance(batch, _Surprise):
+                                raise batch
+                            tab.add(conn_id, batch)
+                            done += len(batch.times)
+                        except _Surprise:
+                            if strict:
+                                raise
+                            tab.failed = True
+                    if bar is not None:
+                        bar.update(done)
+            finally:
+                pool.shutdown(cancel_futures=True)
+    except OSError as err:
+        raise _unreadable(given, err) from err
+    finally:
+        if bar is not None:
+            bar.close()
+    out: dict[str, pd.DataFrame] = {}
+    for topic, tab in tables.items():
+        try:
+            if tab.failed:
+                raise _Surprise
+            out[topic] = tab.frame(p.name)
+        except _Surprise:
+            if strict:
+                raise
+            slow.append(topic)
+    return out, slow
+
+
 
 
 # --------------------------------------------------------------------------------------------
@@ -727,3 +1516,109 @@ def _write_interleaved(writer: Any, ts: Any, plans: list[_Plan]) -> None:
             h.stamp.sec, h.stamp.nanosec = divmod(s, _NS)
         plan.encode(msg, plan.values[i].tolist())
         write(plan.connection, t, serialize(msg, plan.msgtype))
+
+
+# --------------------------------------------------------------------------------------------
+# Export: one columnar file per topic
+# --------------------------------------------------------------------------------------------
+
+#: The file formats of :func:`export_bag` and their suffixes.
+EXPORT_FORMATS = {"parquet": ".parquet", "csv": ".csv"}
+
+
+def export_name(topic: str) -> str:
+    """The file stem of a topic's export: its name parts joined by ``_``.
+
+    ``'/jackal_velocity_controller/odom'`` → ``'jackal_velocity_controller_odom'``.
+    """
+    return "_".join(part for part in topic.split("/") if part)
+
+
+def export_bag(
+    path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    topics: Iterable[str] | None = None,
+    fmt: str = "parquet",
+    progress: bool | None = None,
+) -> list[Path]:
+    """Write topics of a bag to one columnar file per topic (what bagpy's CSV export does).
+
+    Each file holds the table of :func:`read_topics` (``stamp_ns``, ``time_ns`` as int64
+    nanoseconds, then the type's columns). Parquet files (pyarrow) keep the dtypes and
+    ``df.attrs`` (``pyarrow.parquet.read_table(f).to_pandas()`` gives the table back, attrs
+    included); CSV files have a header line, floats in their shortest round-trip form and NaN as
+    an empty field. Files are named after the topic (:func:`export_name`, e.g.
+    ``jackal_velocity_controller_odom.parquet``). All files are written to temporary names
+    first and renamed into place at the end, so a failure leaves none behind; existing files
+    are replaced.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The bag (as :func:`read_topics`).
+    out_dir : str or path-like
+        The folder to write into (created if needed).
+    topics : iterable of str, optional
+        The topics to export; default: every topic of a supported type (:data:`SUPPORTED_MSGTYPES`).
+    fmt : {'parquet', 'csv'}
+    progress : bool or None
+        As :func:`read_topics`.
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of the topics.
+
+    Raises
+    ------
+    JouError
+        As :func:`read_topics`; for an unknown format, two topics with the same file name, or
+        a file that cannot be written (``where`` is the file).
+    """
+    if fmt not in EXPORT_FORMATS:
+        raise JouError(os.fspath(out_dir), f"format must be one of {', '.join(EXPORT_FORMATS)}, not {fmt!r}")
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pa_csv
+        import pyarrow.parquet as pq
+    except ImportError as err:  # pragma: no cover - pyarrow is in environment.txt
+        raise JouError(os.fspath(out_dir), f"exporting needs pyarrow ({err})") from err
+    if topics is None:
+        wanted = [t for t, mt in list_topics(path).items() if mt in SUPPORTED_MSGTYPES]
+    else:
+        wanted = [topics] if isinstance(topics, str) else list(dict.fromkeys(topics))
+    out = Path(out_dir)
+    targets: dict[str, Path] = {}
+    for topic in wanted:
+        stem = export_name(topic)
+        target = out / f"{stem or 'root'}{EXPORT_FORMATS[fmt]}"
+        clash = next((t for t, p in targets.items() if p == target), None)
+        if clash is not None:
+            raise JouError(str(target), f"topics {clash} and {topic} would both be written here")
+        targets[topic] = target
+    tables = read_topics(path, wanted, progress=progress)
+    temps: list[tuple[Path, Path]] = []
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for topic, target in targets.items():
+            df = tables.pop(topic)  # free each table once written
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=out)
+            os.close(fd)
+            temps.append((Path(tmp), target))
+            table = pa.Table.from_pandas(df, preserve_index=False)
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"jou": json.dumps(df.attrs).encode()})
+            del df
+            if fmt == "parquet":
+                pq.write_table(table, tmp)
+            else:
+                pa_csv.write_csv(table, tmp)
+        for tmp, target in temps:
+            os.replace(tmp, target)
+    except (OSError, pa.ArrowException) as err:
+        where = next((str(t) for tmp, t in temps[-1:]), str(out))
+        raise JouError(where, f"cannot write the export: {err}") from err
+    finally:
+        for tmp, _ in temps:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+    return list(targets.values())

@@ -95,6 +95,32 @@ def _cmd_vive(args: argparse.Namespace) -> str:
     return f"jou vive: {len(errors)} stops, largest centroid error {errors['error'].max() * 1e3:.1f} mm -> {table}"
 
 
+def _cmd_apply(args: argparse.Namespace) -> str:
+    from .apply import apply_model
+
+    df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance)
+    a = df.attrs
+    state = {True: "initialised", False: "NOT initialised (model not applied)", None: "undecided (model not applied)"}[a["imu_ok"]]
+    return (f"jou apply: {len(df)} poses, {a['n_updates']} updates every {args.update_distance:g} m, IMU {state}, "
+            f"{a['kind']} model, {a['scaling']} scaling -> {args.out}")  # fmt: skip
+
+
+def _cmd_rosparam(args: argparse.Namespace) -> str:
+    from .apply import read_any_model
+    from .export import write_rosparam
+
+    doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
+    ns = next(iter(doc))
+    return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
+
+
+def _cmd_tum(args: argparse.Namespace) -> str:
+    from .export import export_tum
+
+    paths = export_tum(args.bag, args.out)
+    return f"jou tum: {', '.join(p.name for p in paths)} -> {args.out}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jou", description="Odometry uncertainty from ROS bags and a reference tracker (see README)."
@@ -133,6 +159,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", metavar="DATA", help="experiment-2 folder (a bag and reflectors_T.csv)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_vive)
+
+    p = sub.add_parser("apply", help="corrected poses and covariances between SLAM-like updates (thesis §7)")
+    p.add_argument("model", metavar="MODEL.yaml", help="a quadratic MODEL.yaml or a physical model (kind: physical)")
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("--out", required=True, metavar="POSES.csv")
+    p.add_argument("--scaling", choices=("linear", "compounded"), default="linear", help="covariance growth with distance")
+    p.add_argument("--update-distance", type=float, default=0.15, help="m driven between SLAM updates (default 0.15)")
+    p.set_defaults(func=_cmd_apply)
+
+    p = sub.add_parser("rosparam", help="export a model as a ROS-parameter YAML (rosparam load)")
+    p.add_argument("model", metavar="MODEL.yaml")
+    p.add_argument("--out", required=True, metavar="PARAMS.yaml")
+    p.add_argument("--scaling", choices=("linear", "compounded"), default="linear")
+    p.add_argument("--update-distance", type=float, default=0.15)
+    p.set_defaults(func=_cmd_rosparam)
+
+    p = sub.add_parser("tum", help="a bag's Leica reference and odometries at the Leica messages, in TUM format")
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_cmd_tum)
     return parser
 
 

@@ -20,6 +20,12 @@ The gyro's yaw rate is taken about base_link's z axis: the IMU's angular velocit
 the mounting rotation ``T_base_imu`` (3 × 3 or 4 × 4, the pose of imu_link in base_link) first.
 Its bias can be estimated from the samples at which the encoders report standstill.
 
+For the comparison of §6.2 (Figs. 6.4–6.13), :func:`sensor_tracks` puts the encoder odometry,
+the integrated IMU (with and without its lateral velocity) and the EKF on one time axis, each from
+the null pose; :func:`track_errors` measures them against a true path, :func:`acceleration_bias`
+splits the means (6.1) into motion and tilt, and :func:`navsat_to_enu` / :func:`compare_with_gnss`
+use a GPS track (sensor_msgs/NavSatFix, via pyproj) as a coarse reference on real bags.
+
 Everything here is pure (numpy/pandas, no I/O). Tables follow docs/CONTRACTS.md: Odometry tables
 have ``stamp_ns, x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz``; IMU tables
 ``stamp_ns, qx, qy, qz, qw, wx, wy, wz, ax, ay, az``. Times are taken from ``stamp_ns``.
@@ -53,6 +59,22 @@ __all__ = [
     "ekf_fuse",
     "fuse_closed_form",
     "fuse_odometry",
+    "STANDARD_GRAVITY",
+    "TRACK_COLUMNS",
+    "SOURCES",
+    "odometry_track",
+    "imu_track",
+    "sensor_tracks",
+    "path_length",
+    "track_errors",
+    "THESIS_FINDINGS",
+    "keeps_distance_and_heading",
+    "tilt_from_acceleration_bias",
+    "acceleration_bias",
+    "navsat_to_enu",
+    "gnss_windows",
+    "GnssComparison",
+    "compare_with_gnss",
 ]
 
 ODOM_COLUMNS = ["x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "wx", "wy", "wz"]
@@ -634,3 +656,368 @@ def fuse_odometry(
         }
     )
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the sources of thesis §6.2 side by side (Figs. 6.4–6.13), and their errors against a reference
+# ---------------------------------------------------------------------------------------------
+
+#: Standard gravity (m/s²).
+STANDARD_GRAVITY = 9.80665
+
+#: Columns of a track (:func:`odometry_track`, :func:`imu_track`): time, planar pose in the frame of
+#: the source's first pose, body-frame velocities and accelerations.
+TRACK_COLUMNS = ["stamp_ns", "t", "x", "y", "theta", "v_fwd", "v_lat", "w", "a_fwd", "a_lat"]
+
+#: The sources of :func:`sensor_tracks`, in the thesis's order (§6.2).
+SOURCES = ("encoders", "imu", "imu_no_lateral", "ekf")
+
+
+def odometry_track(odom_df: pd.DataFrame, t0_ns: int | None = None, relative: bool = True) -> pd.DataFrame:
+    """An Odometry table as a track (:data:`TRACK_COLUMNS`).
+
+    ``(x, y, θ)`` is the pose in the frame of the first pose when ``relative`` (every source
+    reset to the null pose at the start, as ``/set_pose`` does), θ unwrapped; ``v_fwd, v_lat, w``
+    the twist (``vx``, ``vy``, ``wz``); ``a_fwd = d v_fwd/dt`` (``numpy.gradient``) and
+    ``a_lat = v_fwd · w``, the accelerations a robot that does not slip feels — what an ideal
+    IMU would measure. ``t`` in s from ``t0_ns`` (default: the first stamp). Rows with a repeated
+    stamp are dropped (the first is kept).
+    """
+    _require(odom_df, ["stamp_ns", "x", "y", "qx", "qy", "qz", "qw", "vx", "wz"], "odometry table")
+    df = _sorted_by_stamp(odom_df)
+    stamp = df["stamp_ns"].to_numpy(dtype=np.int64)
+    keep = np.concatenate([[True], np.diff(stamp) > 0])
+    df, stamp = df[keep], stamp[keep]
+    t0 = int(stamp[0]) if t0_ns is None else int(t0_ns)
+    t = (stamp - t0) * 1e-9
+    x, y, th = df["x"].to_numpy(dtype=float), df["y"].to_numpy(dtype=float), unwrap_yaw(df)
+    if relative:
+        c, s = math.cos(th[0]), math.sin(th[0])
+        dx, dy = x - x[0], y - y[0]
+        x, y, th = c * dx + s * dy, -s * dx + c * dy, th - th[0]
+    v = df["vx"].to_numpy(dtype=float)
+    w = df["wz"].to_numpy(dtype=float)
+    vl = df["vy"].to_numpy(dtype=float) if "vy" in df.columns else np.zeros(len(df))
+    a_fwd = np.gradient(v, t) if len(t) > 1 else np.zeros(len(t))
+    return pd.DataFrame(
+        {"stamp_ns": stamp, "t": t, "x": x, "y": y, "theta": th, "v_fwd": v, "v_lat": vl, "w": w,
+         "a_fwd": a_fwd, "a_lat": v * w}
+    )  # fmt: skip
+
+
+def imu_track(
+    imu_df: pd.DataFrame,
+    T_base_imu: ArrayLike | None = None,
+    *,
+    gyro_bias: float = 0.0,
+    remove_lateral_velocity: bool = False,
+    t0_ns: int | None = None,
+) -> pd.DataFrame:
+    """The integrated IMU (:func:`integrate_imu`) as a track (:data:`TRACK_COLUMNS`).
+
+    Heading from the gyro (minus ``gyro_bias``), position from the doubly integrated accelerations
+    (or, with ``remove_lateral_velocity``, from the forward speed only, thesis Figs. 6.9, 6.13);
+    ``w`` the yaw rate, ``a_fwd, a_lat`` the measured body accelerations (base_link).
+    """
+    r = integrate_imu(imu_df, T_base_imu, remove_lateral_velocity=remove_lateral_velocity, gyro_bias=gyro_bias)
+    stamp = r["stamp_ns"].to_numpy(dtype=np.int64)
+    t0 = (int(stamp[0]) if len(stamp) else 0) if t0_ns is None else int(t0_ns)
+    return pd.DataFrame(
+        {"stamp_ns": stamp, "t": (stamp - t0) * 1e-9, "x": r["x"], "y": r["y"], "theta": r["theta"],
+         "v_fwd": r["v_fwd"], "v_lat": r["v_lat"], "w": r["wz"], "a_fwd": r["ax"], "a_lat": r["ay"]}
+    )  # fmt: skip
+
+
+def sensor_tracks(
+    odom_df: pd.DataFrame,
+    imu_df: pd.DataFrame,
+    filtered_df: pd.DataFrame | None = None,
+    T_base_imu: ArrayLike | None = None,
+    *,
+    gyro_bias: float | str = "standstill",
+) -> dict[str, pd.DataFrame]:
+    """The four sources of thesis §6.2 as tracks on one time axis, each starting at the null pose.
+
+    ``encoders``: the raw encoder odometry; ``imu``: gyro heading and doubly integrated
+    accelerations; ``imu_no_lateral``: the same with the lateral velocity removed (Figs. 6.9,
+    6.13); ``ekf``: ``filtered_df`` (a recorded ``/odometry/filtered``) or, when None,
+    :func:`fuse_odometry` of the encoders and the gyro. ``gyro_bias``: rad/s, or ``'standstill'``
+    (:func:`estimate_gyro_bias`); it is subtracted from the gyro of both IMU tracks and of the
+    EKF computed here. ``t`` is in s from the first encoder stamp. Each table's ``attrs`` holds
+    ``gyro_bias`` and ``origin`` (what it was computed from).
+    """
+    odom_df = _sorted_by_stamp(odom_df)
+    t0 = int(odom_df["stamp_ns"].iloc[0])
+    if isinstance(gyro_bias, str):
+        if gyro_bias != "standstill":
+            raise ValueError(f"gyro_bias must be a float or 'standstill', got {gyro_bias!r}")
+        bias = estimate_gyro_bias(imu_df, odom_df, T_base_imu)[0]
+    else:
+        bias = float(gyro_bias)
+    if filtered_df is None:
+        filtered_df = fuse_odometry(odom_df, imu_df, T_base_imu, gyro_bias=bias, initial_pose="zero")
+        ekf_origin = "jou_lib.ekf.fuse_odometry"
+    else:
+        ekf_origin = filtered_df.attrs.get("topic") or "filtered odometry"
+    tracks = {
+        "encoders": odometry_track(odom_df, t0),
+        "imu": imu_track(imu_df, T_base_imu, gyro_bias=bias, t0_ns=t0),
+        "imu_no_lateral": imu_track(imu_df, T_base_imu, gyro_bias=bias, remove_lateral_velocity=True, t0_ns=t0),
+        "ekf": odometry_track(filtered_df, t0),
+    }
+    origins = {"encoders": odom_df.attrs.get("topic") or "encoder odometry", "imu": "jou_lib.ekf.integrate_imu",
+               "imu_no_lateral": "jou_lib.ekf.integrate_imu(remove_lateral_velocity=True)", "ekf": ekf_origin}  # fmt: skip
+    for name, tr in tracks.items():
+        tr.attrs.update({"gyro_bias": bias, "origin": origins[name]})
+    return tracks
+
+
+def path_length(track: pd.DataFrame) -> float:
+    """Length (m) of a track's polyline ``(x, y)``."""
+    return float(np.sum(np.hypot(np.diff(track["x"].to_numpy()), np.diff(track["y"].to_numpy()))))
+
+
+def track_errors(tracks: dict[str, pd.DataFrame], truth: pd.DataFrame) -> pd.DataFrame:
+    """Each track against a true path; one row per source.
+
+    ``truth`` has ``stamp_ns, x, y, theta`` (θ continuous) in the frame of the start pose; it is
+    interpolated linearly at each track's stamps (held at its ends).
+
+    Returns
+    -------
+    DataFrame indexed by source: ``path_length`` (m), ``length_ratio`` (over the true path's
+    length), ``end_position_error`` (m, at the track's last sample), ``end_heading_error`` (rad,
+    signed, source − truth), ``max_heading_error`` (rad, largest ``|θ − θ_true|``),
+    ``rms_position_error`` (m, over the samples).
+    """
+    _require(truth, ["stamp_ns", "x", "y", "theta"], "true path")
+    ts = truth["stamp_ns"].to_numpy(dtype=np.int64)
+    L_true = path_length(truth)
+    rows = {}
+    for name, tr in tracks.items():
+        s = tr["stamp_ns"].to_numpy(dtype=np.int64)
+        # interpolate in float64 seconds relative to the truth's start: exact enough for ns stamps
+        tq, tt = (s - ts[0]) * 1e-9, (ts - ts[0]) * 1e-9
+        xt, yt, tht = (np.interp(tq, tt, truth[c].to_numpy(dtype=float)) for c in ("x", "y", "theta"))
+        dp = np.hypot(tr["x"].to_numpy() - xt, tr["y"].to_numpy() - yt)
+        dth = tr["theta"].to_numpy() - tht
+        L = path_length(tr)
+        rows[name] = {
+            "path_length": L, "length_ratio": L / L_true if L_true > 0 else float("nan"),
+            "end_position_error": float(dp[-1]), "end_heading_error": float(dth[-1]),
+            "max_heading_error": float(np.max(np.abs(dth))), "rms_position_error": float(np.sqrt(np.mean(dp**2))),
+        }  # fmt: skip
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "source"
+    return out
+
+
+#: What the thesis concludes in §6.2 and §8: (keeps distance, keeps heading) per source.
+THESIS_FINDINGS = {"encoders": (True, False), "imu": (False, True), "ekf": (True, True)}
+
+
+def keeps_distance_and_heading(
+    errors: pd.DataFrame, distance_tol: float = 0.02, heading_tol: float = math.radians(2.0)
+) -> pd.DataFrame:
+    """Which source keeps distance and which keeps heading, from a :func:`track_errors` table.
+
+    ``keeps_distance``: the path length within ``distance_tol`` (relative) of the true one;
+    ``keeps_heading``: the heading within ``heading_tol`` (rad) of the true one over the whole run
+    (``max_heading_error``). ``agrees_with_thesis``: both as :data:`THESIS_FINDINGS` says, for the
+    sources it names (None for the others).
+    """
+    out = pd.DataFrame(
+        {
+            "keeps_distance": (errors["length_ratio"] - 1.0).abs() <= distance_tol,
+            "keeps_heading": errors["max_heading_error"] <= heading_tol,
+        }
+    )
+    out["agrees_with_thesis"] = [
+        (bool(r.keeps_distance), bool(r.keeps_heading)) == THESIS_FINDINGS[k] if k in THESIS_FINDINGS else None
+        for k, r in out.iterrows()
+    ]
+    return out
+
+
+def tilt_from_acceleration_bias(bx: float, by: float, g: float = STANDARD_GRAVITY) -> tuple[float, float]:
+    """Roll and pitch (rad) of an IMU whose gravity reading leaks ``(bx, by)`` m/s² into x and y.
+
+    At rest the accelerometer reads ``R_tiltᵀ (0, 0, g) = g (−sin p, cos p sin r, cos p cos r)``
+    with ``R_tilt = Rz(0) Ry(p) Rx(r)`` (:func:`rotation_from_rpy`), so ``p = −asin(bx/g)``,
+    ``r = asin(by / (g cos p))``.
+    """
+    pitch = -math.asin(bx / g)
+    roll = math.asin(by / (g * math.cos(pitch)))
+    return roll, pitch
+
+
+def acceleration_bias(
+    imu_df: pd.DataFrame, odom_df: pd.DataFrame, T_base_imu: ArrayLike | None = None, g: float = STANDARD_GRAVITY
+) -> dict[str, float]:
+    """Eq. (6.1) split into the robot's own motion and a bias, and the tilt that explains the bias.
+
+    ``imu_ax, imu_ay``: the means (6.1) of the IMU's accelerations (base_link); ``motion_ax,
+    motion_ay``: the means, over the same IMU samples, of what the encoders say the robot felt
+    (``dv/dt`` and the centripetal ``v·ω`` of :func:`odometry_track`, interpolated at the IMU
+    stamps); ``bias_ax, bias_ay``: the difference; ``roll, pitch`` (rad):
+    :func:`tilt_from_acceleration_bias` of the bias.
+    """
+    b = imu_in_base(imu_df, T_base_imu)
+    tr = odometry_track(odom_df)
+    ti = (b["stamp_ns"].to_numpy(dtype=np.int64) - int(tr["stamp_ns"].iloc[0])) * 1e-9
+    mx = float(np.interp(ti, tr["t"], tr["a_fwd"]).mean())
+    my = float(np.interp(ti, tr["t"], tr["a_lat"]).mean())
+    ax, ay = float(b["ax"].mean()), float(b["ay"].mean())
+    roll, pitch = tilt_from_acceleration_bias(ax - mx, ay - my, g)
+    return {"imu_ax": ax, "imu_ay": ay, "motion_ax": mx, "motion_ay": my, "bias_ax": ax - mx, "bias_ay": ay - my,
+            "roll": roll, "pitch": pitch}  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# a GNSS track as a coarse reference (real bags with sensor_msgs/NavSatFix)
+# ---------------------------------------------------------------------------------------------
+
+
+def navsat_to_enu(fix_df: pd.DataFrame, origin: tuple[float, float, float] | None = None) -> pd.DataFrame:
+    """NavSatFix positions in a local east-north-up frame (m) about the first fix.
+
+    WGS 84 geodetic (latitude, longitude in deg, ellipsoidal height in m) → geocentric → the
+    topocentric frame at ``origin = (lat, lon, h)`` (default: the first valid fix), by pyproj
+    (PROJ's ``cart`` and ``topocentric`` operations: exact, no map projection). Fixes with a
+    negative ``status`` (no fix) or non-finite coordinates are dropped.
+
+    Returns
+    -------
+    DataFrame ``stamp_ns, east, north, up`` sorted by stamp; ``attrs['origin']`` = (lat, lon, h).
+    """
+    from pyproj import Transformer
+
+    _require(fix_df, ["stamp_ns", "latitude", "longitude", "altitude"], "NavSatFix table")
+    df = _sorted_by_stamp(fix_df)
+    lat, lon, h = (df[c].to_numpy(dtype=float) for c in ("latitude", "longitude", "altitude"))
+    ok = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
+    if "status" in df.columns:
+        ok &= df["status"].to_numpy() >= 0
+    if not ok.any():
+        raise JouError(fix_df.attrs.get("topic") or "NavSatFix table", "no valid fix")
+    lat, lon, h, stamp = lat[ok], lon[ok], h[ok], df["stamp_ns"].to_numpy(dtype=np.int64)[ok]
+    lat0, lon0, h0 = (float(lat[0]), float(lon[0]), float(h[0])) if origin is None else tuple(map(float, origin))
+    tr = Transformer.from_pipeline(
+        "+proj=pipeline +step +proj=cart +ellps=WGS84 "
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat0!r} +lon_0={lon0!r} +h_0={h0!r}"
+    )
+    e, n, u = tr.transform(lon, lat, h)
+    out = pd.DataFrame({"stamp_ns": stamp, "east": np.asarray(e), "north": np.asarray(n), "up": np.asarray(u)})
+    out.attrs["origin"] = (lat0, lon0, h0)
+    return out
+
+
+def gnss_windows(enu: pd.DataFrame, window_s: float = 20.0, min_chord_m: float = 5.0) -> pd.DataFrame:
+    """Consecutive windows of a GNSS track and the chord of each: its length and direction.
+
+    Window edges are the fixes nearest to ``t0 + k·window_s``; a window's chord is the straight
+    line between its edge fixes. Windows whose chord is shorter than ``min_chord_m`` (the robot
+    stood or turned on the spot: no direction) are dropped.
+
+    Returns
+    -------
+    DataFrame ``start_ns, end_ns, chord`` (m) ``, course`` (rad, the chord's direction from east,
+    counter-clockwise).
+    """
+    s = enu["stamp_ns"].to_numpy(dtype=np.int64)
+    E, N = enu["east"].to_numpy(dtype=float), enu["north"].to_numpy(dtype=float)
+    W = int(round(window_s * 1e9))
+    edges = s[0] + W * np.arange(int((s[-1] - s[0]) // W) + 1)
+    j = np.clip(np.searchsorted(s, edges), 1, len(s) - 1)
+    j = np.where(np.abs(s[j - 1] - edges) <= np.abs(s[j] - edges), j - 1, j)
+    j = np.unique(j)
+    i0, i1 = j[:-1], j[1:]
+    dE, dN = E[i1] - E[i0], N[i1] - N[i0]
+    chord = np.hypot(dE, dN)
+    keep = chord >= min_chord_m
+    return pd.DataFrame(
+        {"start_ns": s[i0][keep], "end_ns": s[i1][keep], "chord": chord[keep], "course": np.arctan2(dN, dE)[keep]}
+    )
+
+
+def _circmean(a: NDArray[np.float64]) -> float:
+    return float(np.angle(np.mean(np.exp(1j * np.asarray(a, dtype=float)))))
+
+
+@dataclass
+class GnssComparison:
+    """Result of :func:`compare_with_gnss`.
+
+    Attributes
+    ----------
+    summary : DataFrame indexed by source: ``distance_ratio`` (Σ source chords / Σ GNSS chords),
+        ``heading_offset`` (rad, the constant GNSS course − source heading), ``heading_rms`` and
+        ``heading_max`` (rad, of the deviation from that offset), ``aligned_rms`` (m, position
+        RMS after the least-squares rigid alignment of the source to the GNSS track), ``n_windows``.
+    windows : the :func:`gnss_windows` table with, per source, ``course_<source>`` (rad, the
+        direction of the source's chord over the window) and ``deviation_<source>`` (rad).
+    aligned : per source, ``stamp_ns, t, east, north`` — the track rigidly aligned to the GNSS.
+    """
+
+    summary: pd.DataFrame
+    windows: pd.DataFrame
+    aligned: dict[str, pd.DataFrame]
+
+
+def compare_with_gnss(
+    tracks: dict[str, pd.DataFrame], enu: pd.DataFrame, window_s: float = 20.0, min_chord_m: float = 5.0
+) -> GnssComparison:
+    """Which source keeps distance and which keeps heading, against a GNSS track (coarse, ≈ 1 m).
+
+    Each track's positions are taken at the edge stamps of the windows of :func:`gnss_windows`,
+    so that its chords and the GNSS chords span the same stretches of driving (and cut the same
+    corners). *Distance*: the sum of the source's chord lengths over the sum of the GNSS's — a
+    chord's length does not depend on the heading. *Heading*: the direction of each of the
+    source's chords against the GNSS chord's; a source that keeps heading differs from the GNSS
+    by a constant (``heading_offset``: its unknown start heading in ENU), so the deviation from
+    that constant measures its heading drift (plus the GNSS's own noise, the same for every
+    source). *Shape*: the source's positions at the fix stamps aligned to the GNSS by the
+    least-squares rigid transform of :func:`jou_lib.geometry.align_points` (eqs. 4.23–4.36), and
+    the RMS distance left.
+    """
+    from .geometry import align_points
+
+    win = gnss_windows(enu, window_s, min_chord_m)
+    fs = enu["stamp_ns"].to_numpy(dtype=np.int64)
+    G = enu[["east", "north"]].to_numpy(dtype=float)
+    course = win["course"].to_numpy()
+    rows, aligned = {}, {}
+    for name, tr in tracks.items():
+        s = tr["stamp_ns"].to_numpy(dtype=np.int64)
+        t = (s - s[0]) * 1e-9
+        x, y = tr["x"].to_numpy(dtype=float), tr["y"].to_numpy(dtype=float)
+        a = (win["start_ns"].to_numpy() - s[0]) * 1e-9
+        b = (win["end_ns"].to_numpy() - s[0]) * 1e-9
+        ok = (a >= t[0]) & (b <= t[-1])
+        dx = np.interp(b, t, x) - np.interp(a, t, x)
+        dy = np.interp(b, t, y) - np.interp(a, t, y)
+        src = np.where(ok, np.arctan2(dy, dx), np.nan)
+        raw = np.angle(np.exp(1j * (course[ok] - src[ok])))
+        off = _circmean(raw) if ok.any() else float("nan")
+        dev = np.full(len(win), np.nan)
+        dev[ok] = np.angle(np.exp(1j * (raw - off)))
+        win[f"course_{name}"] = src
+        win[f"deviation_{name}"] = dev
+        chord = np.hypot(dx, dy)
+        ratio = float(chord[ok].sum() / win["chord"].to_numpy()[ok].sum()) if ok.any() else float("nan")
+        tf = (fs - s[0]) * 1e-9
+        fin = (tf >= t[0]) & (tf <= t[-1])
+        P = np.stack([np.interp(tf[fin], t, x), np.interp(tf[fin], t, y)], axis=-1)
+        R, tv = align_points(P, G[fin])
+        rms = float(np.sqrt(np.mean(np.sum((P @ R.T + tv - G[fin]) ** 2, axis=1))))
+        A = np.stack([x, y], axis=-1) @ R.T + tv
+        aligned[name] = pd.DataFrame({"stamp_ns": s, "t": tr["t"].to_numpy(), "east": A[:, 0], "north": A[:, 1]})
+        rows[name] = {
+            "distance_ratio": ratio, "heading_offset": off,
+            "heading_rms": float(np.sqrt(np.mean(dev[ok] ** 2))) if ok.any() else float("nan"),
+            "heading_max": float(np.max(np.abs(dev[ok]))) if ok.any() else float("nan"),
+            "aligned_rms": rms, "n_windows": int(ok.sum()),
+        }  # fmt: skip
+    summary = pd.DataFrame.from_dict(rows, orient="index")
+    summary.index.name = "source"
+    return GnssComparison(summary, win, aligned)

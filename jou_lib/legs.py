@@ -77,6 +77,7 @@ __all__ = [
     "leave_one_out_outlier_test",
     "group_d0",
     "group_statistics",
+    "outlier_mask",
 ]
 
 #: Sides of the robot a baglist can name (the side whose triplet faces the laser tracker).
@@ -935,3 +936,13 @@ def group_statistics(
         raise JouError(where, f"no group has {MIN_LEGS_FOR_COVARIANCE} or more legs ({'; '.join(sizes)})")
     removals = pd.DataFrame(records, columns=list(REMOVAL_COLUMNS))
     return out, removals
+
+
+def outlier_mask(legs: pd.DataFrame, removals: pd.DataFrame | None) -> NDArray[np.bool_]:
+    """Which rows of ``legs`` :func:`group_statistics` removed as outliers (its ``removals``
+    rows with ``reason`` 'outlier', matched by bag and leg). Shape (len(legs),)."""
+    if removals is None or removals.empty:
+        return np.zeros(len(legs), dtype=bool)
+    out = removals[removals["reason"] == "outlier"]
+    keys = set(zip(out["bag"], out["leg"].astype(int)))
+    return np.array([(b, int(k)) in keys for b, k in zip(legs["bag"], legs["leg"])], dtype=bool)

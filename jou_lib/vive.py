@@ -16,6 +16,7 @@ real data): a bag with ``/vive/pose`` and ``/leica/reflectors``, ``reflectors_T.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,10 @@ __all__ = [
     "read_reflectors_T",
     "load_vive_leica",
     "vive_errors",
+    "vive_triplets",
+    "transform_difference",
+    "ErrorTrend",
+    "error_trend",
     "VIVE_ERRORS_COLUMNS",
 ]
 
@@ -164,35 +169,14 @@ def _vive_at(vive: pd.DataFrame, stamps: NDArray[np.int64], window_s: float) -> 
     return out
 
 
-def vive_errors(
+def _measure(
     bag_or_tables: str | os.PathLike | dict[str, pd.DataFrame],
-    reflectors_T: ArrayLike | str | os.PathLike | None = None,
-    side: str = "RIGHT",
-    calibration_stop: int = 0,
-    vive_window_s: float = 0.0,
-) -> pd.DataFrame:
-    """Vive errors at every stop: calibrate from one stop, compare estimated and measured triplets.
-
-    Parameters
-    ----------
-    bag_or_tables : a data folder (see :func:`load_vive_leica`; then ``reflectors_T`` and ``side``
-        default to the folder's), a bag path, or ``{topic: table}`` with ``/vive/pose``
-        (PoseStamped ``T_V_T``) and ``/leica/reflectors`` (PoseArray of the measured triplet in L,
-        one message per stop, in the triplet's order).
-    reflectors_T : (6, 3) all reflectors in the tracker frame T (the triplet is chosen by ``side``),
-        (3, 3) the measured triplet only, or a path to ``reflectors_T.csv``.
-    side : ``'RIGHT'`` (the thesis's §6.3) or ``'LEFT'``: which triplet the Leica measured.
-    calibration_stop : index of the stop the guidance calibration (4.42) uses (the first).
-    vive_window_s : 0: the last Vive pose at or before each Leica stamp; > 0: the mean Vive pose
-        over that many seconds before it (the robot stands still).
-
-    Returns
-    -------
-    DataFrame, one row per stop (:data:`VIVE_ERRORS_COLUMNS`): measured centroid ``c`` and
-    estimated centroid ``ĉ`` in L (m), ``v = ĉ − c`` (eq. 6.2, unscaled), ``error = ‖v‖``,
-    ``error_xy``, ``distance`` (m, ‖c − c_calibration‖ in xy) and the largest single-reflector
-    error. ``attrs['T_L_V']`` holds the calibrated transform (nested lists).
-    """
+    reflectors_T: ArrayLike | str | os.PathLike | None,
+    side: str,
+    calibration_stop: int,
+    vive_window_s: float,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], str]:
+    """Stamps, measured triplets r_L (n, 3, 3), estimated triplets r̂_L (n, 3, 3), T̂_LV, side."""
     if isinstance(bag_or_tables, dict):
         tables = bag_or_tables
         where = "tables"
@@ -233,6 +217,40 @@ def vive_errors(
     T_V_T = _vive_at(vive, stamps, vive_window_s)
     T_L_V = guidance_calibration(rT, r_L[calibration_stop], T_V_T[calibration_stop])  # (4.42)
     r_hat = estimate_reflectors(T_L_V, T_V_T, rT)  # (4.43)–(4.44), (n, 3, 3)
+    return stamps, r_L, r_hat, T_L_V, side
+
+
+def vive_errors(
+    bag_or_tables: str | os.PathLike | dict[str, pd.DataFrame],
+    reflectors_T: ArrayLike | str | os.PathLike | None = None,
+    side: str = "RIGHT",
+    calibration_stop: int = 0,
+    vive_window_s: float = 0.0,
+) -> pd.DataFrame:
+    """Vive errors at every stop: calibrate from one stop, compare estimated and measured triplets.
+
+    Parameters
+    ----------
+    bag_or_tables : a data folder (see :func:`load_vive_leica`; then ``reflectors_T`` and ``side``
+        default to the folder's), a bag path, or ``{topic: table}`` with ``/vive/pose``
+        (PoseStamped ``T_V_T``) and ``/leica/reflectors`` (PoseArray of the measured triplet in L,
+        one message per stop, in the triplet's order).
+    reflectors_T : (6, 3) all reflectors in the tracker frame T (the triplet is chosen by ``side``),
+        (3, 3) the measured triplet only, or a path to ``reflectors_T.csv``.
+    side : ``'RIGHT'`` (the thesis's §6.3) or ``'LEFT'``: which triplet the Leica measured.
+    calibration_stop : index of the stop the guidance calibration (4.42) uses (the first).
+    vive_window_s : 0: the last Vive pose at or before each Leica stamp; > 0: the mean Vive pose
+        over that many seconds before it (the robot stands still).
+
+    Returns
+    -------
+    DataFrame, one row per stop (:data:`VIVE_ERRORS_COLUMNS`): measured centroid ``c`` and
+    estimated centroid ``ĉ`` in L (m), ``v = ĉ − c`` (eq. 6.2, unscaled), ``error = ‖v‖``,
+    ``error_xy``, ``distance`` (m, ‖c − c_calibration‖ in xy) and the largest single-reflector
+    error. ``attrs['T_L_V']`` holds the calibrated transform (nested lists).
+    """
+    stamps, r_L, r_hat, T_L_V, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s)
+    n = len(r_L)
     c = r_L.mean(axis=1)  # (4.30)
     c_hat = r_hat.mean(axis=1)
     v = c_hat - c  # (6.2) without the ×25
@@ -249,3 +267,139 @@ def vive_errors(
     )
     out.attrs.update({"T_L_V": T_L_V.tolist(), "calibration_stop": int(calibration_stop), "side": side})
     return out
+
+
+def vive_triplets(
+    bag_or_tables: str | os.PathLike | dict[str, pd.DataFrame],
+    reflectors_T: ArrayLike | str | os.PathLike | None = None,
+    side: str = "RIGHT",
+    calibration_stop: int = 0,
+    vive_window_s: float = 0.0,
+) -> pd.DataFrame:
+    """The measured and the estimated triplet at every stop, one row per stop and reflector.
+
+    Same inputs and calibration as :func:`vive_errors`. Besides the coordinates in L, each
+    reflector is given in the triplet's own frame at that stop — origin the measured centroid,
+    ``along`` the horizontal direction from the measured rear to the front reflector (the robot's
+    x axis), ``up`` L's z, ``cross`` = up × along (the robot's left) — the view the Leica has
+    from the side; the estimate is expressed in the same frame, so its offset is the Vive's error.
+
+    Returns
+    -------
+    DataFrame ``stop, reflector`` (thesis numbering: 4–6 for RIGHT) ``, x, y, z`` (measured, m)
+    ``, x_hat, y_hat, z_hat`` (estimated, m) ``, error`` (m) ``, along, cross, up,
+    along_hat, cross_hat, up_hat`` (m).
+    """
+    stamps, r_L, r_hat, _, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s)
+    n = len(r_L)
+    c = r_L.mean(axis=1, keepdims=True)
+    u = r_L[:, 0] - r_L[:, 1]  # front − rear of the triplet (4.49)
+    u[:, 2] = 0.0
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    z = np.broadcast_to([0.0, 0.0, 1.0], u.shape)
+    w = np.cross(z, u)
+    B = np.stack([u, w, z], axis=1)  # (n, 3, 3): rows along, cross, up
+    loc = np.einsum("nij,nkj->nki", B, r_L - c)
+    loc_hat = np.einsum("nij,nkj->nki", B, r_hat - c)
+    ids = np.array(robot.triplet_indices(side)) + 1
+    return pd.DataFrame(
+        {
+            "stop": np.repeat(np.arange(n), 3), "reflector": np.tile(ids, n),
+            "x": r_L[..., 0].ravel(), "y": r_L[..., 1].ravel(), "z": r_L[..., 2].ravel(),
+            "x_hat": r_hat[..., 0].ravel(), "y_hat": r_hat[..., 1].ravel(), "z_hat": r_hat[..., 2].ravel(),
+            "error": np.linalg.norm(r_hat - r_L, axis=2).ravel(),
+            "along": loc[..., 0].ravel(), "cross": loc[..., 1].ravel(), "up": loc[..., 2].ravel(),
+            "along_hat": loc_hat[..., 0].ravel(), "cross_hat": loc_hat[..., 1].ravel(), "up_hat": loc_hat[..., 2].ravel(),
+        }
+    )  # fmt: skip
+
+
+def transform_difference(
+    T_a: ArrayLike, T_b: ArrayLike, points: ArrayLike | None = None
+) -> tuple[float, float]:
+    """How far apart two rigid transforms are: the angle (rad) of ``R_aᵀ R_b`` and a distance (m).
+
+    The distance is ``‖t_a − t_b‖`` or, with ``points`` (k, 3), the largest ``‖T_a p − T_b p‖``
+    over them — for a calibration such as ``T̂_LV`` the displacement it causes where it is used
+    (a translation alone depends on where the frame's origin happens to lie).
+    """
+    A, B = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)
+    Rd = A[:3, :3].T @ B[:3, :3]
+    angle = float(np.arccos(np.clip((np.trace(Rd) - 1.0) / 2.0, -1.0, 1.0)))
+    if points is None:
+        return angle, float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+    P = np.atleast_2d(np.asarray(points, dtype=float))
+    d = (P @ A[:3, :3].T + A[:3, 3]) - (P @ B[:3, :3].T + B[:3, 3])
+    return angle, float(np.linalg.norm(d, axis=1).max())
+
+
+@dataclass(frozen=True)
+class ErrorTrend:
+    """Least-squares line ``error = slope · distance + intercept`` with its uncertainty.
+
+    ``slope_ci`` and ``intercept_ci`` are the two-sided ``confidence`` intervals from Student's t
+    with n − 2 degrees of freedom; ``residual_sd`` the residuals' standard deviation (n − 2);
+    ``spearman`` the rank correlation (monotonic growth without assuming a line).
+    """
+
+    slope: float
+    intercept: float
+    slope_stderr: float
+    intercept_stderr: float
+    slope_ci: tuple[float, float]
+    intercept_ci: tuple[float, float]
+    rvalue: float
+    pvalue: float
+    spearman: float
+    residual_sd: float
+    n: int
+    confidence: float
+    x_mean: float
+    sxx: float
+
+    def predict(self, x: ArrayLike) -> NDArray[np.float64]:
+        """The fitted line at ``x``."""
+        return self.slope * np.asarray(x, dtype=float) + self.intercept
+
+    def band(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Lower and upper ``confidence`` band of the fitted mean at ``x`` (the line's own uncertainty)."""
+        from scipy import stats
+
+        x = np.asarray(x, dtype=float)
+        q = stats.t.ppf(0.5 + self.confidence / 2, self.n - 2)
+        h = q * self.residual_sd * np.sqrt(1.0 / self.n + (x - self.x_mean) ** 2 / self.sxx)
+        y = self.predict(x)
+        return y - h, y + h
+
+
+def error_trend(
+    errors: pd.DataFrame, column: str = "error", exclude_calibration: bool = True, confidence: float = 0.95
+) -> ErrorTrend:
+    """The Vive's error against the distance from the calibration pose: a line and its uncertainty.
+
+    ``scipy.stats.linregress`` of ``errors[column]`` on ``errors['distance']`` (a
+    :func:`vive_errors` table). The calibration stop is left out by default: its error is zero by
+    construction (the calibration maps its centroid onto the measured one), not a measurement.
+    """
+    from scipy import stats
+
+    df = errors
+    if exclude_calibration and "calibration_stop" in errors.attrs:
+        df = errors[errors["stop"] != errors.attrs["calibration_stop"]]
+    x = df["distance"].to_numpy(dtype=float)
+    y = df[column].to_numpy(dtype=float)
+    n = len(x)
+    if n < 3:
+        raise ValueError(f"need at least 3 stops for a trend with an uncertainty, got {n}")
+    r = stats.linregress(x, y)
+    q = stats.t.ppf(0.5 + confidence / 2, n - 2)
+    resid = y - (r.slope * x + r.intercept)
+    return ErrorTrend(
+        slope=float(r.slope), intercept=float(r.intercept),
+        slope_stderr=float(r.stderr), intercept_stderr=float(r.intercept_stderr),
+        slope_ci=(float(r.slope - q * r.stderr), float(r.slope + q * r.stderr)),
+        intercept_ci=(float(r.intercept - q * r.intercept_stderr), float(r.intercept + q * r.intercept_stderr)),
+        rvalue=float(r.rvalue), pvalue=float(r.pvalue), spearman=float(stats.spearmanr(x, y).statistic),
+        residual_sd=float(np.sqrt(np.sum(resid**2) / (n - 2))), n=n, confidence=float(confidence),
+        x_mean=float(x.mean()), sxx=float(np.sum((x - x.mean()) ** 2)),
+    )  # fmt: skip

@@ -412,3 +412,75 @@ def test_existing_out_dir_is_updated(tmp_path):
     (tmp_path / "afile").write_text("")
     with pytest.raises(JouError, match="not a folder"):
         simulate_uncertainty(tmp_path / "afile", truth=truth, loops=1)
+
+
+# --- physics mode ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def phys(tmp_path_factory):
+    from jou_lib.physics import PhysicsParams
+
+    params = PhysicsParams(lever_left=(0.12, 0.05), lever_right=(0.12, -0.07))  # not the layout's
+    return params, simulate_uncertainty(tmp_path_factory.mktemp("phys") / "out", seed=11, physics=params, loops=2)
+
+
+def test_physics_files_and_topics(phys):
+    from jou_lib.physics import read_physical_model
+
+    params, sim = phys
+    names = sorted(f.name for f in sim.out_dir.iterdir())
+    assert "truth.yaml" in names and "truth_checkpoints.csv" in names and sim.truth_checkpoints.is_file()
+    assert read_physical_model(sim.truth).params == params
+    assert len(sim.bags) == 5 and sim.n_legs == 5 * 2 * 2
+    present = bags.list_topics(sim.bags[0])
+    assert present[U.TOPIC_LEICA_INTERMEDIATE] == "geometry_msgs/msg/PoseArray"
+    cp = pd.read_csv(sim.truth_checkpoints)
+    assert len(cp) == sim.n_legs * len(U.CHECKPOINTS_M)
+    assert set(cp["checkpoint"]) == set(U.CHECKPOINTS_M) and (cp["distance"] >= cp["checkpoint"]).all()
+    assert (cp["distance"] - cp["checkpoint"]).max() < 0.5 * 0.02 + 1e-9  # the first 50 Hz sample past it
+
+
+def test_physics_legs_extract_unchanged_and_match_the_truth(phys):
+    from jou_lib.legs import extract_legs
+
+    _, sim = phys
+    df = extract_legs(sim.baglists)
+    truth = pd.read_csv(sim.truth_legs)
+    m = df.merge(truth, on=["bag", "loop", "direction"], suffixes=("", "_t"))
+    assert len(m) == sim.n_legs and m["imu_ok"].all()
+    for c, tol in (("e_x", 5e-4), ("e_y", 5e-4), ("e_theta", 2.5e-4)):
+        assert np.abs(m[c] - m[f"{c}_t"]).max() < tol, c
+
+
+def test_physics_truth_is_the_physics_of_the_triplet_frame(phys):
+    """e of truth_legs.csv against the closed form: the mean lever-arm + odometry error, within the noise."""
+    from jou_lib.physics import predict
+
+    params, sim = phys
+    legs = pd.read_csv(sim.truth_legs)
+    for r in legs.itertuples():
+        side = "LEFT" if (r.vtheta if r.vx > 0 else -r.vtheta) >= 0 else "RIGHT"
+        mu, S = predict(params, r.vx, r.vtheta, r.d, side)
+        z = (np.array([r.e_x, r.e_y, r.e_theta]) - mu) / np.sqrt(np.diag(S))
+        assert np.all(np.abs(z) < 5), (r, z)
+
+
+def test_physics_deterministic_and_errors(tmp_path, phys):
+    from jou_lib.physics import PhysicsParams
+
+    params, sim = phys
+    again = simulate_uncertainty(tmp_path / "again", seed=11, physics=params, loops=2)
+    assert again.truth_legs.read_bytes() == sim.truth_legs.read_bytes()
+    assert again.truth_checkpoints.read_bytes() == sim.truth_checkpoints.read_bytes()
+    with pytest.raises(JouError, match="either a truth file or physics"):
+        simulate_uncertainty(tmp_path / "x", truth=_small_truth(tmp_path), physics=params)
+    with pytest.raises(JouError, match="imu_faults"):
+        simulate_uncertainty(tmp_path / "x", physics=params, imu_faults=1)
+    with pytest.raises(JouError, match="q_theta"):
+        simulate_uncertainty(tmp_path / "x", physics=PhysicsParams(q_theta=-1.0))
+    with pytest.raises(JouError, match="readout"):
+        simulate_uncertainty(tmp_path / "x", physics=PhysicsParams(r_theta=1e-6))
+    with pytest.raises(JouError, match="checkpoints"):
+        simulate_uncertainty(tmp_path / "x", physics=params, checkpoints=(-1.0,))
+    assert not (tmp_path / "x").exists()

@@ -1,15 +1,39 @@
 """Figures for the report. Only this package imports matplotlib's pyplot (lazily).
 
 :mod:`.core` holds the style and :func:`save_figure`; each other module holds the plots of one
-part of the report (:mod:`.model`: notebook 04).
+part of the report (:mod:`.sensors`: notebook 01; :mod:`.vive`: notebook 02; :mod:`.model`:
+notebook 04; :mod:`.uncertainty`: notebook 03; :mod:`.validation`: notebook 05).
 """
 
 from __future__ import annotations
 
 from .core import SIDE_COLOURS, STYLE, save_figure, style, use_style
 from .model import COMPONENT_LABELS, plot_component_fit, plot_model_components, plot_per_metre_model
+from .sensors import (
+    SOURCE_STYLE, moving_average, plot_gnss_headings, plot_gnss_paths, plot_paths, plot_sensor_paths,
+    plot_sensor_timeseries,
+)  # fmt: skip
+from .vive import plot_error_vs_distance, plot_vive_error_field, plot_vive_triplets
+from .uncertainty import (
+    ERROR_LABELS, IMU_COLOURS, plot_error_pair, plot_error_pairs_grid, plot_errors_vs_loop,
+    plot_errors_vs_loop_grid, plot_final_poses, plot_final_poses_grid, plot_imu_signature, plot_leg_paths,
+    plot_leg_paths_grid, plot_mahalanobis_qq, plot_normality_p_values, plot_sampling_z, plot_theta_time,
+)  # fmt: skip
+from .validation import (
+    METHOD_STYLE, plot_anees, plot_apply_covariance, plot_coefficient_intervals, plot_distance_scaling,
+    plot_interval_coverage, plot_lever_arm_fit, plot_lovo_errors, plot_min_eigenvalue,
+)  # fmt: skip
 
 __all__ = [
     "STYLE", "SIDE_COLOURS", "style", "use_style", "save_figure",
     "COMPONENT_LABELS", "plot_component_fit", "plot_model_components", "plot_per_metre_model",
+    "SOURCE_STYLE", "moving_average", "plot_paths", "plot_sensor_paths", "plot_sensor_timeseries",
+    "plot_gnss_paths", "plot_gnss_headings",
+    "plot_vive_error_field", "plot_error_vs_distance", "plot_vive_triplets",
+    "ERROR_LABELS", "IMU_COLOURS", "plot_errors_vs_loop", "plot_errors_vs_loop_grid",
+    "plot_leg_paths", "plot_leg_paths_grid", "plot_theta_time", "plot_imu_signature", "plot_final_poses",
+    "plot_final_poses_grid", "plot_error_pair", "plot_error_pairs_grid", "plot_mahalanobis_qq",
+    "plot_normality_p_values", "plot_sampling_z",
+    "METHOD_STYLE", "plot_coefficient_intervals", "plot_interval_coverage", "plot_lever_arm_fit", "plot_lovo_errors",
+    "plot_min_eigenvalue", "plot_distance_scaling", "plot_anees", "plot_apply_covariance",
 ]  # fmt: skip

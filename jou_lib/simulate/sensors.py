@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from .. import robot
 from .._io import atomic_write
-from ..ekf import fuse_odometry, rotation_from_rpy
+from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [
     "SensorSimConfig",
@@ -268,9 +268,7 @@ def tilt_for_means(mean_dyn_xy: tuple[float, float], cfg: SensorSimConfig) -> tu
     bx = cfg.accel_means[0] - mean_dyn_xy[0]
     by = cfg.accel_means[1] - mean_dyn_xy[1]
     # specific force at rest: R_tiltᵀ (0, 0, g) = g (−sin p, cos p sin r, cos p cos r)
-    pitch = -math.asin(bx / G)
-    roll = math.asin(by / (G * math.cos(pitch)))
-    return roll, pitch
+    return tilt_from_acceleration_bias(bx, by, G)
 
 
 def simulate_run(

@@ -24,6 +24,18 @@ the bags so that the thesis's extraction recovers exactly that ``e`` up to the L
 The triplet frame is reflector 3's position with the robot's heading; it is not the centre of
 rotation, so ``T_O`` differs from the true base motion by the lever-arm effect the thesis's
 method contains. That is deliberate: the ground truth is the error as the thesis measures it.
+
+**Physics mode** (``physics=PhysicsParams(...)``, :mod:`jou_lib.physics`): instead of drawing e,
+the filtered odometry is *generated* from physical parameters — a distance scale error, a heading
+drift per metre, white noise per metre compounded step by step (300 steps per leg) along the path —
+and the robot turns ``turn_bias`` rad/m left of the command; the facing triplet is shifted rigidly
+so that reflector 3 sits at the parameters' lever arm. The error e of truth_legs.csv is then what
+the thesis's method measures of that odometry (noise-free triplets). The Leica also measures the
+facing triplet while the robot drives, at the odometry samples where the leg's driven distance
+first reaches each of ``checkpoints`` (default 1 m and 2 m), on the separate topic
+:data:`TOPIC_LEICA_INTERMEDIATE` (same type as ``/leica/reflectors``; an idealised tracker that
+measures the three reflectors at one instant), so the leg extraction is unchanged; their errors are
+in ``truth_checkpoints.csv``. The IMU is always initialised in physics mode.
 """
 
 from __future__ import annotations
@@ -57,6 +69,7 @@ from ..geometry import (
     se3_inv,
 )
 from ..model import QuadraticModel, read_model
+from ..physics import PhysicsParams, odometry_paths, write_physical_model
 from ..statistics import GroupStats, read_stats
 
 __all__ = [
@@ -77,7 +90,24 @@ __all__ = [
     "MAX_LOOPS_PER_BAG",
     "T_L_V",
     "leica_sigma",
+    "TOPIC_LEICA_INTERMEDIATE",
+    "CHECKPOINTS_M",
+    "PHYSICS_STEPS",
+    "TRUTH_CHECKPOINT_COLUMNS",
 ]
+
+#: Physics mode: the Leica's measurements of the facing triplet while the robot drives
+#: (geometry_msgs/PoseArray in frame 'leica', like /leica/reflectors), kept off the main topic.
+TOPIC_LEICA_INTERMEDIATE = "/leica/reflectors_intermediate"
+#: Physics mode: the driven distances (m) of a leg at which the Leica also measures.
+CHECKPOINTS_M = (1.0, 2.0)
+#: Physics mode: steps per leg over which the odometry's noise is compounded.
+PHYSICS_STEPS = 300
+#: Columns of ``truth_checkpoints.csv`` (physics mode): the error at each intermediate measurement.
+TRUTH_CHECKPOINT_COLUMNS = (
+    "trajectory", "bag", "loop", "direction", "vx", "vtheta", "checkpoint", "distance", "stamp_ns",
+    "e_x", "e_y", "e_theta",
+)  # fmt: skip
 
 #: The thesis's published statistics, the default ground truth.
 PUBLISHED_STATISTICS = Path(__file__).resolve().parents[2] / "data" / "thesis" / "published_statistics.csv"
@@ -171,6 +201,7 @@ class SimulationResult:
     truth_legs: Path  # truth_legs.csv, one row per leg
     seed: int
     n_legs: int
+    truth_checkpoints: Path | None = None  # physics mode: truth_checkpoints.csv
 
 
 # --- the plan: trajectories, IMU-state segments, bags and error distributions ----------------
@@ -435,8 +466,20 @@ def _arc(kappa, sigma) -> NDArray[np.float64]:
 class _Bag:
     """The timeline and poses of one bag, evaluated at arbitrary times (s since the bag start)."""
 
-    def __init__(self, legs: _Legs, T_L_R0: NDArray[np.float64], side: str):
+    def __init__(
+        self,
+        legs: _Legs,
+        T_L_R0: NDArray[np.float64],
+        side: str,
+        physics: PhysicsParams | None = None,
+        rng_physics: np.random.Generator | None = None,
+        checkpoints: tuple[float, ...] = (),
+    ):
         self.legs = legs
+        self.physics = physics
+        self.rng_physics = rng_physics
+        self.checkpoints = tuple(checkpoints) if physics is not None else ()
+        self.checkpoint_rows: list[tuple] = []
         K = len(legs.vx)
         vmax = np.abs(legs.vx)
         t_acc = vmax / ACCEL_M_S2
@@ -452,7 +495,10 @@ class _Bag:
         self.t_leica = np.concatenate([[LEICA_DELAY_S], self.t_stop + LEICA_DELAY_S])
         self.t_end = self.t_stop[-1] + STANDSTILL_S
         self.sgn = np.sign(legs.vx)
-        self.kappa = (legs.vtheta + STEERING_BIAS_RAD_S) / legs.vx  # ω = (vθ + bias)·|v|/vmax
+        if physics is None:
+            self.kappa = (legs.vtheta + STEERING_BIAS_RAD_S) / legs.vx  # ω = (vθ + bias)·|v|/vmax
+        else:  # heading change (vθ/|vx| + b)·d, as jou_lib.physics
+            self.kappa = (legs.vtheta / np.abs(legs.vx) + physics.turn_bias) * self.sgn
         A_end = _arc(self.kappa, self.sgn * legs.d)
         # true robot poses at the standstills (before leg k: index k; after the last: K)
         T_true = np.empty((K + 1, 3, 3))
@@ -463,13 +509,23 @@ class _Bag:
         # the facing triplet at the standstills, noise-free, in L (x, y, z)
         idx = robot.triplet_indices(side)
         self.side = side
-        self.triplet_R = robot.REFLECTORS_R[list(idx)]
+        self.reflectors_R = robot.REFLECTORS_R.copy()
+        if physics is not None:  # the facing triplet shifted rigidly: reflector 3 at the lever arm
+            self.reflectors_R[list(idx), :2] += np.asarray(physics.lever(side)) - robot.REFLECTORS_R[idx[2], :2]
+        self.triplet_R = self.reflectors_R[list(idx)]
         self.triplets_true = _reflectors_in_L(T_true, self.triplet_R)
         poses = pose_from_triplet(self.triplets_true)  # (4.47)–(4.50)
         T_L_ref = se2_inv(poses[:-1]) @ poses[1:]  # (4.51)
-        e = legs.e
-        T_O = T_L_ref @ se2(e[:, 0], e[:, 1], e[:, 2])  # so that p(T_L⁻¹ T_O) = e, (4.54)
-        self.c = p(se2_inv(A_end) @ T_O)
+        self.odo_path = None
+        if physics is None:
+            e = legs.e
+            T_O = T_L_ref @ se2(e[:, 0], e[:, 1], e[:, 2])  # so that p(T_L⁻¹ T_O) = e, (4.54)
+            self.c = p(se2_inv(A_end) @ T_O)
+        else:  # the odometry generated from the physics; e is what the method measures of it
+            _, self.odo_path = odometry_paths(physics, legs.vx, legs.vtheta, legs.d, rng_physics, PHYSICS_STEPS)
+            T_O = self.odo_path[:, -1]
+            legs.e = p(se2_inv(T_L_ref) @ T_O)
+            self.c = None
         P_F = np.empty((K + 1, 3, 3))
         P_F[0] = np.eye(3)
         for k in range(K):
@@ -512,19 +568,49 @@ class _Bag:
         d = self.legs.d[i]
         s = D / d
         sdot = np.abs(v) / d
-        w, dw = 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2
-        A = _arc(self.kappa[i], self.sgn[i] * D)
-        c = self.c[i]
-        F = A @ se2(w * c[:, 0], w * c[:, 1], w * c[:, 2])
+        if self.odo_path is None:
+            w, dw = 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2
+            A = _arc(self.kappa[i], self.sgn[i] * D)
+            c = self.c[i]
+            F = A @ se2(w * c[:, 0], w * c[:, 1], w * c[:, 2])
+            vx_F = v + dw * sdot * c[:, 0]
+            wz_F = self.kappa[i] * v + dw * sdot * c[:, 2]
+        else:
+            F = self._odo_at(i, s)
+            vx_F = (1.0 + self.physics.scale) * v
+            wz_F = self.kappa[i] * v + self.physics.drift * np.abs(v)
         P_F = self.P_F[i] @ F
-        vx_F = v + dw * sdot * c[:, 0]
-        wz_F = self.kappa[i] * v + dw * sdot * c[:, 2]
         if not self.legs.imu_ok:
             return (P_F, vx_F, wz_F), (P_F, vx_F, wz_F)
         dl = self.legs.delta[i]
         R = F @ se2(s * dl[:, 0], s**2 * dl[:, 1], s * dl[:, 2])
         P_R = self.P_R[i] @ R
         return (P_F, vx_F, wz_F), (P_R, vx_F + sdot * dl[:, 0], wz_F + sdot * dl[:, 2])
+
+
+    def _odo_at(self, i, s):
+        """Physics mode: the odometry (reset at the leg start) at driven fractions s, interpolated
+        linearly in x, y, θ between the compounded steps."""
+        n = PHYSICS_STEPS
+        f = np.clip(s, 0.0, 1.0) * n
+        j = np.minimum(np.floor(f).astype(int), n - 1)
+        u = f - j
+        P0, P1 = p(self.odo_path[i, j]), p(self.odo_path[i, j + 1])
+        dth = np.arctan2(np.sin(P1[:, 2] - P0[:, 2]), np.cos(P1[:, 2] - P0[:, 2]))
+        P = P0 + u[:, None] * np.column_stack([P1[:, :2] - P0[:, :2], dth])
+        return se2(P[:, 0], P[:, 1], P[:, 2])
+
+    def time_at_distance(self, k: int, dist: float) -> float:
+        """Time (s since the bag start) at which leg k has driven ``dist`` m (0 ≤ dist ≤ d)."""
+        a, ta, tc, vp, d = ACCEL_M_S2, self.t_acc[k], self.t_cruise[k], self.vpeak[k], self.legs.d[k]
+        d_acc = 0.5 * a * ta**2
+        if dist <= d_acc:
+            tau = math.sqrt(2 * dist / a)
+        elif dist <= d_acc + vp * tc:
+            tau = ta + (dist - d_acc) / vp
+        else:
+            tau = self.t_move[k] - math.sqrt(max(2 * (d - dist) / a, 0.0))
+        return float(self.t_start[k] + tau)
 
 
 def _reflectors_in_L(T_L_R: NDArray[np.float64], reflectors_R: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -637,6 +723,8 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
             leica[f"{ax}{j + 1}"] = measured[:, j, a]
     leica.attrs.update(frame_id="leica")
     tables[robot.TOPIC_LEICA] = (_MSG_POSES, leica)
+    if bag.checkpoints:
+        tables[TOPIC_LEICA_INTERMEDIATE] = (_MSG_POSES, _intermediate_table(bag, t0_ns))
 
     # Vive, 50 Hz: the tracker pose in V, distorted about the calibration pose
     rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_VIVE], _PHASE_NS["vive"])
@@ -668,7 +756,7 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
 
     # guidance, 5 Hz: the guidance tool calibrated on the first Leica triplet, eqs. (4.37)–(4.44)
     R_T = se3_inv(robot.T_R_TRACKER)
-    refl_T = robot.REFLECTORS_R @ R_T[:3, :3].T + R_T[:3, 3]
+    refl_T = bag.reflectors_R @ R_T[:3, :3].T + R_T[:3, 3]
     T_L_V_hat = guidance_calibration(refl_T[list(robot.triplet_indices(bag.side))], measured[0], T_V_T_m[k_cal])
     step = int(round(robot.RATES_HZ[robot.TOPIC_VIVE] / GUIDANCE_HZ))
     sel = np.arange(0, len(rel), step)
@@ -681,6 +769,72 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
     guid.attrs.update(frame_id="leica")
     tables[robot.TOPIC_GUIDANCE] = (_MSG_POSES, guid)
     return tables, leica_ns
+
+
+def _intermediate_table(bag: _Bag, t0_ns: int) -> pd.DataFrame:
+    """Physics mode: the Leica's measurements of the facing triplet at the checkpoints of each leg.
+
+    Each is stamped at the first odometry sample at which the leg has driven the checkpoint's
+    distance, so the odometry's last message at or before it is that sample. The true errors there
+    (noise-free triplets) go to ``bag.checkpoint_rows``.
+    """
+    odo_ns = _grid(bag.t_end, robot.RATES_HZ[robot.TOPIC_ODOM_FILTERED], _PHASE_NS["odom"])
+    stamps, which, dists = [], [], []
+    for k in range(len(bag.legs.vx)):
+        for c in bag.checkpoints:
+            if not 0.0 < c < bag.legs.d[k]:
+                continue
+            j = int(np.searchsorted(odo_ns, bag.time_at_distance(k, c) * 1e9, side="left"))
+            stamps.append(int(odo_ns[j]))
+            which.append(k)
+            dists.append(c)
+    rel = np.array(stamps, dtype=np.int64)
+    k_of = np.array(which, dtype=np.int64)
+    T_true, _, _, _ = bag.true_pose(rel * 1e-9)
+    tri = _reflectors_in_L(T_true, bag.triplet_R)
+    measured = tri + leica_sigma(np.linalg.norm(tri, axis=-1))[..., None] * bag.rng_physics.standard_normal(tri.shape)
+    (P_F, _, _), _ = bag.odometry(rel * 1e-9)
+    F = se2_inv(bag.P_F[k_of]) @ P_F  # the filtered odometry reset at the leg start
+    _, _, _, D = bag.state(rel * 1e-9)
+    T_ref = se2_inv(pose_from_triplet(bag.triplets_true[k_of])) @ pose_from_triplet(tri)
+    e = p(se2_inv(T_ref) @ F)
+    bag.checkpoint_rows = [(int(k), float(c), float(dd), int(t0_ns + t), *map(float, ee))
+                           for k, c, dd, t, ee in zip(k_of, dists, D, rel, e)]  # fmt: skip
+    ns = t0_ns + rel
+    df = pd.DataFrame({"stamp_ns": ns, "time_ns": ns})
+    for j in range(3):
+        for a, ax in enumerate("xyz"):
+            df[f"{ax}{j + 1}"] = measured[:, j, a]
+    df.attrs.update(frame_id="leica")
+    return df
+
+
+def _plan_from_physics(loops: int | None) -> list[_Trajectory]:
+    """The five trajectories of :data:`MODEL_TRAJECTORIES`, IMU ok; errors come from the physics."""
+    n = MODEL_LOOPS if loops is None else loops
+    d = robot.LEG_LENGTH_M
+    zero = np.zeros(3), np.zeros((3, 3))
+    out = []
+    for name, vt in MODEL_TRAJECTORIES:
+        fwd = _Direction(0.5, vt, d, *zero, 0)
+        bwd = _Direction(-0.5, -vt, d, *zero, 0)
+        out.append(_Trajectory(name, _stem(name), _side(vt), vt, (_Segment(True, _split(n), fwd, bwd),)))
+    return out
+
+
+def _check_physics(physics) -> None:
+    if not isinstance(physics, PhysicsParams):
+        raise JouError("physics", f"expected jou_lib.physics.PhysicsParams, got {type(physics).__name__}")
+    vals = [v for f in physics.__dataclass_fields__ for v in np.ravel(getattr(physics, f))]
+    if not all(math.isfinite(float(v)) for v in vals):
+        raise JouError("physics", "every parameter must be finite")
+    for k in ("q_long", "q_lat", "q_theta", "r_x", "r_y", "r_theta"):
+        if getattr(physics, k) < 0:
+            raise JouError(f"physics: {k}", "a variance must be >= 0")
+    if physics.r_x or physics.r_y or physics.r_theta:
+        raise JouError("physics: r_x, r_y, r_theta", "the simulator has no readout noise; set them to 0")
+    if not -0.5 < physics.scale < 0.5:
+        raise JouError("physics: scale", f"must lie in (-0.5, 0.5), got {physics.scale}")
 
 
 # --- the entry point -------------------------------------------------------------------------
@@ -721,6 +875,8 @@ def simulate_uncertainty(
     outliers: bool = True,
     compression: str | None = None,
     progress: bool = False,
+    physics: PhysicsParams | None = None,
+    checkpoints: tuple[float, ...] = CHECKPOINTS_M,
 ) -> SimulationResult:
     """Simulate experiment 3 (§6.4): bags, baglists and the ground truth into ``out_dir``.
 
@@ -754,6 +910,14 @@ def simulate_uncertainty(
         Bag compression, passed to :func:`jou_lib.bags.write_bag`.
     progress : bool
         Show a progress bar (tqdm) over the bags.
+    physics : PhysicsParams, optional
+        Physics mode (module docstring): the odometry is generated from these parameters for the
+        five trajectories of :data:`MODEL_TRAJECTORIES` (``loops`` each, default
+        :data:`MODEL_LOOPS`), IMU always ok; ``truth`` must be None and ``truth.yaml`` holds the
+        parameters (:func:`jou_lib.physics.write_physical_model`).
+    checkpoints : tuple of float
+        Physics mode: driven distances (m) at which the Leica also measures during each leg
+        (:data:`TOPIC_LEICA_INTERMEDIATE`); ``()`` for none.
 
     Returns
     -------
@@ -771,12 +935,24 @@ def simulate_uncertainty(
         raise JouError("seed", f"must be an integer >= 0, got {seed!r}")
     if loops is not None and (isinstance(loops, bool) or not isinstance(loops, (int, np.integer)) or loops < 1):
         raise JouError("loops", f"must be an integer >= 1, got {loops!r}")
-    kind, truth_path, content = _load_truth(truth)
+    if physics is not None:
+        if truth is not None:
+            raise JouError("physics", "give either a truth file or physics parameters, not both")
+        if imu_faults is not None:
+            raise JouError("imu_faults", "not with physics parameters (the IMU is always initialised there)")
+        _check_physics(physics)
+        checkpoints = tuple(float(c) for c in checkpoints)
+        if any(not (math.isfinite(c) and c > 0) for c in checkpoints):
+            raise JouError("checkpoints", f"distances must be > 0 m, got {checkpoints}")
+        kind, truth_path, content = "physics", None, physics
+        plan = _plan_from_physics(loops)
+    else:
+        kind, truth_path, content = _load_truth(truth)
     if imu_faults is not None and kind != "model":
         raise JouError("imu_faults", "only with a MODEL.yaml truth; a STATS truth gives the IMU state per group")
     if kind == "model":
         plan = _plan_from_model(content, loops, imu_faults)
-    else:
+    elif kind != "physics":
         plan = _plan_from_stats(content, str(truth_path), loops, outliers, thesis=kind == "default")
 
     out = Path(out_dir)
@@ -785,8 +961,12 @@ def simulate_uncertainty(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        truth_name = "truth.yaml" if kind == "model" else "truth.csv"
-        shutil.copyfile(truth_path, tmp / truth_name)
+        truth_name = "truth.yaml" if kind in ("model", "physics") else "truth.csv"
+        if kind == "physics":
+            write_physical_model(physics, tmp / truth_name, d0=robot.LEG_LENGTH_M,
+                                 comment="simulated experiment 3, physics mode: the parameters the odometry was generated from")  # fmt: skip
+        else:
+            shutil.copyfile(truth_path, tmp / truth_name)
         jobs = []  # (trajectory index, trajectory, bag number, legs, t0_ns)
         for ti, traj in enumerate(plan):
             rng_plan = np.random.default_rng(np.random.SeedSequence([int(seed), ti, 0]))
@@ -811,12 +991,16 @@ def simulate_uncertainty(
             from tqdm import tqdm
 
             bar = tqdm(total=len(jobs), unit="bag", desc="simulate uncertainty")
-        rows, bag_paths, baglist_paths = [], [], []
+        rows, bag_paths, baglist_paths, cp_rows = [], [], [], []
         listing: dict[int, list[tuple[str, int, bool]]] = {}
         for ti, traj, bag_no, bl, t0 in jobs:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no]))
             T_L_R0 = _placement(rng, traj.side)
-            bag = _Bag(bl, T_L_R0, traj.side)
+            if kind == "physics":
+                rng_phys = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no, 1]))
+                bag = _Bag(bl, T_L_R0, traj.side, physics, rng_phys, checkpoints)
+            else:
+                bag = _Bag(bl, T_L_R0, traj.side)
             tables, leica_ns = _bag_tables(bag, t0, rng)
             name = f"{traj.stem}_{bag_no}.bag"
             write_bag(tmp / name, tables, compression=compression)
@@ -830,6 +1014,9 @@ def simulate_uncertainty(
                         *(float(x) for x in bl.e[k]), float(bl.d[k]), int(leica_ns[k]), int(leica_ns[k + 1]),
                     )
                 )  # fmt: skip
+            for k, c, dist, stamp, *e in bag.checkpoint_rows:
+                cp_rows.append((traj.name, name, int(bl.loop[k]), "forward" if bl.vx[k] >= 0 else "backward",
+                                float(bl.vx[k]), float(bl.vtheta[k]), c, dist, stamp, *e))  # fmt: skip
             if bar is not None:
                 bar.update(1)
         if bar is not None:
@@ -854,6 +1041,13 @@ def simulate_uncertainty(
             for r in rows:
                 w.writerow([_fmt(v) for v in r])
         names = [truth_name, "truth_legs.csv", *baglist_paths, *bag_paths]
+        if kind == "physics":
+            with open(tmp / "truth_checkpoints.csv", "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh, lineterminator="\n")
+                w.writerow(TRUTH_CHECKPOINT_COLUMNS)
+                for r in cp_rows:
+                    w.writerow([_fmt(v) for v in r])
+            names.append("truth_checkpoints.csv")
         _publish(tmp, out, names)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -866,6 +1060,7 @@ def simulate_uncertainty(
         truth_legs=out / "truth_legs.csv",
         seed=int(seed),
         n_legs=len(rows),
+        truth_checkpoints=out / "truth_checkpoints.csv" if kind == "physics" else None,
     )
 
 

@@ -1,0 +1,375 @@
+"""Benchmark: extracting the topics of a ROS1 bag into tables (GitHub issue "Speed: bag extraction
+near the I/O limit"). Not a test: it only measures and prints.
+
+Generates (or takes, ``--bag``) Jackal bags of 15 min and 1 h with five topics — raw and filtered
+odometry (nav_msgs/Odometry, 50 + 50 Hz), the IMU (sensor_msgs/Imu, 76 Hz), cmd_vel
+(geometry_msgs/Twist, 20 Hz) and the Vive tracker pose (geometry_msgs/PoseStamped, 130 Hz), about
+326 messages/s, 449 MB/h uncompressed — written by ``jou_lib.bags.write_bag`` uncompressed, lz4
+and bz2. Then it times, in one run and alternating (each contender in a fresh process, the order
+rotated from round to round):
+
+=================  ===========================================================================
+``cat``            ``cat BAG > /dev/null`` (the I/O floor)
+``python read``    ``open(BAG, 'rb').read()``: the whole file into memory in Python
+``decompress x2``  compressed bags: every chunk decompressed by two threads (the chunks located
+                   beforehand, untimed) — the floor for bz2
+``jou``            ``jou_lib.bags.read_topics``: all five topics into DataFrames
+``jou odom``       the same, one topic (``/jackal_velocity_controller/odom``)
+``jou rosbags``    ``read_topics`` with ``FAST_READER = False``: jou's rosbags path
+``rosbags``        ``rosbags.rosbag1.Reader`` + ``deserialize_ros1`` of every message of the topics
+``AnyReader``      ``rosbags.highlevel.AnyReader`` + ``deserialize`` of every message
+``bagpy``          ``bagreader(BAG).message_by_topic(topic)`` (a CSV per topic), when installed
+``evo``            ``evo.tools.file_interface.read_bag_trajectory`` of the odometry, when installed
+=================  ===========================================================================
+
+and prints a table of wall time (median over the rounds), messages/s, MB/s, peak memory (the
+process's maximum resident set) and the ratios, then the issue's goals, met or not.
+
+    .venv/bin/python benchmarks/bench_extract.py                 # generate into build/bench/, run
+    .venv/bin/python benchmarks/bench_extract.py --rounds 5 --slow-rounds 2
+    .venv/bin/python benchmarks/bench_extract.py --bag my.bag --contenders jou rosbags
+
+The slow contenders (rosbags, AnyReader, jou rosbags, bagpy, evo) run in the first
+``--slow-rounds`` rounds only (default 1), still alternating with the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+ODOM = "/jackal_velocity_controller/odom"
+TOPICS = {  # topic: (msgtype, rate Hz, frame_id, child_frame_id)
+    ODOM: ("nav_msgs/msg/Odometry", 50.0, "odom", "base_link"),
+    "/odometry/filtered": ("nav_msgs/msg/Odometry", 50.0, "odom", "base_link"),
+    "/imu/data": ("sensor_msgs/msg/Imu", 76.0, "imu_link", ""),
+    "/cmd_vel": ("geometry_msgs/msg/Twist", 20.0, "", ""),
+    "/vive/pose": ("geometry_msgs/msg/PoseStamped", 130.0, "vive", ""),
+}
+FAST = ["cat", "python read", "decompress x2", "jou", "jou odom"]
+SLOW = ["jou rosbags", "rosbags", "AnyReader", "bagpy", "evo"]
+T0 = 1_700_000_000 * 10**9
+
+
+# ---------------------------------------------------------------------------------------------
+# The bags
+# ---------------------------------------------------------------------------------------------
+
+
+def make_tables(duration_s: float, seed: int = 0) -> dict:
+    """Random-valued tables of the five topics (stamps a few ms before the receive times)."""
+    import numpy as np
+    import pandas as pd
+
+    from jou_lib import bags
+
+    rng = np.random.default_rng(seed)
+    out = {}
+    for k, (topic, (msgtype, hz, frame_id, child)) in enumerate(TOPICS.items()):
+        n = int(duration_s * hz)
+        t = T0 + 100_000 * k + np.round(np.arange(n) * (1e9 / hz)).astype(np.int64) + rng.integers(0, 200_000, n)
+        data = {"stamp_ns": t if msgtype.endswith("/Twist") else t - rng.integers(100_000, 5_000_000, n), "time_ns": t}
+        for c in bags.columns(msgtype)[2:]:
+            data[c] = rng.normal(size=n)
+        df = pd.DataFrame(data)
+        df.attrs.update(frame_id=frame_id, child_frame_id=child)
+        out[topic] = (msgtype, df)
+    return out
+
+
+def make_bags(out: Path, durations: list[float], compressions: list[str]) -> list[Path]:
+    from jou_lib import bags
+
+    paths = []
+    for duration in durations:
+        tables = None
+        for comp in compressions:
+            path = out / f"jackal_{_label(duration)}_{comp}.bag"
+            if not path.exists():
+                tables = tables or make_tables(duration)
+                t = time.perf_counter()
+                bags.write_bag(path, tables, compression=None if comp == "none" else comp)
+                print(f"wrote {path} ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t:.0f} s", flush=True)
+            paths.append(path)
+    return paths
+
+
+def _label(duration: float) -> str:
+    return f"{duration / 3600:g}h" if duration >= 3600 else f"{duration / 60:g}min"
+
+
+# ---------------------------------------------------------------------------------------------
+# The contenders (each run in a child process: python bench_extract.py --child NAME BAG)
+# ---------------------------------------------------------------------------------------------
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def _topics(bag: Path) -> list[str]:
+    from jou_lib import bags
+
+    return [t for t, mt in bags.list_topics(bag).items() if mt in bags.SUPPORTED_MSGTYPES]
+
+
+def child(name: str, bag: Path) -> dict:
+    """Run one contender once; return wall time, messages and memory."""
+    topics = _topics(bag) if name not in ("cat", "python read") else []
+    if name == "python read":
+        start, base = time.perf_counter(), _rss_mb()
+        with open(bag, "rb") as fh:
+            n = len(fh.read())
+        return _result(start, base, 0, bytes_read=n)
+    if name == "decompress x2":
+        from concurrent.futures import ThreadPoolExecutor
+
+        from rosbags.rosbag1 import Reader
+
+        with Reader(bag) as reader:  # locate the chunks (untimed)
+            chunks = list(reader.chunks.values())
+            start, base = time.perf_counter(), _rss_mb()
+            fd = os.open(bag, os.O_RDONLY)
+
+            def one(c: object) -> int:
+                return len(c.decompressor(os.pread(fd, c.datasize, c.datapos)))  # type: ignore[attr-defined]
+
+            with ThreadPoolExecutor(2) as pool:
+                n = sum(pool.map(one, chunks))
+            os.close(fd)
+        return _result(start, base, 0, bytes_out=n)
+    if name in ("jou", "jou odom", "jou rosbags"):
+        from jou_lib import bags
+
+        bags.FAST_READER = name != "jou rosbags"
+        want = [ODOM] if name == "jou odom" else topics
+        start, base = time.perf_counter(), _rss_mb()
+        tables = bags.read_topics(bag, want, progress=False)
+        return _result(start, base, sum(len(df) for df in tables.values()))
+    if name == "rosbags":
+        from rosbags.rosbag1 import Reader
+        from rosbags.typesys import Stores, get_typestore
+
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        start, base = time.perf_counter(), _rss_mb()
+        n = 0
+        with Reader(bag) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            for conn, _, raw in reader.messages(connections=conns):
+                ts.deserialize_ros1(raw, conn.msgtype)
+                n += 1
+        return _result(start, base, n)
+    if name == "AnyReader":
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        start, base = time.perf_counter(), _rss_mb()
+        n = 0
+        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            for conn, _, raw in reader.messages(connections=conns):
+                reader.deserialize(raw, conn.msgtype)
+                n += 1
+        return _result(start, base, n)
+    if name == "bagpy":
+        import bagpy  # noqa: F401 - fail early if missing
+        import pandas as pd
+
+        with tempfile.TemporaryDirectory() as tmp:  # bagpy writes its CSVs in a folder beside the bag
+            link = Path(tmp) / bag.name
+            link.symlink_to(bag.resolve())
+            start, base = time.perf_counter(), _rss_mb()
+            reader = bagpy.bagreader(str(link), verbose=False)
+            n = sum(len(pd.read_csv(reader.message_by_topic(t), usecols=[0])) for t in topics)
+            return _result(start, base, n)
+    if name == "evo":
+        from evo.tools import file_interface
+        from rosbags.rosbag1 import Reader
+
+        start, base = time.perf_counter(), _rss_mb()
+        with Reader(bag) as reader:
+            traj = file_interface.read_bag_trajectory(reader, ODOM)
+        return _result(start, base, traj.num_poses)
+    raise SystemExit(f"unknown contender {name}")
+
+
+def _result(start: float, base: float, messages: int, **extra: int) -> dict:
+    wall = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # kB on Linux
+    return {"wall": wall, "messages": messages, "peak_mb": peak, "base_mb": base, **extra}
+
+
+def available(name: str) -> bool:
+    mod = {"bagpy": "bagpy", "evo": "evo"}.get(name)
+    if mod is None:
+        return True
+    import importlib.util
+
+    return importlib.util.find_spec(mod) is not None
+
+
+def run(name: str, bag: Path) -> dict:
+    if name == "cat":
+        start = time.perf_counter()
+        subprocess.run(["cat", str(bag)], stdout=subprocess.DEVNULL, check=True)
+        return {"wall": time.perf_counter() - start, "messages": 0, "peak_mb": float("nan"), "base_mb": float("nan")}
+    proc = subprocess.run([sys.executable, __file__, "--child", name, str(bag)], capture_output=True, text=True)
+    if proc.returncode:
+        raise RuntimeError(f"{name} on {bag.name} failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ---------------------------------------------------------------------------------------------
+# The report
+# ---------------------------------------------------------------------------------------------
+
+
+def machine() -> str:
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), platform.processor())  # fmt: skip
+    mem = int(next(line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines() if line.startswith("MemTotal")))
+    import lz4
+    import numpy
+    import pandas
+    import rosbags
+
+    versions = f"Python {platform.python_version()}, numpy {numpy.__version__}, pandas {pandas.__version__}, " \
+               f"rosbags {rosbags.__version__ if hasattr(rosbags, '__version__') else _version('rosbags')}, " \
+               f"lz4 {lz4.__version__}"  # fmt: skip
+    for pkg in ("bagpy", "evo"):
+        if available(pkg):
+            versions += f", {pkg} {_version(pkg)}"
+    return f"{cpu}, {len(os.sched_getaffinity(0))} CPUs, {mem / 1e6:.0f} GB RAM; {platform.system()} " \
+           f"{platform.release()}; {versions}"  # fmt: skip
+
+
+def _version(pkg: str) -> str:
+    from importlib.metadata import version
+
+    return version(pkg)
+
+
+def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]:
+    lines = []
+    for bag in bags_:
+        size = bag.stat().st_size / 1e6
+        rows = {name: results[(bag, name)] for name in contenders if results.get((bag, name))}
+        if not rows:
+            continue
+        jou = statistics.median(r["wall"] for r in rows["jou"]) if "jou" in rows else float("nan")
+        lines += ["", f"{bag.name}: {size:.0f} MB", "",
+                  "| contender | runs | wall s (median) | min s | messages | msg/s | MB/s | peak MB | peak − imports MB | × jou |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for name, runs in rows.items():
+            wall = statistics.median(r["wall"] for r in runs)
+            msgs = runs[0]["messages"]
+            peak = max(r["peak_mb"] for r in runs)
+            above = max(r["peak_mb"] - r["base_mb"] for r in runs)
+            rate = f"{msgs / wall:,.0f}" if msgs else ""
+            lines.append(f"| {name} | {len(runs)} | {wall:.3f} | {min(r['wall'] for r in runs):.3f} | "
+                         f"{msgs or ''} | {rate} | {size / wall:,.0f} | {peak:.0f} | {above:.0f} | {wall / jou:.2f} |")  # fmt: skip
+    return lines
+
+
+def goals(results: dict, bags_: list[Path]) -> list[str]:
+    def med(bag: Path | None, name: str) -> float:
+        runs = results.get((bag, name)) if bag else None
+        return statistics.median(r["wall"] for r in runs) if runs else float("nan")
+
+    def big(comp: str) -> Path | None:
+        cands = [b for b in bags_ if b.name.endswith(f"_{comp}.bag")]
+        return max(cands, key=lambda b: b.stat().st_size, default=None)
+
+    none, bz2 = big("none"), big("bz2")
+    out = ["", "Goals (the largest bag of each compression):", ""]
+    if none:
+        r = med(none, "jou") / med(none, "python read")
+        out.append(f"- all five topics within 1.5x of reading the whole file in Python: {r:.2f}x -> {'met' if r <= 1.5 else 'NOT met'}")
+        r = med(none, "rosbags") / med(none, "jou")
+        out.append(f"- >= 20x rosbags per-message: {r:.1f}x -> {'met' if r >= 20 else 'NOT met'}")
+        r = med(none, "bagpy") / med(none, "jou")
+        out.append(f"- >= 100x bagpy: {r:.0f}x -> {'met' if r >= 100 else 'NOT met' if r == r else 'bagpy not run'}")
+        runs = results.get((none, "jou"), [])
+        if runs:
+            peak = max(x["peak_mb"] for x in runs)
+            above = max(x["peak_mb"] - x["base_mb"] for x in runs)
+            out.append(f"- peak memory <= 150 MB ({none.stat().st_size / 1e6:.0f} MB bag): {peak:.0f} MB resident at most, "
+                       f"{above:.0f} MB above the imports -> {'met' if peak <= 150 else 'met above the imports' if above <= 150 else 'NOT met'}")  # fmt: skip
+    if bz2:
+        r = med(bz2, "jou") / med(bz2, "decompress x2")
+        out.append(f"- bz2 within 1.2x of two-thread decompression of the same chunks: {r:.2f}x -> {'met' if r <= 1.2 else 'NOT met'}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--child", nargs=2, metavar=("CONTENDER", "BAG"), help=argparse.SUPPRESS)
+    ap.add_argument("--bag", action="append", type=Path, help="a bag to use (instead of generating them); repeatable")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench", help="where to generate the bags")
+    ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 3600.0], help="bag durations, s")
+    ap.add_argument("--compressions", nargs="+", default=["none", "lz4", "bz2"], choices=["none", "lz4", "bz2"])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--slow-rounds", type=int, default=1, help="rounds in which the slow contenders run")
+    ap.add_argument("--contenders", nargs="+", default=FAST + SLOW, choices=FAST + SLOW)
+    ap.add_argument("--markdown", type=Path, help="also write the tables to this file")
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.child[0], Path(args.child[1]))))
+        return 0
+
+    contenders = [c for c in args.contenders if available(c)]
+    for c in set(args.contenders) - set(contenders):
+        print(f"{c} is not installed: skipped")
+    if args.bag:
+        bags_ = args.bag
+    else:
+        args.out.mkdir(parents=True, exist_ok=True)
+        bags_ = make_bags(args.out, args.durations, args.compressions)
+    results: dict = {}
+    started = time.strftime("%Y-%m-%d %H:%M")
+    load0 = os.getloadavg()
+    for rnd in range(args.rounds):
+        for bag in bags_:
+            compressed = not bag.name.endswith("_none.bag") and _compressed(bag)
+            names = [c for c in contenders if (c in FAST or rnd < args.slow_rounds) and (c != "decompress x2" or compressed)]
+            k = rnd % len(names)
+            for name in names[k:] + names[:k]:  # rotated from round to round
+                res = run(name, bag)
+                results.setdefault((bag, name), []).append(res)
+                print(f"round {rnd + 1} {bag.name:28s} {name:14s} {res['wall']:8.3f} s  peak {res['peak_mb']:6.0f} MB", flush=True)
+    head = [f"bench_extract.py, {started}; {machine()}",
+            f"load average (1 min) at the start {load0[0]:.2f}, at the end {os.getloadavg()[0]:.2f}; "
+            f"{args.rounds} rounds, slow contenders in {args.slow_rounds}"]  # fmt: skip
+    lines = head + report(results, bags_, contenders) + goals(results, bags_)
+    print("\n".join(lines))
+    if args.markdown:
+        args.markdown.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+def _compressed(bag: Path) -> bool:
+    from jou_lib import bags
+
+    index = bags._read_ros1_index(bag)
+    fd = os.open(bag, os.O_RDONLY)
+    try:
+        return bags._chunk_layout(fd, index.chunks[0], {}).compression != "none"
+    finally:
+        os.close(fd)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

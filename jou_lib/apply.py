@@ -1,0 +1,189 @@
+"""``jou apply``: the thesis's §7 proposal run over a bag — corrected poses and covariances between
+SLAM-like updates, gated on the IMU state (eqs. 7.1–7.3, :mod:`jou_lib.accumulator`).
+
+The bag's ``/odometry/filtered`` poses are fed to :class:`~jou_lib.accumulator.UncertaintyAccumulator`
+one by one with the commanded velocities of ``/cmd_vel`` (the last command received at or before
+each pose). The thesis's SLAM updated every 15 cm driven: at each update the accumulated covariance
+is what a SLAM would take (the row is flagged ``update``), then Σ := 0. The bag holds no SLAM pose,
+so the corrected pose carries on through an update (a SLAM would replace it).
+
+* **IMU gate** (§7): the thesis's rule (:func:`~jou_lib.accumulator.imu_initialised`) on the raw and
+  filtered positions from the bag start (the filtered interpolated to the raw header stamps, as in
+  :mod:`jou_lib.legs`); offline, the verdict after the first 5 cm applies to the whole bag. IMU not
+  initialised, or undecided (the robot never drove 5 cm): the model is not applied.
+* **Commands**: the model is calibrated at one speed (``reference_speed``, the thesis's 0.5 m/s); the
+  commands are mapped to it keeping the curvature, ``vθ' = wz · v_ref/|vx|``, so the ramps of a
+  smooth start and stop count as the set point they belong to (rounded to 1e-3 rad/s).
+* **A valid covariance**: with the linear scaling of a quadratic model a non-PSD covariance
+  increment (the six entries are fitted independently) is replaced by its nearest PSD matrix and
+  counted; compounded and physical covariances are PSD by construction. Every Σ written is PSD.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from . import robot
+from ._io import atomic_write
+from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
+from .errors import JouError
+from .geometry import yaw_from_quaternion
+from .model import QuadraticModel, read_model
+from .physics import PhysicalModel, read_physical_model
+
+__all__ = ["POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "read_any_model", "apply_model", "write_poses"]
+
+#: Columns of ``POSES.csv``: SI units, covariance of the corrected pose (m², m·rad, rad²).
+POSES_COLUMNS = (
+    "stamp_ns", "x", "y", "theta", "c_xx", "c_xy", "c_xtheta", "c_yy", "c_ytheta", "c_thetatheta",
+    "applied", "since_update", "update", "ekf_x", "ekf_y", "ekf_theta",
+)  # fmt: skip
+#: The thesis's SLAM updated after every 15 cm driven.
+UPDATE_DISTANCE_M = 0.15
+#: The speed the thesis's model was calibrated at (m/s).
+REFERENCE_SPEED = 0.5
+
+
+def read_any_model(path: str | os.PathLike) -> QuadraticModel | PhysicalModel:
+    """A MODEL.yaml (the quadratic model, SPEC §4) or a physical model (``kind: physical``)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise JouError(str(path), "no such file") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise JouError(str(path), f"cannot read YAML: {str(err).splitlines()[0] if str(err) else err}") from None
+    if isinstance(doc, dict) and doc.get("kind") == "physical":
+        return read_physical_model(path)
+    return read_model(path)
+
+
+def _planar(df: pd.DataFrame) -> np.ndarray:
+    yaw = yaw_from_quaternion(*(df[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
+    return np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw])
+
+
+def _imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
+    """The §7 rule from the bag start: raw positions vs the filtered ones at the raw header stamps."""
+    if len(raw) < 2 or len(filt) < 2:
+        return None
+    rs, fs = raw["stamp_ns"].to_numpy(np.int64), filt["stamp_ns"].to_numpy(np.int64)
+    inside = (rs >= fs.min()) & (rs <= fs.max())
+    if not inside.any():
+        return None
+    order = np.argsort(fs, kind="stable")
+    f_xy = np.column_stack([np.interp(rs[inside], fs[order], filt[c].to_numpy(float)[order]) for c in ("x", "y")])
+    r_xy = raw[["x", "y"]].to_numpy(float)[inside]
+    return imu_initialised(r_xy, f_xy, IMU_MIN_DISTANCE_M, IMU_MIN_DIFFERENCE_M)
+
+
+def apply_model(
+    model: QuadraticModel | PhysicalModel | str | os.PathLike,
+    bag: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    scaling: str = "linear",
+    update_distance: float = UPDATE_DISTANCE_M,
+    reference_speed: float = REFERENCE_SPEED,
+) -> pd.DataFrame:
+    """Corrected poses and covariances over a bag between SLAM-like updates (module docstring).
+
+    Parameters
+    ----------
+    model : model or path
+        A :class:`~jou_lib.model.QuadraticModel`, a :class:`~jou_lib.physics.PhysicalModel`, or the
+        path of a MODEL.yaml or physical model YAML.
+    bag : path
+        A bag with ``/odometry/filtered``, ``/jackal_velocity_controller/odom`` and ``/cmd_vel``.
+    out : path, optional
+        Where to write POSES.csv (columns :data:`POSES_COLUMNS`), atomically.
+    scaling : {'linear', 'compounded'}
+        How the covariance grows with distance (:mod:`jou_lib.accumulator`).
+    update_distance : float
+        m driven between two updates (Σ := 0); the thesis's SLAM: 0.15 m.
+    reference_speed : float
+        m/s, the speed the model was calibrated at.
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`POSES_COLUMNS`, one row per filtered odometry message. ``attrs``: imu_ok,
+        n_updates, n_projected (non-PSD increments replaced), scaling, model kind.
+
+    Raises
+    ------
+    JouError
+        A missing file or topic, an unreadable model, a bad argument.
+    """
+    from .bags import list_topics, read_topics  # only the bag module imports rosbags
+
+    if scaling not in SCALINGS:
+        raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
+    if not update_distance > 0:
+        raise JouError("update distance", f"must be > 0 m, got {update_distance}")
+    if not reference_speed > 0:
+        raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
+    if isinstance(model, (str, os.PathLike)):
+        model = read_any_model(model)
+    bag = Path(bag)
+    if not bag.exists():
+        raise JouError(str(bag), "no such file")
+    present = list_topics(bag)
+    need = (robot.TOPIC_ODOM_FILTERED, robot.TOPIC_ODOM_RAW, robot.TOPIC_CMD_VEL)
+    for topic in need:
+        if topic not in present:
+            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
+    tables = read_topics(bag, need)
+    filt, raw, cmd = (tables[t] for t in need)
+    if len(filt) == 0:
+        raise JouError(f"{bag.name}: {robot.TOPIC_ODOM_FILTERED}", "no messages")
+    imu_ok = _imu_state(raw, filt)
+    poses = _planar(filt)
+    t_f = filt["time_ns"].to_numpy(np.int64)
+    t_c = cmd["time_ns"].to_numpy(np.int64)
+    k = np.searchsorted(t_c, t_f, side="right") - 1
+    vx_c = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
+    wz_c = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
+    moving = np.abs(vx_c) > 1e-3
+    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
+    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+
+    acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
+    out_rows = np.empty((len(poses), len(POSES_COLUMNS)))
+    since, n_updates = 0.0, 0
+    apply = bool(imu_ok)
+    for i, pose in enumerate(poses):
+        st = acc.step(pose, vx_m[i], vt_m[i], apply)
+        since += st.distance
+        upd = since >= update_distance
+        c = st.cov
+        out_rows[i] = (t_f[i], *st.pose, c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2],
+                       st.applied, since, upd, *pose)  # fmt: skip
+        if upd:
+            n_updates += 1
+            acc.reset(st.pose)
+            acc.step(pose, vx_m[i], vt_m[i], apply)  # re-anchor at this EKF pose
+            since = 0.0
+    df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
+    df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
+    df = df.astype({"applied": bool, "update": bool})
+    df.attrs.update(imu_ok=imu_ok, n_updates=n_updates, n_projected=acc.n_projected, scaling=scaling,
+                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name)  # fmt: skip
+    if out is not None:
+        write_poses(df, out)
+    return df
+
+
+def write_poses(df: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Write POSES.csv atomically (floats in full precision, booleans true/false)."""
+    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(POSES_COLUMNS) + "\n")
+        for rec in df[list(POSES_COLUMNS)].itertuples(index=False):
+            fh.write(",".join(
+                ("true" if v else "false") if isinstance(v, (bool, np.bool_)) else
+                str(int(v)) if isinstance(v, (int, np.integer)) else repr(float(v)) for v in rec
+            ) + "\n")  # fmt: skip

@@ -1,0 +1,894 @@
+"""How good is the model? Intervals for its coefficients, prediction of held-out velocities, a valid
+covariance everywhere, and the consistency (NEES) of the accumulated covariance on held-out legs.
+
+* **Coefficient intervals** (:func:`coefficient_intervals`, :func:`bootstrap_intervals`): the
+  quadratic fit ``X = A⁺B`` (4.58) is linear in the group statistics, so its covariance follows
+  from theirs. ``'sampling'``: the sampling variances of the statistics of Gaussian legs — a mean
+  component Σ_ii/n, a covariance entry (Σ_ij² + Σ_ii Σ_jj)/(n − 1) (Wishart) — propagated exactly,
+  ``Cov X = A⁺ V A⁺ᵀ``, normal quantiles; it needs only the published statistics. ``'ols'``: the
+  textbook least-squares interval from the residuals, ``s² (AᵀA)⁻¹`` with t(N − 3): it also
+  covers a misfit of the quadratic, but with N = 4 groups it rests on one degree of freedom.
+  ``'bootstrap'``: legs resampled with replacement within each group (percentile intervals); needs
+  the legs. ``'parametric'``: Gaussian legs drawn from the published statistics (no legs needed;
+  the same assumptions as 'sampling').
+* **Leave-one-velocity-out** (:func:`lovo_cv`): each trajectory (a forward vθ and its backward leg)
+  is held out, both models are fitted to the others and predict its mean and covariance.
+* **Positive semi-definiteness** (:func:`psd_check`, :func:`fit_cholesky_model`): the six
+  covariance entries of the quadratic model are fitted independently; a fit of a Cholesky factor
+  ``Σ(vθ) = L(vθ) L(vθ)ᵀ`` with L quadratic in vθ is PSD everywhere.
+* **Consistency** (:func:`nees`, :func:`anees_bounds`, :func:`accumulate_tracks`): the normalised
+  estimation error squared ``rᵀ Σ⁻¹ r`` of held-out legs, averaged, against its χ² bounds; and the
+  fraction of legs inside the 95 % region.
+
+Pure math except :func:`extract_tracks`, which reads bags through :mod:`jou_lib.bags`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+from scipy import stats as _sps
+from scipy.optimize import least_squares
+
+from . import robot
+from .accumulator import UncertaintyAccumulator, nearest_psd
+from .errors import JouError
+from .geometry import p, pose_from_triplet, se2, se2_inv, yaw_from_quaternion
+from .model import COMPONENTS, SIDES, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic, side_of
+from .physics import (
+    PhysicalFit,
+    PhysicsParams,
+    adjoint,
+    fit_physical_model,
+    frame_offset_error,
+    heading_change,
+    odometry_paths,
+    predict,
+    predict_mean,
+    side_of_group,
+    simulate_leg_errors,
+)
+from .statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
+
+__all__ = [
+    "TERMS",
+    "METHODS",
+    "sampling_variances",
+    "coefficient_intervals",
+    "bootstrap_intervals",
+    "parametric_bootstrap_intervals",
+    "model_groups",
+    "draw_groups",
+    "coverage_study",
+    "physical_coverage",
+    "kl_divergence",
+    "lovo_cv",
+    "lovo_summary",
+    "lever_arm_table",
+    "lever_arm_evidence",
+    "lever_arm_robustness",
+    "psd_check",
+    "CholeskySideFit",
+    "CholeskyModel",
+    "fit_cholesky_model",
+    "nees",
+    "anees_bounds",
+    "consistency",
+    "LegTrack",
+    "extract_tracks",
+    "physics_dataset",
+    "simulate_tracks",
+    "tracks_legs",
+    "accumulate_tracks",
+    "consistency_table",
+]
+
+TERMS = ("a", "b", "c")
+METHODS = ("sampling", "ols", "bootstrap", "parametric")
+_E = ("e_x", "e_y", "e_theta")
+
+
+# --- 1. intervals for the quadratic coefficients ---------------------------------------------
+
+
+def sampling_variances(g: GroupStats) -> NDArray[np.float64]:
+    """Sampling variances of a group's nine statistics [µ̂ (3), S (m1 … m6)] for Gaussian legs."""
+    S = g.cov
+    i, j = np.triu_indices(3)
+    return np.concatenate([np.diag(S) / g.n, (S[i, j] ** 2 + S[i, i] * S[j, j]) / max(g.n - 1, 1)])
+
+
+def _side_groups(groups: Iterable[GroupStats], side: str) -> list[GroupStats]:
+    return [g for g in groups if g.imu_ok and side_of(g.vx) == side]
+
+
+def _frame(rows) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=["side", "component", "term", "estimate", "se", "lower", "upper", "method"])
+
+
+def coefficient_intervals(groups: Sequence[GroupStats], method: str = "sampling", level: float = 0.95) -> pd.DataFrame:
+    """Confidence intervals for every coefficient a, b, c of the quadratic fit, per side.
+
+    ``method``: ``'sampling'`` (the statistics' sampling error propagated exactly through X = A⁺B,
+    normal quantiles) or ``'ols'`` (residual variance s² = r/(N − 3), ``s² (AᵀA)⁻¹``, t(N − 3);
+    NaN when N = 3). Only IMU-initialised groups enter, as in :func:`jou_lib.model.fit_model`.
+
+    Returns
+    -------
+    DataFrame
+        side, component, term, estimate, se, lower, upper, method (SI units per d0).
+    """
+    if method not in ("sampling", "ols"):
+        raise ValueError(f"method must be 'sampling' or 'ols', got {method!r}")
+    rows = []
+    for side in SIDES:
+        used = _side_groups(groups, side)
+        v = np.array([g.vtheta for g in used])
+        X, res = fit_quadratic(v, np.array([g.b_row for g in used]))
+        A = design_matrix(v)
+        P = np.linalg.pinv(A)
+        N = len(used)
+        if method == "sampling":
+            V = np.array([sampling_variances(g) for g in used])  # (N, 9)
+            se = np.sqrt(np.einsum("kn,ni,kn->ki", P, V, P))
+            q = _sps.norm.ppf(0.5 + level / 2)
+        else:
+            dof = N - 3
+            s2 = res / dof if dof > 0 else np.full(9, np.nan)
+            se = np.sqrt(np.outer(np.diag(np.linalg.inv(A.T @ A)), s2))
+            q = _sps.t.ppf(0.5 + level / 2, dof) if dof > 0 else np.nan
+        for i, comp in enumerate(COMPONENTS):
+            for t, term in enumerate(TERMS):
+                est, s = X[t, i], se[t, i]
+                rows.append((side, comp, term, est, s, est - q * s, est + q * s, method))
+    return _frame(rows)
+
+
+def _stats_of(E: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The nine statistics [µ̂, S (m1 … m6)] of leg errors (..., n, 3), ddof = 1; shape (..., 9)."""
+    mu = E.mean(axis=-2)
+    D = E - mu[..., None, :]
+    S = np.einsum("...ni,...nj->...ij", D, D) / (E.shape[-2] - 1)
+    return np.concatenate([mu, cov_to_vec(S)], axis=-1)
+
+
+def _intervals_from_draws(X_hat: dict, draws: dict, level: float, method: str) -> pd.DataFrame:
+    lo, hi = 50 * (1 - level), 50 * (1 + level)
+    rows = []
+    for side in SIDES:
+        D = draws[side]  # (B, 3, 9)
+        ql, qh = np.percentile(D, [lo, hi], axis=0)
+        sd = D.std(axis=0, ddof=1)
+        for i, comp in enumerate(COMPONENTS):
+            for t, term in enumerate(TERMS):
+                rows.append((side, comp, term, X_hat[side][t, i], sd[t, i], ql[t, i], qh[t, i], method))
+    return _frame(rows)
+
+
+def _groups_of_legs(legs: pd.DataFrame) -> list[tuple[tuple, NDArray[np.float64]]]:
+    out = []
+    for key, grp in legs.groupby(["trajectory", "vx", "vtheta", "imu_ok"], sort=False):
+        out.append((key, grp[list(_E)].to_numpy(float)))
+    return out
+
+
+def bootstrap_intervals(legs: pd.DataFrame, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
+    """Percentile bootstrap intervals of the quadratic coefficients: legs resampled within each group.
+
+    ``legs``: one row per leg with trajectory, vx, vtheta, imu_ok, e_x, e_y, e_theta (a LEGS.csv
+    table, outliers already removed). Each replicate resamples every IMU-initialised group's legs
+    with replacement, recomputes its mean and covariance (ddof = 1) and refits (4.58).
+    ``df.attrs['draws']``: {side: (n_boot, 3, 9)}.
+    """
+    rng = np.random.default_rng(seed)
+    stats = {s: [] for s in SIDES}
+    vt = {s: [] for s in SIDES}
+    for (traj, vx, vth, ok), E in _groups_of_legs(legs):
+        if not ok:
+            continue
+        n = len(E)
+        if n < 4:
+            raise JouError(f"legs: {traj} (vx {vx:g}, vtheta {vth:g})", f"{n} legs; the bootstrap needs at least 4")
+        idx = rng.integers(0, n, size=(n_boot, n))
+        side = side_of(vx)
+        stats[side].append((_stats_of(E), _stats_of(E[idx])))
+        vt[side].append(vth)
+    return _fit_draws(stats, vt, level, "bootstrap")
+
+
+def _fit_draws(stats, vt, level, method):
+    X_hat, draws = {}, {}
+    for side in SIDES:
+        if len(set(vt[side])) < 3:
+            raise JouError("legs", f"{side}: fewer than 3 distinct vtheta with imu_ok = true")
+        P = np.linalg.pinv(design_matrix(vt[side]))  # (3, N)
+        full = np.array([s[0] for s in stats[side]])  # (N, 9)
+        boot = np.stack([s[1] for s in stats[side]], axis=1)  # (B, N, 9)
+        X_hat[side] = P @ full
+        draws[side] = np.einsum("kn,bni->bki", P, boot)
+    df = _intervals_from_draws(X_hat, draws, level, method)
+    df.attrs["draws"] = draws
+    return df
+
+
+def parametric_bootstrap_intervals(groups: Sequence[GroupStats], n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
+    """Percentile intervals from Gaussian legs drawn from the group statistics themselves.
+
+    For published statistics without legs: each replicate draws n_g legs from N(µ̂_g, Σ̂_g) for every
+    group, recomputes the statistics and refits. It shares the assumptions of ``'sampling'``
+    (Gaussian, independent legs) and shows whether the normal approximation holds.
+    """
+    rng = np.random.default_rng(seed)
+    stats = {s: [] for s in SIDES}
+    vt = {s: [] for s in SIDES}
+    for g in groups:
+        if not g.imu_ok:
+            continue
+        L = np.linalg.cholesky(nearest_psd(g.cov) + 1e-18 * np.eye(3))
+        E = g.mean + rng.standard_normal((n_boot, g.n, 3)) @ L.T
+        side = side_of(g.vx)
+        stats[side].append((g.b_row, _stats_of(E)))
+        vt[side].append(g.vtheta)
+    return _fit_draws(stats, vt, level, "parametric")
+
+
+def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M) -> list[GroupStats]:
+    """The true group statistics of the five simulated trajectories (forward vθ, backward −vθ).
+
+    ``truth``: a :class:`QuadraticModel` (mean and covariance at vθ per d0, the covariance made PSD
+    as the simulator draws it) or :class:`PhysicsParams` (:func:`jou_lib.physics.predict`).
+    """
+    from .simulate.uncertainty import MODEL_TRAJECTORIES
+
+    out = []
+    for name, vt in MODEL_TRAJECTORIES:
+        for vx, v in ((0.5, vt), (-0.5, -vt)):
+            if isinstance(truth, PhysicsParams):
+                mu, S = predict(truth, vx, v, d0, side_of_group(vx, v))
+            else:
+                mu, S = truth.side(vx).mean_cov(v)
+                mu, S = np.asarray(mu) * d0 / truth.d0, nearest_psd(np.asarray(S)) * d0 / truth.d0
+            out.append(GroupStats(name, vx, v, True, n, 0, d0, *mu, *cov_to_vec(S), source="truth"))
+    return out
+
+
+def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_LENGTH_M) -> tuple[list[GroupStats], pd.DataFrame]:
+    """Legs of the five trajectories drawn from a truth, without bags, and their group statistics.
+
+    A :class:`QuadraticModel` truth: Gaussian legs, as the simulator draws them; a
+    :class:`PhysicsParams` truth: :func:`jou_lib.physics.simulate_leg_errors` (the simulator's
+    physics, without the Leica's noise).
+    """
+    rows, groups = [], []
+    for g in model_groups(truth, n, d0):
+        if isinstance(truth, PhysicsParams):
+            E, _ = simulate_leg_errors(truth, np.full(n, g.vx), np.full(n, g.vtheta), d0, side_of_group(g.vx, g.vtheta), rng)
+        else:
+            L = np.linalg.cholesky(g.cov + 1e-18 * np.eye(3))
+            E = g.mean + rng.standard_normal((n, 3)) @ L.T
+        mu, S = mean_and_covariance(E)
+        groups.append(replace(g, **dict(zip(_E, mu)), **dict(zip(COV_KEYS, cov_to_vec(S))), source="drawn"))
+        rows.append(pd.DataFrame({"trajectory": g.trajectory, "vx": g.vx, "vtheta": g.vtheta, "imu_ok": True,
+                                  "e_x": E[:, 0], "e_y": E[:, 1], "e_theta": E[:, 2], "distance": d0}))  # fmt: skip
+    return groups, pd.concat(rows, ignore_index=True)
+
+
+def _true_coefficients(truth, d0) -> dict:
+    tg = model_groups(truth, 10, d0)
+    out = {}
+    for side in SIDES:
+        used = _side_groups(tg, side)
+        out[side], _ = fit_quadratic([g.vtheta for g in used], np.array([g.b_row for g in used]))
+    return out
+
+
+def _wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    z = _sps.norm.ppf(0.5 + level / 2)
+    ph = k / n
+    c = (ph + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h
+
+
+def coverage_study(
+    truth,
+    n_legs: int = 40,
+    reps: int = 200,
+    seed: int = 0,
+    n_boot: int = 300,
+    level: float = 0.95,
+    methods: Sequence[str] = ("sampling", "ols", "bootstrap"),
+) -> pd.DataFrame:
+    """How often the intervals contain the true coefficients, over ``reps`` simulated experiments.
+
+    Each replicate draws ``n_legs`` legs per group from ``truth`` (:func:`draw_groups`), fits, and
+    checks the 54 intervals (2 sides × 9 components × a, b, c) of every method against the true
+    coefficients (the least-squares fit of the true group statistics: the truth itself for a
+    quadratic truth). Returns per method: intervals, covered, rate and its 95 % Wilson interval,
+    and the rate per term.
+    """
+    rng = np.random.default_rng(seed)
+    X_true = _true_coefficients(truth, robot.LEG_LENGTH_M)
+    truth_vec = np.concatenate([X_true[s].T.reshape(-1) for s in SIDES])  # side, component, term order
+    hits = {m: [] for m in methods}
+    for r in range(reps):
+        groups, legs = draw_groups(truth, n_legs, rng)
+        for m in methods:
+            if m == "bootstrap":
+                df = bootstrap_intervals(legs, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
+            elif m == "parametric":
+                df = parametric_bootstrap_intervals(groups, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
+            else:
+                df = coefficient_intervals(groups, m, level)
+            hits[m].append((df["lower"].to_numpy() <= truth_vec) & (truth_vec <= df["upper"].to_numpy()))
+    rows = []
+    terms = np.tile(TERMS, 2 * len(COMPONENTS))
+    for m in methods:
+        H = np.array(hits[m])
+        k, n = int(H.sum()), H.size
+        lo, hi = _wilson(k, n, level)
+        rows.append({"method": m, "intervals": n, "covered": k, "rate": k / n, "rate_lo": lo, "rate_hi": hi,
+                     **{f"rate_{t}": float(H[:, terms == t].mean()) for t in TERMS},
+                     "rate_mean_components": float(H[:, np.tile(np.repeat(np.arange(9) < 3, 3), 2)].mean()),
+                     "rate_cov_components": float(H[:, np.tile(np.repeat(np.arange(9) >= 3, 3), 2)].mean())})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def physical_coverage(
+    params: PhysicsParams, n_legs: int = 40, reps: int = 100, seed: int = 0, level: float = 0.95, lever: str = "mirrored"
+) -> pd.DataFrame:
+    """Coverage of the physical model's parameter intervals (estimate ± z·se) over simulated experiments.
+
+    Legs from :func:`jou_lib.physics.simulate_leg_errors` (the simulator's physics) for the five
+    trajectories; per parameter: the truth, the mean estimate, its spread, the mean stated standard
+    error and the fraction of intervals containing the truth.
+    """
+    rng = np.random.default_rng(seed)
+    truth = {"lever_x": params.lever_left[0], "lever_y": params.lever_left[1],
+             "lever_left_x": params.lever_left[0], "lever_left_y": params.lever_left[1],
+             "lever_right_x": params.lever_right[0], "lever_right_y": params.lever_right[1],
+             "scale": params.scale, "drift": params.drift, "turn_bias": params.turn_bias,
+             "q_long": params.q_long, "q_lat": params.q_lat, "q_theta": params.q_theta}  # fmt: skip
+    z = _sps.norm.ppf(0.5 + level / 2)
+    est, se = [], []
+    for _ in range(reps):
+        groups, _ = draw_groups(params, n_legs, rng)
+        f = fit_physical_model(groups, lever=lever)
+        est.append(f.estimate)
+        se.append(f.stderr)
+    E, S = pd.DataFrame(est), pd.DataFrame(se)
+    rows = []
+    for k in E.columns:
+        t = truth[k]
+        cov = ((E[k] - z * S[k] <= t) & (t <= E[k] + z * S[k])).to_numpy()
+        lo, hi = _wilson(int(cov.sum()), len(cov), level)
+        rows.append({"parameter": k, "truth": t, "mean": E[k].mean(), "sd": E[k].std(ddof=1), "mean_se": S[k].mean(),
+                     "rate": cov.mean(), "rate_lo": lo, "rate_hi": hi})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+# --- 2. prediction: leave-one-velocity-out ---------------------------------------------------
+
+
+def kl_divergence(mu0, S0, mu1, S1) -> float:
+    """KL(N(µ0, Σ0) ‖ N(µ1, Σ1)) in nats; ∞ when Σ1 is not positive definite."""
+    S1 = np.asarray(S1, dtype=float)
+    w = np.linalg.eigvalsh(S1)
+    if w[0] <= 0:
+        return math.inf
+    d = np.asarray(mu1, dtype=float) - np.asarray(mu0, dtype=float)
+    Si = np.linalg.inv(S1)
+    _, ld1 = np.linalg.slogdet(S1)
+    _, ld0 = np.linalg.slogdet(np.asarray(S0, dtype=float))
+    return float(0.5 * (np.trace(Si @ S0) + d @ Si @ d - 3 + ld1 - ld0))
+
+
+def lovo_cv(groups: Sequence[GroupStats], lever: str = "mirrored", readout: bool = False, turn_bias: bool = True) -> pd.DataFrame:
+    """Leave-one-velocity-out cross-validation of the quadratic and the physical model.
+
+    Each trajectory (IMU-initialised groups; its forward group at vθ and backward group at −vθ) is
+    held out in turn. The quadratic is refitted per side to the other vθ (3 points for 4 groups:
+    an exact parabola, extrapolated at the ends); the physical model
+    (:func:`jou_lib.physics.fit_physical_model`) to the other groups. Both predict the held-out
+    groups' mean and covariance.
+
+    Returns
+    -------
+    DataFrame
+        One row per (held-out group, model): trajectory, vx, vtheta, model, the prediction errors
+        (predicted − observed) ``err_e_x`` … ``err_c_thetatheta``, the KL divergence of the observed
+        distribution from the predicted one (∞ if the predicted Σ is not positive definite), and
+        ``pd`` (the predicted Σ is positive definite).
+    """
+    used = [g for g in groups if g.imu_ok]
+    trajs = list(dict.fromkeys(g.trajectory for g in used))
+    rows = []
+    for t in trajs:
+        train = [g for g in used if g.trajectory != t]
+        test = [g for g in used if g.trajectory == t]
+        phys = fit_physical_model(train, lever=lever, readout=readout, turn_bias=turn_bias)
+        for g in test:
+            side_train = [h for h in train if side_of(h.vx) == side_of(g.vx)]
+            preds = {}
+            if len({h.vtheta for h in side_train}) >= 3:
+                X, _ = fit_quadratic([h.vtheta for h in side_train], np.array([h.b_row for h in side_train]))
+                y = design_matrix([g.vtheta])[0] @ X
+                preds["quadratic"] = (y[:3], vec_to_cov(y[3:]))
+            preds["physical"] = phys.mean_cov(g.vx, g.vtheta, g.d0, phys.meta["sides"].get(g.trajectory))
+            for name, (mu, S) in preds.items():
+                err = np.concatenate([mu - g.mean, cov_to_vec(S) - cov_to_vec(g.cov)])
+                pdef = bool(np.linalg.eigvalsh(S)[0] > 0)
+                rows.append({"trajectory": t, "vx": g.vx, "vtheta": g.vtheta, "model": name,
+                             **{f"err_{c}": float(v) for c, v in zip(COMPONENTS, err)},
+                             "kl": kl_divergence(g.mean, g.cov, mu, S), "pd": pdef})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def lovo_summary(cv: pd.DataFrame) -> pd.DataFrame:
+    """Per model: RMS prediction errors of the means (mm, mm, mrad) and covariances (·10⁻⁶ SI), the
+    median KL divergence (nats) and the count of predicted covariances that are not positive definite."""
+    out = []
+    for m, sub in cv.groupby("model", sort=False):
+        r = {"model": m, "groups": len(sub)}
+        for c in _E:
+            r[f"rms_{c}"] = float(np.sqrt(np.mean(sub[f"err_{c}"] ** 2)) * 1e3)
+        r["rms_mean_xy_mm"] = float(np.sqrt(np.mean(sub["err_e_x"] ** 2 + sub["err_e_y"] ** 2)) * 1e3)
+        for c in COV_KEYS:
+            r[f"rms_{c}"] = float(np.sqrt(np.mean(sub[f"err_{c}"] ** 2)) * 1e6)
+        r["median_kl"] = float(np.median(sub["kl"]))
+        r["not_pd"] = int((~sub["pd"]).sum())
+        out.append(r)
+    return pd.DataFrame(out).set_index("model")
+
+
+def lever_arm_table(groups: Sequence[GroupStats], fit: PhysicalFit) -> pd.DataFrame:
+    """Per IMU-initialised group: the observed mean, the lever-arm term (L) of the fit, the whole
+    physical prediction and the residual (m, rad), with the heading change φ and the side."""
+    rows = []
+    pm = fit.params
+    for g in groups:
+        if not g.imu_ok:
+            continue
+        side = fit.meta["sides"].get(g.trajectory) or side_of_group(g.vx, g.vtheta)
+        phi = float(heading_change(g.vx, g.vtheta, g.d0, pm.turn_bias))
+        lev = frame_offset_error(phi, pm.lever(side))
+        full = predict_mean(pm, g.vx, g.vtheta, g.d0, side)
+        rows.append({"trajectory": g.trajectory, "vx": g.vx, "vtheta": g.vtheta, "side": side, "phi": phi,
+                     **{f"obs_{c}": v for c, v in zip(_E, g.mean)},
+                     **{f"lever_{c}": v for c, v in zip(_E, lev)},
+                     **{f"pred_{c}": v for c, v in zip(_E, full)},
+                     **{f"res_{c}": v for c, v in zip(_E, g.mean - full)},
+                     **{f"se_{c}": v for c, v in zip(_E, np.sqrt(np.diag(g.cov) / g.n))}})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def lever_arm_evidence(groups: Sequence[GroupStats], readout: bool = True) -> dict:
+    """The evidence on the hypothesis that the vθ-dependence of the mean errors is a lever-arm effect.
+
+    Fits the physical model with the lever arm mirrored, free per side, and fixed at 0 (the null);
+    compares them by an F test of the nested fits (robust to a misfit common to both: the larger
+    model's χ²/dof is the error scale); and measures how much of the **vθ-dependence** of e_x, e_y
+    — each group's mean minus the straight group of its direction — the lever-arm term (L) alone
+    explains (1 − SS(residual)/SS(vθ-dependence), over the turning groups).
+
+    Returns
+    -------
+    dict
+        ``fits`` {mirrored, per_side, none: PhysicalFit}, ``table`` (:func:`lever_arm_table` of the
+        mirrored fit), ``f_stat``, ``f_p`` (null vs mirrored), ``explained_by_lever``,
+        ``explained_by_physics``, ``ss_dependence`` (m²), ``chi2_ratio_none_mirrored``.
+    """
+    fits = {lv: fit_physical_model(groups, lever=lv, readout=readout) for lv in ("mirrored", "per_side", "none")}
+    fm, f0 = fits["mirrored"], fits["none"]
+    dp = f0.dof_mean - fm.dof_mean
+    F = ((f0.chi2_mean - fm.chi2_mean) / dp) / (fm.chi2_mean / fm.dof_mean)
+    pval = float(_sps.f.sf(F, dp, fm.dof_mean))
+    tab = lever_arm_table(groups, fm)
+    dep, res_l, res_p = [], [], []
+    for sign in (1, -1):
+        sub = tab[np.sign(tab["vx"]) == sign]
+        st = sub[np.isclose(sub["vtheta"], 0.0)]
+        if st.empty:
+            continue
+        st = st.iloc[0]
+        for _, r in sub[~np.isclose(sub["vtheta"], 0.0)].iterrows():
+            d = np.array([r.obs_e_x - st.obs_e_x, r.obs_e_y - st.obs_e_y])
+            dl = np.array([r.lever_e_x - st.lever_e_x, r.lever_e_y - st.lever_e_y])
+            dph = np.array([r.pred_e_x - st.pred_e_x, r.pred_e_y - st.pred_e_y])
+            dep.append(d)
+            res_l.append(d - dl)
+            res_p.append(d - dph)
+    ss = float(np.sum(np.square(dep)))
+    return {
+        "fits": fits,
+        "table": tab,
+        "f_stat": float(F),
+        "f_p": pval,
+        "f_dof": (int(dp), int(fm.dof_mean)),
+        "explained_by_lever": 1.0 - float(np.sum(np.square(res_l))) / ss,
+        "explained_by_physics": 1.0 - float(np.sum(np.square(res_p))) / ss,
+        "ss_dependence": ss,
+        "chi2_ratio_none_mirrored": f0.chi2_mean / fm.chi2_mean,
+    }
+
+
+def lever_arm_robustness(groups: Sequence[GroupStats]) -> pd.DataFrame:
+    """The lever arm fitted under every combination of the model's options: mirrored or per side,
+    with or without the turn bias and the readout variance, weighted by the groups' own or the
+    model's covariances (16 fits). One row per fit: the options, the lever-arm estimates and
+    standard errors (m), and χ²/dof of the means."""
+    rows = []
+    for lever in ("mirrored", "per_side"):
+        for tb in (True, False):
+            for rd in (True, False):
+                for w in ("model", "sample"):
+                    f = fit_physical_model(groups, lever=lever, turn_bias=tb, readout=rd, weights=w)
+                    lev = {k: v for k, v in f.estimate.items() if k.startswith("lever")}
+                    rows.append({"lever": lever, "turn_bias": tb, "readout": rd, "weights": w, **lev,
+                                 **{f"se_{k}": f.stderr[k] for k in lev}, "chi2_dof": f.chi2_mean / f.dof_mean})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+# --- 3. a valid covariance everywhere ----------------------------------------------------------
+
+
+def psd_check(model, vtheta_range: tuple[float, float] = (-0.3, 0.3), n: int = 601) -> pd.DataFrame:
+    """Is the model's Σ(vθ) positive semi-definite over a vθ range? One row per side.
+
+    Columns: side, min_eigenvalue (its smallest over the range, SI units per d0), at_vtheta,
+    non_psd_fraction (of the grid), non_psd (the vθ intervals where it is not, as text).
+    """
+    v = np.linspace(*vtheta_range, n)
+    rows = []
+    for side in SIDES:
+        fit = getattr(model, side)
+        y = fit.evaluate(v)
+        w = np.linalg.eigvalsh(vec_to_cov(y[:, 3:]))[:, 0]
+        bad = w < 0
+        spans, start = [], None
+        for k, b in enumerate(np.r_[bad, False]):
+            if b and start is None:
+                start = k
+            if not b and start is not None:
+                spans.append(f"[{v[start]:+.3f}, {v[k - 1]:+.3f}]")
+                start = None
+        i = int(np.argmin(w))
+        rows.append({"side": side, "min_eigenvalue": float(w[i]), "at_vtheta": float(v[i]),
+                     "non_psd_fraction": float(bad.mean()), "non_psd": ", ".join(spans) or "none"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+_TRIL = ((0, 0), (1, 0), (1, 1), (2, 0), (2, 1), (2, 2))
+
+
+def _L_of(coef: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Lower-triangular factors (…, 3, 3) from coefficients (3, 6) of the entries, quadratic in vθ."""
+    vals = np.stack([v**2, v, np.ones_like(v)], axis=-1) @ coef  # (…, 6)
+    L = np.zeros(np.shape(v) + (3, 3))
+    for k, (i, j) in enumerate(_TRIL):
+        L[..., i, j] = vals[..., k]
+    return L
+
+
+@dataclass(frozen=True)
+class CholeskySideFit:
+    """One side of a Cholesky-factor model: mean coefficients (3 × 3, as the thesis's) and the
+    coefficients (3 × 6) of L's entries l11 l21 l22 l31 l32 l33, each quadratic in vθ; Σ = L Lᵀ."""
+
+    mean_coefficients: NDArray[np.float64]
+    chol_coefficients: NDArray[np.float64]
+    vtheta: tuple[float, ...] = ()
+
+    def evaluate(self, vtheta: ArrayLike) -> NDArray[np.float64]:
+        """The nine components per d0 at vθ, as :meth:`jou_lib.model.SideFit.evaluate`."""
+        v = np.asarray(vtheta, dtype=float)
+        mean = np.stack([v**2, v, np.ones_like(v)], axis=-1) @ self.mean_coefficients
+        L = _L_of(self.chol_coefficients, v)
+        return np.concatenate([mean, cov_to_vec(L @ np.swapaxes(L, -1, -2))], axis=-1)
+
+    def mean_cov(self, vtheta: float):
+        y = self.evaluate(vtheta)
+        return y[..., :3], vec_to_cov(y[..., 3:])
+
+
+@dataclass(frozen=True)
+class CholeskyModel:
+    """A quadratic-mean model whose covariance ``L(vθ) L(vθ)ᵀ`` is PSD for every vθ."""
+
+    d0: float
+    forward: CholeskySideFit
+    backward: CholeskySideFit
+
+    def side(self, vx: float) -> CholeskySideFit:
+        return self.forward if vx >= 0 else self.backward
+
+
+def fit_cholesky_model(groups: Sequence[GroupStats]) -> CholeskyModel:
+    """Fit Σ(vθ) = L(vθ) L(vθ)ᵀ, L lower-triangular with entries quadratic in vθ, per side.
+
+    The means are fitted as the thesis does (4.58). The 18 coefficients of L minimise the squared
+    differences to the group covariances, each entry weighted by its Wishart standard deviation
+    (``scipy.optimize.least_squares``, started from the quadratic fit of the groups' Cholesky
+    factors). PSD for every vθ by construction.
+    """
+    sides = {}
+    d0 = None
+    for side in SIDES:
+        used = _side_groups(groups, side)
+        d0 = used[0].d0
+        v = np.array([g.vtheta for g in used])
+        Xm, _ = fit_quadratic(v, np.array([g.mean for g in used]))
+        S = np.array([cov_to_vec(g.cov) for g in used])
+        sd = np.array([np.sqrt(sampling_variances(g)[3:]) for g in used])
+        L0 = np.array([np.linalg.cholesky(nearest_psd(g.cov) + 1e-15 * np.eye(3)) for g in used])
+        start, _ = fit_quadratic(v, np.array([[L[i, j] for i, j in _TRIL] for L in L0]))
+
+        def residual(x):
+            L = _L_of(x.reshape(3, 6), v)
+            return ((cov_to_vec(L @ np.swapaxes(L, -1, -2)) - S) / sd).reshape(-1)
+
+        sol = least_squares(residual, start.reshape(-1), x_scale=np.abs(start.reshape(-1)) + 1e-4)
+        sides[side] = CholeskySideFit(Xm, sol.x.reshape(3, 6), tuple(float(x) for x in v))
+    return CholeskyModel(d0=d0, **sides)
+
+
+# --- 4./5. consistency: NEES ---------------------------------------------------------------------
+
+
+def nees(r: ArrayLike, S: ArrayLike) -> NDArray[np.float64]:
+    """Normalised estimation error squared ``rᵀ Σ⁻¹ r`` of errors (n, 3) with covariances (n, 3, 3)."""
+    r = np.asarray(r, dtype=float)
+    S = np.asarray(S, dtype=float)
+    return np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
+
+
+def anees_bounds(n: int, dim: int = 3, level: float = 0.95) -> tuple[float, float]:
+    """Two-sided bounds of the average NEES of n consistent errors: χ²(n·dim) quantiles / n."""
+    a = (1 - level) / 2
+    return float(_sps.chi2.ppf(a, n * dim) / n), float(_sps.chi2.ppf(1 - a, n * dim) / n)
+
+
+def consistency(r: ArrayLike, S: ArrayLike, level: float = 0.95) -> dict:
+    """Average NEES with its χ² bounds, and the fraction of errors inside their ``level`` region."""
+    e = nees(r, S)
+    n = len(e)
+    lo, hi = anees_bounds(n, 3, level)
+    inside = e <= _sps.chi2.ppf(level, 3)
+    clo, chi = _wilson(int(inside.sum()), n, 0.95)
+    return {"n": n, "anees": float(e.mean()), "anees_lo": lo, "anees_hi": hi,
+            "anees_ok": bool(lo <= e.mean() <= hi), "coverage": float(inside.mean()), "coverage_lo": clo,
+            "coverage_hi": chi}  # fmt: skip
+
+
+@dataclass
+class LegTrack:
+    """One leg's odometry and its reference checkpoints (from a bag, or simulated).
+
+    ``T_odo``: the filtered odometry's poses (n, 3, 3) from the leg start (reset there, so
+    ``T_odo[0] = I``); ``index``: the odometry sample of each checkpoint (m,); ``T_ref``: the
+    reference motion from the leg start to each checkpoint (m, 3, 3), eqs. (4.47)–(4.51);
+    ``distance``: the odometry's path length there (m); the last checkpoint is the leg end.
+    """
+
+    trajectory: str
+    side: str
+    vx: float
+    vtheta: float
+    imu_ok: bool
+    T_odo: NDArray[np.float64]
+    index: NDArray[np.int64]
+    T_ref: NDArray[np.float64]
+    distance: NDArray[np.float64]
+    bag: str = ""
+    leg: int = 0
+    loop: int = 0
+
+    @property
+    def errors(self) -> NDArray[np.float64]:
+        """e = p(T_L⁻¹ T_O) (4.54) at every checkpoint, (m, 3)."""
+        return p(se2_inv(self.T_ref) @ self.T_odo[self.index])
+
+    @property
+    def direction(self) -> str:
+        return "forward" if self.vx >= 0 else "backward"
+
+
+def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cmd_decimals: int = 3) -> list[LegTrack]:
+    """Leg tracks of the baglists' bags: the filtered odometry during each leg and the reference at
+    the Leica measurements made during it (``intermediate_topic``, default
+    :data:`jou_lib.simulate.uncertainty.TOPIC_LEICA_INTERMEDIATE`, when the bag has it) and at its end.
+
+    Legs, loops and their commanded velocities and IMU states are those of
+    :func:`jou_lib.legs.extract_bag_legs` and :func:`jou_lib.legs.pair_loops` (the wanted loops of
+    each baglist line). The odometry pose at a Leica message is its last message received at or
+    before it, as for the leg ends; the intermediate reference is ``T_LO⁻¹ T_L(s)`` of the leg's
+    start triplet and the intermediate triplet. Each bag is read once.
+    """
+    from .bags import list_topics, read_topics
+    from .legs import Baglist, _triplets, extract_bag_legs, pair_loops, parse_baglist
+    from .simulate.uncertainty import TOPIC_LEICA_INTERMEDIATE
+
+    topic_i = intermediate_topic or TOPIC_LEICA_INTERMEDIATE
+    if isinstance(baglists, (str, os.PathLike, Baglist)):
+        baglists = [baglists]
+    lists = [b if isinstance(b, Baglist) else parse_baglist(b) for b in baglists]
+    tracks: list[LegTrack] = []
+    for bl in lists:
+        loop_no = 0
+        for entry in bl.entries:
+            present = list_topics(entry.bag)
+            required = (robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_CMD_VEL, robot.TOPIC_LEICA)
+            for topic in required:
+                if topic not in present:
+                    raise JouError(f"{entry.bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
+            tables = read_topics(entry.bag, list(required) + ([topic_i] if topic_i in present else []))  # one pass
+            legs, _ = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables)
+            loops, _ = pair_loops(legs)
+            filt = tables[robot.TOPIC_ODOM_FILTERED]
+            t_f = filt["time_ns"].to_numpy(np.int64)
+            yaw = yaw_from_quaternion(*(filt[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
+            T = se2(filt["x"].to_numpy(float), filt["y"].to_numpy(float), yaw)
+            leica = tables[robot.TOPIC_LEICA]
+            r_main, _ = _triplets(leica)
+            if topic_i in tables and len(tables[topic_i]):
+                r_int, _ = _triplets(tables[topic_i])
+                t_int = tables[topic_i]["time_ns"].to_numpy(np.int64)
+            else:
+                r_int, t_int = np.zeros((0, 3, 3)), np.zeros(0, np.int64)
+            for pair in loops[: entry.loops]:
+                loop_no += 1
+                for leg in pair:
+                    k = leg["leg"]
+                    t0, t1 = leg["t_start_ns"], leg["t_end_ns"]
+                    i0 = int(np.searchsorted(t_f, t0, side="right")) - 1
+                    i1 = int(np.searchsorted(t_f, t1, side="right")) - 1
+                    T_odo = se2_inv(T[i0]) @ T[i0 : i1 + 1]
+                    path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T_odo[:, :2, 2], axis=0).T))])
+                    P0 = pose_from_triplet(r_main[k - 1])
+                    sel = np.flatnonzero((t_int > t0) & (t_int < t1))
+                    idx = [int(np.searchsorted(t_f, t_int[j], side="right")) - 1 - i0 for j in sel] + [i1 - i0]
+                    ends = [pose_from_triplet(r_int[j]) for j in sel] + [pose_from_triplet(r_main[k])]
+                    T_ref = se2_inv(P0) @ np.array(ends)
+                    idx = np.array(idx, dtype=np.int64)
+                    tracks.append(LegTrack(bl.title, bl.side, leg["vx"], leg["vtheta"], leg["imu_ok"], T_odo, idx,
+                                           T_ref, path[idx], entry.bag.name, k, loop_no))  # fmt: skip
+    if not tracks:
+        raise JouError(", ".join(str(b.path) for b in lists), "no complete loop of legs found")
+    return tracks
+
+
+def physics_dataset(out_dir: str | os.PathLike, params: PhysicsParams, seed: int, loops: int,
+                    checkpoints: Sequence[float] = (1.0, 2.0)) -> list[Path]:  # fmt: skip
+    """A physics-mode simulation of experiment 3 in ``out_dir``, made once: the baglists.
+
+    Reused when ``out_dir/.complete`` records the same parameters, seed, loops and checkpoints
+    (the simulator is byte-deterministic); otherwise simulated anew
+    (:func:`jou_lib.simulate.simulate_uncertainty` with ``physics=params``).
+    """
+    from .simulate import simulate_uncertainty
+
+    out = Path(out_dir)
+    key = repr((params, int(seed), int(loops), tuple(float(c) for c in checkpoints)))
+    marker = out / ".complete"
+    if not (marker.is_file() and marker.read_text(encoding="utf-8") == key):
+        if marker.exists():
+            marker.unlink()
+        res = simulate_uncertainty(out, seed=seed, physics=params, loops=loops, checkpoints=tuple(checkpoints))
+        marker.write_text(key, encoding="utf-8")
+        return sorted(res.baglists)
+    return sorted(out.glob("*.baglist"))
+
+
+def simulate_tracks(
+    params: PhysicsParams,
+    loops: int,
+    rng: np.random.Generator,
+    checkpoints: Sequence[float] = (1.0, 2.0),
+    d: float = robot.LEG_LENGTH_M,
+    n_steps: int = 300,
+) -> list[LegTrack]:
+    """Leg tracks of the five trajectories from the simulator's physics, without bags (a noise-free
+    reference; the odometry on ``n_steps`` equal steps instead of 50 Hz samples)."""
+    from .simulate.uncertainty import MODEL_TRAJECTORIES
+
+    out = []
+    for name, vt in MODEL_TRAJECTORIES:
+        side = "LEFT" if vt >= 0 else "RIGHT"
+        for vx, v in ((0.5, vt), (-0.5, -vt)):
+            A, T = odometry_paths(params, np.full(loops, vx), np.full(loops, v), d, rng, n_steps)
+            lv = params.lever(side)
+            G = se2(lv[0], lv[1], 0.0)
+            idx = np.array([int(round(c / d * n_steps)) for c in checkpoints if 0 < c < d] + [n_steps])
+            for k in range(loops):
+                T_ref = se2_inv(G) @ A[k, idx] @ G
+                path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T[k, :, :2, 2], axis=0).T))])
+                out.append(LegTrack(name, side, vx, v, True, T[k], idx, T_ref, path[idx], "", 0, k + 1))
+    return out
+
+
+def tracks_legs(tracks: Sequence[LegTrack]) -> pd.DataFrame:
+    """The leg-end errors of tracks as a legs table (trajectory, vx, vtheta, imu_ok, e_*, distance,
+    side, loop), e.g. for :func:`jou_lib.legs.group_statistics`."""
+    rows = []
+    for t in tracks:
+        e = t.errors[-1]
+        rows.append({"trajectory": t.trajectory, "side": t.side, "bag": t.bag, "leg": t.leg, "loop": t.loop,
+                     "direction": t.direction, "vx": t.vx, "vtheta": t.vtheta, "imu_ok": t.imu_ok,
+                     "e_x": e[0], "e_y": e[1], "e_theta": e[2], "distance": float(t.distance[-1])})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def accumulate_tracks(model, tracks: Sequence[LegTrack], scaling: str = "linear") -> pd.DataFrame:
+    """Run the §7 accumulator over each track from its start and compare it with the reference.
+
+    The leg start plays the SLAM update (Σ = 0 there). At each checkpoint the residual is
+    ``r = p(T_L⁻¹ T̂)`` with T̂ the accumulator's corrected pose and Σ its covariance; for a physical
+    model, whose corrected pose is the robot's, the reference frame's motion is predicted as
+    ``G⁻¹ T̂ G`` (G its lever arm on the track's side) and ``Σ_r = Ad(G⁻¹) Σ Ad(G⁻¹)ᵀ``.
+
+    Returns
+    -------
+    DataFrame
+        One row per (track, checkpoint): trajectory, side, vx, vtheta, loop, checkpoint (its index
+        from 1; the last is the leg end), distance, r_x, r_y, r_theta, the six Σ entries ``s_*``,
+        nees.
+    """
+    physics = getattr(model, "params", None)
+    rows = []
+    for tr in tracks:
+        acc = UncertaintyAccumulator(model, scaling=scaling)
+        poses = p(tr.T_odo)
+        want = {int(i): c for c, i in enumerate(tr.index)}
+        res = {}
+        for i, pose in enumerate(poses):
+            st = acc.step(pose, tr.vx, tr.vtheta, tr.imu_ok)
+            if i in want:
+                res[want[i]] = (st.pose, st.cov)
+        for c in range(len(tr.index)):
+            pose, S = res[c]
+            T_hat = se2(*pose)
+            if physics is not None:
+                lv = physics.lever(tr.side)
+                G = se2(lv[0], lv[1], 0.0)
+                T_hat = se2_inv(G) @ T_hat @ G
+                J = adjoint(se2_inv(G))
+                S = J @ S @ J.T
+            r = p(se2_inv(tr.T_ref[c]) @ T_hat)
+            rows.append({"trajectory": tr.trajectory, "side": tr.side, "vx": tr.vx, "vtheta": tr.vtheta,
+                         "loop": tr.loop, "checkpoint": c + 1, "distance": float(tr.distance[c]),
+                         "r_x": r[0], "r_y": r[1], "r_theta": r[2],
+                         **{f"s_{k[2:]}": v for k, v in zip(COV_KEYS, cov_to_vec(S))},
+                         "nees": float(nees(r[None], S[None])[0]) if np.linalg.eigvalsh(S)[0] > 0 else math.inf})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def consistency_table(models: dict, tracks: Sequence[LegTrack], scalings: Sequence[str] = ("linear", "compounded"),
+                      level: float = 0.95) -> pd.DataFrame:  # fmt: skip
+    """Consistency of each (model, scaling) on held-out tracks, per checkpoint distance.
+
+    Returns one row per (model, scaling, checkpoint): the median distance, n, the average NEES with
+    its χ² bounds and whether it lies inside them, and the fraction of legs inside the ``level``
+    region with its Wilson interval. ``df.attrs['residuals']``: the per-checkpoint rows.
+    """
+    rows, parts = [], []
+    for name, model in models.items():
+        for sc in scalings:
+            res = accumulate_tracks(model, tracks, sc)
+            res.insert(0, "scaling", sc)
+            res.insert(0, "model", name)
+            parts.append(res)
+            for c, sub in res.groupby("checkpoint"):
+                r = sub[["r_x", "r_y", "r_theta"]].to_numpy()
+                S = vec_to_cov(sub[[f"s_{k[2:]}" for k in COV_KEYS]].to_numpy())
+                rows.append({"model": name, "scaling": sc, "checkpoint": int(c), "distance": float(sub["distance"].median()),
+                             **consistency(r, S, level)})  # fmt: skip
+    df = pd.DataFrame(rows)
+    df.attrs["residuals"] = pd.concat(parts, ignore_index=True)
+    return df

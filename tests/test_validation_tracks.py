@@ -1,0 +1,69 @@
+"""Leg tracks from physics-mode bags (jou_lib.validation.extract_tracks): the intermediate Leica
+measurements are extracted with their own function, agree with the simulator's truth, and the
+accumulator run over them gives consistent NEES for the model the bags were made from."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jou_lib.bags import list_topics
+from jou_lib.errors import JouError
+from jou_lib.physics import PhysicalModel, PhysicsParams
+from jou_lib.simulate import simulate_uncertainty
+from jou_lib.simulate import uncertainty as U
+from jou_lib import validation as V
+
+PARAMS = PhysicsParams(lever_left=(0.15, 0.03), lever_right=(0.15, -0.03), q_theta=6e-6)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    return simulate_uncertainty(tmp_path_factory.mktemp("phys") / "out", seed=4, physics=PARAMS, loops=2)
+
+
+@pytest.fixture(scope="module")
+def tracks(sim):
+    return V.extract_tracks(sim.baglists)
+
+
+def test_tracks_match_the_truth(sim, tracks):
+    assert len(tracks) == sim.n_legs
+    cp = pd.read_csv(sim.truth_checkpoints)
+    legs = pd.read_csv(sim.truth_legs)
+    for t in tracks:
+        assert t.imu_ok and len(t.index) == 3 and np.all(np.diff(t.index) > 0)
+        np.testing.assert_allclose(t.T_odo[0], np.eye(3), atol=1e-12)
+        sub = cp[(cp.bag == t.bag) & (cp.loop == t.loop) & (cp.direction == t.direction)]
+        end = legs[(legs.bag == t.bag) & (legs.loop == t.loop) & (legs.direction == t.direction)]
+        want = np.vstack([sub[["e_x", "e_y", "e_theta"]].to_numpy(), end[["e_x", "e_y", "e_theta"]].to_numpy()])
+        np.testing.assert_allclose(t.errors, want, atol=5e-4)  # the Leica's noise
+        np.testing.assert_allclose(t.distance, list(sub["distance"] * (1 + PARAMS.scale)) + [3.0 * (1 + PARAMS.scale)], atol=0.012)
+    legs_tab = V.tracks_legs(tracks)
+    assert (legs_tab.groupby(["trajectory", "direction"]).size() == 2).all()
+
+
+def test_accumulated_truth_is_consistent_on_the_bags(tracks):
+    tab = V.consistency_table({"truth": PhysicalModel(PARAMS)}, tracks, ("compounded", "linear"))
+    comp = tab[tab.scaling == "compounded"]
+    assert len(comp) == 3 and (comp["n"] == 20).all()
+    # 20 legs: loose bounds, the truth's NEES is of order 3
+    assert (comp["anees"] < 6).all() and (comp["anees"] > 1).all(), comp
+    res = tab.attrs["residuals"]
+    assert {"r_x", "r_y", "r_theta", "s_xx", "nees"} <= set(res.columns)
+
+
+def test_bags_without_intermediate_measurements(tmp_path, sim):
+    from jou_lib.model import fit_model, write_model
+    from jou_lib.published import PUBLISHED_STATISTICS
+    from jou_lib.statistics import read_stats
+
+    m = tmp_path / "m.yaml"
+    write_model(fit_model(read_stats(PUBLISHED_STATISTICS)), m)
+    plain = simulate_uncertainty(tmp_path / "plain", seed=1, truth=m, loops=1)
+    tr = V.extract_tracks(plain.baglists[:1])
+    assert len(tr) == 2 and all(len(t.index) == 1 for t in tr)  # only the leg end
+    assert U.TOPIC_LEICA_INTERMEDIATE not in list_topics(plain.bags[0])
+    with pytest.raises(JouError, match="no such"):
+        V.extract_tracks(tmp_path / "missing.baglist")
