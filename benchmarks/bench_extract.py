@@ -23,7 +23,8 @@ rotated from round to round):
 =================  ===========================================================================
 
 and prints a table of wall time (median over the rounds), messages/s, MB/s, peak memory (the
-process's maximum resident set) and the ratios, then the issue's goals, met or not.
+process's peak resident set, VmHWM, imports included, and that peak less the resident set
+just before the timed part) and the ratios, then the issue's goals, met or not.
 
     .venv/bin/python benchmarks/bench_extract.py                 # generate into build/bench/, run
     .venv/bin/python benchmarks/bench_extract.py --rounds 5 --slow-rounds 2
@@ -39,7 +40,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import statistics
 import subprocess
 import sys
@@ -115,9 +115,16 @@ def _label(duration: float) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _status_mb(field: str) -> float:
+    """VmRSS (now) or VmHWM (the peak since this process started: unlike ``ru_maxrss`` it does
+    not carry the parent's peak over ``exec``) of this process, in MB."""
+    with open("/proc/self/status") as fh:
+        line = next(line for line in fh if line.startswith(field + ":"))
+    return int(line.split()[1]) * 1024 / 1e6
+
+
 def _rss_mb() -> float:
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    return _status_mb("VmRSS")
 
 
 def _topics(bag: Path) -> list[str]:
@@ -208,7 +215,7 @@ def child(name: str, bag: Path) -> dict:
 
 def _result(start: float, base: float, messages: int, **extra: int) -> dict:
     wall = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # kB on Linux
+    peak = _status_mb("VmHWM")
     return {"wall": wall, "messages": messages, "peak_mb": peak, "base_mb": base, **extra}
 
 
@@ -227,8 +234,8 @@ def run(name: str, bag: Path) -> dict:
         subprocess.run(["cat", str(bag)], stdout=subprocess.DEVNULL, check=True)
         return {"wall": time.perf_counter() - start, "messages": 0, "peak_mb": float("nan"), "base_mb": float("nan")}
     proc = subprocess.run([sys.executable, __file__, "--child", name, str(bag)], capture_output=True, text=True)
-    if proc.returncode:
-        raise RuntimeError(f"{name} on {bag.name} failed:\n{proc.stderr[-2000:]}")
+    if proc.returncode:  # say, bagpy's rosbag on lz4 chunks: "unsupported compression type: lz4"
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1][:120]}
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -274,6 +281,9 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
                   "| contender | runs | wall s (median) | min s | messages | msg/s | MB/s | peak MB | peak − imports MB | × jou |",
                   "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for name, runs in rows.items():
+            if "error" in runs[0]:
+                lines.append(f"| {name} | failed: {runs[0]['error']} | | | | | | | | |")
+                continue
             wall = statistics.median(r["wall"] for r in runs)
             msgs = runs[0]["messages"]
             peak = max(r["peak_mb"] for r in runs)
@@ -286,7 +296,7 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
 
 def goals(results: dict, bags_: list[Path]) -> list[str]:
     def med(bag: Path | None, name: str) -> float:
-        runs = results.get((bag, name)) if bag else None
+        runs = [r for r in results.get((bag, name), []) if "error" not in r] if bag else None
         return statistics.median(r["wall"] for r in runs) if runs else float("nan")
 
     def big(comp: str) -> Path | None:
@@ -302,7 +312,7 @@ def goals(results: dict, bags_: list[Path]) -> list[str]:
         out.append(f"- >= 20x rosbags per-message: {r:.1f}x -> {'met' if r >= 20 else 'NOT met'}")
         r = med(none, "bagpy") / med(none, "jou")
         out.append(f"- >= 100x bagpy: {r:.0f}x -> {'met' if r >= 100 else 'NOT met' if r == r else 'bagpy not run'}")
-        runs = results.get((none, "jou"), [])
+        runs = [x for x in results.get((none, "jou"), []) if "error" not in x]
         if runs:
             peak = max(x["peak_mb"] for x in runs)
             above = max(x["peak_mb"] - x["base_mb"] for x in runs)
@@ -349,7 +359,8 @@ def main(argv: list[str] | None = None) -> int:
             for name in names[k:] + names[:k]:  # rotated from round to round
                 res = run(name, bag)
                 results.setdefault((bag, name), []).append(res)
-                print(f"round {rnd + 1} {bag.name:28s} {name:14s} {res['wall']:8.3f} s  peak {res['peak_mb']:6.0f} MB", flush=True)
+                what = res["error"] if "error" in res else f"{res['wall']:8.3f} s  peak {res['peak_mb']:6.0f} MB"
+                print(f"round {rnd + 1} {bag.name:28s} {name:14s} {what}", flush=True)
     head = [f"bench_extract.py, {started}; {machine()}",
             f"load average (1 min) at the start {load0[0]:.2f}, at the end {os.getloadavg()[0]:.2f}; "
             f"{args.rounds} rounds, slow contenders in {args.slow_rounds}"]  # fmt: skip

@@ -29,9 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .geometry import p, se2, se2_inv
 from .model import QuadraticModel, contribution
-from .statistics import cov_to_vec, vec_to_cov
+from .statistics import vec_to_cov
 
 __all__ = [
     "IMU_MIN_DISTANCE_M", "IMU_MIN_DIFFERENCE_M", "SCALINGS", "imu_initialised", "nearest_psd",
@@ -154,7 +153,9 @@ class UncertaintyAccumulator:
 
     A physical model (:mod:`jou_lib.physics`) corrects each increment for the odometry's scale
     error and heading drift instead, ``δ* = se2(δx/(1 + ε), δy/(1 + ε), δθ − η Δd/(1 + ε))``,
-    which is its physics; it returns the robot's (base) pose, not the reference frame's.
+    which is its physics; it returns the robot's (base) pose, not the reference frame's. Its
+    distance-independent (readout) variance R enters once after each update, with the first motion
+    (compounded: Σ = R + compounded Q; linear: the whole Σ(d0) scaled by Δd/d0, as (4.68)).
     """
 
     def __init__(
@@ -179,6 +180,7 @@ class UncertaintyAccumulator:
         self._ekf_anchor = None  # the next EKF pose only re-anchors
         self._ekf = None
         self._passed = (0.0, 0.0, 0.0)  # quadratic model: the motion since the update
+        self._fresh = True  # physical model: no motion since the update yet
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -250,10 +252,13 @@ class UncertaintyAccumulator:
         step = (delta[0] / k, delta[1] / k, delta[2] - pm.drift * d_true)
         self._corr = _compose(self._corr, step)
         if self.scaling == "compounded":
+            if self._fresh and d_true > 0:  # the distance-independent (readout) part, once per update
+                self.cov = self.cov + pm.R
+                self._fresh = False
             self._compound(step, pm.Q * d_true)
-        else:  # linear in the distance: the model's covariance over d0 (without readout) times Δd/d0
+        else:  # linear in the distance: the model's whole covariance over d0 times Δd/d0 (4.68)
             key = ("lin", vx >= 0, float(vtheta))
             if key not in self._cache:
-                self._cache[key] = (predict_cov(pm, vx if vx != 0 else 1.0, vtheta, self.model.d0) - pm.R) / self.model.d0
+                self._cache[key] = predict_cov(pm, vx if vx != 0 else 1.0, vtheta, self.model.d0) / self.model.d0
             self.cov = self.cov + self._cache[key] * d_true
         return StepResult(self.pose, self.cov.copy(), True, dd)

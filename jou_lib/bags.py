@@ -45,7 +45,9 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import itertools
 import json
+import mmap
 import os
 import shutil
 import sqlite3
@@ -449,11 +451,17 @@ def _check_topics(path: str | os.PathLike, present: dict[str, str], wanted: list
 #: Use the fast ROS1 reader (``False``: every bag is read by rosbags, message by message).
 FAST_READER = True
 
-#: Threads that read and decompress chunks ahead of the decoding (at most the CPUs available).
+#: Threads of the fast reader, which read, decompress and decode groups of chunks (at most the
+#: CPUs available).
 FAST_THREADS = 2
 
-#: The fast reader decodes the chunks in groups of about this many (decompressed) bytes.
-FAST_GROUP_BYTES = 4 * 1024 * 1024
+#: The fast reader decodes the chunks in groups of about this many (decompressed) bytes; at most
+#: FAST_THREADS + 1 groups are held at a time. Larger groups: fewer numpy calls per message (and
+#: fewer hand-overs of the GIL between the threads), more memory.
+FAST_GROUP_BYTES = 8 * 1024 * 1024
+
+#: Map uncompressed chunks from the file instead of reading them (no copy).
+FAST_MMAP = True
 
 
 def read_topics(
@@ -577,18 +585,25 @@ def read_topic(path: str | os.PathLike, topic: str, progress: bool | None = None
 # count per connection of each chunk). Every record is ``u32 header_len, header (u32 len,
 # "name=value")…, u32 data_len, data``.
 #
-# The fast path reads that index, then streams the chunks (bz2/lz4 decompressed in a pool of
-# threads: both decompressors release the GIL) and, per chunk and connection, gathers the
-# message records at the offsets of the index data record with numpy. Every record header is
-# checked against the first one of the batch (same fields, op = 0x02, the connection and time of
-# the index), every length prefix is read (the header's frame_id, Odometry's child_frame_id,
-# PoseArray's pose count), and the data length must be exactly what the message type needs,
-# so a message that rosbags would decode differently or reject never passes.
+# The fast path reads that index and streams the chunks in groups of about FAST_GROUP_BYTES:
+# a pool of FAST_THREADS threads maps (uncompressed) or reads and decompresses (bz2, lz4: both
+# release the GIL) the chunks of a group side by side into one buffer and decodes it, while the
+# main thread reads the next chunk headers and index data records. For each connection in a
+# group, the records at the offsets of its index data records are gathered with numpy, layout by
+# layout: a layout is taken from one record (parsed in Python as rosbags would: header fields,
+# op = 0x02, the connection, the data length, every string length prefix, PoseArray's count) and
+# every other record must repeat its bytes up to the fixed-size block of the message, except the
+# record time (which must be the index's), the header's seq and stamp; then the values are read
+# at fixed offsets. Layouts are kept from group to group (frame ids rarely change). The rows of a
+# topic are allocated up front from the chunk infos' counts, and each group writes its own rows,
+# so memory is the output arrays plus a few groups.
 #
 # Anything the fast path does not handle raises _Surprise: a damaged or unusual bag index or
 # chunk (→ the whole request is read by rosbags, which also produces its error message), a
-# connection whose md5sum is not the standard one of its type, or a message that fails a check
-# (→ that topic is read by rosbags). Results are identical to rosbags' (tests/test_bags_fast.py).
+# connection whose md5sum is not the standard one of its type, a record that fails a check or
+# more than _MAX_LAYOUTS layouts in a group (→ that topic is read by rosbags). Results are
+# identical to rosbags' (tests/test_bags_fast.py). A bz2 / lz4 error is a JouError naming the
+# chunk's byte offset.
 
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _OP_MSGDATA, _OP_BAGHEADER, _OP_INDEXDATA, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -743,9 +758,21 @@ def _index_topics(index: _R1Index) -> dict[str, str]:
     return {t: " | ".join(sorted(types[t])) for t in sorted(types)}
 
 
-@cache
+#: The md5sums of the standard (noetic) definitions of the supported types; checked against
+#: rosbags' typestore by the tests (building that typestore takes 0.1 s, longer than many a bag).
+_STANDARD_MD5 = {
+    "nav_msgs/msg/Odometry": "cd5e73d190d741a2f92e81eda573aca7",
+    "sensor_msgs/msg/Imu": "6a62c6daae103f4ff57a132d6f95cec2",
+    "geometry_msgs/msg/Twist": "9f195f881246fdfa2798d1d3eebca84a",
+    "geometry_msgs/msg/TwistStamped": "98d34b0043a2093cf9d9345ab6eef12e",
+    "geometry_msgs/msg/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
+    "geometry_msgs/msg/PoseArray": "916c28c5764443f268b296bb671b9d97",
+    "sensor_msgs/msg/NavSatFix": "2d3a8cd499b9b4a0249fb98fd05cfa48",
+}
+
+
 def _standard_md5(msgtype: str) -> str:
-    return str(_ros1_typestore().generate_msgdef(msgtype)[1])
+    return _STANDARD_MD5.get(msgtype, "")
 
 
 class _FastCodec(NamedTuple):
@@ -1035,10 +1062,18 @@ class _FastTable:
         self.frame_id = self.child_frame_id = ""
         self.failed = False
 
-    def add(self, conn_id: int, b: _Batch) -> None:
-        m = len(b.times)
-        lo, hi = self.fill, self.fill + m
-        _need(hi <= self.n)
+    def reserve(self, m: int) -> int:
+        """Rows for ``m`` more messages (main thread): the first row; raises :class:`_Surprise`
+        if the index data hold more messages than the chunk infos said."""
+        lo = self.fill
+        self.fill += m
+        _need(self.fill <= self.n)
+        return lo
+
+    def store(self, conn_id: int, lo: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
+        """Write a batch into its rows (a worker thread; batches have disjoint rows). Returns the
+        (time, rank, row) key and the frame ids of the batch's first message in rosbags' order."""
+        hi = lo + len(b.times)
         self.times[lo:hi] = b.times
         self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
         for run, values in zip(self.runs, b.runs, strict=True):
@@ -1047,17 +1082,18 @@ class _FastTable:
         rank = self.rank[conn_id]
         if self.ranks is not None:
             self.ranks[lo:hi] = rank
-        i = int(np.argmin(b.times))  # the first of this batch in rosbags' order
-        key = (int(b.times[i]), rank, lo + i)
+        i = int(np.argmin(b.times))
+        return (int(b.times[i]), rank, lo + i), b.text(i)
+
+    def note(self, conn_id: int, key: tuple[int, int, int], text: tuple[str, ...], layouts: list[_Layout]) -> None:
+        """Take a stored batch's first message and layouts into account (main thread)."""
         if self.first is None or key < self.first:
             self.first = key
-            text = b.text(i)
             self.frame_id = text[0] if text else ""
             self.child_frame_id = text[1] if len(text) > 1 else ""
         known = self.layouts[conn_id]
-        used = {id(lay) for lay in b.layouts}
-        known[:] = (b.layouts + [lay for lay in known if id(lay) not in used])[:_MAX_LAYOUTS]
-        self.fill = hi
+        used = {id(lay) for lay in layouts}
+        known[:] = (layouts + [lay for lay in known if id(lay) not in used])[:_MAX_LAYOUTS]
 
     def frame(self, bag_name: str) -> pd.DataFrame:
         """The table; rows in rosbags' order (by time; equal times by connection, then bag order)."""
@@ -1156,18 +1192,43 @@ def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
     return _ChunkLayout(compression, data, dlen, size, entries)
 
 
-_Decoded = list[tuple[int, "_Batch | _Surprise"]]
+class _Job(NamedTuple):
+    """One connection's messages in a group: their table and first row there, their chunks."""
+
+    conn: int
+    table: _FastTable
+    lo: int
+    pieces: list[tuple[int, int, NDArray[Any]]]  # (chunk start, chunk end in the group buffer, entries)
 
 
-def _group_job(
-    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], tables: dict[int, _FastTable]
-) -> _Decoded:
-    """Job of the pool: read and decompress the chunks of a group side by side into one
-    buffer, then decode every wanted connection in it (the layouts known so far are a hint)."""
+_Note = tuple[_Job, "tuple[tuple[int, int, int], tuple[str, ...], list[_Layout]] | _Surprise"]
+
+
+def _mapped_span(members: list[tuple[int, _ChunkLayout]], size: int) -> tuple[int, int] | None:
+    """The file span to map for a group of uncompressed chunks (None: read them instead)."""
+    if any(layout.compression != "none" for _, layout in members):
+        return None
+    start, end = members[0][1].data, members[-1][1].data + members[-1][1].size + 8  # + 8: whole words
+    ordered = all(a[1].data + a[1].size <= b[1].data for a, b in itertools.pairwise(members))
+    if not ordered or end > size or end - start > 2 * FAST_GROUP_BYTES:
+        return None
+    return start, end
+
+
+def _group_buffer(fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None) -> NDArray[np.uint8]:
+    """The group's chunks side by side: mapped from the file (uncompressed chunks: no copy, the
+    mapping goes away with the array) or read and decompressed into a new buffer."""
+    if span is not None:
+        start, end = span
+        base = start - start % mmap.ALLOCATIONGRANULARITY
+        try:
+            mapped = mmap.mmap(fd, end - base, offset=base, access=mmap.ACCESS_READ)
+        except (OSError, ValueError):
+            raise _Surprise from None
+        return np.frombuffer(mapped, np.uint8)[start - base :]
     buf = np.empty(sum(layout.size for _, layout in members) + 8, np.uint8)
     buf[-8:] = 0  # the records' prefixes are read in whole 8-byte words
     view, at = memoryview(buf), 0
-    pieces: dict[int, list[tuple[int, int, NDArray[Any]]]] = {}
     for pos, layout in members:
         try:
             _fill(fd, view[at : at + layout.size], layout.compression, layout.data, layout.dlen)
@@ -1177,12 +1238,19 @@ def _group_job(
             reason = str(err) or type(err).__name__
             raise JouError(given, "cannot read as a ROS bag (not a bag, truncated or corrupt): "
                                   f"chunk at byte {pos}: {reason}") from err  # fmt: skip
-        for conn, entries in layout.entries:
-            pieces.setdefault(conn, []).append((at, at + layout.size, entries))
         at += layout.size
-    out: _Decoded = []
-    for conn, parts in pieces.items():
-        tab = tables[conn]
+    return buf
+
+
+def _group_job(
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job]
+) -> list[_Note]:
+    """Job of the pool: the group's chunks side by side in one buffer (:func:`_group_buffer`),
+    then every wanted connection in it decoded straight into its table's rows."""
+    buf = _group_buffer(fd, given, members, span)
+    notes: list[_Note] = []
+    for job in jobs:
+        tab, parts = job.table, job.pieces
         if tab.failed:
             continue
         limit: NDArray[np.int64] | int
@@ -1194,32 +1262,56 @@ def _group_job(
             rtime = np.concatenate([e["rtime"] for _, _, e in parts])
             limit = np.repeat([end for _, end, _ in parts], [len(e) for _, _, e in parts])
         try:
-            out.append((conn, _decode_batch(buf, off, rtime, limit, conn, tab.codec, list(tab.layouts[conn]))))
+            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]))
+            notes.append((job, (*tab.store(job.conn, job.lo, batch), batch.layouts)))
         except _Surprise as err:
-            out.append((conn, err))
-    return out
+            notes.append((job, err))
+    return notes
 
 
-def _groups(fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any) -> Iterator[_Decoded]:
-    """The chunks decoded in groups of about :data:`FAST_GROUP_BYTES` (decompressed), in order.
-
-    The pool's threads read, decompress and decode the groups (the decompressors and most of
-    numpy release the GIL); at most ``2 × workers`` groups are in flight.
-    """
+def _groups(fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any) -> Iterator[list[_Note]]:
+    """Read, decompress and decode the chunks in groups of about :data:`FAST_GROUP_BYTES`
+    (decompressed), in the pool's threads (the decompressors and numpy release the GIL); yield
+    each group's notes, in order. At most ``workers + 1`` groups are in flight."""
     pending: deque[Any] = deque()
     members: list[tuple[int, _ChunkLayout]] = []
     total = 0
+    size = os.fstat(fd).st_size
+
+    def submit() -> None:
+        pieces: dict[int, list[tuple[int, int, NDArray[Any]]]] = {}
+        span = _mapped_span(members, size) if FAST_MMAP else None
+        at = 0
+        for _, layout in members:
+            if span is not None:
+                at = layout.data - span[0]
+            for conn, entries in layout.entries:
+                pieces.setdefault(conn, []).append((at, at + layout.size, entries))
+            at += layout.size
+        jobs = []
+        for conn, parts in pieces.items():
+            tab = tables[conn]
+            if tab.failed:
+                continue
+            try:
+                lo = tab.reserve(sum(len(e) for _, _, e in parts))
+            except _Surprise:
+                tab.failed = True
+                continue
+            jobs.append(_Job(conn, tab, lo, parts))
+        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs))
+
     for chunk in chunks:
         layout = _chunk_layout(fd, chunk, tables)
         if members and total + layout.size > FAST_GROUP_BYTES:
-            pending.append(pool.submit(_group_job, fd, given, members, tables))
+            submit()
             members, total = [], 0
-            while len(pending) >= 2 * _worker_count():
+            while len(pending) > _worker_count():
                 yield pending.popleft().result()
         members.append((chunk.pos, layout))
         total += layout.size
     if members:
-        pending.append(pool.submit(_group_job, fd, given, members, tables))
+        submit()
     while pending:
         yield pending.popleft().result()
 
@@ -1255,26 +1347,26 @@ def _read_fast(
         from tqdm import tqdm
 
         bar = tqdm(total=sum(t.n for t in tables.values()), unit="msg", unit_scale=True, desc=p.name, file=sys.stderr)
-    try:  # the pool starts its threads only when a compressed chunk is submitted
-        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count()) as pool:
+    try:
+        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count(), thread_name_prefix="jou-bag") as pool:
             try:
-                for decoded in _groups(fh.fileno(), needed, by_conn, given, pool):
+                for notes in _groups(fh.fileno(), needed, by_conn, given, pool):
                     done = 0
-                    for conn_id, batch in decoded:
-                        tab = by_conn[conn_id]
+                    for job, note in notes:
+                        tab = job.table
                         if tab.failed:
                             continue
-                        try:
-                            if isinstance(batch, _Surprise):
-                                raise batch
-                            tab.add(conn_id, batch)
-                            done += len(batch.times)
-                        except _Surprise:
+                        if isinstance(note, _Surprise):
                             if strict:
-                                raise
+                                raise note
                             tab.failed = True
+                            continue
+                        tab.note(job.conn, *note)
+                        done += sum(len(e) for _, _, e in job.pieces)
                     if bar is not None:
                         bar.update(done)
+                if strict and any(t.failed for t in tables.values()):
+                    raise _Surprise
             finally:
                 pool.shutdown(cancel_futures=True)
     except OSError as err:
@@ -1293,8 +1385,6 @@ def _read_fast(
                 raise
             slow.append(topic)
     return out, slow
-
-
 
 
 # --------------------------------------------------------------------------------------------

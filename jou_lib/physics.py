@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -57,10 +58,10 @@ from . import robot
 from ._io import atomic_write
 from .errors import JouError
 from .geometry import p, se2, se2_inv
-from .statistics import COV_KEYS, GroupStats, cov_to_vec, vec_to_cov
+from .statistics import GroupStats, cov_to_vec, vec_to_cov
 
 
-def nearest_psd(S: ArrayLike) -> NDArray[np.float64]:
+def _nearest_psd(S: ArrayLike) -> NDArray[np.float64]:
     """The nearest positive semi-definite matrix (negative eigenvalues set to 0)."""
     S = np.asarray(S, dtype=float)
     S = (S + S.T) / 2
@@ -439,6 +440,7 @@ def fit_physical_model(
     start: PhysicsParams | None = None,
     imu_ok_only: bool = True,
     weights: str = "model",
+    cov_groups: Sequence[GroupStats] = (),
 ) -> PhysicalFit:
     """Fit the physical model to group statistics by weighted least squares (scipy).
 
@@ -463,6 +465,10 @@ def fit_physical_model(
         Groups with ``imu_ok`` (others are left out unless ``imu_ok_only`` is False); one d0.
     sides : dict, optional
         Trajectory name → 'LEFT'/'RIGHT'; default :func:`side_of_group`.
+    cov_groups : GroupStats, optional
+        Further groups whose covariances (not means) enter the noise fit, each over its own
+        ``d0`` — e.g. the errors at Leica measurements made during the legs, which separate the
+        noise that accumulates with distance from the readout.
     start : PhysicsParams, optional
         Starting values and the values of parameters not fitted (default: zero lever arm and errors).
     """
@@ -470,7 +476,7 @@ def fit_physical_model(
     if len(used) < 3:
         raise JouError("physical fit", f"{len(used)} groups; at least 3 needed")
     d0s = sorted({g.d0 for g in used})
-    if len(d0s) != 1:
+    if len(d0s) != 1:  # the means refer to one leg length
         raise JouError("physical fit", f"groups have different leg lengths d0 {d0s}")
     d0 = d0s[0]
     if lever not in ("mirrored", "per_side", "none"):
@@ -498,7 +504,8 @@ def fit_physical_model(
 
     x_scale = [{"scale": 0.01, "drift": 1e-3, "turn_bias": 1e-3}.get(nm, 0.1) for nm in names]
     noise_names = ["q_long", "q_lat", "q_theta"] + (["r_x", "r_y", "r_theta"] if readout else [])
-    S = np.array([cov_to_vec(g.cov) for g in used])
+    extra = [g for g in cov_groups if g.imu_ok or not imu_ok_only]
+    S = np.array([cov_to_vec(g.cov) for g in used + extra])
     x = np.array(x0, dtype=float)
     for rnd in range(2 if weights == "model" else 1):
         # 1. the means, weighted by their sampling covariance (the groups' own, then the model's)
@@ -513,20 +520,20 @@ def fit_physical_model(
         # 2. the noise: linear in the variances; generalised least squares with the Wishart
         #    covariance of the six entries at the fit, iterated
         designs = []
-        for g in used:
-            M = noise_design(params, g.vx, g.vtheta, d0)[:, [0, 3, 5]]  # diagonal Q
+        for g in used + extra:
+            M = noise_design(params, g.vx, g.vtheta, g.d0)[:, [0, 3, 5]]  # diagonal Q
             if readout:
                 M = np.hstack([M, np.eye(6)[:, [0, 3, 5]]])
             designs.append(M)
         pred = S.copy()
         for _ in range(3):
-            Ws = [_whitener(wishart_cov(nearest_psd(vec_to_cov(pv)), g.n)) for pv, g in zip(pred, used)]
+            Ws = [_whitener(wishart_cov(_nearest_psd(vec_to_cov(pv)), g.n)) for pv, g in zip(pred, used + extra)]
             Aw = np.vstack([Wc @ M for Wc, M in zip(Ws, designs)])
             bw = np.concatenate([Wc @ sv for Wc, sv in zip(Ws, S)])
             q = lsq_linear(Aw, bw, bounds=(0.0, np.inf), method="bvls").x
             pred = np.array([M @ q for M in designs])
         # the model's covariances pool all groups: less noisy weights for the second round
-        model_cov = [vec_to_cov(pv) / g.n for pv, g in zip(pred, used)]
+        model_cov = [vec_to_cov(pv) / g.n for pv, g in zip(pred[: len(used)], used)]
         if all(np.linalg.eigvalsh(C)[0] > 1e-9 * np.trace(C) for C in model_cov):
             W = np.array([np.linalg.inv(np.linalg.cholesky(C)) for C in model_cov])
         else:
@@ -615,7 +622,3 @@ def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
         raise JouError(f"{path}: d0", "must be > 0")
     return PhysicalModel(PhysicsParams(**kw), d0, {"source": path.name})
 
-
-def params_dict(params: PhysicsParams) -> dict:
-    """The parameters as a flat dict (lever arms as tuples)."""
-    return asdict(params)

@@ -41,7 +41,7 @@ from . import robot
 from .accumulator import UncertaintyAccumulator, nearest_psd
 from .errors import JouError
 from .geometry import p, pose_from_triplet, se2, se2_inv, yaw_from_quaternion
-from .model import COMPONENTS, SIDES, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic, side_of
+from .model import COMPONENTS, SIDES, design_matrix, fit_quadratic, side_of
 from .physics import (
     PhysicalFit,
     PhysicsParams,
@@ -66,6 +66,7 @@ __all__ = [
     "parametric_bootstrap_intervals",
     "model_groups",
     "draw_groups",
+    "true_coefficients",
     "coverage_study",
     "physical_coverage",
     "kl_divergence",
@@ -86,6 +87,7 @@ __all__ = [
     "physics_dataset",
     "simulate_tracks",
     "tracks_legs",
+    "checkpoint_groups",
     "accumulate_tracks",
     "consistency_table",
 ]
@@ -179,13 +181,13 @@ def _groups_of_legs(legs: pd.DataFrame) -> list[tuple[tuple, NDArray[np.float64]
     return out
 
 
-def bootstrap_intervals(legs: pd.DataFrame, n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
+def bootstrap_intervals(legs: pd.DataFrame, n_boot: int = 1000, seed: int = 0, level: float = 0.95, return_draws: bool = False):
     """Percentile bootstrap intervals of the quadratic coefficients: legs resampled within each group.
 
     ``legs``: one row per leg with trajectory, vx, vtheta, imu_ok, e_x, e_y, e_theta (a LEGS.csv
     table, outliers already removed). Each replicate resamples every IMU-initialised group's legs
     with replacement, recomputes its mean and covariance (ddof = 1) and refits (4.58).
-    ``df.attrs['draws']``: {side: (n_boot, 3, 9)}.
+    With ``return_draws``: ``(df, {side: draws (n_boot, 3, 9)})``.
     """
     rng = np.random.default_rng(seed)
     stats = {s: [] for s in SIDES}
@@ -200,7 +202,8 @@ def bootstrap_intervals(legs: pd.DataFrame, n_boot: int = 1000, seed: int = 0, l
         side = side_of(vx)
         stats[side].append((_stats_of(E), _stats_of(E[idx])))
         vt[side].append(vth)
-    return _fit_draws(stats, vt, level, "bootstrap")
+    df, draws = _fit_draws(stats, vt, level, "bootstrap")
+    return (df, draws) if return_draws else df
 
 
 def _fit_draws(stats, vt, level, method):
@@ -213,9 +216,7 @@ def _fit_draws(stats, vt, level, method):
         boot = np.stack([s[1] for s in stats[side]], axis=1)  # (B, N, 9)
         X_hat[side] = P @ full
         draws[side] = np.einsum("kn,bni->bki", P, boot)
-    df = _intervals_from_draws(X_hat, draws, level, method)
-    df.attrs["draws"] = draws
-    return df
+    return _intervals_from_draws(X_hat, draws, level, method), draws
 
 
 def parametric_bootstrap_intervals(groups: Sequence[GroupStats], n_boot: int = 1000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
@@ -236,7 +237,7 @@ def parametric_bootstrap_intervals(groups: Sequence[GroupStats], n_boot: int = 1
         side = side_of(g.vx)
         stats[side].append((g.b_row, _stats_of(E)))
         vt[side].append(g.vtheta)
-    return _fit_draws(stats, vt, level, "parametric")
+    return _fit_draws(stats, vt, level, "parametric")[0]
 
 
 def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M) -> list[GroupStats]:
@@ -280,7 +281,10 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_L
     return groups, pd.concat(rows, ignore_index=True)
 
 
-def _true_coefficients(truth, d0) -> dict:
+def true_coefficients(truth, d0: float = robot.LEG_LENGTH_M) -> dict:
+    """The coefficients X (3 × 9) per side that a fit to infinitely many legs of the five simulated
+    trajectories would give: the least-squares fit of the true group statistics (the truth itself for
+    a quadratic truth; its projection on the parabolas for a physical one)."""
     tg = model_groups(truth, 10, d0)
     out = {}
     for side in SIDES:
@@ -315,7 +319,7 @@ def coverage_study(
     and the rate per term.
     """
     rng = np.random.default_rng(seed)
-    X_true = _true_coefficients(truth, robot.LEG_LENGTH_M)
+    X_true = true_coefficients(truth, robot.LEG_LENGTH_M)
     truth_vec = np.concatenate([X_true[s].T.reshape(-1) for s in SIDES])  # side, component, term order
     hits = {m: [] for m in methods}
     for r in range(reps):
@@ -656,15 +660,25 @@ def anees_bounds(n: int, dim: int = 3, level: float = 0.95) -> tuple[float, floa
 
 
 def consistency(r: ArrayLike, S: ArrayLike, level: float = 0.95) -> dict:
-    """Average NEES with its χ² bounds, and the fraction of errors inside their ``level`` region."""
+    """Average NEES with its χ² bounds, and the fraction of errors inside their ``level`` region.
+
+    Also per component (``nees_x``, ``nees_y``, ``nees_theta``: the mean of r_i²/Σ_ii, 1 when
+    consistent, bounds ``nees1_lo``/``nees1_hi`` from χ²(n)/n): an average NEES near 3 can hide a
+    covariance of the wrong shape, too large in one direction and too small in another.
+    """
+    r = np.asarray(r, dtype=float)
+    S = np.asarray(S, dtype=float)
     e = nees(r, S)
     n = len(e)
     lo, hi = anees_bounds(n, 3, level)
+    lo1, hi1 = anees_bounds(n, 1, level)
     inside = e <= _sps.chi2.ppf(level, 3)
     clo, chi = _wilson(int(inside.sum()), n, 0.95)
+    per = (r**2 / np.diagonal(S, axis1=1, axis2=2)).mean(axis=0)
     return {"n": n, "anees": float(e.mean()), "anees_lo": lo, "anees_hi": hi,
             "anees_ok": bool(lo <= e.mean() <= hi), "coverage": float(inside.mean()), "coverage_lo": clo,
-            "coverage_hi": chi}  # fmt: skip
+            "coverage_hi": chi, "nees_x": float(per[0]), "nees_y": float(per[1]), "nees_theta": float(per[2]),
+            "nees1_lo": lo1, "nees1_hi": hi1}  # fmt: skip
 
 
 @dataclass
@@ -825,6 +839,25 @@ def tracks_legs(tracks: Sequence[LegTrack]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def checkpoint_groups(tracks: Sequence[LegTrack], decimals: int = 1) -> list[GroupStats]:
+    """Group statistics of the errors at the intermediate checkpoints of tracks (not the leg end), one
+    per (trajectory, vx, vθ, checkpoint); ``d0`` is the checkpoint's median odometry distance rounded
+    to ``decimals`` (m). For :func:`jou_lib.physics.fit_physical_model`'s ``cov_groups``."""
+    buckets: dict = {}
+    for t in tracks:
+        for c in range(len(t.index) - 1):
+            buckets.setdefault((t.trajectory, t.vx, t.vtheta, t.imu_ok, c), []).append((t.errors[c], t.distance[c]))
+    out = []
+    for (traj, vx, vt, ok, c), items in buckets.items():
+        if len(items) < 4:
+            continue
+        E = np.array([e for e, _ in items])
+        mu, S = mean_and_covariance(E)
+        d = round(float(np.median([dd for _, dd in items])), decimals)
+        out.append(GroupStats(traj, vx, vt, ok, len(E), 0, d, *mu, *cov_to_vec(S), source=f"checkpoint {c + 1}"))
+    return out
+
+
 def accumulate_tracks(model, tracks: Sequence[LegTrack], scaling: str = "linear") -> pd.DataFrame:
     """Run the §7 accumulator over each track from its start and compare it with the reference.
 
@@ -870,12 +903,13 @@ def accumulate_tracks(model, tracks: Sequence[LegTrack], scaling: str = "linear"
 
 
 def consistency_table(models: dict, tracks: Sequence[LegTrack], scalings: Sequence[str] = ("linear", "compounded"),
-                      level: float = 0.95) -> pd.DataFrame:  # fmt: skip
+                      level: float = 0.95, return_residuals: bool = False):  # fmt: skip
     """Consistency of each (model, scaling) on held-out tracks, per checkpoint distance.
 
     Returns one row per (model, scaling, checkpoint): the median distance, n, the average NEES with
     its χ² bounds and whether it lies inside them, and the fraction of legs inside the ``level``
-    region with its Wilson interval. ``df.attrs['residuals']``: the per-checkpoint rows.
+    region with its Wilson interval. With ``return_residuals``: ``(table, residuals)``, the
+    per-checkpoint rows of :func:`accumulate_tracks` with the model and scaling.
     """
     rows, parts = [], []
     for name, model in models.items():
@@ -890,5 +924,4 @@ def consistency_table(models: dict, tracks: Sequence[LegTrack], scalings: Sequen
                 rows.append({"model": name, "scaling": sc, "checkpoint": int(c), "distance": float(sub["distance"].median()),
                              **consistency(r, S, level)})  # fmt: skip
     df = pd.DataFrame(rows)
-    df.attrs["residuals"] = pd.concat(parts, ignore_index=True)
-    return df
+    return (df, pd.concat(parts, ignore_index=True)) if return_residuals else df

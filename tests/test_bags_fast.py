@@ -112,7 +112,7 @@ class _SmallChunks(Ros1Writer):
 
 
 @pytest.mark.parametrize("compression", [None, "lz4", "bz2"])
-@pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups"])
+@pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups", "read, not mapped"])
 def test_every_type_equals_rosbags(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str | None, chunks: str
 ) -> None:
@@ -120,6 +120,8 @@ def test_every_type_equals_rosbags(
         monkeypatch.setattr(bags, "Ros1Writer", _SmallChunks)
     if chunks == "small groups":  # a few chunks per group, many groups in flight
         monkeypatch.setattr(bags, "FAST_GROUP_BYTES", 5000)
+    if chunks == "read, not mapped":  # uncompressed chunks read into a buffer, not mapped
+        monkeypatch.setattr(bags, "FAST_MMAP", False)
     tables = _all_types()
     path = tmp_path / "all.bag"
     bags.write_bag(path, tables, compression=compression)
@@ -466,6 +468,12 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert info.value.where.endswith("husky_velocity_controller_odom.parquet")
     assert sorted(p.name for p in out.iterdir()) == ["fix.parquet"]  # no temporary left, the old file kept
     assert (out / "fix.parquet").read_bytes() == b"old"
+
+
+def test_standard_md5sums() -> None:
+    assert set(bags._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) == set(bags._FAST_CODECS)
+    for msgtype, md5 in bags._STANDARD_MD5.items():
+        assert TS.generate_msgdef(msgtype)[1] == md5, msgtype
 
 
 def test_export_name() -> None:

@@ -10,7 +10,7 @@ import yaml
 from jou_lib.cli import main
 from jou_lib.export import ROSPARAM_NAMESPACE, export_tum, leica_trajectories, read_tum, rosparam_dict, write_rosparam, write_tum
 from jou_lib.legs import extract_bag_legs
-from jou_lib.model import COMPONENTS, fit_model, write_model
+from jou_lib.model import COMPONENTS, fit_model
 from jou_lib.physics import PhysicalModel, PhysicsParams
 from jou_lib.published import PUBLISHED_STATISTICS
 from jou_lib.simulate import simulate_uncertainty

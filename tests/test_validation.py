@@ -12,7 +12,7 @@ from scipy import stats
 
 from jou_lib.accumulator import UncertaintyAccumulator, per_metre_noise
 from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, fit_model, read_model
+from jou_lib.model import QuadraticModel, SideFit, fit_model, read_model
 from jou_lib.physics import (
     PhysicalModel,
     PhysicsParams,
@@ -186,10 +186,10 @@ def test_bootstrap_over_legs_and_coverage_of_a_quadratic_truth(published):
     truth = fit_model(published)
     rng = np.random.default_rng(0)
     groups, legs = V.draw_groups(truth, 30, rng)
-    b = V.bootstrap_intervals(legs, n_boot=200, seed=4)
+    b, draws = V.bootstrap_intervals(legs, n_boot=200, seed=4, return_draws=True)
     b2 = V.bootstrap_intervals(legs, n_boot=200, seed=4)
     pd.testing.assert_frame_equal(b, b2)
-    assert b.attrs["draws"]["forward"].shape == (200, 3, 9)
+    assert draws["forward"].shape == (200, 3, 9)
     cov = V.coverage_study(truth, n_legs=30, reps=25, seed=2, n_boot=100)
     assert set(cov["method"]) == {"sampling", "ols", "bootstrap"}
     assert (cov["rate"] > 0.85).all() and (cov["rate"] <= 1.0).all()

@@ -45,12 +45,11 @@ def test_tracks_match_the_truth(sim, tracks):
 
 
 def test_accumulated_truth_is_consistent_on_the_bags(tracks):
-    tab = V.consistency_table({"truth": PhysicalModel(PARAMS)}, tracks, ("compounded", "linear"))
+    tab, res = V.consistency_table({"truth": PhysicalModel(PARAMS)}, tracks, ("compounded", "linear"), return_residuals=True)
     comp = tab[tab.scaling == "compounded"]
     assert len(comp) == 3 and (comp["n"] == 20).all()
     # 20 legs: loose bounds, the truth's NEES is of order 3
     assert (comp["anees"] < 6).all() and (comp["anees"] > 1).all(), comp
-    res = tab.attrs["residuals"]
     assert {"r_x", "r_y", "r_theta", "s_xx", "nees"} <= set(res.columns)
 
 
@@ -67,3 +66,16 @@ def test_bags_without_intermediate_measurements(tmp_path, sim):
     assert U.TOPIC_LEICA_INTERMEDIATE not in list_topics(plain.bags[0])
     with pytest.raises(JouError, match="no such"):
         V.extract_tracks(tmp_path / "missing.baglist")
+
+
+def test_physics_dataset_is_made_once(tmp_path):
+    params = PhysicsParams()
+    first = V.physics_dataset(tmp_path / "d", params, seed=3, loops=1, checkpoints=(1.5,))
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "d").iterdir()}
+    again = V.physics_dataset(tmp_path / "d", params, seed=3, loops=1, checkpoints=(1.5,))
+    assert first == again and len(first) == 5
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "d").iterdir()} == stamp  # reused, not rewritten
+    other = V.physics_dataset(tmp_path / "d", params, seed=4, loops=1, checkpoints=(1.5,))
+    assert other == first and (tmp_path / "d" / ".complete").read_text().endswith("(1.5,))")
+    tr = V.extract_tracks(other[:1])
+    assert all(len(t.index) == 2 for t in tr)  # one checkpoint at 1.5 m and the leg end

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..model import design_matrix
-from ..physics import frame_offset_error, heading_change, predict, predict_cov, predict_mean, side_of_group
+from ..physics import frame_offset_error, heading_change, predict_cov, predict_mean, side_of_group
 from ..statistics import GroupStats, vec_to_cov
 from .core import SIDE_COLOURS, axes_or_new
 
@@ -44,34 +44,35 @@ _SYM = {"e_x": r"e_x", "e_y": r"e_y", "e_theta": r"e_\theta"}
 
 
 def plot_coefficient_intervals(intervals: dict[str, pd.DataFrame], components: Sequence[str] = ("e_x", "e_y", "e_theta"), axes=None):
-    """Forest plot of the mean components' coefficients a, b, c with the intervals of each method.
+    """Half-widths of the 95 % intervals of the mean components' coefficients a, b, c, per method.
 
     ``intervals``: method → frame of :func:`jou_lib.validation.coefficient_intervals` (or a
-    bootstrap). One panel per term; rows side × component; values in mm or mrad per d0 per (rad/s)^k.
+    bootstrap). One panel per term, rows side × component, the half-width on a log axis in mm or
+    mrad per d0 per (rad/s)^k, and the coefficient's own |value| (grey bar) for scale.
     """
     import matplotlib.pyplot as plt
 
     if axes is None:
         _, axes = plt.subplots(1, 3, figsize=(7.2, 2.9), sharey=True)
     rows = [(s, c) for s in ("forward", "backward") for c in components]
-    units = {"a": r"(rad/s)$^{-2}$", "b": r"(rad/s)$^{-1}$", "c": ""}
-    n_m = len(intervals)
+    units = {"a": r" (rad/s)$^{-2}$", "b": r" (rad/s)$^{-1}$", "c": ""}
+    markers = {"sampling": "o", "ols": "s", "bootstrap": "^", "parametric": "x"}
+    first = next(iter(intervals.values()))
     for ax, term in zip(axes, ("a", "b", "c")):
-        for k, (method, df) in enumerate(intervals.items()):
+        est = first[first.term == term].set_index(["side", "component"])
+        vals = [abs(est.loc[key, "estimate"]) * _UNIT[key[1]][1] for key in rows]
+        ax.barh(range(len(rows)), vals, height=0.6, color="0.88", label="|coefficient|")
+        for method, df in intervals.items():
             colour, label = METHOD_STYLE.get(method, ("k", method))
             sub = df[df.term == term].set_index(["side", "component"])
-            for r, key in enumerate(rows):
-                row = sub.loc[key]
-                f = _UNIT[key[1]][1]
-                y = r + (k - (n_m - 1) / 2) * 0.22
-                ax.plot([row.lower * f, row.upper * f], [y, y], color=colour, lw=2.2, solid_capstyle="butt",
-                        label=label if r == 0 else None)  # fmt: skip
-                ax.plot(row.estimate * f, y, "|", color="k", ms=5)
-        ax.set_xlabel(f"{term}  (mm or mrad per d0 {units[term]})")
-        ax.axvline(0, color="k", lw=0.6, alpha=0.5)
+            hw = [(sub.loc[key, "upper"] - sub.loc[key, "lower"]) / 2 * _UNIT[key[1]][1] for key in rows]
+            ax.plot(hw, range(len(rows)), markers.get(method, "o"), color=colour, mfc="none" if method == "parametric" else colour,
+                    ms=5, label=f"± 95 %: {label}")  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_xlabel(f"mm or mrad per d0{units[term]}")
         ax.set_title(f"term {term}")
     axes[0].set_yticks(range(len(rows)))
-    axes[0].set_yticklabels([f"{s[:3]}. ${_SYM[c]}$" for s, c in rows])
+    axes[0].set_yticklabels([f"{s} ${_SYM[c]}$" for s, c in rows])
     axes[0].invert_yaxis()
     return axes
 
@@ -88,7 +89,7 @@ def plot_interval_coverage(coverage: pd.DataFrame, level: float = 0.95, ax=None,
     ax.set_yticks(range(len(coverage)))
     ax.set_yticklabels([METHOD_STYLE.get(m, (None, m))[1] for m in coverage[label_col]])
     ax.invert_yaxis()
-    ax.set_xlabel(f"intervals containing the truth (%), nominal {level * 100:.0f} %")
+    ax.set_xlabel("intervals containing the truth (%)")
     return ax
 
 
@@ -172,15 +173,15 @@ def plot_min_eigenvalue(models: dict, vtheta_range=(-0.3, 0.3), axes=None):
         ax.axvspan(-0.2, 0.2, color="0.9", zorder=0, lw=0)
         ax.set_xlabel(r"$v_\theta$ (rad/s)")
         ax.set_title(f"{side} ($v_x$ {'≥' if side == 'forward' else '<'} 0)")
-    axes[0].set_ylabel(r"smallest eigenvalue of $\Sigma$ per d0 ($10^{-6}$ SI)")
+    axes[0].set_ylabel(r"min. eigenvalue of $\Sigma$ ($10^{-6}$ SI)")
     return axes
 
 
-def plot_distance_scaling(residuals: pd.DataFrame, model, groups=((0.5, 0.0), (0.5, 0.2)), comp: int = 1, d0: float = 3.0, axes=None):
-    """Standard deviation of a component of the held-out errors at the Leica checkpoints against the
-    distance driven (points, with a 95 % interval of the sd), and the model's prediction with linear
-    scaling and compounded on SE(2) (curves). ``residuals``: ``consistency_table(...).attrs['residuals']``
-    of the physical model (r = error − model mean)."""
+def plot_distance_scaling(tracks, model, groups=((0.5, 0.0), (0.5, 0.2)), comp: int = 1, d0: float = 3.0, axes=None):
+    """Standard deviation of one error component at the Leica checkpoints against the distance
+    driven (points, with the 95 % interval of an sd), over the legs of a group (``tracks``:
+    :class:`jou_lib.validation.LegTrack`), and the physical model's prediction compounded on SE(2)
+    and scaled linearly from d0 (curves)."""
     import matplotlib.pyplot as plt
     from scipy import stats
 
@@ -189,43 +190,47 @@ def plot_distance_scaling(residuals: pd.DataFrame, model, groups=((0.5, 0.0), (0
     name = ("x", "y", r"\theta")[comp]
     unit, f = ("mrad", 1e3) if comp == 2 else ("mm", 1e3)
     pm = model.params
-    s = np.linspace(0.05, d0, 60)
+    s = np.linspace(0.02, d0, 80)
     for ax, (vx, vt) in zip(np.atleast_1d(axes), groups):
-        sub = residuals[(residuals.model == "physical") & (residuals.scaling == "compounded")
-                        & np.isclose(residuals.vx, vx) & np.isclose(residuals.vtheta, vt)]  # fmt: skip
+        sel = [t for t in tracks if np.isclose(t.vx, vx) and np.isclose(t.vtheta, vt)]
         comp_sd = np.sqrt([predict_cov(pm, vx, vt, x)[comp, comp] for x in s])
         lin_sd = np.sqrt(predict_cov(pm, vx, vt, d0)[comp, comp] * s / d0)
         ax.plot(s, comp_sd * f, color="#1f77b4", label="compounded on SE(2)")
         ax.plot(s, lin_sd * f, color="#ff7f0e", ls="--", label="linear in distance (4.68)")
-        for c, g in sub.groupby("checkpoint"):
-            r = g[f"r_{('x', 'y', 'theta')[comp]}"].to_numpy()
-            n = len(r)
-            sd = r.std(ddof=1)
+        E = np.array([t.errors[:, comp] for t in sel])  # (legs, checkpoints)
+        D = np.array([t.distance for t in sel])
+        n = len(E)
+        for c in range(E.shape[1]):
+            sd = E[:, c].std(ddof=1)
             lo = sd * np.sqrt((n - 1) / stats.chi2.ppf(0.975, n - 1))
             hi = sd * np.sqrt((n - 1) / stats.chi2.ppf(0.025, n - 1))
-            x = g["distance"].median()
-            ax.errorbar(x, sd * f, yerr=[[(sd - lo) * f], [(hi - sd) * f]], fmt="o", color="k", ms=4, capsize=3,
-                        label=f"held-out legs (n = {n})" if c == 1 else None)  # fmt: skip
+            ax.errorbar(np.median(D[:, c]), sd * f, yerr=[[(sd - lo) * f], [(hi - sd) * f]], fmt="o", color="k", ms=4,
+                        capsize=3, label=f"simulated legs (n = {n})" if c == 0 else None)  # fmt: skip
         ax.set_xlabel("distance driven since the update (m)")
         ax.set_title(rf"$(v_x, v_\theta)$ = ({vx:+.1f} m/s, {vt:+.1f} rad/s)")
+        ax.set_ylim(bottom=0)
     np.atleast_1d(axes)[0].set_ylabel(rf"standard deviation of $e_{{{name}}}$ ({unit})")
     return axes
 
 
-def plot_anees(table: pd.DataFrame, ax=None, models: Sequence[tuple[str, str]] | None = None):
-    """Average NEES per checkpoint distance of each (model, scaling) with the χ² bounds (log scale)."""
+def plot_anees(table: pd.DataFrame, ax=None, models: Sequence[tuple[str, str]] | None = None, column: str = "anees",
+               bounds: tuple[str, str] = ("anees_lo", "anees_hi"), expected: float = 3.0, ylabel: str = "average NEES (3 DoF)",
+               log: bool = True):  # fmt: skip
+    """Average NEES (or a per-component NEES, ``column='nees_y'`` with ``bounds=('nees1_lo', 'nees1_hi')``
+    and ``expected=1``) per checkpoint distance of each (model, scaling), with its χ² bounds."""
     ax = axes_or_new(ax, (3.6, 2.8))
     keys = models or list(dict.fromkeys(zip(table["model"], table["scaling"])))
     for key in keys:
         sub = table[(table.model == key[0]) & (table.scaling == key[1])]
         colour, ls, label = MODEL_STYLE.get(key, ("k", "-", " ".join(key)))
-        ax.plot(sub["distance"], sub["anees"], marker="o", color=colour, ls=ls, label=label)
+        ax.plot(sub["distance"], sub[column], marker="o", ms=3.5, color=colour, ls=ls, label=label)
     b = table.drop_duplicates("checkpoint")
-    ax.fill_between(b["distance"], b["anees_lo"], b["anees_hi"], color="0.85", zorder=0, label=r"95 % $\chi^2$ bounds")
-    ax.axhline(3, color="k", lw=0.6, ls=":")
-    ax.set_yscale("log")
+    ax.fill_between(b["distance"], b[bounds[0]], b[bounds[1]], color="0.85", zorder=0, label=r"95 % $\chi^2$ bounds")
+    ax.axhline(expected, color="k", lw=0.6, ls=":")
+    if log:
+        ax.set_yscale("log")
     ax.set_xlabel("distance driven since the update (m)")
-    ax.set_ylabel("average NEES (3 DoF)")
+    ax.set_ylabel(ylabel)
     return ax
 
 
