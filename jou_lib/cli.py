@@ -36,11 +36,19 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
     from . import simulate
 
     if args.experiment == "uncertainty":
+        physics = None
+        if args.physics is not None:
+            from .physics import read_physical_model
+
+            if args.truth is not None:
+                raise JouError("--physics", "give either --truth or --physics, not both")
+            physics = read_physical_model(args.physics).params
         res = simulate.simulate_uncertainty(
-            args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None
-        )
+            args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None,
+            physics=physics,
+        )  # fmt: skip
         return f"jou simulate uncertainty: {res.n_legs} legs in {len(res.bags)} bags, {len(res.baglists)} baglists -> {args.out}"
-    for flag in ("truth", "loops", "compression"):
+    for flag in ("truth", "loops", "compression", "physics"):
         if getattr(args, flag) is not None:
             raise JouError(f"--{flag}", f"applies to 'jou simulate uncertainty' only, not to {args.experiment}")
     fn = simulate.simulate_sensors if args.experiment == "sensors" else simulate.simulate_vive_leica
@@ -140,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth", metavar="STATS.csv|MODEL.yaml", help="uncertainty: the ground truth (default: the thesis's statistics)")
     p.add_argument("--loops", type=int, help="uncertainty: loops per trajectory and IMU state")
     p.add_argument("--compression", choices=("bz2", "lz4"), help="uncertainty: chunk compression")
+    p.add_argument("--physics", metavar="PHYSICAL.yaml", help="uncertainty: odometry errors from physical parameters (kind: physical)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3)")

@@ -100,3 +100,15 @@ def test_vive_writes_the_error_table(tmp_path, capsys):
 
     errors = pd.read_csv(tmp_path / "out" / "vive_errors.csv")
     assert len(errors) == 24 and errors["error"].max() < 0.2
+
+
+def test_simulate_physics_mode_from_a_file(tmp_path, capsys):
+    from jou_lib.physics import PhysicsParams, write_physical_model
+
+    params = tmp_path / "physical.yaml"
+    write_physical_model(PhysicsParams(), params)
+    sim = tmp_path / "sim"
+    assert main(["simulate", "uncertainty", "--out", str(sim), "--physics", str(params), "--loops", "2"]) == 0
+    assert (sim / "truth_checkpoints.csv").exists()
+    assert main(["simulate", "uncertainty", "--out", str(tmp_path / "x"), "--physics", str(params), "--truth", "t.csv"]) == 1
+    assert "give either --truth or --physics" in capsys.readouterr().err
