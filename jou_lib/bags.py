@@ -109,6 +109,13 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
     OSError,
     RuntimeError,
     AssertionError,
+    # a corrupt file can make rosbags' parser fail anywhere: undecodable text, impossible lengths
+    ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+    OverflowError,
+    MemoryError,
 )
 
 _NS = 1_000_000_000

@@ -428,6 +428,10 @@ def _leg(
     }  # fmt: skip
 
 
+#: Leg values that must be finite for a leg to be used.
+_MUST_BE_FINITE = ("filt_x", "filt_y", "filt_theta", "raw_x", "raw_y", "raw_theta", "e_x", "e_y", "e_theta", "distance")
+
+
 def extract_bag_legs(
     bag: str | os.PathLike, cmd_decimals: int = 3, tables: dict[str, pd.DataFrame] | None = None
 ) -> tuple[list[dict], list[dict]]:
@@ -485,6 +489,9 @@ def extract_bag_legs(
         res = _leg(raw, filt, vive, cmd_vx[sel], cmd_wz[sel], r[k - 1], r[k], t0, t1, cmd_decimals)
         if isinstance(res, str):
             skipped.append({**base, "reason": res})
+        elif bad := [c for c in _MUST_BE_FINITE if not np.isfinite(res[c])]:
+            # a NaN/inf pose in the bag must not turn into a number (or a NaN) in the statistics
+            skipped.append({**base, "reason": f"non-finite odometry during the leg ({', '.join(bad)})"})
         else:
             legs.append({**base, **res, "seq": seq})
     return legs, skipped
