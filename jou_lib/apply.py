@@ -26,10 +26,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 
 from . import robot
-from ._io import atomic_write
+from ._io import atomic_write, read_yaml
 from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
 from .errors import JouError
 from .geometry import yaw_from_quaternion
@@ -51,13 +50,7 @@ REFERENCE_SPEED = 0.5
 
 def read_any_model(path: str | os.PathLike) -> QuadraticModel | PhysicalModel:
     """A MODEL.yaml (the quadratic model, SPEC §4) or a physical model (``kind: physical``)."""
-    path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise JouError(str(path), f"cannot read YAML: {str(err).splitlines()[0] if str(err) else err}") from None
+    doc = read_yaml(path)
     if isinstance(doc, dict) and doc.get("kind") == "physical":
         return read_physical_model(path)
     return read_model(path)

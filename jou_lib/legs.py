@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from scipy import stats as _sps
 
 from . import robot
-from ._io import atomic_write
+from ._io import atomic_write, read_csv_rows
 from .accumulator import imu_initialised
 from .errors import JouError
 from .geometry import p, pose_from_triplet, relative_error, se2, se2_inv, se3_inv, yaw_from_quaternion
@@ -714,20 +714,8 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     (empty or NaN without a Vive). ``df.attrs['source_files']`` holds the file name.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise JouError(str(path), f"cannot read: {err}") from err
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise JouError(str(path), "empty file, expected a LEGS.csv header")
-    reader = csv.DictReader(lines)
+    reader = read_csv_rows(path, LEG_COLUMNS, "LEGS.csv")
     names = reader.fieldnames or []
-    missing = [c for c in LEG_COLUMNS if c not in names]
-    if missing:
-        raise JouError(f"{path}: header", f"missing column(s) {', '.join(missing)}")
     rows = []
     for k, rec in enumerate(reader, start=1):
         where = f"{path}: row {k}"

@@ -21,7 +21,7 @@ import pandas as pd
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from ._io import atomic_write
+from ._io import atomic_write, read_yaml
 from .errors import JouError
 from .statistics import COV_KEYS, GroupStats, vec_to_cov
 
@@ -214,13 +214,7 @@ def _number(value, where: str) -> float:
 def read_model(path: str | os.PathLike) -> QuadraticModel:
     """Read a ``MODEL.yaml``. Errors name the file and the key."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise JouError(str(path), f"cannot read YAML: {msg}") from None
+    doc = read_yaml(path)
     if not isinstance(doc, dict):
         raise JouError(str(path), "expected a mapping with d0, forward, backward")
     if "d0" not in doc:

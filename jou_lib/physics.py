@@ -55,7 +55,7 @@ from scipy import stats as _sps
 from scipy.optimize import least_squares, lsq_linear
 
 from . import robot
-from ._io import atomic_write
+from ._io import atomic_write, read_yaml
 from .errors import JouError
 from .geometry import p, se2, se2_inv
 from .statistics import GroupStats, cov_to_vec, vec_to_cov
@@ -585,12 +585,7 @@ def write_physical_model(fit: PhysicalFit | PhysicsParams, path: str | os.PathLi
 def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
     """Read a physical model YAML (``kind: physical``). Errors name the file and the key."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise JouError(str(path), f"cannot read YAML: {str(err).splitlines()[0] if str(err) else err}") from None
+    doc = read_yaml(path)
     if not isinstance(doc, dict) or doc.get("kind") != "physical":
         raise JouError(str(path), "not a physical model (expected 'kind: physical')")
     kw = {}

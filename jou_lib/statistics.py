@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._io import atomic_write
+from ._io import atomic_write, read_csv_rows
 from .errors import JouError
 
 __all__ = [
@@ -143,19 +143,7 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
     :data:`STATS_COLUMNS` (extra columns are ignored); values must be finite numbers.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise JouError(str(path), f"cannot read: {err}") from err
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise JouError(str(path), "empty file, expected a STATS.csv header")
-    reader = csv.DictReader(lines)
-    missing = [c for c in STATS_COLUMNS if c not in (reader.fieldnames or [])]
-    if missing:
-        raise JouError(f"{path}: header", f"missing column(s) {', '.join(missing)}")
+    reader = read_csv_rows(path, STATS_COLUMNS, "STATS.csv")
     rows = []
     for k, rec in enumerate(reader, start=1):
         where = f"{path}: row {k}"

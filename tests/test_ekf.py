@@ -1,8 +1,8 @@
 """Tests of jou_lib.ekf: the planar EKF (encoder distance + gyro heading) and the IMU integrations.
 
 Oracles: closed-form motions (straight line, circle, constant acceleration) computed here,
-numpy's own trapezoids, and the numbers of the real Husky bag documented in
-/work/shared/data/real/README.md (final yaw of the integrated gyro ≈ −199.4°, wheel odometry
+numpy's own trapezoids, and the numbers of the real Husky bag documented in its provenance
+note (data/README.md, "Real bags": final yaw of the integrated gyro ≈ −199.4°, wheel odometry
 ≈ −198.4°, gyro z bias at standstill ≈ −0.0003 rad/s).
 """
 
