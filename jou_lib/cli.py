@@ -59,7 +59,7 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 def _cmd_extract(args: argparse.Namespace) -> str:
     from .legs import extract_legs, write_legs
 
-    legs = extract_legs(args.baglists, progress=None)
+    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage)
     for note in legs.attrs.get("notes", []):
         print(f"jou extract: {note}", file=sys.stderr)
     write_legs(legs, args.out)
@@ -154,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3)")
     p.add_argument("baglists", nargs="+", metavar="BAGLIST")
     p.add_argument("--out", required=True, metavar="LEGS.csv")
+    p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk, listing what was lost")
     p.set_defaults(func=_cmd_extract)
 
     p = sub.add_parser("stats", help="mean error and covariance per group (eqs. 4.55-4.56), outliers removed")

@@ -40,6 +40,7 @@ import csv
 import math
 import os
 import shlex
+import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -310,11 +311,24 @@ class _ViveTrack:
         return np.array([M[0, 3], M[1, 3], np.arctan2(M[1, 0], M[0, 0])])
 
 
-def _read_bag(bag: Path) -> dict[str, pd.DataFrame]:
-    """The tables of one bag: the required topics (JouError naming the missing one) and the Vive."""
-    from .bags import list_topics, read_topics  # only the bag module imports rosbags
+def _read_bag(bag: Path, salvage: bool = False, notes: list[str] | None = None) -> dict[str, pd.DataFrame]:
+    """The tables of one bag: the required topics (JouError naming the missing one) and the Vive.
 
-    present = list_topics(bag)  # the bag's index only
+    ``salvage``: a bag that cannot be opened (cut short, its index lost) is read up to its last
+    complete chunk (:func:`jou_lib.bags.salvage_bag`), and what was lost is added to ``notes``.
+    """
+    from .bags import list_topics, read_topics, salvage_bag  # only the bag module imports rosbags
+
+    try:
+        present = list_topics(bag)  # the bag's index only
+    except JouError:
+        if not salvage or bag.suffix != ".bag":
+            raise
+        with tempfile.TemporaryDirectory() as tmp:
+            report = salvage_bag(bag, Path(tmp) / bag.name)
+            if notes is not None:
+                notes.append(f"salvage: {report}")
+            return _read_bag(Path(tmp) / bag.name)
     required = (robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_CMD_VEL, robot.TOPIC_LEICA)
     for topic in required:
         if topic not in present:
@@ -585,6 +599,7 @@ def extract_legs(
     cmd_decimals: int = 3,
     *,
     return_tracks: bool = False,
+    salvage: bool = False,
 ) -> pd.DataFrame | tuple[pd.DataFrame, list[LegTrack]]:
     """One row per leg of the baglists' bags (§5.4.3, §6.4.2), columns :data:`LEG_COLUMNS`.
 
@@ -630,7 +645,7 @@ def extract_legs(
     loop_no: dict[str, int] = {}
     tracks: list[LegTrack] = []
     for bl, entry in jobs:
-        tables = _read_bag(entry.bag)
+        tables = _read_bag(entry.bag, salvage, notes)
         legs, skip = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables)
         if return_tracks:
             odo = (_Track(tables[robot.TOPIC_ODOM_RAW]), _Track(tables[robot.TOPIC_ODOM_FILTERED]))

@@ -52,7 +52,7 @@ def _case(tmp_path, data: bytes, loops: int = 2):
     case = tmp_path / "case"
     if case.exists():
         shutil.rmtree(case)
-    case.mkdir()
+    case.mkdir(parents=True)
     (case / "run.bag").write_bytes(data)
     (case / "run.baglist").write_text(f'LEFT "fuzz"\nrun.bag {loops}\n')
     return case
@@ -191,3 +191,44 @@ def test_nan_in_odometry_gives_a_clear_result(one_bag, tmp_path):
 
         legs = pd.read_csv(out)
         assert legs[["e_x", "e_y", "e_theta"]].notna().all().all()
+
+
+def test_salvage_reads_a_cut_bag_up_to_its_last_complete_chunk(one_bag, tmp_path):
+    import pandas as pd
+
+    data = _data(one_bag)
+    full_case = _case(tmp_path / "full", data)
+    assert run(["extract", str(full_case / "run.baglist"), "--out", str(full_case / "legs.csv")])[0] == 0
+    full = pd.read_csv(full_case / "legs.csv")
+    case = _case(tmp_path, data[: int(len(data) * 0.8)], loops=2)
+    out = case / "legs.csv"
+    code, _, err = run(["extract", str(case / "run.baglist"), "--out", str(out)])
+    assert code == 1 and "run.bag" in err and not out.exists()  # without --salvage: a clear error
+    code, _, err = run(["extract", str(case / "run.baglist"), "--out", str(out), "--salvage"])
+    assert code == 0, err
+    assert "salvage: run.bag: salvaged" in err and "lost the last" in err
+    part = pd.read_csv(out)
+    assert 0 < len(part) < len(full)
+    pd.testing.assert_frame_equal(part, full.iloc[: len(part)])  # the same legs, cut short
+
+
+def test_salvage_bag_keeps_an_exact_prefix(one_bag, tmp_path):
+    from jou_lib.bags import salvage_bag
+
+    data = _data(one_bag)
+    topics = [robot.TOPIC_ODOM_FILTERED, robot.TOPIC_LEICA, robot.TOPIC_IMU]
+    full = read_topics(one_bag, topics)
+    for frac in (0.3, 0.7, 0.99):
+        cut = tmp_path / f"cut{frac}.bag"
+        cut.write_bytes(data[: int(len(data) * frac)])
+        report = salvage_bag(cut, tmp_path / f"rep{frac}.bag")
+        part = read_topics(tmp_path / f"rep{frac}.bag", topics)
+        assert report.messages > 0 and report.kept_bytes < len(data)
+        for t in topics:
+            a = part[t].reset_index(drop=True)
+            assert len(a) <= len(full[t])
+            assert a.equals(full[t].iloc[: len(a)].reset_index(drop=True)), t
+    with pytest.raises(Exception, match="nothing to salvage|no complete chunk"):
+        (tmp_path / "tiny.bag").write_bytes(data[:5000])
+        salvage_bag(tmp_path / "tiny.bag", tmp_path / "out.bag")
+    assert not (tmp_path / "out.bag").exists()
