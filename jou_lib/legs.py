@@ -593,6 +593,25 @@ def pair_loops(legs: Sequence[dict]) -> tuple[list[tuple[dict, dict]], list[dict
     return loops, orphans
 
 
+def _stamp_notes(bag: str, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """Report header stamps that go backwards or repeat in the odometry topics.
+
+    The stated rule: poses are matched to the Leica measurements by *receive* time (bag order,
+    always sorted); the header stamps are used only to interpolate the filtered odometry to the
+    raw odometry's stamps for the IMU-state test, after a stable sort (repeats keep bag order).
+    """
+    out = []
+    for topic in (robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED):
+        d = np.diff(tables[topic]["stamp_ns"].to_numpy(np.int64))
+        back, same = int(np.sum(d < 0)), int(np.sum(d == 0))
+        if back or same:
+            out.append(
+                f"{bag}: {topic}: header stamps go backwards {back} times and repeat {same} times; "
+                "matched by receive time, stamps sorted for interpolation"
+            )
+    return out
+
+
 def extract_legs(
     baglists: Iterable[Baglist | str | os.PathLike],
     progress: bool = False,
@@ -646,6 +665,7 @@ def extract_legs(
     tracks: list[LegTrack] = []
     for bl, entry in jobs:
         tables = _read_bag(entry.bag, salvage, notes)
+        notes.extend(_stamp_notes(entry.bag.name, tables))
         legs, skip = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables)
         if return_tracks:
             odo = (_Track(tables[robot.TOPIC_ODOM_RAW]), _Track(tables[robot.TOPIC_ODOM_FILTERED]))

@@ -232,3 +232,27 @@ def test_salvage_bag_keeps_an_exact_prefix(one_bag, tmp_path):
         (tmp_path / "tiny.bag").write_bytes(data[:5000])
         salvage_bag(tmp_path / "tiny.bag", tmp_path / "out.bag")
     assert not (tmp_path / "out.bag").exists()
+
+
+def test_unsorted_and_repeated_stamps_are_reported_and_handled(one_bag, tmp_path):
+    import pandas as pd
+
+    tables = _tables(one_bag)
+    case0 = _case(tmp_path / "ref", b"")
+    _rewrite(tables, case0 / "run.bag")
+    assert run(["extract", str(case0 / "run.baglist"), "--out", str(case0 / "legs.csv")])[0] == 0
+    odo = tables[robot.TOPIC_ODOM_RAW].copy()
+    odo.attrs = tables[robot.TOPIC_ODOM_RAW].attrs
+    st = odo["stamp_ns"].to_numpy().copy()
+    st[100], st[101] = st[101], st[100]  # one pair swapped
+    st[300] = st[299]  # one repeated
+    odo["stamp_ns"] = st
+    tables[robot.TOPIC_ODOM_RAW] = odo
+    case = _case(tmp_path, b"")
+    _rewrite(tables, case / "run.bag")
+    out = case / "legs.csv"
+    code, _, err = run(["extract", str(case / "run.baglist"), "--out", str(out)])
+    assert code == 0, err
+    assert "header stamps go backwards 1 times and repeat 1 times" in err
+    # the stated rule: matching by receive time, so the legs are those of the clean bag
+    pd.testing.assert_frame_equal(pd.read_csv(out), pd.read_csv(case0 / "legs.csv"))
