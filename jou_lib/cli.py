@@ -129,6 +129,13 @@ def _cmd_tum(args: argparse.Namespace) -> str:
     return f"jou tum: {', '.join(p.name for p in paths)} -> {args.out}"
 
 
+def _cmd_export(args: argparse.Namespace) -> str:
+    from .bags import export_bag
+
+    files = export_bag(args.bag, args.out, topics=args.topics, fmt=args.format, progress=None)
+    return f"jou export: {len(files)} topic file(s) ({args.format}) -> {args.out}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jou", description="Odometry uncertainty from ROS bags and a reference tracker (see README)."
@@ -169,6 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", metavar="DATA", help="experiment-2 folder (a bag and reflectors_T.csv)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_vive)
+
+    p = sub.add_parser("export", help="every supported topic of a bag to one columnar file per topic")
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: every supported one)")
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("apply", help="corrected poses and covariances between SLAM-like updates (thesis §7)")
     p.add_argument("model", metavar="MODEL.yaml", help="a quadratic MODEL.yaml or a physical model (kind: physical)")

@@ -112,3 +112,21 @@ def test_simulate_physics_mode_from_a_file(tmp_path, capsys):
     assert (sim / "truth_checkpoints.csv").exists()
     assert main(["simulate", "uncertainty", "--out", str(tmp_path / "x"), "--physics", str(params), "--truth", "t.csv"]) == 1
     assert "give either --truth or --physics" in capsys.readouterr().err
+
+
+def test_export_writes_one_file_per_topic(tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from jou_lib.bags import read_topic
+
+    bag = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "real" / "husky_robot_localization_test1.bag"
+    assert main(["export", str(bag), "--out", str(tmp_path / "pq")]) == 0
+    files = sorted(p.name for p in (tmp_path / "pq").iterdir())
+    assert files == ["fix.parquet", "husky_velocity_controller_odom.parquet", "imu_data.parquet"]
+    back = pq.read_table(tmp_path / "pq" / "imu_data.parquet").to_pandas()
+    want = read_topic(bag, "/imu/data")
+    assert back["stamp_ns"].dtype == "int64" and np.array_equal(back["wz"], want["wz"])
+    assert main(["export", str(bag), "--out", str(tmp_path / "csv"), "--format", "csv", "--topics", "/fix"]) == 0
+    assert [p.name for p in (tmp_path / "csv").iterdir()] == ["fix.csv"]
+    assert main(["export", str(bag), "--out", str(tmp_path / "x"), "--topics", "/nope"]) == 1
+    assert "/nope" in capsys.readouterr().err and not (tmp_path / "x").exists() or not list((tmp_path / "x").iterdir())
