@@ -101,7 +101,8 @@ def make_bags(out: Path, durations: list[float], compressions: list[str]) -> lis
                 tables = tables or make_tables(duration)
                 t = time.perf_counter()
                 bags.write_bag(path, tables, compression=None if comp == "none" else comp)
-                print(f"wrote {path} ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t:.0f} s", flush=True)
+                mb, s = path.stat().st_size / 1e6, time.perf_counter() - t
+                print(f"wrote {path} ({mb:.0f} MB) in {s:.0f} s", flush=True)
             paths.append(path)
     return paths
 
@@ -247,7 +248,8 @@ def run(name: str, bag: Path) -> dict:
 def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor())  # fmt: skip
-    mem = int(next(line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines() if line.startswith("MemTotal")))
+    meminfo = Path("/proc/meminfo").read_text().splitlines()
+    mem = int(next(line.split()[1] for line in meminfo if line.startswith("MemTotal")))
     import lz4
     import numpy
     import pandas
@@ -278,7 +280,8 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
             continue
         jou = statistics.median(r["wall"] for r in rows["jou"]) if "jou" in rows else float("nan")
         lines += ["", f"{bag.name}: {size:.0f} MB", "",
-                  "| contender | runs | wall s (median) | min s | messages | msg/s | MB/s | peak MB | peak − imports MB | × jou |",
+                  "| contender | runs | wall s (median) | min s | messages | msg/s | MB/s | peak MB "
+                  "| peak − imports MB | × jou |",
                   "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for name, runs in rows.items():
             if "error" in runs[0]:
@@ -290,7 +293,8 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
             above = max(r["peak_mb"] - r["base_mb"] for r in runs)
             rate = f"{msgs / wall:,.0f}" if msgs else ""
             lines.append(f"| {name} | {len(runs)} | {wall:.3f} | {min(r['wall'] for r in runs):.3f} | "
-                         f"{msgs or ''} | {rate} | {size / wall:,.0f} | {peak:.0f} | {above:.0f} | {wall / jou:.2f} |")  # fmt: skip
+                         f"{msgs or ''} | {rate} | {size / wall:,.0f} | {peak:.0f} | {above:.0f} | "
+                         f"{wall / jou:.2f} |")  # fmt: skip
     return lines
 
 
@@ -303,29 +307,37 @@ def goals(results: dict, bags_: list[Path]) -> list[str]:
         cands = [b for b in bags_ if b.name.endswith(f"_{comp}.bag")]
         return max(cands, key=lambda b: b.stat().st_size, default=None)
 
+    def verdict(ok: bool, r: float) -> str:
+        return "not run" if r != r else "met" if ok else "NOT met"
+
     none, bz2 = big("none"), big("bz2")
     out = ["", "Goals (the largest bag of each compression):", ""]
     if none:
         r = med(none, "jou") / med(none, "python read")
-        out.append(f"- all five topics within 1.5x of reading the whole file in Python: {r:.2f}x -> {'met' if r <= 1.5 else 'NOT met'}")
+        out.append(f"- all five topics within 1.5x of reading the whole file in Python: {r:.2f}x "
+                   f"-> {verdict(r <= 1.5, r)}")
         r = med(none, "rosbags") / med(none, "jou")
-        out.append(f"- >= 20x rosbags per-message: {r:.1f}x -> {'met' if r >= 20 else 'NOT met'}")
+        out.append(f"- >= 20x rosbags per-message: {r:.1f}x -> {verdict(r >= 20, r)}")
         r = med(none, "bagpy") / med(none, "jou")
-        out.append(f"- >= 100x bagpy: {r:.0f}x -> {'met' if r >= 100 else 'NOT met' if r == r else 'bagpy not run'}")
+        out.append(f"- >= 100x bagpy: {r:.0f}x -> {verdict(r >= 100, r)}")
         runs = [x for x in results.get((none, "jou"), []) if "error" not in x]
         if runs:
             peak = max(x["peak_mb"] for x in runs)
             above = max(x["peak_mb"] - x["base_mb"] for x in runs)
-            out.append(f"- peak memory <= 150 MB ({none.stat().st_size / 1e6:.0f} MB bag): {peak:.0f} MB resident at most, "
-                       f"{above:.0f} MB above the imports -> {'met' if peak <= 150 else 'met above the imports' if above <= 150 else 'NOT met'}")  # fmt: skip
+            ok = "met" if peak <= 150 else "met above the imports" if above <= 150 else "NOT met"
+            out.append(f"- peak memory <= 150 MB ({none.stat().st_size / 1e6:.0f} MB bag): {peak:.0f} MB resident "
+                       f"at most, {above:.0f} MB above the imports -> {ok}")
     if bz2:
         r = med(bz2, "jou") / med(bz2, "decompress x2")
-        out.append(f"- bz2 within 1.2x of two-thread decompression of the same chunks: {r:.2f}x -> {'met' if r <= 1.2 else 'NOT met'}")
+        out.append(f"- bz2 within 1.2x of two-thread decompression of the same chunks: {r:.2f}x "
+                   f"-> {verdict(r <= 1.2, r)}")
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--child", nargs=2, metavar=("CONTENDER", "BAG"), help=argparse.SUPPRESS)
     ap.add_argument("--bag", action="append", type=Path, help="a bag to use (instead of generating them); repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench", help="where to generate the bags")
@@ -354,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
     for rnd in range(args.rounds):
         for bag in bags_:
             compressed = not bag.name.endswith("_none.bag") and _compressed(bag)
-            names = [c for c in contenders if (c in FAST or rnd < args.slow_rounds) and (c != "decompress x2" or compressed)]
+            names = [c for c in contenders
+                     if (c in FAST or rnd < args.slow_rounds) and (c != "decompress x2" or compressed)]  # fmt: skip
             k = rnd % len(names)
             for name in names[k:] + names[:k]:  # rotated from round to round
                 res = run(name, bag)

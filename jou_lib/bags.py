@@ -1345,6 +1345,10 @@ def _read_fast(
     :class:`_Surprise` when the bag's chunks are not as expected.
     """
     given, p = os.fspath(path), Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        raise _Surprise from None
     tables: dict[str, _FastTable] = {}
     by_conn: dict[int, _FastTable] = {}
     slow: list[str] = []
@@ -1357,6 +1361,7 @@ def _read_fast(
             continue
         ids = {c.id for c in conns}
         n = sum(k for ch in index.chunks for cid, k in ch.counts.items() if cid in ids)
+        _need(n <= size // 46)  # a message takes at least 46 bytes of record header: a damaged count
         tables[topic] = _FastTable(topic, msgtype, conns, n)
         by_conn.update(dict.fromkeys(ids, tables[topic]))
     needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]

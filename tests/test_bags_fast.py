@@ -98,7 +98,8 @@ def _all_types(n: int = 60) -> dict[str, tuple[str, pd.DataFrame]]:
         "/vive/pose": ("geometry_msgs/msg/PoseStamped",
                        _table("geometry_msgs/msg/PoseStamped", n, 5, 20_000_000, frame_id="vive")),
         "/leica/reflectors": ("geometry_msgs/msg/PoseArray", poses),
-        "/fix": ("sensor_msgs/msg/NavSatFix", _table("sensor_msgs/msg/NavSatFix", n // 5, 7, 400_000_000, frame_id="gps")),
+        "/fix": ("sensor_msgs/msg/NavSatFix",
+                 _table("sensor_msgs/msg/NavSatFix", n // 5, 7, 400_000_000, frame_id="gps")),
         "/set_pose": ("geometry_msgs/msg/PoseStamped", _table("geometry_msgs/msg/PoseStamped", 0, 8, 1)),  # empty
     }  # fmt: skip
 
@@ -112,7 +113,7 @@ class _SmallChunks(Ros1Writer):
 
 
 @pytest.mark.parametrize("compression", [None, "lz4", "bz2"])
-@pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups", "read, not mapped"])
+@pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups", "read, not mapped", "map fails"])
 def test_every_type_equals_rosbags(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str | None, chunks: str
 ) -> None:
@@ -122,6 +123,12 @@ def test_every_type_equals_rosbags(
         monkeypatch.setattr(bags, "FAST_GROUP_BYTES", 5000)
     if chunks == "read, not mapped":  # uncompressed chunks read into a buffer, not mapped
         monkeypatch.setattr(bags, "FAST_MMAP", False)
+    if chunks == "map fails":  # mapping fails: read into the places they would have had
+
+        def no_mmap(*args: object, **kwargs: object) -> None:
+            raise OSError(19, "No such device")
+
+        monkeypatch.setattr(bags.mmap, "mmap", no_mmap)
     tables = _all_types()
     path = tmp_path / "all.bag"
     bags.write_bag(path, tables, compression=compression)
@@ -227,7 +234,8 @@ def test_frame_ids_that_never_repeat_go_to_rosbags(tmp_path: Path) -> None:
 
 def test_several_connections_on_a_topic_and_times_out_of_order(tmp_path: Path) -> None:
     """rosbags' order: by record time; equal times by connection, then bag order."""
-    times = T0 + np.array([5, 3, 3, 9, 1, 3, 7, 7, 2, 8] * 6, dtype=np.int64) * 1_000_000 + np.repeat(np.arange(6), 10) * 10**9
+    ms = np.array([5, 3, 3, 9, 1, 3, 7, 7, 2, 8] * 6, dtype=np.int64)
+    times = T0 + ms * 1_000_000 + np.repeat(np.arange(6), 10) * 10**9
     messages = [("/pose", POSE, int(t), _pose("vive" if i % 3 else "v", i)) for i, t in enumerate(times)]
     messages += [("/odom", ODOM, int(t) + 7, _odometry("odom", "base_link", i)) for i, t in enumerate(times[::-1])]
     path = tmp_path / "multi.bag"
@@ -245,8 +253,8 @@ def test_md5sum_not_the_standard_one_goes_to_rosbags(tmp_path: Path) -> None:
     own message definition; the fast reader leaves it to rosbags."""
     custom = get_typestore(Stores.EMPTY)
     custom.register({k: v for k, v in TS.fielddefs.items() if k != "nav_msgs/msg/Odometry"})
-    custom.register(get_types_from_msg("Header header\ngeometry_msgs/PoseWithCovariance pose\n"
-                                       "geometry_msgs/TwistWithCovariance twist\n", "nav_msgs/msg/Odometry"))  # fmt: skip
+    old = "Header header\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n"
+    custom.register(get_types_from_msg(old, "nav_msgs/msg/Odometry"))
     ref = _odometry("odom", "base_link", 3)
     msg = custom.types["nav_msgs/msg/Odometry"](ref.header, ref.pose, ref.twist)  # type: ignore[attr-defined]
     path = tmp_path / "old.bag"
@@ -379,6 +387,24 @@ def test_corrupt_uncompressed_records_fall_back(tmp_path: Path) -> None:
     with pytest.raises(JouError, match="all.bag"):
         bags.read_topics(path, ["/imu/data"])
     _assert_same(bags.read_topics(path, ["/vive/pose"]), _slow(path, ["/vive/pose"]))
+
+
+@pytest.mark.parametrize("count", [0xFFFFFFF0, 3])
+def test_damaged_chunk_info_count_goes_to_rosbags(tmp_path: Path, count: int) -> None:
+    """The chunk infos' counts (which size the tables) disagree with the index data records."""
+    path = tmp_path / "all.bag"
+    tables = {t: v for t, v in _all_types().items() if t in ("/imu/data", "/vive/pose")}
+    bags.write_bag(path, tables)
+    data = bytearray(path.read_bytes())
+    with Ros1Reader(path) as reader:
+        assert len(reader.chunk_infos) == 1 and list(reader.chunk_infos[0].connection_counts.values()) == [60, 60]
+    data[-4:] = struct.pack("<I", count)  # the chunk info's last (conn, count) pair: /vive/pose
+    path.write_bytes(bytes(data))
+    with pytest.raises(bags._Surprise):
+        _fast(path)
+    got = bags.read_topics(path, ["/imu/data", "/vive/pose"])
+    _assert_same(got, _slow(path, ["/imu/data", "/vive/pose"]))
+    assert len(got["/vive/pose"]) == 60
 
 
 def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
