@@ -17,7 +17,7 @@ import yaml
 
 from .errors import JouError
 
-__all__ = ["atomic_write", "read_text", "read_csv_rows", "read_yaml"]
+__all__ = ["atomic_write", "read_text", "read_csv_rows", "read_yaml", "parse_bool"]
 
 
 @contextlib.contextmanager
@@ -73,3 +73,13 @@ def read_yaml(path: str | os.PathLike):
     except yaml.YAMLError as err:
         msg = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise JouError(str(path), f"cannot read YAML: {msg}") from None
+
+
+def parse_bool(text: str) -> bool:
+    """``true``/``false`` (also 1/0, yes/no, any case) of a table's ``imu_ok`` field."""
+    t = text.strip().lower()
+    if t in ("true", "1", "yes"):
+        return True
+    if t in ("false", "0", "no"):
+        return False
+    raise ValueError(f"imu_ok must be true or false, got {text!r}")

@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 from scipy import stats as _sps
 
 from . import robot
-from ._io import atomic_write, read_csv_rows
+from ._io import atomic_write, parse_bool, read_csv_rows
 from .accumulator import imu_initialised
 from .errors import JouError
 from .geometry import p, pose_from_triplet, relative_error, se2, se2_inv, se3_inv, yaw_from_quaternion
@@ -732,15 +732,6 @@ def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
             w.writerow([_fmt(v) for v in rec])
 
 
-def _parse_bool(text: str) -> bool:
-    t = text.strip().lower()
-    if t in ("true", "1", "yes"):
-        return True
-    if t in ("false", "0", "no"):
-        return False
-    raise ValueError(f"imu_ok must be true or false, got {text!r}")
-
-
 def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
 
@@ -766,7 +757,7 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
                 if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
                     raise ValueError(f"{c} is not finite ({rec[c]!r})")
                 out[c] = v
-            out["imu_ok"] = _parse_bool(rec["imu_ok"])
+            out["imu_ok"] = parse_bool(rec["imu_ok"])
         except ValueError as err:
             raise JouError(where, str(err)) from None
         if out["side"] not in SIDES:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._io import atomic_write, read_csv_rows
+from ._io import atomic_write, parse_bool, read_csv_rows
 from .errors import JouError
 
 __all__ = [
@@ -127,15 +127,6 @@ def vec_to_cov(m: ArrayLike) -> NDArray[np.float64]:
     return S
 
 
-def _parse_bool(text: str) -> bool:
-    t = text.strip().lower()
-    if t in ("true", "1", "yes"):
-        return True
-    if t in ("false", "0", "no"):
-        return False
-    raise ValueError(f"imu_ok must be true or false, got {text!r}")
-
-
 def read_stats(path: str | os.PathLike) -> list[GroupStats]:
     """Read a ``STATS.csv`` (SPEC §4). Errors name the file and the row.
 
@@ -156,7 +147,7 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
                 raise ValueError(f"{bad[0]} is not finite ({rec[bad[0]]})")
             kw["n"] = int(rec["n"])
             kw["n_outliers"] = int(rec["n_outliers"])
-            kw["imu_ok"] = _parse_bool(rec["imu_ok"])
+            kw["imu_ok"] = parse_bool(rec["imu_ok"])
         except ValueError as err:
             raise JouError(where, str(err)) from None
         if kw["n"] < 0 or kw["n_outliers"] < 0 or kw["d0"] <= 0:
