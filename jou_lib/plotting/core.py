@@ -13,7 +13,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["STYLE", "SIDE_COLOURS", "style", "use_style", "save_figure", "axes_or_new"]
+__all__ = ["STYLE", "SIDE_COLOURS", "style", "use_style", "save_figure", "axes_or_new", "legend_entries"]
 
 #: The report's matplotlib style (rcParams), applied by :func:`use_style` or :func:`style`.
 STYLE = {
@@ -81,3 +81,12 @@ def axes_or_new(ax, figsize: tuple[float, float] = (3.4, 2.6)):
     return ax
 
 
+
+
+def legend_entries(axes) -> tuple[list, list[str]]:
+    """Handles and labels of several Axes for one figure legend: each label once, first seen first."""
+    handles: dict[str, object] = {}
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    return list(handles.values()), list(handles)

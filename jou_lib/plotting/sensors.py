@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from .core import axes_or_new
+from .core import axes_or_new, legend_entries
 
 __all__ = [
     "SOURCE_STYLE",
@@ -106,11 +106,7 @@ def plot_sensor_paths(
     axes[0].set_title("(a) all sources")
     axes[1].set_title("(b) detail: the room")
     axes[2].set_title("(c) IMU without lateral velocity")
-    handles, labels = {}, {}
-    for ax in axes:
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(lab, h)
-    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=3, frameon=False)
+    fig.legend(*legend_entries(axes), loc="outside lower center", ncol=3, frameon=False)
     if title:
         fig.suptitle(title)
     return fig
@@ -175,11 +171,7 @@ def plot_sensor_timeseries(
     axes[1, 1].set_title("(d) lateral velocity (0 if the robot does not slip)")
     axes[2, 0].set_title(rf"(e) forward accel.: IMU vs encoders' $\dot v$ ({smooth_s:g} s mean)")
     axes[2, 1].set_title(rf"(f) lateral accel.: IMU vs encoders' $v\omega$ ({smooth_s:g} s mean)")
-    handles = {}
-    for ax in axes.flat:
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(lab, h)
-    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=3, frameon=False)
+    fig.legend(*legend_entries(axes.flat), loc="outside lower center", ncol=3, frameon=False)
     if title:
         fig.suptitle(title)
     return fig

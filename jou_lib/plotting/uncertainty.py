@@ -17,7 +17,7 @@ import pandas as pd
 from ..legs import GROUP_KEYS, LegTrack, outlier_mask
 from ..normality import ellipse_mass, ellipse_radius, squared_radius_quantiles
 from ..statistics import GroupStats
-from .core import SIDE_COLOURS, axes_or_new
+from .core import SIDE_COLOURS, axes_or_new, legend_entries
 
 __all__ = [
     "ERROR_LABELS",
@@ -431,12 +431,7 @@ def plot_error_pairs_grid(
             plot_error_pair(E, g.mean, g.cov, i, j, sigmas=sigmas, convention=convention, outliers=O,
                             colour=colour, ax=axes[r, c])  # fmt: skip
         axes[r, 1].set_title(_group_label(g), fontsize=7.5)
-    h, lab = [], []
-    for ax in axes.flat:  # one entry per label across the panels
-        for hh, ll in zip(*ax.get_legend_handles_labels(), strict=True):
-            if ll not in lab:
-                h.append(hh)
-                lab.append(ll)
+    h, lab = legend_entries(axes.flat)  # one entry per label across the panels
     fig.legend(h, lab, loc="outside lower center", ncol=len(lab), frameon=False)
     if title:
         fig.suptitle(title)
