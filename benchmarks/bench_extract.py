@@ -162,7 +162,7 @@ def child(name: str, bag: Path) -> dict:
     if name in ("jou", "jou odom", "jou rosbags"):
         from jou_lib import bags
 
-        bags.FAST_READER = name != "jou rosbags"
+        bags.reader.FAST_READER = name != "jou rosbags"
         want = [ODOM] if name == "jou odom" else topics
         start, base = time.perf_counter(), _rss_mb()
         tables = bags.read_topics(bag, want, progress=False)

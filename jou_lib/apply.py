@@ -28,12 +28,13 @@ import numpy as np
 import pandas as pd
 
 from . import robot
-from ._io import atomic_write, read_yaml
+from .formats.common import atomic_write
+from .formats.model import read_any_model
 from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
 from .errors import JouError
 from .geometry import yaw_from_quaternion
-from .model import QuadraticModel, read_model
-from .physics import PhysicalModel, read_physical_model
+from .model import QuadraticModel
+from .physics import PhysicalModel
 
 __all__ = ["POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "read_any_model", "apply_model", "write_poses"]
 
@@ -46,14 +47,6 @@ POSES_COLUMNS = (
 UPDATE_DISTANCE_M = 0.15
 #: The speed the thesis's model was calibrated at (m/s).
 REFERENCE_SPEED = 0.5
-
-
-def read_any_model(path: str | os.PathLike) -> QuadraticModel | PhysicalModel:
-    """A MODEL.yaml (the quadratic model, SPEC §4) or a physical model (``kind: physical``)."""
-    doc = read_yaml(path)
-    if isinstance(doc, dict) and doc.get("kind") == "physical":
-        return read_physical_model(path)
-    return read_model(path)
 
 
 def _planar(df: pd.DataFrame) -> np.ndarray:

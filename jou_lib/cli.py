@@ -18,8 +18,8 @@ __all__ = ["main", "build_parser"]
 
 
 def _cmd_fit(args: argparse.Namespace) -> str:
-    from .model import fit_model, write_model
-    from .statistics import read_stats
+    from .formats import read_stats, write_model
+    from .model import fit_model
 
     groups = read_stats(args.stats)
     model = fit_model(groups, source=str(args.stats))
@@ -38,7 +38,7 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
     if args.experiment == "uncertainty":
         physics = None
         if args.physics is not None:
-            from .physics import read_physical_model
+            from .formats import read_physical_model
 
             if args.truth is not None:
                 raise JouError("--physics", "give either --truth or --physics, not both")
@@ -57,7 +57,8 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 
 
 def _cmd_extract(args: argparse.Namespace) -> str:
-    from .legs import extract_legs, write_legs
+    from .formats import write_legs
+    from .legs import extract_legs
 
     legs = extract_legs(args.baglists, progress=None, salvage=args.salvage)
     for note in legs.attrs.get("notes", []):
@@ -67,9 +68,9 @@ def _cmd_extract(args: argparse.Namespace) -> str:
 
 
 def _cmd_stats(args: argparse.Namespace) -> str:
-    from ._io import atomic_write
-    from .legs import group_statistics
-    from .statistics import write_stats
+    from .formats import write_stats
+    from .formats.common import atomic_write
+    from .groups import group_statistics
 
     groups, removals = group_statistics(
         args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=None if args.d0 == 0 else args.d0
@@ -92,7 +93,7 @@ def _cmd_stats(args: argparse.Namespace) -> str:
 
 
 def _cmd_vive(args: argparse.Namespace) -> str:
-    from ._io import atomic_write
+    from .formats.common import atomic_write
     from .vive import vive_errors
 
     errors = vive_errors(args.data)
@@ -114,8 +115,7 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 
 
 def _cmd_rosparam(args: argparse.Namespace) -> str:
-    from .apply import read_any_model
-    from .export import write_rosparam
+    from .formats import read_any_model, write_rosparam
 
     doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
     ns = next(iter(doc))
@@ -123,7 +123,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 
 
 def _cmd_tum(args: argparse.Namespace) -> str:
-    from .export import export_tum
+    from .trajectories import export_tum
 
     paths = export_tum(args.bag, args.out)
     return f"jou tum: {', '.join(p.name for p in paths)} -> {args.out}"

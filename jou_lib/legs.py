@@ -1,5 +1,6 @@
-"""Legs of experiment 3: baglists (thesis §5.4.3), per-leg extraction from the bags (§4.6.1,
-§6.4.2), the ``LEGS.csv`` file, and the group statistics with a stated outlier rule (4.55–4.56).
+"""Recordings cut into legs (§4.6.1, §6.4.2): one row per leg, its odometry and reference motion
+and the errors (4.47)–(4.54). The baglist format is :mod:`jou_lib.baglist`, the ``LEGS.csv`` file
+:mod:`jou_lib.formats.legs`, the statistics of groups of legs :mod:`jou_lib.groups`.
 
 A *leg* runs from one Leica measurement of the facing triplet (``/leica/reflectors``) to the
 next: the robot stands still at both ends, drives ≈ 3 m forward or backward in between. Every
@@ -36,81 +37,31 @@ a baglist line's wanted count of complete loops per bag.
 
 from __future__ import annotations
 
-import csv
-import math
 import os
-import shlex
 import tempfile
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy import stats as _sps
 
 from . import robot
-from ._io import atomic_write, parse_bool, read_csv_rows
 from .accumulator import imu_initialised
+from .baglist import Baglist, parse_baglist
 from .errors import JouError
+from .formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from .geometry import p, pose_from_triplet, relative_error, se2, se2_inv, se3_inv, yaw_from_quaternion
-from .statistics import GroupStats, mean_and_covariance
 
 __all__ = [
-    "SIDES",
-    "LEG_COLUMNS",
-    "REMOVAL_COLUMNS",
-    "GROUP_KEYS",
-    "MIN_LEGS_FOR_COVARIANCE",
-    "BaglistEntry",
-    "Baglist",
-    "parse_baglist",
     "triplet_problem",
     "extract_legs",
     "extract_bag_legs",
     "LegTrack",
     "leg_track",
     "pair_loops",
-    "write_legs",
-    "read_legs",
-    "leave_one_out_outlier_test",
-    "group_d0",
-    "group_statistics",
-    "outlier_mask",
 ]
-
-#: Sides of the robot a baglist can name (the side whose triplet faces the laser tracker).
-SIDES = ("LEFT", "RIGHT")
-
-#: Column order of ``LEGS.csv``. Units: m, rad, m/s, rad/s, int ns; ``vive_*`` NaN without Vive.
-LEG_COLUMNS = (
-    "trajectory", "side", "baglist", "bag", "leg", "loop", "direction",
-    "t_start_ns", "t_end_ns", "vx", "vtheta", "imu_ok", "distance",
-    "filt_x", "filt_y", "filt_theta",
-    "raw_x", "raw_y", "raw_theta",
-    "vive_x", "vive_y", "vive_theta",
-    "ref_x", "ref_y", "ref_theta",
-    "e_x", "e_y", "e_theta",
-    "raw_e_x", "raw_e_y", "raw_e_theta",
-)  # fmt: skip
-_STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction")
-_INT_COLUMNS = ("leg", "loop", "t_start_ns", "t_end_ns")
-_NAN_OK = ("vive_x", "vive_y", "vive_theta")
-_FLOAT_COLUMNS = tuple(c for c in LEG_COLUMNS if c not in _STR_COLUMNS + _INT_COLUMNS + ("imu_ok",))
-
-#: One group of legs: the keys of a ``STATS.csv`` row.
-GROUP_KEYS = ("trajectory", "vx", "vtheta", "imu_ok")
-#: Columns of the record of removed legs and skipped groups returned by :func:`group_statistics`.
-REMOVAL_COLUMNS = (
-    "trajectory", "vx", "vtheta", "imu_ok", "reason", "bag", "leg", "loop", "direction",
-    "n_group", "d2", "T2", "F", "p_value", "threshold",
-)  # fmt: skip
-#: A group needs more legs than this for a (non-singular 3 × 3) covariance.
-MIN_LEGS_FOR_COVARIANCE = 4
-#: The three error components tested and summarised.
-_E = ("e_x", "e_y", "e_theta")
 
 # Triplet sanity limits (m). The thesis's reflectors are 0.1–0.4 m apart and the third one lies
 # ≈ 6 cm off the line through the first two (robot.REFLECTORS_R).
@@ -118,110 +69,6 @@ _MIN_SEPARATION_M = 1e-3
 _MIN_OFF_LINE_M = 1e-3
 
 
-# --- baglists (thesis §5.4.3) ------------------------------------------------------------------
-
-
-class BaglistEntry(NamedTuple):
-    """One bag line of a baglist: the bag (resolved), the wanted count of loops, the line number."""
-
-    bag: Path
-    loops: int
-    line: int
-
-
-@dataclass(frozen=True)
-class Baglist:
-    """A parsed baglist: the side facing the Leica, the title (the trajectory), the bags."""
-
-    path: Path
-    side: str  # 'LEFT' or 'RIGHT'
-    title: str
-    entries: tuple[BaglistEntry, ...]
-
-
-def _tokens(text: str, where: str) -> list[str]:
-    try:
-        return shlex.split(text, comments=True, posix=True)
-    except ValueError as err:  # unclosed quotation
-        raise JouError(where, f"cannot parse the line ({err})") from None
-
-
-def parse_baglist(path: str | os.PathLike) -> Baglist:
-    """Read a baglist, the thesis's format (§5.4.3).
-
-    The first non-comment line holds the side of the robot whose triplet faces the Leica and a
-    title: ``LEFT "title"`` or ``RIGHT "title"`` (quotes optional; an unquoted title may have
-    several words). Each following line holds a bag file name (relative to the baglist's folder,
-    quoted if it has spaces) and the count of wanted complete loops (a positive integer). ``#``
-    starts a comment (a whole line, or the rest of a line); blank lines are ignored.
-
-    Returns
-    -------
-    Baglist
-
-    Raises
-    ------
-    JouError
-        ``where`` is ``FILE:LINE``: a bad side, a missing or non-positive count, a missing bag
-        file, extra fields, a bag listed twice, an empty baglist or one without bags.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise JouError(str(path), "no such baglist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise JouError(str(path), f"cannot read the baglist: {err}") from err
-    lines = text.splitlines()
-    side = title = None
-    header_line = 0
-    entries: list[BaglistEntry] = []
-    seen: dict[Path, int] = {}
-    for num, raw in enumerate(lines, start=1):
-        where = f"{path}:{num}"
-        tok = _tokens(raw, where)
-        if not tok:
-            continue
-        if side is None:
-            s = tok[0].upper()
-            if s not in SIDES:
-                raise JouError(
-                    where,
-                    f"the first line must be LEFT or RIGHT and a title (e.g. LEFT \"straight\"), got {tok[0]!r}",
-                )
-            after_side = raw.lstrip()[len(tok[0]) :].lstrip()
-            if len(tok) > 2 and after_side[:1] in ("'", '"'):
-                raise JouError(where, f"extra fields after the title {tok[1]!r}: {' '.join(tok[2:])!r}")
-            side, title, header_line = s, " ".join(tok[1:]) or path.stem, num
-            continue
-        if len(tok) == 1:
-            raise JouError(where, f"missing the count of wanted loops after the bag {tok[0]!r}")
-        if len(tok) > 2:
-            raise JouError(where, f"extra fields after 'bag loops': {' '.join(tok[2:])!r}")
-        name, count = tok
-        try:
-            loops = int(count)
-        except ValueError:
-            raise JouError(where, f"the count of loops must be a positive integer, got {count!r}") from None
-        if loops < 1:
-            raise JouError(where, f"the count of loops must be a positive integer, got {count!r}")
-        bag = Path(name)
-        if not bag.is_absolute():
-            bag = path.parent / bag
-        if not bag.exists():  # a file (ROS1, .db3, .mcap) or a ROS2 bag folder
-            raise JouError(where, f"bag file missing: {bag}")
-        key = bag.resolve()
-        if key in seen:
-            raise JouError(where, f"bag {name!r} listed twice (also on line {seen[key]})")
-        seen[key] = num
-        entries.append(BaglistEntry(bag, loops, num))
-    if side is None:
-        where = f"{path}:{max(len(lines), 1)}"
-        raise JouError(where, 'empty baglist: expected a line LEFT|RIGHT "title" and bag lines')
-    if not entries:
-        where = f"{path}:{header_line}"
-        raise JouError(where, "no bags in the baglist: expected lines 'bagname loops' after the title")
-    return Baglist(path=path, side=side, title=title, entries=tuple(entries))
 
 
 # --- extraction (§4.6.1, §5.4.3, §6.4.2) -------------------------------------------------------
@@ -708,262 +555,3 @@ def extract_legs(
     return (df, tracks) if return_tracks else df
 
 
-# --- LEGS.csv ----------------------------------------------------------------------------------
-
-
-def _fmt(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (float, np.floating)):
-        return "" if math.isnan(v) else repr(float(v))
-    return str(v)
-
-
-def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
-    """Write legs as ``LEGS.csv`` atomically: columns :data:`LEG_COLUMNS`, floats in full
-    precision (round-trip exact), ``imu_ok`` true/false, NaN as an empty field."""
-    missing = [c for c in LEG_COLUMNS if c not in df.columns]
-    if missing:
-        raise JouError(str(path), f"legs lack the column(s) {', '.join(missing)}")
-    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(LEG_COLUMNS)
-        for rec in df[list(LEG_COLUMNS)].itertuples(index=False):
-            w.writerow([_fmt(v) for v in rec])
-
-
-def read_legs(path: str | os.PathLike) -> pd.DataFrame:
-    """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
-
-    Lines starting with ``#`` are comments; the header must hold every column of
-    :data:`LEG_COLUMNS` (extra columns are kept). Numbers must be finite except ``vive_*``
-    (empty or NaN without a Vive). ``df.attrs['source_files']`` holds the file name.
-    """
-    path = Path(path)
-    reader = read_csv_rows(path, LEG_COLUMNS, "LEGS.csv")
-    names = reader.fieldnames or []
-    rows = []
-    for k, rec in enumerate(reader, start=1):
-        where = f"{path}: row {k}"
-        if None in rec or any(v is None for v in rec.values()):
-            raise JouError(where, f"expected {len(names)} fields")
-        out = dict(rec)
-        try:
-            for c in _INT_COLUMNS:
-                out[c] = int(rec[c])
-            for c in _FLOAT_COLUMNS:
-                s = rec[c].strip()
-                v = float("nan") if (s == "" and c in _NAN_OK) else float(s)
-                if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
-                    raise ValueError(f"{c} is not finite ({rec[c]!r})")
-                out[c] = v
-            out["imu_ok"] = parse_bool(rec["imu_ok"])
-        except ValueError as err:
-            raise JouError(where, str(err)) from None
-        if out["side"] not in SIDES:
-            raise JouError(where, f"side must be LEFT or RIGHT, got {out['side']!r}")
-        if out["direction"] not in ("forward", "backward"):
-            raise JouError(where, f"direction must be forward or backward, got {out['direction']!r}")
-        rows.append(out)
-    if not rows:
-        raise JouError(str(path), "no data rows")
-    df = pd.DataFrame(rows, columns=list(names))
-    df = df.astype({c: "int64" for c in _INT_COLUMNS} | {c: float for c in _FLOAT_COLUMNS} | {"imu_ok": bool})
-    df.attrs["source_files"] = [path.name]
-    return df
-
-
-# --- group statistics with an outlier rule (4.55–4.56) -----------------------------------------
-
-
-def leave_one_out_outlier_test(errors: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """Leave-one-out Hotelling statistics of each row of ``errors`` (n, p) against the others.
-
-    For a leg x and the other m = n − 1 legs with mean x̄ and unbiased covariance S, the squared
-    Mahalanobis distance is ``d² = (x − x̄)ᵀ S⁻¹ (x − x̄)``. If all legs are i.i.d. N_p(µ, Σ),
-    x − x̄ ~ N(0, (1 + 1/m) Σ) independently of (m − 1) S ~ W_p(Σ, m − 1), so
-    ``T² = m/(m + 1) · d²`` is Hotelling's T²(p, m − 1) and
-    ``F = T² (m − p) / (p (m − 1)) ~ F(p, m − p)`` exactly, by ``T²(p, ν) = νp/(ν − p + 1) ·
-    F(p, ν − p + 1)`` with ν = m − 1 (Hotelling's T² of a new observation: Mardia, Kent & Bibby
-    1979, *Multivariate Analysis*, §3.5; its use as the critical value of a test for one
-    multivariate outlier: K. I. Penny 1996, *Appl. Statist.* 45(1), 73–81). Needs m > p
-    (n ≥ p + 2). The in-sample distance (x in its own mean and S) would instead follow a scaled
-    Beta, (n − 1)²/n · Beta(p/2, (n − p − 1)/2), and masks the outlier it contains.
-
-    Returns
-    -------
-    d2, T2, F, p_value : ndarray, shape (n,)
-        ``p_value`` is the upper tail of F(p, m − p) (NaN if S is singular).
-    """
-    X = np.asarray(errors, dtype=float)
-    n, dim = X.shape
-    m = n - 1
-    if m <= dim:
-        raise ValueError(f"the leave-one-out test needs n ≥ {dim + 2} rows, got {n}")
-    d2 = np.full(n, np.nan)
-    for i in range(n):
-        others = np.delete(X, i, axis=0)
-        mu = others.mean(axis=0)
-        S = np.cov(others, rowvar=False, ddof=1)
-        w = np.linalg.eigvalsh(S)
-        if not (w[0] > 1e-12 * max(w[-1], np.finfo(float).tiny)):
-            continue  # singular covariance: no distance
-        diff = X[i] - mu
-        d2[i] = float(diff @ np.linalg.solve(S, diff))
-    T2 = m / (m + 1) * d2
-    F = T2 * (m - dim) / (dim * (m - 1))
-    pv = _sps.f.sf(F, dim, m - dim)
-    return d2, T2, F, pv
-
-
-#: How far the median driven distance of a group may be from the given d0 (fraction).
-D0_TOLERANCE = 0.15
-
-
-def group_d0(distances: Sequence[float], d0: float | None = robot.LEG_LENGTH_M, where: str = "legs") -> float:
-    """Leg length d0 of a group (m), the distance the model's statistics refer to (4.68).
-
-    The thesis's d0 is a constant of the experiment (3 m legs, driven until the EKF odometry
-    reports 3 m, §6.4.1), so a given ``d0`` is used as it is, after a sanity check: the median
-    driven distance must lie within :data:`D0_TOLERANCE` of it (the reference frame of (4.47)
-    is off the centre of rotation, so its path on an arc is shorter or longer than the robot's).
-    ``d0=None`` takes the median driven distance, rounded to 1 mm.
-    """
-    med = float(np.median(np.asarray(distances, dtype=float)))
-    if d0 is None:
-        return round(med, 3)
-    if abs(med - d0) > D0_TOLERANCE * d0:
-        raise JouError(where, f"the legs' median driven distance {med:.3f} m is not near d0 = {d0:g} m; give the leg length (--d0)")
-    return float(d0)
-
-
-def _as_legs(legs) -> tuple[pd.DataFrame, list[str]]:
-    if isinstance(legs, pd.DataFrame):
-        return legs, list(legs.attrs.get("source_files", []))
-    if isinstance(legs, (str, os.PathLike)):
-        df = read_legs(legs)
-        return df, [Path(legs).name]
-    frames, names = [], []
-    for item in legs:
-        df, nm = _as_legs(item)
-        frames.append(df)
-        names += nm
-    if not frames:
-        raise JouError("stats", "no legs given")
-    return pd.concat(frames, ignore_index=True), names
-
-
-def group_statistics(
-    legs,
-    outlier_alpha: float | None = 0.01,
-    ddof: int = 1,
-    *,
-    d0: float | None = robot.LEG_LENGTH_M,
-    source: str | None = None,
-) -> tuple[list[GroupStats], pd.DataFrame]:
-    """Statistics per group (trajectory, vx, vθ, imu_ok), eqs. (4.55)–(4.56), with outliers removed.
-
-    **Outlier rule** (replacing the thesis's manual removal of a few legs, §6.4.3): within a
-    group of n legs, compute every leg's leave-one-out statistic F_i (see
-    :func:`leave_one_out_outlier_test`: exactly F(3, n − 4) for Gaussian legs) on the error
-    vector ``[e_x, e_y, e_θ]``; if the smallest p-value is below ``outlier_alpha / n``
-    (Bonferroni over the n legs of the group, so a Gaussian group loses a leg with probability
-    ≤ outlier_alpha), remove that leg and repeat with n − 1 legs, while n ≥ 5. The test
-    always uses the unbiased covariance; ``ddof`` is the normalisation of the reported Σe.
-    ``outlier_alpha`` None or 0 turns the removal off.
-
-    A group with n ≤ 3 legs gets no covariance: it is reported (``reason`` 'too few legs'),
-    not returned; a group of 4 is fitted without the test (``reason`` 'no outlier test').
-
-    Parameters
-    ----------
-    legs : DataFrame, LEGS.csv path, or a sequence of them
-    outlier_alpha : float or None
-    ddof : int
-        1: Σe = 1/(n − 1) Σ (e − µ)(e − µ)ᵀ (as numpy.cov); 0: the 1/n of (4.56).
-    d0 : float or None
-        The leg length the statistics refer to (m), see :func:`group_d0`; default 3 m.
-    source : str, optional
-        The ``source`` field; default ``"jou stats from <legs file names>"``.
-
-    Returns
-    -------
-    groups : list of GroupStats
-        In the order the groups first appear in the legs.
-    removals : DataFrame
-        Columns :data:`REMOVAL_COLUMNS`: one row per removed leg (``reason`` 'outlier', with
-        the leave-one-out d², T², F, p-value and the threshold alpha/n) and per reported group.
-
-    Raises
-    ------
-    JouError
-        Missing columns, or no group with more than 3 legs.
-    """
-    df, names = _as_legs(legs)
-    where = ", ".join(names) or "legs"
-    need = list(GROUP_KEYS) + list(_E) + ["distance"]
-    missing = [c for c in need if c not in df.columns]
-    if missing:
-        raise JouError(where, f"legs lack the column(s) {', '.join(missing)}")
-    if df.empty:
-        raise JouError(where, "no legs")
-    if source is None:
-        source = "jou stats from " + (" ".join(names) if names else "legs")
-    alpha = float(outlier_alpha or 0.0)
-    out: list[GroupStats] = []
-    records: list[dict] = []
-    sizes: list[str] = []
-    for key, grp in df.groupby(list(GROUP_KEYS), sort=False):
-        traj, vx, vth, imu = key
-        head = {"trajectory": traj, "vx": float(vx), "vtheta": float(vth), "imu_ok": bool(imu)}
-        n0 = len(grp)
-        sizes.append(f"{traj} ({vx:g}, {vth:g}, imu_ok={bool(imu)}): {n0}")
-        if n0 < MIN_LEGS_FOR_COVARIANCE:
-            records.append({**head, "reason": "too few legs", "n_group": n0})
-            continue
-        kept = grp
-        while alpha > 0 and len(kept) >= len(_E) + 2:
-            n = len(kept)
-            d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
-            if np.all(np.isnan(pv)):
-                records.append({**head, "reason": "no outlier test: singular covariance", "n_group": n})
-                break
-            i = int(np.nanargmin(pv))
-            if not pv[i] < alpha / n:
-                break
-            leg = kept.iloc[i]
-            records.append(
-                {
-                    **head, "reason": "outlier", "n_group": n, "d2": d2[i], "T2": T2[i], "F": F[i],
-                    "p_value": pv[i], "threshold": alpha / n,
-                    **{c: leg[c] for c in ("bag", "leg", "loop", "direction") if c in kept.columns},
-                }  # fmt: skip
-            )
-            kept = kept.drop(index=kept.index[i])
-        if alpha > 0 and n0 < len(_E) + 2:
-            records.append({**head, "reason": "no outlier test", "n_group": n0})
-        mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
-        out.append(
-            GroupStats(
-                trajectory=str(traj), vx=float(vx), vtheta=float(vth), imu_ok=bool(imu),
-                n=len(kept), n_outliers=n0 - len(kept), d0=group_d0(kept["distance"], d0, f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})"),
-                e_x=float(mu[0]), e_y=float(mu[1]), e_theta=float(mu[2]),
-                c_xx=float(sigma[0, 0]), c_xy=float(sigma[0, 1]), c_xtheta=float(sigma[0, 2]),
-                c_yy=float(sigma[1, 1]), c_ytheta=float(sigma[1, 2]), c_thetatheta=float(sigma[2, 2]),
-                source=source,
-            )  # fmt: skip
-        )
-    if not out:
-        raise JouError(where, f"no group has {MIN_LEGS_FOR_COVARIANCE} or more legs ({'; '.join(sizes)})")
-    removals = pd.DataFrame(records, columns=list(REMOVAL_COLUMNS))
-    return out, removals
-
-
-def outlier_mask(legs: pd.DataFrame, removals: pd.DataFrame | None) -> NDArray[np.bool_]:
-    """Which rows of ``legs`` :func:`group_statistics` removed as outliers (its ``removals``
-    rows with ``reason`` 'outlier', matched by bag and leg). Shape (len(legs),)."""
-    if removals is None or removals.empty:
-        return np.zeros(len(legs), dtype=bool)
-    out = removals[removals["reason"] == "outlier"]
-    keys = set(zip(out["bag"], out["leg"].astype(int)))
-    return np.array([(b, int(k)) in keys for b, k in zip(legs["bag"], legs["leg"])], dtype=bool)

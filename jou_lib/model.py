@@ -1,5 +1,5 @@
-"""The quadratic velocity model of the mean error and covariance (eqs. 4.57–4.68, 6.31–6.36)
-and the ``MODEL.yaml`` file (SPEC §4).
+"""The quadratic velocity model of the mean error and covariance (eqs. 4.57–4.68, 6.31–6.36).
+Pure math: its file, ``MODEL.yaml`` (SPEC §4), is :mod:`jou_lib.formats.model`.
 
 For each sign of the commanded forward velocity vx, every component
 ``Y ∈ {e_x, e_y, e_θ, m1 … m6}`` of the group statistics is fitted as
@@ -11,17 +11,13 @@ For each sign of the commanded forward velocity vx, every component
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from ._io import atomic_write, read_yaml
 from .errors import JouError
 from .statistics import COV_KEYS, GroupStats, vec_to_cov
 
@@ -35,8 +31,6 @@ __all__ = [
     "fit_model",
     "side_of",
     "contribution",
-    "read_model",
-    "write_model",
     "coefficient_rounding_bound",
     "inputs_reproducing_fit",
     "coefficients_frame",
@@ -163,84 +157,6 @@ def contribution(model: QuadraticModel, vx: ArrayLike, vtheta: ArrayLike, d: Arr
         (vx >= 0)[..., None], model.forward.evaluate(vtheta), model.backward.evaluate(vtheta)
     )
     return out * (d / model.d0)[..., None]
-
-
-# --- MODEL.yaml ----------------------------------------------------------------------------
-
-
-class _FlowList(list):
-    """A list that YAML writes on one line, ``[a, b, c]``; mappings stay in block style."""
-
-
-class _Dumper(yaml.SafeDumper):
-    pass
-
-
-_Dumper.add_representer(_FlowList, lambda d, v: d.represent_sequence("tag:yaml.org,2002:seq", v, flow_style=True))
-
-
-def _side_to_dict(fit: SideFit) -> dict:
-    return {
-        "coefficients": {k: _FlowList(float(x) for x in fit.coefficients[:, i]) for i, k in enumerate(COMPONENTS)},
-        "residuals": {k: float(fit.residuals[i]) for i, k in enumerate(COMPONENTS)},
-        "vtheta": _FlowList(float(v) for v in fit.vtheta),
-    }
-
-
-def write_model(model: QuadraticModel, path: str | os.PathLike, comment: str = "") -> None:
-    """Write ``MODEL.yaml`` (SPEC §4) atomically; floats in full precision (repr)."""
-    doc = {"d0": float(model.d0)}
-    if model.meta:
-        doc["meta"] = dict(model.meta)
-    for side in SIDES:
-        doc[side] = _side_to_dict(getattr(model, side))
-    text = yaml.dump(doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=120)
-    header = "".join(f"# {ln}\n" for ln in comment.splitlines()) if comment else ""
-    header += "# Y = a*vtheta**2 + b*vtheta + c per d0 (m); forward: vx >= 0, backward: vx < 0\n"
-    with atomic_write(path, "w", encoding="utf-8") as fh:
-        fh.write(header + text)
-
-
-def _number(value, where: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise JouError(where, f"expected a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise JouError(where, f"value is not finite ({value!r})")
-    return x
-
-
-def read_model(path: str | os.PathLike) -> QuadraticModel:
-    """Read a ``MODEL.yaml``. Errors name the file and the key."""
-    path = Path(path)
-    doc = read_yaml(path)
-    if not isinstance(doc, dict):
-        raise JouError(str(path), "expected a mapping with d0, forward, backward")
-    if "d0" not in doc:
-        raise JouError(f"{path}: d0", "missing")
-    d0 = _number(doc["d0"], f"{path}: d0")
-    if d0 <= 0:
-        raise JouError(f"{path}: d0", f"must be > 0, got {d0}")
-    sides = {}
-    for side in SIDES:
-        sec = doc.get(side)
-        if not isinstance(sec, dict) or not isinstance(sec.get("coefficients"), dict):
-            raise JouError(f"{path}: {side}", "missing, or without a 'coefficients' mapping")
-        X = np.empty((3, len(COMPONENTS)))
-        res = np.full(len(COMPONENTS), np.nan)
-        for i, k in enumerate(COMPONENTS):
-            where = f"{path}: {side}.coefficients.{k}"
-            abc = sec["coefficients"].get(k)
-            if not isinstance(abc, list) or len(abc) != 3:
-                raise JouError(where, "expected a list [a, b, c]")
-            X[:, i] = [_number(x, where) for x in abc]
-            r = (sec.get("residuals") or {}).get(k)
-            if r is not None:
-                res[i] = _number(r, f"{path}: {side}.residuals.{k}")
-        vts = tuple(_number(v, f"{path}: {side}.vtheta") for v in sec.get("vtheta") or ())
-        sides[side] = SideFit(X, res, vts)
-    return QuadraticModel(d0=d0, meta=dict(doc.get("meta") or {}), **sides)
 
 
 # --- checks of a published fit against its published inputs --------------------------------

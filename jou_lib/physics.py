@@ -37,25 +37,20 @@ The odometry's own error E comes from (:class:`PhysicsParams`):
 * ``r_x, r_y, r_theta``: a distance-independent (readout) variance per leg — zero in the simulator,
   free in a fit to data whose heading variance does not accumulate.
 
-Pure math: no I/O here except the small YAML reader and writer of a fitted model.
+Pure math: the model's YAML file is :mod:`jou_lib.formats.model`.
 """
 
 from __future__ import annotations
 
-import math
-import os
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats as _sps
 from scipy.optimize import least_squares, lsq_linear
 
 from . import robot
-from ._io import atomic_write, read_yaml
 from .errors import JouError
 from .geometry import p, se2, se2_inv
 from .statistics import GroupStats, cov_to_vec, vec_to_cov
@@ -87,8 +82,6 @@ __all__ = [
     "PhysicalFit",
     "fit_physical_model",
     "wishart_cov",
-    "write_physical_model",
-    "read_physical_model",
 ]
 
 _LEFT3 = robot.REFLECTORS_R[robot.triplet_indices("LEFT")[2], :2]
@@ -559,61 +552,3 @@ def fit_physical_model(
         inflated_mean=bool(infl_m), inflated_cov=bool(infl_c), cov_mean=cov_m,
         meta={"groups": len(used), "sides": dict(zip((g.trajectory for g in used), side))},
     )  # fmt: skip
-
-
-# --- the model file --------------------------------------------------------------------------
-
-
-def write_physical_model(fit: PhysicalFit | PhysicsParams, path: str | os.PathLike, d0: float = robot.LEG_LENGTH_M, comment: str = "") -> None:
-    """Write a physical model as YAML (``kind: physical``; SI units), atomically."""
-    params = fit.params if isinstance(fit, PhysicalFit) else fit
-    d0 = fit.d0 if isinstance(fit, PhysicalFit) else d0
-    doc = {"kind": "physical", "d0": float(d0)}
-    for f in fields(PhysicsParams):
-        v = getattr(params, f.name)
-        doc[f.name] = [float(x) for x in v] if isinstance(v, tuple) else float(v)
-    if isinstance(fit, PhysicalFit):
-        doc["stderr"] = {k: float(v) for k, v in fit.stderr.items()}
-        doc["fit"] = {"lever": fit.lever, "chi2_mean": fit.chi2_mean, "dof_mean": fit.dof_mean,
-                      "chi2_cov": fit.chi2_cov, "dof_cov": fit.dof_cov}  # fmt: skip
-    header = "".join(f"# {ln}\n" for ln in comment.splitlines()) if comment else ""
-    header += "# jou physical model (jou_lib.physics): lever arms m, scale 1, drift and turn_bias rad/m, q per metre, r per leg\n"
-    with atomic_write(path, "w", encoding="utf-8") as fh:
-        fh.write(header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120))
-
-
-def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
-    """Read a physical model YAML (``kind: physical``). Errors name the file and the key."""
-    path = Path(path)
-    doc = read_yaml(path)
-    if not isinstance(doc, dict) or doc.get("kind") != "physical":
-        raise JouError(str(path), "not a physical model (expected 'kind: physical')")
-    kw = {}
-    for f in fields(PhysicsParams):
-        if f.name not in doc:
-            continue
-        v = doc[f.name]
-        try:
-            if isinstance(f.default, tuple):
-                if not isinstance(v, list) or len(v) != 2:
-                    raise ValueError("expected [x, y]")
-                kw[f.name] = (float(v[0]), float(v[1]))
-            else:
-                kw[f.name] = float(v)
-        except (TypeError, ValueError) as err:
-            raise JouError(f"{path}: {f.name}", str(err) if "expected" in str(err) else f"expected a number, got {v!r}") from None
-        vals = kw[f.name] if isinstance(kw[f.name], tuple) else (kw[f.name],)
-        if not all(math.isfinite(x) for x in vals):
-            raise JouError(f"{path}: {f.name}", "value is not finite")
-    for k in NOISE_PARAMETERS:
-        if kw.get(k, 0.0) < 0:
-            raise JouError(f"{path}: {k}", "a variance must be >= 0")
-    d0 = doc.get("d0", robot.LEG_LENGTH_M)
-    try:
-        d0 = float(d0)
-    except (TypeError, ValueError):
-        raise JouError(f"{path}: d0", f"expected a number, got {d0!r}") from None
-    if not d0 > 0:
-        raise JouError(f"{path}: d0", "must be > 0")
-    return PhysicalModel(PhysicsParams(**kw), d0, {"source": path.name})
-

@@ -26,9 +26,11 @@ import pandas as pd
 import yaml
 
 from .errors import JouError
-from .model import COMPONENTS, SIDES, QuadraticModel, coefficient_rounding_bound, design_matrix, fit_model
-from .model import inputs_reproducing_fit, read_model, side_of
-from .statistics import COV_KEYS, GroupStats, read_stats
+from .model import COMPONENTS, SIDES, coefficient_rounding_bound, design_matrix, fit_model
+from .model import inputs_reproducing_fit, side_of
+from .formats import read_model
+from .statistics import COV_KEYS, GroupStats
+from .formats import read_stats
 
 __all__ = [
     "DATA_DIR",

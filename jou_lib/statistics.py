@@ -7,40 +7,22 @@ the centred covariance Σe of the leg errors ``e = [e_x, e_y, e_θ]``.
 
 from __future__ import annotations
 
-import csv
-import math
-import os
-from dataclasses import dataclass, fields
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._io import atomic_write, parse_bool, read_csv_rows
-from .errors import JouError
 
 __all__ = [
-    "STATS_COLUMNS",
     "COV_KEYS",
     "GroupStats",
     "mean_and_covariance",
     "cov_to_vec",
     "vec_to_cov",
-    "read_stats",
-    "write_stats",
 ]
-
-#: Column order of ``STATS.csv`` (SPEC §4).
-STATS_COLUMNS = (
-    "trajectory", "vx", "vtheta", "imu_ok", "n", "n_outliers", "d0",
-    "e_x", "e_y", "e_theta",
-    "c_xx", "c_xy", "c_xtheta", "c_yy", "c_ytheta", "c_thetatheta",
-    "source",
-)  # fmt: skip
 
 #: The six distinct entries of Σ in the order m1 … m6 of eq. (4.59).
 COV_KEYS = ("c_xx", "c_xy", "c_xtheta", "c_yy", "c_ytheta", "c_thetatheta")
-_FLOATS = ("vx", "vtheta", "d0", "e_x", "e_y", "e_theta") + COV_KEYS
 
 
 @dataclass(frozen=True)
@@ -125,52 +107,3 @@ def vec_to_cov(m: ArrayLike) -> NDArray[np.float64]:
     S[..., i, j] = m
     S[..., j, i] = m
     return S
-
-
-def read_stats(path: str | os.PathLike) -> list[GroupStats]:
-    """Read a ``STATS.csv`` (SPEC §4). Errors name the file and the row.
-
-    Lines starting with ``#`` are comments. The header must hold every column of
-    :data:`STATS_COLUMNS` (extra columns are ignored); values must be finite numbers.
-    """
-    path = Path(path)
-    reader = read_csv_rows(path, STATS_COLUMNS, "STATS.csv")
-    rows = []
-    for k, rec in enumerate(reader, start=1):
-        where = f"{path}: row {k}"
-        if None in rec or any(v is None for v in rec.values()):
-            raise JouError(where, f"expected {len(reader.fieldnames)} fields")
-        try:
-            kw = {c: float(rec[c]) for c in _FLOATS}
-            bad = [c for c, v in kw.items() if not math.isfinite(v)]
-            if bad:
-                raise ValueError(f"{bad[0]} is not finite ({rec[bad[0]]})")
-            kw["n"] = int(rec["n"])
-            kw["n_outliers"] = int(rec["n_outliers"])
-            kw["imu_ok"] = parse_bool(rec["imu_ok"])
-        except ValueError as err:
-            raise JouError(where, str(err)) from None
-        if kw["n"] < 0 or kw["n_outliers"] < 0 or kw["d0"] <= 0:
-            raise JouError(where, "n and n_outliers must be ≥ 0 and d0 > 0")
-        rows.append(GroupStats(trajectory=rec["trajectory"].strip(), source=rec["source"].strip(), **kw))
-    if not rows:
-        raise JouError(str(path), "no data rows")
-    return rows
-
-
-def write_stats(rows: list[GroupStats], path: str | os.PathLike) -> None:
-    """Write groups as ``STATS.csv`` atomically (columns of :data:`STATS_COLUMNS`, ``%.9g`` floats)."""
-    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(STATS_COLUMNS)
-        for r in rows:
-            vals = []
-            for f in fields(GroupStats):
-                v = getattr(r, f.name)
-                if isinstance(v, bool):
-                    vals.append("true" if v else "false")
-                elif isinstance(v, float):
-                    vals.append(f"{v:.9g}")
-                else:
-                    vals.append(str(v))
-            w.writerow(vals)

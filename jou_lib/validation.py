@@ -42,19 +42,7 @@ from .accumulator import UncertaintyAccumulator, nearest_psd
 from .errors import JouError
 from .geometry import p, pose_from_triplet, se2, se2_inv, yaw_from_quaternion
 from .model import COMPONENTS, SIDES, design_matrix, fit_quadratic, side_of
-from .physics import (
-    PhysicalFit,
-    PhysicsParams,
-    adjoint,
-    fit_physical_model,
-    frame_offset_error,
-    heading_change,
-    odometry_paths,
-    predict,
-    predict_mean,
-    side_of_group,
-    simulate_leg_errors,
-)
+from .physics import PhysicalFit, PhysicsParams, adjoint, fit_physical_model, frame_offset_error, heading_change, odometry_paths, predict, predict_mean, side_of_group, simulate_leg_errors
 from .statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
 
 __all__ = [
@@ -726,7 +714,8 @@ def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cm
     start triplet and the intermediate triplet. Each bag is read once.
     """
     from .bags import list_topics, read_topics
-    from .legs import Baglist, _triplets, extract_bag_legs, pair_loops, parse_baglist
+    from .legs import _triplets, extract_bag_legs, pair_loops
+    from .baglist import Baglist, parse_baglist
     from .simulate.uncertainty import TOPIC_LEICA_INTERMEDIATE
 
     topic_i = intermediate_topic or TOPIC_LEICA_INTERMEDIATE
@@ -829,7 +818,7 @@ def simulate_tracks(
 
 def tracks_legs(tracks: Sequence[LegTrack]) -> pd.DataFrame:
     """The leg-end errors of tracks as a legs table (trajectory, vx, vtheta, imu_ok, e_*, distance,
-    side, loop), e.g. for :func:`jou_lib.legs.group_statistics`."""
+    side, loop), e.g. for :func:`jou_lib.groups.group_statistics`."""
     rows = []
     for t in tracks:
         e = t.errors[-1]

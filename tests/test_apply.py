@@ -7,13 +7,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.apply import POSES_COLUMNS, apply_model, read_any_model
+from jou_lib.apply import POSES_COLUMNS, apply_model
+from jou_lib.formats import read_any_model
 from jou_lib.cli import main
-from jou_lib.model import QuadraticModel, fit_model, read_model, write_model
-from jou_lib.physics import PhysicalModel, PhysicsParams, write_physical_model
+from jou_lib.model import QuadraticModel, fit_model
+from jou_lib.formats import read_model, write_model
+from jou_lib.physics import PhysicalModel, PhysicsParams
+from jou_lib.formats import write_physical_model
 from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
 from jou_lib.simulate import simulate_uncertainty
-from jou_lib.statistics import read_stats, vec_to_cov
+from jou_lib.statistics import vec_to_cov
+from jou_lib.formats import read_stats
 
 
 @pytest.fixture(scope="module")

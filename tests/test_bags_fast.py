@@ -21,6 +21,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from jou_lib import bags
+from jou_lib.bags import fast, reader, records, writer
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"
@@ -34,16 +35,16 @@ TS = get_typestore(Stores.ROS1_NOETIC)
 
 def _fast(path: Path, topics: list[str] | None = None) -> dict[str, pd.DataFrame]:
     """The fast reader alone (strict: raises instead of falling back to rosbags)."""
-    index = bags._read_ros1_index(Path(path))
-    present = bags._index_topics(index)
+    index = fast._read_ros1_index(Path(path))
+    present = fast._index_topics(index)
     wanted = [t for t, mt in present.items() if mt in bags.SUPPORTED_MSGTYPES] if topics is None else topics
-    tables, slow = bags._read_fast(path, index, bags._check_topics(path, present, wanted), False, strict=True)
+    tables, slow = fast._read_fast(path, index, reader._check_topics(path, present, wanted), False, strict=True)
     assert slow == []
     return tables
 
 
 def _slow(path: Path, topics: list[str]) -> dict[str, pd.DataFrame]:
-    return bags._read_rosbags(path, topics, False)
+    return reader._read_rosbags(path, topics, False)
 
 
 def _assert_same(got: dict[str, pd.DataFrame], want: dict[str, pd.DataFrame]) -> None:
@@ -118,17 +119,17 @@ def test_every_type_equals_rosbags(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str | None, chunks: str
 ) -> None:
     if chunks != "one chunk":
-        monkeypatch.setattr(bags, "Ros1Writer", _SmallChunks)
+        monkeypatch.setattr(writer, "Ros1Writer", _SmallChunks)
     if chunks == "small groups":  # a few chunks per group, many groups in flight
-        monkeypatch.setattr(bags, "FAST_GROUP_BYTES", 5000)
+        monkeypatch.setattr(fast, "FAST_GROUP_BYTES", 5000)
     if chunks == "read, not mapped":  # uncompressed chunks read into a buffer, not mapped
-        monkeypatch.setattr(bags, "FAST_MMAP", False)
+        monkeypatch.setattr(fast, "FAST_MMAP", False)
     if chunks == "map fails":  # mapping fails: read into the places they would have had
 
         def no_mmap(*args: object, **kwargs: object) -> None:
             raise OSError(19, "No such device")
 
-        monkeypatch.setattr(bags.mmap, "mmap", no_mmap)
+        monkeypatch.setattr(fast.mmap, "mmap", no_mmap)
     tables = _all_types()
     path = tmp_path / "all.bag"
     bags.write_bag(path, tables, compression=compression)
@@ -224,10 +225,10 @@ def test_frame_ids_that_never_repeat_go_to_rosbags(tmp_path: Path) -> None:
     messages += [("/pose", POSE, T0 + i, _pose("vive", i)) for i in range(60)]
     path = tmp_path / "unique.bag"
     _write(path, sorted(messages, key=lambda m: m[2]), chunk_threshold=1 << 20)
-    with pytest.raises(bags._Surprise):
+    with pytest.raises(records._Surprise):
         _fast(path)
-    index = bags._read_ros1_index(path)
-    tables, slow = bags._read_fast(path, index, {"/odom": ODOM, "/pose": POSE}, False)
+    index = fast._read_ros1_index(path)
+    tables, slow = fast._read_fast(path, index, {"/odom": ODOM, "/pose": POSE}, False)
     assert slow == ["/odom"] and list(tables) == ["/pose"]
     _assert_same(bags.read_topics(path, ["/odom", "/pose"]), _slow(path, ["/odom", "/pose"]))
 
@@ -261,12 +262,12 @@ def test_md5sum_not_the_standard_one_goes_to_rosbags(tmp_path: Path) -> None:
     with Ros1Writer(path) as writer:
         conn = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=custom)
         pose = writer.add_connection("/pose", POSE, typestore=TS)
-        assert conn.digest != bags._standard_md5("nav_msgs/msg/Odometry")
+        assert conn.digest != fast._standard_md5("nav_msgs/msg/Odometry")
         for i in range(5):
             writer.write(conn, T0 + i, custom.serialize_ros1(msg, "nav_msgs/msg/Odometry"))
             writer.write(pose, T0 + i, TS.serialize_ros1(_pose("vive", i), POSE))
-    index = bags._read_ros1_index(path)
-    tables, slow = bags._read_fast(path, index, {"/odom": ODOM, "/pose": POSE}, False)
+    index = fast._read_ros1_index(path)
+    tables, slow = fast._read_fast(path, index, {"/odom": ODOM, "/pose": POSE}, False)
     assert slow == ["/odom"]
     got = bags.read_topics(path, ["/odom", "/pose"])
     _assert_same(got, _slow(path, ["/odom", "/pose"]))
@@ -297,7 +298,7 @@ def test_malformed_message_raises_as_with_rosbags(tmp_path: Path, bad: bytes) ->
     _write(path, sorted(messages, key=lambda m: m[2]))
     with pytest.raises(JouError, match="bad.bag"):
         _slow(path, ["/odom"])
-    with pytest.raises(bags._Surprise):
+    with pytest.raises(records._Surprise):
         _fast(path, ["/odom"])
     with pytest.raises(JouError, match="bad.bag") as info:
         bags.read_topics(path, ["/pose", "/odom"])  # /pose read fast, /odom by rosbags, which fails
@@ -322,23 +323,23 @@ def test_good_hand_made_raw_messages(tmp_path: Path) -> None:
 @pytest.mark.parametrize("path", REAL_BAGS, ids=lambda p: p.stem)
 def test_real_bag_equals_rosbags(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fast_topics = bags.list_topics(path)  # from the fast reader's index
-    monkeypatch.setattr(bags, "FAST_READER", False)
+    monkeypatch.setattr(reader, "FAST_READER", False)
     assert bags.list_topics(path) == fast_topics  # from AnyReader
-    monkeypatch.setattr(bags, "FAST_READER", True)
+    monkeypatch.setattr(reader, "FAST_READER", True)
     got = _compare(path)
     assert set(got) == {t for t, mt in fast_topics.items() if mt in bags.SUPPORTED_MSGTYPES}
 
 
 def test_fast_reader_off(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"])
-    monkeypatch.setattr(bags, "FAST_READER", False)
-    monkeypatch.setattr(bags, "_read_fast", None)  # would fail if called
+    monkeypatch.setattr(reader, "FAST_READER", False)
+    monkeypatch.setattr(reader, "_read_fast", None)  # would fail if called
     _assert_same(bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"]), fast)
 
 
 @pytest.mark.parametrize("fast", [True, False])
 def test_progress_bar(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, fast: bool) -> None:
-    monkeypatch.setattr(bags, "FAST_READER", fast)
+    monkeypatch.setattr(reader, "FAST_READER", fast)
     bags.read_topics(HUSKY, ["/imu/data", "/fix"], progress=True)
     err = capsys.readouterr().err
     assert HUSKY.name in err and "12.9k/12.9k" in err  # 11865 + 989 messages
@@ -382,7 +383,7 @@ def test_corrupt_uncompressed_records_fall_back(tmp_path: Path) -> None:
     pos = start + entry.offset + 4 + data[start + entry.offset + 4 : start + entry.offset + 60].index(b"time=") + 5
     data[pos] ^= 0xFF  # the record's time no longer equals the index's (rosbags asserts it)
     path.write_bytes(bytes(data))
-    with pytest.raises(bags._Surprise):
+    with pytest.raises(records._Surprise):
         _fast(path, ["/imu/data"])
     with pytest.raises(JouError, match="all.bag"):
         bags.read_topics(path, ["/imu/data"])
@@ -400,7 +401,7 @@ def test_damaged_chunk_info_count_goes_to_rosbags(tmp_path: Path, count: int) ->
         assert len(reader.chunk_infos) == 1 and list(reader.chunk_infos[0].connection_counts.values()) == [60, 60]
     data[-4:] = struct.pack("<I", count)  # the chunk info's last (conn, count) pair: /vive/pose
     path.write_bytes(bytes(data))
-    with pytest.raises(bags._Surprise):
+    with pytest.raises(records._Surprise):
         _fast(path)
     got = bags.read_topics(path, ["/imu/data", "/vive/pose"])
     _assert_same(got, _slow(path, ["/imu/data", "/vive/pose"]))
@@ -413,7 +414,7 @@ def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
     data = path.read_bytes()
     assert data.count(b"compression=none") == 1
     path.write_bytes(data.replace(b"compression=none", b"compression=zstd"))
-    with pytest.raises(bags._Surprise):
+    with pytest.raises(records._Surprise):
         _fast(path, ["/imu/data"])
     with pytest.raises(JouError, match="all.bag: .*zstd"):  # rosbags' own message
         bags.read_topics(path, ["/imu/data"])
@@ -421,9 +422,9 @@ def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
 
 def test_bag_without_messages(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     bags.write_bag(tmp_path / "none.bag", {})
-    assert bags._read_ros1_index(tmp_path / "none.bag") == ([], [])
+    assert fast._read_ros1_index(tmp_path / "none.bag") == ([], [])
     assert bags.list_topics(tmp_path / "none.bag") == {} and bags.read_topics(tmp_path / "none.bag", []) == {}
-    monkeypatch.setattr(bags, "FAST_READER", False)
+    monkeypatch.setattr(reader, "FAST_READER", False)
     assert bags.list_topics(tmp_path / "none.bag") == {}
 
 
@@ -433,8 +434,8 @@ def test_unindexed_bag_goes_to_rosbags(tmp_path: Path) -> None:
     data[at : at + 8] = bytes(8)
     path = tmp_path / "unindexed.bag"
     path.write_bytes(bytes(data))
-    with pytest.raises(bags._Surprise):
-        bags._read_ros1_index(path)
+    with pytest.raises(records._Surprise):
+        fast._read_ros1_index(path)
     with pytest.raises(JouError, match="reindex"):
         bags.read_topics(path, ["/odom"])
 
@@ -497,8 +498,8 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 
 def test_standard_md5sums() -> None:
-    assert set(bags._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) == set(bags._FAST_CODECS)
-    for msgtype, md5 in bags._STANDARD_MD5.items():
+    assert set(fast._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) == set(fast._FAST_CODECS)
+    for msgtype, md5 in fast._STANDARD_MD5.items():
         assert TS.generate_msgdef(msgtype)[1] == md5, msgtype
 
 

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from jou_lib.cli import main
-from jou_lib.model import fit_model, read_model
+from jou_lib.model import fit_model
+from jou_lib.formats import read_model
 from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.statistics import read_stats
+from jou_lib.formats import read_stats
 
 
 def test_fit_writes_the_model(tmp_path, capsys):
@@ -103,7 +104,8 @@ def test_vive_writes_the_error_table(tmp_path, capsys):
 
 
 def test_simulate_physics_mode_from_a_file(tmp_path, capsys):
-    from jou_lib.physics import PhysicsParams, write_physical_model
+    from jou_lib.physics import PhysicsParams
+    from jou_lib.formats import write_physical_model
 
     params = tmp_path / "physical.yaml"
     write_physical_model(PhysicsParams(), params)

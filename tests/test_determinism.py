@@ -12,7 +12,7 @@ from jou_lib import plotting  # noqa: E402
 from jou_lib.cli import main  # noqa: E402
 from jou_lib.model import fit_model  # noqa: E402
 from jou_lib.published import PUBLISHED_STATISTICS  # noqa: E402
-from jou_lib.statistics import read_stats  # noqa: E402
+from jou_lib.formats import read_stats
 
 
 def _chain(root, seed):

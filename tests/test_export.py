@@ -8,13 +8,14 @@ import pytest
 import yaml
 
 from jou_lib.cli import main
-from jou_lib.export import ROSPARAM_NAMESPACE, export_tum, leica_trajectories, read_tum, rosparam_dict, write_rosparam, write_tum
+from jou_lib.formats import read_tum, rosparam_dict, ROSPARAM_NAMESPACE, write_rosparam, write_tum
+from jou_lib.trajectories import export_tum, leica_trajectories
 from jou_lib.legs import extract_bag_legs
 from jou_lib.model import COMPONENTS, fit_model
 from jou_lib.physics import PhysicalModel, PhysicsParams
 from jou_lib.published import PUBLISHED_STATISTICS
 from jou_lib.simulate import simulate_uncertainty
-from jou_lib.statistics import read_stats
+from jou_lib.formats import read_stats
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from jou_lib.errors import JouError
-from jou_lib.model import (
-    COMPONENTS, QuadraticModel, SideFit, coefficient_rounding_bound, contribution, design_matrix, fit_model,
-    fit_quadratic, inputs_reproducing_fit, read_model, write_model,
-)  # fmt: skip
+from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, coefficient_rounding_bound, contribution, design_matrix, fit_model, fit_quadratic, inputs_reproducing_fit
+from jou_lib.formats import read_model, write_model
 from jou_lib.statistics import GroupStats
 
 rng = np.random.default_rng(42)

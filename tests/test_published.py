@@ -12,10 +12,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from jou_lib.model import COMPONENTS, fit_model, inputs_reproducing_fit, read_model
+from jou_lib.model import COMPONENTS, fit_model, inputs_reproducing_fit
+from jou_lib.formats import read_model
 from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS, compare_fit, diagnose, half_unit
 from jou_lib.published import model_half_units, stats_half_units
-from jou_lib.statistics import read_stats
+from jou_lib.formats import read_stats
 
 
 def test_half_unit():

@@ -22,8 +22,11 @@ import pytest
 
 from jou_lib import robot
 from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.legs import extract_legs, group_statistics, parse_baglist
-from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic, write_model
+from jou_lib.legs import extract_legs
+from jou_lib.groups import group_statistics
+from jou_lib.baglist import parse_baglist
+from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic
+from jou_lib.formats import write_model
 from jou_lib.statistics import cov_to_vec
 
 simulate = pytest.importorskip("jou_lib.simulate.uncertainty")

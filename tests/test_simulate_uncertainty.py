@@ -17,10 +17,12 @@ import pytest
 from jou_lib import bags, robot
 from jou_lib.errors import JouError
 from jou_lib.geometry import p, pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
-from jou_lib.model import QuadraticModel, SideFit, write_model
+from jou_lib.model import QuadraticModel, SideFit
+from jou_lib.formats import write_model
 from jou_lib.simulate import SimulationResult, simulate_uncertainty
 from jou_lib.simulate import uncertainty as U
-from jou_lib.statistics import GroupStats, mean_and_covariance, read_stats, write_stats
+from jou_lib.statistics import GroupStats, mean_and_covariance
+from jou_lib.formats import read_stats, write_stats
 
 LOOPS = 3
 TOPICS = [
@@ -426,7 +428,7 @@ def phys(tmp_path_factory):
 
 
 def test_physics_files_and_topics(phys):
-    from jou_lib.physics import read_physical_model
+    from jou_lib.formats import read_physical_model
 
     params, sim = phys
     names = sorted(f.name for f in sim.out_dir.iterdir())

@@ -9,9 +9,8 @@ import pytest
 
 from jou_lib.errors import JouError
 from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.statistics import (
-    COV_KEYS, STATS_COLUMNS, GroupStats, cov_to_vec, mean_and_covariance, read_stats, vec_to_cov, write_stats,
-)  # fmt: skip
+from jou_lib.formats import STATS_COLUMNS, read_stats, write_stats
+from jou_lib.statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
 
 rng = np.random.default_rng(7)
 

@@ -12,25 +12,13 @@ from scipy import stats
 
 from jou_lib.accumulator import UncertaintyAccumulator, per_metre_noise
 from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.model import QuadraticModel, SideFit, fit_model, read_model
-from jou_lib.physics import (
-    PhysicalModel,
-    PhysicsParams,
-    adjoint,
-    arc,
-    fit_physical_model,
-    frame_offset_error,
-    noise_design,
-    predict,
-    predict_cov,
-    predict_mean,
-    read_physical_model,
-    simulate_leg_errors,
-    wishart_cov,
-    write_physical_model,
-)
+from jou_lib.model import QuadraticModel, SideFit, fit_model
+from jou_lib.formats import read_model, read_physical_model
+from jou_lib.physics import PhysicalModel, PhysicsParams, adjoint, arc, fit_physical_model, frame_offset_error, noise_design, predict, predict_cov, predict_mean, simulate_leg_errors, wishart_cov
+from jou_lib.formats import write_physical_model
 from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
-from jou_lib.statistics import cov_to_vec, mean_and_covariance, read_stats, vec_to_cov
+from jou_lib.statistics import cov_to_vec, mean_and_covariance, vec_to_cov
+from jou_lib.formats import read_stats
 from jou_lib import validation as V
 
 ZERO = PhysicsParams(lever_left=(0.0, 0.0), lever_right=(0.0, 0.0), scale=0.0, drift=0.0, turn_bias=0.0)

@@ -54,9 +54,10 @@ def test_accumulated_truth_is_consistent_on_the_bags(tracks):
 
 
 def test_bags_without_intermediate_measurements(tmp_path, sim):
-    from jou_lib.model import fit_model, write_model
+    from jou_lib.model import fit_model
+    from jou_lib.formats import write_model
     from jou_lib.published import PUBLISHED_STATISTICS
-    from jou_lib.statistics import read_stats
+    from jou_lib.formats import read_stats
 
     m = tmp_path / "m.yaml"
     write_model(fit_model(read_stats(PUBLISHED_STATISTICS)), m)

@@ -3,7 +3,7 @@
 The inputs are the library's own records: the legs (``LEGS.csv`` columns, :mod:`jou_lib.legs`),
 their odometry time series (:class:`jou_lib.legs.LegTrack`, from ``extract_legs(...,
 return_tracks=True)``), the group statistics (:class:`jou_lib.statistics.GroupStats`) and the
-removal record of :func:`jou_lib.legs.group_statistics`. Errors are drawn in mm and mrad.
+removal record of :func:`jou_lib.groups.group_statistics`. Errors are drawn in mm and mrad.
 Single-panel functions take ``ax=None`` and return the Axes; the grids return the Figure.
 """
 
@@ -14,7 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..legs import GROUP_KEYS, LegTrack, outlier_mask
+from ..legs import LegTrack
+from ..groups import GROUP_KEYS, outlier_mask
 from ..normality import ellipse_mass, ellipse_radius, squared_radius_quantiles
 from ..statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new, legend_entries

@@ -38,7 +38,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import robot
-from .._io import atomic_write
+from ..formats.common import atomic_write
 from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [

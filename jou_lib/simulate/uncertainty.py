@@ -68,9 +68,12 @@ from ..geometry import (
     se2_inv,
     se3_inv,
 )
-from ..model import QuadraticModel, read_model
-from ..physics import PhysicsParams, odometry_paths, write_physical_model
-from ..statistics import GroupStats, read_stats
+from ..model import QuadraticModel
+from ..formats import read_model
+from ..physics import PhysicsParams, odometry_paths
+from ..formats import write_physical_model
+from ..statistics import GroupStats
+from ..formats import read_stats
 
 __all__ = [
     "SimulationResult",
@@ -914,7 +917,7 @@ def simulate_uncertainty(
         Physics mode (module docstring): the odometry is generated from these parameters for the
         five trajectories of :data:`MODEL_TRAJECTORIES` (``loops`` each, default
         :data:`MODEL_LOOPS`), IMU always ok; ``truth`` must be None and ``truth.yaml`` holds the
-        parameters (:func:`jou_lib.physics.write_physical_model`).
+        parameters (:func:`jou_lib.formats.write_physical_model`).
     checkpoints : tuple of float
         Physics mode: driven distances (m) at which the Leica also measures during each leg
         (:data:`TOPIC_LEICA_INTERMEDIATE`); ``()`` for none.

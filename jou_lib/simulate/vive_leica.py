@@ -37,7 +37,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import robot
-from .._io import atomic_write
+from ..formats.common import atomic_write
 from ..ekf import rotation_from_rpy
 from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
 

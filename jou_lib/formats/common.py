@@ -1,4 +1,4 @@
-"""File I/O shared by the table and model readers and writers.
+"""File I/O shared by every reader and writer of jou's files (the modules of :mod:`jou_lib.formats`).
 
 Outputs are atomic: written to a temporary file beside the target, then renamed, so a failed
 run never leaves a half-written file behind. Inputs are read with errors that name the file.
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import JouError
+from ..errors import JouError
 
 __all__ = ["atomic_write", "read_text", "read_csv_rows", "read_yaml", "parse_bool"]
 

@@ -1,0 +1,97 @@
+"""``LEGS.csv``: one row per leg (written by ``jou extract``, read by ``jou stats``)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..baglist import SIDES
+from ..errors import JouError
+from .common import atomic_write, parse_bool, read_csv_rows
+
+__all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
+
+#: Column order of ``LEGS.csv``. Units: m, rad, m/s, rad/s, int ns; ``vive_*`` NaN without Vive.
+LEG_COLUMNS = (
+    "trajectory", "side", "baglist", "bag", "leg", "loop", "direction",
+    "t_start_ns", "t_end_ns", "vx", "vtheta", "imu_ok", "distance",
+    "filt_x", "filt_y", "filt_theta",
+    "raw_x", "raw_y", "raw_theta",
+    "vive_x", "vive_y", "vive_theta",
+    "ref_x", "ref_y", "ref_theta",
+    "e_x", "e_y", "e_theta",
+    "raw_e_x", "raw_e_y", "raw_e_theta",
+)  # fmt: skip
+_STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction")
+_INT_COLUMNS = ("leg", "loop", "t_start_ns", "t_end_ns")
+_NAN_OK = ("vive_x", "vive_y", "vive_theta")
+_FLOAT_COLUMNS = tuple(c for c in LEG_COLUMNS if c not in _STR_COLUMNS + _INT_COLUMNS + ("imu_ok",))
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return "" if math.isnan(v) else repr(float(v))
+    return str(v)
+
+
+def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Write legs as ``LEGS.csv`` atomically: columns :data:`LEG_COLUMNS`, floats in full
+    precision (round-trip exact), ``imu_ok`` true/false, NaN as an empty field."""
+    missing = [c for c in LEG_COLUMNS if c not in df.columns]
+    if missing:
+        raise JouError(str(path), f"legs lack the column(s) {', '.join(missing)}")
+    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(LEG_COLUMNS)
+        for rec in df[list(LEG_COLUMNS)].itertuples(index=False):
+            w.writerow([_fmt(v) for v in rec])
+
+
+def read_legs(path: str | os.PathLike) -> pd.DataFrame:
+    """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
+
+    Lines starting with ``#`` are comments; the header must hold every column of
+    :data:`LEG_COLUMNS` (extra columns are kept). Numbers must be finite except ``vive_*``
+    (empty or NaN without a Vive). ``df.attrs['source_files']`` holds the file name.
+    """
+    path = Path(path)
+    reader = read_csv_rows(path, LEG_COLUMNS, "LEGS.csv")
+    names = reader.fieldnames or []
+    rows = []
+    for k, rec in enumerate(reader, start=1):
+        where = f"{path}: row {k}"
+        if None in rec or any(v is None for v in rec.values()):
+            raise JouError(where, f"expected {len(names)} fields")
+        out = dict(rec)
+        try:
+            for c in _INT_COLUMNS:
+                out[c] = int(rec[c])
+            for c in _FLOAT_COLUMNS:
+                s = rec[c].strip()
+                v = float("nan") if (s == "" and c in _NAN_OK) else float(s)
+                if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
+                    raise ValueError(f"{c} is not finite ({rec[c]!r})")
+                out[c] = v
+            out["imu_ok"] = parse_bool(rec["imu_ok"])
+        except ValueError as err:
+            raise JouError(where, str(err)) from None
+        if out["side"] not in SIDES:
+            raise JouError(where, f"side must be LEFT or RIGHT, got {out['side']!r}")
+        if out["direction"] not in ("forward", "backward"):
+            raise JouError(where, f"direction must be forward or backward, got {out['direction']!r}")
+        rows.append(out)
+    if not rows:
+        raise JouError(str(path), "no data rows")
+    df = pd.DataFrame(rows, columns=list(names))
+    df = df.astype({c: "int64" for c in _INT_COLUMNS} | {c: float for c in _FLOAT_COLUMNS} | {"imu_ok": bool})
+    df.attrs["source_files"] = [path.name]
+    return df
+
+
