@@ -26,17 +26,18 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
-from . import robot
 from .formats.common import atomic_write
 from .formats.model import read_any_model
 from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
 from .errors import JouError
-from .geometry import yaw_from_quaternion
+from .geometry import p, yaw_from_quaternion
 from .model import QuadraticModel
 from .physics import PhysicalModel
+from .setup import Setup, as_setup
 
-__all__ = ["POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "read_any_model", "apply_model", "write_poses"]
+__all__ = ["POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "measured_velocities", "apply_model", "write_poses"]
 
 #: Columns of ``POSES.csv``: SI units, covariance of the corrected pose (m², m·rad, rad²).
 POSES_COLUMNS = (
@@ -68,6 +69,30 @@ def _imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
     return imu_initialised(r_xy, f_xy, IMU_MIN_DISTANCE_M, IMU_MIN_DIFFERENCE_M)
 
 
+def measured_velocities(stamp_ns: NDArray[np.int64], poses: NDArray[np.float64], window_s: float = 0.5) -> tuple[NDArray, NDArray]:
+    """The odometry's own velocities at each sample: vx (m/s, signed along the heading) and vθ
+    (rad/s), central differences over ``window_s`` (the samples ``window_s / 2`` before and after),
+    for a model whose groups are measured velocity bins (``groups.by: measured``).
+
+    Parameters
+    ----------
+    stamp_ns : int array (n,)
+    poses : array (n, 3, 3), SE(2)
+    """
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    pose = p(np.asarray(poses, dtype=float))
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    half = int(window_s * 0.5e9)
+    lo = np.clip(np.searchsorted(t, t - half, side="left"), 0, len(t) - 1)
+    hi = np.clip(np.searchsorted(t, t + half, side="right") - 1, 0, len(t) - 1)
+    dt = np.maximum((t[hi] - t[lo]) * 1e-9, 1e-9)
+    dxy = pose[hi, :2] - pose[lo, :2]
+    heading = np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+    vx = np.sum(dxy * heading, axis=1) / dt
+    vth = (pose[hi, 2] - pose[lo, 2]) / dt
+    return vx, vth
+
+
 def apply_model(
     model: QuadraticModel | PhysicalModel | str | os.PathLike,
     bag: str | os.PathLike,
@@ -75,6 +100,8 @@ def apply_model(
     scaling: str = "linear",
     update_distance: float = UPDATE_DISTANCE_M,
     reference_speed: float = REFERENCE_SPEED,
+    *,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> pd.DataFrame:
     """Corrected poses and covariances over a bag between SLAM-like updates (module docstring).
 
@@ -84,7 +111,10 @@ def apply_model(
         A :class:`~jou_lib.model.QuadraticModel`, a :class:`~jou_lib.physics.PhysicalModel`, or the
         path of a MODEL.yaml or physical model YAML.
     bag : path
-        A bag with ``/odometry/filtered``, ``/jackal_velocity_controller/odom`` and ``/cmd_vel``.
+        A bag with the setup's odometry under test (``odom_filtered``), its raw odometry (if the
+        setup has one: the IMU gate) and its commands (``cmd_vel``, for a setup that groups by
+        command; a setup that groups by measured velocity takes the velocities from the
+        odometry itself, :func:`measured_velocities`).
     out : path, optional
         Where to write POSES.csv (columns :data:`POSES_COLUMNS`), atomically.
     scaling : {'linear', 'compounded'}
@@ -92,7 +122,9 @@ def apply_model(
     update_distance : float
         m driven between two updates (Σ := 0); the thesis's SLAM: 0.15 m.
     reference_speed : float
-        m/s, the speed the model was calibrated at.
+        m/s, the speed the model was calibrated at (commands only).
+    setup : Setup or path, optional
+        Default: the thesis's Jackal.
 
     Returns
     -------
@@ -118,25 +150,32 @@ def apply_model(
     bag = Path(bag)
     if not bag.exists():
         raise JouError(str(bag), "no such file")
+    setup = as_setup(setup)
+    t = setup.topics
     present = list_topics(bag)
-    need = (robot.TOPIC_ODOM_FILTERED, robot.TOPIC_ODOM_RAW, robot.TOPIC_CMD_VEL)
+    command = setup.groups.by == "command"
+    need = tuple(x for x in (t.odom_filtered, t.odom_raw, t.cmd_vel if command else None) if x is not None)
     for topic in need:
         if topic not in present:
             raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
     tables = read_topics(bag, need)
-    filt, raw, cmd = (tables[t] for t in need)
+    filt = tables[t.odom_filtered]
     if len(filt) == 0:
-        raise JouError(f"{bag.name}: {robot.TOPIC_ODOM_FILTERED}", "no messages")
-    imu_ok = _imu_state(raw, filt)
+        raise JouError(f"{bag.name}: {t.odom_filtered}", "no messages")
+    imu_ok = _imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
     poses = _planar(filt)
     t_f = filt["time_ns"].to_numpy(np.int64)
-    t_c = cmd["time_ns"].to_numpy(np.int64)
-    k = np.searchsorted(t_c, t_f, side="right") - 1
-    vx_c = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
-    wz_c = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
-    moving = np.abs(vx_c) > 1e-3
-    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
-    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+    if command:
+        cmd = tables[t.cmd_vel]
+        t_c = cmd["time_ns"].to_numpy(np.int64)
+        k = np.searchsorted(t_c, t_f, side="right") - 1
+        vx_c = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
+        wz_c = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
+        moving = np.abs(vx_c) > 1e-3
+        vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
+        vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+    else:
+        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), poses)
 
     acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
     out_rows = np.empty((len(poses), len(POSES_COLUMNS)))

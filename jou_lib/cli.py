@@ -17,11 +17,35 @@ from .errors import JouError
 __all__ = ["main", "build_parser"]
 
 
+def _setup(args: argparse.Namespace):
+    """The setup of ``--setup`` (default: the thesis's Jackal, data/setups/jackal_thesis.yaml)."""
+    from .setup import load_setup
+
+    return load_setup(args.setup)
+
+
+def _legs_or_setup_d0(args: argparse.Namespace) -> float | str:
+    """``'legs'`` when every LEGS.csv has a d0 column, else the setup's leg length."""
+    from .formats.common import read_text
+
+    for path in args.legs:
+        header = next((ln for ln in read_text(path).splitlines() if ln.strip() and not ln.startswith("#")), "")
+        if "d0" not in [c.strip() for c in header.split(",")]:
+            return _setup(args).d0
+    return "legs"
+
+
 def _cmd_fit(args: argparse.Namespace) -> str:
     from .formats import read_stats, write_model
     from .model import fit_model
 
     groups = read_stats(args.stats)
+    if args.setup is not None:
+        setup = _setup(args)
+        other = sorted({g.d0 for g in groups if g.d0 != setup.d0})
+        if other:
+            raise JouError(str(args.stats), f"the statistics refer to d0 = {', '.join(f'{v:g}' for v in other)} m, "
+                                            f"the setup's legs are {setup.d0:g} m ({setup.where('legs.length')})")  # fmt: skip
     model = fit_model(groups, source=str(args.stats))
     n_used = sum(g.imu_ok for g in groups)
     write_model(
@@ -45,14 +69,14 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
             physics = read_physical_model(args.physics).params
         res = simulate.simulate_uncertainty(
             args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None,
-            physics=physics,
+            physics=physics, setup=_setup(args),
         )  # fmt: skip
         return f"jou simulate uncertainty: {res.n_legs} legs in {len(res.bags)} bags, {len(res.baglists)} baglists -> {args.out}"
     for flag in ("truth", "loops", "compression", "physics"):
         if getattr(args, flag) is not None:
             raise JouError(f"--{flag}", f"applies to 'jou simulate uncertainty' only, not to {args.experiment}")
     fn = simulate.simulate_sensors if args.experiment == "sensors" else simulate.simulate_vive_leica
-    paths = fn(args.out, seed=args.seed)
+    paths = fn(args.out, seed=args.seed, setup=_setup(args))
     return f"jou simulate {args.experiment}: {len(paths)} files -> {args.out}"
 
 
@@ -60,11 +84,13 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     from .formats import write_legs
     from .legs import extract_legs
 
-    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage)
+    if args.jobs is not None and args.jobs < 1:
+        raise JouError("--jobs", f"must be >= 1, got {args.jobs}")
+    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage, setup=_setup(args), jobs=args.jobs)
     for note in legs.attrs.get("notes", []):
         print(f"jou extract: {note}", file=sys.stderr)
     write_legs(legs, args.out)
-    return f"jou extract: {len(legs)} legs from {len(args.baglists)} baglist(s) -> {args.out}"
+    return f"jou extract: {len(legs)} legs from {len(args.baglists)} baglist(s) or bag(s) -> {args.out}"
 
 
 def _cmd_stats(args: argparse.Namespace) -> str:
@@ -72,9 +98,11 @@ def _cmd_stats(args: argparse.Namespace) -> str:
     from .formats.common import atomic_write
     from .groups import group_statistics
 
-    groups, removals = group_statistics(
-        args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=None if args.d0 == 0 else args.d0
-    )
+    if args.d0 is None:  # the legs' own d0; the setup's leg length for a LEGS.csv without one
+        d0 = "legs" if args.setup is None else _legs_or_setup_d0(args)
+    else:
+        d0 = None if args.d0 == 0 else args.d0
+    groups, removals = group_statistics(args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=d0)
     for r in removals.itertuples():
         if r.reason == "outlier":
             print(
@@ -96,7 +124,7 @@ def _cmd_vive(args: argparse.Namespace) -> str:
     from .formats.common import atomic_write
     from .vive import vive_errors
 
-    errors = vive_errors(args.data)
+    errors = vive_errors(args.data, setup=_setup(args))
     out = Path(args.out)
     table = out / "vive_errors.csv"
     with atomic_write(table, "w", newline="", encoding="utf-8") as fh:
@@ -107,7 +135,8 @@ def _cmd_vive(args: argparse.Namespace) -> str:
 def _cmd_apply(args: argparse.Namespace) -> str:
     from .apply import apply_model
 
-    df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance)
+    df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance,
+                     setup=_setup(args))  # fmt: skip
     a = df.attrs
     state = {True: "initialised", False: "NOT initialised (model not applied)", None: "undecided (model not applied)"}[a["imu_ok"]]
     return (f"jou apply: {len(df)} poses, {a['n_updates']} updates every {args.update_distance:g} m, IMU {state}, "
@@ -117,7 +146,8 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 def _cmd_rosparam(args: argparse.Namespace) -> str:
     from .formats import read_any_model, write_rosparam
 
-    doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
+    doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance,
+                         setup=_setup(args))  # fmt: skip
     ns = next(iter(doc))
     return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
 
@@ -125,15 +155,23 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 def _cmd_tum(args: argparse.Namespace) -> str:
     from .trajectories import export_tum
 
-    paths = export_tum(args.bag, args.out)
+    paths = export_tum(args.bag, args.out, setup=_setup(args))
     return f"jou tum: {', '.join(p.name for p in paths)} -> {args.out}"
 
 
 def _cmd_export(args: argparse.Namespace) -> str:
     from .bags import export_bag
 
-    files = export_bag(args.bag, args.out, topics=args.topics, fmt=args.format, progress=None)
+    topics = args.topics
+    if topics is not None and args.setup is not None:  # role names of the setup stand for its topics
+        roles = _setup(args).topics.as_dict()
+        topics = [roles.get(t, t) for t in topics]
+    files = export_bag(args.bag, args.out, topics=topics, fmt=args.format, progress=None)
     return f"jou export: {len(files)} topic file(s) ({args.format}) -> {args.out}"
+
+
+def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--setup", metavar="SETUP.yaml", help=f"the recording setup (default: data/setups/jackal_thesis.yaml): {what}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -147,6 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("stats", metavar="STATS.csv", help="group statistics (SPEC §4 schema)")
     p.add_argument("--out", required=True, metavar="MODEL.yaml", help="where to write the model")
     p.set_defaults(func=_cmd_fit)
+    _add_setup(p, "check that the statistics' d0 is the setup's leg length")
 
     p = sub.add_parser("simulate", help="write simulated experiments as ROS1 bags with a known ground truth")
     p.add_argument("experiment", choices=("uncertainty", "sensors", "vive-leica"))
@@ -157,32 +196,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compression", choices=("bz2", "lz4"), help="uncertainty: chunk compression")
     p.add_argument("--physics", metavar="PHYSICAL.yaml", help="uncertainty: odometry errors from physical parameters (kind: physical)")
     p.set_defaults(func=_cmd_simulate)
+    _add_setup(p, "the bags' topics, reflector layout, Vive mount and leg length")
 
-    p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3)")
-    p.add_argument("baglists", nargs="+", metavar="BAGLIST")
+    p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3), or from bags")
+    p.add_argument("baglists", nargs="+", metavar="BAGLIST|BAG", help="baglists, or bags (each a trajectory of its own)")
     p.add_argument("--out", required=True, metavar="LEGS.csv")
     p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk, listing what was lost")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes, one bag each (default: all CPUs); the output does not depend on it")
     p.set_defaults(func=_cmd_extract)
+    _add_setup(p, "topics, reference, leg and grouping rules")
 
     p = sub.add_parser("stats", help="mean error and covariance per group (eqs. 4.55-4.56), outliers removed")
     p.add_argument("legs", nargs="+", metavar="LEGS.csv")
     p.add_argument("--out", required=True, metavar="STATS.csv")
     p.add_argument("--alpha", type=float, default=0.01, help="outlier test level per group (0: keep every leg)")
     p.add_argument("--ddof", type=int, choices=(0, 1), default=1, help="covariance normalisation n - ddof")
-    p.add_argument("--d0", type=float, default=3.0, help="leg length in m the statistics refer to (0: median distance)")
+    p.add_argument("--d0", type=float, help="leg length in m the statistics refer to (default: the legs' d0 column; 0: median distance)")
     p.set_defaults(func=_cmd_stats)
+    _add_setup(p, "its leg length is d0 for a LEGS.csv without a d0 column")
 
     p = sub.add_parser("vive", help="Vive tracker errors against the Leica (experiment 2, eqs. 4.42, 6.2)")
     p.add_argument("data", metavar="DATA", help="experiment-2 folder (a bag and reflectors_T.csv)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_vive)
+    _add_setup(p, "the Vive and Leica topics")
 
     p = sub.add_parser("export", help="every supported topic of a bag to one columnar file per topic")
     p.add_argument("bag", metavar="BAG")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: every supported one)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics (default: every supported one); with --setup a role name (odom_filtered …) stands for its topic")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
     p.set_defaults(func=_cmd_export)
+    _add_setup(p, "resolves role names given to --topics")
 
     p = sub.add_parser("apply", help="corrected poses and covariances between SLAM-like updates (thesis §7)")
     p.add_argument("model", metavar="MODEL.yaml", help="a quadratic MODEL.yaml or a physical model (kind: physical)")
@@ -191,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scaling", choices=("linear", "compounded"), default="linear", help="covariance growth with distance")
     p.add_argument("--update-distance", type=float, default=0.15, help="m driven between SLAM updates (default 0.15)")
     p.set_defaults(func=_cmd_apply)
+    _add_setup(p, "the odometry, raw odometry and command topics, and the velocity source")
 
     p = sub.add_parser("rosparam", help="export a model as a ROS-parameter YAML (rosparam load)")
     p.add_argument("model", metavar="MODEL.yaml")
@@ -198,11 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scaling", choices=("linear", "compounded"), default="linear")
     p.add_argument("--update-distance", type=float, default=0.15)
     p.set_defaults(func=_cmd_rosparam)
+    _add_setup(p, "the topics written into the parameters")
 
-    p = sub.add_parser("tum", help="a bag's Leica reference and odometries at the Leica messages, in TUM format")
+    p = sub.add_parser("tum", help="a bag's reference and odometries at the reference samples, in TUM format")
     p.add_argument("bag", metavar="BAG")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_tum)
+    _add_setup(p, "the reference and the odometry topics")
     return parser
 
 

@@ -13,7 +13,6 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy import stats as _sps
 
-from . import robot
 from .errors import JouError
 from .formats.legs import read_legs
 from .statistics import GroupStats, mean_and_covariance
@@ -86,7 +85,7 @@ def leave_one_out_outlier_test(errors: NDArray[np.float64]) -> tuple[NDArray, ND
 D0_TOLERANCE = 0.15
 
 
-def group_d0(distances: Sequence[float], d0: float | None = robot.LEG_LENGTH_M, where: str = "legs") -> float:
+def group_d0(distances: Sequence[float], d0: float | None, where: str = "legs") -> float:
     """Leg length d0 of a group (m), the distance the model's statistics refer to (4.68).
 
     The thesis's d0 is a constant of the experiment (3 m legs, driven until the EKF odometry
@@ -101,6 +100,16 @@ def group_d0(distances: Sequence[float], d0: float | None = robot.LEG_LENGTH_M, 
     if abs(med - d0) > D0_TOLERANCE * d0:
         raise JouError(where, f"the legs' median driven distance {med:.3f} m is not near d0 = {d0:g} m; give the leg length (--d0)")
     return float(d0)
+
+
+def _legs_d0(legs: pd.DataFrame, where: str) -> float:
+    """The one d0 of a group's legs (their ``d0`` column)."""
+    values = legs["d0"].to_numpy(float) if "d0" in legs.columns else np.full(len(legs), np.nan)
+    if np.any(np.isnan(values)):
+        raise JouError(where, "the legs have no d0 (a LEGS.csv of an older jou): give the leg length (--d0)")
+    if np.any(values != values[0]):
+        raise JouError(where, f"the legs of one group have different d0 ({', '.join(f'{v:g}' for v in np.unique(values))} m)")
+    return float(values[0])
 
 
 def _as_legs(legs) -> tuple[pd.DataFrame, list[str]]:
@@ -124,7 +133,7 @@ def group_statistics(
     outlier_alpha: float | None = 0.01,
     ddof: int = 1,
     *,
-    d0: float | None = robot.LEG_LENGTH_M,
+    d0: float | str | None = "legs",
     source: str | None = None,
 ) -> tuple[list[GroupStats], pd.DataFrame]:
     """Statistics per group (trajectory, vx, vθ, imu_ok), eqs. (4.55)–(4.56), with outliers removed.
@@ -147,8 +156,10 @@ def group_statistics(
     outlier_alpha : float or None
     ddof : int
         1: Σe = 1/(n − 1) Σ (e − µ)(e − µ)ᵀ (as numpy.cov); 0: the 1/n of (4.56).
-    d0 : float or None
-        The leg length the statistics refer to (m), see :func:`group_d0`; default 3 m.
+    d0 : float, 'legs' or None
+        The leg length the statistics refer to (m), see :func:`group_d0`. ``'legs'`` (default): the
+        legs' own ``d0`` column (the setup's leg length, written by ``jou extract``); None: the
+        median driven distance of each group.
     source : str, optional
         The ``source`` field; default ``"jou stats from <legs file names>"``.
 
@@ -212,7 +223,7 @@ def group_statistics(
         out.append(
             GroupStats(
                 trajectory=str(traj), vx=float(vx), vtheta=float(vth), imu_ok=bool(imu),
-                n=len(kept), n_outliers=n0 - len(kept), d0=group_d0(kept["distance"], d0, f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})"),
+                n=len(kept), n_outliers=n0 - len(kept), d0=group_d0(kept["distance"], _legs_d0(kept, where) if d0 == "legs" else d0, f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})"),
                 e_x=float(mu[0]), e_y=float(mu[1]), e_theta=float(mu[2]),
                 c_xx=float(sigma[0, 0]), c_xy=float(sigma[0, 1]), c_xtheta=float(sigma[0, 2]),
                 c_yy=float(sigma[1, 1]), c_ytheta=float(sigma[1, 2]), c_thetatheta=float(sigma[2, 2]),

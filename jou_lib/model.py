@@ -24,6 +24,7 @@ from .statistics import COV_KEYS, GroupStats, vec_to_cov
 __all__ = [
     "COMPONENTS",
     "SIDES",
+    "THESIS_D0_M",
     "design_matrix",
     "fit_quadratic",
     "SideFit",
@@ -40,6 +41,8 @@ __all__ = [
 COMPONENTS = ("e_x", "e_y", "e_theta") + COV_KEYS
 #: The two model sides: vx ≥ 0 is ``forward``, vx < 0 is ``backward``.
 SIDES = ("forward", "backward")
+#: The thesis's leg length (m, §6.4.1): d0 of its published model, the default of the analyses of it.
+THESIS_D0_M = 3.0
 
 
 def side_of(vx: float) -> str:

@@ -50,9 +50,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats as _sps
 from scipy.optimize import least_squares, lsq_linear
 
-from . import robot
 from .errors import JouError
 from .geometry import p, se2, se2_inv
+from .model import THESIS_D0_M
 from .statistics import GroupStats, cov_to_vec, vec_to_cov
 
 
@@ -84,15 +84,16 @@ __all__ = [
     "wishart_cov",
 ]
 
-_LEFT3 = robot.REFLECTORS_R[robot.triplet_indices("LEFT")[2], :2]
-_RIGHT3 = robot.REFLECTORS_R[robot.triplet_indices("RIGHT")[2], :2]
+#: Default lever arms: the position reflectors (3 and 6) of data/setups/jackal_thesis.yaml, xy (m).
+_LEFT3 = (-0.10, 0.22)
+_RIGHT3 = (-0.10, -0.22)
 
 
 @dataclass(frozen=True)
 class PhysicsParams:
     """Physical parameters of the leg error (module docstring). SI units; defaults: the simulator's.
 
-    The lever arms default to reflector 3 and 6 of :data:`jou_lib.robot.REFLECTORS_R`; the other
+    The lever arms default to reflectors 3 and 6 of the thesis's setup (data/setups/jackal_thesis.yaml); the other
     defaults are round numbers of the order the thesis's published statistics show (a 1.5 %
     over-counted distance, −2 mrad/m heading drift, the steering bias of the simulator, 2 mrad/√m
     heading noise), not a fit.
@@ -359,7 +360,7 @@ class PhysicalModel:
     ``jou apply``): its parameters and the leg length d0 (m) its linear scaling refers to."""
 
     params: PhysicsParams
-    d0: float = robot.LEG_LENGTH_M
+    d0: float = THESIS_D0_M
     meta: dict = field(default_factory=dict)
 
     def mean_cov(self, vx: float, vtheta: float, d: float | None = None, side: str | None = None):

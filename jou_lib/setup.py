@@ -40,7 +40,8 @@ Keys (SPEC §5; the jou additions are marked):
     ``by: command`` — the leg's median cmd_vel, rounded (the thesis); ``by: measured`` — bins of
     the leg's mean vx (signed path length / duration) and vθ (heading change / duration) with the
     edges ``vx_edges`` and ``vtheta_edges``; the leg's vx, vtheta in LEGS.csv are then the bin
-    centres.
+    centres. Legs outside the bins, or in a vx bin that contains vx = 0 inside it (neither forward
+    nor backward: the two directions are fitted apart), are skipped and reported.
 ``vive`` (jou addition)
     ``tracker_in_base: [x, y, z, roll, pitch, yaw]`` (m, rad): the Vive tracker's mount.
 
@@ -63,7 +64,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import JouError
-from .formats.common import read_yaml
 
 __all__ = [
     "DEFAULT_SETUP",
@@ -80,6 +80,7 @@ __all__ = [
     "setup_from_dict",
     "default_setup",
     "as_setup",
+    "triplet_indices",
 ]
 
 #: The thesis's Jackal, the default setup.
@@ -186,6 +187,18 @@ class Setup:
         """The place of an error about this setup's ``key``."""
         src = self.source or f"setup {self.name}"
         return f"{src}: {key}" if key else src
+
+
+def triplet_indices(side: str) -> tuple[int, int, int]:
+    """Zero-based indices of ``side``'s triplet among the six reflectors numbered 1–6 (1–3 on the
+    left, 4–6 on the right: the numbering of the guidance tool's six estimates, eq. 4.44, and of an
+    experiment-2 data folder's ``reflectors_T.csv``)."""
+    s = side.upper()
+    if s == "LEFT":
+        return (0, 1, 2)
+    if s == "RIGHT":
+        return (3, 4, 5)
+    raise ValueError(f"side must be LEFT or RIGHT, got {side!r}")
 
 
 # --- reading ----------------------------------------------------------------------------------
@@ -335,8 +348,6 @@ def _groups(doc: Any, where: str) -> GroupRule:
             raise JouError(f"{where}groups.{key}", "missing (by: measured needs vx_edges and vtheta_edges)")
     vx = _edges(doc["vx_edges"], f"{where}groups.vx_edges")
     vt = _edges(doc["vtheta_edges"], f"{where}groups.vtheta_edges")
-    if any(a < 0 < b for a, b in zip(vx, vx[1:])):
-        raise JouError(f"{where}groups.vx_edges", "a bin must not straddle vx = 0 (forward and backward legs are fitted apart)")
     return GroupRule(by=by, vx_edges=vx, vtheta_edges=vt)
 
 
@@ -381,6 +392,8 @@ def load_setup(path: str | os.PathLike | None = None) -> Setup:
         A missing file, bad YAML, an unknown key, a wrong type or an impossible value, naming the
         file and the key.
     """
+    from .formats.common import read_yaml  # here: formats imports this module
+
     if path is None:
         return default_setup()
     path = Path(path)
@@ -390,6 +403,8 @@ def load_setup(path: str | os.PathLike | None = None) -> Setup:
 @cache
 def default_setup() -> Setup:
     """The thesis's Jackal (``data/setups/jackal_thesis.yaml``), read once."""
+    from .formats.common import read_yaml
+
     return setup_from_dict(read_yaml(DEFAULT_SETUP), source=DEFAULT_SETUP.name)
 
 

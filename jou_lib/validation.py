@@ -37,11 +37,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats as _sps
 from scipy.optimize import least_squares
 
-from . import robot
 from .accumulator import UncertaintyAccumulator, nearest_psd
 from .errors import JouError
 from .geometry import p, pose_from_triplet, se2, se2_inv, yaw_from_quaternion
-from .model import COMPONENTS, SIDES, design_matrix, fit_quadratic, side_of
+from .model import COMPONENTS, SIDES, THESIS_D0_M, design_matrix, fit_quadratic, side_of
 from .physics import PhysicalFit, PhysicsParams, adjoint, fit_physical_model, frame_offset_error, heading_change, odometry_paths, predict, predict_mean, side_of_group, simulate_leg_errors
 from .statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
 
@@ -228,7 +227,7 @@ def parametric_bootstrap_intervals(groups: Sequence[GroupStats], n_boot: int = 1
     return _fit_draws(stats, vt, level, "parametric")[0]
 
 
-def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M) -> list[GroupStats]:
+def model_groups(truth, n: int, d0: float = THESIS_D0_M) -> list[GroupStats]:
     """The true group statistics of the five simulated trajectories (forward vθ, backward −vθ).
 
     ``truth``: a :class:`QuadraticModel` (mean and covariance at vθ per d0, the covariance made PSD
@@ -248,7 +247,7 @@ def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M) -> list[GroupSta
     return out
 
 
-def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_LENGTH_M) -> tuple[list[GroupStats], pd.DataFrame]:
+def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = THESIS_D0_M) -> tuple[list[GroupStats], pd.DataFrame]:
     """Legs of the five trajectories drawn from a truth, without bags, and their group statistics.
 
     A :class:`QuadraticModel` truth: Gaussian legs, as the simulator draws them; a
@@ -269,7 +268,7 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_L
     return groups, pd.concat(rows, ignore_index=True)
 
 
-def true_coefficients(truth, d0: float = robot.LEG_LENGTH_M) -> dict:
+def true_coefficients(truth, d0: float = THESIS_D0_M) -> dict:
     """The coefficients X (3 × 9) per side that a fit to infinitely many legs of the five simulated
     trajectories would give: the least-squares fit of the true group statistics (the truth itself for
     a quadratic truth; its projection on the parabolas for a physical one)."""
@@ -307,7 +306,7 @@ def coverage_study(
     and the rate per term.
     """
     rng = np.random.default_rng(seed)
-    X_true = true_coefficients(truth, robot.LEG_LENGTH_M)
+    X_true = true_coefficients(truth, THESIS_D0_M)
     truth_vec = np.concatenate([X_true[s].T.reshape(-1) for s in SIDES])  # side, component, term order
     hits = {m: [] for m in methods}
     for r in range(reps):
@@ -702,7 +701,8 @@ class LegTrack:
         return "forward" if self.vx >= 0 else "backward"
 
 
-def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cmd_decimals: int = 3) -> list[LegTrack]:
+def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cmd_decimals: int = 3, *,
+                   setup=None) -> list[LegTrack]:  # fmt: skip
     """Leg tracks of the baglists' bags: the filtered odometry during each leg and the reference at
     the Leica measurements made during it (``intermediate_topic``, default
     :data:`jou_lib.simulate.uncertainty.TOPIC_LEICA_INTERMEDIATE`, when the bag has it) and at its end.
@@ -711,12 +711,17 @@ def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cm
     :func:`jou_lib.legs.extract_bag_legs` and :func:`jou_lib.legs.pair_loops` (the wanted loops of
     each baglist line). The odometry pose at a Leica message is its last message received at or
     before it, as for the leg ends; the intermediate reference is ``T_LO⁻¹ T_L(s)`` of the leg's
-    start triplet and the intermediate triplet. Each bag is read once.
+    start triplet and the intermediate triplet. Each bag is read once. ``setup``: a triplet setup
+    (default: the thesis's Jackal).
     """
     from .bags import list_topics, read_topics
     from .legs import _triplets, extract_bag_legs, pair_loops
     from .baglist import Baglist, parse_baglist
+    from .setup import as_setup
     from .simulate.uncertainty import TOPIC_LEICA_INTERMEDIATE
+
+    setup = as_setup(setup)
+    tp = setup.topics
 
     topic_i = intermediate_topic or TOPIC_LEICA_INTERMEDIATE
     if isinstance(baglists, (str, os.PathLike, Baglist)):
@@ -727,18 +732,18 @@ def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cm
         loop_no = 0
         for entry in bl.entries:
             present = list_topics(entry.bag)
-            required = (robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_CMD_VEL, robot.TOPIC_LEICA)
+            required = (tp.odom_raw, tp.odom_filtered, tp.cmd_vel, setup.reference.topic)
             for topic in required:
                 if topic not in present:
                     raise JouError(f"{entry.bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
             tables = read_topics(entry.bag, list(required) + ([topic_i] if topic_i in present else []))  # one pass
-            legs, _ = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables)
+            legs, _ = extract_bag_legs(entry.bag, cmd_decimals=cmd_decimals, tables=tables, setup=setup, side=bl.side)
             loops, _ = pair_loops(legs)
-            filt = tables[robot.TOPIC_ODOM_FILTERED]
+            filt = tables[tp.odom_filtered]
             t_f = filt["time_ns"].to_numpy(np.int64)
             yaw = yaw_from_quaternion(*(filt[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
             T = se2(filt["x"].to_numpy(float), filt["y"].to_numpy(float), yaw)
-            leica = tables[robot.TOPIC_LEICA]
+            leica = tables[setup.reference.topic]
             r_main, _ = _triplets(leica)
             if topic_i in tables and len(tables[topic_i]):
                 r_int, _ = _triplets(tables[topic_i])
@@ -794,7 +799,7 @@ def simulate_tracks(
     loops: int,
     rng: np.random.Generator,
     checkpoints: Sequence[float] = (1.0, 2.0),
-    d: float = robot.LEG_LENGTH_M,
+    d: float = THESIS_D0_M,
     n_steps: int = 300,
 ) -> list[LegTrack]:
     """Leg tracks of the five trajectories from the simulator's physics, without bags (a noise-free
@@ -816,15 +821,16 @@ def simulate_tracks(
     return out
 
 
-def tracks_legs(tracks: Sequence[LegTrack]) -> pd.DataFrame:
+def tracks_legs(tracks: Sequence[LegTrack], d0: float = THESIS_D0_M) -> pd.DataFrame:
     """The leg-end errors of tracks as a legs table (trajectory, vx, vtheta, imu_ok, e_*, distance,
-    side, loop), e.g. for :func:`jou_lib.groups.group_statistics`."""
+    d0, side, loop), e.g. for :func:`jou_lib.groups.group_statistics`; ``d0`` (m) is the leg length
+    the legs were driven for."""
     rows = []
     for t in tracks:
         e = t.errors[-1]
         rows.append({"trajectory": t.trajectory, "side": t.side, "bag": t.bag, "leg": t.leg, "loop": t.loop,
                      "direction": t.direction, "vx": t.vx, "vtheta": t.vtheta, "imu_ok": t.imu_ok,
-                     "e_x": e[0], "e_y": e[1], "e_theta": e[2], "distance": float(t.distance[-1])})  # fmt: skip
+                     "e_x": e[0], "e_y": e[1], "e_theta": e[2], "distance": float(t.distance[-1]), "d0": float(d0)})  # fmt: skip
     return pd.DataFrame(rows)
 
 

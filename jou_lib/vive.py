@@ -23,9 +23,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from . import robot
 from .errors import JouError
 from .geometry import estimate_reflectors, guidance_calibration
+from .setup import Setup, as_setup, triplet_indices
 
 __all__ = [
     "pose_table_to_matrices",
@@ -138,7 +138,7 @@ def _triplet(reflectors_T: NDArray[np.float64], side: str) -> NDArray[np.float64
     if r.shape == (3, 3):
         return r
     if r.shape == (6, 3):
-        return r[list(robot.triplet_indices(side))]
+        return r[list(triplet_indices(side))]
     raise ValueError(f"reflectors_T must have shape (6, 3) or (3, 3), got {r.shape}")
 
 
@@ -155,7 +155,7 @@ def _vive_at(vive: pd.DataFrame, stamps: NDArray[np.int64], window_s: float) -> 
     for i, s in enumerate(stamps.tolist()):
         j = int(np.searchsorted(vs, s, side="right")) - 1
         if j < 0:
-            raise JouError(vive.attrs.get("topic") or robot.TOPIC_VIVE, "no Vive pose before a Leica measurement")
+            raise JouError(vive.attrs.get("topic") or "vive", "no Vive pose before a Leica measurement")
         if window_s <= 0:
             out[i] = T_all[j]
             continue
@@ -175,8 +175,13 @@ def _measure(
     side: str,
     calibration_stop: int,
     vive_window_s: float,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], str]:
     """Stamps, measured triplets r_L (n, 3, 3), estimated triplets r̂_L (n, 3, 3), T̂_LV, side."""
+    setup = as_setup(setup)
+    topic_vive, topic_leica = setup.topics.vive, setup.reference.topic
+    if topic_vive is None:
+        raise JouError(setup.where("topics.vive"), "the setup records no Vive")
     if isinstance(bag_or_tables, dict):
         tables = bag_or_tables
         where = "tables"
@@ -189,30 +194,30 @@ def _measure(
             path = bag
         from .bags import read_topics
 
-        tables = read_topics(path, [robot.TOPIC_VIVE, robot.TOPIC_LEICA])
+        tables = read_topics(path, [topic_vive, topic_leica])
         where = path.name
     if reflectors_T is None:
         raise ValueError("reflectors_T is required unless a data folder is given")
     if isinstance(reflectors_T, (str, os.PathLike)):
         reflectors_T = read_reflectors_T(reflectors_T)
     rT = _triplet(np.asarray(reflectors_T, dtype=float), side)
-    for topic in (robot.TOPIC_VIVE, robot.TOPIC_LEICA):
+    for topic in (topic_vive, topic_leica):
         if topic not in tables:
             raise JouError(f"{where}: {topic}", "topic missing")
-    vive, leica = tables[robot.TOPIC_VIVE], tables[robot.TOPIC_LEICA]
+    vive, leica = tables[topic_vive], tables[topic_leica]
     cols = [f"{c}{i}" for i in (1, 2, 3) for c in "xyz"]
     if any(c not in leica.columns for c in cols):
-        raise JouError(f"{where}: {robot.TOPIC_LEICA}", "expected 3 reflectors (x1 … z3) per message")
+        raise JouError(f"{where}: {topic_leica}", "expected 3 reflectors (x1 … z3) per message")
     leica = leica.sort_values("stamp_ns", kind="stable")
     r_L = leica[cols].to_numpy(dtype=float).reshape(-1, 3, 3)
     ok = np.all(np.isfinite(r_L), axis=(1, 2))
     if not np.all(ok):
-        raise JouError(f"{where}: {robot.TOPIC_LEICA}", f"{int((~ok).sum())} measurement(s) lack a reflector")
+        raise JouError(f"{where}: {topic_leica}", f"{int((~ok).sum())} measurement(s) lack a reflector")
     n = len(r_L)
     if n == 0 or not 0 <= calibration_stop < n:
-        raise JouError(f"{where}: {robot.TOPIC_LEICA}", f"no measurement {calibration_stop} to calibrate from ({n} stops)")
+        raise JouError(f"{where}: {topic_leica}", f"no measurement {calibration_stop} to calibrate from ({n} stops)")
     if len(vive) == 0:
-        raise JouError(f"{where}: {robot.TOPIC_VIVE}", "no Vive poses")
+        raise JouError(f"{where}: {topic_vive}", "no Vive poses")
     stamps = leica["stamp_ns"].to_numpy(dtype=np.int64)
     T_V_T = _vive_at(vive, stamps, vive_window_s)
     T_L_V = guidance_calibration(rT, r_L[calibration_stop], T_V_T[calibration_stop])  # (4.42)
@@ -226,21 +231,24 @@ def vive_errors(
     side: str = "RIGHT",
     calibration_stop: int = 0,
     vive_window_s: float = 0.0,
+    *,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> pd.DataFrame:
     """Vive errors at every stop: calibrate from one stop, compare estimated and measured triplets.
 
     Parameters
     ----------
     bag_or_tables : a data folder (see :func:`load_vive_leica`; then ``reflectors_T`` and ``side``
-        default to the folder's), a bag path, or ``{topic: table}`` with ``/vive/pose``
-        (PoseStamped ``T_V_T``) and ``/leica/reflectors`` (PoseArray of the measured triplet in L,
-        one message per stop, in the triplet's order).
+        default to the folder's), a bag path, or ``{topic: table}`` with the setup's Vive topic
+        (``/vive/pose``: PoseStamped ``T_V_T``) and reference topic (``/leica/reflectors``:
+        PoseArray of the measured triplet in L, one message per stop, in the triplet's order).
     reflectors_T : (6, 3) all reflectors in the tracker frame T (the triplet is chosen by ``side``),
         (3, 3) the measured triplet only, or a path to ``reflectors_T.csv``.
     side : ``'RIGHT'`` (the thesis's §6.3) or ``'LEFT'``: which triplet the Leica measured.
     calibration_stop : index of the stop the guidance calibration (4.42) uses (the first).
     vive_window_s : 0: the last Vive pose at or before each Leica stamp; > 0: the mean Vive pose
         over that many seconds before it (the robot stands still).
+    setup : the topics (default: the thesis's Jackal).
 
     Returns
     -------
@@ -249,7 +257,7 @@ def vive_errors(
     ``error_xy``, ``distance`` (m, ‖c − c_calibration‖ in xy) and the largest single-reflector
     error. ``attrs['T_L_V']`` holds the calibrated transform (nested lists).
     """
-    stamps, r_L, r_hat, T_L_V, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s)
+    stamps, r_L, r_hat, T_L_V, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s, setup)
     n = len(r_L)
     c = r_L.mean(axis=1)  # (4.30)
     c_hat = r_hat.mean(axis=1)
@@ -275,6 +283,8 @@ def vive_triplets(
     side: str = "RIGHT",
     calibration_stop: int = 0,
     vive_window_s: float = 0.0,
+    *,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> pd.DataFrame:
     """The measured and the estimated triplet at every stop, one row per stop and reflector.
 
@@ -290,7 +300,7 @@ def vive_triplets(
     ``, x_hat, y_hat, z_hat`` (estimated, m) ``, error`` (m) ``, along, cross, up,
     along_hat, cross_hat, up_hat`` (m).
     """
-    stamps, r_L, r_hat, _, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s)
+    stamps, r_L, r_hat, _, side = _measure(bag_or_tables, reflectors_T, side, calibration_stop, vive_window_s, setup)
     n = len(r_L)
     c = r_L.mean(axis=1, keepdims=True)
     u = r_L[:, 0] - r_L[:, 1]  # front − rear of the triplet (4.49)
@@ -301,7 +311,7 @@ def vive_triplets(
     B = np.stack([u, w, z], axis=1)  # (n, 3, 3): rows along, cross, up
     loc = np.einsum("nij,nkj->nki", B, r_L - c)
     loc_hat = np.einsum("nij,nkj->nki", B, r_hat - c)
-    ids = np.array(robot.triplet_indices(side)) + 1
+    ids = np.array(triplet_indices(side)) + 1
     return pd.DataFrame(
         {
             "stop": np.repeat(np.arange(n), 3), "reflector": np.tile(ids, n),

@@ -8,7 +8,6 @@ silently handed a topic to rosbags; ``_slow`` is the rosbags path (``AnyReader``
 
 from __future__ import annotations
 
-import os
 import struct
 from pathlib import Path
 

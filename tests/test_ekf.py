@@ -9,7 +9,6 @@ note (data/README.md, "Real bags": final yaw of the integrated gyro ≈ −199.4
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -189,14 +188,14 @@ def test_ekf_equals_closed_form_on_random_increments():
     assert P[-1, 0, 0] + P[-1, 1, 1] > P[n // 10, 0, 0] + P[n // 10, 1, 1]
 
 
-def test_ekf_loop_is_fast():
+def test_ekf_long_run_keeps_its_shape_and_stays_finite():
+    """A long run (its speed is measured in benchmarks/bench_ekf.py, not here)."""
     n = 200_000
     rng = np.random.default_rng(0)
     args = (np.full(n, 0.01), rng.normal(0, 0.01, n), rng.normal(0, 0.01, n), np.full(n, 0.02))
-    t = time.perf_counter()
     pose, _ = ekf.ekf_fuse(*args)
-    assert time.perf_counter() - t < 2.0
     assert pose.shape == (n + 1, 3)
+    assert np.all(np.isfinite(pose))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ import yaml
 
 from jou_lib.cli import main
 from jou_lib.formats import read_tum, rosparam_dict, ROSPARAM_NAMESPACE, write_rosparam, write_tum
-from jou_lib.trajectories import export_tum, leica_trajectories
+from jou_lib.trajectories import export_tum, reference_trajectories
 from jou_lib.legs import extract_bag_legs
 from jou_lib.model import COMPONENTS, fit_model
 from jou_lib.physics import PhysicalModel, PhysicsParams
@@ -59,10 +59,10 @@ def test_tum_round_trip(tmp_path):
     assert first.split()[0] == "1554109200.000000000" and len(first.split()) == 8
 
 
-def test_leica_trajectories_give_the_legs(sim):
+def test_reference_trajectories_give_the_legs(sim):
     _, res = sim
     bag = res.bags[2]
-    tr = leica_trajectories(bag)
+    tr = reference_trajectories(bag)
     legs, _ = extract_bag_legs(bag)
     from jou_lib.geometry import p, se2, se2_inv
 

@@ -20,7 +20,7 @@ def _legs_frame(rng, n=6) -> pd.DataFrame:
         row = {c: rng.normal() for c in LEG_COLUMNS}
         row |= {"trajectory": "straight, \"q\"", "side": "LEFT", "baglist": "b.baglist", "bag": "a.bag",
                 "leg": k + 1, "loop": k // 2 + 1, "direction": ("forward", "backward")[k % 2],
-                "t_start_ns": 10**18 + k, "t_end_ns": 10**18 + k + 1, "imu_ok": bool(k % 3)}  # fmt: skip
+                "t_start_ns": 10**18 + k, "t_end_ns": 10**18 + k + 1, "imu_ok": bool(k % 3), "d0": 3.0}  # fmt: skip
         rows.append(row)
     df = pd.DataFrame(rows, columns=list(LEG_COLUMNS))
     df.loc[1, ["vive_x", "vive_y", "vive_theta"]] = np.nan
@@ -52,7 +52,8 @@ def test_write_legs_atomic_on_error(tmp_path):
         (lambda t: _field(t, 3, "e_y", "inf"), "row 3", "e_y is not finite"),
         (lambda t: _field(t, 1, "imu_ok", "maybe"), "row 1", "imu_ok"),
         (lambda t: _field(t, 4, "leg", "1.5"), "row 4", "invalid literal"),
-        (lambda t: _field(t, 2, "side", "UP"), "row 2", "LEFT or RIGHT"),
+        (lambda t: _field(t, 2, "side", "UP"), "row 2", "LEFT, RIGHT or empty"),
+        (lambda t: _field(t, 3, "d0", "-3"), "row 3", "d0 must be > 0"),
         (lambda t: _field(t, 5, "direction", "sideways"), "row 5", "forward or backward"),
         (lambda t: t.rstrip("\n").rsplit(",", 1)[0] + "\n", "row 6", "fields"),
     ],
@@ -90,3 +91,19 @@ def test_read_legs_empty_and_missing(tmp_path):
         read_legs(f)
 
 
+
+
+def test_legs_without_d0_read_as_nan_and_raw_may_be_empty(tmp_path):
+    """A LEGS.csv of an older jou (no d0) is read, d0 NaN; a setup without a raw odometry leaves
+    the raw columns empty; the side is empty without triplets."""
+    df = _legs_frame(np.random.default_rng(13))
+    df.loc[:, ["raw_x", "raw_y", "raw_theta", "raw_e_x", "raw_e_y", "raw_e_theta"]] = np.nan
+    df["side"] = ""
+    f = tmp_path / "LEGS.csv"
+    write_legs(df, f)
+    pd.testing.assert_frame_equal(read_legs(f), df, check_exact=True)
+    old = tmp_path / "old.csv"
+    pd.read_csv(f, dtype=str, keep_default_na=False).drop(columns="d0").to_csv(old, index=False)
+    back = read_legs(old)
+    assert "d0" in back.columns and back["d0"].isna().all()
+    pd.testing.assert_frame_equal(back.drop(columns="d0"), df.drop(columns="d0"), check_exact=True)

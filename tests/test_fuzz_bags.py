@@ -16,9 +16,12 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from jou_lib import robot
 from jou_lib.bags import read_topics, write_bag
 from jou_lib.cli import main
+from jou_lib.setup import default_setup
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+
 
 SETTINGS = settings(max_examples=30, deadline=30000, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -110,7 +113,7 @@ def test_flipped_bytes_in_the_index(one_bag, tmp_path, k, value):
 
 
 def _tables(bag: Path):
-    topics = [robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_CMD_VEL, robot.TOPIC_LEICA]
+    topics = [JACKAL.topics.odom_raw, JACKAL.topics.odom_filtered, JACKAL.topics.cmd_vel, JACKAL.reference.topic]
     return {t: df for t, df in read_topics(bag, topics).items()}
 
 
@@ -126,7 +129,7 @@ def _rewrite(tables, path: Path, drop=(), retype=None):
     write_bag(path, out)
 
 
-@pytest.mark.parametrize("topic", [robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_CMD_VEL, robot.TOPIC_LEICA])
+@pytest.mark.parametrize("topic", [JACKAL.topics.odom_raw, JACKAL.topics.odom_filtered, JACKAL.topics.cmd_vel, JACKAL.reference.topic])
 def test_missing_topic_names_bag_and_topic(one_bag, tmp_path, topic):
     tables = _tables(one_bag)
     case = _case(tmp_path, b"")
@@ -139,10 +142,10 @@ def test_missing_topic_names_bag_and_topic(one_bag, tmp_path, topic):
 
 def test_topic_of_the_wrong_type(one_bag, tmp_path):
     tables = _tables(one_bag)
-    cmd = tables.pop(robot.TOPIC_CMD_VEL)
+    cmd = tables.pop(JACKAL.topics.cmd_vel)
     case = _case(tmp_path, b"")
-    odo = tables[robot.TOPIC_ODOM_RAW]
-    _rewrite(tables, case / "run.bag", retype=(robot.TOPIC_CMD_VEL, ("nav_msgs/msg/Odometry", odo)))
+    odo = tables[JACKAL.topics.odom_raw]
+    _rewrite(tables, case / "run.bag", retype=(JACKAL.topics.cmd_vel, ("nav_msgs/msg/Odometry", odo)))
     out = case / "legs.csv"
     code, _, err = run(["extract", str(case / "run.baglist"), "--out", str(out)])
     _check(code, err, out)
@@ -161,10 +164,10 @@ def test_empty_bag(tmp_path):
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_nan_in_a_triplet_is_skipped_and_reported(one_bag, tmp_path, bad):
     tables = _tables(one_bag)
-    leica = tables[robot.TOPIC_LEICA].copy()
-    leica.attrs = tables[robot.TOPIC_LEICA].attrs
+    leica = tables[JACKAL.reference.topic].copy()
+    leica.attrs = tables[JACKAL.reference.topic].attrs
     leica.loc[leica.index[2], "x1"] = bad  # the third measurement: ends leg 2, starts leg 3
-    tables[robot.TOPIC_LEICA] = leica
+    tables[JACKAL.reference.topic] = leica
     case = _case(tmp_path, b"")
     _rewrite(tables, case / "run.bag")
     out = case / "legs.csv"
@@ -177,10 +180,10 @@ def test_nan_in_a_triplet_is_skipped_and_reported(one_bag, tmp_path, bad):
 
 def test_nan_in_odometry_gives_a_clear_result(one_bag, tmp_path):
     tables = _tables(one_bag)
-    odo = tables[robot.TOPIC_ODOM_FILTERED].copy()
-    odo.attrs = tables[robot.TOPIC_ODOM_FILTERED].attrs
+    odo = tables[JACKAL.topics.odom_filtered].copy()
+    odo.attrs = tables[JACKAL.topics.odom_filtered].attrs
     odo.loc[odo.index[len(odo) // 2], ["x", "y"]] = np.nan
-    tables[robot.TOPIC_ODOM_FILTERED] = odo
+    tables[JACKAL.topics.odom_filtered] = odo
     case = _case(tmp_path, b"")
     _rewrite(tables, case / "run.bag")
     out = case / "legs.csv"
@@ -216,7 +219,7 @@ def test_salvage_bag_keeps_an_exact_prefix(one_bag, tmp_path):
     from jou_lib.bags import salvage_bag
 
     data = _data(one_bag)
-    topics = [robot.TOPIC_ODOM_FILTERED, robot.TOPIC_LEICA, robot.TOPIC_IMU]
+    topics = [JACKAL.topics.odom_filtered, JACKAL.reference.topic, JACKAL.topics.imu]
     full = read_topics(one_bag, topics)
     for frac in (0.3, 0.7, 0.99):
         cut = tmp_path / f"cut{frac}.bag"
@@ -241,13 +244,13 @@ def test_unsorted_and_repeated_stamps_are_reported_and_handled(one_bag, tmp_path
     case0 = _case(tmp_path / "ref", b"")
     _rewrite(tables, case0 / "run.bag")
     assert run(["extract", str(case0 / "run.baglist"), "--out", str(case0 / "legs.csv")])[0] == 0
-    odo = tables[robot.TOPIC_ODOM_RAW].copy()
-    odo.attrs = tables[robot.TOPIC_ODOM_RAW].attrs
+    odo = tables[JACKAL.topics.odom_raw].copy()
+    odo.attrs = tables[JACKAL.topics.odom_raw].attrs
     st = odo["stamp_ns"].to_numpy().copy()
     st[100], st[101] = st[101], st[100]  # one pair swapped
     st[300] = st[299]  # one repeated
     odo["stamp_ns"] = st
-    tables[robot.TOPIC_ODOM_RAW] = odo
+    tables[JACKAL.topics.odom_raw] = odo
     case = _case(tmp_path, b"")
     _rewrite(tables, case / "run.bag")
     out = case / "legs.csv"

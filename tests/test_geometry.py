@@ -7,7 +7,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from jou_lib import geometry as g
-from jou_lib.robot import REFLECTORS_R, T_R_TRACKER, triplet_indices
+from jou_lib.setup import SIDES, default_setup, triplet_indices
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
+T_R_TRACKER = JACKAL.tracker_in_base
 
 rng = np.random.default_rng(20261213)
 

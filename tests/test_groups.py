@@ -30,7 +30,7 @@ def _group(rng, n, traj="straight", vx=0.5, vtheta=0.0, imu_ok=True, dist=3.01):
         {"trajectory": traj, "vx": vx, "vtheta": vtheta, "imu_ok": imu_ok,
          "e_x": e[:, 0], "e_y": e[:, 1], "e_theta": e[:, 2], "distance": dist + rng.normal(0, 0.01, n),
          "bag": "a.bag", "leg": np.arange(1, n + 1), "loop": np.arange(1, n + 1),
-         "direction": "forward" if vx > 0 else "backward"}
+         "direction": "forward" if vx > 0 else "backward", "d0": 3.0}
     )  # fmt: skip
 
 
@@ -128,9 +128,29 @@ def test_small_groups_reported_not_fitted(tmp_path):
 
 
 def test_group_d0():
-    assert group_d0([2.9, 3.05, 3.1]) == 3.0
-    assert group_d0([2.74, 2.75, 2.76]) == 3.0  # the triplet frame's path on an arc at vθ = 0.2
+    assert group_d0([2.9, 3.05, 3.1], 3.0) == 3.0
+    assert group_d0([2.74, 2.75, 2.76], 3.0) == 3.0  # the triplet frame's path on an arc at vθ = 0.2
     assert group_d0([2.0004, 2.0006, 2.0], d0=2.0) == 2.0
     assert group_d0([1.2342, 1.2341, 1.2343], d0=None) == 1.234
     with pytest.raises(JouError, match="not near d0 = 3 m"):
-        group_d0([2.0, 2.0])
+        group_d0([2.0, 2.0], 3.0)
+
+
+def test_d0_travels_with_the_legs():
+    """d0 comes from the legs' own column (the setup's leg length): no --d0 needed; a group with
+    two d0 values, or legs without one, is an error unless d0 is given."""
+    rng = np.random.default_rng(21)
+    legs = _group(rng, 12, dist=2.0)
+    legs["d0"] = 2.0
+    groups, _ = group_statistics(legs)
+    assert groups[0].d0 == 2.0
+    with pytest.raises(JouError, match="not near d0 = 3 m"):
+        group_statistics(legs, d0=3.0)
+    mixed = legs.copy()
+    mixed.loc[0, "d0"] = 2.5
+    with pytest.raises(JouError, match="different d0"):
+        group_statistics(mixed)
+    old = legs.drop(columns="d0")
+    with pytest.raises(JouError, match="give the leg length"):
+        group_statistics(old)
+    assert group_statistics(old, d0=2.0)[0][0].d0 == 2.0

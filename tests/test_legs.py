@@ -8,12 +8,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import robot
 from jou_lib.bags import write_bag
 from jou_lib.errors import JouError
 from jou_lib.formats.legs import LEG_COLUMNS
 from jou_lib.geometry import p, quaternion_from_yaw, se2
 from jou_lib.legs import LegTrack, extract_legs, leg_track, pair_loops, triplet_problem
+from jou_lib.setup import SIDES, default_setup
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
+
 
 NS = 1_000_000_000
 
@@ -111,12 +115,12 @@ def make_legs_bag(
     ns = lambda a: np.round(np.asarray(a) * NS).astype(np.int64)  # noqa: E731
     raw_ns = ns(raw_t)
     topics = {
-        robot.TOPIC_ODOM_RAW: ("nav_msgs/msg/Odometry", _odom_table(raw_ns, np.array(raw_T))),
-        robot.TOPIC_ODOM_FILTERED: ("nav_msgs/msg/Odometry", _odom_table(ns(filt_t), np.array(filt_T))),
+        JACKAL.topics.odom_raw: ("nav_msgs/msg/Odometry", _odom_table(raw_ns, np.array(raw_T))),
+        JACKAL.topics.odom_filtered: ("nav_msgs/msg/Odometry", _odom_table(ns(filt_t), np.array(filt_T))),
     }
     cmd = np.array(cmd_rows)
     z = np.zeros(len(cmd))
-    topics[robot.TOPIC_CMD_VEL] = (
+    topics[JACKAL.topics.cmd_vel] = (
         "geometry_msgs/msg/Twist",
         pd.DataFrame({"stamp_ns": ns(cmd[:, 0]), "time_ns": ns(cmd[:, 0]), "vx": cmd[:, 1], "vy": z,
                       "vz": z, "wx": z, "wy": z, "wz": cmd[:, 2]}),
@@ -127,7 +131,7 @@ def make_legs_bag(
     for i in range(3):
         for j, c in enumerate("xyz"):
             leica[f"{c}{i + 1}"] = lr[:, 3 * i + j]
-    topics[robot.TOPIC_LEICA] = ("geometry_msgs/msg/PoseArray", leica)
+    topics[JACKAL.reference.topic] = ("geometry_msgs/msg/PoseArray", leica)
     if vive:
         from scipy.spatial.transform import Rotation
 
@@ -136,7 +140,7 @@ def make_legs_bag(
         W[:, 2, 2], W[:, 2, 3], W[:, 3, 3] = 1.0, 0.45, 1.0
         V = (np.eye(4) if T_V_W is None else T_V_W) @ W
         q = Rotation.from_matrix(V[:, :3, :3]).as_quat()
-        topics[robot.TOPIC_VIVE] = (
+        topics[JACKAL.topics.vive] = (
             "geometry_msgs/msg/PoseStamped",
             pd.DataFrame({"stamp_ns": raw_ns, "time_ns": raw_ns, "x": V[:, 0, 3], "y": V[:, 1, 3],
                           "z": V[:, 2, 3], "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3]}),
@@ -238,7 +242,7 @@ def test_tracks_are_the_reset_odometries_of_each_row(tmp_path):
     # the single-leg function on tables gives the same track
     from jou_lib.bags import read_topics
 
-    tables = read_topics(tmp_path / "a.bag", [robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED])
+    tables = read_topics(tmp_path / "a.bag", [JACKAL.topics.odom_raw, JACKAL.topics.odom_filtered])
     one = leg_track(tables, int(df.t_start_ns[1]), int(df.t_end_ns[1]), bag="a.bag", leg=2)
     np.testing.assert_array_equal(one.filt, tracks[1].filt)
     np.testing.assert_array_equal(one.raw_time_ns, tracks[1].raw_time_ns)
@@ -305,7 +309,7 @@ def test_triplet_problem():
     C = se2(1.0, 2.0, 0.4)
     assert triplet_problem(_triplet_in_L(C)) is None
     # the thesis layout is collinear in xy but not in 3-D: it must be accepted
-    assert triplet_problem(robot.REFLECTORS_R[:3]) is None
+    assert triplet_problem(REFLECTORS_R[:3]) is None
     assert "coincide" in triplet_problem([[0, 0, 0], [0, 0, 0.0005], [1, 1, 0]])
     assert "xy" in triplet_problem([[0, 0, 0], [0, 0, 0.5], [1, 1, 0]])
     assert "collinear" in triplet_problem([[0, 0, 0], [1, 0, 0], [2, 0, 0.0002]])
@@ -337,11 +341,11 @@ def test_remeasurement_at_a_standstill_does_not_break_a_loop(tmp_path):
 
 def test_missing_topic_names_bag_topic_and_present_topics(tmp_path):
     rng = np.random.default_rng(8)
-    make_legs_bag(tmp_path / "a.bag", _random_loops(rng, 1), drop_topic=robot.TOPIC_ODOM_FILTERED)
+    make_legs_bag(tmp_path / "a.bag", _random_loops(rng, 1), drop_topic=JACKAL.topics.odom_filtered)
     with pytest.raises(JouError) as info:
         extract_legs([_baglist(tmp_path, "l.baglist", ["a.bag 1"])])
-    assert info.value.where == f"a.bag: {robot.TOPIC_ODOM_FILTERED}"
-    assert robot.TOPIC_ODOM_RAW in info.value.what and robot.TOPIC_LEICA in info.value.what
+    assert info.value.where == f"a.bag: {JACKAL.topics.odom_filtered}"
+    assert JACKAL.topics.odom_raw in info.value.what and JACKAL.reference.topic in info.value.what
 
 
 def test_no_legs_is_an_error(tmp_path):

@@ -22,9 +22,14 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from jou_lib import ekf, plotting, robot, vive  # noqa: E402
+from jou_lib import ekf, plotting, vive  # noqa: E402
 from jou_lib.geometry import quaternion_from_yaw  # noqa: E402
 from jou_lib.simulate import vive_leica as vl  # noqa: E402
+from jou_lib.setup import SIDES, default_setup
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
+
 
 T0 = 1_600_000_000 * 10**9
 
@@ -129,9 +134,9 @@ def test_sensor_tracks_and_errors_on_a_circle():
 def test_sensor_tracks_take_a_recorded_ekf():
     odom, imu, _ = _circle()
     fused = ekf.fuse_odometry(odom, imu, initial_pose="zero")
-    fused.attrs["topic"] = robot.TOPIC_ODOM_FILTERED
+    fused.attrs["topic"] = JACKAL.topics.odom_filtered
     tr = ekf.sensor_tracks(odom, imu, fused, gyro_bias=0.0)
-    assert tr["ekf"].attrs["origin"] == robot.TOPIC_ODOM_FILTERED
+    assert tr["ekf"].attrs["origin"] == JACKAL.topics.odom_filtered
     assert tr["ekf"]["x"].to_numpy() == pytest.approx(ekf.odometry_track(fused)["x"].to_numpy())
     with pytest.raises(ValueError):
         ekf.sensor_tracks(odom, imu, gyro_bias="median")
@@ -291,7 +296,7 @@ def test_compare_with_gnss_separates_distance_heading_and_shape():
 @pytest.fixture(scope="module")
 def noise_free():
     sim = vl.simulate_stops(0, noise=False)
-    tables = {robot.TOPIC_VIVE: sim["vive"], robot.TOPIC_LEICA: sim["leica"]}
+    tables = {JACKAL.topics.vive: sim["vive"], JACKAL.reference.topic: sim["leica"]}
     return sim, vive.vive_errors(tables, sim["reflectors_T"]), vive.vive_triplets(tables, sim["reflectors_T"])
 
 
@@ -307,7 +312,7 @@ def test_triplets_agree_with_the_errors(noise_free):
 
 def test_triplet_frame_is_the_robot_side_view(noise_free):
     _, _, tri = noise_free
-    r = robot.REFLECTORS_R[3:6]  # the right triplet in the robot frame
+    r = REFLECTORS_R[3:6]  # the right triplet in the robot frame
     expect_along = r[:, 0] - r[:, 0].mean()
     expect_up = r[:, 2] - r[:, 2].mean()
     for _, g in tri.groupby("stop"):

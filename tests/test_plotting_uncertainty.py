@@ -50,7 +50,7 @@ def _synthetic(n_loops=30, seed=0):
             rows.append({
                 "trajectory": "traj", "side": "LEFT", "baglist": "traj.baglist", "bag": "a.bag" if ok else "b.bag",
                 "leg": leg, "loop": loop, "direction": direction, "t_start_ns": t, "t_end_ns": t + 8 * NS,
-                "vx": vx, "vtheta": 0.1 * np.sign(vx), "imu_ok": ok, "distance": 3.0,
+                "vx": vx, "vtheta": 0.1 * np.sign(vx), "imu_ok": ok, "distance": 3.0, "d0": 3.0,
                 "filt_x": filt[-1, 0], "filt_y": filt[-1, 1], "filt_theta": filt[-1, 2],
                 "raw_x": raw[-1, 0], "raw_y": raw[-1, 1], "raw_theta": raw[-1, 2],
                 "vive_x": np.nan, "vive_y": np.nan, "vive_theta": np.nan,

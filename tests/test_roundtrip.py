@@ -20,7 +20,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import robot
 from jou_lib.geometry import p, se2, se2_inv
 from jou_lib.legs import extract_legs
 from jou_lib.groups import group_statistics
@@ -28,6 +27,11 @@ from jou_lib.baglist import parse_baglist
 from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic
 from jou_lib.formats import write_model
 from jou_lib.statistics import cov_to_vec
+from jou_lib.setup import SIDES, default_setup, triplet_indices
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
+
 
 simulate = pytest.importorskip("jou_lib.simulate.uncertainty")
 
@@ -48,10 +52,10 @@ def lever_arm_error(vx: float, vtheta: float) -> np.ndarray:
     the triplet frame (reflector 3, heading 2 → 1): T_L = X⁻¹ A X, X the triplet frame in R."""
     forward_vtheta = vtheta if vx > 0 else -vtheta
     side = "LEFT" if forward_vtheta >= 0 else "RIGHT"  # the Leica on the side the robot turns to
-    r3 = robot.REFLECTORS_R[robot.triplet_indices(side)[2]]
+    r3 = REFLECTORS_R[triplet_indices(side)[2]]
     X = se2(r3[0], r3[1], 0.0)
     kappa = (vtheta + simulate.STEERING_BIAS_RAD_S) / vx
-    A = _arc(kappa, np.sign(vx) * robot.LEG_LENGTH_M)
+    A = _arc(kappa, np.sign(vx) * JACKAL.d0)
     T_L = se2_inv(X) @ A @ X
     return p(se2_inv(T_L) @ A)
 
@@ -68,7 +72,7 @@ def truth_model(rng: np.random.Generator) -> QuadraticModel:
         L1 = rng.normal(0.0, 2.0, (3, 3)) * sd[:, None]
         X_cov = np.stack([cov_to_vec(L1 @ L1.T), cov_to_vec(L0 @ L1.T + L1 @ L0.T), cov_to_vec(L0 @ L0.T)])
         sides["forward" if sign > 0 else "backward"] = SideFit(np.hstack([X_mean, X_cov]), np.zeros(9))
-    return QuadraticModel(d0=robot.LEG_LENGTH_M, **sides)
+    return QuadraticModel(d0=JACKAL.d0, **sides)
 
 
 def _sampling_var(mean_cov: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
@@ -107,7 +111,7 @@ def test_simulate_extract_stats_fit_roundtrip(tmp_path):
     groups, removals = group_statistics(legs)
     ok = [g for g in groups if g.imu_ok]
     assert len(ok) == 10 and len(groups) == 20
-    assert {g.d0 for g in groups} == {robot.LEG_LENGTH_M}
+    assert {g.d0 for g in groups} == {JACKAL.d0}
     assert all(g.n + g.n_outliers == LOOPS - IMU_FAULTS for g in ok)
     assert (removals["reason"] == "outlier").sum() <= 1  # Gaussian legs: ≈ 1 % of groups lose one
 

@@ -16,11 +16,15 @@ import pandas as pd
 import pytest
 import yaml
 
-from jou_lib import ekf, robot
+from jou_lib import ekf
 from jou_lib.bags import read_topics
 from jou_lib.simulate import sensors
+from jou_lib.setup import default_setup
 
-TOPICS = [robot.TOPIC_ODOM_RAW, robot.TOPIC_ODOM_FILTERED, robot.TOPIC_IMU, robot.TOPIC_CMD_VEL]
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+
+
+TOPICS = [JACKAL.topics.odom_raw, JACKAL.topics.odom_filtered, JACKAL.topics.imu, JACKAL.topics.cmd_vel]
 
 
 @pytest.fixture(scope="module")
@@ -50,11 +54,11 @@ def test_files_and_topics(written):
     )  # nothing temporary left behind
     for n, (tables, truth) in runs.items():
         dur = (truth["stamp_ns"].iloc[-1] - truth["stamp_ns"].iloc[0]) * 1e-9
-        for topic, hz in [(robot.TOPIC_ODOM_RAW, 50), (robot.TOPIC_ODOM_FILTERED, 50), (robot.TOPIC_IMU, 76),
-                          (robot.TOPIC_CMD_VEL, 20)]:
+        for topic, hz in [(JACKAL.topics.odom_raw, 50), (JACKAL.topics.odom_filtered, 50), (JACKAL.topics.imu, 76),
+                          (JACKAL.topics.cmd_vel, 20)]:
             assert len(tables[topic]) / dur == pytest.approx(hz, rel=0.02), topic
         assert list(truth.columns) == ["stamp_ns", "t", "x", "y", "theta", "s", "v", "w"]
-        assert np.all(np.diff(tables[robot.TOPIC_IMU]["stamp_ns"]) > 0)
+        assert np.all(np.diff(tables[JACKAL.topics.imu]["stamp_ns"]) > 0)
     params = yaml.safe_load(paths["params"].read_text())
     assert set(params) == {"1loop", "5loops"}
     assert params["1loop"]["imu_roll_rad"] == params["5loops"]["imu_roll_rad"]  # one robot, one tilt
@@ -73,7 +77,7 @@ def test_truth_is_a_closed_loop_in_a_lecture_hall(written):
 def test_encoders_keep_distance_not_heading(written):
     _, _, runs = written
     for n, (tables, truth) in runs.items():
-        odom = tables[robot.TOPIC_ODOM_RAW]
+        odom = tables[JACKAL.topics.odom_raw]
         length = np.sum(np.hypot(np.diff(odom["x"]), np.diff(odom["y"])))
         assert length == pytest.approx(truth["s"].iloc[-1], rel=0.01)
         pos, head = _end_errors(odom, truth)
@@ -84,7 +88,7 @@ def test_encoders_keep_distance_not_heading(written):
 def test_integrated_imu_keeps_heading_not_position(written):
     _, _, runs = written
     for n, (tables, truth) in runs.items():
-        imu, odom = tables[robot.TOPIC_IMU], tables[robot.TOPIC_ODOM_RAW]
+        imu, odom = tables[JACKAL.topics.imu], tables[JACKAL.topics.odom_raw]
         bias, _ = ekf.estimate_gyro_bias(imu, odom)
         ii = ekf.integrate_imu(imu, gyro_bias=bias)
         head = math.degrees(ii["theta"].iloc[-1] - truth["theta"].iloc[-1])
@@ -97,11 +101,11 @@ def test_integrated_imu_keeps_heading_not_position(written):
 def test_ekf_keeps_both(written):
     _, _, runs = written
     for n, (tables, truth) in runs.items():
-        f = tables[robot.TOPIC_ODOM_FILTERED]
+        f = tables[JACKAL.topics.odom_filtered]
         pos, head = _end_errors(f, truth)
         assert pos < 0.06 + 0.04 * n  # m (seed 0: 0.016 m, 0.029 m)
         assert abs(head) < 0.6 + 0.6 * n  # deg (seed 0: 0.23°, 0.96°): the residual gyro bias
-        pos_enc, head_enc = _end_errors(tables[robot.TOPIC_ODOM_RAW], truth)
+        pos_enc, head_enc = _end_errors(tables[JACKAL.topics.odom_raw], truth)
         assert pos < pos_enc / 10 and abs(head) < abs(head_enc) / 10
         # along the whole path, not only at its end
         xy = np.interp(f["stamp_ns"], truth["stamp_ns"], truth["x"]), np.interp(f["stamp_ns"], truth["stamp_ns"], truth["y"])
@@ -111,21 +115,21 @@ def test_ekf_keeps_both(written):
 def test_filtered_is_the_ekf_of_the_recorded_sensors(written):
     _, _, runs = written
     tables, _ = runs[1]
-    f = ekf.fuse_odometry(tables[robot.TOPIC_ODOM_RAW], tables[robot.TOPIC_IMU], initial_pose="zero")
-    rec = tables[robot.TOPIC_ODOM_FILTERED]
+    f = ekf.fuse_odometry(tables[JACKAL.topics.odom_raw], tables[JACKAL.topics.imu], initial_pose="zero")
+    rec = tables[JACKAL.topics.odom_filtered]
     assert np.abs(f["x"].to_numpy() - rec["x"].to_numpy()).max() < 1e-9
     assert np.abs(ekf.unwrap_yaw(f) - ekf.unwrap_yaw(rec)).max() < 1e-9
     # the IMU works: the thesis's rule (§7) tells filtered from raw by ≥ 0.1 mm after a few cm
-    raw = tables[robot.TOPIC_ODOM_RAW]
+    raw = tables[JACKAL.topics.odom_raw]
     assert np.max(np.hypot(rec["x"] - raw["x"], rec["y"] - raw["y"])) > 1e-4
 
 
 def test_imu_acceleration_means_are_the_thesis(written):
     _, _, runs = written
-    ax, ay = ekf.imu_acceleration_means(runs[1][0][robot.TOPIC_IMU])
+    ax, ay = ekf.imu_acceleration_means(runs[1][0][JACKAL.topics.imu])
     assert ax == pytest.approx(0.0693, abs=0.002)
     assert ay == pytest.approx(0.0565, abs=0.002)
-    ax5, ay5 = ekf.imu_acceleration_means(runs[5][0][robot.TOPIC_IMU])
+    ax5, ay5 = ekf.imu_acceleration_means(runs[5][0][JACKAL.topics.imu])
     # same tilt; the centripetal part of ay grows with the share of time spent turning
     assert ax5 == pytest.approx(0.0693, abs=0.005)
     assert ay5 == pytest.approx(0.0565, abs=0.012)
@@ -134,7 +138,7 @@ def test_imu_acceleration_means_are_the_thesis(written):
 def test_cmd_vel_veers_left(written):
     _, _, runs = written
     tables, truth = runs[1]
-    cmd = tables[robot.TOPIC_CMD_VEL]
+    cmd = tables[JACKAL.topics.cmd_vel]
     moving = cmd["vx"] > 0.3
     w_true = np.interp(cmd["stamp_ns"], truth["stamp_ns"], truth["w"])
     assert np.mean(w_true[moving] - cmd["wz"][moving]) > 0  # the robot turns more left than commanded

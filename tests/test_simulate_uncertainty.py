@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import bags, robot
+from jou_lib import bags
 from jou_lib.errors import JouError
 from jou_lib.geometry import p, pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
 from jou_lib.model import QuadraticModel, SideFit
@@ -23,25 +23,30 @@ from jou_lib.simulate import SimulationResult, simulate_uncertainty
 from jou_lib.simulate import uncertainty as U
 from jou_lib.statistics import GroupStats, mean_and_covariance
 from jou_lib.formats import read_stats, write_stats
+from jou_lib.setup import default_setup, triplet_indices
+from jou_lib.simulate.rates import RATES_HZ
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+
 
 LOOPS = 3
 TOPICS = [
-    robot.TOPIC_ODOM_RAW,
-    robot.TOPIC_ODOM_FILTERED,
-    robot.TOPIC_IMU,
-    robot.TOPIC_CMD_VEL,
-    robot.TOPIC_VIVE,
-    robot.TOPIC_GUIDANCE,
-    robot.TOPIC_LEICA,
+    JACKAL.topics.odom_raw,
+    JACKAL.topics.odom_filtered,
+    JACKAL.topics.imu,
+    JACKAL.topics.cmd_vel,
+    JACKAL.topics.vive,
+    JACKAL.topics.guidance,
+    JACKAL.reference.topic,
 ]
 TYPES = {
-    robot.TOPIC_ODOM_RAW: "nav_msgs/msg/Odometry",
-    robot.TOPIC_ODOM_FILTERED: "nav_msgs/msg/Odometry",
-    robot.TOPIC_IMU: "sensor_msgs/msg/Imu",
-    robot.TOPIC_CMD_VEL: "geometry_msgs/msg/Twist",
-    robot.TOPIC_VIVE: "geometry_msgs/msg/PoseStamped",
-    robot.TOPIC_GUIDANCE: "geometry_msgs/msg/PoseArray",
-    robot.TOPIC_LEICA: "geometry_msgs/msg/PoseArray",
+    JACKAL.topics.odom_raw: "nav_msgs/msg/Odometry",
+    JACKAL.topics.odom_filtered: "nav_msgs/msg/Odometry",
+    JACKAL.topics.imu: "sensor_msgs/msg/Imu",
+    JACKAL.topics.cmd_vel: "geometry_msgs/msg/Twist",
+    JACKAL.topics.vive: "geometry_msgs/msg/PoseStamped",
+    JACKAL.topics.guidance: "geometry_msgs/msg/PoseArray",
+    JACKAL.reference.topic: "geometry_msgs/msg/PoseArray",
 }
 
 
@@ -158,31 +163,31 @@ def test_topics_types_rates(sim, tables):
         present = bags.list_topics(bag)
         assert {t: present[t] for t in TOPICS} == TYPES
         t = tables[bag.name]
-        rates = dict(robot.RATES_HZ)
-        rates[robot.TOPIC_GUIDANCE] = U.GUIDANCE_HZ
+        rates = {getattr(JACKAL.topics, role): hz for role, hz in RATES_HZ.items()}
+        rates[JACKAL.topics.guidance] = U.GUIDANCE_HZ
         for topic, hz in rates.items():
             dt = np.diff(t[topic].stamp_ns.to_numpy()) * 1e-9
             assert np.median(dt) == pytest.approx(1 / hz, rel=0.02), topic
-        leica = t[robot.TOPIC_LEICA]
+        leica = t[JACKAL.reference.topic]
         assert len(leica) == 2 * LOOPS + 1 and [c for c in leica.columns if c[0] in "xyz"] == [
             f"{a}{j}" for j in (1, 2, 3) for a in "xyz"
         ]
-        assert t[robot.TOPIC_GUIDANCE].attrs["n_poses"] == 6
-        assert t[robot.TOPIC_ODOM_FILTERED].attrs["frame_id"] == "odom"
-        assert t[robot.TOPIC_ODOM_FILTERED].attrs["child_frame_id"] == "base_link"
+        assert t[JACKAL.topics.guidance].attrs["n_poses"] == 6
+        assert t[JACKAL.topics.odom_filtered].attrs["frame_id"] == "odom"
+        assert t[JACKAL.topics.odom_filtered].attrs["child_frame_id"] == "base_link"
 
 
 def test_cmd_vel_and_standstill(sim, legs, tables):
     for bag in sim.bags:
         t = tables[bag.name]
         g = legs[legs.bag == bag.name]
-        cmd = t[robot.TOPIC_CMD_VEL]
+        cmd = t[JACKAL.topics.cmd_vel]
         # commanded values at cruise, zero at standstill (at every Leica measurement)
         assert cmd.vx.abs().max() == pytest.approx(0.5)
         assert np.allclose(np.sort(np.unique(np.round(cmd.wz[cmd.vx.abs() == 0.5], 9))), np.sort(g.vtheta.unique()))
-        leica_ns = t[robot.TOPIC_LEICA].stamp_ns.to_numpy()
+        leica_ns = t[JACKAL.reference.topic].stamp_ns.to_numpy()
         assert (leica_ns[:-1] == g.leica_start_ns.to_numpy()).all() and leica_ns[-1] == g.leica_end_ns.iloc[-1]
-        odo = t[robot.TOPIC_ODOM_FILTERED]
+        odo = t[JACKAL.topics.odom_filtered]
         s = odo.stamp_ns.to_numpy()
         for ln in leica_ns:  # the robot stands still ±0.5 s around each Leica measurement
             near = (s > ln - 500_000_000) & (s < ln + 500_000_000)
@@ -195,11 +200,11 @@ def test_imu_state_filtered_vs_raw(sim, legs, tables):
     for bag in sim.bags:
         t = tables[bag.name]
         ok = bool(legs[legs.bag == bag.name].imu_ok.iloc[0])
-        F, R = t[robot.TOPIC_ODOM_FILTERED], t[robot.TOPIC_ODOM_RAW]
+        F, R = t[JACKAL.topics.odom_filtered], t[JACKAL.topics.odom_raw]
         assert (F.stamp_ns.to_numpy() == R.stamp_ns.to_numpy()).all()
         dxy = np.hypot(F.x - R.x, F.y - R.y).to_numpy()
         dth = np.abs(yaw_from_quaternion(F.qx, F.qy, F.qz, F.qw) - yaw_from_quaternion(R.qx, R.qy, R.qz, R.qw))
-        leica_ns = t[robot.TOPIC_LEICA].stamp_ns.to_numpy()
+        leica_ns = t[JACKAL.reference.topic].stamp_ns.to_numpy()
         TF, TR = _poses_at(F, leica_ns), _poses_at(R, leica_ns)
         end = np.linalg.norm((se2_inv(TF[:-1]) @ TF[1:] - se2_inv(TR[:-1]) @ TR[1:])[:, :2, 2], axis=1)
         if ok:
@@ -218,10 +223,10 @@ def test_error_recomputed_from_the_bags(sim, legs, tables):
     for bag in sim.bags:
         t = tables[bag.name]
         g = legs[legs.bag == bag.name]
-        leica = t[robot.TOPIC_LEICA]
+        leica = t[JACKAL.reference.topic]
         tri = leica[[f"{a}{j}" for j in (1, 2, 3) for a in "xyz"]].to_numpy().reshape(-1, 3, 3)
         T_ref = pose_from_triplet(tri)
-        P = _poses_at(t[robot.TOPIC_ODOM_FILTERED], leica.stamp_ns.to_numpy())
+        P = _poses_at(t[JACKAL.topics.odom_filtered], leica.stamp_ns.to_numpy())
         T_O = se2_inv(P[:-1]) @ P[1:]  # the odometry reset to the null pose at each leg start
         e = relative_error(T_ref[:-1], T_ref[1:], T_O)
         dev = np.abs(e - g[["e_x", "e_y", "e_theta"]].to_numpy())
@@ -232,7 +237,7 @@ def test_error_recomputed_from_the_bags(sim, legs, tables):
 def test_true_motion_drifts_and_leica_geometry(sim, tables):
     """The true pose is not reset between legs: the heading creeps left (CCW) loop by loop."""
     for bag in sim.bags:
-        leica = tables[bag.name][robot.TOPIC_LEICA]
+        leica = tables[bag.name][JACKAL.reference.topic]
         tri = leica[[f"{a}{j}" for j in (1, 2, 3) for a in "xyz"]].to_numpy().reshape(-1, 3, 3)
         th = p(pose_from_triplet(tri))[:, 2]
         start_of_loop = th[0::2]
@@ -246,10 +251,10 @@ def test_true_motion_drifts_and_leica_geometry(sim, tables):
 def test_vive_and_guidance(sim, tables):
     for bag in sim.bags:
         t = tables[bag.name]
-        leica = t[robot.TOPIC_LEICA]
-        guid = t[robot.TOPIC_GUIDANCE]
+        leica = t[JACKAL.reference.topic]
+        guid = t[JACKAL.topics.guidance]
         side = "RIGHT" if bag.name.startswith("turn") else "LEFT"
-        cols = [f"{a}{j + 1}" for j in robot.triplet_indices(side) for a in "xyz"]
+        cols = [f"{a}{j + 1}" for j in triplet_indices(side) for a in "xyz"]
         i = np.searchsorted(guid.stamp_ns.to_numpy(), leica.stamp_ns.to_numpy())
         i = np.clip(i, 0, len(guid) - 1)
         est = guid[cols].to_numpy()[i].reshape(-1, 3, 3)
@@ -257,7 +262,7 @@ def test_vive_and_guidance(sim, tables):
         err = np.linalg.norm(est - meas, axis=-1)
         assert err[0].max() < 0.01  # calibrated on the first triplet
         assert 0.005 < err.max() < 0.15  # a few cm, growing away from the calibration pose
-        vive = t[robot.TOPIC_VIVE]
+        vive = t[JACKAL.topics.vive]
         q = vive[["qx", "qy", "qz", "qw"]].to_numpy()
         assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
 
@@ -313,8 +318,8 @@ def test_model_truth_and_imu_faults(tmp_path):
     bad = legs[~legs.imu_ok]
     assert set(bad.trajectory) == {"vtheta_+0.2"} and set(bad.loop) == {2}
     assert bad.bag.nunique() == 1 and bad.bag.iloc[0] not in set(legs[legs.imu_ok].bag)
-    t = bags.read_topics(r.out_dir / bad.bag.iloc[0], [robot.TOPIC_ODOM_FILTERED, robot.TOPIC_ODOM_RAW])
-    F, R = t[robot.TOPIC_ODOM_FILTERED], t[robot.TOPIC_ODOM_RAW]
+    t = bags.read_topics(r.out_dir / bad.bag.iloc[0], [JACKAL.topics.odom_filtered, JACKAL.topics.odom_raw])
+    F, R = t[JACKAL.topics.odom_filtered], t[JACKAL.topics.odom_raw]
     assert np.array_equal(F[["x", "y", "qz", "qw"]].to_numpy(), R[["x", "y", "qz", "qw"]].to_numpy())
     # the model's mean, scaled by d/d0 = 2, plus the sampling spread
     ok = legs[legs.imu_ok & (legs.direction == "forward") & (legs.vtheta == 0.0)]

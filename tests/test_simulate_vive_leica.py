@@ -16,14 +16,19 @@ import yaml
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
-from jou_lib import robot, vive
+from jou_lib import vive
 from jou_lib.bags import read_topics
 from jou_lib.geometry import se3, se3_inv
 from jou_lib.simulate import vive_leica as vl
+from jou_lib.setup import SIDES, default_setup
+
+JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
+REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
+
 
 
 def _tables(sim: dict) -> dict[str, pd.DataFrame]:
-    return {robot.TOPIC_VIVE: sim["vive"], robot.TOPIC_LEICA: sim["leica"]}
+    return {JACKAL.topics.vive: sim["vive"], JACKAL.reference.topic: sim["leica"]}
 
 
 @pytest.fixture(scope="module")
@@ -40,11 +45,11 @@ def test_files(written):
     )
     meta = yaml.safe_load(paths["setup"].read_text())
     assert meta["side"] == "RIGHT" and meta["triplet"] == [4, 5, 6] and meta["bag"] == "vive_leica.bag"
-    tables = read_topics(paths["bag"], [robot.TOPIC_VIVE, robot.TOPIC_LEICA, robot.TOPIC_GUIDANCE])
-    assert len(tables[robot.TOPIC_LEICA]) == 24
-    assert tables[robot.TOPIC_LEICA].attrs["n_poses"] == 3
-    assert tables[robot.TOPIC_GUIDANCE].attrs["n_poses"] == 6
-    assert tables[robot.TOPIC_VIVE].attrs["frame_id"] == "vive"
+    tables = read_topics(paths["bag"], [JACKAL.topics.vive, JACKAL.reference.topic, JACKAL.topics.guidance])
+    assert len(tables[JACKAL.reference.topic]) == 24
+    assert tables[JACKAL.reference.topic].attrs["n_poses"] == 3
+    assert tables[JACKAL.topics.guidance].attrs["n_poses"] == 6
+    assert tables[JACKAL.topics.vive].attrs["frame_id"] == "vive"
     truth = pd.read_csv(paths["truth"])
     assert len(truth) == 24
     assert sorted(zip(truth["marker_col"], truth["marker_row"])) == [(i, j) for i in range(8) for j in range(3)]
@@ -54,7 +59,7 @@ def test_files(written):
 def test_reflectors_in_tracker_frame(written):
     _, paths, _ = written
     rT = vive.read_reflectors_T(paths["reflectors_T"])
-    expect = robot.REFLECTORS_R - robot.T_R_TRACKER[:3, 3]  # T_R_TRACKER is a pure translation
+    expect = REFLECTORS_R - JACKAL.tracker_in_base[:3, 3]  # T_R_TRACKER is a pure translation
     assert rT == pytest.approx(expect, abs=1e-12)
 
 
@@ -88,7 +93,7 @@ def test_dir_bag_and_tables_agree(written):
 def test_guidance_topic_matches_the_analysis(written):
     """The recorded guidance estimates (calibrated by the simulated tool) equal the analysis's."""
     _, paths, e = written
-    g = read_topics(paths["bag"], [robot.TOPIC_GUIDANCE])[robot.TOPIC_GUIDANCE]
+    g = read_topics(paths["bag"], [JACKAL.topics.guidance])[JACKAL.topics.guidance]
     est = g[[f"{c}{i}" for i in (4, 5, 6) for c in "xyz"]].to_numpy().reshape(-1, 3, 3).mean(axis=1)
     # the guidance is published 1 s before (after, at the first stop) the Leica: the robot stands
     # still, so only the Vive's jitter differs
@@ -142,7 +147,7 @@ def test_errors_reports_bad_input(tmp_path):
 
     sim = vl.simulate_stops(0)
     with pytest.raises(JouError):
-        vive.vive_errors({robot.TOPIC_VIVE: sim["vive"]}, sim["reflectors_T"])
+        vive.vive_errors({JACKAL.topics.vive: sim["vive"]}, sim["reflectors_T"])
     with pytest.raises(JouError):
         vive.vive_errors(_tables(sim), sim["reflectors_T"], calibration_stop=24)
     bad = tmp_path / "reflectors_T.csv"

@@ -38,6 +38,7 @@ then per message type (see :func:`columns`):
 ``geometry_msgs/msg/Twist``        ``vx vy vz wx wy wz``
 ``geometry_msgs/msg/TwistStamped`` ``vx vy vz wx wy wz``
 ``geometry_msgs/msg/PoseStamped``  ``x y z qx qy qz qw``
+``geometry_msgs/msg/TransformStamped`` ``x y z qx qy qz qw`` (translation, rotation)
 ``geometry_msgs/msg/PoseArray``    ``x1 y1 z1 … xk yk zk`` (NaN-padded when the count varies)
 ``sensor_msgs/msg/NavSatFix``      ``latitude longitude altitude status`` (status int8, as in ROS)
 =================================  ==============================================================

@@ -39,6 +39,11 @@ def _decode_pose_stamped(m: Any) -> tuple[float, ...]:
     return (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
 
 
+def _decode_transform_stamped(m: Any) -> tuple[float, ...]:
+    t, q = m.transform.translation, m.transform.rotation
+    return (t.x, t.y, t.z, q.x, q.y, q.z, q.w)
+
+
 def _decode_pose_array(m: Any) -> tuple[float, ...]:
     out: list[float] = []
     for pose in m.poses:
@@ -87,6 +92,12 @@ def _encode_pose_stamped(m: Any, r: list[float]) -> None:
     _set_pose(m.pose, *r)
 
 
+def _encode_transform_stamped(m: Any, r: list[float]) -> None:
+    t, q = m.transform.translation, m.transform.rotation
+    t.x, t.y, t.z = r[0:3]
+    q.x, q.y, q.z, q.w = r[3:7]
+
+
 def _encode_navsatfix(m: Any, r: list[float]) -> None:
     m.latitude, m.longitude, m.altitude = r[0:3]
     m.status.status = int(r[3])
@@ -113,6 +124,9 @@ _CODECS: dict[str, _Codec] = {
     "geometry_msgs/msg/Twist": _Codec(_TWIST, False, _decode_twist, _encode_twist),
     "geometry_msgs/msg/TwistStamped": _Codec(_TWIST, True, _decode_twist_stamped, _encode_twist_stamped),
     "geometry_msgs/msg/PoseStamped": _Codec(("x", "y", "z", *_Q), True, _decode_pose_stamped, _encode_pose_stamped),
+    "geometry_msgs/msg/TransformStamped": _Codec(
+        ("x", "y", "z", *_Q), True, _decode_transform_stamped, _encode_transform_stamped
+    ),
     "geometry_msgs/msg/PoseArray": _Codec((), True, _decode_pose_array, None),
     "sensor_msgs/msg/NavSatFix": _Codec(
         ("latitude", "longitude", "altitude", "status"), True, _decode_navsatfix, _encode_navsatfix

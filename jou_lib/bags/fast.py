@@ -175,6 +175,7 @@ _STANDARD_MD5 = {
     "geometry_msgs/msg/Twist": "9f195f881246fdfa2798d1d3eebca84a",
     "geometry_msgs/msg/TwistStamped": "98d34b0043a2093cf9d9345ab6eef12e",
     "geometry_msgs/msg/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
+    "geometry_msgs/msg/TransformStamped": "b5764a33bfeb3588febc2682852579b0",
     "geometry_msgs/msg/PoseArray": "916c28c5764443f268b296bb671b9d97",
     "sensor_msgs/msg/NavSatFix": "2d3a8cd499b9b4a0249fb98fd05cfa48",
 }
@@ -207,6 +208,8 @@ _FAST_CODECS: dict[str, _FastCodec] = {
     "geometry_msgs/msg/Twist": _FastCodec(False, 0, 48, (_run(0, _TWIST),)),
     "geometry_msgs/msg/TwistStamped": _FastCodec(True, 1, 48, (_run(0, _TWIST),)),
     "geometry_msgs/msg/PoseStamped": _FastCodec(True, 1, 56, (_run(0, ("x", "y", "z", *_Q)),)),
+    # child_frame_id, then Transform: translation 24 + rotation 32
+    "geometry_msgs/msg/TransformStamped": _FastCodec(True, 2, 56, (_run(0, ("x", "y", "z", *_Q)),)),
     "geometry_msgs/msg/PoseArray": _FastCodec(True, 1, -1, ()),  # u32 count, count × Pose (56 bytes)
     # NavSatStatus (i8 status, u16 service), latitude, longitude, altitude, covariance 72, u8 type
     "sensor_msgs/msg/NavSatFix": _FastCodec(

@@ -63,6 +63,9 @@ def _template(ts: Any, msgtype: str, frame_id: str, child_frame_id: str) -> Any:
         return twist()
     if msgtype == "geometry_msgs/msg/TwistStamped":
         return T[msgtype](header, twist())
+    if msgtype == "geometry_msgs/msg/TransformStamped":
+        tf = T["geometry_msgs/msg/Transform"](vec(), T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0))
+        return T[msgtype](header, child_frame_id, tf)
     if msgtype == "geometry_msgs/msg/PoseStamped":
         return T[msgtype](header, pose())
     if msgtype == "geometry_msgs/msg/PoseArray":

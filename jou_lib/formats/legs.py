@@ -16,10 +16,14 @@ from .common import atomic_write, parse_bool, read_csv_rows
 
 __all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
 
-#: Column order of ``LEGS.csv``. Units: m, rad, m/s, rad/s, int ns; ``vive_*`` NaN without Vive.
+#: Column order of ``LEGS.csv``. Units: m, rad, m/s, rad/s, int ns. ``vive_*`` are empty (NaN) without
+#: a Vive, ``raw_*`` and ``raw_e_*`` without a raw odometry in the setup; ``side`` is empty without a
+#: triplet reference (or when the triplets cannot tell the side), ``baglist`` for a bag given
+#: directly; ``loop`` is 0 outside the thesis's loops (triplets and events). ``d0`` is the setup's leg
+#: length, which the statistics refer to (``jou stats`` takes it from here).
 LEG_COLUMNS = (
     "trajectory", "side", "baglist", "bag", "leg", "loop", "direction",
-    "t_start_ns", "t_end_ns", "vx", "vtheta", "imu_ok", "distance",
+    "t_start_ns", "t_end_ns", "vx", "vtheta", "imu_ok", "distance", "d0",
     "filt_x", "filt_y", "filt_theta",
     "raw_x", "raw_y", "raw_theta",
     "vive_x", "vive_y", "vive_theta",
@@ -29,7 +33,9 @@ LEG_COLUMNS = (
 )  # fmt: skip
 _STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction")
 _INT_COLUMNS = ("leg", "loop", "t_start_ns", "t_end_ns")
-_NAN_OK = ("vive_x", "vive_y", "vive_theta")
+_NAN_OK = ("vive_x", "vive_y", "vive_theta", "raw_x", "raw_y", "raw_theta", "raw_e_x", "raw_e_y", "raw_e_theta")
+#: Columns a LEGS.csv of an older jou may lack (read as NaN: ``jou stats`` then needs ``--d0``).
+_OPTIONAL = ("d0",)
 _FLOAT_COLUMNS = tuple(c for c in LEG_COLUMNS if c not in _STR_COLUMNS + _INT_COLUMNS + ("imu_ok",))
 
 
@@ -58,12 +64,14 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
 
     Lines starting with ``#`` are comments; the header must hold every column of
-    :data:`LEG_COLUMNS` (extra columns are kept). Numbers must be finite except ``vive_*``
-    (empty or NaN without a Vive). ``df.attrs['source_files']`` holds the file name.
+    :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent). Numbers must be
+    finite except ``vive_*``, ``raw_*`` and ``raw_e_*`` (empty or NaN without a Vive or a raw
+    odometry). ``df.attrs['source_files']`` holds the file name.
     """
     path = Path(path)
-    reader = read_csv_rows(path, LEG_COLUMNS, "LEGS.csv")
-    names = reader.fieldnames or []
+    reader = read_csv_rows(path, [c for c in LEG_COLUMNS if c not in _OPTIONAL], "LEGS.csv")
+    names = list(reader.fieldnames or [])
+    absent = [c for c in _OPTIONAL if c not in names]
     rows = []
     for k, rec in enumerate(reader, start=1):
         where = f"{path}: row {k}"
@@ -74,6 +82,9 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
             for c in _INT_COLUMNS:
                 out[c] = int(rec[c])
             for c in _FLOAT_COLUMNS:
+                if c in absent:
+                    out[c] = float("nan")
+                    continue
                 s = rec[c].strip()
                 v = float("nan") if (s == "" and c in _NAN_OK) else float(s)
                 if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
@@ -82,14 +93,16 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
             out["imu_ok"] = parse_bool(rec["imu_ok"])
         except ValueError as err:
             raise JouError(where, str(err)) from None
-        if out["side"] not in SIDES:
-            raise JouError(where, f"side must be LEFT or RIGHT, got {out['side']!r}")
+        if out["side"] not in SIDES + ("",):
+            raise JouError(where, f"side must be LEFT, RIGHT or empty, got {out['side']!r}")
+        if not (math.isnan(out["d0"]) or out["d0"] > 0):
+            raise JouError(where, f"d0 must be > 0, got {rec['d0']!r}")
         if out["direction"] not in ("forward", "backward"):
             raise JouError(where, f"direction must be forward or backward, got {out['direction']!r}")
         rows.append(out)
     if not rows:
         raise JouError(str(path), "no data rows")
-    df = pd.DataFrame(rows, columns=list(names))
+    df = pd.DataFrame(rows, columns=names + absent)
     df = df.astype({c: "int64" for c in _INT_COLUMNS} | {c: float for c in _FLOAT_COLUMNS} | {"imu_ok": bool})
     df.attrs["source_files"] = [path.name]
     return df

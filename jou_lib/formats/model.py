@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .. import robot
 from ..errors import JouError
-from ..model import COMPONENTS, SIDES, QuadraticModel, SideFit
+from ..model import COMPONENTS, SIDES, THESIS_D0_M, QuadraticModel, SideFit
 from ..physics import NOISE_PARAMETERS, PhysicalFit, PhysicalModel, PhysicsParams
 from .common import atomic_write, read_yaml
 
@@ -102,7 +101,7 @@ def read_model(path: str | os.PathLike) -> QuadraticModel:
 # --- the physical model's file --------------------------------------------------------------------------
 
 
-def write_physical_model(fit: PhysicalFit | PhysicsParams, path: str | os.PathLike, d0: float = robot.LEG_LENGTH_M, comment: str = "") -> None:
+def write_physical_model(fit: PhysicalFit | PhysicsParams, path: str | os.PathLike, d0: float = THESIS_D0_M, comment: str = "") -> None:
     """Write a physical model as YAML (``kind: physical``; SI units), atomically."""
     params = fit.params if isinstance(fit, PhysicalFit) else fit
     d0 = fit.d0 if isinstance(fit, PhysicalFit) else d0
@@ -146,7 +145,7 @@ def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
     for k in NOISE_PARAMETERS:
         if kw.get(k, 0.0) < 0:
             raise JouError(f"{path}: {k}", "a variance must be >= 0")
-    d0 = doc.get("d0", robot.LEG_LENGTH_M)
+    d0 = doc.get("d0", THESIS_D0_M)
     try:
         d0 = float(d0)
     except (TypeError, ValueError):

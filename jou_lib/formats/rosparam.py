@@ -12,7 +12,7 @@ mappings (XmlRpc types), keys:
 ``update_distance``          m driven between SLAM updates (Σ := 0)
 ``imu_min_distance``         m, §7 IMU rule: decide after this distance …
 ``imu_min_difference``       m, … raw and filtered differ by at least this when the IMU works
-``topics/odom_filtered``     ``/odometry/filtered``; also ``topics/odom_raw``, ``topics/cmd_vel``
+``topics/odom_filtered``     the setup's topics: ``odom_filtered``, ``odom_raw``, ``cmd_vel``
 ``components``               ``[e_x, e_y, e_theta, c_xx, c_xy, c_xtheta, c_yy, c_ytheta, c_thetatheta]``
 ``forward/<component>``      quadratic: ``[a, b, c]`` of ``Y = a vθ² + b vθ + c`` per d0, vx ≥ 0
 ``backward/<component>``     the same for vx < 0
@@ -32,11 +32,11 @@ import os
 import numpy as np
 import yaml
 
-from .. import robot
 from ..accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, per_metre_noise
 from ..errors import JouError
 from ..model import COMPONENTS, SIDES, QuadraticModel
 from ..physics import PhysicalModel
+from ..setup import Setup, as_setup
 from ..statistics import cov_to_vec
 from .common import atomic_write
 
@@ -52,8 +52,11 @@ def rosparam_dict(
     update_distance: float = 0.15,
     reference_speed: float = 0.5,
     namespace: str = ROSPARAM_NAMESPACE,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> dict:
-    """The model as a ROS-parameter mapping ``{namespace: {...}}`` (keys in the module docstring)."""
+    """The model as a ROS-parameter mapping ``{namespace: {...}}`` (keys in the module docstring);
+    ``topics`` are the setup's (default: the thesis's Jackal)."""
+    tp = as_setup(setup).topics
     if scaling not in SCALINGS:
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
     physical = isinstance(model, PhysicalModel) or hasattr(model, "params")
@@ -65,8 +68,7 @@ def rosparam_dict(
         "update_distance": float(update_distance),
         "imu_min_distance": IMU_MIN_DISTANCE_M,
         "imu_min_difference": IMU_MIN_DIFFERENCE_M,
-        "topics": {"odom_filtered": robot.TOPIC_ODOM_FILTERED, "odom_raw": robot.TOPIC_ODOM_RAW,
-                   "cmd_vel": robot.TOPIC_CMD_VEL},  # fmt: skip
+        "topics": {role: getattr(tp, role) for role in ("odom_filtered", "odom_raw", "cmd_vel") if getattr(tp, role)},
     }
     if physical:
         pm = model.params

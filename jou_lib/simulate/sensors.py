@@ -2,7 +2,7 @@
 
 The robot is driven by hand around a lecture hall (≈ 10 m × 7 m) in closed loops — 1 loop and
 5 loops — and brought back to its start pose. The simulator writes one ROS1 bag per run with the
-robot's topics (:mod:`jou_lib.robot`) and the true path beside it:
+robot's topics (the setup's, default the thesis's Jackal) and the true path beside it:
 
 * ``/jackal_velocity_controller/odom`` (50 Hz): raw encoder odometry of a skid-steer robot —
   good distance (0.3 % scale error, 0.2 % noise) but the yaw rate over-estimated by 7 % with
@@ -37,7 +37,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .. import robot
+from ..setup import Setup, as_setup
+from .rates import RATES_HZ
 from ..formats.common import atomic_write
 from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
@@ -90,9 +91,9 @@ class SensorSimConfig:
     # commands
     veer_left_rad_per_m: float = 0.02  # the robot turns left of the command by this per metre
     # rates and timing
-    odom_hz: float = robot.RATES_HZ[robot.TOPIC_ODOM_RAW]
-    imu_hz: float = robot.RATES_HZ[robot.TOPIC_IMU]
-    cmd_hz: float = robot.RATES_HZ[robot.TOPIC_CMD_VEL]
+    odom_hz: float = RATES_HZ["odom_raw"]
+    imu_hz: float = RATES_HZ["imu"]
+    cmd_hz: float = RATES_HZ["cmd_vel"]
     stamp_jitter_s: float = 0.0005  # σ of the header stamps around the nominal period
     grid_m: float = 0.005  # m, resolution of the true path
 
@@ -272,7 +273,11 @@ def tilt_for_means(mean_dyn_xy: tuple[float, float], cfg: SensorSimConfig) -> tu
 
 
 def simulate_run(
-    n_loops: int, seed: int = 0, config: SensorSimConfig | None = None, tilt: tuple[float, float] | None = None
+    n_loops: int,
+    seed: int = 0,
+    config: SensorSimConfig | None = None,
+    tilt: tuple[float, float] | None = None,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> dict:
     """Simulate one run (pure, no I/O).
 
@@ -283,6 +288,7 @@ def simulate_run(
     config : :class:`SensorSimConfig`
     tilt : (roll, pitch) of the IMU in rad; None: chosen so that this run's eq. (6.1) means are
         ``config.accel_means`` (:func:`tilt_for_means`)
+    setup : the topic names in the tables' attrs (default: the thesis's Jackal)
 
     Returns
     -------
@@ -320,7 +326,8 @@ def simulate_run(
             "vx": ve, "vy": zeros, "vz": zeros, "wx": zeros, "wy": zeros, "wz": we,
         }
     )
-    odom.attrs.update({"topic": robot.TOPIC_ODOM_RAW, "msgtype": "nav_msgs/msg/Odometry",
+    topics = as_setup(setup).topics
+    odom.attrs.update({"topic": topics.odom_raw, "msgtype": "nav_msgs/msg/Odometry",
                        "frame_id": "odom", "child_frame_id": "base_link"})
     truth = pd.DataFrame(
         {"stamp_ns": o_ns, "t": to, "x": tr["x"], "y": tr["y"], "theta": tr["theta"], "s": tr["s"],
@@ -353,12 +360,12 @@ def simulate_run(
             "ax": f_imu[:, 0], "ay": f_imu[:, 1], "az": f_imu[:, 2],
         }
     )
-    imu.attrs.update({"topic": robot.TOPIC_IMU, "msgtype": "sensor_msgs/msg/Imu", "frame_id": "imu_link"})
+    imu.attrs.update({"topic": topics.imu, "msgtype": "sensor_msgs/msg/Imu", "frame_id": "imu_link"})
 
     # --- EKF-fused odometry (robot_pose_ekf), reset to zero at the start
     filtered = fuse_odometry(odom, imu, None, gyro_bias="standstill", initial_pose="zero")
     filtered["time_ns"] = _receive(filtered["stamp_ns"].to_numpy(), rng)
-    filtered.attrs.update({"topic": robot.TOPIC_ODOM_FILTERED, "frame_id": "odom", "child_frame_id": "base_footprint"})
+    filtered.attrs.update({"topic": topics.odom_filtered, "frame_id": "odom", "child_frame_id": "base_footprint"})
     gyro_bias_est = float(filtered.attrs["gyro_bias"])
 
     # --- operator commands at 20 Hz (unstamped: stamp = receive time)
@@ -373,7 +380,7 @@ def simulate_run(
             "wz": tc_state["w"] - cfg.veer_left_rad_per_m * tc_state["v"],
         }
     )
-    cmd.attrs.update({"topic": robot.TOPIC_CMD_VEL, "msgtype": "geometry_msgs/msg/Twist"})
+    cmd.attrs.update({"topic": topics.cmd_vel, "msgtype": "geometry_msgs/msg/Twist"})
 
     params = {
         "n_loops": int(n_loops),
@@ -390,15 +397,19 @@ def simulate_run(
 
 
 def simulate_sensors(
-    out_dir: str | os.PathLike, seed: int = 0, config: SensorSimConfig | None = None
+    out_dir: str | os.PathLike,
+    seed: int = 0,
+    config: SensorSimConfig | None = None,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> dict[str, Path]:
     """Write the bags of experiment 1 (1 loop, 5 loops), their true paths and parameters.
 
     Files in ``out_dir``:
 
     ``sensors_1loop.bag``, ``sensors_5loops.bag``
-        ROS1 bags with ``/jackal_velocity_controller/odom``, ``/odometry/filtered``,
-        ``/imu/data`` and ``/cmd_vel``.
+        ROS1 bags with the setup's ``odom_raw``, ``odom_filtered``, ``imu`` and ``cmd_vel``
+        topics (the Jackal's ``/jackal_velocity_controller/odom``, ``/odometry/filtered``,
+        ``/imu/data``, ``/cmd_vel``); a role the setup does not record is not written.
     ``truth_sensors_1loop.csv``, ``truth_sensors_5loops.csv``
         The true path at the odometry stamps: ``stamp_ns, t, x, y, theta, s, v, w``
         (odom frame = start pose; θ continuous; ``s`` driven distance).
@@ -415,25 +426,26 @@ def simulate_sensors(
     from ..bags import write_bag
 
     cfg = config or SensorSimConfig()
+    setup = as_setup(setup)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     params: dict[str, dict] = {}
     tilt = None
     for label, n_loops in RUNS.items():
-        run = simulate_run(n_loops, seed, cfg, tilt=tilt)
+        run = simulate_run(n_loops, seed, cfg, tilt=tilt, setup=setup)
         if tilt is None:  # the tilt of the IMU is a property of the robot: same in every run
             tilt = (run["params"]["imu_roll_rad"], run["params"]["imu_pitch_rad"])
         bag = out / f"sensors_{label}.bag"
-        write_bag(
-            bag,
-            {
-                robot.TOPIC_ODOM_RAW: ("nav_msgs/msg/Odometry", run["odom"]),
-                robot.TOPIC_ODOM_FILTERED: ("nav_msgs/msg/Odometry", run["filtered"]),
-                robot.TOPIC_IMU: ("sensor_msgs/msg/Imu", run["imu"]),
-                robot.TOPIC_CMD_VEL: ("geometry_msgs/msg/Twist", run["cmd_vel"]),
-            },
-        )
+        t = setup.topics
+        tables = {
+            t.odom_raw: ("nav_msgs/msg/Odometry", run["odom"]),
+            t.odom_filtered: ("nav_msgs/msg/Odometry", run["filtered"]),
+            t.imu: ("sensor_msgs/msg/Imu", run["imu"]),
+            t.cmd_vel: ("geometry_msgs/msg/Twist", run["cmd_vel"]),
+        }
+        tables.pop(None, None)  # roles the setup does not record
+        write_bag(bag, tables)
         truth_path = out / f"truth_sensors_{label}.csv"
         with atomic_write(truth_path, newline="") as fh:
             run["truth"].to_csv(fh, index=False, float_format="%.9g")

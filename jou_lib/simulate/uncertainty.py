@@ -56,8 +56,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .. import robot
 from ..errors import JouError
+from ..setup import SIDES, Setup, TripletReference, as_setup, triplet_indices
+from .rates import RATES_HZ
 from ..geometry import (
     estimate_reflectors,
     guidance_calibration,
@@ -132,6 +133,8 @@ LEICA_DISTANCE_M = 3.0  # the Leica stands this far to the side of the middle of
 LEICA_HEIGHT_M = 1.0  # the Leica frame L has its origin this high above the floor, z up
 HEADING_IN_L_RAD = 0.3  # the robot's start heading in L (L is not aligned with the baseline)
 GUIDANCE_HZ = 5.0
+#: The Vive tracker's mount used to draw the Vive of a setup that records none (the Jackal's).
+_T_R_TRACKER_DEFAULT = np.array([[1.0, 0, 0, 0.0], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.45], [0, 0, 0, 1.0]])
 OUTLIER_SIGMAS = 10.0  # injected outliers lie this many σ of e_y off
 MODEL_LOOPS = 40  # loops per trajectory with a MODEL.yaml truth
 MAX_LOOPS_PER_BAG = 20  # a segment of loops without the thesis's breaks is split into such bags
@@ -349,7 +352,7 @@ def _model_direction(model: QuadraticModel, vx: float, vtheta: float, d: float) 
 
 
 def _plan_from_model(
-    model: QuadraticModel, loops: int | None, imu_faults: int | Mapping[str, int] | None
+    model: QuadraticModel, loops: int | None, imu_faults: int | Mapping[str, int] | None, d: float
 ) -> list[_Trajectory]:
     n = MODEL_LOOPS if loops is None else loops
     names = [name for name, _ in MODEL_TRAJECTORIES]
@@ -361,7 +364,6 @@ def _plan_from_model(
     else:
         faults = {k: (imu_faults or 0) for k in names}
     out = []
-    d = robot.LEG_LENGTH_M
     for name, vt in MODEL_TRAJECTORIES:
         k = faults[name]
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= n:
@@ -474,6 +476,7 @@ class _Bag:
         legs: _Legs,
         T_L_R0: NDArray[np.float64],
         side: str,
+        reflectors: Mapping[str, NDArray[np.float64]],
         physics: PhysicsParams | None = None,
         rng_physics: np.random.Generator | None = None,
         checkpoints: tuple[float, ...] = (),
@@ -510,12 +513,12 @@ class _Bag:
             T_true[k + 1] = T_true[k] @ A_end[k]
         self.T_true_stand = T_true
         # the facing triplet at the standstills, noise-free, in L (x, y, z)
-        idx = robot.triplet_indices(side)
+        idx = list(triplet_indices(side))
         self.side = side
-        self.reflectors_R = robot.REFLECTORS_R.copy()
+        self.reflectors_R = np.vstack([reflectors[s] for s in SIDES])  # reflectors 1–6 (setup.triplet_indices)
         if physics is not None:  # the facing triplet shifted rigidly: reflector 3 at the lever arm
-            self.reflectors_R[list(idx), :2] += np.asarray(physics.lever(side)) - robot.REFLECTORS_R[idx[2], :2]
-        self.triplet_R = self.reflectors_R[list(idx)]
+            self.reflectors_R[idx, :2] += np.asarray(physics.lever(side)) - self.reflectors_R[idx[2], :2]
+        self.triplet_R = self.reflectors_R[idx]
         self.triplets_true = _reflectors_in_L(T_true, self.triplet_R)
         poses = pose_from_triplet(self.triplets_true)  # (4.47)–(4.50)
         T_L_ref = se2_inv(poses[:-1]) @ poses[1:]  # (4.51)
@@ -668,20 +671,23 @@ def _odom_table(t0_ns, rel_ns, pose, vx, wz, child: str) -> pd.DataFrame:
     return df
 
 
-def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, NDArray[np.int64]]:
-    """All topics of one bag as tables for :func:`jou_lib.bags.write_bag`; the Leica stamps."""
+def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator, setup: Setup) -> tuple[dict, NDArray[np.int64]]:
+    """All topics of one bag as tables for :func:`jou_lib.bags.write_bag` (the setup's topics; a role
+    the setup does not record is drawn but not written, so the random streams do not depend on it);
+    the Leica stamps."""
+    topics = setup.topics
     t_end = bag.t_end
     tables: dict[str, tuple[str, pd.DataFrame]] = {}
 
     # odometries, 50 Hz, on one grid: the EKF publishes each encoder update fused, so the two
     # share their stamps (and are equal when the IMU is not initialised)
-    rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_ODOM_FILTERED], _PHASE_NS["odom"])
+    rel = _grid(t_end, RATES_HZ["odom_filtered"], _PHASE_NS["odom"])
     filt, raw = bag.odometry(rel * 1e-9)
-    tables[robot.TOPIC_ODOM_RAW] = (_MSG_ODOM, _odom_table(t0_ns, rel, *raw, "base_link"))
-    tables[robot.TOPIC_ODOM_FILTERED] = (_MSG_ODOM, _odom_table(t0_ns, rel, *filt, "base_link"))
+    tables[topics.odom_raw] = (_MSG_ODOM, _odom_table(t0_ns, rel, *raw, "base_link"))
+    tables[topics.odom_filtered] = (_MSG_ODOM, _odom_table(t0_ns, rel, *filt, "base_link"))
 
     # IMU, 76 Hz: gyro z = true yaw rate + bias + noise; accelerations biased as in §6.2
-    rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_IMU], _PHASE_NS["imu"])
+    rel = _grid(t_end, RATES_HZ["imu"], _PHASE_NS["imu"])
     _, i, v, acc = bag.true_pose(rel * 1e-9)
     omega = bag.kappa[i] * v
     n = len(rel)
@@ -700,10 +706,10 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
         }
     )  # fmt: skip
     imu.attrs.update(frame_id="imu_link")
-    tables[robot.TOPIC_IMU] = (_MSG_IMU, imu)
+    tables[topics.imu] = (_MSG_IMU, imu)
 
     # cmd_vel, 20 Hz: the measurement script's acceleration-limited command; 0 at standstill
-    rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_CMD_VEL], _PHASE_NS["cmd"])
+    rel = _grid(t_end, RATES_HZ["cmd_vel"], _PHASE_NS["cmd"])
     i, v, _, _ = bag.state(rel * 1e-9)
     z = np.zeros(len(rel))
     cmd = pd.DataFrame(
@@ -713,7 +719,7 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
             "wz": bag.legs.vtheta[i] * np.abs(v) / np.abs(bag.legs.vx[i]),
         }
     )  # fmt: skip
-    tables[robot.TOPIC_CMD_VEL] = (_MSG_TWIST, cmd)
+    tables[topics.cmd_vel] = (_MSG_TWIST, cmd)
 
     # Leica: the measured facing triplet at each standstill
     tri = bag.triplets_true
@@ -725,14 +731,15 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
         for a, ax in enumerate("xyz"):
             leica[f"{ax}{j + 1}"] = measured[:, j, a]
     leica.attrs.update(frame_id="leica")
-    tables[robot.TOPIC_LEICA] = (_MSG_POSES, leica)
+    tables[setup.reference.topic] = (_MSG_POSES, leica)
     if bag.checkpoints:
         tables[TOPIC_LEICA_INTERMEDIATE] = (_MSG_POSES, _intermediate_table(bag, t0_ns))
 
     # Vive, 50 Hz: the tracker pose in V, distorted about the calibration pose
-    rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_VIVE], _PHASE_NS["vive"])
+    T_R_tracker = setup.tracker_in_base if setup.tracker_in_base is not None else _T_R_TRACKER_DEFAULT
+    rel = _grid(t_end, RATES_HZ["vive"], _PHASE_NS["vive"])
     T_true, _, _, _ = bag.true_pose(rel * 1e-9)
-    T_V_T = se3_inv(T_L_V) @ _se3_from_planar(T_true, -LEICA_HEIGHT_M) @ robot.T_R_TRACKER
+    T_V_T = se3_inv(T_L_V) @ _se3_from_planar(T_true, -LEICA_HEIGHT_M) @ T_R_tracker
     pos = T_V_T[:, :3, 3]
     k_cal = max(int(np.searchsorted(rel, bag.t_leica[0] * 1e9)) - 1, 0)  # right before the 1st measurement
     off = pos - pos[k_cal]
@@ -755,13 +762,13 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
         }
     )  # fmt: skip
     vive.attrs.update(frame_id="vive", child_frame_id="tracker")
-    tables[robot.TOPIC_VIVE] = (_MSG_POSE, vive)
+    tables[topics.vive] = (_MSG_POSE, vive)
 
     # guidance, 5 Hz: the guidance tool calibrated on the first Leica triplet, eqs. (4.37)–(4.44)
-    R_T = se3_inv(robot.T_R_TRACKER)
+    R_T = se3_inv(T_R_tracker)
     refl_T = bag.reflectors_R @ R_T[:3, :3].T + R_T[:3, 3]
-    T_L_V_hat = guidance_calibration(refl_T[list(robot.triplet_indices(bag.side))], measured[0], T_V_T_m[k_cal])
-    step = int(round(robot.RATES_HZ[robot.TOPIC_VIVE] / GUIDANCE_HZ))
+    T_L_V_hat = guidance_calibration(refl_T[list(triplet_indices(bag.side))], measured[0], T_V_T_m[k_cal])
+    step = int(round(RATES_HZ["vive"] / GUIDANCE_HZ))
     sel = np.arange(0, len(rel), step)
     est = estimate_reflectors(T_L_V_hat, T_V_T_m[sel], refl_T)  # (n, 6, 3)
     g_ns = t0_ns + rel[sel] + (_PHASE_NS["guidance"] - _PHASE_NS["vive"])
@@ -770,7 +777,8 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
         for a, ax in enumerate("xyz"):
             guid[f"{ax}{j + 1}"] = est[:, j, a]
     guid.attrs.update(frame_id="leica")
-    tables[robot.TOPIC_GUIDANCE] = (_MSG_POSES, guid)
+    tables[topics.guidance] = (_MSG_POSES, guid)
+    tables.pop(None, None)  # roles the setup does not record
     return tables, leica_ns
 
 
@@ -781,7 +789,7 @@ def _intermediate_table(bag: _Bag, t0_ns: int) -> pd.DataFrame:
     distance, so the odometry's last message at or before it is that sample. The true errors there
     (noise-free triplets) go to ``bag.checkpoint_rows``.
     """
-    odo_ns = _grid(bag.t_end, robot.RATES_HZ[robot.TOPIC_ODOM_FILTERED], _PHASE_NS["odom"])
+    odo_ns = _grid(bag.t_end, RATES_HZ["odom_filtered"], _PHASE_NS["odom"])
     stamps, which, dists = [], [], []
     for k in range(len(bag.legs.vx)):
         for c in bag.checkpoints:
@@ -812,10 +820,9 @@ def _intermediate_table(bag: _Bag, t0_ns: int) -> pd.DataFrame:
     return df
 
 
-def _plan_from_physics(loops: int | None) -> list[_Trajectory]:
+def _plan_from_physics(loops: int | None, d: float) -> list[_Trajectory]:
     """The five trajectories of :data:`MODEL_TRAJECTORIES`, IMU ok; errors come from the physics."""
     n = MODEL_LOOPS if loops is None else loops
-    d = robot.LEG_LENGTH_M
     zero = np.zeros(3), np.zeros((3, 3))
     out = []
     for name, vt in MODEL_TRAJECTORIES:
@@ -880,6 +887,7 @@ def simulate_uncertainty(
     progress: bool = False,
     physics: PhysicsParams | None = None,
     checkpoints: tuple[float, ...] = CHECKPOINTS_M,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> SimulationResult:
     """Simulate experiment 3 (§6.4): bags, baglists and the ground truth into ``out_dir``.
 
@@ -921,6 +929,12 @@ def simulate_uncertainty(
     checkpoints : tuple of float
         Physics mode: driven distances (m) at which the Leica also measures during each leg
         (:data:`TOPIC_LEICA_INTERMEDIATE`); ``()`` for none.
+    setup : Setup or path, optional
+        The recording setup the bags are written for (default: the thesis's Jackal): its topics
+        (a role it does not record is not written), its reflector layout (both sides: the Leica
+        stands on the side the robot turns to) and its leg length (the driven distance of a leg
+        with a MODEL.yaml truth or in physics mode; a STATS.csv truth must have the same d0). It
+        must have a ``triplets`` reference.
 
     Returns
     -------
@@ -934,6 +948,13 @@ def simulate_uncertainty(
     """
     from ..bags import write_bag  # only the bag module imports rosbags
 
+    setup = as_setup(setup)
+    if not isinstance(setup.reference, TripletReference):
+        raise JouError(setup.where("reference.kind"), "the simulator of experiment 3 writes Leica triplets: it needs a 'triplets' reference")
+    missing = [s for s in SIDES if s not in setup.reference.reflectors]
+    if missing:
+        raise JouError(setup.where(f"reference.reflectors.{missing[0]}"), "the simulator needs both triplets (the Leica stands on the side the robot turns to)")
+    d_leg = setup.d0
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise JouError("seed", f"must be an integer >= 0, got {seed!r}")
     if loops is not None and (isinstance(loops, bool) or not isinstance(loops, (int, np.integer)) or loops < 1):
@@ -948,15 +969,18 @@ def simulate_uncertainty(
         if any(not (math.isfinite(c) and c > 0) for c in checkpoints):
             raise JouError("checkpoints", f"distances must be > 0 m, got {checkpoints}")
         kind, truth_path, content = "physics", None, physics
-        plan = _plan_from_physics(loops)
+        plan = _plan_from_physics(loops, d_leg)
     else:
         kind, truth_path, content = _load_truth(truth)
     if imu_faults is not None and kind != "model":
         raise JouError("imu_faults", "only with a MODEL.yaml truth; a STATS truth gives the IMU state per group")
     if kind == "model":
-        plan = _plan_from_model(content, loops, imu_faults)
+        plan = _plan_from_model(content, loops, imu_faults, d_leg)
     elif kind != "physics":
         plan = _plan_from_stats(content, str(truth_path), loops, outliers, thesis=kind == "default")
+        other = sorted({g.d0 for g in content if g.d0 != d_leg})
+        if other:
+            raise JouError(str(truth_path), f"the truth's d0 ({', '.join(f'{v:g}' for v in other)} m) is not the setup's leg length ({d_leg:g} m)")
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -966,7 +990,7 @@ def simulate_uncertainty(
     try:
         truth_name = "truth.yaml" if kind in ("model", "physics") else "truth.csv"
         if kind == "physics":
-            write_physical_model(physics, tmp / truth_name, d0=robot.LEG_LENGTH_M,
+            write_physical_model(physics, tmp / truth_name, d0=d_leg,
                                  comment="simulated experiment 3, physics mode: the parameters the odometry was generated from")  # fmt: skip
         else:
             shutil.copyfile(truth_path, tmp / truth_name)
@@ -998,13 +1022,13 @@ def simulate_uncertainty(
         listing: dict[int, list[tuple[str, int, bool]]] = {}
         for ti, traj, bag_no, bl, t0 in jobs:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no]))
-            T_L_R0 = _placement(rng, traj.side)
+            T_L_R0 = _placement(rng, traj.side, d_leg)
             if kind == "physics":
                 rng_phys = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no, 1]))
-                bag = _Bag(bl, T_L_R0, traj.side, physics, rng_phys, checkpoints)
+                bag = _Bag(bl, T_L_R0, traj.side, setup.reference.reflectors, physics, rng_phys, checkpoints)
             else:
-                bag = _Bag(bl, T_L_R0, traj.side)
-            tables, leica_ns = _bag_tables(bag, t0, rng)
+                bag = _Bag(bl, T_L_R0, traj.side, setup.reference.reflectors)
+            tables, leica_ns = _bag_tables(bag, t0, rng, setup)
             name = f"{traj.stem}_{bag_no}.bag"
             write_bag(tmp / name, tables, compression=compression)
             bag_paths.append(name)
@@ -1075,12 +1099,13 @@ def _duration_s(legs: _Legs) -> float:
     return float(STANDSTILL_S + np.sum(t_move + STANDSTILL_S))
 
 
-def _placement(rng: np.random.Generator, side: str) -> NDArray[np.float64]:
-    """Start pose of the robot in L for a bag: the Leica (L's origin) on the facing side, 3 m away."""
+def _placement(rng: np.random.Generator, side: str, d: float) -> NDArray[np.float64]:
+    """Start pose of the robot in L for a bag: the Leica (L's origin) on the facing side, 3 m away
+    from the middle of the forward leg (of length ``d``)."""
     sg = 1.0 if side == "LEFT" else -1.0
     psi = HEADING_IN_L_RAD + rng.normal(0.0, 0.01)
     c, s = math.cos(psi), math.sin(psi)
-    off = np.array([robot.LEG_LENGTH_M / 2, sg * LEICA_DISTANCE_M])  # the Leica in the start frame
+    off = np.array([d / 2, sg * LEICA_DISTANCE_M])  # the Leica in the start frame
     xy = -np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]]) + rng.normal(0.0, 0.02, 2)
     return se2(xy[0], xy[1], psi)
 

@@ -4,7 +4,7 @@ The robot is driven by hand to an 8 × 3 grid of floor markers over 3.5 m × 2 m
 0.5 m apart along the long edge, 3 rows 1 m apart), serpentine, keeping its x axis parallel to
 the long edge (it drives backward along the middle row); at each stop the Leica, facing the long
 edge from the side, measures the robot's right triplet (reflectors 4–6 of
-:data:`jou_lib.robot.REFLECTORS_R`).
+the setup's layout, default data/setups/jackal_thesis.yaml).
 
 * The Leica: noise σ = (14 µm + 6 µm/m · range) / 2 per coordinate (§3.2.2's ± read as 2σ, as
   in :mod:`jou_lib.simulate.uncertainty`).
@@ -36,10 +36,12 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .. import robot
-from ..formats.common import atomic_write
 from ..ekf import rotation_from_rpy
+from ..errors import JouError
+from ..formats.common import atomic_write
 from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
+from ..setup import SIDES, Setup, as_setup, triplet_indices
+from .rates import RATES_HZ
 
 __all__ = ["ViveLeicaConfig", "reflectors_in_tracker", "simulate_stops", "simulate_vive_leica", "leica_sigma"]
 
@@ -62,7 +64,7 @@ class ViveLeicaConfig:
     rot_error_deg_per_m: float = 0.3  # orientation error growth of the Vive
     vive_jitter_m: float = 0.0005
     vive_jitter_deg: float = 0.05
-    vive_hz: float = robot.RATES_HZ[robot.TOPIC_VIVE]
+    vive_hz: float = RATES_HZ["vive"]
     stand_s: float = 5.0  # s standing at each stop
     drive_s: float = 5.0  # s driving between stops
     leica_at_s: float = 3.0  # s after arriving, the Leica's measurement (stamp)
@@ -79,9 +81,26 @@ def leica_sigma(range_m: NDArray[np.float64] | float) -> NDArray[np.float64]:
     return 0.5 * (14e-6 + 6e-6 * np.asarray(range_m, dtype=float))
 
 
-def reflectors_in_tracker() -> NDArray[np.float64]:
-    """The six reflectors in the tracker frame T (m): ``r_iT = T_R_TRACKER⁻¹ r_iR``."""
-    return transform_points(se3_inv(robot.T_R_TRACKER), robot.REFLECTORS_R)
+def _reflectors_R(setup: Setup) -> NDArray[np.float64]:
+    """Reflectors 1–6 of the setup in the robot frame (m): LEFT then RIGHT (:func:`~jou_lib.setup.triplet_indices`)."""
+    refl = setup.reference.reflectors
+    missing = [s for s in SIDES if s not in refl]
+    if missing:
+        raise JouError(setup.where(f"reference.reflectors.{missing[0]}"), "experiment 2 needs both triplets (reflectors 1-6)")
+    return np.vstack([refl[s] for s in SIDES])
+
+
+def _tracker_mount(setup: Setup) -> NDArray[np.float64]:
+    if setup.tracker_in_base is None:
+        raise JouError(setup.where("vive.tracker_in_base"), "experiment 2 needs the Vive tracker's mount")
+    return setup.tracker_in_base
+
+
+def reflectors_in_tracker(setup: Setup | str | os.PathLike | None = None) -> NDArray[np.float64]:
+    """The six reflectors in the tracker frame T (m): ``r_iT = T_R_T⁻¹ r_iR`` (the setup's layout and
+    Vive mount, default the thesis's Jackal)."""
+    setup = as_setup(setup)
+    return transform_points(se3_inv(_tracker_mount(setup)), _reflectors_R(setup))
 
 
 def _planar(x: float, y: float, yaw: float) -> NDArray[np.float64]:
@@ -119,8 +138,9 @@ def _stop_order(cfg: ViveLeicaConfig) -> list[tuple[int, int]]:
 class _ViveField:
     """The Vive's systematic error, zero at the calibration position p0 (in W)."""
 
-    def __init__(self, E: NDArray[np.float64], Gr: NDArray[np.float64], p0: NDArray[np.float64]) -> None:
-        self.E, self.Gr, self.p0 = E, Gr, p0
+    def __init__(self, E: NDArray[np.float64], Gr: NDArray[np.float64], p0: NDArray[np.float64],
+                 T_R_tracker: NDArray[np.float64]) -> None:  # fmt: skip
+        self.E, self.Gr, self.p0, self.T_R_tracker = E, Gr, p0, T_R_tracker
 
     def apply(self, T_W_T: NDArray[np.float64], scale: float) -> NDArray[np.float64]:
         """The measured pose of a true tracker pose: position error ``scale · E d``, orientation
@@ -144,7 +164,7 @@ class _ViveField:
         T_W_R[:, 0, 0], T_W_R[:, 0, 1], T_W_R[:, 1, 0], T_W_R[:, 1, 1] = c, -s, s, c
         T_W_R[:, 2, 2] = T_W_R[:, 3, 3] = 1.0
         T_W_R[:, 0, 3], T_W_R[:, 1, 3] = x, y
-        T = T_W_R @ robot.T_R_TRACKER
+        T = T_W_R @ self.T_R_tracker
         d = T[:, :3, 3] - self.p0
         out = T.copy()
         out[:, :3, 3] += scale * d @ self.E.T + jit_p
@@ -153,7 +173,9 @@ class _ViveField:
         return out
 
 
-def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: bool = True) -> dict:
+def simulate_stops(
+    seed: int = 0, config: ViveLeicaConfig | None = None, noise: bool = True, setup: Setup | str | os.PathLike | None = None
+) -> dict:
     """Simulate experiment 2 (pure, no I/O).
 
     Parameters
@@ -170,6 +192,8 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
     ``reflectors_T`` (6, 3) and ``params``.
     """
     cfg = config or ViveLeicaConfig()
+    setup = as_setup(setup)
+    T_R_tracker = _tracker_mount(setup)
     rng = np.random.default_rng([int(seed), 2])
     order = _stop_order(cfg)
     n = len(order)
@@ -180,7 +204,7 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
     ys = np.array([j * dy for _, j in order]) + rng.normal(0, cfg.stop_position_sigma, n)
     yaws = np.radians(rng.normal(0, cfg.stop_heading_sigma_deg, n))
     T_W_R = np.stack([_planar(x, y, t) for x, y, t in zip(xs, ys, yaws)])
-    T_W_T = T_W_R @ robot.T_R_TRACKER
+    T_W_T = T_W_R @ T_R_tracker
     # frames
     T_W_L = se3(rotation_from_rpy(0.0, 0.0, math.radians(cfg.leica_yaw_deg)), cfg.leica_xyz)
     T_W_V = se3(rotation_from_rpy(*np.radians(cfg.vive_rpy_deg)), cfg.vive_xyz)
@@ -193,14 +217,14 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
     E = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 0.2]]) + cfg.anisotropy * rng.normal(0, 1, (3, 3)) / math.sqrt(2)
     Gr = rng.normal(0, 1, (3, 3))  # rad/m after scaling: largest in-plane growth rot_error_deg_per_m
     Gr *= math.radians(cfg.rot_error_deg_per_m) / np.linalg.norm(Gr[:, :2], 2)
-    rT = reflectors_in_tracker()
-    tri = list(robot.triplet_indices(cfg.side))
+    rT = reflectors_in_tracker(setup)
+    tri = list(triplet_indices(cfg.side))
     rT3 = rT[tri]
     # scale the position field so that the noise-free centroid error at the far stop is far_error_m
     far = int(np.argmax(np.hypot(xs - xs[0], ys - ys[0])))
 
     def centroid_error(scale: float) -> float:
-        fld = _ViveField(E, Gr, T_W_T[0, :3, 3])
+        fld = _ViveField(E, Gr, T_W_T[0, :3, 3], T_R_tracker)
         TV0 = T_V_W @ fld.apply(T_W_T[0], scale)
         TVf = T_V_W @ fld.apply(T_W_T[far], scale)
         rL0 = transform_points(T_L_W @ T_W_T[0], rT3)
@@ -216,7 +240,7 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
         if e <= 0:
             break
         scale *= cfg.far_error_m / e
-    field = _ViveField(E, Gr, T_W_T[0, :3, 3])
+    field = _ViveField(E, Gr, T_W_T[0, :3, 3], T_R_tracker)
 
     # timeline: stand, drive, stand, …; the Leica measures leica_at_s after arriving
     period = cfg.stand_s + cfg.drive_s
@@ -244,7 +268,7 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
          "x": T_V_T[:, 0, 3], "y": T_V_T[:, 1, 3], "z": T_V_T[:, 2, 3],
          "qx": qv[:, 0], "qy": qv[:, 1], "qz": qv[:, 2], "qw": qv[:, 3]}
     )
-    vive.attrs.update({"topic": robot.TOPIC_VIVE, "msgtype": "geometry_msgs/msg/PoseStamped", "frame_id": "vive"})
+    vive.attrs.update({"topic": setup.topics.vive, "msgtype": "geometry_msgs/msg/PoseStamped", "frame_id": "vive"})
 
     # the Leica's measurements of the facing triplet
     r_L_true = np.stack([transform_points(T_L_W @ T_W_T[i], rT3) for i in range(n)])
@@ -255,7 +279,7 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
     for j in range(3):
         for a, col in enumerate("xyz"):
             leica[f"{col}{j + 1}"] = r_L[:, j, a]
-    leica.attrs.update({"topic": robot.TOPIC_LEICA, "msgtype": "geometry_msgs/msg/PoseArray", "frame_id": "leica"})
+    leica.attrs.update({"topic": setup.reference.topic, "msgtype": "geometry_msgs/msg/PoseArray", "frame_id": "leica"})
 
     # the guidance tool: calibrated at the first stop (4.42), estimates all six reflectors (4.44)
     vs = v_ns
@@ -269,7 +293,7 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
     for j in range(6):
         for a, col in enumerate("xyz"):
             guidance[f"{col}{j + 1}"] = est[:, j, a]
-    guidance.attrs.update({"topic": robot.TOPIC_GUIDANCE, "msgtype": "geometry_msgs/msg/PoseArray", "frame_id": "leica"})
+    guidance.attrs.update({"topic": setup.topics.guidance, "msgtype": "geometry_msgs/msg/PoseArray", "frame_id": "leica"})
 
     # truth per stop
     T_L_R = T_L_W @ T_W_R
@@ -298,7 +322,10 @@ def simulate_stops(seed: int = 0, config: ViveLeicaConfig | None = None, noise: 
 
 
 def simulate_vive_leica(
-    out_dir: str | os.PathLike, seed: int = 0, config: ViveLeicaConfig | None = None
+    out_dir: str | os.PathLike,
+    seed: int = 0,
+    config: ViveLeicaConfig | None = None,
+    setup: Setup | str | os.PathLike | None = None,
 ) -> dict[str, Path]:
     """Write the data of experiment 2 into ``out_dir``.
 
@@ -316,16 +343,21 @@ def simulate_vive_leica(
     from ..bags import write_bag
 
     cfg = config or ViveLeicaConfig()
-    sim = simulate_stops(seed, cfg)
+    setup = as_setup(setup)
+    t = setup.topics
+    for role in ("vive", "guidance"):
+        if getattr(t, role) is None:
+            raise JouError(setup.where(f"topics.{role}"), "experiment 2 needs the Vive and the guidance topics")
+    sim = simulate_stops(seed, cfg, setup=setup)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "vive_leica.bag"
     write_bag(
         bag,
         {
-            robot.TOPIC_VIVE: ("geometry_msgs/msg/PoseStamped", sim["vive"]),
-            robot.TOPIC_LEICA: ("geometry_msgs/msg/PoseArray", sim["leica"]),
-            robot.TOPIC_GUIDANCE: ("geometry_msgs/msg/PoseArray", sim["guidance"]),
+            t.vive: ("geometry_msgs/msg/PoseStamped", sim["vive"]),
+            setup.reference.topic: ("geometry_msgs/msg/PoseArray", sim["leica"]),
+            t.guidance: ("geometry_msgs/msg/PoseArray", sim["guidance"]),
         },
     )
     refl = out / "reflectors_T.csv"
@@ -337,27 +369,27 @@ def simulate_vive_leica(
     truth = out / "truth_vive_leica.csv"
     with atomic_write(truth, newline="") as fh:
         sim["truth"].to_csv(fh, index=False, float_format="%.12g")
-    setup = out / "vive_leica.yaml"
+    meta_path = out / "vive_leica.yaml"
     meta = {
         "experiment": "thesis §6.3: HTC Vive vs Leica AT403, robot stopped at an 8 x 3 marker grid",
         "bag": bag.name,
         "reflectors_T": refl.name,
         "side": cfg.side,
-        "triplet": [i + 1 for i in robot.triplet_indices(cfg.side)],
+        "triplet": [i + 1 for i in triplet_indices(cfg.side)],
         "calibration_stop": 0,
         "topics": {
-            "vive": {"name": robot.TOPIC_VIVE, "type": "geometry_msgs/PoseStamped", "frame_id": "vive",
+            "vive": {"name": t.vive, "type": "geometry_msgs/PoseStamped", "frame_id": "vive",
                      "meaning": "T_V_T, the tracker's pose in the Vive frame"},
-            "leica": {"name": robot.TOPIC_LEICA, "type": "geometry_msgs/PoseArray", "frame_id": "leica",
+            "leica": {"name": setup.reference.topic, "type": "geometry_msgs/PoseArray", "frame_id": "leica",
                       "meaning": "the 3 measured reflectors of the facing triplet, in L, in triplet order"},
-            "guidance": {"name": robot.TOPIC_GUIDANCE, "type": "geometry_msgs/PoseArray", "frame_id": "leica",
+            "guidance": {"name": t.guidance, "type": "geometry_msgs/PoseArray", "frame_id": "leica",
                          "meaning": "the guidance tool's estimates of reflectors 1-6 in L (4.44)"},
         },
-        "T_R_TRACKER": robot.T_R_TRACKER.tolist(),
+        "T_R_TRACKER": setup.tracker_in_base.tolist(),
         "T_L_V_true": sim["T_L_V"].tolist(),
         "leica_sigma": "0.5 * (14e-6 + 6e-6 * range_m) m per coordinate",
         "params": sim["params"],
     }
-    with atomic_write(setup) as fh:
+    with atomic_write(meta_path) as fh:
         yaml.safe_dump(meta, fh, sort_keys=False, allow_unicode=True, default_flow_style=None)
-    return {"bag": bag, "reflectors_T": refl, "setup": setup, "truth": truth}
+    return {"bag": bag, "reflectors_T": refl, "setup": meta_path, "truth": truth}
