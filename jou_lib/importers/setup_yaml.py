@@ -1,0 +1,71 @@
+"""Writing setup files (SPEC §5) for imported recordings.
+
+Only the keys of the SPEC §5 contract are written; the loader (``jou_lib.setup``) validates them.
+A header of ``#`` comments says where the file came from and why its numbers are what they are.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import yaml
+
+from .._io import atomic_write
+
+__all__ = ["pose_setup", "write_setup"]
+
+
+def pose_setup(
+    name: str,
+    topics: dict[str, str],
+    reference_topic: str,
+    body_in_base: Sequence[float],
+    clock_offset: float | str,
+    leg_length_m: float,
+    vx_edges: Sequence[float],
+    vtheta_edges: Sequence[float],
+) -> dict[str, Any]:
+    """A setup with a pose reference, legs split by distance and groups by measured velocity.
+
+    Parameters
+    ----------
+    name : str
+    topics : dict
+        Role → topic (``odom_filtered`` required; ``odom_raw``, ``imu``, ``cmd_vel`` optional).
+    reference_topic : str
+        The geometry_msgs/PoseStamped topic of the reference.
+    body_in_base : (3,)
+        ``[x, y, yaw]`` (m, m, rad) of the tracked body in base_link.
+    clock_offset : float or ``'auto'``
+        Seconds added to the reference's stamps, or ``'auto'``.
+    leg_length_m : float
+        ``legs.length`` (m), d0 of the model.
+    vx_edges, vtheta_edges : sequences of float
+        Bin edges of the measured mean vx (m/s) and vθ (rad/s).
+    """
+    return {
+        "name": name,
+        "topics": dict(topics),
+        "reference": {
+            "kind": "pose",
+            "topic": reference_topic,
+            "body_in_base": [round(float(v), 6) for v in body_in_base],
+            "clock_offset": clock_offset if isinstance(clock_offset, str) else float(clock_offset),
+        },
+        "legs": {"split": "distance", "length": float(leg_length_m)},
+        "groups": {
+            "by": "measured",
+            "vx_edges": [float(v) for v in vx_edges],
+            "vtheta_edges": [float(v) for v in vtheta_edges],
+        },
+    }
+
+
+def write_setup(path: str | os.PathLike, setup: dict[str, Any], header: str = "") -> None:
+    """Write a setup as YAML (keys in contract order), atomically, ``header`` lines as comments."""
+    text = yaml.safe_dump(setup, sort_keys=False, default_flow_style=None, allow_unicode=True)
+    comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines()) if header else ""
+    with atomic_write(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(comment + text)
