@@ -136,6 +136,23 @@ def _cmd_export(args: argparse.Namespace) -> str:
     return f"jou export: {len(files)} topic file(s) ({args.format}) -> {args.out}"
 
 
+def _cmd_import(args: argparse.Namespace) -> str:
+    from .importers import plaza, turtlebot
+
+    if args.source == "turtlebot":
+        res = turtlebot.import_turtlebot(
+            args.input, args.out, setup_out=args.setup_out, body_in_base=args.body_in_base, mocap_object=args.object,
+        )  # fmt: skip
+    else:
+        if args.body_in_base is not None or args.object != turtlebot.MOCAP_OBJECT:
+            raise JouError("--body-in-base/--object", "apply to 'jou import turtlebot' only")
+        res = plaza.import_plaza(args.input, args.out, setup_out=args.setup_out)
+    for note in res.notes:
+        print(f"jou import: {note}", file=sys.stderr)
+    setup = f" and {args.setup_out}" if args.setup_out else ""
+    return f"jou import {args.source}: {Path(args.input).name} -> {args.out}{setup}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jou", description="Odometry uncertainty from ROS bags and a reference tracker (see README)."
@@ -198,6 +215,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scaling", choices=("linear", "compounded"), default="linear")
     p.add_argument("--update-distance", type=float, default=0.15)
     p.set_defaults(func=_cmd_rosparam)
+
+    p = sub.add_parser("import", help="another robot's logs as a ROS1 bag with standard messages, and its setup file")
+    p.add_argument("source", choices=("turtlebot", "plaza"), help="turtlebot: a PHIL TurtleBot 2 trial folder; plaza: a CMU Plaza .mat file")
+    p.add_argument("input", metavar="TRIAL_DIR|FILE.mat")
+    p.add_argument("--out", required=True, metavar="BAG")
+    p.add_argument("--setup-out", metavar="SETUP.yaml", help="also write a setup file (SPEC §5) for the bag")
+    p.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
+                   help="turtlebot: the tracked body's pose in base_link (m, m, rad) instead of this trial's estimate")
+    p.add_argument("--object", default="phil_turtlebot", help="turtlebot: the Vicon object of the robot")
+    p.set_defaults(func=_cmd_import)
 
     p = sub.add_parser("tum", help="a bag's Leica reference and odometries at the Leica messages, in TUM format")
     p.add_argument("bag", metavar="BAG")

@@ -19,6 +19,7 @@ DATASETS = [
     ("uncertainty", "jou_lib.simulate", "simulate_uncertainty", {"seed": 1}),
     ("sensors", "jou_lib.simulate", "simulate_sensors", {"seed": 2}),
     ("vive_leica", "jou_lib.simulate", "simulate_vive_leica", {"seed": 3}),
+    ("../imported", "jou_lib.importers.datasets", "import_datasets", {"source": ROOT / "data" / "real"}),  # real robots' logs as bags
 ]
 
 

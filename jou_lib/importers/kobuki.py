@@ -7,8 +7,8 @@ rad, i.e. 2π / 2578.33 ticks per wheel revolution; the same numbers are in the 
 data). They are nominal: on the PHIL recordings the wheels turn the robot a few per cent more than
 the Vicon sees (data/README.md), which is the kind of error jou measures.
 
-Pure functions (:func:`unwrap_ticks`, :func:`wheel_increments`, :func:`integrate_arcs`,
-:func:`wheel_odometry`) are separate from the file reader (:func:`read_kobuki_csv`).
+Pure functions (:func:`unwrap_ticks`, :func:`fresh_readings`, :func:`wheel_increments`,
+:func:`wheel_odometry`, with :func:`jou_lib.importers.arcs.integrate_arcs`) are separate from the file reader (:func:`read_kobuki_csv`).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import JouError
 from ..geometry import quaternion_from_yaw
 from ._csvtable import read_numeric_csv
+from .arcs import integrate_arcs
 
 __all__ = [
     "TICK_MODULUS",
@@ -33,7 +34,6 @@ __all__ = [
     "fresh_readings",
     "unwrap_ticks",
     "wheel_increments",
-    "integrate_arcs",
     "wheel_odometry",
     "KOBUKI_COLUMNS",
     "read_kobuki_csv",
@@ -166,40 +166,6 @@ def wheel_increments(
     dl = np.diff(unwrap_ticks(left_ticks)) * kin.m_per_tick
     dr = np.diff(unwrap_ticks(right_ticks)) * kin.m_per_tick
     return 0.5 * (dr + dl), (dr - dl) / kin.track_m
-
-
-def integrate_arcs(
-    ds: ArrayLike, dtheta: ArrayLike, initial_pose: ArrayLike = (0.0, 0.0, 0.0)
-) -> NDArray[np.float64]:
-    """Poses from per-interval arcs of constant curvature (the SE(2) exponential of each step).
-
-    Within an interval the wheels turn at constant rates, so the base drives an arc: in the frame
-    of the interval's start the step is ``(Δs · sin Δθ / Δθ, Δs · (1 − cos Δθ) / Δθ, Δθ)``, computed
-    with :func:`numpy.sinc` so that a straight step (Δθ = 0) needs no special case. Exact for a
-    motion whose curvature is constant within each interval.
-
-    Parameters
-    ----------
-    ds, dtheta : arrays, shape (m,)
-        Distance (m) and heading change (rad) per interval.
-    initial_pose : (3,)
-        ``[x, y, θ]`` of the first sample.
-
-    Returns
-    -------
-    pose : ndarray, shape (m + 1, 3)
-        ``[x, y, θ]``, θ continuous (not wrapped).
-    """
-    ds = np.asarray(ds, dtype=float)
-    dth = np.asarray(dtheta, dtype=float)
-    x0, y0, th0 = (float(v) for v in np.asarray(initial_pose, dtype=float))
-    th = th0 + np.concatenate([[0.0], np.cumsum(dth)])
-    fx = ds * np.sinc(dth / math.pi)  # Δs sin(Δθ)/Δθ
-    fy = ds * 0.5 * dth * np.sinc(dth / (2.0 * math.pi)) ** 2  # Δs (1 − cos Δθ)/Δθ
-    c, s = np.cos(th[:-1]), np.sin(th[:-1])
-    x = x0 + np.concatenate([[0.0], np.cumsum(c * fx - s * fy)])
-    y = y0 + np.concatenate([[0.0], np.cumsum(s * fx + c * fy)])
-    return np.stack([x, y, th], axis=-1)
 
 
 def wheel_odometry(
