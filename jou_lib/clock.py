@@ -29,10 +29,19 @@ Method (:func:`align_signals`):
    each lag's overlap (six :func:`scipy.signal.correlate` sums, lags from
    :func:`scipy.signal.correlation_lags`), combined as a weighted mean over the signals; the best
    lag within ``±max_offset_s`` with at least ``min_overlap_s`` of overlap;
-3. fine: the same combined correlation as a continuous function of the offset (the reference's
-   signals as cubic splines, evaluated at the odometry's grid shifted by the offset, on a fixed
-   set of points) maximised within one sample of the coarse peak
-   (:func:`scipy.optimize.minimize_scalar`, bounded) — to a small fraction of a sample.
+3. fine: each signal's correlation as a continuous function of the offset (the reference's
+   signal as a cubic spline, evaluated at the odometry's grid shifted by the offset, on a fixed
+   set of points) maximised within ±3 samples of the coarse peak
+   (:func:`scipy.optimize.minimize_scalar`, bounded) — to a small fraction of a sample;
+4. precision: a delete-a-block jackknife (8 consecutive blocks of the compared points) of each
+   signal's offset; the result is the signals' inverse-variance mean, so that a signal that agrees
+   less well (the speed of a body off the rotation centre, a yaw rate that is mostly noise on a
+   straight run) pulls it little. The weights of step 2 only choose the coarse peak and combine
+   the reported correlation.
+
+Limits: a motion that repeats itself (the same loop driven twice) has several peaks — the
+runner-up is reported; a systematic lag between the signals (wheels that slip as the robot
+accelerates) is not noise and is not in the precision: compare the signals' own offsets.
 
 Pearson's correlation is insensitive to a scale error of either signal (wheel odometry turning
 5 % too much, a speed scale): only the shape of the motion in time matters.
@@ -64,6 +73,8 @@ __all__ = [
     "DEFAULT_MIN_OVERLAP_S",
     "DEFAULT_MIN_CORRELATION",
     "DEFAULT_SMOOTH_S",
+    "FINE_HALF_WIDTH",
+    "JACKKNIFE_BLOCKS",
     "GridSignals",
     "SignalAgreement",
     "ClockAlignment",
@@ -148,7 +159,8 @@ class SignalAgreement:
         The offset this signal alone gives (refined the same way): the agreement between signals
         is a check of the result.
     precision_s : float
-        Approximate 1σ of ``offset_ns`` (see :attr:`ClockAlignment.precision_s`).
+        Jackknife 1σ of ``offset_ns`` (``inf`` when the signal's own optimum lies on the edge of
+        the fine search: it disagrees with the others and is left out of the result).
     scale : float
         Least-squares slope of the odometry's signal on the reference's (1 for a perfect odometry;
         a wheel odometry turning 5 % too much gives 1.05 for ``yaw_rate``).
@@ -178,19 +190,17 @@ class ClockAlignment:
     period_s : float
         The common grid period ``h`` (s).
     precision_s : float
-        Approximate 1σ of the offset from the curvature of the mismatch at its minimum: for each
-        signal ``σ² = n_c (1 − ρ²) / (ρ² Σ_i ṡ_i²)`` (``s`` the standardised reference signal,
-        ``ṡ`` its time derivative at the compared points, ``n_c`` the smoothing window in samples
-        for the correlation of neighbouring residuals), combined over signals by inverse variance.
-        It treats the residual as noise; systematic differences of the two motions (a body off the
-        rotation centre, wheel slip) make it optimistic.
+        Approximate 1σ of the offset: delete-a-block jackknife (:data:`JACKKNIFE_BLOCKS` blocks) of
+        the inverse-variance mean of the signals' offsets. It captures noise and mismatch that vary
+        along the record; a mismatch that is the same all along (a constant lag of one signal) is
+        not in it — the spread of :attr:`SignalAgreement.offset_ns` over the signals shows it.
     coarse_offset_ns : int
         The best whole-sample lag (step 2 of the method).
     signals : tuple of SignalAgreement
         One per signal used.
     runner_up_offset_ns, runner_up_correlation : int or None, float or None
-        The next-best local maximum of the coarse correlation more than ``smooth_s`` away (a
-        repetitive motion gives a close runner-up: the alignment is then ambiguous).
+        The next-best local maximum of the coarse combined correlation more than ``smooth_s`` away
+        (a repetitive motion gives a close runner-up: the alignment is then ambiguous).
     initial_offset_ns : int
         The prior the search was centred on.
     max_offset_s : float
@@ -497,8 +507,7 @@ def align_signals(
     min_motion : mapping, optional
         Spread below which a signal shows no motion (default :data:`MIN_MOTION`).
     smooth_s : float
-        The smoothing window the signals were made with (s): sets the precision's correlation
-        length and the runner-up's exclusion zone.
+        The smoothing window the signals were made with (s): the runner-up must lie further away.
     where : str
         Names the reference in errors and in the summary.
 
@@ -583,7 +592,7 @@ def align_signals(
         p = max(far, key=lambda q: combined[q])
         runner_tau, runner_c = float(tau_lag[p]), float(combined[p])
 
-    # ---- fine: continuous offset within one sample of the coarse peak --------------------------
+    # ---- fine: continuous offset within FINE_HALF_WIDTH samples of the coarse peak -------------
     # reference splines on the odometry's time axis (s relative to odo.t0), before the shift tau
     t_ref = (ref.t0_ns + initial_offset_ns - odo.t0_ns) * 1e-9 + np.arange(ref.n) * h
     t_odo = np.arange(odo.n) * h
@@ -617,6 +626,7 @@ def align_signals(
     loo: dict[str, NDArray[np.float64]] = {}
     prec: dict[str, float] = {}
     floor = 1e-6 * h  # a noise-free record gives identical block estimates
+
     def at_edge(t: float | NDArray[np.float64]) -> bool:
         return bool(np.any((np.asarray(t) - lo < 2 * xatol) | (hi - np.asarray(t) < 2 * xatol)))
 

@@ -124,8 +124,8 @@ def read_plaza_mat(path: str | os.PathLike) -> PlazaData:
         raise JouError(where, "no such file")
     try:
         m = loadmat(p)
-    except (ValueError, OSError, TypeError, NotImplementedError) as err:
-        raise JouError(where, f"cannot read as a MATLAB .mat file: {err}") from None
+    except Exception as err:  # noqa: BLE001 - scipy's parser fails on a damaged file in many ways
+        raise JouError(where, f"cannot read as a MATLAB .mat file: {type(err).__name__}: {err}") from None
     for key in ("GT", "DR"):
         if key not in m:
             raise JouError(where, f"no variable {key} (variables: {', '.join(k for k in m if not k.startswith('__'))})")
