@@ -539,3 +539,30 @@ def test_real_plaza_files_match_the_documented_facts(tmp_path):
     assert p2.facts["dr_turn_rad"] - p2.facts["gt_turn_rad"] == pytest.approx(-2.2, abs=0.15)
     assert any("derived from GT" in n for n in p2.notes)
     assert p2.glitches and max(g.jump_m for g in p2.glitches) < 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# the committed setups (SPEC §5) and the importers' defaults
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name, module",
+    [("turtlebot2_vicon.yaml", "jou_lib.importers.turtlebot"), ("plaza_mower.yaml", "jou_lib.importers.plaza")],
+)
+def test_committed_setups_follow_spec_section_5(name, module):
+    import importlib
+
+    mod = importlib.import_module(module)
+    s = yaml.safe_load((ROOT / "data" / "setups" / name).read_text())
+    assert set(s) == {"name", "topics", "reference", "legs", "groups"}
+    assert s["topics"] == mod.TOPICS and "odom_filtered" in s["topics"]
+    ref = s["reference"]
+    assert set(ref) == {"kind", "topic", "body_in_base", "clock_offset"} and ref["kind"] == "pose"
+    assert len(ref["body_in_base"]) == 3 and all(isinstance(v, float) for v in ref["body_in_base"])
+    assert ref["clock_offset"] == "auto"
+    assert s["legs"] == {"split": "distance", "length": mod.LEG_LENGTH_M}
+    g = s["groups"]
+    assert g["by"] == "measured" and tuple(g["vx_edges"]) == mod.VX_EDGES and tuple(g["vtheta_edges"]) == mod.VTHETA_EDGES
+    for edges in (g["vx_edges"], g["vtheta_edges"]):
+        assert np.all(np.diff(edges) > 0)

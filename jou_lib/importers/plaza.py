@@ -76,8 +76,8 @@ REFERENCE_TOPIC = "/rtk/pose"
 
 #: Setup defaults (justified in data/setups/plaza_mower.yaml).
 LEG_LENGTH_M = 10.0
-VX_EDGES = (0.5, 1.5, 2.5, 5.0)
-VTHETA_EDGES = (-0.3, -0.03, 0.03, 0.3)
+VX_EDGES = (0.0, 0.5, 1.5, 2.5, 5.0)
+VTHETA_EDGES = (-0.8, -0.3, -0.1, -0.03, 0.03, 0.1, 0.4)
 
 #: A second difference of the reference position above this (m) within one step is a jump, not
 #: motion: the mower's second differences are ≈ 1 cm (median) and below 0.06–0.22 m in 99.9 % of

@@ -68,9 +68,9 @@ MOCAP_TOPIC = "/vicon/phil_turtlebot"
 MOCAP_OBJECT = "phil_turtlebot"
 
 #: Setup defaults for the PHIL trials (justified in data/setups/turtlebot2_vicon.yaml).
-LEG_LENGTH_M = 1.0
-VX_EDGES = (-0.35, -0.1, 0.1, 0.35)
-VTHETA_EDGES = (-0.8, -0.1, 0.1, 0.45, 0.8)
+LEG_LENGTH_M = 0.5
+VX_EDGES = (-0.5, -0.1, 0.1, 0.5)
+VTHETA_EDGES = (-1.0, -0.45, -0.1, 0.1, 0.45, 1.0)
 
 
 @dataclass(frozen=True)
@@ -229,6 +229,13 @@ def import_turtlebot(
         if nav.attrs[k]:
             notes.append(f"{files.navx.name}: dropped {nav.attrs[k]} rows that {what}")
     fpga = nav["fpga_ns"].to_numpy()
+    gaps = np.flatnonzero(np.diff(fpga) > 500_000_000)
+    if len(gaps):
+        g = int(gaps[np.argmax(np.diff(fpga)[gaps])])
+        notes.append(
+            f"{files.navx.name}: {len(gaps)} gap(s) of more than 0.5 s between navX rows (the longest "
+            f"{(fpga[g + 1] - fpga[g]) * 1e-9:.2f} s after line {int(nav['line'].iloc[g])}): over them the EKF keeps the wheels' heading"
+        )
     prior = int(t_kob[0] - fpga[0])  # the two logs started together, to within seconds
     h = max(float(np.median(np.diff(t_kob))), float(np.median(np.diff(fpga)))) * 1e-9
     nav_align: ClockAlignment | None
