@@ -342,6 +342,12 @@ def _cli_error(args, capsys) -> str:
     return err
 
 
+def test_body_in_base_must_be_finite(synthetic_trial, tmp_path, capsys):
+    d, _ = synthetic_trial
+    err = _cli_error(["import", "turtlebot", str(d), "--out", str(tmp_path / "x.bag"), "--body-in-base", "0", "nan", "0"], capsys)
+    assert err.startswith("jou: error: body_in_base: must be three finite numbers")
+
+
 def test_missing_file(synthetic_trial, tmp_path, capsys):
     c = _trial_copy(synthetic_trial, tmp_path)
     (c / "rio-data-263.255.csv").unlink()

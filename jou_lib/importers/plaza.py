@@ -48,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..bags import write_bag
 from ..clock import ClockAlignment, estimate_clock_offset
+from ..ekf import unwrap_yaw
 from ..errors import JouError
 from ..geometry import quaternion_from_yaw
 from .arcs import integrate_arcs
@@ -156,7 +157,9 @@ def _stamps(t_s: ArrayLike) -> NDArray[np.int64]:
     return np.rint(np.asarray(t_s, dtype=float) * 1e9).astype(np.int64)
 
 
-def dr_odometry(t_s: ArrayLike, dd: ArrayLike, dtheta: ArrayLike, frame_id: str = "odom", child_frame_id: str = "base_link") -> pd.DataFrame:
+def dr_odometry(
+    t_s: ArrayLike, dd: ArrayLike, dtheta: ArrayLike, frame_id: str = "odom", child_frame_id: str = "base_link"
+) -> pd.DataFrame:
     """The dead reckoning as a ``nav_msgs/Odometry`` table, from the null pose.
 
     Parameters
@@ -191,8 +194,18 @@ def dr_odometry(t_s: ArrayLike, dd: ArrayLike, dtheta: ArrayLike, frame_id: str 
     return df
 
 
-def gt_reference(t_s: ArrayLike, x: ArrayLike, y: ArrayLike, heading: ArrayLike, heading_offset: float = 0.0, frame_id: str = "rtk") -> pd.DataFrame:
-    """The ground truth as a ``geometry_msgs/PoseStamped`` table, yaw = heading + ``heading_offset``."""
+def gt_reference(
+    t_s: ArrayLike, x: ArrayLike, y: ArrayLike, heading: ArrayLike, heading_offset: float = 0.0, frame_id: str = "rtk"
+) -> pd.DataFrame:
+    """The ground truth as a ``geometry_msgs/PoseStamped`` table, yaw = heading + ``heading_offset``.
+
+    Parameters
+    ----------
+    t_s, x, y, heading : arrays, shape (n,)
+        s, m, m, rad as stored in ``GT``.
+    heading_offset : float
+        rad added to the heading (``init_heading_offset``: π for Plaza2, whose heading points backward).
+    """
     t = _stamps(t_s)
     yaw = np.asarray(heading, dtype=float) + float(heading_offset)
     q = quaternion_from_yaw(yaw)
@@ -338,7 +351,7 @@ def import_plaza(
         )
     if same_dist < 1e-4:
         notes.append(f"{name}: DR distance increments equal the GT step lengths (median difference {same_dist:.1e} m): the odometry's distance is not independent of GT")
-    odo_pose = np.stack([odom["x"].to_numpy(), odom["y"].to_numpy(), integrate_arcs(dr[:, 1], dr[:, 2])[:, 2]], axis=-1)
+    odo_pose = np.stack([odom["x"].to_numpy(), odom["y"].to_numpy(), unwrap_yaw(odom)], axis=-1)
     ref_pose = np.stack([gt[:, 1], gt[:, 2], yaw], axis=-1)
     t_ns = odom["stamp_ns"].to_numpy()
     try:

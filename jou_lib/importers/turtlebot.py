@@ -42,7 +42,7 @@ import pandas as pd
 from ..body_offset import BodyOffset, estimate_body_in_base
 from ..bags import write_bag
 from ..clock import ClockAlignment, align_signals, estimate_clock_offset, pose_signals, rate_signals
-from ..ekf import fuse_odometry
+from ..ekf import fuse_odometry, unwrap_yaw
 from ..errors import JouError
 from .kobuki import KOBUKI, MAX_STALE_S, KobukiKinematics, fresh_readings, read_kobuki_csv, wheel_increments, wheel_odometry
 from .navx import navx_imu_table, read_navx_csv
@@ -125,7 +125,8 @@ class TurtlebotImport:
     body_in_base : list of float
         What the setup says: the given one, or the estimate.
     facts : dict
-        Durations, path lengths, speed and yaw-rate ranges (:func:`trial_facts`).
+        Durations (s), path lengths (m; the mocap's summed at its full rate), turns (rad), speed
+        and yaw-rate percentiles of the mocap (smoothed over 0.3 s), the mocap clock offset (s).
     notes : list of str
         One line each, for stderr.
     """
@@ -143,20 +144,21 @@ class TurtlebotImport:
 
 
 def _planar_odom(df: pd.DataFrame) -> np.ndarray:
-    from ..ekf import unwrap_yaw
-
+    """``[x, y, yaw]`` (n, 3) of an odometry table, yaw unwrapped."""
     return np.stack([df["x"].to_numpy(), df["y"].to_numpy(), unwrap_yaw(df)], axis=-1)
 
 
-def _facts(odom: pd.DataFrame, ds: np.ndarray, dth: np.ndarray, mocap_xy: np.ndarray, mocap_t_ns: np.ndarray,
-           mocap_yaw: np.ndarray, align: ClockAlignment) -> dict[str, float]:  # fmt: skip
+def _facts(
+    odom: pd.DataFrame, ds: np.ndarray, dth: np.ndarray, mocap_xy: np.ndarray, mocap_t_ns: np.ndarray,
+    mocap_yaw: np.ndarray, align: ClockAlignment,
+) -> dict[str, float]:  # fmt: skip
     """Numbers of a trial for the report (SI units)."""
     t = odom["stamp_ns"].to_numpy()
     sig = pose_signals(mocap_t_ns, np.c_[mocap_xy, mocap_yaw], 0.05, smooth_s=0.3)
     v, w = sig.values["speed"][sig.valid], sig.values["yaw_rate"][sig.valid]
     return {
-        "odometry_duration_s": (t[-1] - t[0]) * 1e-9,
-        "mocap_duration_s": (mocap_t_ns[-1] - mocap_t_ns[0]) * 1e-9,
+        "odometry_duration_s": float((t[-1] - t[0]) * 1e-9),
+        "mocap_duration_s": float((mocap_t_ns[-1] - mocap_t_ns[0]) * 1e-9),
         "wheel_path_m": float(np.sum(np.abs(ds))),
         "wheel_net_distance_m": float(np.sum(ds)),
         "mocap_path_m": float(np.sum(np.hypot(*np.diff(mocap_xy, axis=0).T))),
@@ -207,6 +209,10 @@ def import_turtlebot(
     JouError
         A missing file, a malformed row, a missing object, motions that do not agree.
     """
+    if body_in_base is not None:
+        b = np.asarray(body_in_base, dtype=float)
+        if b.shape != (3,) or not np.all(np.isfinite(b)):
+            raise JouError("body_in_base", f"must be three finite numbers [x, y, yaw] (m, m, rad), got {list(body_in_base)}")
     files = find_trial_files(trial_dir)
     notes: list[str] = []
     kob = read_kobuki_csv(files.kobuki)
