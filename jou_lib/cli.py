@@ -117,9 +117,47 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 def _cmd_rosparam(args: argparse.Namespace) -> str:
     from .formats import read_any_model, write_rosparam
 
-    doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
-    ns = next(iter(doc))
-    return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
+    node_options = ("ros", "vx", "vtheta", "rate", "node", "topic", "setup")
+    if args.for_node == "jou":
+        for flag in node_options:
+            if getattr(args, flag) is not None:
+                raise JouError(f"--{flag}", "applies to --for diff_drive_controller or robot_localization, not to jou's own namespace")
+        doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
+        ns = next(iter(doc))
+        return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
+    from .formats.rosparam_nodes import node_parameter_file, write_node_params
+
+    if args.for_node == "robot_localization":
+        for flag in ("vtheta",):
+            if getattr(args, flag) is not None:
+                raise JouError(f"--{flag}", "applies to --for diff_drive_controller only")
+    elif args.topic is not None:
+        raise JouError("--topic", "applies to --for robot_localization only")
+    kw = {k: getattr(args, k) for k in ("vx", "vtheta", "rate") if getattr(args, k) is not None}
+    doc, header = node_parameter_file(
+        args.for_node, read_any_model(args.model), ros=args.ros or 1, setup=args.setup, node=args.node,
+        distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=Path(args.model).name, **kw,
+    )  # fmt: skip
+    write_node_params(args.out, doc, header)
+    node = next(iter(doc))
+    return f"jou rosparam: {args.for_node} parameters for node {node} (ROS{args.ros or 1}) -> {args.out}"
+
+
+def _cmd_annotate(args: argparse.Namespace) -> str:
+    from .annotate import annotate_bag
+
+    res = annotate_bag(args.model, args.bag, args.out, args.setup, scaling=args.scaling,
+                       update_distance=args.update_distance, include_mean=args.include_mean)  # fmt: skip
+    for note in res.notes:
+        print(f"jou annotate: {note}", file=sys.stderr)
+    a = res.annotation
+    c = a.counts
+    n = sum(c.values())
+    kept = ", ".join(f"{c[k]} {k.replace('_', ' ')}" for k in ("imu_not_initialised", "imu_undecided", "outside_range") if c[k])
+    reset = "growing from the start" if a.update_distance == float("inf") else f"reset every {a.update_distance:g} m"
+    return (f"jou annotate: {res.n_edited} of {n} {res.topic} messages annotated ({reset}, {a.scaling} scaling, "
+            f"dt {a.period_s * 1e3:.3g} ms), {n - res.n_edited} kept their covariance{f' ({kept})' if kept else ''}; "
+            f"{res.n_messages} messages, {res.storage}, compression {res.compression} -> {args.out}")  # fmt: skip
 
 
 def _cmd_tum(args: argparse.Namespace) -> str:
@@ -192,12 +230,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--update-distance", type=float, default=0.15, help="m driven between SLAM updates (default 0.15)")
     p.set_defaults(func=_cmd_apply)
 
-    p = sub.add_parser("rosparam", help="export a model as a ROS-parameter YAML (rosparam load)")
+    p = sub.add_parser("rosparam", help="export a model as ROS parameters: jou's namespace, or those diff_drive_controller / robot_localization read")
     p.add_argument("model", metavar="MODEL.yaml")
     p.add_argument("--out", required=True, metavar="PARAMS.yaml")
     p.add_argument("--scaling", choices=("linear", "compounded"), default="linear")
-    p.add_argument("--update-distance", type=float, default=0.15)
+    p.add_argument("--update-distance", type=float, default=0.15, help="m between updates; diff_drive_controller: the distance of the pose diagonal")
+    p.add_argument("--for", dest="for_node", choices=("jou", "diff_drive_controller", "robot_localization"), default="jou",
+                   help="whose parameters (default: jou's own namespace)")
+    p.add_argument("--ros", type=int, choices=(1, 2), help="the YAML form: 1 (rosparam load) or 2 (ros__parameters); default 1")
+    p.add_argument("--vx", type=float, help="nominal forward velocity in m/s (default 0.5)")
+    p.add_argument("--vtheta", type=float, help="diff_drive_controller: nominal angular velocity in rad/s (default 0)")
+    p.add_argument("--rate", type=float, help="the odometry's publish rate in Hz (default 50)")
+    p.add_argument("--node", help="the node name: the top-level key (default from the setup / the node's usual name)")
+    p.add_argument("--topic", help="robot_localization: the odometry topic (default: the setup's odom_filtered)")
+    p.add_argument("--setup", metavar="SETUP.yaml", help="the setup file (default: the thesis's Jackal)")
     p.set_defaults(func=_cmd_rosparam)
+
+    p = sub.add_parser("annotate", help="a copy of a bag whose odometry carries the model's covariances (pose: §7, twist: per second)")
+    p.add_argument("model", metavar="MODEL.yaml", help="a quadratic MODEL.yaml or a physical model (kind: physical)")
+    p.add_argument("bag", metavar="BAG", help="a ROS1 *.bag or a ROS2 bag (folder, *.db3, *.mcap)")
+    p.add_argument("--out", required=True, metavar="OUT", help="the copy: *.bag for ROS1, a folder for ROS2 (same storage)")
+    p.add_argument("--setup", metavar="SETUP.yaml", help="the setup file (default: the thesis's Jackal)")
+    p.add_argument("--scaling", choices=("linear", "compounded"), default="linear", help="pose covariance growth with distance")
+    p.add_argument("--update-distance", type=float, default=0.15, help="m driven between resets of the pose covariance (default 0.15; inf: never)")
+    p.add_argument("--include-mean", action="store_true", help="pose covariance about the uncorrected pose: Σ + ē ēᵀ")
+    p.set_defaults(func=_cmd_annotate)
 
     p = sub.add_parser("tum", help="a bag's Leica reference and odometries at the Leica messages, in TUM format")
     p.add_argument("bag", metavar="BAG")
