@@ -101,11 +101,12 @@ def is_physical(model) -> bool:
 def planar_to_ros(S: ArrayLike, unused_variance: float = UNUSED_VARIANCE) -> NDArray[np.float64]:
     """The ROS 6 × 6 covariance of planar (x, y, θ) covariances, shape (..., 3, 3) → (..., 6, 6).
 
-    Rows/columns 0, 1, 5 hold S; the diagonal entries 2, 3, 4 (z, roll, pitch) hold
-    ``unused_variance``; every other entry is 0. Flatten with ``.reshape(..., 36)`` for the message
-    field (row-major).
+    Rows/columns 0, 1, 5 hold S (symmetrised, ``(S + Sᵀ)/2``, so the 36 doubles are exactly
+    symmetric); the diagonal entries 2, 3, 4 (z, roll, pitch) hold ``unused_variance``; every other
+    entry is 0. Flatten with ``.reshape(..., 36)`` for the message field (row-major).
     """
     S = np.asarray(S, dtype=float)
+    S = (S + np.swapaxes(S, -1, -2)) / 2
     out = np.zeros(S.shape[:-2] + (6, 6))
     idx = np.array(PLANAR_INDEX)
     out[..., idx[:, None], idx[None, :]] = S
