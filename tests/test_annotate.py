@@ -173,6 +173,14 @@ def test_imu_gate_keeps_the_original_messages(sim, tmp_path):
     assert [m[6] for m in _raw(src)[0]] == [m[6] for m in _raw(tmp_path / "out.bag")[0]]
 
 
+def test_undecided_imu_keeps_everything(sim):
+    _, model, bags, _ = sim
+    tables = read_topics(bags["vtheta_+0.1_1.bag"], [ODOM, "/jackal_velocity_controller/odom", "/cmd_vel"])
+    filt, raw = tables[ODOM].head(30), tables["/jackal_velocity_controller/odom"].head(30)  # standing still: < 5 cm
+    ann = annotation_covariances(model, filt, raw, tables["/cmd_vel"])
+    assert ann.imu_ok is None and not ann.valid.any() and ann.counts["imu_undecided"] == 30
+
+
 def test_messages_outside_the_fitted_range_keep_their_covariance(sim, tmp_path):
     _, model, bags, _ = sim
     narrow = dataclasses.replace(model, forward=dataclasses.replace(model.forward, vtheta=(0.0, 0.1)))
@@ -224,3 +232,20 @@ def test_cli_annotate_and_its_errors(sim, capsys, tmp_path):
         assert err.count("\n") == 1 and err.startswith("jou: error: ") and re.search(re.escape(expect), err), err
         assert not (tmp_path / "x.bag").exists() and not (tmp_path / "x").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "cli"]  # no temporary files left
+
+
+@pytest.mark.slow
+def test_cli_on_the_default_data(tmp_path, capsys):
+    """The default data (``make data``) and a ROS2 MCAP copy of it: every message annotated, read back."""
+    bag = Path(__file__).resolve().parents[1] / "data" / "sim" / "uncertainty" / "vtheta_+0.2_1.bag"
+    if not bag.exists():
+        pytest.skip("make data first")
+    model = tmp_path / "model.yaml"
+    write_model(fit_model(read_stats(PUBLISHED_STATISTICS)), model)
+    r2 = convert_to_ros2(bag, tmp_path / "r2", "mcap")
+    for src, out in ((bag, tmp_path / "a.bag"), (r2, tmp_path / "a2")):
+        assert main(["annotate", str(model), str(src), "--out", str(out)]) == 0
+        n = len(read_topics(src, [ODOM])[ODOM])
+        assert f"{n} of {n} {ODOM} messages annotated" in capsys.readouterr().out
+        cov = read_covariances(out, ODOM)
+        assert len(cov["pose"]) == n and cov["pose"][:, 35].max() > 0 and _psd(cov["twist"].reshape(-1, 6, 6))

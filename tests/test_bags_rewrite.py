@@ -140,6 +140,15 @@ def test_copy_is_byte_for_byte_except_the_edited_messages(tmp_path, storage, com
     assert cov["pose"].shape == (30, 36) and np.array_equal(cov["pose"][2], np.full(36, 2.0))
 
 
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_a_single_storage_file_gives_a_bag_folder(tmp_path, storage):
+    folder = _ros2(tmp_path / "in", storage)
+    (single,) = [p for p in folder.iterdir() if p.suffix in (".db3", ".mcap")]
+    rep = rewrite_bag(single, tmp_path / "out", {ODOM: _edit_every_other})
+    assert rep.storage == storage == bag_storage(tmp_path / "out") and rep.n_edited == {ODOM: 15}
+    assert [m[:2] for m in _read(single)[1]] == [m[:2] for m in _read(tmp_path / "out")[1]]
+
+
 def test_replaces_an_existing_output_and_leaves_nothing_on_failure(tmp_path):
     src = _ros2(tmp_path / "in", "mcap")
     dst = tmp_path / "out"
