@@ -9,7 +9,6 @@ import pytest
 
 from jou_lib.annotate_study import SOURCES, anees_pivot, annotation_consistency, integrate, rl_reading
 from jou_lib.formats.rosparam_nodes import diff_drive_diagonals
-from jou_lib.geometry import se2
 from jou_lib.physics import PhysicalModel, PhysicsParams, arc
 from jou_lib.ros_covariance import model_covariance
 from jou_lib.validation import simulate_tracks
