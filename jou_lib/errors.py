@@ -25,3 +25,6 @@ class JouError(Exception):
         self.where = str(where)
         self.what = " ".join(str(what).split())  # one line, always
         super().__init__(f"{self.where}: {self.what}")
+
+    def __reduce__(self):  # picklable: errors of worker processes reach the caller (jou extract --jobs)
+        return (type(self), (self.where, self.what))

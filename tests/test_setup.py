@@ -295,3 +295,20 @@ def test_simulate_with_another_setup_round_trips(tmp_path):
     for c in ("e_x", "e_y", "e_theta"):
         assert np.max(np.abs(both[c] - both[f"{c}_truth"])) < 1e-3
         assert np.std(both[f"{c}_truth"]) > 5 * np.std(both[c] - both[f"{c}_truth"])
+
+
+def test_jobs_do_not_change_the_result(small_sim):
+    """jou extract over many bags in worker processes gives what one process gives."""
+    lists = sorted(small_sim.glob("*.baglist"))
+    one = extract_legs(lists, jobs=1)
+    two = extract_legs(lists, jobs=2)
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(one, two, check_exact=True)
+    assert one.attrs["notes"] == two.attrs["notes"] and one.attrs["skipped"] == two.attrs["skipped"]
+    # the first bad bag in input order is the error reported, whichever worker met it first
+    broken = small_sim.parent / "broken"
+    broken.mkdir(exist_ok=True)
+    (broken / "x.bag").write_bytes(b"not a bag")
+    with pytest.raises(JouError, match="x.bag"):
+        extract_legs([*lists, broken / "x.bag"], jobs=2)
