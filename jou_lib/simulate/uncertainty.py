@@ -36,6 +36,18 @@ first reaches each of ``checkpoints`` (default 1 m and 2 m), on the separate top
 :data:`TOPIC_LEICA_INTERMEDIATE` (same type as ``/leica/reflectors``; an idealised tracker that
 measures the three reflectors at one instant), so the leg extraction is unchanged; their errors are
 in ``truth_checkpoints.csv``. The IMU is always initialised in physics mode.
+
+**IMU outage within a bag** (``imu_outage=ImuOutage(kind, at_leg)``): in every bag driven with
+the IMU initialised, the IMU is out for part of the bag — from the bag start until it starts late
+(``'late_start'``) or from a failure until the bag end (``'failure'``); the change happens
+``at_leg`` legs into the bag (leg k, 0-based, after the fraction f of its distance: ``at_leg = k +
+f``). While it is out, robot_pose_ekf passes the encoder odometry through: the filtered
+odometry's *increments* are the raw odometry's, so a leg wholly inside the outage has filtered =
+raw (reset at the leg start) to float noise, the signature of the §7 rule; no ``/imu/data``
+message is written then. A leg that straddles the change is partly fused, partly raw.
+``truth_legs.csv`` then records the error e the thesis's method measures of the filtered odometry
+actually written, and an extra column ``imu_fraction`` (the fraction of the leg's distance driven
+with the IMU working); its ``imu_ok`` is true only for a leg with the IMU working all the way.
 """
 
 from __future__ import annotations
@@ -94,6 +106,8 @@ __all__ = [
     "CHECKPOINTS_M",
     "PHYSICS_STEPS",
     "TRUTH_CHECKPOINT_COLUMNS",
+    "IMU_OUTAGE_KINDS",
+    "ImuOutage",
 ]
 
 #: Physics mode: the Leica's measurements of the facing triplet while the robot drives
@@ -202,6 +216,36 @@ class SimulationResult:
     seed: int
     n_legs: int
     truth_checkpoints: Path | None = None  # physics mode: truth_checkpoints.csv
+
+
+#: The kinds of :class:`ImuOutage`: the IMU out from the bag start, or from a failure to the end.
+IMU_OUTAGE_KINDS = ("late_start", "failure")
+
+
+@dataclass(frozen=True)
+class ImuOutage:
+    """An IMU that starts late or fails within every bag driven with the IMU initialised.
+
+    Attributes
+    ----------
+    kind : str
+        ``'late_start'``: out from the bag start until the change, fused after it;
+        ``'failure'``: fused until the change, out after it (:data:`IMU_OUTAGE_KINDS`).
+    at_leg : float
+        Where the change happens, in legs from the bag start: ``k + f`` is leg k (0-based) after
+        the fraction f ∈ [0, 1) of its distance. A bag with k or fewer legs has no change (the
+        IMU never starts, or never fails, in it).
+    """
+
+    kind: str
+    at_leg: float
+
+    def __post_init__(self):
+        if self.kind not in IMU_OUTAGE_KINDS:
+            raise JouError("imu_outage", f"kind must be one of {', '.join(IMU_OUTAGE_KINDS)}, got {self.kind!r}")
+        a = self.at_leg
+        if isinstance(a, bool) or not isinstance(a, (int, float, np.integer, np.floating)) or not (math.isfinite(a) and a >= 0):
+            raise JouError("imu_outage", f"at_leg must be a finite number >= 0 (legs into the bag), got {a!r}")
 
 
 # --- the plan: trajectories, IMU-state segments, bags and error distributions ----------------
@@ -474,6 +518,7 @@ class _Bag:
         physics: PhysicsParams | None = None,
         rng_physics: np.random.Generator | None = None,
         checkpoints: tuple[float, ...] = (),
+        outage: ImuOutage | None = None,
     ):
         self.legs = legs
         self.physics = physics
@@ -539,6 +584,42 @@ class _Bag:
             for k in range(K):
                 P_R[k + 1] = P_R[k] @ T_R[k]
             self.P_R = P_R
+        self.outage = None  # (kind, t_change in s, fused and raw poses at t_change)
+        self.imu_fraction = np.full(K, 1.0 if legs.imu_ok else 0.0)
+        if outage is not None and legs.imu_ok:
+            self._set_outage(outage, T_L_ref)
+
+    def _set_outage(self, outage: ImuOutage, T_L_ref: NDArray[np.float64]) -> None:
+        """The IMU outage of this bag: the change time, each leg's fraction with the IMU working,
+        and each leg's error e as the method measures the filtered odometry written (4.54)."""
+        K = len(self.legs.vx)
+        k = int(math.floor(outage.at_leg))
+        late = outage.kind == "late_start"
+        if k >= K:  # no change in this bag
+            self.outage = (outage.kind, math.inf, None, None)
+            if not late:  # the IMU never fails: the bag is the one without an outage
+                return
+            frac = np.zeros(K)
+        else:
+            f = outage.at_leg - k
+            t_c = self.time_at_distance(k, f * float(self.legs.d[k])) if f > 0 else float(self.t_start[k])
+            (F_c, _, _), (R_c, _, _) = self._fused(np.array([t_c]))
+            self.outage = (outage.kind, t_c, F_c[0], R_c[0])
+            on = np.arange(K) > k if late else np.arange(K) < k
+            frac = on.astype(float)
+            frac[k] = 1.0 - f if late else f
+        self.imu_fraction = frac
+        (F0, _, _), _ = self.odometry(self.t_start)
+        (F1, _, _), _ = self.odometry(self.t_stop)
+        self.legs.e = p(se2_inv(T_L_ref) @ se2_inv(F0) @ F1)
+
+    def imu_working(self, t: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether the IMU works at times t (s since the bag start)."""
+        t = np.asarray(t, dtype=float)
+        if self.outage is None:
+            return np.full(t.shape, bool(self.legs.imu_ok))
+        kind, t_c = self.outage[:2]
+        return t > t_c if kind == "late_start" else t <= t_c
 
     def state(self, t: NDArray[np.float64]):
         """Leg index, signed speed v (m/s), signed acceleration (m/s²), distance D (m) at times t."""
@@ -563,7 +644,28 @@ class _Bag:
         return self.T_true_stand[i] @ A, i, v, acc
 
     def odometry(self, t):
-        """Filtered and raw odometry (absolute 3 × 3 poses, body vx, wz) at times t."""
+        """Filtered and raw odometry (absolute 3 × 3 poses, body vx, wz) at times t.
+
+        During an IMU outage the filtered odometry moves by the raw odometry's increments from
+        the pose it had at the change (late start: the raw pose itself before the change, then
+        the fused increments from there)."""
+        fused, raw = self._fused(t)
+        if self.outage is None or not math.isfinite(self.outage[1]):
+            if self.outage is not None and self.outage[0] == "late_start":
+                return raw, raw  # the IMU never starts in this bag
+            return fused, raw
+        kind, t_c, F_c, R_c = self.outage
+        after = np.asarray(t, dtype=float) > t_c
+        (P_F, vx_F, wz_F), (P_R, vx_R, wz_R) = fused, raw
+        if kind == "late_start":  # raw until t_c, then the fused increments from R_c
+            P = np.where(after[:, None, None], (R_c @ se2_inv(F_c)) @ P_F, P_R)
+            return (P, np.where(after, vx_F, vx_R), np.where(after, wz_F, wz_R)), raw
+        P = np.where(after[:, None, None], (F_c @ se2_inv(R_c)) @ P_R, P_F)  # failure
+        return (P, np.where(after, vx_R, vx_F), np.where(after, wz_R, wz_F)), raw
+
+    def _fused(self, t):
+        """Filtered (IMU fused, or the raw one when the bag's IMU is not initialised) and raw
+        odometry at times t, without an outage."""
         i, v, _, D = self.state(t)
         d = self.legs.d[i]
         s = D / d
@@ -697,7 +799,11 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator) -> tuple[dict, 
         }
     )  # fmt: skip
     imu.attrs.update(frame_id="imu_link")
-    tables[robot.TOPIC_IMU] = (_MSG_IMU, imu)
+    if bag.outage is not None:  # no IMU messages while the IMU is out
+        imu = imu[bag.imu_working(rel * 1e-9)].reset_index(drop=True)
+        imu.attrs.update(frame_id="imu_link")
+    if len(imu):
+        tables[robot.TOPIC_IMU] = (_MSG_IMU, imu)
 
     # cmd_vel, 20 Hz: the measurement script's acceleration-limited command; 0 at standstill
     rel = _grid(t_end, robot.RATES_HZ[robot.TOPIC_CMD_VEL], _PHASE_NS["cmd"])
@@ -877,6 +983,7 @@ def simulate_uncertainty(
     progress: bool = False,
     physics: PhysicsParams | None = None,
     checkpoints: tuple[float, ...] = CHECKPOINTS_M,
+    imu_outage: ImuOutage | None = None,
 ) -> SimulationResult:
     """Simulate experiment 3 (§6.4): bags, baglists and the ground truth into ``out_dir``.
 
@@ -918,6 +1025,11 @@ def simulate_uncertainty(
     checkpoints : tuple of float
         Physics mode: driven distances (m) at which the Leica also measures during each leg
         (:data:`TOPIC_LEICA_INTERMEDIATE`); ``()`` for none.
+    imu_outage : ImuOutage, optional
+        An IMU that starts late or fails within every bag driven with the IMU initialised
+        (module docstring); not with ``physics``. ``truth_legs.csv`` then has the extra last
+        column ``imu_fraction``. (``imu_faults`` instead adds whole loops with the IMU not
+        initialised after a reboot.)
 
     Returns
     -------
@@ -940,6 +1052,8 @@ def simulate_uncertainty(
             raise JouError("physics", "give either a truth file or physics parameters, not both")
         if imu_faults is not None:
             raise JouError("imu_faults", "not with physics parameters (the IMU is always initialised there)")
+        if imu_outage is not None:
+            raise JouError("imu_outage", "not with physics parameters (the IMU is always initialised there)")
         _check_physics(physics)
         checkpoints = tuple(float(c) for c in checkpoints)
         if any(not (math.isfinite(c) and c > 0) for c in checkpoints):
@@ -948,6 +1062,8 @@ def simulate_uncertainty(
         plan = _plan_from_physics(loops)
     else:
         kind, truth_path, content = _load_truth(truth)
+    if imu_outage is not None and not isinstance(imu_outage, ImuOutage):
+        raise JouError("imu_outage", f"expected jou_lib.simulate.uncertainty.ImuOutage, got {type(imu_outage).__name__}")
     if imu_faults is not None and kind != "model":
         raise JouError("imu_faults", "only with a MODEL.yaml truth; a STATS truth gives the IMU state per group")
     if kind == "model":
@@ -992,7 +1108,7 @@ def simulate_uncertainty(
 
             bar = tqdm(total=len(jobs), unit="bag", desc="simulate uncertainty")
         rows, bag_paths, baglist_paths, cp_rows = [], [], [], []
-        listing: dict[int, list[tuple[str, int, bool]]] = {}
+        listing: dict[int, list[tuple[str, int, str]]] = {}
         for ti, traj, bag_no, bl, t0 in jobs:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no]))
             T_L_R0 = _placement(rng, traj.side)
@@ -1000,19 +1116,25 @@ def simulate_uncertainty(
                 rng_phys = np.random.default_rng(np.random.SeedSequence([int(seed), ti, bag_no, 1]))
                 bag = _Bag(bl, T_L_R0, traj.side, physics, rng_phys, checkpoints)
             else:
-                bag = _Bag(bl, T_L_R0, traj.side)
+                bag = _Bag(bl, T_L_R0, traj.side, outage=imu_outage)
             tables, leica_ns = _bag_tables(bag, t0, rng)
             name = f"{traj.stem}_{bag_no}.bag"
             write_bag(tmp / name, tables, compression=compression)
             bag_paths.append(name)
-            listing.setdefault(ti, []).append((name, len(bl.vx) // 2, bl.imu_ok))
+            state = "initialised" if bl.imu_ok else "NOT initialised"
+            if bag.outage is not None:
+                when = f"{imu_outage.at_leg:g} legs into the bag" if math.isfinite(bag.outage[1]) else "never in this bag"
+                state = f"starts late: out until {when}" if imu_outage.kind == "late_start" else f"initialised, fails {when}"
+            listing.setdefault(ti, []).append((name, len(bl.vx) // 2, state))
             for k in range(len(bl.vx)):
+                frac = float(bag.imu_fraction[k])
                 rows.append(
                     (
                         traj.name, name, int(bl.loop[k]), "forward" if bl.vx[k] >= 0 else "backward",
-                        float(bl.vx[k]), float(bl.vtheta[k]), bl.imu_ok, bool(bl.is_outlier[k]),
+                        float(bl.vx[k]), float(bl.vtheta[k]), bl.imu_ok and frac == 1.0, bool(bl.is_outlier[k]),
                         *(float(x) for x in bl.e[k]), float(bl.d[k]), int(leica_ns[k]), int(leica_ns[k + 1]),
                     )
+                    + ((frac,) if imu_outage is not None else ())
                 )  # fmt: skip
             for k, c, dist, stamp, *e in bag.checkpoint_rows:
                 cp_rows.append((traj.name, name, int(bl.loop[k]), "forward" if bl.vx[k] >= 0 else "backward",
@@ -1030,14 +1152,14 @@ def simulate_uncertainty(
                 f"backward ({traj.segments[0].backward.vx:+g}, {traj.segments[0].backward.vtheta:+g})",
                 f'{traj.side} "{traj.name}"',
             ]
-            for bag_name, nl, ok in listing[ti]:
-                lines.append(f"# {bag_name}: IMU {'initialised' if ok else 'NOT initialised'}")
+            for bag_name, nl, state in listing[ti]:
+                lines.append(f"# {bag_name}: IMU {state}")
                 lines.append(f"{bag_name} {nl}")
             (tmp / name).write_text("\n".join(lines) + "\n", encoding="utf-8")
             baglist_paths.append(name)
         with open(tmp / "truth_legs.csv", "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh, lineterminator="\n")
-            w.writerow(TRUTH_LEGS_COLUMNS)
+            w.writerow(TRUTH_LEGS_COLUMNS + (("imu_fraction",) if imu_outage is not None else ()))
             for r in rows:
                 w.writerow([_fmt(v) for v in r])
         names = [truth_name, "truth_legs.csv", *baglist_paths, *bag_paths]
