@@ -169,7 +169,10 @@ def single_test_power(n: int, k: float, alpha: float = 0.01, dim: int = 3) -> fl
     """
     m = n - 1
     crit = _sps.f.isf(alpha / n, dim, m - dim)
-    return float(_sps.ncf.sf(crit, dim, m - dim, k * k * m / (m + 1)))
+    lam = k * k * m / (m + 1)
+    if lam == 0:  # scipy's ncf is not defined at noncentrality 0: the central F
+        return float(_sps.f.sf(crit, dim, m - dim))
+    return float(_sps.ncf.sf(crit, dim, m - dim, lam))
 
 
 def outlier_power_study(
