@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -54,6 +55,8 @@ __all__ = [
     "standstill_mask",
     "standstill_at",
     "estimate_gyro_bias",
+    "GyroBias",
+    "gyro_bias_uncertainty",
     "gyro_heading",
     "integrate_imu",
     "ekf_fuse",
@@ -68,7 +71,10 @@ __all__ = [
     "path_length",
     "track_errors",
     "THESIS_FINDINGS",
+    "KEEP_TOLERANCE",
     "keeps_distance_and_heading",
+    "keeps_distance",
+    "tolerance_range",
     "tilt_from_acceleration_bias",
     "acceleration_bias",
     "navsat_to_enu",
@@ -281,6 +287,55 @@ def estimate_gyro_bias(
     if still_s < min_still_s or sel.sum() == 0:
         return 0.0, still_s
     return float(b["wz"].to_numpy()[sel].mean()), still_s
+
+
+class GyroBias(NamedTuple):
+    """The gyro z bias estimated at standstill and its uncertainty (:func:`gyro_bias_uncertainty`)."""
+
+    bias: float  # rad/s, the mean yaw rate at standstill (= estimate_gyro_bias)
+    se: float  # rad/s, its standard error, the samples' autocorrelation accounted for
+    se_white: float  # rad/s, s/√n: as if the samples were independent
+    n: int  # IMU samples at standstill
+    n_eff: float  # effective number of independent samples, n/τ
+    tau: float  # integrated autocorrelation time (samples)
+    segments: int  # separate standstills
+    still_s: float  # s of encoder standstill
+
+
+def gyro_bias_uncertainty(
+    imu_df: pd.DataFrame,
+    odom_df: pd.DataFrame,
+    T_base_imu: ArrayLike | None = None,
+    v_eps: float = 1e-3,
+    w_eps: float = 1e-3,
+) -> GyroBias:
+    """The standstill gyro bias of :func:`estimate_gyro_bias` with its standard error.
+
+    The samples are those :func:`standstill_at` selects (the IMU's yaw rate in base_link); each
+    run of consecutive selected samples is one standstill. Their mean is the bias; its standard
+    error is :func:`jou_lib.timeseries.mean_standard_error`, ``s √(τ/n)`` with the integrated
+    autocorrelation time τ (Geyer's initial monotone sequence, pooled within the standstills): a
+    prefiltered gyro's consecutive samples are correlated, and ``s/√n`` (``se_white``) would
+    understate it. A bias error δb turns the integrated heading by δb·t after t seconds, so
+    ``se · T`` is the standard deviation of the heading drift it leaves over a run of T s. The
+    standard error covers the noise of the estimate only, not a bias that wanders over the run.
+
+    Raises
+    ------
+    JouError
+        Fewer than 3 IMU samples at standstill.
+    """
+    from .timeseries import contiguous_segments, mean_standard_error
+
+    b = imu_in_base(imu_df, T_base_imu)
+    odom_df = _sorted_by_stamp(odom_df)
+    sel = standstill_at(b["stamp_ns"].to_numpy(dtype=np.int64), odom_df, v_eps, w_eps)
+    if sel.sum() < 3:
+        raise JouError(imu_df.attrs.get("topic") or "IMU table", f"{int(sel.sum())} IMU samples at standstill: no gyro bias")
+    stamp = odom_df["stamp_ns"].to_numpy(dtype=np.int64)
+    still_s = float(np.sum(np.diff(stamp)[standstill_mask(odom_df, v_eps, w_eps)]) * 1e-9)
+    r = mean_standard_error(b["wz"].to_numpy(dtype=float)[sel], contiguous_segments(sel))
+    return GyroBias(r.mean, r.se, r.se_white, r.n, r.n_eff, r.tau, r.segments, still_s)
 
 
 def standstill_at(
@@ -816,15 +871,48 @@ def track_errors(tracks: dict[str, pd.DataFrame], truth: pd.DataFrame) -> pd.Dat
 THESIS_FINDINGS = {"encoders": (True, False), "imu": (False, True), "ekf": (True, True)}
 
 
+#: The tolerance of "keeps distance" and "keeps heading" (§6.2), one number for both and for every
+#: bag, simulated or real: a source keeps distance when its path length is within 5 % of the
+#: reference's, and keeps heading when its heading stays within 0.05 rad (2.9°) of the reference's
+#: — the heading error that moves the path sideways by 5 % of the distance driven, as a 5 %
+#: distance error moves it along. Why 5 %: a wheel odometry that nobody calibrated on the robot
+#: has a scale error of this order (the effective tyre radius changes by per cents with pressure,
+#: load and wear, and a skid-steer robot slips when it turns; on systematic odometry errors see
+#: J. Borenstein & L. Feng 1996, *IEEE Trans. Robotics and Automation* 12(6), 869–880), and it
+#: should still count as keeping distance, while the thesis contrasts such sources with ones off
+#: by a factor. The rule is not fitted to the bags: :func:`tolerance_range` reports, for each set of
+#: verdicts, the tolerances over which it holds, so a reader sees where a verdict would flip.
+KEEP_TOLERANCE = 0.05
+
+
+def keeps_distance(distance_ratio: float, tol: float = KEEP_TOLERANCE) -> bool:
+    """The rule for distance: a length ``distance_ratio`` times the reference's is kept when
+    ``|distance_ratio − 1| ≤ tol`` (:data:`KEEP_TOLERANCE`)."""
+    return bool(abs(float(distance_ratio) - 1.0) <= tol)
+
+
+def tolerance_range(abs_errors, tol: float = KEEP_TOLERANCE) -> tuple[float, float]:
+    """The tolerances that give the same verdicts as ``tol`` on these errors.
+
+    A source with ``|error| ≤ tol`` keeps the quantity; the verdicts stay the same for every
+    tolerance in ``[lo, hi)``: lo the largest error that is kept (0 if none), hi the smallest that
+    is not (inf if none). ``abs_errors``: a mapping or array of ``|length_ratio − 1|`` or of
+    ``max_heading_error`` (rad).
+    """
+    e = np.abs(np.asarray(list(abs_errors.values()) if hasattr(abs_errors, "values") else abs_errors, dtype=float))
+    kept, lost = e[e <= tol], e[e > tol]
+    return (float(kept.max()) if len(kept) else 0.0, float(lost.min()) if len(lost) else math.inf)
+
+
 def keeps_distance_and_heading(
-    errors: pd.DataFrame, distance_tol: float = 0.02, heading_tol: float = math.radians(2.0)
+    errors: pd.DataFrame, distance_tol: float = KEEP_TOLERANCE, heading_tol: float = KEEP_TOLERANCE
 ) -> pd.DataFrame:
     """Which source keeps distance and which keeps heading, from a :func:`track_errors` table.
 
     ``keeps_distance``: the path length within ``distance_tol`` (relative) of the true one;
     ``keeps_heading``: the heading within ``heading_tol`` (rad) of the true one over the whole run
-    (``max_heading_error``). ``agrees_with_thesis``: both as :data:`THESIS_FINDINGS` says, for the
-    sources it names (None for the others).
+    (``max_heading_error``); both by default :data:`KEEP_TOLERANCE`. ``agrees_with_thesis``: both
+    as :data:`THESIS_FINDINGS` says, for the sources it names (None for the others).
     """
     out = pd.DataFrame(
         {
