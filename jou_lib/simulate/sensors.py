@@ -47,6 +47,7 @@ __all__ = [
     "room_loop",
     "simulate_run",
     "simulate_sensors",
+    "seed_study",
     "RUNS",
     "G",
     "tilt_for_means",
@@ -445,3 +446,41 @@ def simulate_sensors(
         yaml.safe_dump(params, fh, sort_keys=False, default_flow_style=None)
     paths["params"] = params_path
     return paths
+
+
+def seed_study(seeds, config: SensorSimConfig | None = None) -> pd.DataFrame:
+    """The comparison of §6.2 over simulated draws, without writing bags.
+
+    For each seed the two runs of :data:`RUNS` exactly as :func:`simulate_sensors` makes them
+    (the 5-loop run with the 1-loop run's tilt), the four sources of
+    :func:`jou_lib.ekf.sensor_tracks` (the recorded EKF), their errors against the true path
+    (:func:`jou_lib.ekf.track_errors`), the verdicts of the one tolerance rule
+    (:func:`jou_lib.ekf.keeps_distance_and_heading`, :data:`jou_lib.ekf.KEEP_TOLERANCE`) and the
+    standstill gyro bias against the true one (:func:`jou_lib.ekf.gyro_bias_uncertainty`).
+
+    Returns
+    -------
+    DataFrame
+        One row per (seed, run, source): ``seed, run, source``, the :func:`track_errors` columns
+        (m, rad), ``keeps_distance, keeps_heading, agrees_with_thesis``, and per run
+        ``gyro_bias_error`` (estimated − true, rad/s) and ``gyro_bias_se`` (rad/s).
+    """
+    from .. import ekf
+
+    frames = []
+    for seed in seeds:
+        tilt = None
+        for label, n_loops in RUNS.items():
+            run = simulate_run(n_loops, int(seed), config, tilt=tilt)
+            if tilt is None:
+                tilt = (run["params"]["imu_roll_rad"], run["params"]["imu_pitch_rad"])
+            tracks = ekf.sensor_tracks(run["odom"], run["imu"], run["filtered"])
+            errors = ekf.track_errors(tracks, run["truth"])
+            gb = ekf.gyro_bias_uncertainty(run["imu"], run["odom"])
+            table = errors.join(ekf.keeps_distance_and_heading(errors)).reset_index()
+            table.insert(0, "run", label)
+            table.insert(0, "seed", int(seed))
+            table["gyro_bias_error"] = gb.bias - run["params"]["gyro_bias_true_rad_s"]
+            table["gyro_bias_se"] = gb.se
+            frames.append(table)
+    return pd.concat(frames, ignore_index=True)
