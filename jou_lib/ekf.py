@@ -34,6 +34,7 @@ have ``stamp_ns, x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz``; IMU tables
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -298,6 +299,7 @@ class GyroBias(NamedTuple):
     n: int  # IMU samples at standstill
     n_eff: float  # effective number of independent samples, n/τ
     tau: float  # integrated autocorrelation time (samples)
+    rho1: float  # lag-1 autocorrelation of the samples
     segments: int  # separate standstills
     still_s: float  # s of encoder standstill
 
@@ -325,7 +327,7 @@ def gyro_bias_uncertainty(
     JouError
         Fewer than 3 IMU samples at standstill.
     """
-    from .timeseries import contiguous_segments, mean_standard_error
+    from .timeseries import autocorrelation, contiguous_segments, mean_standard_error
 
     b = imu_in_base(imu_df, T_base_imu)
     odom_df = _sorted_by_stamp(odom_df)
@@ -334,8 +336,10 @@ def gyro_bias_uncertainty(
         raise JouError(imu_df.attrs.get("topic") or "IMU table", f"{int(sel.sum())} IMU samples at standstill: no gyro bias")
     stamp = odom_df["stamp_ns"].to_numpy(dtype=np.int64)
     still_s = float(np.sum(np.diff(stamp)[standstill_mask(odom_df, v_eps, w_eps)]) * 1e-9)
-    r = mean_standard_error(b["wz"].to_numpy(dtype=float)[sel], contiguous_segments(sel))
-    return GyroBias(r.mean, r.se, r.se_white, r.n, r.n_eff, r.tau, r.segments, still_s)
+    w, seg = b["wz"].to_numpy(dtype=float)[sel], contiguous_segments(sel)
+    r = mean_standard_error(w, seg)
+    rho1 = float(autocorrelation(w, seg, max_lag=1)[1]) if r.n > r.segments else float("nan")
+    return GyroBias(r.mean, r.se, r.se_white, r.n, r.n_eff, r.tau, rho1, r.segments, still_s)
 
 
 def standstill_at(
@@ -899,7 +903,7 @@ def tolerance_range(abs_errors, tol: float = KEEP_TOLERANCE) -> tuple[float, flo
     is not (inf if none). ``abs_errors``: a mapping or array of ``|length_ratio − 1|`` or of
     ``max_heading_error`` (rad).
     """
-    e = np.abs(np.asarray(list(abs_errors.values()) if hasattr(abs_errors, "values") else abs_errors, dtype=float))
+    e = np.abs(np.asarray(list(abs_errors.values()) if isinstance(abs_errors, Mapping) else abs_errors, dtype=float))
     kept, lost = e[e <= tol], e[e > tol]
     return (float(kept.max()) if len(kept) else 0.0, float(lost.min()) if len(lost) else math.inf)
 

@@ -104,6 +104,7 @@ def test_gyro_bias_uncertainty_is_the_estimate_with_its_standard_error():
     assert g.bias == b and g.still_s == pytest.approx(still_s)
     assert g.segments == 2 and 1100 < g.n < 1150  # ≈ 15 s of standstill at 76 Hz
     assert g.tau == pytest.approx(4.0, rel=0.35) and g.se == pytest.approx(g.se_white * math.sqrt(g.tau))
+    assert g.rho1 == pytest.approx(0.6, abs=0.08)  # the AR(1) coefficient
     # over replicates the bias error is N(0, se²)
     z = []
     for _ in range(300):

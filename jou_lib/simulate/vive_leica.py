@@ -41,7 +41,7 @@ from .._io import atomic_write
 from ..ekf import rotation_from_rpy
 from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
 
-__all__ = ["ViveLeicaConfig", "reflectors_in_tracker", "simulate_stops", "simulate_vive_leica", "leica_sigma"]
+__all__ = ["ViveLeicaConfig", "reflectors_in_tracker", "simulate_stops", "simulate_vive_leica", "leica_sigma", "seed_study"]
 
 T0_NS = 1_600_000_000 * 1_000_000_000
 
@@ -361,3 +361,38 @@ def simulate_vive_leica(
     with atomic_write(setup) as fh:
         yaml.safe_dump(meta, fh, sort_keys=False, allow_unicode=True, default_flow_style=None)
     return {"bag": bag, "reflectors_T": refl, "setup": setup, "truth": truth}
+
+
+def seed_study(seeds, config: ViveLeicaConfig | None = None, confidence: float = 0.95, at_m: float = robot.LEG_LENGTH_M) -> pd.DataFrame:
+    """The analysis of notebook 02 over simulated draws, without writing bags.
+
+    For each seed, :func:`simulate_stops` (the data :func:`simulate_vive_leica` writes), the
+    errors of :func:`jou_lib.vive.vive_errors` (calibrated at the first stop) and their trend
+    :func:`jou_lib.vive.error_trend`. Each draw has its own Vive error field (its shape is random;
+    its size is scaled to ``far_error_m`` at the far corner) and its own noise.
+
+    Returns
+    -------
+    DataFrame
+        One row per seed: ``seed, stops``, ``largest_error`` (m) and ``largest_at`` (its distance
+        from the calibration, m), ``median_error``, ``max_reflector_error`` (m), ``slope`` (m/m)
+        with ``slope_lo, slope_hi`` (its ``confidence`` interval), ``intercept`` (m), ``at_leg``
+        (the line at ``at_m``, m).
+    """
+    from ..vive import error_trend, vive_errors
+
+    cfg = config or ViveLeicaConfig()
+    rows = []
+    for seed in seeds:
+        sim = simulate_stops(int(seed), cfg)
+        e = vive_errors({robot.TOPIC_VIVE: sim["vive"], robot.TOPIC_LEICA: sim["leica"]}, sim["reflectors_T"], side=cfg.side)
+        tr = error_trend(e, confidence=confidence)
+        big = int(e["error"].idxmax())
+        rows.append({
+            "seed": int(seed), "stops": len(e), "largest_error": float(e.loc[big, "error"]),
+            "largest_at": float(e.loc[big, "distance"]), "median_error": float(e["error"].median()),
+            "max_reflector_error": float(e["max_reflector_error"].max()), "slope": tr.slope,
+            "slope_lo": tr.slope_ci[0], "slope_hi": tr.slope_ci[1], "intercept": tr.intercept,
+            "at_leg": float(tr.predict(at_m)),
+        })  # fmt: skip
+    return pd.DataFrame(rows)
