@@ -42,6 +42,7 @@ __all__ = [
     "compare_with_truth",
     "squared_radius_quantiles",
     "Z_KEYS",
+    "exceedance_counts",
 ]
 
 
@@ -277,3 +278,36 @@ def compare_with_truth(estimates: Sequence[GroupStats], truths: Sequence[GroupSt
     cols = ["trajectory", "vx", "vtheta", "imu_ok", "n", "n_outliers", "n_truth", "n_outliers_truth"]
     cols += [f"z_{k}" for k in Z_KEYS] + ["mean_p", "cov_p"]
     return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def exceedance_counts(
+    truths: Sequence[GroupStats], sizes: Sequence[int], threshold: float = 2.0, n_rep: int = 2000, seed: int = 0
+) -> NDArray[np.int64]:
+    """How many z-scores of :func:`sampling_z_scores` exceed ``threshold`` in one draw, over many.
+
+    For each of ``n_rep`` replicates, every truth group gets ``sizes[i]`` i.i.d. N₃(µ, Σ) legs
+    (its µ, Σ); the nine z-scores of µ̂ and Σ̂ (unbiased) against the truth are formed as in
+    :func:`sampling_z_scores`, and the ones with ``|z| > threshold`` counted over all groups. The
+    spread of this count is what one draw's count (e.g. notebook 03's extracted − published) is
+    to be read against: the z-scores of one group are correlated and those of Σ̂ are skewed, so
+    the count is not Binomial(9·groups, P(|N(0, 1)| > threshold)).
+
+    Returns
+    -------
+    ndarray of int, shape (n_rep,)
+    """
+    rng = np.random.default_rng(seed)
+    iu, ju = np.triu_indices(3)
+    counts = np.zeros(n_rep, dtype=np.int64)
+    for g, n in zip(truths, sizes, strict=True):
+        n = int(n)
+        S, mu = g.cov, g.mean
+        X = rng.standard_normal((n_rep, n, 3)) @ np.linalg.cholesky(S).T + mu
+        m = X.mean(axis=1)
+        D = X - m[:, None, :]
+        C = np.swapaxes(D, 1, 2) @ D / (n - 1)
+        z_mean = (m - mu) / np.sqrt(np.diag(S) / n)
+        se = np.sqrt((S[iu, ju] ** 2 + S[iu, iu] * S[ju, ju]) / (n - 1))
+        z_cov = (C[:, iu, ju] - S[iu, ju]) / se
+        counts += (np.abs(z_mean) > threshold).sum(axis=1) + (np.abs(z_cov) > threshold).sum(axis=1)
+    return counts

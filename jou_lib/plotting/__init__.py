@@ -2,7 +2,8 @@
 
 :mod:`.core` holds the style and :func:`save_figure`; each other module holds the plots of one
 part of the report (:mod:`.sensors`: notebook 01; :mod:`.vive`: notebook 02; :mod:`.model`:
-notebook 04; :mod:`.uncertainty`: notebook 03; :mod:`.validation`: notebook 05).
+notebook 04; :mod:`.uncertainty`: notebook 03; :mod:`.rules`: notebook 03's checks of the stated
+rules; :mod:`.validation`: notebook 05).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from .uncertainty import (
     plot_errors_vs_loop_grid, plot_final_poses, plot_final_poses_grid, plot_imu_signature, plot_leg_paths,
     plot_leg_paths_grid, plot_mahalanobis_qq, plot_normality_p_values, plot_sampling_z, plot_theta_time,
 )  # fmt: skip
+from .rules import plot_false_alarms, plot_outlier_power
 from .validation import (
     METHOD_STYLE, plot_anees, plot_apply_covariance, plot_coefficient_intervals, plot_distance_scaling,
     plot_interval_coverage, plot_lever_arm_fit, plot_lovo_errors, plot_min_eigenvalue,
@@ -33,7 +35,7 @@ __all__ = [
     "ERROR_LABELS", "IMU_COLOURS", "plot_errors_vs_loop", "plot_errors_vs_loop_grid",
     "plot_leg_paths", "plot_leg_paths_grid", "plot_theta_time", "plot_imu_signature", "plot_final_poses",
     "plot_final_poses_grid", "plot_error_pair", "plot_error_pairs_grid", "plot_mahalanobis_qq",
-    "plot_normality_p_values", "plot_sampling_z",
+    "plot_normality_p_values", "plot_sampling_z", "plot_outlier_power", "plot_false_alarms",
     "METHOD_STYLE", "plot_coefficient_intervals", "plot_interval_coverage", "plot_lever_arm_fit", "plot_lovo_errors",
     "plot_min_eigenvalue", "plot_distance_scaling", "plot_anees", "plot_apply_covariance",
 ]  # fmt: skip
