@@ -43,14 +43,27 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
             if args.truth is not None:
                 raise JouError("--physics", "give either --truth or --physics, not both")
             physics = read_physical_model(args.physics).params
+        outage = None
+        if args.imu_outage is not None:
+            from .simulate.uncertainty import ImuOutage
+
+            kind, _, at = args.imu_outage.partition(":")
+            try:
+                at_leg = float(at)
+            except ValueError:
+                raise JouError("--imu-outage", f"expected KIND:AT_LEG (e.g. failure:2.5), got {args.imu_outage!r}") from None
+            try:
+                outage = ImuOutage(kind, at_leg)
+            except JouError as err:
+                raise JouError("--imu-outage", err.what) from None
         res = simulate.simulate_uncertainty(
             args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None,
-            physics=physics,
+            physics=physics, imu_outage=outage,
         )  # fmt: skip
         return f"jou simulate uncertainty: {res.n_legs} legs in {len(res.bags)} bags, {len(res.baglists)} baglists -> {args.out}"
-    for flag in ("truth", "loops", "compression", "physics"):
+    for flag in ("truth", "loops", "compression", "physics", "imu_outage"):
         if getattr(args, flag) is not None:
-            raise JouError(f"--{flag}", f"applies to 'jou simulate uncertainty' only, not to {args.experiment}")
+            raise JouError(f"--{flag.replace('_', '-')}", f"applies to 'jou simulate uncertainty' only, not to {args.experiment}")
     fn = simulate.simulate_sensors if args.experiment == "sensors" else simulate.simulate_vive_leica
     paths = fn(args.out, seed=args.seed)
     return f"jou simulate {args.experiment}: {len(paths)} files -> {args.out}"
@@ -156,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loops", type=int, help="uncertainty: loops per trajectory and IMU state")
     p.add_argument("--compression", choices=("bz2", "lz4"), help="uncertainty: chunk compression")
     p.add_argument("--physics", metavar="PHYSICAL.yaml", help="uncertainty: odometry errors from physical parameters (kind: physical)")
+    p.add_argument("--imu-outage", metavar="KIND:AT_LEG",
+                   help="uncertainty: in every IMU-initialised bag the IMU starts late (late_start) or fails (failure) "
+                        "AT_LEG legs into the bag, e.g. failure:2.5")  # fmt: skip
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3)")
