@@ -46,6 +46,7 @@ from .physics import (
     PhysicalFit,
     PhysicsParams,
     adjoint,
+    arc,
     fit_physical_model,
     frame_offset_error,
     heading_change,
@@ -67,15 +68,21 @@ __all__ = [
     "model_groups",
     "draw_groups",
     "true_coefficients",
+    "clustered_rate",
+    "fitted_value_intervals",
     "coverage_study",
     "physical_coverage",
     "kl_divergence",
     "lovo_cv",
     "lovo_summary",
+    "lovo_regions",
+    "lovo_breakdown",
+    "mean_residuals",
     "lever_arm_table",
     "lever_arm_evidence",
     "lever_arm_robustness",
     "psd_check",
+    "psd_at_points",
     "CholeskySideFit",
     "CholeskyModel",
     "fit_cholesky_model",
@@ -86,6 +93,8 @@ __all__ = [
     "extract_tracks",
     "physics_dataset",
     "simulate_tracks",
+    "quadratic_tracks",
+    "fair_consistency",
     "tracks_legs",
     "checkpoint_groups",
     "accumulate_tracks",
@@ -240,35 +249,46 @@ def parametric_bootstrap_intervals(groups: Sequence[GroupStats], n_boot: int = 1
     return _fit_draws(stats, vt, level, "parametric")[0]
 
 
-def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M) -> list[GroupStats]:
+def _design_rows(design, n: int):
+    """(trajectory, vx, vθ, n) of the groups to draw: the five simulated trajectories (forward vθ,
+    backward −vθ) with n legs each, or the IMU-initialised groups of ``design`` with their own n."""
+    from .simulate.uncertainty import MODEL_TRAJECTORIES
+
+    if design is None:
+        return [(name, vx, v, n) for name, vt in MODEL_TRAJECTORIES for vx, v in ((0.5, vt), (-0.5, -vt))]
+    return [(g.trajectory, g.vx, g.vtheta, g.n) for g in design if g.imu_ok]
+
+
+def model_groups(truth, n: int, d0: float = robot.LEG_LENGTH_M, design: Sequence[GroupStats] | None = None) -> list[GroupStats]:
     """The true group statistics of the five simulated trajectories (forward vθ, backward −vθ).
 
     ``truth``: a :class:`QuadraticModel` (mean and covariance at vθ per d0, the covariance made PSD
     as the simulator draws it) or :class:`PhysicsParams` (:func:`jou_lib.physics.predict`).
+    ``design``: instead of the five trajectories with ``n`` legs each, the IMU-initialised groups
+    of these statistics (their trajectory, vx, vθ and n), e.g. the thesis's published design.
     """
-    from .simulate.uncertainty import MODEL_TRAJECTORIES
-
     out = []
-    for name, vt in MODEL_TRAJECTORIES:
-        for vx, v in ((0.5, vt), (-0.5, -vt)):
-            if isinstance(truth, PhysicsParams):
-                mu, S = predict(truth, vx, v, d0, side_of_group(vx, v))
-            else:
-                mu, S = truth.side(vx).mean_cov(v)
-                mu, S = np.asarray(mu) * d0 / truth.d0, nearest_psd(np.asarray(S)) * d0 / truth.d0
-            out.append(GroupStats(name, vx, v, True, n, 0, d0, *mu, *cov_to_vec(S), source="truth"))
+    for name, vx, v, k in _design_rows(design, n):
+        if isinstance(truth, PhysicsParams):
+            mu, S = predict(truth, vx, v, d0, side_of_group(vx, v))
+        else:
+            mu, S = truth.side(vx).mean_cov(v)
+            mu, S = np.asarray(mu) * d0 / truth.d0, nearest_psd(np.asarray(S)) * d0 / truth.d0
+        out.append(GroupStats(name, vx, v, True, k, 0, d0, *mu, *cov_to_vec(S), source="truth"))
     return out
 
 
-def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_LENGTH_M) -> tuple[list[GroupStats], pd.DataFrame]:
+def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_LENGTH_M,
+                design: Sequence[GroupStats] | None = None) -> tuple[list[GroupStats], pd.DataFrame]:  # fmt: skip
     """Legs of the five trajectories drawn from a truth, without bags, and their group statistics.
 
     A :class:`QuadraticModel` truth: Gaussian legs, as the simulator draws them; a
     :class:`PhysicsParams` truth: :func:`jou_lib.physics.simulate_leg_errors` (the simulator's
-    physics, without the Leica's noise).
+    physics, without the Leica's noise). ``design``: as :func:`model_groups`.
     """
     rows, groups = [], []
-    for g in model_groups(truth, n, d0):
+    for g in model_groups(truth, n, d0, design):
+        n = g.n
         if isinstance(truth, PhysicsParams):
             E, _ = simulate_leg_errors(truth, np.full(n, g.vx), np.full(n, g.vtheta), d0, side_of_group(g.vx, g.vtheta), rng)
         else:
@@ -281,11 +301,12 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = robot.LEG_L
     return groups, pd.concat(rows, ignore_index=True)
 
 
-def true_coefficients(truth, d0: float = robot.LEG_LENGTH_M) -> dict:
+def true_coefficients(truth, d0: float = robot.LEG_LENGTH_M, design: Sequence[GroupStats] | None = None) -> dict:
     """The coefficients X (3 × 9) per side that a fit to infinitely many legs of the five simulated
-    trajectories would give: the least-squares fit of the true group statistics (the truth itself for
-    a quadratic truth; its projection on the parabolas for a physical one)."""
-    tg = model_groups(truth, 10, d0)
+    trajectories (or of ``design``'s groups) would give: the least-squares fit of the true group
+    statistics (the truth itself for a quadratic truth; its projection on the parabolas at the
+    design's vθ for a physical one)."""
+    tg = model_groups(truth, 10, d0, design)
     out = {}
     for side in SIDES:
         used = _side_groups(tg, side)
@@ -293,12 +314,102 @@ def true_coefficients(truth, d0: float = robot.LEG_LENGTH_M) -> dict:
     return out
 
 
-def _wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+def _wilson(k: float, n: float, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n (k, n may be effective, non-integer counts)."""
     z = _sps.norm.ppf(0.5 + level / 2)
     ph = k / n
     c = (ph + z * z / (2 * n)) / (1 + z * z / n)
-    h = z * math.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    h = z * math.sqrt(max(ph * (1 - ph), 0.0) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return c - h, c + h
+
+
+def clustered_rate(hits: ArrayLike, level: float = 0.95) -> dict:
+    """A rate over replicates of correlated trials, with an interval that treats the replicates
+    (rows), not the trials, as the independent units.
+
+    ``hits``: (R, m) booleans — R independent replicates (e.g. simulated experiments) of m trials
+    each (e.g. the 54 intervals of one fit), which may be correlated within a replicate. The rate is
+    p̂ = mean; its variance is estimated from the R per-replicate rates c_r,
+    ``Var p̂ = Var(c_r)/R`` (ddof = 1; the cluster-robust variance for clusters of equal size), and
+    the **design effect** ``deff = Var p̂ / (p̂(1 − p̂)/(R m))`` (1 + (m − 1)ρ for an intra-replicate
+    correlation ρ). The interval is Wilson's with the effective number of trials
+    ``n_eff = R m / deff`` (Kish's effective sample size; Korn & Graubard 1998), deff floored at 1
+    (never more precise than independent trials) and set to m (n_eff = R) when p̂ is 0 or 1.
+
+    Returns
+    -------
+    dict
+        rate, lo, hi (the clustered interval), se, design_effect, n_eff, replicates, trials,
+        lo_independent, hi_independent (Wilson over all R m trials as if independent).
+    """
+    H = np.asarray(hits, dtype=float)
+    if H.ndim != 2 or H.shape[0] < 2 or H.shape[1] < 1:
+        raise ValueError(f"hits must have shape (replicates >= 2, trials >= 1), got {H.shape}")
+    R, m = H.shape
+    ph = float(H.mean())
+    c = H.mean(axis=1)
+    var = float(c.var(ddof=1)) / R
+    var_ind = ph * (1 - ph) / (R * m)
+    deff = float(m) if var_ind == 0 else max(var / var_ind, 1.0)
+    n_eff = R * m / deff
+    lo, hi = _wilson(ph * n_eff, n_eff, level)
+    lo_i, hi_i = _wilson(ph * R * m, R * m, level)
+    return {"rate": ph, "lo": lo, "hi": hi, "se": math.sqrt(var), "design_effect": deff, "n_eff": n_eff,
+            "replicates": R, "trials": m, "lo_independent": lo_i, "hi_independent": hi_i}  # fmt: skip
+
+
+def fitted_value_intervals(
+    groups: Sequence[GroupStats], method: str = "sampling", level: float = 0.95, vtheta: ArrayLike | None = None
+) -> pd.DataFrame:
+    """Confidence intervals of the quadratic model's fitted values ŷ(vθ) = [vθ², vθ, 1] X, per side.
+
+    The counterpart of :func:`coefficient_intervals` for the model's prediction of the mean and
+    covariance components at given vθ (default: the vθ of the groups the side was fitted to). For a
+    truth that is not a parabola the fitted values, unlike the coefficients, have a target outside the
+    model: the truth itself at those vθ. ``'sampling'``: Var ŷ_i(v) = Σ_g h_g(v)² V_g,i with
+    h(v) = a(v)ᵀ A⁺ (the statistics' sampling variances :func:`sampling_variances`), normal
+    quantiles; ``'ols'``: s_i² a(v)ᵀ (AᵀA)⁻¹ a(v) with t(N − 3).
+
+    Returns
+    -------
+    DataFrame
+        side, component, vtheta, estimate, se, lower, upper, method (SI units per d0).
+    """
+    if method not in ("sampling", "ols"):
+        raise ValueError(f"method must be 'sampling' or 'ols', got {method!r}")
+    rows = []
+    for side in SIDES:
+        used = _side_groups(groups, side)
+        v = np.array([g.vtheta for g in used])
+        X, res = fit_quadratic(v, np.array([g.b_row for g in used]))
+        A = design_matrix(v)
+        ve = v if vtheta is None else np.atleast_1d(np.asarray(vtheta, dtype=float))
+        a = design_matrix(ve)
+        y = a @ X  # (k, 9)
+        N = len(used)
+        if method == "sampling":
+            H = a @ np.linalg.pinv(A)  # (k, N)
+            V = np.array([sampling_variances(g) for g in used])  # (N, 9)
+            se = np.sqrt(H**2 @ V)
+            q = _sps.norm.ppf(0.5 + level / 2)
+        else:
+            dof = N - 3
+            s2 = res / dof if dof > 0 else np.full(9, np.nan)
+            se = np.sqrt(np.outer(np.einsum("ki,ij,kj->k", a, np.linalg.inv(A.T @ A), a), s2))
+            q = _sps.t.ppf(0.5 + level / 2, dof) if dof > 0 else np.nan
+        for i, comp in enumerate(COMPONENTS):
+            for k, vv in enumerate(ve):
+                rows.append((side, comp, float(vv), y[k, i], se[k, i], y[k, i] - q * se[k, i], y[k, i] + q * se[k, i], method))
+    return pd.DataFrame(rows, columns=["side", "component", "vtheta", "estimate", "se", "lower", "upper", "method"])
+
+
+def _true_values(truth, design, d0) -> dict:
+    """(side, component, vθ) → the truth's value per d0 at the design's groups."""
+    out = {}
+    for g in model_groups(truth, 10, d0, design):
+        for comp, val in zip(COMPONENTS, g.b_row):
+            out[(side_of(g.vx), comp, round(float(g.vtheta), 9))] = float(val)
+    return out
 
 
 def coverage_study(
@@ -309,50 +420,115 @@ def coverage_study(
     n_boot: int = 300,
     level: float = 0.95,
     methods: Sequence[str] = ("sampling", "ols", "bootstrap"),
-) -> pd.DataFrame:
-    """How often the intervals contain the true coefficients, over ``reps`` simulated experiments.
+    design: Sequence[GroupStats] | None = None,
+    target: str = "coefficients",
+    return_hits: bool = False,
+):
+    """How often the intervals contain the truth, over ``reps`` simulated experiments.
 
-    Each replicate draws ``n_legs`` legs per group from ``truth`` (:func:`draw_groups`), fits, and
-    checks the 54 intervals (2 sides × 9 components × a, b, c) of every method against the true
-    coefficients (the least-squares fit of the true group statistics: the truth itself for a
-    quadratic truth). Returns per method: intervals, covered, rate and its 95 % Wilson interval,
-    and the rate per term.
+    Each replicate draws legs per group from ``truth`` (:func:`draw_groups`: ``n_legs`` per group of
+    the five simulated trajectories, or ``design``'s groups with their own n), fits, and checks every
+    interval of every method:
+
+    * ``target='coefficients'``: the 54 intervals (2 sides × 9 components × a, b, c) against the
+      true coefficients — the least-squares fit of the true group statistics at the design's vθ
+      (:func:`true_coefficients`): the truth itself for a quadratic truth, its projection on the
+      parabolas otherwise, which is the estimator's own expectation (so this target cannot show a
+      misfit of the parabola);
+    * ``target='values'``: the intervals of the fitted values at the design's vθ
+      (:func:`fitted_value_intervals`; bootstrap: percentiles of the refitted values) against the
+      truth's own values there — for a truth that is not a parabola, what a user of the model needs.
+
+    The intervals of one replicate share its draws, so the rate's interval clusters by replicate
+    (:func:`clustered_rate`); the Wilson interval that treats all intervals as independent is given
+    for comparison.
+
+    Returns
+    -------
+    DataFrame (and, with ``return_hits``, {method: hits (reps, intervals)})
+        Per method: intervals, covered, rate, rate_lo, rate_hi (clustered), design_effect,
+        rate_lo_independent, rate_hi_independent, the rate per term (coefficients) and over the mean
+        and the covariance components.
     """
+    if target not in ("coefficients", "values"):
+        raise ValueError(f"target must be 'coefficients' or 'values', got {target!r}")
     rng = np.random.default_rng(seed)
-    X_true = true_coefficients(truth, robot.LEG_LENGTH_M)
-    truth_vec = np.concatenate([X_true[s].T.reshape(-1) for s in SIDES])  # side, component, term order
+    d0 = robot.LEG_LENGTH_M
+    if target == "coefficients":
+        X_true = true_coefficients(truth, d0, design)
+        truth_vec = np.concatenate([X_true[s].T.reshape(-1) for s in SIDES])  # side, component, term order
+    else:
+        tv = _true_values(truth, design, d0)
     hits = {m: [] for m in methods}
+    comp_of = None
     for r in range(reps):
-        groups, legs = draw_groups(truth, n_legs, rng)
+        groups, legs = draw_groups(truth, n_legs, rng, d0, design)
         for m in methods:
-            if m == "bootstrap":
-                df = bootstrap_intervals(legs, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
-            elif m == "parametric":
-                df = parametric_bootstrap_intervals(groups, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
+            if target == "coefficients":
+                if m == "bootstrap":
+                    df = bootstrap_intervals(legs, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
+                elif m == "parametric":
+                    df = parametric_bootstrap_intervals(groups, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level)
+                else:
+                    df = coefficient_intervals(groups, m, level)
+                t = truth_vec
             else:
-                df = coefficient_intervals(groups, m, level)
-            hits[m].append((df["lower"].to_numpy() <= truth_vec) & (truth_vec <= df["upper"].to_numpy()))
+                df = _value_intervals(groups, legs, m, level, n_boot, rng)
+                t = np.array([tv[(row.side, row.component, round(row.vtheta, 9))] for row in df.itertuples()])
+            comp_of = df["component"].to_numpy()
+            term_of = df["term"].to_numpy() if "term" in df else None
+            hits[m].append((df["lower"].to_numpy() <= t) & (t <= df["upper"].to_numpy()))
     rows = []
-    terms = np.tile(TERMS, 2 * len(COMPONENTS))
+    is_mean = np.isin(comp_of, _E)
     for m in methods:
         H = np.array(hits[m])
-        k, n = int(H.sum()), H.size
-        lo, hi = _wilson(k, n, level)
-        rows.append({"method": m, "intervals": n, "covered": k, "rate": k / n, "rate_lo": lo, "rate_hi": hi,
-                     **{f"rate_{t}": float(H[:, terms == t].mean()) for t in TERMS},
-                     "rate_mean_components": float(H[:, np.tile(np.repeat(np.arange(9) < 3, 3), 2)].mean()),
-                     "rate_cov_components": float(H[:, np.tile(np.repeat(np.arange(9) >= 3, 3), 2)].mean())})  # fmt: skip
-    return pd.DataFrame(rows)
+        cl = clustered_rate(H, level)
+        row = {"method": m, "intervals": H.size, "covered": int(H.sum()), "rate": cl["rate"], "rate_lo": cl["lo"],
+               "rate_hi": cl["hi"], "design_effect": cl["design_effect"], "rate_lo_independent": cl["lo_independent"],
+               "rate_hi_independent": cl["hi_independent"]}  # fmt: skip
+        if term_of is not None:
+            row.update({f"rate_{t}": float(H[:, term_of == t].mean()) for t in TERMS})
+        row.update({"rate_mean_components": float(H[:, is_mean].mean()), "rate_cov_components": float(H[:, ~is_mean].mean())})
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    return (out, {m: np.array(h) for m, h in hits.items()}) if return_hits else out
+
+
+def _value_intervals(groups, legs, method, level, n_boot, rng) -> pd.DataFrame:
+    """Intervals of the fitted values at the groups' vθ by one method (bootstrap: percentiles)."""
+    if method in ("sampling", "ols"):
+        return fitted_value_intervals(groups, method, level)
+    if method != "bootstrap":
+        raise ValueError(f"target 'values': method must be 'sampling', 'ols' or 'bootstrap', got {method!r}")
+    est = fitted_value_intervals(groups, "sampling", level)
+    _, draws = bootstrap_intervals(legs, n_boot=n_boot, seed=int(rng.integers(2**31)), level=level, return_draws=True)
+    lo, hi = 50 * (1 - level), 50 * (1 + level)
+    out = est.copy()
+    for side in SIDES:
+        sel = (out["side"] == side).to_numpy()
+        v = out.loc[sel, "vtheta"].to_numpy()
+        comp = out.loc[sel, "component"].to_numpy()
+        D = np.einsum("kt,bti->bki", design_matrix(v), draws[side])  # (B, k, 9)
+        idx = np.array([COMPONENTS.index(c) for c in comp])
+        vals = D[:, np.arange(len(v)), idx]
+        ql, qh = np.percentile(vals, [lo, hi], axis=0)
+        out.loc[sel, "lower"], out.loc[sel, "upper"], out.loc[sel, "se"] = ql, qh, vals.std(axis=0, ddof=1)
+    out["method"] = "bootstrap"
+    return out
 
 
 def physical_coverage(
-    params: PhysicsParams, n_legs: int = 40, reps: int = 100, seed: int = 0, level: float = 0.95, lever: str = "mirrored"
-) -> pd.DataFrame:
+    params: PhysicsParams, n_legs: int = 40, reps: int = 100, seed: int = 0, level: float = 0.95, lever: str = "mirrored",
+    design: Sequence[GroupStats] | None = None, return_hits: bool = False,
+):  # fmt: skip
     """Coverage of the physical model's parameter intervals (estimate ± z·se) over simulated experiments.
 
     Legs from :func:`jou_lib.physics.simulate_leg_errors` (the simulator's physics) for the five
-    trajectories; per parameter: the truth, the mean estimate, its spread, the mean stated standard
-    error and the fraction of intervals containing the truth.
+    trajectories (or ``design``'s groups, :func:`draw_groups`); per parameter: the truth, the mean
+    estimate, its spread, the mean stated standard error and the fraction of intervals containing the
+    truth, with its Wilson interval (one interval per parameter and replicate: independent). With
+    ``return_hits``: also the hits (reps, parameters), whose pooled rate is correlated within a
+    replicate (:func:`clustered_rate`).
     """
     rng = np.random.default_rng(seed)
     truth = {"lever_x": params.lever_left[0], "lever_y": params.lever_left[1],
@@ -363,19 +539,21 @@ def physical_coverage(
     z = _sps.norm.ppf(0.5 + level / 2)
     est, se = [], []
     for _ in range(reps):
-        groups, _ = draw_groups(params, n_legs, rng)
+        groups, _ = draw_groups(params, n_legs, rng, design=design)
         f = fit_physical_model(groups, lever=lever)
         est.append(f.estimate)
         se.append(f.stderr)
     E, S = pd.DataFrame(est), pd.DataFrame(se)
-    rows = []
+    rows, H = [], []
     for k in E.columns:
         t = truth[k]
         cov = ((E[k] - z * S[k] <= t) & (t <= E[k] + z * S[k])).to_numpy()
+        H.append(cov)
         lo, hi = _wilson(int(cov.sum()), len(cov), level)
         rows.append({"parameter": k, "truth": t, "mean": E[k].mean(), "sd": E[k].std(ddof=1), "mean_se": S[k].mean(),
                      "rate": cov.mean(), "rate_lo": lo, "rate_hi": hi})  # fmt: skip
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    return (out, np.array(H).T) if return_hits else out
 
 
 # --- 2. prediction: leave-one-velocity-out ---------------------------------------------------
@@ -452,6 +630,79 @@ def lovo_summary(cv: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out).set_index("model")
 
 
+def lovo_regions(cv: pd.DataFrame, groups: Sequence[GroupStats]) -> pd.Series:
+    """Whether each held-out prediction of :func:`lovo_cv` interpolates or extrapolates in vθ.
+
+    ``'extrapolation'`` when the held-out vθ is the smallest or the largest of its side's
+    IMU-initialised groups (the parabola through the other three is evaluated outside them),
+    ``'interpolation'`` otherwise.
+    """
+    span = {}
+    for side in SIDES:
+        v = [g.vtheta for g in _side_groups(groups, side)]
+        span[side] = (min(v), max(v))
+    out = [("extrapolation" if np.isclose(vt, span[side_of(vx)][0]) or np.isclose(vt, span[side_of(vx)][1]) else "interpolation")
+           for vx, vt in zip(cv["vx"], cv["vtheta"])]  # fmt: skip
+    return pd.Series(out, index=cv.index, name="region")
+
+
+def lovo_breakdown(cv: pd.DataFrame, groups: Sequence[GroupStats], exclude: Sequence[tuple[float, float]] = ()) -> pd.DataFrame:
+    """RMS leave-one-velocity-out errors of the means per model, split into interpolation and
+    extrapolation (:func:`lovo_regions`), for all held-out groups and without the ``exclude``-d
+    (vx, vθ) groups (left out of the evaluation only; they still enter the other folds' fits).
+
+    Returns
+    -------
+    DataFrame
+        One row per (subset, model, region ∈ interpolation, extrapolation, all): n, rms_e_x, rms_e_y
+        (mm), rms_e_theta (mrad), and for each of e_x, e_y, e_θ the share of the sum of squares
+        contributed by the largest single prediction (``top_share_*``) and that group (``top_*``).
+    """
+    cv = cv.assign(region=lovo_regions(cv, groups))
+    excl = np.zeros(len(cv), bool)
+    for vx, vt in exclude:
+        excl |= np.isclose(cv["vx"], vx) & np.isclose(cv["vtheta"], vt)
+    label = "without " + ", ".join(f"({vx:+.1f}, {vt:+.1f})" for vx, vt in exclude) if exclude else None
+    subsets = [("all groups", np.ones(len(cv), bool))] + ([(label, ~excl)] if exclude else [])
+    rows = []
+    for sname, keep in subsets:
+        for m in dict.fromkeys(cv["model"]):
+            for region in ("interpolation", "extrapolation", "all"):
+                sel = keep & (cv["model"] == m).to_numpy() & ((cv["region"] == region).to_numpy() if region != "all" else True)
+                sub = cv[sel]
+                r = {"subset": sname, "model": m, "region": region, "n": len(sub)}
+                for c in _E:
+                    e2 = sub[f"err_{c}"].to_numpy() ** 2
+                    r[f"rms_{c}"] = float(np.sqrt(e2.mean()) * 1e3) if len(e2) else math.nan
+                for c in _E:
+                    e2 = sub[f"err_{c}"].to_numpy() ** 2
+                    if len(e2) and e2.sum() > 0:
+                        k = int(np.argmax(e2))
+                        r[f"top_share_{c}"] = float(e2[k] / e2.sum())
+                        r[f"top_{c}"] = f"({sub['vx'].iloc[k]:+.1f}, {sub['vtheta'].iloc[k]:+.1f})"
+                    else:
+                        r[f"top_share_{c}"], r[f"top_{c}"] = math.nan, ""
+                rows.append(r)
+    return pd.DataFrame(rows)
+
+
+def mean_residuals(groups: Sequence[GroupStats], model) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Observed − predicted mean errors (G, 3; m, m, rad) of a model on the IMU-initialised groups, and
+    the groups' sampling standard errors √(Σ_ii/n) (G, 3). ``model``: a quadratic model
+    (:func:`jou_lib.model.fit_model`) or a physical one (:func:`jou_lib.physics.fit_physical_model`)."""
+    used = [g for g in groups if g.imu_ok]
+    res = []
+    for g in used:
+        if hasattr(model, "params"):
+            side = (getattr(model, "meta", {}) or {}).get("sides", {}).get(g.trajectory) or side_of_group(g.vx, g.vtheta)
+            mu = model.mean_cov(g.vx, g.vtheta, g.d0, side)[0]
+        else:
+            mu = np.asarray(model.side(g.vx).mean_cov(g.vtheta)[0]) * g.d0 / model.d0
+        res.append(g.mean - np.asarray(mu))
+    se = np.array([np.sqrt(np.diag(g.cov) / g.n) for g in used])
+    return np.array(res), se
+
+
 def lever_arm_table(groups: Sequence[GroupStats], fit: PhysicalFit) -> pd.DataFrame:
     """Per IMU-initialised group: the observed mean, the lever-arm term (L) of the fit, the whole
     physical prediction and the residual (m, rad), with the heading change φ and the side."""
@@ -487,7 +738,14 @@ def lever_arm_evidence(groups: Sequence[GroupStats], readout: bool = True) -> di
     dict
         ``fits`` {mirrored, per_side, none: PhysicalFit}, ``table`` (:func:`lever_arm_table` of the
         mirrored fit), ``f_stat``, ``f_p`` (null vs mirrored), ``explained_by_lever``,
-        ``explained_by_physics``, ``ss_dependence`` (m²), ``chi2_ratio_none_mirrored``.
+        ``explained_by_physics``, ``ss_dependence`` (m²), ``chi2_ratio_none_mirrored``, and the RMS
+        (m) over the turning groups' e_x and e_y of the vθ-dependence (``rms_dependence``) and of what
+        the lever-arm term and the whole physical fit leave of it (``rms_left_by_lever``,
+        ``rms_left_by_physics``).
+
+        The F test takes the mirrored fit's χ²/dof as a common error scale, i.e. it treats the misfit
+        as noise spread evenly over the groups; when χ²/dof ≫ 1 that is an assumption, not a fact —
+        :func:`jou_lib.lever_arm.nested_test` calibrates such comparisons by a parametric bootstrap.
     """
     fits = {lv: fit_physical_model(groups, lever=lv, readout=readout) for lv in ("mirrored", "per_side", "none")}
     fm, f0 = fits["mirrored"], fits["none"]
@@ -520,6 +778,9 @@ def lever_arm_evidence(groups: Sequence[GroupStats], readout: bool = True) -> di
         "explained_by_physics": 1.0 - float(np.sum(np.square(res_p))) / ss,
         "ss_dependence": ss,
         "chi2_ratio_none_mirrored": f0.chi2_mean / fm.chi2_mean,
+        "rms_dependence": float(np.sqrt(np.mean(np.square(dep)))),
+        "rms_left_by_lever": float(np.sqrt(np.mean(np.square(res_l)))),
+        "rms_left_by_physics": float(np.sqrt(np.mean(np.square(res_p)))),
     }
 
 
@@ -566,6 +827,23 @@ def psd_check(model, vtheta_range: tuple[float, float] = (-0.3, 0.3), n: int = 6
         i = int(np.argmin(w))
         rows.append({"side": side, "min_eigenvalue": float(w[i]), "at_vtheta": float(v[i]),
                      "non_psd_fraction": float(bad.mean()), "non_psd": ", ".join(spans) or "none"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def psd_at_points(model, groups: Sequence[GroupStats]) -> pd.DataFrame:
+    """The model's covariance at the measured vθ: one row per IMU-initialised group's (side, vθ)
+    with the variances c_xx, c_yy, c_θθ (SI per d0), the smallest eigenvalue, and whether Σ is PSD
+    there. A negative variance at a vθ that was measured is a misfit of the data, not an artefact of
+    extrapolation."""
+    rows = []
+    for side in SIDES:
+        fit = getattr(model, side)
+        for g in sorted(_side_groups(groups, side), key=lambda g: g.vtheta):
+            y = np.asarray(fit.evaluate(g.vtheta), dtype=float)
+            S = vec_to_cov(y[3:])
+            w = float(np.linalg.eigvalsh(S)[0])
+            rows.append({"side": side, "vtheta": g.vtheta, "c_xx": S[0, 0], "c_yy": S[1, 1], "c_thetatheta": S[2, 2],
+                         "min_eigenvalue": w, "psd": w >= 0})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -664,11 +942,15 @@ def consistency(r: ArrayLike, S: ArrayLike, level: float = 0.95) -> dict:
 
     Also per component (``nees_x``, ``nees_y``, ``nees_theta``: the mean of r_i²/Σ_ii, 1 when
     consistent, bounds ``nees1_lo``/``nees1_hi`` from χ²(n)/n): an average NEES near 3 can hide a
-    covariance of the wrong shape, too large in one direction and too small in another.
+    covariance of the wrong shape, too large in one direction and too small in another. A covariance
+    that is not positive definite gives the error an infinite NEES (outside every region); ``not_pd``
+    counts them.
     """
     r = np.asarray(r, dtype=float)
     S = np.asarray(S, dtype=float)
-    e = nees(r, S)
+    ok = np.linalg.eigvalsh(S)[:, 0] > 0  # a covariance that is not positive definite has no NEES: ∞
+    e = np.full(len(r), math.inf)
+    e[ok] = nees(r[ok], S[ok])
     n = len(e)
     lo, hi = anees_bounds(n, 3, level)
     lo1, hi1 = anees_bounds(n, 1, level)
@@ -678,7 +960,7 @@ def consistency(r: ArrayLike, S: ArrayLike, level: float = 0.95) -> dict:
     return {"n": n, "anees": float(e.mean()), "anees_lo": lo, "anees_hi": hi,
             "anees_ok": bool(lo <= e.mean() <= hi), "coverage": float(inside.mean()), "coverage_lo": clo,
             "coverage_hi": chi, "nees_x": float(per[0]), "nees_y": float(per[1]), "nees_theta": float(per[2]),
-            "nees1_lo": lo1, "nees1_hi": hi1}  # fmt: skip
+            "nees1_lo": lo1, "nees1_hi": hi1, "not_pd": int((~ok).sum())}  # fmt: skip
 
 
 @dataclass
@@ -825,6 +1107,86 @@ def simulate_tracks(
                 path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T[k, :, :2, 2], axis=0).T))])
                 out.append(LegTrack(name, side, vx, v, True, T[k], idx, T_ref, path[idx], "", 0, k + 1))
     return out
+
+
+def quadratic_tracks(
+    model,
+    loops: int,
+    rng: np.random.Generator,
+    checkpoints: Sequence[float] = (1.0, 2.0),
+    d: float = robot.LEG_LENGTH_M,
+    n_steps: int = 300,
+) -> list[LegTrack]:
+    """Leg tracks of the five trajectories with a quadratic model as the truth, without bags.
+
+    A quadratic model (4.58) states the error only at d0, and (4.68) scales it linearly with the
+    distance the odometry reports (7.1). Taken as a truth along the leg, the error e(s) =
+    p(T_L(s)⁻¹ T_O(s)) after s metres of odometry is a Gaussian random walk with drift: independent
+    increments of mean µ Δ/d0 and covariance Σ Δ/d0 per step Δ = d/``n_steps`` (µ, Σ the model's at
+    the leg's (vx, vθ), Σ made PSD as the simulator draws it), so that e(s) ~ N(µ s/d0, Σ s/d0) —
+    exactly N(µ, Σ) at the leg end, and at every distance what (4.68) says. The odometry drives the
+    commanded arc (κ = vθ/vx) for exactly d metres, ``T_O(s)``; the reference is
+    ``T_L(s) = T_O(s) se2(e(s))⁻¹`` (noise-free), so that the accumulator's distance is the one the
+    truth is scaled with.
+
+    This truth is the quadratic model's own account of the distance: it favours the linear scaling
+    of (4.68)/(7.3) and carries no physics (a heading error does not turn into a lateral one).
+    """
+    from .simulate.uncertainty import MODEL_TRAJECTORIES
+
+    out = []
+    idx = np.array([int(round(c / d * n_steps)) for c in checkpoints if 0 < c < d] + [n_steps])
+    s = np.linspace(0.0, d, n_steps + 1)
+    step = d / n_steps
+    for name, vt in MODEL_TRAJECTORIES:
+        side = "LEFT" if vt >= 0 else "RIGHT"
+        for vx, v in ((0.5, vt), (-0.5, -vt)):
+            mu, S = model.side(vx).mean_cov(v)
+            mu = np.asarray(mu, dtype=float) / model.d0
+            L = np.linalg.cholesky(nearest_psd(np.asarray(S, dtype=float) / model.d0) + 1e-18 * np.eye(3))
+            incr = mu * step + rng.standard_normal((loops, n_steps, 3)) @ L.T * math.sqrt(step)
+            E = np.concatenate([np.zeros((loops, 1, 3)), np.cumsum(incr, axis=1)], axis=1)[:, idx]  # (K, m, 3)
+            T_O = arc(v / vx, s * np.sign(vx))  # (n + 1, 3, 3) the commanded arc, κ σ = (vθ/|vx|) s
+            for k in range(loops):
+                T_L = T_O[idx] @ se2_inv(se2(E[k, :, 0], E[k, :, 1], E[k, :, 2]))
+                out.append(LegTrack(name, side, vx, v, True, T_O, idx, T_L, s[idx], "", 0, k + 1))
+    return out
+
+
+def fair_consistency(truth, seed: int, loops: int = 30, train_loops: int = 20, n_steps: int = 300,
+                     checkpoints: Sequence[float] = (1.0, 2.0), tracks: Sequence[LegTrack] | None = None) -> dict:  # fmt: skip
+    """Both models fitted to the first ``train_loops`` loops of a simulated truth and judged on the rest.
+
+    ``truth``: :class:`PhysicsParams` (tracks from :func:`simulate_tracks`) or a quadratic model
+    (:func:`quadratic_tracks`); or pass ``tracks`` (e.g. from bags, :func:`extract_tracks`). The
+    quadratic model is fitted to the training legs' group statistics (4.58), the physical model to
+    them and to the covariances at the intermediate checkpoints (readout free), as in notebook 05; both
+    are run in the §7 accumulator over every held-out leg with both scalings
+    (:func:`consistency_table`).
+
+    Returns
+    -------
+    dict
+        ``table`` (:func:`consistency_table` with a ``seed`` column), ``quadratic``, ``physical``
+        (the fits), ``groups`` (training statistics), ``train``, ``test`` (tracks).
+    """
+    from .legs import group_statistics
+    from .model import fit_model
+
+    rng = np.random.default_rng(seed)
+    if tracks is None:
+        make = simulate_tracks if isinstance(truth, PhysicsParams) else quadratic_tracks
+        tracks = make(truth, loops, rng, checkpoints=checkpoints, n_steps=n_steps)
+    train = [t for t in tracks if t.loop <= train_loops]
+    test = [t for t in tracks if t.loop > train_loops]
+    if not train or not test:
+        raise JouError("fair_consistency", f"loops 1 … {train_loops} fit and the rest are held out: one of the two is empty")
+    groups, _ = group_statistics(tracks_legs(train), outlier_alpha=None)
+    quad = fit_model(groups)
+    phys = fit_physical_model(groups, readout=True, cov_groups=checkpoint_groups(train))
+    table = consistency_table({"quadratic": quad, "physical": phys}, test)
+    table.insert(0, "seed", int(seed))
+    return {"table": table, "quadratic": quad, "physical": phys, "groups": groups, "train": train, "test": test}
 
 
 def tracks_legs(tracks: Sequence[LegTrack]) -> pd.DataFrame:

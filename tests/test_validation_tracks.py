@@ -79,3 +79,41 @@ def test_physics_dataset_is_made_once(tmp_path):
     assert other == first and (tmp_path / "d" / ".complete").read_text().endswith("(1.5,))")
     tr = V.extract_tracks(other[:1])
     assert all(len(t.index) == 2 for t in tr)  # one checkpoint at 1.5 m and the leg end
+
+
+def test_the_simulator_puts_the_reference_at_the_lever_arm(tmp_path):
+    """A lever arm like the one fitted to the published statistics (ahead of the centre, near the centre
+    line): with noise-free odometry the legs extracted from the bags have exactly the mean error of
+    jou_lib.physics (eq. (L) plus scale, drift, turn bias), up to the Leica's noise — so the facing
+    triplet's reflector 3 sits where ℓ says and the legs are still found."""
+    from jou_lib.legs import extract_bag_legs
+    from jou_lib.physics import predict_mean, side_of_group
+
+    params = PhysicsParams(lever_left=(0.16, 0.03), lever_right=(0.16, -0.03), scale=0.014, drift=-0.004,
+                           turn_bias=-0.018, q_long=0.0, q_lat=0.0, q_theta=0.0)  # fmt: skip
+    res = simulate_uncertainty(tmp_path / "geom", seed=2, physics=params, loops=1, checkpoints=())
+    old = PhysicsParams(scale=params.scale, drift=params.drift, turn_bias=params.turn_bias)  # robot.py's layout
+    n = far = 0
+    for bag in res.bags:
+        legs, _ = extract_bag_legs(bag)
+        assert len(legs) == 2
+        for leg in legs:
+            side = side_of_group(leg["vx"], leg["vtheta"])
+            got = np.array([leg["e_x"], leg["e_y"], leg["e_theta"]])
+            want = predict_mean(params, leg["vx"], leg["vtheta"], 3.0, side)
+            # the Leica's noise (≈ 20 µm per coordinate) moves the heading of a 0.4 m triplet by ≈ 0.07 mrad
+            np.testing.assert_allclose(got[:2], want[:2], atol=1e-3)
+            assert abs(got[2] - want[2]) < 5e-4
+            far += np.abs(predict_mean(old, leg["vx"], leg["vtheta"], 3.0, side) - want)[:2].max() > 0.01
+            n += 1
+    assert n == 10 and far >= 8  # the test can tell the layouts apart
+    # the bag's facing triplet: reflector 3 at the lever arm, the triplet shifted rigidly (same shape)
+    from jou_lib import robot
+
+    for side in ("LEFT", "RIGHT"):
+        legs = U._Legs(np.array([0.5]), np.array([0.1]), np.array([3.0]), np.zeros((1, 3)), np.zeros((1, 3)),
+                       np.zeros(1, bool), np.ones(1, np.int64), True)  # fmt: skip
+        b = U._Bag(legs, np.eye(3), side, params, np.random.default_rng(0), ())
+        idx = list(robot.triplet_indices(side))
+        np.testing.assert_allclose(b.triplet_R[2, :2], params.lever(side), atol=1e-15)
+        np.testing.assert_allclose(b.triplet_R - b.triplet_R[2], robot.REFLECTORS_R[idx] - robot.REFLECTORS_R[idx[2]], atol=1e-15)

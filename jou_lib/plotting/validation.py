@@ -77,11 +77,14 @@ def plot_coefficient_intervals(intervals: dict[str, pd.DataFrame], components: S
     return axes
 
 
-def plot_interval_coverage(coverage: pd.DataFrame, level: float = 0.95, ax=None, label_col: str = "method"):
-    """Coverage rate of each method's intervals (with its 95 % Wilson interval) against the level."""
+def plot_interval_coverage(coverage: pd.DataFrame, level: float = 0.95, ax=None, label_col: str = "method",
+                           colour_col: str | None = None):  # fmt: skip
+    """Coverage rate of each row's intervals (with the 95 % interval of the rate: ``rate_lo``,
+    ``rate_hi``) against the level; colours by ``colour_col`` (default ``label_col``) in
+    :data:`METHOD_STYLE`."""
     ax = axes_or_new(ax, (3.4, 2.4))
     for i, r in enumerate(coverage.itertuples()):
-        name = getattr(r, label_col)
+        name = getattr(r, colour_col or label_col)
         colour = METHOD_STYLE.get(name, ("#1f77b4", name))[0]
         ax.errorbar(r.rate * 100, i, xerr=[[(r.rate - r.rate_lo) * 100], [(r.rate_hi - r.rate) * 100]], fmt="o",
                     color=colour, capsize=3)  # fmt: skip
@@ -132,15 +135,19 @@ def plot_lever_arm_fit(groups: Sequence[GroupStats], fit, quadratic=None, vtheta
     return axes
 
 
-def plot_lovo_errors(cv: pd.DataFrame, axes=None):
-    """Leave-one-velocity-out prediction errors of the held-out groups' means, per model."""
+def plot_lovo_errors(cv: pd.DataFrame, axes=None, regions: pd.Series | None = None):
+    """Leave-one-velocity-out prediction errors of the held-out groups' means, per model; with
+    ``regions`` (:func:`jou_lib.validation.lovo_regions`) the extrapolated groups are marked "(extr.)"."""
     import matplotlib.pyplot as plt
 
     if axes is None:
         _, axes = plt.subplots(1, 3, figsize=(7.2, 2.6), sharey=True)
     colours = {"quadratic": "#7f7f7f", "physical": "#1f77b4"}
     keys = list(dict.fromkeys(zip(cv["vx"], cv["vtheta"])))
-    labels = [f"({vx:+.1f}, {vt:+.1f})" for vx, vt in keys]
+    extr = set()
+    if regions is not None:
+        extr = {(vx, vt) for vx, vt, r in zip(cv["vx"], cv["vtheta"], regions) if r == "extrapolation"}
+    labels = [f"({vx:+.1f}, {vt:+.1f})" + (" (extr.)" if (vx, vt) in extr else "") for vx, vt in keys]
     y = np.arange(len(keys))
     for ax, comp in zip(axes, ("e_x", "e_y", "e_theta")):
         f = _UNIT[comp][1]
