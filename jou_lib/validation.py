@@ -11,14 +11,24 @@ covariance everywhere, and the consistency (NEES) of the accumulated covariance 
   ``'bootstrap'``: legs resampled with replacement within each group (percentile intervals); needs
   the legs. ``'parametric'``: Gaussian legs drawn from the published statistics (no legs needed;
   the same assumptions as 'sampling').
+* **Coverage** (:func:`coverage_study`, :func:`physical_coverage`): how often the intervals contain a
+  known truth over simulated experiments, for the coefficients or for the fitted values at the
+  design's vθ (:func:`fitted_value_intervals` — the target a truth that is not a parabola gives), on
+  the simulator's five trajectories or a given design (e.g. the thesis's published groups); the rate's
+  interval clusters by replicate (:func:`clustered_rate`), whose intervals share its legs.
 * **Leave-one-velocity-out** (:func:`lovo_cv`): each trajectory (a forward vθ and its backward leg)
-  is held out, both models are fitted to the others and predict its mean and covariance.
+  is held out, both models are fitted to the others and predict its mean and covariance;
+  :func:`lovo_breakdown` separates interpolation (inner vθ) from extrapolation (the ends) and can
+  leave single groups out of the evaluation.
 * **Positive semi-definiteness** (:func:`psd_check`, :func:`fit_cholesky_model`): the six
   covariance entries of the quadratic model are fitted independently; a fit of a Cholesky factor
   ``Σ(vθ) = L(vθ) L(vθ)ᵀ`` with L quadratic in vθ is PSD everywhere.
 * **Consistency** (:func:`nees`, :func:`anees_bounds`, :func:`accumulate_tracks`): the normalised
   estimation error squared ``rᵀ Σ⁻¹ r`` of held-out legs, averaged, against its χ² bounds; and the
-  fraction of legs inside the 95 % region.
+  fraction of legs inside the 95 % region. :func:`fair_consistency` fits both models to simulated
+  legs of a physical truth (:func:`simulate_tracks`) or a quadratic one along the leg
+  (:func:`quadratic_tracks`) and judges them on held-out legs, so that each model can be judged on a
+  truth it was not built from. :func:`psd_at_points` checks Σ at the measured vθ themselves.
 
 Pure math except :func:`extract_tracks`, which reads bags through :mod:`jou_lib.bags`.
 """
