@@ -865,6 +865,13 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
     return _BagResult(legs, skip, notes, ref.side, tracks)
 
 
+def _worker_init() -> None:
+    """A worker process reads with one thread: the processes already share the CPUs."""
+    from .bags import fast
+
+    fast.FAST_THREADS = 1
+
+
 def _run_bag(args: tuple) -> _BagResult | JouError:
     try:
         return _bag_legs(*args)
@@ -961,7 +968,7 @@ def extract_legs(
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
     if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs)
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
         results = pool.map(_run_bag, args)
     else:
         pool = None
