@@ -24,6 +24,10 @@ def test_notebook_structure(path):
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert "parameters" in code[0].metadata.get("tags", []), "the first code cell is the tagged parameters cell"
     assert sum("parameters" in c.metadata.get("tags", []) for c in code) == 1
+    setups = re.findall(r"^SETUP\w* = \"([^\"]+\.yaml)\"", code[0].source, re.M)
+    assert setups, "the parameters cell names a setup (SETUP = \"../data/setups/….yaml\")"
+    for s in setups:
+        assert (path.parent / s).resolve().is_file(), f"the setup {s} named in the parameters cell exists"
     counts = [c.execution_count for c in code]
     assert counts == list(range(1, len(code) + 1)), "executed top to bottom in one clean run (counts 1..N)"
     for c in code:
