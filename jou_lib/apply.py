@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from . import robot
-from .formats.common import atomic_write
+from .formats.common import atomic_write, check_output, refuse_inputs
 from .formats.model import read_any_model
 from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
 from .errors import JouError
@@ -98,21 +98,26 @@ def apply_model(
     -------
     DataFrame
         Columns :data:`POSES_COLUMNS`, one row per filtered odometry message. ``attrs``: imu_ok,
-        n_updates, n_projected (non-PSD increments replaced), scaling, model kind.
+        n_updates, n_projected (non-PSD increments replaced), scaling, model kind, notes (lines of
+        text: a quadratic model applied at commanded vθ outside the range it was fitted on).
 
     Raises
     ------
     JouError
-        A missing file or topic, an unreadable model, a bad argument.
+        A missing file or topic, a ``/cmd_vel`` without messages, an unreadable model, a bad
+        argument, an ``out`` that is one of the inputs.
     """
     from .bags import list_topics, read_topics  # only the bag module imports rosbags
 
     if scaling not in SCALINGS:
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
-    if not update_distance > 0:
-        raise JouError("update distance", f"must be > 0 m, got {update_distance}")
-    if not reference_speed > 0:
-        raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
+    if not 0 < update_distance < np.inf:
+        raise JouError("update distance", f"must be a finite number > 0 m, got {update_distance}")
+    if not 0 < reference_speed < np.inf:
+        raise JouError("reference speed", f"must be a finite number > 0 m/s, got {reference_speed}")
+    if out is not None:  # before any work: a bad output path, or one that is an input
+        check_output(out)
+        refuse_inputs([out], [bag, model if isinstance(model, (str, os.PathLike)) else None])
     if isinstance(model, (str, os.PathLike)):
         model = read_any_model(model)
     bag = Path(bag)
@@ -127,6 +132,8 @@ def apply_model(
     filt, raw, cmd = (tables[t] for t in need)
     if len(filt) == 0:
         raise JouError(f"{bag.name}: {robot.TOPIC_ODOM_FILTERED}", "no messages")
+    if len(cmd) == 0:  # without commands every pose would get the forward, straight model
+        raise JouError(f"{bag.name}: {robot.TOPIC_CMD_VEL}", "no messages: the commanded velocities choose the model's side and vtheta")
     imu_ok = _imu_state(raw, filt)
     poses = _planar(filt)
     t_f = filt["time_ns"].to_numpy(np.int64)
@@ -154,14 +161,39 @@ def apply_model(
             acc.reset(st.pose)
             acc.step(pose, vx_m[i], vt_m[i], apply)  # re-anchor at this EKF pose
             since = 0.0
+    notes = _range_notes(model, vx_m, vt_m, moving) if apply else []
     df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
     df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
     df = df.astype({"applied": bool, "update": bool})
     df.attrs.update(imu_ok=imu_ok, n_updates=n_updates, n_projected=acc.n_projected, scaling=scaling,
-                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name)  # fmt: skip
+                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name, notes=notes)  # fmt: skip
     if out is not None:
         write_poses(df, out)
     return df
+
+
+def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray) -> list[str]:
+    """Where a quadratic model is applied outside the vθ it was fitted on (its extrapolation)."""
+    if not isinstance(model, QuadraticModel):
+        return []
+    notes = []
+    for side, sel in (("forward", moving & (vx_m >= 0)), ("backward", moving & (vx_m < 0))):
+        if not sel.any():
+            continue
+        fitted = getattr(model, side).vtheta
+        used = vt_m[sel]
+        if not fitted:
+            notes.append(f"the model's {side} side records no fitted vtheta: cannot tell whether the commands "
+                         f"(vtheta {used.min():g} … {used.max():g} rad/s) lie inside its range")  # fmt: skip
+            continue
+        lo, hi = min(fitted), max(fitted)
+        out = (used < lo - 1e-9) | (used > hi + 1e-9)
+        if out.any():
+            notes.append(
+                f"{int(out.sum())} of {int(sel.sum())} {side} poses are commanded at vtheta {used[out].min():g} … "
+                f"{used[out].max():g} rad/s, outside the fitted range [{lo:g}, {hi:g}]: the model is extrapolated there"
+            )
+    return notes
 
 
 def write_poses(df: pd.DataFrame, path: str | os.PathLike) -> None:

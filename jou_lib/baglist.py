@@ -64,13 +64,10 @@ def parse_baglist(path: str | os.PathLike) -> Baglist:
         ``where`` is ``FILE:LINE``: a bad side, a missing or non-positive count, a missing bag
         file, extra fields, a bag listed twice, an empty baglist or one without bags.
     """
+    from .formats.common import read_text  # a regular file, UTF-8 with or without a byte-order mark
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise JouError(str(path), "no such baglist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise JouError(str(path), f"cannot read the baglist: {err}") from err
+    text = read_text(path, what="baglist")
     lines = text.splitlines()
     side = title = None
     header_line = 0

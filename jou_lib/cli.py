@@ -1,26 +1,66 @@
 """The ``jou`` command line: a thin layer over the library (SPEC §4).
 
-Every subcommand calls one library function. User errors (:class:`jou_lib.errors.JouError`)
-end with exit status 1 and one line ``jou: error: <where>: <what>``; usage errors exit 2.
+Every subcommand calls one library function. User errors (:class:`jou_lib.errors.JouError`,
+operating-system errors included: a read-only folder, a full disk, a closed stdout) end with exit
+status 1 and one line ``jou: error: <where>: <what>``; usage errors exit 2. SIGINT, SIGTERM and
+SIGHUP end with one line and exit status 128 + the signal (130, 143, 129), temporary files removed
+and earlier outputs intact. ``--out`` is checked before any work: never one of the inputs.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
 from .errors import JouError
+from .formats.common import Interrupted, interrupt, os_reason, pending_interrupt, reset_interrupts
 
 __all__ = ["main", "build_parser"]
+
+
+def _is_folder_name(path: str) -> bool:
+    return path.endswith(("/", os.sep)) or Path(path).name in ("", ".", "..")
+
+
+def _outputs(*paths, folder: bool = False, inputs=()) -> Path:
+    """Check ``--out`` (and the other files a command writes) before any work: a usable path
+    (:func:`~jou_lib.formats.common.check_output`) that is none of the inputs. Returns the first."""
+    from .formats.common import check_output, refuse_inputs
+
+    if paths and paths[0] == "":
+        raise JouError("--out", "an empty path; give a file or folder name")
+    checked = [check_output(p, folder=folder) for p in paths]
+    refuse_inputs(paths, inputs)
+    return checked[0]
+
+
+def _finite(flag: str, value: float, low: float, high: float = math.inf, low_open: bool = False, high_open: bool = False) -> None:
+    """A number option must be finite and inside its range (``nan`` fails every comparison)."""
+    ok = math.isfinite(value) and (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
+    if not ok:
+        lo, hi = ("(" if low_open else "[") + f"{low:g}", f"{high:g}" + (")" if high_open else "]")
+        raise JouError(flag, f"must be a finite number in {lo}, {hi}, got {value!r}")
+
+
+def _note(line: str) -> None:
+    """A decision reported on stderr (a stderr that cannot be written does not stop the command)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr)
 
 
 def _cmd_fit(args: argparse.Namespace) -> str:
     from .formats import read_stats, write_model
     from .model import fit_model
 
+    _outputs(args.out, inputs=[args.stats])
     groups = read_stats(args.stats)
     model = fit_model(groups, source=str(args.stats))
     n_used = sum(g.imu_ok for g in groups)
@@ -35,6 +75,7 @@ def _cmd_fit(args: argparse.Namespace) -> str:
 def _cmd_simulate(args: argparse.Namespace) -> str:
     from . import simulate
 
+    _outputs(args.out, folder=True)
     if args.experiment == "uncertainty":
         physics = None
         if args.physics is not None:
@@ -42,6 +83,7 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 
             if args.truth is not None:
                 raise JouError("--physics", "give either --truth or --physics, not both")
+            _outputs(Path(args.out) / "truth.yaml", inputs=[args.physics])  # the simulator writes the parameters there
             physics = read_physical_model(args.physics).params
         res = simulate.simulate_uncertainty(
             args.out, seed=args.seed, truth=args.truth, loops=args.loops, compression=args.compression, progress=None,
@@ -57,37 +99,51 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 
 
 def _cmd_extract(args: argparse.Namespace) -> str:
+    from .baglist import parse_baglist
     from .formats import write_legs
     from .legs import extract_legs
 
-    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage)
+    lists = [parse_baglist(b) for b in args.baglists]
+    _outputs(args.out, inputs=[*args.baglists, *(e.bag for bl in lists for e in bl.entries)])
+    legs = extract_legs(lists, progress=None, salvage=args.salvage)
     for note in legs.attrs.get("notes", []):
-        print(f"jou extract: {note}", file=sys.stderr)
+        _note(f"jou extract: {note}")
     write_legs(legs, args.out)
     return f"jou extract: {len(legs)} legs from {len(args.baglists)} baglist(s) -> {args.out}"
 
 
 def _cmd_stats(args: argparse.Namespace) -> str:
     from .formats import write_stats
-    from .formats.common import atomic_write
+    from .formats.common import atomic_write, deferred_interrupts
     from .groups import group_statistics
 
+    _finite("--alpha", args.alpha, low=0.0, high=1.0, high_open=True)
+    _finite("--d0", args.d0, low=0.0)
+
+    removed = Path(args.out).with_suffix(".removed.csv") if not _is_folder_name(args.out) else Path(args.out)
+    _outputs(args.out, removed, inputs=args.legs)
     groups, removals = group_statistics(
         args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=None if args.d0 == 0 else args.d0
     )
+    dups = removals[removals["reason"] == "duplicate leg"]
+    if len(dups):
+        first = dups.iloc[0]
+        _note(f"jou stats: {len(dups)} leg(s) given twice (the same bag, leg and t_start_ns; the first: {first['bag']} "
+              f"leg {first['leg']}): counted once, listed in {removed.name}")  # fmt: skip
     for r in removals.itertuples():
+        if r.reason == "duplicate leg":
+            continue
         if r.reason == "outlier":
-            print(
+            _note(
                 f"jou stats: removed outlier {r.bag} leg {r.leg} ({r.trajectory}, vx {r.vx:g}, vtheta {r.vtheta:g}, "
-                f"imu_ok {r.imu_ok}): p = {r.p_value:.2g} < {r.threshold:.2g}",
-                file=sys.stderr,
+                f"imu_ok {r.imu_ok}): p = {r.p_value:.2g} < {r.threshold:.2g}"
             )
         else:
-            print(f"jou stats: {r.trajectory} (vx {r.vx:g}, vtheta {r.vtheta:g}, imu_ok {r.imu_ok}): {r.reason}", file=sys.stderr)
-    write_stats(groups, args.out)
-    removed = Path(args.out).with_suffix(".removed.csv")
-    with atomic_write(removed, "w", newline="", encoding="utf-8") as fh:
-        removals.to_csv(fh, index=False, lineterminator="\n")
+            _note(f"jou stats: {r.trajectory} (vx {r.vx:g}, vtheta {r.vtheta:g}, imu_ok {r.imu_ok}): {r.reason}")
+    with deferred_interrupts():  # STATS.csv and its removals: both old or both new
+        write_stats(groups, args.out)
+        with atomic_write(removed, "w", newline="", encoding="utf-8") as fh:
+            removals.to_csv(fh, index=False, lineterminator="\n")
     n_out = int((removals["reason"] == "outlier").sum())
     return f"jou stats: {len(groups)} groups, {n_out} outliers removed (listed in {removed.name}) -> {args.out}"
 
@@ -96,9 +152,10 @@ def _cmd_vive(args: argparse.Namespace) -> str:
     from .formats.common import atomic_write
     from .vive import vive_errors
 
-    errors = vive_errors(args.data)
-    out = Path(args.out)
+    out = _outputs(args.out, folder=True)
     table = out / "vive_errors.csv"
+    _outputs(table)
+    errors = vive_errors(args.data)
     with atomic_write(table, "w", newline="", encoding="utf-8") as fh:
         errors.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
     return f"jou vive: {len(errors)} stops, largest centroid error {errors['error'].max() * 1e3:.1f} mm -> {table}"
@@ -107,8 +164,12 @@ def _cmd_vive(args: argparse.Namespace) -> str:
 def _cmd_apply(args: argparse.Namespace) -> str:
     from .apply import apply_model
 
+    _finite("--update-distance", args.update_distance, low=0.0, low_open=True)
+    _outputs(args.out, inputs=[args.model, args.bag])
     df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance)
     a = df.attrs
+    for note in a.get("notes", []):
+        _note(f"jou apply: note: {note}")
     state = {True: "initialised", False: "NOT initialised (model not applied)", None: "undecided (model not applied)"}[a["imu_ok"]]
     return (f"jou apply: {len(df)} poses, {a['n_updates']} updates every {args.update_distance:g} m, IMU {state}, "
             f"{a['kind']} model, {a['scaling']} scaling -> {args.out}")  # fmt: skip
@@ -117,6 +178,8 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 def _cmd_rosparam(args: argparse.Namespace) -> str:
     from .formats import read_any_model, write_rosparam
 
+    _finite("--update-distance", args.update_distance, low=0.0, low_open=True)
+    _outputs(args.out, inputs=[args.model])
     doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
     ns = next(iter(doc))
     return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
@@ -125,6 +188,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 def _cmd_tum(args: argparse.Namespace) -> str:
     from .trajectories import export_tum
 
+    _outputs(args.out, folder=True)
     paths = export_tum(args.bag, args.out)
     return f"jou tum: {', '.join(p.name for p in paths)} -> {args.out}"
 
@@ -132,6 +196,7 @@ def _cmd_tum(args: argparse.Namespace) -> str:
 def _cmd_export(args: argparse.Namespace) -> str:
     from .bags import export_bag
 
+    _outputs(args.out, folder=True)
     files = export_bag(args.bag, args.out, topics=args.topics, fmt=args.format, progress=None)
     return f"jou export: {len(files)} topic file(s) ({args.format}) -> {args.out}"
 
@@ -206,18 +271,82 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The signals that end ``jou`` cleanly: temporary files removed, earlier outputs kept, one line.
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+@contextlib.contextmanager
+def _interrupts_raise():
+    """SIGINT, SIGTERM and SIGHUP raise :class:`~jou_lib.formats.common.Interrupted` while ``jou``
+    runs (so every ``finally`` removes its temporary files); a signal the caller ignores (``nohup``)
+    stays ignored. The previous handlers come back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    reset_interrupts()
+    old = {}
+    for sig in _SIGNALS:
+        prev = signal.getsignal(sig)
+        if prev is not signal.SIG_IGN:
+            old[sig] = prev
+            signal.signal(sig, interrupt)
+    try:
+        yield
+    finally:
+        for sig, prev in old.items():
+            signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
+
+
+def _error(where: str, what: str) -> int:
+    _note(f"jou: error: {JouError(where, what)}")
+    return 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``jou``; returns the exit status (0 ok, 1 user error, 2 usage error)."""
+    """Run ``jou``; returns the exit status (0 ok, 1 user error, 2 usage error, 128 + n after
+    signal n: 130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        summary = args.func(args)
-    except JouError as err:
-        print(f"jou: error: {err}", file=sys.stderr)
-        return 1
-    if summary:
-        print(summary)
+    with _interrupts_raise():
+        try:
+            if sys.stdout is None or sys.stdout.closed:  # started with stdout closed (>&-)
+                raise JouError("stdout", "closed; nothing done (redirect it, e.g. > /dev/null)")
+            summary = args.func(args)
+            if pending_interrupt() is not None:
+                raise Interrupted(pending_interrupt())
+        except JouError as err:
+            if pending_interrupt() is not None:
+                return _interrupted(args, pending_interrupt())
+            _note(f"jou: error: {err}")
+            return 1
+        except Interrupted as sig:
+            return _interrupted(args, sig.signum)
+        except KeyboardInterrupt:
+            return _interrupted(args, signal.SIGINT)
+        except OSError as err:  # a last resort: every known case is a JouError naming its file
+            return _error(err.filename or f"jou {args.command}", os_reason(err))
+        if summary:
+            try:
+                print(summary)
+                sys.stdout.flush()
+            except (OSError, ValueError) as err:
+                _stdout_to_devnull()
+                why = os_reason(err) if isinstance(err, OSError) else "closed"
+                return _error("stdout", f"cannot write the summary ({why}); the output itself was written")
     return 0
+
+
+def _interrupted(args: argparse.Namespace, signum: int) -> int:
+    _error(f"jou {args.command}", f"interrupted by {signal.Signals(signum).name}; no partial or temporary file left")
+    return 128 + int(signum)
+
+
+def _stdout_to_devnull() -> None:
+    """After a failed write to stdout, point it at /dev/null, so that Python's flush at exit does
+    not print a second error (the recipe of the Python documentation on SIGPIPE)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 __all__ = ["JouError"]
 
+#: Every character :meth:`str.splitlines` breaks at, shown escaped (``\\n``) in a place.
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
 
 class JouError(Exception):
     """A user-facing error bound to a place (a file, ``FILE:LINE``, a CSV row, a topic).
@@ -22,6 +25,6 @@ class JouError(Exception):
     """
 
     def __init__(self, where: str, what: str) -> None:
-        self.where = str(where)
-        self.what = " ".join(str(what).split())  # one line, always
+        self.where = str(where).translate(_LINE_BREAKS)  # one line, always: a newline in a path shows as \n
+        self.what = " ".join(str(what).split())
         super().__init__(f"{self.where}: {self.what}")

@@ -145,6 +145,7 @@ def group_statistics(
     ----------
     legs : DataFrame, LEGS.csv path, or a sequence of them
     outlier_alpha : float or None
+        In [0, 1); None or 0: no outlier test.
     ddof : int
         1: Σe = 1/(n − 1) Σ (e − µ)(e − µ)ᵀ (as numpy.cov); 0: the 1/n of (4.56).
     d0 : float or None
@@ -158,13 +159,25 @@ def group_statistics(
         In the order the groups first appear in the legs.
     removals : DataFrame
         Columns :data:`REMOVAL_COLUMNS`: one row per removed leg (``reason`` 'outlier', with
-        the leave-one-out d², T², F, p-value and the threshold alpha/n) and per reported group.
+        the leave-one-out d², T², F, p-value and the threshold alpha/n), per reported group, and
+        per leg given twice (``reason`` 'duplicate leg': the same bag, leg and t_start_ns, counted
+        once).
 
     Raises
     ------
     JouError
-        Missing columns, or no group with more than 3 legs.
+        Missing columns, no group with more than 3 legs, an ``outlier_alpha`` outside [0, 1), a
+        non-finite or non-positive ``d0``, statistics that are not finite (absurd values).
     """
+    if outlier_alpha is not None and (
+        isinstance(outlier_alpha, bool) or not isinstance(outlier_alpha, (int, float, np.integer, np.floating))
+        or not 0 <= outlier_alpha < 1
+    ):  # fmt: skip
+        raise JouError("alpha", f"the outlier test level must lie in [0, 1) (0: keep every leg), got {outlier_alpha!r}")
+    if d0 is not None and (isinstance(d0, bool) or not isinstance(d0, (int, float, np.integer, np.floating)) or not 0 < d0 < np.inf):
+        raise JouError("d0", f"the leg length must be a finite number > 0 m (or None: the median distance), got {d0!r}")
+    if ddof not in (0, 1):
+        raise JouError("ddof", f"must be 0 or 1, got {ddof!r}")
     df, names = _as_legs(legs)
     where = ", ".join(names) or "legs"
     need = list(GROUP_KEYS) + list(_E) + ["distance"]
@@ -178,6 +191,7 @@ def group_statistics(
     alpha = float(outlier_alpha or 0.0)
     out: list[GroupStats] = []
     records: list[dict] = []
+    df = _drop_duplicate_legs(df, records)
     sizes: list[str] = []
     for key, grp in df.groupby(list(GROUP_KEYS), sort=False):
         traj, vx, vth, imu = key
@@ -209,6 +223,10 @@ def group_statistics(
         if alpha > 0 and n0 < len(_E) + 2:
             records.append({**head, "reason": "no outlier test", "n_group": n0})
         mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
+        if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+            big = float(np.max(np.abs(kept[list(_E)].to_numpy(float))))
+            raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
+                           f"the mean or covariance is not finite (errors up to {big:.3g}): the legs hold absurd values")  # fmt: skip
         out.append(
             GroupStats(
                 trajectory=str(traj), vx=float(vx), vtheta=float(vth), imu_ok=bool(imu),
@@ -223,6 +241,25 @@ def group_statistics(
         raise JouError(where, f"no group has {MIN_LEGS_FOR_COVARIANCE} or more legs ({'; '.join(sizes)})")
     removals = pd.DataFrame(records, columns=list(REMOVAL_COLUMNS))
     return out, removals
+
+
+#: The columns that identify one leg of one recording: the same leg read twice has the same values.
+LEG_IDENTITY = ("bag", "leg", "t_start_ns")
+
+
+def _drop_duplicate_legs(df: pd.DataFrame, records: list[dict]) -> pd.DataFrame:
+    """Legs given twice (a LEGS.csv passed twice, legs of one bag in two files) counted once;
+    each repeat is recorded with ``reason`` 'duplicate leg'."""
+    key = [c for c in LEG_IDENTITY if c in df.columns]
+    if len(key) < len(LEG_IDENTITY):
+        return df
+    dup = df.duplicated(subset=key, keep="first")
+    for _, leg in df[dup].iterrows():
+        records.append(
+            {**{c: leg[c] for c in ("trajectory", "vx", "vtheta", "bag", "leg", "loop", "direction") if c in df.columns},
+             "imu_ok": bool(leg["imu_ok"]), "reason": "duplicate leg"}
+        )  # fmt: skip
+    return df[~dup]
 
 
 def outlier_mask(legs: pd.DataFrame, removals: pd.DataFrame | None) -> NDArray[np.bool_]:

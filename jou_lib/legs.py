@@ -51,6 +51,7 @@ from . import robot
 from .accumulator import imu_initialised
 from .baglist import Baglist, parse_baglist
 from .errors import JouError
+from .formats.common import os_reason
 from .formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from .geometry import p, pose_from_triplet, relative_error, se2, se2_inv, se3_inv, yaw_from_quaternion
 
@@ -171,8 +172,17 @@ def _read_bag(bag: Path, salvage: bool = False, notes: list[str] | None = None) 
     except JouError:
         if not salvage or bag.suffix != ".bag":
             raise
-        with tempfile.TemporaryDirectory() as tmp:
-            report = salvage_bag(bag, Path(tmp) / bag.name)
+        try:  # cleaned up at exit even if a signal comes between here and the with
+            tmpdir = tempfile.TemporaryDirectory(prefix="jou-salvage-")
+        except OSError as err:
+            raise JouError(str(bag), f"salvage: cannot create a temporary folder in {tempfile.gettempdir()}: {os_reason(err)}") from err
+        with tmpdir as tmp:
+            try:
+                report = salvage_bag(bag, Path(tmp) / bag.name)
+            except JouError as err:
+                if not err.where.startswith(tmp):
+                    raise
+                raise JouError(str(bag), f"salvage: cannot write the salvaged bag in {tempfile.gettempdir()}: {err.what}") from err
             if notes is not None:
                 notes.append(f"salvage: {report}")
             return _read_bag(Path(tmp) / bag.name)
@@ -459,6 +469,49 @@ def _stamp_notes(bag: str, tables: dict[str, pd.DataFrame]) -> list[str]:
     return out
 
 
+def _file_key(path: Path) -> tuple[int, int] | Path:
+    """One file, however it is named (a symbolic or hard link): its device and inode."""
+    try:
+        st = os.stat(path)
+        return (st.st_dev, st.st_ino)
+    except OSError:
+        return path.resolve()
+
+
+def _unique_baglists(lists: list[Baglist], notes: list[str]) -> list[Baglist]:
+    """The baglists, each file once (one given twice is reported and read once)."""
+    seen: dict = {}
+    out = []
+    for bl in lists:
+        key = _file_key(bl.path)
+        if key in seen:
+            notes.append(f"{bl.path} is given twice (also as {seen[key].path}): read once")
+            continue
+        seen[key] = bl
+        out.append(bl)
+    return out
+
+
+def _unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, object]]:
+    """(baglist, entry) per bag, each bag file once: one bag in two baglists, or under two names
+    (a hard or symbolic link), is reported and counted once (where it is first listed)."""
+    seen: dict = {}
+    jobs = []
+    for bl in lists:
+        for entry in bl.entries:
+            key = _file_key(entry.bag)
+            if key in seen:
+                first_bl, first = seen[key]
+                notes.append(
+                    f"{bl.path.name}:{entry.line}: {entry.bag.name} is the same bag as {first.bag.name} "
+                    f"({first_bl.path.name}:{first.line}): counted once"
+                )
+                continue
+            seen[key] = (bl, entry)
+            jobs.append((bl, entry))
+    return jobs
+
+
 def extract_legs(
     baglists: Iterable[Baglist | str | os.PathLike],
     progress: bool = False,
@@ -477,6 +530,8 @@ def extract_legs(
     loop and is left out too. Nothing of this is an error: it is reported in
     ``df.attrs['skipped']`` (dicts: baglist, bag, leg, t_start_ns, t_end_ns, reason) and as
     lines of text in ``df.attrs['notes']`` (a bag with fewer loops than wanted, legs left out).
+    A baglist given twice is read once, and a bag listed twice (in two baglists, or under two
+    names: a symbolic or hard link) is counted once, where it is first listed; both are noted.
 
     Parameters
     ----------
@@ -500,14 +555,15 @@ def extract_legs(
     lists = [b if isinstance(b, Baglist) else parse_baglist(b) for b in baglists]
     if not lists:
         raise JouError("extract", "no baglist given")
-    jobs = [(bl, entry) for bl in lists for entry in bl.entries]
+    notes: list[str] = []
+    lists = _unique_baglists(lists, notes)
+    jobs = _unique_bags(lists, notes)
     if progress:
         from tqdm import tqdm
 
         jobs = tqdm(jobs, desc="bags", unit="bag")
     rows: list[dict] = []
     skipped: list[dict] = []
-    notes: list[str] = []
     loop_no: dict[str, int] = {}
     tracks: list[LegTrack] = []
     for bl, entry in jobs:

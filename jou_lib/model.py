@@ -121,7 +121,8 @@ def fit_model(groups: Iterable[GroupStats], source: str = "") -> QuadraticModel:
     Raises
     ------
     JouError
-        When a sign of vx has fewer than three distinct vθ, or the d0 differ.
+        When a sign of vx has fewer than three distinct vθ, the d0 differ, or the fit is not
+        finite (absurd statistics, e.g. e_x = 1e308).
     """
     where = source or "statistics"
     used = [g for g in groups if g.imu_ok]
@@ -141,7 +142,11 @@ def fit_model(groups: Iterable[GroupStats], source: str = "") -> QuadraticModel:
                 f"with imu_ok = true ({', '.join(f'{v:g}' for v in vts) or 'none'}); a quadratic fit needs 3",
             )
         v = np.array([g.vtheta for g in rows])
-        X, res = fit_quadratic(v, np.array([g.b_row for g in rows]))
+        B = np.array([g.b_row for g in rows])
+        with np.errstate(over="ignore", invalid="ignore"):
+            X, res = fit_quadratic(v, B)
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(res))):
+            raise JouError(where, f"{side}: the fit is not finite (statistics up to {np.max(np.abs(B)):.3g}): the statistics hold absurd values")
         fits[side] = SideFit(X, res, tuple(float(x) for x in v))
     return QuadraticModel(d0=d0s[0], **fits)
 

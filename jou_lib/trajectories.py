@@ -46,15 +46,24 @@ def leica_trajectories(bag: str | os.PathLike) -> dict[str, tuple[NDArray[np.int
 def export_tum(bag: str | os.PathLike, out_dir: str | os.PathLike, poses: pd.DataFrame | None = None) -> list[Path]:
     """Write ``<bag>_reference.tum``, ``<bag>_filtered.tum``, ``<bag>_raw.tum`` (at the Leica
     messages) and, given a POSES table of :func:`jou_lib.apply.apply_model`, ``<bag>_corrected.tum``."""
+    from .formats.common import check_output, deferred_interrupts, refuse_inputs
+
     bag = Path(bag)
-    out = Path(out_dir)
+    out = check_output(out_dir, folder=True)
+    stem = Path(os.path.abspath(bag)).stem  # 'jou tum .' (a ROS2 bag folder): the folder's name
+    if not stem:
+        raise JouError(str(bag), "the bag has no name to name the TUM files after")
+    names = [f"{stem}_{n}.tum" for n in ("reference", "filtered", "raw")] + ([f"{stem}_corrected.tum"] if poses is not None else [])
+    refuse_inputs([out / n for n in names], [bag])
+    trajectories = leica_trajectories(bag)
     paths = []
-    for name, (t, P) in leica_trajectories(bag).items():
-        path = out / f"{bag.stem}_{name}.tum"
-        write_tum(path, t, P, comment=f"{bag.name}: {name} at the Leica messages (jou tum)")
-        paths.append(path)
-    if poses is not None:
-        path = out / f"{bag.stem}_corrected.tum"
-        write_tum(path, poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
-        paths.append(path)
+    with deferred_interrupts():  # the files of one bag are written together: all old or all new
+        for name, (t, P) in trajectories.items():
+            path = out / f"{stem}_{name}.tum"
+            write_tum(path, t, P, comment=f"{bag.name}: {name} at the Leica messages (jou tum)")
+            paths.append(path)
+        if poses is not None:
+            path = out / f"{stem}_corrected.tum"
+            write_tum(path, poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
+            paths.append(path)
     return paths

@@ -10,6 +10,9 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import JouError
+from ..formats.common import (
+    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, os_reason, refuse_inputs, user_umask,
+)  # fmt: skip
 from .codecs import SUPPORTED_MSGTYPES
 from .reader import list_topics, read_topics
 
@@ -82,7 +85,7 @@ def export_bag(
         wanted = [t for t, mt in list_topics(path).items() if mt in SUPPORTED_MSGTYPES]
     else:
         wanted = [topics] if isinstance(topics, str) else list(dict.fromkeys(topics))
-    out = Path(out_dir)
+    out = check_output(out_dir, folder=True)
     targets: dict[str, Path] = {}
     for topic in wanted:
         stem = export_name(topic)
@@ -91,15 +94,19 @@ def export_bag(
         if clash is not None:
             raise JouError(str(target), f"topics {clash} and {topic} would both be written here")
         targets[topic] = target
+    for target in targets.values():
+        check_output(target)
+    refuse_inputs(targets.values(), [path])
     tables = read_topics(path, wanted, progress=progress)
     temps: list[tuple[Path, Path]] = []
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        ensure_folder(out)
         for topic, target in targets.items():
             df = tables.pop(topic)  # free each table once written
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=out)
-            os.close(fd)
-            temps.append((Path(tmp), target))
+            with deferred_interrupts():  # a signal is taken once the name is in temps: it is removed
+                fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(target.name), suffix=".tmp", dir=out)
+                os.close(fd)
+                temps.append((Path(tmp), target))
             table = pa.Table.from_pandas(df, preserve_index=False)
             meta = {**(table.schema.metadata or {}), b"jou": json.dumps(df.attrs).encode()}
             table = table.replace_schema_metadata(meta)
@@ -108,11 +115,14 @@ def export_bag(
                 pq.write_table(table, tmp)
             else:
                 pa_csv.write_csv(table, tmp)
-        for tmp, target in temps:
-            os.replace(tmp, target)
+            os.chmod(tmp, 0o666 & ~user_umask())
+        with deferred_interrupts():  # all files or none: an interrupt waits for the renames
+            for tmp, target in temps:
+                os.replace(tmp, target)
     except (OSError, pa.ArrowException) as err:
         where = next((str(t) for tmp, t in temps[-1:]), str(out))
-        raise JouError(where, f"cannot write the export: {err}") from err
+        reason = os_reason(err) if isinstance(err, OSError) else str(err)
+        raise JouError(where, f"cannot write the export: {reason}") from err
     finally:
         for tmp, _ in temps:
             with contextlib.suppress(FileNotFoundError):

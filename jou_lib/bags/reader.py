@@ -25,6 +25,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from ..errors import JouError
+from ..formats.common import require_regular_file
 from .codecs import _CODECS, _Codec, _supported_text, columns
 from .common import _NS, _unreadable, _want_progress, _where_topic
 from .fast import _index_topics, _read_fast, _read_ros1_index
@@ -68,6 +69,7 @@ class _Bag:
         self.path = Path(path)
         if not self.path.exists():
             raise JouError(self.given, "no such file or directory")
+        require_regular_file(self.path, folder_ok=True, what="bag")  # /dev/zero would be read forever
         if self.path.is_file() and self.path.suffix != ".bag" and self._has_ros1_magic():
             raise JouError(self.given, "this is a ROS1 bag, but ROS1 bags must be named *.bag to be read")
         ros2 = self.path.suffix != ".bag"  # AnyReader's own rule

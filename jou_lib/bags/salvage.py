@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..formats.common import atomic_write
+from ..formats.common import atomic_write, check_output, os_reason, refuse_inputs, require_regular_file
 from ..errors import JouError
 from .common import _NS
 from .fast import _DECOMPRESS
@@ -59,15 +59,17 @@ def salvage_bag(path: str | os.PathLike, out_path: str | os.PathLike) -> Salvage
     Raises
     ------
     JouError
-        If the file is not a ROS1 bag or holds no complete chunk.
+        If the file is not a ROS1 bag or holds no complete chunk, ``out_path`` is the bag itself,
+        or the new bag cannot be written (``where``: ``out_path``).
     """
     path, out_path = Path(path), Path(out_path)
+    require_regular_file(path, what="bag")
+    check_output(out_path)
+    refuse_inputs([out_path], [path])
     try:
         raw = path.read_bytes()
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
     except OSError as err:
-        raise JouError(str(path), f"cannot read: {err}") from err
+        raise JouError(str(path), f"cannot read: {os_reason(err)}") from err
     if raw[:13] != _ROS1_MAGIC:
         raise JouError(str(path), "not a ROS1 bag (no '#ROSBAG V2.0' line): nothing to salvage")
     try:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
@@ -18,6 +16,7 @@ from rosbags.rosbag1 import WriterError as Ros1WriterError
 from rosbags.typesys import Stores, get_typestore
 
 from ..errors import JouError
+from ..formats.common import check_output, os_reason, temporary_folder, user_umask
 from .codecs import _CODECS, _Q, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
 
@@ -194,31 +193,30 @@ def write_bag(
     ts = _ros1_typestore()
     prepared = [(topic, *_prepare(path.name, topic, mt, df), df.attrs) for topic, (mt, df) in topics.items()]
 
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmpdir = tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as err:
-        raise JouError(given, f"cannot write the bag: {err}") from err
-    tmp = Path(tmpdir) / path.name  # rosbags' Writer wants a path that does not exist yet
-    try:
-        writer = Ros1Writer(tmp)
-        if compression is not None:
-            writer.set_compression(Ros1Writer.CompressionFormat[compression.upper()])
-        with writer:
-            plans: list[_Plan] = []
-            for topic, mt, codec, stamps, times, values, attrs in prepared:
-                frame_id = str(attrs.get("frame_id") or "")
-                child = str(attrs.get("child_frame_id") or "")
-                conn = writer.add_connection(topic, mt, typestore=ts)
-                encode = codec.encode if codec.encode is not None else _pose_array_encoder(ts)
-                msg = _template(ts, mt, frame_id, child)
-                plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
-            _write_interleaved(writer, ts, plans)
-        os.replace(tmp, path)
-    except (Ros1WriterError, OSError) as err:
-        raise JouError(given, f"cannot write the bag: {err}") from err
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
+    check_output(given)
+    with temporary_folder(path, given) as tmpdir:  # removed on any failure or interrupt
+        tmp = tmpdir / path.name  # rosbags' Writer wants a path that does not exist yet
+        try:
+            writer = Ros1Writer(tmp)
+            if compression is not None:
+                writer.set_compression(Ros1Writer.CompressionFormat[compression.upper()])
+            with writer:
+                plans: list[_Plan] = []
+                for topic, mt, codec, stamps, times, values, attrs in prepared:
+                    frame_id = str(attrs.get("frame_id") or "")
+                    child = str(attrs.get("child_frame_id") or "")
+                    conn = writer.add_connection(topic, mt, typestore=ts)
+                    encode = codec.encode if codec.encode is not None else _pose_array_encoder(ts)
+                    msg = _template(ts, mt, frame_id, child)
+                    plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
+                _write_interleaved(writer, ts, plans)
+            os.chmod(tmp, 0o666 & ~user_umask())
+            os.replace(tmp, path)
+        except (Ros1WriterError, OSError) as err:
+            cause = os_reason(err) if isinstance(err, OSError) else str(err)
+            if isinstance(err.__cause__ or err.__context__, OSError) and not isinstance(err, OSError):
+                cause = os_reason(err.__cause__ or err.__context__)
+            raise JouError(given, f"cannot write the bag: {cause}") from err
 
 
 def _write_interleaved(writer: Any, ts: Any, plans: list[_Plan]) -> None:

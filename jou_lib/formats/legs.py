@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..baglist import SIDES
 from ..errors import JouError
-from .common import atomic_write, parse_bool, read_csv_rows
+from .common import atomic_write, parse_bool, parse_float, parse_int, read_csv_rows
 
 __all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
 
@@ -57,7 +57,8 @@ def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
 def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
 
-    Lines starting with ``#`` are comments; the header must hold every column of
+    Lines starting with ``#`` before the header are comments (a row may start with ``#``: a
+    trajectory title); fields may be quoted (commas, quotes, newlines); the header must hold every column of
     :data:`LEG_COLUMNS` (extra columns are kept). Numbers must be finite except ``vive_*``
     (empty or NaN without a Vive). ``df.attrs['source_files']`` holds the file name.
     """
@@ -72,10 +73,10 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
         out = dict(rec)
         try:
             for c in _INT_COLUMNS:
-                out[c] = int(rec[c])
+                out[c] = parse_int(rec[c])
             for c in _FLOAT_COLUMNS:
                 s = rec[c].strip()
-                v = float("nan") if (s == "" and c in _NAN_OK) else float(s)
+                v = float("nan") if (s == "" and c in _NAN_OK) else parse_float(s)
                 if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
                     raise ValueError(f"{c} is not finite ({rec[c]!r})")
                 out[c] = v

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import fields
 from pathlib import Path
@@ -16,7 +15,7 @@ from .. import robot
 from ..errors import JouError
 from ..model import COMPONENTS, SIDES, QuadraticModel, SideFit
 from ..physics import NOISE_PARAMETERS, PhysicalFit, PhysicalModel, PhysicsParams
-from .common import atomic_write, read_yaml
+from .common import atomic_write, read_yaml, yaml_number
 
 __all__ = ["write_model", "read_model", "write_physical_model", "read_physical_model", "read_any_model"]
 
@@ -58,31 +57,56 @@ def write_model(model: QuadraticModel, path: str | os.PathLike, comment: str = "
 
 
 def _number(value, where: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise JouError(where, f"expected a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise JouError(where, f"value is not finite ({value!r})")
-    return x
+    return yaml_number(value, where)
+
+
+def _unknown_keys(doc: dict, known, where: str) -> None:
+    """A key the file format does not have is an error (a misspelt key would silently be ignored)."""
+    import difflib
+
+    for key in doc:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; expected {', '.join(map(str, known))}"
+            raise JouError(f"{where}: {key}", f"unknown key{hint}")
+
+
+#: Top-level keys of MODEL.yaml (``source``: a free text, as in the thesis's published model).
+MODEL_KEYS = ("d0", "meta", "source", "forward", "backward")
+_SIDE_KEYS = ("coefficients", "residuals", "vtheta")
 
 
 def read_model(path: str | os.PathLike) -> QuadraticModel:
-    """Read a ``MODEL.yaml``. Errors name the file and the key."""
+    """Read a ``MODEL.yaml``. Errors name the file and the key; a key the format does not have
+    (:data:`MODEL_KEYS`, per side ``coefficients``, ``residuals``, ``vtheta``, the components) is
+    an error, and numbers must be numbers (not ``true``, not a quoted string)."""
     path = Path(path)
     doc = read_yaml(path)
     if not isinstance(doc, dict):
         raise JouError(str(path), "expected a mapping with d0, forward, backward")
+    _unknown_keys(doc, MODEL_KEYS, str(path))
     if "d0" not in doc:
         raise JouError(f"{path}: d0", "missing")
     d0 = _number(doc["d0"], f"{path}: d0")
     if d0 <= 0:
         raise JouError(f"{path}: d0", f"must be > 0, got {d0}")
+    if doc.get("meta") is not None and not isinstance(doc["meta"], dict):
+        raise JouError(f"{path}: meta", "expected a mapping")
     sides = {}
     for side in SIDES:
         sec = doc.get(side)
         if not isinstance(sec, dict) or not isinstance(sec.get("coefficients"), dict):
             raise JouError(f"{path}: {side}", "missing, or without a 'coefficients' mapping")
+        for key in sec:
+            if key not in _SIDE_KEYS:
+                raise JouError(f"{path}: {side}.{key}", f"unknown key; expected {', '.join(_SIDE_KEYS)}")
+        residuals = sec.get("residuals") or {}
+        if not isinstance(residuals, dict):
+            raise JouError(f"{path}: {side}.residuals", "expected a mapping of the components")
+        for name, sub in (("coefficients", sec["coefficients"]), ("residuals", residuals)):
+            for key in sub:
+                if key not in COMPONENTS:
+                    raise JouError(f"{path}: {side}.{name}.{key}", f"unknown component; expected {', '.join(COMPONENTS)}")
         X = np.empty((3, len(COMPONENTS)))
         res = np.full(len(COMPONENTS), np.nan)
         for i, k in enumerate(COMPONENTS):
@@ -91,11 +115,13 @@ def read_model(path: str | os.PathLike) -> QuadraticModel:
             if not isinstance(abc, list) or len(abc) != 3:
                 raise JouError(where, "expected a list [a, b, c]")
             X[:, i] = [_number(x, where) for x in abc]
-            r = (sec.get("residuals") or {}).get(k)
+            r = residuals.get(k)
             if r is not None:
                 res[i] = _number(r, f"{path}: {side}.residuals.{k}")
-        vts = tuple(_number(v, f"{path}: {side}.vtheta") for v in sec.get("vtheta") or ())
-        sides[side] = SideFit(X, res, vts)
+        vts = sec.get("vtheta") or ()
+        if not isinstance(vts, (list, tuple)):
+            raise JouError(f"{path}: {side}.vtheta", "expected a list of the fitted vtheta")
+        sides[side] = SideFit(X, res, tuple(_number(v, f"{path}: {side}.vtheta") for v in vts))
     return QuadraticModel(d0=d0, meta=dict(doc.get("meta") or {}), **sides)
 
 
@@ -120,37 +146,34 @@ def write_physical_model(fit: PhysicalFit | PhysicsParams, path: str | os.PathLi
         fh.write(header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120))
 
 
+#: Keys of a physical model's file besides the parameters of :class:`~jou_lib.physics.PhysicsParams`
+#: (``stderr`` and ``fit``: what :func:`write_physical_model` records of a fit, not read back).
+PHYSICAL_KEYS = ("kind", "d0", "stderr", "fit") + tuple(f.name for f in fields(PhysicsParams))
+
+
 def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
-    """Read a physical model YAML (``kind: physical``). Errors name the file and the key."""
+    """Read a physical model YAML (``kind: physical``). Errors name the file and the key; a key
+    that is not a parameter (:data:`PHYSICAL_KEYS`: a misspelt one) is an error, not the default."""
     path = Path(path)
     doc = read_yaml(path)
     if not isinstance(doc, dict) or doc.get("kind") != "physical":
         raise JouError(str(path), "not a physical model (expected 'kind: physical')")
+    _unknown_keys(doc, PHYSICAL_KEYS, str(path))
     kw = {}
     for f in fields(PhysicsParams):
         if f.name not in doc:
             continue
-        v = doc[f.name]
-        try:
-            if isinstance(f.default, tuple):
-                if not isinstance(v, list) or len(v) != 2:
-                    raise ValueError("expected [x, y]")
-                kw[f.name] = (float(v[0]), float(v[1]))
-            else:
-                kw[f.name] = float(v)
-        except (TypeError, ValueError) as err:
-            raise JouError(f"{path}: {f.name}", str(err) if "expected" in str(err) else f"expected a number, got {v!r}") from None
-        vals = kw[f.name] if isinstance(kw[f.name], tuple) else (kw[f.name],)
-        if not all(math.isfinite(x) for x in vals):
-            raise JouError(f"{path}: {f.name}", "value is not finite")
+        v, where = doc[f.name], f"{path}: {f.name}"
+        if isinstance(f.default, tuple):
+            if not isinstance(v, list) or len(v) != 2:
+                raise JouError(where, "expected [x, y]")
+            kw[f.name] = (_number(v[0], where), _number(v[1], where))
+        else:
+            kw[f.name] = _number(v, where)
     for k in NOISE_PARAMETERS:
         if kw.get(k, 0.0) < 0:
             raise JouError(f"{path}: {k}", "a variance must be >= 0")
-    d0 = doc.get("d0", robot.LEG_LENGTH_M)
-    try:
-        d0 = float(d0)
-    except (TypeError, ValueError):
-        raise JouError(f"{path}: d0", f"expected a number, got {d0!r}") from None
+    d0 = _number(doc.get("d0", robot.LEG_LENGTH_M), f"{path}: d0")
     if not d0 > 0:
         raise JouError(f"{path}: d0", "must be > 0")
     return PhysicalModel(PhysicsParams(**kw), d0, {"source": path.name})

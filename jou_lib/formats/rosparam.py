@@ -27,6 +27,7 @@ mappings (XmlRpc types), keys:
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -56,6 +57,9 @@ def rosparam_dict(
     """The model as a ROS-parameter mapping ``{namespace: {...}}`` (keys in the module docstring)."""
     if scaling not in SCALINGS:
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
+    for name, value in (("update distance", update_distance), ("reference speed", reference_speed)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (0 < value < math.inf):
+            raise JouError(name, f"must be a finite number > 0, got {value!r}")
     physical = isinstance(model, PhysicalModel) or hasattr(model, "params")
     doc: dict = {
         "model": "physical" if physical else "quadratic",

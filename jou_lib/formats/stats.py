@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import JouError
 from ..statistics import COV_KEYS, GroupStats
-from .common import atomic_write, parse_bool, read_csv_rows
+from .common import atomic_write, parse_bool, parse_float, parse_int, read_csv_rows
 
 __all__ = ["STATS_COLUMNS", "read_stats", "write_stats"]
 
@@ -27,7 +27,7 @@ _FLOATS = ("vx", "vtheta", "d0", "e_x", "e_y", "e_theta") + COV_KEYS
 def read_stats(path: str | os.PathLike) -> list[GroupStats]:
     """Read a ``STATS.csv`` (SPEC §4). Errors name the file and the row.
 
-    Lines starting with ``#`` are comments. The header must hold every column of
+    Lines starting with ``#`` before the header are comments (a row may start with ``#``). The header must hold every column of
     :data:`STATS_COLUMNS` (extra columns are ignored); values must be finite numbers.
     """
     path = Path(path)
@@ -38,12 +38,12 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
         if None in rec or any(v is None for v in rec.values()):
             raise JouError(where, f"expected {len(reader.fieldnames)} fields")
         try:
-            kw = {c: float(rec[c]) for c in _FLOATS}
+            kw = {c: parse_float(rec[c]) for c in _FLOATS}
             bad = [c for c, v in kw.items() if not math.isfinite(v)]
             if bad:
                 raise ValueError(f"{bad[0]} is not finite ({rec[bad[0]]})")
-            kw["n"] = int(rec["n"])
-            kw["n_outliers"] = int(rec["n_outliers"])
+            kw["n"] = parse_int(rec["n"])
+            kw["n_outliers"] = parse_int(rec["n_outliers"])
             kw["imu_ok"] = parse_bool(rec["imu_ok"])
         except ValueError as err:
             raise JouError(where, str(err)) from None

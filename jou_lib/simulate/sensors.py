@@ -38,7 +38,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import robot
-from ..formats.common import atomic_write
+from ..formats.common import atomic_write, staged_folder
 from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [
@@ -405,11 +405,20 @@ def simulate_sensors(
     ``sensors_params.yaml``
         The simulation parameters of both runs (tilt, gyro bias true and estimated, …).
 
+    The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
+    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    it was.
+
     Returns
     -------
     dict mapping ``'bag_1loop'``, ``'bag_5loops'``, ``'truth_1loop'``, ``'truth_5loops'``,
     ``'params'`` to the paths written.
     """
+    return staged_folder(out_dir, lambda tmp: _write_sensors(tmp, seed, config))
+
+
+def _write_sensors(out_dir: str | os.PathLike, seed: int, config) -> dict[str, Path]:
+    """The files of :func:`simulate_sensors`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
     from ..bags import write_bag

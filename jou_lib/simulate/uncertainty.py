@@ -40,13 +40,11 @@ in ``truth_checkpoints.csv``. The IMU is always initialised in physics mode.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -74,6 +72,10 @@ from ..physics import PhysicsParams, odometry_paths
 from ..formats import write_physical_model
 from ..statistics import GroupStats
 from ..formats import read_stats
+from ..formats.common import (
+    check_output, deferred_interrupts, make_temporary_folder, publish_folder, refuse_inputs, relocated,
+    require_regular_file,
+)  # fmt: skip
 
 __all__ = [
     "SimulationResult",
@@ -91,6 +93,8 @@ __all__ = [
     "MODEL_LOOPS",
     "MODEL_TRAJECTORIES",
     "MAX_LOOPS_PER_BAG",
+    "MAX_LOOPS",
+    "MAX_RECORDING_H",
     "T_L_V",
     "leica_sigma",
     "TOPIC_LEICA_INTERMEDIATE",
@@ -135,6 +139,12 @@ GUIDANCE_HZ = 5.0
 OUTLIER_SIGMAS = 10.0  # injected outliers lie this many σ of e_y off
 MODEL_LOOPS = 40  # loops per trajectory with a MODEL.yaml truth
 MAX_LOOPS_PER_BAG = 20  # a segment of loops without the thesis's breaks is split into such bags
+#: The most loops of one trajectory and IMU state (``loops``, or n + n_outliers of a STATS truth):
+#: the thesis drove at most 40 per trajectory.
+MAX_LOOPS = 1000
+#: The longest recording (hours of simulated time, all bags) a simulation may write: about
+#: 0.55 GB of bags per hour (the default simulation is ≈ 1 h, 530 MB).
+MAX_RECORDING_H = 100.0
 #: The five trajectories with a MODEL.yaml truth: (name, forward vθ in rad/s).
 MODEL_TRAJECTORIES = (
     ("straight", 0.0), ("vtheta_+0.1", 0.1), ("vtheta_-0.1", -0.1), ("vtheta_+0.2", 0.2), ("vtheta_-0.2", -0.2),
@@ -320,7 +330,12 @@ def _plan_from_stats(
             f, b = f[0], b[0]
             if f.vx == 0 or b.vx == 0:
                 raise JouError(where, f"trajectory {name!r}: vx must not be 0")
+            for g in (f, b):
+                _check_truth_cov(g.cov, f"{where}: trajectory {name!r} (vx {g.vx:g}, vtheta {g.vtheta:g}, imu_ok {str(g.imu_ok).lower()})")
             n = max(f.n + f.n_outliers, b.n + b.n_outliers)
+            if loops is None and not (thesis and state in plan) and n > MAX_LOOPS:
+                raise JouError(where, f"trajectory {name!r}, imu_ok = {str(state).lower()}: n = {n} loops; "
+                                      f"the simulator drives at most {MAX_LOOPS} (MAX_LOOPS); give --loops")  # fmt: skip
             if thesis and loops is None:
                 bags = plan[state]
             elif loops is not None:
@@ -349,7 +364,7 @@ def _model_direction(model: QuadraticModel, vx: float, vtheta: float, d: float) 
 
 
 def _plan_from_model(
-    model: QuadraticModel, loops: int | None, imu_faults: int | Mapping[str, int] | None
+    model: QuadraticModel, loops: int | None, imu_faults: int | Mapping[str, int] | None, where: str = "truth"
 ) -> list[_Trajectory]:
     n = MODEL_LOOPS if loops is None else loops
     names = [name for name, _ in MODEL_TRAJECTORIES]
@@ -368,6 +383,8 @@ def _plan_from_model(
             raise JouError("imu_faults", f"{name}: expected an integer number of loops in 0 … {n}, got {k!r}")
         fwd = _model_direction(model, 0.5, vt, d)
         bwd = _model_direction(model, -0.5, -vt, d)
+        for dr in (fwd, bwd):
+            _check_truth_cov(dr.cov, f"{where}: trajectory {name!r} (vx {dr.vx:g}, vtheta {dr.vtheta:g})")
         segments = []
         if n - k > 0:
             segments.append(_Segment(True, _split(n - k), fwd, bwd))
@@ -378,6 +395,37 @@ def _plan_from_model(
 
 
 # --- drawing the errors ----------------------------------------------------------------------
+
+
+def _check_truth_cov(cov: NDArray[np.float64], where: str) -> None:
+    """A truth's covariance must be one: finite, symmetric, variances >= 0 and positive
+    semi-definite (eigenvalues >= -1e-9 of the largest, the rounding of a STATS.csv)."""
+    cov = np.asarray(cov, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        raise JouError(where, "the covariance is not finite")
+    names = ("c_xx", "c_yy", "c_thetatheta")
+    for i, k in enumerate(names):
+        if cov[i, i] < 0:
+            raise JouError(where, f"a negative variance {k} = {cov[i, i]:g}: not a covariance")
+    lam = np.linalg.eigvalsh((cov + cov.T) / 2)
+    if lam[0] < -1e-9 * max(abs(lam[-1]), np.finfo(float).tiny):
+        raise JouError(where, f"the covariance is not positive semi-definite (eigenvalues {', '.join(f'{x:.3g}' for x in lam)}): not a covariance")
+
+
+def _plan_duration_s(plan: list[_Trajectory]) -> float:
+    """Simulated recording time (s) of a plan: legs of the acceleration-limited profile and the
+    standstills, as :func:`_duration_s`, without drawing anything."""
+    total = 0.0
+    for traj in plan:
+        for seg in traj.segments:
+            per_loop = 0.0
+            for dr in (seg.forward, seg.backward):
+                vmax, d = abs(dr.vx), abs(dr.d)
+                t_acc = vmax / ACCEL_M_S2
+                t_move = 2 * math.sqrt(d / ACCEL_M_S2) if d < vmax * t_acc else 2 * t_acc + (d - vmax * t_acc) / vmax
+                per_loop += t_move + STANDSTILL_S
+            total += STANDSTILL_S * len(seg.bag_loops) + seg.loops * per_loop
+    return total
 
 
 def _cov_sqrt(cov: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -850,9 +898,7 @@ def _load_truth(truth):
         if not path.is_file():
             raise JouError(str(path), "the thesis's published statistics are missing; pass a truth file")
         return "default", path, read_stats(path)
-    path = Path(truth)
-    if not path.is_file():
-        raise JouError(str(path), "no such file")
+    path = require_regular_file(truth)  # a device (/dev/zero) is refused, not read forever
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return "stats", path, read_stats(path)
@@ -929,8 +975,10 @@ def simulate_uncertainty(
     Raises
     ------
     JouError
-        A missing or invalid truth file, ``loops < 1``, invalid ``imu_faults``, an unusable
-        ``out_dir``.
+        A missing or invalid truth file (a covariance that is not one: a negative variance, not
+        positive semi-definite), ``loops`` outside 1 … :data:`MAX_LOOPS`, a simulation longer
+        than :data:`MAX_RECORDING_H`, invalid ``imu_faults``, an unusable ``out_dir`` or one
+        where the truth file would be overwritten.
     """
     from ..bags import write_bag  # only the bag module imports rosbags
 
@@ -938,6 +986,9 @@ def simulate_uncertainty(
         raise JouError("seed", f"must be an integer >= 0, got {seed!r}")
     if loops is not None and (isinstance(loops, bool) or not isinstance(loops, (int, np.integer)) or loops < 1):
         raise JouError("loops", f"must be an integer >= 1, got {loops!r}")
+    if loops is not None and loops > MAX_LOOPS:
+        raise JouError("loops", f"at most {MAX_LOOPS} loops per trajectory and IMU state (MAX_LOOPS), got {loops}")
+    out = check_output(out_dir, folder=True)
     if physics is not None:
         if truth is not None:
             raise JouError("physics", "give either a truth file or physics parameters, not both")
@@ -954,16 +1005,19 @@ def simulate_uncertainty(
     if imu_faults is not None and kind != "model":
         raise JouError("imu_faults", "only with a MODEL.yaml truth; a STATS truth gives the IMU state per group")
     if kind == "model":
-        plan = _plan_from_model(content, loops, imu_faults)
+        plan = _plan_from_model(content, loops, imu_faults, str(truth_path))
     elif kind != "physics":
         plan = _plan_from_stats(content, str(truth_path), loops, outliers, thesis=kind == "default")
 
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise JouError(str(out), "exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    hours = _plan_duration_s(plan) / 3600
+    if not hours <= MAX_RECORDING_H:
+        raise JouError(str(truth_path) if truth_path is not None else "loops",
+                       f"the simulation would record {hours:.3g} h of bags (about {hours * 0.55:.3g} GB); the limit is "
+                       f"{MAX_RECORDING_H:g} h (MAX_RECORDING_H): fewer loops, or legs that are not so slow or long")  # fmt: skip
+    tmp = None
     try:
+        with deferred_interrupts():  # the folder is known to the handler below before a signal is taken
+            tmp = make_temporary_folder(out)
         truth_name = "truth.yaml" if kind in ("model", "physics") else "truth.csv"
         if kind == "physics":
             write_physical_model(physics, tmp / truth_name, d0=robot.LEG_LENGTH_M,
@@ -989,6 +1043,8 @@ def simulate_uncertainty(
                     jobs.append((ti, traj, bag_no, bl, t0))
                     # bag duration, rounded up to whole seconds (the next bag starts after a break)
                     t0 += int(math.ceil(_duration_s(bl))) * 1_000_000_000
+        planned = [f"{traj.stem}_{bag_no}.bag" for _, traj, bag_no, _, _ in jobs] + [f"{t.stem}.baglist" for t in plan]
+        refuse_inputs([out / n for n in [truth_name, "truth_legs.csv", "truth_checkpoints.csv", *planned]], [truth_path])
         bar = None
         if progress:
             from tqdm import tqdm
@@ -1051,9 +1107,12 @@ def simulate_uncertainty(
                 for r in cp_rows:
                     w.writerow([_fmt(v) for v in r])
             names.append("truth_checkpoints.csv")
-        _publish(tmp, out, names)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        publish_folder(tmp, out, names)
+    except BaseException as err:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(err, JouError) and tmp is not None:
+            raise relocated(err, tmp, out) from err
         raise
     return SimulationResult(
         out_dir=out,
@@ -1083,16 +1142,3 @@ def _placement(rng: np.random.Generator, side: str) -> NDArray[np.float64]:
     off = np.array([robot.LEG_LENGTH_M / 2, sg * LEICA_DISTANCE_M])  # the Leica in the start frame
     xy = -np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]]) + rng.normal(0.0, 0.02, 2)
     return se2(xy[0], xy[1], psi)
-
-
-def _publish(tmp: Path, out: Path, names: list[str]) -> None:
-    """Move the finished files into ``out``: rename the whole folder if possible, else file by file."""
-    if out.exists() and not any(out.iterdir()):
-        with contextlib.suppress(OSError):
-            out.rmdir()  # an empty folder is replaced as a whole
-    if not out.exists():
-        os.replace(tmp, out)
-        return
-    for n in names:
-        os.replace(tmp / n, out / n)
-    shutil.rmtree(tmp, ignore_errors=True)

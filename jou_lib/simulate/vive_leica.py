@@ -37,7 +37,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import robot
-from ..formats.common import atomic_write
+from ..formats.common import atomic_write, staged_folder
 from ..ekf import rotation_from_rpy
 from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
 
@@ -307,10 +307,19 @@ def simulate_vive_leica(
     ``vive_leica.yaml`` (bag, side, topics, frames, true ``T_L_V``, parameters) and
     ``truth_vive_leica.csv`` (per stop: marker, true robot pose in W and L, true centroid in L).
 
+    The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
+    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    it was.
+
     Returns
     -------
     dict mapping ``'bag'``, ``'reflectors_T'``, ``'setup'``, ``'truth'`` to the paths written.
     """
+    return staged_folder(out_dir, lambda tmp: _write_vive_leica(tmp, seed, config))
+
+
+def _write_vive_leica(out_dir: str | os.PathLike, seed: int, config) -> dict[str, Path]:
+    """The files of :func:`simulate_vive_leica`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
     from ..bags import write_bag
