@@ -46,8 +46,11 @@ def _finite(flag: str, value: float, low: float, high: float = math.inf, low_ope
     """A number option must be finite and inside its range (``nan`` fails every comparison)."""
     ok = math.isfinite(value) and (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
     if not ok:
-        lo, hi = ("(" if low_open else "[") + f"{low:g}", f"{high:g}" + (")" if high_open else "]")
-        raise JouError(flag, f"must be a finite number in {lo}, {hi}, got {value!r}")
+        if math.isinf(high):
+            rng = f"{'>' if low_open else '>='} {low:g}"
+        else:
+            rng = "in " + ("(" if low_open else "[") + f"{low:g}, {high:g}" + (")" if high_open else "]")
+        raise JouError(flag, f"must be a finite number {rng}, got {value!r}")
 
 
 def _note(line: str) -> None:
@@ -114,7 +117,7 @@ def _cmd_extract(args: argparse.Namespace) -> str:
 
 def _cmd_stats(args: argparse.Namespace) -> str:
     from .formats import write_stats
-    from .formats.common import atomic_write, deferred_interrupts
+    from .formats.common import atomic_files, atomic_write
     from .groups import group_statistics
 
     _finite("--alpha", args.alpha, low=0.0, high=1.0, high_open=True)
@@ -140,9 +143,10 @@ def _cmd_stats(args: argparse.Namespace) -> str:
             )
         else:
             _note(f"jou stats: {r.trajectory} (vx {r.vx:g}, vtheta {r.vtheta:g}, imu_ok {r.imu_ok}): {r.reason}")
-    with deferred_interrupts():  # STATS.csv and its removals: both old or both new
-        write_stats(groups, args.out)
-        with atomic_write(removed, "w", newline="", encoding="utf-8") as fh:
+    out = Path(args.out)
+    with atomic_files(out.parent, out.name, args.out) as tmp:  # STATS.csv and its removals: both old or both new
+        write_stats(groups, tmp / out.name)
+        with atomic_write(tmp / removed.name, "w", newline="", encoding="utf-8") as fh:
             removals.to_csv(fh, index=False, lineterminator="\n")
     n_out = int((removals["reason"] == "outlier").sum())
     return f"jou stats: {len(groups)} groups, {n_out} outliers removed (listed in {removed.name}) -> {args.out}"
@@ -164,7 +168,6 @@ def _cmd_vive(args: argparse.Namespace) -> str:
 def _cmd_apply(args: argparse.Namespace) -> str:
     from .apply import apply_model
 
-    _finite("--update-distance", args.update_distance, low=0.0, low_open=True)
     _outputs(args.out, inputs=[args.model, args.bag])
     df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance)
     a = df.attrs
@@ -178,7 +181,6 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 def _cmd_rosparam(args: argparse.Namespace) -> str:
     from .formats import read_any_model, write_rosparam
 
-    _finite("--update-distance", args.update_distance, low=0.0, low_open=True)
     _outputs(args.out, inputs=[args.model])
     doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance)
     ns = next(iter(doc))

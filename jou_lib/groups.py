@@ -160,8 +160,8 @@ def group_statistics(
     removals : DataFrame
         Columns :data:`REMOVAL_COLUMNS`: one row per removed leg (``reason`` 'outlier', with
         the leave-one-out d², T², F, p-value and the threshold alpha/n), per reported group, and
-        per leg given twice (``reason`` 'duplicate leg': the same bag, leg and t_start_ns, counted
-        once).
+        per leg given twice (``reason`` 'duplicate leg': the same bag, leg, t_start_ns, group and
+        errors, as when one LEGS.csv is given twice; counted once).
 
     Raises
     ------
@@ -204,7 +204,8 @@ def group_statistics(
         kept = grp
         while alpha > 0 and len(kept) >= len(_E) + 2:
             n = len(kept)
-            d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
+            with np.errstate(over="ignore", invalid="ignore"):
+                d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
             if np.all(np.isnan(pv)):
                 records.append({**head, "reason": "no outlier test: singular covariance", "n_group": n})
                 break
@@ -222,7 +223,8 @@ def group_statistics(
             kept = kept.drop(index=kept.index[i])
         if alpha > 0 and n0 < len(_E) + 2:
             records.append({**head, "reason": "no outlier test", "n_group": n0})
-        mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd values: reported below, not warned
+            mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
         if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
             big = float(np.max(np.abs(kept[list(_E)].to_numpy(float))))
             raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
@@ -243,15 +245,17 @@ def group_statistics(
     return out, removals
 
 
-#: The columns that identify one leg of one recording: the same leg read twice has the same values.
-LEG_IDENTITY = ("bag", "leg", "t_start_ns")
+#: The columns that identify one leg of one recording (bag, leg, start) and its content (group and
+#: errors): a leg read twice has the same values in all of them.
+LEG_IDENTITY = ("bag", "leg", "t_start_ns") + GROUP_KEYS + _E
 
 
 def _drop_duplicate_legs(df: pd.DataFrame, records: list[dict]) -> pd.DataFrame:
-    """Legs given twice (a LEGS.csv passed twice, legs of one bag in two files) counted once;
-    each repeat is recorded with ``reason`` 'duplicate leg'."""
+    """Legs given twice (a LEGS.csv passed twice, the legs of one bag in two files: the same
+    bag, leg, t_start_ns, group and errors) counted once; each repeat is recorded with
+    ``reason`` 'duplicate leg'."""
     key = [c for c in LEG_IDENTITY if c in df.columns]
-    if len(key) < len(LEG_IDENTITY):
+    if not {"bag", "leg", "t_start_ns"} <= set(key):
         return df
     dup = df.duplicated(subset=key, keep="first")
     for _, leg in df[dup].iterrows():

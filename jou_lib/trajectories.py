@@ -46,7 +46,7 @@ def leica_trajectories(bag: str | os.PathLike) -> dict[str, tuple[NDArray[np.int
 def export_tum(bag: str | os.PathLike, out_dir: str | os.PathLike, poses: pd.DataFrame | None = None) -> list[Path]:
     """Write ``<bag>_reference.tum``, ``<bag>_filtered.tum``, ``<bag>_raw.tum`` (at the Leica
     messages) and, given a POSES table of :func:`jou_lib.apply.apply_model`, ``<bag>_corrected.tum``."""
-    from .formats.common import check_output, deferred_interrupts, refuse_inputs
+    from .formats.common import atomic_files, check_output, refuse_inputs
 
     bag = Path(bag)
     out = check_output(out_dir, folder=True)
@@ -56,14 +56,10 @@ def export_tum(bag: str | os.PathLike, out_dir: str | os.PathLike, poses: pd.Dat
     names = [f"{stem}_{n}.tum" for n in ("reference", "filtered", "raw")] + ([f"{stem}_corrected.tum"] if poses is not None else [])
     refuse_inputs([out / n for n in names], [bag])
     trajectories = leica_trajectories(bag)
-    paths = []
-    with deferred_interrupts():  # the files of one bag are written together: all old or all new
+    with atomic_files(out, f"{stem}.tum") as tmp:  # the files of one bag: all old or all new
         for name, (t, P) in trajectories.items():
-            path = out / f"{stem}_{name}.tum"
-            write_tum(path, t, P, comment=f"{bag.name}: {name} at the Leica messages (jou tum)")
-            paths.append(path)
+            write_tum(tmp / f"{stem}_{name}.tum", t, P, comment=f"{bag.name}: {name} at the Leica messages (jou tum)")
         if poses is not None:
-            path = out / f"{stem}_corrected.tum"
-            write_tum(path, poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
-            paths.append(path)
+            write_tum(tmp / f"{stem}_corrected.tum", poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
+    paths = [out / n for n in names]
     return paths

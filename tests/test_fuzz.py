@@ -8,7 +8,9 @@ file left behind by a failed run.
 from __future__ import annotations
 
 import io
+import os
 import shutil
+import stat
 import string
 import tempfile
 from contextlib import redirect_stderr, redirect_stdout
@@ -190,3 +192,72 @@ def test_missing_inputs_name_the_file(tmp_path):
         code, _, err = run([*argv, "--out", str(out)])
         assert code == 1 and name in err and err.startswith("jou: error: ") and err.count("\n") == 1, err
         assert not out.exists()
+
+
+# --- issue 13: titles and output names as a hostile user writes them -------------------------
+
+TITLE = st.text(alphabet=st.sampled_from(list('#",;\'\n\r\t ab1é\\')) | st.characters(codec="utf-8"), min_size=1, max_size=30)
+
+
+@seed(5)
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(title=TITLE)
+def test_titles_round_trip_through_legs_and_stats(tmp_path, title):
+    """A trajectory title with '#', quotes, commas or newlines survives LEGS.csv and STATS.csv
+    (before: a title starting with '#' lost its rows to the comment rule, a newline split a row)."""
+    import numpy as np
+    import pandas as pd
+
+    from jou_lib.formats import LEG_COLUMNS, read_legs, read_stats, write_legs, write_stats
+    from jou_lib.statistics import GroupStats
+
+    rng = np.random.default_rng(5)
+    legs = pd.DataFrame({c: rng.normal(size=4) for c in LEG_COLUMNS})
+    legs["trajectory"], legs["side"], legs["baglist"], legs["bag"] = title, "LEFT", "x.baglist", title + ".bag"
+    legs["direction"], legs["imu_ok"] = "forward", True
+    for c in ("leg", "loop", "t_start_ns", "t_end_ns"):
+        legs[c] = np.arange(4)
+    write_legs(legs, tmp_path / "LEGS.csv")
+    back = read_legs(tmp_path / "LEGS.csv")
+    assert back["trajectory"].tolist() == [title] * 4 and back["bag"].tolist() == [title + ".bag"] * 4
+    clean = title.strip()  # STATS.csv fields are stripped (hand-written files)
+    if clean:
+        g = GroupStats(clean, 0.5, 0.0, True, 4, 0, 3.0, 0.01, 0.0, 0.0, 1e-6, 0.0, 0.0, 1e-6, 0.0, 1e-6, source=title.strip())
+        write_stats([g], tmp_path / "STATS.csv")
+        (back_g,) = read_stats(tmp_path / "STATS.csv")
+        assert back_g.trajectory == clean and back_g.source == clean
+
+
+OUT_NAME = st.one_of(
+    st.text(alphabet=st.sampled_from(list("ab./ \n#-é")), min_size=0, max_size=12).filter(lambda n: ".." not in n),
+    st.integers(240, 270).map(lambda n: "n" * n),
+    st.integers(240, 270).map(lambda n: "é" * (n // 2)),
+    st.sampled_from(["", ".", "..", "/", "x/", "x/.", "./x", "STATS.csv", "STATS.csv/x", "fifo", "ABS:/proc/x/y", "ABS:/sys/x"]),
+)
+
+
+@seed(6)
+@settings(max_examples=80, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=OUT_NAME)
+def test_fit_survives_hostile_output_names(tmp_path, name):
+    """Every --out either gets the model at exactly that path or one error line, never a
+    traceback, a file elsewhere (``newres/`` as ``newres``) or a temporary file left behind
+    (before: tracebacks for a name near 255 bytes, a folder, a path under a file; 'x/' wrote x)."""
+    case = Path(tempfile.mkdtemp(dir=tmp_path))
+    (case / "STATS.csv").write_bytes(PUBLISHED_STATISTICS.read_bytes())
+    os.mkfifo(case / "fifo")  # a special file of its own (never /dev/null: a regressed run would replace it)
+    # inside the case folder (a name starting with '/' too), except the two unwritable absolute paths
+    target = name[4:] if name.startswith("ABS:") else f"{case}/{name}"
+    before = {p: p.stat().st_mode for p in case.rglob("*")}
+    code, _, err = run(["fit", str(case / "STATS.csv"), "--out", target])
+    assert (case / "STATS.csv").read_bytes() == PUBLISHED_STATISTICS.read_bytes()
+    assert not [p for p in case.rglob("*") if p.name.endswith(".tmp")]
+    assert stat.S_ISFIFO(os.stat(case / "fifo").st_mode)
+    if code == 0:
+        assert not target.endswith("/") and Path(target).is_file() and "d0:" in Path(target).read_text()
+        assert not Path(target).name in ("", ".", "..")
+    else:
+        assert code == 1 and "Traceback" not in err
+        lines = err.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("jou: error: "), err
+        assert {p: p.stat().st_mode for p in case.rglob("*")} == before  # nothing made

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from ..errors import JouError
 from ..formats.common import (
-    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, os_reason, refuse_inputs, user_umask,
+    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, refuse_inputs,
+    remove_empty_folders, user_umask,
 )  # fmt: skip
 from .codecs import SUPPORTED_MSGTYPES
 from .reader import list_topics, read_topics
@@ -99,6 +100,7 @@ def export_bag(
     refuse_inputs(targets.values(), [path])
     tables = read_topics(path, wanted, progress=progress)
     temps: list[tuple[Path, Path]] = []
+    made, done = missing_folders(out), False
     try:
         ensure_folder(out)
         for topic, target in targets.items():
@@ -119,6 +121,7 @@ def export_bag(
         with deferred_interrupts():  # all files or none: an interrupt waits for the renames
             for tmp, target in temps:
                 os.replace(tmp, target)
+        done = True
     except (OSError, pa.ArrowException) as err:
         where = next((str(t) for tmp, t in temps[-1:]), str(out))
         reason = os_reason(err) if isinstance(err, OSError) else str(err)
@@ -127,6 +130,8 @@ def export_bag(
         for tmp, _ in temps:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
+        if not done:
+            remove_empty_folders(made)  # a failed export leaves no folder it made
     return list(targets.values())
 
 

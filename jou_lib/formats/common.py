@@ -42,9 +42,13 @@ __all__ = [
     "check_output",
     "refuse_inputs",
     "ensure_folder",
+    "created_folder",
+    "missing_folders",
+    "remove_empty_folders",
     "make_temporary_folder",
     "temporary_folder",
     "publish_folder",
+    "atomic_files",
     "staged_folder",
     "relocated",
     "user_umask",
@@ -52,6 +56,7 @@ __all__ = [
     "require_regular_file",
     "read_text",
     "read_csv_rows",
+    "csv_line",
     "read_yaml",
     "parse_bool",
     "parse_float",
@@ -135,21 +140,6 @@ def check_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
     p = Path(given)
     if not folder and _is_folder_syntax(given):
         raise JouError(where, "names a folder (ends in '/'); give a file name")
-    try:
-        st = os.stat(p)
-    except FileNotFoundError:
-        st = None
-    except NotADirectoryError:
-        st = None
-    except OSError as err:
-        raise JouError(where, f"cannot use as output: {os_reason(err)}") from err
-    if st is not None:
-        if folder and not stat.S_ISDIR(st.st_mode):
-            raise JouError(where, "exists and is not a folder")
-        if not folder and stat.S_ISDIR(st.st_mode):
-            raise JouError(where, "is a folder; give a file name")
-        if not folder and not stat.S_ISREG(st.st_mode):
-            raise JouError(where, "exists and is not a regular file (a device, FIFO or socket): refused")
     parent = p.parent
     while True:  # the nearest existing ancestor must be a folder
         try:
@@ -164,8 +154,23 @@ def check_output(path: str | os.PathLike, *, folder: bool = False) -> Path:
         if not stat.S_ISDIR(pst.st_mode):
             raise JouError(where, f"cannot create a folder under {parent}: it is a file, not a folder")
         break
-    if p.name and len(os.fsencode(p.name)) > _name_max(parent if parent.is_dir() else Path(".")):
-        raise JouError(where, f"the name is longer than the file system allows ({len(os.fsencode(p.name))} bytes > {NAME_MAX})")
+    limit = _name_max(parent)
+    for part in p.parts:
+        if len(os.fsencode(part)) > limit:
+            raise JouError(where, f"the name is longer than the file system allows ({len(os.fsencode(part))} bytes > {limit})")
+    try:
+        st = os.stat(p)
+    except (FileNotFoundError, NotADirectoryError):
+        st = None
+    except OSError as err:
+        raise JouError(where, f"cannot use as output: {os_reason(err)}") from err
+    if st is not None:
+        if folder and not stat.S_ISDIR(st.st_mode):
+            raise JouError(where, "exists and is not a folder")
+        if not folder and stat.S_ISDIR(st.st_mode):
+            raise JouError(where, "is a folder; give a file name")
+        if not folder and not stat.S_ISREG(st.st_mode):
+            raise JouError(where, "exists and is not a regular file (a device, FIFO or socket): refused")
     return p
 
 
@@ -202,12 +207,34 @@ def ensure_folder(folder: str | os.PathLike, where: str | None = None) -> Path:
     return folder
 
 
-def _remove(tmp: Path) -> None:
-    if tmp.is_dir() and not tmp.is_symlink():
-        shutil.rmtree(tmp, ignore_errors=True)
-    else:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+def missing_folders(folder: str | os.PathLike) -> list[Path]:
+    """The folders of ``folder`` and its ancestors that do not exist yet, deepest first (what
+    :func:`ensure_folder` will create, so that a failure can remove them again)."""
+    out = []
+    p = Path(os.path.abspath(folder))
+    while not os.path.lexists(p) and p != p.parent:
+        out.append(p)
+        p = p.parent
+    return out
+
+
+def remove_empty_folders(folders: Iterable[Path]) -> None:
+    """Remove the folders (deepest first) that are still empty: those a failed run created."""
+    for d in folders:
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+@contextlib.contextmanager
+def created_folder(folder: str | os.PathLike, where: str | None = None) -> Iterator[Path]:
+    """:func:`ensure_folder` for the ``with`` block; on a failure inside it (an interrupt
+    included) the folders it created are removed again if they are empty."""
+    made = missing_folders(folder)
+    try:
+        yield ensure_folder(folder, where)
+    except BaseException:
+        remove_empty_folders(made)
+        raise
 
 
 @contextlib.contextmanager
@@ -222,22 +249,22 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     """
     given = os.fspath(path)
     path = check_output(path)
-    ensure_folder(path.parent, given)
-    tmp: str | None = None
-    try:
-        with deferred_interrupts():  # a signal is taken once the name is known, so it is removed
-            fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path.name, _name_max(path.parent)), suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, mode, **kwargs) as fh:
-            yield fh
-        os.chmod(tmp, 0o666 & ~user_umask())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if tmp is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise JouError(given, f"cannot write: {os_reason(exc)}") from exc
-        raise
+    with created_folder(path.parent, given):
+        tmp: str | None = None
+        try:
+            with deferred_interrupts():  # a signal is taken once the name is known, so it is removed
+                fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path.name, _name_max(path.parent)), suffix=".tmp", dir=path.parent)
+            with os.fdopen(fd, mode, **kwargs) as fh:
+                yield fh
+            os.chmod(tmp, 0o666 & ~user_umask())
+            os.replace(tmp, path)
+        except BaseException as exc:
+            if tmp is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)
+            if isinstance(exc, OSError):
+                raise JouError(given, f"cannot write: {os_reason(exc)}") from exc
+            raise
 
 
 def make_temporary_folder(target: str | os.PathLike, where: str | None = None) -> Path:
@@ -262,10 +289,16 @@ def temporary_folder(target: str | os.PathLike, where: str | None = None) -> Ite
     """A new temporary folder beside ``target`` (:func:`make_temporary_folder`), removed with all
     it holds when the ``with`` block ends, unless it was renamed away (:func:`publish_folder`)."""
     tmp: Path | None = None
+    made = missing_folders(Path(target).parent)
     try:
         with deferred_interrupts():
             tmp = make_temporary_folder(target, where)
         yield tmp
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        remove_empty_folders(made)
+        raise
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -296,6 +329,23 @@ def publish_folder(tmp: Path, out: str | os.PathLike, names: Sequence[str]) -> N
     except OSError as err:
         raise JouError(str(out), f"cannot write: {os_reason(err)}") from err
     shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_files(folder: str | os.PathLike, label: str = "out", where: str | None = None) -> Iterator[Path]:
+    """Several output files written together: yield a temporary folder inside ``folder``
+    (``.<label>.XXXXXXXX.tmp``); at the end of the ``with`` block every file written into it is
+    renamed into ``folder`` (:func:`publish_folder`: an interrupt waits for the renames). A
+    failure or an interrupt before that leaves every earlier file as it was, and no temporary one.
+    ``where`` names the output in errors (default: ``folder``).
+    """
+    folder = Path(folder)
+    with temporary_folder(folder / label, os.fspath(folder) if where is None else where) as tmp:
+        try:
+            yield tmp
+        except JouError as err:
+            raise relocated(err, tmp, folder) from err
+        publish_folder(tmp, folder, sorted(p.name for p in tmp.iterdir()))
 
 
 def relocated(err: JouError, tmp: Path, out: Path) -> JouError:
@@ -457,6 +507,19 @@ def read_csv_rows(path: str | os.PathLike, required: Sequence[str], kind: str) -
     if missing:
         raise JouError(f"{path}: header", f"missing column(s) {', '.join(missing)}")
     return reader
+
+
+def csv_line(fields: Iterable) -> str:
+    """One CSV row as :class:`csv.writer` writes it (minimal quoting, ``\n`` ends the line), but a
+    field with a carriage return is quoted too (the csv module leaves a lone ``\r`` bare when the
+    line terminator is ``\n``, and its reader then breaks the row there)."""
+    out = []
+    for f in fields:
+        f = str(f)
+        if any(c in f for c in ',"\n\r'):
+            f = '"' + f.replace('"', '""') + '"'
+        out.append(f)
+    return ",".join(out) + "\n"
 
 
 # --- numbers ---------------------------------------------------------------------------------

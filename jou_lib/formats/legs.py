@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from pathlib import Path
@@ -12,7 +11,7 @@ import pandas as pd
 
 from ..baglist import SIDES
 from ..errors import JouError
-from .common import atomic_write, parse_bool, parse_float, parse_int, read_csv_rows
+from .common import atomic_write, csv_line, parse_bool, parse_float, parse_int, read_csv_rows
 
 __all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
 
@@ -48,10 +47,9 @@ def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
     if missing:
         raise JouError(str(path), f"legs lack the column(s) {', '.join(missing)}")
     with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(LEG_COLUMNS)
+        fh.write(csv_line(LEG_COLUMNS))
         for rec in df[list(LEG_COLUMNS)].itertuples(index=False):
-            w.writerow([_fmt(v) for v in rec])
+            fh.write(csv_line(_fmt(v) for v in rec))
 
 
 def read_legs(path: str | os.PathLike) -> pd.DataFrame:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import fields
@@ -10,7 +9,7 @@ from pathlib import Path
 
 from ..errors import JouError
 from ..statistics import COV_KEYS, GroupStats
-from .common import atomic_write, parse_bool, parse_float, parse_int, read_csv_rows
+from .common import atomic_write, csv_line, parse_bool, parse_float, parse_int, read_csv_rows
 
 __all__ = ["STATS_COLUMNS", "read_stats", "write_stats"]
 
@@ -58,8 +57,7 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
 def write_stats(rows: list[GroupStats], path: str | os.PathLike) -> None:
     """Write groups as ``STATS.csv`` atomically (columns of :data:`STATS_COLUMNS`, ``%.9g`` floats)."""
     with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(STATS_COLUMNS)
+        fh.write(csv_line(STATS_COLUMNS))
         for r in rows:
             vals = []
             for f in fields(GroupStats):
@@ -70,4 +68,4 @@ def write_stats(rows: list[GroupStats], path: str | os.PathLike) -> None:
                     vals.append(f"{v:.9g}")
                 else:
                     vals.append(str(v))
-            w.writerow(vals)
+            fh.write(csv_line(vals))

@@ -73,8 +73,8 @@ from ..formats import write_physical_model
 from ..statistics import GroupStats
 from ..formats import read_stats
 from ..formats.common import (
-    check_output, deferred_interrupts, make_temporary_folder, publish_folder, refuse_inputs, relocated,
-    require_regular_file,
+    check_output, deferred_interrupts, make_temporary_folder, missing_folders, publish_folder, refuse_inputs,
+    relocated, remove_empty_folders, require_regular_file,
 )  # fmt: skip
 
 __all__ = [
@@ -1014,7 +1014,7 @@ def simulate_uncertainty(
         raise JouError(str(truth_path) if truth_path is not None else "loops",
                        f"the simulation would record {hours:.3g} h of bags (about {hours * 0.55:.3g} GB); the limit is "
                        f"{MAX_RECORDING_H:g} h (MAX_RECORDING_H): fewer loops, or legs that are not so slow or long")  # fmt: skip
-    tmp = None
+    tmp, made = None, missing_folders(out.parent)
     try:
         with deferred_interrupts():  # the folder is known to the handler below before a signal is taken
             tmp = make_temporary_folder(out)
@@ -1111,6 +1111,7 @@ def simulate_uncertainty(
     except BaseException as err:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+        remove_empty_folders(made)
         if isinstance(err, JouError) and tmp is not None:
             raise relocated(err, tmp, out) from err
         raise
