@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import robot
 from .errors import JouError
+from .formats.common import read_yaml, require_regular_file
 from .geometry import estimate_reflectors, guidance_calibration
 
 __all__ = [
@@ -78,9 +79,7 @@ def read_reflectors_T(path: str | os.PathLike) -> NDArray[np.float64]:
     Columns ``reflector, x, y, z`` (m), reflectors numbered 1 … 6 as in the thesis; returns (6, 3)
     rows in reflector order.
     """
-    path = Path(path)
-    if not path.exists():
-        raise JouError(str(path), "no such file")
+    path = require_regular_file(path)  # also refuses a device (read forever) or a folder
     try:
         df = pd.read_csv(path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
@@ -105,18 +104,13 @@ def load_vive_leica(data_dir: str | os.PathLike) -> tuple[Path, NDArray[np.float
     if present; otherwise takes the folder's only ``*.bag``, ``reflectors_T.csv`` and side RIGHT
     (the thesis's setup).
     """
-    import yaml
-
     d = Path(data_dir)
     if not d.is_dir():
         raise JouError(str(d), "not a directory")
     meta_path = d / "vive_leica.yaml"
     meta: dict = {}
     if meta_path.exists():
-        try:
-            meta = yaml.safe_load(meta_path.read_text()) or {}
-        except yaml.YAMLError as err:
-            raise JouError(str(meta_path), f"not valid YAML: {err}") from err
+        meta = read_yaml(meta_path) or {}  # errors name the file and line
         if not isinstance(meta, dict):
             raise JouError(str(meta_path), "expected a mapping")
     if "bag" in meta:

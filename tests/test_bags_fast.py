@@ -477,7 +477,7 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert not out.exists()
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises(JouError, match="cannot write the export"):
+    with pytest.raises(JouError, match="it is a file, not a folder"):  # refused before any work
         bags.export_bag(HUSKY, blocker / "sub")
     out.mkdir()
     (out / "fix.parquet").write_bytes(b"old")

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import JouError
 from ..geometry import p, quaternion_from_yaw, yaw_from_quaternion
-from .common import atomic_write
+from .common import atomic_write, read_text
 
 __all__ = ["write_tum", "read_tum"]
 
@@ -37,10 +37,7 @@ def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.flo
     """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion)."""
     path = Path(path)
     stamps, rows = [], []
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise JouError(str(path), "no such file") from None
+    text = read_text(path)  # a regular UTF-8 file; errors name it
     for k, ln in enumerate(text.splitlines(), start=1):
         if not ln.strip() or ln.lstrip().startswith("#"):
             continue
