@@ -26,10 +26,6 @@ from .formats.common import Interrupted, interrupt, os_reason, pending_interrupt
 __all__ = ["main", "build_parser"]
 
 
-def _is_folder_name(path: str) -> bool:
-    return path.endswith(("/", os.sep)) or Path(path).name in ("", ".", "..")
-
-
 def _outputs(*paths, folder: bool = False, inputs=()) -> Path:
     """Check ``--out`` (and the other files a command writes) before any work: a usable path
     (:func:`~jou_lib.formats.common.check_output`) that is none of the inputs. Returns the first."""
@@ -123,8 +119,9 @@ def _cmd_stats(args: argparse.Namespace) -> str:
     _finite("--alpha", args.alpha, low=0.0, high=1.0, high_open=True)
     _finite("--d0", args.d0, low=0.0)
 
-    removed = Path(args.out).with_suffix(".removed.csv") if not _is_folder_name(args.out) else Path(args.out)
-    _outputs(args.out, removed, inputs=args.legs)
+    _outputs(args.out, inputs=args.legs)
+    removed = Path(args.out).with_suffix(".removed.csv")  # also written: never an input either
+    _outputs(removed, inputs=args.legs)
     groups, removals = group_statistics(
         args.legs, outlier_alpha=args.alpha, ddof=args.ddof, d0=None if args.d0 == 0 else args.d0
     )
@@ -316,6 +313,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             summary = args.func(args)
             if pending_interrupt() is not None:
                 raise Interrupted(pending_interrupt())
+            if summary:
+                try:
+                    print(summary)
+                    sys.stdout.flush()
+                except (OSError, ValueError) as err:  # /dev/full, a closed pipe
+                    _stdout_to_devnull()
+                    why = os_reason(err) if isinstance(err, OSError) else "closed"
+                    return _error("stdout", f"cannot write the summary ({why}); the output itself was written")
         except JouError as err:
             if pending_interrupt() is not None:
                 return _interrupted(args, pending_interrupt())
@@ -327,14 +332,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _interrupted(args, signal.SIGINT)
         except OSError as err:  # a last resort: every known case is a JouError naming its file
             return _error(err.filename or f"jou {args.command}", os_reason(err))
-        if summary:
-            try:
-                print(summary)
-                sys.stdout.flush()
-            except (OSError, ValueError) as err:
-                _stdout_to_devnull()
-                why = os_reason(err) if isinstance(err, OSError) else "closed"
-                return _error("stdout", f"cannot write the summary ({why}); the output itself was written")
     return 0
 
 

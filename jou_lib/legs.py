@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from . import robot
 from .accumulator import imu_initialised
-from .baglist import Baglist, parse_baglist
+from .baglist import Baglist, BaglistEntry, parse_baglist
 from .errors import JouError
 from .formats.common import os_reason
 from .formats.legs import _INT_COLUMNS, LEG_COLUMNS
@@ -492,7 +492,7 @@ def _unique_baglists(lists: list[Baglist], notes: list[str]) -> list[Baglist]:
     return out
 
 
-def _unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, object]]:
+def _unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, BaglistEntry]]:
     """(baglist, entry) per bag, each bag file once: one bag in two baglists, or under two names
     (a hard or symbolic link), is reported and counted once (where it is first listed)."""
     seen: dict = {}
