@@ -154,6 +154,7 @@ def group_statistics(
     ----------
     legs : DataFrame, LEGS.csv path, or a sequence of them
     outlier_alpha : float or None
+        In [0, 1); None or 0: no outlier test.
     ddof : int
         1: Σe = 1/(n − 1) Σ (e − µ)(e − µ)ᵀ (as numpy.cov); 0: the 1/n of (4.56).
     d0 : float, 'legs' or None
@@ -169,13 +170,27 @@ def group_statistics(
         In the order the groups first appear in the legs.
     removals : DataFrame
         Columns :data:`REMOVAL_COLUMNS`: one row per removed leg (``reason`` 'outlier', with
-        the leave-one-out d², T², F, p-value and the threshold alpha/n) and per reported group.
+        the leave-one-out d², T², F, p-value and the threshold alpha/n), per reported group, and
+        per leg given twice (``reason`` 'duplicate leg': the same bag, leg, t_start_ns, group and
+        errors, as when one LEGS.csv is given twice; counted once).
 
     Raises
     ------
     JouError
-        Missing columns, or no group with more than 3 legs.
+        Missing columns, no group with more than 3 legs, an ``outlier_alpha`` outside [0, 1), a
+        non-finite or non-positive ``d0``, statistics that are not finite (absurd values).
     """
+    if outlier_alpha is not None and (
+        isinstance(outlier_alpha, bool) or not isinstance(outlier_alpha, (int, float, np.integer, np.floating))
+        or not 0 <= outlier_alpha < 1
+    ):  # fmt: skip
+        raise JouError("alpha", f"the outlier test level must lie in [0, 1) (0: keep every leg), got {outlier_alpha!r}")
+    if d0 is not None and not (isinstance(d0, str) and d0 == "legs") and (
+        isinstance(d0, bool) or not isinstance(d0, (int, float, np.integer, np.floating)) or not 0 < d0 < np.inf
+    ):
+        raise JouError("d0", f"the leg length must be a finite number > 0 m ('legs': the legs' own; None: the median distance), got {d0!r}")
+    if ddof not in (0, 1):
+        raise JouError("ddof", f"must be 0 or 1, got {ddof!r}")
     df, names = _as_legs(legs)
     where = ", ".join(names) or "legs"
     need = list(GROUP_KEYS) + list(_E) + ["distance"]
@@ -189,6 +204,7 @@ def group_statistics(
     alpha = float(outlier_alpha or 0.0)
     out: list[GroupStats] = []
     records: list[dict] = []
+    df = _drop_duplicate_legs(df, records)
     sizes: list[str] = []
     for key, grp in df.groupby(list(GROUP_KEYS), sort=False):
         traj, vx, vth, imu = key
@@ -201,7 +217,8 @@ def group_statistics(
         kept = grp
         while alpha > 0 and len(kept) >= len(_E) + 2:
             n = len(kept)
-            d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
+            with np.errstate(over="ignore", invalid="ignore"):
+                d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
             if np.all(np.isnan(pv)):
                 records.append({**head, "reason": "no outlier test: singular covariance", "n_group": n})
                 break
@@ -219,7 +236,12 @@ def group_statistics(
             kept = kept.drop(index=kept.index[i])
         if alpha > 0 and n0 < len(_E) + 2:
             records.append({**head, "reason": "no outlier test", "n_group": n0})
-        mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd values: reported below, not warned
+            mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
+        if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+            big = float(np.max(np.abs(kept[list(_E)].to_numpy(float))))
+            raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
+                           f"the mean or covariance is not finite (errors up to {big:.3g}): the legs hold absurd values")  # fmt: skip
         out.append(
             GroupStats(
                 trajectory=str(traj), vx=float(vx), vtheta=float(vth), imu_ok=bool(imu),
@@ -234,6 +256,27 @@ def group_statistics(
         raise JouError(where, f"no group has {MIN_LEGS_FOR_COVARIANCE} or more legs ({'; '.join(sizes)})")
     removals = pd.DataFrame(records, columns=list(REMOVAL_COLUMNS))
     return out, removals
+
+
+#: The columns that identify one leg of one recording (bag, leg, start) and its content (group and
+#: errors): a leg read twice has the same values in all of them.
+LEG_IDENTITY = ("bag", "leg", "t_start_ns") + GROUP_KEYS + _E
+
+
+def _drop_duplicate_legs(df: pd.DataFrame, records: list[dict]) -> pd.DataFrame:
+    """Legs given twice (a LEGS.csv passed twice, the legs of one bag in two files: the same
+    bag, leg, t_start_ns, group and errors) counted once; each repeat is recorded with
+    ``reason`` 'duplicate leg'."""
+    key = [c for c in LEG_IDENTITY if c in df.columns]
+    if not {"bag", "leg", "t_start_ns"} <= set(key):
+        return df
+    dup = df.duplicated(subset=key, keep="first")
+    for _, leg in df[dup].iterrows():
+        records.append(
+            {**{c: leg[c] for c in ("trajectory", "vx", "vtheta", "bag", "leg", "loop", "direction") if c in df.columns},
+             "imu_ok": bool(leg["imu_ok"]), "reason": "duplicate leg"}
+        )  # fmt: skip
+    return df[~dup]
 
 
 def outlier_mask(legs: pd.DataFrame, removals: pd.DataFrame | None) -> NDArray[np.bool_]:

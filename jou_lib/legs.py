@@ -68,6 +68,7 @@ from numpy.typing import NDArray
 from .accumulator import imu_initialised
 from .baglist import Baglist, BaglistEntry, parse_baglist
 from .errors import JouError
+from .formats.common import os_reason
 from .formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from .geometry import p, pose_from_triplet, se2, se2_inv, se3_inv, yaw_from_quaternion
 from .setup import PoseReference, Setup, TripletReference, as_setup
@@ -380,8 +381,17 @@ def _read_bag(bag: Path, salvage: bool = False, notes: list[str] | None = None, 
     except JouError:
         if not salvage or bag.suffix != ".bag":
             raise
-        with tempfile.TemporaryDirectory() as tmp:
-            report = salvage_bag(bag, Path(tmp) / bag.name)
+        try:  # cleaned up at exit even if a signal comes between here and the with
+            tmpdir = tempfile.TemporaryDirectory(prefix="jou-salvage-")
+        except OSError as err:
+            raise JouError(str(bag), f"salvage: cannot create a temporary folder in {tempfile.gettempdir()}: {os_reason(err)}") from err
+        with tmpdir as tmp:
+            try:
+                report = salvage_bag(bag, Path(tmp) / bag.name)
+            except JouError as err:
+                if not err.where.startswith(tmp):
+                    raise
+                raise JouError(str(bag), f"salvage: cannot write the salvaged bag in {tempfile.gettempdir()}: {err.what}") from err
             if notes is not None:
                 notes.append(f"salvage: {report}")
             return _read_bag(Path(tmp) / bag.name, setup=setup)
@@ -908,6 +918,48 @@ def _inputs(items: Iterable[Baglist | str | os.PathLike]) -> list[Baglist]:
     return out
 
 
+def _file_key(path: Path) -> tuple[int, int] | Path:
+    """One file, however it is named (a symbolic or hard link): its device and inode."""
+    try:
+        st = os.stat(path)
+        return (st.st_dev, st.st_ino)
+    except OSError:
+        return path.resolve()
+
+
+def _unique_baglists(lists: list[Baglist], notes: list[str]) -> list[Baglist]:
+    """The baglists, each file once (one given twice is reported and read once)."""
+    seen: dict = {}
+    out = []
+    for bl in lists:
+        key = _file_key(bl.path)
+        if key in seen:
+            notes.append(f"{bl.path} is given twice (also as {seen[key].path}): read once")
+            continue
+        seen[key] = bl
+        out.append(bl)
+    return out
+
+
+def _unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, BaglistEntry]]:
+    """(baglist, entry) per bag, each bag file once: one bag in two baglists, or under two names
+    (a hard or symbolic link), is reported and counted once (where it is first listed)."""
+    seen: dict = {}
+    jobs = []
+    for bl in lists:
+        for entry in bl.entries:
+            key = _file_key(entry.bag)
+            if key in seen:
+                first_bl, first = seen[key]
+                here = f"{bl.path.name}:{entry.line}: {entry.bag.name}" if entry.line else str(entry.bag)
+                there = f"{first_bl.path.name}:{first.line}" if first.line else "given directly"
+                notes.append(f"{here} is the same bag as {first.bag.name} ({there}): counted once")
+                continue
+            seen[key] = (bl, entry)
+            jobs.append((bl, entry))
+    return jobs
+
+
 def extract_legs(
     baglists: Iterable[Baglist | str | os.PathLike] | Baglist | str | os.PathLike,
     progress: bool = False,
@@ -931,6 +983,8 @@ def extract_legs(
     in ``df.attrs['skipped']`` (dicts: baglist, bag, leg, t_start_ns, t_end_ns, reason) and as
     lines of text in ``df.attrs['notes']`` (a bag with fewer loops than wanted, legs left out,
     the clock offsets found, the IMU rule not applicable).
+    A baglist given twice is read once, and a bag listed twice (in two baglists, or under two
+    names: a symbolic or hard link) is counted once, where it is first listed; both are noted.
 
     Parameters
     ----------
@@ -963,7 +1017,9 @@ def extract_legs(
     if not lists:
         raise JouError("extract", "no baglist given")
     loops_rule = isinstance(setup.reference, TripletReference) and setup.legs.split == "events"
-    work = [(bl, entry) for bl in lists for entry in bl.entries]
+    notes: list[str] = []
+    lists = _unique_baglists(lists, notes)
+    work = _unique_bags(lists, notes)
     args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for bl, entry in work]
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
@@ -979,7 +1035,6 @@ def extract_legs(
         results = tqdm(results, total=len(args), desc="bags", unit="bag")
     rows: list[dict] = []
     skipped: list[dict] = []
-    notes: list[str] = []
     loop_no: dict[str, int] = {}
     tracks: list[LegTrack] = []
     no_raw = setup.topics.odom_raw is None

@@ -76,17 +76,22 @@ def export_tum(
     """Write ``<bag>_reference.tum``, ``<bag>_filtered.tum``, ``<bag>_raw.tum`` (at the reference
     samples, :func:`reference_trajectories`) and, given a POSES table of
     :func:`jou_lib.apply.apply_model`, ``<bag>_corrected.tum``."""
+    from .formats.common import atomic_files, check_output, refuse_inputs
+
     bag = Path(bag)
-    out = Path(out_dir)
+    out = check_output(out_dir, folder=True)
     setup = as_setup(setup)
+    stem = Path(os.path.abspath(bag)).stem  # 'jou tum .' (a ROS2 bag folder): the folder's name
+    if not stem:
+        raise JouError(str(bag), "the bag has no name to name the TUM files after")
     at = "the Leica messages" if isinstance(setup.reference, TripletReference) else "the reference samples"
-    paths = []
-    for name, (t, P) in reference_trajectories(bag, setup).items():
-        path = out / f"{bag.stem}_{name}.tum"
-        write_tum(path, t, P, comment=f"{bag.name}: {name} at {at} (jou tum)")
-        paths.append(path)
-    if poses is not None:
-        path = out / f"{bag.stem}_corrected.tum"
-        write_tum(path, poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
-        paths.append(path)
+    trajectories = reference_trajectories(bag, setup)
+    names = [f"{stem}_{n}.tum" for n in trajectories] + ([f"{stem}_corrected.tum"] if poses is not None else [])
+    refuse_inputs([out / n for n in names], [bag])
+    with atomic_files(out, f"{stem}.tum") as tmp:  # the files of one bag: all old or all new
+        for name, (t, P) in trajectories.items():
+            write_tum(tmp / f"{stem}_{name}.tum", t, P, comment=f"{bag.name}: {name} at {at} (jou tum)")
+        if poses is not None:
+            write_tum(tmp / f"{stem}_corrected.tum", poses["stamp_ns"], poses[["x", "y", "theta"]].to_numpy(), comment=f"{bag.name}: jou apply")
+    paths = [out / n for n in names]
     return paths

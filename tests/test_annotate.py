@@ -224,7 +224,7 @@ def test_cli_annotate_and_its_errors(sim, capsys, tmp_path):
         ([str(model), str(copies["sqlite3"]), "--out", "x.bag"], "folder name without .bag"),
         ([str(model), bag, "--out", "x.bag", "--update-distance", "0"], "update distance"),
         ([str(model), bag, "--out", "x.bag", "--setup", str(bad_setup)], "/odom/nope: topic missing from the bag"),
-        ([str(model), bag, "--out", bag], "must not be the input"),
+        ([str(model), bag, "--out", bag], "is also an input"),
     ):
         args = [a if a not in ("x.bag", "x") else str(tmp_path / a) for a in args]
         assert main(["annotate", *args]) == 1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from pathlib import Path
@@ -12,7 +11,7 @@ import pandas as pd
 
 from ..baglist import SIDES
 from ..errors import JouError
-from .common import atomic_write, parse_bool, read_csv_rows
+from .common import atomic_write, csv_line, parse_bool, parse_float, parse_int, read_csv_rows
 
 __all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
 
@@ -54,18 +53,18 @@ def write_legs(df: pd.DataFrame, path: str | os.PathLike) -> None:
     if missing:
         raise JouError(str(path), f"legs lack the column(s) {', '.join(missing)}")
     with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(LEG_COLUMNS)
+        fh.write(csv_line(LEG_COLUMNS))
         for rec in df[list(LEG_COLUMNS)].itertuples(index=False):
-            w.writerow([_fmt(v) for v in rec])
+            fh.write(csv_line(_fmt(v) for v in rec))
 
 
 def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     """Read a ``LEGS.csv`` written by :func:`write_legs`. Errors name the file and the row.
 
-    Lines starting with ``#`` are comments; the header must hold every column of
-    :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent). Numbers must be
-    finite except ``vive_*``, ``raw_*`` and ``raw_e_*`` (empty or NaN without a Vive or a raw
+    Lines starting with ``#`` before the header are comments (a row may start with ``#``: a
+    trajectory title); fields may be quoted (commas, quotes, newlines); the header must hold every
+    column of :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent). Numbers must
+    be finite except ``vive_*``, ``raw_*`` and ``raw_e_*`` (empty or NaN without a Vive or a raw
     odometry). ``df.attrs['source_files']`` holds the file name.
     """
     path = Path(path)
@@ -80,13 +79,13 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
         out = dict(rec)
         try:
             for c in _INT_COLUMNS:
-                out[c] = int(rec[c])
+                out[c] = parse_int(rec[c])
             for c in _FLOAT_COLUMNS:
                 if c in absent:
                     out[c] = float("nan")
                     continue
                 s = rec[c].strip()
-                v = float("nan") if (s == "" and c in _NAN_OK) else float(s)
+                v = float("nan") if (s == "" and c in _NAN_OK) else parse_float(s)
                 if not math.isfinite(v) and not (c in _NAN_OK and math.isnan(v)):
                     raise ValueError(f"{c} is not finite ({rec[c]!r})")
                 out[c] = v

@@ -37,9 +37,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ..formats.common import atomic_write, staged_folder
 from ..setup import Setup, as_setup
 from .rates import RATES_HZ
-from ..formats.common import atomic_write
 from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [
@@ -417,17 +417,26 @@ def simulate_sensors(
     ``sensors_params.yaml``
         The simulation parameters of both runs (tilt, gyro bias true and estimated, …).
 
+    The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
+    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    it was.
+
     Returns
     -------
     dict mapping ``'bag_1loop'``, ``'bag_5loops'``, ``'truth_1loop'``, ``'truth_5loops'``,
     ``'params'`` to the paths written.
     """
+    setup = as_setup(setup)  # errors before any work
+    return staged_folder(out_dir, lambda tmp: _write_sensors(tmp, seed, config, setup))
+
+
+def _write_sensors(out_dir: str | os.PathLike, seed: int, config, setup: Setup) -> dict[str, Path]:
+    """The files of :func:`simulate_sensors`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
     from ..bags import write_bag
 
     cfg = config or SensorSimConfig()
-    setup = as_setup(setup)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from ..ekf import rotation_from_rpy
 from ..errors import JouError
-from ..formats.common import atomic_write
+from ..formats.common import atomic_write, staged_folder
 from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
 from ..setup import SIDES, Setup, as_setup, triplet_indices
 from .rates import RATES_HZ
@@ -334,20 +334,30 @@ def simulate_vive_leica(
     ``vive_leica.yaml`` (bag, side, topics, frames, true ``T_L_V``, parameters) and
     ``truth_vive_leica.csv`` (per stop: marker, true robot pose in W and L, true centroid in L).
 
+    The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
+    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    it was.
+
     Returns
     -------
     dict mapping ``'bag'``, ``'reflectors_T'``, ``'setup'``, ``'truth'`` to the paths written.
     """
+    setup = as_setup(setup)
+    t = setup.topics
+    for role in ("vive", "guidance"):  # errors before any work
+        if getattr(t, role) is None:
+            raise JouError(setup.where(f"topics.{role}"), "experiment 2 needs the Vive and the guidance topics")
+    return staged_folder(out_dir, lambda tmp: _write_vive_leica(tmp, seed, config, setup))
+
+
+def _write_vive_leica(out_dir: str | os.PathLike, seed: int, config, setup: Setup) -> dict[str, Path]:
+    """The files of :func:`simulate_vive_leica`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
     from ..bags import write_bag
 
     cfg = config or ViveLeicaConfig()
-    setup = as_setup(setup)
     t = setup.topics
-    for role in ("vive", "guidance"):
-        if getattr(t, role) is None:
-            raise JouError(setup.where(f"topics.{role}"), "experiment 2 needs the Vive and the guidance topics")
     sim = simulate_stops(seed, cfg, setup=setup)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
