@@ -105,27 +105,36 @@ class SideFit:
 
 @dataclass(frozen=True)
 class QuadraticModel:
-    """The thesis's model: ``d0`` (m) and one :class:`SideFit` per sign of vx."""
+    """The thesis's model: ``d0`` (m) and one :class:`SideFit` per sign of vx (None: a side not
+    fitted, ``fit_model(..., sides=...)``)."""
 
     d0: float
-    forward: SideFit
-    backward: SideFit
+    forward: SideFit | None
+    backward: SideFit | None
     meta: dict = field(default_factory=dict)
 
     def side(self, vx: float) -> SideFit:
-        return self.forward if vx >= 0 else self.backward
+        fit = self.forward if vx >= 0 else self.backward
+        if fit is None:
+            raise JouError("model", f"{side_of(vx)} (vx {'>=' if vx >= 0 else '<'} 0) was not fitted")
+        return fit
 
 
-def fit_model(groups: Iterable[GroupStats], source: str = "") -> QuadraticModel:
+def fit_model(groups: Iterable[GroupStats], source: str = "", sides: Iterable[str] = SIDES) -> QuadraticModel:
     """Fit the quadratic model to the IMU-initialised groups, per sign of vx (§4.6.2, 6.31–6.34).
 
     Groups with ``imu_ok`` false are left out, as in the thesis. All groups must share one d0.
+    ``sides``: the sides to fit (default both); a side left out is None in the model (e.g. a robot
+    driven backward at one vθ only), and using it raises.
 
     Raises
     ------
     JouError
-        When a sign of vx has fewer than three distinct vθ, or the d0 differ.
+        When a fitted sign of vx has fewer than three distinct vθ, or the d0 differ.
     """
+    sides = tuple(sides)
+    if not sides or any(s not in SIDES for s in sides):
+        raise ValueError(f"sides must be a non-empty subset of {SIDES}, got {sides!r}")
     where = source or "statistics"
     used = [g for g in groups if g.imu_ok]
     if not used:
@@ -133,8 +142,8 @@ def fit_model(groups: Iterable[GroupStats], source: str = "") -> QuadraticModel:
     d0s = sorted({g.d0 for g in used})
     if len(d0s) != 1:
         raise JouError(where, f"groups have different leg lengths d0 {d0s}; fit them separately")
-    fits = {}
-    for side in SIDES:
+    fits: dict[str, SideFit | None] = {side: None for side in SIDES}
+    for side in sides:
         rows = [g for g in used if side_of(g.vx) == side]
         vts = sorted({g.vtheta for g in rows})
         if len(vts) < 3:
@@ -156,9 +165,12 @@ def contribution(model: QuadraticModel, vx: ArrayLike, vtheta: ArrayLike, d: Arr
     the backward fit for vx < 0. Inputs broadcast; returns shape (..., 9) in m, rad, m², m·rad, rad².
     """
     vx, vtheta, d = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (vx, vtheta, d)))
-    out = np.where(
-        (vx >= 0)[..., None], model.forward.evaluate(vtheta), model.backward.evaluate(vtheta)
-    )
+    for side, used in (("forward", vx >= 0), ("backward", vx < 0)):
+        if getattr(model, side) is None and np.any(used):  # a side not fitted cannot be evaluated
+            raise JouError("model", f"{side} (vx {'>=' if side == 'forward' else '<'} 0) was not fitted")
+    fwd = model.forward.evaluate(vtheta) if model.forward is not None else np.full(vtheta.shape + (9,), np.nan)
+    bwd = model.backward.evaluate(vtheta) if model.backward is not None else np.full(vtheta.shape + (9,), np.nan)
+    out = np.where((vx >= 0)[..., None], fwd, bwd)
     return out * (d / model.d0)[..., None]
 
 
@@ -214,6 +226,8 @@ def coefficients_frame(model: QuadraticModel) -> pd.DataFrame:
     rows = []
     for side in SIDES:
         f = getattr(model, side)
+        if f is None:  # not fitted
+            continue
         for i, comp in enumerate(COMPONENTS):
             a, b, c = f.coefficients[:, i]
             rows.append((side, comp, a, b, c, f.residuals[i]))
