@@ -45,11 +45,13 @@ __all__ = [
     "VELOCITIES",
     "odometry_velocities",
     "pooled_groups",
+    "groups_frame",
     "fit_models",
     "mean_chi2",
     "HeldOut",
     "leave_one_trial_out",
     "heldout_consistency",
+    "rank_consistency",
     "heldout_prediction",
 ]
 
@@ -129,6 +131,18 @@ def pooled_groups(
         sel = kept[(kept["vx"] == g.vx) & (kept["vtheta"] == g.vtheta) & (kept["imu_ok"] == g.imu_ok)]
         out.append(replace(g, vx=float(sel["vx_odometry"].mean()), vtheta=float(sel["vtheta_odometry"].mean())))
     return out, removals
+
+
+def groups_frame(groups: Sequence[GroupStats]) -> pd.DataFrame:
+    """Group statistics as a table for reading: direction, vx (m/s), vθ (rad/s), n, outliers, and
+    the means and standard deviations of e_x, e_y (mm) and e_θ (mrad)."""
+    rows = []
+    for g in groups:
+        sd = np.sqrt(np.diag(g.cov))
+        rows.append({"direction": side_of(g.vx), "vx": g.vx, "vtheta": g.vtheta, "n": g.n, "outliers": g.n_outliers,
+                     "mean e_x (mm)": g.e_x * 1e3, "mean e_y (mm)": g.e_y * 1e3, "mean e_theta (mrad)": g.e_theta * 1e3,
+                     "sd e_x (mm)": sd[0] * 1e3, "sd e_y (mm)": sd[1] * 1e3, "sd e_theta (mrad)": sd[2] * 1e3})  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def fit_models(
@@ -322,6 +336,24 @@ def heldout_consistency(residuals: pd.DataFrame, level: float = 0.95, by: Sequen
             row["n"] = 0
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def rank_consistency(table: pd.DataFrame) -> pd.DataFrame:
+    """Rank each (model, scaling) of a :func:`heldout_consistency` table over its checkpoints.
+
+    Per (model, scaling): ``checkpoints``; ``inside`` — at how many the average NEES lies within its
+    χ² bounds; ``inside_all`` — at how many the per-component NEES (x, y, θ) lie within their 1-DoF
+    bounds too; ``mean_abs_log`` — the mean of |ln(ANEES/3)|, how far from consistent on a ratio
+    scale (0: exactly 3). Sorted best first: most ``inside``, then the smallest ``mean_abs_log``.
+    """
+    rows = []
+    for (model, sc), sub in table.groupby(["model", "scaling"], sort=False):
+        ok = (sub["anees"] >= sub["anees_lo"]) & (sub["anees"] <= sub["anees_hi"])
+        comp = np.all([(sub[c] >= sub["nees1_lo"]) & (sub[c] <= sub["nees1_hi"]) for c in ("nees_x", "nees_y", "nees_theta")], axis=0)
+        rows.append({"model": model, "scaling": sc, "checkpoints": len(sub), "inside": int(ok.sum()),
+                     "inside_all": int((ok & comp).sum()), "mean_abs_log": float(np.mean(np.abs(np.log(sub["anees"] / 3.0))))})  # fmt: skip
+    out = pd.DataFrame(rows)
+    return out.sort_values(["inside", "mean_abs_log"], ascending=[False, True], kind="stable").reset_index(drop=True)
 
 
 def heldout_prediction(residuals: pd.DataFrame) -> pd.DataFrame:

@@ -9,8 +9,12 @@ known error law of an odometry derived from its own ground truth.
   step (the CMU Plaza2 file, ``data/README.md``) has the leg heading error
   ``e_θ = (g − 1)·Δθ_ref − c·n`` (n steps in the leg) exactly: a least-squares fit of the two
   constants to the legs recovers them, an end-to-end check of the legs pipeline with a known answer.
+* :func:`frame_yaw_error` — the leg error a perfect odometry shows when the reference's base frame
+  is turned by δ from the robot's (a ``body_in_base`` yaw off by δ): ``e = p(T_L⁻¹ R(δ) T_L R(−δ))``,
+  for a straight leg of length d a lateral ``e_y = δ·d`` forward and ``−δ·d`` backward.
 * :func:`step_counts`, :func:`legs_containing` — steps of a sample track and events (a reference
-  glitch) inside each leg.
+  glitch) inside each leg; :func:`reference_checks` — both, the heading law and the outlier rule,
+  per recording.
 
 Pure computation on legs tables.
 """
@@ -18,14 +22,19 @@ Pure computation on legs tables.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["compare_odometries", "step_counts", "legs_containing", "HeadingLaw", "fit_heading_law"]
+from .geometry import p, se2, se2_inv
+
+__all__ = [
+    "compare_odometries", "frame_yaw_error", "step_counts", "legs_containing", "HeadingLaw", "fit_heading_law",
+    "reference_checks",
+]
 
 _E = ("e_x", "e_y", "e_theta")
 
@@ -64,6 +73,28 @@ def compare_odometries(legs: pd.DataFrame, keys: Sequence[str] = ("direction", "
                 row[f"rms_{c}"] = float(np.sqrt(np.mean(E[:, j] ** 2)))
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def frame_yaw_error(ref_pose: ArrayLike, delta: ArrayLike) -> NDArray[np.float64]:
+    """Leg errors (n, 3) of a perfect odometry when the reference's base frame is turned by δ (rad).
+
+    The reference gives base_link as ``T_body · body_in_base⁻¹``; a stated yaw off by δ = (true −
+    stated) makes it ``T_base · R(δ)``, so the reference motion of a true motion A is
+    ``T_L = R(−δ) A R(δ)``, and a perfect odometry (``T_O = A = R(δ) T_L R(−δ)``) shows
+    ``e = p(T_L⁻¹ R(δ) T_L R(−δ))`` (4.54) — for a translation t: ``e_xy = (R(δ) − I) t``, ``e_θ = 0``.
+
+    Parameters
+    ----------
+    ref_pose : array (n, 3)
+        The legs' reference motions ``p(T_L)`` (``ref_x, ref_y, ref_theta`` of LEGS.csv).
+    delta : float or array (n,)
+        The yaw error per leg (rad).
+    """
+    P = np.atleast_2d(np.asarray(ref_pose, dtype=float))
+    d = np.broadcast_to(np.asarray(delta, dtype=float), (len(P),))
+    T_L = se2(P[:, 0], P[:, 1], P[:, 2])
+    R = se2(np.zeros(len(P)), np.zeros(len(P)), d)
+    return p(se2_inv(T_L) @ R @ T_L @ se2_inv(R))
 
 
 def step_counts(legs: pd.DataFrame, t_ns: ArrayLike) -> NDArray[np.int64]:
@@ -134,3 +165,67 @@ def fit_heading_law(e_theta: ArrayLike, dtheta_ref: ArrayLike, steps: ArrayLike,
         law = {"rms_law": float(np.sqrt(np.mean(r**2))), "max_law": float(np.abs(r).max())}
     return HeadingLaw(float(coef[0]), float(coef[1]), float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1])),
                       float(np.sqrt(np.mean(res**2))), float(np.abs(res).max()), len(y), **law)  # fmt: skip
+
+
+def reference_checks(legs: pd.DataFrame, references: Mapping, laws: Mapping[str, tuple[float, float]] | None = None,
+                     outlier_alpha: float | None = 0.01) -> tuple[pd.DataFrame, pd.DataFrame]:  # fmt: skip
+    """Known-answer checks of the legs of pose-referenced recordings, per bag.
+
+    Parameters
+    ----------
+    legs : DataFrame
+        A legs table (``bag`` naming each leg's recording).
+    references : mapping
+        Bag name → its :class:`jou_lib.legs.ReferenceTrack` (the samples on the odometry's clock).
+    laws : mapping, optional
+        Bag name → a stated heading law (g, c) of :func:`fit_heading_law` to check in that bag
+        (e.g. (1, 0): the odometry's heading is the reference's).
+    outlier_alpha : float or None
+        The outlier rule of :func:`jou_lib.groups.group_statistics`, applied per recording.
+
+    Returns
+    -------
+    table : DataFrame
+        One row per bag: ``legs``, ``max_abs_e_theta`` (rad), ``glitches`` (position jumps of the
+        reference, :func:`jou_lib.importers.plaza.find_glitches`), ``glitch_legs`` (legs holding one),
+        ``glitch_legs_removed`` (of them removed by the outlier rule; none when no group has the
+        legs for the test) and the fields of the heading
+        law's fit (:class:`HeadingLaw`).
+    legs : DataFrame
+        A copy of ``legs`` with ``steps`` (reference samples in the leg), ``glitches`` (in the leg)
+        and ``outlier`` (removed by the outlier rule).
+    """
+    from dataclasses import asdict
+
+    from .errors import JouError
+    from .groups import group_statistics, outlier_mask
+    from .importers.plaza import find_glitches
+
+    out = legs.copy()
+    try:
+        _, removals = group_statistics(out, outlier_alpha=outlier_alpha)
+    except JouError:  # no group large enough for the test: no leg is removed
+        removals = None
+    out["outlier"] = outlier_mask(out, removals)
+    out["steps"] = 0
+    out["glitches"] = 0
+    rows = []
+    for bag, ref in references.items():
+        sel = (out["bag"] == bag).to_numpy()
+        sub = out[sel]
+        if not sel.any():
+            continue
+        yaw = np.arctan2(ref.T[:, 1, 0], ref.T[:, 0, 0])
+        ok = np.all(np.isfinite(ref.T[:, :2, 2]), axis=1)
+        t, xy = ref.t_ns[ok], ref.T[ok, :2, 2]
+        events = t[[g.index for g in find_glitches(t * 1e-9, xy, yaw[ok])]]
+        steps = step_counts(sub, ref.t_ns)
+        glitches = legs_containing(sub, events)
+        out.loc[sel, "steps"] = steps
+        out.loc[sel, "glitches"] = glitches
+        fit = fit_heading_law(sub["e_theta"], sub["ref_theta"], steps, *(laws or {}).get(bag, (None, None)))
+        rows.append({"bag": bag, "legs": int(sel.sum()), "max_abs_e_theta": float(sub["e_theta"].abs().max()),
+                     "glitches": len(events), "glitch_legs": int((glitches > 0).sum()),
+                     "glitch_legs_removed": int(((glitches > 0) & out.loc[sel, "outlier"].to_numpy()).sum()),
+                     **asdict(fit)})  # fmt: skip
+    return pd.DataFrame(rows), out

@@ -23,7 +23,9 @@ measurements. The legs are those of :func:`jou_lib.legs.extract_bag_legs` for th
 
 :func:`clock_offsets` re-estimates the reference's clock offset per bag against both odometries
 (:func:`jou_lib.clock.estimate_clock_offset`), with each signal's own offset: their spread shows a
-systematic uncertainty the jackknife precision does not contain.
+systematic uncertainty the jackknife precision does not contain. :func:`body_offsets` estimates the
+tracked body's pose in base_link per bag (:func:`jou_lib.body_offset.estimate_body_in_base`), to set
+beside the one ``body_in_base`` a setup states for all of them.
 
 Reads bags through :mod:`jou_lib.bags`; the rest is numpy.
 """
@@ -46,7 +48,7 @@ from .legs import extract_bag_legs, path_length, reference_track
 from .setup import PoseReference, Setup, as_setup
 from .validation import LegTrack
 
-__all__ = ["ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets"]
+__all__ = ["ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_offsets"]
 
 #: Which odometry of a setup a track follows: its ``topics.odom_filtered`` or ``topics.odom_raw``.
 ODOMETRIES = ("filtered", "raw")
@@ -159,8 +161,8 @@ def leg_tracks(
     length : float, optional
         Leg length (m) instead of the setup's ``legs.length`` (the legs' ``d0`` column follows it).
     every : float, optional
-        Checkpoint spacing (m) along the reference's path; default: the setup's leg length (so a
-        leg of ``length`` 1.5 m has checkpoints at 0.5, 1.0 and 1.5 m with a 0.5 m setup).
+        Checkpoint spacing (m) along the reference's path; default: the setup's leg length d0 (so
+        legs of ``length`` 1.5 m have checkpoints at 0.5, 1.0 and 1.5 m with a 0.5 m setup).
     odometry : {'filtered', 'raw'}
         The odometry the tracks follow (the legs table carries both, ``e_*`` and ``raw_e_*``).
     side : str
@@ -188,9 +190,9 @@ def leg_tracks(
         raise ValueError(f"odometry must be one of {ODOMETRIES}, got {odometry!r}")
     if odometry == "raw" and setup.topics.odom_raw is None:
         raise JouError(setup.where("topics"), "no odom_raw to follow")
+    every = float(every) if every is not None else setup.d0  # the setup's d0, before a length override
     if length is not None:
         setup = replace(setup, legs=replace(setup.legs, length=float(length)))
-    every = float(every) if every is not None else setup.d0
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
     rows, tracks, notes, skipped, offsets = [], [], [], [], {}
     for bag in map(Path, bags):
@@ -261,4 +263,45 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
                          "speed_s": sig.get("speed", np.nan),
                          "runner_up_s": np.nan if est.runner_up_offset_ns is None else est.runner_up_offset_ns * 1e-9,
                          "summary": est.summary()})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
+    """The tracked body's pose in base_link estimated from each bag alone.
+
+    :func:`jou_lib.body_offset.estimate_body_in_base` on the reference's body poses (not through the
+    setup's ``body_in_base``) and the signed driven distance of the raw odometry (the filtered one
+    without a raw; increments projected on its heading), on the odometry's clock by the offset
+    estimated against that odometry — as ``jou import turtlebot`` does for one trial.
+
+    Returns
+    -------
+    DataFrame
+        One row per bag: ``x``, ``y`` (m), ``yaw`` (rad), their jackknife ``sd_*``,
+        ``x_identified``, ``y_identified``, ``lateral_rms`` (m/s), ``scale`` (reference per odometry
+        distance), ``yaw_minus_setup`` (rad, this bag's yaw minus the setup's, wrapped).
+    """
+    from .body_offset import estimate_body_in_base
+    from .clock import estimate_clock_offset
+
+    setup = as_setup(setup)
+    ref = setup.reference
+    if not isinstance(ref, PoseReference) or ref.topic is None:
+        raise JouError(setup.where("reference"), "body offsets need a pose reference on a topic")
+    bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
+    rows = []
+    for bag in map(Path, bags):
+        tables = _read(bag, setup)
+        t_ref, body = _reference_poses(tables[ref.topic], (0.0, 0.0, 0.0))
+        odo = OdometryTrack(tables[setup.topics.odom_raw or setup.topics.odom_filtered])
+        step = np.diff(odo.pose[:, :2], axis=0)
+        ds = step[:, 0] * np.cos(odo.pose[:-1, 2]) + step[:, 1] * np.sin(odo.pose[:-1, 2])  # signed, along the heading
+        where = f"{bag.name}: {ref.topic}"
+        offset = estimate_clock_offset(t_ref, body, odo.t_ns, odo.pose, where=where).offset_ns
+        b = estimate_body_in_base(t_ref, body, odo_t_ns=odo.t_ns, odo_distance=np.concatenate([[0.0], np.cumsum(ds)]),
+                                  clock_offset_ns=offset, where=where)  # fmt: skip
+        rows.append({"bag": bag.name, "trajectory": bag.stem, "x": b.x, "y": b.y, "yaw": b.yaw, "sd_x": b.sd_x,
+                     "sd_y": b.sd_y, "sd_yaw": b.sd_yaw, "x_identified": b.x_identified, "y_identified": b.y_identified,
+                     "lateral_rms": b.lateral_rms, "scale": b.scale,
+                     "yaw_minus_setup": float(np.angle(np.exp(1j * (b.yaw - ref.body_in_base[2]))))})  # fmt: skip
     return pd.DataFrame(rows)

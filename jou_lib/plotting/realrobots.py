@@ -12,12 +12,16 @@ import pandas as pd
 from ..statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new
 
-__all__ = ["plot_clock_offsets", "plot_odometry_comparison", "plot_model_fits", "plot_heading_law", "plot_leg_errors"]
+__all__ = [
+    "plot_clock_offsets", "plot_odometry_comparison", "plot_model_fits", "plot_heldout_rms", "plot_heading_law",
+    "plot_leg_errors",
+]
 
 _UNIT = {"e_x": ("mm", 1e3), "e_y": ("mm", 1e3), "e_theta": ("mrad", 1e3)}
 _SYM = {"e_x": r"e_x", "e_y": r"e_y", "e_theta": r"e_\theta"}
 _ODO = {"raw": ("#ff7f0e", "raw wheel odometry"), "fused": ("#1f77b4", "wheels + gyro (EKF)")}
-_MODEL = {"quadratic": ("#7f7f7f", "--", "quadratic (thesis, 4.58)"), "physical": ("#1f77b4", "-", "physical")}
+_MODEL = {"quadratic": ("#7f7f7f", "--", "quadratic (thesis, 4.58)"), "physical": ("#1f77b4", "-", "physical"),
+          "none": ("k", ":", "no model (the odometry)")}
 
 
 def plot_clock_offsets(offsets: pd.DataFrame, ax=None):
@@ -66,7 +70,6 @@ def plot_odometry_comparison(table: pd.DataFrame, axes=None, components: Sequenc
     first = np.atleast_1d(axes)[0]
     first.set_yticks(y)
     first.set_yticklabels(labels, fontsize=7)
-    first.set_ylabel(r"group (direction, bin of $v_\theta$ in rad/s)")
     first.invert_yaxis()
     return axes
 
@@ -118,6 +121,20 @@ def plot_model_fits(groups: Sequence[GroupStats], models: dict, vtheta_range: tu
         ax_s.set_xlabel(r"$v_\theta$ (rad/s)")
         ax_s.set_ylim(bottom=0)
     return axes
+
+
+def plot_heldout_rms(prediction: pd.DataFrame, component: str = "e_y", ax=None):
+    """RMS residual of held-out legs against the distance driven, per model, and of the odometry
+    without a model (``prediction``: :func:`jou_lib.heldout.heldout_prediction`)."""
+    ax = axes_or_new(ax, (3.4, 2.6))
+    unit, f = _UNIT[component]
+    for m, sub in prediction.groupby("model", sort=False):
+        colour, ls, label = _MODEL.get(m, ("C0", "-", m))
+        ax.plot(sub["distance"], sub[f"rms_{component}"] * f, marker="o", ms=3.5, color=colour, ls=ls, label=label)
+    ax.set_xlabel("distance driven since the update (m)")
+    ax.set_ylabel(rf"RMS ${_SYM[component]}$ residual ({unit})")
+    ax.set_ylim(bottom=0)
+    return ax
 
 
 def plot_heading_law(e_theta, predicted, ax=None, label: str = "legs"):
