@@ -9,7 +9,7 @@ import pytest
 
 from jou_lib.bags import write_bag
 from jou_lib.errors import JouError
-from jou_lib.geometry import p, quaternion_from_yaw, se2, se2_inv
+from jou_lib.geometry import p, quaternion_from_yaw, se2
 from jou_lib.legs import extract_legs
 from jou_lib.pose_tracks import OdometryTrack, body_offsets, checkpoint_samples, clock_offsets, leg_tracks
 from jou_lib.setup import setup_from_dict
