@@ -41,7 +41,7 @@ def test_odometry_comparison_bars():
     axes = R.plot_odometry_comparison(tab)
     widths = sorted(round(b.get_width(), 9) for b in axes[2].patches)
     assert widths == [4.0, 4.0, 30.0, 30.0]  # mrad
-    assert [t.get_text() for t in axes[0].get_yticklabels()] == ["for +0.00 (n=4)", "all legs (n=4)"]
+    assert [t.get_text() for t in axes[0].get_yticklabels()] == ["fwd vθ bin +0.00 (n=4)", "all legs (n=4)"]
 
 
 def _groups():

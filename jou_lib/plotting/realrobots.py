@@ -59,7 +59,9 @@ def plot_odometry_comparison(table: pd.DataFrame, axes=None, components: Sequenc
         _, axes = plt.subplots(1, len(components), figsize=(7.2, 2.6), sharey=True)
     fused = table[table["odometry"] == "fused"].reset_index(drop=True)
     raw = table[table["odometry"] == "raw"].reset_index(drop=True)
-    labels = [("all legs" if r.direction == "all" else f"{r.direction[:3]} {r.vtheta:+.2f}") + f" (n={r.n})" for r in fused.itertuples()]
+    short = {"forward": "fwd", "backward": "bwd"}
+    labels = [("all legs" if r.direction == "all" else f"{short.get(r.direction, r.direction)} vθ bin {r.vtheta:+.2f}") + f" (n={r.n})"
+              for r in fused.itertuples()]  # fmt: skip
     y = np.arange(len(fused))
     for ax, comp in zip(np.atleast_1d(axes), components):
         unit, f = _UNIT[comp]
