@@ -326,7 +326,7 @@ def heldout_consistency(residuals: pd.DataFrame, level: float = 0.95, by: Sequen
     by = list(by)
     for key, sub in res.groupby(by, sort=False):
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
-        row.update(distance=float(sub["distance"].median()), not_pd=int((~sub["_pd"]).sum()), left_out=int((~sub["_use"]).sum()))
+        row["distance"] = float(sub["distance"].median())
         use = sub[sub["_use"]]
         if len(use):
             r = use[["r_x", "r_y", "r_theta"]].to_numpy()
@@ -334,6 +334,8 @@ def heldout_consistency(residuals: pd.DataFrame, level: float = 0.95, by: Sequen
             row.update(consistency(r, S, level))
         else:
             row["n"] = 0
+        # after consistency(): these count the legs of the whole group, not only those used
+        row.update(not_pd=int((~sub["_pd"]).sum()), left_out=int((~sub["_use"]).sum()))
         rows.append(row)
     return pd.DataFrame(rows)
 
