@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from .detlinalg import matmul
 from .errors import JouError
 from .geometry import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
 
@@ -96,7 +97,7 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float
     Rx = np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]])
     Ry = np.array([[cp, 0, sp], [0, 1.0, 0], [-sp, 0, cp]])
     Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
-    return Rz @ Ry @ Rx
+    return matmul(matmul(Rz, Ry), Rx)  # not BLAS: the simulators write what follows from it
 
 
 #: Mounting rotation base_link → imu_link of the Husky bag ``husky_robot_localization_test1.bag``

@@ -4,6 +4,9 @@ the relative error of a leg, and the rigid alignment of two point sets.
 Conventions: lengths in m, angles in rad, ``T_A_B`` is the pose of frame B in frame A
 (a 3 × 3 homogeneous matrix in SE(2), or 4 × 4 in SE(3)). Functions accept a single
 transform or a stack ``(..., 3, 3)`` where that is natural. No I/O and no plotting here.
+
+Products, inverses and the alignment's SVD use :mod:`jou_lib.detlinalg` rather than BLAS/LAPACK:
+the simulators build their bags from these functions, and so write the same bytes on every machine.
 """
 
 from __future__ import annotations
@@ -11,8 +14,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .detlinalg import det, matmul, svd
+
 __all__ = [
     "se2",
+    "compose",
     "p",
     "se2_inv",
     "wrap_angle",
@@ -56,6 +62,17 @@ def se2(x: ArrayLike, y: ArrayLike, theta: ArrayLike) -> NDArray[np.float64]:
     return T
 
 
+def compose(*T: ArrayLike) -> NDArray[np.float64]:
+    """The product ``T1 T2 … Tn`` of transforms (or stacks, broadcast), left to right, as ``@`` but by
+    :func:`jou_lib.detlinalg.matmul`: the same bits on every machine."""
+    if not T:
+        raise ValueError("compose: at least one transform")
+    out = np.asarray(T[0], dtype=float)
+    for t in T[1:]:
+        out = matmul(out, t)
+    return out
+
+
 def p(T: ArrayLike) -> NDArray[np.float64]:
     """Planar pose ``[x, y, θ]`` of a homogeneous 2-D transform, eq. (4.52).
 
@@ -80,7 +97,7 @@ def se2_inv(T: ArrayLike) -> NDArray[np.float64]:
     R = T[..., :2, :2]
     Rt = np.swapaxes(R, -1, -2)
     out[..., :2, :2] = Rt
-    out[..., :2, 2] = -np.einsum("...ij,...j->...i", Rt, T[..., :2, 2])
+    out[..., :2, 2] = -matmul(Rt, T[..., :2, 2, None])[..., 0]
     out[..., 2, 2] = 1.0
     return out
 
@@ -133,8 +150,8 @@ def relative_error(T_L_O: ArrayLike, T_L_F: ArrayLike, T_O_F_odom: ArrayLike) ->
     e : ndarray, shape (..., 3)
         ``[e_x (m), e_y (m), e_θ (rad)]``.
     """
-    T_L = se2_inv(T_L_O) @ np.asarray(T_L_F, dtype=float)  # (4.51)
-    return p(se2_inv(T_L) @ np.asarray(T_O_F_odom, dtype=float))  # (4.54)
+    T_L = compose(se2_inv(T_L_O), T_L_F)  # (4.51)
+    return p(compose(se2_inv(T_L), T_O_F_odom))  # (4.54)
 
 
 def align_points(A: ArrayLike, B: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -143,7 +160,8 @@ def align_points(A: ArrayLike, B: ArrayLike) -> tuple[NDArray[np.float64], NDArr
     Centroids (4.30)–(4.31), cross-covariance ``H = (A − c_A)(B − c_B)ᵀ`` (4.32), its SVD
     (4.33), ``R = V Uᵀ`` (4.34) with the reflection fix of (4.35), ``t = c_B − R c_A`` (4.36).
     Written out (not scipy's ``Rotation.align_vectors``) so that each step maps to the thesis's
-    equations; the tests use scipy as the oracle.
+    equations; the tests use scipy as the oracle. The SVD is :func:`jou_lib.detlinalg.svd` (the same
+    bits on every machine; three points give a rank-2 H, whose third singular vector it completes).
 
     Parameters
     ----------
@@ -162,13 +180,13 @@ def align_points(A: ArrayLike, B: ArrayLike) -> tuple[NDArray[np.float64], NDArr
         raise ValueError(f"point sets must have equal shapes (n, d), got {A.shape} and {B.shape}")
     c_A = A.mean(axis=0)  # (4.30)
     c_B = B.mean(axis=0)  # (4.31)
-    H = (A - c_A).T @ (B - c_B)  # (4.32), points as rows here
-    U, _, Vt = np.linalg.svd(H)  # (4.33)
+    H = matmul((A - c_A).T, B - c_B)  # (4.32), points as rows here
+    U, _, Vt = svd(H)  # (4.33)
     V = Vt.T
     D = np.eye(A.shape[1])
-    D[-1, -1] = np.sign(np.linalg.det(V @ U.T)) or 1.0  # (4.35): flip V's last column if reflection
-    R = V @ D @ U.T  # (4.34)/(4.35)
-    t = c_B - R @ c_A  # (4.36)
+    D[-1, -1] = np.sign(det(matmul(V, U.T))) or 1.0  # (4.35): flip V's last column if reflection
+    R = matmul(matmul(V, D), U.T)  # (4.34)/(4.35)
+    t = c_B - matmul(R, c_A)  # (4.36)
     return R, t
 
 
@@ -187,7 +205,7 @@ def se3_inv(T: ArrayLike) -> NDArray[np.float64]:
     Rt = np.swapaxes(R, -1, -2)
     out = np.zeros_like(T)
     out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
+    out[..., :3, 3] = -matmul(Rt, T[..., :3, 3, None])[..., 0]
     out[..., 3, 3] = 1.0
     return out
 
@@ -197,7 +215,7 @@ def transform_points(T: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
     T = np.asarray(T, dtype=float)
     P = np.asarray(points, dtype=float)
     d = T.shape[-1] - 1
-    return np.einsum("...ij,...nj->...ni", T[..., :d, :d], P) + T[..., None, :d, d]
+    return matmul(P, np.swapaxes(T[..., :d, :d], -1, -2)) + T[..., None, :d, d]
 
 
 def guidance_calibration(
@@ -222,7 +240,7 @@ def guidance_calibration(
     T_L_V : ndarray, shape (4, 4)
     """
     R, t = align_points(reflectors_T, reflectors_L)
-    return se3(R, t) @ se3_inv(T_V_T0)  # (4.42)
+    return compose(se3(R, t), se3_inv(T_V_T0))  # (4.42)
 
 
 def estimate_reflectors(T_L_V: ArrayLike, T_V_T: ArrayLike, reflectors_T: ArrayLike) -> NDArray[np.float64]:
@@ -230,7 +248,7 @@ def estimate_reflectors(T_L_V: ArrayLike, T_V_T: ArrayLike, reflectors_T: ArrayL
 
     ``r̂_iL = T̂_LV T_VT r_iT``. ``T_V_T`` may be a stack (..., 4, 4); returns (..., n, 3).
     """
-    T_L_T = np.asarray(T_L_V, dtype=float) @ np.asarray(T_V_T, dtype=float)  # (4.43)
+    T_L_T = compose(T_L_V, T_V_T)  # (4.43)
     return transform_points(T_L_T, reflectors_T)  # (4.44)
 
 

@@ -51,7 +51,7 @@ from scipy import stats as _sps
 from scipy.optimize import least_squares, lsq_linear
 
 from .errors import JouError
-from .geometry import p, se2, se2_inv
+from .geometry import compose, p, se2, se2_inv
 from .model import THESIS_D0_M
 from .statistics import GroupStats, cov_to_vec, vec_to_cov
 
@@ -216,7 +216,7 @@ def predict_mean(params: PhysicsParams, vx: ArrayLike, vtheta: ArrayLike, d: Arr
     lev = np.array([params.lever(s) for s in sides.reshape(-1)]).reshape(vx.shape + (2,))
     A, T_O = _odometry_mean(params, vx, vtheta, d)
     G = se2(lev[..., 0], lev[..., 1], 0.0)
-    return p(se2_inv(G) @ se2_inv(A) @ G @ T_O)
+    return p(compose(se2_inv(G), se2_inv(A), G, T_O))
 
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
@@ -294,8 +294,8 @@ def odometry_paths(
     T = np.empty((K, n_steps + 1, 3, 3))
     A[:, 0] = T[:, 0] = np.eye(3)
     for k in range(n_steps):
-        A[:, k + 1] = A[:, k] @ step_true
-        T[:, k + 1] = T[:, k] @ step_odo @ se2(noise[k, :, 0], noise[k, :, 1], noise[k, :, 2])
+        A[:, k + 1] = compose(A[:, k], step_true)
+        T[:, k + 1] = compose(T[:, k], step_odo, se2(noise[k, :, 0], noise[k, :, 1], noise[k, :, 2]))
     return A, T
 
 
@@ -329,7 +329,7 @@ def simulate_leg_errors(
     Gi = se2_inv(G)
     idx = [int(round(f * n_steps)) for f in np.atleast_1d(np.asarray(checkpoints, dtype=float))] + [n_steps]
     sel_A, sel_T = A[:, idx], T[:, idx]
-    e_all = p(Gi @ se2_inv(sel_A) @ G @ sel_T)
+    e_all = p(compose(Gi, se2_inv(sel_A), G, sel_T))
     if params.r_x or params.r_y or params.r_theta:
         e_all = e_all + rng.standard_normal(e_all.shape) * np.sqrt([params.r_x, params.r_y, params.r_theta])
     return e_all[:, -1], e_all[:, :-1]

@@ -41,6 +41,8 @@ __all__ = [
     "model_half_units",
     "compare_fit",
     "diagnose",
+    "describe_diagnosis",
+    "COMPONENT_NAMES",
 ]
 
 #: The project's data folder (``data/`` beside the package).
@@ -216,6 +218,43 @@ def diagnose(
             )
         out.append((side, comp, ", ".join(terms_off + ([] if residual_agrees else ["residual"])), residual_agrees, cause, evidence))
     return pd.DataFrame(out, columns=["side", "component", "terms_off", "residual_agrees", "cause", "evidence"])
+
+
+#: Short names of the model's components in prose (the thesis's symbols): ``c_θθ``, ``e_y``, …
+COMPONENT_NAMES = {
+    "e_x": "e_x", "e_y": "e_y", "e_theta": "e_θ", "c_xx": "c_xx", "c_xy": "c_xy", "c_xtheta": "c_xθ",
+    "c_yy": "c_yy", "c_ytheta": "c_yθ", "c_thetatheta": "c_θθ",
+}  # fmt: skip
+
+
+def _coefficient_name(term: str, component: str) -> str:
+    """``a_θθ`` for term a of c_thetatheta, ``c_ey`` for term c of e_y (subscripts run together)."""
+    name = COMPONENT_NAMES[component]
+    sub = name[2:] if name.startswith("c_") else name.replace("_", "")
+    return f"{term}_{sub}"
+
+
+def describe_diagnosis(diagnosis: pd.DataFrame, comparison: pd.DataFrame) -> tuple[list[str], list[str]]:
+    """:func:`diagnose`'s verdicts in words, for the report's findings.
+
+    Returns the misprinted coefficients (``"a lost sign in c_ey backward"``, or ``"a_θθ forward
+    printed 10.0× its refit"``) and the components fitted to other inputs (``"c_yθ forward"``), each in
+    the diagnosis's order. ``comparison`` is :func:`compare_fit`'s table (for the printed and refit
+    values of a misprinted coefficient).
+    """
+    values = comparison.set_index(["side", "component", "term"])
+    misprints, inputs = [], []
+    for r in diagnosis.itertuples():
+        if "misprint" in r.cause:
+            name = f"{_coefficient_name(r.terms_off, r.component)} {r.side}"
+            if "sign" in r.cause:
+                misprints.append(f"a lost sign in {name}")
+            else:
+                v = values.loc[(r.side, r.component, r.terms_off)]
+                misprints.append(f"{name} printed {v.published / v.refit:.1f}× its refit")
+        else:
+            inputs.append(f"{COMPONENT_NAMES[r.component]} {r.side}")
+    return misprints, inputs
 
 
 def _sci(x: float) -> str:

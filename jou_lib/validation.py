@@ -281,11 +281,13 @@ def true_coefficients(truth, d0: float = THESIS_D0_M) -> dict:
 
 
 def _wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n; exactly 0 (1) at k = 0 (k = n), where the formula's
+    c − h (c + h) is 0 (1) but computes to round-off (3.5e-18)."""
     z = _sps.norm.ppf(0.5 + level / 2)
     ph = k / n
     c = (ph + z * z / (2 * n)) / (1 + z * z / n)
     h = z * math.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return c - h, c + h
+    return (0.0 if k == 0 else c - h), (1.0 if k == n else c + h)
 
 
 def coverage_study(

@@ -86,3 +86,18 @@ def test_correcting_the_diagnosed_causes_reconciles_thesis_and_refit(tmp_path):
             tol = rows.loc[["a", "b", "c"], "bound"].to_numpy()  # rounding of the remaining printed inputs
             assert np.all(np.abs(F.coefficients[:, i] - P.coefficients[:, i]) <= tol)
             assert F.residuals[i] == pytest.approx(P.residuals[i], rel=0.02)
+
+
+def test_describe_diagnosis_names_each_cause_in_words():
+    """The words follow the numbers: the printed/refit ratio of a misprinted coefficient is the published
+    model's value over fit_model's (computed here independently), a sign misprint is a ratio of −1."""
+    from jou_lib.published import describe_diagnosis
+
+    pub, refit = read_model(PUBLISHED_MODEL), fit_model(read_stats(PUBLISHED_STATISTICS))
+    i = COMPONENTS.index("c_thetatheta")
+    ratio = pub.forward.coefficients[0, i] / refit.forward.coefficients[0, i]
+    j = COMPONENTS.index("e_y")
+    assert pub.backward.coefficients[2, j] / refit.backward.coefficients[2, j] == pytest.approx(-1, abs=0.02)
+    misprints, inputs = describe_diagnosis(diagnose(), compare_fit())
+    assert misprints == [f"a_θθ forward printed {ratio:.1f}× its refit", "a lost sign in c_ey backward"]
+    assert inputs == ["c_yθ forward", "e_θ backward"]

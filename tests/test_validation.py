@@ -321,3 +321,16 @@ def test_kl_divergence():
     assert V.kl_divergence(np.zeros(3), S, np.zeros(3), S) == pytest.approx(0.0, abs=1e-12)
     assert V.kl_divergence(np.zeros(3), S, np.zeros(3), -S) == math.inf
     assert V.kl_divergence(np.zeros(3), S, np.ones(3), S) == pytest.approx(0.5 * (1 + 0.5 + 1 / 3))
+
+
+def test_wilson_interval_against_scipy_and_exact_at_the_ends():
+    """Oracle: scipy's binomtest(...).proportion_ci(method='wilson'); at k = 0 and k = n the bounds are
+    exactly 0 and 1 (the formula's round-off, 3.5e-18, would be printed otherwise)."""
+    from scipy.stats import binomtest
+
+    from jou_lib.validation import _wilson
+
+    for k, n in ((0, 100), (3, 100), (93, 100), (100, 100), (1, 7)):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        assert np.allclose(_wilson(k, n), (ci.low, ci.high), rtol=1e-12, atol=1e-15)
+    assert _wilson(0, 100)[0] == 0.0 and _wilson(100, 100)[1] == 1.0

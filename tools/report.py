@@ -1,8 +1,10 @@
 """Build the report (``make report``): execute every notebook in order, each in a fresh kernel,
-in place (the committed notebooks carry these outputs), then export HTML into build/report/
-with an index linking each notebook and every figure.
+in place (the committed notebooks carry these outputs), write the README's "Results at a glance"
+from the notebooks' findings, then export HTML into build/report/ with an index linking each
+notebook and every figure.
 
-Usage: ``python tools/report.py [--only 04] [--no-execute]``.
+Usage: ``python tools/report.py [--only 04] [--no-execute]``. With ``--no-execute`` the committed
+notebooks' outputs are used as they are (the README table is still regenerated from them).
 """
 
 from __future__ import annotations
@@ -15,14 +17,22 @@ import sys
 import time
 from pathlib import Path
 
-import nbformat
-from nbclient import NotebookClient
-from nbconvert import HTMLExporter
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # jou_lib from this checkout, also without the editable install
+from jou_lib.fpenv import apply_pinned_environment  # noqa: E402
+
+PINNED = apply_pinned_environment()  # before numpy loads anywhere; every kernel started below inherits it
+
+import nbformat  # noqa: E402
+from nbclient import NotebookClient  # noqa: E402
+from nbconvert import HTMLExporter  # noqa: E402
+
+from jou_lib.report import collect_findings, findings_table, replace_section  # noqa: E402
+
 NOTEBOOKS = ROOT / "notebooks"
 FIGURES = ROOT / "figures"
 OUT = ROOT / "build" / "report"
+README = ROOT / "README.md"
 
 
 def execute(path: Path) -> float:
@@ -30,13 +40,23 @@ def execute(path: Path) -> float:
     nb = nbformat.read(path, as_version=4)
     t0 = time.perf_counter()
     client = NotebookClient(
-        nb, timeout=3600, kernel_name="python3", record_timing=False, resources={"metadata": {"path": str(path.parent)}}
+        nb, timeout=3600, kernel_name="python3", record_timing=False, resources={"metadata": {"path": str(path.parent)}},
+        coalesce_streams=True,  # one stdout output per cell, however the kernel's flushes split it in time
     )
     client.execute()
     nbformat.write(nb, path)
     # normalise as committed: outputs and counts kept, volatile metadata stripped
     subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count", str(path)], check=True)
     return time.perf_counter() - t0
+
+
+def write_findings(paths: list[Path], readme: Path = README) -> bool:
+    """Rewrite the README's findings table from the notebooks' checked outputs; True if it changed."""
+    old = readme.read_text(encoding="utf-8")
+    new = replace_section(old, findings_table(collect_findings(paths)))
+    if new != old:
+        readme.write_text(new, encoding="utf-8")
+    return new != old
 
 
 def title_of(path: Path) -> str:
@@ -85,10 +105,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     paths = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
     if not args.no_execute:
+        print(f"report: floating-point environment pinned: {' '.join(f'{k}={v!r}' for k, v in PINNED.items()) or 'as set by the caller'}", flush=True)
         run = [p for p in paths if args.only is None or p.name[:2] in args.only]
         for p in run:
             print(f"report: {p.name} ...", flush=True)
             print(f"report: {p.name} ran in {execute(p):.0f} s", flush=True)
+    changed = write_findings(paths)
+    print(f"report: README.md results at a glance {'updated' if changed else 'unchanged'} ({len(collect_findings(paths))} findings)")
     export(paths, args.out)
     print(f"report: {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out.name}/index.html ({len(paths)} notebooks)")
     return 0

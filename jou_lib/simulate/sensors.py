@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from ..setup import Setup, as_setup
 from .rates import RATES_HZ
 from ..formats.common import atomic_write
+from ..detlinalg import matmul
 from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [
@@ -214,7 +215,11 @@ def room_loop(n_loops: int, rng: np.random.Generator, cfg: SensorSimConfig) -> T
     half = max(1, int(0.75 / cfg.grid_m))
     kern = np.hanning(2 * half + 1)
     kern /= kern.sum()
-    vt = np.convolve(np.pad(vt, half, mode="edge"), kern, mode="valid")
+    padded = np.pad(vt, half, mode="edge")  # np.convolve(..., "valid") tap by tap: np.convolve uses BLAS's dot
+    kern = kern[::-1]
+    vt = kern[0] * padded[: len(vt)]
+    for j in range(1, len(kern)):
+        vt = vt + kern[j] * padded[j : j + len(vt)]
     lam = 9.0
     vt *= 1.0 + cfg.v_variation * np.sin(2 * math.pi * s / lam + rng.uniform(0, 2 * math.pi))
     S = s[-1]
@@ -343,10 +348,10 @@ def simulate_run(
     roll, pitch = tilt
     R_tilt = rotation_from_rpy(roll, pitch, 0.0)  # pose of the IMU in base_link
     f_base = a_dyn + np.array([0.0, 0.0, G])
-    f_imu = f_base @ R_tilt  # R_tiltᵀ f, row-wise
+    f_imu = matmul(f_base, R_tilt)  # R_tiltᵀ f, row-wise
     f_imu += rng.normal(0.0, cfg.accel_noise, f_imu.shape)
     w_base = np.stack([np.zeros(len(ti)), np.zeros(len(ti)), ti_state["w"]], axis=-1)
-    w_imu = w_base @ R_tilt
+    w_imu = matmul(w_base, R_tilt)
     w_imu[:, 2] += cfg.gyro_bias
     w_imu += rng.normal(0.0, cfg.gyro_noise, w_imu.shape)
     yaw_imu = np.concatenate([[0.0], np.cumsum(0.5 * (w_imu[1:, 2] + w_imu[:-1, 2]) * np.diff(ti))])

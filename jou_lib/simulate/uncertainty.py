@@ -59,7 +59,10 @@ from numpy.typing import NDArray
 from ..errors import JouError
 from ..setup import SIDES, Setup, TripletReference, as_setup, triplet_indices
 from .rates import RATES_HZ
+from ..detlinalg import eigh as _det_eigh
+from ..detlinalg import matmul
 from ..geometry import (
+    compose,
     estimate_reflectors,
     guidance_calibration,
     p,
@@ -383,9 +386,15 @@ def _plan_from_model(
 
 
 def _cov_sqrt(cov: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A square root L (L Lᵀ = Σ) of the nearest positive semi-definite matrix (eigenvalues ≥ 0)."""
+    """A square root L (L Lᵀ = Σ) of the nearest positive semi-definite matrix (eigenvalues ≥ 0).
+
+    ``L = V √Λ`` from :func:`jou_lib.detlinalg.eigh` (the same bits on every machine); each
+    eigenvector's sign, a discrete choice, is LAPACK's (``numpy.linalg.eigh``, the same on every
+    machine), so a seed draws the errors it drew before the decomposition was made machine-independent.
+    """
     S = (np.asarray(cov, dtype=float) + np.asarray(cov, dtype=float).T) / 2
-    lam, V = np.linalg.eigh(S)
+    lam, V = _det_eigh(S)
+    V = V * np.where(np.sum(V * np.linalg.eigh(S)[1], axis=0) < 0, -1.0, 1.0)
     return V * np.sqrt(np.clip(lam, 0.0, None))
 
 
@@ -410,7 +419,7 @@ class _Legs:
 
 
 def _draw_direction(rng: np.random.Generator, dist: _Direction, n: int):
-    e = dist.mean + rng.standard_normal((n, 3)) @ _cov_sqrt(dist.cov).T
+    e = dist.mean + matmul(rng.standard_normal((n, 3)), _cov_sqrt(dist.cov).T)
     out = np.zeros(n, dtype=bool)
     k = min(dist.n_outliers, n)
     if k:
@@ -444,7 +453,7 @@ def _draw_segment(rng: np.random.Generator, seg: _Segment, first_loop: int) -> _
 
     e, delta = inter(ef, eb), inter(df, db)
     if seg.encoder_in_error:  # IMU not initialised: the filtered odometry is the raw one
-        e = p(se2(e[:, 0], e[:, 1], e[:, 2]) @ se2(delta[:, 0], delta[:, 1], delta[:, 2]))
+        e = p(compose(se2(e[:, 0], e[:, 1], e[:, 2]), se2(delta[:, 0], delta[:, 1], delta[:, 2])))
     return _Legs(
         vx=inter(np.full(n, seg.forward.vx), np.full(n, seg.backward.vx)),
         vtheta=inter(np.full(n, seg.forward.vtheta), np.full(n, seg.backward.vtheta)),
@@ -510,7 +519,7 @@ class _Bag:
         T_true = np.empty((K + 1, 3, 3))
         T_true[0] = T_L_R0
         for k in range(K):
-            T_true[k + 1] = T_true[k] @ A_end[k]
+            T_true[k + 1] = compose(T_true[k], A_end[k])
         self.T_true_stand = T_true
         # the facing triplet at the standstills, noise-free, in L (x, y, z)
         idx = list(triplet_indices(side))
@@ -521,29 +530,29 @@ class _Bag:
         self.triplet_R = self.reflectors_R[idx]
         self.triplets_true = _reflectors_in_L(T_true, self.triplet_R)
         poses = pose_from_triplet(self.triplets_true)  # (4.47)–(4.50)
-        T_L_ref = se2_inv(poses[:-1]) @ poses[1:]  # (4.51)
+        T_L_ref = compose(se2_inv(poses[:-1]), poses[1:])  # (4.51)
         self.odo_path = None
         if physics is None:
             e = legs.e
-            T_O = T_L_ref @ se2(e[:, 0], e[:, 1], e[:, 2])  # so that p(T_L⁻¹ T_O) = e, (4.54)
-            self.c = p(se2_inv(A_end) @ T_O)
+            T_O = compose(T_L_ref, se2(e[:, 0], e[:, 1], e[:, 2]))  # so that p(T_L⁻¹ T_O) = e, (4.54)
+            self.c = p(compose(se2_inv(A_end), T_O))
         else:  # the odometry generated from the physics; e is what the method measures of it
             _, self.odo_path = odometry_paths(physics, legs.vx, legs.vtheta, legs.d, rng_physics, PHYSICS_STEPS)
             T_O = self.odo_path[:, -1]
-            legs.e = p(se2_inv(T_L_ref) @ T_O)
+            legs.e = p(compose(se2_inv(T_L_ref), T_O))
             self.c = None
         P_F = np.empty((K + 1, 3, 3))
         P_F[0] = np.eye(3)
         for k in range(K):
-            P_F[k + 1] = P_F[k] @ T_O[k]
+            P_F[k + 1] = compose(P_F[k], T_O[k])
         self.P_F = P_F
         if legs.imu_ok:
             dl = legs.delta
-            T_R = T_O @ se2(dl[:, 0], dl[:, 1], dl[:, 2])
+            T_R = compose(T_O, se2(dl[:, 0], dl[:, 1], dl[:, 2]))
             P_R = np.empty((K + 1, 3, 3))
             P_R[0] = np.eye(3)
             for k in range(K):
-                P_R[k + 1] = P_R[k] @ T_R[k]
+                P_R[k + 1] = compose(P_R[k], T_R[k])
             self.P_R = P_R
 
     def state(self, t: NDArray[np.float64]):
@@ -566,7 +575,7 @@ class _Bag:
     def true_pose(self, t):
         i, v, acc, D = self.state(t)
         A = _arc(self.kappa[i], self.sgn[i] * D)
-        return self.T_true_stand[i] @ A, i, v, acc
+        return compose(self.T_true_stand[i], A), i, v, acc
 
     def odometry(self, t):
         """Filtered and raw odometry (absolute 3 × 3 poses, body vx, wz) at times t."""
@@ -578,19 +587,19 @@ class _Bag:
             w, dw = 3 * s**2 - 2 * s**3, 6 * s - 6 * s**2
             A = _arc(self.kappa[i], self.sgn[i] * D)
             c = self.c[i]
-            F = A @ se2(w * c[:, 0], w * c[:, 1], w * c[:, 2])
+            F = compose(A, se2(w * c[:, 0], w * c[:, 1], w * c[:, 2]))
             vx_F = v + dw * sdot * c[:, 0]
             wz_F = self.kappa[i] * v + dw * sdot * c[:, 2]
         else:
             F = self._odo_at(i, s)
             vx_F = (1.0 + self.physics.scale) * v
             wz_F = self.kappa[i] * v + self.physics.drift * np.abs(v)
-        P_F = self.P_F[i] @ F
+        P_F = compose(self.P_F[i], F)
         if not self.legs.imu_ok:
             return (P_F, vx_F, wz_F), (P_F, vx_F, wz_F)
         dl = self.legs.delta[i]
-        R = F @ se2(s * dl[:, 0], s**2 * dl[:, 1], s * dl[:, 2])
-        P_R = self.P_R[i] @ R
+        R = compose(F, se2(s * dl[:, 0], s**2 * dl[:, 1], s * dl[:, 2]))
+        P_R = compose(self.P_R[i], R)
         return (P_F, vx_F, wz_F), (P_R, vx_F + sdot * dl[:, 0], wz_F + sdot * dl[:, 2])
 
 
@@ -621,7 +630,7 @@ class _Bag:
 
 def _reflectors_in_L(T_L_R: NDArray[np.float64], reflectors_R: NDArray[np.float64]) -> NDArray[np.float64]:
     """Reflector positions (…, n, 3) in L of a robot at planar poses T_L_R (…, 3, 3) on the floor."""
-    xy = np.einsum("...ij,nj->...ni", T_L_R[..., :2, :2], reflectors_R[:, :2]) + T_L_R[..., None, :2, 2]
+    xy = matmul(reflectors_R[:, :2], np.swapaxes(T_L_R[..., :2, :2], -1, -2)) + T_L_R[..., None, :2, 2]
     z = np.broadcast_to(reflectors_R[:, 2] - LEICA_HEIGHT_M, xy.shape[:-1])
     return np.concatenate([xy, z[..., None]], axis=-1)
 
@@ -739,19 +748,19 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator, setup: Setup) -
     T_R_tracker = setup.tracker_in_base if setup.tracker_in_base is not None else _T_R_TRACKER_DEFAULT
     rel = _grid(t_end, RATES_HZ["vive"], _PHASE_NS["vive"])
     T_true, _, _, _ = bag.true_pose(rel * 1e-9)
-    T_V_T = se3_inv(T_L_V) @ _se3_from_planar(T_true, -LEICA_HEIGHT_M) @ T_R_tracker
+    T_V_T = compose(se3_inv(T_L_V), _se3_from_planar(T_true, -LEICA_HEIGHT_M), T_R_tracker)
     pos = T_V_T[:, :3, 3]
     k_cal = max(int(np.searchsorted(rel, bag.t_leica[0] * 1e9)) - 1, 0)  # right before the 1st measurement
     off = pos - pos[k_cal]
     dist = np.linalg.norm(off, axis=1)
     noise = rng.standard_normal((len(rel), 4))
-    pos_m = pos + off @ _VIVE_DISTORTION.T + _VIVE_POS_SD * noise[:, :3]
+    pos_m = pos + matmul(off, _VIVE_DISTORTION.T) + _VIVE_POS_SD * noise[:, :3]
     dyaw = _VIVE_YAW_PER_M * dist + _VIVE_YAW_SD * noise[:, 3]
     c, s = np.cos(dyaw), np.sin(dyaw)
     Ry = np.zeros((len(rel), 3, 3))  # about V's vertical (y) axis
     Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = c, s, 1.0, -s, c
     T_V_T_m = T_V_T.copy()
-    T_V_T_m[:, :3, :3] = Ry @ T_V_T[:, :3, :3]
+    T_V_T_m[:, :3, :3] = matmul(Ry, T_V_T[:, :3, :3])
     T_V_T_m[:, :3, 3] = pos_m
     q = _quat_from_matrix(T_V_T_m[:, :3, :3])
     vive = pd.DataFrame(
@@ -766,7 +775,7 @@ def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator, setup: Setup) -
 
     # guidance, 5 Hz: the guidance tool calibrated on the first Leica triplet, eqs. (4.37)–(4.44)
     R_T = se3_inv(T_R_tracker)
-    refl_T = bag.reflectors_R @ R_T[:3, :3].T + R_T[:3, 3]
+    refl_T = matmul(bag.reflectors_R, R_T[:3, :3].T) + R_T[:3, 3]
     T_L_V_hat = guidance_calibration(refl_T[list(triplet_indices(bag.side))], measured[0], T_V_T_m[k_cal])
     step = int(round(RATES_HZ["vive"] / GUIDANCE_HZ))
     sel = np.arange(0, len(rel), step)
@@ -805,10 +814,10 @@ def _intermediate_table(bag: _Bag, t0_ns: int) -> pd.DataFrame:
     tri = _reflectors_in_L(T_true, bag.triplet_R)
     measured = tri + leica_sigma(np.linalg.norm(tri, axis=-1))[..., None] * bag.rng_physics.standard_normal(tri.shape)
     (P_F, _, _), _ = bag.odometry(rel * 1e-9)
-    F = se2_inv(bag.P_F[k_of]) @ P_F  # the filtered odometry reset at the leg start
+    F = compose(se2_inv(bag.P_F[k_of]), P_F)  # the filtered odometry reset at the leg start
     _, _, _, D = bag.state(rel * 1e-9)
-    T_ref = se2_inv(pose_from_triplet(bag.triplets_true[k_of])) @ pose_from_triplet(tri)
-    e = p(se2_inv(T_ref) @ F)
+    T_ref = compose(se2_inv(pose_from_triplet(bag.triplets_true[k_of])), pose_from_triplet(tri))
+    e = p(compose(se2_inv(T_ref), F))
     bag.checkpoint_rows = [(int(k), float(c), float(dd), int(t0_ns + t), *map(float, ee))
                            for k, c, dd, t, ee in zip(k_of, dists, D, rel, e)]  # fmt: skip
     ns = t0_ns + rel

@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from ..detlinalg import matmul, svd
 from ..ekf import rotation_from_rpy
 from ..errors import JouError
 from ..formats.common import atomic_write
@@ -109,12 +110,12 @@ def _planar(x: float, y: float, yaw: float) -> NDArray[np.float64]:
 
 def _rotvec_matrix(w: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotation matrix of a rotation vector (Rodrigues)."""
-    th = float(np.linalg.norm(w))
+    th = math.sqrt(sum(float(x) * float(x) for x in w))
     if th < 1e-15:
         return np.eye(3)
     k = w / th
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * matmul(K, K)
 
 
 def _matrix_to_quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -147,8 +148,8 @@ class _ViveField:
         error ``exp(Gr d)``, ``d`` the displacement from p0."""
         d = T_W_T[:3, 3] - self.p0
         out = T_W_T.copy()
-        out[:3, 3] = T_W_T[:3, 3] + scale * (self.E @ d)
-        out[:3, :3] = _rotvec_matrix(self.Gr @ d) @ T_W_T[:3, :3]
+        out[:3, 3] = T_W_T[:3, 3] + scale * matmul(self.E, d)
+        out[:3, :3] = matmul(_rotvec_matrix(matmul(self.Gr, d)), T_W_T[:3, :3])
         return out
 
     def apply_many(
@@ -164,12 +165,12 @@ class _ViveField:
         T_W_R[:, 0, 0], T_W_R[:, 0, 1], T_W_R[:, 1, 0], T_W_R[:, 1, 1] = c, -s, s, c
         T_W_R[:, 2, 2] = T_W_R[:, 3, 3] = 1.0
         T_W_R[:, 0, 3], T_W_R[:, 1, 3] = x, y
-        T = T_W_R @ self.T_R_tracker
+        T = matmul(T_W_R, self.T_R_tracker)
         d = T[:, :3, 3] - self.p0
         out = T.copy()
-        out[:, :3, 3] += scale * d @ self.E.T + jit_p
-        R_err = Rotation.from_rotvec(jit_r) * Rotation.from_rotvec(d @ self.Gr.T)
-        out[:, :3, :3] = R_err.as_matrix() @ T[:, :3, :3]
+        out[:, :3, 3] += scale * matmul(d, self.E.T) + jit_p
+        R_err = Rotation.from_rotvec(jit_r) * Rotation.from_rotvec(matmul(d, self.Gr.T))
+        out[:, :3, :3] = matmul(R_err.as_matrix(), T[:, :3, :3])
         return out
 
 
@@ -204,19 +205,19 @@ def simulate_stops(
     ys = np.array([j * dy for _, j in order]) + rng.normal(0, cfg.stop_position_sigma, n)
     yaws = np.radians(rng.normal(0, cfg.stop_heading_sigma_deg, n))
     T_W_R = np.stack([_planar(x, y, t) for x, y, t in zip(xs, ys, yaws)])
-    T_W_T = T_W_R @ T_R_tracker
+    T_W_T = matmul(T_W_R, T_R_tracker)
     # frames
     T_W_L = se3(rotation_from_rpy(0.0, 0.0, math.radians(cfg.leica_yaw_deg)), cfg.leica_xyz)
     T_W_V = se3(rotation_from_rpy(*np.radians(cfg.vive_rpy_deg)), cfg.vive_xyz)
     T_L_W = se3_inv(T_W_L)
     T_V_W = se3_inv(T_W_V)
-    T_L_V = T_L_W @ T_W_V
+    T_L_V = matmul(T_L_W, T_W_V)
     # the Vive's error field (in W), zero at the first stop
     phi = rng.uniform(0, 2 * math.pi)
     c, s = math.cos(phi), math.sin(phi)
     E = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 0.2]]) + cfg.anisotropy * rng.normal(0, 1, (3, 3)) / math.sqrt(2)
     Gr = rng.normal(0, 1, (3, 3))  # rad/m after scaling: largest in-plane growth rot_error_deg_per_m
-    Gr *= math.radians(cfg.rot_error_deg_per_m) / np.linalg.norm(Gr[:, :2], 2)
+    Gr *= math.radians(cfg.rot_error_deg_per_m) / float(svd(Gr[:, :2])[1][0])  # its spectral norm
     rT = reflectors_in_tracker(setup)
     tri = list(triplet_indices(cfg.side))
     rT3 = rT[tri]
@@ -225,16 +226,16 @@ def simulate_stops(
 
     def centroid_error(scale: float) -> float:
         fld = _ViveField(E, Gr, T_W_T[0, :3, 3], T_R_tracker)
-        TV0 = T_V_W @ fld.apply(T_W_T[0], scale)
-        TVf = T_V_W @ fld.apply(T_W_T[far], scale)
-        rL0 = transform_points(T_L_W @ T_W_T[0], rT3)
+        TV0 = matmul(T_V_W, fld.apply(T_W_T[0], scale))
+        TVf = matmul(T_V_W, fld.apply(T_W_T[far], scale))
+        rL0 = transform_points(matmul(T_L_W, T_W_T[0]), rT3)
         Tcal = guidance_calibration(rT3, rL0, TV0)
         est = estimate_reflectors(Tcal, TVf, rT3).mean(axis=0)
-        true = transform_points(T_L_W @ T_W_T[far], rT3).mean(axis=0)
-        return float(np.linalg.norm(est - true))
+        true = transform_points(matmul(T_L_W, T_W_T[far]), rT3).mean(axis=0)
+        return float(np.linalg.norm(est - true, axis=-1))  # axis: numpy's sum, not BLAS's dot
 
-    d_far = float(np.linalg.norm(T_W_T[far, :3, 3] - T_W_T[0, :3, 3]))
-    scale = cfg.far_error_m / max(float(np.linalg.norm(E @ (T_W_T[far, :3, 3] - T_W_T[0, :3, 3]))), 1e-12)
+    d_far = float(np.linalg.norm(T_W_T[far, :3, 3] - T_W_T[0, :3, 3], axis=-1))
+    scale = cfg.far_error_m / max(float(np.linalg.norm(matmul(E, T_W_T[far, :3, 3] - T_W_T[0, :3, 3]), axis=-1)), 1e-12)
     for _ in range(6):  # fixed-point steps (the error is ≈ linear in the scale)
         e = centroid_error(scale)
         if e <= 0:
@@ -260,7 +261,7 @@ def simulate_stops(
     pyaw = yaws[k] + w * (yaws[k1] - yaws[k])
     jit_p = rng.normal(0, cfg.vive_jitter_m, (len(tv), 3)) if noise else np.zeros((len(tv), 3))
     jit_r = rng.normal(0, math.radians(cfg.vive_jitter_deg), (len(tv), 3)) if noise else np.zeros((len(tv), 3))
-    T_V_T = T_V_W @ field.apply_many(px, py, pyaw, scale, jit_p, jit_r)
+    T_V_T = matmul(T_V_W, field.apply_many(px, py, pyaw, scale, jit_p, jit_r))
     v_ns = T0_NS + np.round(tv * 1e9).astype(np.int64)
     qv = _matrix_to_quat(T_V_T[:, :3, :3])
     vive = pd.DataFrame(
@@ -271,7 +272,7 @@ def simulate_stops(
     vive.attrs.update({"topic": setup.topics.vive, "msgtype": "geometry_msgs/msg/PoseStamped", "frame_id": "vive"})
 
     # the Leica's measurements of the facing triplet
-    r_L_true = np.stack([transform_points(T_L_W @ T_W_T[i], rT3) for i in range(n)])
+    r_L_true = np.stack([transform_points(matmul(T_L_W, T_W_T[i]), rT3) for i in range(n)])
     rng_m = np.linalg.norm(r_L_true, axis=2)
     r_L = r_L_true + (rng.normal(0, 1, r_L_true.shape) * leica_sigma(rng_m)[..., None] if noise else 0.0)
     l_ns = T0_NS + np.round(t_leica * 1e9).astype(np.int64)
@@ -296,7 +297,7 @@ def simulate_stops(
     guidance.attrs.update({"topic": setup.topics.guidance, "msgtype": "geometry_msgs/msg/PoseArray", "frame_id": "leica"})
 
     # truth per stop
-    T_L_R = T_L_W @ T_W_R
+    T_L_R = matmul(T_L_W, T_W_R)
     c_true = r_L_true.mean(axis=1)
     truth = pd.DataFrame(
         {
