@@ -18,7 +18,7 @@ $(STAMP): environment.txt pyproject.toml
 
 venv: $(STAMP)  ## create .venv from environment.txt (exact pins) and install jou_lib editable
 
-data: $(STAMP)  ## make the default datasets under data/ (simulated bags; skipped when present)
+data: $(STAMP)  ## make the default datasets under data/ (simulated bags; skipped when made by the same code)
 	$(PY) tools/make_data.py
 
 report: data  ## run every notebook in order (fresh kernel each), write figures/ and build/report/

@@ -778,14 +778,15 @@ def physics_dataset(out_dir: str | os.PathLike, params: PhysicsParams, seed: int
                     checkpoints: Sequence[float] = (1.0, 2.0)) -> list[Path]:  # fmt: skip
     """A physics-mode simulation of experiment 3 in ``out_dir``, made once: the baglists.
 
-    Reused when ``out_dir/.complete`` records the same parameters, seed, loops and checkpoints
-    (the simulator is byte-deterministic); otherwise simulated anew
-    (:func:`jou_lib.simulate.simulate_uncertainty` with ``physics=params``).
+    Reused when ``out_dir/.complete`` records the same parameters, seed, loops and checkpoints and
+    the same simulator code (:func:`jou_lib.simulate.source_fingerprint`; the simulator is
+    byte-deterministic); otherwise simulated anew (:func:`jou_lib.simulate.simulate_uncertainty`
+    with ``physics=params``).
     """
-    from .simulate import simulate_uncertainty
+    from .simulate import simulate_uncertainty, source_fingerprint
 
     out = Path(out_dir)
-    key = repr((params, int(seed), int(loops), tuple(float(c) for c in checkpoints)))
+    key = repr((params, int(seed), int(loops), tuple(float(c) for c in checkpoints), source_fingerprint()))
     marker = out / ".complete"
     if not (marker.is_file() and marker.read_text(encoding="utf-8") == key):
         if marker.exists():

@@ -1,4 +1,5 @@
-"""Make the default datasets under data/ (``make data``); each is skipped when already present.
+"""Make the default datasets under data/ (``make data``); each is skipped when already made by the
+same code with the same arguments (its ``.complete`` records both: :func:`jou_lib.simulate.source_fingerprint`).
 
 The thesis's published tables (data/thesis/) and the real bags (data/real/) are committed; the
 simulated experiments are written here by the same library calls as ``jou simulate``.
@@ -28,14 +29,22 @@ DATASETS = [
 
 
 def main() -> int:
+    from jou_lib.simulate import source_fingerprint
+
     for folder, module, func, kwargs in DATASETS:
         out = SIM / folder
-        if (out / ".complete").exists():
+        marker = out / ".complete"
+        # the code that made it and its arguments: data of an older simulator is made anew
+        key = f"{module}.{func} {sorted((k, str(Path(v).relative_to(ROOT)) if isinstance(v, Path) else v) for k, v in kwargs.items())} {source_fingerprint()}"
+        if marker.is_file() and marker.read_text(encoding="utf-8") == key:
             continue
+        if marker.exists():
+            marker.unlink()
+            print(f"make data: data/sim/{folder} was made by other code or arguments: making it anew")
         fn = getattr(importlib.import_module(module), func)
         t0 = time.perf_counter()
         fn(out, **kwargs)
-        (out / ".complete").write_text("")
+        marker.write_text(key, encoding="utf-8")
         print(f"make data: data/sim/{folder} in {time.perf_counter() - t0:.0f} s")
     return 0
 
