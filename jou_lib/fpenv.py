@@ -13,14 +13,15 @@ floating-point code at run time, so the same inputs give results that differ in 
   AVX-512 implementations (SVML) on CPUs that have it, which round differently from the AVX2/baseline
   code that runs elsewhere.
 
-:func:`pinned_environment` gives the environment variables that make every x86-64 CPU with AVX2 and
-FMA (Intel since Haswell, 2013; AMD since 2015) take the same code paths: OpenBLAS's Haswell kernels
-on one thread, NumPy's AVX-512 targets off. ``tools/make_data.py`` and ``tools/report.py`` apply it
-to themselves (before numpy is imported) and so to every notebook kernel they start; the Makefile
-exports it for ``make test``. A variable the user has set is kept (so an experiment can override
-it). What this cannot pin — another architecture (arm64), a CPU without AVX2, another libm — is
-listed in the README's "Reproducibility" section. The simulators do not rely on it: what they write
-is computed without BLAS/LAPACK (:func:`jou_lib.geometry.matmul`, :mod:`jou_lib.detlinalg`).
+:func:`pinned_environment` gives the environment variables that make every x86-64 CPU take the same
+code paths: OpenBLAS's Prescott kernels (SSE3, which every CPU that runs numpy 2's X86_V2 baseline
+has; slower than the AVX2 ones for large products, which the report does not have) on one thread,
+and NumPy's AVX-512 targets off. ``tools/make_data.py`` and ``tools/report.py`` apply it to
+themselves (before numpy is imported) and so to every notebook kernel they start; ``conftest.py``
+applies it for ``make test``. A variable the caller has set is kept (so an experiment can override
+it). What this cannot pin — another architecture (arm64: other wheels), another libm — is listed in
+the README's "Reproducibility" section. The simulators do not rely on it: what they write is
+computed without BLAS/LAPACK (:mod:`jou_lib.detlinalg`).
 
 No numpy here: this module must run before numpy is imported.
 """
@@ -30,39 +31,25 @@ from __future__ import annotations
 import os
 import platform
 from collections.abc import MutableMapping
-from pathlib import Path
 
-__all__ = ["pinned_environment", "apply_pinned_environment", "NPY_AVX512_TARGETS"]
+__all__ = ["pinned_environment", "apply_pinned_environment", "OPENBLAS_KERNELS", "NPY_AVX512_TARGETS"]
 
+#: The OpenBLAS kernels every x86-64 CPU runs (``OPENBLAS_CORETYPE``; its DYNAMIC_ARCH builds know it).
+OPENBLAS_KERNELS = "Prescott"
 #: NumPy 2.x's names of its AVX-512 dispatch targets (``numpy.show_runtime()``).
 NPY_AVX512_TARGETS = "X86_V4 AVX512_ICL AVX512_SPR"
 
 
-def _cpu_flags(cpuinfo: str | None = None) -> set[str]:
-    """The CPU's feature flags from /proc/cpuinfo (Linux); empty when unknown."""
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
-        except OSError:
-            return set()
-    for line in cpuinfo.splitlines():
-        if line.startswith("flags"):
-            return set(line.partition(":")[2].split())
-    return set()
-
-
-def pinned_environment(machine: str | None = None, cpuinfo: str | None = None) -> dict[str, str]:
+def pinned_environment(machine: str | None = None) -> dict[str, str]:
     """The variables that pin the floating-point code paths on this machine (see the module docstring).
 
-    ``machine`` and ``cpuinfo`` default to this machine's (``platform.machine()``, /proc/cpuinfo);
-    they are parameters for the tests.
+    ``machine`` defaults to ``platform.machine()`` (a parameter for the tests).
     """
     machine = platform.machine() if machine is None else machine
     env = {"OPENBLAS_NUM_THREADS": "1"}  # one thread: the same partition of every product and reduction
     if machine.lower() in ("x86_64", "amd64"):
+        env["OPENBLAS_CORETYPE"] = OPENBLAS_KERNELS
         env["NPY_DISABLE_CPU_FEATURES"] = NPY_AVX512_TARGETS
-        if {"avx2", "fma"} <= _cpu_flags(cpuinfo):  # Haswell's kernels need both; elsewhere they would crash
-            env["OPENBLAS_CORETYPE"] = "Haswell"
     return env
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jou_lib import detlinalg as D
-from jou_lib.fpenv import _cpu_flags, apply_pinned_environment, pinned_environment
+from jou_lib.fpenv import apply_pinned_environment, pinned_environment
 
 RNG = np.random.default_rng(20)
 
@@ -79,17 +79,13 @@ def test_svd_against_lapack_full_and_rank_deficient():
 
 
 def test_pinned_environment():
-    haswell = "processor : 0\nflags\t\t: fpu sse2 avx avx2 fma bmi2\n"
-    old = "processor : 0\nflags\t\t: fpu sse2 sse4_2 avx\n"
-    assert pinned_environment("x86_64", haswell) == {
-        "OPENBLAS_NUM_THREADS": "1", "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell"}
-    assert "OPENBLAS_CORETYPE" not in pinned_environment("x86_64", old)  # Haswell's kernels would not run there
-    assert pinned_environment("aarch64", haswell) == {"OPENBLAS_NUM_THREADS": "1"}
-    assert _cpu_flags("no flags line") == set()
-    env = {"OPENBLAS_CORETYPE": "Prescott"}
+    assert pinned_environment("x86_64") == {
+        "OPENBLAS_NUM_THREADS": "1", "OPENBLAS_CORETYPE": "Prescott", "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
+    assert pinned_environment("aarch64") == {"OPENBLAS_NUM_THREADS": "1"}  # other wheels: nothing x86 to pin
+    env = {"OPENBLAS_CORETYPE": "Zen"}
     set_now = apply_pinned_environment(env)
-    assert env["OPENBLAS_CORETYPE"] == "Prescott" and "OPENBLAS_CORETYPE" not in set_now  # the caller's setting wins
-    assert env["OPENBLAS_NUM_THREADS"] == "1"
+    assert env["OPENBLAS_CORETYPE"] == "Zen" and "OPENBLAS_CORETYPE" not in set_now  # the caller's setting wins
+    assert env["OPENBLAS_NUM_THREADS"] == "1" and set_now["OPENBLAS_NUM_THREADS"] == "1"
 
 
 _PROBE = textwrap.dedent(
@@ -134,12 +130,15 @@ def _probe(tmp_path, name, **env):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="OPENBLAS_CORETYPE is read by numpy's OpenBLAS on Linux wheels")
 def test_simulators_write_the_same_bytes_under_any_blas_kernel_and_thread_count(tmp_path):
-    """The oracle is the run with the CPU's own kernel and threads; Prescott (SSE3, no FMA) and a
-    thread count other than this machine's must give the same bits, though numpy's own ``@`` differs."""
+    """The oracle is the run with this CPU's own kernel on this machine's threads; Prescott (SSE3, no
+    FMA), Sandybridge (AVX, no FMA) and three threads must give the same bits, though numpy's own ``@``
+    differs between them on most CPUs."""
     control, ref = _probe(tmp_path, "native")
     assert len(ref) > 20  # detlinalg's three lines and every file of the four simulations
-    for name, env in (("prescott", {"OPENBLAS_CORETYPE": "Prescott"}), ("threads", {"OPENBLAS_NUM_THREADS": "3"})):
+    controls = {control}
+    for name, env in (("prescott", {"OPENBLAS_CORETYPE": "Prescott"}), ("sandybridge", {"OPENBLAS_CORETYPE": "Sandybridge"}),
+                      ("threads", {"OPENBLAS_NUM_THREADS": "3"})):  # fmt: skip
         c, got = _probe(tmp_path, name, **env)
+        controls.add(c)
         assert got == ref, f"{name}: " + "; ".join(g for g, r in zip(got, ref) if g != r)
-        if name == "prescott" and c == control and "fma" in _cpu_flags():
-            pytest.fail("OPENBLAS_CORETYPE=Prescott did not change numpy's @ on an FMA machine: the probe is not probing")
+    assert len(controls) > 1, "no kernel changed numpy's @ here: the probe did not probe"

@@ -131,3 +131,20 @@ def test_readme_results_at_a_glance_are_the_notebooks_findings():
         "README.md 'Results at a glance' differs from the notebooks' findings: "
         "run `make report` (or `python tools/report.py --no-execute` to regenerate only the table)"
     )
+
+
+def test_source_fingerprint_follows_the_code_that_writes_data(tmp_path, monkeypatch):
+    """The fingerprint changes with a simulator module and not with a plotting one (jou_lib.simulate)."""
+    import shutil
+
+    import jou_lib.simulate as S
+
+    pkg = tmp_path / "jou_lib"
+    shutil.copytree(S._PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(S._PACKAGE.parent / "data" / "setups", tmp_path / "data" / "setups")
+    monkeypatch.setattr(S, "_PACKAGE", pkg)
+    base = S.source_fingerprint()
+    (pkg / "plotting" / "core.py").write_text((pkg / "plotting" / "core.py").read_text() + "\n# a comment\n")
+    assert S.source_fingerprint() == base
+    (pkg / "simulate" / "sensors.py").write_text((pkg / "simulate" / "sensors.py").read_text() + "\n# a comment\n")
+    assert S.source_fingerprint() != base

@@ -31,6 +31,7 @@ def test_notebook_structure(path):
             assert o.output_type != "error", f"error output in cell {c.execution_count}"
             assert not (o.output_type == "stream" and o.name == "stderr"), f"stderr in cell {c.execution_count}"
     assert "# NBVAL_CHECK_OUTPUT" in code[-1].source, "the last code cell is the checked summary"
+    assert "version" not in nb.metadata.get("language_info", {}), "the kernel's Python version is machine state (report.py strips it)"
     for c in code:  # base64 images may contain anything; check the text only
         for o in c.outputs:
             for mime in [k for k in o.get("data", {}) if k.startswith("image/")]:

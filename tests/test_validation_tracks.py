@@ -77,6 +77,14 @@ def test_physics_dataset_is_made_once(tmp_path):
     assert first == again and len(first) == 5
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "d").iterdir()} == stamp  # reused, not rewritten
     other = V.physics_dataset(tmp_path / "d", params, seed=4, loops=1, checkpoints=(1.5,))
-    assert other == first and (tmp_path / "d" / ".complete").read_text().endswith("(1.5,))")
+    from jou_lib.simulate import source_fingerprint
+
+    assert other == first and (tmp_path / "d" / ".complete").read_text().endswith(f"(1.5,), {source_fingerprint()!r})")
+    # made by other simulator code (an older fingerprint in the marker): made anew
+    marker = tmp_path / "d" / ".complete"
+    marker.write_text(marker.read_text().replace(source_fingerprint(), "0" * 16))
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "d").iterdir() if p.suffix == ".bag"}
+    V.physics_dataset(tmp_path / "d", params, seed=4, loops=1, checkpoints=(1.5,))
+    assert all(p.stat().st_mtime_ns != t for p, t in stamp.items()) and source_fingerprint() in marker.read_text()
     tr = V.extract_tracks(other[:1])
     assert all(len(t.index) == 2 for t in tr)  # one checkpoint at 1.5 m and the leg end

@@ -45,8 +45,10 @@ def execute(path: Path) -> float:
     )
     client.execute()
     nbformat.write(nb, path)
-    # normalise as committed: outputs and counts kept, volatile metadata stripped
-    subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count", str(path)], check=True)
+    # normalise as committed: outputs and counts kept, volatile metadata stripped, and the kernel's
+    # Python patch version (3.11.7 here, 3.11.9 on the next machine) is no part of the report
+    subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count",
+                    "--extra-keys", "metadata.language_info.version", str(path)], check=True)
     return time.perf_counter() - t0
 
 
