@@ -13,6 +13,7 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy import stats as _sps
 
+from .detlinalg import eigh, matmul
 from .errors import JouError
 from .formats.legs import read_legs
 from .statistics import GroupStats, mean_and_covariance
@@ -69,12 +70,12 @@ def leave_one_out_outlier_test(errors: NDArray[np.float64]) -> tuple[NDArray, ND
     for i in range(n):
         others = np.delete(X, i, axis=0)
         mu = others.mean(axis=0)
-        S = np.cov(others, rowvar=False, ddof=1)
-        w = np.linalg.eigvalsh(S)
+        S = matmul((others - mu).T, others - mu) / (m - 1)  # unbiased, as np.cov, summed in order (detlinalg)
+        w, V = eigh(S)  # detlinalg: the same bits on every machine (the p-values are written to STATS.removed.csv)
         if not (w[0] > 1e-12 * max(w[-1], np.finfo(float).tiny)):
             continue  # singular covariance: no distance
-        diff = X[i] - mu
-        d2[i] = float(diff @ np.linalg.solve(S, diff))
+        z = np.sum(V * (X[i] - mu)[:, None], axis=0)  # Vᵀ diff
+        d2[i] = float(np.sum(z * z / w))  # diffᵀ S⁻¹ diff
     T2 = m / (m + 1) * d2
     F = T2 * (m - dim) / (dim * (m - 1))
     pv = _sps.f.sf(F, dim, m - dim)

@@ -69,7 +69,7 @@ from .accumulator import imu_initialised
 from .baglist import Baglist, BaglistEntry, parse_baglist
 from .errors import JouError
 from .formats.legs import _INT_COLUMNS, LEG_COLUMNS
-from .geometry import p, pose_from_triplet, se2, se2_inv, se3_inv, yaw_from_quaternion
+from .geometry import compose, p, pose_from_triplet, se2, se2_inv, se3_inv, yaw_from_quaternion
 from .setup import PoseReference, Setup, TripletReference, as_setup
 
 __all__ = [
@@ -111,12 +111,12 @@ def triplet_problem(r: NDArray[np.float64]) -> str | None:
     if r.shape != (3, 3) or not np.all(np.isfinite(r)):
         return "a reflector coordinate is missing or not finite"
     for i, j in ((0, 1), (0, 2), (1, 2)):
-        if np.linalg.norm(r[i] - r[j]) < _MIN_SEPARATION_M:
+        if np.linalg.norm(r[i] - r[j], axis=-1) < _MIN_SEPARATION_M:
             return f"reflectors {i + 1} and {j + 1} coincide"
     if np.hypot(*(r[0, :2] - r[1, :2])) < _MIN_SEPARATION_M:
         return "reflectors 1 and 2 coincide in xy (no heading)"
-    sides = [np.linalg.norm(r[1] - r[0]), np.linalg.norm(r[2] - r[0]), np.linalg.norm(r[2] - r[1])]
-    area2 = np.linalg.norm(np.cross(r[1] - r[0], r[2] - r[0]))  # twice the triangle's area
+    sides = [np.linalg.norm(r[1] - r[0], axis=-1), np.linalg.norm(r[2] - r[0], axis=-1), np.linalg.norm(r[2] - r[1], axis=-1)]
+    area2 = np.linalg.norm(np.cross(r[1] - r[0], r[2] - r[0]), axis=-1)  # twice the triangle's area
     if area2 / max(sides) < _MIN_OFF_LINE_M:  # the height over the longest side
         return "the three reflectors are collinear"
     return None
@@ -219,7 +219,7 @@ def _pose_reference(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFram
     finite = np.all(np.isfinite(body), axis=1)
     keep = np.concatenate([[True], np.diff(t_ref) > 0]) & finite  # repeated stamps: the first
     T_W_body = se2(body[:, 0], body[:, 1], body[:, 2])
-    T_W_base = T_W_body @ se2_inv(se2(*ref.body_in_base))  # base_link = body · body_in_base⁻¹
+    T_W_base = compose(T_W_body, se2_inv(se2(*ref.body_in_base)))  # base_link = body · body_in_base⁻¹
     notes = []
     if ref.clock_offset is None:
         from .clock import estimate_clock_offset
@@ -280,11 +280,11 @@ class _Track:
 
     def relative(self, i0: int, i1: int) -> NDArray[np.float64]:
         """``T_start⁻¹ T_end``: the final pose with the odometry reset at the leg start."""
-        return se2_inv(self.T[i0]) @ self.T[i1]
+        return compose(se2_inv(self.T[i0]), self.T[i1])
 
     def reset_xy(self, i0: int, i1: int) -> NDArray[np.float64]:
         """Positions of samples i0 … i1 in the frame of sample i0."""
-        return (se2_inv(self.T[i0]) @ self.T[i0 : i1 + 1])[:, :2, 2]
+        return compose(se2_inv(self.T[i0]), self.T[i0 : i1 + 1])[:, :2, 2]
 
     def by_stamp(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Header stamps (sorted, stable; repeats dropped) and [x, y, continuous θ] at them."""
@@ -343,7 +343,7 @@ class _ViveTrack:
 
     def relative(self, i0: int, i1: int) -> NDArray[np.float64]:
         """Planar pose [x, y, θ] of the robot's motion between samples i0 and i1."""
-        M = self.T_R_tracker @ se3_inv(self.T[i0]) @ self.T[i1] @ se3_inv(self.T_R_tracker)
+        M = compose(self.T_R_tracker, se3_inv(self.T[i0]), self.T[i1], se3_inv(self.T_R_tracker))
         return np.array([M[0, 3], M[1, 3], np.arctan2(M[1, 0], M[0, 0])])
 
 
@@ -498,8 +498,8 @@ def _imu_state(raw_xy: NDArray, raw_ts: NDArray, filt_xy: NDArray, filt_ts: NDAr
 def _columns(vx, vth, imu_ok, distance, T_filt, T_raw, vive_pose, T_L, d0) -> dict:
     """The per-leg columns of :data:`LEG_COLUMNS` from the leg's motions."""
     ref = p(T_L)  # p(T_L), (4.51)–(4.52)
-    e = p(se2_inv(T_L) @ T_filt)  # (4.54)
-    e_raw = p(se2_inv(T_L) @ T_raw) if T_raw is not None else np.full(3, np.nan)
+    e = p(compose(se2_inv(T_L), T_filt))  # (4.54)
+    e_raw = p(compose(se2_inv(T_L), T_raw)) if T_raw is not None else np.full(3, np.nan)
     f = p(T_filt)
     rw = p(T_raw) if T_raw is not None else np.full(3, np.nan)
     return {
@@ -543,7 +543,7 @@ def _triplet_leg(raw: _Track | None, filt: _Track, vive, vel, T_ref0, T_ref1, t0
         imu_ok = True
     T_raw = raw.relative(i0, i1) if raw is not None else None  # the odometries reset at the leg start
     T_filt = filt.relative(j0, j1)
-    T_L = se2_inv(T_ref0) @ T_ref1  # (4.51)
+    T_L = compose(se2_inv(T_ref0), T_ref1)  # (4.51)
     distance = float(np.sum(np.hypot(*np.diff(track.xy[i0 : i1 + 1], axis=0).T)))
     return _columns(vel[0], vel[1], imu_ok, distance, T_filt, T_raw, _vive_pose(vive, t0, t1), T_L, d0)
 
@@ -553,7 +553,7 @@ def _pose_leg(raw: _Track | None, filt: _Track, vive, vel, T_ref0, T_ref1, t0: i
     F = filt.interp(np.array([t0, t1]))
     if not np.all(np.isfinite(F)):
         return "the filtered odometry does not cover the leg (its stamps end before or start after it)"
-    T_filt = se2_inv(F[0]) @ F[1]
+    T_filt = compose(se2_inv(F[0]), F[1])
     T_raw = None
     track = filt
     imu_ok = True
@@ -561,15 +561,15 @@ def _pose_leg(raw: _Track | None, filt: _Track, vive, vel, T_ref0, T_ref1, t0: i
         R = raw.interp(np.array([t0, t1]))
         if not np.all(np.isfinite(R)):
             return "the raw odometry does not cover the leg (its stamps end before or start after it)"
-        T_raw = se2_inv(R[0]) @ R[1]
+        T_raw = compose(se2_inv(R[0]), R[1])
         track = raw
         ts = raw.stamp_ns
         sel = (ts > t0) & (ts < t1)
-        raw_xy = np.vstack([[0.0, 0.0], (se2_inv(R[0]) @ raw.T[sel])[:, :2, 2], T_raw[:2, 2]])
+        raw_xy = np.vstack([[0.0, 0.0], compose(se2_inv(R[0]), raw.T[sel])[:, :2, 2], T_raw[:2, 2]])
         raw_ts = np.concatenate([[t0], ts[sel], [t1]])
         fs = filt.stamp_ns
         fsel = (fs > t0) & (fs < t1)
-        f_xy = np.vstack([[0.0, 0.0], (se2_inv(F[0]) @ filt.T[fsel])[:, :2, 2], T_filt[:2, 2]])
+        f_xy = np.vstack([[0.0, 0.0], compose(se2_inv(F[0]), filt.T[fsel])[:, :2, 2], T_filt[:2, 2]])
         f_ts = np.concatenate([[t0], fs[fsel], [t1]])
         imu_ok = _imu_state(raw_xy, raw_ts, f_xy, f_ts)
         if imu_ok is None:
@@ -579,7 +579,7 @@ def _pose_leg(raw: _Track | None, filt: _Track, vive, vel, T_ref0, T_ref1, t0: i
     ends = track.interp(np.array([t0, t1]))[:, :2, 2]
     xy = np.vstack([ends[:1], track.xy[sel], ends[1:]])
     distance = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-    T_L = se2_inv(T_ref0) @ T_ref1  # (4.51)
+    T_L = compose(se2_inv(T_ref0), T_ref1)  # (4.51)
     return _columns(vel[0], vel[1], imu_ok, distance, T_filt, T_raw, _vive_pose(vive, t0, t1), T_L, d0)
 
 
@@ -738,7 +738,7 @@ class LegTrack(NamedTuple):
 
 
 def _reset_series(track: _Track, i0: int, i1: int) -> NDArray[np.float64]:
-    pose = p(se2_inv(track.T[i0]) @ track.T[i0 : i1 + 1])
+    pose = p(compose(se2_inv(track.T[i0]), track.T[i0 : i1 + 1]))
     pose[:, 2] = np.unwrap(pose[:, 2])
     return pose
 

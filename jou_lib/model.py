@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from .detlinalg import matmul, svd
 from .errors import JouError
 from .statistics import COV_KEYS, GroupStats, vec_to_cov
 
@@ -79,8 +80,9 @@ def fit_quadratic(vtheta: ArrayLike, B: ArrayLike) -> tuple[NDArray[np.float64],
         B = B[:, None]
     if len(np.unique(A[:, 1])) < 3:
         raise ValueError(f"a quadratic fit needs at least 3 distinct vθ, got {sorted(set(A[:, 1]))}")
-    X, *_ = np.linalg.lstsq(A, B, rcond=None)  # (4.58)
-    residuals = np.sum((A @ X - B) ** 2, axis=0)  # (4.67)
+    U, s, Vt = svd(A)  # (4.58) X = A⁺B, through detlinalg's SVD: MODEL.yaml has the same bits on every machine
+    X = matmul(Vt.T / s, matmul(U.T, B))
+    residuals = np.sum((matmul(A, X) - B) ** 2, axis=0)  # (4.67)
     return X, residuals
 
 
@@ -95,7 +97,7 @@ class SideFit:
     def evaluate(self, vtheta: ArrayLike) -> NDArray[np.float64]:
         """The nine components at vθ per d0: ``X(vx)ᵀ [vθ², vθ, 1]ᵀ``; shape (..., 9)."""
         v = np.asarray(vtheta, dtype=float)
-        return np.stack([v**2, v, np.ones_like(v)], axis=-1) @ self.coefficients
+        return matmul(np.stack([v**2, v, np.ones_like(v)], axis=-1), self.coefficients)
 
     def mean_cov(self, vtheta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Model mean error µe (3,) and covariance Σe (3, 3) per d0 at vθ."""

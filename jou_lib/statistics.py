@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .detlinalg import matmul
+
 
 __all__ = [
     "COV_KEYS",
@@ -89,7 +91,7 @@ def mean_and_covariance(errors: ArrayLike, ddof: int = 1) -> tuple[NDArray[np.fl
         raise ValueError(f"{n} legs are too few for a covariance (need at least {ddof + 1})")
     mu = e.mean(axis=0)  # (4.55)
     d = e - mu
-    return mu, d.T @ d / (n - ddof)  # (4.56), centred
+    return mu, matmul(d.T, d) / (n - ddof)  # (4.56), centred; summed leg by leg (detlinalg), not by BLAS
 
 
 def cov_to_vec(sigma: ArrayLike) -> NDArray[np.float64]:

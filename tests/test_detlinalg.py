@@ -1,5 +1,5 @@
-"""jou_lib.detlinalg against numpy/LAPACK (the oracle, to round-off), and the simulators' outputs
-bit-identical whatever OpenBLAS kernel and thread count numpy runs with (jou_lib.fpenv)."""
+"""jou_lib.detlinalg against numpy/LAPACK (the oracle, to round-off), and what the simulators and
+jou extract/stats/fit write bit-identical whatever OpenBLAS kernel and thread count numpy runs with."""
 
 from __future__ import annotations
 
@@ -108,7 +108,13 @@ _PROBE = textwrap.dedent(
     print("eigh", h(b"".join(np.concatenate([x.ravel() for x in D.eigh(s)]).tobytes() for s in S[:200])))
     print("svd", h(b"".join(np.concatenate([x.ravel() for x in D.svd(a)]).tobytes() for a in A[:200])))
     out = Path(sys.argv[1])
-    simulate_uncertainty(out / "u", seed=1, loops=1)
+    simulate_uncertainty(out / "u", seed=1, loops=5)
+    import contextlib, io
+    from jou_lib.cli import main  # and what jou extract, stats and fit write of it (full precision)
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["extract", *sorted(str(p) for p in (out / "u").glob("*.baglist")), "--out", str(out / "legs.csv")]) == 0
+        assert main(["stats", str(out / "legs.csv"), "--out", str(out / "stats.csv")]) == 0
+        assert main(["fit", str(out / "stats.csv"), "--out", str(out / "model.yaml")]) == 0
     simulate_uncertainty(out / "p", seed=5, physics=PhysicsParams(), loops=1)
     simulate_sensors(out / "s", seed=2)
     simulate_vive_leica(out / "v", seed=3)
@@ -129,7 +135,7 @@ def _probe(tmp_path, name, **env):
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="OPENBLAS_CORETYPE is read by numpy's OpenBLAS on Linux wheels")
-def test_simulators_write_the_same_bytes_under_any_blas_kernel_and_thread_count(tmp_path):
+def test_simulators_and_the_pipeline_write_the_same_bytes_under_any_blas_kernel_and_thread_count(tmp_path):
     """The oracle is the run with this CPU's own kernel on this machine's threads; Prescott (SSE3, no
     FMA), Sandybridge (AVX, no FMA) and three threads must give the same bits, though numpy's own ``@``
     differs between them on most CPUs."""
