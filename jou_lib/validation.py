@@ -324,12 +324,13 @@ def true_coefficients(truth, d0: float = THESIS_D0_M, design: Sequence[GroupStat
 
 
 def _wilson(k: float, n: float, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a proportion k/n (k, n may be effective, non-integer counts)."""
+    """Wilson score interval of a proportion k/n (k, n may be effective, non-integer counts); exactly 0
+    (1) at k = 0 (k = n), where the formula's c − h (c + h) is 0 (1) but computes to round-off (3.5e-18)."""
     z = _sps.norm.ppf(0.5 + level / 2)
     ph = k / n
     c = (ph + z * z / (2 * n)) / (1 + z * z / n)
     h = z * math.sqrt(max(ph * (1 - ph), 0.0) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return c - h, c + h
+    return (0.0 if k == 0 else c - h), (1.0 if k == n else c + h)
 
 
 def clustered_rate(hits: ArrayLike, level: float = 0.95) -> dict:
@@ -1080,14 +1081,15 @@ def physics_dataset(out_dir: str | os.PathLike, params: PhysicsParams, seed: int
                     checkpoints: Sequence[float] = (1.0, 2.0)) -> list[Path]:  # fmt: skip
     """A physics-mode simulation of experiment 3 in ``out_dir``, made once: the baglists.
 
-    Reused when ``out_dir/.complete`` records the same parameters, seed, loops and checkpoints
-    (the simulator is byte-deterministic); otherwise simulated anew
-    (:func:`jou_lib.simulate.simulate_uncertainty` with ``physics=params``).
+    Reused when ``out_dir/.complete`` records the same parameters, seed, loops and checkpoints and
+    the same simulator code (:func:`jou_lib.simulate.source_fingerprint`; the simulator is
+    byte-deterministic); otherwise simulated anew (:func:`jou_lib.simulate.simulate_uncertainty`
+    with ``physics=params``).
     """
-    from .simulate import simulate_uncertainty
+    from .simulate import simulate_uncertainty, source_fingerprint
 
     out = Path(out_dir)
-    key = repr((params, int(seed), int(loops), tuple(float(c) for c in checkpoints)))
+    key = repr((params, int(seed), int(loops), tuple(float(c) for c in checkpoints), source_fingerprint()))
     marker = out / ".complete"
     if not (marker.is_file() and marker.read_text(encoding="utf-8") == key):
         if marker.exists():
