@@ -40,12 +40,12 @@ def main() -> int:
             continue
         if marker.exists():
             marker.unlink()
-            print(f"make data: data/sim/{folder} was made by other code or arguments: making it anew")
+            print(f"make data: {out.resolve().relative_to(ROOT)} was made by other code or arguments: making it anew")
         fn = getattr(importlib.import_module(module), func)
         t0 = time.perf_counter()
         fn(out, **kwargs)
         marker.write_text(key, encoding="utf-8")
-        print(f"make data: data/sim/{folder} in {time.perf_counter() - t0:.0f} s")
+        print(f"make data: {out.resolve().relative_to(ROOT)} in {time.perf_counter() - t0:.0f} s")
     return 0
 
 
