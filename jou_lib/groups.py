@@ -215,6 +215,12 @@ def group_statistics(
         if n0 < MIN_LEGS_FOR_COVARIANCE:
             records.append({**head, "reason": "too few legs", "n_group": n0})
             continue
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd values: an error, not an outlier to remove
+            mu0, s0 = mean_and_covariance(grp[list(_E)].to_numpy(float), ddof=ddof)
+        if not (np.all(np.isfinite(mu0)) and np.all(np.isfinite(s0))):
+            big = float(np.max(np.abs(grp[list(_E)].to_numpy(float))))
+            raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
+                           f"the mean or covariance is not finite (errors up to {big:.3g}): the legs hold absurd values")  # fmt: skip
         kept = grp
         while alpha > 0 and len(kept) >= len(_E) + 2:
             n = len(kept)

@@ -39,10 +39,12 @@ def test_notebook03_without_truth(tmp_path):
     assert not [t for t in texts if t.startswith("ERROR")]
     skips = [t for t in texts if t.startswith("skipped, no truth given (TRUTH_LEGS = None)")]
     assert len(skips) == 6  # the per-leg record (2 cells), the published table, the drawn, the z figure, the tests
-    summary = texts[-1]
+    last = [c for c in nb["cells"] if c["cell_type"] == "code"][-1]  # its stdout, however the kernel split it
+    summary = "".join("".join(o.get("text", "")) for o in last.get("outputs", []) if o.get("output_type") == "stream")
     assert summary.startswith("simulated data (seed 3): 70 legs, 14 groups") and "no truth given" in summary
     assert "consistency checks" not in summary and "outlier rule, alpha 0.01, 100 simulated" in summary
     assert "IMU outages" in summary and summary.count(" n  5 ") == 14  # µ, Σ of every group
+    assert "finding 03.pipeline" not in summary and "finding 03.outlier_rule" in summary  # no truth: no pipeline finding
     figures = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
     assert figures == sorted(f"03_{n}.png" for n in ("leg_paths", "imu_signature", "outlier_power", "errors_vs_loop",
                                                      "final_poses", "error_ellipses", "normality"))  # no sampling_error
