@@ -21,7 +21,8 @@ For every ``nav_msgs/Odometry`` message of the setup's ``topics.odom_filtered``:
 
 **The velocity** of a message is the command in force (the last ``topics.cmd_vel`` message received
 at or before it), mapped to the model's calibration speed keeping the curvature, ``vθ' = wz·v_ref/|vx|``,
-as ``jou apply`` does; a setup without ``cmd_vel`` uses the message's own twist the same way.
+as ``jou apply`` does; a setup without ``cmd_vel`` (groups by measured velocity) uses the odometry's own
+velocities, unmapped, as ``jou apply`` does (:func:`jou_lib.apply.measured_velocities`).
 
 **Validity** (the §7 gate). A message keeps its original bytes, covariances included, when the model
 is not valid for it: the IMU not initialised or undecided (the thesis's rule on ``topics.odom_raw``
@@ -46,81 +47,27 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
+from .accumulator import SCALINGS, UncertaintyAccumulator
+# the §7 gate and the model's velocities are jou apply's (one rule for both)
+from .apply import REFERENCE_SPEED, UPDATE_DISTANCE_M, imu_state, measured_velocities, set_points
 from .errors import JouError
 from .formats.model import read_any_model
-from .geometry import yaw_from_quaternion
+from .geometry import se2, yaw_from_quaternion
 from .ros_covariance import UNUSED_VARIANCE, fitted_vtheta_range, per_metre_twist_noise, planar_to_ros, robot_to_parent, twist_covariance
 from .setup import Setup, as_setup
 
 __all__ = [
-    "UPDATE_DISTANCE_M",
-    "REFERENCE_SPEED",
-    "STOP_SPEED",
     "REASONS",
     "Annotation",
     "AnnotateResult",
-    "imu_state",
-    "set_points",
     "message_period",
     "annotation_covariances",
     "annotate_bag",
 ]
 
-#: The thesis's SLAM updated after every 15 cm driven.
-UPDATE_DISTANCE_M = 0.15
-#: The speed the thesis's model was calibrated at (m/s).
-REFERENCE_SPEED = 0.5
-#: Below this |vx| (m/s) a command is a stop (as ``jou apply``).
-STOP_SPEED = 1e-3
 #: Why a message was, or was not, annotated (the keys of :attr:`Annotation.counts`).
 REASONS = ("annotated", "imu_not_initialised", "imu_undecided", "outside_range")
 _NS = 1_000_000_000
-
-
-def imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
-    """The §7 rule from the start of the bag: raw positions against the filtered ones interpolated to
-    the raw header stamps (:func:`jou_lib.accumulator.imu_initialised`); None when undecided."""
-    if len(raw) < 2 or len(filt) < 2:
-        return None
-    rs, fs = raw["stamp_ns"].to_numpy(np.int64), filt["stamp_ns"].to_numpy(np.int64)
-    inside = (rs >= fs.min()) & (rs <= fs.max())
-    if not inside.any():
-        return None
-    order = np.argsort(fs, kind="stable")
-    f_xy = np.column_stack([np.interp(rs[inside], fs[order], filt[c].to_numpy(float)[order]) for c in ("x", "y")])
-    r_xy = raw[["x", "y"]].to_numpy(float)[inside]
-    return imu_initialised(r_xy, f_xy, IMU_MIN_DISTANCE_M, IMU_MIN_DIFFERENCE_M)
-
-
-def set_points(
-    time_ns: NDArray[np.int64],
-    vx: NDArray[np.float64],
-    wz: NDArray[np.float64],
-    cmd: pd.DataFrame | None = None,
-    reference_speed: float = REFERENCE_SPEED,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The model's (vx, vθ) for each message: the command in force, mapped to the calibration speed.
-
-    With ``cmd`` (a cmd_vel table: ``time_ns``, ``vx``, ``wz``) the command is the last one received
-    at or before each ``time_ns`` (none yet: a stop); without, the message's own ``vx``, ``wz``. A
-    stop (|vx| ≤ :data:`STOP_SPEED`) maps to (v_ref, 0); a motion to ``(sign(vx) v_ref, wz·v_ref/|vx|)``
-    with vθ' rounded to 1e-3 rad/s (the ramps of a smooth start count as their set point).
-    """
-    if cmd is not None:
-        t_c = cmd["time_ns"].to_numpy(np.int64)
-        k = np.searchsorted(t_c, np.asarray(time_ns, dtype=np.int64), side="right") - 1
-        if len(cmd):
-            vx_c = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0)
-            wz_c = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0)
-        else:
-            vx_c = wz_c = np.zeros(len(time_ns))
-    else:
-        vx_c, wz_c = np.asarray(vx, dtype=float), np.asarray(wz, dtype=float)
-    moving = np.abs(vx_c) > STOP_SPEED
-    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
-    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
-    return vx_m, vt_m
 
 
 def message_period(stamp_ns: NDArray[np.int64], time_ns: NDArray[np.int64] | None = None) -> float:
@@ -197,7 +144,8 @@ def annotation_covariances(
     raw : DataFrame, optional
         The raw encoder odometry for the IMU rule; None: the rule is not applied.
     cmd : DataFrame, optional
-        The commands (``time_ns``, ``vx``, ``wz``); None: the messages' own twist.
+        The commands (``time_ns``, ``vx``, ``wz``); None: the odometry's own velocities
+        (:func:`jou_lib.apply.measured_velocities`), for a model grouped by measured velocity.
     scaling : {'linear', 'compounded'}
         How the pose covariance grows with distance (:mod:`jou_lib.accumulator`).
     update_distance : float
@@ -230,7 +178,10 @@ def annotation_covariances(
     imu_rule = raw is not None
     imu_ok = imu_state(raw, filt) if imu_rule else True
     gate = bool(imu_ok)
-    vx_m, vt_m = set_points(t, filt["vx"].to_numpy(float), filt["wz"].to_numpy(float), cmd, reference_speed)
+    if cmd is not None:  # a setup that groups by command: the command in force, mapped to the calibration speed
+        vx_m, vt_m = set_points(t, None, None, cmd, reference_speed)
+    else:  # by measured velocity: the odometry's own, as the groups were binned
+        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), se2(*poses.T))
     ranges = {"forward": fitted_vtheta_range(model, 1.0), "backward": fitted_vtheta_range(model, -1.0)}
     fw, bw = ranges["forward"] or (-np.inf, np.inf), ranges["backward"] or (-np.inf, np.inf)
     lo = np.where(vx_m >= 0, fw[0], bw[0])
@@ -363,7 +314,7 @@ def annotate_bag(
         _check_topic(bag, present, tp.cmd_vel, "topics.cmd_vel", ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"))
         need.append(tp.cmd_vel)
     else:
-        notes.append("the setup has no topics.cmd_vel: the model's velocity is the odometry's own twist")
+        notes.append("the setup has no topics.cmd_vel: the model's velocity is the odometry's own (measured velocity, as its groups)")
     tables = read_topics(bag, need)
     filt = tables[tp.odom_filtered]
     ann = annotation_covariances(

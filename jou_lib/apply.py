@@ -37,7 +37,11 @@ from .model import QuadraticModel
 from .physics import PhysicalModel
 from .setup import Setup, as_setup
 
-__all__ = ["POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "measured_velocities", "apply_model", "write_poses"]
+__all__ = [
+    "POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "STOP_SPEED", "imu_state", "commands_in_force", "set_points",
+    "measured_velocities",
+    "apply_model", "write_poses",
+]  # fmt: skip
 
 #: Columns of ``POSES.csv``: SI units, covariance of the corrected pose (m², m·rad, rad²).
 POSES_COLUMNS = (
@@ -48,6 +52,8 @@ POSES_COLUMNS = (
 UPDATE_DISTANCE_M = 0.15
 #: The speed the thesis's model was calibrated at (m/s).
 REFERENCE_SPEED = 0.5
+#: Below this |vx| (m/s) a command is a stop.
+STOP_SPEED = 1e-3
 
 
 def _planar(df: pd.DataFrame) -> np.ndarray:
@@ -55,8 +61,9 @@ def _planar(df: pd.DataFrame) -> np.ndarray:
     return np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw])
 
 
-def _imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
-    """The §7 rule from the bag start: raw positions vs the filtered ones at the raw header stamps."""
+def imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
+    """The §7 rule from the start of the bag: raw positions against the filtered ones interpolated to
+    the raw header stamps (:func:`jou_lib.accumulator.imu_initialised`); None when undecided."""
     if len(raw) < 2 or len(filt) < 2:
         return None
     rs, fs = raw["stamp_ns"].to_numpy(np.int64), filt["stamp_ns"].to_numpy(np.int64)
@@ -67,6 +74,42 @@ def _imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
     f_xy = np.column_stack([np.interp(rs[inside], fs[order], filt[c].to_numpy(float)[order]) for c in ("x", "y")])
     r_xy = raw[["x", "y"]].to_numpy(float)[inside]
     return imu_initialised(r_xy, f_xy, IMU_MIN_DISTANCE_M, IMU_MIN_DIFFERENCE_M)
+
+
+def commands_in_force(time_ns: NDArray[np.int64], cmd: pd.DataFrame) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The commanded (vx, wz) in force at each ``time_ns``: the last cmd_vel message received at or
+    before it (``time_ns``, ``vx``, ``wz`` columns); none yet, or no commands at all: a stop."""
+    t = np.asarray(time_ns, dtype=np.int64)
+    if not len(cmd):
+        return np.zeros(len(t)), np.zeros(len(t))
+    k = np.searchsorted(cmd["time_ns"].to_numpy(np.int64), t, side="right") - 1
+    vx = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0)
+    wz = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0)
+    return vx, wz
+
+
+def set_points(
+    time_ns: NDArray[np.int64],
+    vx: NDArray[np.float64] | None,
+    wz: NDArray[np.float64] | None,
+    cmd: pd.DataFrame | None = None,
+    reference_speed: float = REFERENCE_SPEED,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The model's (vx, vθ) for each message: the command in force, mapped to the calibration speed.
+
+    With ``cmd`` (a cmd_vel table) the command is :func:`commands_in_force`; without, the given ``vx``,
+    ``wz``. A stop (|vx| ≤ :data:`STOP_SPEED`) maps to (v_ref, 0); a motion to
+    ``(sign(vx) v_ref, wz·v_ref/|vx|)`` with vθ' rounded to 1e-3 rad/s (the ramps of a smooth start
+    count as their set point).
+    """
+    if cmd is not None:
+        vx_c, wz_c = commands_in_force(time_ns, cmd)
+    else:
+        vx_c, wz_c = np.asarray(vx, dtype=float), np.asarray(wz, dtype=float)
+    moving = np.abs(vx_c) > STOP_SPEED
+    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
+    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+    return vx_m, vt_m
 
 
 def measured_velocities(stamp_ns: NDArray[np.int64], poses: NDArray[np.float64], window_s: float = 0.5) -> tuple[NDArray, NDArray]:
@@ -169,20 +212,15 @@ def apply_model(
         raise JouError(f"{bag.name}: {t.odom_filtered}", "no messages")
     if command and len(tables[t.cmd_vel]) == 0:  # without commands every pose would get the forward, straight model
         raise JouError(f"{bag.name}: {t.cmd_vel}", "no messages: the commanded velocities choose the model's side and vtheta")
-    imu_ok = _imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
+    imu_ok = imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
     poses = _planar(filt)
     t_f = filt["time_ns"].to_numpy(np.int64)
     if command:
-        cmd = tables[t.cmd_vel]
-        t_c = cmd["time_ns"].to_numpy(np.int64)
-        k = np.searchsorted(t_c, t_f, side="right") - 1
-        vx_c = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
-        wz_c = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0) if len(cmd) else np.zeros(len(t_f))
-        moving = np.abs(vx_c) > 1e-3
-        vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
-        vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+        moving = np.abs(commands_in_force(t_f, tables[t.cmd_vel])[0]) > STOP_SPEED
+        vx_m, vt_m = set_points(t_f, None, None, tables[t.cmd_vel], reference_speed)
     else:
         vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), poses)
+        moving = np.abs(vx_m) > STOP_SPEED
 
     acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
     out_rows = np.empty((len(poses), len(POSES_COLUMNS)))
