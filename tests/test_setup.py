@@ -297,6 +297,21 @@ def test_simulate_with_another_setup_round_trips(tmp_path):
         assert np.std(both[f"{c}_truth"]) > 5 * np.std(both[c] - both[f"{c}_truth"])
 
 
+def test_simulate_refuses_a_pose_setup_naming_the_key(tmp_path, capsys):
+    """The simulator's truth is per stop-to-stop leg measured by triplets: a pose setup is a one-line
+    error naming reference.kind, and nothing is written."""
+    doc = _doc()
+    doc["reference"] = {"kind": "pose", "topic": "/vicon/robot/pose", "clock_offset": 0.0}
+    doc["legs"] = {"split": "distance", "length": 1.0}
+    f = tmp_path / "mocap.yaml"
+    f.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "sim"
+    assert cli.main(["simulate", "uncertainty", "--loops", "1", "--setup", str(f), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jou: error: ") and "mocap.yaml" in err[0] and "reference.kind" in err[0]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["mocap.yaml"]
+
+
 def test_jobs_do_not_change_the_result(small_sim):
     """jou extract over many bags in worker processes gives what one process gives."""
     lists = sorted(small_sim.glob("*.baglist"))

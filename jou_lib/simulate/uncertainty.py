@@ -1101,7 +1101,8 @@ def simulate_uncertainty(
         (a role it does not record is not written), its reflector layout (both sides: the Leica
         stands on the side the robot turns to) and its leg length (the driven distance of a leg
         with a MODEL.yaml truth or in physics mode; a STATS.csv truth must have the same d0). It
-        must have a ``triplets`` reference.
+        must have a ``triplets`` reference: the truth is per stop-to-stop leg, which ``distance``
+        legs over a continuous ``pose`` reference would cut elsewhere.
 
     Returns
     -------
@@ -1119,7 +1120,8 @@ def simulate_uncertainty(
 
     setup = as_setup(setup)
     if not isinstance(setup.reference, TripletReference):
-        raise JouError(setup.where("reference.kind"), "the simulator of experiment 3 writes Leica triplets: it needs a 'triplets' reference")
+        raise JouError(setup.where("reference.kind"), "the simulator of experiment 3 writes Leica triplets measured at the stops, its truth per "
+                       "stop-to-stop leg: it needs a 'triplets' reference (pose references are read, not simulated)")
     missing = [s for s in SIDES if s not in setup.reference.reflectors]
     if missing:
         raise JouError(setup.where(f"reference.reflectors.{missing[0]}"), "the simulator needs both triplets (the Leica stands on the side the robot turns to)")
