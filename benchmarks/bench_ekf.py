@@ -1,4 +1,4 @@
-"""The planar EKF (``jou_lib.ekf.ekf_fuse``, a Python loop over the odometry intervals: each step's
+"""The planar EKF (``jou_lib.core.ekf.ekf_fuse``, a Python loop over the odometry intervals: each step's
 covariance depends on the last one) against the closed-form fusion of the same inputs
 (``fuse_closed_form``, vectorised numpy: the same poses without a covariance), in one process.
 
@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from jou_lib import ekf
+from jou_lib.core import ekf
 
 
 def _inputs(n: int, seed: int = 0):

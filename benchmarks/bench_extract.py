@@ -4,7 +4,7 @@ near the I/O limit"). Not a test: it only measures and prints.
 Generates (or takes, ``--bag``) Jackal bags of 15 min and 1 h with five topics — raw and filtered
 odometry (nav_msgs/Odometry, 50 + 50 Hz), the IMU (sensor_msgs/Imu, 76 Hz), cmd_vel
 (geometry_msgs/Twist, 20 Hz) and the Vive tracker pose (geometry_msgs/PoseStamped, 130 Hz), about
-326 messages/s, 449 MB/h uncompressed — written by ``jou_lib.bags.write_bag`` uncompressed, lz4
+326 messages/s, 449 MB/h uncompressed — written by ``jou_lib.io.bags.write_bag`` uncompressed, lz4
 and bz2. Then it times, in one run and alternating (each contender in a fresh process, the order
 rotated from round to round):
 
@@ -13,7 +13,7 @@ rotated from round to round):
 ``python read``    ``open(BAG, 'rb').read()``: the whole file into memory in Python
 ``decompress x2``  compressed bags: every chunk decompressed by two threads (the chunks located
                    beforehand, untimed) — the floor for bz2
-``jou``            ``jou_lib.bags.read_topics``: all five topics into DataFrames
+``jou``            ``jou_lib.io.bags.read_topics``: all five topics into DataFrames
 ``jou odom``       the same, one topic (``/jackal_velocity_controller/odom``)
 ``jou rosbags``    ``read_topics`` with ``FAST_READER = False``: jou's rosbags path
 ``rosbags``        ``rosbags.rosbag1.Reader`` + ``deserialize_ros1`` of every message of the topics
@@ -73,7 +73,7 @@ def make_tables(duration_s: float, seed: int = 0) -> dict:
     import numpy as np
     import pandas as pd
 
-    from jou_lib import bags
+    from jou_lib.io import bags
 
     rng = np.random.default_rng(seed)
     out = {}
@@ -90,7 +90,7 @@ def make_tables(duration_s: float, seed: int = 0) -> dict:
 
 
 def make_bags(out: Path, durations: list[float], compressions: list[str]) -> list[Path]:
-    from jou_lib import bags
+    from jou_lib.io import bags
 
     paths = []
     for duration in durations:
@@ -129,7 +129,7 @@ def _rss_mb() -> float:
 
 
 def _topics(bag: Path) -> list[str]:
-    from jou_lib import bags
+    from jou_lib.io import bags
 
     return [t for t, mt in bags.list_topics(bag).items() if mt in bags.SUPPORTED_MSGTYPES]
 
@@ -160,7 +160,7 @@ def child(name: str, bag: Path) -> dict:
             os.close(fd)
         return _result(start, base, 0, bytes_out=n)
     if name in ("jou", "jou odom", "jou rosbags"):
-        from jou_lib import bags
+        from jou_lib.io import bags
 
         bags.reader.FAST_READER = name != "jou rosbags"
         want = [ODOM] if name == "jou odom" else topics
@@ -385,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _compressed(bag: Path) -> bool:
-    from jou_lib import bags
+    from jou_lib.io import bags
 
     index = bags._read_ros1_index(bag)
     fd = os.open(bag, os.O_RDONLY)

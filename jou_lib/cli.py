@@ -21,21 +21,21 @@ from pathlib import Path
 
 from . import __version__
 from .errors import JouError
-from .formats.common import Interrupted, interrupt, os_reason, pending_interrupt, reset_interrupts
+from .io.common import Interrupted, interrupt, os_reason, pending_interrupt, reset_interrupts
 
 __all__ = ["main", "build_parser"]
 
 
 def _setup(args: argparse.Namespace):
     """The setup of ``--setup`` (default: the thesis's Jackal, data/setups/jackal_thesis.yaml)."""
-    from .setup import load_setup
+    from .io.setup import load_setup
 
     return load_setup(args.setup)
 
 
 def _legs_or_setup_d0(args: argparse.Namespace) -> float | str:
     """``'legs'`` when every LEGS.csv has a d0 column, else the setup's leg length."""
-    from .formats.common import read_text
+    from .io.common import read_text
 
     for path in args.legs:
         header = next((ln for ln in read_text(path).splitlines() if ln.strip() and not ln.startswith("#")), "")
@@ -46,8 +46,8 @@ def _legs_or_setup_d0(args: argparse.Namespace) -> float | str:
 
 def _outputs(*paths, folder: bool = False, inputs=()) -> Path:
     """Check ``--out`` (and the other files a command writes) before any work: a usable path
-    (:func:`~jou_lib.formats.common.check_output`) that is none of the inputs. Returns the first."""
-    from .formats.common import check_output, refuse_inputs
+    (:func:`~jou_lib.io.common.check_output`) that is none of the inputs. Returns the first."""
+    from .io.common import check_output, refuse_inputs
 
     if paths and paths[0] == "":
         raise JouError("--out", "an empty path; give a file or folder name")
@@ -74,8 +74,8 @@ def _note(line: str) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> str:
-    from .formats import read_stats, write_model
-    from .model import fit_model
+    from .io.formats import read_stats, write_model
+    from .models.quadratic import fit_model
 
     _outputs(args.out, inputs=[args.stats])
     groups = read_stats(args.stats)
@@ -102,7 +102,7 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
     if args.experiment == "uncertainty":
         physics = None
         if args.physics is not None:
-            from .formats import read_physical_model
+            from .io.formats import read_physical_model
 
             if args.truth is not None:
                 raise JouError("--physics", "give either --truth or --physics, not both")
@@ -135,8 +135,8 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 
 
 def _cmd_extract(args: argparse.Namespace) -> str:
-    from .formats import write_legs
-    from .legs import _inputs, extract_legs
+    from .io.formats import write_legs
+    from .pipeline.legs import _inputs, extract_legs
 
     if args.jobs is not None and args.jobs < 1:
         raise JouError("--jobs", f"must be >= 1, got {args.jobs}")
@@ -150,9 +150,9 @@ def _cmd_extract(args: argparse.Namespace) -> str:
 
 
 def _cmd_stats(args: argparse.Namespace) -> str:
-    from .formats import write_stats
-    from .formats.common import atomic_files, atomic_write
-    from .groups import group_statistics
+    from .io.formats import write_stats
+    from .io.common import atomic_files, atomic_write
+    from .pipeline.groups import group_statistics
 
     _finite("--alpha", args.alpha, low=0.0, high=1.0, high_open=True)
     if args.d0 is not None:
@@ -191,8 +191,8 @@ def _cmd_stats(args: argparse.Namespace) -> str:
 
 
 def _cmd_vive(args: argparse.Namespace) -> str:
-    from .formats.common import atomic_write
-    from .vive import vive_errors
+    from .io.common import atomic_write
+    from .pipeline.vive import vive_errors
 
     out = _outputs(args.out, folder=True)
     errors = vive_errors(args.data, setup=_setup(args))
@@ -205,7 +205,7 @@ def _cmd_vive(args: argparse.Namespace) -> str:
 
 
 def _cmd_apply(args: argparse.Namespace) -> str:
-    from .apply import apply_model
+    from .pipeline.apply import apply_model
 
     _outputs(args.out, inputs=[args.model, args.bag])
     df = apply_model(args.model, args.bag, args.out, scaling=args.scaling, update_distance=args.update_distance,
@@ -219,7 +219,7 @@ def _cmd_apply(args: argparse.Namespace) -> str:
 
 
 def _cmd_rosparam(args: argparse.Namespace) -> str:
-    from .formats import read_any_model, write_rosparam
+    from .io.formats import read_any_model, write_rosparam
 
     _outputs(args.out, inputs=[args.model])
     node_options = ("ros", "vx", "vtheta", "rate", "node", "topic")
@@ -231,7 +231,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
                              setup=_setup(args))  # fmt: skip
         ns = next(iter(doc))
         return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
-    from .formats.rosparam_nodes import node_parameter_file, write_node_params
+    from .io.formats.rosparam_nodes import node_parameter_file, write_node_params
 
     if args.for_node == "robot_localization":
         for flag in ("vtheta",):
@@ -250,7 +250,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 
 
 def _cmd_annotate(args: argparse.Namespace) -> str:
-    from .annotate import annotate_bag
+    from .pipeline.annotate import annotate_bag
 
     _outputs(args.out, inputs=[args.model, args.bag])
     res = annotate_bag(args.model, args.bag, args.out, args.setup, scaling=args.scaling,
@@ -268,7 +268,7 @@ def _cmd_annotate(args: argparse.Namespace) -> str:
 
 
 def _cmd_tum(args: argparse.Namespace) -> str:
-    from .trajectories import export_tum
+    from .pipeline.trajectories import export_tum
 
     _outputs(args.out, folder=True)
     paths = export_tum(args.bag, args.out, setup=_setup(args))
@@ -276,7 +276,7 @@ def _cmd_tum(args: argparse.Namespace) -> str:
 
 
 def _cmd_export(args: argparse.Namespace) -> str:
-    from .bags import export_bag
+    from .io.bags import export_bag
 
     _outputs(args.out, folder=True)
     topics = args.topics
@@ -292,7 +292,8 @@ def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _cmd_import(args: argparse.Namespace) -> str:
-    from .importers import plaza, turtlebot
+    from .importers import plaza
+    from .importers import turtlebot
 
     if args.source == "turtlebot":
         res = turtlebot.import_turtlebot(
@@ -426,7 +427,7 @@ _SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if 
 
 @contextlib.contextmanager
 def _interrupts_raise():
-    """SIGINT, SIGTERM and SIGHUP raise :class:`~jou_lib.formats.common.Interrupted` while ``jou``
+    """SIGINT, SIGTERM and SIGHUP raise :class:`~jou_lib.io.common.Interrupted` while ``jou``
     runs (so every ``finally`` removes its temporary files); a signal the caller ignores (``nohup``)
     stays ignored. The previous handlers come back afterwards."""
     if threading.current_thread() is not threading.main_thread():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib.accumulator import UncertaintyAccumulator, imu_initialised
-from jou_lib.model import QuadraticModel, SideFit
-from jou_lib.statistics import vec_to_cov
+from jou_lib.models.accumulator import UncertaintyAccumulator, imu_initialised
+from jou_lib.models.quadratic import QuadraticModel, SideFit
+from jou_lib.core.statistics import vec_to_cov
 
 
 def constant_model(c9_forward, c9_backward=None):

@@ -1,4 +1,4 @@
-"""``jou annotate`` (jou_lib.annotate): the odometry under test carries the model's covariances in its
+"""``jou annotate`` (jou_lib.pipeline.annotate): the odometry under test carries the model's covariances in its
 standard fields, every other message byte for byte — ROS1, ROS2 sqlite3 and ROS2 MCAP — read back
 with rosbags and evo; the covariance conventions, the §7 IMU gate and the fitted-range gate; the
 command line and its one-line errors."""
@@ -13,18 +13,18 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from jou_lib.annotate import REASONS, annotate_bag, annotation_covariances, set_points
-from jou_lib.bags import read_topics
-from jou_lib.bags.rewrite import bag_storage, convert_to_ros2, read_covariances
+from jou_lib.pipeline.annotate import REASONS, annotate_bag, annotation_covariances, set_points
+from jou_lib.io.bags import read_topics
+from jou_lib.io.bags.rewrite import bag_storage, convert_to_ros2, read_covariances
 from jou_lib.cli import main
-from jou_lib.formats import read_stats, write_model
-from jou_lib.geometry import yaw_from_quaternion
-from jou_lib.model import fit_model
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.ros_covariance import UNUSED_VARIANCE, ros_to_planar
-from jou_lib.setup import DEFAULT_SETUP, setup_from_dict
+from jou_lib.io.formats import read_stats, write_model
+from jou_lib.core.geometry import yaw_from_quaternion
+from jou_lib.models.quadratic import fit_model
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.models.ros_covariance import UNUSED_VARIANCE, ros_to_planar
+from jou_lib.io.setup import DEFAULT_SETUP, setup_from_dict
 from jou_lib.simulate import simulate_uncertainty
-from jou_lib.statistics import vec_to_cov
+from jou_lib.core.statistics import vec_to_cov
 
 ODOM = "/odometry/filtered"
 
@@ -148,7 +148,7 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
 
 def test_twist_covariance_is_per_metre_noise_times_speed_over_period(sim):
     _, model, bags, _ = sim
-    from jou_lib.accumulator import per_metre_noise
+    from jou_lib.models.accumulator import per_metre_noise
 
     tables = read_topics(bags["vtheta_+0.2_1.bag"], [ODOM, "/jackal_velocity_controller/odom", "/cmd_vel"])
     filt, raw, cmd = tables[ODOM], tables["/jackal_velocity_controller/odom"], tables["/cmd_vel"]

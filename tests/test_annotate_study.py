@@ -1,4 +1,4 @@
-"""jou_lib.annotate_study: integrating a twist covariance along a path, robot_localization's reading of
+"""jou_lib.studies.annotate_study: integrating a twist covariance along a path, robot_localization's reading of
 a zero variance, and the NEES of each covariance source on simulated legs with a known physical truth
 (seeded; oracles: closed forms and the χ² bounds of a consistent covariance)."""
 
@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib.annotate_study import SOURCES, anees_pivot, annotation_consistency, integrate, rl_reading
-from jou_lib.formats.rosparam_nodes import diff_drive_diagonals
-from jou_lib.physics import PhysicalModel, PhysicsParams, arc
-from jou_lib.ros_covariance import model_covariance
-from jou_lib.validation import simulate_tracks
+from jou_lib.studies.annotate_study import SOURCES, anees_pivot, annotation_consistency, integrate, rl_reading
+from jou_lib.io.formats.rosparam_nodes import diff_drive_diagonals
+from jou_lib.models.physical import PhysicalModel, PhysicsParams, arc
+from jou_lib.models.ros_covariance import model_covariance
+from jou_lib.studies.validation import simulate_tracks
 
 
 def test_integrate_per_metre_noise_is_the_compounded_covariance():

@@ -1,4 +1,4 @@
-"""``jou apply`` (jou_lib.apply): corrected poses and covariances between 15 cm updates over a bag,
+"""``jou apply`` (jou_lib.pipeline.apply): corrected poses and covariances between 15 cm updates over a bag,
 the IMU gate, every covariance PSD, and the command line."""
 
 from __future__ import annotations
@@ -7,17 +7,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.apply import POSES_COLUMNS, apply_model
-from jou_lib.formats import read_any_model
+from jou_lib.pipeline.apply import POSES_COLUMNS, apply_model
+from jou_lib.io.formats import read_any_model
 from jou_lib.cli import main
-from jou_lib.model import QuadraticModel, fit_model
-from jou_lib.formats import read_model, write_model
-from jou_lib.physics import PhysicalModel, PhysicsParams
-from jou_lib.formats import write_physical_model
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
+from jou_lib.models.quadratic import QuadraticModel, fit_model
+from jou_lib.io.formats import read_model, write_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams
+from jou_lib.io.formats import write_physical_model
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
 from jou_lib.simulate import simulate_uncertainty
-from jou_lib.statistics import vec_to_cov
-from jou_lib.formats import read_stats
+from jou_lib.core.statistics import vec_to_cov
+from jou_lib.io.formats import read_stats
 
 
 @pytest.fixture(scope="module")

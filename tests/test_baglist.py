@@ -1,4 +1,4 @@
-"""Tests of jou_lib.baglist: the thesis's baglist format (§5.4.3) and its errors."""
+"""Tests of jou_lib.io.baglist: the thesis's baglist format (§5.4.3) and its errors."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from jou_lib.baglist import Baglist, parse_baglist
+from jou_lib.io.baglist import Baglist, parse_baglist
 from jou_lib.errors import JouError
 
 NS = 1_000_000_000

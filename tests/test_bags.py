@@ -1,7 +1,7 @@
-"""Tests of jou_lib.bags: round trips through write_bag, the real bags, ROS2 storage, errors.
+"""Tests of jou_lib.io.bags: round trips through write_bag, the real bags, ROS2 storage, errors.
 
 The oracle for the real Husky bag is written here with rosbags' own ROS1 ``Reader`` and
-``typestore.deserialize_ros1``, independently of jou_lib.bags.
+``typestore.deserialize_ros1``, independently of jou_lib.io.bags.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pytest
 from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.typesys import Stores, get_typestore
 
-from jou_lib import bags
+from jou_lib.io import bags
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"
@@ -213,7 +213,7 @@ def test_progress_bar(written: tuple[Path, dict], capsys: pytest.CaptureFixture[
 
 
 def _oracle(path: Path, topic: str) -> dict[str, np.ndarray]:
-    """Per-message rosbags deserialisation, written independently of jou_lib.bags."""
+    """Per-message rosbags deserialisation, written independently of jou_lib.io.bags."""
     ts = get_typestore(Stores.ROS1_NOETIC)
     rows, stamps, times = [], [], []
     with Ros1Reader(path) as reader:

@@ -1,4 +1,4 @@
-"""The fast ROS1 reader of jou_lib.bags against rosbags' per-message deserialisation.
+"""The fast ROS1 reader of jou_lib.io.bags against rosbags' per-message deserialisation.
 
 Every comparison is exact and field by field: the same columns, dtypes, values (NaN = NaN),
 row order and ``df.attrs``. ``_fast`` runs the fast reader in strict mode, so a test fails if it
@@ -19,8 +19,8 @@ from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from jou_lib import bags
-from jou_lib.bags import fast, reader, records, writer
+from jou_lib.io import bags
+from jou_lib.io.bags import fast, reader, records, writer
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"

@@ -1,4 +1,4 @@
-"""jou_lib.bags.rewrite: a bag copied with some messages edited — every other message byte for byte
+"""jou_lib.io.bags.rewrite: a bag copied with some messages edited — every other message byte for byte
 with its connection (ROS1 incl. callerid, latching and lz4 chunks; ROS2 sqlite3 and MCAP incl. QoS
 profiles, custom data and zstd compression), nothing left behind on failure. Tiny bags written with
 rosbags' own writers into tmp_path, read back with rosbags."""
@@ -18,7 +18,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from jou_lib.bags.rewrite import _ros1_compression, bag_storage, read_covariances, rewrite_bag
+from jou_lib.io.bags.rewrite import _ros1_compression, bag_storage, read_covariances, rewrite_bag
 from jou_lib.errors import JouError
 
 ODOM, IMU, CMD = "/odom", "/imu", "/cmd_vel"

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from jou_lib.cli import main
-from jou_lib.model import fit_model
-from jou_lib.formats import read_model
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.formats import read_stats
+from jou_lib.models.quadratic import fit_model
+from jou_lib.io.formats import read_model
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.io.formats import read_stats
 
 
 def test_fit_writes_the_model(tmp_path, capsys):
@@ -104,8 +104,8 @@ def test_vive_writes_the_error_table(tmp_path, capsys):
 
 
 def test_simulate_physics_mode_from_a_file(tmp_path, capsys):
-    from jou_lib.physics import PhysicsParams
-    from jou_lib.formats import write_physical_model
+    from jou_lib.models.physical import PhysicsParams
+    from jou_lib.io.formats import write_physical_model
 
     params = tmp_path / "physical.yaml"
     write_physical_model(PhysicsParams(), params)
@@ -119,7 +119,7 @@ def test_simulate_physics_mode_from_a_file(tmp_path, capsys):
 def test_export_writes_one_file_per_topic(tmp_path, capsys):
     import pyarrow.parquet as pq
 
-    from jou_lib.bags import read_topic
+    from jou_lib.io.bags import read_topic
 
     bag = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "real" / "husky_robot_localization_test1.bag"
     assert main(["export", str(bag), "--out", str(tmp_path / "pq")]) == 0

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from jou_lib.cli import main
-from jou_lib.statistics import GroupStats
-from jou_lib.formats import write_stats
+from jou_lib.core.statistics import GroupStats
+from jou_lib.io.formats import write_stats
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""jou_lib.clock: offsets recovered from synthetic motions with a known clock shift, and the errors."""
+"""jou_lib.pipeline.clock: offsets recovered from synthetic motions with a known clock shift, and the errors."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import doctest
 import numpy as np
 import pytest
 
-from jou_lib import clock
-from jou_lib.clock import align_signals, estimate_clock_offset, pose_signals, rate_signals
+from jou_lib.pipeline import clock
+from jou_lib.pipeline.clock import align_signals, estimate_clock_offset, pose_signals, rate_signals
 from jou_lib.errors import JouError
 
 NS = 1_000_000_000

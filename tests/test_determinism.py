@@ -10,9 +10,9 @@ matplotlib.use("Agg")  # this test process only: no display here
 
 from jou_lib import plotting  # noqa: E402
 from jou_lib.cli import main  # noqa: E402
-from jou_lib.model import fit_model  # noqa: E402
-from jou_lib.published import PUBLISHED_STATISTICS  # noqa: E402
-from jou_lib.formats import read_stats
+from jou_lib.models.quadratic import fit_model  # noqa: E402
+from jou_lib.studies.published import PUBLISHED_STATISTICS  # noqa: E402
+from jou_lib.io.formats import read_stats
 
 
 def _chain(root, seed):

@@ -1,4 +1,4 @@
-"""jou_lib.detlinalg against numpy/LAPACK (the oracle, to round-off), and what the simulators and
+"""jou_lib.core.detlinalg against numpy/LAPACK (the oracle, to round-off), and what the simulators and
 jou extract/stats/fit write bit-identical whatever OpenBLAS kernel and thread count numpy runs with."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from jou_lib import detlinalg as D
+from jou_lib.core import detlinalg as D
 from jou_lib.fpenv import apply_pinned_environment, pinned_environment
 
 RNG = np.random.default_rng(20)
@@ -93,8 +93,8 @@ _PROBE = textwrap.dedent(
     import hashlib, sys
     from pathlib import Path
     import numpy as np
-    from jou_lib import detlinalg as D
-    from jou_lib.physics import PhysicsParams
+    from jou_lib.core import detlinalg as D
+    from jou_lib.models.physical import PhysicsParams
     from jou_lib.simulate import simulate_sensors, simulate_uncertainty, simulate_vive_leica
 
     def h(b):

@@ -1,4 +1,4 @@
-"""Tests of jou_lib.ekf: the planar EKF (encoder distance + gyro heading) and the IMU integrations.
+"""Tests of jou_lib.core.ekf: the planar EKF (encoder distance + gyro heading) and the IMU integrations.
 
 Oracles: closed-form motions (straight line, circle, constant acceleration) computed here,
 numpy's own trapezoids, and the numbers of the real Husky bag documented in its provenance
@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import ekf
-from jou_lib.geometry import quaternion_from_yaw, wrap_angle
+from jou_lib.core import ekf
+from jou_lib.core.geometry import quaternion_from_yaw, wrap_angle
 
 HUSKY = Path(__file__).resolve().parents[1] / "data" / "real" / "husky_robot_localization_test1.bag"
 T0 = 1_600_000_000 * 10**9
@@ -277,7 +277,7 @@ def test_unwrap_yaw_consistent():
 def husky():
     if not HUSKY.exists():
         pytest.skip("real Husky bag not present")
-    from jou_lib.bags import read_topics
+    from jou_lib.io.bags import read_topics
 
     d = read_topics(HUSKY, ["/husky_velocity_controller/odom", "/imu/data"])
     return d["/husky_velocity_controller/odom"], d["/imu/data"]

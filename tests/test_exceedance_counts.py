@@ -1,4 +1,4 @@
-"""jou_lib.normality.exceedance_counts: the count of |z| > 2 over simulated draws of a design."""
+"""jou_lib.studies.normality.exceedance_counts: the count of |z| > 2 over simulated draws of a design."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from jou_lib.normality import Z_KEYS, exceedance_counts, sampling_z_scores
-from jou_lib.statistics import GroupStats, mean_and_covariance
+from jou_lib.studies.normality import Z_KEYS, exceedance_counts, sampling_z_scores
+from jou_lib.core.statistics import GroupStats, mean_and_covariance
 
 C6 = (10e-6, -2e-6, -3e-6, 28e-6, 13e-6, 20e-6)
 

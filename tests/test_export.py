@@ -8,14 +8,14 @@ import pytest
 import yaml
 
 from jou_lib.cli import main
-from jou_lib.formats import read_tum, rosparam_dict, ROSPARAM_NAMESPACE, write_rosparam, write_tum
-from jou_lib.trajectories import export_tum, reference_trajectories
-from jou_lib.legs import extract_bag_legs
-from jou_lib.model import COMPONENTS, fit_model
-from jou_lib.physics import PhysicalModel, PhysicsParams
-from jou_lib.published import PUBLISHED_STATISTICS
+from jou_lib.io.formats import read_tum, rosparam_dict, ROSPARAM_NAMESPACE, write_rosparam, write_tum
+from jou_lib.pipeline.trajectories import export_tum, reference_trajectories
+from jou_lib.pipeline.legs import extract_bag_legs
+from jou_lib.models.quadratic import COMPONENTS, fit_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams
+from jou_lib.studies.published import PUBLISHED_STATISTICS
 from jou_lib.simulate import simulate_uncertainty
-from jou_lib.formats import read_stats
+from jou_lib.io.formats import read_stats
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +64,7 @@ def test_reference_trajectories_give_the_legs(sim):
     bag = res.bags[2]
     tr = reference_trajectories(bag)
     legs, _ = extract_bag_legs(bag)
-    from jou_lib.geometry import p, se2, se2_inv
+    from jou_lib.core.geometry import p, se2, se2_inv
 
     R = se2(*tr["reference"][1].T)
     F = se2(*tr["filtered"][1].T)

@@ -27,11 +27,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.setup import default_setup
-from jou_lib.bags import read_topics, write_bag
+from jou_lib.io.setup import default_setup
+from jou_lib.io.bags import read_topics, write_bag
 from jou_lib.cli import main
-from jou_lib.formats import read_legs, read_stats
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
+from jou_lib.io.formats import read_legs, read_stats
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 
@@ -358,12 +358,12 @@ def _signal_mid_write(argv, target: str, nth: int, sig: int, tmp_path: Path, tmp
 @pytest.mark.parametrize(
     "command, target, nth, sig",
     [
-        ("simulate", "jou_lib.bags.writer:_write_interleaved", 2, signal.SIGTERM),
-        ("simulate", "jou_lib.bags.writer:_write_interleaved", 2, signal.SIGINT),
-        ("extract", "jou_lib.formats.legs:_fmt", 1, signal.SIGHUP),
+        ("simulate", "jou_lib.io.bags.writer:_write_interleaved", 2, signal.SIGTERM),
+        ("simulate", "jou_lib.io.bags.writer:_write_interleaved", 2, signal.SIGINT),
+        ("extract", "jou_lib.io.formats.legs:_fmt", 1, signal.SIGHUP),
         ("apply", "os:replace", 1, signal.SIGTERM),
         ("export", "pyarrow.parquet:write_table", 2, signal.SIGTERM),
-        ("tum", "jou_lib.trajectories:write_tum", 2, signal.SIGHUP),
+        ("tum", "jou_lib.pipeline.trajectories:write_tum", 2, signal.SIGHUP),
     ],
 )  # fmt: skip
 def test_signals_remove_temporaries_and_keep_the_previous_output(chain, tmp_path, command, target, nth, sig):
@@ -396,8 +396,8 @@ def test_signals_remove_temporaries_and_keep_the_previous_output(chain, tmp_path
 def test_interrupt_during_the_renames_waits_for_them(tmp_path, monkeypatch):
     """A signal while several files are renamed into place is taken after the last rename: the
     output is wholly the new one; before the renames, wholly the old one."""
-    from jou_lib.formats import common
-    from jou_lib.formats.common import Interrupted, atomic_files, interrupt, reset_interrupts
+    from jou_lib.io import common
+    from jou_lib.io.common import Interrupted, atomic_files, interrupt, reset_interrupts
 
     (tmp_path / "a").write_text("old a")
     (tmp_path / "b").write_text("old b")
@@ -504,8 +504,8 @@ def test_apply_refuses_a_cmd_vel_without_messages(chain, tmp_path, capsys):
 
 def test_apply_says_when_the_model_is_extrapolated(chain, tmp_path, capsys):
     """A model applied outside the vθ it was fitted on says so on stderr (failed before: silent)."""
-    from jou_lib.formats import read_model, write_model
-    from jou_lib.model import QuadraticModel, SideFit
+    from jou_lib.io.formats import read_model, write_model
+    from jou_lib.models.quadratic import QuadraticModel, SideFit
 
     m = read_model(chain["model"])
     narrow = QuadraticModel(d0=m.d0, forward=SideFit(m.forward.coefficients, m.forward.residuals, (-0.1, 0.0, 0.1)),
@@ -542,7 +542,7 @@ def test_absurd_values_are_refused(chain, tmp_path, capsys):
     """Failed before: inf/nan in STATS.csv and MODEL.yaml, nan d0, any alpha, nan update distance."""
     legs = read_legs(chain["legs"])
     legs.loc[0, "e_x"] = 1e308
-    from jou_lib.formats import write_legs
+    from jou_lib.io.formats import write_legs
 
     write_legs(legs, tmp_path / "big_legs.csv")
     big_stats = _stats_row_edit(chain["stats"], tmp_path / "big_stats.csv", "e_x", "1e308")
@@ -568,8 +568,8 @@ def test_absurd_values_are_refused(chain, tmp_path, capsys):
 def test_malformed_tables_and_yaml_are_refused(chain, tmp_path, capsys):
     """A column given twice, '1_0' read as 10, YAML 'true' as a number, a key given twice, a misspelt
     key (failed before: the last column, 10, 1.0, the last key, the default)."""
-    from jou_lib.formats import write_physical_model
-    from jou_lib.physics import PhysicsParams
+    from jou_lib.io.formats import write_physical_model
+    from jou_lib.models.physical import PhysicsParams
 
     physical = tmp_path / "physical.yaml"
     write_physical_model(PhysicsParams(), physical)

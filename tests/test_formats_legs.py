@@ -1,4 +1,4 @@
-"""Tests of jou_lib.formats.legs: LEGS.csv round trip and its errors."""
+"""Tests of jou_lib.io.formats.legs: LEGS.csv round trip and its errors."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from jou_lib.errors import JouError
-from jou_lib.formats.legs import LEG_COLUMNS, read_legs, write_legs
+from jou_lib.io.formats.legs import LEG_COLUMNS, read_legs, write_legs
 
 NS = 1_000_000_000
 

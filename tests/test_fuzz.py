@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from jou_lib.cli import main
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
 
 FUZZ = settings(max_examples=60, deadline=5000, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -208,8 +208,8 @@ def test_titles_round_trip_through_legs_and_stats(tmp_path, title):
     import numpy as np
     import pandas as pd
 
-    from jou_lib.formats import LEG_COLUMNS, read_legs, read_stats, write_legs, write_stats
-    from jou_lib.statistics import GroupStats
+    from jou_lib.io.formats import LEG_COLUMNS, read_legs, read_stats, write_legs, write_stats
+    from jou_lib.core.statistics import GroupStats
 
     rng = np.random.default_rng(5)
     legs = pd.DataFrame({c: rng.normal(size=4) for c in LEG_COLUMNS})

@@ -16,9 +16,9 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from jou_lib.bags import read_topics, write_bag
+from jou_lib.io.bags import read_topics, write_bag
 from jou_lib.cli import main
-from jou_lib.setup import default_setup
+from jou_lib.io.setup import default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 
@@ -216,7 +216,7 @@ def test_salvage_reads_a_cut_bag_up_to_its_last_complete_chunk(one_bag, tmp_path
 
 
 def test_salvage_bag_keeps_an_exact_prefix(one_bag, tmp_path):
-    from jou_lib.bags import salvage_bag
+    from jou_lib.io.bags import salvage_bag
 
     data = _data(one_bag)
     topics = [JACKAL.topics.odom_filtered, JACKAL.reference.topic, JACKAL.topics.imu]

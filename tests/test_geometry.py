@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from jou_lib import geometry as g
-from jou_lib.setup import SIDES, default_setup, triplet_indices
+from jou_lib.core import geometry as g
+from jou_lib.io.setup import SIDES, default_setup, triplet_indices
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6

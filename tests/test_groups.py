@@ -1,4 +1,4 @@
-"""Tests of jou_lib.groups: group statistics and the outlier rule. Oracles: numpy.cov, scipy's F."""
+"""Tests of jou_lib.pipeline.groups: group statistics and the outlier rule. Oracles: numpy.cov, scipy's F."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 from scipy import stats as sps
 
 from jou_lib.errors import JouError
-from jou_lib.formats.legs import LEG_COLUMNS, write_legs
-from jou_lib.groups import (
+from jou_lib.io.formats.legs import LEG_COLUMNS, write_legs
+from jou_lib.pipeline.groups import (
     REMOVAL_COLUMNS,
     group_d0,
     group_statistics,

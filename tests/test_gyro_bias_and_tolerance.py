@@ -1,5 +1,5 @@
-"""The standard error of an autocorrelated mean (jou_lib.timeseries), the gyro bias's uncertainty
-(jou_lib.ekf.gyro_bias_uncertainty) and the one tolerance rule of "keeps distance / heading".
+"""The standard error of an autocorrelated mean (jou_lib.core.timeseries), the gyro bias's uncertainty
+(jou_lib.core.ekf.gyro_bias_uncertainty) and the one tolerance rule of "keeps distance / heading".
 
 Oracles: AR(1) processes, whose integrated autocorrelation time (1 + φ)/(1 − φ) is known in closed
 form, and the spread of the mean over many seeded replicates."""
@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import ekf
-from jou_lib.geometry import quaternion_from_yaw
-from jou_lib.timeseries import autocorrelation, contiguous_segments, integrated_autocorrelation_time, mean_standard_error
+from jou_lib.core import ekf
+from jou_lib.core.geometry import quaternion_from_yaw
+from jou_lib.core.timeseries import autocorrelation, contiguous_segments, integrated_autocorrelation_time, mean_standard_error
 
 T0 = 1_600_000_000 * 10**9
 

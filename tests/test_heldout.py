@@ -1,4 +1,4 @@
-"""jou_lib.heldout: leave-one-trial-out on synthetic trials from a known physics (the compounded
+"""jou_lib.studies.heldout: leave-one-trial-out on synthetic trials from a known physics (the compounded
 physical model is consistent, linear scaling is not; nothing of the held-out trial leaks into its
 fold), pooling and velocities with hand-computed oracles, and the NEES tables on hand-made rows."""
 
@@ -10,12 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import heldout as H
-from jou_lib.geometry import se2
-from jou_lib.model import fit_model
-from jou_lib.physics import PhysicsParams, odometry_paths
-from jou_lib.statistics import GroupStats
-from jou_lib.validation import LegTrack, anees_bounds, tracks_legs
+from jou_lib.studies import heldout as H
+from jou_lib.core.geometry import se2
+from jou_lib.models.quadratic import fit_model
+from jou_lib.models.physical import PhysicsParams, odometry_paths
+from jou_lib.core.statistics import GroupStats
+from jou_lib.pipeline.pose_tracks import CheckpointTrack
+from jou_lib.studies.validation import anees_bounds, tracks_legs
 
 TRUTH = PhysicsParams(lever_left=(0.0, 0.0), lever_right=(0.0, 0.0), scale=0.01, drift=0.004, turn_bias=0.0,
                       q_long=2e-5, q_lat=1e-6, q_theta=4e-4)  # fmt: skip
@@ -32,7 +33,7 @@ def _tracks(params, trial, n, d, checkpoints, rng, vthetas=VTHETA, vx=VX, first_
         A, T = odometry_paths(params, np.full(n, vx), np.full(n, vt), d, rng, steps)
         for k in range(n):
             path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T[k, :, :2, 2], axis=0).T))])
-            out.append(LegTrack(trial, "LEFT", vx, vt, True, T[k], idx, A[k, idx], path[idx], f"{trial}.bag", leg, 0))
+            out.append(CheckpointTrack(trial, "LEFT", vx, vt, True, T[k], idx, A[k, idx], path[idx], f"{trial}.bag", leg, 0))
             leg += 1
     return out
 
@@ -139,7 +140,7 @@ def test_pooled_groups_outlier_leaves_the_velocity_mean():
 
 def test_odometry_velocities():
     T = np.stack([se2(x, 0.0, th) for x, th in ((0.0, 0.0), (0.3, 2.0), (0.6, -2.5))])  # heading wraps once
-    tr = LegTrack("a", "LEFT", 0.3, 0.0, True, T, np.array([2]), T[[2]], np.array([0.6]), "a.bag", 1, 0)
+    tr = CheckpointTrack("a", "LEFT", 0.3, 0.0, True, T, np.array([2]), T[[2]], np.array([0.6]), "a.bag", 1, 0)
     legs = pd.DataFrame({"t_start_ns": [0], "t_end_ns": [2_000_000_000], "direction": ["backward"]})
     out = H.odometry_velocities(legs, [tr])
     assert out["vx_odometry"].iloc[0] == pytest.approx(-0.3)  # backward: −0.6 m / 2 s

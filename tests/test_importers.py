@@ -1,4 +1,4 @@
-"""jou_lib.importers (Kobuki, navX, Vicon, PHIL TurtleBot trials, Plaza mower) and jou_lib.body_offset.
+"""jou_lib.importers (Kobuki, navX, Vicon, PHIL TurtleBot trials, Plaza mower) and jou_lib.pipeline.body_offset.
 
 Oracles: closed forms of differential-drive motion, scipy's rotations, synthetic logs written in
 the native formats from a known motion with known clock offsets and a known body offset, and the
@@ -15,11 +15,11 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from jou_lib.bags import list_topics, read_topics
-from jou_lib.body_offset import estimate_body_in_base
+from jou_lib.io.bags import list_topics, read_topics
+from jou_lib.pipeline.body_offset import estimate_body_in_base
 from jou_lib.cli import main
 from jou_lib.errors import JouError
-from jou_lib.geometry import wrap_angle, yaw_from_quaternion
+from jou_lib.core.geometry import wrap_angle, yaw_from_quaternion
 from jou_lib.importers.arcs import integrate_arcs
 from jou_lib.importers.kobuki import (
     KOBUKI,

@@ -4,7 +4,7 @@ IMU-state rule of the leg extraction makes of it, including the leg that straddl
 The oracles are the bags themselves: the filtered odometry's increments must equal the raw
 odometry's while the IMU is out (the EKF passes the encoders through), there must be no IMU
 message then, and the error of every leg recomputed from the bag's triplets and odometry with
-jou_lib.geometry (eqs. 4.47–4.54) must be truth_legs.csv's.
+jou_lib.core.geometry (eqs. 4.47–4.54) must be truth_legs.csv's.
 """
 
 from __future__ import annotations
@@ -13,17 +13,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import bags
+from jou_lib.io import bags
 from jou_lib.errors import JouError
-from jou_lib.geometry import pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
-from jou_lib.legs import extract_legs
-from jou_lib.baglist import parse_baglist
-from jou_lib.rule_checks import imu_outage_study, outage_summary
+from jou_lib.core.geometry import pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
+from jou_lib.pipeline.legs import extract_legs
+from jou_lib.io.baglist import parse_baglist
+from jou_lib.studies.rule_checks import imu_outage_study, outage_summary
 from jou_lib.simulate import simulate_uncertainty
 from jou_lib.simulate import uncertainty as U
-from jou_lib.statistics import GroupStats
-from jou_lib.formats import write_stats
-from jou_lib.setup import default_setup
+from jou_lib.core.statistics import GroupStats
+from jou_lib.io.formats import write_stats
+from jou_lib.io.setup import default_setup
 from jou_lib.simulate.rates import RATES_HZ
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml

@@ -1,4 +1,4 @@
-"""Tests of jou_lib.legs: leg extraction from tiny bags with known errors (closed-form oracles)."""
+"""Tests of jou_lib.pipeline.legs: leg extraction from tiny bags with known errors (closed-form oracles)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.bags import write_bag
+from jou_lib.io.bags import write_bag
 from jou_lib.errors import JouError
-from jou_lib.formats.legs import LEG_COLUMNS
-from jou_lib.geometry import p, quaternion_from_yaw, se2
-from jou_lib.legs import LegTrack, extract_legs, leg_track, pair_loops, triplet_problem
-from jou_lib.setup import SIDES, default_setup
+from jou_lib.io.formats.legs import LEG_COLUMNS
+from jou_lib.core.geometry import p, quaternion_from_yaw, se2
+from jou_lib.core.geometry import triplet_problem
+from jou_lib.pipeline.legs import LegTrack, extract_legs, leg_track, pair_loops
+from jou_lib.io.setup import SIDES, default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6
@@ -240,7 +241,7 @@ def test_tracks_are_the_reset_odometries_of_each_row(tmp_path):
         else:
             assert np.abs(tr.filt[:, :2] - tr.raw[:, :2]).max() > 1e-3
     # the single-leg function on tables gives the same track
-    from jou_lib.bags import read_topics
+    from jou_lib.io.bags import read_topics
 
     tables = read_topics(tmp_path / "a.bag", [JACKAL.topics.odom_raw, JACKAL.topics.odom_filtered])
     one = leg_track(tables, int(df.t_start_ns[1]), int(df.t_end_ns[1]), bag="a.bag", leg=2)

@@ -13,13 +13,13 @@ import pytest
 import yaml
 
 from jou_lib import cli
-from jou_lib.bags import write_bag
+from jou_lib.io.bags import write_bag
 from jou_lib.errors import JouError
-from jou_lib.formats import read_legs, write_tum
-from jou_lib.geometry import p, quaternion_from_yaw, se2, se2_inv
-from jou_lib.groups import group_statistics
-from jou_lib.legs import extract_legs, path_length, reference_track
-from jou_lib.setup import setup_from_dict
+from jou_lib.io.formats import read_legs, write_tum
+from jou_lib.core.geometry import p, quaternion_from_yaw, se2, se2_inv
+from jou_lib.pipeline.groups import group_statistics
+from jou_lib.pipeline.legs import extract_legs, path_length, reference_track
+from jou_lib.io.setup import setup_from_dict
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

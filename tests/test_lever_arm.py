@@ -1,4 +1,4 @@
-"""jou_lib.lever_arm: the mean model against the physics module and SE(2) compositions, the fits against
+"""jou_lib.models.lever_arm: the mean model against the physics module and SE(2) compositions, the fits against
 noise-free and noisy synthetic means, Paule–Mandel against its defining equation and a known between-group
 variance, the batched bootstrap fits against the scalar scipy ones, and the nested tests on truths whose
 answer is known."""
@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jou_lib import lever_arm as LA
-from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.physics import PhysicsParams, arc, predict_mean, side_of_group
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.statistics import GroupStats, cov_to_vec
-from jou_lib.formats import read_stats
+from jou_lib.models import lever_arm as LA
+from jou_lib.core.geometry import p, se2, se2_inv
+from jou_lib.models.physical import PhysicsParams, arc, predict_mean, side_of_group
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.core.statistics import GroupStats, cov_to_vec
+from jou_lib.io.formats import read_stats
 
 VX = np.array([0.5] * 5 + [-0.5] * 5)
 VT = np.array([0.0, 0.1, -0.1, 0.2, -0.2, 0.0, -0.1, 0.1, -0.2, 0.2])

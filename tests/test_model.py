@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from jou_lib.errors import JouError
-from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, coefficient_rounding_bound, contribution, design_matrix, fit_model, fit_quadratic, inputs_reproducing_fit
-from jou_lib.formats import read_model, write_model
-from jou_lib.statistics import GroupStats
+from jou_lib.models.quadratic import COMPONENTS, QuadraticModel, SideFit, coefficient_rounding_bound, contribution, design_matrix, fit_model, fit_quadratic, inputs_reproducing_fit
+from jou_lib.io.formats import read_model, write_model
+from jou_lib.core.statistics import GroupStats
 
 rng = np.random.default_rng(42)
 VT_F = np.array([0.0, 0.1, 0.2, -0.2])

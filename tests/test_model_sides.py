@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib.accumulator import UncertaintyAccumulator
+from jou_lib.models.accumulator import UncertaintyAccumulator
 from jou_lib.errors import JouError
-from jou_lib.model import coefficients_frame, contribution, design_matrix, fit_model
-from jou_lib.statistics import GroupStats
+from jou_lib.models.quadratic import coefficients_frame, contribution, design_matrix, fit_model
+from jou_lib.core.statistics import GroupStats
 
 rng = np.random.default_rng(7)
 VT = np.array([-0.6, 0.0, 0.3, 0.7])

@@ -1,4 +1,4 @@
-"""Tests of jou_lib.normality. Oracles: direct (loop) computations of Mardia's statistics,
+"""Tests of jou_lib.studies.normality. Oracles: direct (loop) computations of Mardia's statistics,
 scipy's distributions, the uniformity of p-values on Gaussian samples (KS test across seeds),
 and samples that are clearly not normal."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from jou_lib.normality import (
+from jou_lib.studies.normality import (
     Z_KEYS,
     compare_with_truth,
     coverage,
@@ -23,7 +23,7 @@ from jou_lib.normality import (
     sampling_z_scores,
     squared_radius_quantiles,
 )
-from jou_lib.statistics import GroupStats, cov_to_vec, mean_and_covariance
+from jou_lib.core.statistics import GroupStats, cov_to_vec, mean_and_covariance
 
 # a correlated 3-D law with the scales of a leg error (m, m, rad)
 L = np.array([[3e-3, 0.0, 0.0], [-1e-3, 5e-3, 0.0], [-1e-3, 2e-3, 4e-3]])

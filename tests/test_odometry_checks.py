@@ -1,4 +1,4 @@
-"""jou_lib.odometry_checks against independent oracles: an odometry integrated step by step with a
+"""jou_lib.studies.odometry_checks against independent oracles: an odometry integrated step by step with a
 known heading law (the law's leg errors from SE(2) composition, not from the formula), a turned
 reference frame simulated directly, hand-computed statistics and counts."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.legs import ReferenceTrack
-from jou_lib.odometry_checks import compare_odometries, fit_heading_law, frame_yaw_error, legs_containing, reference_checks, step_counts
+from jou_lib.core.geometry import p, se2, se2_inv
+from jou_lib.pipeline.legs import ReferenceTrack
+from jou_lib.studies.odometry_checks import compare_odometries, fit_heading_law, frame_yaw_error, legs_containing, reference_checks, step_counts
 
 
 def test_compare_odometries_by_hand():

@@ -12,9 +12,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from jou_lib.model import design_matrix, fit_model  # noqa: E402
+from jou_lib.models.quadratic import design_matrix, fit_model  # noqa: E402
 from jou_lib.plotting import realrobots as R  # noqa: E402
-from jou_lib.statistics import GroupStats  # noqa: E402
+from jou_lib.core.statistics import GroupStats  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from jou_lib import plotting  # noqa: E402
-from jou_lib.rule_checks import outlier_power_study, single_test_power  # noqa: E402
+from jou_lib.studies.rule_checks import outlier_power_study, single_test_power  # noqa: E402
 
 S = np.diag([1e-5, 3e-5, 2e-5])
 

@@ -1,5 +1,5 @@
-"""Tests of the notebook-01/02 library: the §6.2 tracks and their errors (jou_lib.ekf), the GNSS
-reference (navsat_to_enu, compare_with_gnss), the §6.3 triplets and trend (jou_lib.vive), and the
+"""Tests of the notebook-01/02 library: the §6.2 tracks and their errors (jou_lib.core.ekf), the GNSS
+reference (navsat_to_enu, compare_with_gnss), the §6.3 triplets and trend (jou_lib.pipeline.vive), and the
 plot functions of jou_lib.plotting.sensors / .vive.
 
 Oracles: closed-form motions (straight line, circle), a closed-form WGS 84 geodetic → ECEF → ENU
@@ -22,10 +22,12 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from jou_lib import ekf, plotting, vive  # noqa: E402
-from jou_lib.geometry import quaternion_from_yaw  # noqa: E402
+from jou_lib.core import ekf  # noqa: E402
+from jou_lib import plotting
+from jou_lib.pipeline import vive
+from jou_lib.core.geometry import quaternion_from_yaw  # noqa: E402
 from jou_lib.simulate import vive_leica as vl  # noqa: E402
-from jou_lib.setup import SIDES, default_setup
+from jou_lib.io.setup import SIDES, default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6

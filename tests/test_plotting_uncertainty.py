@@ -13,10 +13,10 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from jou_lib import plotting  # noqa: E402
-from jou_lib.legs import LegTrack  # noqa: E402
-from jou_lib.formats import LEG_COLUMNS
-from jou_lib.groups import group_statistics, outlier_mask
-from jou_lib.normality import ellipse_radius, mahalanobis_sq  # noqa: E402
+from jou_lib.pipeline.legs import LegTrack  # noqa: E402
+from jou_lib.io.formats import LEG_COLUMNS
+from jou_lib.pipeline.groups import group_statistics, outlier_mask
+from jou_lib.studies.normality import ellipse_radius, mahalanobis_sq  # noqa: E402
 from jou_lib.plotting.uncertainty import _ellipse_xy, _imu_runs  # noqa: E402
 
 NS = 1_000_000_000

@@ -1,5 +1,5 @@
-"""jou_lib.pose_tracks on tiny pose-referenced bags with a known answer: checkpoint errors in closed
-form, a known clock offset and a known body offset recovered, the leg ends those of jou_lib.legs."""
+"""jou_lib.pipeline.pose_tracks on tiny pose-referenced bags with a known answer: checkpoint errors in closed
+form, a known clock offset and a known body offset recovered, the leg ends those of jou_lib.pipeline.legs."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.bags import write_bag
+from jou_lib.io.bags import write_bag
 from jou_lib.errors import JouError
-from jou_lib.geometry import p, quaternion_from_yaw, se2
-from jou_lib.legs import extract_legs
-from jou_lib.pose_tracks import OdometryTrack, body_offsets, checkpoint_samples, clock_offsets, leg_tracks
-from jou_lib.setup import setup_from_dict
+from jou_lib.core.geometry import p, quaternion_from_yaw, se2
+from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.pose_tracks import OdometryTrack, body_offsets, checkpoint_samples, clock_offsets, leg_tracks
+from jou_lib.io.setup import setup_from_dict
 
 NS = 1_000_000_000
 T0 = 1_000 * NS

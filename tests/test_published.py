@@ -12,11 +12,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from jou_lib.model import COMPONENTS, fit_model, inputs_reproducing_fit
-from jou_lib.formats import read_model
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS, compare_fit, diagnose, half_unit
-from jou_lib.published import model_half_units, stats_half_units
-from jou_lib.formats import read_stats
+from jou_lib.models.quadratic import COMPONENTS, fit_model, inputs_reproducing_fit
+from jou_lib.io.formats import read_model
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS, compare_fit, diagnose, half_unit
+from jou_lib.studies.published import model_half_units, stats_half_units
+from jou_lib.io.formats import read_stats
 
 
 def test_half_unit():
@@ -91,7 +91,7 @@ def test_correcting_the_diagnosed_causes_reconciles_thesis_and_refit(tmp_path):
 def test_describe_diagnosis_names_each_cause_in_words():
     """The words follow the numbers: the printed/refit ratio of a misprinted coefficient is the published
     model's value over fit_model's (computed here independently), a sign misprint is a ratio of −1."""
-    from jou_lib.published import describe_diagnosis
+    from jou_lib.studies.published import describe_diagnosis
 
     pub, refit = read_model(PUBLISHED_MODEL), fit_model(read_stats(PUBLISHED_STATISTICS))
     i = COMPONENTS.index("c_thetatheta")

@@ -1,4 +1,4 @@
-"""jou_lib.ros_covariance: the ROS 6 × 6 layout, the frame rotation, the per-metre → per-second
+"""jou_lib.models.ros_covariance: the ROS 6 × 6 layout, the frame rotation, the per-metre → per-second
 conversion and the model's covariance at a velocity, against closed forms."""
 
 from __future__ import annotations
@@ -6,17 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib.accumulator import UncertaintyAccumulator, per_metre_noise
-from jou_lib.formats import read_stats
-from jou_lib.model import fit_model
-from jou_lib.physics import PhysicalModel, PhysicsParams, adjoint, se2_inv
-from jou_lib.geometry import se2
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.ros_covariance import (
+from jou_lib.models.accumulator import UncertaintyAccumulator, per_metre_noise
+from jou_lib.io.formats import read_stats
+from jou_lib.models.quadratic import fit_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams, adjoint, se2_inv
+from jou_lib.core.geometry import se2
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.models.ros_covariance import (
     PLANAR_INDEX, UNUSED_VARIANCE, fitted_vtheta_range, model_covariance, planar_to_ros, robot_to_parent, ros_to_planar,
     twist_covariance,
 )  # fmt: skip
-from jou_lib.statistics import vec_to_cov
+from jou_lib.core.statistics import vec_to_cov
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""``jou rosparam --for diff_drive_controller | robot_localization`` (jou_lib.formats.rosparam_nodes):
+"""``jou rosparam --for diff_drive_controller | robot_localization`` (jou_lib.io.formats.rosparam_nodes):
 YAML a ROS1 or ROS2 launch file loads unchanged, the parameter names the nodes read, and the numbers
 against closed forms of the model."""
 
@@ -9,13 +9,13 @@ import pytest
 import yaml
 
 from jou_lib.cli import main
-from jou_lib.formats import read_stats, write_model, write_physical_model
-from jou_lib.formats.rosparam_nodes import RL_STATE, diff_drive_params, node_parameter_file, robot_localization_params
-from jou_lib.model import fit_model
-from jou_lib.physics import PhysicalModel, PhysicsParams
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.ros_covariance import UNUSED_VARIANCE
-from jou_lib.statistics import vec_to_cov
+from jou_lib.io.formats import read_stats, write_model, write_physical_model
+from jou_lib.io.formats.rosparam_nodes import RL_STATE, diff_drive_params, node_parameter_file, robot_localization_params
+from jou_lib.models.quadratic import fit_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.models.ros_covariance import UNUSED_VARIANCE
+from jou_lib.core.statistics import vec_to_cov
 
 #: A physical model without mean errors: its per-metre noise is diag(q) and, driven straight, its
 #: compounded covariance over d is closed form (q_long d, q_lat d + q_θ d³/3, q_θ d).

@@ -20,14 +20,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.legs import extract_legs
-from jou_lib.groups import group_statistics
-from jou_lib.baglist import parse_baglist
-from jou_lib.model import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic
-from jou_lib.formats import write_model
-from jou_lib.statistics import cov_to_vec
-from jou_lib.setup import SIDES, default_setup, triplet_indices
+from jou_lib.core.geometry import p, se2, se2_inv
+from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.groups import group_statistics
+from jou_lib.io.baglist import parse_baglist
+from jou_lib.models.quadratic import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic
+from jou_lib.io.formats import write_model
+from jou_lib.core.statistics import cov_to_vec
+from jou_lib.io.setup import SIDES, default_setup, triplet_indices
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6

@@ -1,4 +1,4 @@
-"""The outlier-rule study (jou_lib.rule_checks): the vectorised rule against group_statistics,
+"""The outlier-rule study (jou_lib.studies.rule_checks): the vectorised rule against group_statistics,
 its false-alarm rate against the Bonferroni bound, its power against the noncentral-F closed form,
 and the study's bookkeeping. All seeded."""
 
@@ -9,15 +9,15 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from jou_lib.groups import group_statistics, outlier_mask
-from jou_lib.rule_checks import (
+from jou_lib.pipeline.groups import group_statistics, outlier_mask
+from jou_lib.studies.rule_checks import (
     inject_outlier,
     outlier_power_study,
     outlier_rule,
     proportion_interval,
     single_test_power,
 )
-from jou_lib.statistics import GroupStats
+from jou_lib.core.statistics import GroupStats
 
 SIGMA = np.array([[10e-6, -2e-6, -3e-6], [-2e-6, 28e-6, 13e-6], [-3e-6, 13e-6, 20e-6]])  # m², m·rad, rad²
 
@@ -29,7 +29,7 @@ def _legs(X: np.ndarray) -> pd.DataFrame:
 
 
 def test_vectorised_rule_is_group_statistics():
-    """Same legs removed as jou_lib.legs.group_statistics, on groups with 0–3 outliers of 2–8 σ."""
+    """Same legs removed as jou_lib.pipeline.legs.group_statistics, on groups with 0–3 outliers of 2–8 σ."""
     rng = np.random.default_rng(21)
     L = np.linalg.cholesky(SIGMA)
     removed_any = 0

@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import ekf
-from jou_lib.bags import read_topics
+from jou_lib.core import ekf
+from jou_lib.io.bags import read_topics
 from jou_lib.simulate.sensors import RUNS, seed_study, simulate_sensors
-from jou_lib.setup import default_setup
+from jou_lib.io.setup import default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 

@@ -1,4 +1,4 @@
-"""Tests of jou_lib.setup (SPEC §5): the default setup, every key's errors naming file and key, and
+"""Tests of jou_lib.io.setup (SPEC §5): the default setup, every key's errors naming file and key, and
 the setups through the commands: the default gives the same bytes with and without ``--setup``; a
 bag with other topic names and another reflector layout gives the same legs with a setup naming them."""
 
@@ -12,11 +12,12 @@ import pytest
 import yaml
 
 from jou_lib import cli
-from jou_lib.bags import list_topics, read_topics, write_bag
+from jou_lib.io.bags import list_topics, read_topics, write_bag
 from jou_lib.errors import JouError
-from jou_lib.formats import read_legs
-from jou_lib.legs import extract_legs, layout_mismatch
-from jou_lib.setup import DEFAULT_SETUP, PoseReference, TripletReference, load_setup, setup_from_dict
+from jou_lib.io.formats import read_legs
+from jou_lib.core.geometry import layout_mismatch
+from jou_lib.pipeline.legs import extract_legs
+from jou_lib.io.setup import DEFAULT_SETUP, PoseReference, TripletReference, load_setup, setup_from_dict
 
 JACKAL_DOC = yaml.safe_load(DEFAULT_SETUP.read_text())
 

@@ -2,7 +2,7 @@
 
 The main fixture simulates a small hand-made ground truth (two trajectories, both IMU states,
 3 loops per segment) once per module; the independent check recomputes every leg's error from
-the bag's Leica triplets and odometry with jou_lib.geometry and compares it with truth_legs.csv.
+the bag's Leica triplets and odometry with jou_lib.core.geometry and compares it with truth_legs.csv.
 """
 
 from __future__ import annotations
@@ -14,16 +14,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib import bags
+from jou_lib.io import bags
 from jou_lib.errors import JouError
-from jou_lib.geometry import p, pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
-from jou_lib.model import QuadraticModel, SideFit
-from jou_lib.formats import write_model
+from jou_lib.core.geometry import p, pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
+from jou_lib.models.quadratic import QuadraticModel, SideFit
+from jou_lib.io.formats import write_model
 from jou_lib.simulate import SimulationResult, simulate_uncertainty
 from jou_lib.simulate import uncertainty as U
-from jou_lib.statistics import GroupStats, mean_and_covariance
-from jou_lib.formats import read_stats, write_stats
-from jou_lib.setup import default_setup, triplet_indices
+from jou_lib.core.statistics import GroupStats, mean_and_covariance
+from jou_lib.io.formats import read_stats, write_stats
+from jou_lib.io.setup import default_setup, triplet_indices
 from jou_lib.simulate.rates import RATES_HZ
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
@@ -426,14 +426,14 @@ def test_existing_out_dir_is_updated(tmp_path):
 
 @pytest.fixture(scope="module")
 def phys(tmp_path_factory):
-    from jou_lib.physics import PhysicsParams
+    from jou_lib.models.physical import PhysicsParams
 
     params = PhysicsParams(lever_left=(0.12, 0.05), lever_right=(0.12, -0.07))  # not the layout's
     return params, simulate_uncertainty(tmp_path_factory.mktemp("phys") / "out", seed=11, physics=params, loops=2)
 
 
 def test_physics_files_and_topics(phys):
-    from jou_lib.formats import read_physical_model
+    from jou_lib.io.formats import read_physical_model
 
     params, sim = phys
     names = sorted(f.name for f in sim.out_dir.iterdir())
@@ -449,7 +449,7 @@ def test_physics_files_and_topics(phys):
 
 
 def test_physics_legs_extract_unchanged_and_match_the_truth(phys):
-    from jou_lib.legs import extract_legs
+    from jou_lib.pipeline.legs import extract_legs
 
     _, sim = phys
     df = extract_legs(sim.baglists)
@@ -462,7 +462,7 @@ def test_physics_legs_extract_unchanged_and_match_the_truth(phys):
 
 def test_physics_truth_is_the_physics_of_the_triplet_frame(phys):
     """e of truth_legs.csv against the closed form: the mean lever-arm + odometry error, within the noise."""
-    from jou_lib.physics import predict
+    from jou_lib.models.physical import predict
 
     params, sim = phys
     legs = pd.read_csv(sim.truth_legs)
@@ -474,7 +474,7 @@ def test_physics_truth_is_the_physics_of_the_triplet_frame(phys):
 
 
 def test_physics_deterministic_and_errors(tmp_path, phys):
-    from jou_lib.physics import PhysicsParams
+    from jou_lib.models.physical import PhysicsParams
 
     params, sim = phys
     again = simulate_uncertainty(tmp_path / "again", seed=11, physics=params, loops=2)

@@ -1,4 +1,4 @@
-"""Tests of jou_lib.simulate.vive_leica and jou_lib.vive: experiment 2 (thesis §6.3, §4.5).
+"""Tests of jou_lib.simulate.vive_leica and jou_lib.pipeline.vive: experiment 2 (thesis §6.3, §4.5).
 
 Oracles: the simulator's true ``T_L_V`` (known by construction), scipy's ``align_vectors`` for
 the guidance calibration (4.40)–(4.42), and the thesis's figure 6.16: errors growing with the
@@ -16,11 +16,11 @@ import yaml
 from scipy.spatial.transform import Rotation
 from scipy.stats import spearmanr
 
-from jou_lib import vive
-from jou_lib.bags import read_topics
-from jou_lib.geometry import se3, se3_inv
+from jou_lib.pipeline import vive
+from jou_lib.io.bags import read_topics
+from jou_lib.core.geometry import se3, se3_inv
 from jou_lib.simulate import vive_leica as vl
-from jou_lib.setup import SIDES, default_setup
+from jou_lib.io.setup import SIDES, default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml
 REFLECTORS_R = np.vstack([JACKAL.reference.triplet(s) for s in SIDES])  # reflectors 1-6

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from jou_lib.errors import JouError
-from jou_lib.published import PUBLISHED_STATISTICS
-from jou_lib.formats import STATS_COLUMNS, read_stats, write_stats
-from jou_lib.statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
+from jou_lib.studies.published import PUBLISHED_STATISTICS
+from jou_lib.io.formats import STATS_COLUMNS, read_stats, write_stats
+from jou_lib.core.statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
 
 rng = np.random.default_rng(7)
 

@@ -1,4 +1,4 @@
-"""The physical model (jou_lib.physics) and the validation (jou_lib.validation) against closed forms,
+"""The physical model (jou_lib.models.physical) and the validation (jou_lib.studies.validation) against closed forms,
 Monte Carlo and the thesis's published statistics. No bags here (see test_validation_tracks.py)."""
 
 from __future__ import annotations
@@ -10,16 +10,16 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from jou_lib.accumulator import UncertaintyAccumulator, per_metre_noise
-from jou_lib.geometry import p, se2, se2_inv
-from jou_lib.model import QuadraticModel, SideFit, fit_model
-from jou_lib.formats import read_model, read_physical_model
-from jou_lib.physics import PhysicalModel, PhysicsParams, adjoint, arc, fit_physical_model, frame_offset_error, noise_design, predict, predict_cov, predict_mean, simulate_leg_errors, wishart_cov
-from jou_lib.formats import write_physical_model
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
-from jou_lib.statistics import cov_to_vec, mean_and_covariance, vec_to_cov
-from jou_lib.formats import read_stats
-from jou_lib import validation as V
+from jou_lib.models.accumulator import UncertaintyAccumulator, per_metre_noise
+from jou_lib.core.geometry import p, se2, se2_inv
+from jou_lib.models.quadratic import QuadraticModel, SideFit, fit_model
+from jou_lib.io.formats import read_model, read_physical_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams, adjoint, arc, fit_physical_model, frame_offset_error, noise_design, predict, predict_cov, predict_mean, simulate_leg_errors, wishart_cov
+from jou_lib.io.formats import write_physical_model
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
+from jou_lib.core.statistics import cov_to_vec, mean_and_covariance, vec_to_cov
+from jou_lib.io.formats import read_stats
+from jou_lib.studies import validation as V
 
 ZERO = PhysicsParams(lever_left=(0.0, 0.0), lever_right=(0.0, 0.0), scale=0.0, drift=0.0, turn_bias=0.0)
 
@@ -236,7 +236,7 @@ def test_cholesky_model_is_psd_everywhere_and_fits(published):
     # exact data Σ(vθ) = L(vθ)L(vθ)ᵀ with L quadratic is reproduced
     L0, L1 = np.array([[3, 0, 0], [1, 4, 0], [0.5, 1, 2.0]]) * 1e-3, np.array([[1, 0, 0], [2, -1, 0], [0, 1, 3.0]]) * 1e-3
     groups = []
-    from jou_lib.statistics import GroupStats
+    from jou_lib.core.statistics import GroupStats
 
     for vt in (-0.2, 0.0, 0.1, 0.2):
         for vx in (0.5, -0.5):
@@ -328,7 +328,7 @@ def test_wilson_interval_against_scipy_and_exact_at_the_ends():
     exactly 0 and 1 (the formula's round-off, 3.5e-18, would be printed otherwise)."""
     from scipy.stats import binomtest
 
-    from jou_lib.validation import _wilson
+    from jou_lib.studies.validation import _wilson
 
     for k, n in ((0, 100), (3, 100), (93, 100), (100, 100), (1, 7)):
         ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")

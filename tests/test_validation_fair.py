@@ -12,13 +12,13 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from jou_lib import validation as V
-from jou_lib.model import design_matrix, fit_model
-from jou_lib.formats import read_model
-from jou_lib.physics import PhysicalModel, PhysicsParams, fit_physical_model
-from jou_lib.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
-from jou_lib.statistics import GroupStats, cov_to_vec, mean_and_covariance
-from jou_lib.formats import read_stats
+from jou_lib.studies import validation as V
+from jou_lib.models.quadratic import design_matrix, fit_model
+from jou_lib.io.formats import read_model
+from jou_lib.models.physical import PhysicalModel, PhysicsParams, fit_physical_model
+from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS
+from jou_lib.core.statistics import GroupStats, cov_to_vec, mean_and_covariance
+from jou_lib.io.formats import read_stats
 
 
 @pytest.fixture(scope="module")

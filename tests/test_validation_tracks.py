@@ -1,4 +1,4 @@
-"""Leg tracks from physics-mode bags (jou_lib.validation.extract_tracks): the intermediate Leica
+"""Leg tracks from physics-mode bags (jou_lib.studies.validation.extract_tracks): the intermediate Leica
 measurements are extracted with their own function, agree with the simulator's truth, and the
 accumulator run over them gives consistent NEES for the model the bags were made from."""
 
@@ -8,12 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.bags import list_topics
+from jou_lib.io.bags import list_topics
 from jou_lib.errors import JouError
-from jou_lib.physics import PhysicalModel, PhysicsParams
+from jou_lib.models.physical import PhysicalModel, PhysicsParams
 from jou_lib.simulate import simulate_uncertainty
 from jou_lib.simulate import uncertainty as U
-from jou_lib import validation as V
+from jou_lib.studies import validation as V
 
 PARAMS = PhysicsParams(lever_left=(0.15, 0.03), lever_right=(0.15, -0.03), q_theta=6e-6)
 
@@ -54,10 +54,10 @@ def test_accumulated_truth_is_consistent_on_the_bags(tracks):
 
 
 def test_bags_without_intermediate_measurements(tmp_path, sim):
-    from jou_lib.model import fit_model
-    from jou_lib.formats import write_model
-    from jou_lib.published import PUBLISHED_STATISTICS
-    from jou_lib.formats import read_stats
+    from jou_lib.models.quadratic import fit_model
+    from jou_lib.io.formats import write_model
+    from jou_lib.studies.published import PUBLISHED_STATISTICS
+    from jou_lib.io.formats import read_stats
 
     m = tmp_path / "m.yaml"
     write_model(fit_model(read_stats(PUBLISHED_STATISTICS)), m)
@@ -93,10 +93,10 @@ def test_physics_dataset_is_made_once(tmp_path):
 def test_the_simulator_puts_the_reference_at_the_lever_arm(tmp_path):
     """A lever arm like the one fitted to the published statistics (ahead of the centre, near the centre
     line): with noise-free odometry the legs extracted from the bags have exactly the mean error of
-    jou_lib.physics (eq. (L) plus scale, drift, turn bias), up to the Leica's noise — so the facing
+    jou_lib.models.physical (eq. (L) plus scale, drift, turn bias), up to the Leica's noise — so the facing
     triplet's reflector 3 sits where ℓ says and the legs are still found."""
-    from jou_lib.legs import extract_bag_legs
-    from jou_lib.physics import predict_mean, side_of_group
+    from jou_lib.pipeline.legs import extract_bag_legs
+    from jou_lib.models.physical import predict_mean, side_of_group
 
     params = PhysicsParams(lever_left=(0.16, 0.03), lever_right=(0.16, -0.03), scale=0.014, drift=-0.004,
                            turn_bias=-0.018, q_long=0.0, q_lat=0.0, q_theta=0.0)  # fmt: skip
@@ -117,7 +117,7 @@ def test_the_simulator_puts_the_reference_at_the_lever_arm(tmp_path):
             n += 1
     assert n == 10 and far >= 8  # the test can tell the layouts apart
     # the bag's facing triplet: reflector 3 at the lever arm, the triplet shifted rigidly (same shape)
-    from jou_lib.setup import default_setup
+    from jou_lib.io.setup import default_setup
 
     jackal = default_setup().reference
     for side in ("LEFT", "RIGHT"):

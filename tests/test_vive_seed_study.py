@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib import vive
+from jou_lib.pipeline import vive
 from jou_lib.simulate.vive_leica import ViveLeicaConfig, seed_study, simulate_vive_leica
 
 

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jou_lib.bags import read_topics
-from jou_lib.body_offset import body_motion, solve_body_in_base
-from jou_lib.clock import align_signals, pose_signals, rate_signals
-from jou_lib.ekf import odometry_increments, unwrap_yaw
-from jou_lib.geometry import se2, se2_inv, yaw_from_quaternion
+from jou_lib.io.bags import read_topics
+from jou_lib.pipeline.body_offset import body_motion, solve_body_in_base
+from jou_lib.pipeline.clock import align_signals, pose_signals, rate_signals
+from jou_lib.core.ekf import odometry_increments, unwrap_yaw
+from jou_lib.core.geometry import se2, se2_inv, yaw_from_quaternion
 from jou_lib.importers import plaza, turtlebot
 from jou_lib.importers.datasets import PHIL_TRIALS, PLAZA_FILES
 

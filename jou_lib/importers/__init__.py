@@ -2,7 +2,7 @@
 
 Each importer is the path a user would take with their own logs: readers of the native files
 (which name the file and line of any bad input) kept apart from pure conversions, then
-:func:`jou_lib.bags.write_bag` and a setup file that jou's commands read.
+:func:`jou_lib.io.bags.write_bag` and a setup file that jou's commands read.
 
 =====================  ==========================================================================
 module                 what

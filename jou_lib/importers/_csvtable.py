@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..formats.common import read_text
+from ..io.common import read_text
 from ..errors import JouError
 
 __all__ = ["NumericTable", "read_numeric_csv"]

@@ -10,8 +10,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..formats.common import atomic_write
-from . import plaza, turtlebot
+from ..io.common import atomic_write
+from . import plaza
+from . import turtlebot
 
 __all__ = ["PHIL_TRIALS", "PLAZA_FILES", "import_datasets"]
 

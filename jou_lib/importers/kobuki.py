@@ -22,7 +22,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import JouError
-from ..geometry import quaternion_from_yaw
+from ..core.geometry import quaternion_from_yaw
 from ._csvtable import read_numeric_csv
 from .arcs import integrate_arcs
 

@@ -16,7 +16,7 @@ Conventions of the conversion (checked on the PHIL trials, data/README.md):
   dropped, as is a row whose ``fpga time`` does not increase; both are counted in ``attrs``;
 * stamps are the FPGA clock's, printed with 6 significant digits in the log (1 ms resolution below
   1000 s of uptime, 10 ms above): putting them on another clock is the caller's job
-  (:mod:`jou_lib.clock`).
+  (:mod:`jou_lib.pipeline.clock`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import JouError
-from ..geometry import quaternion_from_yaw
+from ..core.geometry import quaternion_from_yaw
 from ._csvtable import read_numeric_csv
 
 __all__ = ["STANDARD_GRAVITY", "NAVX_COLUMNS", "read_navx_csv", "navx_imu_table"]
@@ -102,7 +102,7 @@ def navx_imu_table(navx: pd.DataFrame, offset_ns: int, frame_id: str = "imu_link
         As returned by :func:`read_navx_csv`.
     offset_ns : int
         Added to the FPGA stamps (e.g. the navX-to-Kobuki clock offset found by
-        :func:`jou_lib.clock.align_signals`).
+        :func:`jou_lib.pipeline.clock.align_signals`).
     frame_id : str
 
     Returns

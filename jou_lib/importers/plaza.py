@@ -46,11 +46,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from ..bags import write_bag
-from ..clock import ClockAlignment, estimate_clock_offset
-from ..ekf import unwrap_yaw
+from ..io.bags import write_bag
+from ..pipeline.clock import ClockAlignment, estimate_clock_offset
+from ..core.ekf import unwrap_yaw
 from ..errors import JouError
-from ..geometry import quaternion_from_yaw
+from ..core.geometry import quaternion_from_yaw
 from .arcs import integrate_arcs
 from .setup_yaml import pose_setup, write_setup
 

@@ -1,6 +1,6 @@
 """Writing setup files (SPEC §5) for imported recordings.
 
-Only the keys of the SPEC §5 contract are written; the loader (``jou_lib.setup``) validates them.
+Only the keys of the SPEC §5 contract are written; the loader (``jou_lib.io.setup``) validates them.
 A header of ``#`` comments says where the file came from and why its numbers are what they are.
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from ..formats.common import atomic_write
+from ..io.common import atomic_write
 
 __all__ = ["pose_setup", "write_setup"]
 

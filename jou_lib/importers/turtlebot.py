@@ -8,14 +8,14 @@ topic                      type                         content (role in the set
 =========================  ===========================  =================================================
 ``/odom``                  nav_msgs/Odometry            wheel odometry from the ticks, Kobuki kinematics
                                                         (:mod:`.kobuki`), odom → base_footprint (odom_raw)
-``/odometry/filtered``     nav_msgs/Odometry            :func:`jou_lib.ekf.fuse_odometry` of ``/odom`` and
+``/odometry/filtered``     nav_msgs/Odometry            :func:`jou_lib.core.ekf.fuse_odometry` of ``/odom`` and
                                                         the navX gyro, bias from standstill (odom_filtered)
 ``/imu/data``              sensor_msgs/Imu              the navX, its clock aligned to the Kobuki's (imu)
 ``/vicon/phil_turtlebot``  geometry_msgs/PoseStamped    the Vicon body, on the mocap's own clock (reference)
 =========================  ===========================  =================================================
 
 Clocks. The Kobuki log is on Unix time: it is the bag's clock. The navX's FPGA clock is aligned to
-it by :func:`jou_lib.clock.align_signals` (gyro yaw rate against the wheels' yaw rate, searched
+it by :func:`jou_lib.pipeline.clock.align_signals` (gyro yaw rate against the wheels' yaw rate, searched
 ±5 s around "both logs started together"), because the EKF needs the two on one clock; if the trial
 has too little turning to align on, the log starts are taken as simultaneous and a warning says so.
 The mocap has frame numbers only: it is stamped ``epoch + (frame − first frame) / rate`` with the
@@ -24,7 +24,7 @@ epoch the first Kobuki stamp, and left **unaligned** in the bag — the setup sa
 import (mocap against the wheel odometry) is reported too.
 
 The body. The Vicon object's origin and axes are not base_link's. ``body_in_base`` is estimated
-from the motion (:mod:`jou_lib.body_offset`: the base point has no lateral velocity; the wheel
+from the motion (:mod:`jou_lib.pipeline.body_offset`: the base point has no lateral velocity; the wheel
 speed gives the longitudinal offset) unless given. (``dot-offsets-from-centroid.csv`` of the PHIL
 data concerns the AprilTags ``phil_tag_*``, not the robot's marker body, so it cannot state it.)
 """
@@ -39,10 +39,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..body_offset import BodyOffset, estimate_body_in_base
-from ..bags import write_bag
-from ..clock import ClockAlignment, align_signals, estimate_clock_offset, pose_signals, rate_signals
-from ..ekf import fuse_odometry, unwrap_yaw
+from ..pipeline.body_offset import BodyOffset, estimate_body_in_base
+from ..io.bags import write_bag
+from ..pipeline.clock import ClockAlignment, align_signals, estimate_clock_offset, pose_signals, rate_signals
+from ..core.ekf import fuse_odometry, unwrap_yaw
 from ..errors import JouError
 from .kobuki import KOBUKI, MAX_STALE_S, KobukiKinematics, fresh_readings, read_kobuki_csv, wheel_increments, wheel_odometry
 from .navx import navx_imu_table, read_navx_csv

@@ -24,7 +24,7 @@ empty cells; such frames are dropped and counted. There is no absolute time: onl
 :func:`read_vicon_csv` reads one object's columns; :func:`vicon_pose_table` (pure) turns them into
 a ``geometry_msgs/PoseStamped`` table on a stated clock; :func:`planar_pose` gives ``[x, y, yaw]``
 (the heading of the object's x axis projected on the floor, the ZYX yaw that
-:func:`jou_lib.geometry.yaw_from_quaternion` also returns).
+:func:`jou_lib.core.geometry.yaw_from_quaternion` also returns).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from ..formats.common import read_text
+from ..io.common import read_text
 from ..errors import JouError
 
 __all__ = [
@@ -216,7 +216,7 @@ def vicon_pose_table(
 
     ``stamp_ns = epoch_ns + round((frame − first_frame) / rate_hz · 10⁹)``: the export has no
     absolute time, so the epoch is a stated convention (the importer uses the start of the
-    odometry log) and the true offset is left to :mod:`jou_lib.clock`.
+    odometry log) and the true offset is left to :mod:`jou_lib.pipeline.clock`.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Figures of ``jou annotate``'s effect (:mod:`jou_lib.annotate_study`): the average NEES of held-out
+"""Figures of ``jou annotate``'s effect (:mod:`jou_lib.studies.annotate_study`): the average NEES of held-out
 legs with the covariance of each source, against the distance since the update."""
 
 from __future__ import annotations

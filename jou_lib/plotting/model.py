@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..model import COMPONENTS, QuadraticModel, SideFit
-from ..statistics import GroupStats
+from ..models.quadratic import COMPONENTS, QuadraticModel, SideFit
+from ..core.statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new
 
 __all__ = ["COMPONENT_LABELS", "plot_component_fit", "plot_model_components", "plot_per_metre_model"]

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..statistics import GroupStats
+from ..core.statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new
 
 __all__ = [
@@ -28,7 +28,7 @@ def plot_clock_offsets(offsets: pd.DataFrame, ax=None):
     """Each trial's clock offset by other signals, minus the one used (ms): against the raw odometry,
     the yaw rate alone and the speed alone; the used one's ±2σ (jackknife) as the bar at 0.
 
-    ``offsets``: :func:`jou_lib.pose_tracks.clock_offsets` (rows ``odometry`` 'filtered' and 'raw').
+    ``offsets``: :func:`jou_lib.pipeline.pose_tracks.clock_offsets` (rows ``odometry`` 'filtered' and 'raw').
     """
     ax = axes_or_new(ax, (3.6, 2.6))
     used = offsets[offsets["odometry"] == "filtered"].set_index("trajectory")
@@ -51,7 +51,7 @@ def plot_clock_offsets(offsets: pd.DataFrame, ax=None):
 def plot_odometry_comparison(table: pd.DataFrame, axes=None, components: Sequence[str] = ("e_x", "e_y", "e_theta")):
     """RMS leg error per group of the raw and the fused odometry (bars), one panel per component.
 
-    ``table``: :func:`jou_lib.odometry_checks.compare_odometries` with keys direction, vx, vtheta.
+    ``table``: :func:`jou_lib.studies.odometry_checks.compare_odometries` with keys direction, vx, vtheta.
     """
     import matplotlib.pyplot as plt
 
@@ -80,8 +80,8 @@ def plot_model_fits(groups: Sequence[GroupStats], models: dict, vtheta_range: tu
     """Group means (±2 s.e.) and standard deviations against vθ with each model's curve, for the
     forward groups (vx ≥ 0): row 1 the means, row 2 the standard deviations, per component.
 
-    ``models``: name → model ('quadratic': a :class:`jou_lib.model.QuadraticModel` with a forward
-    side; 'physical': a :class:`jou_lib.physics.PhysicalFit`), evaluated at the groups' mean vx and
+    ``models``: name → model ('quadratic': a :class:`jou_lib.models.quadratic.QuadraticModel` with a forward
+    side; 'physical': a :class:`jou_lib.models.physical.PhysicalFit`), evaluated at the groups' mean vx and
     d0. A quadratic variance below 0 has no standard deviation (a gap in its curve).
     """
     import matplotlib.pyplot as plt
@@ -127,7 +127,7 @@ def plot_model_fits(groups: Sequence[GroupStats], models: dict, vtheta_range: tu
 
 def plot_heldout_rms(prediction: pd.DataFrame, component: str = "e_y", ax=None):
     """RMS residual of held-out legs against the distance driven, per model, and of the odometry
-    without a model (``prediction``: :func:`jou_lib.heldout.heldout_prediction`)."""
+    without a model (``prediction``: :func:`jou_lib.studies.heldout.heldout_prediction`)."""
     ax = axes_or_new(ax, (3.4, 2.6))
     unit, f = _UNIT[component]
     for m, sub in prediction.groupby("model", sort=False):

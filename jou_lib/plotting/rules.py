@@ -1,4 +1,4 @@
-"""Figures of the checks of the stated rules (notebook 03, :mod:`jou_lib.rule_checks`).
+"""Figures of the checks of the stated rules (notebook 03, :mod:`jou_lib.studies.rule_checks`).
 
 Single-panel functions: ``ax=None`` (a new figure) and the Axes returned.
 """
@@ -24,10 +24,10 @@ def _size_colours(sizes) -> dict[int, object]:
 def plot_outlier_power(study: pd.DataFrame, closed_form: pd.DataFrame | None = None, ax=None):
     """Power of the outlier rule against the displacement of the injected leg.
 
-    ``study``: :func:`jou_lib.rule_checks.outlier_power_study` (rows with k > 0 are drawn: the
+    ``study``: :func:`jou_lib.studies.rule_checks.outlier_power_study` (rows with k > 0 are drawn: the
     Monte-Carlo power with its confidence interval, one marker per group, coloured by group size
     n, spread a little along x). ``closed_form``: optional ``n, k, power`` rows drawn as lines (the
-    single test's power, :func:`jou_lib.rule_checks.single_test_power`).
+    single test's power, :func:`jou_lib.studies.rule_checks.single_test_power`).
     """
     ax = axes_or_new(ax, figsize=(3.8, 3.0))
     rows = study[study["k"] > 0]

@@ -1,8 +1,8 @@
 """Figures of the sensor characterisation (notebook 01, thesis §6.2, Figs. 6.4–6.13).
 
-The tracks come from :func:`jou_lib.ekf.sensor_tracks` (columns :data:`jou_lib.ekf.TRACK_COLUMNS`),
+The tracks come from :func:`jou_lib.core.ekf.sensor_tracks` (columns :data:`jou_lib.core.ekf.TRACK_COLUMNS`),
 the true path from the simulator's ``truth_sensors_*.csv``, the GNSS comparison from
-:func:`jou_lib.ekf.compare_with_gnss`. Angles are drawn in degrees, lengths in m.
+:func:`jou_lib.core.ekf.compare_with_gnss`. Angles are drawn in degrees, lengths in m.
 """
 
 from __future__ import annotations
@@ -180,7 +180,7 @@ def plot_sensor_timeseries(
 def plot_gnss_paths(comparison, enu: pd.DataFrame, sources: Sequence[str] = ("encoders", "ekf"), ax=None):
     """The GNSS track in ENU and the sources rigidly aligned to it; returns the Axes.
 
-    ``comparison``: a :class:`jou_lib.ekf.GnssComparison`; the legend gives each source's RMS
+    ``comparison``: a :class:`jou_lib.core.ekf.GnssComparison`; the legend gives each source's RMS
     distance to the GNSS after the alignment.
     """
     ax = axes_or_new(ax, (3.6, 5.0))
@@ -211,7 +211,7 @@ def plot_gnss_headings(
 
     (a) θ of each source (unwrapped, from 0) and, as grey bars over their windows, the GNSS
     chord directions shifted by the EKF's offset; (b) per window, the deviation of each source's
-    chord direction from the GNSS's (:func:`jou_lib.ekf.compare_with_gnss`) and, as a line, the
+    chord direction from the GNSS's (:func:`jou_lib.core.ekf.compare_with_gnss`) and, as a line, the
     gyro heading minus the encoder heading (mean removed): where the encoders' deviation follows
     that line, the GNSS sides with the gyro.
     """

@@ -1,9 +1,9 @@
 """Figures of the per-group error statistics of experiment 3 (notebook 03, thesis §6.4.3).
 
-The inputs are the library's own records: the legs (``LEGS.csv`` columns, :mod:`jou_lib.legs`),
-their odometry time series (:class:`jou_lib.legs.LegTrack`, from ``extract_legs(...,
-return_tracks=True)``), the group statistics (:class:`jou_lib.statistics.GroupStats`) and the
-removal record of :func:`jou_lib.groups.group_statistics`. Errors are drawn in mm and mrad.
+The inputs are the library's own records: the legs (``LEGS.csv`` columns, :mod:`jou_lib.pipeline.legs`),
+their odometry time series (:class:`jou_lib.pipeline.legs.LegTrack`, from ``extract_legs(...,
+return_tracks=True)``), the group statistics (:class:`jou_lib.core.statistics.GroupStats`) and the
+removal record of :func:`jou_lib.pipeline.groups.group_statistics`. Errors are drawn in mm and mrad.
 Single-panel functions take ``ax=None`` and return the Axes; the grids return the Figure.
 """
 
@@ -14,10 +14,10 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..legs import LegTrack
-from ..groups import GROUP_KEYS, outlier_mask
-from ..normality import ellipse_mass, ellipse_radius, squared_radius_quantiles
-from ..statistics import GroupStats
+from ..pipeline.legs import LegTrack
+from ..pipeline.groups import GROUP_KEYS, outlier_mask
+from ..studies.normality import ellipse_mass, ellipse_radius, squared_radius_quantiles
+from ..core.statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new, legend_entries
 
 __all__ = [
@@ -372,7 +372,7 @@ def plot_error_pair(
     """Scatter of error components i and j (0 e_x, 1 e_y, 2 e_θ) with the group's kσ ellipses.
 
     The ellipses are those of the 2-D marginal N(µ_ij, Σ_ij) of the group's estimated µ̂, Σ̂,
-    of Mahalanobis radius :func:`jou_lib.normality.ellipse_radius` (``convention`` 'mass': the
+    of Mahalanobis radius :func:`jou_lib.studies.normality.ellipse_radius` (``convention`` 'mass': the
     kσ ellipse holds the 1-D ±kσ probability, 68.3 / 95.4 / 99.7 %; 'radius': radius k,
     39.3 / 86.5 / 98.9 %). ``outliers`` (n, 3) are drawn as crosses (they are not in µ̂, Σ̂).
     Units: the inputs in m and rad, drawn in mm and mrad.

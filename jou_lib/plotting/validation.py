@@ -9,9 +9,9 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from ..model import design_matrix
-from ..physics import frame_offset_error, heading_change, predict_cov, predict_mean, side_of_group
-from ..statistics import GroupStats, vec_to_cov
+from ..models.quadratic import design_matrix
+from ..models.physical import frame_offset_error, heading_change, predict_cov, predict_mean, side_of_group
+from ..core.statistics import GroupStats, vec_to_cov
 from .core import SIDE_COLOURS, axes_or_new
 
 __all__ = [
@@ -46,7 +46,7 @@ _SYM = {"e_x": r"e_x", "e_y": r"e_y", "e_theta": r"e_\theta"}
 def plot_coefficient_intervals(intervals: dict[str, pd.DataFrame], components: Sequence[str] = ("e_x", "e_y", "e_theta"), axes=None):
     """Half-widths of the 95 % intervals of the mean components' coefficients a, b, c, per method.
 
-    ``intervals``: method → frame of :func:`jou_lib.validation.coefficient_intervals` (or a
+    ``intervals``: method → frame of :func:`jou_lib.studies.validation.coefficient_intervals` (or a
     bootstrap). One panel per term, rows side × component, the half-width on a log axis in mm or
     mrad per d0 per (rad/s)^k, and the coefficient's own |value| (grey bar) for scale.
     """
@@ -137,7 +137,7 @@ def plot_lever_arm_fit(groups: Sequence[GroupStats], fit, quadratic=None, vtheta
 
 def plot_lovo_errors(cv: pd.DataFrame, axes=None, regions: pd.Series | None = None):
     """Leave-one-velocity-out prediction errors of the held-out groups' means, per model; with
-    ``regions`` (:func:`jou_lib.validation.lovo_regions`) the extrapolated groups are marked "(extr.)"."""
+    ``regions`` (:func:`jou_lib.studies.validation.lovo_regions`) the extrapolated groups are marked "(extr.)"."""
     import matplotlib.pyplot as plt
 
     if axes is None:
@@ -187,7 +187,7 @@ def plot_min_eigenvalue(models: dict, vtheta_range=(-0.3, 0.3), axes=None):
 def plot_distance_scaling(tracks, model, groups=((0.5, 0.0), (0.5, 0.2)), comp: int = 1, d0: float = 3.0, axes=None):
     """Standard deviation of one error component at the Leica checkpoints against the distance
     driven (points, with the 95 % interval of an sd), over the legs of a group (``tracks``:
-    :class:`jou_lib.validation.LegTrack`), and the physical model's prediction compounded on SE(2)
+    :class:`jou_lib.pipeline.pose_tracks.CheckpointTrack`), and the physical model's prediction compounded on SE(2)
     and scaled linearly from d0 (curves)."""
     import matplotlib.pyplot as plt
     from scipy import stats

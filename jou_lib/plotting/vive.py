@@ -1,8 +1,8 @@
 """Figures of the Vive against the Leica (notebook 02, thesis §6.3, Fig. 6.16).
 
-Inputs are the tables of :func:`jou_lib.vive.vive_errors` (one row per stop) and
-:func:`jou_lib.vive.vive_triplets` (one row per stop and reflector), and an
-:class:`jou_lib.vive.ErrorTrend`. Positions are drawn in m, errors in mm.
+Inputs are the tables of :func:`jou_lib.pipeline.vive.vive_errors` (one row per stop) and
+:func:`jou_lib.pipeline.vive.vive_triplets` (one row per stop and reflector), and an
+:class:`jou_lib.pipeline.vive.ErrorTrend`. Positions are drawn in m, errors in mm.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def plot_error_vs_distance(
 ):
     """The Vive's centroid error (mm) against the distance from the calibration pose (m).
 
-    With ``trend`` (:class:`jou_lib.vive.ErrorTrend`) the fitted line and its confidence band;
+    With ``trend`` (:class:`jou_lib.pipeline.vive.ErrorTrend`) the fitted line and its confidence band;
     ``published_max_m`` draws the thesis's largest error (≈ 90 mm) for comparison. Returns the Axes.
     """
     ax = axes_or_new(ax, (3.6, 3.9))

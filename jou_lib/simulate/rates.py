@@ -1,5 +1,5 @@
 """The simulated robot's message rates (Hz), by topic role: those of the thesis's Jackal (SPEC §2)
-and of its Vive tracker. The topic names come from the setup (:mod:`jou_lib.setup`)."""
+and of its Vive tracker. The topic names come from the setup (:mod:`jou_lib.io.setup`)."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ robot's topics (the setup's, default the thesis's Jackal) and the true path besi
   leaking through a slight tilt of the IMU, the tilt chosen so that the 1-loop run's means of
   eq. (6.1) are the thesis's ``ax = 0.0693``, ``ay = 0.0565 m/s²`` (the same tilt in the 5-loop
   run); the orientation is the gyro integrated (no magnetometer);
-* ``/odometry/filtered`` (50 Hz): the EKF of :func:`jou_lib.ekf.fuse_odometry` run on the
+* ``/odometry/filtered`` (50 Hz): the EKF of :func:`jou_lib.core.ekf.fuse_odometry` run on the
   simulated encoders and gyro (gyro bias estimated while standing still at the start and the
   end, pose reset to zero at the start as ``/set_pose`` does);
 * ``/cmd_vel`` (20 Hz, unstamped Twist): the operator's commands; the robot veers slightly to the
@@ -37,11 +37,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..formats.common import atomic_write, staged_folder
-from ..setup import Setup, as_setup
+from ..io.common import atomic_write, staged_folder
+from ..io.setup import Setup, as_setup
 from .rates import RATES_HZ
-from ..detlinalg import matmul
-from ..ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
+from ..core.detlinalg import matmul
+from ..core.ekf import fuse_odometry, rotation_from_rpy, tilt_from_acceleration_bias
 
 __all__ = [
     "SensorSimConfig",
@@ -423,7 +423,7 @@ def simulate_sensors(
         The simulation parameters of both runs (tilt, gyro bias true and estimated, …).
 
     The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
-    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    (:func:`jou_lib.io.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
     it was.
 
     Returns
@@ -439,7 +439,7 @@ def _write_sensors(out_dir: str | os.PathLike, seed: int, config, setup: Setup) 
     """The files of :func:`simulate_sensors`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
-    from ..bags import write_bag
+    from ..io.bags import write_bag
 
     cfg = config or SensorSimConfig()
     out = Path(out_dir)
@@ -479,10 +479,10 @@ def seed_study(seeds, config: SensorSimConfig | None = None) -> pd.DataFrame:
 
     For each seed the two runs of :data:`RUNS` exactly as :func:`simulate_sensors` makes them
     (the 5-loop run with the 1-loop run's tilt), the four sources of
-    :func:`jou_lib.ekf.sensor_tracks` (the recorded EKF), their errors against the true path
-    (:func:`jou_lib.ekf.track_errors`), the verdicts of the one tolerance rule
-    (:func:`jou_lib.ekf.keeps_distance_and_heading`, :data:`jou_lib.ekf.KEEP_TOLERANCE`) and the
-    standstill gyro bias against the true one (:func:`jou_lib.ekf.gyro_bias_uncertainty`).
+    :func:`jou_lib.core.ekf.sensor_tracks` (the recorded EKF), their errors against the true path
+    (:func:`jou_lib.core.ekf.track_errors`), the verdicts of the one tolerance rule
+    (:func:`jou_lib.core.ekf.keeps_distance_and_heading`, :data:`jou_lib.core.ekf.KEEP_TOLERANCE`) and the
+    standstill gyro bias against the true one (:func:`jou_lib.core.ekf.gyro_bias_uncertainty`).
 
     Returns
     -------
@@ -491,7 +491,7 @@ def seed_study(seeds, config: SensorSimConfig | None = None) -> pd.DataFrame:
         (m, rad), ``keeps_distance, keeps_heading, agrees_with_thesis``, and per run
         ``gyro_bias_error`` (estimated − true, rad/s) and ``gyro_bias_se`` (rad/s).
     """
-    from .. import ekf
+    from ..core import ekf
 
     frames = []
     for seed in seeds:

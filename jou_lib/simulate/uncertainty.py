@@ -11,7 +11,7 @@ the bags so that the thesis's extraction recovers exactly that ``e`` up to the L
    speed profile and a small left steering bias (:data:`STEERING_BIAS_RAD_S`); the true pose
    is not reset between legs (the Leica sees the drifting "sawtooth" path);
 2. the reference poses ``T_LO``, ``T_LF`` come from the noise-free triplets through
-   :func:`~jou_lib.geometry.pose_from_triplet` (4.47–4.50), ``T_L = T_LO⁻¹ T_LF`` (4.51);
+   :func:`~jou_lib.core.geometry.pose_from_triplet` (4.47–4.50), ``T_L = T_LO⁻¹ T_LF`` (4.51);
 3. the filtered odometry's end pose (reset at the leg start) is ``T_O = T_L · se2(e)``, so that
    ``p(T_L⁻¹ T_O) = e`` (4.54); its path bends smoothly from the true relative motion ``A(s)``
    to that end pose, ``F(s) = A(s) · se2(w(s) c)`` with ``c = p(A(1)⁻¹ T_O)`` and
@@ -25,7 +25,7 @@ The triplet frame is reflector 3's position with the robot's heading; it is not 
 rotation, so ``T_O`` differs from the true base motion by the lever-arm effect the thesis's
 method contains. That is deliberate: the ground truth is the error as the thesis measures it.
 
-**Physics mode** (``physics=PhysicsParams(...)``, :mod:`jou_lib.physics`): instead of drawing e,
+**Physics mode** (``physics=PhysicsParams(...)``, :mod:`jou_lib.models.physical`): instead of drawing e,
 the filtered odometry is *generated* from physical parameters — a distance scale error, a heading
 drift per metre, white noise per metre compounded step by step (300 steps per leg) along the path —
 and the robot turns ``turn_bias`` rad/m left of the command; the facing triplet is shifted rigidly
@@ -67,11 +67,11 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..errors import JouError
-from ..setup import SIDES, Setup, TripletReference, as_setup, triplet_indices
+from ..io.setup import SIDES, Setup, TripletReference, as_setup, triplet_indices
 from .rates import RATES_HZ
-from ..detlinalg import eigh as _det_eigh
-from ..detlinalg import matmul
-from ..geometry import (
+from ..core.detlinalg import eigh as _det_eigh
+from ..core.detlinalg import matmul
+from ..core.geometry import (
     compose,
     estimate_reflectors,
     guidance_calibration,
@@ -82,13 +82,13 @@ from ..geometry import (
     se2_inv,
     se3_inv,
 )
-from ..model import QuadraticModel
-from ..formats import read_model
-from ..physics import PhysicsParams, odometry_paths
-from ..formats import write_physical_model
-from ..statistics import GroupStats
-from ..formats import read_stats
-from ..formats.common import (
+from ..models.quadratic import QuadraticModel
+from ..io.formats import read_model
+from ..models.physical import PhysicsParams, odometry_paths
+from ..io.formats import write_physical_model
+from ..core.statistics import GroupStats
+from ..io.formats import read_stats
+from ..io.common import (
     check_output, deferred_interrupts, make_temporary_folder, missing_folders, publish_folder, refuse_inputs,
     relocated, remove_empty_folders, require_regular_file,
 )  # fmt: skip
@@ -480,7 +480,7 @@ def _plan_duration_s(plan: list[_Trajectory]) -> float:
 def _cov_sqrt(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     """A square root L (L Lᵀ = Σ) of the nearest positive semi-definite matrix (eigenvalues ≥ 0).
 
-    ``L = V √Λ`` from :func:`jou_lib.detlinalg.eigh` (the same bits on every machine); each
+    ``L = V √Λ`` from :func:`jou_lib.core.detlinalg.eigh` (the same bits on every machine); each
     eigenvector's sign, a discrete choice, is LAPACK's (``numpy.linalg.eigh``, the same on every
     machine), so a seed draws the errors it drew before the decomposition was made machine-independent.
     """
@@ -605,7 +605,7 @@ class _Bag:
         self.sgn = np.sign(legs.vx)
         if physics is None:
             self.kappa = (legs.vtheta + STEERING_BIAS_RAD_S) / legs.vx  # ω = (vθ + bias)·|v|/vmax
-        else:  # heading change (vθ/|vx| + b)·d, as jou_lib.physics
+        else:  # heading change (vθ/|vx| + b)·d, as jou_lib.models.physical
             self.kappa = (legs.vtheta / np.abs(legs.vx) + physics.turn_bias) * self.sgn
         A_end = _arc(self.kappa, self.sgn * legs.d)
         # true robot poses at the standstills (before leg k: index k; after the last: K)
@@ -831,7 +831,7 @@ def _odom_table(t0_ns, rel_ns, pose, vx, wz, child: str) -> pd.DataFrame:
 
 
 def _bag_tables(bag: _Bag, t0_ns: int, rng: np.random.Generator, setup: Setup) -> tuple[dict, NDArray[np.int64]]:
-    """All topics of one bag as tables for :func:`jou_lib.bags.write_bag` (the setup's topics; a role
+    """All topics of one bag as tables for :func:`jou_lib.io.bags.write_bag` (the setup's topics; a role
     the setup does not record is drawn but not written, so the random streams do not depend on it);
     the Leica stamps."""
     topics = setup.topics
@@ -997,7 +997,7 @@ def _plan_from_physics(loops: int | None, d: float) -> list[_Trajectory]:
 
 def _check_physics(physics) -> None:
     if not isinstance(physics, PhysicsParams):
-        raise JouError("physics", f"expected jou_lib.physics.PhysicsParams, got {type(physics).__name__}")
+        raise JouError("physics", f"expected jou_lib.models.physical.PhysicsParams, got {type(physics).__name__}")
     vals = [v for f in physics.__dataclass_fields__ for v in np.ravel(getattr(physics, f))]
     if not all(math.isfinite(float(v)) for v in vals):
         raise JouError("physics", "every parameter must be finite")
@@ -1080,14 +1080,14 @@ def simulate_uncertainty(
         Inject each group's ``n_outliers`` removed outliers (STATS truths) as gross errors,
         :data:`OUTLIER_SIGMAS` σ off in e_y, flagged in ``truth_legs.csv``.
     compression : str, optional
-        Bag compression, passed to :func:`jou_lib.bags.write_bag`.
+        Bag compression, passed to :func:`jou_lib.io.bags.write_bag`.
     progress : bool
         Show a progress bar (tqdm) over the bags.
     physics : PhysicsParams, optional
         Physics mode (module docstring): the odometry is generated from these parameters for the
         five trajectories of :data:`MODEL_TRAJECTORIES` (``loops`` each, default
         :data:`MODEL_LOOPS`), IMU always ok; ``truth`` must be None and ``truth.yaml`` holds the
-        parameters (:func:`jou_lib.formats.write_physical_model`).
+        parameters (:func:`jou_lib.io.formats.write_physical_model`).
     checkpoints : tuple of float
         Physics mode: driven distances (m) at which the Leica also measures during each leg
         (:data:`TOPIC_LEICA_INTERMEDIATE`); ``()`` for none.
@@ -1116,7 +1116,7 @@ def simulate_uncertainty(
         than :data:`MAX_RECORDING_H`, invalid ``imu_faults``, an unusable ``out_dir`` or one
         where the truth file would be overwritten.
     """
-    from ..bags import write_bag  # only the bag module imports rosbags
+    from ..io.bags import write_bag  # only the bag module imports rosbags
 
     setup = as_setup(setup)
     if not isinstance(setup.reference, TripletReference):

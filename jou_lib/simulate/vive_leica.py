@@ -36,12 +36,12 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..detlinalg import matmul, svd
-from ..ekf import rotation_from_rpy
+from ..core.detlinalg import matmul, svd
+from ..core.ekf import rotation_from_rpy
 from ..errors import JouError
-from ..formats.common import atomic_write, staged_folder
-from ..geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
-from ..setup import SIDES, Setup, as_setup, triplet_indices
+from ..io.common import atomic_write, staged_folder
+from ..core.geometry import estimate_reflectors, guidance_calibration, se3, se3_inv, transform_points
+from ..io.setup import SIDES, Setup, as_setup, triplet_indices
 from .rates import RATES_HZ
 
 __all__ = ["ViveLeicaConfig", "reflectors_in_tracker", "simulate_stops", "simulate_vive_leica", "leica_sigma", "seed_study"]
@@ -83,7 +83,7 @@ def leica_sigma(range_m: NDArray[np.float64] | float) -> NDArray[np.float64]:
 
 
 def _reflectors_R(setup: Setup) -> NDArray[np.float64]:
-    """Reflectors 1–6 of the setup in the robot frame (m): LEFT then RIGHT (:func:`~jou_lib.setup.triplet_indices`)."""
+    """Reflectors 1–6 of the setup in the robot frame (m): LEFT then RIGHT (:func:`~jou_lib.io.setup.triplet_indices`)."""
     refl = setup.reference.reflectors
     missing = [s for s in SIDES if s not in refl]
     if missing:
@@ -336,7 +336,7 @@ def simulate_vive_leica(
     ``truth_vive_leica.csv`` (per stop: marker, true robot pose in W and L, true centroid in L).
 
     The files are written into a temporary folder beside ``out_dir`` and moved into it at the end
-    (:func:`jou_lib.formats.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
+    (:func:`jou_lib.io.common.staged_folder`): a failure or an interrupt leaves ``out_dir`` as
     it was.
 
     Returns
@@ -355,7 +355,7 @@ def _write_vive_leica(out_dir: str | os.PathLike, seed: int, config, setup: Setu
     """The files of :func:`simulate_vive_leica`, written into ``out_dir`` (a new temporary folder)."""
     import yaml
 
-    from ..bags import write_bag
+    from ..io.bags import write_bag
 
     cfg = config or ViveLeicaConfig()
     t = setup.topics
@@ -411,8 +411,8 @@ def seed_study(seeds, config: ViveLeicaConfig | None = None, confidence: float =
     """The analysis of notebook 02 over simulated draws, without writing bags.
 
     For each seed, :func:`simulate_stops` (the data :func:`simulate_vive_leica` writes), the
-    errors of :func:`jou_lib.vive.vive_errors` (calibrated at the first stop) and their trend
-    :func:`jou_lib.vive.error_trend`. Each draw has its own Vive error field (its shape is random;
+    errors of :func:`jou_lib.pipeline.vive.vive_errors` (calibrated at the first stop) and their trend
+    :func:`jou_lib.pipeline.vive.error_trend`. Each draw has its own Vive error field (its shape is random;
     its size is scaled to ``far_error_m`` at the far corner) and its own noise.
 
     Returns
@@ -423,7 +423,7 @@ def seed_study(seeds, config: ViveLeicaConfig | None = None, confidence: float =
         with ``slope_lo, slope_hi`` (its ``confidence`` interval), ``intercept`` (m), ``at_leg``
         (the line at ``at_m``, m; default the setup's leg length).
     """
-    from ..vive import error_trend, vive_errors
+    from ..pipeline.vive import error_trend, vive_errors
 
     cfg = config or ViveLeicaConfig()
     setup = as_setup(setup)

@@ -1,0 +1,38 @@
+"""Small helpers shared by the reader, the fast reader and the export: error places, progress."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from ...errors import JouError
+
+_NS = 1_000_000_000
+
+#: A bag larger than this (bytes) gets a progress bar when ``progress=None`` and stderr is a tty.
+PROGRESS_MIN_BYTES = 50 * 1024 * 1024
+
+
+def _where_topic(path: str | os.PathLike, topic: str) -> str:
+    """``'<bag name>: <topic>'``, the place of a topic-level error."""
+    return f"{Path(path).name}: {topic}"
+
+
+def _unreadable(where: str, err: BaseException) -> JouError:
+    reason = str(err) or type(err).__name__
+    return JouError(where, f"cannot read as a ROS bag (not a bag, truncated or corrupt): {reason}")
+
+
+def _bag_size(p: Path) -> int:
+    if p.is_dir():
+        return sum(f.stat().st_size for f in p.iterdir() if f.is_file())
+    return p.stat().st_size
+
+
+def _want_progress(progress: bool | None, path: Path) -> bool:
+    if progress is not None:
+        return bool(progress)
+    return _bag_size(path) > PROGRESS_MIN_BYTES and sys.stderr.isatty()
+
+

@@ -1,0 +1,814 @@
+"""The fast ROS1 reader: whole connections of a group of chunks decoded at once with numpy.
+
+Used by :func:`jou_lib.io.bags.read_topics` for ROS1 bags of the supported types; anything it does
+not handle raises :class:`~.records.Surprise` and is read by rosbags instead (:mod:`.reader`).
+"""
+
+from __future__ import annotations
+
+import bz2
+import itertools
+import mmap
+import os
+import struct
+import sys
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import lz4.frame
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from rosbags.rosbag1.reader import normalize as _normalize_topic
+from rosbags.typesys.msg import normalize_msgtype as _normalize_ros1_msgtype
+
+from ...errors import JouError
+from .codecs import _Q, _TWIST, columns
+from .common import _NS, _unreadable, _want_progress
+from .records import (
+    _OP_BAGHEADER, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION, _OP_INDEXDATA, _OP_MSGDATA, _ROS1_MAGIC,
+    _field_int, _field_str, _fields, _need, _need_all, _record, _Surprise,
+)  # fmt: skip
+
+# --------------------------------------------------------------------------------------------
+# The ROS1 fast path: whole connections of a chunk decoded at once with numpy
+# --------------------------------------------------------------------------------------------
+#
+# A ROS1 bag (format 2.0) is: the magic line, a bag header record (op 0x03: index_pos,
+# conn_count, chunk_count), chunk records (op 0x05: compression none/bz2/lz4, the message data
+# records op 0x02 inside), each chunk followed by one index data record per connection in it
+# (op 0x04: count × (time sec, time nsec, offset of the record in the decompressed chunk)), and
+# at index_pos the connection records (op 0x07) and chunk info records (op 0x06: the message
+# count per connection of each chunk). Every record is ``u32 header_len, header (u32 len,
+# "name=value")…, u32 data_len, data``.
+#
+# The fast path reads that index and streams the chunks in groups of about FAST_GROUP_BYTES:
+# a pool of FAST_THREADS threads maps (uncompressed) or reads and decompresses (bz2, lz4: both
+# release the GIL) the chunks of a group side by side into one buffer and decodes it, while the
+# main thread reads the next chunk headers and index data records. For each connection in a
+# group, the records at the offsets of its index data records are gathered with numpy, layout by
+# layout: a layout is taken from one record (parsed in Python as rosbags would: header fields,
+# op = 0x02, the connection, the data length, every string length prefix, PoseArray's count) and
+# every other record must repeat its bytes up to the fixed-size block of the message, except the
+# record time (which must be the index's), the header's seq and stamp; then the values are read
+# at fixed offsets. Layouts are kept from group to group (frame ids rarely change). The rows of a
+# topic are allocated up front from the chunk infos' counts, and each group writes its own rows,
+# so memory is the output arrays plus a few groups.
+#
+# Anything the fast path does not handle raises _Surprise: a damaged or unusual bag index or
+# chunk (→ the whole request is read by rosbags, which also produces its error message), a
+# connection whose md5sum is not the standard one of its type, a record that fails a check or
+# more than _MAX_LAYOUTS layouts in a group (→ that topic is read by rosbags). Results are
+# identical to rosbags' (tests/test_bags_fast.py). A bz2 / lz4 error is a JouError naming the
+# chunk's byte offset.
+
+
+#: Threads of the fast reader, which read, decompress and decode groups of chunks (at most the
+#: CPUs available).
+FAST_THREADS = 2
+
+#: The fast reader decodes the chunks in groups of about this many (decompressed) bytes; at most
+#: FAST_THREADS + 1 groups are held at a time. Larger groups: fewer numpy calls per message (and
+#: fewer hand-overs of the GIL between the threads), more memory.
+FAST_GROUP_BYTES = 8 * 1024 * 1024
+
+#: Map uncompressed chunks from the file instead of reading them (no copy).
+FAST_MMAP = True
+
+_DECOMPRESS: dict[str, Callable[[Any], bytes]] = {"bz2": bz2.decompress, "lz4": lz4.frame.decompress}
+
+
+class _R1Conn(NamedTuple):
+    """A connection record of the bag index."""
+
+    id: int
+    rank: int  # position among the index's connection records: rosbags' order on equal times
+    topic: str
+    msgtype: str
+    md5sum: str
+
+
+class _R1Chunk(NamedTuple):
+    """A chunk info record, with the end of the chunk's byte span in the file."""
+
+    pos: int  # the chunk record; its index data records follow it
+    end: int  # where the next chunk (or the index) begins
+    counts: dict[int, int]  # connection id → message count
+
+
+class _R1Index(NamedTuple):
+    """What rosbags' ``Reader.open`` reads of a bag: its connections and chunk infos, in order."""
+
+    connections: list[_R1Conn]
+    chunks: list[_R1Chunk]
+
+
+def _read_ros1_index(path: Path) -> _R1Index:
+    """The connections and chunk infos of a ROS1 bag, as rosbags' ``Reader.open`` reads them.
+
+    Raises :class:`_Surprise` for anything else than a readable, indexed, unencrypted ROS1 bag
+    (including a missing or truncated index): rosbags then reads it, or says why it cannot.
+    """
+    if path.suffix != ".bag" or not path.is_file():
+        raise _Surprise
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(13 + 8192)
+            _need(head[:13] == _ROS1_MAGIC)
+            fields, _, _ = _record(head, 13, _OP_BAGHEADER)
+            index_pos = _field_int(fields, "index_pos", "<Q")
+            conn_count = _field_int(fields, "conn_count", "<I")
+            chunk_count = _field_int(fields, "chunk_count", "<I")
+            _need(not fields.get("encryptor"))
+            _need(index_pos > 0)  # not indexed: rosbags says "reindex"
+            if chunk_count == 0:
+                return _R1Index([], [])  # rosbags: no chunks, no connections
+            fh.seek(index_pos)
+            raw = fh.read()
+    except OSError:
+        raise _Surprise from None
+    pos = 0
+    conns: list[_R1Conn] = []
+    for rank in range(conn_count):
+        fields, start, end = _record(raw, pos, _OP_CONNECTION)
+        conn = _field_int(fields, "conn", "<I")
+        topic = _normalize_topic(_field_str(fields, "topic"))
+        data = _fields(raw, start, end)
+        msgtype = _normalize_ros1_msgtype(_field_str(data, "type"))
+        md5 = _field_str(data, "md5sum")
+        _field_str(data, "message_definition")
+        conns.append(_R1Conn(conn, rank, topic, msgtype, md5))
+        pos = end
+    infos: list[tuple[int, dict[int, int]]] = []
+    for _ in range(chunk_count):
+        fields, start, end = _record(raw, pos, _OP_CHUNKINFO)
+        _need(_field_int(fields, "ver", "<I") == 1)
+        chunk_pos = _field_int(fields, "chunk_pos", "<Q")
+        count = _field_int(fields, "count", "<I")
+        _need(end - start == 8 * count)
+        pairs = struct.unpack_from(f"<{2 * count}I", raw, start)
+        infos.append((chunk_pos, dict(zip(pairs[0::2], pairs[1::2], strict=True))))
+        pos = end
+    _need(len({c.id for c in conns}) == len(conns))
+    starts = sorted({p for p, _ in infos})
+    _need(len(starts) == len(infos) and starts[0] > 13 and starts[-1] < index_pos)
+    ends = dict(zip(starts, [*starts[1:], index_pos], strict=True))
+    return _R1Index(conns, [_R1Chunk(p, ends[p], counts) for p, counts in infos])
+
+
+def _index_topics(index: _R1Index) -> dict[str, str]:
+    """Topic → msgtype as :meth:`_Bag.topics` gives it (sorted; several types joined)."""
+    types: dict[str, set[str]] = {}
+    for c in index.connections:
+        types.setdefault(c.topic, set()).add(c.msgtype)
+    return {t: " | ".join(sorted(types[t])) for t in sorted(types)}
+
+
+#: The md5sums of the standard (noetic) definitions of the supported types; checked against
+#: rosbags' typestore by the tests (building that typestore takes 0.1 s, longer than many a bag).
+_STANDARD_MD5 = {
+    "nav_msgs/msg/Odometry": "cd5e73d190d741a2f92e81eda573aca7",
+    "sensor_msgs/msg/Imu": "6a62c6daae103f4ff57a132d6f95cec2",
+    "geometry_msgs/msg/Twist": "9f195f881246fdfa2798d1d3eebca84a",
+    "geometry_msgs/msg/TwistStamped": "98d34b0043a2093cf9d9345ab6eef12e",
+    "geometry_msgs/msg/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
+    "geometry_msgs/msg/TransformStamped": "b5764a33bfeb3588febc2682852579b0",
+    "geometry_msgs/msg/PoseArray": "916c28c5764443f268b296bb671b9d97",
+    "sensor_msgs/msg/NavSatFix": "2d3a8cd499b9b4a0249fb98fd05cfa48",
+}
+
+
+def _standard_md5(msgtype: str) -> str:
+    return _STANDARD_MD5.get(msgtype, "")
+
+
+class _FastCodec(NamedTuple):
+    """The serialized layout of one message type, after its length-prefixed strings."""
+
+    stamped: bool  # starts with std_msgs/Header: u32 seq, i32 sec, u32 nsec, string frame_id
+    strings: int  # length-prefixed strings before the fixed block (frame_id, child_frame_id)
+    block: int  # exact size of the fixed-size block after the strings (-1: PoseArray)
+    runs: tuple[tuple[int, tuple[str, ...], str], ...]  # (offset in the block, columns, dtype)
+
+
+def _run(offset: int, names: Iterable[str], dtype: str = "<f8") -> tuple[int, tuple[str, ...], str]:
+    return (offset, tuple(names), dtype)
+
+
+_FAST_CODECS: dict[str, _FastCodec] = {
+    # PoseWithCovariance (pose 56 + covariance 288) then TwistWithCovariance (twist 48 + 288)
+    "nav_msgs/msg/Odometry": _FastCodec(True, 2, 680, (_run(0, ("x", "y", "z", *_Q)), _run(344, _TWIST))),
+    # orientation 32 + covariance 72, angular_velocity 24 + 72, linear_acceleration 24 + 72
+    "sensor_msgs/msg/Imu": _FastCodec(
+        True, 1, 296, (_run(0, _Q), _run(104, ("wx", "wy", "wz")), _run(200, ("ax", "ay", "az")))
+    ),
+    "geometry_msgs/msg/Twist": _FastCodec(False, 0, 48, (_run(0, _TWIST),)),
+    "geometry_msgs/msg/TwistStamped": _FastCodec(True, 1, 48, (_run(0, _TWIST),)),
+    "geometry_msgs/msg/PoseStamped": _FastCodec(True, 1, 56, (_run(0, ("x", "y", "z", *_Q)),)),
+    # child_frame_id, then Transform: translation 24 + rotation 32
+    "geometry_msgs/msg/TransformStamped": _FastCodec(True, 2, 56, (_run(0, ("x", "y", "z", *_Q)),)),
+    "geometry_msgs/msg/PoseArray": _FastCodec(True, 1, -1, ()),  # u32 count, count × Pose (56 bytes)
+    # NavSatStatus (i8 status, u16 service), latitude, longitude, altitude, covariance 72, u8 type
+    "sensor_msgs/msg/NavSatFix": _FastCodec(
+        True, 1, 100, (_run(3, ("latitude", "longitude", "altitude")), _run(0, ("status",), "i1"))
+    ),
+}
+
+def _block(fields: Iterable[tuple[str, int, str]], itemsize: int) -> np.dtype:
+    """A structured dtype of ``(name, offset, format)`` fields and ``itemsize`` bytes."""
+    names, offsets, formats = zip(*fields, strict=True)
+    return np.dtype({"names": list(names), "formats": list(formats), "offsets": list(offsets), "itemsize": itemsize})
+
+
+_INDEX_ENTRY = _block([("rtime", 0, "<u8"), ("offset", 8, "<u4")], 12)  # time: u32 sec, u32 nsec
+
+
+def _gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: np.dtype) -> NDArray[Any]:
+    """``dtype`` items read at the byte positions ``pos`` of ``buf`` (bounds checked by the caller).
+
+    The items are copied as opaque ``V<itemsize>`` (a memcpy each, several times faster than a
+    structured gather) and then viewed as ``dtype``.
+    """
+    size = dtype.itemsize
+    if not len(pos):
+        return np.empty(0, dtype)
+    windows = np.ndarray((buf.size - size + 1,), np.dtype(f"V{size}"), buffer=buf, strides=(1,))
+    return windows[pos].view(dtype)
+
+
+class _Layout(NamedTuple):
+    """The layout of a message record, taken from one record and checked on the others.
+
+    The *prefix* of a record runs from its header to the message's fixed block (record header,
+    data length, message header, strings, pose count). Records of one layout have the same
+    prefix but for the record time and the header's seq and stamp: the same header fields, the
+    same data length, the same frame ids, so the same field offsets.
+    """
+
+    words: int  # the prefix length in 8-byte words (rounded up)
+    template: NDArray[np.uint64]  # the prefix's words with the varying bytes zeroed
+    fields: np.dtype  # the varying fields: rtime (record time), seq, stamp = sec, nsec; tail
+    tail: int  # mask of the last word (the bytes after the prefix are not compared)
+    block: int  # offset of the fixed block (PoseArray: of the first pose) in the record
+    size: int  # the record's length
+    poses: int  # PoseArray: the pose count
+    text: tuple[str, ...]  # frame_id (and child_frame_id)
+
+
+def _layout(buf: NDArray[np.uint8], o: int, limit: int, conn_id: int, codec: _FastCodec) -> _Layout:
+    """Parse the message record at ``o`` (which must end by ``limit``) as rosbags would."""
+    mv = memoryview(buf)
+
+    def u32(at: int) -> int:
+        _need(at + 4 <= limit)
+        return int(struct.unpack_from("<I", mv, at)[0])
+
+    hlen = u32(o)
+    names: dict[bytes, tuple[int, bytes]] = {}
+    pos = o + 4
+    while pos < o + 4 + hlen:
+        size = u32(pos)
+        _need(pos + 4 + size <= o + 4 + hlen)
+        name, sep, value = bytes(mv[pos + 4 : pos + 4 + size]).partition(b"=")
+        _need(bool(sep) and name not in names)
+        names[name] = (pos + 4 + len(name) + 1 - o, value)
+        pos += 4 + size
+    _need(names.get(b"op", (0, b""))[1] == bytes([_OP_MSGDATA]))
+    _need(names.get(b"conn", (0, b""))[1] == struct.pack("<I", conn_id))
+    rtime, value = names.get(b"time", (0, b""))
+    _need(len(value) == 8)
+    start = o + 8 + hlen
+    end = start + u32(o + 4 + hlen)
+    _need(end <= limit)
+    varying = [("rtime", rtime, "<u8")]
+    text: list[str] = []
+    pos = start
+    if codec.stamped:
+        varying += [("seq", start - o, "<u4"), ("stamp", start - o + 4, "<u8")]
+        varying += [("sec", start - o + 4, "<i4"), ("nsec", start - o + 8, "<u4")]  # the stamp, read
+        pos = start + 12
+        for _ in range(codec.strings):
+            length = u32(pos)
+            _need(pos + 4 + length <= end)
+            try:
+                text.append(bytes(mv[pos + 4 : pos + 4 + length]).decode())  # as rosbags: UTF-8
+            except UnicodeDecodeError:
+                raise _Surprise from None
+            pos += 4 + length
+    poses = 0
+    if codec.block < 0:  # PoseArray
+        poses = u32(pos)
+        pos += 4
+        _need(end - pos == 56 * poses)
+    else:
+        _need(end - pos == codec.block)
+    width = pos - o
+    words = -(-width // 8)
+    _need(o + 8 * words <= buf.size)
+    template = np.frombuffer(buf[o : o + 8 * words].tobytes(), "<u8").copy()
+    fields = _block(varying, 8 * words)
+    var = template.view(fields)
+    for name in ("rtime", "seq", "stamp"):
+        if name in fields.names:
+            var[name] = 0
+    tail = (1 << 8 * (width - 8 * (words - 1))) - 1 if width % 8 else 0
+    template[-1] &= np.uint64(tail or 2**64 - 1)
+    return _Layout(words, template, fields, tail, width, end - o, poses, tuple(text))
+
+
+#: At most this many different layouts per connection and group (say, frame ids that change).
+_MAX_LAYOUTS = 16
+
+
+class _Batch(NamedTuple):
+    """The messages of one connection in one group of chunks, decoded, in index order."""
+
+    times: NDArray[np.int64]
+    stamps: NDArray[np.int64] | None  # None: unstamped (the stamp is the record time)
+    runs: list[NDArray[Any]]  # per run of the codec: (m, k) values
+    poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]]  # PoseArray: (rows, (m, k, 3))
+    text: Callable[[int], tuple[str, ...]]  # the frame ids of message i
+    layouts: list[_Layout]
+
+
+def _matching(
+    buf: NDArray[np.uint8], o: NDArray[np.int64], rtime: NDArray[np.uint64], lay: _Layout
+) -> tuple[NDArray[np.bool_] | None, NDArray[np.int64] | None]:
+    """Which records at ``o`` have the layout ``lay`` (None: all), and their header stamps.
+
+    Also checks that the record times are those of the index (rosbags asserts it).
+    """
+    _need(int(o.max()) + 8 * lay.words <= buf.size)
+    prefix = _gather(buf, o, np.dtype(f"V{8 * lay.words}"))
+    var = prefix.view(lay.fields)
+    in_time = var["rtime"] == rtime
+    var["rtime"] = 0
+    stamps = None
+    if "sec" in lay.fields.names:
+        stamps = var["sec"].astype(np.int64) * _NS + var["nsec"]
+        var["seq"] = 0
+        var["stamp"] = 0
+    words = prefix.view("<u8").reshape(len(o), lay.words)
+    if lay.tail:
+        words[:, -1] &= np.uint64(lay.tail)
+    same = words == lay.template
+    if same.all():
+        _need_all(in_time)
+        return None, stamps
+    match = same.all(axis=1)
+    _need_all(in_time[match])
+    return match, stamps
+
+
+def _decode_batch(
+    buf: NDArray[np.uint8],
+    off: NDArray[np.int64],
+    rtime: NDArray[np.uint64],
+    limit: NDArray[np.int64] | int,
+    conn_id: int,
+    codec: _FastCodec,
+    known: list[_Layout],
+) -> _Batch:
+    """Decode the messages of one connection in a group of chunks.
+
+    ``off`` are the positions of their records in ``buf``, ``rtime`` their index times
+    (``sec | nsec << 32``), ``limit`` the end of each one's chunk, ``known`` the layouts of the
+    connection seen so far. The messages are taken layout by layout: the first message that
+    matches none gives the next layout.
+    """
+    n = len(off)
+    _need(int(off.max()) + 8 <= buf.size)
+    parts = []  # (rows or None for all, layout, record positions, chunk ends, stamps)
+    rows: NDArray[np.int64] | None = None  # the messages not yet decoded (None: all)
+    candidates = list(known)
+    for _ in range(_MAX_LAYOUTS):
+        o = off if rows is None else off[rows]
+        r = rtime if rows is None else rtime[rows]
+        lim = limit if rows is None or isinstance(limit, int) else limit[rows]
+        if candidates:
+            lay = candidates.pop(0)
+        else:
+            lay = _layout(buf, int(o[0]), int(lim if isinstance(lim, int) else lim[0]), conn_id, codec)
+        match, stamps = _matching(buf, o, r, lay)
+        if match is None:
+            parts.append((rows, lay, o, lim, stamps))
+            break
+        if match.any():
+            idx = np.flatnonzero(match)
+            parts.append((idx if rows is None else rows[idx], lay, o[idx],
+                          lim if isinstance(lim, int) else lim[idx],
+                          None if stamps is None else stamps[idx]))  # fmt: skip
+        elif all(lay is not k for k in known):
+            raise _Surprise  # pragma: no cover - a layout matches the record it was taken from
+        rest = np.flatnonzero(~match)
+        rows = rest if rows is None else rows[rest]
+    else:
+        raise _Surprise  # the layout does not repeat: rosbags decodes this topic
+
+    times = _rtime_ns(rtime)
+    layouts = [lay for _, lay, _, _, _ in parts]
+    poses = []
+    if len(parts) == 1:  # the usual case: one layout
+        _, lay, _, _, stamps = parts[0]
+        _need_all(off + lay.size <= limit)
+        runs = _values(buf, off + lay.block, codec)
+        if lay.poses:
+            poses.append((np.arange(n), _positions(buf, off + lay.block, lay.poses)))
+        return _Batch(times, stamps, runs, poses, lambda i: lay.text, layouts)
+    stamps = np.empty(n, np.int64) if codec.stamped else None
+    runs = [np.empty((n, len(names)), dtype) for _, names, dtype in codec.runs]
+    which = np.empty(n, np.int64)
+    for k, (sel, lay, o, lim, stamp) in enumerate(parts):
+        _need_all(o + lay.size <= lim)
+        which[sel] = k
+        if stamps is not None:
+            stamps[sel] = stamp
+        for run, values in zip(runs, _values(buf, o + lay.block, codec), strict=True):
+            run[sel] = values
+        if lay.poses:
+            poses.append((sel, _positions(buf, o + lay.block, lay.poses)))
+    return _Batch(times, stamps, runs, poses, lambda i: parts[int(which[i])][1].text, layouts)
+
+
+def _rtime_ns(rtime: NDArray[np.uint64]) -> NDArray[np.int64]:
+    """ROS1 times (``u32 sec | u32 nsec << 32``) → int64 ns."""
+    return (rtime & 0xFFFFFFFF).astype(np.int64) * _NS + (rtime >> 32).astype(np.int64)
+
+
+def _values(buf: NDArray[np.uint8], pos: NDArray[np.int64], codec: _FastCodec) -> list[NDArray[Any]]:
+    """The table's values from the fixed blocks at ``pos``: one (m, k) gather per run of fields."""
+    out = []
+    for offset, names, dtype in codec.runs:
+        size = np.dtype(dtype).itemsize * len(names)
+        out.append(_gather(buf, pos + offset, np.dtype(f"V{size}")).view(dtype).reshape(len(pos), len(names)))
+    return out
+
+
+def _positions(buf: NDArray[np.uint8], pos: NDArray[np.int64], k: int) -> NDArray[np.float64]:
+    """The positions (m, k, 3) of the k poses (geometry_msgs/Pose, 56 bytes each) at ``pos``."""
+    block = _gather(buf, pos, np.dtype(f"V{56 * k}"))
+    return block.view("<f8").reshape(len(pos), k, 7)[:, :, :3].copy()
+
+
+class _FastTable:
+    """The arrays of one topic, allocated up front from the chunk infos' message counts.
+
+    The values of each run of fields (say Odometry's pose) are one (n, k) array; the table's
+    columns are views of them.
+    """
+
+    def __init__(self, topic: str, msgtype: str, conns: list[_R1Conn], n: int) -> None:
+        self.topic, self.msgtype, self.n = topic, msgtype, n
+        self.codec = _FAST_CODECS[msgtype]
+        self.rank = {c.id: c.rank for c in conns}
+        self.layouts: dict[int, list[_Layout]] = {c.id: [] for c in conns}
+        self.times = np.empty(n, np.int64)
+        self.stamps = np.empty(n, np.int64)
+        self.runs = [np.empty((n, len(names)), dtype) for _, names, dtype in self.codec.runs]
+        self.ranks = np.empty(n, np.int32) if len(conns) > 1 else None
+        self.poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+        self.fill = 0
+        self.first: tuple[int, int, int] | None = None  # (time, rank, row) of the first message
+        self.frame_id = self.child_frame_id = ""
+        self.failed = False
+
+    def reserve(self, m: int) -> int:
+        """Rows for ``m`` more messages (main thread): the first row; raises :class:`_Surprise`
+        if the index data hold more messages than the chunk infos said."""
+        lo = self.fill
+        self.fill += m
+        _need(self.fill <= self.n)
+        return lo
+
+    def store(self, conn_id: int, lo: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
+        """Write a batch into its rows (a worker thread; batches have disjoint rows). Returns the
+        (time, rank, row) key and the frame ids of the batch's first message in rosbags' order."""
+        hi = lo + len(b.times)
+        self.times[lo:hi] = b.times
+        self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
+        for run, values in zip(self.runs, b.runs, strict=True):
+            run[lo:hi] = values
+        self.poses.extend([(rows + lo, xyz) for rows, xyz in b.poses])  # list.extend: atomic under the GIL
+        rank = self.rank[conn_id]
+        if self.ranks is not None:
+            self.ranks[lo:hi] = rank
+        i = int(np.argmin(b.times))
+        return (int(b.times[i]), rank, lo + i), b.text(i)
+
+    def note(self, conn_id: int, key: tuple[int, int, int], text: tuple[str, ...], layouts: list[_Layout]) -> None:
+        """Take a stored batch's first message and layouts into account (main thread)."""
+        if self.first is None or key < self.first:
+            self.first = key
+            self.frame_id = text[0] if text else ""
+            self.child_frame_id = text[1] if len(text) > 1 else ""
+        known = self.layouts[conn_id]
+        used = {id(lay) for lay in layouts}
+        known[:] = (layouts + [lay for lay in known if id(lay) not in used])[:_MAX_LAYOUTS]
+
+    def frame(self, bag_name: str) -> pd.DataFrame:
+        """The table; rows in rosbags' order (by time; equal times by connection, then bag order)."""
+        _need(self.fill == self.n)  # the index data agree with the chunk infos
+        order = None
+        if self.ranks is not None:
+            order = np.lexsort((self.ranks, self.times))  # stable: bag order within a connection
+            if np.array_equal(order, np.arange(self.n)):
+                order = None
+        elif np.any(self.times[1:] < self.times[:-1]):
+            order = np.argsort(self.times, kind="stable")
+        runs = self.runs if order is None else [run[order] for run in self.runs]
+        data: dict[str, Any] = {"stamp_ns": self.stamps, "time_ns": self.times}
+        for (_, names, _), run in zip(self.codec.runs, runs, strict=True):
+            data.update(zip(names, run.T, strict=True))
+        attrs: dict[str, Any] = {"bag": bag_name, "topic": self.topic, "msgtype": self.msgtype,
+                                 "frame_id": self.frame_id, "child_frame_id": self.child_frame_id}  # fmt: skip
+        if self.codec.block < 0:  # PoseArray: NaN-padded to the largest pose count
+            k = max((xyz.shape[1] for _, xyz in self.poses), default=0)
+            block = np.full((3 * k, self.n), np.nan)
+            for rows, xyz in self.poses:
+                block[: 3 * xyz.shape[1], rows] = xyz.reshape(len(rows), -1).T
+            data.update(zip(columns(self.msgtype, k)[2:], block if order is None else block[:, order], strict=True))
+            attrs["n_poses"] = k
+        if order is not None:
+            data["stamp_ns"], data["time_ns"] = self.stamps[order], self.times[order]
+        self.times = self.stamps = self.runs = self.poses = None  # type: ignore[assignment]
+        df = pd.DataFrame(data, copy=False)
+        df.attrs.update(attrs)
+        return df
+
+
+def _worker_count() -> int:
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(FAST_THREADS, cpus))
+
+
+class _ChunkLayout(NamedTuple):
+    compression: str
+    data: int  # file position of the chunk's (compressed) data
+    dlen: int  # its length in the file
+    size: int  # its decompressed length
+    entries: list[tuple[int, NDArray[Any]]]  # the wanted connections' index entries
+
+
+def _read_into(fd: int, view: memoryview, pos: int) -> None:
+    """Fill ``view`` with the file's bytes at ``pos`` (``os.preadv``: thread-safe, no GIL)."""
+    while len(view):
+        got = os.preadv(fd, [view], pos)
+        _need(got > 0)
+        view, pos = view[got:], pos + got
+
+
+def _fill(fd: int, dst: memoryview, compression: str, pos: int, size: int) -> None:
+    """Read a chunk's data (``size`` bytes at ``pos``) and decompress it into ``dst``."""
+    if compression == "none":
+        _read_into(fd, dst, pos)
+        return
+    data = os.pread(fd, size, pos)
+    _need(len(data) == size)
+    out = _DECOMPRESS[compression](data)
+    _need(len(out) == len(dst))  # the chunk header's uncompressed size
+    dst[:] = out
+
+
+def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
+    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
+    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+    _need(len(head) >= 4)
+    (hlen,) = struct.unpack_from("<I", head, 0)
+    if 8 + hlen > len(head):
+        head = os.pread(fd, 8 + hlen, chunk.pos)
+    _need(len(head) >= 8 + hlen)
+    fields = _fields(head, 4, 4 + hlen)
+    _need(_field_int(fields, "op", "<B") == _OP_CHUNK)
+    compression = _field_str(fields, "compression")
+    _need(compression == "none" or compression in _DECOMPRESS)
+    size = _field_int(fields, "size", "<I")
+    (dlen,) = struct.unpack_from("<I", head, 4 + hlen)
+    data = chunk.pos + 8 + hlen
+    _need(data + dlen <= chunk.end and (compression != "none" or dlen == size))
+    tail = os.pread(fd, chunk.end - data - dlen, data + dlen)
+    _need(len(tail) == chunk.end - data - dlen)
+    pos, entries = 0, []
+    for _ in range(len(chunk.counts)):
+        f, a, b = _record(tail, pos, _OP_INDEXDATA)
+        _need(_field_int(f, "ver", "<I") == 1)
+        conn, count = _field_int(f, "conn", "<I"), _field_int(f, "count", "<I")
+        _need(b - a == 12 * count)
+        if conn in wanted and count:
+            entries.append((conn, np.frombuffer(tail, _INDEX_ENTRY, count, a)))
+        pos = b
+    return _ChunkLayout(compression, data, dlen, size, entries)
+
+
+class _Job(NamedTuple):
+    """One connection's messages in a group: their table and first row there, their chunks."""
+
+    conn: int
+    table: _FastTable
+    lo: int
+    pieces: list[tuple[int, int, NDArray[Any]]]  # (chunk start, chunk end in the group buffer, entries)
+
+
+_Note = tuple[_Job, "tuple[tuple[int, int, int], tuple[str, ...], list[_Layout]] | _Surprise"]
+
+
+def _mapped_span(members: list[tuple[int, _ChunkLayout]], size: int) -> tuple[int, int] | None:
+    """The file span to map for a group of uncompressed chunks (None: read them instead)."""
+    if any(layout.compression != "none" for _, layout in members):
+        return None
+    start, end = members[0][1].data, members[-1][1].data + members[-1][1].size + 8  # + 8: whole words
+    ordered = all(a[1].data + a[1].size <= b[1].data for a, b in itertools.pairwise(members))
+    if not ordered or end > size or end - start > 2 * FAST_GROUP_BYTES:
+        return None
+    return start, end
+
+
+def _group_buffer(
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None
+) -> NDArray[np.uint8]:
+    """The group's chunks side by side: mapped from the file (``span``: uncompressed chunks at
+    their places in that span; no copy, the mapping goes away with the array) or read and
+    decompressed into a new buffer, one after the other."""
+    if span is not None:
+        start, end = span
+        base = start - start % mmap.ALLOCATIONGRANULARITY
+        try:
+            mapped = mmap.mmap(fd, end - base, offset=base, access=mmap.ACCESS_READ)
+            return np.frombuffer(mapped, np.uint8)[start - base :]
+        except (OSError, ValueError):  # a file that cannot be mapped: read it into the same places
+            buf = np.empty(end - start, np.uint8)
+            places = [layout.data - start for _, layout in members]
+    else:
+        buf = np.empty(sum(layout.size for _, layout in members) + 8, np.uint8)
+        places = list(itertools.accumulate((layout.size for _, layout in members[:-1]), initial=0))
+    buf[-8:] = 0  # the records' prefixes are read in whole 8-byte words
+    view = memoryview(buf)
+    for (pos, layout), at in zip(members, places, strict=True):
+        try:
+            _fill(fd, view[at : at + layout.size], layout.compression, layout.data, layout.dlen)
+        except _Surprise:
+            raise
+        except Exception as err:  # noqa: BLE001 - whatever bz2 / lz4 / the read raise on bad data
+            reason = str(err) or type(err).__name__
+            raise JouError(given, "cannot read as a ROS bag (not a bag, truncated or corrupt): "
+                                  f"chunk at byte {pos}: {reason}") from err  # fmt: skip
+    return buf
+
+
+def _group_job(
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job]
+) -> list[_Note]:
+    """Job of the pool: the group's chunks side by side in one buffer (:func:`_group_buffer`),
+    then every wanted connection in it decoded straight into its table's rows."""
+    buf = _group_buffer(fd, given, members, span)
+    notes: list[_Note] = []
+    for job in jobs:
+        tab, parts = job.table, job.pieces
+        if tab.failed:
+            continue
+        limit: NDArray[np.int64] | int
+        if len(parts) == 1:
+            at, end, entries = parts[0]
+            off, rtime, limit = entries["offset"] + np.int64(at), entries["rtime"], end
+        else:
+            off = np.concatenate([e["offset"] + np.int64(at) for at, _, e in parts])
+            rtime = np.concatenate([e["rtime"] for _, _, e in parts])
+            limit = np.repeat([end for _, end, _ in parts], [len(e) for _, _, e in parts])
+        try:
+            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]))
+            notes.append((job, (*tab.store(job.conn, job.lo, batch), batch.layouts)))
+        except _Surprise as err:
+            notes.append((job, err))
+    return notes
+
+
+def _groups(
+    fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any
+) -> Iterator[list[_Note]]:
+    """Read, decompress and decode the chunks in groups of about :data:`FAST_GROUP_BYTES`
+    (decompressed), in the pool's threads (the decompressors and numpy release the GIL); yield
+    each group's notes, in order. At most ``workers + 1`` groups are in flight."""
+    pending: deque[Any] = deque()
+    members: list[tuple[int, _ChunkLayout]] = []
+    total = 0
+    size = os.fstat(fd).st_size
+
+    def submit() -> None:
+        pieces: dict[int, list[tuple[int, int, NDArray[Any]]]] = {}
+        span = _mapped_span(members, size) if FAST_MMAP else None
+        at = 0
+        for _, layout in members:
+            if span is not None:
+                at = layout.data - span[0]
+            for conn, entries in layout.entries:
+                pieces.setdefault(conn, []).append((at, at + layout.size, entries))
+            at += layout.size
+        jobs = []
+        for conn, parts in pieces.items():
+            tab = tables[conn]
+            if tab.failed:
+                continue
+            try:
+                lo = tab.reserve(sum(len(e) for _, _, e in parts))
+            except _Surprise:
+                tab.failed = True
+                continue
+            jobs.append(_Job(conn, tab, lo, parts))
+        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs))
+
+    for chunk in chunks:
+        layout = _chunk_layout(fd, chunk, tables)
+        if members and total + layout.size > FAST_GROUP_BYTES:
+            submit()
+            members, total = [], 0
+            while len(pending) > _worker_count():
+                yield pending.popleft().result()
+        members.append((chunk.pos, layout))
+        total += layout.size
+    if members:
+        submit()
+    while pending:
+        yield pending.popleft().result()
+
+
+def _read_fast(
+    path: str | os.PathLike, index: _R1Index, specs: dict[str, str], progress: bool | None, strict: bool = False
+) -> tuple[dict[str, pd.DataFrame], list[str]]:
+    """Read the topics ``specs`` (topic → msgtype) with the fast path.
+
+    Returns the tables read and the topics left for rosbags (non-standard md5sum, or a message
+    that failed a check; with ``strict``, :class:`_Surprise` is raised instead). Raises
+    :class:`_Surprise` when the bag's chunks are not as expected.
+    """
+    given, p = os.fspath(path), Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError:
+        raise _Surprise from None
+    tables: dict[str, _FastTable] = {}
+    by_conn: dict[int, _FastTable] = {}
+    slow: list[str] = []
+    for topic, msgtype in specs.items():
+        conns = [c for c in index.connections if c.topic == topic]
+        if msgtype not in _FAST_CODECS or any(c.md5sum != _standard_md5(msgtype) for c in conns):
+            if strict:
+                raise _Surprise
+            slow.append(topic)
+            continue
+        ids = {c.id for c in conns}
+        n = sum(k for ch in index.chunks for cid, k in ch.counts.items() if cid in ids)
+        _need(n <= size // 46)  # a message takes at least 46 bytes of record header: a damaged count
+        tables[topic] = _FastTable(topic, msgtype, conns, n)
+        by_conn.update(dict.fromkeys(ids, tables[topic]))
+    needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]
+    _need(hasattr(os, "preadv"))
+    bar = None
+    if _want_progress(progress, p):
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(t.n for t in tables.values()), unit="msg", unit_scale=True, desc=p.name, file=sys.stderr)
+    try:
+        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count(), thread_name_prefix="jou-bag") as pool:
+            try:
+                for notes in _groups(fh.fileno(), needed, by_conn, given, pool):
+                    done = 0
+                    for job, note in notes:
+                        tab = job.table
+                        if tab.failed:
+                            continue
+                        if isinstance(note, _Surprise):
+                            if strict:
+                                raise note
+                            tab.failed = True
+                            continue
+                        tab.note(job.conn, *note)
+                        done += sum(len(e) for _, _, e in job.pieces)
+                    if bar is not None:
+                        bar.update(done)
+                if strict and any(t.failed for t in tables.values()):
+                    raise _Surprise
+            finally:
+                pool.shutdown(cancel_futures=True)
+    except OSError as err:
+        raise _unreadable(given, err) from err
+    finally:
+        if bar is not None:
+            bar.close()
+    out: dict[str, pd.DataFrame] = {}
+    for topic, tab in tables.items():
+        try:
+            if tab.failed:
+                raise _Surprise
+            out[topic] = tab.frame(p.name)
+        except _Surprise:
+            if strict:
+                raise
+            slow.append(topic)
+    return out, slow
+
+

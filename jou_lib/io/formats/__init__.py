@@ -1,0 +1,44 @@
+"""jou's files, one module each: their readers and writers (errors name the file, the row, the key;
+outputs are written atomically).
+
+============================  ======================================  ==============================
+file                          module                                  functions
+============================  ======================================  ==============================
+``STATS.csv``                 :mod:`jou_lib.io.formats.stats`            ``read_stats``, ``write_stats``
+``LEGS.csv``                  :mod:`jou_lib.io.formats.legs`             ``read_legs``, ``write_legs``
+``MODEL.yaml``, physical      :mod:`jou_lib.io.formats.model`            ``read_model``, ``write_model``,
+model YAML                                                            ``read_physical_model``,
+                                                                      ``write_physical_model``,
+                                                                      ``read_any_model``
+TUM trajectories              :mod:`jou_lib.io.formats.tum`              ``read_tum``, ``write_tum``
+ROS-parameter YAML            :mod:`jou_lib.io.formats.rosparam`         ``rosparam_dict``, ``write_rosparam``
+(shared)                      :mod:`jou_lib.io.common`           ``atomic_write``, ``read_yaml`` …
+============================  ======================================  ==============================
+"""
+
+from __future__ import annotations
+
+from .legs import LEG_COLUMNS, read_legs, write_legs
+from .model import read_any_model, read_model, read_physical_model, write_model, write_physical_model
+from .rosparam import ROSPARAM_NAMESPACE, rosparam_dict, write_rosparam
+from .stats import STATS_COLUMNS, read_stats, write_stats
+from .tum import read_tum, write_tum
+
+__all__ = [
+    "LEG_COLUMNS",
+    "STATS_COLUMNS",
+    "ROSPARAM_NAMESPACE",
+    "read_legs",
+    "write_legs",
+    "read_stats",
+    "write_stats",
+    "read_model",
+    "write_model",
+    "read_physical_model",
+    "write_physical_model",
+    "read_any_model",
+    "read_tum",
+    "write_tum",
+    "rosparam_dict",
+    "write_rosparam",
+]

@@ -1,0 +1,54 @@
+"""TUM trajectory files (``timestamp tx ty tz qx qy qz qw``, one pose a line), planar poses."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ...errors import JouError
+from ...core.geometry import p, quaternion_from_yaw, yaw_from_quaternion
+from ..common import atomic_write, read_text
+
+__all__ = ["write_tum", "read_tum"]
+
+
+def write_tum(path: str | os.PathLike, stamps_ns: ArrayLike, poses: ArrayLike, comment: str = "") -> None:
+    """Write planar poses (n, 3) [x, y, θ] (or SE(2) matrices (n, 3, 3)) at int-ns stamps as TUM."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim == 3:
+        poses = p(poses)
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(stamps) != len(poses):
+        raise ValueError(f"expected stamps (n,) and poses (n, 3), got {stamps.shape} and {poses.shape}")
+    q = quaternion_from_yaw(poses[:, 2])
+    lines = [f"# {ln}" for ln in comment.splitlines()] + ["# timestamp tx ty tz qx qy qz qw"]
+    for t, (x, y, _), qq in zip(stamps.tolist(), poses, q):
+        sec, ns = divmod(int(t), 1_000_000_000)
+        vals = " ".join(repr(float(v)) for v in (x, y, 0.0, *qq))
+        lines.append(f"{sec}.{ns:09d} {vals}")
+    with atomic_write(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion)."""
+    path = Path(path)
+    stamps, rows = [], []
+    text = read_text(path)  # a regular UTF-8 file; errors name it
+    for k, ln in enumerate(text.splitlines(), start=1):
+        if not ln.strip() or ln.lstrip().startswith("#"):
+            continue
+        f = ln.split()
+        if len(f) != 8:
+            raise JouError(f"{path}:{k}", f"expected 8 fields (timestamp tx ty tz qx qy qz qw), got {len(f)}")
+        sec, _, frac = f[0].partition(".")
+        try:
+            stamps.append(int(sec) * 1_000_000_000 + int((frac + "000000000")[:9]))
+            v = [float(x) for x in f[1:]]
+        except ValueError as err:
+            raise JouError(f"{path}:{k}", str(err)) from None
+        rows.append([v[0], v[1], float(yaw_from_quaternion(v[3], v[4], v[5], v[6]))])
+    return np.array(stamps, dtype=np.int64), np.array(rows, dtype=float).reshape(-1, 3)

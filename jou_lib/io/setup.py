@@ -1,0 +1,413 @@
+"""Setup files: one recording setup — which topics play which role, what the reference is, how a
+recording is cut into legs and how legs are grouped (SPEC §5).
+
+The thesis's Jackal is one setup, ``data/setups/jackal_thesis.yaml``, and the default: every
+function that reads or simulates bags takes a :class:`Setup` (or the path of a setup file) and uses
+the default when given none. A setup is data passed in; nothing in jou_lib reads topic names or a
+reflector layout from a module constant.
+
+Keys (SPEC §5; the jou additions are marked):
+
+``name``
+    a label.
+``topics``
+    role → topic. Roles: ``odom_filtered`` (the odometry under test, required), ``odom_raw`` (the
+    raw encoder odometry; without it the IMU-state rule of §7 cannot be applied and every leg
+    counts as IMU-initialised), ``imu``, ``cmd_vel`` (needed for ``groups.by: command``), and the
+    jou additions ``vive`` (an HTC Vive tracker's pose, geometry_msgs/PoseStamped, experiment 2)
+    and ``guidance`` (the guidance tool's estimated reflectors, geometry_msgs/PoseArray).
+``reference``
+    ``kind: triplets`` — reflector positions measured at stops (§4.6.1): ``topic`` (a
+    geometry_msgs/PoseArray of the facing triplet's three reflectors), ``reflectors`` (side →
+    three ``[x, y, z]`` in base_link, m: front, rear, position reflector; the vector from the
+    second to the first gives the heading, the third the position, eqs. 4.47–4.50) and the jou
+    addition ``layout_tolerance`` (m, default 0.005: a measured triplet whose pairwise distances
+    differ from the layout's by more than this is not the facing triplet, and its legs are
+    skipped). ``kind: pose`` — a trajectory: ``topic`` (geometry_msgs/PoseStamped,
+    nav_msgs/Odometry or geometry_msgs/TransformStamped) or ``file`` (a TUM file; a relative path
+    is taken from the bag's folder, ``{stem}`` is replaced by the bag's file stem),
+    ``body_in_base`` (``[x, y, yaw]``, m, m, rad: the tracked body's pose in base_link, default
+    0) and ``clock_offset`` (s added to the reference's stamps to put them on the odometry's
+    clock, or ``auto``: estimated from the motion, :mod:`jou_lib.pipeline.clock`, and reported; default 0).
+``legs``
+    ``split: events`` — a leg runs from one reference message to the next (triplets);
+    ``split: distance`` — consecutive, non-overlapping legs, each ending at the first reference
+    sample where the reference's path length since the leg start reaches ``length``. ``length``
+    (m) is d0 of the model in both cases. jou addition: ``min_step`` (m, default 0): the path
+    length is accumulated over displacements of at least this much, so a noisy reference
+    standing still does not count its noise as distance.
+``groups``
+    ``by: command`` — the leg's median cmd_vel, rounded (the thesis); ``by: measured`` — bins of
+    the leg's mean vx (signed path length / duration) and vθ (heading change / duration) with the
+    edges ``vx_edges`` and ``vtheta_edges``; the leg's vx, vtheta in LEGS.csv are then the bin
+    centres. Legs outside the bins, or in a vx bin that contains vx = 0 inside it (neither forward
+    nor backward: the two directions are fitted apart), are skipped and reported.
+``vive`` (jou addition)
+    ``tracker_in_base: [x, y, z, roll, pitch, yaw]`` (m, rad): the Vive tracker's mount.
+
+Unknown or misspelt keys, wrong types and impossible values are :class:`~jou_lib.errors.JouError`
+naming the file and the key (``jackal.yaml: topics.odom_filterd``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.geometry import triplet_problem
+from ..errors import JouError
+
+__all__ = [
+    "DEFAULT_SETUP",
+    "ROLES",
+    "SIDES",
+    "POSE_MSGTYPES",
+    "Topics",
+    "TripletReference",
+    "PoseReference",
+    "LegRule",
+    "GroupRule",
+    "Setup",
+    "load_setup",
+    "setup_from_dict",
+    "default_setup",
+    "as_setup",
+    "triplet_indices",
+]
+
+#: The thesis's Jackal, the default setup.
+DEFAULT_SETUP = Path(__file__).resolve().parents[2] / "data" / "setups" / "jackal_thesis.yaml"
+#: The topic roles, in the order a setup file lists them.
+ROLES = ("odom_filtered", "odom_raw", "imu", "cmd_vel", "vive", "guidance")
+#: The sides of a robot a triplet reference (and a baglist) can name.
+SIDES = ("LEFT", "RIGHT")
+#: Message types a pose reference topic may have.
+POSE_MSGTYPES = ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped")
+
+
+@dataclass(frozen=True)
+class Topics:
+    """Role → topic (``None``: not recorded)."""
+
+    odom_filtered: str
+    odom_raw: str | None = None
+    imu: str | None = None
+    cmd_vel: str | None = None
+    vive: str | None = None
+    guidance: str | None = None
+
+    def as_dict(self) -> dict[str, str]:
+        """The roles that have a topic."""
+        return {r: getattr(self, r) for r in ROLES if getattr(self, r) is not None}
+
+
+@dataclass(frozen=True, eq=False)
+class TripletReference:
+    """Reflector triplets measured at stops (thesis §4.6.1)."""
+
+    topic: str
+    reflectors: Mapping[str, NDArray[np.float64]]  # side → (3, 3): front, rear, position; base_link, m
+    layout_tolerance: float = 0.005  # m
+    kind: str = field(default="triplets", init=False)
+
+    def triplet(self, side: str) -> NDArray[np.float64]:
+        """The three reflectors (3 × 3, base_link, m) of ``side``."""
+        try:
+            return self.reflectors[side.upper()]
+        except KeyError:
+            raise JouError(f"reference.reflectors.{side}", f"the setup has no {side} triplet (it has {', '.join(self.reflectors)})") from None
+
+    def lever(self, side: str) -> tuple[float, float]:
+        """xy (m) of the position reflector of ``side`` in base_link: the triplet frame's origin."""
+        r = self.triplet(side)
+        return (float(r[2, 0]), float(r[2, 1]))
+
+
+@dataclass(frozen=True)
+class PoseReference:
+    """A reference trajectory: a pose topic of the bag or a TUM file."""
+
+    topic: str | None = None
+    file: str | None = None
+    body_in_base: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, m, rad
+    clock_offset: float | None = 0.0  # s added to the reference stamps; None: estimate ("auto")
+    kind: str = field(default="pose", init=False)
+
+    def file_for(self, bag: str | os.PathLike) -> Path:
+        """The TUM file of a bag: ``{stem}`` replaced, a relative path taken from the bag's folder."""
+        bag = Path(bag)
+        name = Path(str(self.file).replace("{stem}", bag.stem))
+        return name if name.is_absolute() else bag.parent / name
+
+
+@dataclass(frozen=True)
+class LegRule:
+    """How a recording is cut into legs."""
+
+    split: str = "events"  # events | distance
+    length: float = 3.0  # m: d0
+    min_step: float = 0.0  # m (distance: path accumulated over steps of at least this)
+
+
+@dataclass(frozen=True)
+class GroupRule:
+    """How legs are grouped."""
+
+    by: str = "command"  # command | measured
+    vx_edges: tuple[float, ...] | None = None  # m/s
+    vtheta_edges: tuple[float, ...] | None = None  # rad/s
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """One recording setup (module docstring)."""
+
+    name: str
+    topics: Topics
+    reference: TripletReference | PoseReference
+    legs: LegRule = LegRule()
+    groups: GroupRule = GroupRule()
+    tracker_in_base: NDArray[np.float64] | None = None  # 4 × 4 pose of the Vive tracker in base_link
+    source: str = ""  # the file it was read from (its name, for messages)
+
+    @property
+    def d0(self) -> float:
+        """The leg length the statistics and the model refer to (m)."""
+        return float(self.legs.length)
+
+    def where(self, key: str = "") -> str:
+        """The place of an error about this setup's ``key``."""
+        src = self.source or f"setup {self.name}"
+        return f"{src}: {key}" if key else src
+
+
+def triplet_indices(side: str) -> tuple[int, int, int]:
+    """Zero-based indices of ``side``'s triplet among the six reflectors numbered 1–6 (1–3 on the
+    left, 4–6 on the right: the numbering of the guidance tool's six estimates, eq. 4.44, and of an
+    experiment-2 data folder's ``reflectors_T.csv``)."""
+    s = side.upper()
+    if s == "LEFT":
+        return (0, 1, 2)
+    if s == "RIGHT":
+        return (3, 4, 5)
+    raise ValueError(f"side must be LEFT or RIGHT, got {side!r}")
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+
+def _check_keys(doc: Mapping, known: tuple[str, ...], where: str) -> None:
+    for key in doc:
+        if key not in known:
+            near = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else f" (known: {', '.join(known)})"
+            raise JouError(f"{where}{key}", f"unknown key{hint}")
+
+
+def _mapping(doc: Any, where: str, key: str) -> Mapping:
+    if not isinstance(doc, Mapping):
+        raise JouError(f"{where}{key}", f"expected a mapping, got {type(doc).__name__}")
+    return doc
+
+
+def _string(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise JouError(where, f"expected a non-empty string, got {value!r}")
+    return value.strip()
+
+
+def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise JouError(where, f"expected a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise JouError(where, f"expected a finite number, got {value!r}")
+    if positive and not x > 0:
+        raise JouError(where, f"must be > 0, got {value!r}")
+    if nonneg and x < 0:
+        raise JouError(where, f"must be >= 0, got {value!r}")
+    return x
+
+
+def _numbers(value: Any, n: int | None, where: str) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        want = f"a list of {n} numbers" if n is not None else "a list of numbers"
+        raise JouError(where, f"expected {want}, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _edges(value: Any, where: str) -> tuple[float, ...]:
+    e = _numbers(value, None, where)
+    if len(e) < 2:
+        raise JouError(where, "bin edges need at least two values")
+    if any(b <= a for a, b in zip(e, e[1:])):
+        raise JouError(where, f"bin edges must increase strictly, got {list(e)}")
+    return e
+
+
+def _topics(doc: Any, where: str) -> Topics:
+    doc = _mapping(doc, where, "topics")
+    _check_keys(doc, ROLES, f"{where}topics.")
+    if "odom_filtered" not in doc:
+        raise JouError(f"{where}topics.odom_filtered", "missing (the odometry under test is required)")
+    kw = {role: _string(doc[role], f"{where}topics.{role}") for role in ROLES if doc.get(role) is not None}
+    return Topics(**kw)
+
+
+def _triplet_reference(doc: Mapping, where: str) -> TripletReference:
+
+    _check_keys(doc, ("kind", "topic", "reflectors", "layout_tolerance"), f"{where}reference.")
+    for key in ("topic", "reflectors"):
+        if key not in doc:
+            raise JouError(f"{where}reference.{key}", "missing (kind: triplets needs a topic and the reflectors)")
+    topic = _string(doc["topic"], f"{where}reference.topic")
+    refl = _mapping(doc["reflectors"], where, "reference.reflectors")
+    if not refl:
+        raise JouError(f"{where}reference.reflectors", "needs at least one side (LEFT or RIGHT)")
+    out: dict[str, NDArray[np.float64]] = {}
+    for side, rows in refl.items():
+        w = f"{where}reference.reflectors.{side}"
+        if str(side).upper() not in SIDES or str(side) != str(side).upper():
+            raise JouError(w, f"unknown side; sides are {' and '.join(SIDES)}")
+        if not isinstance(rows, (list, tuple)) or len(rows) != 3:
+            raise JouError(w, "expected three reflectors [x, y, z] (front, rear, position)")
+        r = np.array([_numbers(row, 3, f"{w}[{i}]") for i, row in enumerate(rows)])
+        problem = triplet_problem(r)
+        if problem:
+            raise JouError(w, f"not a usable triplet: {problem}")
+        out[str(side)] = r
+    tol = _number(doc.get("layout_tolerance", 0.005), f"{where}reference.layout_tolerance", positive=True)
+    return TripletReference(topic=topic, reflectors=out, layout_tolerance=tol)
+
+
+def _pose_reference(doc: Mapping, where: str) -> PoseReference:
+    _check_keys(doc, ("kind", "topic", "file", "body_in_base", "clock_offset"), f"{where}reference.")
+    has_topic, has_file = doc.get("topic") is not None, doc.get("file") is not None
+    if has_topic == has_file:
+        raise JouError(f"{where}reference", "kind: pose needs either a topic or a file (a TUM trajectory), not both")
+    topic = _string(doc["topic"], f"{where}reference.topic") if has_topic else None
+    file = _string(doc["file"], f"{where}reference.file") if has_file else None
+    body = _numbers(doc.get("body_in_base", [0.0, 0.0, 0.0]), 3, f"{where}reference.body_in_base")
+    off = doc.get("clock_offset", 0.0)
+    if isinstance(off, str) and off.strip().lower() == "auto":
+        offset = None
+    else:
+        if isinstance(off, str):
+            raise JouError(f"{where}reference.clock_offset", f"expected a number of seconds or 'auto', got {off!r}")
+        offset = _number(off, f"{where}reference.clock_offset")
+    return PoseReference(topic=topic, file=file, body_in_base=body, clock_offset=offset)
+
+
+def _reference(doc: Any, where: str) -> TripletReference | PoseReference:
+    doc = _mapping(doc, where, "reference")
+    kind = doc.get("kind")
+    if kind == "triplets":
+        return _triplet_reference(doc, where)
+    if kind == "pose":
+        return _pose_reference(doc, where)
+    raise JouError(f"{where}reference.kind", f"expected 'triplets' or 'pose', got {kind!r}")
+
+
+def _legs(doc: Any, where: str) -> LegRule:
+    doc = _mapping(doc, where, "legs")
+    _check_keys(doc, ("split", "length", "min_step"), f"{where}legs.")
+    split = doc.get("split", "events")
+    if split not in ("events", "distance"):
+        raise JouError(f"{where}legs.split", f"expected 'events' or 'distance', got {split!r}")
+    if "length" not in doc:
+        raise JouError(f"{where}legs.length", "missing: the leg length d0 (m)")
+    length = _number(doc["length"], f"{where}legs.length", positive=True)
+    min_step = _number(doc.get("min_step", 0.0), f"{where}legs.min_step", nonneg=True)
+    if min_step >= length:
+        raise JouError(f"{where}legs.min_step", f"must be smaller than legs.length ({length:g} m)")
+    return LegRule(split=split, length=length, min_step=min_step)
+
+
+def _groups(doc: Any, where: str) -> GroupRule:
+    doc = _mapping(doc, where, "groups")
+    _check_keys(doc, ("by", "vx_edges", "vtheta_edges"), f"{where}groups.")
+    by = doc.get("by", "command")
+    if by not in ("command", "measured"):
+        raise JouError(f"{where}groups.by", f"expected 'command' or 'measured', got {by!r}")
+    if by == "command":
+        extra = [k for k in ("vx_edges", "vtheta_edges") if k in doc]
+        if extra:
+            raise JouError(f"{where}groups.{extra[0]}", "bin edges apply to 'by: measured' only")
+        return GroupRule(by=by)
+    for key in ("vx_edges", "vtheta_edges"):
+        if key not in doc:
+            raise JouError(f"{where}groups.{key}", "missing (by: measured needs vx_edges and vtheta_edges)")
+    vx = _edges(doc["vx_edges"], f"{where}groups.vx_edges")
+    vt = _edges(doc["vtheta_edges"], f"{where}groups.vtheta_edges")
+    return GroupRule(by=by, vx_edges=vx, vtheta_edges=vt)
+
+
+def _tracker(doc: Any, where: str) -> NDArray[np.float64]:
+    from ..core.ekf import rotation_from_rpy
+
+    doc = _mapping(doc, where, "vive")
+    _check_keys(doc, ("tracker_in_base",), f"{where}vive.")
+    v = _numbers(doc.get("tracker_in_base"), 6, f"{where}vive.tracker_in_base")
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_rpy(*v[3:])
+    T[:3, 3] = v[:3]
+    return T
+
+
+def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
+    """A :class:`Setup` from the mapping of a setup file; errors name ``source`` and the key."""
+    where = f"{source}: "
+    doc = _mapping(doc, source, "")
+    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive"), where)
+    for key in ("topics", "reference"):
+        if key not in doc:
+            raise JouError(f"{where}{key}", "missing")
+    name = _string(doc.get("name", Path(source).stem), f"{where}name")
+    topics = _topics(doc["topics"], where)
+    reference = _reference(doc["reference"], where)
+    legs = _legs(doc["legs"], where) if "legs" in doc else LegRule()
+    groups = _groups(doc["groups"], where) if "groups" in doc else GroupRule()
+    tracker = _tracker(doc["vive"], where) if "vive" in doc else None
+    if groups.by == "command" and topics.cmd_vel is None:
+        raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
+    return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
+                 tracker_in_base=tracker, source=source)  # fmt: skip
+
+
+def load_setup(path: str | os.PathLike | None = None) -> Setup:
+    """Read a setup file (``None``: the default, :data:`DEFAULT_SETUP`).
+
+    Raises
+    ------
+    JouError
+        A missing file, bad YAML, an unknown key, a wrong type or an impossible value, naming the
+        file and the key.
+    """
+    from .common import read_yaml  # here: formats imports this module
+
+    if path is None:
+        return default_setup()
+    path = Path(path)
+    return setup_from_dict(read_yaml(path), source=str(path))
+
+
+@cache
+def default_setup() -> Setup:
+    """The thesis's Jackal (``data/setups/jackal_thesis.yaml``), read once."""
+    from .common import read_yaml
+
+    return setup_from_dict(read_yaml(DEFAULT_SETUP), source=DEFAULT_SETUP.name)
+
+
+def as_setup(setup: Setup | str | os.PathLike | None) -> Setup:
+    """A :class:`Setup` from a setup, a setup file's path, or ``None`` (the default)."""
+    return setup if isinstance(setup, Setup) else load_setup(setup)

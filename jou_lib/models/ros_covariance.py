@@ -1,0 +1,225 @@
+"""The model's uncertainty in the covariance fields of ROS messages: the 6 × 6 layout, the frame, the
+per-metre → per-second conversion, and the model's covariance at a velocity (pure math).
+
+**Layout.** ``geometry_msgs/PoseWithCovariance.covariance`` and ``TwistWithCovariance.covariance``
+are 36 doubles, a row-major 6 × 6 matrix in the order (x, y, z, rotation about X, rotation about Y,
+rotation about Z) — (x, y, z, roll, pitch, yaw) for the pose, (vx, vy, vz, wx, wy, wz) for the twist.
+The model is planar: its 3 × 3 covariance in (x, y, θ) goes into rows and columns 0, 1 and 5
+(:func:`planar_to_ros`). The unused axes (z, roll, pitch and their rates) get a **small variance**,
+:data:`UNUSED_VARIANCE` = 1e-6 (m², rad², (m/s)², (rad/s)²) on the diagonal and zero correlation,
+following robot_localization's documentation for planar robots:
+
+* *Configuring robot_localization*, "Operating in 2D?": for a robot in a planar environment set
+  ``two_d_mode``, which "effectively zeros out the 3D pose variables in every measurement and forces
+  them to be fused in the state estimate" — the unused variables are fused as exact zeros, not
+  ignored;
+* *Migrating from robot_pose_ekf*: "platform constraints create implicit 0 measurements of
+  variables. For example, a differential drive robot that cannot move instantaneously in the Y
+  direction can safely fuse a 0 measurement for Ẏ with a small covariance value";
+* *Preparing your data*, Covariance: inflating the variance of an unmeasured variable to a very large
+  value (on the order of 1e3), robot_pose_ekf's habit, "is both unnecessary and even detrimental to
+  the performance of robot_localization"; and, under Common errors, a zero variance of a fused
+  variable is replaced by "a small epsilon value (1e-6)".
+
+So: a small value, not a large one, and that value is the epsilon robot_localization itself puts in
+place of a zero variance. The matrices written are symmetric positive semi-definite (PSD; positive
+definite on the unused axes).
+
+**Frames.** The pose covariance of ``nav_msgs/Odometry`` refers to ``header.frame_id`` (fixed axes,
+the message definition), the twist covariance to ``child_frame_id`` (the robot). The model's
+covariance is of the error in the robot frame (e = p(T_L⁻¹ T_O), eq. 4.54), so the pose block is
+rotated by the message's yaw θ (:func:`robot_to_parent`): ``Σ_parent = J Σ Jᵀ``,
+``J = [[cos θ, −sin θ, 0], [sin θ, cos θ, 0], [0, 0, 1]]``. The twist block is not rotated.
+
+**Per metre → per second** (:func:`twist_covariance`). The model gives a covariance per metre
+driven, ``Q(vx, vθ)`` (m²/m, m·rad/m, rad²/m): over a step of length ``Δd`` the pose increment's
+error has covariance ``Q Δd``. Driving at speed ``|v|`` for the message period ``Δt`` the robot
+covers ``Δd = |v| Δt``, so the increment's covariance is ``Q |v| Δt``, and the velocity averaged over
+the period, ``increment / Δt``, has covariance
+
+    Σ_twist = Q |v| Δt / Δt² = Q |v| / Δt        ((m/s)², (m/s)(rad/s), (rad/s)²).
+
+That is the covariance written into ``twist.covariance``: a filter that fuses every message's twist
+as an independent measurement and integrates it over the period adds ``Δt² Σ_twist = Q Δd`` per
+message, which is exactly the model's per-metre growth (compounded along the path by the filter's
+own kinematics). The alternative reading — ``Q |v|`` as the spectral density of a white velocity
+noise (m²/s) — has the wrong units for the message field, which holds a covariance of the velocity
+itself; it is the same statement per unit time instead of per sample. ``Δt`` is the period of the
+odometry messages (the median interval of their header stamps), so the numbers depend on the rate:
+at 50 Hz and 0.5 m/s, ``Σ_twist = 25 Q``. A robot standing still (|v| = 0) gets zero variance on the
+planar axes, which is what the model says (no distance, no error); robot_localization replaces a
+zero variance of a fused variable by 1e-6 (above).
+
+The per-metre ``Q`` of the twist is the **compounded** one — :func:`jou_lib.models.accumulator.per_metre_noise`
+for a quadratic model (the Q that, compounded over d0 on the commanded arc, gives the model's Σ(d0)
+exactly), ``diag(q_long, q_lat, q_θ)`` for a physical model — whatever scaling the pose covariance
+uses: a filter integrating the twist compounds heading noise into lateral error itself, so the
+linear per-metre covariance Σ(d0)/d0 (which already contains that growth, averaged) would count it
+twice. The per-metre noise is taken as speed-independent (the model is calibrated at one speed; a
+command is mapped to it keeping the curvature, :mod:`jou_lib.pipeline.apply`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .accumulator import SCALINGS, nearest_psd, per_metre_noise
+from .quadratic import QuadraticModel, contribution
+from ..core.statistics import cov_to_vec, vec_to_cov
+
+__all__ = [
+    "ROS_AXES",
+    "PLANAR_INDEX",
+    "UNUSED_VARIANCE",
+    "planar_to_ros",
+    "ros_to_planar",
+    "robot_to_parent",
+    "per_metre_twist_noise",
+    "model_covariance",
+    "twist_covariance",
+    "fitted_vtheta_range",
+    "is_physical",
+]
+
+#: The axes of a ROS 6 × 6 pose covariance, in order (the twist: their rates).
+ROS_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+#: Rows/columns of the planar (x, y, θ) block in the ROS 6 × 6 matrix.
+PLANAR_INDEX = (0, 1, 5)
+#: The variance of the unused axes z, roll, pitch (and their rates): robot_localization's epsilon for
+#: a zero variance (module docstring).
+UNUSED_VARIANCE = 1e-6
+
+
+def is_physical(model) -> bool:
+    """Whether ``model`` is a physical model (has ``params``, :mod:`jou_lib.models.physical`)."""
+    return getattr(model, "params", None) is not None
+
+
+def planar_to_ros(S: ArrayLike, unused_variance: float = UNUSED_VARIANCE) -> NDArray[np.float64]:
+    """The ROS 6 × 6 covariance of planar (x, y, θ) covariances, shape (..., 3, 3) → (..., 6, 6).
+
+    Rows/columns 0, 1, 5 hold S (symmetrised, ``(S + Sᵀ)/2``, so the 36 doubles are exactly
+    symmetric); the diagonal entries 2, 3, 4 (z, roll, pitch) hold ``unused_variance``; every other
+    entry is 0. Flatten with ``.reshape(..., 36)`` for the message field (row-major).
+    """
+    S = np.asarray(S, dtype=float)
+    S = (S + np.swapaxes(S, -1, -2)) / 2
+    out = np.zeros(S.shape[:-2] + (6, 6))
+    idx = np.array(PLANAR_INDEX)
+    out[..., idx[:, None], idx[None, :]] = S
+    for k in (2, 3, 4):
+        out[..., k, k] = unused_variance
+    return out
+
+
+def ros_to_planar(C: ArrayLike) -> NDArray[np.float64]:
+    """The planar (x, y, θ) block of ROS covariances, shape (..., 36) or (..., 6, 6) → (..., 3, 3)."""
+    C = np.asarray(C, dtype=float)
+    if C.shape[-1] == 36:
+        C = C.reshape(C.shape[:-1] + (6, 6))
+    idx = np.array(PLANAR_INDEX)
+    return C[..., idx[:, None], idx[None, :]]
+
+
+def robot_to_parent(S: ArrayLike, yaw: ArrayLike) -> NDArray[np.float64]:
+    """Planar covariances (..., 3, 3) in the robot frame rotated into the parent (header) frame.
+
+    ``J S Jᵀ`` with ``J = [[cos θ, −sin θ, 0], [sin θ, cos θ, 0], [0, 0, 1]]``, θ the robot's yaw
+    (rad) in the parent frame (broadcasts over the leading axes).
+    """
+    S = np.asarray(S, dtype=float)
+    th = np.asarray(yaw, dtype=float)
+    c, s = np.cos(th), np.sin(th)
+    J = np.zeros(th.shape + (3, 3))
+    J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1], J[..., 2, 2] = c, -s, s, c, 1.0
+    out = J @ S @ np.swapaxes(J, -1, -2)
+    return (out + np.swapaxes(out, -1, -2)) / 2
+
+
+def per_metre_twist_noise(model, vx: float, vtheta: float) -> NDArray[np.float64]:
+    """The compounded per-metre noise Q (3 × 3, PSD; m²/m, m·rad/m, rad²/m) of a model at (vx, vθ).
+
+    Quadratic model: :func:`jou_lib.models.accumulator.per_metre_noise`; physical model:
+    ``diag(q_long, q_lat, q_θ)``.
+    """
+    if is_physical(model):
+        return np.array(model.params.Q, dtype=float)
+    return per_metre_noise(model, vx, vtheta)
+
+
+def model_covariance(model, vx: float, vtheta: float, distance: float, scaling: str = "linear") -> NDArray[np.float64]:
+    """The model's covariance (3 × 3, PSD) of the error over ``distance`` m driven at (vx, vθ).
+
+    ``'linear'``: (4.68), ``Σ(d0) · d/d0`` (a quadratic model's Σ(d0) made PSD first,
+    :func:`~jou_lib.models.accumulator.nearest_psd`; a physical model's Σ(d0) is its compounded covariance
+    over d0 with the readout). ``'compounded'``: the per-metre noise compounded over ``distance`` on
+    the arc of (vx, vθ) (:func:`jou_lib.models.physical.noise_design`), plus a physical model's readout.
+    These are what :class:`~jou_lib.models.accumulator.UncertaintyAccumulator` reaches after driving
+    ``distance`` on that arc from an update.
+    """
+    from .physical import PhysicsParams, noise_design, predict_cov
+
+    if scaling not in SCALINGS:
+        raise ValueError(f"scaling must be one of {SCALINGS}, got {scaling!r}")
+    d = float(distance)
+    if not (math.isfinite(d) and d >= 0):
+        raise ValueError(f"distance must be a finite number >= 0 m, got {distance!r}")
+    v = vx if vx != 0 else 1.0
+    if is_physical(model):
+        pm = model.params
+        if scaling == "linear":
+            return nearest_psd(predict_cov(pm, v, vtheta, model.d0) * (d / model.d0))
+        return nearest_psd(predict_cov(pm, v, vtheta, d)) if d > 0 else np.zeros((3, 3))
+    if scaling == "linear":
+        y = contribution(model, v, vtheta, d) if isinstance(model, QuadraticModel) else (
+            np.asarray(model.side(v).evaluate(vtheta), dtype=float) * (d / model.d0))  # fmt: skip
+        return nearest_psd(vec_to_cov(np.asarray(y)[3:]))
+    zero = PhysicsParams(scale=0.0, drift=0.0, turn_bias=0.0)
+    Q = per_metre_noise(model, v, vtheta)
+    return nearest_psd(vec_to_cov(noise_design(zero, v, vtheta, d) @ cov_to_vec(Q))) if d > 0 else np.zeros((3, 3))
+
+
+def twist_covariance(Q: ArrayLike, speed: ArrayLike, period: float) -> NDArray[np.float64]:
+    """The covariance of the velocity averaged over one message period: ``Q |v| / Δt``.
+
+    Parameters
+    ----------
+    Q : array, shape (..., 3, 3)
+        Per-metre covariance in the robot frame (m²/m, m·rad/m, rad²/m).
+    speed : array, shape (...)
+        |v| (m/s) during the period.
+    period : float
+        Δt (s), the message period.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ((m/s)², (m/s)(rad/s), (rad/s)²) for (vx, vy, wz) — see the module docstring.
+
+    Examples
+    --------
+    >>> float(twist_covariance(np.eye(3) * 1e-6, 0.5, 0.02)[0, 0])
+    2.5e-05
+    """
+    if not (math.isfinite(period) and period > 0):
+        raise ValueError(f"period must be > 0 s, got {period!r}")
+    v = np.abs(np.asarray(speed, dtype=float))
+    return np.asarray(Q, dtype=float) * (v / period)[..., None, None]
+
+
+def fitted_vtheta_range(model, vx: float) -> tuple[float, float] | None:
+    """The range of commanded vθ (rad/s) the model was fitted on, for the side of ``vx``.
+
+    A quadratic model's side lists the vθ of its groups (MODEL.yaml ``vtheta``); a physical model
+    (or a quadratic one written without them) stores none: ``None`` (not checked).
+    """
+    if is_physical(model):
+        return None
+    side = model.side(vx) if hasattr(model, "side") else (model.forward if vx >= 0 else model.backward)
+    vts = tuple(getattr(side, "vtheta", ()) or ())
+    if not vts:
+        return None
+    return float(min(vts)), float(max(vts))

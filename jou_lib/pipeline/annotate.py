@@ -1,0 +1,341 @@
+"""``jou annotate``: a copy of a bag in which the odometry under test carries the model's uncertainty
+in its standard covariance fields, where a ROS localisation node looks for it.
+
+For every ``nav_msgs/Odometry`` message of the setup's ``topics.odom_filtered``:
+
+* ``pose.covariance`` — the §7 accumulation (eqs. 7.1–7.3, :class:`~jou_lib.models.accumulator.UncertaintyAccumulator`,
+  as ``jou apply``): the covariance of the pose relative to the last update, reset (Σ := 0) every
+  ``update_distance`` m driven (the thesis's SLAM: 0.15 m), or growing from the start of the bag
+  (``update_distance = inf``). With ``include_mean`` it is the second moment ``Σ + ē ēᵀ`` about the
+  message's own pose, ē the model's mean error accumulated since the update (the message's pose is
+  **not** corrected — the messages differ from the source only in their covariance fields — so the
+  spread Σ alone ignores the odometry's systematic error; see the README). Rotated from the robot
+  frame into ``header.frame_id`` by the message's yaw (:func:`jou_lib.models.ros_covariance.robot_to_parent`).
+* ``twist.covariance`` — the per-distance model at the message's velocity, converted to a
+  covariance of the velocity averaged over the message period: ``Σ_twist = Q(vx, vθ) · |v| / Δt``
+  (Q the compounded per-metre noise, |v| the message's speed, Δt the median period of the
+  messages' header stamps; :mod:`jou_lib.models.ros_covariance` derives it).
+* Both in ROS order (x, y, z, roll, pitch, yaw), row-major 36 doubles, the planar block in rows and
+  columns 0, 1, 5, z/roll/pitch at the small variance 1e-6 robot_localization's documentation
+  recommends for planar robots (:data:`jou_lib.models.ros_covariance.UNUSED_VARIANCE`). Symmetric PSD.
+
+**The velocity** of a message is the command in force (the last ``topics.cmd_vel`` message received
+at or before it), mapped to the model's calibration speed keeping the curvature, ``vθ' = wz·v_ref/|vx|``,
+as ``jou apply`` does; a setup without ``cmd_vel`` (groups by measured velocity) uses the odometry's own
+velocities, unmapped, as ``jou apply`` does (:func:`jou_lib.pipeline.apply.measured_velocities`).
+
+**Validity** (the §7 gate). A message keeps its original bytes, covariances included, when the model
+is not valid for it: the IMU not initialised or undecided (the thesis's rule on ``topics.odom_raw``
+against the odometry under test, :func:`imu_state`; a setup without ``odom_raw`` cannot apply it and
+every message counts as initialised, which the report says), or its vθ' outside the range the model
+was fitted on (a quadratic model's ``vtheta`` per side; a physical model stores none and is not
+checked). The accumulation carries on through an excursion with vθ' clipped to the fitted range, so
+the distance driven during it still counts. The counts are in :attr:`Annotation.counts`.
+
+Every other message of the bag is copied byte for byte with its connection (:func:`jou_lib.io.bags.rewrite.rewrite_bag`):
+ROS1 in, ROS1 out; ROS2 in (sqlite3 or MCAP), ROS2 out in the same storage.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..models.accumulator import SCALINGS, UncertaintyAccumulator
+# the §7 gate and the model's velocities are jou apply's (one rule for both)
+from .apply import REFERENCE_SPEED, UPDATE_DISTANCE_M, imu_state, measured_velocities, set_points
+from ..errors import JouError
+from ..io.formats.model import read_any_model
+from ..core.geometry import se2, yaw_from_quaternion
+from ..models.ros_covariance import UNUSED_VARIANCE, fitted_vtheta_range, per_metre_twist_noise, planar_to_ros, robot_to_parent, twist_covariance
+from ..io.setup import Setup, as_setup
+
+__all__ = [
+    "REASONS",
+    "Annotation",
+    "AnnotateResult",
+    "message_period",
+    "annotation_covariances",
+    "annotate_bag",
+]
+
+#: Why a message was, or was not, annotated (the keys of :attr:`Annotation.counts`).
+REASONS = ("annotated", "imu_not_initialised", "imu_undecided", "outside_range")
+_NS = 1_000_000_000
+
+
+def message_period(stamp_ns: NDArray[np.int64], time_ns: NDArray[np.int64] | None = None) -> float:
+    """Δt (s): the median positive interval of the header stamps (else of the receive times)."""
+    for t in (stamp_ns, time_ns):
+        if t is None or len(t) < 2:
+            continue
+        d = np.diff(np.asarray(t, dtype=np.int64))
+        d = d[d > 0]
+        if len(d):
+            return float(np.median(d)) / _NS
+    raise JouError("odometry", "needs at least two messages with increasing stamps to know its period")
+
+
+@dataclass(frozen=True)
+class Annotation:
+    """The covariances :func:`annotation_covariances` computed, one row per odometry message.
+
+    ``pose``, ``twist``: (n, 6, 6), ROS order, the pose in the header frame, the twist in the child
+    frame; ``pose_robot``: (n, 3, 3) the planar pose covariance in the robot frame (before the
+    rotation); ``mean_error``: (n, 3) ē since the last update (robot frame); ``valid``: (n,) whether
+    the message is annotated; ``update``: (n,) an update (Σ := 0 after it) at this message;
+    ``counts``: message counts per reason of :data:`REASONS`; ``imu_ok``: the §7 verdict (None:
+    undecided; True also when the rule cannot be applied, ``imu_rule`` False); ``velocity_source``:
+    ``'cmd_vel'`` or ``'odometry'``; ``period_s``: Δt; ``vtheta_range``: side → fitted range or None.
+    """
+
+    pose: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    pose_robot: NDArray[np.float64]
+    mean_error: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    update: NDArray[np.bool_]
+    counts: dict
+    imu_ok: bool | None
+    imu_rule: bool
+    velocity_source: str
+    period_s: float
+    n_updates: int
+    n_projected: int
+    vtheta_range: dict
+    scaling: str
+    update_distance: float
+    include_mean: bool
+
+
+def _between(a, b):
+    """a⁻¹ ⊕ b: pose b seen from pose a."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return (c * dx + s * dy, -s * dx + c * dy, math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2])))
+
+
+def annotation_covariances(
+    model,
+    filt: pd.DataFrame,
+    raw: pd.DataFrame | None = None,
+    cmd: pd.DataFrame | None = None,
+    *,
+    scaling: str = "linear",
+    update_distance: float = UPDATE_DISTANCE_M,
+    reference_speed: float = REFERENCE_SPEED,
+    include_mean: bool = False,
+    unused_variance: float = UNUSED_VARIANCE,
+) -> Annotation:
+    """The pose and twist covariances of each odometry message (module docstring), from tables.
+
+    Parameters
+    ----------
+    model : QuadraticModel or PhysicalModel
+    filt : DataFrame
+        The odometry under test (:func:`jou_lib.io.bags.read_topics` schema: ``stamp_ns``, ``time_ns``,
+        ``x y qx qy qz qw vx vy wz`` …), in bag order.
+    raw : DataFrame, optional
+        The raw encoder odometry for the IMU rule; None: the rule is not applied.
+    cmd : DataFrame, optional
+        The commands (``time_ns``, ``vx``, ``wz``); None: the odometry's own velocities
+        (:func:`jou_lib.pipeline.apply.measured_velocities`), for a model grouped by measured velocity.
+    scaling : {'linear', 'compounded'}
+        How the pose covariance grows with distance (:mod:`jou_lib.models.accumulator`).
+    update_distance : float
+        m driven between updates (Σ := 0); ``inf``: never, Σ grows from the first message.
+    reference_speed : float
+        m/s, the model's calibration speed.
+    include_mean : bool
+        Write ``Σ + ē ēᵀ`` (the second moment about the uncorrected pose) instead of Σ.
+    unused_variance : float
+        The variance of z, roll, pitch and their rates.
+
+    Returns
+    -------
+    Annotation
+    """
+    if scaling not in SCALINGS:
+        raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
+    if not (update_distance > 0):  # inf allowed, nan not
+        raise JouError("update distance", f"must be > 0 m (or inf: never reset), got {update_distance}")
+    if not (math.isfinite(reference_speed) and reference_speed > 0):
+        raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
+    n = len(filt)
+    if n == 0:
+        raise JouError(filt.attrs.get("topic", "odometry"), "no messages")
+    t = filt["time_ns"].to_numpy(np.int64)
+    yaw = yaw_from_quaternion(*(filt[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
+    poses = np.column_stack([filt["x"].to_numpy(float), filt["y"].to_numpy(float), yaw])
+    period = message_period(filt["stamp_ns"].to_numpy(np.int64), t)
+
+    imu_rule = raw is not None
+    imu_ok = imu_state(raw, filt) if imu_rule else True
+    gate = bool(imu_ok)
+    if cmd is not None:  # a setup that groups by command: the command in force, mapped to the calibration speed
+        vx_m, vt_m = set_points(t, None, None, cmd, reference_speed)
+    else:  # by measured velocity: the odometry's own, as the groups were binned
+        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), se2(*poses.T))
+    ranges = {"forward": fitted_vtheta_range(model, 1.0), "backward": fitted_vtheta_range(model, -1.0)}
+    fw, bw = ranges["forward"] or (-np.inf, np.inf), ranges["backward"] or (-np.inf, np.inf)
+    lo = np.where(vx_m >= 0, fw[0], bw[0])
+    hi = np.where(vx_m >= 0, fw[1], bw[1])
+    in_range = (vt_m >= lo - 1e-9) & (vt_m <= hi + 1e-9)
+    vt_use = np.clip(vt_m, lo, hi)
+    valid = in_range & gate
+    counts = dict.fromkeys(REASONS, 0)
+    counts["annotated"] = int(valid.sum())
+    if not gate:
+        counts["imu_undecided" if imu_ok is None else "imu_not_initialised"] = n
+    else:
+        counts["outside_range"] = int((~in_range).sum())
+
+    acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
+    S_robot = np.zeros((n, 3, 3))
+    mean = np.zeros((n, 3))
+    update = np.zeros(n, dtype=bool)
+    since, n_updates = 0.0, 0
+    ekf_anchor = corr_anchor = tuple(float(v) for v in poses[0])
+    for i in range(n):
+        pose = tuple(float(v) for v in poses[i])
+        st = acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate)
+        since += st.distance
+        S_robot[i] = st.cov
+        # ē = p(C⁻¹ E): the EKF's motion E since the update seen from the corrected motion C
+        mean[i] = _between(_between(corr_anchor, tuple(st.pose)), _between(ekf_anchor, pose))
+        if since >= update_distance:
+            update[i] = True
+            n_updates += 1
+            acc.reset(st.pose)
+            acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate)  # re-anchor at this EKF pose
+            ekf_anchor, corr_anchor = pose, tuple(float(v) for v in st.pose)
+            since = 0.0
+    S_out = S_robot + np.einsum("ni,nj->nij", mean, mean) if include_mean else S_robot
+    pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), unused_variance)
+
+    cache: dict = {}
+    Q = np.empty((n, 3, 3))
+    for i in range(n):
+        key = (bool(vx_m[i] >= 0), float(vt_use[i]))
+        if key not in cache:
+            cache[key] = per_metre_twist_noise(model, float(vx_m[i]), float(vt_use[i]))
+        Q[i] = cache[key]
+    speed = np.hypot(filt["vx"].to_numpy(float), filt["vy"].to_numpy(float))
+    twist6 = planar_to_ros(twist_covariance(Q, speed, period), unused_variance)
+    return Annotation(pose6, twist6, S_out, mean, valid, update, counts, imu_ok, imu_rule,
+                      "cmd_vel" if cmd is not None else "odometry", period, n_updates, acc.n_projected, ranges,
+                      scaling, float(update_distance), bool(include_mean))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class AnnotateResult:
+    """What :func:`annotate_bag` did: the covariances, and the copy written."""
+
+    annotation: Annotation
+    out: Path
+    storage: str
+    compression: str
+    n_messages: int
+    n_edited: int
+    topic: str
+    notes: list = field(default_factory=list)
+
+
+def _check_topic(bag: Path, present: dict, topic: str, role: str, msgtypes: tuple[str, ...]) -> None:
+    if topic not in present:
+        listing = ", ".join(sorted(present)) or "none"
+        raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag ({role} of the setup; topics present: {listing})")
+    if present[topic] not in msgtypes:
+        raise JouError(f"{bag.name}: {topic}", f"{role} must be {' or '.join(msgtypes)}, got {present[topic]}")
+
+
+def annotate_bag(
+    model,
+    bag: str | os.PathLike,
+    out: str | os.PathLike,
+    setup: Setup | str | os.PathLike | None = None,
+    *,
+    scaling: str = "linear",
+    update_distance: float = UPDATE_DISTANCE_M,
+    reference_speed: float = REFERENCE_SPEED,
+    include_mean: bool = False,
+) -> AnnotateResult:
+    """Write a copy of ``bag`` whose odometry under test carries the model's covariances.
+
+    Parameters
+    ----------
+    model : model or path
+        A quadratic or physical model, or the path of its YAML.
+    bag : path
+        A ROS1 ``*.bag`` or a ROS2 bag (folder, ``*.db3``, ``*.mcap``).
+    out : path
+        The copy (``*.bag`` for ROS1; a folder for ROS2, same storage). Written atomically.
+    setup : Setup or path, optional
+        The topics (default: the thesis's Jackal, :data:`jou_lib.io.setup.DEFAULT_SETUP`).
+    scaling, update_distance, reference_speed, include_mean
+        As :func:`annotation_covariances`.
+
+    Returns
+    -------
+    AnnotateResult
+
+    Raises
+    ------
+    JouError
+        A missing or unreadable model, bag or setup, a topic of the setup missing from the bag or of
+        the wrong type, a bad argument, a failure to write.
+    """
+    from ..io.bags import list_topics, read_topics  # only the bag module imports rosbags
+    from ..io.bags.rewrite import rewrite_bag
+
+    if isinstance(model, (str, os.PathLike)):
+        model = read_any_model(model)
+    setup = as_setup(setup)
+    bag = Path(bag)
+    if not bag.exists():
+        raise JouError(str(bag), "no such file or directory")
+    tp = setup.topics
+    present = list_topics(bag)
+    _check_topic(bag, present, tp.odom_filtered, "topics.odom_filtered", ("nav_msgs/msg/Odometry",))
+    need = [tp.odom_filtered]
+    notes = []
+    if tp.odom_raw is not None:
+        _check_topic(bag, present, tp.odom_raw, "topics.odom_raw", ("nav_msgs/msg/Odometry",))
+        need.append(tp.odom_raw)
+    else:
+        notes.append("the setup has no topics.odom_raw: the IMU rule (§7) cannot be applied, every message counts as IMU-initialised")
+    if tp.cmd_vel is not None:
+        _check_topic(bag, present, tp.cmd_vel, "topics.cmd_vel", ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"))
+        need.append(tp.cmd_vel)
+    else:
+        notes.append("the setup has no topics.cmd_vel: the model's velocity is the odometry's own (measured velocity, as its groups)")
+    tables = read_topics(bag, need)
+    filt = tables[tp.odom_filtered]
+    ann = annotation_covariances(
+        model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables.get(tp.cmd_vel) if tp.cmd_vel else None,
+        scaling=scaling, update_distance=update_distance, reference_speed=reference_speed, include_mean=include_mean,
+    )  # fmt: skip
+    times = filt["time_ns"].to_numpy(np.int64)
+    stamps = filt["stamp_ns"].to_numpy(np.int64)
+    pose36 = ann.pose.reshape(-1, 36)
+    twist36 = ann.twist.reshape(-1, 36)
+    where = f"{bag.name}: {tp.odom_filtered}"
+
+    def edit(k: int, time_ns: int, msg) -> bool:
+        if k >= len(times) or time_ns != times[k] or msg.header.stamp.sec * _NS + msg.header.stamp.nanosec != stamps[k]:
+            raise JouError(where, f"message {k} is not the one read before (receive time {time_ns}); the bag changed while being read?")
+        if not ann.valid[k]:
+            return False
+        msg.pose.covariance = pose36[k].copy()
+        msg.twist.covariance = twist36[k].copy()
+        return True
+
+    rep = rewrite_bag(bag, out, {tp.odom_filtered: edit})
+    return AnnotateResult(ann, rep.path, rep.storage, rep.compression, rep.n_messages,
+                          rep.n_edited.get(tp.odom_filtered, 0), tp.odom_filtered, notes)  # fmt: skip

@@ -1,0 +1,284 @@
+"""``jou apply``: the thesis's §7 proposal run over a bag — corrected poses and covariances between
+SLAM-like updates, gated on the IMU state (eqs. 7.1–7.3, :mod:`jou_lib.models.accumulator`).
+
+The bag's ``/odometry/filtered`` poses are fed to :class:`~jou_lib.models.accumulator.UncertaintyAccumulator`
+one by one with the commanded velocities of ``/cmd_vel`` (the last command received at or before
+each pose). The thesis's SLAM updated every 15 cm driven: at each update the accumulated covariance
+is what a SLAM would take (the row is flagged ``update``), then Σ := 0. The bag holds no SLAM pose,
+so the corrected pose carries on through an update (a SLAM would replace it).
+
+* **IMU gate** (§7): the thesis's rule (:func:`~jou_lib.models.accumulator.imu_initialised`) on the raw and
+  filtered positions from the bag start (the filtered interpolated to the raw header stamps, as in
+  :mod:`jou_lib.pipeline.legs`); offline, the verdict after the first 5 cm applies to the whole bag. IMU not
+  initialised, or undecided (the robot never drove 5 cm): the model is not applied.
+* **Commands**: the model is calibrated at one speed (``reference_speed``, the thesis's 0.5 m/s); the
+  commands are mapped to it keeping the curvature, ``vθ' = wz · v_ref/|vx|``, so the ramps of a
+  smooth start and stop count as the set point they belong to (rounded to 1e-3 rad/s).
+* **A valid covariance**: with the linear scaling of a quadratic model a non-PSD covariance
+  increment (the six entries are fitted independently) is replaced by its nearest PSD matrix and
+  counted; compounded and physical covariances are PSD by construction. Every Σ written is PSD.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..io.common import atomic_write, check_output, refuse_inputs
+from ..io.formats.model import read_any_model
+from ..models.accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
+from ..errors import JouError
+from ..core.geometry import p, yaw_from_quaternion
+from ..models.quadratic import QuadraticModel
+from ..models.physical import PhysicalModel
+from ..io.setup import Setup, as_setup
+
+__all__ = [
+    "POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "STOP_SPEED", "imu_state", "commands_in_force", "set_points",
+    "measured_velocities",
+    "apply_model", "write_poses",
+]  # fmt: skip
+
+#: Columns of ``POSES.csv``: SI units, covariance of the corrected pose (m², m·rad, rad²).
+POSES_COLUMNS = (
+    "stamp_ns", "x", "y", "theta", "c_xx", "c_xy", "c_xtheta", "c_yy", "c_ytheta", "c_thetatheta",
+    "applied", "since_update", "update", "ekf_x", "ekf_y", "ekf_theta",
+)  # fmt: skip
+#: The thesis's SLAM updated after every 15 cm driven.
+UPDATE_DISTANCE_M = 0.15
+#: The speed the thesis's model was calibrated at (m/s).
+REFERENCE_SPEED = 0.5
+#: Below this |vx| (m/s) a command is a stop.
+STOP_SPEED = 1e-3
+
+
+def _planar(df: pd.DataFrame) -> np.ndarray:
+    yaw = yaw_from_quaternion(*(df[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
+    return np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw])
+
+
+def imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
+    """The §7 rule from the start of the bag: raw positions against the filtered ones interpolated to
+    the raw header stamps (:func:`jou_lib.models.accumulator.imu_initialised`); None when undecided."""
+    if len(raw) < 2 or len(filt) < 2:
+        return None
+    rs, fs = raw["stamp_ns"].to_numpy(np.int64), filt["stamp_ns"].to_numpy(np.int64)
+    inside = (rs >= fs.min()) & (rs <= fs.max())
+    if not inside.any():
+        return None
+    order = np.argsort(fs, kind="stable")
+    f_xy = np.column_stack([np.interp(rs[inside], fs[order], filt[c].to_numpy(float)[order]) for c in ("x", "y")])
+    r_xy = raw[["x", "y"]].to_numpy(float)[inside]
+    return imu_initialised(r_xy, f_xy, IMU_MIN_DISTANCE_M, IMU_MIN_DIFFERENCE_M)
+
+
+def commands_in_force(time_ns: NDArray[np.int64], cmd: pd.DataFrame) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The commanded (vx, wz) in force at each ``time_ns``: the last cmd_vel message received at or
+    before it (``time_ns``, ``vx``, ``wz`` columns); none yet, or no commands at all: a stop."""
+    t = np.asarray(time_ns, dtype=np.int64)
+    if not len(cmd):
+        return np.zeros(len(t)), np.zeros(len(t))
+    k = np.searchsorted(cmd["time_ns"].to_numpy(np.int64), t, side="right") - 1
+    vx = np.where(k >= 0, cmd["vx"].to_numpy(float)[np.maximum(k, 0)], 0.0)
+    wz = np.where(k >= 0, cmd["wz"].to_numpy(float)[np.maximum(k, 0)], 0.0)
+    return vx, wz
+
+
+def set_points(
+    time_ns: NDArray[np.int64],
+    vx: NDArray[np.float64] | None,
+    wz: NDArray[np.float64] | None,
+    cmd: pd.DataFrame | None = None,
+    reference_speed: float = REFERENCE_SPEED,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The model's (vx, vθ) for each message: the command in force, mapped to the calibration speed.
+
+    With ``cmd`` (a cmd_vel table) the command is :func:`commands_in_force`; without, the given ``vx``,
+    ``wz``. A stop (|vx| ≤ :data:`STOP_SPEED`) maps to (v_ref, 0); a motion to
+    ``(sign(vx) v_ref, wz·v_ref/|vx|)`` with vθ' rounded to 1e-3 rad/s (the ramps of a smooth start
+    count as their set point).
+    """
+    if cmd is not None:
+        vx_c, wz_c = commands_in_force(time_ns, cmd)
+    else:
+        vx_c, wz_c = np.asarray(vx, dtype=float), np.asarray(wz, dtype=float)
+    moving = np.abs(vx_c) > STOP_SPEED
+    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
+    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+    return vx_m, vt_m
+
+
+def measured_velocities(stamp_ns: NDArray[np.int64], poses: NDArray[np.float64], window_s: float = 0.5) -> tuple[NDArray, NDArray]:
+    """The odometry's own velocities at each sample: vx (m/s, signed along the heading) and vθ
+    (rad/s), central differences over ``window_s`` (the samples ``window_s / 2`` before and after),
+    for a model whose groups are measured velocity bins (``groups.by: measured``).
+
+    Parameters
+    ----------
+    stamp_ns : int array (n,)
+    poses : array (n, 3, 3), SE(2)
+    """
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    pose = p(np.asarray(poses, dtype=float))
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    half = int(window_s * 0.5e9)
+    lo = np.clip(np.searchsorted(t, t - half, side="left"), 0, len(t) - 1)
+    hi = np.clip(np.searchsorted(t, t + half, side="right") - 1, 0, len(t) - 1)
+    dt = np.maximum((t[hi] - t[lo]) * 1e-9, 1e-9)
+    dxy = pose[hi, :2] - pose[lo, :2]
+    heading = np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+    vx = np.sum(dxy * heading, axis=1) / dt
+    vth = (pose[hi, 2] - pose[lo, 2]) / dt
+    return vx, vth
+
+
+def apply_model(
+    model: QuadraticModel | PhysicalModel | str | os.PathLike,
+    bag: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    scaling: str = "linear",
+    update_distance: float = UPDATE_DISTANCE_M,
+    reference_speed: float = REFERENCE_SPEED,
+    *,
+    setup: Setup | str | os.PathLike | None = None,
+) -> pd.DataFrame:
+    """Corrected poses and covariances over a bag between SLAM-like updates (module docstring).
+
+    Parameters
+    ----------
+    model : model or path
+        A :class:`~jou_lib.models.quadratic.QuadraticModel`, a :class:`~jou_lib.models.physical.PhysicalModel`, or the
+        path of a MODEL.yaml or physical model YAML.
+    bag : path
+        A bag with the setup's odometry under test (``odom_filtered``), its raw odometry (if the
+        setup has one: the IMU gate) and its commands (``cmd_vel``, for a setup that groups by
+        command; a setup that groups by measured velocity takes the velocities from the
+        odometry itself, :func:`measured_velocities`).
+    out : path, optional
+        Where to write POSES.csv (columns :data:`POSES_COLUMNS`), atomically.
+    scaling : {'linear', 'compounded'}
+        How the covariance grows with distance (:mod:`jou_lib.models.accumulator`).
+    update_distance : float
+        m driven between two updates (Σ := 0); the thesis's SLAM: 0.15 m.
+    reference_speed : float
+        m/s, the speed the model was calibrated at (commands only).
+    setup : Setup or path, optional
+        Default: the thesis's Jackal.
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`POSES_COLUMNS`, one row per filtered odometry message. ``attrs``: imu_ok,
+        n_updates, n_projected (non-PSD increments replaced), scaling, model kind, notes (lines of
+        text: a quadratic model applied at commanded vθ outside the range it was fitted on).
+
+    Raises
+    ------
+    JouError
+        A missing file or topic, a ``/cmd_vel`` without messages, an unreadable model, a bad
+        argument, an ``out`` that is one of the inputs.
+    """
+    from ..io.bags import list_topics, read_topics  # only the bag module imports rosbags
+
+    if scaling not in SCALINGS:
+        raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
+    if not 0 < update_distance < np.inf:
+        raise JouError("update distance", f"must be a finite number > 0 m, got {update_distance}")
+    if not 0 < reference_speed < np.inf:
+        raise JouError("reference speed", f"must be a finite number > 0 m/s, got {reference_speed}")
+    if out is not None:  # before any work: a bad output path, or one that is an input
+        check_output(out)
+        refuse_inputs([out], [bag, model if isinstance(model, (str, os.PathLike)) else None])
+    if isinstance(model, (str, os.PathLike)):
+        model = read_any_model(model)
+    bag = Path(bag)
+    if not bag.exists():
+        raise JouError(str(bag), "no such file")
+    setup = as_setup(setup)
+    t = setup.topics
+    present = list_topics(bag)
+    command = setup.groups.by == "command"
+    need = tuple(x for x in (t.odom_filtered, t.odom_raw, t.cmd_vel if command else None) if x is not None)
+    for topic in need:
+        if topic not in present:
+            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
+    tables = read_topics(bag, need)
+    filt = tables[t.odom_filtered]
+    if len(filt) == 0:
+        raise JouError(f"{bag.name}: {t.odom_filtered}", "no messages")
+    if command and len(tables[t.cmd_vel]) == 0:  # without commands every pose would get the forward, straight model
+        raise JouError(f"{bag.name}: {t.cmd_vel}", "no messages: the commanded velocities choose the model's side and vtheta")
+    imu_ok = imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
+    poses = _planar(filt)
+    t_f = filt["time_ns"].to_numpy(np.int64)
+    if command:
+        moving = np.abs(commands_in_force(t_f, tables[t.cmd_vel])[0]) > STOP_SPEED
+        vx_m, vt_m = set_points(t_f, None, None, tables[t.cmd_vel], reference_speed)
+    else:
+        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), poses)
+        moving = np.abs(vx_m) > STOP_SPEED
+
+    acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
+    out_rows = np.empty((len(poses), len(POSES_COLUMNS)))
+    since, n_updates = 0.0, 0
+    apply = bool(imu_ok)
+    for i, pose in enumerate(poses):
+        st = acc.step(pose, vx_m[i], vt_m[i], apply)
+        since += st.distance
+        upd = since >= update_distance
+        c = st.cov
+        out_rows[i] = (t_f[i], *st.pose, c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2],
+                       st.applied, since, upd, *pose)  # fmt: skip
+        if upd:
+            n_updates += 1
+            acc.reset(st.pose)
+            acc.step(pose, vx_m[i], vt_m[i], apply)  # re-anchor at this EKF pose
+            since = 0.0
+    notes = _range_notes(model, vx_m, vt_m, moving) if apply else []
+    df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
+    df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
+    df = df.astype({"applied": bool, "update": bool})
+    df.attrs.update(imu_ok=imu_ok, n_updates=n_updates, n_projected=acc.n_projected, scaling=scaling,
+                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name, notes=notes)  # fmt: skip
+    if out is not None:
+        write_poses(df, out)
+    return df
+
+
+def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray) -> list[str]:
+    """Where a quadratic model is applied outside the vθ it was fitted on (its extrapolation)."""
+    if not isinstance(model, QuadraticModel):
+        return []
+    notes = []
+    for side, sel in (("forward", moving & (vx_m >= 0)), ("backward", moving & (vx_m < 0))):
+        if not sel.any():
+            continue
+        fitted = getattr(model, side).vtheta
+        used = vt_m[sel]
+        if not fitted:
+            notes.append(f"the model's {side} side records no fitted vtheta: cannot tell whether the commands "
+                         f"(vtheta {used.min():g} … {used.max():g} rad/s) lie inside its range")  # fmt: skip
+            continue
+        lo, hi = min(fitted), max(fitted)
+        out = (used < lo - 1e-9) | (used > hi + 1e-9)
+        if out.any():
+            notes.append(
+                f"{int(out.sum())} of {int(sel.sum())} {side} poses are commanded at vtheta {used[out].min():g} … "
+                f"{used[out].max():g} rad/s, outside the fitted range [{lo:g}, {hi:g}]: the model is extrapolated there"
+            )
+    return notes
+
+
+def write_poses(df: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Write POSES.csv atomically (floats in full precision, booleans true/false)."""
+    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(POSES_COLUMNS) + "\n")
+        for rec in df[list(POSES_COLUMNS)].itertuples(index=False):
+            fh.write(",".join(
+                ("true" if v else "false") if isinstance(v, (bool, np.bool_)) else
+                str(int(v)) if isinstance(v, (int, np.integer)) else repr(float(v)) for v in rec
+            ) + "\n")  # fmt: skip

@@ -1,0 +1,310 @@
+"""Where a tracked body sits on a differential-drive robot, from the motion: ``body_in_base``.
+
+A motion-capture or laser tracker follows a body B (a marker set, a reflector triplet) rigidly
+attached to the robot, not base_link itself. SPEC §5 states its pose in base_link as
+``body_in_base: [x, y, yaw]`` (m, m, rad) — ``T_base_B = se2(x, y, yaw)``, so that
+``p_B = p_base + R(θ_base) (x, y)`` and ``θ_B = θ_base + yaw``. This module estimates it from a log.
+
+The constraint is the one every differential-drive (and, slip aside, skid-steer) base obeys: its
+reference point — the midpoint of the wheel axle — has **no lateral velocity**. With ``u`` the
+body's velocity in the body frame, ``ω`` the yaw rate and ``(bx, by, φ)`` the body's pose in
+base_link, the base point's velocity in base_link is
+
+    ``R(φ) u − ω J b = (v, 0)``,  ``J b = (−by, bx)``,
+
+i.e. (lateral) ``sin φ · u_x + cos φ · u_y − ω bx = 0`` and (forward)
+``cos φ · u_x − sin φ · u_y = v − ω by``.
+
+* The lateral equation involves the tracker alone. For each candidate ``(sin φ, cos φ)`` it is
+  linear in ``bx``; eliminating ``bx`` leaves a 2 × 2 symmetric eigenproblem whose smallest
+  eigenvector is ``(sin φ, cos φ)`` (a constrained least squares, exact, no iteration). It
+  determines ``φ`` up to π and ``bx`` (up to the same sign). ``bx`` needs turning while driving or
+  turning in place; ``φ`` needs driving.
+* The forward equation needs the base's speed ``v``, i.e. the wheel odometry on the tracker's
+  clock: regressed as ``f = k · v_odo − ω by`` it gives ``by`` and the odometry's distance scale
+  ``k`` (tracker metres per odometry metre), and resolves the π of ``φ`` (the base drives along +x
+  when the wheels say forward). ``by`` needs turning in place (ω varying independently of v);
+  without odometry ``by`` is not identified (reported 0) and the π is resolved by assuming the
+  robot mostly drives forward.
+
+Signals are derived on a uniform grid by Savitzky–Golay filters (:func:`scipy.signal.savgol_filter`)
+as in :mod:`jou_lib.pipeline.clock`; standard errors by a delete-a-block jackknife (8 blocks), which allows
+for the residuals' correlation in time. Pure numpy/scipy, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import savgol_filter
+
+from ..errors import JouError
+
+__all__ = ["MIN_TURN_RMS", "BodyMotion", "BodyOffset", "body_motion", "solve_body_in_base", "estimate_body_in_base"]
+
+_BLOCKS = 8
+
+#: Below this rms yaw rate (rad/s) over the moving samples a log does not turn enough to locate the
+#: body's x and y (the PHIL trial 6, straight driving, has 0.015 rad/s; the others 0.2–0.6).
+MIN_TURN_RMS = 0.05
+
+
+@dataclass(frozen=True)
+class BodyMotion:
+    """Per-sample rows of the two constraints, from one log (see :func:`body_motion`).
+
+    Attributes
+    ----------
+    ux, uy : (m,) the body's velocity in its own frame (m/s)
+    w : (m,) yaw rate (rad/s)
+    v_odo : (m,) or None — the odometry's signed speed on the tracker's clock (m/s)
+    where : str
+    """
+
+    ux: NDArray[np.float64]
+    uy: NDArray[np.float64]
+    w: NDArray[np.float64]
+    v_odo: NDArray[np.float64] | None
+    where: str
+
+
+@dataclass(frozen=True)
+class BodyOffset:
+    """The body's pose in base_link and how well the log determines it.
+
+    Attributes
+    ----------
+    x, y : float, m
+    yaw : float, rad, in (−π, π]
+    sd_x, sd_y, sd_yaw : float
+        Jackknife standard errors (``nan`` for ``y`` when it is not identified).
+    x_identified : bool
+        False when the log hardly turns (rms yaw rate below :data:`MIN_TURN_RMS`): then ``x`` (and
+        ``y``) are 0 by convention, not estimates.
+    y_identified : bool
+        False without odometry or without turning (then ``y`` is 0 by convention, not an estimate).
+    scale : float
+        Tracker distance per odometry distance (``k``), ``nan`` without odometry.
+    lateral_rms : float
+        RMS of the lateral residual (m/s): the base point's lateral speed left unexplained (slip,
+        tracker noise, timing).
+    n_samples : int
+        Moving samples used.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    sd_x: float
+    sd_y: float
+    sd_yaw: float
+    x_identified: bool
+    y_identified: bool
+    scale: float
+    lateral_rms: float
+    n_samples: int
+
+    @property
+    def body_in_base(self) -> list[float]:
+        """``[x, y, yaw]`` as a setup file (SPEC §5) writes it."""
+        return [self.x, self.y, self.yaw]
+
+    def summary(self) -> str:
+        x = f"{self.x * 1e3:+.1f} ± {self.sd_x * 1e3:.1f} mm" if self.x_identified else "not identified (0: no turning)"
+        y = f"{self.y * 1e3:+.1f} ± {self.sd_y * 1e3:.1f} mm" if self.y_identified else "not identified (0)"
+        k = f", odometry distance scale {self.scale:.4f}" if math.isfinite(self.scale) else ""
+        return (
+            f"body_in_base x {x}, y {y}, yaw "
+            f"{math.degrees(self.yaw):+.2f} ± {math.degrees(self.sd_yaw):.2f} deg "
+            f"({self.n_samples} moving samples, lateral residual {self.lateral_rms * 1e3:.1f} mm/s{k})"
+        )
+
+
+def body_motion(
+    ref_t_ns: ArrayLike,
+    ref_pose: ArrayLike,
+    *,
+    odo_t_ns: ArrayLike | None = None,
+    odo_distance: ArrayLike | None = None,
+    clock_offset_ns: int = 0,
+    smooth_s: float = 0.1,
+    min_speed: float = 0.02,
+    min_yaw_rate: float = 0.1,
+    where: str = "reference",
+) -> BodyMotion:
+    """The constraint rows of one log: body-frame velocity, yaw rate and (optionally) odometry speed.
+
+    Parameters
+    ----------
+    ref_t_ns : int array, shape (m,)
+        The tracker's stamps (ns, its own clock), strictly increasing.
+    ref_pose : array, shape (m, 3)
+        ``[x, y, yaw]`` of the body in the tracker's world frame (m, m, rad).
+    odo_t_ns : int array, shape (n,), optional
+        The odometry's stamps (ns, the odometry's clock).
+    odo_distance : array, shape (n,), optional
+        The odometry's signed driven distance since its start (m), e.g. the cumulative sum of the
+        wheel increments.
+    clock_offset_ns : int
+        Added to the tracker's stamps to put them on the odometry's clock (SPEC §5).
+    smooth_s : float
+        Savitzky–Golay window (s) of the derivatives.
+    min_speed, min_yaw_rate : float
+        A sample is used when the body moves faster than ``min_speed`` (m/s) or turns faster than
+        ``min_yaw_rate`` (rad/s); standing still says nothing.
+    where : str
+        For errors.
+    """
+    P = np.asarray(ref_pose, dtype=float)
+    t = np.asarray(ref_t_ns)
+    if P.ndim != 2 or P.shape[1] != 3 or len(t) != len(P) or len(P) < 5:
+        raise JouError(where, f"reference poses must have shape (n >= 5, 3) with one stamp each, got {P.shape}")
+    if t.dtype.kind not in "iu" or np.any(np.diff(t) <= 0):
+        raise JouError(where, "reference stamps must be strictly increasing integer nanoseconds")
+    if not np.all(np.isfinite(P)):
+        raise JouError(where, "reference poses are not all finite")
+    t = t.astype(np.int64)
+    h = float(np.median(np.diff(t))) * 1e-9
+    ts = (t - t[0]) * 1e-9
+    grid = np.arange(0.0, ts[-1] + 0.5 * h, h)
+    w = max(5, int(round(smooth_s / h)) | 1)
+    if len(grid) < 2 * w:
+        raise JouError(where, f"too short for the body offset: {len(grid)} samples")
+    x, y, th = (np.interp(grid, ts, c) for c in (P[:, 0], P[:, 1], np.unwrap(P[:, 2])))
+    vx, vy, om = (savgol_filter(c, w, 2, deriv=1, delta=h) for c in (x, y, th))
+    c, s = np.cos(th), np.sin(th)
+    ux, uy = c * vx + s * vy, -s * vx + c * vy
+    # grid samples that a gap in the raw data would falsify, and the filter's edges, are not used
+    gap = 3.0 * h
+    j = np.clip(np.searchsorted(ts, grid, side="right"), 1, len(ts) - 1)
+    ok = (ts[j] - ts[j - 1]) <= gap
+    ok[: w // 2 + 1] = False
+    ok[-(w // 2 + 1) :] = False
+    v_odo = None
+    if (odo_t_ns is None) != (odo_distance is None):
+        raise ValueError("give both odo_t_ns and odo_distance, or neither")
+    if odo_t_ns is not None:
+        to = np.asarray(odo_t_ns).astype(np.int64)
+        so = np.asarray(odo_distance, dtype=float)
+        if len(to) != len(so) or len(to) < 2 or np.any(np.diff(to) <= 0):
+            raise JouError(where, "odometry stamps must be strictly increasing, one per distance")
+        tg = grid + (t[0] + int(clock_offset_ns) - to[0]) * 1e-9  # grid on the odometry's clock
+        ok &= (tg >= 0.0) & (tg <= (to[-1] - to[0]) * 1e-9)
+        d = np.interp(tg, (to - to[0]) * 1e-9, so)
+        v_odo = savgol_filter(d, w, 2, deriv=1, delta=h)
+    moving = ok & ((np.hypot(vx, vy) > min_speed) | (np.abs(om) > min_yaw_rate))
+    return BodyMotion(ux[moving], uy[moving], om[moving], None if v_odo is None else v_odo[moving], where)
+
+
+def _solve(ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> tuple[float, float, float, float, float, float]:
+    """(x, y, yaw, scale, lateral_rms, sign-resolved) of stacked rows; y = scale = nan without v."""
+    ww = float(w @ w)
+
+    def perp(a: NDArray) -> NDArray:  # remove the part explained by bx·ω
+        return a - w * (float(w @ a) / ww) if ww > 0 else a
+
+    px, py = perp(ux), perp(uy)
+    G = np.array([[px @ px, px @ py], [px @ py, py @ py]])
+    evals, evecs = np.linalg.eigh(G)
+    sphi, cphi = evecs[:, 0]  # smallest eigenvalue: minimises |sinφ px + cosφ py|²
+    phi = math.atan2(sphi, cphi)
+    # resolve φ vs φ + π by the sense of driving
+    f = math.cos(phi) * ux - math.sin(phi) * uy
+    if v is not None:
+        flip = float(f @ v) < 0
+    else:
+        flip = float(np.sum(f)) < 0
+    if flip:
+        phi = phi + math.pi if phi <= 0 else phi - math.pi
+    s, c = math.sin(phi), math.cos(phi)
+    lat = s * ux + c * uy
+    bx = float(w @ lat) / ww if ww > 0 else 0.0
+    rms = float(np.sqrt(np.mean((lat - w * bx) ** 2)))
+    if v is None:
+        return bx, math.nan, phi, math.nan, rms, 0.0
+    f = c * ux - s * uy
+    A = np.stack([v, -w], axis=1)
+    (k, by), *_ = np.linalg.lstsq(A, f, rcond=None)
+    return bx, float(by), phi, float(k), rms, 1.0
+
+
+def _wrap(a: NDArray | float) -> NDArray | float:
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) -> BodyOffset:
+    """``body_in_base`` from the rows of one or several logs of the same robot and body (pooled).
+
+    Raises
+    ------
+    JouError
+        Too few moving samples; no driving (φ undetermined); odometry given for some logs but
+        not for others. Without turning, x and y are reported as not identified.
+    """
+    if not motions:
+        raise ValueError("no motion given")
+    where = where or motions[0].where
+    has_v = [m.v_odo is not None for m in motions]
+    if any(has_v) and not all(has_v):
+        raise JouError(where, "give the odometry for every log or for none")
+    ux = np.concatenate([m.ux for m in motions])
+    uy = np.concatenate([m.uy for m in motions])
+    w = np.concatenate([m.w for m in motions])
+    v = np.concatenate([m.v_odo for m in motions]) if all(has_v) else None  # type: ignore[misc]
+    n = len(ux)
+    if n < 10 * _BLOCKS:
+        raise JouError(where, f"only {n} moving samples: too little motion to locate the body")
+    speed_rms = float(np.sqrt(np.mean(ux**2 + uy**2)))
+    w_rms = float(np.sqrt(np.mean(w**2)))
+    if speed_rms < 0.02:
+        raise JouError(where, f"the body hardly moves (rms speed {speed_rms:.3f} m/s): its yaw in base_link is undetermined")
+    turns = w_rms >= MIN_TURN_RMS
+    if not turns:  # x and y need turning: not identified; the yaw still is (by driving)
+        w = np.zeros_like(w)
+    bx, by, phi, k, rms, _ = _solve(ux, uy, w, v)
+    block = np.minimum((np.arange(n) * _BLOCKS) // n, _BLOCKS - 1)
+    est = []
+    for b in range(_BLOCKS):
+        keep = block != b
+        est.append(_solve(ux[keep], uy[keep], w[keep], None if v is None else v[keep]))
+    E = np.array([e[:3] for e in est])
+    E[:, 2] = phi + _wrap(E[:, 2] - phi)
+
+    def jk(a: NDArray) -> float:
+        return math.sqrt((_BLOCKS - 1) / _BLOCKS * float(np.sum((a - a.mean()) ** 2)))
+
+    y_ok = v is not None and turns
+    return BodyOffset(
+        x=bx if turns else 0.0, y=by if y_ok else 0.0, yaw=float(_wrap(phi)),
+        sd_x=jk(E[:, 0]) if turns else math.nan, sd_y=jk(E[:, 1]) if y_ok else math.nan, sd_yaw=jk(E[:, 2]),
+        x_identified=turns, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n,
+    )  # fmt: skip
+
+
+def estimate_body_in_base(
+    ref_t_ns: ArrayLike,
+    ref_pose: ArrayLike,
+    *,
+    odo_t_ns: ArrayLike | None = None,
+    odo_distance: ArrayLike | None = None,
+    clock_offset_ns: int = 0,
+    smooth_s: float = 0.1,
+    where: str = "reference",
+) -> BodyOffset:
+    """``body_in_base`` of one log: :func:`body_motion` then :func:`solve_body_in_base`.
+
+    Parameters are those of :func:`body_motion`.
+
+    Returns
+    -------
+    BodyOffset
+    """
+    m = body_motion(
+        ref_t_ns, ref_pose, odo_t_ns=odo_t_ns, odo_distance=odo_distance, clock_offset_ns=clock_offset_ns,
+        smooth_s=smooth_s, where=where,
+    )  # fmt: skip
+    return solve_body_in_base([m], where)
