@@ -25,7 +25,7 @@ report: data  ## run every notebook in order (fresh kernel each), write figures/
 	$(PY) tools/report.py
 
 test: data  ## unit tests, notebook checks (nbval, lax) and structure checks
-	$(PY) -m pytest -q tests notebooks --nbval-lax --nbval-sanitize-with tests/nbval_sanitize.cfg -p no:cacheprovider
+	$(PY) -m pytest -q -n auto --dist loadfile tests notebooks --nbval-lax --nbval-sanitize-with tests/nbval_sanitize.cfg -p no:cacheprovider
 
 lab: $(STAMP)  ## open JupyterLab on the notebooks
 	$(VENV)/bin/jupyter lab notebooks/

@@ -47,8 +47,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats as _sps
-from scipy.optimize import least_squares, lsq_linear
 
 from ..errors import JouError
 from ..core.geometry import compose, p, se2, se2_inv
@@ -401,6 +399,8 @@ class PhysicalFit:
         return predict(self.params, vx, vtheta, d, side)
 
     def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
+        from scipy import stats as _sps  # here: scipy is for fitting and intervals, not for using a model
+
         z = _sps.norm.ppf(0.5 + level / 2)
         return self.estimate[name] - z * self.stderr[name], self.estimate[name] + z * self.stderr[name]
 
@@ -466,6 +466,9 @@ def fit_physical_model(
     start : PhysicsParams, optional
         Starting values and the values of parameters not fitted (default: zero lever arm and errors).
     """
+    from scipy import stats as _sps  # here: only a fit needs scipy
+    from scipy.optimize import least_squares, lsq_linear
+
     used = [g for g in groups if g.imu_ok or not imu_ok_only]
     if len(used) < 3:
         raise JouError("physical fit", f"{len(used)} groups; at least 3 needed")

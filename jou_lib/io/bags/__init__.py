@@ -55,11 +55,32 @@ On the rosbags path the decoding of each message type is one small function (``_
 
 from __future__ import annotations
 
-from .codecs import SUPPORTED_MSGTYPES, columns
-from .export import EXPORT_FORMATS, export_bag, export_name
-from .reader import list_topics, read_topic, read_topics
-from .salvage import SalvageReport, salvage_bag
-from .writer import write_bag
+from typing import TYPE_CHECKING
+
+from ...lazy import lazy_namespace
+
+if TYPE_CHECKING:  # for type checkers and editors; at run time each name is imported when first used
+    from .codecs import SUPPORTED_MSGTYPES, columns
+    from .export import EXPORT_FORMATS, export_bag, export_name
+    from .reader import list_topics, read_topic, read_topics
+    from .salvage import SalvageReport, salvage_bag
+    from .writer import write_bag
+
+_EXPORTS = {
+    "SUPPORTED_MSGTYPES": ".codecs",
+    "columns": ".codecs",
+    "EXPORT_FORMATS": ".export",
+    "export_bag": ".export",
+    "export_name": ".export",
+    "list_topics": ".reader",
+    "read_topic": ".reader",
+    "read_topics": ".reader",
+    "SalvageReport": ".salvage",
+    "salvage_bag": ".salvage",
+    "write_bag": ".writer",
+}
+__getattr__, __dir__ = lazy_namespace(__name__, _EXPORTS)
+
 
 __all__ = [
     "SUPPORTED_MSGTYPES",

@@ -16,14 +16,16 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import lz4.frame
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 from rosbags.rosbag1.reader import normalize as _normalize_topic
 from rosbags.typesys.msg import normalize_msgtype as _normalize_ros1_msgtype
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from ...errors import JouError
 from .codecs import _Q, _TWIST, columns
@@ -534,6 +536,8 @@ class _FastTable:
         if order is not None:
             data["stamp_ns"], data["time_ns"] = self.stamps[order], self.times[order]
         self.times = self.stamps = self.runs = self.poses = None  # type: ignore[assignment]
+        import pandas as pd  # here: reading a bag needs no pandas until the tables are made
+
         df = pd.DataFrame(data, copy=False)
         df.attrs.update(attrs)
         return df

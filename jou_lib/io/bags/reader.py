@@ -7,6 +7,7 @@ ROS2 bags, unindexed or damaged bags, non-standard message definitions — throu
 
 from __future__ import annotations
 
+import functools
 import os
 import sqlite3
 import struct
@@ -14,15 +15,12 @@ import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag1 import ReaderError as Ros1ReaderError
-from rosbags.rosbag2 import ReaderError as Ros2ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, TypesysError, get_typestore
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from ...errors import JouError
 from ..common import require_regular_file
@@ -35,26 +33,40 @@ from .records import _Surprise
 #: truncated or is corrupt. Only ever caught around rosbags' own calls, never around jou code.
 #: OSError: bz2 "Invalid data stream", unreadable file; RuntimeError: lz4 frame errors;
 #: AssertionError: rosbags' internal consistency asserts on a damaged ROS1 index.
-_READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError,
-    Ros1ReaderError,
-    Ros2ReaderError,
-    SerdeError,
-    TypesysError,
-    sqlite3.Error,
-    struct.error,
-    EOFError,
-    OSError,
-    RuntimeError,
-    AssertionError,
-    # a corrupt file can make rosbags' parser fail anywhere: undecodable text, impossible lengths
-    ValueError,
-    KeyError,
-    IndexError,
-    TypeError,
-    OverflowError,
-    MemoryError,
-)
+
+
+@functools.cache
+def read_errors() -> tuple[type[BaseException], ...]:
+    """The exception classes above (a function: the rosbags modules that define them are imported
+    when a bag is read through rosbags, not when this module is; ``except read_errors()`` evaluates
+    it only when an exception is raised)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    return (
+        AnyReaderError,
+        Ros1ReaderError,
+        Ros2ReaderError,
+        SerdeError,
+        TypesysError,
+        sqlite3.Error,
+        struct.error,
+        EOFError,
+        OSError,
+        RuntimeError,
+        AssertionError,
+        # a corrupt file can make rosbags' parser fail anywhere: undecodable text, impossible lengths
+        ValueError,
+        KeyError,
+        IndexError,
+        TypeError,
+        OverflowError,
+        MemoryError,
+    )
+
 
 # --------------------------------------------------------------------------------------------
 # Reading
@@ -72,12 +84,15 @@ class _Bag:
         require_regular_file(self.path, folder_ok=True, what="bag")  # /dev/zero would be read forever
         if self.path.is_file() and self.path.suffix != ".bag" and self._has_ros1_magic():
             raise JouError(self.given, "this is a ROS1 bag, but ROS1 bags must be named *.bag to be read")
+        from rosbags.highlevel import AnyReader  # here: the fast ROS1 path needs none of it
+        from rosbags.typesys import Stores, get_typestore
+
         ros2 = self.path.suffix != ".bag"  # AnyReader's own rule
         default = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
         try:
             self.reader = AnyReader([self.path], default_typestore=default)
             self.reader.open()
-        except _READ_ERRORS as err:
+        except read_errors() as err:
             raise _unreadable(self.given, err) from err
 
     def _has_ros1_magic(self) -> bool:
@@ -97,7 +112,7 @@ class _Bag:
         """Topic → msgtype; several types on one topic are joined with ``' | '``."""
         try:
             topics = self.reader.topics
-        except _READ_ERRORS as err:
+        except read_errors() as err:
             raise _unreadable(self.given, err) from err
         out: dict[str, str] = {}
         for name, info in topics.items():
@@ -115,7 +130,7 @@ class _Bag:
         try:
             for conn, time_ns, raw in self.reader.messages(connections=connections):
                 yield conn, time_ns, deser(raw, conn.msgtype)
-        except _READ_ERRORS as err:
+        except read_errors() as err:
             raise _unreadable(self.given, err) from err
 
 
@@ -195,6 +210,8 @@ class _Table:
             data[name] = values[:, j]
         if "status" in data:
             data["status"] = data["status"].astype(np.int8)
+        import pandas as pd  # here: the tables are the first thing that needs it
+
         df = pd.DataFrame(data)
         df.attrs.update(attrs)
         return df

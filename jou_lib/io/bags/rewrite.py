@@ -46,7 +46,7 @@ from rosbags.typesys import Stores, get_typestore
 from ...errors import JouError
 from .common import _NS, _unreadable
 from .fast import _chunk_layout, _read_ros1_index
-from .reader import _READ_ERRORS
+from .reader import read_errors
 from .records import _Surprise
 
 __all__ = ["Edit", "RewriteReport", "rewrite_bag", "read_covariances", "convert_to_ros2", "bag_storage"]
@@ -199,7 +199,7 @@ def _copy(src: Path, tmp: Path, storage: str, edits: Mapping[str, Edit], given: 
     try:
         reader = AnyReader([src], default_typestore=default)
         reader.open()
-    except _READ_ERRORS as err:
+    except read_errors() as err:
         raise _unreadable(given, err) from err
     try:
         topics = {c.topic for c in reader.connections}
@@ -248,7 +248,7 @@ def _raw_messages(reader: Any, given: str):
     """``reader.messages()`` with rosbags' read errors as :class:`JouError` (only around rosbags)."""
     try:
         yield from reader.messages()
-    except _READ_ERRORS as err:
+    except read_errors() as err:
         raise _unreadable(given, err) from err
 
 
@@ -276,7 +276,7 @@ def _edited(ts: Any, conn: Any, raw: bytes, k: int, time_ns: int, edit: Edit, ro
             msg = ts.deserialize_cdr(raw, conn.msgtype)
         else:
             msg = ts.deserialize_ros1(raw, conn.msgtype)
-    except _READ_ERRORS as err:
+    except read_errors() as err:
         raise _unreadable(given, err) from err
     if not edit(k, time_ns, msg):
         return raw

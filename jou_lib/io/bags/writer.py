@@ -6,14 +6,16 @@ import os
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag1 import WriterError as Ros1WriterError
 from rosbags.typesys import Stores, get_typestore
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from ...errors import JouError
 from ..common import check_output, os_reason, temporary_folder, user_umask

@@ -18,11 +18,37 @@ ROS-parameter YAML            :mod:`jou_lib.io.formats.rosparam`         ``rospa
 
 from __future__ import annotations
 
-from .legs import LEG_COLUMNS, read_legs, write_legs
-from .model import read_any_model, read_model, read_physical_model, write_model, write_physical_model
-from .rosparam import ROSPARAM_NAMESPACE, rosparam_dict, write_rosparam
-from .stats import STATS_COLUMNS, read_stats, write_stats
-from .tum import read_tum, write_tum
+from typing import TYPE_CHECKING
+
+from ...lazy import lazy_namespace
+
+if TYPE_CHECKING:  # for type checkers and editors; at run time each name is imported when first used
+    from .legs import LEG_COLUMNS, read_legs, write_legs
+    from .model import read_any_model, read_model, read_physical_model, write_model, write_physical_model
+    from .rosparam import ROSPARAM_NAMESPACE, rosparam_dict, write_rosparam
+    from .stats import STATS_COLUMNS, read_stats, write_stats
+    from .tum import read_tum, write_tum
+
+_EXPORTS = {
+    "LEG_COLUMNS": ".legs",
+    "read_legs": ".legs",
+    "write_legs": ".legs",
+    "read_any_model": ".model",
+    "read_model": ".model",
+    "read_physical_model": ".model",
+    "write_model": ".model",
+    "write_physical_model": ".model",
+    "ROSPARAM_NAMESPACE": ".rosparam",
+    "rosparam_dict": ".rosparam",
+    "write_rosparam": ".rosparam",
+    "STATS_COLUMNS": ".stats",
+    "read_stats": ".stats",
+    "write_stats": ".stats",
+    "read_tum": ".tum",
+    "write_tum": ".tum",
+}
+__getattr__, __dir__ = lazy_namespace(__name__, _EXPORTS)
+
 
 __all__ = [
     "LEG_COLUMNS",
