@@ -194,11 +194,15 @@ def _cmd_vive(args: argparse.Namespace) -> str:
     from .io.common import atomic_write
     from .pipeline.vive import vive_errors
 
+    data = Path(args.data)
+    if not data.is_dir():
+        what = "no such folder" if not data.exists() else "not a folder"
+        raise JouError(args.data, f"{what}: jou vive reads an experiment-2 folder (its bag and reflectors_T.csv, as "
+                                  "jou simulate vive-leica writes them)")  # fmt: skip
     out = _outputs(args.out, folder=True)
-    errors = vive_errors(args.data, setup=_setup(args))
     table = out / "vive_errors.csv"
     _outputs(table)
-    errors = vive_errors(args.data)
+    errors = vive_errors(args.data, setup=_setup(args))
     with atomic_write(table, "w", newline="", encoding="utf-8") as fh:
         errors.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
     return f"jou vive: {len(errors)} stops, largest centroid error {errors['error'].max() * 1e3:.1f} mm -> {table}"
@@ -239,6 +243,8 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
                 raise JouError(f"--{flag}", "applies to --for diff_drive_controller only")
     elif args.topic is not None:
         raise JouError("--topic", "applies to --for robot_localization only")
+    if args.topic is not None and not args.topic.strip():
+        raise JouError("--topic", "an empty topic name; give the odometry topic robot_localization subscribes to (e.g. /odom)")
     kw = {k: getattr(args, k) for k in ("vx", "vtheta", "rate") if getattr(args, k) is not None}
     doc, header = node_parameter_file(
         args.for_node, read_any_model(args.model), ros=args.ros or 1, setup=args.setup, node=args.node,
@@ -455,12 +461,14 @@ def _error(where: str, what: str) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``jou``; returns the exit status (0 ok, 1 user error, 2 usage error, 128 + n after
     signal n: 130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = argparse.Namespace(command=None)
     with _interrupts_raise():
         try:
+            args = build_parser().parse_args(argv)  # inside: a Ctrl-C while parsing ends like any other
             if sys.stdout is None or sys.stdout.closed:  # started with stdout closed (>&-)
                 raise JouError("stdout", "closed; nothing done (redirect it, e.g. > /dev/null)")
+            if getattr(args, "setup", None) is not None:  # every command refuses a broken --setup, used or not
+                _setup(args)
             summary = args.func(args)
             if pending_interrupt() is not None:
                 raise Interrupted(pending_interrupt())
@@ -487,7 +495,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _interrupted(args: argparse.Namespace, signum: int) -> int:
-    _error(f"jou {args.command}", f"interrupted by {signal.Signals(signum).name}; no partial or temporary file left")
+    command = f"jou {args.command}" if getattr(args, "command", None) else "jou"
+    _error(command, f"interrupted by {signal.Signals(signum).name}; no partial or temporary file left")
     return 128 + int(signum)
 
 

@@ -624,11 +624,52 @@ _StrictLoader.add_constructor(_INT, _StrictLoader.construct_yaml_int)
 _StrictLoader.add_constructor(_FLOAT, _StrictLoader.construct_yaml_float)
 
 
+#: Bounds of the YAML files jou reads (setups, models, parameters: a few kB and a few hundred
+#: values each). Beyond them a file is refused with the bound named: a 1 kB "billion laughs" alias
+#: bomb expands to 10⁹ values, and nesting 100 000 deep exhausts the parser's recursion.
+MAX_YAML_BYTES = 1 << 20  # 1 MiB
+MAX_YAML_DEPTH = 64  # nested mappings and sequences
+MAX_YAML_VALUES = 100_000  # nodes, every alias counted as the whole value it repeats
+
+
+def _yaml_depth_and_values(text: str, where: str) -> None:
+    """Refuse, before anything is built, YAML nested deeper than :data:`MAX_YAML_DEPTH` (the event
+    stream is read iteratively: no recursion) or expanding, aliases included, to more than
+    :data:`MAX_YAML_VALUES` nodes (each anchored value's size is counted once and added at every
+    alias, so the count costs no more than the file)."""
+    depth, sizes, stack = 0, {}, [[0, None]]  # per open collection: [nodes so far, its anchor]
+    for event in yaml.parse(text, Loader=_StrictLoader):
+        if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                raise JouError(where, f"YAML nested deeper than {MAX_YAML_DEPTH} levels: refused (MAX_YAML_DEPTH)")
+            stack.append([1, event.anchor])
+        elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+            depth -= 1
+            n, anchor = stack.pop()
+            stack[-1][0] += n
+            if anchor is not None:
+                sizes[anchor] = n
+        elif isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent)):
+            n = 1 if isinstance(event, yaml.ScalarEvent) else sizes.get(event.anchor, 1)
+            if isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
+                sizes[event.anchor] = 1
+            stack[-1][0] += n
+        if sum(level[0] for level in stack) > MAX_YAML_VALUES:  # at most MAX_YAML_DEPTH + 1 terms
+            raise JouError(where, f"YAML expands to more than {MAX_YAML_VALUES} values (aliases repeat whole values): "
+                                  "refused (MAX_YAML_VALUES)")  # fmt: skip
+
+
 def read_yaml(path: str | os.PathLike):
     """A YAML document (safe loader, YAML 1.2 numbers, a key given twice refused); a missing file
-    or bad YAML is a :class:`JouError` naming the file and, where known, the line."""
+    or bad YAML is a :class:`JouError` naming the file and, where known, the line. Files beyond
+    :data:`MAX_YAML_BYTES`, :data:`MAX_YAML_DEPTH` or :data:`MAX_YAML_VALUES` are refused."""
+    size = require_regular_file(path).stat().st_size
+    if size > MAX_YAML_BYTES:
+        raise JouError(str(path), f"{size} bytes: larger than jou's YAML files can be ({MAX_YAML_BYTES} bytes, MAX_YAML_BYTES)")
     text = read_text(path)
     try:
+        _yaml_depth_and_values(text, str(path))
         return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)

@@ -44,6 +44,8 @@ def reference_trajectories(
         topics = [setup.reference.topic, t.odom_filtered] + ([t.odom_raw] if t.odom_raw else [])
         tabs = read_topics(bag, topics)
         leica = tabs[setup.reference.topic]
+        if leica.empty:
+            raise JouError(f"{bag.name}: {setup.reference.topic}", "no messages: the reference measured nothing to export")
         stamps = leica["time_ns"].to_numpy(np.int64)
         tri = np.stack([leica[[f"x{i}", f"y{i}", f"z{i}"]].to_numpy(float) for i in (1, 2, 3)], axis=1)
         out = {"reference": (stamps, p(pose_from_triplet(tri)))}

@@ -80,6 +80,8 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
         try:
             for c in _INT_COLUMNS:
                 out[c] = parse_int(rec[c])
+                if not -(2**63) <= out[c] < 2**63:
+                    raise ValueError(f"{c} = {rec[c].strip()} does not fit a 64-bit integer (stamps are int64 ns)")
             for c in _FLOAT_COLUMNS:
                 if c in absent:
                     out[c] = float("nan")

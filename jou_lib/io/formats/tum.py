@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import decimal
 import os
 from pathlib import Path
 
@@ -33,6 +34,22 @@ def write_tum(path: str | os.PathLike, stamps_ns: ArrayLike, poses: ArrayLike, c
         fh.write("\n".join(lines) + "\n")
 
 
+def stamp_ns(text: str) -> int:
+    """A TUM timestamp (seconds, as written: ``1700000000.123456789``, ``1.7e9``, ``-0.5``) in int
+    ns, exactly (decimal arithmetic: a float has 16 digits, a stamp in ns since 1970 has 19),
+    rounded half to even at the nanosecond."""
+    try:
+        sec = decimal.Decimal(text)
+    except decimal.InvalidOperation:
+        raise ValueError(f"timestamp: not a number: {text!r}") from None
+    if not sec.is_finite():
+        raise ValueError(f"timestamp: not finite: {text!r}")
+    ns = int((sec * 1_000_000_000).to_integral_value(rounding=decimal.ROUND_HALF_EVEN))
+    if not -(2**63) <= ns < 2**63:
+        raise ValueError(f"timestamp: {text} s is outside the int64 nanoseconds of a bag")
+    return ns
+
+
 def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion)."""
     path = Path(path)
@@ -44,9 +61,8 @@ def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.flo
         f = ln.split()
         if len(f) != 8:
             raise JouError(f"{path}:{k}", f"expected 8 fields (timestamp tx ty tz qx qy qz qw), got {len(f)}")
-        sec, _, frac = f[0].partition(".")
         try:
-            stamps.append(int(sec) * 1_000_000_000 + int((frac + "000000000")[:9]))
+            stamps.append(stamp_ns(f[0]))
             v = [float(x) for x in f[1:]]
         except ValueError as err:
             raise JouError(f"{path}:{k}", str(err)) from None

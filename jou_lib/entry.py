@@ -1,0 +1,36 @@
+"""The ``jou`` executable's entry point: a Ctrl-C is handled before the command line is imported.
+
+The console script calls :func:`main`; ``python -m jou_lib`` does the same. Until
+:func:`jou_lib.cli.main` installs its own handlers (SIGINT, SIGTERM, SIGHUP raise and every
+temporary file is removed), a SIGINT while the command line loads ends with the same one-line
+message and exit status 130, not a ``KeyboardInterrupt`` traceback. Nothing has been written then.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+
+def _starting(signum: int, frame) -> None:
+    name = signal.Signals(signum).name
+    try:
+        os.write(2, f"jou: error: jou: interrupted by {name} while starting; nothing done\n".encode())
+    finally:
+        os._exit(128 + signum)  # nothing to clean up yet: no file is open for writing
+
+
+def main() -> int:
+    """Install the start-up handler, import the command line, run it."""
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # an ignored SIGINT (nohup) stays ignored
+        signal.signal(signal.SIGINT, _starting)
+    from .cli import main as run  # noqa: PLC0415 - here, after the handler: this import is the start-up
+
+    if signal.getsignal(signal.SIGINT) is _starting:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # jou_lib.cli.main takes over from here
+    return run()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
