@@ -640,10 +640,12 @@ def test_tum_of_a_ros2_bag_folder_given_as_dot(chain, tmp_path, capsys, monkeypa
 def test_absurd_work_is_refused_naming_the_limit(chain, tmp_path):
     """Failed before: ran without bound (a TiB of bags for vx = 1e-9, 10⁹ loops)."""
     slow = _stats_row_edit(chain["stats"], tmp_path / "slow.csv", "vx", "1e-9")
+    slowish = _stats_row_edit(chain["stats"], tmp_path / "slowish.csv", "vx", "1e-4")  # 8.3 h per leg, 33 h in all
     many = _stats_row_edit(chain["stats"], tmp_path / "many.csv", "n", "1000000000")
     for argv, expect in (
         (["--loops", "1000000000"], "at most 1000 loops"),
         (["--truth", slow], "the limit is 100 h (MAX_RECORDING_H)"),
+        (["--truth", slowish], "the limit is 1 h per leg (MAX_LEG_S)"),
         (["--truth", many], "at most 1000 (MAX_LOOPS)"),
     ):
         r = jou(["simulate", "uncertainty", *argv, "--out", tmp_path / "sim"], timeout=120)

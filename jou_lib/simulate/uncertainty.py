@@ -111,6 +111,7 @@ __all__ = [
     "MAX_LOOPS_PER_BAG",
     "MAX_LOOPS",
     "MAX_RECORDING_H",
+    "MAX_LEG_S",
     "T_L_V",
     "leica_sigma",
     "TOPIC_LEICA_INTERMEDIATE",
@@ -165,6 +166,9 @@ MAX_LOOPS = 1000
 #: The longest recording (hours of simulated time, all bags) a simulation may write: about
 #: 0.55 GB of bags per hour (the default simulation is ≈ 1 h, 530 MB).
 MAX_RECORDING_H = 100.0
+#: The longest leg (s) a simulation may drive: the thesis's 3 m at 0.5 m/s take about 7 s, and a leg
+#: of an hour is a velocity typed wrong (a truth at vx = 1e-4 m/s: 8.3 h per 3 m leg), not an experiment.
+MAX_LEG_S = 3600.0
 #: The five trajectories with a MODEL.yaml truth: (name, forward vθ in rad/s).
 MODEL_TRAJECTORIES = (
     ("straight", 0.0), ("vtheta_+0.1", 0.1), ("vtheta_-0.1", -0.1), ("vtheta_+0.2", 0.2), ("vtheta_-0.2", -0.2),
@@ -461,10 +465,11 @@ def _check_truth_cov(cov: NDArray[np.float64], where: str) -> None:
         raise JouError(where, f"the covariance is not positive semi-definite (eigenvalues {', '.join(f'{x:.3g}' for x in lam)}): not a covariance")
 
 
-def _plan_duration_s(plan: list[_Trajectory]) -> float:
+def _plan_duration_s(plan: list[_Trajectory]) -> tuple[float, float, str]:
     """Simulated recording time (s) of a plan: legs of the acceleration-limited profile and the
-    standstills, as :func:`_duration_s`, without drawing anything."""
-    total = 0.0
+    standstills, as :func:`_duration_s`, without drawing anything; also its longest leg (s) and
+    what that leg is (for the error naming it)."""
+    total, longest, which = 0.0, 0.0, ""
     for traj in plan:
         for seg in traj.segments:
             per_loop = 0.0
@@ -473,8 +478,10 @@ def _plan_duration_s(plan: list[_Trajectory]) -> float:
                 t_acc = vmax / ACCEL_M_S2
                 t_move = 2 * math.sqrt(d / ACCEL_M_S2) if d < vmax * t_acc else 2 * t_acc + (d - vmax * t_acc) / vmax
                 per_loop += t_move + STANDSTILL_S
+                if t_move > longest:
+                    longest, which = t_move, f"a leg of {traj.name} ({d:g} m at {dr.vx:g} m/s)"
             total += STANDSTILL_S * len(seg.bag_loops) + seg.loops * per_loop
-    return total
+    return total, longest, which
 
 
 def _cov_sqrt(cov: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1160,11 +1167,15 @@ def simulate_uncertainty(
         if other:
             raise JouError(str(truth_path), f"the truth's d0 ({', '.join(f'{v:g}' for v in other)} m) is not the setup's leg length ({d_leg:g} m)")
 
-    hours = _plan_duration_s(plan) / 3600
+    total_s, longest_s, which = _plan_duration_s(plan)
+    hours = total_s / 3600
     if not hours <= MAX_RECORDING_H:
         raise JouError(str(truth_path) if truth_path is not None else "loops",
                        f"the simulation would record {hours:.3g} h of bags (about {hours * 0.55:.3g} GB); the limit is "
                        f"{MAX_RECORDING_H:g} h (MAX_RECORDING_H): fewer loops, or legs that are not so slow or long")  # fmt: skip
+    if not longest_s <= MAX_LEG_S:
+        raise JouError(str(truth_path) if truth_path is not None else "legs.length",
+                       f"{which} would last {longest_s / 3600:.3g} h; the limit is {MAX_LEG_S / 3600:g} h per leg (MAX_LEG_S)")  # fmt: skip
     tmp, made = None, missing_folders(out.parent)
     try:
         with deferred_interrupts():  # the folder is known to the handler below before a signal is taken
