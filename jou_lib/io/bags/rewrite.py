@@ -14,8 +14,9 @@ the same storage (sqlite3 or MCAP), rosbag2 format version 8 if the source is ve
 
 **Compression.** ROS1: the chunk compression of the source's first chunk (none, bz2 or lz4) is used
 for every chunk; chunk boundaries are rosbags' (a new chunk after 1 MiB), not the source's. ROS2: the
-source's zstd compression mode (file or message) is kept. The source's ``custom_data`` is copied;
-``ros_distro`` becomes rosbags'.
+source's zstd compression mode (file or message) is kept; an MCAP source's zstd (or lz4) chunks are
+written zstd, and its channel metadata (``topic_type_hash``) and metadata records (``ROS_DISTRO``)
+are kept (:mod:`.mcap`). The source's ``custom_data`` and ``ros_distro`` are copied.
 
 **Atomic.** The bag is written into a temporary folder beside the output and renamed into place at
 the end; on any failure nothing is left behind. An existing output is replaced (a ROS2 output only
@@ -46,6 +47,7 @@ from rosbags.typesys import Stores, get_typestore
 from ...errors import JouError
 from .common import _NS, _unreadable
 from .fast import _chunk_layout, _read_ros1_index
+from .mcap import faithful_mcap_writer, read_mcap_summary
 from .reader import read_errors
 from .records import _Surprise
 
@@ -63,7 +65,7 @@ class RewriteReport:
 
     path: Path
     storage: str  # 'ros1', 'sqlite3' or 'mcap'
-    compression: str  # 'none', 'bz2', 'lz4' (ROS1); 'none', 'zstd file', 'zstd message' (ROS2)
+    compression: str  # 'none', 'bz2', 'lz4' (ROS1); 'none', 'zstd file', 'zstd message', 'zstd chunks' (ROS2; MCAP's own)
     n_connections: int
     n_messages: int  # messages written
     n_edited: dict  # topic -> messages changed
@@ -95,7 +97,7 @@ def bag_storage(path: str | os.PathLike) -> str:
 
 def _ros2_info(path: Path) -> dict:
     """Version, compression and custom data of a ROS2 bag directory (defaults for a single file)."""
-    info = {"version": 9, "compression_mode": "", "compression_format": "", "custom_data": None}
+    info = {"version": 9, "compression_mode": "", "compression_format": "", "custom_data": None, "ros_distro": ""}
     meta = path / "metadata.yaml"
     if path.is_dir() and meta.is_file():
         doc = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
@@ -103,6 +105,7 @@ def _ros2_info(path: Path) -> dict:
         info["compression_mode"] = str(doc.get("compression_mode") or "").lower()
         info["compression_format"] = str(doc.get("compression_format") or "").lower()
         info["custom_data"] = doc.get("custom_data") or None
+        info["ros_distro"] = str(doc.get("ros_distro") or "")
     return info
 
 
@@ -213,6 +216,14 @@ def _copy(src: Path, tmp: Path, storage: str, edits: Mapping[str, Edit], given: 
             compression = f"{fmt} {mode}" if mode in ("file", "message") and fmt == "zstd" else "none"
             if compression != "none":
                 writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
+            distro = info["ros_distro"]
+            if storage == "mcap":  # MCAP as ROS 2 writes it: chunk compression, channel metadata, metadata records
+                summary = read_mcap_summary(src)
+                distro = distro or summary.metadata.get("rosbag2", {}).get("ROS_DISTRO", "")
+                writer.STORAGE_PLUGINS = {**Ros2Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: faithful_mcap_writer(summary)}
+                if compression == "none" and summary.chunk_compression:
+                    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)  # lz4 chunks come out zstd
+                    compression = "zstd chunks"
             for k, v in (info["custom_data"] or {}).items():
                 writer.set_custom_data(str(k), str(v))
         else:
@@ -239,9 +250,19 @@ def _copy(src: Path, tmp: Path, storage: str, edits: Mapping[str, Edit], given: 
                         edited[conn.topic] += 1
                 writer.write(out[conn.id], time_ns, data)
                 n += 1
+        if ros2:
+            _keep_ros_distro(tmp, distro)
         return RewriteReport(tmp, storage, compression, len(out), n, edited)
     finally:
         reader.close()
+
+
+def _keep_ros_distro(folder: Path, distro: str) -> None:
+    """The copy's metadata.yaml names the source's ROS distribution (rosbags writes 'rosbags')."""
+    meta = folder / "metadata.yaml"
+    if distro and meta.is_file():
+        text = meta.read_text(encoding="utf-8")
+        meta.write_text(text.replace("  ros_distro: rosbags\n", f"  ros_distro: {distro}\n"), encoding="utf-8")
 
 
 def _raw_messages(reader: Any, given: str):
