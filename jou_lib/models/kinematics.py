@@ -1,0 +1,267 @@
+"""The systematic error of a differential drive's wheel odometry: effective wheel radii and track
+width from legs measured against a reference (what ``jou calibrate`` corrects before it models the
+noise).
+
+A differential drive's odometry integrates, per sample, the wheels' travel ``d_R``, ``d_L`` (m):
+``Δs = (d_R + d_L)/2`` and ``Δθ = (d_R − d_L)/b`` with its nominal wheel radii and track width
+``b``. If the effective right and left radii are ``c_R`` and ``c_L`` times the nominal ones and the
+effective track width ``c_b`` times ``b`` (the multipliers of ROS's diff_drive_controller:
+``right_wheel_radius_multiplier``, ``left_wheel_radius_multiplier``, ``wheel_separation_multiplier``),
+the true increments follow from the reported ones exactly (``d_R = Δs + bΔθ/2``, ``d_L = Δs − bΔθ/2``):
+
+    Δs_true = σ Δs + κ c_b b² / 4 · Δθ      (K1)
+    Δθ_true = κ Δs + ψ Δθ                   (K2)
+
+with the scale ``σ = (c_R + c_L)/2``, the heading drift per metre ``κ = (c_R − c_L)/(c_b b)`` (rad/m:
+unequal wheels turn a straight run) and the heading scale ``ψ = σ / c_b`` (a wrong track width turns
+every turn by the same factor), ``c_b = σ/ψ``. (σ, κ, ψ) need no track width; the (K1) coupling
+term, of order κ b² ≈ 1e-4 m/rad, is used when ``b`` is known and neglected otherwise. From (σ, κ, ψ) and b:
+``c_b = σ/ψ``, ``c_R = σ + κ c_b b/2``, ``c_L = σ − κ c_b b/2`` (:meth:`WheelCorrection.multipliers`).
+
+The fit (:func:`fit_wheel_correction`) re-integrates each leg's odometry with (K1)–(K2) (midpoint
+rule, as diff_drive_controller integrates) and minimises the legs' end-pose errors
+``e = p(T_ref⁻¹ T_odo')`` (eq. 4.54) by feasible generalised least squares: the errors of a leg of
+``d`` metres weighted by ``(Q d)⁻¹``, ``Q`` the per-metre covariance of the residuals, estimated
+from them (two passes). Its standard errors are **cluster-robust** (the sandwich with the score
+summed per cluster — a bag or a session —, ``G/(G − 1)`` small-sample factor): legs of one
+recording share its clock offset, body offset and floor, so they are not independent, and the
+number of clusters ``G``, not of legs, is the sample size of the uncertainty. A parameter the
+motion cannot determine (the heading scale without turning, the drift without driving) is fixed at
+its nominal value and said so, never guessed. Pure math: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..core.geometry import p, se2, se2_inv
+from ..errors import JouError
+
+__all__ = [
+    "WheelCorrection",
+    "WheelCalibration",
+    "odometry_increments",
+    "integrate_increments",
+    "corrected_track",
+    "fit_wheel_correction",
+    "PARAMETERS",
+]
+
+#: The fitted parameters, in this order: scale σ, heading drift κ (rad/m), heading scale ψ.
+PARAMETERS = ("scale", "heading_per_m", "heading_scale")
+
+
+@dataclass(frozen=True)
+class WheelCorrection:
+    """(σ, κ, ψ) of (K1)–(K2); ``track_width`` (m, nominal) only for the (K1) coupling term."""
+
+    scale: float = 1.0
+    heading_per_m: float = 0.0
+    heading_scale: float = 1.0
+    track_width: float | None = None
+
+    def apply(self, ds: ArrayLike, dtheta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The true increments (K1)–(K2) of reported ones (m, rad)."""
+        ds, dtheta = np.asarray(ds, float), np.asarray(dtheta, float)
+        b = self.track_width or 0.0
+        ds_true = self.scale * ds + self.heading_per_m * (self.scale / self.heading_scale) * b * b / 4 * dtheta
+        return ds_true, self.heading_per_m * ds + self.heading_scale * dtheta
+
+    def multipliers(self, track_width: float) -> dict[str, float]:
+        """The diff_drive_controller multipliers for a nominal track width ``b`` (m)."""
+        if not (math.isfinite(track_width) and track_width > 0):
+            raise JouError("track_width", f"must be a positive number of metres, got {track_width!r}")
+        c_b = self.scale / self.heading_scale
+        half = self.heading_per_m * c_b * track_width / 2
+        return {"left_wheel_radius_multiplier": self.scale - half, "right_wheel_radius_multiplier": self.scale + half,
+                "wheel_separation_multiplier": c_b}  # fmt: skip
+
+
+def odometry_increments(T_odo: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-sample travel Δs (m, signed along the heading) and turn Δθ (rad) of an odometry's poses
+    (n, 3, 3): the relative pose of each sample in the previous one's frame, whose chord
+    ``hypot(dx, dy)`` is the midpoint rule's Δs (its direction the half turn)."""
+    T = np.asarray(T_odo, float)
+    if T.ndim != 3 or T.shape[1:] != (3, 3) or len(T) < 2:
+        raise ValueError("T_odo must be (n >= 2, 3, 3) poses")
+    rel = p(se2_inv(T[:-1]) @ T[1:])
+    ds = np.hypot(rel[:, 0], rel[:, 1]) * np.where(rel[:, 0] < 0, -1.0, 1.0)
+    return ds, rel[:, 2]
+
+
+def integrate_increments(ds: ArrayLike, dtheta: ArrayLike) -> NDArray[np.float64]:
+    """Poses (n + 1, 3, 3) from the origin by the midpoint rule (diff_drive_controller's
+    second-order Runge–Kutta): each step moves Δs along the heading at its half turn."""
+    ds, dtheta = np.asarray(ds, float), np.asarray(dtheta, float)
+    theta = np.concatenate([[0.0], np.cumsum(dtheta)])
+    mid = theta[:-1] + dtheta / 2
+    x = np.concatenate([[0.0], np.cumsum(ds * np.cos(mid))])
+    y = np.concatenate([[0.0], np.cumsum(ds * np.sin(mid))])
+    return se2(x, y, theta)
+
+
+def corrected_track(T_odo: ArrayLike, correction: WheelCorrection) -> NDArray[np.float64]:
+    """A leg's odometry (n, 3, 3, from its start) re-integrated with the corrected increments."""
+    ds, dth = odometry_increments(T_odo)
+    return integrate_increments(*correction.apply(ds, dth))
+
+
+@dataclass
+class WheelCalibration:
+    """The fitted correction and its cluster-robust uncertainty.
+
+    ``correction``: the estimate; ``cov`` (3, 3): the cluster-robust covariance of (σ, κ, ψ) (rows
+    and columns of a fixed parameter are zero); ``free``: which parameters were fitted; ``notes``:
+    what the motion could not determine; ``n_legs``, ``n_clusters``; ``q_per_m`` (3, 3): the
+    residuals' per-metre covariance after the correction; ``rms_before``/``rms_after``: the RMS of
+    the legs' e_x, e_y (m), e_θ (rad) with the nominal and the corrected odometry.
+    """
+
+    correction: WheelCorrection
+    cov: NDArray[np.float64]
+    free: tuple[bool, bool, bool]
+    n_legs: int
+    n_clusters: int
+    q_per_m: NDArray[np.float64]
+    rms_before: NDArray[np.float64]
+    rms_after: NDArray[np.float64]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def se(self) -> NDArray[np.float64]:
+        """Cluster-robust standard errors of (σ, κ, ψ); 0 for a fixed one, NaN without two clusters."""
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+    def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
+        """A Student-t interval with G − 1 degrees of freedom (G clusters), as for a cluster mean."""
+        from scipy import stats  # here: only an interval needs scipy
+
+        k = PARAMETERS.index(name)
+        v = getattr(self.correction, name)
+        if self.n_clusters < 2:
+            return (math.nan, math.nan)
+        h = stats.t.ppf(0.5 + level / 2, self.n_clusters - 1) * self.se[k]
+        return (v - h, v + h)
+
+
+class _Legs:
+    """Every leg's increments end to end (one array: the fit re-integrates all legs at once)."""
+
+    def __init__(self, T_odo: Sequence[ArrayLike], T_ref: Sequence[ArrayLike]) -> None:
+        inc = [odometry_increments(T) for T in T_odo]
+        self.n = np.array([len(ds) for ds, _ in inc])
+        self.starts = np.concatenate([[0], np.cumsum(self.n)[:-1]])
+        self.ds = np.concatenate([ds for ds, _ in inc])
+        self.dth = np.concatenate([d for _, d in inc])
+        self.leg = np.repeat(np.arange(len(inc)), self.n)
+        self.T_ref_inv = se2_inv(np.stack([np.asarray(R, float) for R in T_ref]))
+        self.distance = np.maximum(np.add.reduceat(np.abs(self.ds), self.starts), 1e-6)
+        self.turn = np.add.reduceat(np.abs(self.dth), self.starts)
+
+    def errors(self, theta: ArrayLike, track_width: float | None) -> NDArray[np.float64]:
+        """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``."""
+        ds, dth = WheelCorrection(*theta, track_width=track_width).apply(self.ds, self.dth)
+        cum = np.cumsum(dth)
+        heading_before = cum - dth - np.repeat((cum - dth)[self.starts], self.n)  # θ at each step's start, per leg
+        mid = heading_before + dth / 2
+        x = np.add.reduceat(ds * np.cos(mid), self.starts)
+        y = np.add.reduceat(ds * np.sin(mid), self.starts)
+        th = np.add.reduceat(dth, self.starts)
+        return p(self.T_ref_inv @ se2(x, y, th))
+
+
+def fit_wheel_correction(
+    T_odo: Sequence[ArrayLike],
+    T_ref: Sequence[ArrayLike],
+    clusters: Sequence,
+    track_width: float | None = None,
+    fit: Sequence[str] = PARAMETERS,
+) -> WheelCalibration:
+    """Fit (σ, κ, ψ) of (K1)–(K2) to legs.
+
+    Parameters
+    ----------
+    T_odo : per leg, the odometry's poses (n_i, 3, 3) from the leg start (``T_odo[0] = I``).
+    T_ref : per leg, the reference's motion over the leg (3, 3), eqs. (4.47)–(4.51), in the same
+        (base_link) frame.
+    clusters : per leg, its independent unit (bag or session name): the standard errors are
+        clustered by it.
+    track_width : the odometry's nominal track width (m), for the (K1) coupling term; None drops it.
+    fit : the parameters to fit; the others stay nominal.
+
+    Returns
+    -------
+    WheelCalibration
+    """
+    from scipy.optimize import least_squares  # here: only a fit needs scipy
+
+    if not (len(T_odo) == len(T_ref) == len(clusters)) or len(T_odo) == 0:
+        raise JouError("legs", "need as many odometry tracks, reference motions and clusters as legs, and at least one leg")
+    legs = _Legs(T_odo, T_ref)
+    dist = legs.distance
+    free = np.array([name in fit for name in PARAMETERS])
+    notes = []
+    if free[2] and legs.turn.sum() < 0.5:  # less than half a radian of turning in all: ψ is not seen
+        free[2] = False
+        notes.append(f"heading scale not determined (the legs turn {legs.turn.sum():.2f} rad in all): kept at 1")
+    if (free[0] or free[1]) and dist.sum() < 1.0:
+        free[:2] = False
+        notes.append(f"scale and heading drift not determined (the legs drive {dist.sum():.2f} m in all): kept nominal")
+    theta0 = np.array([1.0, 0.0, 1.0])
+    e0 = legs.errors(theta0, track_width)
+    # pass 1: weights from a robust per-component scale of the nominal errors per √metre
+    scale = np.median(np.abs(e0) / np.sqrt(dist)[:, None], axis=0) / 0.6745
+    W = np.diag(1.0 / np.maximum(scale, 1e-9) ** 2)
+    theta = theta0.copy()
+    for _ in range(2):  # feasible GLS: weights (Q d)⁻¹ with Q from the previous pass's residuals
+        L = np.linalg.cholesky(W)
+
+        def resid(x, L=L):
+            full = theta0.copy()
+            full[free] = x
+            e = legs.errors(full, track_width)
+            return ((e / np.sqrt(dist)[:, None]) @ L).ravel()
+
+        if free.any():
+            sol = least_squares(resid, theta[free], x_scale=np.array([1.0, 0.01, 1.0])[free], xtol=1e-12, ftol=1e-12)
+            theta[free] = sol.x
+        e = legs.errors(theta, track_width)
+        Q = (e / np.sqrt(dist)[:, None]).T @ (e / np.sqrt(dist)[:, None]) / max(len(e) - int(free.sum()), 1)
+        W = np.linalg.inv(Q + 1e-18 * np.eye(3))
+    cov = np.zeros((3, 3))
+    ids, g = np.unique(np.asarray([str(c) for c in clusters]), return_inverse=True)
+    G = len(ids)
+    if free.any():
+        L = np.linalg.cholesky(W)
+        x = theta[free]
+        h = np.array([1e-6, 1e-8, 1e-6])[free]
+
+        def r_of(xx):
+            full = theta0.copy()
+            full[free] = xx
+            return (legs.errors(full, track_width) / np.sqrt(dist)[:, None]) @ L
+
+        r = r_of(x)
+        J = np.stack([(r_of(x + h[j] * np.eye(len(x))[j]) - r_of(x - h[j] * np.eye(len(x))[j])) / (2 * h[j])
+                      for j in range(len(x))], axis=-1)  # fmt: skip  (legs, 3, k): central differences
+        bread = np.linalg.inv(np.einsum("lci,lcj->ij", J, J))
+        if G >= 2:
+            score = np.einsum("lci,lc->li", J, r)
+            S = np.zeros((G, len(x)))
+            np.add.at(S, g, score)
+            meat = S.T @ S * G / (G - 1)
+            sub = bread @ meat @ bread
+        else:
+            sub = np.full((len(x), len(x)), np.nan)
+            notes.append("one cluster only: no cluster-robust uncertainty (give several bags or sessions)")
+        idx = np.flatnonzero(free)
+        cov[np.ix_(idx, idx)] = sub
+    rms_before = np.sqrt(np.mean(e0**2, axis=0))
+    rms_after = np.sqrt(np.mean(legs.errors(theta, track_width) ** 2, axis=0))
+    corr = WheelCorrection(*theta, track_width=track_width)
+    return WheelCalibration(corr, cov, tuple(bool(f) for f in free), len(dist), G, Q, rms_before, rms_after, notes)
