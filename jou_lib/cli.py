@@ -292,21 +292,139 @@ def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _cmd_import(args: argparse.Namespace) -> str:
-    from .importers import plaza
-    from .importers import turtlebot
+    from .importers._outputs import check_import_outputs
 
-    if args.source == "turtlebot":
+    kind = args.source
+    setup_out = getattr(args, "setup_out", None)
+    if kind == "turtlebot":
+        from .importers import turtlebot
+
+        files = turtlebot.find_trial_files(args.input)
+        check_import_outputs(args.out, setup_out, [files.kobuki, files.navx, files.mocap])  # before any work
         res = turtlebot.import_turtlebot(
-            args.input, args.out, setup_out=args.setup_out, body_in_base=args.body_in_base, mocap_object=args.object,
+            args.input, args.out, setup_out=setup_out, body_in_base=args.body_in_base, mocap_object=args.object,
         )  # fmt: skip
-    else:
-        if args.body_in_base is not None or args.object != turtlebot.MOCAP_OBJECT:
-            raise JouError("--body-in-base/--object", "apply to 'jou import turtlebot' only")
-        res = plaza.import_plaza(args.input, args.out, setup_out=args.setup_out)
+        inputs = [args.input]
+    elif kind == "plaza":
+        from .importers import plaza
+
+        check_import_outputs(args.out, setup_out, [args.input])
+        res = plaza.import_plaza(args.input, args.out, setup_out=setup_out)
+        inputs = [args.input]
+    elif kind == "ticks":
+        from .importers._time import TimeBasis
+        from .importers.reference import parse_reference
+        from .importers.ticks import WheelEncoders, import_ticks, parse_wrap
+
+        mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
+        ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
+        if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
+            raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+        inputs = [args.input] + ([ref.path] if ref is not None else [])
+        check_import_outputs(args.out, setup_out, inputs)
+        rl, rr = args.radii if args.radii is not None else (args.radius, args.radius)
+        enc = WheelEncoders(args.ticks_per_rev, rl, rr, args.track, parse_wrap(args.wrap), *args.signs)
+        basis = TimeBasis.from_options(args.time_unit, args.period, args.rate)
+        res = import_ticks(
+            args.input, args.out, enc, columns=args.columns, time_basis=basis, reference=ref, setup_out=setup_out,
+            body_in_base=args.body_in_base, leg_length_m=args.leg_length,
+        )  # fmt: skip
+    elif kind == "tum":
+        from .importers.tum_pair import import_tum
+
+        inputs = [args.input, args.reference_tum]
+        check_import_outputs(args.out, setup_out, inputs)
+        res = import_tum(
+            args.input, args.reference_tum, args.out, setup_out=setup_out, time_unit=args.time_unit or "s",
+            body_in_base=args.body_in_base, leg_length_m=args.leg_length,
+        )  # fmt: skip
+    else:  # motive, vicon
+        from .importers.reference import import_mocap
+
+        inputs = [args.input]
+        res = import_mocap(
+            kind, args.input, args.out, object_name=args.object, up=args.up, angles=getattr(args, "angles", None),
+            euler=args.euler, length_unit=getattr(args, "length_unit", None), setup_out=setup_out,
+        )  # fmt: skip
     for note in res.notes:
-        print(f"jou import: {note}", file=sys.stderr)
-    setup = f" and {args.setup_out}" if args.setup_out else ""
-    return f"jou import {args.source}: {Path(args.input).name} -> {args.out}{setup}"
+        _note(f"jou import: {note}")
+    setup = f" and {setup_out}" if setup_out else ""
+    return f"jou import {kind}: {', '.join(Path(i).name for i in inputs)} -> {args.out}{setup}"
+
+
+def _add_import_parsers(p: argparse.ArgumentParser) -> None:
+    """``jou import KIND …``: one sub-command per kind of log."""
+    kinds = p.add_subparsers(dest="source", required=True, metavar="KIND")
+
+    def common(k: argparse.ArgumentParser, setup: bool = True) -> None:
+        k.add_argument("--out", required=True, metavar="BAG", help="the ROS1 bag to write (*.bag)")
+        k.add_argument("--setup-out", metavar="SETUP.yaml", help="also write a setup file (SPEC §5) for the bag" if setup else argparse.SUPPRESS)
+        k.set_defaults(func=_cmd_import)
+
+    def mocap(k: argparse.ArgumentParser, vicon: bool, motive: bool) -> None:
+        k.add_argument("--object", help="the rigid body / object of the robot (default: the export's only one)")
+        k.add_argument("--up", choices=("y", "z"), help="the export's up axis (default: Motive y, Vicon z); the yaw is taken about it")
+        if vicon:
+            k.add_argument("--angles", choices=("helical", "euler-xyz"), help="Vicon: how RX RY RZ are read (default helical, axis-angle)")
+        k.add_argument("--euler", choices=("intrinsic", "extrinsic"), default="intrinsic",
+                       help="Euler angles about the rotating (default) or the fixed axes")  # fmt: skip
+        if motive:
+            k.add_argument("--length-unit", choices=("m", "cm", "mm"), help="Motive: only for an export whose header has no Length Units")
+
+    def setup_opts(k: argparse.ArgumentParser) -> None:
+        k.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
+                       help="the setup's body_in_base (m, m, rad; default auto: estimated per bag by jou extract)")  # fmt: skip
+        k.add_argument("--leg-length", type=float, metavar="M", help="the setup's legs.length in m (default 0.5)")
+
+    k = kinds.add_parser("turtlebot", help="a PHIL TurtleBot 2 trial folder (Kobuki ticks + navX + Vicon)")
+    k.add_argument("input", metavar="TRIAL_DIR")
+    common(k)
+    k.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
+                   help="the tracked body's pose in base_link (m, m, rad) instead of this trial's estimate")  # fmt: skip
+    k.add_argument("--object", default="phil_turtlebot", help="the Vicon object of the robot")
+
+    k = kinds.add_parser("plaza", help="a CMU Plaza lawn-mower .mat file (dead reckoning + RTK)")
+    k.add_argument("input", metavar="FILE.mat")
+    common(k)
+
+    k = kinds.add_parser("ticks", help="wheel-encoder ticks (CSV: time, left, right) -> nav_msgs/Odometry, and a reference")
+    k.add_argument("input", metavar="TICKS.csv")
+    common(k)
+    k.add_argument("--ticks-per-rev", type=float, required=True, metavar="N", help="encoder ticks per wheel revolution")
+    r = k.add_mutually_exclusive_group(required=True)
+    r.add_argument("--radius", type=float, metavar="R", help="the wheel radius (m)")
+    r.add_argument("--radii", type=float, nargs=2, metavar=("LEFT", "RIGHT"), help="the wheel radii (m)")
+    k.add_argument("--track", type=float, required=True, metavar="M", help="the distance between the wheels' contact points (m)")
+    k.add_argument("--wrap", default="none", metavar="MODULUS|none",
+                   help="the counter's modulus, e.g. 65536, 2^16, 2^32 (default none: a jump like a wrap is refused)")  # fmt: skip
+    k.add_argument("--signs", type=int, nargs=2, default=(1, 1), metavar=("SL", "SR"),
+                   help="tick direction per wheel: +1 if the count grows driving forward, -1 if mirrored (default 1 1)")  # fmt: skip
+    k.add_argument("--columns", nargs=3, default=("time", "left", "right"), metavar=("TIME", "LEFT", "RIGHT"),
+                   help="the column names (default time left right)")  # fmt: skip
+    t = k.add_mutually_exclusive_group()
+    t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
+    t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
+    t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
+    k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
+    mocap(k, vicon=True, motive=True)
+    setup_opts(k)
+
+    k = kinds.add_parser("motive", help="an OptiTrack Motive CSV export -> geometry_msgs/PoseStamped")
+    k.add_argument("input", metavar="TAKE.csv")
+    common(k, setup=False)
+    mocap(k, vicon=False, motive=True)
+
+    k = kinds.add_parser("vicon", help="a Vicon Nexus/Tracker CSV export (Objects/Segments) -> geometry_msgs/PoseStamped")
+    k.add_argument("input", metavar="EXPORT.csv")
+    common(k, setup=False)
+    mocap(k, vicon=True, motive=False)
+
+    k = kinds.add_parser("tum", help="two TUM files (odometry, reference) -> nav_msgs/Odometry and PoseStamped")
+    k.add_argument("input", metavar="ODOM.tum")
+    k.add_argument("reference_tum", metavar="REF.tum")
+    common(k)
+    k.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the files' time unit (default s, the TUM format's)")
+    setup_opts(k)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -393,14 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_setup(p, "the topics written into the parameters, the node names")
 
     p = sub.add_parser("import", help="another robot's logs as a ROS1 bag with standard messages, and its setup file")
-    p.add_argument("source", choices=("turtlebot", "plaza"), help="turtlebot: a PHIL TurtleBot 2 trial folder; plaza: a CMU Plaza .mat file")
-    p.add_argument("input", metavar="TRIAL_DIR|FILE.mat")
-    p.add_argument("--out", required=True, metavar="BAG")
-    p.add_argument("--setup-out", metavar="SETUP.yaml", help="also write a setup file (SPEC §5) for the bag")
-    p.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
-                   help="turtlebot: the tracked body's pose in base_link (m, m, rad) instead of this trial's estimate")
-    p.add_argument("--object", default="phil_turtlebot", help="turtlebot: the Vicon object of the robot")
-    p.set_defaults(func=_cmd_import)
+    _add_import_parsers(p)
 
 
     p = sub.add_parser("annotate", help="a copy of a bag whose odometry carries the model's covariances (pose: §7, twist: per second)")

@@ -1,6 +1,7 @@
 """Dead reckoning from per-step distance and heading increments, exact for arcs of constant curvature.
 
-Shared by the importers whose logs give increments (wheel ticks, a lawn mower's ``DR`` table).
+Shared by the importers whose logs give increments (wheel ticks, a lawn mower's ``DR`` table);
+:func:`odometry_table` makes their ``nav_msgs/Odometry`` table.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["integrate_arcs"]
+__all__ = ["integrate_arcs", "odometry_table"]
 
 
 def integrate_arcs(
@@ -45,3 +46,54 @@ def integrate_arcs(
     x = x0 + np.concatenate([[0.0], np.cumsum(c * fx - s * fy)])
     y = y0 + np.concatenate([[0.0], np.cumsum(s * fx + c * fy)])
     return np.stack([x, y, th], axis=-1)
+
+
+def odometry_table(
+    stamp_ns: ArrayLike,
+    ds: ArrayLike,
+    dtheta: ArrayLike,
+    frame_id: str = "odom",
+    child_frame_id: str = "base_link",
+):
+    """A ``nav_msgs/Odometry`` table (the bag writer's schema) of dead reckoning from the null pose.
+
+    Poses by :func:`integrate_arcs`; twist ``vx``, ``wz`` the mean velocities over the interval
+    that ends at each sample (0 at the first), ``vy`` 0 (a differential drive does not slip).
+
+    Parameters
+    ----------
+    stamp_ns : int array, shape (n,)
+        Strictly increasing stamps (ns), written as header stamp and record time.
+    ds, dtheta : arrays, shape (n − 1,)
+        Distance (m) and heading change (rad) of each interval.
+    frame_id, child_frame_id : str
+
+    Returns
+    -------
+    DataFrame
+        ``stamp_ns, time_ns, x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz``; ``attrs`` with
+        ``msgtype``, ``frame_id``, ``child_frame_id``.
+    """
+    import pandas as pd  # pandas is slow to import; only the tables need it
+
+    from ..core.geometry import quaternion_from_yaw
+
+    t = np.asarray(stamp_ns, dtype=np.int64)
+    ds = np.asarray(ds, dtype=float)
+    dth = np.asarray(dtheta, dtype=float)
+    if len(t) < 2 or ds.shape != (len(t) - 1,) or dth.shape != ds.shape:
+        raise ValueError("stamp_ns needs n >= 2 stamps and ds, dtheta n - 1 values each")
+    pose = integrate_arcs(ds, dth)
+    dt = np.diff(t) * 1e-9
+    q = quaternion_from_yaw(pose[:, 2])
+    zero = np.zeros(len(t))
+    df = pd.DataFrame(
+        {
+            "stamp_ns": t, "time_ns": t.copy(), "x": pose[:, 0], "y": pose[:, 1], "z": zero,
+            "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3],
+            "vx": np.concatenate([[0.0], ds / dt]), "vy": zero, "vz": zero, "wx": zero, "wy": zero,
+            "wz": np.concatenate([[0.0], dth / dt]),
+        }
+    )  # fmt: skip
+    df.attrs.update({"msgtype": "nav_msgs/msg/Odometry", "frame_id": frame_id, "child_frame_id": child_frame_id})
+    return df

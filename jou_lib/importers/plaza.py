@@ -51,6 +51,7 @@ from ..pipeline.clock import ClockAlignment, estimate_clock_offset
 from ..core.ekf import unwrap_yaw
 from ..errors import JouError
 from ..core.geometry import quaternion_from_yaw
+from ._outputs import check_import_outputs, write_import_outputs
 from .arcs import integrate_arcs
 from .setup_yaml import pose_setup, write_setup
 
@@ -130,8 +131,8 @@ def read_plaza_mat(path: str | os.PathLike) -> PlazaData:
     for key in ("GT", "DR"):
         if key not in m:
             raise JouError(where, f"no variable {key} (variables: {', '.join(k for k in m if not k.startswith('__'))})")
-    gt = np.asarray(m["GT"], dtype=float)
-    dr = np.asarray(m["DR"], dtype=float)
+    gt = _real_matrix(m["GT"], f"{where}: GT")
+    dr = _real_matrix(m["DR"], f"{where}: DR")
     if gt.ndim != 2 or gt.shape[1] != 4 or len(gt) < 3:
         raise JouError(f"{where}: GT", f"expected an N x 4 table (time, x, y, heading), got shape {gt.shape}")
     if dr.shape != (len(gt) - 1, 3):
@@ -147,10 +148,33 @@ def read_plaza_mat(path: str | os.PathLike) -> PlazaData:
     if len(off):
         raise JouError(f"{where}: DR row {off[0] + 1}", f"time {dr[off[0], 0]!r} s is not GT's time of the step's end {gt[off[0] + 1, 0]!r}")
     h = m.get("init_heading_offset")
-    heading_offset = float(np.asarray(h, dtype=float).ravel()[0]) if h is not None and np.size(h) else 0.0
+    heading_offset = 0.0
+    if h is not None:
+        hv = _real_matrix(h, f"{where}: init_heading_offset").ravel()
+        if hv.size > 1:
+            raise JouError(f"{where}: init_heading_offset", f"expected one number (rad), got {hv.size} values")
+        heading_offset = float(hv[0]) if hv.size else 0.0
     if not math.isfinite(heading_offset):
         raise JouError(f"{where}: init_heading_offset", f"not finite ({heading_offset})")
     return PlazaData(where, gt, dr, heading_offset)
+
+
+def _real_matrix(value, where: str) -> NDArray[np.float64]:
+    """A variable of a ``.mat`` file as a float matrix, if it is one: real numbers (double, single,
+    integer); complex numbers, text, logicals, cell arrays, structs and sparse matrices are errors
+    naming the variable, never cast."""
+    if not isinstance(value, np.ndarray):
+        raise JouError(where, f"a {type(value).__name__} (a MATLAB sparse matrix?), expected a full numeric matrix")
+    kind = value.dtype.kind
+    what = {
+        "c": "complex numbers", "U": "text", "S": "text", "b": "logical values", "V": "a struct",
+        "O": "a cell array",
+    }.get(kind)  # fmt: skip
+    if value.dtype.names is not None:
+        what = "a struct"
+    if what is not None or kind not in "iuf":
+        raise JouError(where, f"holds {what or value.dtype}, expected real numbers (a numeric matrix)")
+    return value.astype(float)
 
 
 def _stamps(t_s: ArrayLike) -> NDArray[np.int64]:
@@ -316,6 +340,7 @@ def import_plaza(
     -------
     PlazaImport
     """
+    check_import_outputs(out_bag, setup_out, [mat_path])  # before any work
     data = read_plaza_mat(mat_path)
     name = Path(mat_path).name
     notes = [f"{name}: no raw odometry in the file (DR is encoders + gyro already): the setup has odom_filtered only"]
@@ -374,12 +399,8 @@ def import_plaza(
         "dr_yaw_rate_p98_rad_s": float(np.percentile(dr[:, 2] / dt, 98)),
         "glitches": float(len(glitches)),
     }
-    write_bag(
-        out_bag,
-        {TOPICS["odom_filtered"]: ("nav_msgs/msg/Odometry", odom), REFERENCE_TOPIC: ("geometry_msgs/msg/PoseStamped", ref)},
-        compression=compression,
-    )
-    setup_path = None
+    tables = {TOPICS["odom_filtered"]: ("nav_msgs/msg/Odometry", odom), REFERENCE_TOPIC: ("geometry_msgs/msg/PoseStamped", ref)}
+    setup_path = write_setup_of = None
     if setup_out is not None:
         setup = pose_setup(f"plaza-mower-{Path(mat_path).stem}", TOPICS, REFERENCE_TOPIC, [0.0, 0.0, 0.0], "auto", LEG_LENGTH_M, VX_EDGES, VTHETA_EDGES)
         header = (
@@ -388,10 +409,8 @@ def import_plaza(
             + (f"clock_offset: auto (at import the clock module found {align.offset_s:+.4f} s, correlation {align.correlation:.3f}).\n" if align else "clock_offset: auto\n")
             + "Leg length and bins: the defaults of jou_lib.importers.plaza (see data/setups/plaza_mower.yaml)."
         )
-        try:
-            write_setup(setup_out, setup, header=header)
-        except BaseException:
-            Path(out_bag).unlink(missing_ok=True)  # nothing half-written
-            raise
         setup_path = Path(setup_out)
+        write_setup_of = lambda p: write_setup(p, setup, header=header)  # noqa: E731
+    # the bag and its setup: both new, or (on any failure) both as they were
+    write_import_outputs(out_bag, lambda p: write_bag(p, tables, compression=compression), setup_out, write_setup_of)
     return PlazaImport(Path(out_bag), setup_path, align, glitches, facts, notes)

@@ -14,18 +14,19 @@ import yaml
 
 from ..io.common import atomic_write
 
-__all__ = ["pose_setup", "write_setup"]
+__all__ = ["pose_setup", "setup_text", "write_setup"]
 
 
 def pose_setup(
     name: str,
     topics: dict[str, str],
     reference_topic: str,
-    body_in_base: Sequence[float],
+    body_in_base: Sequence[float] | str,
     clock_offset: float | str,
     leg_length_m: float,
     vx_edges: Sequence[float],
     vtheta_edges: Sequence[float],
+    clock_search: float | None = None,
 ) -> dict[str, Any]:
     """A setup with a pose reference, legs split by distance and groups by measured velocity.
 
@@ -36,24 +37,30 @@ def pose_setup(
         Role → topic (``odom_filtered`` required; ``odom_raw``, ``imu``, ``cmd_vel`` optional).
     reference_topic : str
         The geometry_msgs/PoseStamped topic of the reference.
-    body_in_base : (3,)
-        ``[x, y, yaw]`` (m, m, rad) of the tracked body in base_link.
+    body_in_base : (3,) or ``'auto'``
+        ``[x, y, yaw]`` (m, m, rad) of the tracked body in base_link, or ``'auto'`` (estimated per
+        bag from the motion).
     clock_offset : float or ``'auto'``
         Seconds added to the reference's stamps, or ``'auto'``.
+    clock_search : float, optional
+        ``reference.clock_search`` (s): how far ``auto`` searches either side (written only if given).
     leg_length_m : float
         ``legs.length`` (m), d0 of the model.
     vx_edges, vtheta_edges : sequences of float
         Bin edges of the measured mean vx (m/s) and vθ (rad/s).
     """
+    reference: dict[str, Any] = {
+        "kind": "pose",
+        "topic": reference_topic,
+        "body_in_base": body_in_base if isinstance(body_in_base, str) else [round(float(v), 6) for v in body_in_base],
+        "clock_offset": clock_offset if isinstance(clock_offset, str) else float(clock_offset),
+    }
+    if clock_search is not None:
+        reference["clock_search"] = float(clock_search)
     return {
         "name": name,
         "topics": dict(topics),
-        "reference": {
-            "kind": "pose",
-            "topic": reference_topic,
-            "body_in_base": [round(float(v), 6) for v in body_in_base],
-            "clock_offset": clock_offset if isinstance(clock_offset, str) else float(clock_offset),
-        },
+        "reference": reference,
         "legs": {"split": "distance", "length": float(leg_length_m)},
         "groups": {
             "by": "measured",
@@ -63,9 +70,14 @@ def pose_setup(
     }
 
 
-def write_setup(path: str | os.PathLike, setup: dict[str, Any], header: str = "") -> None:
-    """Write a setup as YAML (keys in contract order), atomically, ``header`` lines as comments."""
+def setup_text(setup: dict[str, Any], header: str = "") -> str:
+    """A setup as YAML text (keys in contract order), ``header`` lines as ``#`` comments first."""
     text = yaml.safe_dump(setup, sort_keys=False, default_flow_style=None, allow_unicode=True)
     comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines()) if header else ""
+    return comment + text
+
+
+def write_setup(path: str | os.PathLike, setup: dict[str, Any], header: str = "") -> None:
+    """Write a setup as YAML (:func:`setup_text`), atomically."""
     with atomic_write(path, "w", encoding="utf-8", newline="\n") as fh:
-        fh.write(comment + text)
+        fh.write(setup_text(setup, header))

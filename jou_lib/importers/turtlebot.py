@@ -31,7 +31,6 @@ data concerns the AprilTags ``phil_tag_*``, not the robot's marker body, so it c
 
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ from ..core.ekf import fuse_odometry, unwrap_yaw
 from ..errors import JouError
 from .kobuki import KOBUKI, MAX_STALE_S, KobukiKinematics, fresh_readings, read_kobuki_csv, wheel_increments, wheel_odometry
 from .navx import navx_imu_table, read_navx_csv
+from ._outputs import check_import_outputs, write_import_outputs
 from .setup_yaml import pose_setup, write_setup
 from .vicon import planar_pose, read_vicon_csv, vicon_pose_table
 
@@ -214,6 +214,7 @@ def import_turtlebot(
         if b.shape != (3,) or not np.all(np.isfinite(b)):
             raise JouError("body_in_base", f"must be three finite numbers [x, y, yaw] (m, m, rad), got {list(body_in_base)}")
     files = find_trial_files(trial_dir)
+    check_import_outputs(out_bag, setup_out, [files.kobuki, files.navx, files.mocap])  # before any work
     notes: list[str] = []
     kob = read_kobuki_csv(files.kobuki)
     fresh = fresh_readings(kob["stamp_ns"], kob["left_ticks"], kob["right_ticks"])
@@ -301,17 +302,13 @@ def import_turtlebot(
         notes.append(f"{where}: body_in_base stated as {bib}, not this trial's estimate")
 
     facts = _facts(odom, ds, dth, pos[:, :2], t_ref, ref_pose[:, 2], mocap_align)
-    write_bag(
-        out_bag,
-        {
-            TOPICS["odom_raw"]: ("nav_msgs/msg/Odometry", odom),
-            TOPICS["odom_filtered"]: ("nav_msgs/msg/Odometry", filt),
-            TOPICS["imu"]: ("sensor_msgs/msg/Imu", imu),
-            MOCAP_TOPIC: ("geometry_msgs/msg/PoseStamped", ref),
-        },
-        compression=compression,
-    )
-    setup_path = None
+    tables = {
+        TOPICS["odom_raw"]: ("nav_msgs/msg/Odometry", odom),
+        TOPICS["odom_filtered"]: ("nav_msgs/msg/Odometry", filt),
+        TOPICS["imu"]: ("sensor_msgs/msg/Imu", imu),
+        MOCAP_TOPIC: ("geometry_msgs/msg/PoseStamped", ref),
+    }
+    setup_path = write_setup_of = None
     if setup_out is not None:
         setup = pose_setup(
             f"turtlebot2-vicon-{Path(trial_dir).name}", TOPICS, MOCAP_TOPIC, bib, "auto",
@@ -325,13 +322,10 @@ def import_turtlebot(
             f"correlation {mocap_align.correlation:.3f}).\n"
             "Leg length and bins: the defaults of jou_lib.importers.turtlebot (see data/setups/turtlebot2_vicon.yaml)."
         )
-        try:
-            write_setup(setup_out, setup, header=header)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(out_bag)  # nothing half-written: the bag without its setup goes too
-            raise
         setup_path = Path(setup_out)
+        write_setup_of = lambda p: write_setup(p, setup, header=header)  # noqa: E731
+    # the bag and its setup: both new, or (on any failure) both as they were
+    write_import_outputs(out_bag, lambda p: write_bag(p, tables, compression=compression), setup_out, write_setup_of)
     return TurtlebotImport(
         bag=Path(out_bag), setup=setup_path, navx_alignment=nav_align, navx_offset_ns=int(nav_offset),
         mocap_alignment=mocap_align, mocap_alignment_filtered=mocap_align_f, body=body, body_in_base=bib,
