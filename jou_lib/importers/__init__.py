@@ -7,18 +7,26 @@ Each importer is the path a user would take with their own logs: readers of the 
 =====================  ==========================================================================
 module                 what
 =====================  ==========================================================================
+:mod:`.ticks`          wheel-encoder ticks of any differential drive (CSV) → ``nav_msgs/Odometry``
+:mod:`.motive`         OptiTrack Motive CSV exports (rigid bodies, Y up) → a motion-capture track
+:mod:`.vicon`          Vicon CSV exports (Objects/Segments; helical or Euler XYZ) → ``PoseStamped``
+:mod:`.tum_pair`       a pair of TUM files (odometry, reference) → bag
+:mod:`.reference`      the reference of an import, its clock, the bag and the setup written together
 :mod:`.kobuki`         Kobuki wheel ticks (uint16, wrapping) → differential-drive wheel odometry
 :mod:`.navx`           navX IMU logs of a RoboRIO (deg/s, g, FPGA clock) → ``sensor_msgs/Imu``
-:mod:`.vicon`          Vicon CSV exports (helical angles, mm, frame numbers) → ``PoseStamped``
 :mod:`.turtlebot`      one PHIL TurtleBot 2 trial → bag (odom_raw, odom_filtered, imu, reference)
 :mod:`.plaza`          CMU Plaza lawn-mower ``.mat`` files → bag (odom_filtered, reference)
 :mod:`.setup_yaml`     the setup files written beside the bags
 =====================  ==========================================================================
 
-The command line: ``jou import turtlebot TRIAL_DIR --out BAG [--setup-out SETUP.yaml]`` and
-``jou import plaza FILE.mat --out BAG [--setup-out SETUP.yaml]``.
+Shared: :mod:`._time` (what a time column means: stated, or refused), :mod:`._mocap` (a tracked
+body and the Y-up → Z-up conversion), :mod:`._outputs` (both outputs checked before any work,
+written all-or-nothing), :mod:`.arcs` (dead reckoning as exact arcs).
+
+The command line: ``jou import KIND …`` with KIND ``turtlebot``, ``plaza``, ``ticks``,
+``motive``, ``vicon`` or ``tum`` (README, "The command line").
 """
 
 from __future__ import annotations
 
-__all__ = ["kobuki", "navx", "vicon", "turtlebot", "plaza", "setup_yaml"]
+__all__ = ["ticks", "motive", "vicon", "tum_pair", "reference", "kobuki", "navx", "turtlebot", "plaza", "setup_yaml"]

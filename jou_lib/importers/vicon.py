@@ -23,7 +23,9 @@ empty cells; such frames are dropped and counted, as are frame numbers absent fr
 is no absolute time: only frame numbers, at the rate the section's second line states. Some
 exports write the angles as Euler XYZ instead of helical: :func:`vicon_rotations` reads either
 (``angles='euler-xyz'``: rotations about X, then Y, then Z, about the rotating axes unless
-``euler='extrinsic'``; for a body level with the floor the yaw about Z is the same either way).
+``euler='extrinsic'``). For a body level with the floor, ``(0, 0, θ)`` is the same rotation in every
+one of these readings; they differ through the body's tilt, so a tilted marker body needs the right
+one (tests/test_import_mocap.py).
 
 :func:`read_vicon_csv` reads one object's columns, :func:`read_vicon_track` them as a
 :class:`~jou_lib.importers._mocap.MocapTrack`; :func:`vicon_pose_table` (pure) turns them into
