@@ -18,7 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-__all__ = ["MocapTrack", "UP_AXES", "to_z_up", "planar", "pose_table", "unit_quaternions"]
+from ..errors import JouError
+
+__all__ = ["MocapTrack", "UP_AXES", "QUATERNION_NORM_TOLERANCE", "to_z_up", "planar", "pose_table", "unit_quaternions"]
 
 #: The up axes an export may have.
 UP_AXES = ("y", "z")
@@ -89,8 +91,6 @@ def planar(position_m: NDArray[np.float64], rotation: Rotation) -> NDArray[np.fl
 
 def unit_quaternions(q: NDArray[np.float64], where_rows, what: str) -> NDArray[np.float64]:
     """Quaternions normalised; one whose norm is more than 1 % from 1 is an error naming its row."""
-    from ..errors import JouError
-
     q = np.asarray(q, dtype=float)
     norm = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(~(np.abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE))

@@ -6,7 +6,9 @@ neither is one of the inputs (:func:`jou_lib.io.common.refuse_inputs`: the raw l
 export, the ``.mat``, under their names or a link). :func:`write_import_outputs` writes both into
 temporary folders beside their targets and renames them into place only when both are complete
 (interrupts wait for the renames), so a failure — a setup that cannot be written, a full disk,
-a signal — leaves every earlier file as it was and no temporary file.
+a signal — leaves every earlier file as it was and no temporary file. What is not covered: the
+renames themselves, one per output folder, after both files are complete (a bag and a setup in two
+folders, the second folder's rename failing after the first succeeded).
 """
 
 from __future__ import annotations

@@ -273,7 +273,7 @@ def write_import(
         raise JouError("--setup-out", "a setup needs a reference in the bag")
 
     def _bag(p: Path) -> None:
-        write_bag(p, {t: v for t, v in topics.items()}, compression=compression)
+        write_bag(p, topics, compression=compression)
 
     def _setup(p: Path) -> None:
         from ..io.common import atomic_write

@@ -42,7 +42,7 @@ from ..io.common import read_text
 from ._time import TimeBasis, column_stamps, parse_decimal
 from .arcs import odometry_table
 from .kobuki import unwrap_ticks
-from .reference import ImportResult
+from .reference import ImportResult, ReferenceSource, write_import
 
 __all__ = [
     "ODOM_TOPIC",
@@ -104,7 +104,7 @@ class WheelEncoders:
         return self.sign_left * k * self.radius_left_m, self.sign_right * k * self.radius_right_m
 
 
-_OPTION = {"ticks_per_rev": "--ticks-per-rev", "radius_left_m": "--radius", "radius_right_m": "--radius", "track_m": "--track"}
+_OPTION = {"ticks_per_rev": "--ticks-per-rev", "radius_left_m": "--radius/--radii", "radius_right_m": "--radius/--radii", "track_m": "--track"}
 
 
 def parse_wrap(text: str) -> int | None:
@@ -306,7 +306,7 @@ def import_ticks(
     *,
     columns: Sequence[str] = ("time", "left", "right"),
     time_basis: TimeBasis = TimeBasis(),
-    reference=None,
+    reference: ReferenceSource | None = None,
     setup_out: str | os.PathLike | None = None,
     body_in_base: Sequence[float] | None = None,
     leg_length_m: float | None = None,
@@ -321,7 +321,7 @@ def import_ticks(
     encoders : WheelEncoders
     columns : (time, left, right) column names
     time_basis : what the time column means
-    reference : :class:`jou_lib.importers.reference.ReferenceSource`, optional
+    reference : ReferenceSource, optional
         A motion-capture export or a TUM file, written as ``/reference/pose``
         (geometry_msgs/PoseStamped) into the same bag.
     setup_out : path, optional
@@ -339,7 +339,6 @@ def import_ticks(
     Both outputs are checked before any work and written all-or-nothing
     (:mod:`._outputs`): an existing bag or setup is replaced only when both are complete.
     """
-    from . import reference as refmod
     from ._outputs import check_import_outputs
 
     inputs = [ticks_csv] + ([reference.path] if reference is not None else [])
@@ -357,7 +356,7 @@ def import_ticks(
         f"{abs(kl) * 1e3:.4g} / {abs(kr) * 1e3:.4g} mm per tick, tick signs {encoders.sign_left:+d} / {encoders.sign_right:+d}; "
         f"{float(np.sum(np.abs(ds))):.3f} m of wheel path, net {float(np.sum(ds)):+.3f} m"
     )
-    return refmod.write_import(
+    return write_import(
         out_bag, odom, reference, setup_out=setup_out, body_in_base=body_in_base, leg_length_m=leg_length_m,
         compression=compression, notes=notes, source=f"jou import ticks from {Path(ticks_csv).name}",
     )  # fmt: skip
