@@ -169,7 +169,7 @@ def test_imu_gate_keeps_the_original_messages(sim, tmp_path):
     res = annotate_bag(model, src, tmp_path / "out.bag")
     n = len(res.annotation.valid)
     assert res.annotation.imu_ok is False and res.n_edited == 0
-    assert res.annotation.counts == {"annotated": 0, "imu_not_initialised": n, "imu_undecided": 0, "outside_range": 0}
+    assert res.annotation.counts == {"annotated": 0, "imu_not_initialised": n, "imu_undecided": 0, "missing_side": 0, "outside_range": 0}
     assert [m[6] for m in _raw(src)[0]] == [m[6] for m in _raw(tmp_path / "out.bag")[0]]
 
 

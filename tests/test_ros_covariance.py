@@ -13,7 +13,7 @@ from jou_lib.models.physical import PhysicalModel, PhysicsParams, adjoint, se2_i
 from jou_lib.core.geometry import se2
 from jou_lib.studies.published import PUBLISHED_STATISTICS
 from jou_lib.models.ros_covariance import (
-    PLANAR_INDEX, UNUSED_VARIANCE, fitted_vtheta_range, model_covariance, planar_to_ros, robot_to_parent, ros_to_planar,
+    PLANAR_INDEX, UNUSED_VARIANCE, fitted_range, model_covariance, planar_to_ros, robot_to_parent, ros_to_planar,
     twist_covariance,
 )  # fmt: skip
 from jou_lib.core.statistics import vec_to_cov
@@ -115,5 +115,5 @@ def test_model_covariance_compounded_closed_form_and_accumulator():
 
 
 def test_fitted_range(refit):
-    assert fitted_vtheta_range(refit, 0.5) == (min(refit.forward.vtheta), max(refit.forward.vtheta))
-    assert fitted_vtheta_range(PhysicalModel(PhysicsParams()), 0.5) is None
+    assert fitted_range(refit, 0.5) == (min(refit.forward.vtheta), max(refit.forward.vtheta))
+    assert fitted_range(PhysicalModel(PhysicsParams()), 0.5) is None

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .quadratic import QuadraticModel, contribution
+from .quadratic import QuadraticModel, contribution, curvature
 from ..core.statistics import vec_to_cov
 
 __all__ = [
@@ -94,14 +94,21 @@ def nearest_psd(S: ArrayLike) -> NDArray[np.float64]:
     return (V * np.clip(lam, 0.0, None)) @ V.T
 
 
+def _evaluate(model, vx: float, vtheta: float) -> NDArray[np.float64]:
+    """The model's nine components per d0 at (vx, vθ): its side of vx at its variable (vθ or κ)."""
+    x = model.argument(vx, vtheta) if hasattr(model, "argument") else vtheta
+    fit = model.side(vx) if hasattr(model, "side") else (model.forward if vx >= 0 else model.backward)
+    return np.asarray(fit.evaluate(x), dtype=float)
+
+
 def per_metre_noise(model, vx: float, vtheta: float) -> NDArray[np.float64]:
     """The per-metre noise Q (3 × 3, PSD) that, compounded over d0 on the arc of (vx, vθ), gives the
-    quadratic model's covariance Σ(vθ) per d0: the 6 × 6 linear map of
-    :func:`jou_lib.models.physical.noise_design` inverted, then :func:`nearest_psd`."""
+    quadratic model's covariance Σ per d0 at (vx, vθ) (its variable vθ or κ = vθ/vx): the 6 × 6
+    linear map of :func:`jou_lib.models.physical.noise_design` inverted, then :func:`nearest_psd`."""
     from .physical import PhysicsParams, noise_design
 
     zero = PhysicsParams(scale=0.0, drift=0.0, turn_bias=0.0)
-    y = model.side(vx).evaluate(vtheta) if hasattr(model, "side") else (model.forward if vx >= 0 else model.backward).evaluate(vtheta)
+    y = _evaluate(model, vx, vtheta)
     M = noise_design(zero, vx if vx != 0 else 1.0, vtheta, model.d0)
     return nearest_psd(vec_to_cov(np.linalg.solve(M, np.asarray(y)[3:])))
 
@@ -191,13 +198,18 @@ class UncertaintyAccumulator:
             q = _compose(_compose(self._anchor, self._passed), _inverse(tuple(self._sum_e)))
         return np.array([q[0], q[1], _wrap(q[2])])
 
+    def _key(self, kind: str, vx: float, vtheta: float) -> tuple:
+        """A cache key: the side, the model's variable and the path's curvature (all a step depends on)."""
+        x = self.model.argument(vx, vtheta) if hasattr(self.model, "argument") else vtheta
+        return (kind, vx >= 0, float(x), float(curvature(vx if vx != 0 else 1.0, vtheta)))
+
     def _per_metre(self, vx: float, vtheta: float):
         """The model's nine components per metre at (vx, vθ), cached: (mean (3,), Σ per m (3, 3), projected)."""
-        key = ("m", vx >= 0, float(vtheta))
+        key = self._key("m", vx, vtheta)
         hit = self._cache.get(key)
         if hit is None:
             y = contribution(self.model, vx, vtheta, 1.0) if isinstance(self.model, QuadraticModel) else (
-                np.asarray(self.model.side(vx).evaluate(vtheta), dtype=float) / self.model.d0)  # fmt: skip
+                _evaluate(self.model, vx, vtheta) / self.model.d0)  # fmt: skip
             S = vec_to_cov(y[3:])
             fixed = nearest_psd(S)
             projected = not np.allclose(fixed, S, rtol=0, atol=0)
@@ -228,7 +240,7 @@ class UncertaintyAccumulator:
             self.cov = self.cov + S * dd  # (7.3)
             self.n_projected += int(projected and self.project_psd and dd > 0)
         else:
-            key = ("q", vx >= 0, float(vtheta))
+            key = self._key("q", vx, vtheta)
             if key not in self._cache:
                 self._cache[key] = per_metre_noise(self.model, vx, vtheta)
             self._compound(delta, self._cache[key] * dd)
@@ -257,7 +269,7 @@ class UncertaintyAccumulator:
                 self._fresh = False
             self._compound(step, pm.Q * d_true)
         else:  # linear in the distance: the model's whole covariance over d0 times Δd/d0 (4.68)
-            key = ("lin", vx >= 0, float(vtheta))
+            key = ("lin", vx >= 0, float(curvature(vx if vx != 0 else 1.0, vtheta)))  # Σ(d0) depends on the arc only
             if key not in self._cache:
                 self._cache[key] = predict_cov(pm, vx if vx != 0 else 1.0, vtheta, self.model.d0) / self.model.d0
             self.cov = self.cov + self._cache[key] * d_true

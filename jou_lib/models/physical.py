@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import JouError
 from ..core.geometry import compose, p, se2, se2_inv
-from .quadratic import THESIS_D0_M
+from .quadratic import SIDES, THESIS_D0_M, side_of
 from ..core.statistics import GroupStats, cov_to_vec, vec_to_cov
 
 
@@ -78,6 +78,7 @@ __all__ = [
     "simulate_leg_errors",
     "PhysicalModel",
     "PhysicalFit",
+    "LEVERS",
     "fit_physical_model",
     "wishart_cov",
 ]
@@ -355,11 +356,14 @@ def _whitener(V: NDArray[np.float64]) -> NDArray[np.float64]:
 @dataclass(frozen=True)
 class PhysicalModel:
     """A physical model ready for use (:class:`~jou_lib.models.accumulator.UncertaintyAccumulator`,
-    ``jou apply``): its parameters and the leg length d0 (m) its linear scaling refers to."""
+    ``jou apply``): its parameters, the leg length d0 (m) its linear scaling refers to, and the
+    ``sides`` of vx (forward: vx ≥ 0, backward: vx < 0) it was fitted on — one for a robot that never
+    reverses; ``jou apply``/``annotate`` do not apply it on the other."""
 
     params: PhysicsParams
     d0: float = THESIS_D0_M
     meta: dict = field(default_factory=dict)
+    sides: tuple[str, ...] = SIDES
 
     def mean_cov(self, vx: float, vtheta: float, d: float | None = None, side: str | None = None):
         """Mean and covariance of the leg error at (vx, vθ) over d (default d0)."""
@@ -390,6 +394,7 @@ class PhysicalFit:
     inflated_cov: bool
     cov_mean: NDArray[np.float64] = field(repr=False, default=None)
     meta: dict = field(default_factory=dict)
+    sides: tuple[str, ...] = SIDES  # the sides of vx the groups were on (forward: vx >= 0)
 
     # the accumulator's interface
     def mean_cov(self, vx: float, vtheta: float, d: float | None = None, side: str | None = None):
@@ -405,17 +410,22 @@ class PhysicalFit:
         return self.estimate[name] - z * self.stderr[name], self.estimate[name] + z * self.stderr[name]
 
 
+#: How the lever arm is fitted (:func:`fit_physical_model`).
+LEVERS = ("mirrored", "per_side", "common", "none")
+
+
 def _mean_free(lever: str, turn_bias: bool) -> list[str]:
-    lev = {"mirrored": ["lever_x", "lever_y"], "per_side": list(MEAN_PARAMETERS[:4]), "none": []}[lever]
+    lev = {"mirrored": ["lever_x", "lever_y"], "per_side": list(MEAN_PARAMETERS[:4]), "common": ["lever_x", "lever_y"],
+           "none": []}[lever]  # fmt: skip
     return lev + ["scale", "drift"] + (["turn_bias"] if turn_bias else [])
 
 
-def _with(params: PhysicsParams, names, values) -> PhysicsParams:
+def _with(params: PhysicsParams, names, values, mirrored: bool = True) -> PhysicsParams:
     kw = {}
     v = dict(zip(names, (float(x) for x in values)))
     if "lever_x" in v:
         kw["lever_left"] = (v["lever_x"], v["lever_y"])
-        kw["lever_right"] = (v["lever_x"], -v["lever_y"])
+        kw["lever_right"] = (v["lever_x"], -v["lever_y"] if mirrored else v["lever_y"])
     if "lever_left_x" in v:
         kw["lever_left"] = (v["lever_left_x"], v["lever_left_y"])
         kw["lever_right"] = (v["lever_right_x"], v["lever_right_y"])
@@ -439,9 +449,11 @@ def fit_physical_model(
     """Fit the physical model to group statistics by weighted least squares (scipy).
 
     1. **Means**: ``scipy.optimize.least_squares`` on the group means, each whitened by its sampling
-       covariance Σ_g / n_g, over the lever arm (``lever``: ``'mirrored'`` — one (ℓx, ℓy), the right
-       triplet at (ℓx, −ℓy); ``'per_side'`` — ℓ_LEFT and ℓ_RIGHT free; ``'none'`` — ℓ = 0, the
-       hypothesis's null), the scale ε, the drift η and (``turn_bias``) the turn bias b.
+       covariance Σ_g / n_g, over the lever arm (``lever``, :data:`LEVERS`: ``'mirrored'`` — one
+       (ℓx, ℓy), the right triplet at (ℓx, −ℓy); ``'per_side'`` — ℓ_LEFT and ℓ_RIGHT free;
+       ``'common'`` — one ℓ for every group, a reference frame that does not change with the
+       trajectory (a motion-capture body); ``'none'`` — ℓ = 0, the hypothesis's null), the scale ε,
+       the drift η and (``turn_bias``) the turn bias b.
     2. **Noise**: the covariance entries are linear in (q_long, q_lat, q_theta) and the readout
        (r_x, r_y, r_theta, with ``readout``): bounded linear least squares (≥ 0), weighted by the
        Wishart standard deviations of the entries under the fitted covariance (iterated 3 times).
@@ -476,8 +488,9 @@ def fit_physical_model(
     if len(d0s) != 1:  # the means refer to one leg length
         raise JouError("physical fit", f"groups have different leg lengths d0 {d0s}")
     d0 = d0s[0]
-    if lever not in ("mirrored", "per_side", "none"):
-        raise ValueError(f"lever must be 'mirrored', 'per_side' or 'none', got {lever!r}")
+    if lever not in LEVERS:
+        raise ValueError(f"lever must be one of {LEVERS}, got {lever!r}")
+    mirrored = lever != "common"
     base = start or PhysicsParams(lever_left=(0.0, 0.0), lever_right=(0.0, 0.0), scale=0.0, drift=0.0,
                                   turn_bias=0.0, q_long=0.0, q_lat=0.0, q_theta=0.0)  # fmt: skip
     if lever == "none":
@@ -507,13 +520,13 @@ def fit_physical_model(
     for rnd in range(2 if weights == "model" else 1):
         # 1. the means, weighted by their sampling covariance (the groups' own, then the model's)
         def residual(x):
-            pm = _with(base, names, x)
+            pm = _with(base, names, x, mirrored)
             r = predict_mean(pm, vx, vt, d0, np.array(side)) - mu
             return np.einsum("gij,gj->gi", W, r).reshape(-1)
 
         sol = least_squares(residual, x, x_scale=x_scale)
         x = sol.x
-        params = _with(base, names, x)
+        params = _with(base, names, x, mirrored)
         # 2. the noise: linear in the variances; generalised least squares with the Wishart
         #    covariance of the six entries at the fit, iterated
         designs = []
@@ -555,4 +568,5 @@ def fit_physical_model(
         chi2_mean=chi2_m, dof_mean=dof_m, chi2_cov=chi2_c, dof_cov=dof_c,
         inflated_mean=bool(infl_m), inflated_cov=bool(infl_c), cov_mean=cov_m,
         meta={"groups": len(used), "sides": dict(zip((g.trajectory for g in used), side))},
+        sides=tuple(s for s in SIDES if any(side_of(g.vx) == s for g in used)),
     )  # fmt: skip

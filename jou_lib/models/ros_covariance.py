@@ -67,7 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .accumulator import SCALINGS, nearest_psd, per_metre_noise
-from .quadratic import QuadraticModel, contribution
+from .quadratic import SIDES, THESIS_SPEED_M_S, QuadraticModel, contribution
 from ..core.statistics import cov_to_vec, vec_to_cov
 
 __all__ = [
@@ -80,8 +80,13 @@ __all__ = [
     "per_metre_twist_noise",
     "model_covariance",
     "twist_covariance",
-    "fitted_vtheta_range",
+    "fitted_range",
     "is_physical",
+    "model_sides",
+    "has_side",
+    "model_argument",
+    "model_variable",
+    "reference_speeds",
 ]
 
 #: The axes of a ROS 6 × 6 pose covariance, in order (the twist: their rates).
@@ -175,7 +180,7 @@ def model_covariance(model, vx: float, vtheta: float, distance: float, scaling: 
         return nearest_psd(predict_cov(pm, v, vtheta, d)) if d > 0 else np.zeros((3, 3))
     if scaling == "linear":
         y = contribution(model, v, vtheta, d) if isinstance(model, QuadraticModel) else (
-            np.asarray(model.side(v).evaluate(vtheta), dtype=float) * (d / model.d0))  # fmt: skip
+            np.asarray(model.side(v).evaluate(model_argument(model, v, vtheta)), dtype=float) * (d / model.d0))  # fmt: skip
         return nearest_psd(vec_to_cov(np.asarray(y)[3:]))
     zero = PhysicsParams(scale=0.0, drift=0.0, turn_bias=0.0)
     Q = per_metre_noise(model, v, vtheta)
@@ -210,16 +215,58 @@ def twist_covariance(Q: ArrayLike, speed: ArrayLike, period: float) -> NDArray[n
     return np.asarray(Q, dtype=float) * (v / period)[..., None, None]
 
 
-def fitted_vtheta_range(model, vx: float) -> tuple[float, float] | None:
-    """The range of commanded vθ (rad/s) the model was fitted on, for the side of ``vx``.
+def model_sides(model) -> tuple[str, ...]:
+    """The sides of vx (:data:`~jou_lib.models.quadratic.SIDES`) a quadratic or physical model has:
+    both, or one for a robot that never reverses."""
+    return tuple(getattr(model, "sides", SIDES))
 
-    A quadratic model's side lists the vθ of its groups (MODEL.yaml ``vtheta``); a physical model
-    (or a quadratic one written without them) stores none: ``None`` (not checked).
+
+def has_side(model, vx: ArrayLike) -> NDArray[np.bool_]:
+    """Whether the model has the side of each vx (vx ≥ 0 forward, vx < 0 backward); broadcasts."""
+    vx = np.asarray(vx, dtype=float)
+    sides = model_sides(model)
+    return np.where(vx >= 0, "forward" in sides, "backward" in sides)
+
+
+def model_variable(model) -> str:
+    """``'vtheta'`` or ``'curvature'``: what a quadratic model is a quadratic in; a physical model: ``'physical'``."""
+    return "physical" if is_physical(model) else getattr(model, "variable", "vtheta")
+
+
+def model_argument(model, vx: ArrayLike, vtheta: ArrayLike) -> NDArray[np.float64]:
+    """The value of the model's variable at (vx, vθ): vθ (rad/s) or κ = vθ/vx (1/m); a physical
+    model: vθ."""
+    if hasattr(model, "argument") and not is_physical(model):
+        return model.argument(vx, vtheta)
+    return np.broadcast_arrays(np.asarray(vx, dtype=float), np.asarray(vtheta, dtype=float))[1] + 0.0
+
+
+def fitted_range(model, vx: float) -> tuple[float, float] | None:
+    """The range of the model's variable the side of ``vx`` was fitted on: vθ (rad/s) for a vθ model,
+    κ (1/m) for a curvature model (:func:`model_argument` gives a message's value).
+
+    A quadratic model's side lists its groups (MODEL.yaml ``vtheta``, and ``vx`` for κ); a physical
+    model (or a quadratic one written without them) stores none: ``None`` (not checked). The side
+    must exist (:func:`has_side`).
     """
     if is_physical(model):
         return None
+    if isinstance(model, QuadraticModel):
+        return model.fitted_range(vx)
     side = model.side(vx) if hasattr(model, "side") else (model.forward if vx >= 0 else model.backward)
     vts = tuple(getattr(side, "vtheta", ()) or ())
     if not vts:
         return None
     return float(min(vts)), float(max(vts))
+
+
+def reference_speeds(model) -> tuple[float, float]:
+    """The speeds (m/s; forward, backward) commands are mapped to, keeping their curvature, before a
+    model is evaluated (:func:`jou_lib.pipeline.apply.set_points`): for a vθ model the speed its side
+    was fitted at (:meth:`~jou_lib.models.quadratic.QuadraticModel.speed`: the thesis's 0.5 m/s when
+    the file records none); for a curvature or physical model, which depend on κ only, 0.5 m/s."""
+    if model_variable(model) != "vtheta" or not isinstance(model, QuadraticModel):
+        return THESIS_SPEED_M_S, THESIS_SPEED_M_S
+    fwd = model.speed(1.0) if model.forward is not None else THESIS_SPEED_M_S
+    bwd = model.speed(-1.0) if model.backward is not None else THESIS_SPEED_M_S
+    return fwd, bwd

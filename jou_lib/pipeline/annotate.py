@@ -19,18 +19,21 @@ For every ``nav_msgs/Odometry`` message of the setup's ``topics.odom_filtered``:
   columns 0, 1, 5, z/roll/pitch at the small variance 1e-6 robot_localization's documentation
   recommends for planar robots (:data:`jou_lib.models.ros_covariance.UNUSED_VARIANCE`). Symmetric PSD.
 
-**The velocity** of a message is the command in force (the last ``topics.cmd_vel`` message received
-at or before it), mapped to the model's calibration speed keeping the curvature, ``vθ' = wz·v_ref/|vx|``,
-as ``jou apply`` does; a setup without ``cmd_vel`` (groups by measured velocity) uses the odometry's own
-velocities, unmapped, as ``jou apply`` does (:func:`jou_lib.pipeline.apply.measured_velocities`).
+**The velocity** of a message is ``jou apply``'s (:func:`jou_lib.pipeline.apply.model_velocities`): for a
+setup that groups by command, the command in force (the last ``topics.cmd_vel`` message received at or
+before it); for one that groups by measured velocity, the odometry's own
+(:func:`jou_lib.pipeline.apply.measured_velocities`), as its groups were made. Either is mapped to the
+model's calibration speed keeping the curvature, ``vθ' = wz·v_ref/|vx|``.
 
 **Validity** (the §7 gate). A message keeps its original bytes, covariances included, when the model
 is not valid for it: the IMU not initialised or undecided (the thesis's rule on ``topics.odom_raw``
 against the odometry under test, :func:`imu_state`; a setup without ``odom_raw`` cannot apply it and
-every message counts as initialised, which the report says), or its vθ' outside the range the model
+every message counts as initialised, which the report says), its side of vx missing from the model (a
+model of a robot that never reverses), or its vθ' (κ for a curvature model) outside the range the model
 was fitted on (a quadratic model's ``vtheta`` per side; a physical model stores none and is not
-checked). The accumulation carries on through an excursion with vθ' clipped to the fitted range, so
-the distance driven during it still counts. The counts are in :attr:`Annotation.counts`.
+checked). The accumulation carries on through an excursion with the variable clipped to the fitted
+range, so the distance driven during it still counts; on a missing side the odometry's increments
+pass through and Σ does not grow. The counts are in :attr:`Annotation.counts`.
 
 Every other message of the bag is copied byte for byte with its connection (:func:`jou_lib.io.bags.rewrite.rewrite_bag`):
 ROS1 in, ROS1 out; ROS2 in (sqlite3 or MCAP), ROS2 out in the same storage.
@@ -49,11 +52,13 @@ from numpy.typing import NDArray
 
 from ..models.accumulator import SCALINGS, UncertaintyAccumulator
 # the §7 gate and the model's velocities are jou apply's (one rule for both)
-from .apply import REFERENCE_SPEED, UPDATE_DISTANCE_M, imu_state, measured_velocities, set_points
+from .apply import UPDATE_DISTANCE_M, imu_state, measured_velocities, model_velocities, set_points  # noqa: F401 (re-exported)
 from ..errors import JouError
 from ..io.formats.model import read_any_model
-from ..core.geometry import se2, yaw_from_quaternion
-from ..models.ros_covariance import UNUSED_VARIANCE, fitted_vtheta_range, per_metre_twist_noise, planar_to_ros, robot_to_parent, twist_covariance
+from ..core.geometry import yaw_from_quaternion
+from ..models.quadratic import SIDES
+from ..models.ros_covariance import (UNUSED_VARIANCE, fitted_range, has_side, model_argument, model_variable,
+                                     per_metre_twist_noise, planar_to_ros, robot_to_parent, twist_covariance)  # fmt: skip
 from ..io.setup import Setup, as_setup
 
 __all__ = [
@@ -66,7 +71,7 @@ __all__ = [
 ]
 
 #: Why a message was, or was not, annotated (the keys of :attr:`Annotation.counts`).
-REASONS = ("annotated", "imu_not_initialised", "imu_undecided", "outside_range")
+REASONS = ("annotated", "imu_not_initialised", "imu_undecided", "missing_side", "outside_range")
 _NS = 1_000_000_000
 
 
@@ -92,7 +97,8 @@ class Annotation:
     the message is annotated; ``update``: (n,) an update (Σ := 0 after it) at this message;
     ``counts``: message counts per reason of :data:`REASONS`; ``imu_ok``: the §7 verdict (None:
     undecided; True also when the rule cannot be applied, ``imu_rule`` False); ``velocity_source``:
-    ``'cmd_vel'`` or ``'odometry'``; ``period_s``: Δt; ``vtheta_range``: side → fitted range or None.
+    ``'cmd_vel'`` or ``'odometry'``; ``period_s``: Δt; ``vtheta_range``: side → the fitted range of the
+    model's variable (vθ, or κ for a curvature model) or None (not recorded, or a side the model lacks).
     """
 
     pose: NDArray[np.float64]
@@ -129,7 +135,7 @@ def annotation_covariances(
     *,
     scaling: str = "linear",
     update_distance: float = UPDATE_DISTANCE_M,
-    reference_speed: float = REFERENCE_SPEED,
+    reference_speed: float | None = None,
     include_mean: bool = False,
     unused_variance: float = UNUSED_VARIANCE,
 ) -> Annotation:
@@ -150,8 +156,9 @@ def annotation_covariances(
         How the pose covariance grows with distance (:mod:`jou_lib.models.accumulator`).
     update_distance : float
         m driven between updates (Σ := 0); ``inf``: never, Σ grows from the first message.
-    reference_speed : float
-        m/s, the model's calibration speed.
+    reference_speed : float, optional
+        m/s, the model's calibration speed (default: the model's,
+        :func:`jou_lib.models.ros_covariance.reference_speeds`).
     include_mean : bool
         Write ``Σ + ē ēᵀ`` (the second moment about the uncorrected pose) instead of Σ.
     unused_variance : float
@@ -165,7 +172,7 @@ def annotation_covariances(
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
     if not (update_distance > 0):  # inf allowed, nan not
         raise JouError("update distance", f"must be > 0 m (or inf: never reset), got {update_distance}")
-    if not (math.isfinite(reference_speed) and reference_speed > 0):
+    if reference_speed is not None and not (math.isfinite(reference_speed) and reference_speed > 0):
         raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
     n = len(filt)
     if n == 0:
@@ -178,23 +185,29 @@ def annotation_covariances(
     imu_rule = raw is not None
     imu_ok = imu_state(raw, filt) if imu_rule else True
     gate = bool(imu_ok)
-    if cmd is not None:  # a setup that groups by command: the command in force, mapped to the calibration speed
-        vx_m, vt_m = set_points(t, None, None, cmd, reference_speed)
-    else:  # by measured velocity: the odometry's own, as the groups were binned
-        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), se2(*poses.T))
-    ranges = {"forward": fitted_vtheta_range(model, 1.0), "backward": fitted_vtheta_range(model, -1.0)}
+    # the command in force (groups by command) or the odometry's own velocity (by measured velocity),
+    # mapped to the model's speed: jou apply's rule
+    vx_m, vt_m, _ = model_velocities(model, t, filt["stamp_ns"].to_numpy(np.int64), poses, cmd, reference_speed)
+    on_side = has_side(model, vx_m)
+    ranges = {side: fitted_range(model, v) if bool(has_side(model, v)) else None for side, v in zip(SIDES, (1.0, -1.0))}
     fw, bw = ranges["forward"] or (-np.inf, np.inf), ranges["backward"] or (-np.inf, np.inf)
     lo = np.where(vx_m >= 0, fw[0], bw[0])
     hi = np.where(vx_m >= 0, fw[1], bw[1])
-    in_range = (vt_m >= lo - 1e-9) & (vt_m <= hi + 1e-9)
-    vt_use = np.clip(vt_m, lo, hi)
-    valid = in_range & gate
+    arg = model_argument(model, vx_m, vt_m)  # vθ', or κ for a curvature model
+    in_range = (arg >= lo - 1e-9) & (arg <= hi + 1e-9)
+    arg_use = np.clip(arg, lo, hi)
+    if model_variable(model) == "curvature":  # back to vθ' = κ·vx where κ was clipped
+        vt_use = np.where(in_range, vt_m, arg_use * vx_m)
+    else:
+        vt_use = arg_use
+    valid = in_range & gate & on_side
     counts = dict.fromkeys(REASONS, 0)
     counts["annotated"] = int(valid.sum())
     if not gate:
         counts["imu_undecided" if imu_ok is None else "imu_not_initialised"] = n
     else:
-        counts["outside_range"] = int((~in_range).sum())
+        counts["missing_side"] = int((~on_side).sum())
+        counts["outside_range"] = int((on_side & ~in_range).sum())
 
     acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
     S_robot = np.zeros((n, 3, 3))
@@ -204,7 +217,7 @@ def annotation_covariances(
     ekf_anchor = corr_anchor = tuple(float(v) for v in poses[0])
     for i in range(n):
         pose = tuple(float(v) for v in poses[i])
-        st = acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate)
+        st = acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate and bool(on_side[i]))
         since += st.distance
         S_robot[i] = st.cov
         # ē = p(C⁻¹ E): the EKF's motion E since the update seen from the corrected motion C
@@ -213,15 +226,17 @@ def annotation_covariances(
             update[i] = True
             n_updates += 1
             acc.reset(st.pose)
-            acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate)  # re-anchor at this EKF pose
+            acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate and bool(on_side[i]))  # re-anchor at this EKF pose
             ekf_anchor, corr_anchor = pose, tuple(float(v) for v in st.pose)
             since = 0.0
     S_out = S_robot + np.einsum("ni,nj->nij", mean, mean) if include_mean else S_robot
     pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), unused_variance)
 
     cache: dict = {}
-    Q = np.empty((n, 3, 3))
+    Q = np.zeros((n, 3, 3))
     for i in range(n):
+        if not on_side[i]:  # the model has no side there (the message keeps its own covariance)
+            continue
         key = (bool(vx_m[i] >= 0), float(vt_use[i]))
         if key not in cache:
             cache[key] = per_metre_twist_noise(model, float(vx_m[i]), float(vt_use[i]))
@@ -263,7 +278,7 @@ def annotate_bag(
     *,
     scaling: str = "linear",
     update_distance: float = UPDATE_DISTANCE_M,
-    reference_speed: float = REFERENCE_SPEED,
+    reference_speed: float | None = None,
     include_mean: bool = False,
 ) -> AnnotateResult:
     """Write a copy of ``bag`` whose odometry under test carries the model's covariances.
@@ -310,17 +325,24 @@ def annotate_bag(
         need.append(tp.odom_raw)
     else:
         notes.append("the setup has no topics.odom_raw: the IMU rule (§7) cannot be applied, every message counts as IMU-initialised")
-    if tp.cmd_vel is not None:
+    command = setup.groups.by == "command"  # the velocity rule of jou apply: as the groups were made
+    if command:
         _check_topic(bag, present, tp.cmd_vel, "topics.cmd_vel", ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"))
         need.append(tp.cmd_vel)
     else:
-        notes.append("the setup has no topics.cmd_vel: the model's velocity is the odometry's own (measured velocity, as its groups)")
+        notes.append("the setup groups by measured velocity: the model's velocity is the odometry's own, as its groups")
     tables = read_topics(bag, need)
     filt = tables[tp.odom_filtered]
+    if command and len(tables[tp.cmd_vel]) == 0:  # without commands every message would get the forward, straight model
+        raise JouError(f"{bag.name}: {tp.cmd_vel}", "no messages: the commanded velocities choose the model's side and vtheta")
     ann = annotation_covariances(
-        model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables.get(tp.cmd_vel) if tp.cmd_vel else None,
+        model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables[tp.cmd_vel] if command else None,
         scaling=scaling, update_distance=update_distance, reference_speed=reference_speed, include_mean=include_mean,
     )  # fmt: skip
+    if ann.counts["missing_side"]:
+        side = "backward (vx < 0)" if "backward" not in getattr(model, "sides", SIDES) else "forward (vx >= 0)"
+        notes.append(f"{ann.counts['missing_side']} of {len(filt)} messages are {side}, a side the model does not have: "
+                     f"they keep their own covariance")  # fmt: skip
     times = filt["time_ns"].to_numpy(np.int64)
     stamps = filt["stamp_ns"].to_numpy(np.int64)
     pose36 = ann.pose.reshape(-1, 36)

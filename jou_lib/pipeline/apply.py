@@ -11,9 +11,16 @@ so the corrected pose carries on through an update (a SLAM would replace it).
   filtered positions from the bag start (the filtered interpolated to the raw header stamps, as in
   :mod:`jou_lib.pipeline.legs`); offline, the verdict after the first 5 cm applies to the whole bag. IMU not
   initialised, or undecided (the robot never drove 5 cm): the model is not applied.
-* **Commands**: the model is calibrated at one speed (``reference_speed``, the thesis's 0.5 m/s); the
-  commands are mapped to it keeping the curvature, ``vθ' = wz · v_ref/|vx|``, so the ramps of a
-  smooth start and stop count as the set point they belong to (rounded to 1e-3 rad/s).
+* **Velocities** (one rule for ``jou apply`` and ``jou annotate``, :func:`model_velocities`): a setup that
+  groups by command takes the command in force (:func:`commands_in_force`), one that groups by measured
+  velocity the odometry's own (:func:`measured_velocities`), as its groups were made. Either is mapped
+  to the speed the model was fitted at (``reference_speed``: a vθ model's recorded speed, else the
+  thesis's 0.5 m/s; :func:`jou_lib.models.ros_covariance.reference_speeds`) keeping the curvature,
+  ``vθ' = wz · v_ref/|vx|``, so the ramps of a smooth start and stop count as the set point they belong
+  to (rounded to 1e-3 rad/s); a curvature or physical model depends on the curvature only.
+* **Sides**: a model with one side (a robot that never reverses) is not applied to poses on the
+  other: they pass through uncorrected and Σ does not grow, like the IMU gate, and the count is
+  reported (``attrs['n_missing_side']``, a note).
 * **A valid covariance**: with the linear scaling of a quadratic model a non-PSD covariance
   increment (the six entries are fitted independently) is replaced by its nearest PSD matrix and
   counted; compounded and physical covariances are PSD by construction. Every Σ written is PSD.
@@ -35,11 +42,12 @@ from ..errors import JouError
 from ..core.geometry import p, yaw_from_quaternion
 from ..models.quadratic import QuadraticModel
 from ..models.physical import PhysicalModel
+from ..models.ros_covariance import fitted_range, has_side, model_argument, model_sides, model_variable, reference_speeds
 from ..io.setup import Setup, as_setup
 
 __all__ = [
     "POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "STOP_SPEED", "imu_state", "commands_in_force", "set_points",
-    "measured_velocities",
+    "measured_velocities", "model_velocities", "missing_side_note",
     "apply_model", "write_poses",
 ]  # fmt: skip
 
@@ -93,22 +101,24 @@ def set_points(
     vx: NDArray[np.float64] | None,
     wz: NDArray[np.float64] | None,
     cmd: pd.DataFrame | None = None,
-    reference_speed: float = REFERENCE_SPEED,
+    reference_speed: float | tuple[float, float] = REFERENCE_SPEED,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The model's (vx, vθ) for each message: the command in force, mapped to the calibration speed.
 
     With ``cmd`` (a cmd_vel table) the command is :func:`commands_in_force`; without, the given ``vx``,
     ``wz``. A stop (|vx| ≤ :data:`STOP_SPEED`) maps to (v_ref, 0); a motion to
     ``(sign(vx) v_ref, wz·v_ref/|vx|)`` with vθ' rounded to 1e-3 rad/s (the ramps of a smooth start
-    count as their set point).
+    count as their set point). ``reference_speed``: v_ref (m/s), or (forward, backward) speeds.
     """
     if cmd is not None:
         vx_c, wz_c = commands_in_force(time_ns, cmd)
     else:
         vx_c, wz_c = np.asarray(vx, dtype=float), np.asarray(wz, dtype=float)
+    fwd, bwd = (reference_speed, reference_speed) if np.ndim(reference_speed) == 0 else reference_speed
     moving = np.abs(vx_c) > STOP_SPEED
-    vx_m = np.where(moving, np.sign(vx_c) * reference_speed, reference_speed)
-    vt_m = np.where(moving, np.round(wz_c * reference_speed / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
+    v_ref = np.where(moving & (vx_c < 0), bwd, fwd)
+    vx_m = np.where(moving, np.sign(vx_c) * v_ref, v_ref)
+    vt_m = np.where(moving, np.round(wz_c * v_ref / np.where(moving, np.abs(vx_c), 1.0), 3), 0.0) + 0.0
     return vx_m, vt_m
 
 
@@ -120,10 +130,20 @@ def measured_velocities(stamp_ns: NDArray[np.int64], poses: NDArray[np.float64],
     Parameters
     ----------
     stamp_ns : int array (n,)
-    poses : array (n, 3, 3), SE(2)
+    poses : array (n, 3) planar poses [x, y, θ], or (n, 3, 3) SE(2)
     """
     t = np.asarray(stamp_ns, dtype=np.int64)
-    pose = p(np.asarray(poses, dtype=float))
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim == 2 and poses.shape[1:] == (3,):
+        pose = poses.copy()
+    elif poses.ndim == 3 and poses.shape[1:] == (3, 3):
+        pose = p(poses)
+    else:
+        raise ValueError(f"poses must have shape (n, 3) or (n, 3, 3), got {poses.shape}")
+    if len(pose) != len(t):
+        raise ValueError(f"{len(t)} stamps for {len(pose)} poses")
+    if not len(t):
+        return np.zeros(0), np.zeros(0)
     pose[:, 2] = np.unwrap(pose[:, 2])
     half = int(window_s * 0.5e9)
     lo = np.clip(np.searchsorted(t, t - half, side="left"), 0, len(t) - 1)
@@ -136,13 +156,49 @@ def measured_velocities(stamp_ns: NDArray[np.int64], poses: NDArray[np.float64],
     return vx, vth
 
 
+def model_velocities(
+    model,
+    time_ns: NDArray[np.int64],
+    stamp_ns: NDArray[np.int64],
+    poses: NDArray[np.float64],
+    cmd: pd.DataFrame | None,
+    reference_speed: float | tuple[float, float] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The (vx, vθ) the model is evaluated at for each odometry message, and whether it moves.
+
+    The one velocity rule of ``jou apply`` and ``jou annotate`` (module docstring): with ``cmd`` (a
+    setup that groups by command) the command in force at each receive time ``time_ns``; without, the
+    odometry's own velocities from its planar ``poses`` (n, 3) at its header stamps
+    (:func:`measured_velocities`). Both are mapped by :func:`set_points` to ``reference_speed``
+    (default: the model's, :func:`jou_lib.models.ros_covariance.reference_speeds`). ``moving``: |vx|
+    of the command or measurement above :data:`STOP_SPEED`.
+    """
+    ref = reference_speeds(model) if reference_speed is None else reference_speed
+    if cmd is not None:
+        vx_c, wz_c = commands_in_force(time_ns, cmd)
+    else:
+        vx_c, wz_c = measured_velocities(stamp_ns, poses)
+    vx_m, vt_m = set_points(time_ns, vx_c, wz_c, None, ref)
+    return vx_m, vt_m, np.abs(vx_c) > STOP_SPEED
+
+
+def missing_side_note(model, vx_m: NDArray[np.float64], what: str = "poses") -> str | None:
+    """The line saying how many messages lie on a side the model does not have (None: none do)."""
+    missing = ~has_side(model, vx_m)
+    if not missing.any():
+        return None
+    side = "backward (vx < 0)" if "backward" not in model_sides(model) else "forward (vx >= 0)"
+    return (f"{int(missing.sum())} of {len(vx_m)} {what} are {side}, a side the model does not have (it was fitted on "
+            f"{' and '.join(model_sides(model))} only): the model is not applied there")  # fmt: skip
+
+
 def apply_model(
     model: QuadraticModel | PhysicalModel | str | os.PathLike,
     bag: str | os.PathLike,
     out: str | os.PathLike | None = None,
     scaling: str = "linear",
     update_distance: float = UPDATE_DISTANCE_M,
-    reference_speed: float = REFERENCE_SPEED,
+    reference_speed: float | None = None,
     *,
     setup: Setup | str | os.PathLike | None = None,
 ) -> pd.DataFrame:
@@ -164,8 +220,9 @@ def apply_model(
         How the covariance grows with distance (:mod:`jou_lib.models.accumulator`).
     update_distance : float
         m driven between two updates (Σ := 0); the thesis's SLAM: 0.15 m.
-    reference_speed : float
-        m/s, the speed the model was calibrated at (commands only).
+    reference_speed : float, optional
+        m/s, the speed the velocities are mapped to keeping their curvature (default: the model's,
+        :func:`jou_lib.models.ros_covariance.reference_speeds`).
     setup : Setup or path, optional
         Default: the thesis's Jackal.
 
@@ -173,8 +230,9 @@ def apply_model(
     -------
     DataFrame
         Columns :data:`POSES_COLUMNS`, one row per filtered odometry message. ``attrs``: imu_ok,
-        n_updates, n_projected (non-PSD increments replaced), scaling, model kind, notes (lines of
-        text: a quadratic model applied at commanded vθ outside the range it was fitted on).
+        n_updates, n_projected (non-PSD increments replaced), n_missing_side (poses on a side the
+        model does not have: not applied), scaling, model kind, velocity_source, notes (lines of
+        text: poses on a missing side, a quadratic model applied outside the range it was fitted on).
 
     Raises
     ------
@@ -188,7 +246,7 @@ def apply_model(
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
     if not 0 < update_distance < np.inf:
         raise JouError("update distance", f"must be a finite number > 0 m, got {update_distance}")
-    if not 0 < reference_speed < np.inf:
+    if reference_speed is not None and not 0 < reference_speed < np.inf:
         raise JouError("reference speed", f"must be a finite number > 0 m/s, got {reference_speed}")
     if out is not None:  # before any work: a bad output path, or one that is an input
         check_output(out)
@@ -215,19 +273,16 @@ def apply_model(
     imu_ok = imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
     poses = _planar(filt)
     t_f = filt["time_ns"].to_numpy(np.int64)
-    if command:
-        moving = np.abs(commands_in_force(t_f, tables[t.cmd_vel])[0]) > STOP_SPEED
-        vx_m, vt_m = set_points(t_f, None, None, tables[t.cmd_vel], reference_speed)
-    else:
-        vx_m, vt_m = measured_velocities(filt["stamp_ns"].to_numpy(np.int64), poses)
-        moving = np.abs(vx_m) > STOP_SPEED
+    vx_m, vt_m, moving = model_velocities(model, t_f, filt["stamp_ns"].to_numpy(np.int64), poses,
+                                          tables[t.cmd_vel] if command else None, reference_speed)  # fmt: skip
+    on_side = has_side(model, vx_m)
 
     acc = UncertaintyAccumulator(model, poses[0], scaling=scaling, project_psd=True)
     out_rows = np.empty((len(poses), len(POSES_COLUMNS)))
     since, n_updates = 0.0, 0
     apply = bool(imu_ok)
     for i, pose in enumerate(poses):
-        st = acc.step(pose, vx_m[i], vt_m[i], apply)
+        st = acc.step(pose, vx_m[i], vt_m[i], apply and bool(on_side[i]))
         since += st.distance
         upd = since >= update_distance
         c = st.cov
@@ -236,39 +291,46 @@ def apply_model(
         if upd:
             n_updates += 1
             acc.reset(st.pose)
-            acc.step(pose, vx_m[i], vt_m[i], apply)  # re-anchor at this EKF pose
+            acc.step(pose, vx_m[i], vt_m[i], apply and bool(on_side[i]))  # re-anchor at this EKF pose
             since = 0.0
-    notes = _range_notes(model, vx_m, vt_m, moving) if apply else []
+    notes = []
+    if apply:
+        side_note = missing_side_note(model, vx_m)
+        notes = ([side_note] if side_note else []) + _range_notes(model, vx_m, vt_m, moving & on_side)
     df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
     df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
     df = df.astype({"applied": bool, "update": bool})
     df.attrs.update(imu_ok=imu_ok, n_updates=n_updates, n_projected=acc.n_projected, scaling=scaling,
-                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name, notes=notes)  # fmt: skip
+                    kind="physical" if isinstance(model, PhysicalModel) else "quadratic", bag=bag.name, notes=notes,
+                    n_missing_side=int((~on_side).sum()) if apply else 0, velocity_source="cmd_vel" if command else "odometry")  # fmt: skip
     if out is not None:
         write_poses(df, out)
     return df
 
 
 def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray) -> list[str]:
-    """Where a quadratic model is applied outside the vθ it was fitted on (its extrapolation)."""
+    """Where a quadratic model is applied outside the values of its variable (vθ, or κ) it was fitted
+    on (its extrapolation); ``moving`` selects the poses to check (on a side the model has)."""
     if not isinstance(model, QuadraticModel):
         return []
     notes = []
+    curv = model_variable(model) == "curvature"
+    name, unit = ("curvature", "1/m") if curv else ("vtheta", "rad/s")
     for side, sel in (("forward", moving & (vx_m >= 0)), ("backward", moving & (vx_m < 0))):
         if not sel.any():
             continue
-        fitted = getattr(model, side).vtheta
-        used = vt_m[sel]
-        if not fitted:
-            notes.append(f"the model's {side} side records no fitted vtheta: cannot tell whether the commands "
-                         f"(vtheta {used.min():g} … {used.max():g} rad/s) lie inside its range")  # fmt: skip
+        rng = fitted_range(model, 1.0 if side == "forward" else -1.0)
+        used = model_argument(model, vx_m[sel], vt_m[sel])
+        if rng is None:
+            notes.append(f"the model's {side} side records no fitted {name}: cannot tell whether the commands "
+                         f"({name} {used.min():g} … {used.max():g} {unit}) lie inside its range")  # fmt: skip
             continue
-        lo, hi = min(fitted), max(fitted)
+        lo, hi = rng
         out = (used < lo - 1e-9) | (used > hi + 1e-9)
         if out.any():
             notes.append(
-                f"{int(out.sum())} of {int(sel.sum())} {side} poses are commanded at vtheta {used[out].min():g} … "
-                f"{used[out].max():g} rad/s, outside the fitted range [{lo:g}, {hi:g}]: the model is extrapolated there"
+                f"{int(out.sum())} of {int(sel.sum())} {side} poses are commanded at {name} {used[out].min():g} … "
+                f"{used[out].max():g} {unit}, outside the fitted range [{lo:g}, {hi:g}]: the model is extrapolated there"
             )
     return notes
 

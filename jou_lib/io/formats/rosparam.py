@@ -6,17 +6,22 @@ mappings (XmlRpc types), keys:
 
 ===========================  ================================================================
 ``model``                    ``quadratic`` or ``physical``
+``variable``                 quadratic in curvature only: ``curvature`` (κ = vθ/vx, 1/m; absent: vθ)
+``sides``                    a model with one side only: ``[forward]`` or ``[backward]`` (absent: both)
 ``scaling``                  ``linear`` (7.3) or ``compounded`` (SE(2), :mod:`jou_lib.models.accumulator`)
 ``d0``                       m, the leg length the per-d0 numbers refer to
-``reference_speed``          m/s, the speed the model was calibrated at (commands are mapped to it)
+``reference_speed``          m/s, the speed the model was calibrated at (commands are mapped to it);
+                             ``[forward, backward]`` when the sides' speeds differ
 ``update_distance``          m driven between SLAM updates (Σ := 0)
 ``imu_min_distance``         m, §7 IMU rule: decide after this distance …
 ``imu_min_difference``       m, … raw and filtered differ by at least this when the IMU works
 ``topics/odom_filtered``     the setup's topics: ``odom_filtered``, ``odom_raw``, ``cmd_vel``
 ``components``               ``[e_x, e_y, e_theta, c_xx, c_xy, c_xtheta, c_yy, c_ytheta, c_thetatheta]``
-``forward/<component>``      quadratic: ``[a, b, c]`` of ``Y = a vθ² + b vθ + c`` per d0, vx ≥ 0
-``backward/<component>``     the same for vx < 0
-``per_metre_noise/vtheta``   quadratic + compounded: the vθ grid (rad/s) of …
+``forward/<component>``      quadratic: ``[a, b, c]`` of ``Y = a vθ² + b vθ + c`` per d0, vx ≥ 0 (in κ for
+                             a curvature model)
+``backward/<component>``     the same for vx < 0 (each side only if the model has it)
+``per_metre_noise/vtheta``   quadratic + compounded: the vθ grid (rad/s; ``curvature``, 1/m, for a
+                             curvature model) of …
 ``per_metre_noise/forward``  … the per-metre noise Q(vθ) as ``[q11, q12, q13, q22, q23, q33]`` per
                              grid point, flattened row after row (``backward`` likewise)
 ``lever_left``, ``lever_right``  physical: ``[x, y]`` (m) of the reference frame in the robot frame
@@ -35,8 +40,9 @@ import yaml
 
 from ...models.accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, per_metre_noise
 from ...errors import JouError
-from ...models.quadratic import COMPONENTS, SIDES, QuadraticModel
+from ...models.quadratic import COMPONENTS, SIDES, THESIS_SPEED_M_S, QuadraticModel
 from ...models.physical import PhysicalModel
+from ...models.ros_covariance import model_sides, model_variable, reference_speeds
 from ..setup import Setup, as_setup
 from ...core.statistics import cov_to_vec
 from ..common import atomic_write
@@ -51,24 +57,31 @@ def rosparam_dict(
     model: QuadraticModel | PhysicalModel,
     scaling: str = "linear",
     update_distance: float = 0.15,
-    reference_speed: float = 0.5,
+    reference_speed: float | None = None,
     namespace: str = ROSPARAM_NAMESPACE,
     setup: Setup | str | os.PathLike | None = None,
 ) -> dict:
     """The model as a ROS-parameter mapping ``{namespace: {...}}`` (keys in the module docstring);
-    ``topics`` are the setup's (default: the thesis's Jackal)."""
+    ``topics`` are the setup's (default: the thesis's Jackal); ``reference_speed`` default: the
+    model's (:func:`jou_lib.models.ros_covariance.reference_speeds`)."""
     tp = as_setup(setup).topics
     if scaling not in SCALINGS:
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
-    for name, value in (("update distance", update_distance), ("reference speed", reference_speed)):
+    speeds = reference_speeds(model) if reference_speed is None else (reference_speed, reference_speed)
+    for name, value in (("update distance", update_distance), *(("reference speed", v) for v in speeds)):
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (0 < value < math.inf):
             raise JouError(name, f"must be a finite number > 0, got {value!r}")
     physical = isinstance(model, PhysicalModel) or hasattr(model, "params")
-    doc: dict = {
-        "model": "physical" if physical else "quadratic",
+    sides = model_sides(model)
+    doc: dict = {"model": "physical" if physical else "quadratic"}
+    if model_variable(model) == "curvature":
+        doc["variable"] = "curvature"
+    if sides != SIDES:
+        doc["sides"] = list(sides)
+    doc |= {
         "scaling": scaling,
         "d0": float(model.d0),
-        "reference_speed": float(reference_speed),
+        "reference_speed": float(speeds[0]) if speeds[0] == speeds[1] else [float(v) for v in speeds],
         "update_distance": float(update_distance),
         "imu_min_distance": IMU_MIN_DISTANCE_M,
         "imu_min_difference": IMU_MIN_DIFFERENCE_M,
@@ -83,13 +96,19 @@ def rosparam_dict(
         )  # fmt: skip
     else:
         doc["components"] = list(COMPONENTS)
-        for side in SIDES:
+        for side in sides:
             X = getattr(model, side).coefficients
             doc[side] = {c: [float(v) for v in X[:, i]] for i, c in enumerate(COMPONENTS)}
         if scaling == "compounded":
-            noise = {"vtheta": [float(v) for v in _GRID]}
-            for side, vx in (("forward", reference_speed), ("backward", -reference_speed)):
-                noise[side] = [float(q) for v in _GRID for q in cov_to_vec(per_metre_noise(model, vx, v))]
+            if model_variable(model) == "curvature":  # the same paths as the vθ grid at 0.5 m/s
+                grid = [float(v) / THESIS_SPEED_M_S for v in _GRID]
+                noise = {"curvature": grid}
+                at = {side: [(sg, k * sg) for k in grid] for side, sg in (("forward", 1.0), ("backward", -1.0))}
+            else:
+                noise = {"vtheta": [float(v) for v in _GRID]}
+                at = {side: [(sg * v_ref, v) for v in _GRID] for side, sg, v_ref in (("forward", 1.0, speeds[0]), ("backward", -1.0, speeds[1]))}
+            for side in sides:
+                noise[side] = [float(q) for vx, vt in at[side] for q in cov_to_vec(per_metre_noise(model, vx, vt))]
             doc["per_metre_noise"] = noise
     return {namespace: doc}
 

@@ -46,8 +46,8 @@ import numpy as np
 import yaml
 
 from ...errors import JouError
-from ...models.ros_covariance import (UNUSED_VARIANCE, fitted_vtheta_range, model_covariance, per_metre_twist_noise,
-                              twist_covariance)  # fmt: skip
+from ...models.ros_covariance import (UNUSED_VARIANCE, fitted_range, has_side, model_argument, model_covariance, model_sides,
+                                      model_variable, per_metre_twist_noise, reference_speeds, twist_covariance)  # fmt: skip
 from ..common import atomic_write
 
 __all__ = [
@@ -74,7 +74,7 @@ RL_STATE = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "vroll", "v
 RL_FUSED = ("vx", "vy", "vyaw")
 
 
-def _check(ros: int, vx: float, rate: float, distance: float, reference_speed: float) -> None:
+def _check(ros: int, vx: float, rate: float, distance: float, reference_speed: float | None) -> None:
     if ros not in ROS_VERSIONS:
         raise JouError("--ros", f"must be 1 or 2, got {ros!r}")
     if not (math.isfinite(vx) and abs(vx) > 0):
@@ -83,18 +83,36 @@ def _check(ros: int, vx: float, rate: float, distance: float, reference_speed: f
         raise JouError("--rate", f"must be > 0 Hz, got {rate}")
     if not (math.isfinite(distance) and distance > 0):
         raise JouError("--update-distance", f"the pose diagonal's distance must be a finite > 0 m, got {distance}")
-    if not (math.isfinite(reference_speed) and reference_speed > 0):
+    if reference_speed is not None and not (math.isfinite(reference_speed) and reference_speed > 0):
         raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
 
 
-def nominal_set_point(model, vx: float, vtheta: float, reference_speed: float = 0.5) -> tuple[float, float]:
-    """The model's (vx, vθ) of a nominal robot velocity: the calibration speed, the same curvature,
-    ``(sign(vx) v_ref, vθ v_ref/|vx|)``; :class:`JouError` if vθ' is outside the fitted range."""
-    vx_m = math.copysign(reference_speed, vx)
-    vt_m = float(vtheta) * reference_speed / abs(vx)
-    rng = fitted_vtheta_range(model, vx_m)
-    if rng is not None and not (rng[0] - 1e-9 <= vt_m <= rng[1] + 1e-9):
-        raise JouError("--vtheta", f"{vtheta:g} rad/s at {vx:g} m/s is {vt_m:g} rad/s at the model's {reference_speed:g} m/s, "
+def _side_name(vx: float) -> str:
+    return "forward (vx >= 0)" if vx >= 0 else "backward (vx < 0)"
+
+
+def _reference(model, vx: float, reference_speed: float | None) -> float:
+    return reference_speeds(model)[0 if vx >= 0 else 1] if reference_speed is None else float(reference_speed)
+
+
+def nominal_set_point(model, vx: float, vtheta: float, reference_speed: float | None = None) -> tuple[float, float]:
+    """The model's (vx, vθ) of a nominal robot velocity: the calibration speed (default the model's,
+    :func:`jou_lib.models.ros_covariance.reference_speeds`), the same curvature,
+    ``(sign(vx) v_ref, vθ v_ref/|vx|)``; :class:`JouError` if the model has no side for vx (a robot
+    that never reverses) or its variable (vθ', or κ) is outside the fitted range."""
+    if not has_side(model, vx):
+        raise JouError("--vx", f"{vx:g} m/s is {_side_name(vx)}, a side the model does not have "
+                               f"(fitted on {' and '.join(model_sides(model))} only)")  # fmt: skip
+    ref = _reference(model, vx, reference_speed)
+    vx_m = math.copysign(ref, vx)
+    vt_m = float(vtheta) * ref / abs(vx)
+    rng = fitted_range(model, vx_m)
+    arg = float(model_argument(model, vx_m, vt_m))
+    if rng is not None and not (rng[0] - 1e-9 <= arg <= rng[1] + 1e-9):
+        if model_variable(model) == "curvature":
+            raise JouError("--vtheta", f"{vtheta:g} rad/s at {vx:g} m/s is the curvature {arg:g} 1/m, "
+                                       f"outside the range the model was fitted on [{rng[0]:g}, {rng[1]:g}]")  # fmt: skip
+        raise JouError("--vtheta", f"{vtheta:g} rad/s at {vx:g} m/s is {vt_m:g} rad/s at the model's {ref:g} m/s, "
                                    f"outside the range it was fitted on [{rng[0]:g}, {rng[1]:g}]")  # fmt: skip
     return vx_m, vt_m
 
@@ -106,7 +124,7 @@ def diff_drive_diagonals(
     distance: float = 0.15,
     rate: float = 50.0,
     scaling: str = "linear",
-    reference_speed: float = 0.5,
+    reference_speed: float | None = None,
     unused_variance: float = UNUSED_VARIANCE,
 ) -> tuple[list[float], list[float]]:
     """``pose_covariance_diagonal`` and ``twist_covariance_diagonal`` (6 each) at a nominal velocity.
@@ -153,7 +171,7 @@ def diff_drive_params(
     distance: float = 0.15,
     rate: float = 50.0,
     scaling: str = "linear",
-    reference_speed: float = 0.5,
+    reference_speed: float | None = None,
 ) -> dict:
     """diff_drive_controller's covariance parameters (module docstring) as a mapping for YAML."""
     from ..setup import as_setup
@@ -193,17 +211,25 @@ def _fmt6(v) -> str:
     return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
 
 
-def expected_twist_lines(model, vx: float = 0.5, rate: float = 50.0, reference_speed: float = 0.5) -> list[str]:
-    """Comment lines: the twist covariance ``jou annotate`` writes at |vx| over the fitted vθ range."""
+def expected_twist_lines(model, vx: float = 0.5, rate: float = 50.0, reference_speed: float | None = None) -> list[str]:
+    """Comment lines: the twist covariance ``jou annotate`` writes at |vx| over the fitted range (vθ,
+    or κ for a curvature model); a side the model does not have says so."""
     lines = []
+    curv = model_variable(model) == "curvature"
     for sgn in (1.0, -1.0):
         v = sgn * abs(vx)
-        vx_m = math.copysign(reference_speed, v)
-        rng = fitted_vtheta_range(model, vx_m) or (-0.2, 0.2)
-        for vt in np.linspace(rng[0], rng[1], 5):
-            Q = per_metre_twist_noise(model, vx_m, float(vt))
+        if not has_side(model, v):
+            lines.append(f"  vx {v:+.2f} m/s: {_side_name(v)} is a side the model does not have (not fitted); "
+                         f"jou annotate keeps these messages' own covariance")  # fmt: skip
+            continue
+        ref = _reference(model, v, reference_speed)
+        vx_m = math.copysign(ref, v)
+        rng = fitted_range(model, vx_m) or ((-0.4, 0.4) if curv else (-0.2, 0.2))
+        for x in np.linspace(rng[0], rng[1], 5):
+            vt = float(x) * vx_m if curv else float(x)  # the model's vθ' at its speed
+            Q = per_metre_twist_noise(model, vx_m, vt)
             T = twist_covariance(Q, abs(v), 1.0 / rate)
-            lines.append(f"  vx {v:+.2f} m/s, vtheta {vt * abs(v) / reference_speed:+.3f} rad/s: var(vx, vy, vyaw) = "
+            lines.append(f"  vx {v:+.2f} m/s, vtheta {vt * abs(v) / ref:+.3f} rad/s: var(vx, vy, vyaw) = "
                          f"{T[0, 0]:.3g}, {T[1, 1]:.3g}, {T[2, 2]:.3g}; cov(vx, vy) {T[0, 1]:+.2g}, "
                          f"cov(vy, vyaw) {T[1, 2]:+.2g}")  # fmt: skip
     return lines
@@ -228,7 +254,7 @@ def node_parameter_file(
     rate: float = 50.0,
     scaling: str = "linear",
     topic: str | None = None,
-    reference_speed: float = 0.5,
+    reference_speed: float | None = None,
     source: str = "",
 ) -> tuple[dict, list[str]]:
     """The mapping and the header comment lines of ``jou rosparam --for node_kind`` (module docstring)."""
@@ -236,7 +262,13 @@ def node_parameter_file(
         raise JouError("--for", f"must be one of jou, {', '.join(NODES)}, got {node_kind!r}")
     _check(ros, vx, rate, distance, reference_speed)
     kind = "physical" if getattr(model, "params", None) is not None else "quadratic"
+    if model_variable(model) == "curvature":
+        kind = "quadratic (in the curvature vtheta/vx)"
     head = [f"jou rosparam --for {node_kind} --ros {ros}: {kind} model{f' {source}' if source else ''}; SI units."]
+    sides = model_sides(model)
+    if len(sides) == 1:
+        head.append(f"The model has the {sides[0]} side only (a robot that never reverses): it says nothing about "
+                    f"{'backward' if sides[0] == 'forward' else 'forward'} motion.")  # fmt: skip
     head += _load_lines(ros)
     if node_kind == "diff_drive_controller":
         doc = diff_drive_params(model, ros, node, setup, vx, vtheta, distance, rate, scaling, reference_speed)
