@@ -74,25 +74,66 @@ def _note(line: str) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> str:
-    from .io.formats import read_stats, write_model
-    from .models.quadratic import fit_model
+    from .io.formats import read_stats
 
     _outputs(args.out, inputs=[args.stats])
     groups = read_stats(args.stats)
+    setup = _setup(args) if args.setup is not None or (args.model == "physical" and args.lever is None) else None
     if args.setup is not None:
-        setup = _setup(args)
         other = sorted({g.d0 for g in groups if g.d0 != setup.d0})
         if other:
             raise JouError(str(args.stats), f"the statistics refer to d0 = {', '.join(f'{v:g}' for v in other)} m, "
                                             f"the setup's legs are {setup.d0:g} m ({setup.where('legs.length')})")  # fmt: skip
-    model = fit_model(groups, source=str(args.stats))
     n_used = sum(g.imu_ok for g in groups)
+    if args.model == "physical":
+        return _fit_physical(args, groups, setup, n_used)
+    if args.lever is not None:
+        raise JouError("--lever", "applies to --model physical only")
+    from .io.formats import write_model
+    from .models.quadratic import SIDES, fit_model
+
+    model = fit_model(groups, source=str(args.stats), variable=args.variable or "vtheta")
+    for side in SIDES:
+        if getattr(model, side) is None:
+            _note(f"jou fit: note: no IMU-initialised group with vx {'>=' if side == 'forward' else '<'} 0: the model has "
+                  f"the {' and '.join(model.sides)} side only; jou apply, annotate and rosparam do not apply it {side}")  # fmt: skip
     write_model(
         model,
         args.out,
         comment=f"jou fit {Path(args.stats).name}: {n_used} of {len(groups)} groups (those with imu_ok = true)",
     )
+    if model.variable == "curvature" or model.sides != SIDES:
+        what = "curvature" if model.variable == "curvature" else "vtheta"
+        return f"jou fit: {n_used} IMU-initialised groups of {len(groups)}, quadratic in {what}, {' and '.join(model.sides)} -> {args.out}"
     return f"jou fit: {n_used} IMU-initialised groups of {len(groups)} -> {args.out}"
+
+
+def _fit_physical(args: argparse.Namespace, groups, setup, n_used: int) -> str:
+    """``jou fit --model physical``: :func:`jou_lib.models.physical.fit_physical_model`, its YAML."""
+    from .io.formats import write_physical_model
+    from .models.physical import fit_physical_model
+
+    if args.variable is not None:
+        raise JouError("--variable", "applies to the quadratic model only (the physical model depends on the curvature itself)")
+    # a triplet reference's frame changes with the facing triplet (the thesis: mirrored lever arms);
+    # a pose reference's body is one frame for every group
+    lever = args.lever or ("mirrored" if setup.reference.kind == "triplets" else "common")
+    fit = fit_physical_model(groups, lever=lever)
+    if len(fit.sides) == 1:
+        other = "backward" if fit.sides[0] == "forward" else "forward"
+        _note(f"jou fit: note: no IMU-initialised group {other}: the physical model is fitted {fit.sides[0]} only; "
+              f"jou apply, annotate and rosparam do not apply it {other}")  # fmt: skip
+    for part, chi2, dof, inflated in (("mean", fit.chi2_mean, fit.dof_mean, fit.inflated_mean),
+                                      ("covariance", fit.chi2_cov, fit.dof_cov, fit.inflated_cov)):  # fmt: skip
+        if inflated:
+            _note(f"jou fit: note: the physical {part} model does not explain the groups within their sampling error "
+                  f"(chi2 {chi2:.3g} for {dof} degrees of freedom): its standard errors are inflated by sqrt(chi2/dof)")  # fmt: skip
+    write_physical_model(fit, args.out, comment=f"jou fit --model physical {Path(args.stats).name}: {fit.meta['groups']} of "
+                                                f"{len(groups)} groups (those with imu_ok = true), lever {lever}")  # fmt: skip
+    est, se = fit.estimate, fit.stderr
+    return (f"jou fit: physical model from {n_used} IMU-initialised groups of {len(groups)} ({' and '.join(fit.sides)}, lever "
+            f"{lever}): scale {est['scale']:+.4f} ± {se['scale']:.4f}, drift {est['drift'] * 1e3:+.3f} ± "
+            f"{se['drift'] * 1e3:.3f} mrad/m -> {args.out}")  # fmt: skip
 
 
 def _cmd_simulate(args: argparse.Namespace) -> str:
@@ -260,7 +301,7 @@ def _cmd_annotate(args: argparse.Namespace) -> str:
     a = res.annotation
     c = a.counts
     n = sum(c.values())
-    kept = ", ".join(f"{c[k]} {k.replace('_', ' ')}" for k in ("imu_not_initialised", "imu_undecided", "outside_range") if c[k])
+    kept = ", ".join(f"{c[k]} {k.replace('_', ' ')}" for k in ("imu_not_initialised", "imu_undecided", "missing_side", "outside_range") if c[k])
     reset = "growing from the start" if a.update_distance == float("inf") else f"reset every {a.update_distance:g} m"
     return (f"jou annotate: {res.n_edited} of {n} {res.topic} messages annotated ({reset}, {a.scaling} scaling, "
             f"dt {a.period_s * 1e3:.3g} ms), {n - res.n_edited} kept their covariance{f' ({kept})' if kept else ''}; "
@@ -316,11 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jou {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("fit", help="fit the quadratic velocity model to group statistics (eqs. 4.57-4.67)")
+    p = sub.add_parser("fit", help="fit the quadratic velocity model (eqs. 4.57-4.67) or the physical model to group statistics")
     p.add_argument("stats", metavar="STATS.csv", help="group statistics (SPEC §4 schema)")
     p.add_argument("--out", required=True, metavar="MODEL.yaml", help="where to write the model")
+    p.add_argument("--model", choices=("quadratic", "physical"), default="quadratic",
+                   help="quadratic: MODEL.yaml (default); physical: lever arm, scale, drift, per-metre noise (kind: physical)")
+    p.add_argument("--variable", choices=("vtheta", "curvature"),
+                   help="quadratic: in vtheta (the thesis's, one speed per side; default) or in the curvature vtheta/vx (several speeds)")
+    p.add_argument("--lever", choices=("mirrored", "per_side", "common", "none"),
+                   help="physical: the reference frame's lever arm (default: mirrored for a triplet setup, common for a pose setup)")
     p.set_defaults(func=_cmd_fit)
-    _add_setup(p, "check that the statistics' d0 is the setup's leg length")
+    _add_setup(p, "check that the statistics' d0 is the setup's leg length; the physical model's lever arm")
 
     p = sub.add_parser("simulate", help="write simulated experiments as ROS1 bags with a known ground truth")
     p.add_argument("experiment", choices=("uncertainty", "sensors", "vive-leica"))

@@ -296,7 +296,8 @@ def apply_model(
     notes = []
     if apply:
         side_note = missing_side_note(model, vx_m)
-        notes = ([side_note] if side_note else []) + _range_notes(model, vx_m, vt_m, moving & on_side)
+        notes = ([side_note] if side_note else []) + _range_notes(model, vx_m, vt_m, moving & on_side,
+                                                                  "commanded" if command else "measured")  # fmt: skip
     df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
     df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
     df = df.astype({"applied": bool, "update": bool})
@@ -308,9 +309,10 @@ def apply_model(
     return df
 
 
-def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray) -> list[str]:
+def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray, how: str = "commanded") -> list[str]:
     """Where a quadratic model is applied outside the values of its variable (vθ, or κ) it was fitted
-    on (its extrapolation); ``moving`` selects the poses to check (on a side the model has)."""
+    on (its extrapolation); ``moving`` selects the poses to check (on a side the model has); ``how``:
+    whether the velocities are ``'commanded'`` or ``'measured'``."""
     if not isinstance(model, QuadraticModel):
         return []
     notes = []
@@ -322,14 +324,15 @@ def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray) 
         rng = fitted_range(model, 1.0 if side == "forward" else -1.0)
         used = model_argument(model, vx_m[sel], vt_m[sel])
         if rng is None:
-            notes.append(f"the model's {side} side records no fitted {name}: cannot tell whether the commands "
+            what = "commands" if how == "commanded" else "measured velocities"
+            notes.append(f"the model's {side} side records no fitted {name}: cannot tell whether the {what} "
                          f"({name} {used.min():g} … {used.max():g} {unit}) lie inside its range")  # fmt: skip
             continue
         lo, hi = rng
         out = (used < lo - 1e-9) | (used > hi + 1e-9)
         if out.any():
             notes.append(
-                f"{int(out.sum())} of {int(sel.sum())} {side} poses are commanded at {name} {used[out].min():g} … "
+                f"{int(out.sum())} of {int(sel.sum())} {side} poses are {how} at {name} {used[out].min():g} … "
                 f"{used[out].max():g} {unit}, outside the fitted range [{lo:g}, {hi:g}]: the model is extrapolated there"
             )
     return notes
