@@ -246,3 +246,11 @@ def test_cli_fit_physical_recovers_known_parameters(tmp_path, capsys):
     write_stats(_physical_groups()[:2], stats)
     assert main(["fit", "--model", "physical", str(stats), "--out", str(tmp_path / "x.yaml")]) == 1
     assert "at least 3 needed" in capsys.readouterr().err and not (tmp_path / "x.yaml").exists()
+
+
+def test_simulate_refuses_a_one_sided_truth(tmp_path, capsys):
+    """The simulator drives the thesis's trajectories both ways: a forward-only truth is a one-line refusal."""
+    write_model(fit_model(_groups(), variable="curvature"), tmp_path / "one.yaml")
+    assert main(["simulate", "uncertainty", "--truth", str(tmp_path / "one.yaml"), "--out", str(tmp_path / "sim")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the model has the forward side only" in err and not (tmp_path / "sim").exists()

@@ -408,7 +408,7 @@ def _plan_from_stats(
 
 
 def _model_direction(model: QuadraticModel, vx: float, vtheta: float, d: float) -> _Direction:
-    mu, cov = model.side(vx).mean_cov(vtheta)  # per d0, eqs. (6.31)–(6.34)
+    mu, cov = model.side(vx).mean_cov(model.argument(vx, vtheta))  # per d0, eqs. (6.31)–(6.34); κ for a curvature model
     scale = d / model.d0  # (4.68)
     return _Direction(vx, vtheta, d, np.asarray(mu) * scale, np.asarray(cov) * scale, 0)
 
@@ -418,6 +418,9 @@ def _plan_from_model(
 ) -> list[_Trajectory]:
     n = MODEL_LOOPS if loops is None else loops
     names = [name for name, _ in MODEL_TRAJECTORIES]
+    if len(getattr(model, "sides", ("forward", "backward"))) < 2:  # the thesis's trajectories drive both ways
+        raise JouError(where, f"the model has the {model.sides[0]} side only; the simulator drives the thesis's "
+                              f"trajectories forward and backward, so its truth needs both")  # fmt: skip
     if isinstance(imu_faults, Mapping):
         unknown = [k for k in imu_faults if k not in names]
         if unknown:

@@ -157,11 +157,12 @@ def fit_models(
     """The quadratic and the physical model fitted to the same groups (those of ``sides``).
 
     Returns ``{'quadratic': QuadraticModel, 'physical': PhysicalFit}``; the quadratic has only the
-    sides asked for. The physical model: one lever arm (``side`` for every group), scale, drift,
+    sides asked for, and pools the groups' speeds (each group sits at its legs' mean odometry speed,
+    so the speeds differ slightly: ``fit_model(..., pool_speeds=True)``, a vθ model as the thesis's). The physical model: one lever arm (``side`` for every group), scale, drift,
     (``turn_bias``), and the per-metre noise (and with ``readout`` a per-leg readout variance).
     """
     used = [g for g in groups if side_of(g.vx) in sides]
-    quad = fit_model(used, sides=sides)
+    quad = fit_model(used, sides=sides, pool_speeds=True)
     phys = fit_physical_model(used, lever="mirrored", turn_bias=turn_bias, readout=readout,
                               sides={g.trajectory: side for g in used})  # fmt: skip
     return {"quadratic": quad, "physical": phys}
