@@ -239,3 +239,20 @@ def test_rosparam_with_a_one_sided_curvature_model(robot, capsys):
     assert main(["rosparam", str(models["curvature"]), "--for", "robot_localization", "--out", str(d / "rl.yaml")]) == 0
     text = (d / "rl.yaml").read_text()
     assert "the forward side only" in text and "backward (vx < 0) is a side the model does not have" in text
+
+
+def test_stops_are_put_on_a_side_the_model_has():
+    """A stop belongs to no side: with a backward-only model it is not counted as the missing forward side."""
+    from jou_lib.models.quadratic import QuadraticModel
+    from jou_lib.pipeline.apply import model_velocities
+
+    back = fit_model([GroupStats(g.trajectory, -g.vx, g.vtheta, True, 20, 0, D0, *g.mean, *cov_to_vec(g.cov))
+                      for g in _law_groups(((0.1, (-1.0, 0.0, 1.0)),))])  # fmt: skip
+    assert isinstance(back, QuadraticModel) and back.sides == ("backward",)
+    cmd = _commands()
+    t = cmd["time_ns"].to_numpy()
+    vx, vt, moving = model_velocities(back, t, t, np.zeros((len(t), 3)), cmd)
+    assert not moving[0] and vx[0] < 0 and vt[0] == 0.0  # the first stop: backward, straight
+    np.testing.assert_array_equal(vx[moving] > 0, cmd["vx"].to_numpy()[moving] > 0)
+    np.testing.assert_allclose(vx[vx < 0], -0.1)  # the backward side's recorded speed, stops included
+    np.testing.assert_allclose(vx[vx > 0], 0.5)  # a side the model lacks records none: the thesis's 0.5 m/s

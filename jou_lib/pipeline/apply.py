@@ -171,7 +171,8 @@ def model_velocities(
     odometry's own velocities from its planar ``poses`` (n, 3) at its header stamps
     (:func:`measured_velocities`). Both are mapped by :func:`set_points` to ``reference_speed``
     (default: the model's, :func:`jou_lib.models.ros_covariance.reference_speeds`). ``moving``: |vx|
-    of the command or measurement above :data:`STOP_SPEED`.
+    of the command or measurement above :data:`STOP_SPEED`. A stop belongs to no side: it is put on
+    one the model has (forward, unless the model is backward only).
     """
     ref = reference_speeds(model) if reference_speed is None else reference_speed
     if cmd is not None:
@@ -179,7 +180,10 @@ def model_velocities(
     else:
         vx_c, wz_c = measured_velocities(stamp_ns, poses)
     vx_m, vt_m = set_points(time_ns, vx_c, wz_c, None, ref)
-    return vx_m, vt_m, np.abs(vx_c) > STOP_SPEED
+    moving = np.abs(vx_c) > STOP_SPEED
+    if "forward" not in model_sides(model):
+        vx_m = np.where(moving, vx_m, -np.abs(vx_m))
+    return vx_m, vt_m, moving
 
 
 def missing_side_note(model, vx_m: NDArray[np.float64], what: str = "poses") -> str | None:

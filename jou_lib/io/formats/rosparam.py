@@ -11,7 +11,8 @@ mappings (XmlRpc types), keys:
 ``scaling``                  ``linear`` (7.3) or ``compounded`` (SE(2), :mod:`jou_lib.models.accumulator`)
 ``d0``                       m, the leg length the per-d0 numbers refer to
 ``reference_speed``          m/s, the speed the model was calibrated at (commands are mapped to it);
-                             ``[forward, backward]`` when the sides' speeds differ
+                             ``[forward, backward]`` when the sides' speeds differ; 0.5 for a
+                             curvature or physical model, which depend on the curvature only
 ``update_distance``          m driven between SLAM updates (Σ := 0)
 ``imu_min_distance``         m, §7 IMU rule: decide after this distance …
 ``imu_min_difference``       m, … raw and filtered differ by at least this when the IMU works
@@ -101,7 +102,7 @@ def rosparam_dict(
             doc[side] = {c: [float(v) for v in X[:, i]] for i, c in enumerate(COMPONENTS)}
         if scaling == "compounded":
             if model_variable(model) == "curvature":  # the same paths as the vθ grid at 0.5 m/s
-                grid = [float(v) / THESIS_SPEED_M_S for v in _GRID]
+                grid = [float(v) / THESIS_SPEED_M_S + 0.0 for v in _GRID]
                 noise = {"curvature": grid}
                 at = {side: [(sg, k * sg) for k in grid] for side, sg in (("forward", 1.0), ("backward", -1.0))}
             else:
