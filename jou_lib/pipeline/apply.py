@@ -182,7 +182,8 @@ def model_velocities(
     vx_m, vt_m = set_points(time_ns, vx_c, wz_c, None, ref)
     moving = np.abs(vx_c) > STOP_SPEED
     if "forward" not in model_sides(model):
-        vx_m = np.where(moving, vx_m, -np.abs(vx_m))
+        bwd = ref if np.ndim(ref) == 0 else ref[1]
+        vx_m = np.where(moving, vx_m, -float(bwd))
     return vx_m, vt_m, moving
 
 
