@@ -264,13 +264,19 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 
     _outputs(args.out, inputs=[args.model])
     node_options = ("ros", "vx", "vtheta", "rate", "node", "topic")
+    model = read_any_model(args.model)
+    sides = tuple(getattr(model, "sides", ("forward", "backward")))
+    one_side = (f"jou rosparam: note: {Path(args.model).name} has the {sides[0]} side only: the parameters do not hold for "
+                f"{'backward (vx < 0)' if sides[0] == 'forward' else 'forward (vx >= 0)'} motion") if len(sides) == 1 else None  # fmt: skip
     if args.for_node == "jou":
         for flag in node_options:
             if getattr(args, flag) is not None:
                 raise JouError(f"--{flag}", "applies to --for diff_drive_controller or robot_localization, not to jou's own namespace")
-        doc = write_rosparam(read_any_model(args.model), args.out, scaling=args.scaling, update_distance=args.update_distance,
+        doc = write_rosparam(model, args.out, scaling=args.scaling, update_distance=args.update_distance,
                              setup=_setup(args))  # fmt: skip
         ns = next(iter(doc))
+        if one_side:  # a robot that never reverses: said once the parameters are written
+            _note(one_side)
         return f"jou rosparam: {len(doc[ns])} keys under /{ns} -> {args.out}"
     from .io.formats.rosparam_nodes import node_parameter_file, write_node_params
 
@@ -282,10 +288,12 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
         raise JouError("--topic", "applies to --for robot_localization only")
     kw = {k: getattr(args, k) for k in ("vx", "vtheta", "rate") if getattr(args, k) is not None}
     doc, header = node_parameter_file(
-        args.for_node, read_any_model(args.model), ros=args.ros or 1, setup=args.setup, node=args.node,
+        args.for_node, model, ros=args.ros or 1, setup=args.setup, node=args.node,
         distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=Path(args.model).name, **kw,
     )  # fmt: skip
     write_node_params(args.out, doc, header)
+    if one_side:
+        _note(one_side)
     node = next(iter(doc))
     return f"jou rosparam: {args.for_node} parameters for node {node} (ROS{args.ros or 1}) -> {args.out}"
 

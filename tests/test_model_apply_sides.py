@@ -219,6 +219,7 @@ def test_rosparam_with_a_one_sided_curvature_model(robot, capsys):
     d, _, setups, models, _, _ = robot
     out = d / "jou.yaml"
     assert main(["rosparam", str(models["curvature"]), "--out", str(out), "--scaling", "compounded"]) == 0
+    assert "curvature.yaml has the forward side only" in capsys.readouterr().err
     doc = yaml.safe_load(out.read_text())["jou_odometry_uncertainty"]
     assert doc["variable"] == "curvature" and doc["sides"] == ["forward"] and "backward" not in doc
     assert set(doc["per_metre_noise"]) == {"curvature", "forward"}
@@ -230,6 +231,7 @@ def test_rosparam_with_a_one_sided_curvature_model(robot, capsys):
         assert err.count("\n") == 1 and re.search(r"--vx: -0\.1 m/s is backward \(vx < 0\), a side the model does not have", err)
         assert main([*args, "--vx", "0.1", "--vtheta", "0.1"]) == 0
         assert "the forward side only" in (d / f"dd_{which}.yaml").read_text()
+        assert f"{which}.yaml has the forward side only" in capsys.readouterr().err
     pose = next(iter(yaml.safe_load((d / "dd_curvature.yaml").read_text()).values()))["pose_covariance_diagonal"]
     S = _sigma(1.0) * 0.15 / D0  # κ = 0.1/0.1 = 1 over the 0.15 m update distance, linear (4.68)
     np.testing.assert_allclose([pose[0], pose[1], pose[5]], np.diag(S), rtol=1e-9)
