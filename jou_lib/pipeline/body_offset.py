@@ -29,13 +29,17 @@ i.e. (lateral) ``sin φ · u_x + cos φ · u_y − ω bx = 0`` and (forward)
 
 Signals are derived on a uniform grid by Savitzky–Golay filters (:func:`scipy.signal.savgol_filter`)
 as in :mod:`jou_lib.pipeline.clock`; standard errors by a delete-a-block jackknife (8 blocks), which allows
-for the residuals' correlation in time. Pure numpy/scipy, no I/O.
+for the residuals' correlation in time.
+
+:func:`leave_one_out_body_in_base` pools the rows of every log but one: the body offset a held-out
+trial's reference would be given by the other trials alone, so that nothing of the held-out trial
+enters the frame its errors are measured in. Pure numpy/scipy, no I/O.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +48,8 @@ from scipy.signal import savgol_filter
 
 from ..errors import JouError
 
-__all__ = ["MIN_TURN_RMS", "BodyMotion", "BodyOffset", "body_motion", "solve_body_in_base", "estimate_body_in_base"]
+__all__ = ["MIN_TURN_RMS", "BodyMotion", "BodyOffset", "body_motion", "solve_body_in_base", "estimate_body_in_base",
+           "leave_one_out_body_in_base"]
 
 _BLOCKS = 8
 
@@ -308,3 +313,23 @@ def estimate_body_in_base(
         smooth_s=smooth_s, where=where,
     )  # fmt: skip
     return solve_body_in_base([m], where)
+
+
+def leave_one_out_body_in_base(motions: Mapping[str, BodyMotion]) -> dict[str, BodyOffset]:
+    """For each log, ``body_in_base`` from the other logs' rows pooled (:func:`solve_body_in_base`).
+
+    Parameters
+    ----------
+    motions : mapping
+        Log name (e.g. a trial) → its :class:`BodyMotion`; at least two logs of the same robot and body.
+
+    Returns
+    -------
+    dict
+        Log name → the estimate without that log. Where every other log hardly turns, x and y are not
+        identified (as :func:`solve_body_in_base` reports them).
+    """
+    if len(motions) < 2:
+        raise ValueError(f"leaving one out needs at least two logs, got {len(motions)}")
+    return {name: solve_body_in_base([m for other, m in motions.items() if other != name], f"without {name}")
+            for name in motions}  # fmt: skip

@@ -25,7 +25,9 @@ measurements. The legs are those of :func:`jou_lib.pipeline.legs.extract_bag_leg
 (:func:`jou_lib.pipeline.clock.estimate_clock_offset`), with each signal's own offset: their spread shows a
 systematic uncertainty the jackknife precision does not contain. :func:`body_offsets` estimates the
 tracked body's pose in base_link per bag (:func:`jou_lib.pipeline.body_offset.estimate_body_in_base`), to set
-beside the one ``body_in_base`` a setup states for all of them.
+beside the one ``body_in_base`` a setup states for all of them, and :func:`loto_body_offsets` for each
+bag the one the other bags give (leave one trial out); :func:`reframe_tracks` re-expresses tracks in
+the base frame of another ``body_in_base`` (:func:`body_frame_change`).
 
 Reads bags through :mod:`jou_lib.io.bags`; the rest is numpy.
 """
@@ -33,7 +35,7 @@ Reads bags through :mod:`jou_lib.io.bags`; the rest is numpy.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -47,7 +49,8 @@ from ..core.geometry import p, se2, se2_inv, yaw_from_quaternion
 from .legs import extract_bag_legs, path_length, reference_track
 from ..io.setup import PoseReference, Setup, as_setup
 
-__all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_offsets"]
+__all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_motions",
+           "body_offsets", "loto_body_offsets", "body_frame_change", "reframe_tracks"]
 
 @dataclass
 class CheckpointTrack:
@@ -298,30 +301,29 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
     return pd.DataFrame(rows)
 
 
-def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
-    """The tracked body's pose in base_link estimated from each bag alone.
+def _pose_setup(setup: Setup | str | os.PathLike, what: str) -> Setup:
+    setup = as_setup(setup)
+    if not isinstance(setup.reference, PoseReference) or setup.reference.topic is None:
+        raise JouError(setup.where("reference"), f"{what} need a pose reference on a topic")
+    return setup
 
-    :func:`jou_lib.pipeline.body_offset.estimate_body_in_base` on the reference's body poses (not through the
-    setup's ``body_in_base``) and the signed driven distance of the raw odometry (the filtered one
-    without a raw; increments projected on its heading), on the odometry's clock by the offset
-    estimated against that odometry — as ``jou import turtlebot`` does for one trial.
 
-    Returns
-    -------
-    DataFrame
-        One row per bag: ``x``, ``y`` (m), ``yaw`` (rad), their jackknife ``sd_*``,
-        ``x_identified``, ``y_identified``, ``lateral_rms`` (m/s), ``scale`` (reference per odometry
-        distance), ``yaw_minus_setup`` (rad, this bag's yaw minus the setup's, wrapped).
+def body_motions(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> dict:
+    """The rows of the no-lateral-velocity constraint of each bag
+    (:func:`jou_lib.pipeline.body_offset.body_motion`), keyed by the bag's stem (its trajectory).
+
+    The reference's body poses (not through the setup's ``body_in_base``) and the signed driven
+    distance of the raw odometry (the filtered one without a raw; increments projected on its
+    heading), on the odometry's clock by the offset estimated against that odometry — as ``jou
+    import turtlebot`` does for one trial.
     """
-    from .body_offset import estimate_body_in_base
+    from .body_offset import body_motion
     from .clock import estimate_clock_offset
 
-    setup = as_setup(setup)
+    setup = _pose_setup(setup, "body offsets")
     ref = setup.reference
-    if not isinstance(ref, PoseReference) or ref.topic is None:
-        raise JouError(setup.where("reference"), "body offsets need a pose reference on a topic")
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
-    rows = []
+    out = {}
     for bag in map(Path, bags):
         tables = _read(bag, setup)
         t_ref, body = _reference_poses(tables[ref.topic], (0.0, 0.0, 0.0))
@@ -330,10 +332,97 @@ def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
         ds = step[:, 0] * np.cos(odo.pose[:-1, 2]) + step[:, 1] * np.sin(odo.pose[:-1, 2])  # signed, along the heading
         where = f"{bag.name}: {ref.topic}"
         offset = estimate_clock_offset(t_ref, body, odo.t_ns, odo.pose, where=where).offset_ns
-        b = estimate_body_in_base(t_ref, body, odo_t_ns=odo.t_ns, odo_distance=np.concatenate([[0.0], np.cumsum(ds)]),
-                                  clock_offset_ns=offset, where=where)  # fmt: skip
-        rows.append({"bag": bag.name, "trajectory": bag.stem, "x": b.x, "y": b.y, "yaw": b.yaw, "sd_x": b.sd_x,
-                     "sd_y": b.sd_y, "sd_yaw": b.sd_yaw, "x_identified": b.x_identified, "y_identified": b.y_identified,
-                     "lateral_rms": b.lateral_rms, "scale": b.scale,
-                     "yaw_minus_setup": float(np.angle(np.exp(1j * (b.yaw - ref.body_in_base[2]))))})  # fmt: skip
+        out[bag.stem] = body_motion(t_ref, body, odo_t_ns=odo.t_ns, odo_distance=np.concatenate([[0.0], np.cumsum(ds)]),
+                                    clock_offset_ns=offset, where=where)  # fmt: skip
+    return out
+
+
+def _body_row(b, stated_yaw: float) -> dict:
+    return {"x": b.x, "y": b.y, "yaw": b.yaw, "sd_x": b.sd_x, "sd_y": b.sd_y, "sd_yaw": b.sd_yaw,
+            "x_identified": b.x_identified, "y_identified": b.y_identified, "lateral_rms": b.lateral_rms,
+            "scale": b.scale, "yaw_minus_setup": float(np.angle(np.exp(1j * (b.yaw - stated_yaw))))}  # fmt: skip
+
+
+def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
+    """The tracked body's pose in base_link estimated from each bag alone.
+
+    :func:`jou_lib.pipeline.body_offset.solve_body_in_base` on each bag's rows of :func:`body_motions`
+    (what :func:`jou_lib.pipeline.body_offset.estimate_body_in_base` does for one log).
+
+    Returns
+    -------
+    DataFrame
+        One row per bag: ``x``, ``y`` (m), ``yaw`` (rad), their jackknife ``sd_*``,
+        ``x_identified``, ``y_identified``, ``lateral_rms`` (m/s), ``scale`` (reference per odometry
+        distance), ``yaw_minus_setup`` (rad, this bag's yaw minus the setup's, wrapped).
+    """
+    from .body_offset import solve_body_in_base
+
+    setup = _pose_setup(setup, "body offsets")
+    bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
+    motions = body_motions(bags, setup)
+    return pd.DataFrame([{"bag": Path(b).name, "trajectory": Path(b).stem,
+                          **_body_row(solve_body_in_base([motions[Path(b).stem]]), setup.reference.body_in_base[2])}
+                         for b in bags])  # fmt: skip
+
+
+def loto_body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
+    """The body's pose in base_link for each bag estimated from the **other** bags pooled, and from
+    all of them pooled.
+
+    A body offset pooled over every trial, the held-out one included, lets the held-out trial shape
+    the frame its own errors are measured in; estimated without it
+    (:func:`jou_lib.pipeline.body_offset.leave_one_out_body_in_base` on :func:`body_motions`) it
+    does not.
+
+    Returns
+    -------
+    DataFrame
+        One row per bag (``trajectory``: the bag held out; the columns of :func:`body_offsets`, the
+        estimate from the others), then one row ``trajectory='all'`` (``bag`` empty): all bags
+        pooled, what a setup's one stated ``body_in_base`` estimated from these logs would be.
+    """
+    from .body_offset import leave_one_out_body_in_base, solve_body_in_base
+
+    setup = _pose_setup(setup, "body offsets")
+    bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
+    motions = body_motions(bags, setup)
+    loo = leave_one_out_body_in_base(motions)
+    yaw = setup.reference.body_in_base[2]
+    rows = [{"bag": Path(b).name, "trajectory": Path(b).stem, **_body_row(loo[Path(b).stem], yaw)} for b in bags]
+    rows.append({"bag": "", "trajectory": "all", **_body_row(solve_body_in_base(list(motions.values()), "all bags"), yaw)})
     return pd.DataFrame(rows)
+
+
+def body_frame_change(stated: Sequence[float], other: Sequence[float]) -> NDArray[np.float64]:
+    """``D = se2(stated) · se2(other)⁻¹``: what turns the reference's base frame under the stated
+    ``body_in_base`` into the one under another.
+
+    The reference gives base_link as ``T_base = T_body · se2(b)⁻¹``; with ``b'`` instead it is
+    ``T_base · D``, so a reference motion ``T_L`` (4.51) becomes ``D⁻¹ T_L D``
+    (:func:`reframe_tracks`). ``D`` (3, 3).
+    """
+    return se2(*np.asarray(stated, dtype=float)) @ se2_inv(se2(*np.asarray(other, dtype=float)))
+
+
+def reframe_tracks(tracks: Sequence[CheckpointTrack], frames) -> list[CheckpointTrack]:
+    """Tracks whose reference motions are re-expressed in another base frame: ``T_ref → D⁻¹ T_ref D``.
+
+    ``frames``: one ``D`` (3, 3) for every track (:func:`body_frame_change`), or a mapping trajectory
+    → ``D`` (a track whose trajectory is not in it is kept as it is). The odometry and the legs'
+    cuts are unchanged: exact for a body yaw (the base's path is the body's turned), and for an
+    offset of the body's position to the first order of its effect on where a leg is cut. The heading
+    error e_θ does not change.
+    """
+    if isinstance(frames, Mapping):
+        get = lambda t: frames.get(t.trajectory)  # noqa: E731
+    else:
+        D = np.asarray(frames, dtype=float)
+        if D.shape != (3, 3):
+            raise ValueError(f"a frame change is (3, 3), got {D.shape}")
+        get = lambda t: D  # noqa: E731
+    out = []
+    for t in tracks:
+        D = get(t)
+        out.append(t if D is None else replace(t, T_ref=se2_inv(D) @ t.T_ref @ D))
+    return out
