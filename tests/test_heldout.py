@@ -16,6 +16,7 @@ from jou_lib.models.quadratic import fit_model
 from jou_lib.models.physical import PhysicsParams, odometry_paths
 from jou_lib.core.statistics import GroupStats
 from jou_lib.pipeline.pose_tracks import CheckpointTrack
+from jou_lib.studies.clustered import clustered_anees
 from jou_lib.studies.validation import anees_bounds, tracks_legs
 
 TRUTH = PhysicsParams(lever_left=(0.0, 0.0), lever_right=(0.0, 0.0), scale=0.01, drift=0.004, turn_bias=0.0,
@@ -217,3 +218,54 @@ def test_groups_frame_units():
     assert f["mean e_x (mm)"] == pytest.approx(4.0) and f["mean e_theta (mrad)"] == pytest.approx(0.3)
     assert f["sd e_y (mm)"] == pytest.approx(20.0) and f["sd e_theta (mrad)"] == pytest.approx(3.0)
     assert f["direction"] == "forward" and f["n"] == 7
+
+
+def test_verdicts_use_every_leg_and_count_a_missing_covariance_as_that_models_failure():
+    rows = []
+    for fold, legs in (("f", ((0.1, 0.0), (0.0, 0.2))), ("g", ((0.05, 0.0), (0.0, 0.1)))):
+        for model in ("A", "B"):
+            for leg, (rx, ry) in enumerate(legs, 1):
+                s = {"s_xx": 0.01, "s_xy": 0.0, "s_xtheta": 0.0, "s_yy": 0.01, "s_ytheta": 0.0,
+                     "s_thetatheta": 0.0 if (model, fold, leg) == ("B", "f", 2) else 0.01}  # fmt: skip
+                rows.append({"fold": fold, "model": model, "scaling": "linear", "bag": f"{fold}.bag", "leg": leg,
+                             "checkpoint": 1, "distance": 0.5, "r_x": rx, "r_y": ry, "r_theta": 0.0, **s})  # fmt: skip
+    res = pd.DataFrame(rows)
+    np.testing.assert_allclose(H.leg_nees(res[res.model == "A"]), [1.0, 4.0, 0.25, 1.0])  # |r|²/0.01
+    assert np.isinf(H.leg_nees(res[res.model == "B"])[1])
+    v = H.heldout_verdicts(res).set_index("model")
+    assert (v["n"] == 4).all() and (v["trials"] == 2).all()  # no leg removed from A because B failed there
+    assert v.loc["A", "failed"] == 0 and v.loc["B", "failed"] == 1 and v.loc["B", "failed_trials"] == 1
+    assert v.loc["B", "verdict"] == "fails" and v.loc["B", "p_holm"] == 0.0
+    want = clustered_anees([1.0, 4.0, 0.25, 1.0], ["f", "f", "g", "g"])
+    for k in ("anees", "se", "p", "lo", "hi", "design_effect", "anees_lo", "anees_hi"):
+        assert v.loc["A", k] == pytest.approx(want[k])
+    assert v.loc["A", "anees"] == pytest.approx(6.25 / 4) and v.loc["B", "anees"] == pytest.approx(2.25 / 3)
+    assert v.loc["A", "p_holm"] == pytest.approx(want["p"])  # Holm over two: B (p 0) first, x2; then A, x1
+    assert v.loc["A", "nees_x"] == pytest.approx((1.0 + 0.25) / 4)
+
+
+def test_frames_reexpress_every_leg_of_a_fold_fitted_and_held_out():
+    """Every trial's reference seen through a base frame turned by 30 mrad (a wrong stated body yaw):
+    with the frame that undoes it given for fold t0, that fold's residuals are those of the clean
+    data; the other folds keep the turned ones."""
+    from jou_lib.pipeline.pose_tracks import reframe_tracks
+
+    rng = np.random.default_rng(5)
+    trials = ("t0", "t1", "t2", "t3")
+    fit = [t for tr in trials for t in _tracks(TRUTH, tr, 12, 0.5, [0.5], rng)]
+    test = [t for tr in trials for t in _tracks(TRUTH, tr, 3, 1.0, [0.5, 1.0], rng, first_leg=500)]
+    turn = se2(0.0, 0.0, 0.03)
+    fit_t, test_t = reframe_tracks(fit, turn), reframe_tracks(test, turn)
+    clean = H.leave_one_trial_out(_fit_legs(fit, 0.5), test, velocity="bin", outlier_alpha=None)
+    turned = H.leave_one_trial_out(_fit_legs(fit_t, 0.5), test_t, velocity="bin", outlier_alpha=None)
+    undone = H.leave_one_trial_out(_fit_legs(fit_t, 0.5), test_t, velocity="bin", outlier_alpha=None,
+                                   frames={"t0": np.linalg.inv(turn)}, fit_tracks=fit_t)  # fmt: skip
+    cols = ["r_x", "r_y", "r_theta"]
+    for fold, ref in (("t0", clean), ("t1", turned), ("t3", turned)):
+        a = undone.residuals[undone.residuals.fold == fold][cols].to_numpy()
+        b = ref.residuals[ref.residuals.fold == fold][cols].to_numpy()
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    a = turned.residuals[turned.residuals.fold == "t0"]["r_y"].to_numpy()
+    assert np.abs(a - clean.residuals[clean.residuals.fold == "t0"]["r_y"].to_numpy()).max() > 1e-3  # the turn shows
+    with pytest.raises(ValueError, match="fit_tracks"):
+        H.leave_one_trial_out(_fit_legs(fit_t, 0.5), test_t, velocity="bin", frames={"t0": turn})

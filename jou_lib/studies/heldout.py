@@ -20,13 +20,20 @@ statistics of the **other** trials' legs, and both are run in the §7 accumulato
   setup's ``body_in_base``), so every group and track uses the lever arm of one side (``side``):
   what it fits is the reference point's offset from the centre the odometry turns about. Without
   commands the turn bias is not identified (the velocities are measured), so it is off by default.
+* **Verdicts** (:func:`heldout_verdicts`): every held-out leg counts; a model without a valid Σ on a
+  leg fails there (it is not a leg removed from every model); the average NEES is tested with the
+  held-out **trial** as the independent unit (legs of a trial share its clock offset, body yaw and
+  gyro bias: :mod:`jou_lib.studies.clustered`), and the tests of a table are adjusted together
+  (Holm), so that no ranking is read off counts of passed checkpoints.
+* **Frames** (``frames`` of :func:`leave_one_trial_out`): every leg of a fold can be re-expressed in
+  another base frame, e.g. that of the body offset estimated without the held-out trial.
 
 Pure computation on legs tables and tracks.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,8 +45,9 @@ from ..pipeline.groups import group_statistics, outlier_mask
 from ..models.quadratic import SIDES, fit_model, side_of
 from ..models.physical import fit_physical_model
 from ..core.statistics import COV_KEYS, GroupStats, vec_to_cov
-from ..pipeline.pose_tracks import CheckpointTrack
-from .validation import accumulate_tracks, consistency
+from ..pipeline.pose_tracks import CheckpointTrack, reframe_tracks
+from .clustered import clustered_anees, holm
+from .validation import accumulate_tracks, consistency, nees
 
 __all__ = [
     "POOLED",
@@ -52,6 +60,8 @@ __all__ = [
     "HeldOut",
     "leave_one_trial_out",
     "heldout_consistency",
+    "leg_nees",
+    "heldout_verdicts",
     "rank_consistency",
     "heldout_prediction",
 ]
@@ -215,6 +225,8 @@ def leave_one_trial_out(
     side: str = "LEFT",
     turn_bias: bool = False,
     readout: bool = False,
+    frames: Mapping[str, np.ndarray] | None = None,
+    fit_tracks: Sequence[CheckpointTrack] | None = None,
 ) -> HeldOut:
     """Fit on all trials but one, test on that one's legs; every trial in turn.
 
@@ -235,6 +247,15 @@ def leave_one_trial_out(
     scalings : sequence of {'linear', 'compounded'}
     side, turn_bias, readout
         As :func:`fit_models`.
+    frames : mapping, optional
+        Fold (the held-out trial) → a base-frame change ``D`` (3, 3) applied to every leg of that fold,
+        fitted and held out (:func:`jou_lib.pipeline.pose_tracks.reframe_tracks`), e.g. the body offset
+        estimated without the held-out trial (:func:`jou_lib.pipeline.pose_tracks.loto_body_offsets`,
+        :func:`jou_lib.pipeline.pose_tracks.body_frame_change`); a fold not in it is unchanged. Needs
+        ``fit_tracks``.
+    fit_tracks : sequence of CheckpointTrack, optional
+        The tracks of ``legs``, row for row: with ``frames`` the fitted legs' errors are their last
+        checkpoint's in the fold's frame.
 
     Returns
     -------
@@ -245,11 +266,18 @@ def leave_one_trial_out(
             raise ValueError(f"{len(track_legs)} track legs but {len(tracks)} tracks")
         tracks = [replace(t, vx=float(vx), vtheta=float(vt))
                   for t, vx, vt in zip(tracks, track_legs["vx_odometry"], track_legs["vtheta_odometry"])]  # fmt: skip
+    if frames is not None and (fit_tracks is None or len(fit_tracks) != len(legs)):
+        raise ValueError("frames need fit_tracks, the tracks of legs row for row")
     trials = list(dict.fromkeys(list(legs["trajectory"]) + [t.trajectory for t in tracks]))
     fold_rows, parts, models = [], [], {}
     for trial in trials:
-        train = legs[legs["trajectory"] != trial]
-        test = [t for t in tracks if t.trajectory == trial and side_of(t.vx) in sides]
+        fold_legs, fold_tracks = legs, tracks
+        if frames is not None and trial in frames:
+            fold_legs = legs.copy()
+            fold_legs[list(_E)] = np.array([t.errors[-1] for t in reframe_tracks(fit_tracks, frames[trial])])
+            fold_tracks = reframe_tracks(tracks, frames[trial])
+        train = fold_legs[fold_legs["trajectory"] != trial]
+        test = [t for t in fold_tracks if t.trajectory == trial and side_of(t.vx) in sides]
         row = {"fold": trial, "legs_fitted": 0, "groups": 0, "vtheta_min": np.nan, "vtheta_max": np.nan,
                "legs_tested": len(test), "extrapolated": 0, "quadratic_not_psd": 0, "reason": ""}  # fmt: skip
         if not test:
@@ -339,6 +367,56 @@ def heldout_consistency(residuals: pd.DataFrame, level: float = 0.95, by: Sequen
         row.update(not_pd=int((~sub["_pd"]).sum()), left_out=int((~sub["_use"]).sum()))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def leg_nees(residuals: pd.DataFrame) -> np.ndarray:
+    """Each row's NEES rᵀΣ⁻¹r, ``inf`` where the accumulated Σ is not positive definite (no valid
+    covariance: a failure of that model on that leg)."""
+    ok = _positive_definite(residuals)
+    e = np.full(len(residuals), np.inf)
+    if ok.any():
+        use = residuals[ok]
+        e[ok] = nees(use[["r_x", "r_y", "r_theta"]].to_numpy(), vec_to_cov(use[[f"s_{k[2:]}" for k in COV_KEYS]].to_numpy()))
+    return e
+
+
+def heldout_verdicts(residuals: pd.DataFrame, level: float = 0.95, by: Sequence[str] = ("model", "scaling", "checkpoint"),
+                     cluster: str = "fold") -> pd.DataFrame:  # fmt: skip
+    """NEES of **every** held-out leg per (model, scaling, checkpoint), tested with the held-out trial
+    as the independent unit, a family of tests adjusted by Holm.
+
+    Unlike :func:`heldout_consistency` with ``same_legs``, no leg is removed from every model because
+    one of them has no valid Σ there: a leg where a model's accumulated Σ is not positive definite
+    is a failure of that model (:func:`leg_nees` = ∞), counted in ``failed``, and the model fails the
+    test. Per row (:func:`jou_lib.studies.clustered.clustered_anees` over the rows' ``cluster``): the
+    median ``distance``, ``n`` legs, ``trials``, ``failed``, ``failed_trials``, ``anees`` (over the
+    valid legs, for reading), the naive χ² bounds of all n legs (``anees_lo``, ``anees_hi``,
+    ``naive_inside``: as if the legs were independent), the cluster-robust ``se``, ``se_naive``,
+    ``design_effect``, the t(trials − 1) interval ``lo``–``hi`` of the mean NEES and the ``p`` of
+    mean NEES = 3; the per-component means of rᵢ²/Σᵢᵢ over the valid legs (``nees_x``, ``nees_y``,
+    ``nees_theta``); ``p_holm``, Holm's adjustment over all rows of the table (a failure counts as
+    p = 0), and ``verdict``: 'fails', 'rejected' (``p_holm`` below 1 − level) or 'not rejected' (the
+    data cannot tell it from consistent — not a confirmation).
+    """
+    res = residuals.assign(_nees=leg_nees(residuals))
+    rows = []
+    by = list(by)
+    for key, sub in res.groupby(by, sort=False):
+        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
+        row["distance"] = float(sub["distance"].median())
+        row.update(clustered_anees(sub["_nees"].to_numpy(), sub[cluster].to_numpy(), 3, level))
+        ok = np.isfinite(sub["_nees"].to_numpy())
+        S = vec_to_cov(sub[[f"s_{k[2:]}" for k in COV_KEYS]].to_numpy()[ok])
+        r = sub[["r_x", "r_y", "r_theta"]].to_numpy()[ok]
+        per = (r**2 / np.diagonal(S, axis1=1, axis2=2)).mean(axis=0) if ok.any() else np.full(3, np.nan)
+        row.update(nees_x=float(per[0]), nees_y=float(per[1]), nees_theta=float(per[2]))
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    p = np.where(out["failed"] > 0, 0.0, out["p"].to_numpy(float))
+    out["p_holm"] = holm(p)
+    out["verdict"] = np.where(out["failed"] > 0, "fails",
+                              np.where(out["p_holm"] < 1 - level, "rejected", "not rejected"))  # fmt: skip
+    return out
 
 
 def rank_consistency(table: pd.DataFrame) -> pd.DataFrame:
