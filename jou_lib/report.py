@@ -12,6 +12,20 @@ A *finding* is one line of a notebook's checked summary cell (its last code cell
 * ``source`` — the data it comes from (``thesis tables``, ``simulated, seed 3``, a bag's name),
   in square brackets at the end of the line, itself without brackets.
 
+Two conventions make a finding checkable (``tests/test_findings.py`` applies them to every finding
+of the README and to the summary cells that print them):
+
+* **The source names the data, as the cell computed it** (:func:`source_problems`): ``simulated, …``
+  with its seed(s), ``thesis tables``, ``real …`` or a file in backticks; and no number is typed
+  into the source's literal text — seeds, counts and names come from the cell's variables
+  (:func:`typed_numbers_in_sources` reads the cell's code).
+* **A verdict carries its count of independent units** (:func:`verdict_problems`): a text with a
+  verdict word (:data:`VERDICT_WORDS`: consistent, inside, rejected, better, …) contains a count of
+  :data:`UNITS` — ``5 trials``, ``6 bags``, ``10 seeds``, ``100 draws``, ``8 groups`` (the thesis's
+  published groups), ``one draw`` — the units whose number the verdict's inference rests on (legs of
+  one trial are not independent units, so ``46 legs`` alone does not count; nor does "leave one trial
+out", a procedure, not a count).
+
 Because the line is part of the checked summary, ``make test`` (nbval) compares it like the rest of
 that cell. ``tools/report.py`` (run by ``make report``) collects the findings of every notebook's
 committed outputs with :func:`notebook_findings`, in notebook order, renders them with
@@ -23,6 +37,7 @@ except :func:`notebook_findings` reading a notebook.
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import re
@@ -41,6 +56,11 @@ __all__ = [
     "replace_section",
     "signed",
     "roundoff",
+    "VERDICT_WORDS",
+    "UNITS",
+    "source_problems",
+    "verdict_problems",
+    "typed_numbers_in_sources",
     "START",
     "END",
 ]
@@ -173,10 +193,6 @@ def signed(value: float, spec: str = "+.1f") -> str:
     return "\u2212" + s[1:] if s.startswith("-") else s
 
 
-if __name__ == "__main__":  # pragma: no cover - python -m jou_lib.report NOTEBOOK...: print the table
-    print(findings_table(collect_findings(sys.argv[1:])), end="")
-
-
 def roundoff(value: float, floor: float = 1e-12, unit: str = "", spec: str = ".1e") -> str:
     """A difference that should be floating-point round-off, at the precision it carries.
 
@@ -188,3 +204,95 @@ def roundoff(value: float, floor: float = 1e-12, unit: str = "", spec: str = ".1
     if abs(value) < floor:
         return f"below {floor:g}{unit}"
     return f"{format(value, spec)}{unit}"
+
+
+#: Words that state a verdict (whole words, any case): a finding using one says on how many
+#: independent units (:data:`UNITS`) the verdict rests.
+VERDICT_WORDS = ("consistent", "inconsistent", "inside", "outside", "rejected", "rejects", "accepted", "better",
+                 "worse", "passes", "fails", "helps", "hurts", "confirms", "confirmed")  # fmt: skip
+#: Independent units a verdict is counted in (singular or plural).
+UNITS = ("trial", "bag", "session", "seed", "draw", "group", "replicate")
+_NUMBER = r"(?:\d+|one|two|three|four|five|six|seven|eight|nine|ten|eleven|twelve)"
+_COUNT = re.compile(rf"\b{_NUMBER}(?: of (?:the )?\d+)?(?:[ \u00a0][\w-]+){{0,2}}?[ \u00a0](?:{'|'.join(UNITS)})s?\b(?![ -]out\b)", re.I)
+_VERDICT = re.compile(rf"\b(?:{'|'.join(VERDICT_WORDS)})\b", re.I)
+_DATA = re.compile(r"^(?:simulated\b|thesis tables\b|real\b)|`[^`]+\.[A-Za-z0-9]+`")
+_SEED = re.compile(r"\bseeds? \d+")
+
+
+def verdict_problems(text: str) -> list[str]:
+    """Why a finding's text breaks the verdict convention (module docstring); empty when it keeps it.
+
+    >>> verdict_problems("physical compounded 5.8, rejected over 5 held-out trials")
+    []
+    >>> verdict_problems("on its own truth each is consistent")
+    ["states a verdict ('consistent') without a count of independent units (N trials, bags, sessions, seeds, draws, groups, replicates)"]
+    """
+    words = sorted({m.group(0).lower() for m in _VERDICT.finditer(text)})
+    if words and not _COUNT.search(text):
+        return [f"states a verdict ({', '.join(repr(w) for w in words)}) without a count of independent units "
+                f"(N {', '.join(u + 's' for u in UNITS)})"]
+    return []
+
+
+def source_problems(source: str) -> list[str]:
+    """Why a finding's source breaks the source convention (module docstring); empty when it keeps it.
+
+    >>> source_problems("simulated, seed 3"), source_problems("thesis tables"), source_problems("`run.bag`")
+    ([], [], [])
+    >>> source_problems("simulated physics mode")
+    ['simulated data without its seed']
+    """
+    out = []
+    if not _DATA.search(source):
+        out.append("does not name the data: simulated (with its seed), thesis tables, real …, or a file in backticks")
+    if source.startswith("simulated") and not _SEED.search(source):
+        out.append("simulated data without its seed")
+    return out
+
+
+def _strings(node: ast.AST, assigned: dict[str, ast.AST], seen: frozenset = frozenset()) -> list[str]:
+    """The literal string parts of an expression, following names to their assignment in the cell."""
+    out = []
+    for n in ast.walk(node):
+        if isinstance(n, ast.Constant) and isinstance(n.value, str):
+            out.append(n.value)
+        elif isinstance(n, ast.Name) and n.id in assigned and n.id not in seen:
+            out += _strings(assigned[n.id], assigned, seen | {n.id})
+    return out
+
+
+def typed_numbers_in_sources(cell_source: str, name: str = "finding") -> dict[str, list[str]]:
+    r"""The literal text of each ``finding(key, text, source)`` call's source that contains a typed
+    number (a digit not glued to a word, as in ``Plaza1``): key → those literals; empty when every
+    number of every source is formatted from the cell's variables.
+
+    The source expression is read from the cell's code (:mod:`ast`), names followed to their last
+    assignment at the cell's top level, so ``src = f"simulated, seed {SEED}"`` passes and
+    ``"simulated, seeds 1 and 2"`` does not.
+
+    >>> typed_numbers_in_sources('finding("a", t, f"simulated, seed {SEED}")\nfinding("b", t, "simulated, seed 2")')
+    {'b': ['simulated, seed 2']}
+    """
+    tree = ast.parse(cell_source)
+    assigned: dict[str, ast.AST] = {}
+    for stmt in tree.body:
+        if isinstance(stmt, ast.Assign):
+            for target in stmt.targets:
+                if isinstance(target, ast.Name):
+                    assigned[target.id] = stmt.value
+    out: dict[str, list[str]] = {}
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == name):
+            continue
+        args = list(node.args) + [k.value for k in node.keywords if k.arg in ("key", "text", "source")]
+        if len(args) < 3:
+            continue
+        key = args[0].value if isinstance(args[0], ast.Constant) else ast.unparse(args[0])
+        typed = [s for s in _strings(args[2], assigned) if re.search(r"(?<![A-Za-z_])\d", s)]
+        if typed:
+            out[str(key)] = typed
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - python -m jou_lib.report NOTEBOOK...: print the table
+    print(findings_table(collect_findings(sys.argv[1:])), end="")

@@ -22,6 +22,9 @@ from jou_lib.report import (
     replace_section,
     roundoff,
     signed,
+    source_problems,
+    typed_numbers_in_sources,
+    verdict_problems,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,6 +134,61 @@ def test_readme_results_at_a_glance_are_the_notebooks_findings():
         "README.md 'Results at a glance' differs from the notebooks' findings: "
         "run `make report` (or `python tools/report.py --no-execute` to regenerate only the table)"
     )
+
+
+@pytest.mark.parametrize("text, ok", [
+    ("physical compounded 5.81 over 46 legs of 5 trials: not rejected", True),
+    ("the quadratic is consistent on its own truth (100 held-out legs of one draw)", True),
+    ("inside at 3 of 3 checkpoints over 10 legs", False),  # legs of a trial are not independent units
+    ("ℓ = 0 rejected over the 8 published groups", True),
+    ("over 10 seeds the verdicts agree in 20 of 20 runs", True),  # no verdict word; a count anyway
+    ("the mean correction helps laterally", False),
+    ("a consistency check over 6 trials", True),  # 'consistency' is not the verdict 'consistent'
+    ("consistent in 10 of 10 draws", True),
+    ("BETTER than the other", False),
+    ("leave one trial out: physical compounded inside its bounds", False),  # a procedure, not a count
+])  # fmt: skip
+def test_the_verdict_convention(text, ok):
+    assert (verdict_problems(text) == []) is ok
+
+
+@pytest.mark.parametrize("source, ok", [
+    ("simulated, seed 3", True), ("simulated, seeds 1 and 3 (100 draws each)", True), ("thesis tables", True),
+    ("real PHIL TurtleBot 2 + Vicon, 6 trials", True), ("notebook 01, `husky_test1.bag`", True),
+    ("simulated physics mode", False), ("the robot", False), ("", False),
+])  # fmt: skip
+def test_the_source_convention(source, ok):
+    assert (source_problems(source) == []) is ok
+
+
+def test_typed_numbers_in_a_source_are_found_in_the_cells_code():
+    cell = (
+        "src = f'simulated, seed {SEED}'\n"
+        "bad = 'simulated, seeds 1 and 2'\n"
+        "finding('k.a', f'text {x}', src)\n"
+        "finding('k.b', f'text {x}', f'{bad} and more')\n"
+        "finding('k.c', 'text', 'real CMU Plaza1, Plaza2')\n"  # digits glued to a name are a name
+        "finding('k.d', 'text 2', source=f'simulated, {n} draws of seed 2')\n"
+        "finding('k.e', 'text', 'real ' + ', '.join(names))\n"
+    )
+    assert typed_numbers_in_sources(cell) == {"k.b": ["simulated, seeds 1 and 2"], "k.d": [" draws of seed 2"]}
+
+
+def test_every_readme_finding_names_its_data_and_counts_its_units():
+    """The README's findings (those of the committed notebooks): the source names the data (with its
+    seeds when simulated), and a verdict says on how many independent units it rests."""
+    problems = [f"{f.notebook} {f.key}: {p}" for f in collect_findings(NOTEBOOKS)
+                for p in source_problems(f.source) + verdict_problems(f.text)]  # fmt: skip
+    assert not problems, "\n".join(problems)
+
+
+def test_every_finding_source_is_formatted_from_the_cells_variables():
+    """No seed, count or name with a number is typed into a finding's source in a notebook's summary cell."""
+    for path in NOTEBOOKS:
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        cell = [c for c in nb["cells"] if c["cell_type"] == "code"][-1]
+        typed = typed_numbers_in_sources("".join(cell["source"]))
+        assert not typed, f"{path.name}: numbers typed into a finding's source: {typed}"
 
 
 def test_source_fingerprint_follows_the_code_that_writes_data(tmp_path, monkeypatch):
