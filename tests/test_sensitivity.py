@@ -30,7 +30,7 @@ def _spiral(t):
 def test_a_shifted_clock_gives_the_heading_error_of_the_yaw_rate_change(tmp_path):
     bag = _write(tmp_path / "spiral.bag", 20.0, _spiral, _spiral, _spiral, ref_lag_s=0.2)
     setup = _setup(clock_offset="auto", length=1.0)
-    out = clock_offset_sensitivity([bag], setup, {"spiral": 0.2}, [-0.03, 0.01])
+    out = clock_offset_sensitivity([("spiral", bag, setup)], {"spiral": 0.2}, [-0.03, 0.01])
     assert list(out["shift_s"].unique()) == [-0.03, 0.0, 0.01] and set(out["trajectory"]) == {"spiral", "all"}
     from jou_lib.pipeline.legs import extract_legs
     from dataclasses import replace
@@ -44,7 +44,7 @@ def test_a_shifted_clock_gives_the_heading_error_of_the_yaw_rate_change(tmp_path
         assert row["rms_e_theta"] == pytest.approx(np.sqrt(np.mean((A_YAW * shift * dur) ** 2)), abs=2e-6)
         assert row["raw_rms_e_theta"] == pytest.approx(row["rms_e_theta"], abs=1e-9)  # the raw is the same perfect odometry
     with pytest.raises(ValueError, match="no clock offset"):
-        clock_offset_sensitivity([bag], setup, {}, [0.01])
+        clock_offset_sensitivity([("spiral", bag, setup)], {}, [0.01])
 
 
 def _perfect_straight(trial, delta, d=0.5, n=4, vx=0.3):

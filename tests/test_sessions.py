@@ -11,7 +11,7 @@ import yaml
 from jou_lib.errors import JouError
 from jou_lib.pipeline.legs import extract_legs
 from jou_lib.pipeline.pose_tracks import leg_tracks
-from jou_lib.pipeline.sessions import session_leg_tracks, session_legs, session_table, sessions
+from jou_lib.pipeline.sessions import session_leg_tracks, session_legs, session_runs, session_table, sessions
 
 from test_pose_tracks import _filtered, _raw, _setup, _straight, _write
 
@@ -75,6 +75,9 @@ def test_several_sessions_each_with_its_setup(two_sessions):
     # with one setup for both days, day B's body yaw is 1.4 rad off: the legs show it
     wrong = session_legs(sessions([{"setup": "a.yaml", "bags": ["a", "b"], "name": "one"}], base=d))
     assert np.abs(wrong[wrong.bag == "trial_1.bag"]["e_y"]).max() > 0.1
+    runs = session_runs(ss, trajectories="session")
+    assert [(n, b.name, st.reference.body_in_base[2]) for n, b, st in runs] == [
+        ("lab-1/trial_1", "trial_1.bag", 0.4), ("lab-1/trial_2", "trial_2.bag", 0.4), ("lab-2/trial_1", "trial_1.bag", -1.0)]
     per_bag = lambda bags, setup: pd.DataFrame({"trajectory": [b.stem for b in bags], "yaw": setup.reference.body_in_base[2]})  # noqa: E731
     tab = session_table(ss, per_bag, trajectories="session").set_index("trajectory")
     assert tab.loc["lab-2/trial_1", "session"] == "lab-2" and tab.loc["lab-2/trial_1", "yaw"] == -1.0

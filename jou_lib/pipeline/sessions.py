@@ -36,7 +36,7 @@ import pandas as pd
 from ..errors import JouError
 from ..io.setup import Setup, as_setup
 
-__all__ = ["Session", "TRAJECTORIES", "sessions", "session_legs", "session_leg_tracks", "session_table"]
+__all__ = ["Session", "TRAJECTORIES", "sessions", "session_runs", "session_legs", "session_leg_tracks", "session_table"]
 
 #: How trajectories of several sessions are named (module docstring).
 TRAJECTORIES = ("keep", "session")
@@ -156,6 +156,16 @@ def _concat(parts: list[tuple[Session, pd.DataFrame]], trajectories: str) -> pd.
     if any("clock_offset_s" in df.attrs for _, df in parts):
         out.attrs["clock_offset_s"] = offsets
     return out
+
+
+def session_runs(sessions: Sequence[Session], *, trajectories: str = "keep") -> list[tuple[str, Path, Setup]]:
+    """``(trajectory, bag, setup)`` of every bag given directly (not through a baglist), its
+    trajectory named as :func:`session_leg_tracks` names it: for a per-bag study that needs each bag's
+    setup (e.g. :func:`jou_lib.studies.sensitivity.clock_offset_sensitivity`)."""
+    _check(trajectories)
+    several = len(sessions) > 1
+    return [(_rename(several, trajectories, s.name)(p.stem), p, s.setup) for s in sessions for p in s.inputs
+            if p.suffix != ".baglist"]  # fmt: skip
 
 
 def session_legs(sessions: Sequence[Session], *, return_tracks: bool = False, trajectories: str = "keep", **kwargs):

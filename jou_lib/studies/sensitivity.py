@@ -4,8 +4,8 @@ partly by construction, and their sensitivity.
 * :func:`clock_offset_sensitivity` — the reference's clock offset is chosen by correlating the
   reference's motion with the odometry's (``clock_offset: auto``): the fused odometry's yaw rate makes
   its own heading error a best case. The legs are re-extracted with every bag's offset shifted by each
-  δ (:func:`jou_lib.pipeline.legs.extract_legs`, the setup's ``clock_offset`` given in seconds per
-  bag) and the RMS leg errors reported per shift. With the odometry time-shifted by δ against a
+  δ (:func:`jou_lib.pipeline.legs.extract_bag_legs`, the setup's ``clock_offset`` given in seconds
+  per bag) and the RMS leg errors reported per shift. With the odometry time-shifted by δ against a
   reference it otherwise matches, a leg's heading error becomes ``θ(t₁+δ) − θ(t₀+δ) − (θ(t₁) − θ(t₀))
   ≈ (ω₁ − ω₀) δ``.
 * :func:`frame_decomposition` — a body yaw δ of the reference's base frame turns every leg's error
@@ -44,8 +44,7 @@ def _rms(a) -> float:
 
 
 def clock_offset_sensitivity(
-    bags: Iterable[str | os.PathLike],
-    setup,
+    runs: Iterable[tuple[str, str | os.PathLike, object]],
     offsets_s: Mapping[str, float],
     shifts_s: Sequence[float],
 ) -> pd.DataFrame:
@@ -53,12 +52,12 @@ def clock_offset_sensitivity(
 
     Parameters
     ----------
-    bags : paths
-        Pose-referenced bags (each its own trajectory, named by its stem).
-    setup : Setup or path
-        Their setup (a pose reference); its ``clock_offset`` is replaced per bag.
+    runs : iterable of (trajectory, bag, setup)
+        Pose-referenced bags with their setups and the names their legs go by
+        (:func:`jou_lib.pipeline.sessions.session_runs`; one setup: ``(Path(b).stem, b, setup)``). Each
+        setup's ``clock_offset`` is replaced per bag.
     offsets_s : mapping
-        Bag stem → the offset used (s), e.g. ``legs.attrs['clock_offset_s']`` of
+        Trajectory → the offset used (s), e.g. ``legs.attrs['clock_offset_s']`` of
         :func:`jou_lib.pipeline.pose_tracks.leg_tracks`.
     shifts_s : sequence of float
         The shifts δ (s); 0 is added when missing (the legs as used).
@@ -69,30 +68,37 @@ def clock_offset_sensitivity(
         One row per (shift, trajectory) and per shift one row ``trajectory='all'`` (every leg of every
         bag): ``shift_s``, ``n`` (legs; a shift can leave a leg without odometry at an end), ``rms_e_x``,
         ``rms_e_y``, ``rms_e_theta`` (the filtered odometry's) and ``raw_rms_e_theta`` (the raw one's,
-        NaN without it), SI units; sorted by shift.
+        NaN without it), SI units; sorted by shift. Each bag is read once.
     """
+    from ..io.bags import read_topics
     from ..io.setup import PoseReference, as_setup
-    from ..pipeline.legs import extract_legs
+    from ..pipeline.legs import extract_bag_legs
 
-    setup = as_setup(setup)
-    if not isinstance(setup.reference, PoseReference):
-        raise JouError(setup.where("reference"), "a clock offset belongs to a pose reference")
-    bags = [Path(b) for b in bags]
-    missing = [b.stem for b in bags if b.stem not in offsets_s]
+    runs = [(str(name), Path(bag), as_setup(setup)) for name, bag, setup in runs]
+    for _, _, setup in runs:
+        if not isinstance(setup.reference, PoseReference):
+            raise JouError(setup.where("reference"), "a clock offset belongs to a pose reference")
+    missing = [name for name, _, _ in runs if name not in offsets_s]
     if missing:
         raise ValueError(f"no clock offset given for {', '.join(missing)}")
     shifts = sorted({0.0, *(float(s) for s in shifts_s)})
-    has_raw = setup.topics.odom_raw is not None
-    rows = []
+    legs = {shift: {} for shift in shifts}
+    for name, bag, setup in runs:
+        t = setup.topics
+        topics = [t.odom_filtered] + ([t.odom_raw] if t.odom_raw else []) + ([setup.reference.topic] if setup.reference.topic else [])
+        tables = read_topics(bag, list(dict.fromkeys(topics)))
+        for shift in shifts:
+            s = replace(setup, reference=replace(setup.reference, clock_offset=float(offsets_s[name]) + shift))
+            rows, _ = extract_bag_legs(bag, tables=tables, setup=s)
+            legs[shift][name] = (pd.DataFrame(rows, columns=["e_x", "e_y", "e_theta", "raw_e_theta"]), t.odom_raw is not None)
+    out = []
     for shift in shifts:
-        parts = []
-        for bag in bags:
-            s = replace(setup, reference=replace(setup.reference, clock_offset=float(offsets_s[bag.stem]) + shift))
-            legs = extract_legs(bag, setup=s)
-            parts.append(legs)
-            rows.append(_sensitivity_row(shift, bag.stem, legs, has_raw))
-        rows.append(_sensitivity_row(shift, "all", pd.concat(parts, ignore_index=True), has_raw))
-    return pd.DataFrame(rows)
+        for name, (df, has_raw) in legs[shift].items():
+            out.append(_sensitivity_row(shift, name, df, has_raw))
+        every = list(legs[shift].values())
+        out.append(_sensitivity_row(shift, "all", pd.concat([df for df, _ in every], ignore_index=True),
+                                    all(h for _, h in every)))  # fmt: skip
+    return pd.DataFrame(out)
 
 
 def _sensitivity_row(shift: float, name: str, legs: pd.DataFrame, has_raw: bool) -> dict:
