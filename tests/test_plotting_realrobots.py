@@ -72,3 +72,19 @@ def test_heldout_rms_heading_law_and_leg_errors():
     legs = pd.DataFrame({"e_x": [0.1, 1.0, 0.0], "e_y": [0.0, 0.2, -0.1]})
     ax = R.plot_leg_errors(legs, np.array([False, True, False]))
     np.testing.assert_allclose(ax.get_lines()[1].get_ydata(), [1.0])
+
+
+def test_clustered_anees_bars_are_the_cluster_robust_interval():
+    tab = pd.DataFrame({"model": ["physical"] * 2 + ["quadratic"] * 2, "scaling": ["compounded"] * 2 + ["linear"] * 2,
+                        "checkpoint": [1, 2] * 2, "distance": [0.5, 1.0] * 2, "anees": [4.0, 5.0, 3.0, 9.0],
+                        "lo": [-1.0, 2.0, 1.0, 4.0], "hi": [9.0, 8.0, 5.0, 14.0], "anees_lo": 1.8, "anees_hi": 4.4,
+                        "failed": [0, 0, 2, 2]})  # fmt: skip
+    ax = R.plot_clustered_anees(tab, spread=0.0)
+    labels = [t for t in ax.get_legend_handles_labels()[1]]
+    assert any("no valid Σ on 4 legs" in t and t.startswith("quadratic") for t in labels)
+    phys = next(c for c in ax.containers if c.get_label().startswith("physical"))
+    data_line, _, (bars,) = phys.lines
+    np.testing.assert_allclose(data_line.get_ydata(), [4.0, 5.0])
+    ys = [tuple(np.asarray(seg)[:, 1]) for seg in bars.get_segments()]
+    assert ys == [(0.0, 9.0), (2.0, 8.0)]  # the cluster-robust intervals, lo clipped at 0
+    assert ax.get_ylim()[0] == 0.0

@@ -1,6 +1,6 @@
 """Figures of the chain on real recordings (notebook 06): clock offsets, raw vs fused odometry per
-group, the two models against the group statistics, and the mower's pipeline checks. The held-out
-NEES uses :func:`jou_lib.plotting.validation.plot_anees`."""
+group, the two models against the group statistics, the held-out NEES with the trial as the unit
+(:func:`plot_clustered_anees`), and the mower's pipeline checks."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from ..core.statistics import GroupStats
 from .core import SIDE_COLOURS, axes_or_new
 
 __all__ = [
-    "plot_clock_offsets", "plot_odometry_comparison", "plot_model_fits", "plot_heldout_rms", "plot_heading_law",
-    "plot_leg_errors",
+    "plot_clock_offsets", "plot_odometry_comparison", "plot_model_fits", "plot_heldout_rms", "plot_clustered_anees",
+    "plot_heading_law", "plot_leg_errors",
 ]
 
 _UNIT = {"e_x": ("mm", 1e3), "e_y": ("mm", 1e3), "e_theta": ("mrad", 1e3)}
@@ -136,6 +136,40 @@ def plot_heldout_rms(prediction: pd.DataFrame, component: str = "e_y", ax=None):
     ax.set_xlabel("distance driven since the update (m)")
     ax.set_ylabel(rf"RMS ${_SYM[component]}$ residual ({unit})")
     ax.set_ylim(bottom=0)
+    return ax
+
+
+def plot_clustered_anees(table: pd.DataFrame, ax=None, spread: float = 0.025):
+    """Average NEES of held-out legs per checkpoint distance and (model, scaling), with its
+    cluster-robust interval (trials as the units, ``lo``–``hi``, clipped at 0) as error bars and the naive
+    χ² bounds of independent legs shaded (``table``: :func:`jou_lib.studies.heldout.heldout_verdicts`).
+
+    A (model, scaling) that fails somewhere (no valid Σ on a leg) is drawn with open markers and says
+    on how many legs in its label; its average is over its valid legs only. Models are spread by
+    ``spread`` m along the distance so that their bars do not overlap.
+    """
+    from .validation import MODEL_STYLE
+
+    ax = axes_or_new(ax, (3.6, 2.8))
+    keys = list(dict.fromkeys(zip(table["model"], table["scaling"])))
+    b = table.drop_duplicates("checkpoint")
+    ax.fill_between(b["distance"], b["anees_lo"], b["anees_hi"], color="0.88", zorder=0,
+                    label=r"95 % $\chi^2$ bounds, legs as if independent")  # fmt: skip
+    ax.axhline(3.0, color="k", lw=0.6, ls=":")
+    for k, key in enumerate(keys):
+        sub = table[(table.model == key[0]) & (table.scaling == key[1])]
+        colour, ls, label = MODEL_STYLE.get(key, ("k", "-", " ".join(key)))
+        x = sub["distance"].to_numpy() + (k - (len(keys) - 1) / 2) * spread
+        y = sub["anees"].to_numpy(float)
+        err = np.vstack([y - np.clip(sub["lo"].to_numpy(float), 0.0, None), sub["hi"].to_numpy(float) - y])
+        failed = int(sub["failed"].sum())
+        if failed:
+            label += f" (no valid Σ on {failed} legs)"
+        ax.errorbar(x, y, yerr=err, color=colour, ls=ls, marker="o", ms=3.5, capsize=2, lw=1.0,
+                    mfc="none" if failed else colour, label=label)  # fmt: skip
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel("distance driven since the update (m)")
+    ax.set_ylabel("average NEES (3 DoF)")
     return ax
 
 
