@@ -81,10 +81,14 @@ def test_clustered_anees_bars_are_the_cluster_robust_interval():
                         "failed": [0, 0, 2, 2]})  # fmt: skip
     ax = R.plot_clustered_anees(tab, spread=0.0)
     labels = [t for t in ax.get_legend_handles_labels()[1]]
-    assert any("no valid Σ on 4 legs" in t and t.startswith("quadratic") for t in labels)
+    assert any("no valid Σ on 2 legs" in t and t.startswith("quadratic") for t in labels)  # at most, per checkpoint
     phys = next(c for c in ax.containers if c.get_label().startswith("physical"))
     data_line, _, (bars,) = phys.lines
     np.testing.assert_allclose(data_line.get_ydata(), [4.0, 5.0])
     ys = [tuple(np.asarray(seg)[:, 1]) for seg in bars.get_segments()]
     assert ys == [(0.0, 9.0), (2.0, 8.0)]  # the cluster-robust intervals, lo clipped at 0
     assert ax.get_ylim()[0] == 0.0
+    ax = R.plot_clustered_anees(tab, spread=0.0, log=True, floor=0.5)
+    _, _, (bars,) = next(c for c in ax.containers if c.get_label().startswith("physical")).lines
+    assert [tuple(np.asarray(seg)[:, 1]) for seg in bars.get_segments()] == [(0.5, 9.0), (2.0, 8.0)]
+    assert ax.get_yscale() == "log"

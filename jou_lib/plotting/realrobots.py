@@ -139,14 +139,15 @@ def plot_heldout_rms(prediction: pd.DataFrame, component: str = "e_y", ax=None):
     return ax
 
 
-def plot_clustered_anees(table: pd.DataFrame, ax=None, spread: float = 0.025):
+def plot_clustered_anees(table: pd.DataFrame, ax=None, spread: float = 0.025, log: bool = False, floor: float = 0.3):
     """Average NEES of held-out legs per checkpoint distance and (model, scaling), with its
     cluster-robust interval (trials as the units, ``lo``–``hi``, clipped at 0) as error bars and the naive
     χ² bounds of independent legs shaded (``table``: :func:`jou_lib.studies.heldout.heldout_verdicts`).
 
     A (model, scaling) that fails somewhere (no valid Σ on a leg) is drawn with open markers and says
-    on how many legs in its label; its average is over its valid legs only. Models are spread by
-    ``spread`` m along the distance so that their bars do not overlap.
+    on how many legs (at most, over the checkpoints) in its label; its average is over its valid legs
+    only. Models are spread by ``spread`` m along the distance so that their bars do not overlap. With
+    ``log`` the axis is logarithmic and the intervals' lower ends are clipped at ``floor`` instead of 0.
     """
     from .validation import MODEL_STYLE
 
@@ -161,13 +162,16 @@ def plot_clustered_anees(table: pd.DataFrame, ax=None, spread: float = 0.025):
         colour, ls, label = MODEL_STYLE.get(key, ("k", "-", " ".join(key)))
         x = sub["distance"].to_numpy() + (k - (len(keys) - 1) / 2) * spread
         y = sub["anees"].to_numpy(float)
-        err = np.vstack([y - np.clip(sub["lo"].to_numpy(float), 0.0, None), sub["hi"].to_numpy(float) - y])
-        failed = int(sub["failed"].sum())
+        err = np.vstack([y - np.clip(sub["lo"].to_numpy(float), floor if log else 0.0, None), sub["hi"].to_numpy(float) - y])
+        failed = int(sub["failed"].max())
         if failed:
             label += f" (no valid Σ on {failed} legs)"
         ax.errorbar(x, y, yerr=err, color=colour, ls=ls, marker="o", ms=3.5, capsize=2, lw=1.0,
                     mfc="none" if failed else colour, label=label)  # fmt: skip
-    ax.set_ylim(bottom=0)
+    if log:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(bottom=0)
     ax.set_xlabel("distance driven since the update (m)")
     ax.set_ylabel("average NEES (3 DoF)")
     return ax

@@ -456,9 +456,9 @@ def coverage_study(
     Returns
     -------
     DataFrame (and, with ``return_hits``, {method: hits (reps, intervals)})
-        Per method: intervals, covered, rate, rate_lo, rate_hi (clustered), design_effect,
-        rate_lo_independent, rate_hi_independent, the rate per term (coefficients) and over the mean
-        and the covariance components.
+        Per method: replicates (the independent simulated experiments), intervals, covered, rate,
+        rate_lo, rate_hi (clustered), design_effect, rate_lo_independent, rate_hi_independent, the
+        rate per term (coefficients) and over the mean and the covariance components.
     """
     if target not in ("coefficients", "values"):
         raise ValueError(f"target must be 'coefficients' or 'values', got {target!r}")
@@ -493,7 +493,7 @@ def coverage_study(
     for m in methods:
         H = np.array(hits[m])
         cl = clustered_rate(H, level)
-        row = {"method": m, "intervals": H.size, "covered": int(H.sum()), "rate": cl["rate"], "rate_lo": cl["lo"],
+        row = {"method": m, "replicates": cl["replicates"], "intervals": H.size, "covered": int(H.sum()), "rate": cl["rate"], "rate_lo": cl["lo"],
                "rate_hi": cl["hi"], "design_effect": cl["design_effect"], "rate_lo_independent": cl["lo_independent"],
                "rate_hi_independent": cl["hi_independent"]}  # fmt: skip
         if term_of is not None:
