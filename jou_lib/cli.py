@@ -146,7 +146,7 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     for note in legs.attrs.get("notes", []):
         _note(f"jou extract: {note}")
     write_legs(legs, args.out)
-    return f"jou extract: {len(legs)} legs from {len(args.baglists)} baglist(s) or bag(s) -> {args.out}"
+    return f"jou extract: {len(legs)} legs from {len(lists)} baglist(s) or bag(s) -> {args.out}"
 
 
 def _cmd_stats(args: argparse.Namespace) -> str:
@@ -337,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_setup(p, "the bags' topics, reflector layout, Vive mount and leg length")
 
     p = sub.add_parser("extract", help="one row per leg from baglists and their bags (thesis §5.4.3), or from bags")
-    p.add_argument("baglists", nargs="+", metavar="BAGLIST|BAG", help="baglists, or bags (each a trajectory of its own)")
+    p.add_argument("baglists", nargs="+", metavar="BAGLIST|BAG|FOLDER",
+                   help="baglists, bags (each a trajectory of its own), or folders of bags (every bag in it)")
     p.add_argument("--out", required=True, metavar="LEGS.csv")
     p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk, listing what was lost")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes, one bag each (default: all CPUs); the output does not depend on it")

@@ -135,7 +135,7 @@ def test_pose_reference_distance_legs_measured_groups_and_the_clock(mocap_bag):
     notes = "\n".join(legs.attrs["notes"])
     assert "clock offset" in notes and "no odom_raw" in notes
     assert legs["imu_ok"].all() and (legs["d0"] == 1.0).all() and (legs["loop"] == 0).all()
-    assert (legs["trajectory"] == "run").all() and (legs["side"] == "").all()
+    assert (legs["trajectory"] == "mocap-test").all() and (legs["bag"] == "run.bag").all() and (legs["side"] == "").all()
     total = sum(abs(v) * d for v, _, d in SEGMENTS)
     skipped = legs.attrs["skipped"]
     assert len(legs) + len(skipped) == int(total)  # consecutive 1 m legs over 18.7 m (the last 0.7 m: no leg)

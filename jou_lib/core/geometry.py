@@ -17,6 +17,8 @@ from numpy.typing import ArrayLike, NDArray
 from .detlinalg import det, matmul, svd
 
 __all__ = [
+    "QUATERNION_TOLERANCE",
+    "unit_quaternions",
     "se2",
     "compose",
     "p",
@@ -259,6 +261,29 @@ def yaw_from_quaternion(qx: ArrayLike, qy: ArrayLike, qz: ArrayLike, qw: ArrayLi
     """Yaw (rad, about z, in (−π, π]) of unit quaternions, the ZYX convention of ROS's tf."""
     qx, qy, qz, qw = (np.asarray(q, dtype=float) for q in (qx, qy, qz, qw))
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+#: A quaternion whose norm differs from 1 by up to this is a rotation written with rounding (and is
+#: normalised); beyond it, it is not a rotation (a scaled or zeroed one turns the heading).
+QUATERNION_TOLERANCE = 0.01
+
+
+def unit_quaternions(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Quaternions (n, 4) normalised, and the rows whose norm is off 1 by more than
+    :data:`QUATERNION_TOLERANCE` (non-finite rows are neither: they stay NaN for the caller).
+
+    >>> q, bad = unit_quaternions([[0, 0, 0, 1.001], [0, 0, 0, 2.0], [0, 0, 0, 0]])
+    >>> q[0].tolist(), bad.tolist()
+    ([0.0, 0.0, 0.0, 1.0], [1, 2])
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = np.linalg.norm(q, axis=1)
+    finite = np.isfinite(n)
+    bad = np.flatnonzero(finite & ~(np.abs(n - 1.0) <= QUATERNION_TOLERANCE))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = q / n[:, None]
+    out[~finite] = np.nan
+    return out, bad
 
 
 def quaternion_from_yaw(yaw: ArrayLike) -> NDArray[np.float64]:

@@ -27,8 +27,17 @@ Keys (SPEC §5; the jou additions are marked):
     nav_msgs/Odometry or geometry_msgs/TransformStamped) or ``file`` (a TUM file; a relative path
     is taken from the bag's folder, ``{stem}`` is replaced by the bag's file stem),
     ``body_in_base`` (``[x, y, yaw]``, m, m, rad: the tracked body's pose in base_link, default
-    0) and ``clock_offset`` (s added to the reference's stamps to put them on the odometry's
-    clock, or ``auto``: estimated from the motion, :mod:`jou_lib.pipeline.clock`, and reported; default 0).
+    0; or ``auto``: estimated per bag from the motion, :mod:`jou_lib.pipeline.body_offset`, and
+    reported with its precision; a component the bag's motion cannot determine is said, set to 0,
+    and the legs whose error would depend on it are skipped), ``clock_offset`` (s added to the
+    reference's stamps to put them on the odometry's clock, or ``auto``: estimated from the motion,
+    :func:`jou_lib.pipeline.clock.estimate_clock`, and reported; default 0), ``clock_search`` (s,
+    default 5: ``auto`` searches this far either side of 0, or of the coarse offset from the
+    motions' onsets where the two clocks share no epoch) and ``clock_rate`` (the reference's clock
+    rate relative to the odometry's, default 1, within 1 ± 0.2; or ``auto``: a linear clock, offset
+    and rate, fitted and reported in ppm; needs ``clock_offset: auto``). With a stated rate the
+    offset applies at the reference's first stamp: ``t_odo = t_ref + offset + (1/rate − 1)(t_ref − t_first)``;
+    with ``auto`` and a given rate, a drift of the offset along the run beyond its precision is an error.
 ``legs``
     ``split: events`` — a leg runs from one reference message to the next (triplets);
     ``split: distance`` — consecutive, non-overlapping legs, each ending at the first reference
@@ -138,8 +147,10 @@ class PoseReference:
 
     topic: str | None = None
     file: str | None = None
-    body_in_base: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, m, rad
+    body_in_base: tuple[float, float, float] | None = (0.0, 0.0, 0.0)  # m, m, rad; None: estimate ("auto")
     clock_offset: float | None = 0.0  # s added to the reference stamps; None: estimate ("auto")
+    clock_search: float = 5.0  # s either side (auto only)
+    clock_rate: float | None = 1.0  # reference s per odometry s; None: fit ("auto")
     kind: str = field(default="pose", init=False)
 
     def file_for(self, bag: str | os.PathLike) -> Path:
@@ -289,22 +300,52 @@ def _triplet_reference(doc: Mapping, where: str) -> TripletReference:
     return TripletReference(topic=topic, reflectors=out, layout_tolerance=tol)
 
 
+#: A clock rate further than this from 1 is refused (as :data:`jou_lib.pipeline.clock.MAX_RATE_ERROR`).
+MAX_CLOCK_RATE_ERROR = 0.2
+
+
+def _auto(value: Any) -> bool:
+    return isinstance(value, str) and value.strip().lower() == "auto"
+
+
 def _pose_reference(doc: Mapping, where: str) -> PoseReference:
-    _check_keys(doc, ("kind", "topic", "file", "body_in_base", "clock_offset"), f"{where}reference.")
+    _check_keys(doc, ("kind", "topic", "file", "body_in_base", "clock_offset", "clock_search", "clock_rate"), f"{where}reference.")
     has_topic, has_file = doc.get("topic") is not None, doc.get("file") is not None
     if has_topic == has_file:
         raise JouError(f"{where}reference", "kind: pose needs either a topic or a file (a TUM trajectory), not both")
     topic = _string(doc["topic"], f"{where}reference.topic") if has_topic else None
     file = _string(doc["file"], f"{where}reference.file") if has_file else None
-    body = _numbers(doc.get("body_in_base", [0.0, 0.0, 0.0]), 3, f"{where}reference.body_in_base")
+    b = doc.get("body_in_base", [0.0, 0.0, 0.0])
+    if _auto(b):
+        body = None
+    elif isinstance(b, str):
+        raise JouError(f"{where}reference.body_in_base", f"expected [x, y, yaw] (m, m, rad) or 'auto', got {b!r}")
+    else:
+        body = _numbers(b, 3, f"{where}reference.body_in_base")
     off = doc.get("clock_offset", 0.0)
-    if isinstance(off, str) and off.strip().lower() == "auto":
+    if _auto(off):
         offset = None
     else:
         if isinstance(off, str):
             raise JouError(f"{where}reference.clock_offset", f"expected a number of seconds or 'auto', got {off!r}")
         offset = _number(off, f"{where}reference.clock_offset")
-    return PoseReference(topic=topic, file=file, body_in_base=body, clock_offset=offset)
+    search = 5.0
+    if "clock_search" in doc:
+        if offset is not None:
+            raise JouError(f"{where}reference.clock_search", "applies to clock_offset: auto only")
+        search = _number(doc["clock_search"], f"{where}reference.clock_search", positive=True)
+    r = doc.get("clock_rate", 1.0)
+    if _auto(r):
+        if offset is not None:
+            raise JouError(f"{where}reference.clock_rate", "auto needs clock_offset: auto (the offset and the rate are fitted together)")
+        rate = None
+    else:
+        if isinstance(r, str):
+            raise JouError(f"{where}reference.clock_rate", f"expected a rate (reference seconds per odometry second) or 'auto', got {r!r}")
+        rate = _number(r, f"{where}reference.clock_rate", positive=True)
+        if abs(rate - 1.0) > MAX_CLOCK_RATE_ERROR:
+            raise JouError(f"{where}reference.clock_rate", f"must lie within 1 ± {MAX_CLOCK_RATE_ERROR:g}, got {r!r}")
+    return PoseReference(topic=topic, file=file, body_in_base=body, clock_offset=offset, clock_search=search, clock_rate=rate)
 
 
 def _reference(doc: Any, where: str) -> TripletReference | PoseReference:

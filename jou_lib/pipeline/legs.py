@@ -54,6 +54,7 @@ other setups every usable leg is kept and ``loop`` is 0.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -130,6 +131,14 @@ class ReferenceTrack(NamedTuple):
     by_receive_time: bool
     side: str  # the triplet side the samples matched ('' for pose references)
     notes: list[str]
+    # pose references only (defaults for triplets):
+    breaks: tuple[tuple[int, int, str], ...] = ()  # (t0, t1, why) on the odometry's clock: no leg across
+    cover: tuple[int, int] | None = None  # the odometries' common span (odometry clock): legs inside it
+    step_m: float = 0.0  # the path is accumulated over chords of at least this (m), see path_length
+    clock_offset_ns: int | None = None  # the offset applied at the reference's first stamp
+    clocks: tuple = ()  # the ClockModel of each part with clock_offset: auto
+    body: tuple[float, float, float] | None = None  # body_in_base used
+    undetermined: tuple[str, ...] = ()  # components of body_in_base the motion did not determine
 
 
 def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None, where: str) -> ReferenceTrack:
@@ -157,49 +166,271 @@ def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None
     return ReferenceTrack(df["time_ns"].to_numpy(np.int64), T, problems, True, chosen, [])
 
 
+#: Stamps that go back by more than this (s; or 3 sample periods) are a clock step, not a
+#: reordering: the record is cut there into parts, each on its own clock.
+STEP_BACK_S = 0.05
+#: Consecutive samples further apart than this (s; or 5 sample periods) while the robot moves are a
+#: gap: no leg is taken across it. The robot moves across a gap when the stream's own pose changes
+#: by more than :data:`GAP_MOVE_M` (or the reference's chord spacing) or :data:`GAP_MOVE_RAD`.
+GAP_S = 0.5
+GAP_MOVE_M = 0.005
+GAP_MOVE_RAD = 0.01
+#: The path of a pose reference is accumulated over chords of at least this many times its
+#: position noise (and at least ``legs.min_step``): each chord then adds ``σ²/c`` of noise, a
+#: relative bias ``(σ/c)²`` ≤ 0.25 % (see :func:`path_length`).
+CHORD_NOISE_FACTOR = 20.0
+#: ``body_in_base: auto``: a position component whose standard error exceeds this (m) is not
+#: determined by the bag's motion; a yaw whose standard error exceeds :data:`BODY_MAX_SD_YAW` (rad)
+#: refuses the bag (it turns every leg's error). With an undetermined position the legs that turn by
+#: more than :data:`BODY_MAX_TURN` (rad) are skipped: an error δ of the body's position changes a
+#: leg's error by exactly ``2 sin(|Δθ|/2) |δ|`` (Δθ the leg's heading change), nothing on a straight leg.
+BODY_MAX_SD_M = 0.01
+BODY_MAX_SD_YAW = 0.02
+BODY_MAX_TURN = 0.05
+
+
 def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame]) -> tuple[NDArray, NDArray, str]:
-    """Stamps (ns, the reference's clock) and [x, y, yaw] of the tracked body, and the place name."""
+    """Stamps (ns, the reference's clock) and [x, y, yaw] of the tracked body in the order recorded,
+    and the place name; a quaternion that is not a rotation is an error naming the sample."""
+    from ..core.geometry import QUATERNION_TOLERANCE, unit_quaternions
     from ..io.formats.tum import read_tum
 
     if ref.file is not None:
         path = ref.file_for(bag)
-        t, pose = read_tum(path)
+        t, pose = read_tum(path)  # normalised, or refused naming the line
         return t, pose, str(path)
     df = tables[ref.topic]
-    yaw = yaw_from_quaternion(*(df[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
-    return df["stamp_ns"].to_numpy(np.int64), np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw]), f"{bag.name}: {ref.topic}"
+    where = f"{bag.name}: {ref.topic}"
+    q, bad = unit_quaternions(df[["qx", "qy", "qz", "qw"]].to_numpy(float)) if len(df) else (np.zeros((0, 4)), [])
+    if len(bad):
+        k = int(bad[0])
+        raw = df[["qx", "qy", "qz", "qw"]].to_numpy(float)[k]
+        raise JouError(where, f"message {k + 1} (stamp {int(df['stamp_ns'].iloc[k])} ns): the quaternion's norm is "
+                              f"{np.linalg.norm(raw):.6g}, not 1 within {QUATERNION_TOLERANCE:g}: not a rotation "
+                              f"({len(bad)} such message(s))")  # fmt: skip
+    yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    return df["stamp_ns"].to_numpy(np.int64), np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw]), where
 
 
-def _pose_reference(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame], odom: pd.DataFrame) -> ReferenceTrack:
-    t_ref, body, where = _pose_reference_table(bag, ref, tables)
-    if len(t_ref) == 0:
+def _median_period_ns(t: NDArray[np.int64]) -> float:
+    d = np.diff(t)
+    d = d[d > 0]
+    return float(np.median(d)) if len(d) else 0.0
+
+
+def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, what: str, notes: list[str]
+                  ) -> list[tuple[NDArray[np.int64], NDArray[np.float64]]]:  # fmt: skip
+    """A stream in recorded order cut into parts on one clock each, sorted, with repeats and
+    non-finite samples dropped; every drop and cut is noted."""
+    finite = np.all(np.isfinite(pose), axis=1)
+    if not finite.all():
+        first = int(np.flatnonzero(~finite)[0])
+        notes.append(f"{where}: {int((~finite).sum())} non-finite {what} sample(s) dropped (the first: sample {first + 1}, "
+                     f"stamp {int(t[first])} ns); the legs around them are kept")  # fmt: skip
+    t, pose = t[finite], pose[finite]
+    if len(t) == 0:
+        return []
+    tol = max(STEP_BACK_S * 1e9, 3 * _median_period_ns(np.sort(t)))
+    d = np.diff(t)
+    cuts = np.flatnonzero(d < -tol) + 1
+    for c in cuts:
+        notes.append(f"{where}: the {what} stamps step back {(t[c - 1] - t[c]) * 1e-9:.3f} s at sample {c + 1} "
+                     f"(a clock step): the record is cut there")  # fmt: skip
+    parts, repeats = [], 0
+    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]])):
+        tt, pp = t[a:b], pose[a:b]
+        order = np.argsort(tt, kind="stable")  # small reorderings: sorted, as header stamps jitter
+        tt, pp = tt[order], pp[order]
+        keep = np.concatenate([[True], np.diff(tt) > 0])
+        repeats += int((~keep).sum())
+        parts.append((tt[keep], pp[keep]))
+    if repeats:
+        notes.append(f"{where}: {repeats} repeated {what} stamp(s) counted once (the first sample kept)")
+    return parts
+
+
+def _gaps(t: NDArray[np.int64], pose: NDArray[np.float64], move_m: float, what: str) -> list[tuple[int, int, str]]:
+    """The gaps of one sorted stream while the robot moves: (t0, t1, why)."""
+    if len(t) < 2:
+        return []
+    limit = max(GAP_S * 1e9, 5 * _median_period_ns(t))
+    out = []
+    for k in np.flatnonzero(np.diff(t) > limit):
+        dxy = float(np.hypot(*(pose[k + 1, :2] - pose[k, :2])))
+        dth = abs(float(np.angle(np.exp(1j * (pose[k + 1, 2] - pose[k, 2])))))
+        if dxy > move_m or dth > GAP_MOVE_RAD:
+            out.append((int(t[k]), int(t[k + 1]), f"a gap of {(t[k + 1] - t[k]) * 1e-9:.2f} s in {what} while the robot "
+                                                  f"moves ({dxy * 1e3:.0f} mm, {dth:.2f} rad across it)"))  # fmt: skip
+    return out
+
+
+def _odometry_stream(df: pd.DataFrame, topic: str, bag: str, notes: list[str]) -> tuple[NDArray[np.int64], NDArray[np.float64], list]:
+    """An odometry by header stamp for a pose reference: its longest part on one clock (a clock step
+    drops the rest, noted), non-finite samples dropped (noted; the legs touching them are broken
+    there) and its gaps while moving."""
+    t = df["stamp_ns"].to_numpy(np.int64)
+    pose = p(_planar(df)) if len(df) else np.zeros((0, 3))
+    where = f"{bag}: {topic}"
+    finite = np.all(np.isfinite(pose), axis=1)
+    breaks = [(int(x), int(x), f"a non-finite odometry sample ({topic}) at {int(x)} ns") for x in t[~finite]]
+    parts = _clean_stream(t, pose, where, "odometry", notes)
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), breaks
+    k = int(np.argmax([pt[0][-1] - pt[0][0] for pt in parts]))
+    if len(parts) > 1:
+        lost = sum(len(pt[0]) for i, pt in enumerate(parts) if i != k)
+        notes.append(f"{where}: only the longest part on one clock is used ({lost} samples of the others dropped)")
+    tt, pp = parts[k]
+    if len(pp):
+        pp = pp.copy()
+        pp[:, 2] = np.unwrap(pp[:, 2])
+    return tt, pp, breaks + _gaps(tt, pp, GAP_MOVE_M, topic)
+
+
+def _signed_distance(pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The signed driven distance since the first sample: increments projected on the heading."""
+    step = np.diff(pose[:, :2], axis=0)
+    ds = step[:, 0] * np.cos(pose[:-1, 2]) + step[:, 1] * np.sin(pose[:-1, 2])
+    return np.concatenate([[0.0], np.cumsum(ds)])
+
+
+def _base(body: NDArray[np.float64], body_in_base) -> NDArray[np.float64]:
+    """base_link = body · body_in_base⁻¹, as [x, y, yaw] (n, 3)."""
+    return p(compose(se2(body[:, 0], body[:, 1], body[:, 2]), se2_inv(se2(*body_in_base))))
+
+
+def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
+               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...]]:  # fmt: skip
+    """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
+    from .body_offset import body_motion, solve_body_in_base
+
+    motions = []
+    for (t, _), body in zip(parts_odo, parts_body):
+        if len(t) >= 5:
+            motions.append(body_motion(t, body, odo_t_ns=odo_t, odo_distance=odo_dist, where=where))
+    if not motions:
+        raise JouError(where, "body_in_base auto: no part of the reference to estimate it on; give body_in_base [x, y, yaw]")
+    try:
+        b = solve_body_in_base(motions, where)
+    except JouError as err:
+        raise JouError(where, f"body_in_base auto: {err.what}; give body_in_base [x, y, yaw] in the setup") from None
+    if not b.sd_yaw <= BODY_MAX_SD_YAW:
+        raise JouError(where, f"body_in_base auto: this bag's motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
+                              f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): drive straight for longer, or give body_in_base [x, y, yaw]")  # fmt: skip
+    x_ok = b.x_identified and b.sd_x <= BODY_MAX_SD_M
+    y_ok = b.y_identified and b.sd_y <= BODY_MAX_SD_M
+    undetermined = tuple(c for c, ok in (("x", x_ok), ("y", y_ok)) if not ok)
+
+    def comp(name: str, v: float, sd: float, ok: bool, why: str) -> str:
+        if ok:
+            return f"{name} {v * 1e3:+.1f} ± {sd * 1e3:.1f} mm"
+        return f"{name} undetermined by this bag's motion ({why}): 0 used"
+
+    nx = "no turning" if not b.x_identified else f"±{b.sd_x * 1e3:.0f} mm"
+    ny = ("no turning" if not b.x_identified else
+          "turns at one curvature only" if not (b.sd_y <= BODY_MAX_SD_M) else "")  # fmt: skip
+    text = (f"{where}: body_in_base auto: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny or f'±{b.sd_y * 1e3:.0f} mm')}, "
+            f"yaw {np.degrees(b.yaw):+.2f} ± {np.degrees(b.sd_yaw):.2f} deg ({b.n_samples} moving samples, lateral residual "
+            f"{b.lateral_rms * 1e3:.1f} mm/s)")  # fmt: skip
+    if undetermined:
+        text += (f"; an error δ in {' and '.join(undetermined)} changes a leg's error by 2 sin(|Δθ|/2)·|δ|: legs turning by more "
+                 f"than {BODY_MAX_TURN:g} rad are skipped")  # fmt: skip
+    notes.append(text)
+    return (b.x if x_ok else 0.0, b.y if y_ok else 0.0, float(b.yaw)), undetermined
+
+
+def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> ReferenceTrack:
+    """A pose reference on the odometry's clock (module docstring); what was done is in the notes."""
+    from .clock import DEFAULT_MIN_OVERLAP_S, apply_clock, estimate_clock, noise_sd
+
+    ref = setup.reference
+    t_in, body_in, where = _pose_reference_table(bag, ref, tables)
+    if len(t_in) == 0:
         raise JouError(where, "the reference has no samples")
-    order = np.argsort(t_ref, kind="stable")
-    t_ref, body = t_ref[order], body[order]
-    finite = np.all(np.isfinite(body), axis=1)
-    keep = np.concatenate([[True], np.diff(t_ref) > 0]) & finite  # repeated stamps: the first
-    T_W_body = se2(body[:, 0], body[:, 1], body[:, 2])
-    T_W_base = compose(T_W_body, se2_inv(se2(*ref.body_in_base)))  # base_link = body · body_in_base⁻¹
-    notes = []
-    if ref.clock_offset is None:
-        from .clock import estimate_clock_offset
+    notes: list[str] = []
+    parts = _clean_stream(t_in, body_in, where, "reference", notes)
+    if not parts:
+        raise JouError(where, "the reference has no finite samples")
+    # the odometries: the filtered one is the clock's partner; both give the span legs may cover
+    o_topics = [setup.topics.odom_filtered] + ([setup.topics.odom_raw] if setup.topics.odom_raw else [])
+    breaks: list[tuple[int, int, str]] = []
+    streams = {}
+    for topic in o_topics:
+        streams[topic] = _odometry_stream(tables[topic], topic, bag.name, notes)
+        breaks += streams[topic][2]
+    o_t, o_pose, _ = streams[setup.topics.odom_filtered]
+    if len(o_t) < 2:
+        raise JouError(f"{bag.name}: {setup.topics.odom_filtered}", "fewer than 2 finite odometry samples")
+    cover = (max(int(streams[k][0][0]) for k in o_topics if len(streams[k][0])),
+             min(int(streams[k][0][-1]) for k in o_topics if len(streams[k][0])))  # fmt: skip
+    auto_clock = ref.clock_offset is None
+    if len(parts) > 1 and not auto_clock:
+        raise JouError(where, "the reference's clock steps back (see above): a fixed clock_offset cannot hold on both sides "
+                              "of the step; use clock_offset: auto (each part is aligned on its own)")  # fmt: skip
+    if auto_clock:
+        short = [k for k, (t, _) in enumerate(parts) if (t[-1] - t[0]) * 1e-9 < DEFAULT_MIN_OVERLAP_S]
+        if short and len(short) < len(parts):
+            notes.append(f"{where}: {len(short)} part(s) of the reference shorter than {DEFAULT_MIN_OVERLAP_S:g} s between clock "
+                         f"steps dropped ({sum(len(parts[k][0]) for k in short)} samples): too short to align their clocks")  # fmt: skip
+            parts = [pt for k, pt in enumerate(parts) if k not in short]
+    label = (lambda k: where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})")
 
-        o_t = odom["stamp_ns"].to_numpy(np.int64)
-        o_order = np.argsort(o_t, kind="stable")
-        o_t = o_t[o_order]
-        o_keep = np.concatenate([[True], np.diff(o_t) > 0])
-        o_pose = p(_planar(odom.iloc[o_order]))[o_keep]
-        b_pose = p(T_W_base[keep])
-        est = estimate_clock_offset(t_ref[keep], b_pose, o_t[o_keep], o_pose, where=where)
-        offset_ns = int(est.offset_ns)
-        notes.append(est.summary())
+    def clock_of(k: int, t: NDArray[np.int64], pose: NDArray[np.float64]):
+        if auto_clock:
+            return estimate_clock(t, pose, o_t, o_pose, rate=ref.clock_rate, search_s=ref.clock_search, where=label(k))
+        return None
+
+    def mapped(k: int, t: NDArray[np.int64], model) -> NDArray[np.int64]:
+        if model is not None:
+            return model.to_odometry(t)
+        return apply_clock(t, int(round(ref.clock_offset * 1e9)), ref.clock_rate, int(t[0]))
+
+    body_in_base = ref.body_in_base
+    undetermined: tuple[str, ...] = ()
+    first_pass = [clock_of(k, t, pose if body_in_base is None else _base(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
+    if body_in_base is None:
+        raw = setup.topics.odom_raw or setup.topics.odom_filtered
+        d_t, d_pose, _ = streams[raw]
+        body_in_base, undetermined = _body_auto([(mapped(k, t, m), None) for k, ((t, _), m) in enumerate(zip(parts, first_pass))],
+                                                [pose for _, pose in parts], d_t, _signed_distance(d_pose), where, notes)  # fmt: skip
+        # the clock again on base_link's motion: the body's speed differs from the base's on turns
+        clocks = [clock_of(k, t, _base(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
     else:
-        offset_ns = int(round(ref.clock_offset * 1e9))
-        if offset_ns:
-            notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s (from the setup)")
-    problems: list[tuple[str, str] | None] = [None if k else ("degenerate", "the reference pose is not finite or repeats a stamp") for k in keep]
-    T = np.where(keep[:, None, None], T_W_base, np.nan)
-    return ReferenceTrack(t_ref + offset_ns, T, problems, False, "", notes)
+        clocks = first_pass
+    ts, Ts, first_offset = [], [], None
+    for k, ((t, pose), model) in enumerate(zip(parts, clocks)):
+        tm = mapped(k, t, model)
+        if model is not None:
+            notes.append(model.summary())
+        elif k == 0 and (ref.clock_offset or ref.clock_rate != 1.0):
+            rate = f", rate {ref.clock_rate:g}" if ref.clock_rate != 1.0 else ""
+            notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s{rate} (from the setup)")
+        if first_offset is None:
+            first_offset = int(tm[0] - t[0])
+        base = _base(pose, body_in_base)
+        if k:  # no leg across the join of two parts
+            breaks.append((int(ts[-1][-1]), int(tm[0]), f"the reference's clock step between parts {k} and {k + 1}"))
+        ts.append(tm)
+        Ts.append(base)
+    t_all = np.concatenate(ts)
+    base_all = np.concatenate(Ts)
+    order = np.argsort(t_all, kind="stable")
+    t_all, base_all = t_all[order], base_all[order]
+    keep = np.concatenate([[True], np.diff(t_all) > 0])  # parts that overlap once on the odometry's clock
+    t_all, base_all = t_all[keep], base_all[keep]
+    # the chord spacing from the reference's own position noise (module docstring of path_length)
+    sigma = float(np.nanmedian([math.sqrt(0.5 * (noise_sd(b[:, 0]) ** 2 + noise_sd(b[:, 1]) ** 2)) for b in Ts if len(b) > 8] or [0.0]))
+    sigma = sigma if math.isfinite(sigma) else 0.0
+    step = max(setup.legs.min_step, CHORD_NOISE_FACTOR * sigma)
+    if step > setup.legs.min_step:
+        notes.append(f"{where}: position noise {sigma * 1e3:.2f} mm (third differences): the path is accumulated over chords "
+                     f"of at least {step * 1e3:.1f} mm ({CHORD_NOISE_FACTOR:g} × the noise; legs.min_step {setup.legs.min_step * 1e3:g} mm)")  # fmt: skip
+    for t0, t1, why in _gaps(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({ref.topic or 'file'})"):
+        breaks.append((t0, t1, why))
+    T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
+    return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), cover, float(step),
+                          first_offset, tuple(c for c in clocks if c is not None), tuple(float(v) for v in body_in_base),
+                          undetermined)  # fmt: skip
 
 
 def reference_track(bag: str | os.PathLike, setup: Setup | str | os.PathLike | None = None, *, side: str | None = None,
@@ -212,7 +443,7 @@ def reference_track(bag: str | os.PathLike, setup: Setup | str | os.PathLike | N
     ref = setup.reference
     if isinstance(ref, TripletReference):
         return _triplet_reference(tables[ref.topic], ref, side, bag.name)
-    return _pose_reference(bag, ref, tables, tables[setup.topics.odom_filtered])
+    return _pose_reference(bag, setup, tables)
 
 
 # --- odometry tracks ------------------------------------------------------------------------------
@@ -410,42 +641,79 @@ def _bin(value: float, edges: Sequence[float]) -> tuple[float, float] | None:
     return float(edges[i]), float(edges[i + 1])
 
 
+def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float64] | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
+    """Cumulative path (and, with ``heading``, signed path) over chords of at least ``step`` (see
+    :func:`path_length`). Written by hand: a running anchor is a sequential scan that numpy has no
+    primitive for."""
+    n = len(xy)
+    out = np.zeros(n)
+    signed = np.zeros(n) if heading is not None else None
+    anchor, a_k, total, total_s = xy[0], 0, 0.0, 0.0
+    for k in range(1, n):
+        dv = xy[k] - anchor
+        d = float(np.hypot(dv[0], dv[1]))
+        sgn = 1.0
+        if heading is not None:  # forward or backward: the chord along the mean heading of its ends
+            u = np.cos(heading[a_k]) + np.cos(heading[k]), np.sin(heading[a_k]) + np.sin(heading[k])
+            sgn = -1.0 if dv[0] * u[0] + dv[1] * u[1] < 0 else 1.0
+        if d >= step:
+            total += d
+            total_s += sgn * d
+            anchor, a_k = xy[k], k
+            out[k] = total
+            if signed is not None:
+                signed[k] = total_s
+        else:  # between chords: the distance from the last chord's end
+            out[k] = total + d
+            if signed is not None:
+                signed[k] = total_s + sgn * d
+    return np.maximum.accumulate(out), signed
+
+
 def path_length(xy: NDArray[np.float64], min_step: float = 0.0) -> NDArray[np.float64]:
     """Cumulative path length (m) along positions (n, 2).
 
-    ``min_step`` > 0: the path is accumulated over displacements of at least ``min_step`` from the
-    last counted point (a noisy reference at a standstill then adds nothing); the samples in
-    between carry the length reached so far. Written by hand: a running anchor is a sequential
-    scan that numpy has no primitive for.
+    ``min_step`` > 0: the path is accumulated over **chords** of at least ``min_step``: from the
+    last counted point to the first sample at least ``min_step`` from it (which becomes the next
+    counted point); a sample in between carries the length at the last counted point plus its
+    distance from it (the result is made non-decreasing). Why chords: a reference with position
+    noise σ (per axis) that is summed sample by sample adds about ``σ²/Δ`` per step of length Δ
+    (its noise across the path), a relative bias ``(σ/Δ)²`` that grows without bound as the robot
+    slows or the rate rises (0.5 mm at 100 Hz at 0.05 m/s: Δ = 0.5 mm, +20–35 % measured); over
+    chords of length c it is ``(σ/c)²`` whatever the rate and speed (the noise along the path
+    telescopes: each chord starts where the last ended), and a robot standing still adds nothing
+    as long as c is well above σ. A chord cuts an arc of radius r short by ``c²/(24 r²)``
+    (relative): 0.04 % for 4 cm chords on a 0.4 m circle. A pose reference chooses c from its own
+    noise level (:data:`CHORD_NOISE_FACTOR`, :func:`jou_lib.pipeline.clock.noise_sd`).
+
+    >>> path_length(np.array([[0, 0], [0.3, 0], [0.6, 0], [0.9, 0.0]]), 0.5).round(3).tolist()
+    [0.0, 0.3, 0.6, 0.9]
     """
     xy = np.asarray(xy, dtype=float)
     if len(xy) == 0:
         return np.zeros(0)
-    step = np.hypot(*np.diff(xy, axis=0).T)
     if min_step <= 0:
+        step = np.hypot(*np.diff(xy, axis=0).T)
         return np.concatenate([[0.0], np.cumsum(step)])
-    out = np.zeros(len(xy))
-    anchor, total = xy[0], 0.0
-    for k in range(1, len(xy)):
-        d = float(np.hypot(*(xy[k] - anchor)))
-        if d >= min_step:
-            total += d
-            anchor = xy[k]
-        out[k] = total
-    return out
+    return _chord_path(xy, min_step)[0]
 
 
-def _measured(T_ref: NDArray[np.float64], t_ns: NDArray[np.int64], setup: Setup) -> tuple[float, float] | str:
-    """The leg's measured (vx, vθ), binned: bin centres, or why the leg has no bin."""
+def _measured(T_ref: NDArray[np.float64], t_ns: NDArray[np.int64], setup: Setup, step_m: float = 0.0) -> tuple[float, float] | str:
+    """The leg's measured (vx, vθ), binned: bin centres, or why the leg has no bin. vx is the signed
+    path over chords of ``step_m`` (:func:`path_length`; 0: sample by sample) per second."""
     xy = T_ref[:, :2, 2]
     th = np.unwrap(np.arctan2(T_ref[:, 1, 0], T_ref[:, 0, 0]))
-    dxy = np.diff(xy, axis=0)
-    heading = np.column_stack([np.cos(th[:-1]), np.sin(th[:-1])])
-    sign = np.sign(np.sum(dxy * heading, axis=1))  # forward or backward step
     duration = (t_ns[-1] - t_ns[0]) * 1e-9
     if duration <= 0:
         return "the leg has no duration"
-    vx = float(np.sum(sign * np.hypot(*dxy.T))) / duration
+    if step_m > 0:
+        vx = float(_chord_path(xy, step_m, th)[1][-1]) / duration
+    else:
+        dxy = np.diff(xy, axis=0)
+        heading = np.column_stack([np.cos(th[:-1]), np.sin(th[:-1])])
+        sign = np.sign(np.sum(dxy * heading, axis=1))  # forward or backward step
+        vx = float(np.sum(sign * np.hypot(*dxy.T))) / duration
     vth = float(th[-1] - th[0]) / duration
     g = setup.groups
     bx, bt = _bin(vx, g.vx_edges), _bin(vth, g.vtheta_edges)
@@ -563,10 +831,12 @@ def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
     if setup.legs.split == "events":
         return [(k - 1, k) for k in range(1, n)]
     ok = np.array([pr is None for pr in ref.problems], dtype=bool)
+    if ref.cover is not None:  # legs start (and end) where the odometries cover too
+        ok &= (ref.t_ns >= ref.cover[0]) & (ref.t_ns <= ref.cover[1])
     idx = np.flatnonzero(ok)
     if len(idx) < 2:
         return []
-    s = path_length(ref.T[idx, :2, 2], setup.legs.min_step)
+    s = path_length(ref.T[idx, :2, 2], max(setup.legs.min_step, ref.step_m))
     out, a = [], 0
     while True:
         target = s[a] + setup.legs.length
@@ -664,10 +934,22 @@ def extract_bag_legs(
                 reason = f"the {what} at the leg {which} is not the setup's: {text}"
             skipped.append({**base, "reason": reason})
             continue
+        if reference.breaks:  # a clock step, a gap or a non-finite odometry sample: no leg across it
+            cross = [why for b0, b1, why in reference.breaks if b0 <= t1 and b1 >= t0]
+            if cross:
+                skipped.append({**base, "reason": f"{cross[0]}: no leg across it"})
+                continue
+        if reference.undetermined:
+            th = np.unwrap(np.arctan2(reference.T[a : b + 1, 1, 0], reference.T[a : b + 1, 0, 0]))
+            if abs(th[-1] - th[0]) > BODY_MAX_TURN:
+                skipped.append({**base, "reason": f"the leg turns {abs(th[-1] - th[0]):.2f} rad and body_in_base's "
+                                                  f"{' and '.join(reference.undetermined)} is undetermined by this bag's motion: "
+                                                  "its error would depend on it (give body_in_base in the setup)"})  # fmt: skip
+                continue
         if command:
             vel = _command(cmd_vx[sel], cmd_wz[sel], cmd_decimals)
         else:
-            vel = _measured(reference.T[a : b + 1], reference.t_ns[a : b + 1], setup)
+            vel = _measured(reference.T[a : b + 1], reference.t_ns[a : b + 1], setup, reference.step_m)
             if not isinstance(vel, str):
                 seq += 1
         if isinstance(vel, str):
@@ -860,15 +1142,30 @@ def _is_bag(path: Path) -> bool:
     return path.is_dir() or path.suffix in BAG_SUFFIXES
 
 
+def _folder_bags(folder: Path) -> list[Path]:
+    """The bags in a folder, sorted by name: ``*.bag``, ``*.db3`` and ``*.mcap`` files and ROS2 bag
+    folders (a sub-folder with a ``metadata.yaml``); not recursive."""
+    found = [p for p in folder.iterdir()
+             if (p.is_file() and p.suffix in BAG_SUFFIXES) or (p.is_dir() and (p / "metadata.yaml").is_file())]  # fmt: skip
+    return sorted(found, key=lambda p: p.name)
+
+
 def _inputs(items: Iterable[Baglist | str | os.PathLike]) -> list[Baglist]:
-    """Baglists, and bags given directly (each a trajectory of its own: its file stem)."""
+    """Baglists, bags given directly (each a trajectory of its own: its file stem) and folders of
+    bags (every bag in it, :func:`_folder_bags`; a folder with a ``metadata.yaml`` is one ROS2 bag)."""
     out = []
     for item in items:
         if isinstance(item, Baglist):
             out.append(item)
             continue
         path = Path(item)
-        if _is_bag(path):
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            bags = _folder_bags(path)
+            if not bags:
+                raise JouError(str(path), f"a folder with no bag in it (looked for {', '.join('*' + s for s in BAG_SUFFIXES)} "
+                                          "and ROS2 bag folders)")  # fmt: skip
+            out.extend(Baglist(path=b, side=None, title=b.stem, entries=(BaglistEntry(b, 0, 0),)) for b in bags)
+        elif _is_bag(path):
             if not path.exists():
                 raise JouError(str(path), "no such bag")
             out.append(Baglist(path=path, side=None, title=path.stem, entries=(BaglistEntry(path, 0, 0),)))
@@ -932,7 +1229,9 @@ def extract_legs(
     """One row per leg of the baglists' bags (§5.4.3, §6.4.2), columns :data:`LEG_COLUMNS`.
 
     Each bag is read once. A bag given directly (not through a baglist) is a trajectory of its
-    own, named by its file stem. With triplets and events, from each bag at most the baglist's
+    own, named by its file stem; a folder gives every bag in it, sorted by name. With
+    ``groups.by: measured`` the groups are bins over all the bags given, whatever their titles
+    (SPEC §5): every leg's ``trajectory`` is then the setup's name, and ``bag`` names its bag. With triplets and events, from each bag at most the baglist's
     wanted count of complete loops is taken, in order (a loop = a forward leg followed by the next,
     backward leg; a bag given directly: all of them), and ``loop`` counts them from 1 across the
     bags of a trajectory (a baglist title); with other setups every usable leg is taken and
@@ -947,7 +1246,7 @@ def extract_legs(
 
     Parameters
     ----------
-    baglists : Baglist, baglist path or bag path, or several
+    baglists : Baglist, baglist path, bag path or folder of bags, or several
     progress : bool
         Show a progress bar over the bags (stderr).
     cmd_decimals : int
@@ -995,6 +1294,13 @@ def extract_legs(
     rows: list[dict] = []
     skipped: list[dict] = []
     loop_no: dict[str, int] = {}
+    # measured groups are bins over all the bags given (SPEC §5): one trajectory, the setup's name
+    # (the bag column keeps each leg's bag); command groups keep the baglist title or the bag stem
+    pooled = setup.groups.by == "measured"
+
+    def title_of(bl: Baglist) -> str:
+        return setup.name if pooled else bl.title
+
     tracks: list[LegTrack] = []
     no_raw = setup.topics.odom_raw is None
     try:
@@ -1034,7 +1340,7 @@ def extract_legs(
             else:
                 chosen = [(leg, 0) for leg in res.legs]
             for leg, loop in chosen:
-                rows.append({"trajectory": bl.title, "side": side, "baglist": blname, "loop": loop, **leg})
+                rows.append({"trajectory": title_of(bl), "side": side, "baglist": blname, "loop": loop, **leg})
                 if return_tracks:
                     tracks.append(track_of[leg["leg"]])
     finally:

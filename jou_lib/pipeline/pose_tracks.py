@@ -156,7 +156,7 @@ def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, si
     b = int(np.searchsorted(ref.t_ns, t1, side="left"))
     usable = np.array([ref.problems[k] is None for k in range(a, b + 1)])
     idx = a + np.flatnonzero(usable)
-    s = path_length(ref.T[idx, :2, 2], min_step)
+    s = path_length(ref.T[idx, :2, 2], max(min_step, ref.step_m))
     cp = idx[checkpoint_samples(s, every)]
     t_cp = ref.t_ns[cp]
     inner = odo.t_ns[(odo.t_ns > t0) & (odo.t_ns < t1)]
@@ -231,8 +231,8 @@ def leg_tracks(
         tables = _read(bag, setup)
         ref = reference_track(bag, setup, tables=tables)
         notes.extend(ref.notes)
-        if setup.reference.topic is not None and len(ref.t_ns):  # the shift applied to the reference's stamps
-            offsets[bag.stem] = (int(ref.t_ns[0]) - int(tables[setup.reference.topic]["stamp_ns"].min())) * 1e-9
+        if setup.reference.topic is not None and ref.clock_offset_ns is not None:  # the shift applied at the first stamp
+            offsets[bag.stem] = ref.clock_offset_ns * 1e-9
         legs, skip = extract_bag_legs(bag, tables=tables, setup=setup, reference=ref)
         skipped.extend(skip)
         topic = setup.topics.odom_filtered if odometry == "filtered" else setup.topics.odom_raw
@@ -262,23 +262,27 @@ def _reference_poses(df: pd.DataFrame, body_in_base) -> tuple[NDArray[np.int64],
 def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
     """The reference's clock offset per bag, estimated from the motion against each odometry.
 
-    :func:`jou_lib.pipeline.clock.estimate_clock_offset` of the reference (base_link through
-    ``body_in_base``, a topic reference) against the filtered odometry — what extraction applies
-    with ``clock_offset: auto`` — and against the raw one, when the setup has it.
+    :func:`jou_lib.pipeline.clock.estimate_clock` of the reference (base_link through
+    ``body_in_base``, a topic reference; the setup's ``clock_rate`` and ``clock_search``) against
+    the filtered odometry — what extraction applies with ``clock_offset: auto`` and a stated
+    ``body_in_base`` — and against the raw one, when the setup has it.
 
     Returns
     -------
     DataFrame
-        One row per (bag, odometry): ``offset_s``, ``precision_s`` (jackknife 1σ), ``correlation``,
-        ``overlap_s``, ``period_s``, ``yaw_rate_s`` / ``speed_s`` (each signal's own offset, NaN
-        when a signal was not used), ``runner_up_s`` (NaN when none), ``summary`` (the report line).
+        One row per (bag, odometry): ``offset_s`` (at the reference's first stamp), ``precision_s``
+        (1σ), ``rate``, ``correlation``, ``overlap_s``, ``period_s``, ``yaw_rate_s`` / ``speed_s``
+        (each signal's own offset — the speed's is that of the squared speed —, NaN when a signal
+        was not used), ``runner_up_s`` (NaN when none), ``summary`` (the report line).
     """
-    from .clock import estimate_clock_offset
+    from .clock import estimate_clock
 
     setup = as_setup(setup)
     ref = setup.reference
     if not isinstance(ref, PoseReference) or ref.topic is None:
         raise JouError(setup.where("reference"), "clock offsets need a pose reference on a topic")
+    if ref.body_in_base is None:
+        raise JouError(setup.where("reference.body_in_base"), "clock offsets of base_link need a stated body_in_base, not auto")
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
     rows = []
     for bag in map(Path, bags):
@@ -287,14 +291,16 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
         odoms = [("filtered", setup.topics.odom_filtered)] + ([("raw", setup.topics.odom_raw)] if setup.topics.odom_raw else [])
         for name, topic in odoms:
             odo = OdometryTrack(tables[topic])
-            est = estimate_clock_offset(t_ref, pose_ref, odo.t_ns, odo.pose, where=f"{bag.name}: {ref.topic}")
+            model = estimate_clock(t_ref, pose_ref, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search,
+                                   where=f"{bag.name}: {ref.topic}")  # fmt: skip
+            est = model.alignment
             sig = {s.name: s.offset_ns * 1e-9 for s in est.signals}
-            rows.append({"bag": bag.name, "trajectory": bag.stem, "odometry": name, "offset_s": est.offset_s,
-                         "precision_s": est.precision_s, "correlation": est.correlation, "overlap_s": est.overlap_s,
-                         "period_s": est.period_s, "yaw_rate_s": sig.get("yaw_rate", np.nan),
-                         "speed_s": sig.get("speed", np.nan),
+            rows.append({"bag": bag.name, "trajectory": bag.stem, "odometry": name, "offset_s": model.offset_ns * 1e-9,
+                         "precision_s": model.offset_precision_s, "rate": model.rate, "correlation": est.correlation,
+                         "overlap_s": est.overlap_s, "period_s": est.period_s, "yaw_rate_s": sig.get("yaw_rate", np.nan),
+                         "speed_s": sig.get("speed2", np.nan),
                          "runner_up_s": np.nan if est.runner_up_offset_ns is None else est.runner_up_offset_ns * 1e-9,
-                         "summary": est.summary()})  # fmt: skip
+                         "summary": model.summary()})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -314,7 +320,7 @@ def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
         distance), ``yaw_minus_setup`` (rad, this bag's yaw minus the setup's, wrapped).
     """
     from .body_offset import estimate_body_in_base
-    from .clock import estimate_clock_offset
+    from .clock import estimate_clock
 
     setup = as_setup(setup)
     ref = setup.reference
@@ -329,11 +335,11 @@ def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
         step = np.diff(odo.pose[:, :2], axis=0)
         ds = step[:, 0] * np.cos(odo.pose[:-1, 2]) + step[:, 1] * np.sin(odo.pose[:-1, 2])  # signed, along the heading
         where = f"{bag.name}: {ref.topic}"
-        offset = estimate_clock_offset(t_ref, body, odo.t_ns, odo.pose, where=where).offset_ns
-        b = estimate_body_in_base(t_ref, body, odo_t_ns=odo.t_ns, odo_distance=np.concatenate([[0.0], np.cumsum(ds)]),
-                                  clock_offset_ns=offset, where=where)  # fmt: skip
+        model = estimate_clock(t_ref, body, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search, where=where)
+        b = estimate_body_in_base(model.to_odometry(t_ref), body, odo_t_ns=odo.t_ns,
+                                  odo_distance=np.concatenate([[0.0], np.cumsum(ds)]), where=where)  # fmt: skip
         rows.append({"bag": bag.name, "trajectory": bag.stem, "x": b.x, "y": b.y, "yaw": b.yaw, "sd_x": b.sd_x,
                      "sd_y": b.sd_y, "sd_yaw": b.sd_yaw, "x_identified": b.x_identified, "y_identified": b.y_identified,
                      "lateral_rms": b.lateral_rms, "scale": b.scale,
-                     "yaw_minus_setup": float(np.angle(np.exp(1j * (b.yaw - ref.body_in_base[2]))))})  # fmt: skip
+                     "yaw_minus_setup": float(np.angle(np.exp(1j * (b.yaw - (ref.body_in_base or (0.0, 0.0, 0.0))[2]))))})  # fmt: skip
     return pd.DataFrame(rows)

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...errors import JouError
-from ...core.geometry import p, quaternion_from_yaw, yaw_from_quaternion
+from ...core.geometry import QUATERNION_TOLERANCE, p, quaternion_from_yaw, unit_quaternions, yaw_from_quaternion
 from ..common import atomic_write, read_text
 
 __all__ = ["write_tum", "read_tum"]
@@ -34,9 +34,14 @@ def write_tum(path: str | os.PathLike, stamps_ns: ArrayLike, poses: ArrayLike, c
 
 
 def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion)."""
+    """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion).
+
+    The quaternion is normalised when its norm is 1 within :data:`jou_lib.core.geometry.QUATERNION_TOLERANCE`;
+    beyond it (scaled, all zeros) it is not a rotation and the file is refused, naming the line.
+    A non-finite value gives a NaN pose (the caller drops it).
+    """
     path = Path(path)
-    stamps, rows = [], []
+    stamps, rows, lines = [], [], []
     text = read_text(path)  # a regular UTF-8 file; errors name it
     for k, ln in enumerate(text.splitlines(), start=1):
         if not ln.strip() or ln.lstrip().startswith("#"):
@@ -50,5 +55,15 @@ def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.flo
             v = [float(x) for x in f[1:]]
         except ValueError as err:
             raise JouError(f"{path}:{k}", str(err)) from None
-        rows.append([v[0], v[1], float(yaw_from_quaternion(v[3], v[4], v[5], v[6]))])
-    return np.array(stamps, dtype=np.int64), np.array(rows, dtype=float).reshape(-1, 3)
+        rows.append(v)
+        lines.append(k)
+    if not rows:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    v = np.array(rows, dtype=float)
+    q, bad = unit_quaternions(v[:, 3:7])
+    if len(bad):
+        k = int(bad[0])
+        raise JouError(f"{path}:{lines[k]}", f"the quaternion's norm is {np.linalg.norm(v[k, 3:7]):.6g}, not 1 within "
+                                             f"{QUATERNION_TOLERANCE:g}: not a rotation ({len(bad)} such line(s))")  # fmt: skip
+    yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    return np.array(stamps, dtype=np.int64), np.column_stack([v[:, 0], v[:, 1], yaw])
