@@ -216,3 +216,130 @@ def test_a_gap_in_the_reference_is_not_bridged():
 
 def test_module_examples():
     assert doctest.testmod(clock, raise_on_error=False).failed == 0
+
+
+# --- estimate_clock: the motion of calibration runs, far clocks, clock rates (issue 18, items 1-3) ---
+# Oracle: tests/synth_robot.py drives a plan whose truth is known (the reference's clock model: its
+# offset at the first stamp and its rate), with 0.5 mm / 2 mrad of mocap jitter at 100 Hz and a
+# wheel odometry with 1 % distance and 2 % heading errors at 50 Hz.
+
+from synth_robot import T0 as SYN_T0, Drive, calibration_run, record, straight_run  # noqa: E402
+
+from jou_lib.core.geometry import yaw_from_quaternion  # noqa: E402
+from jou_lib.pipeline.clock import MIN_MOTION, estimate_clock  # noqa: E402
+
+
+def _arrays(rec):
+    m, o = rec.mocap, rec.odom
+    ym = yaw_from_quaternion(*(m[c].to_numpy() for c in ("qx", "qy", "qz", "qw")))
+    yo = yaw_from_quaternion(*(o[c].to_numpy() for c in ("qx", "qy", "qz", "qw")))
+    return m["stamp_ns"].to_numpy(), np.c_[m["x"], m["y"], ym], o["stamp_ns"].to_numpy(), np.c_[o["x"], o["y"], yo]
+
+
+def _slow_circles(**kw):
+    # 0.03 m/s, circles of 0.5 m both ways: yaw rate 0.06 rad/s — the spreads of both signals fall
+    # below the absolute MIN_MOTION thresholds
+    v, w = 0.03, 0.06
+    drive = Drive(((0.0, 0.0, 3.0), (v, 0.0, 8.0), (0.0, 0.0, 1.5), (v, w, 15.0), (0.0, 0.0, 1.5), (v, -w, 15.0), (0.0, 0.0, 3.0)))
+    return record(drive, jitter_m=5e-4, jitter_rad=2e-3, mocap_span=(1.0, 46.0), **kw)
+
+
+def test_a_slow_calibration_run_aligns_on_its_own_motion():
+    rec = _slow_circles(ref_epoch_ns=SYN_T0 - 2_300_000_000)
+    args = _arrays(rec)
+    with pytest.raises(JouError, match="no motion to align the clocks on"):  # the absolute thresholds refuse it
+        estimate_clock_offset(*args)
+    g = pose_signals(args[2], args[3], 0.02)
+    assert np.std(g.values["yaw_rate"]) < MIN_MOTION["yaw_rate"]
+    m = estimate_clock(*args)
+    err = (m.offset_ns - rec.offset_at_anchor_ns) * 1e-9
+    # at 3 cm/s a sample of 20 ms is 0.6 mm of motion: the clock error it leaves at a leg's end is small
+    assert abs(err) < 3 * m.offset_precision_s and m.leg_end_error[0] < 2e-3
+    assert "rate 1 (the clocks tick alike)" in m.summary() and "a leg's end within" in m.summary()
+
+
+def test_a_robot_standing_still_is_refused_saying_to_give_seconds():
+    rec = record(Drive(((0.0, 0.0, 40.0),)), jitter_m=5e-4, jitter_rad=2e-3)
+    with pytest.raises(JouError, match="no motion to align the clocks on.*give the clock offset in seconds") as ei:
+        estimate_clock(*_arrays(rec), where="run.bag: /mocap")
+    _one_line(ei.value, "run.bag: /mocap")
+
+
+def test_a_clock_far_away_widened_search_and_no_shared_epoch():
+    # 7.7 s apart on a shared epoch: outside the default ±5 s, found with a wider search
+    rec = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, ref_epoch_ns=SYN_T0 + 7_700_000_000)
+    with pytest.raises(JouError, match=r"edge of the search range.*\(reference.clock_search\)"):
+        estimate_clock(*_arrays(rec))
+    m = estimate_clock(*_arrays(rec), search_s=10.0)
+    assert m.prior_from == "shared epoch"
+    assert abs(m.offset_ns - rec.offset_at_anchor_ns) * 1e-9 < 3 * m.offset_precision_s
+    # mocap stamps from 0, robot stamps at Unix time: the coarse offset from the motions' onsets
+    rec = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, ref_epoch_ns=0, mocap_span=(0.0, 60.0))
+    m = estimate_clock(*_arrays(rec))
+    assert m.prior_from == "motion onset" and abs(m.prior_ns - rec.offset_at_anchor_ns) < 0.5e9
+    assert abs(m.offset_ns - rec.offset_at_anchor_ns) * 1e-9 < 3 * m.offset_precision_s
+    assert "from the motion onset" in m.summary()
+
+
+@pytest.fixture(scope="module")
+def drifting():
+    # an offset of several seconds and a 2 % rate: the reference's clock counts 1.02 s per odometry second
+    return record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, rate=1.02,
+                  ref_epoch_ns=SYN_T0 - 3_500_000_000, mocap_span=(1.0, 70.0), seed=5)  # fmt: skip
+
+
+def test_a_clock_rate_is_fitted_within_its_precision(drifting):
+    m = estimate_clock(*_arrays(drifting), rate=None)
+    assert m.rate_fitted and len(m.parts) >= 3
+    assert abs(m.rate - drifting.rate) < 3 * m.rate_precision and m.rate_precision < 2e-4  # within ±200 ppm
+    assert abs(m.offset_ns - drifting.offset_at_anchor_ns) * 1e-9 < 3 * m.offset_precision_s
+    assert m.offset_precision_s < 0.5 * m.alignment.period_s
+    assert "ppm, fitted on" in m.summary()
+    # the model maps every reference stamp: its worst error over the run is a fraction of a sample
+    t = drifting.mocap["stamp_ns"].to_numpy()
+    assert np.max(np.abs(m.to_odometry(t) - drifting.to_odometry_clock(t))) < 0.5 * 20e6
+
+
+def test_a_drift_beyond_a_given_rate_is_refused_naming_the_rate(drifting):
+    with pytest.raises(JouError, match=r"the clocks drift: .* ppm: the reference's clock rate is 1\.0\d+, not 1; "
+                                       r"set reference.clock_rate: auto") as ei:  # fmt: skip
+        estimate_clock(*_arrays(drifting), where="ref")
+    _one_line(ei.value, "ref")
+    rate = float(str(ei.value).split("clock rate is ")[1].split(",")[0])
+    assert abs(rate - 1.02) < 1e-3
+    m = estimate_clock(*_arrays(drifting), rate=1.02)  # the rate given: the parts agree
+    assert abs(m.drift_ppm) < DRIFT_TOL_PPM and abs(m.offset_ns - drifting.offset_at_anchor_ns) * 1e-9 < 3 * m.offset_precision_s
+
+
+DRIFT_TOL_PPM = 4 * 200.0
+
+
+def test_the_rate_precision_is_not_optimistic_over_draws():
+    z = []
+    for seed in range(4):
+        rec = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, rate=1.024,
+                     ref_epoch_ns=SYN_T0 - 3_500_000_000, mocap_span=(1.0, 70.0), seed=20 + seed)  # fmt: skip
+        m = estimate_clock(*_arrays(rec), rate=None)
+        z.append((m.rate - rec.rate) / m.rate_precision)
+        z.append((m.offset_ns - rec.offset_at_anchor_ns) * 1e-9 / m.offset_precision_s)
+    assert float(np.sqrt(np.mean(np.square(z)))) < 2.0  # standardised errors: about 1 if honest
+
+
+def test_no_half_sample_bias_on_a_noisy_reference():
+    # a true offset of whole samples: Pearson's r on the spline of a noisy reference peaks half a sample
+    # away (the interpolated noise has less variance there); the compensated correlation does not
+    errs = []
+    for seed in range(3):
+        rec = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, ref_epoch_ns=SYN_T0 - 3_500_000_000,
+                     mocap_span=(1.0, 70.0), seed=seed)  # fmt: skip
+        m = estimate_clock(*_arrays(rec), weights={"yaw_rate": 1.0, "speed2": 0.0})
+        errs.append((m.offset_ns - rec.offset_at_anchor_ns) * 1e-9)
+    assert max(abs(e) for e in errs) < 0.25 * 0.02
+
+
+def test_a_rate_needs_two_parts_with_motion():
+    # one start and nothing after it that the two share: no rate can be fitted
+    rec = record(straight_run(0.1, 3.0, still_s=3.0, back=False), jitter_m=5e-4, jitter_rad=2e-3,
+                 mocap_span=(0.0, 20.0), odom_span=(0.0, 20.0))  # fmt: skip
+    with pytest.raises(JouError, match="clock_rate auto: fewer than two parts .* give reference.clock_rate"):
+        estimate_clock(*_arrays(rec), rate=None)

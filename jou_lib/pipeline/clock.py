@@ -152,9 +152,15 @@ class GridSignals:
     def n(self) -> int:
         return len(self.valid)
 
-    def only(self, keep: NDArray[np.bool_]) -> GridSignals:
-        """The same signals with only the samples where ``keep`` is True valid (a part of the record)."""
-        return GridSignals(self.t0_ns, self.period_s, self.values, self.valid & keep, self.noise)
+    def crop(self, i0: int, i1: int) -> GridSignals:
+        """Samples ``i0 … i1 − 1`` only (a part of the record; smoothed on the whole record)."""
+        i0, i1 = max(0, int(i0)), min(self.n, int(i1))
+        return GridSignals(int(self.t0_ns + round(i0 * self.period_s * _NS)), self.period_s,
+                           {k: v[i0:i1] for k, v in self.values.items()}, self.valid[i0:i1], self.noise)  # fmt: skip
+
+    def index(self, t_ns: float) -> int:
+        """The grid index nearest to ``t_ns`` (not clipped)."""
+        return int(round((t_ns - self.t0_ns) * 1e-9 / self.period_s))
 
 
 @dataclass(frozen=True)
@@ -987,6 +993,12 @@ DRIFT_MIN_SAMPLES = 0.25
 #: A clock rate further than this from 1 is not a clock (``clock_rate`` and the fit).
 MAX_RATE_ERROR = 0.2
 
+#: :func:`estimate_clock` refuses a clock whose 1σ, at its worst along the run, times the robot's
+#: 95th-percentile speed (yaw rate) exceeds this many metres (radians): it would misplace the legs'
+#: ends by more than a wheel odometry's error over a short leg. Below it, the summary says how much.
+MAX_CLOCK_ERROR_M = 0.005
+MAX_CLOCK_ERROR_RAD = 0.01
+
 
 @dataclass(frozen=True)
 class PartOffset:
@@ -1038,6 +1050,9 @@ class ClockModel:
         Where the search was centred; ``prior_from`` says why (``'shared epoch'``, ``'motion onset'``).
     prior_from : str
     where : str
+    leg_end_error : (float, float)
+        What the clock's 1σ (at its worst along the run) does to a leg's end at the robot's
+        95th-percentile speed and yaw rate: (m, rad).
     """
 
     offset_ns: int
@@ -1053,6 +1068,7 @@ class ClockModel:
     prior_ns: int
     prior_from: str
     where: str
+    leg_end_error: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def ppm(self) -> float:
@@ -1081,7 +1097,8 @@ class ClockModel:
         return (
             f"{self.where}: clock offset {self.offset_ns * 1e-9:+.4f} s{prior} (±{self.offset_precision_s * 1e3:.1f} ms{how}, "
             f"{self.offset_precision_s / h:.2f} of a {h * 1e3:.1f} ms sample), {rate}, correlation {a.correlation:.3f} "
-            f"over {a.overlap_s:.1f} s ({per})"
+            f"over {a.overlap_s:.1f} s ({per}); a leg's end within {self.leg_end_error[0] * 1e3:.1f} mm, "
+            f"{self.leg_end_error[1] * 1e3:.1f} mrad"
         )
 
 
@@ -1142,13 +1159,20 @@ def _parts(
     n = max(1, min(PARTS, int(span // PART_MIN_S)))
     edges = np.linspace(idx[0], idx[-1] + 1, n + 1).round().astype(int)
     out = []
+    h = odo.period_s
+    margin = 1.0 + 10 * h  # s beyond the search: the fine stage's bracket and the splines' reach
     for a, b in zip(edges[:-1], edges[1:]):
-        keep = np.zeros(odo.n, dtype=bool)
-        keep[a:b] = True
-        part_s = (b - a) * odo.period_s
+        part_s = (b - a) * h
+        # each part on its own stretch of the two grids (the cheaper correlations)
+        o_part = odo.crop(a, b)
+        t_a = odo.t0_ns + a * h * _NS - centre_ns  # the part's ends on the reference's clock
+        t_b = odo.t0_ns + b * h * _NS - centre_ns
+        r_part = ref.crop(ref.index(t_a - (search_s + margin) * _NS), ref.index(t_b + (search_s + margin) * _NS) + 1)
+        if r_part.n < 8 or o_part.n < 8:
+            continue
         try:
             al = align_signals(
-                ref, odo.only(keep), weights=weights, initial_offset_ns=centre_ns, max_offset_s=search_s,
+                r_part, o_part, weights=weights, initial_offset_ns=centre_ns, max_offset_s=search_s,
                 min_overlap_s=0.5 * part_s, min_correlation=min_correlation, smooth_s=smooth_s, where=where,
                 min_snr=MIN_SNR, precision="hac", objective="compensated",
             )  # fmt: skip
@@ -1160,24 +1184,34 @@ def _parts(
     return out
 
 
-def _line(parts: list[PartOffset], anchor_ns: int) -> tuple[float, float, float, float] | None:
-    """Weighted least squares ``offset = c + κ (t_ref − anchor)`` over the parts: (c ns, κ, sd_c s, sd_κ),
-    the standard errors scaled up by the reduced χ² when the parts scatter more than their precision."""
-    if len(parts) < 2:
-        return None
-    t = np.array([(q.ref_time_ns - anchor_ns) * 1e-9 for q in parts])
-    if np.ptp(t) <= 0:
-        return None
-    y = np.array([q.offset_ns * 1e-9 for q in parts])
-    w = np.array([1.0 / q.precision_s**2 for q in parts])
-    X = np.column_stack([np.ones_like(t), t])
-    A = X.T @ (w[:, None] * X)
-    cov = np.linalg.inv(A)
-    beta = cov @ (X.T @ (w * y))
-    if len(parts) > 2:
-        chi2 = float(np.sum(w * (y - X @ beta) ** 2)) / (len(parts) - 2)
-        cov = cov * max(1.0, chi2)
-    return float(beta[0]) * 1e9, float(beta[1]), math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
+def _line(parts: list[PartOffset], anchor_ns: int, floor_s: float
+          ) -> tuple[float, float, float, float, list[PartOffset]] | None:  # fmt: skip
+    """Weighted least squares ``offset = c + κ (t_ref − anchor)`` over the parts: (c ns, κ, sd_c s,
+    sd_κ, the parts used). The standard errors are scaled up by the reduced χ² when the parts scatter
+    more than their precision. A part whose residual exceeds 5 of its standard errors and
+    ``floor_s`` is left out (the worst first, while three or more remain): a motion that repeats
+    itself (forward and back along one line) can align one part on the wrong repetition."""
+    kept = [q for q in parts if q.precision_s > 0 and math.isfinite(q.precision_s)]
+    while len(kept) >= 2:
+        t = np.array([(q.ref_time_ns - anchor_ns) * 1e-9 for q in kept])
+        if np.ptp(t) <= 0:
+            return None
+        y = np.array([q.offset_ns * 1e-9 for q in kept])
+        sd = np.array([q.precision_s for q in kept])
+        w = 1.0 / sd**2
+        X = np.column_stack([np.ones_like(t), t])
+        cov = np.linalg.inv(X.T @ (w[:, None] * X))
+        beta = cov @ (X.T @ (w * y))
+        res = y - X @ beta
+        if len(kept) > 2:
+            z = np.abs(res) / sd
+            worst = int(np.argmax(z))
+            if z[worst] > 5.0 and abs(res[worst]) > floor_s:
+                kept.pop(worst)
+                continue
+            cov = cov * max(1.0, float(np.sum(w * res**2)) / (len(kept) - 2))
+        return float(beta[0]) * 1e9, float(beta[1]), math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), kept
+    return None
 
 
 def estimate_clock(
@@ -1276,85 +1310,99 @@ def estimate_clock(
                                   "start the search from: give the clock offset in seconds")  # fmt: skip
         prior, prior_from = int(on_o - on_r), "motion onset"
 
-    def drift_of(parts: list[PartOffset]) -> tuple[float, float, float] | None:
-        fit = _line(parts, anchor)
-        return None if fit is None else (fit[0], fit[1], fit[3])
+    narrow = max(0.5, 20 * h)  # s: the parts' search around the current model
+    span_s = (int(tr[-1]) - int(tr[0])) * 1e-9
 
-    fitted_sd = math.nan
-    if rate is None:
-        centre = prior
-        parts: list[PartOffset] = []
-        for _ in range(6):
-            parts = _parts(ref, odo, centre, search_s, min_correlation, weights, smooth_s, where)
-            fit = _line(parts, anchor)
-            if fit is None:
-                raise JouError(
-                    where,
-                    f"clock_rate auto: only {len(parts)} part(s) of the run show motion the two recordings "
-                    "share; a rate needs two or more, apart in time: give reference.clock_rate (1 if the clocks tick alike)",
-                )
-            c_ns, dk, _, sd_k = fit
-            kappa = (1.0 + kappa) * (1.0 + dk) - 1.0
-            if abs(1.0 / (1.0 + kappa) - 1.0) > MAX_RATE_ERROR:
-                raise JouError(where, f"clock_rate auto: the parts' offsets drift at {kappa * 1e6:+.0f} ppm, "
-                                      "not a clock rate: the motions do not agree along the run")  # fmt: skip
-            fitted_sd = sd_k
-            centre = int(round(c_ns))
-            t_k, ref = ref_signals(kappa)
-            span_s = (int(t_k[-1]) - anchor) * 1e-9
-            if abs(dk) * span_s < 0.01 * h:  # converged: the residual drift is 1 % of a sample
-                break
-        prior_fine = centre
-    else:
-        prior_fine = prior
+    def drift_of(parts: list[PartOffset]) -> tuple[float, float, list[PartOffset]] | None:
+        fit = _line(parts, anchor, 2 * h)
+        return None if fit is None else (fit[1], fit[3], fit[4])
 
     def drift_error(parts: list[PartOffset]) -> JouError | None:
         """The error of a drift beyond the given rate (None: no such drift)."""
         res = drift_of(parts)
         if res is None or rate is None:
             return None
-        drift, drift_sd = res[1], res[2]
-        span_s = (max(q.ref_time_ns for q in parts) - min(q.ref_time_ns for q in parts)) * 1e-9
-        if not (abs(drift) > DRIFT_SIGMAS * drift_sd and abs(drift) * span_s > DRIFT_MIN_SAMPLES * h):
+        drift, drift_sd, used = res
+        span = (max(q.ref_time_ns for q in used) - min(q.ref_time_ns for q in used)) * 1e-9
+        if not (abs(drift) > DRIFT_SIGMAS * drift_sd and abs(drift) * span > DRIFT_MIN_SAMPLES * h):
             return None
-        lo = min(parts, key=lambda q: q.ref_time_ns)
-        hi = max(parts, key=lambda q: q.ref_time_ns)
+        lo = min(used, key=lambda q: q.ref_time_ns)
+        hi = max(used, key=lambda q: q.ref_time_ns)
         need = rate / (1.0 + drift)
         return JouError(
             where,
             f"the clocks drift: the offset found on parts of the run goes from {lo.offset_ns * 1e-9:+.4f} s "
             f"(±{lo.precision_s * 1e3:.1f} ms) to {hi.offset_ns * 1e-9:+.4f} s (±{hi.precision_s * 1e3:.1f} ms) "
-            f"over {span_s:.1f} s, {drift * 1e6:+.0f} ± {drift_sd * 1e6:.0f} ppm: the reference's clock rate "
+            f"over {span:.1f} s, {drift * 1e6:+.0f} ± {drift_sd * 1e6:.0f} ppm: the reference's clock rate "
             f"is {need:.6f}, not {rate:g}; set reference.clock_rate: auto (or {need:.6f})",
         )
 
-    try:
-        al = align_signals(
-            ref, odo, weights=weights, initial_offset_ns=prior_fine, max_offset_s=search_s if rate is not None else max(0.5, 20 * h),
-            min_overlap_s=min_overlap_s, min_correlation=min_correlation, smooth_s=smooth_s, where=where, min_snr=MIN_SNR,
-            objective="compensated",
+    def whole(centre: int, half: float) -> ClockAlignment:
+        return align_signals(
+            ref, odo, weights=weights, initial_offset_ns=centre, max_offset_s=half, min_overlap_s=min_overlap_s,
+            min_correlation=min_correlation, smooth_s=smooth_s, where=where, min_snr=MIN_SNR, objective="compensated",
         )  # fmt: skip
-    except JouError as err:
-        # a drift smears the whole record's correlation: say so if the parts show it
-        drift_err = drift_error(_parts(ref, odo, prior_fine, search_s, min_correlation, weights, smooth_s, where)) if rate is not None else None
-        raise (drift_err or err) from None
+
+    def parts_at(centre: int, half: float) -> list[PartOffset]:
+        return _parts(ref, odo, centre, half, min_correlation, weights, smooth_s, where)
+
     if rate is None:
-        parts = _parts(ref, odo, al.offset_ns, max(0.5, 20 * h), min_correlation, weights, smooth_s, where)
-        res = drift_of(parts)
-        drift, drift_sd = (res[1], res[2]) if res else (math.nan, math.nan)
+        # start: the whole record at rate 1 (a drift smears its peak but leaves it near the middle's
+        # offset), the parts searched wide enough for a ±6 % rate; then around the line each time
+        try:
+            centre, half = whole(prior, search_s).offset_ns, min(search_s, max(1.0, 0.03 * span_s))
+        except JouError:
+            centre, half = prior, search_s
+        fitted_sd = math.nan
+        for _ in range(8):
+            fit = _line(parts_at(centre, half), anchor, 2 * h)
+            if fit is None:
+                raise JouError(
+                    where,
+                    "clock_rate auto: fewer than two parts of the run show motion the two recordings share, apart in "
+                    "time; a rate needs two: give reference.clock_rate (1 if the clocks tick alike)",
+                )
+            c_ns, dk, _, fitted_sd, _ = fit
+            kappa = (1.0 + kappa) * (1.0 + dk) - 1.0
+            if abs(1.0 / (1.0 + kappa) - 1.0) > MAX_RATE_ERROR:
+                raise JouError(where, f"clock_rate auto: the parts' offsets drift at {kappa * 1e6:+.0f} ppm, "
+                                      "not a clock rate: the motions do not agree along the run")  # fmt: skip
+            centre, half = int(round(c_ns)), narrow
+            t_k, ref = ref_signals(kappa)
+            if abs(dk) < 0.1 * fitted_sd or abs(dk) * span_s < 0.01 * h:  # converged: well within the precision
+                break
+        al = whole(centre, narrow)
+        res = drift_of(parts := parts_at(al.offset_ns, narrow))
+        drift, drift_sd = (res[0], res[1]) if res else (math.nan, math.nan)
         sd_rate = fitted_sd / (1.0 + kappa) ** 2
-        t_info = (al.info_time_ns if al.info_time_ns is not None else anchor) - al.offset_ns - anchor
-        off_sd = math.sqrt(al.precision_s**2 + (fitted_sd * t_info * 1e-9) ** 2)
+        t_info = ((al.info_time_ns if al.info_time_ns is not None else anchor) - al.offset_ns - anchor) * 1e-9
+        off_sd = math.sqrt(al.precision_s**2 + (fitted_sd * t_info) ** 2)
+        worst_sd = math.sqrt(al.precision_s**2 + (fitted_sd * max(abs(t_info), abs(span_s - t_info))) ** 2)
         rate_out = 1.0 / (1.0 + kappa)
+        advice = "give reference.clock_rate (1 if the clocks tick alike)"
     else:
-        parts = _parts(ref, odo, al.offset_ns, search_s, min_correlation, weights, smooth_s, where)
+        try:
+            al = whole(prior, search_s)
+        except JouError as err:
+            # a drift smears the whole record's correlation: say so if the parts show it
+            raise (drift_error(parts_at(prior, search_s)) or err) from None
+        parts = parts_at(al.offset_ns, narrow)
         res = drift_of(parts)
-        drift, drift_sd = (res[1], res[2]) if res else (math.nan, math.nan)
+        drift, drift_sd = (res[0], res[1]) if res else (math.nan, math.nan)
         if (err := drift_error(parts)) is not None:
             raise err
         sd_rate = math.nan
-        off_sd = al.precision_s
+        off_sd = worst_sd = al.precision_s
         rate_out = float(rate)
+        advice = "give reference.clock_offset in seconds"
+    # what the clock's uncertainty does to a leg's end: the robot's fast motion times it
+    v95 = float(np.percentile(np.sqrt(np.maximum(odo.values["speed2"][odo.valid], 0.0)), 95)) if odo.valid.any() else 0.0
+    w95 = float(np.percentile(np.abs(odo.values["yaw_rate"][odo.valid]), 95)) if odo.valid.any() else 0.0
+    if not (math.isfinite(worst_sd) and v95 * worst_sd <= MAX_CLOCK_ERROR_M and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
+        raise JouError(where, f"the motion pins the clock only to ±{worst_sd * 1e3:.0f} ms along the run: at the robot's "
+                              f"{v95:.2f} m/s and {w95:.2f} rad/s that misplaces a leg's end by up to {v95 * worst_sd * 1e3:.1f} mm "
+                              f"and {w95 * worst_sd * 1e3:.1f} mrad (limits {MAX_CLOCK_ERROR_M * 1e3:g} mm, "
+                              f"{MAX_CLOCK_ERROR_RAD * 1e3:g} mrad): {advice}")  # fmt: skip
     offset_at_anchor = int(al.offset_ns)  # the corrected stamps keep the anchor: the offset there
     return ClockModel(
         offset_ns=offset_at_anchor, rate=float(rate_out), anchor_ns=anchor, offset_precision_s=float(off_sd),
@@ -1362,4 +1410,5 @@ def estimate_clock(
         drift_ppm=float(drift * 1e6) if math.isfinite(drift) else math.nan,
         drift_sd_ppm=float(drift_sd * 1e6) if math.isfinite(drift_sd) else math.nan,
         parts=tuple(parts), alignment=al, prior_ns=int(prior), prior_from=prior_from, where=where,
+        leg_end_error=(v95 * worst_sd, w95 * worst_sd),
     )  # fmt: skip

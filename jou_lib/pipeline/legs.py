@@ -139,6 +139,7 @@ class ReferenceTrack(NamedTuple):
     clocks: tuple = ()  # the ClockModel of each part with clock_offset: auto
     body: tuple[float, float, float] | None = None  # body_in_base used
     undetermined: tuple[str, ...] = ()  # components of body_in_base the motion did not determine
+    body_fit: object = None  # body_in_base auto: the BodyOffset estimate (jou_lib.pipeline.body_offset)
 
 
 def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None, where: str) -> ReferenceTrack:
@@ -187,6 +188,11 @@ CHORD_NOISE_FACTOR = 20.0
 BODY_MAX_SD_M = 0.01
 BODY_MAX_SD_YAW = 0.02
 BODY_MAX_TURN = 0.05
+#: The Savitzky–Golay window (s) of the body's velocities for ``body_in_base: auto``: long against a
+#: tracker's jitter, whose noise in the yaw rate would otherwise shrink x and y toward 0 (the
+#: errors-in-variables bias of a regression on a noisy ω: −1 % at 0.1 s with 2 mrad of yaw jitter
+#: at 100 Hz, below 0.1 % at 0.3 s).
+BODY_SMOOTH_S = 0.3
 
 
 def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame]) -> tuple[NDArray, NDArray, str]:
@@ -300,14 +306,14 @@ def _base(body: NDArray[np.float64], body_in_base) -> NDArray[np.float64]:
 
 
 def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
-               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...]]:  # fmt: skip
+               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
     """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
     from .body_offset import body_motion, solve_body_in_base
 
     motions = []
     for (t, _), body in zip(parts_odo, parts_body):
         if len(t) >= 5:
-            motions.append(body_motion(t, body, odo_t_ns=odo_t, odo_distance=odo_dist, where=where))
+            motions.append(body_motion(t, body, odo_t_ns=odo_t, odo_distance=odo_dist, smooth_s=BODY_SMOOTH_S, where=where))
     if not motions:
         raise JouError(where, "body_in_base auto: no part of the reference to estimate it on; give body_in_base [x, y, yaw]")
     try:
@@ -316,7 +322,8 @@ def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArra
         raise JouError(where, f"body_in_base auto: {err.what}; give body_in_base [x, y, yaw] in the setup") from None
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
         raise JouError(where, f"body_in_base auto: this bag's motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
-                              f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): drive straight for longer, or give body_in_base [x, y, yaw]")  # fmt: skip
+                              f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): it needs straight driving too (on a circle of one "
+                              "curvature the yaw and x trade off); give body_in_base [x, y, yaw]")  # fmt: skip
     x_ok = b.x_identified and b.sd_x <= BODY_MAX_SD_M
     y_ok = b.y_identified and b.sd_y <= BODY_MAX_SD_M
     undetermined = tuple(c for c, ok in (("x", x_ok), ("y", y_ok)) if not ok)
@@ -326,17 +333,19 @@ def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArra
             return f"{name} {v * 1e3:+.1f} ± {sd * 1e3:.1f} mm"
         return f"{name} undetermined by this bag's motion ({why}): 0 used"
 
-    nx = "no turning" if not b.x_identified else f"±{b.sd_x * 1e3:.0f} mm"
-    ny = ("no turning" if not b.x_identified else
-          "turns at one curvature only" if not (b.sd_y <= BODY_MAX_SD_M) else "")  # fmt: skip
-    text = (f"{where}: body_in_base auto: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny or f'±{b.sd_y * 1e3:.0f} mm')}, "
+    def why(identified: bool, sd: float, needs: str) -> str:
+        return "no turning" if not identified else f"±{sd * 1e3:.0f} mm; it needs {needs}"
+
+    nx = why(b.x_identified, b.sd_x, "turns")
+    ny = why(b.y_identified, b.sd_y, "turns at more than one curvature, or on the spot")
+    text = (f"{where}: body_in_base auto: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny)}, "
             f"yaw {np.degrees(b.yaw):+.2f} ± {np.degrees(b.sd_yaw):.2f} deg ({b.n_samples} moving samples, lateral residual "
             f"{b.lateral_rms * 1e3:.1f} mm/s)")  # fmt: skip
     if undetermined:
         text += (f"; an error δ in {' and '.join(undetermined)} changes a leg's error by 2 sin(|Δθ|/2)·|δ|: legs turning by more "
                  f"than {BODY_MAX_TURN:g} rad are skipped")  # fmt: skip
     notes.append(text)
-    return (b.x if x_ok else 0.0, b.y if y_ok else 0.0, float(b.yaw)), undetermined
+    return (b.x if x_ok else 0.0, b.y if y_ok else 0.0, float(b.yaw)), undetermined, b
 
 
 def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> ReferenceTrack:
@@ -387,11 +396,12 @@ def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) ->
 
     body_in_base = ref.body_in_base
     undetermined: tuple[str, ...] = ()
+    body_fit = None
     first_pass = [clock_of(k, t, pose if body_in_base is None else _base(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
     if body_in_base is None:
         raw = setup.topics.odom_raw or setup.topics.odom_filtered
         d_t, d_pose, _ = streams[raw]
-        body_in_base, undetermined = _body_auto([(mapped(k, t, m), None) for k, ((t, _), m) in enumerate(zip(parts, first_pass))],
+        body_in_base, undetermined, body_fit = _body_auto([(mapped(k, t, m), None) for k, ((t, _), m) in enumerate(zip(parts, first_pass))],
                                                 [pose for _, pose in parts], d_t, _signed_distance(d_pose), where, notes)  # fmt: skip
         # the clock again on base_link's motion: the body's speed differs from the base's on turns
         clocks = [clock_of(k, t, _base(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
@@ -430,7 +440,7 @@ def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) ->
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
     return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), cover, float(step),
                           first_offset, tuple(c for c in clocks if c is not None), tuple(float(v) for v in body_in_base),
-                          undetermined)  # fmt: skip
+                          undetermined, body_fit)  # fmt: skip
 
 
 def reference_track(bag: str | os.PathLike, setup: Setup | str | os.PathLike | None = None, *, side: str | None = None,
