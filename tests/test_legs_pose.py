@@ -229,3 +229,188 @@ def test_cli_extract_stats_on_a_mocap_bag(mocap_bag, tmp_path, capsys):
     # d0 travels with the legs: no --d0 needed
     assert cli.main(["stats", str(tmp_path / "L.csv"), "--out", str(tmp_path / "S.csv")]) == 0
     assert set(pd.read_csv(tmp_path / "S.csv")["d0"]) == {1.0}
+
+
+# --- a robot nobody here has seen (issue 18, items 4-7): recordings of tests/synth_robot.py, whose
+# truth (the clock model, the body pose, every leg's error, path and mean velocity) is known ---
+
+import synth_robot as S  # noqa: E402
+
+
+def _setup(**reference) -> dict:
+    doc = S.pose_setup(**reference)
+    return doc
+
+
+def _bag(rec: S.Recording, path: Path, **tables) -> Path:
+    return rec.write(path, **tables)
+
+
+def _close(got, want, tol) -> None:
+    """Each component within its own tolerance (0.5 mm / 2 mrad of jitter at both ends, 4σ and more)."""
+    d = np.abs(np.asarray(got, float) - np.asarray(want, float))
+    assert np.all(d <= np.asarray(tol)), (got, want)
+
+
+@pytest.mark.parametrize(
+    "hz, jitter, v",
+    [(100, 5e-4, 0.05), (200, 1e-4, 0.02), (50, 2e-3, 0.02), (200, 2e-3, 1.0), (50, 1e-4, 1.0)],
+)
+def test_jitter_does_not_lengthen_the_legs(tmp_path, hz, jitter, v):
+    # a robot already moving at v along a line and then an arc of 0.5 m radius, the reference jittered;
+    # the leg length is the robot's path, and so its measured speed: the vx bin is v ± 1 % only
+    d0 = max(0.5, 200 * v / hz)  # one reference step is at most 0.5 % of a leg
+    drive = S.Drive(((v, 0.0, 1.2 * d0 / v + 1.0), (v, v / 0.5, 1.2 * d0 / v)), ramp_s=0.5)
+    T = drive.duration
+    rec = S.record(drive, jitter_m=jitter, jitter_rad=jitter * 4, mocap_hz=hz, mocap_span=(1.0, T), odom_span=(1.0, T), seed=hz)
+    bag = _bag(rec, tmp_path / "j.bag")
+    doc = _setup(body_in_base=[0.0, 0.0, 0.0], clock_offset=0.0, clock_rate=1.0)
+    doc["legs"] = {"split": "distance", "length": d0, "min_step": 0.002}
+    doc["groups"] = {"by": "measured", "vx_edges": [0.99 * v, 1.01 * v], "vtheta_edges": [-2.0, 2.0]}
+    legs = extract_legs(bag, setup=setup_from_dict(doc, "j.yaml"))
+    assert legs.attrs["skipped"] == [], legs.attrs["skipped"]  # none outside the v ± 1 % bin
+    assert len(legs) == 2
+    step = v / hz
+    for leg in legs.itertuples():
+        path = rec.leg_truth(leg.t_start_ns, leg.t_end_ns)["path"]
+        assert 0.99 * d0 <= path <= 1.01 * d0 + step, (path, d0)
+        assert leg.distance == pytest.approx(path * 1.01, rel=0.011)  # the odometry's own path (+1 % scale)
+
+
+def test_legs_start_where_both_streams_cover(tmp_path):
+    # the reference starts 4 s before the odometry (and ends after it): the first leg is not lost
+    drive = S.straight_run(0.1, 2.0, still_s=2.0, back=False)
+    T = drive.duration
+    rec = S.record(drive, jitter_m=2e-4, mocap_span=(0.0, T), odom_span=(4.0, T - 1.0))
+    legs = extract_legs(_bag(rec, tmp_path / "c.bag"), setup=setup_from_dict(_setup(body_in_base=[0, 0, 0], clock_offset=0.0, clock_rate=1.0), "c.yaml"))
+    assert not [s for s in legs.attrs["skipped"] if "cover" in s["reason"]]
+    t_odo0 = int(rec.odom["stamp_ns"].iloc[0])
+    assert legs["t_start_ns"].iloc[0] >= t_odo0 and legs["t_start_ns"].iloc[0] - t_odo0 <= 10_000_000  # one mocap sample
+    covered = rec.leg_truth(t_odo0, int(rec.odom["stamp_ns"].iloc[-1]))["path"]
+    assert len(legs) == int(covered // 0.5) == 3  # 2 m driven, 0.2 m before the odometry starts: three 0.5 m legs
+    for leg in legs.itertuples():
+        np.testing.assert_allclose([leg.e_x, leg.e_y, leg.e_theta], rec.leg_truth(leg.t_start_ns, leg.t_end_ns)["e"], atol=1.5e-3)
+
+
+SYN_BODY = (0.04, -0.015, 2.7)
+
+
+@pytest.fixture(scope="module")
+def body_bags(tmp_path_factory):
+    d = tmp_path_factory.mktemp("body")
+    cal = S.record(S.calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, body=SYN_BODY, seed=1)
+    straight = S.record(S.straight_run(0.1, 2.0), jitter_m=5e-4, jitter_rad=2e-3, body=SYN_BODY, seed=2)
+    return {"cal": (cal, _bag(cal, d / "cal.bag")), "straight": (straight, _bag(straight, d / "straight.bag"))}
+
+
+def test_body_in_base_auto_per_bag_within_its_precision(body_bags):
+    setup = setup_from_dict(_setup(clock_offset=0.0, clock_rate=1.0), "b.yaml")
+    rec, bag = body_bags["cal"]
+    ref = reference_track(bag, setup)
+    b = ref.body_fit
+    assert ref.undetermined == () and ref.body == pytest.approx((b.x, b.y, b.yaw))
+    assert abs(b.x - SYN_BODY[0]) < 4 * b.sd_x and abs(b.y - SYN_BODY[1]) < 4 * b.sd_y
+    assert abs(np.angle(np.exp(1j * (b.yaw - SYN_BODY[2])))) < 4 * b.sd_yaw
+    assert max(b.sd_x, b.sd_y) < 1e-3 and b.sd_yaw < 1e-3
+    assert any("body_in_base auto: x +40.0 ± 0.0 mm, y -15.0 ± 0.0 mm, yaw +154.69" in n for n in ref.notes)  # 2.7 rad
+    legs = extract_legs(bag, setup=setup)
+    for leg in legs.itertuples():
+        _close([leg.e_x, leg.e_y, leg.e_theta], rec.leg_truth(leg.t_start_ns, leg.t_end_ns)["e"], [3e-3, 3e-3, 1.2e-2])
+
+
+def test_a_straight_run_fixes_the_yaw_not_the_offsets(body_bags):
+    setup = setup_from_dict(_setup(clock_offset=0.0, clock_rate=1.0), "b.yaml")
+    rec, bag = body_bags["straight"]
+    ref = reference_track(bag, setup)
+    b = ref.body_fit
+    assert ref.undetermined == ("x", "y") and ref.body[:2] == (0.0, 0.0)
+    assert abs(np.angle(np.exp(1j * (b.yaw - SYN_BODY[2])))) < 4 * b.sd_yaw
+    note = next(n for n in ref.notes if "body_in_base auto" in n)
+    assert "x undetermined by this bag's motion (no turning): 0 used" in note and "2 sin(|Δθ|/2)" in note
+    # its legs are straight: the offsets do not enter their errors, which match the truth
+    legs = extract_legs(bag, setup=setup)
+    assert len(legs) >= 7 and not legs.attrs["skipped"]  # 4 m driven: 7 or 8 legs of 0.5 m after the first sample
+    for leg in legs.itertuples():
+        _close([leg.e_x, leg.e_y, leg.e_theta], rec.leg_truth(leg.t_start_ns, leg.t_end_ns)["e"], [3e-3, 3e-3, 1.2e-2])
+
+
+def test_with_undetermined_offsets_a_turning_leg_is_skipped(tmp_path):
+    # driving straight with one short, gentle turn (rms yaw rate 0.03 rad/s): too little turning to
+    # locate the body (x, y), and the leg with the turn would depend on them: it is skipped and
+    # listed; with body_in_base given it is used
+    drive = S.Drive(((0.0, 0.0, 2.0), (0.2, 0.0, 15.0), (0.2, 0.15, 1.0), (0.2, 0.0, 15.0), (0.0, 0.0, 2.0)))
+    rec = S.record(drive, jitter_m=3e-4, jitter_rad=1e-3, body=SYN_BODY)
+    bag = _bag(rec, tmp_path / "t.bag")
+    legs = extract_legs(bag, setup=setup_from_dict(_setup(clock_offset=0.0, clock_rate=1.0), "t.yaml"))
+    turned = [s for s in legs.attrs["skipped"] if "undetermined" in s["reason"]]
+    assert len(turned) == 1 and "give body_in_base in the setup" in turned[0]["reason"]
+    assert abs(rec.leg_truth(turned[0]["t_start_ns"], turned[0]["t_end_ns"])["turn"]) > 0.05
+    given = extract_legs(bag, setup=setup_from_dict(_setup(body_in_base=list(SYN_BODY), clock_offset=0.0, clock_rate=1.0), "t.yaml"))
+    assert not given.attrs["skipped"]
+    assert max(abs(rec.leg_truth(r.t_start_ns, r.t_end_ns)["turn"]) for r in given.itertuples()) > 0.05
+
+
+def test_a_single_circle_cannot_fix_the_body(tmp_path):
+    rec = S.record(S.Drive(((0.0, 0.0, 3.0), (0.1, 0.25, 40.0), (0.0, 0.0, 3.0))), jitter_m=5e-4, jitter_rad=2e-3, body=SYN_BODY)
+    with pytest.raises(JouError, match=r"body_in_base auto: this bag's motion fixes the body's yaw only to .* give body_in_base"):
+        extract_legs(_bag(rec, tmp_path / "o.bag"), setup=setup_from_dict(_setup(clock_offset=0.0, clock_rate=1.0), "o.yaml"))
+
+
+# --- end to end: a folder of bags from several sessions, auto everywhere, jou extract then jou stats ---
+
+SESSIONS = {  # bag -> (drive, reference epoch, rate, body): other clock offsets, rates and body yaws
+    "s0_cal.bag": (S.calibration_run(0.1, 0.4), S.T0 - 4_200_000_000, 1.0, (0.04, -0.01, 0.3)),
+    "s1_cal.bag": (S.calibration_run(0.2, 0.6), 0, 1.024, (-0.03, 0.02, -3.2)),  # mocap stamps from 0, 2.4 % rate
+    "s1_straight.bag": (S.straight_run(0.1, 2.0), 0, 1.024, (-0.03, 0.02, -3.2)),
+    "s2_cal.bag": (S.calibration_run(0.1, 0.4), S.T0 + 7_700_000_000, 0.99, (0.0, 0.03, 1.6)),  # 7.7 s ahead
+}
+
+
+@pytest.fixture(scope="module")
+def session_folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sessions")
+    recs = {}
+    for i, (name, (drive, epoch, rate, body)) in enumerate(SESSIONS.items()):
+        T = drive.duration
+        recs[name] = S.record(drive, jitter_m=5e-4, jitter_rad=2e-3, rate=rate, ref_epoch_ns=epoch, body=body,
+                              mocap_span=(0.0, T), odom_span=(1.5, T), seed=30 + i)  # fmt: skip
+        recs[name].write(d / "bags" / name) if (d / "bags").mkdir(exist_ok=True) is None else None
+    doc = _setup(clock_search=10.0)
+    doc["groups"] = {"by": "measured", "vx_edges": [-0.3, -0.05, 0.05, 0.15, 0.3], "vtheta_edges": [-1.0, -0.1, 0.1, 1.0]}
+    (d / "setup.yaml").write_text(yaml.safe_dump(doc))
+    return d, recs
+
+
+def test_a_folder_of_sessions_with_auto_everywhere(session_folder, capsys):
+    d, recs = session_folder
+    assert cli.main(["extract", str(d / "bags"), "--setup", str(d / "setup.yaml"), "--out", str(d / "LEGS.csv"), "--jobs", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "jou extract: s1_cal.bag: /mocap/robot/pose: clock offset +1700000000" in err and "from the motion onset" in err
+    assert "rate 1.02" in err and "ppm, fitted on" in err and "body_in_base auto" in err
+    assert "s1_straight.bag: /mocap/robot/pose: body_in_base auto: x undetermined" in err
+    legs = read_legs(d / "LEGS.csv")
+    assert set(legs["bag"]) == set(SESSIONS) and set(legs["trajectory"]) == {"newcomer"}
+    dev = []
+    for leg in legs.itertuples():
+        truth = recs[leg.bag].leg_truth(leg.t_start_ns, leg.t_end_ns)
+        dev.append(np.array([leg.e_x, leg.e_y, leg.e_theta]) - truth["e"])
+    dev = np.array(dev)
+    assert np.max(np.abs(dev[:, :2])) < 3e-3 and np.max(np.abs(dev[:, 2])) < 1.2e-2
+    assert np.sqrt(np.mean(dev[:, 2] ** 2)) < 4e-3  # the jitter's 2 mrad at both ends: ≈ 2.8 mrad
+    # jou stats pools the bins over every bag (one trajectory): groups hold legs of several sessions
+    assert cli.main(["stats", str(d / "LEGS.csv"), "--out", str(d / "STATS.csv")]) == 0
+    stats = pd.read_csv(d / "STATS.csv")
+    assert (stats["trajectory"] == "newcomer").all() and (stats["d0"] == 0.5).all()
+    straight = stats[(stats["vx"] == 0.1) & (stats["vtheta"] == 0)].iloc[0]
+    sel = legs[(legs["vx"] == 0.1) & (legs["vtheta"] == 0)]
+    assert sel["bag"].nunique() >= 3 and straight["n"] == len(sel)
+    # the straight legs' mean e_x is the odometry's 1 % distance error over 0.5 m, within 3 standard errors
+    truth_ex = np.mean([recs[r.bag].leg_truth(r.t_start_ns, r.t_end_ns)["e"][0] for r in sel.itertuples()])
+    assert abs(straight["e_x"] - truth_ex) < 3 * np.sqrt(straight["c_xx"] / straight["n"]) + 2e-4
+    assert truth_ex == pytest.approx(0.005, rel=0.1)
+
+
+def test_a_folder_without_bags_is_an_error(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(JouError, match="a folder with no bag in it"):
+        extract_legs(tmp_path, setup=setup_from_dict(_setup(), "e.yaml"))

@@ -86,6 +86,7 @@ __all__ = [
     "leg_track",
     "pair_loops",
     "path_length",
+    "reference_path",
     "default_jobs",
 ]
 
@@ -140,6 +141,9 @@ class ReferenceTrack(NamedTuple):
     body: tuple[float, float, float] | None = None  # body_in_base used
     undetermined: tuple[str, ...] = ()  # components of body_in_base the motion did not determine
     body_fit: object = None  # body_in_base auto: the BodyOffset estimate (jou_lib.pipeline.body_offset)
+    noise_m: float = 0.0  # the reference's position noise (1σ per axis, m; :func:`jou_lib.pipeline.clock.noise_sd`)
+    smooth_n: int = 1  # samples of the path's smoothing (reference_path), 1: none
+    path_noise_m: float = 0.0  # the noise left on the smoothed positions (m)
 
 
 def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None, where: str) -> ReferenceTrack:
@@ -431,16 +435,19 @@ def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) ->
     # the chord spacing from the reference's own position noise (module docstring of path_length)
     sigma = float(np.nanmedian([math.sqrt(0.5 * (noise_sd(b[:, 0]) ** 2 + noise_sd(b[:, 1]) ** 2)) for b in Ts if len(b) > 8] or [0.0]))
     sigma = sigma if math.isfinite(sigma) else 0.0
-    step = max(setup.legs.min_step, CHORD_NOISE_FACTOR * sigma)
+    smooth_n, sigma_s = _path_smoothing(t_all, base_all[:, :2], sigma)
+    step = max(setup.legs.min_step, CHORD_NOISE_FACTOR * sigma_s)
     if step > setup.legs.min_step:
-        notes.append(f"{where}: position noise {sigma * 1e3:.2f} mm (third differences): the path is accumulated over chords "
-                     f"of at least {step * 1e3:.1f} mm ({CHORD_NOISE_FACTOR:g} × the noise; legs.min_step {setup.legs.min_step * 1e3:g} mm)")  # fmt: skip
+        smooth = (f"smoothed over {smooth_n} samples to {sigma_s * 1e3:.2f} mm, then " if smooth_n > 1 else "")
+        notes.append(f"{where}: position noise {sigma * 1e3:.2f} mm (third differences): the path is {smooth}accumulated "
+                     f"over chords of at least {step * 1e3:.1f} mm ({CHORD_NOISE_FACTOR:g} × the noise; legs.min_step "
+                     f"{setup.legs.min_step * 1e3:g} mm)")  # fmt: skip
     for t0, t1, why in _gaps(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({ref.topic or 'file'})"):
         breaks.append((t0, t1, why))
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
     return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), cover, float(step),
                           first_offset, tuple(c for c in clocks if c is not None), tuple(float(v) for v in body_in_base),
-                          undetermined, body_fit)  # fmt: skip
+                          undetermined, body_fit, sigma, smooth_n, sigma_s)  # fmt: skip
 
 
 def reference_track(bag: str | os.PathLike, setup: Setup | str | os.PathLike | None = None, *, side: str | None = None,
@@ -651,11 +658,12 @@ def _bin(value: float, edges: Sequence[float]) -> tuple[float, float] | None:
     return float(edges[i]), float(edges[i + 1])
 
 
-def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float64] | None = None
+def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float64] | None = None, noise: float = 0.0
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
     """Cumulative path (and, with ``heading``, signed path) over chords of at least ``step`` (see
-    :func:`path_length`). Written by hand: a running anchor is a sequential scan that numpy has no
-    primitive for."""
+    :func:`path_length`); with ``noise`` σ (white, per axis) each chord c counts ``c − σ²/c`` (the
+    noise across it lengthens it by that on average). Written by hand: a running anchor is a
+    sequential scan that numpy has no primitive for."""
     n = len(xy)
     out = np.zeros(n)
     signed = np.zeros(n) if heading is not None else None
@@ -668,6 +676,8 @@ def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float6
             u = np.cos(heading[a_k]) + np.cos(heading[k]), np.sin(heading[a_k]) + np.sin(heading[k])
             sgn = -1.0 if dv[0] * u[0] + dv[1] * u[1] < 0 else 1.0
         if d >= step:
+            if noise > 0:
+                d -= noise * noise / d
             total += d
             total_s += sgn * d
             anchor, a_k = xy[k], k
@@ -709,22 +719,24 @@ def path_length(xy: NDArray[np.float64], min_step: float = 0.0) -> NDArray[np.fl
     return _chord_path(xy, min_step)[0]
 
 
-def _measured(T_ref: NDArray[np.float64], t_ns: NDArray[np.int64], setup: Setup, step_m: float = 0.0) -> tuple[float, float] | str:
+def _measured(T_ref: NDArray[np.float64], t_ns: NDArray[np.int64], setup: Setup, signed: float | None = None,
+              heading: float | None = None) -> tuple[float, float] | str:  # fmt: skip
     """The leg's measured (vx, vθ), binned: bin centres, or why the leg has no bin. vx is the signed
-    path over chords of ``step_m`` (:func:`path_length`; 0: sample by sample) per second."""
-    xy = T_ref[:, :2, 2]
-    th = np.unwrap(np.arctan2(T_ref[:, 1, 0], T_ref[:, 0, 0]))
+    path per second: sample by sample over the leg's samples, or ``signed`` (m, the leg's part of
+    :func:`reference_path`) with ``heading`` its heading change (rad)."""
     duration = (t_ns[-1] - t_ns[0]) * 1e-9
     if duration <= 0:
         return "the leg has no duration"
-    if step_m > 0:
-        vx = float(_chord_path(xy, step_m, th)[1][-1]) / duration
+    if signed is not None:
+        vx, vth = signed / duration, float(heading) / duration
     else:
+        xy = T_ref[:, :2, 2]
+        th = np.unwrap(np.arctan2(T_ref[:, 1, 0], T_ref[:, 0, 0]))
         dxy = np.diff(xy, axis=0)
-        heading = np.column_stack([np.cos(th[:-1]), np.sin(th[:-1])])
-        sign = np.sign(np.sum(dxy * heading, axis=1))  # forward or backward step
+        hd = np.column_stack([np.cos(th[:-1]), np.sin(th[:-1])])
+        sign = np.sign(np.sum(dxy * hd, axis=1))  # forward or backward step
         vx = float(np.sum(sign * np.hypot(*dxy.T))) / duration
-    vth = float(th[-1] - th[0]) / duration
+        vth = float(th[-1] - th[0]) / duration
     g = setup.groups
     bx, bt = _bin(vx, g.vx_edges), _bin(vth, g.vtheta_edges)
     if bx is None or bt is None:
@@ -835,18 +847,86 @@ _MUST_BE_FINITE = ("filt_x", "filt_y", "filt_theta", "e_x", "e_y", "e_theta", "d
 _MUST_BE_FINITE_RAW = ("raw_x", "raw_y", "raw_theta")
 
 
-def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
-    """Sample index pairs (start, end) of the legs (module docstring)."""
-    n = len(ref.t_ns)
-    if setup.legs.split == "events":
-        return [(k - 1, k) for k in range(1, n)]
+#: A noisy pose reference's positions are smoothed for its path (not for the legs' poses) by a
+#: quadratic Savitzky–Golay filter long enough to bring a sample's noise down to about
+#: :data:`PATH_NOISE_M`, but no longer than :data:`PATH_SMOOTH_MAX_S` nor than the time the robot
+#: takes to drive :data:`PATH_SMOOTH_MAX_M` at its 95th-percentile speed (a quadratic fit over an
+#: arc of angle φ moves it by ≈ r φ⁴/100: nothing at 5 cm of a 0.4 m circle).
+PATH_NOISE_M = 2.5e-4
+PATH_SMOOTH_MAX_S = 1.0
+PATH_SMOOTH_MAX_M = 0.05
+
+
+def _path_smoothing(t: NDArray[np.int64], xy: NDArray[np.float64], sigma: float) -> tuple[int, float]:
+    """(window in samples, the noise left per sample) of the path smoothing of :data:`PATH_NOISE_M`."""
+    from scipy.signal import savgol_coeffs
+
+    period = _median_period_ns(t) * 1e-9
+    if not (sigma > 0 and period > 0) or len(t) < 5:
+        return 1, sigma
+    lag = max(1, int(round(0.2 / period)))  # speeds over 0.2 s: the noise hardly counts
+    v = np.hypot(*(xy[lag:] - xy[:-lag]).T) / (lag * period) if len(xy) > lag else np.zeros(1)
+    v95 = float(np.percentile(v, 95)) if len(v) else 0.0
+    w = int(math.ceil((1.5 * sigma / PATH_NOISE_M) ** 2))
+    w = min(w, int(PATH_SMOOTH_MAX_S / period), int(PATH_SMOOTH_MAX_M / (v95 * period)) if v95 > 0 else w, len(t))
+    w = w if w % 2 else w - 1
+    if w < 5:
+        return 1, sigma
+    return w, sigma * float(np.linalg.norm(savgol_coeffs(w, 2)))
+
+
+def reference_path(ref: ReferenceTrack, setup: Setup) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """The samples a distance split may use and the path along them: ``(idx, s, signed)``.
+
+    ``idx``: the usable samples within the odometries' span (:attr:`ReferenceTrack.cover`); ``s``
+    (m, non-decreasing) the path from the first of them over chords (:func:`path_length`) of at
+    least ``legs.min_step`` and the reference's own chord spacing ``step_m``; ``signed`` the same
+    with each chord signed by the sense of driving (forward along the heading, or backward). A
+    noisy reference's positions are first smoothed (``smooth_n`` samples, :data:`PATH_NOISE_M`) on
+    each stretch without a gap or a clock step, and each chord c is shortened by its expected noise
+    ``σ²/c`` (σ the noise left, ``path_noise_m``; exact for white noise, too much by at most
+    ``(σ/c)²`` ≤ 0.25 % where the smoothed noise of a chord's ends is correlated).
+    """
     ok = np.array([pr is None for pr in ref.problems], dtype=bool)
     if ref.cover is not None:  # legs start (and end) where the odometries cover too
         ok &= (ref.t_ns >= ref.cover[0]) & (ref.t_ns <= ref.cover[1])
     idx = np.flatnonzero(ok)
     if len(idx) < 2:
+        return idx, np.zeros(len(idx)), np.zeros(len(idx))
+    xy = ref.T[idx, :2, 2]
+    th = np.unwrap(np.arctan2(ref.T[idx, 1, 0], ref.T[idx, 0, 0]))
+    step = max(setup.legs.min_step, ref.step_m)
+    if step <= 0:
+        s = path_length(xy)
+        d = np.diff(xy, axis=0)
+        sign = np.sign(d[:, 0] * np.cos(th[:-1]) + d[:, 1] * np.sin(th[:-1]))
+        return idx, s, np.concatenate([[0.0], np.cumsum(sign * np.diff(s))])
+    t = ref.t_ns[idx]
+    w = ref.smooth_n
+    if w >= 5:
+        from scipy.signal import savgol_filter
+
+        period = _median_period_ns(t)
+        cut = np.diff(t) > max(GAP_S * 1e9, 5 * period)
+        for b0, b1, _ in ref.breaks:  # and the joins of parts on other clocks
+            cut |= (t[:-1] <= b0) & (t[1:] >= b1) & (b1 > b0)
+        edges = np.concatenate([[0], np.flatnonzero(cut) + 1, [len(t)]])
+        xy = xy.copy()
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b - a >= w:
+                xy[a:b] = savgol_filter(xy[a:b], w, 2, axis=0)
+    s, signed = _chord_path(xy, step, th, noise=ref.path_noise_m)
+    return idx, s, signed
+
+
+def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
+    """Sample index pairs (start, end) of the legs (module docstring)."""
+    n = len(ref.t_ns)
+    if setup.legs.split == "events":
+        return [(k - 1, k) for k in range(1, n)]
+    idx, s, _ = reference_path(ref, setup)
+    if len(idx) < 2:
         return []
-    s = path_length(ref.T[idx, :2, 2], max(setup.legs.min_step, ref.step_m))
     out, a = [], 0
     while True:
         target = s[a] + setup.legs.length
@@ -924,6 +1004,7 @@ def extract_bag_legs(
     legs: list[dict] = []
     skipped: list[dict] = []
     seq = 0  # index among the intervals with motion (a re-measurement at a standstill is none)
+    path = reference_path(reference, setup) if reference.step_m > 0 and setup.legs.split == "distance" else None
     for k, (a, b) in enumerate(_intervals(reference, setup), start=1):
         t0, t1 = int(reference.t_ns[a]), int(reference.t_ns[b])
         base = {"bag": bag.name, "leg": k, "t_start_ns": t0, "t_end_ns": t1}
@@ -959,7 +1040,13 @@ def extract_bag_legs(
         if command:
             vel = _command(cmd_vx[sel], cmd_wz[sel], cmd_decimals)
         else:
-            vel = _measured(reference.T[a : b + 1], reference.t_ns[a : b + 1], setup, reference.step_m)
+            if path is not None:  # a pose reference: the signed path of reference_path per second
+                ia, ib = int(np.searchsorted(path[0], a)), int(np.searchsorted(path[0], b))
+                vel = _measured(reference.T[[a, b]], reference.t_ns[[a, b]], setup, signed=float(path[2][ib] - path[2][ia]),
+                                heading=float(np.unwrap(np.arctan2(reference.T[a : b + 1, 1, 0], reference.T[a : b + 1, 0, 0]))[-1]
+                                              - np.arctan2(reference.T[a, 1, 0], reference.T[a, 0, 0])))  # fmt: skip
+            else:
+                vel = _measured(reference.T[a : b + 1], reference.t_ns[a : b + 1], setup)
             if not isinstance(vel, str):
                 seq += 1
         if isinstance(vel, str):

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from ..errors import JouError
 from ..io.formats.legs import LEG_COLUMNS
 from ..core.geometry import p, se2, se2_inv, yaw_from_quaternion
-from .legs import extract_bag_legs, path_length, reference_track
+from .legs import extract_bag_legs, path_length, reference_path, reference_track
 from ..io.setup import PoseReference, Setup, as_setup
 
 __all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_offsets"]
@@ -150,13 +150,19 @@ def _read(bag: Path, setup: Setup) -> dict[str, pd.DataFrame]:
     return read_topics(bag, _topics(setup))
 
 
-def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, side: str, trajectory: str) -> CheckpointTrack:
+def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, side: str, trajectory: str,
+           path=None) -> CheckpointTrack:  # fmt: skip
     t0, t1 = int(leg["t_start_ns"]), int(leg["t_end_ns"])
     a = int(np.searchsorted(ref.t_ns, t0, side="left"))
     b = int(np.searchsorted(ref.t_ns, t1, side="left"))
-    usable = np.array([ref.problems[k] is None for k in range(a, b + 1)])
-    idx = a + np.flatnonzero(usable)
-    s = path_length(ref.T[idx, :2, 2], max(min_step, ref.step_m))
+    if ref.step_m > 0:  # the path the leg split used (chords of the reference's noise, smoothed)
+        all_idx, s_all, _ = path
+        lo, hi = np.searchsorted(all_idx, a), np.searchsorted(all_idx, b, side="right")
+        idx, s = all_idx[lo:hi], s_all[lo:hi] - s_all[lo]
+    else:
+        usable = np.array([ref.problems[k] is None for k in range(a, b + 1)])
+        idx = a + np.flatnonzero(usable)
+        s = path_length(ref.T[idx, :2, 2], min_step)
     cp = idx[checkpoint_samples(s, every)]
     t_cp = ref.t_ns[cp]
     inner = odo.t_ns[(odo.t_ns > t0) & (odo.t_ns < t1)]
@@ -237,9 +243,10 @@ def leg_tracks(
         skipped.extend(skip)
         topic = setup.topics.odom_filtered if odometry == "filtered" else setup.topics.odom_raw
         odo = OdometryTrack(tables[topic])
+        path = reference_path(ref, setup) if ref.step_m > 0 else None
         for leg in legs:
             rows.append({"trajectory": bag.stem, "side": "", "baglist": "", "loop": 0, **leg})
-            tracks.append(_track(leg, ref, odo, every, setup.legs.min_step, side, bag.stem))
+            tracks.append(_track(leg, ref, odo, every, setup.legs.min_step, side, bag.stem, path))
     if not rows:
         raise JouError(", ".join(str(b) for b in bags), "no usable leg")
     df = pd.DataFrame(rows, columns=list(LEG_COLUMNS))
