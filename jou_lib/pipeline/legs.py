@@ -240,11 +240,12 @@ def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, w
     t, pose = t[finite], pose[finite]
     if len(t) == 0:
         return []
-    tol = max(STEP_BACK_S * 1e9, 3 * _median_period_ns(np.sort(t)))
+    period = _median_period_ns(np.sort(t))
+    tol = max(STEP_BACK_S * 1e9, 3 * period)
     d = np.diff(t)
     cuts = np.flatnonzero(d < -tol) + 1
-    for c in cuts:
-        notes.append(f"{where}: the {what} stamps step back {(t[c - 1] - t[c]) * 1e-9:.3f} s at sample {c + 1} "
+    for c in cuts:  # the clock's jump: where the sample would have been, less where it is stamped
+        notes.append(f"{where}: the {what} stamps step back {(t[c - 1] + period - t[c]) * 1e-9:.3f} s at sample {c + 1} "
                      f"(a clock step): the record is cut there")  # fmt: skip
     parts, repeats = [], 0
     for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]])):
