@@ -414,3 +414,16 @@ def test_a_folder_without_bags_is_an_error(tmp_path):
     (tmp_path / "notes.txt").write_text("x")
     with pytest.raises(JouError, match="a folder with no bag in it"):
         extract_legs(tmp_path, setup=setup_from_dict(_setup(), "e.yaml"))
+
+
+def test_a_stated_clock_rate_is_applied(tmp_path):
+    # clock_offset and clock_rate given (SPEC §5): t_odo = t_ref + offset + (1/rate − 1)(t_ref − t_first)
+    rec = S.record(S.straight_run(0.2, 2.0), jitter_m=2e-4, rate=1.024, ref_epoch_ns=S.T0 - 3_000_000_000)
+    bag = _bag(rec, tmp_path / "r.bag")
+    setup = setup_from_dict(_setup(body_in_base=[0, 0, 0], clock_offset=rec.offset_at_anchor_ns * 1e-9, clock_rate=1.024), "r.yaml")
+    ref = reference_track(bag, setup)
+    np.testing.assert_allclose(ref.t_ns, rec.to_odometry_clock(rec.mocap["stamp_ns"].to_numpy()), atol=2)
+    legs = extract_legs(bag, setup=setup)
+    assert len(legs) >= 7
+    for leg in legs.itertuples():
+        _close([leg.e_x, leg.e_y, leg.e_theta], rec.leg_truth(leg.t_start_ns, leg.t_end_ns)["e"], [1.5e-3, 1.5e-3, 1e-2])

@@ -64,9 +64,18 @@ def test_a_mocap_setup_reads():
     assert s.reference.body_in_base == (0.1, -0.02, 0.5)
     assert s.topics.odom_raw is None and s.d0 == 1.0 and s.legs.min_step == 0.01
     assert s.groups.vx_edges == (-0.6, -0.1, 0.1, 0.6)
+    assert (s.reference.clock_search, s.reference.clock_rate) == (5.0, 1.0)  # the defaults
     doc["reference"] = {"kind": "pose", "file": "{stem}.tum", "clock_offset": -0.25}
     s = setup_from_dict(doc, "lab.yaml")
     assert s.reference.clock_offset == -0.25
+    # auto everywhere (SPEC §5): None stands for auto
+    doc["reference"] = {"kind": "pose", "topic": "/v", "body_in_base": "auto", "clock_offset": "auto", "clock_search": 12,
+                        "clock_rate": "auto"}  # fmt: skip
+    r = setup_from_dict(doc, "lab.yaml").reference
+    assert (r.body_in_base, r.clock_offset, r.clock_search, r.clock_rate) == (None, None, 12.0, None)
+    doc["reference"] = {"kind": "pose", "topic": "/v", "clock_offset": 1.5, "clock_rate": 1.024}
+    r = setup_from_dict(doc, "lab.yaml").reference
+    assert (r.clock_offset, r.clock_rate) == (1.5, 1.024)
     assert s.reference.file_for(Path("/data/run7.bag")) == Path("/data/run7.tum")
 
 
@@ -113,6 +122,14 @@ def test_setup_errors_name_file_and_key(tmp_path, changes, key, what):
         ({"kind": "pose", "topic": "/a", "body_in_base": [1, 2]}, "reference.body_in_base", "3 numbers"),
         ({"kind": "pose", "topic": "/a", "reflectors": {}}, "reference.reflectors", "unknown key"),
         ({"kind": "triplets", "topic": "/a"}, "reference.reflectors", "missing"),
+        ({"kind": "pose", "topic": "/a", "body_in_base": "guess"}, "reference.body_in_base", "[x, y, yaw] (m, m, rad) or 'auto'"),
+        ({"kind": "pose", "topic": "/a", "clock_rate": 1.3, "clock_offset": "auto"}, "reference.clock_rate", "within 1 ± 0.2"),
+        ({"kind": "pose", "topic": "/a", "clock_rate": 0, "clock_offset": "auto"}, "reference.clock_rate", "> 0"),
+        ({"kind": "pose", "topic": "/a", "clock_rate": "fast", "clock_offset": "auto"}, "reference.clock_rate", "or 'auto'"),
+        ({"kind": "pose", "topic": "/a", "clock_rate": "auto"}, "reference.clock_rate", "needs clock_offset: auto"),
+        ({"kind": "pose", "topic": "/a", "clock_search": 10}, "reference.clock_search", "clock_offset: auto only"),
+        ({"kind": "pose", "topic": "/a", "clock_offset": "auto", "clock_search": -1}, "reference.clock_search", "> 0"),
+        ({"kind": "pose", "topic": "/a", "clock_offset": "auto", "clock_serch": 9}, "reference.clock_serch", "did you mean 'clock_search'"),
     ],
 )
 def test_reference_errors(tmp_path, reference, key, what):
