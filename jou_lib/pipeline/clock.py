@@ -1349,13 +1349,16 @@ def estimate_clock(
     if rate is None:
         # start: the whole record at rate 1 (a drift smears its peak but leaves it near the middle's
         # offset), the parts searched wide enough for a ±6 % rate; then around the line each time
+        first_err = None
         try:
             centre, half = whole(prior, search_s).offset_ns, min(search_s, max(1.0, 0.03 * span_s))
-        except JouError:
-            centre, half = prior, search_s
+        except JouError as err:
+            centre, half, first_err = prior, search_s, err
         fitted_sd = math.nan
         for _ in range(8):
             fit = _line(parts_at(centre, half), anchor, 2 * h)
+            if fit is None and first_err is not None:  # nothing aligns: what the whole record said
+                raise first_err
             if fit is None:
                 raise JouError(
                     where,

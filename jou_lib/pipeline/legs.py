@@ -1035,7 +1035,7 @@ def extract_bag_legs(
             th = np.unwrap(np.arctan2(reference.T[a : b + 1, 1, 0], reference.T[a : b + 1, 0, 0]))
             if abs(th[-1] - th[0]) > BODY_MAX_TURN:
                 skipped.append({**base, "reason": f"the leg turns {abs(th[-1] - th[0]):.2f} rad and body_in_base's "
-                                                  f"{' and '.join(reference.undetermined)} is undetermined by this bag's motion: "
+                                                  f"{' and '.join(reference.undetermined)} {'are' if len(reference.undetermined) > 1 else 'is'} undetermined by this bag's motion: "
                                                   "its error would depend on it (give body_in_base in the setup)"})  # fmt: skip
                 continue
         if command:
