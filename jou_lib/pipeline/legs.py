@@ -9,8 +9,17 @@ position reflector's xy, the heading from the rear to the front reflector. A tri
 degenerate (NaN, coincident or collinear reflectors) or does not match the setup's layout (its
 pairwise distances differ from the layout's by more than ``layout_tolerance``) is unusable. With a
 ``pose`` reference, each message (or TUM line) is the tracked body's pose; the base's pose is
-``T_W_body · body_in_base⁻¹``, and the stamps are put on the odometry's clock by the setup's
-``clock_offset`` (``auto``: estimated from the motion, :func:`jou_lib.pipeline.clock.estimate_clock_offset`).
+``T_W_body · body_in_base⁻¹`` (``auto``: estimated per bag, :func:`_body_auto`), and the stamps are
+put on the odometry's clock by the setup's ``clock_offset`` and ``clock_rate`` (``auto``: estimated
+from the motion, :func:`jou_lib.pipeline.clock.estimate_clock`). Before that the reference is taken
+as recorded and cleaned, each step reported (:func:`_pose_reference`): a quaternion off unit norm by
+more than :data:`jou_lib.core.geometry.QUATERNION_TOLERANCE` is an error naming the sample, non-finite
+samples are dropped, repeated stamps counted once, a clock that steps back cuts the record into parts
+aligned on their own; the odometries likewise (their non-finite samples, gaps and clock steps). Gaps
+while the robot moves, the joins of parts and non-finite odometry samples are *breaks*: no leg is
+taken across one (it is skipped and listed). A distance split cuts legs only where the odometries
+cover the reference (:attr:`ReferenceTrack.cover`), along the reference's path over chords of its
+own noise level (:func:`reference_path`).
 
 **The legs.** ``split: events`` — a leg runs from one reference sample to the next (the thesis: the
 Leica measures at the stops, the robot drives ≈ 3 m between them). ``split: distance`` —
@@ -121,9 +130,13 @@ class ReferenceTrack(NamedTuple):
     """A bag's reference samples: times on the odometry's clock, poses, and what is wrong with each.
 
     For triplets ``T`` is the triplet frame in L (4.47)–(4.50) and ``t_ns`` the receive times; for
-    a pose reference ``T`` is base_link in the reference's world frame and ``t_ns`` the stamps plus
-    the clock offset. ``problems[k]`` is None for a usable sample, else ``(kind, text)`` with kind
-    ``'degenerate'`` or ``'layout'``. ``notes`` report the clock offset and its agreement.
+    a pose reference ``T`` is base_link in the reference's world frame and ``t_ns`` the stamps on the
+    odometry's clock (sorted, cleaned). ``problems[k]`` is None for a usable sample, else ``(kind,
+    text)`` with kind ``'degenerate'`` or ``'layout'``. ``notes`` report the clock, the body, the
+    noise and every fault found. The fields after ``notes`` are a pose reference's (their defaults
+    for triplets): the breaks no leg may cross, the odometries' span, the chord spacing, the offset
+    at the first stamp, the clock models, the body pose used and its undetermined components, the
+    body estimate, the position noise and the path's smoothing.
     """
 
     t_ns: NDArray[np.int64]
