@@ -22,7 +22,7 @@ measurements. The legs are those of :func:`jou_lib.pipeline.legs.extract_bag_leg
   last checkpoint's error is the leg's ``e_*`` (or ``raw_e_*`` with ``odometry='raw'``).
 
 :func:`clock_offsets` re-estimates the reference's clock offset per bag against both odometries
-(:func:`jou_lib.pipeline.clock.estimate_clock_offset`), with each signal's own offset: their spread shows a
+(:func:`jou_lib.pipeline.clock.estimate_clock`), with each signal's own offset: their spread shows a
 systematic uncertainty the jackknife precision does not contain. :func:`body_offsets` estimates the
 tracked body's pose in base_link per bag (:func:`jou_lib.pipeline.body_offset.estimate_body_in_base`), to set
 beside the one ``body_in_base`` a setup states for all of them, and :func:`loto_body_offsets` for each
@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from ..errors import JouError
 from ..io.formats.legs import LEG_COLUMNS
 from ..core.geometry import p, se2, se2_inv, yaw_from_quaternion
-from .legs import extract_bag_legs, path_length, reference_track
+from .legs import extract_bag_legs, path_length, reference_path, reference_track
 from ..io.setup import PoseReference, Setup, as_setup
 
 __all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_motions",
@@ -153,13 +153,19 @@ def _read(bag: Path, setup: Setup) -> dict[str, pd.DataFrame]:
     return read_topics(bag, _topics(setup))
 
 
-def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, side: str, trajectory: str) -> CheckpointTrack:
+def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, side: str, trajectory: str,
+           path=None) -> CheckpointTrack:  # fmt: skip
     t0, t1 = int(leg["t_start_ns"]), int(leg["t_end_ns"])
     a = int(np.searchsorted(ref.t_ns, t0, side="left"))
     b = int(np.searchsorted(ref.t_ns, t1, side="left"))
-    usable = np.array([ref.problems[k] is None for k in range(a, b + 1)])
-    idx = a + np.flatnonzero(usable)
-    s = path_length(ref.T[idx, :2, 2], min_step)
+    if ref.step_m > 0:  # the path the leg split used (chords of the reference's noise, smoothed)
+        all_idx, s_all, _ = path
+        lo, hi = np.searchsorted(all_idx, a), np.searchsorted(all_idx, b, side="right")
+        idx, s = all_idx[lo:hi], s_all[lo:hi] - s_all[lo]
+    else:
+        usable = np.array([ref.problems[k] is None for k in range(a, b + 1)])
+        idx = a + np.flatnonzero(usable)
+        s = path_length(ref.T[idx, :2, 2], min_step)
     cp = idx[checkpoint_samples(s, every)]
     t_cp = ref.t_ns[cp]
     inner = odo.t_ns[(odo.t_ns > t0) & (odo.t_ns < t1)]
@@ -234,15 +240,16 @@ def leg_tracks(
         tables = _read(bag, setup)
         ref = reference_track(bag, setup, tables=tables)
         notes.extend(ref.notes)
-        if setup.reference.topic is not None and len(ref.t_ns):  # the shift applied to the reference's stamps
-            offsets[bag.stem] = (int(ref.t_ns[0]) - int(tables[setup.reference.topic]["stamp_ns"].min())) * 1e-9
+        if setup.reference.topic is not None and ref.clock_offset_ns is not None:  # the shift applied at the first stamp
+            offsets[bag.stem] = ref.clock_offset_ns * 1e-9
         legs, skip = extract_bag_legs(bag, tables=tables, setup=setup, reference=ref)
         skipped.extend(skip)
         topic = setup.topics.odom_filtered if odometry == "filtered" else setup.topics.odom_raw
         odo = OdometryTrack(tables[topic])
+        path = reference_path(ref, setup) if ref.step_m > 0 else None
         for leg in legs:
             rows.append({"trajectory": bag.stem, "side": "", "baglist": "", "loop": 0, **leg})
-            tracks.append(_track(leg, ref, odo, every, setup.legs.min_step, side, bag.stem))
+            tracks.append(_track(leg, ref, odo, every, setup.legs.min_step, side, bag.stem, path))
     if not rows:
         raise JouError(", ".join(str(b) for b in bags), "no usable leg")
     df = pd.DataFrame(rows, columns=list(LEG_COLUMNS))
@@ -265,23 +272,27 @@ def _reference_poses(df: pd.DataFrame, body_in_base) -> tuple[NDArray[np.int64],
 def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: Setup | str | os.PathLike) -> pd.DataFrame:
     """The reference's clock offset per bag, estimated from the motion against each odometry.
 
-    :func:`jou_lib.pipeline.clock.estimate_clock_offset` of the reference (base_link through
-    ``body_in_base``, a topic reference) against the filtered odometry — what extraction applies
-    with ``clock_offset: auto`` — and against the raw one, when the setup has it.
+    :func:`jou_lib.pipeline.clock.estimate_clock` of the reference (base_link through
+    ``body_in_base``, a topic reference; the setup's ``clock_rate`` and ``clock_search``) against
+    the filtered odometry — what extraction applies with ``clock_offset: auto`` and a stated
+    ``body_in_base`` — and against the raw one, when the setup has it.
 
     Returns
     -------
     DataFrame
-        One row per (bag, odometry): ``offset_s``, ``precision_s`` (jackknife 1σ), ``correlation``,
-        ``overlap_s``, ``period_s``, ``yaw_rate_s`` / ``speed_s`` (each signal's own offset, NaN
-        when a signal was not used), ``runner_up_s`` (NaN when none), ``summary`` (the report line).
+        One row per (bag, odometry): ``offset_s`` (at the reference's first stamp), ``precision_s``
+        (1σ), ``rate``, ``correlation``, ``overlap_s``, ``period_s``, ``yaw_rate_s`` / ``speed_s``
+        (each signal's own offset — the speed's is that of the squared speed —, NaN when a signal
+        was not used), ``runner_up_s`` (NaN when none), ``summary`` (the report line).
     """
-    from .clock import estimate_clock_offset
+    from .clock import estimate_clock
 
     setup = as_setup(setup)
     ref = setup.reference
     if not isinstance(ref, PoseReference) or ref.topic is None:
         raise JouError(setup.where("reference"), "clock offsets need a pose reference on a topic")
+    if ref.body_in_base is None:
+        raise JouError(setup.where("reference.body_in_base"), "clock offsets of base_link need a stated body_in_base, not auto")
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
     rows = []
     for bag in map(Path, bags):
@@ -290,14 +301,16 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
         odoms = [("filtered", setup.topics.odom_filtered)] + ([("raw", setup.topics.odom_raw)] if setup.topics.odom_raw else [])
         for name, topic in odoms:
             odo = OdometryTrack(tables[topic])
-            est = estimate_clock_offset(t_ref, pose_ref, odo.t_ns, odo.pose, where=f"{bag.name}: {ref.topic}")
+            model = estimate_clock(t_ref, pose_ref, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search,
+                                   where=f"{bag.name}: {ref.topic}")  # fmt: skip
+            est = model.alignment
             sig = {s.name: s.offset_ns * 1e-9 for s in est.signals}
-            rows.append({"bag": bag.name, "trajectory": bag.stem, "odometry": name, "offset_s": est.offset_s,
-                         "precision_s": est.precision_s, "correlation": est.correlation, "overlap_s": est.overlap_s,
-                         "period_s": est.period_s, "yaw_rate_s": sig.get("yaw_rate", np.nan),
-                         "speed_s": sig.get("speed", np.nan),
+            rows.append({"bag": bag.name, "trajectory": bag.stem, "odometry": name, "offset_s": model.offset_ns * 1e-9,
+                         "precision_s": model.offset_precision_s, "rate": model.rate, "correlation": est.correlation,
+                         "overlap_s": est.overlap_s, "period_s": est.period_s, "yaw_rate_s": sig.get("yaw_rate", np.nan),
+                         "speed_s": sig.get("speed2", np.nan),
                          "runner_up_s": np.nan if est.runner_up_offset_ns is None else est.runner_up_offset_ns * 1e-9,
-                         "summary": est.summary()})  # fmt: skip
+                         "summary": model.summary()})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -318,7 +331,7 @@ def body_motions(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
     import turtlebot`` does for one trial.
     """
     from .body_offset import body_motion
-    from .clock import estimate_clock_offset
+    from .clock import estimate_clock
 
     setup = _pose_setup(setup, "body offsets")
     ref = setup.reference
@@ -331,10 +344,15 @@ def body_motions(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
         step = np.diff(odo.pose[:, :2], axis=0)
         ds = step[:, 0] * np.cos(odo.pose[:-1, 2]) + step[:, 1] * np.sin(odo.pose[:-1, 2])  # signed, along the heading
         where = f"{bag.name}: {ref.topic}"
-        offset = estimate_clock_offset(t_ref, body, odo.t_ns, odo.pose, where=where).offset_ns
-        out[bag.stem] = body_motion(t_ref, body, odo_t_ns=odo.t_ns, odo_distance=np.concatenate([[0.0], np.cumsum(ds)]),
-                                    clock_offset_ns=offset, where=where)  # fmt: skip
+        model = estimate_clock(t_ref, body, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search, where=where)
+        out[bag.stem] = body_motion(model.to_odometry(t_ref), body, odo_t_ns=odo.t_ns,
+                                    odo_distance=np.concatenate([[0.0], np.cumsum(ds)]), where=where)  # fmt: skip
     return out
+
+
+def _stated_yaw(setup: Setup) -> float:
+    """The setup's body yaw (0 where ``body_in_base: auto``: each bag's own estimate is compared with 0)."""
+    return float((setup.reference.body_in_base or (0.0, 0.0, 0.0))[2])
 
 
 def _body_row(b, stated_yaw: float) -> dict:
@@ -362,7 +380,7 @@ def body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
     motions = body_motions(bags, setup)
     return pd.DataFrame([{"bag": Path(b).name, "trajectory": Path(b).stem,
-                          **_body_row(solve_body_in_base([motions[Path(b).stem]]), setup.reference.body_in_base[2])}
+                          **_body_row(solve_body_in_base([motions[Path(b).stem]]), _stated_yaw(setup))}
                          for b in bags])  # fmt: skip
 
 
@@ -388,7 +406,7 @@ def loto_body_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, set
     bags = [bags] if isinstance(bags, (str, os.PathLike)) else list(bags)
     motions = body_motions(bags, setup)
     loo = leave_one_out_body_in_base(motions)
-    yaw = setup.reference.body_in_base[2]
+    yaw = _stated_yaw(setup)
     rows = [{"bag": Path(b).name, "trajectory": Path(b).stem, **_body_row(loo[Path(b).stem], yaw)} for b in bags]
     rows.append({"bag": "", "trajectory": "all", **_body_row(solve_body_in_base(list(motions.values()), "all bags"), yaw)})
     return pd.DataFrame(rows)
