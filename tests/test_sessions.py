@@ -66,7 +66,7 @@ def test_several_sessions_each_with_its_setup(two_sessions):
     # the same drive on both days, each seen through its own body_in_base: the same leg errors
     a, b = (legs[(legs.session == s) & (legs.bag == "trial_1.bag")] for s in ("lab-1", "lab-2"))
     np.testing.assert_allclose(a[["e_x", "e_y", "e_theta"]].to_numpy(), b[["e_x", "e_y", "e_theta"]].to_numpy(), atol=1e-9)
-    assert set(legs["trajectory"]) == {"trial_1", "trial_2"}  # 'keep': the two trial_1 pool
+    assert set(legs["trajectory"]) == {"lab"}  # measured groups: every leg carries the setup's name, the bins pool both days
     lt, tracks = session_leg_tracks(ss, trajectories="session")
     assert sorted(set(lt["trajectory"])) == ["lab-1/trial_1", "lab-1/trial_2", "lab-2/trial_1"]
     assert [t.trajectory for t in tracks] == list(lt["trajectory"])
