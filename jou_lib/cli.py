@@ -342,6 +342,18 @@ def _cmd_export(args: argparse.Namespace) -> str:
     return f"jou export: {len(files)} topic file(s) ({args.format}) -> {args.out}"
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> str:
+    from .workflows.calibrate import calibrate
+
+    if args.track_width is not None:
+        _finite("--track-width", args.track_width, low=0.0, low_open=True)
+    res = calibrate(args.setup_file, args.inputs, args.out, heldout=args.heldout, jobs=args.jobs, track_width=args.track_width,
+                    odometry=args.odometry, progress=None, salvage=args.salvage)  # fmt: skip
+    for line in res.result.limitations:
+        _note(f"jou calibrate: note: {line}")
+    return res.summary
+
+
 def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--setup", metavar="SETUP.yaml", help=f"the recording setup (default: data/setups/jackal_thesis.yaml): {what}")
 
@@ -488,6 +500,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"jou {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("calibrate", help="a robot's wheel odometry calibrated from its recordings: multipliers, noise model, ROS parameters, a report")
+    p.add_argument("setup_file", metavar="SETUP.yaml", help="the recording setup, or a sessions file (a YAML list of {setup, bags, name})")
+    p.add_argument("inputs", nargs="*", metavar="BAG|BAGLIST|FOLDER", help="the recordings; each input is a session (a folder: its baglists, else its bags)")
+    p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (index.html, calibration.yaml, the ROS parameters, MODEL.yaml, legs.csv)")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes reading bags (default: all CPUs); the output does not depend on it")
+    p.add_argument("--track-width", type=float, metavar="M", help="the odometry's nominal track width in m (default: the setup's wheels.track)")
+    p.add_argument("--heldout", choices=("bag", "session"), default="bag", help="the independent unit, clustered and held out in turn (default bag)")
+    p.add_argument("--odometry", choices=("auto", "raw", "filtered"), default="auto",
+                   help="the odometry calibrated (default auto: topics.odom_raw when the setup has one, else odom_filtered)")
+    p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk")
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("fit", help="fit the quadratic velocity model (eqs. 4.57-4.67) or the physical model to group statistics")
     p.add_argument("stats", metavar="STATS.csv", help="group statistics (SPEC §4 schema)")

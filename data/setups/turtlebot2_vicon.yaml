@@ -35,3 +35,11 @@ groups:
   # backward 0 0 13 0 0.
   vx_edges: [-0.5, -0.1, 0.1, 0.5]
   vtheta_edges: [-1.0, -0.45, -0.1, 0.1, 0.45, 1.0]
+# The wheel odometry's nominal kinematics (/odom is integrated from the Kobuki ticks at import with
+# kobuki_core's constants, jou_lib.importers.kobuki.KOBUKI): jou calibrate's multipliers refer to
+# them, and corrected ones can be imported again (jou import turtlebot --radii L R --track M).
+wheels:
+  track: 0.230
+  radii: [0.035, 0.035]
+  ticks_per_rev: 2578.33
+  imported_by: jou import turtlebot

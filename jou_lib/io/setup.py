@@ -53,6 +53,12 @@ Keys (SPEC §5; the jou additions are marked):
     nor backward: the two directions are fitted apart), are skipped and reported.
 ``vive`` (jou addition)
     ``tracker_in_base: [x, y, z, roll, pitch, yaw]`` (m, rad): the Vive tracker's mount.
+``wheels`` (jou addition)
+    the wheel odometry's nominal kinematics, which ``jou calibrate``'s multipliers refer to:
+    ``track`` (m, the distance between the wheels' contact points), optionally ``radii`` ``[left,
+    right]`` (m), ``ticks_per_rev`` and ``imported_by`` (``jou import ticks`` or ``jou import
+    turtlebot``: the odometry was integrated from wheel ticks by jou, so it can be imported again with
+    corrected wheels). ``jou import ticks|turtlebot --setup-out`` writes it.
 
 Unknown or misspelt keys, wrong types and impossible values are :class:`~jou_lib.errors.JouError`
 naming the file and the key (``jackal.yaml: topics.odom_filterd``).
@@ -189,6 +195,7 @@ class Setup:
     groups: GroupRule = GroupRule()
     tracker_in_base: NDArray[np.float64] | None = None  # 4 × 4 pose of the Vive tracker in base_link
     source: str = ""  # the file it was read from (its name, for messages)
+    wheels: Mapping[str, Any] | None = None  # the wheel odometry's nominal kinematics (module docstring)
 
     @property
     def d0(self) -> float:
@@ -404,11 +411,39 @@ def _tracker(doc: Any, where: str) -> NDArray[np.float64]:
     return T
 
 
+#: The importers whose odometry a calibration can have integrated again (``wheels.imported_by``).
+IMPORTERS = ("jou import ticks", "jou import turtlebot")
+
+
+def _wheels(doc: Any, where: str) -> dict[str, Any]:
+    doc = _mapping(doc, where, "wheels")
+    w = f"{where}wheels."
+    _check_keys(doc, ("track", "radii", "ticks_per_rev", "imported_by"), w)
+    if "track" not in doc:
+        raise JouError(f"{w}track", "missing (the nominal track width in m)")
+    out: dict[str, Any] = {"track": _number(doc["track"], f"{w}track", positive=True)}
+    if "radii" in doc:
+        radii = _numbers(doc["radii"], 2, f"{w}radii")
+        if not all(r > 0 for r in radii):
+            raise JouError(f"{w}radii", f"must be two positive radii [left, right] in m, got {list(radii)}")
+        out["radii"] = radii
+    if "ticks_per_rev" in doc:
+        out["ticks_per_rev"] = _number(doc["ticks_per_rev"], f"{w}ticks_per_rev", positive=True)
+    if "imported_by" in doc:
+        by = _string(doc["imported_by"], f"{w}imported_by")
+        if by not in IMPORTERS:
+            raise JouError(f"{w}imported_by", f"one of {', '.join(repr(i) for i in IMPORTERS)}, got {by!r}")
+        if "radii" not in out:
+            raise JouError(f"{w}radii", "missing: an imported odometry's wheels need their radii to be imported again")
+        out["imported_by"] = by
+    return out
+
+
 def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     """A :class:`Setup` from the mapping of a setup file; errors name ``source`` and the key."""
     where = f"{source}: "
     doc = _mapping(doc, source, "")
-    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive"), where)
+    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive", "wheels"), where)
     for key in ("topics", "reference"):
         if key not in doc:
             raise JouError(f"{where}{key}", "missing")
@@ -418,10 +453,11 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     legs = _legs(doc["legs"], where) if "legs" in doc else LegRule()
     groups = _groups(doc["groups"], where) if "groups" in doc else GroupRule()
     tracker = _tracker(doc["vive"], where) if "vive" in doc else None
+    wheels = _wheels(doc["wheels"], where) if "wheels" in doc else None
     if groups.by == "command" and topics.cmd_vel is None:
         raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
     return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
-                 tracker_in_base=tracker, source=source)  # fmt: skip
+                 tracker_in_base=tracker, source=source, wheels=wheels)  # fmt: skip
 
 
 def load_setup(path: str | os.PathLike | None = None) -> Setup:

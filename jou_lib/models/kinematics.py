@@ -48,6 +48,8 @@ __all__ = [
     "odometry_increments",
     "integrate_increments",
     "corrected_track",
+    "leg_errors",
+    "WheelLegs",
     "fit_wheel_correction",
     "PARAMETERS",
 ]
@@ -149,19 +151,57 @@ class WheelCalibration:
         return (v - h, v + h)
 
 
-class _Legs:
-    """Every leg's increments end to end (one array: the fit re-integrates all legs at once)."""
+def leg_errors(T_odo: Sequence[ArrayLike] | WheelLegs, T_ref: Sequence[ArrayLike] | None = None,
+               correction: WheelCorrection | None = None) -> NDArray[np.float64]:  # fmt: skip
+    """Every leg's end-pose error ``e = p(T_ref⁻¹ T_odo')`` (4.54), (legs, 3), with its odometry
+    re-integrated by ``correction`` (None: the nominal odometry, (σ, κ, ψ) = (1, 0, 1)); the legs
+    as tracks and reference motions, or as :class:`WheelLegs` (``T_ref`` None)."""
+    c = correction or WheelCorrection()
+    legs = T_odo if isinstance(T_odo, WheelLegs) else WheelLegs(T_odo, T_ref)
+    return legs.errors((c.scale, c.heading_per_m, c.heading_scale), c.track_width)
 
-    def __init__(self, T_odo: Sequence[ArrayLike], T_ref: Sequence[ArrayLike]) -> None:
-        inc = [odometry_increments(T) for T in T_odo]
-        self.n = np.array([len(ds) for ds, _ in inc])
-        self.starts = np.concatenate([[0], np.cumsum(self.n)[:-1]])
-        self.ds = np.concatenate([ds for ds, _ in inc])
-        self.dth = np.concatenate([d for _, d in inc])
-        self.leg = np.repeat(np.arange(len(inc)), self.n)
-        self.T_ref_inv = se2_inv(np.stack([np.asarray(R, float) for R in T_ref]))
-        self.distance = np.maximum(np.add.reduceat(np.abs(self.ds), self.starts), 1e-6)
-        self.turn = np.add.reduceat(np.abs(self.dth), self.starts)
+
+class WheelLegs:
+    """Every leg's increments end to end (one array: a fit re-integrates all legs at once); built
+    once, :meth:`subset` selects legs without recomputing their increments."""
+
+    def __init__(self, T_odo: Sequence[ArrayLike] | None, T_ref: Sequence[ArrayLike] | None) -> None:
+        if T_odo is None:  # an empty shell for subset()
+            return
+        inc = []
+        for T in T_odo:  # a standstill's samples move nothing: their increments are dropped (at least one kept)
+            ds, dth = odometry_increments(T)
+            moving = (ds != 0) | (dth != 0)
+            moving[0] |= not moving.any()
+            inc.append((ds[moving], dth[moving]))
+        self._set(np.array([len(ds) for ds, _ in inc], dtype=np.int64), np.concatenate([ds for ds, _ in inc]),
+                  np.concatenate([d for _, d in inc]), se2_inv(np.stack([np.asarray(R, float) for R in T_ref])))  # fmt: skip
+
+    def _set(self, n, ds, dth, T_ref_inv) -> None:
+        self.n = n
+        self.starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
+        self.ds, self.dth, self.T_ref_inv = ds, dth, T_ref_inv
+        self.distance = np.maximum(np.add.reduceat(np.abs(ds), self.starts), 1e-6)
+        self.turn = np.add.reduceat(np.abs(dth), self.starts)
+
+    def __len__(self) -> int:
+        return len(self.n)
+
+    def subset(self, rows: ArrayLike) -> WheelLegs:
+        """The legs ``rows`` (indices, in that order)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        idx = np.concatenate([np.arange(self.starts[r], self.starts[r] + self.n[r]) for r in rows]) if len(rows) else np.zeros(0, np.int64)
+        out = WheelLegs(None, None)
+        out._set(self.n[rows], self.ds[idx], self.dth[idx], self.T_ref_inv[rows])
+        return out
+
+    def corrected(self, correction: WheelCorrection) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Every leg's error (legs, 3), path (m: Σ|Δs'|) and heading change (rad: ΣΔθ') with the
+        corrected increments (K1)–(K2)."""
+        c = correction
+        ds, dth = c.apply(self.ds, self.dth)
+        e = self.errors((c.scale, c.heading_per_m, c.heading_scale), c.track_width)
+        return e, np.add.reduceat(np.abs(ds), self.starts), np.add.reduceat(dth, self.starts)
 
     def errors(self, theta: ArrayLike, track_width: float | None) -> NDArray[np.float64]:
         """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``."""
@@ -175,24 +215,51 @@ class _Legs:
         return p(self.T_ref_inv @ se2(x, y, th))
 
 
+_Legs = WheelLegs  # the name the module used before
+
+
+def _gauss_newton(resid, x: NDArray[np.float64], h: NDArray[np.float64], steps: int = 6) -> NDArray[np.float64]:
+    """Gauss–Newton from a start near the optimum (forward differences of steps ``h``), until a step
+    moves no parameter by more than its difference step (the differences' own noise is below it)."""
+    x = np.array(x, dtype=float)
+    for _ in range(steps):
+        r = resid(x)
+        J = np.stack([(resid(x + h[j] * np.eye(len(x))[j]) - r) / h[j] for j in range(len(x))], axis=1)
+        dx = np.linalg.lstsq(J, -r, rcond=None)[0]
+        x = x + dx
+        if np.all(np.abs(dx) <= h):
+            break
+    return x
+
+
 def fit_wheel_correction(
-    T_odo: Sequence[ArrayLike],
-    T_ref: Sequence[ArrayLike],
+    T_odo: Sequence[ArrayLike] | WheelLegs,
+    T_ref: Sequence[ArrayLike] | None,
     clusters: Sequence,
     track_width: float | None = None,
     fit: Sequence[str] = PARAMETERS,
+    *,
+    start: WheelCorrection | None = None,
+    q_per_m: ArrayLike | None = None,
+    standard_errors: bool = True,
 ) -> WheelCalibration:
     """Fit (σ, κ, ψ) of (K1)–(K2) to legs.
 
     Parameters
     ----------
-    T_odo : per leg, the odometry's poses (n_i, 3, 3) from the leg start (``T_odo[0] = I``).
+    T_odo : per leg, the odometry's poses (n_i, 3, 3) from the leg start (``T_odo[0] = I``); or the
+        legs as :class:`WheelLegs` (then ``T_ref`` is None).
     T_ref : per leg, the reference's motion over the leg (3, 3), eqs. (4.47)–(4.51), in the same
         (base_link) frame.
     clusters : per leg, its independent unit (bag or session name): the standard errors are
         clustered by it.
     track_width : the odometry's nominal track width (m), for the (K1) coupling term; None drops it.
     fit : the parameters to fit; the others stay nominal.
+    start : the starting values (default nominal): a refit of a subset of legs (a held-out fold)
+        from the pooled estimate converges in a few steps.
+    q_per_m : fixed weights ``(Q d)⁻¹`` (3, 3, per metre) instead of the two passes that estimate
+        them (a fold's refit with the pooled fit's Q).
+    standard_errors : False skips the cluster-robust covariance (``cov`` NaN).
 
     Returns
     -------
@@ -200,9 +267,14 @@ def fit_wheel_correction(
     """
     from scipy.optimize import least_squares  # here: only a fit needs scipy
 
-    if not (len(T_odo) == len(T_ref) == len(clusters)) or len(T_odo) == 0:
-        raise JouError("legs", "need as many odometry tracks, reference motions and clusters as legs, and at least one leg")
-    legs = _Legs(T_odo, T_ref)
+    if isinstance(T_odo, WheelLegs):
+        legs = T_odo
+        if len(legs) != len(clusters) or len(legs) == 0:
+            raise JouError("legs", "need as many clusters as legs, and at least one leg")
+    else:
+        if T_ref is None or not (len(T_odo) == len(T_ref) == len(clusters)) or len(T_odo) == 0:
+            raise JouError("legs", "need as many odometry tracks, reference motions and clusters as legs, and at least one leg")
+        legs = WheelLegs(T_odo, T_ref)
     dist = legs.distance
     free = np.array([name in fit for name in PARAMETERS])
     notes = []
@@ -214,11 +286,17 @@ def fit_wheel_correction(
         notes.append(f"scale and heading drift not determined (the legs drive {dist.sum():.2f} m in all): kept nominal")
     theta0 = np.array([1.0, 0.0, 1.0])
     e0 = legs.errors(theta0, track_width)
-    # pass 1: weights from a robust per-component scale of the nominal errors per √metre
-    scale = np.median(np.abs(e0) / np.sqrt(dist)[:, None], axis=0) / 0.6745
-    W = np.diag(1.0 / np.maximum(scale, 1e-9) ** 2)
     theta = theta0.copy()
-    for _ in range(2):  # feasible GLS: weights (Q d)⁻¹ with Q from the previous pass's residuals
+    if start is not None:
+        theta[free] = np.array([start.scale, start.heading_per_m, start.heading_scale])[free]
+    if q_per_m is not None:
+        W = np.linalg.inv(np.asarray(q_per_m, float) + 1e-18 * np.eye(3))
+        passes = 1
+    else:  # pass 1: weights from a robust per-component scale of the nominal errors per √metre
+        scale = np.median(np.abs(e0) / np.sqrt(dist)[:, None], axis=0) / 0.6745
+        W = np.diag(1.0 / np.maximum(scale, 1e-9) ** 2)
+        passes = 2
+    for _ in range(passes):  # feasible GLS: weights (Q d)⁻¹ with Q from the previous pass's residuals
         L = np.linalg.cholesky(W)
 
         def resid(x, L=L):
@@ -227,7 +305,9 @@ def fit_wheel_correction(
             e = legs.errors(full, track_width)
             return ((e / np.sqrt(dist)[:, None]) @ L).ravel()
 
-        if free.any():
+        if free.any() and start is not None:  # near the optimum: a few Gauss–Newton steps
+            theta[free] = _gauss_newton(resid, theta[free], np.array([1e-6, 1e-8, 1e-6])[free])
+        elif free.any():
             sol = least_squares(resid, theta[free], x_scale=np.array([1.0, 0.01, 1.0])[free], xtol=1e-12, ftol=1e-12)
             theta[free] = sol.x
         e = legs.errors(theta, track_width)
@@ -236,7 +316,9 @@ def fit_wheel_correction(
     cov = np.zeros((3, 3))
     ids, g = np.unique(np.asarray([str(c) for c in clusters]), return_inverse=True)
     G = len(ids)
-    if free.any():
+    if free.any() and not standard_errors:
+        cov[:] = np.nan
+    elif free.any():
         L = np.linalg.cholesky(W)
         x = theta[free]
         h = np.array([1e-6, 1e-8, 1e-6])[free]

@@ -1,0 +1,651 @@
+"""A robot's wheel odometry calibrated from its recordings, and the evidence for it (``jou calibrate``).
+
+From the legs of :func:`jou_lib.pipeline.calibration_legs.calibration_legs` (the wheel odometry along
+each leg, the reference's motion of base_link over it), :func:`calibration_study` does three things,
+each judged on recordings the step did not see:
+
+1. **The systematic part.** The effective kinematics of a differential drive — the scale σ, the
+   heading drift per metre κ and the heading scale ψ of :mod:`jou_lib.models.kinematics` (K1)–(K2)
+   — fitted to every leg by re-integrating its odometry, with standard errors clustered by the
+   independent **unit** (a bag, or a session: ``unit``), and written as diff_drive_controller's
+   multipliers (with the nominal track width) and, for an odometry integrated from ticks by ``jou
+   import``, as corrected wheel radii and track width. A parameter the motion does not determine is
+   fixed and said; for an odometry whose heading is fused with a gyro only the scale is the wheels'.
+2. **Evidence that the correction works** (:func:`systematic_error`): each unit is held out in turn
+   (leave one unit out; with more than :data:`MAX_LOO_UNITS` units, :data:`FOLDS` folds of units, each
+   unit held out once), the correction fitted on the other units and applied to the held-out unit's
+   legs. The **systematic error** of a set of legs is the RMS over its legs of the mean error of its
+   leg's class (its velocity group, or for a leg outside the groups its direction and sense of turn):
+   what a correction can remove, unlike the legs' scatter about their class mean. It is computed with
+   the nominal and with the corrected odometry on the same held-out legs, with its **noise floor**
+   (what the class means of zero-mean legs would show: √(classes · s²/N), s² the pooled within-class
+   variance after the correction), and the factor by which it shrank with a percentile interval of a
+   **cluster bootstrap** over the held-out units (each unit's legs resampled together).
+3. **The noise model after the correction.** The legs' errors with the corrected odometry, grouped
+   (:func:`jou_lib.studies.heldout.pooled_groups`), give the remaining mean error and covariance per
+   group; the quadratic model (in vθ for one speed per side, in the curvature vθ/vx for several:
+   :func:`jou_lib.models.quadratic.fit_model`) and the physical model
+   (:func:`jou_lib.models.physical.fit_physical_model`, one lever arm for base_link) are fitted to them
+   and compared on the held-out units (each fold's models fitted to the other units' legs corrected by
+   the fold's own correction): the §7 accumulator over every held-out leg in the models' fitted
+   groups, its NEES tested with the unit as the independent unit
+   (:func:`jou_lib.studies.heldout.heldout_verdicts`; a model with no valid Σ on a held-out leg fails
+   there), and the two compared leg by leg by their Gaussian **log score**
+   ``−½(rᵀΣ⁻¹r + ln det 2πΣ)`` (a proper scoring rule), the paired difference tested with the unit
+   as the cluster (:func:`jou_lib.studies.clustered.clustered_mean_test`). The better one is fitted to
+   every unit and is the model written (``MODEL.yaml``).
+
+Everything it could not establish is listed in :attr:`CalibrationResult.limitations` (too few units,
+velocities never driven, what the motion did not determine). Pure computation on the legs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..core.geometry import p, se2_inv
+from ..core.statistics import GroupStats
+from ..errors import JouError
+from ..models.kinematics import (
+    PARAMETERS, WheelCalibration, WheelCorrection, WheelLegs, fit_wheel_correction, leg_errors,
+)  # fmt: skip
+from ..models.quadratic import SIDES, fit_model, side_of
+from ..pipeline.calibration_legs import CalibrationLegs
+from .clustered import clustered_mean_test
+from .heldout import heldout_verdicts, pooled_groups
+
+__all__ = ["UNITS", "MAX_LOO_UNITS", "FOLDS", "CalibrationResult", "calibration_study", "systematic_error", "unit_labels",
+           "fold_of_units", "corrected_legs", "reimport_parameters"]
+
+#: The independent unit of the inference: a bag or a session.
+UNITS = ("bag", "session")
+#: Up to this many units each is held out on its own; above, :data:`FOLDS` folds of units.
+MAX_LOO_UNITS = 20
+FOLDS = 10
+#: The distance scaling of the held-out accumulation (one checkpoint at the leg end: the two agree at d0).
+SCALING = "compounded"
+_E = ("e_x", "e_y", "e_theta")
+_C = ("x", "y", "theta")
+
+
+def unit_labels(legs: pd.DataFrame, unit: str) -> NDArray:
+    """Each leg's independent unit: its session, or its bag (``session/bag`` with several sessions)."""
+    if unit not in UNITS:
+        raise JouError("--heldout", f"must be one of {', '.join(UNITS)}, got {unit!r}")
+    if unit == "session":
+        return legs["session"].astype(str).to_numpy()
+    several = legs["session"].nunique() > 1
+    return np.array([f"{s}/{b}" if several else str(b) for s, b in zip(legs["session"], legs["bag"])])
+
+
+def fold_of_units(units: Sequence[str]) -> dict[str, int]:
+    """Unit → fold: each unit its own (leave one unit out) up to :data:`MAX_LOO_UNITS` units, else
+    :data:`FOLDS` folds, unit k (in order of appearance) in fold k mod FOLDS."""
+    order = list(dict.fromkeys(units))
+    k = len(order) if len(order) <= MAX_LOO_UNITS else FOLDS
+    return {u: i % k for i, u in enumerate(order)}
+
+
+def _classes(legs: pd.DataFrame) -> NDArray:
+    """Each leg's class for the systematic error: its group, or direction and sense of turn."""
+    out = []
+    for r in legs.itertuples():
+        if r.in_group:
+            out.append(f"{r.trajectory}|{r.vx:g}|{r.vtheta:g}")
+        else:
+            turn = "left" if r.vtheta_ref > 0 else "right"
+            out.append(f"other|{r.direction}|{turn}")
+    return np.array(out)
+
+
+def _class_means_stat(e: NDArray[np.float64], cls_idx: NDArray[np.int64], n_cls: int, w: NDArray[np.float64] | None = None):
+    """RMS over the legs of their class mean, per component (3,), and position √(x² + y²); ``w``:
+    leg weights (a bootstrap's multiplicities)."""
+    w = np.ones(len(e)) if w is None else w
+    n = np.bincount(cls_idx, weights=w, minlength=n_cls)
+    s = np.stack([np.bincount(cls_idx, weights=w * e[:, c], minlength=n_cls) for c in range(3)], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(n[:, None] > 0, s / np.maximum(n, 1e-300)[:, None], 0.0)
+    ms = (n[:, None] * mean**2).sum(axis=0) / max(n.sum(), 1e-300)
+    return np.sqrt(ms), float(np.sqrt(ms[0] + ms[1]))
+
+
+def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], classes: Sequence[str], units: Sequence[str],
+                     n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:  # fmt: skip
+    """The held-out legs' systematic error with the nominal and the corrected odometry (module docstring).
+
+    Parameters
+    ----------
+    before, after : (N, 3)
+        Each held-out leg's error e (4.54) with the nominal and with the corrected odometry.
+    classes : (N,)
+        Each leg's class (its group; legs of a class share the mean a correction can remove).
+    units : (N,)
+        Each leg's independent unit: the cluster bootstrap resamples units.
+
+    Returns
+    -------
+    DataFrame
+        One row per component (``x``, ``y``, ``theta``, ``position``): ``before``, ``after`` (m or rad
+        per leg), ``floor`` (the noise floor of the statistic), ``factor`` (before/after), ``lo``,
+        ``hi`` (the bootstrap's percentile interval of the factor, NaN with fewer than 3 units),
+        ``units``, ``legs``, ``classes``.
+    """
+    before, after = np.asarray(before, float), np.asarray(after, float)
+    cls_names, cls_idx = np.unique(np.asarray(classes).astype(str), return_inverse=True)
+    unit_names, unit_idx = np.unique(np.asarray(units).astype(str), return_inverse=True)
+    K, G, N = len(cls_names), len(unit_names), len(before)
+    b_c, b_p = _class_means_stat(before, cls_idx, K)
+    a_c, a_p = _class_means_stat(after, cls_idx, K)
+    # the noise floor: E[Σ_g n_g ē_g²]/N = Σ n_g µ_g²/N + K s²/N for K classes of within-class variance s²
+    n_k = np.bincount(cls_idx, minlength=K)
+    dev = after - np.stack([np.bincount(cls_idx, weights=after[:, c], minlength=K) / np.maximum(n_k, 1) for c in range(3)], axis=1)[cls_idx]
+    dof = max(N - K, 1)
+    s2 = (dev**2).sum(axis=0) / dof
+    used_k = int(np.sum(n_k > 0))
+    floor = np.sqrt(used_k * s2 / max(N, 1))
+    floor_p = float(np.sqrt(used_k * (s2[0] + s2[1]) / max(N, 1)))
+    lo = np.full(4, np.nan)
+    hi = np.full(4, np.nan)
+    if G >= 3 and n_boot > 0:
+        rng = np.random.default_rng(seed)
+        draws = np.empty((n_boot, 4))
+        for k in range(n_boot):
+            pick = np.bincount(rng.integers(0, G, G), minlength=G).astype(float)
+            w = pick[unit_idx]
+            bc, bp = _class_means_stat(before, cls_idx, K, w)
+            ac, ap = _class_means_stat(after, cls_idx, K, w)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                draws[k] = np.concatenate([bc / ac, [bp / ap]])
+        q = (1 - level) / 2
+        finite = np.where(np.isfinite(draws), draws, np.nan)
+        lo = np.nanquantile(finite, q, axis=0)
+        hi = np.nanquantile(finite, 1 - q, axis=0)
+    rows = []
+    for k, name in enumerate(_C + ("position",)):
+        bv = b_c[k] if k < 3 else b_p
+        av = a_c[k] if k < 3 else a_p
+        fl = floor[k] if k < 3 else floor_p
+        rows.append({"component": name, "before": float(bv), "after": float(av), "floor": float(fl),
+                     "factor": float(bv / av) if av > 0 else math.inf, "lo": float(lo[k]), "hi": float(hi[k]),
+                     "units": G, "legs": N, "classes": used_k})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def corrected_legs(cl: CalibrationLegs, correction: WheelCorrection, rows: NDArray[np.int64] | None = None,
+                   wheel_legs: WheelLegs | None = None) -> pd.DataFrame:  # fmt: skip
+    """The legs (of ``rows``) with the odometry corrected: ``e_*`` the errors (4.54) of the corrected
+    odometry, ``distance`` its path, ``vx_odometry``/``vtheta_odometry`` its mean velocities (the
+    velocities a robot would feed a model online), every leg ``imu_ok`` for a wheel odometry (it does
+    not depend on the IMU). ``wheel_legs``: the legs' :class:`WheelLegs`, when already built."""
+    rows = np.arange(len(cl.legs)) if rows is None else np.asarray(rows)
+    wl = wheel_legs if wheel_legs is not None else WheelLegs(cl.T_odo, cl.T_ref)
+    e, path, turn = wl.subset(rows).corrected(correction)
+    df = cl.legs.iloc[rows].reset_index(drop=True).copy()
+    df[list(_E)] = e
+    df["distance"] = path
+    sign = np.where(df["direction"].to_numpy() == "backward", -1.0, 1.0)
+    df["vx_odometry"] = sign * path / df["duration_s"].to_numpy()
+    df["vtheta_odometry"] = turn / df["duration_s"].to_numpy()
+    df["imu_ok"] = [True if cl.odometry[s].role == "raw" else bool(v) for s, v in zip(df["session"], df["imu_ok"])]
+    return df
+
+
+def _predict(model, vx: NDArray[np.float64], vtheta: NDArray[np.float64], d: NDArray[np.float64]):
+    """The model's mean error (n, 3) and covariance (n, 3, 3) for legs of ``d`` m at (vx, vθ): the
+    quadratic's per-d0 values scaled by d/d0 (4.68), not made PSD (a Σ that is not one is a failure);
+    the physical model's compounded on the leg's arc (with its lever arm)."""
+    from ..core.statistics import vec_to_cov
+    from ..models.physical import predict
+
+    n = len(vx)
+    mu, S = np.zeros((n, 3)), np.zeros((n, 3, 3))
+    if getattr(model, "params", None) is not None:
+        for k in range(n):
+            mu[k], S[k] = predict(model.params, float(vx[k]), float(vtheta[k]), float(d[k]), "LEFT")
+        return mu, S
+    for side in SIDES:
+        sel = np.array([side_of(v) == side for v in vx], dtype=bool)
+        if sel.any():
+            y = np.asarray(model.side(1.0 if side == "forward" else -1.0).evaluate(model.argument(vx[sel], vtheta[sel])), float)
+            y = y * (d[sel] / model.d0)[:, None]
+            mu[sel], S[sel] = y[:, :3], vec_to_cov(y[:, 3:])
+    return mu, S
+
+
+def _heldout_rows(model, name: str, e: NDArray[np.float64], vx, vtheta, d, fitted: NDArray[np.bool_]) -> pd.DataFrame:
+    """One row per held-out leg: the residual r = e − µ and Σ of the model (zero where ``fitted`` is
+    False: the fold has no model there, a failure), in the columns of
+    :func:`jou_lib.studies.heldout.heldout_verdicts`."""
+    from ..core.statistics import COV_KEYS, cov_to_vec
+
+    n = len(e)
+    mu, S = np.zeros((n, 3)), np.zeros((n, 3, 3))
+    if model is not None and fitted.any():
+        mu[fitted], S[fitted] = _predict(model, vx[fitted], vtheta[fitted], d[fitted])
+    r = e - mu
+    out = pd.DataFrame({"model": name, "scaling": SCALING, "checkpoint": 1, "distance": d, "r_x": r[:, 0], "r_y": r[:, 1],
+                        "r_theta": r[:, 2]})  # fmt: skip
+    V = np.array([cov_to_vec(x) for x in S]) if n else np.zeros((0, 6))
+    for j, k in enumerate(COV_KEYS):
+        out[f"s_{k[2:]}"] = V[:, j]
+    out["fitted"] = fitted
+    return out
+
+
+def _removed(df: pd.DataFrame, outliers: pd.DataFrame) -> NDArray[np.bool_]:
+    """Which legs of ``df`` are among the removed outliers (by bag and leg)."""
+    gone = set(zip(outliers["bag"].astype(str), outliers["leg"].astype(int)))
+    return np.array([(str(b), int(k)) in gone for b, k in zip(df["bag"], df["leg"])], dtype=bool)
+
+
+def _velocity(cl: CalibrationLegs) -> str:
+    """How the groups' velocities are taken: the odometry's mean (measured groups) or the command."""
+    return "odometry" if all(s.groups.by == "measured" for s in cl.setups.values()) else "bin"
+
+
+def _variable(legs: pd.DataFrame) -> str:
+    """The quadratic's variable: the curvature when a side holds groups at several speeds (bins)."""
+    g = legs[legs["in_group"]]
+    for side in SIDES:
+        v = g["vx"][[side_of(x) == side for x in g["vx"]]]
+        if v.nunique() > 1:
+            return "curvature"
+    return "vtheta"
+
+
+@dataclass
+class _Models:
+    quadratic: object = None
+    physical: object = None
+    why: dict = field(default_factory=dict)  # model → why it was not fitted
+    groups: list = field(default_factory=list)
+    removals: pd.DataFrame | None = None
+    members: list = field(default_factory=list)  # per group, which legs of the table it holds (outliers out)
+
+
+def _members(df: pd.DataFrame, groups: Sequence[GroupStats], removals: pd.DataFrame | None, velocity: str) -> list:
+    """Per group, the mask of the legs of ``df`` it was computed from (its bin, its outliers removed)."""
+    out_mask = _removed(df, removals[removals["reason"] == "outlier"]) if removals is not None and len(removals) else np.zeros(len(df), bool)
+    kept = df["in_group"].to_numpy() & ~out_mask
+    masks = []
+    for g in groups:
+        best, err = None, math.inf
+        for (vx, vt), sub in df[kept].groupby(["vx", "vtheta"], sort=False):
+            if velocity == "bin":
+                d = abs(vx - g.vx) + abs(vt - g.vtheta)
+            else:
+                d = abs(sub["vx_odometry"].mean() - g.vx) + abs(sub["vtheta_odometry"].mean() - g.vtheta)
+            if d < err:
+                best, err = (vx, vt), d
+        masks.append(kept & (df["vx"].to_numpy() == best[0]) & (df["vtheta"].to_numpy() == best[1]) if best else np.zeros(len(df), bool))
+    return masks
+
+
+def _fit_models(df: pd.DataFrame, velocity: str, variable: str, turn_bias: bool, alpha: float | None) -> _Models:
+    """Both models fitted to the grouped corrected legs (sides with enough groups each)."""
+    out = _Models()
+    g = df[df["in_group"]]
+    if g.empty:
+        out.why = {m: "no leg falls in the setup's groups" for m in ("quadratic", "physical")}
+        return out
+    try:
+        groups, removals = pooled_groups(g, velocity=velocity, outlier_alpha=alpha)
+    except JouError as err:
+        out.why = {m: str(err) for m in ("quadratic", "physical")}
+        return out
+    out.groups, out.removals = groups, removals
+    sides, why = [], []
+    for side in SIDES:
+        try:
+            fit_model(groups, sides=(side,), variable=variable, pool_speeds=True)
+            sides.append(side)
+        except (JouError, ValueError) as err:
+            if any(side_of(gr.vx) == side for gr in groups):
+                why.append(str(err.what if isinstance(err, JouError) else err))
+    if sides:
+        out.quadratic = fit_model(groups, sides=sides, variable=variable, pool_speeds=True, source="the corrected legs")
+        if why:
+            out.why["quadratic_side"] = "; ".join(why)
+    else:
+        out.why["quadratic"] = "; ".join(why) or "no side with groups"
+    try:
+        out.physical = fit_physical_model_common(groups, turn_bias)
+    except JouError as err:
+        out.why["physical"] = str(err)
+    return out
+
+
+def fit_physical_model_common(groups: Sequence[GroupStats], turn_bias: bool):
+    """The physical model of base_link errors: one lever arm for every group (the reference point's
+    offset from the centre the odometry turns about), scale, drift, per-metre noise."""
+    from ..models.physical import fit_physical_model
+
+    return fit_physical_model(list(groups), lever="common", turn_bias=turn_bias)
+
+
+def _valid_sides(model) -> tuple[str, ...]:
+    return tuple(getattr(model, "sides", SIDES)) if model is not None else ()
+
+
+def _log_score(res: pd.DataFrame) -> NDArray[np.float64]:
+    """Each held-out row's Gaussian log score −½(rᵀΣ⁻¹r + ln det 2πΣ); −inf without a valid Σ."""
+    from ..core.statistics import COV_KEYS, vec_to_cov
+    from .heldout import leg_nees
+
+    S = vec_to_cov(res[[f"s_{k[2:]}" for k in COV_KEYS]].to_numpy())
+    nees = leg_nees(res)
+    out = np.full(len(res), -np.inf)
+    ok = np.isfinite(nees)
+    if ok.any():
+        sign, logdet = np.linalg.slogdet(2 * np.pi * S[ok])
+        out[ok] = np.where(sign > 0, -0.5 * (nees[ok] + logdet), -np.inf)
+    return out
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibration_study` found (module docstring).
+
+    ``calibration``: the fit on every unit (:class:`jou_lib.models.kinematics.WheelCalibration`);
+    ``multipliers``: diff_drive_controller's, or None without a track width; ``wheels``: the
+    corrected wheel parameters for a re-import (None when the odometry was not integrated by ``jou
+    import`` or its nominal wheels are unknown); ``folds``: one row per fold (the held-out units, the
+    fold's (σ, κ, ψ)); ``heldout``: one row per held-out leg (unit, fold, class, errors before and
+    after); ``systematic``: :func:`systematic_error` (None with one unit); ``groups``/``removals``:
+    the corrected legs' group statistics; ``models``: the two models fitted to every unit (None where
+    not fitted, ``why``); ``nees``: the held-out verdicts per model; ``scores``: each held-out leg's
+    log score per model; ``comparison``: the paired test; ``chosen``: the model written; ``legs``:
+    the corrected legs (every unit's correction); ``limitations``, ``notes``.
+    """
+
+    cl: CalibrationLegs
+    unit: str
+    units: list[str]
+    track_width: float | None
+    track_source: str
+    calibration: WheelCalibration
+    multipliers: dict | None
+    wheels: dict | None
+    folds: pd.DataFrame
+    heldout: pd.DataFrame
+    systematic: pd.DataFrame | None
+    variable: str
+    groups: list
+    group_members: list
+    removals: pd.DataFrame | None
+    models: dict
+    why: dict
+    nees: pd.DataFrame | None
+    scores: pd.DataFrame | None
+    comparison: dict
+    chosen: str | None
+    legs: pd.DataFrame
+    limitations: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def model(self):
+        """The model written (fitted to every unit), or None."""
+        return self.models.get(self.chosen) if self.chosen else None
+
+
+def reimport_parameters(correction: WheelCorrection, wheels: dict) -> dict:
+    """Corrected wheel radii and track width from the nominal ones (a setup's ``wheels``):
+    ``r_L' = c_L r_L``, ``r_R' = c_R r_R``, ``b' = c_b b`` with diff_drive_controller's multipliers."""
+    m = correction.multipliers(wheels["track"])
+    rl, rr = wheels["radii"]
+    return {"radii": [rl * m["left_wheel_radius_multiplier"], rr * m["right_wheel_radius_multiplier"]],
+            "track": wheels["track"] * m["wheel_separation_multiplier"], "ticks_per_rev": wheels.get("ticks_per_rev"),
+            "imported_by": wheels.get("imported_by")}  # fmt: skip
+
+
+def _fit_params(cl: CalibrationLegs) -> tuple[tuple[str, ...], list[str]]:
+    fused = [s for s, c in cl.odometry.items() if not c.heading_is_wheels]
+    if fused:
+        return ("scale",), [f"the odometry's heading is fused with a gyro ({', '.join(cl.odometry[s].topic for s in fused)}): "
+                            "only the scale is fitted as the wheels'; the heading drift and heading scale are kept at 0 and 1 "
+                            "and no wheel_separation_multiplier is written"]  # fmt: skip
+    return PARAMETERS, []
+
+
+def calibration_study(
+    cl: CalibrationLegs,
+    *,
+    unit: str = "bag",
+    track_width: float | None = None,
+    outlier_alpha: float | None = 0.01,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> CalibrationResult:
+    """The calibration of the legs' wheel odometry, its held-out evidence and the noise model after it.
+
+    Parameters
+    ----------
+    cl : CalibrationLegs
+    unit : {'bag', 'session'}
+        The independent unit: standard errors are clustered by it and it is what is held out.
+    track_width : float, optional
+        The nominal track width (m) of the odometry; default: the setups' ``wheels.track``. Without
+        one the radius multipliers cannot be told apart (only σ, κ, ψ and the separation multiplier).
+    outlier_alpha : float or None
+        The groups' outlier rule (:func:`jou_lib.pipeline.groups.group_statistics`).
+    n_boot, seed
+        Of the cluster bootstrap of the held-out factor.
+
+    Raises
+    ------
+    JouError
+        Too few legs to fit anything (fewer than 3), a track width that is not a positive length.
+    """
+    legs = cl.legs
+    N = len(legs)
+    if N < 3:
+        raise JouError("calibrate", f"{N} usable leg(s); the systematic fit needs at least 3 (drive more, or longer)")
+    units = unit_labels(legs, unit)
+    order = list(dict.fromkeys(units))
+    G = len(order)
+    notes, limitations = [], []
+    wheels = _wheels(cl)
+    source = "--track-width"
+    if track_width is None and wheels is not None:
+        track_width, source = float(wheels["track"]), "the setup's wheels.track"
+    if track_width is not None and not (math.isfinite(track_width) and track_width > 0):
+        raise JouError("--track-width", f"must be a positive number of metres, got {track_width!r}")
+    if track_width is None:
+        source = ""
+    fit_names, fnotes = _fit_params(cl)
+    limitations += fnotes
+    wl = WheelLegs(cl.T_odo, cl.T_ref)
+    cal = fit_wheel_correction(wl, None, units, track_width=track_width, fit=fit_names)
+    limitations += cal.notes
+    heading_ok = cal.free[2] and cal.free[1]
+    multipliers = None
+    if track_width is not None:
+        multipliers = cal.correction.multipliers(track_width)
+        if not cal.free[2]:
+            multipliers.pop("wheel_separation_multiplier")
+        if not cal.free[1] and not cal.free[0]:
+            multipliers = None
+    else:
+        limitations.append("no nominal track width (give --track-width or a setup's wheels.track): the left and right "
+                           "radius multipliers cannot be told apart; the scale, heading drift, heading scale and "
+                           "wheel_separation_multiplier are given")  # fmt: skip
+    reimport = None
+    if wheels is not None and wheels.get("imported_by") and heading_ok:
+        reimport = reimport_parameters(cal.correction, {**wheels, "track": track_width})
+    # --- held out: the correction of each fold, the systematic error before and after
+    folds_of = fold_of_units(units)
+    K = len(set(folds_of.values()))
+    classes = _classes(legs)
+    velocity = _velocity(cl)
+    variable = _variable(legs)
+    turn_bias = velocity == "bin"
+    vcol, tcol = ("vx_odometry", "vtheta_odometry") if velocity == "odometry" else ("vx", "vtheta")
+    # the noise model after the correction, fitted to every unit (its outliers are left out of every fold's fit too)
+    corr = corrected_legs(cl, cal.correction, wheel_legs=wl)
+    fm_all = _fit_models(corr, velocity, variable, turn_bias, outlier_alpha)
+    fm_all.members = _members(corr, fm_all.groups, fm_all.removals, velocity)
+    outliers = fm_all.removals[fm_all.removals["reason"] == "outlier"] if fm_all.removals is not None else None
+    fold_rows, held, parts = [], [], []
+    if G >= 2:
+        for k in range(K):
+            test_units = [u for u in order if folds_of[u] == k]
+            is_test = np.isin(units, test_units)
+            test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
+            row = {"fold": k, "held_out": ", ".join(test_units), "legs_fitted": len(train), "legs_held_out": len(test), "reason": ""}
+            if len(train) < 3:
+                row["reason"] = f"{len(train)} leg(s) to fit on"
+                fold_rows.append(row)
+                continue
+            cf = fit_wheel_correction(wl.subset(train), None, units[train], track_width=track_width, fit=fit_names,
+                                      start=cal.correction, q_per_m=cal.q_per_m, standard_errors=False).correction  # fmt: skip
+            row.update({n: getattr(cf, n) for n in PARAMETERS})
+            fold_rows.append(row)
+            wt = wl.subset(test)
+            e0, e1 = leg_errors(wt), leg_errors(wt, correction=cf)
+            held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": legs["session"].to_numpy()[test],
+                                      "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
+                                      **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
+                                      **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
+            # the noise models of this fold: its training legs corrected by its correction; tested on its held-out legs
+            tr = corrected_legs(cl, cf, train, wl)
+            te = corrected_legs(cl, cf, test, wl)
+            if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
+                tr = tr[~_removed(tr, outliers)]
+            fm = _fit_models(tr, velocity, variable, turn_bias, None)
+            keep = te["in_group"].to_numpy()
+            if not keep.any():
+                continue
+            te = te[keep]
+            v, w, d = te[vcol].to_numpy(float), te[tcol].to_numpy(float), te["distance"].to_numpy(float)
+            e = te[list(_E)].to_numpy(float)
+            for name, model in (("quadratic", fm.quadratic), ("physical", fm.physical)):
+                fitted = np.array([side_of(x) in _valid_sides(model) for x in v], dtype=bool)
+                rows_m = _heldout_rows(model, name, e, v, w, d, fitted)
+                rows_m["unit"] = units[test][keep]
+                rows_m["fold"] = k
+                rows_m["bag"] = te["bag"].to_numpy()
+                rows_m["leg"] = te["leg"].to_numpy()
+                rows_m["vx"], rows_m["vtheta"] = v, w
+                parts.append(rows_m)
+    folds = pd.DataFrame(fold_rows)
+    heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
+    systematic = None
+    if G >= 2 and len(heldout):
+        systematic = systematic_error(heldout[[f"before_{c}" for c in _C]].to_numpy(), heldout[[f"after_{c}" for c in _C]].to_numpy(),
+                                      heldout["class"], heldout["unit"], n_boot=n_boot, seed=seed)  # fmt: skip
+    else:
+        limitations.append(f"one {unit} only: no held-out comparison is possible (the calibration and the model are fitted "
+                           f"on it and not tested; record several {unit}s)")  # fmt: skip
+    # --- the models compared on the held-out units
+    models = {"quadratic": fm_all.quadratic, "physical": fm_all.physical}
+    nees = scores = None
+    comparison: dict = {"units": 0}
+    if parts:
+        res = pd.concat(parts, ignore_index=True)
+        nees = heldout_verdicts(res, by=("model",), cluster="unit")
+        res["log_score"] = _log_score(res)
+        scores = res
+        comparison = _compare(res)
+    chosen = _choose(models, nees, comparison, limitations)
+    # --- what the data cannot tell
+    limitations += _coverage(cl, corr, fm_all, G, unit, velocity)
+    if G < 5 and G >= 2:
+        limitations.append(f"only {G} {unit}s: the standard errors, the held-out tests and the bootstrap interval rest on "
+                           f"{G} independent units (t with {G - 1} degrees of freedom); they are rough")  # fmt: skip
+    for m, why in fm_all.why.items():
+        if m == "quadratic_side":
+            notes.append(f"the quadratic model lacks a side: {why}")
+        else:
+            limitations.append(f"the {m} model could not be fitted to the corrected legs: {why}")
+    return CalibrationResult(cl, unit, order, track_width, source, cal, multipliers, reimport, folds, heldout, systematic,
+                             variable, fm_all.groups, fm_all.members, fm_all.removals, models, fm_all.why, nees, scores, comparison, chosen,
+                             corr, limitations, notes)  # fmt: skip
+
+
+def _wheels(cl: CalibrationLegs) -> dict | None:
+    """The nominal wheels of the setups (their ``wheels`` key), when all sessions state the same."""
+    found = [getattr(s, "wheels", None) for s in cl.setups.values()]
+    if not found or any(w is None for w in found):
+        return None
+    first = found[0]
+    return dict(first) if all(w == first for w in found) else None
+
+
+def _compare(res: pd.DataFrame) -> dict:
+    """The paired held-out comparison of the two models' log scores, the unit as the cluster."""
+    piv = res.pivot_table(index=["unit", "bag", "leg"], columns="model", values="log_score", aggfunc="first")
+    out = {"units": int(res["unit"].nunique()), "legs": int(len(piv))}
+    if not {"quadratic", "physical"} <= set(piv.columns):
+        return out
+    q, ph = piv["quadratic"].to_numpy(), piv["physical"].to_numpy()
+    out["failed"] = {"quadratic": int(np.sum(~np.isfinite(q))), "physical": int(np.sum(~np.isfinite(ph)))}
+    ok = np.isfinite(q) & np.isfinite(ph)
+    out["mean_score"] = {"quadratic": float(np.mean(q[ok])) if ok.any() else math.nan,
+                         "physical": float(np.mean(ph[ok])) if ok.any() else math.nan}  # fmt: skip
+    units = piv.index.get_level_values("unit").to_numpy()
+    if ok.sum() >= 2 and len(set(units[ok])) >= 2:
+        t = clustered_mean_test(ph[ok] - q[ok], units[ok], 0.0)
+        out.update(difference=t["mean"], lo=t["lo"], hi=t["hi"], p=t["p"], clusters=t["clusters"])
+    return out
+
+
+def _choose(models: dict, nees: pd.DataFrame | None, comparison: dict, limitations: list[str]) -> str | None:
+    """The model written: one with a valid Σ on every held-out leg over one without; of two, the
+    higher held-out log score; without a held-out comparison the physical model (a valid Σ at every
+    velocity by construction)."""
+    fitted = [m for m in ("physical", "quadratic") if models.get(m) is not None]
+    if not fitted:
+        return None
+    if len(fitted) == 1:
+        return fitted[0]
+    if nees is None or "failed" not in comparison:
+        limitations.append("the model written is the physical one without a held-out comparison to choose by "
+                           "(its covariance is valid at every velocity by construction)")  # fmt: skip
+        return "physical"
+    fail = comparison["failed"]
+    if fail["physical"] == 0 and fail["quadratic"] > 0:
+        return "physical"
+    if fail["quadratic"] == 0 and fail["physical"] > 0:
+        return "quadratic"
+    ms = comparison["mean_score"]
+    if not all(math.isfinite(v) for v in ms.values()):
+        return "physical"
+    return "physical" if ms["physical"] >= ms["quadratic"] else "quadratic"
+
+
+def _coverage(cl: CalibrationLegs, corr: pd.DataFrame, fm: _Models, G: int, unit: str, velocity: str) -> list[str]:
+    """What the recordings do not cover: sides never driven, the velocities the model was fitted on,
+    groups resting on one unit, legs outside every group."""
+    out = []
+    g = corr[corr["in_group"]]
+    vcol, tcol = ("vx_odometry", "vtheta_odometry") if velocity == "odometry" else ("vx", "vtheta")
+    for side in SIDES:
+        if not any(side_of(v) == side for v in g[vcol]) if len(g) else True:
+            out.append(f"no {side} legs in the groups: the noise model says nothing about driving {side}")
+    if len(g):
+        vx = g[vcol].to_numpy()
+        vt = g[tcol].to_numpy()
+        what = "the legs' odometry velocities" if velocity == "odometry" else "the commanded velocities"
+        out.append(f"the noise model was fitted at |vx| {np.min(np.abs(vx)):.2f}-{np.max(np.abs(vx)):.2f} m/s and vtheta "
+                   f"{np.min(vt):+.2f} ... {np.max(vt):+.2f} rad/s ({what}); outside that it is extrapolated")  # fmt: skip
+    n_out = int((~corr["in_group"]).sum())
+    if n_out:
+        out.append(f"{n_out} of {len(corr)} legs lie outside the setup's velocity groups (turning on the spot, or outside "
+                   "the bins): they enter the systematic fit, not the noise model")  # fmt: skip
+    if fm.groups and G >= 2:
+        units = corr["session"] if unit == "session" else corr["bag"]
+        gl = g.assign(_u=units[corr["in_group"]].to_numpy())
+        by = gl.groupby(["trajectory", "vx", "vtheta"])["_u"].nunique()
+        single = int((by == 1).sum())
+        if single:
+            out.append(f"{single} of {len(by)} velocity groups rest on one {unit} alone: their mean and covariance are "
+                       f"that {unit}'s, not the robot's in general")  # fmt: skip
+    return out
