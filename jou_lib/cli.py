@@ -368,8 +368,17 @@ def _cmd_import(args: argparse.Namespace) -> str:
 
         files = turtlebot.find_trial_files(args.input)
         check_import_outputs(args.out, setup_out, [files.kobuki, files.navx, files.mocap])  # before any work
+        from .importers.kobuki import KOBUKI, KobukiKinematics
+
+        kin = KOBUKI
+        if args.radii is not None or args.track is not None:  # corrected wheels (jou calibrate's calibration.yaml)
+            radii = args.radii or (KOBUKI.wheel_radius_m, KOBUKI.wheel_radius_m)
+            track = KOBUKI.track_m if args.track is None else args.track
+            for flag, v in (("--radii", radii[0]), ("--radii", radii[1]), ("--track", track)):
+                _finite(flag, v, low=0.0, low_open=True)
+            kin = KobukiKinematics(KOBUKI.ticks_per_rev, float(radii[0]), float(track), float(radii[1]))
         res = turtlebot.import_turtlebot(
-            args.input, args.out, setup_out=setup_out, body_in_base=args.body_in_base, mocap_object=args.object,
+            args.input, args.out, setup_out=setup_out, body_in_base=args.body_in_base, mocap_object=args.object, kinematics=kin,
         )  # fmt: skip
         inputs = [args.input]
     elif kind == "plaza":
@@ -449,6 +458,9 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     k.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                    help="the tracked body's pose in base_link (m, m, rad) instead of this trial's estimate")  # fmt: skip
     k.add_argument("--object", default="phil_turtlebot", help="the Vicon object of the robot")
+    k.add_argument("--radii", type=float, nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="the wheel radii in m (default the Kobuki's 0.035; corrected ones: jou calibrate's calibration.yaml)")  # fmt: skip
+    k.add_argument("--track", type=float, metavar="M", help="the track width in m (default the Kobuki's 0.230)")
 
     k = kinds.add_parser("plaza", help="a CMU Plaza lawn-mower .mat file (dead reckoning + RTK)")
     k.add_argument("input", metavar="FILE.mat")

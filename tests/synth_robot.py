@@ -6,7 +6,11 @@ linear ramps; :func:`record` integrates it into the true pose of base_link, and 
 
 * the **odometry** (``nav_msgs/Odometry``) with a known error: distance scaled by ``1 + scale``,
   yaw rate ``(1 + gain) ω + drift |v|`` (rad per metre driven), integrated the same way and sampled on
-  the robot's clock (the bag's clock, stamps = true time + ``T0``);
+  the robot's clock (the bag's clock, stamps = true time + ``T0``); or, with ``wheels``, a
+  differential drive's odometry from the wheels' side: each wheel really travels ``c`` times what its
+  encoder counts with the nominal radius, the wheels are ``c_b`` times the nominal track width apart,
+  and the odometry integrates the counts with the nominal radii and track width (plus white noise on
+  each wheel's counted speed, ``slip_sd``);
 * the **reference** (``geometry_msgs/PoseStamped``): the tracked body ``W · T_base · B`` (``B`` =
   ``body``, the body's pose in base_link; ``W`` the mocap's world frame), with Gaussian jitter, sampled
   on its own clock: ``stamp = ref_epoch + rate · t`` (ns), so that the reference's clock runs
@@ -184,6 +188,8 @@ def record(
     odom_span: tuple[float, float] | None = None,
     mocap_span: tuple[float, float] | None = None,
     seed: int = 0,
+    wheels: tuple[float, float, float, float] | None = None,
+    slip_sd: float = 0.0,
 ) -> Recording:
     """Integrate ``drive`` and sample its odometry and its reference (module docstring).
 
@@ -204,13 +210,27 @@ def record(
     odom_span, mocap_span : (start, end) s of true time, optional
         What each stream covers (default: the whole plan).
     seed : int
-        Of the jitter.
+        Of the jitter (and the wheels' noise).
+    wheels : (c_L, c_R, c_b, b), optional
+        Instead of ``scale``, ``gain``, ``drift``: the left and right wheels travel ``c_L``, ``c_R``
+        times what the odometry counts, the wheels are ``c_b · b`` apart, the odometry divides by the
+        nominal ``b`` (m) — diff_drive_controller's multipliers are (c_L, c_R, c_b).
+    slip_sd : float
+        With ``wheels``: white noise (m/s, on the 1 ms grid) on each wheel's counted speed.
     """
     T = drive.duration
     t = np.arange(0.0, T + DT / 2, DT)
     v, w = drive.velocities(t)
     base = integrate(t, v, w)
-    odo = integrate(t, (1 + scale) * v, (1 + gain) * w + drift * np.abs(v))
+    rng = np.random.default_rng(seed)
+    if wheels is not None:
+        cl, cr, cb, b = wheels
+        v_r, v_l = v + w * cb * b / 2, v - w * cb * b / 2  # the wheels' true ground speeds
+        n_r, n_l = (rng.normal(0.0, slip_sd, (2, len(t))) if slip_sd else (0.0, 0.0))
+        c_r, c_l = (v_r + n_r) / cr, (v_l + n_l) / cl  # what the encoders count with the nominal radii
+        odo = integrate(t, (c_r + c_l) / 2, (c_r - c_l) / b)
+    else:
+        odo = integrate(t, (1 + scale) * v, (1 + gain) * w + drift * np.abs(v))
     o0, o1 = odom_span or (0.0, T)
     to = np.arange(o0, o1 + 1e-9, 1 / odom_hz)
     odom = _odometry_table(to, np.column_stack([np.interp(to, t, odo[:, k]) for k in range(3)]))
@@ -218,7 +238,6 @@ def record(
     tm = np.arange(m0, m1 + 1e-9, 1 / mocap_hz / rate)  # true times of the samples: mocap_hz on its own clock
     P = np.column_stack([np.interp(tm, t, base[:, k]) for k in range(3)])
     B = p(se2(*world) @ se2(P[:, 0], P[:, 1], P[:, 2]) @ se2(*body))
-    rng = np.random.default_rng(seed)
     B[:, :2] += rng.normal(0.0, jitter_m, (len(B), 2)) if jitter_m else 0.0
     B[:, 2] += rng.normal(0.0, jitter_rad, len(B)) if jitter_rad else 0.0
     q = quaternion_from_yaw(B[:, 2])
@@ -227,7 +246,7 @@ def record(
                           "y": B[:, 1], "z": 0.3, "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3]})  # fmt: skip
     mocap.attrs.update(frame_id="world")
     params = dict(scale=scale, gain=gain, drift=drift, odom_hz=odom_hz, mocap_hz=mocap_hz, jitter_m=jitter_m,
-                  jitter_rad=jitter_rad, seed=seed)  # fmt: skip
+                  jitter_rad=jitter_rad, seed=seed, wheels=wheels, slip_sd=slip_sd)  # fmt: skip
     return Recording(drive, t, base, odo, odom, mocap, float(rate), int(ref_epoch_ns), tuple(body), tuple(world), params)
 
 

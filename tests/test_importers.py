@@ -561,7 +561,13 @@ def test_committed_setups_follow_spec_section_5(name, module):
 
     mod = importlib.import_module(module)
     s = yaml.safe_load((ROOT / "data" / "setups" / name).read_text())
-    assert set(s) == {"name", "topics", "reference", "legs", "groups"}
+    wheels = {"wheels"} if name.startswith("turtlebot") else set()
+    assert set(s) == {"name", "topics", "reference", "legs", "groups"} | wheels
+    if wheels:  # the nominal kinematics the bags' /odom was integrated with (jou calibrate's multipliers refer to them)
+        from jou_lib.importers.kobuki import KOBUKI
+
+        assert s["wheels"] == {"track": KOBUKI.track_m, "radii": [KOBUKI.wheel_radius_m] * 2, "ticks_per_rev": KOBUKI.ticks_per_rev,
+                               "imported_by": "jou import turtlebot"}  # fmt: skip
     assert s["topics"] == mod.TOPICS and "odom_filtered" in s["topics"]
     ref = s["reference"]
     assert set(ref) == {"kind", "topic", "body_in_base", "clock_offset"} and ref["kind"] == "pose"

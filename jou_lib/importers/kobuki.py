@@ -52,18 +52,28 @@ class KobukiKinematics:
     ticks_per_rev : float
         Encoder ticks per wheel revolution.
     wheel_radius_m : float
+        The wheel radius (the left wheel's when ``right_wheel_radius_m`` is given).
     track_m : float
         Distance between the two wheels' contact points (the driver's ``wheel_bias``).
+    right_wheel_radius_m : float, optional
+        The right wheel's radius when it differs (corrected wheels, ``jou calibrate``).
     """
 
     ticks_per_rev: float = 2578.33
     wheel_radius_m: float = 0.035
     track_m: float = 0.230
+    right_wheel_radius_m: float | None = None
 
     @property
     def m_per_tick(self) -> float:
-        """Wheel travel per tick (m): ``2π r / ticks_per_rev`` ≈ 8.53e-5 m."""
+        """Wheel travel per tick (m): ``2π r / ticks_per_rev`` ≈ 8.53e-5 m (the left wheel's)."""
         return 2.0 * math.pi * self.wheel_radius_m / self.ticks_per_rev
+
+    @property
+    def m_per_tick_right(self) -> float:
+        """The right wheel's travel per tick (m)."""
+        r = self.wheel_radius_m if self.right_wheel_radius_m is None else self.right_wheel_radius_m
+        return 2.0 * math.pi * r / self.ticks_per_rev
 
 
 #: The nominal Kobuki (kobuki_core's diff_drive.cpp).
@@ -164,7 +174,7 @@ def wheel_increments(
     dtheta : (n − 1,) rad
     """
     dl = np.diff(unwrap_ticks(left_ticks)) * kin.m_per_tick
-    dr = np.diff(unwrap_ticks(right_ticks)) * kin.m_per_tick
+    dr = np.diff(unwrap_ticks(right_ticks)) * kin.m_per_tick_right
     return 0.5 * (dr + dl), (dr - dl) / kin.track_m
 
 

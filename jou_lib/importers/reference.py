@@ -191,6 +191,7 @@ def write_import(
     compression: str | None = None,
     notes: list[str] | None = None,
     source: str = "jou import",
+    wheels: dict | None = None,
 ) -> ImportResult:
     """Write the odometry (``/odom``) and the reference (:data:`REFERENCE_TOPIC`) into a bag, and a setup.
 
@@ -205,6 +206,7 @@ def write_import(
     compression : None, 'bz2' or 'lz4'
     notes : the importer's notes so far (extended and returned)
     source : what wrote the files, for the setup's header
+    wheels : the odometry's nominal wheels for the setup's ``wheels`` (an odometry integrated from ticks)
     """
     from ..io.bags import write_bag
     from .setup_yaml import pose_setup, setup_text
@@ -259,7 +261,7 @@ def write_import(
             bib = "auto" if body_in_base is None else [float(v) for v in body_in_base]
             setup = pose_setup(
                 Path(out_bag).stem, {"odom_filtered": odom_topic}, REFERENCE_TOPIC, bib, "auto", d0, vx_edges, vt_edges,
-                clock_search=search,
+                clock_search=search, wheels=wheels,
             )  # fmt: skip
             header = (
                 f"Setup of {Path(out_bag).name}, written by {source} and {rname}.\n"

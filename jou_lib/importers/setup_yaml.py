@@ -27,6 +27,7 @@ def pose_setup(
     vx_edges: Sequence[float],
     vtheta_edges: Sequence[float],
     clock_search: float | None = None,
+    wheels: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """A setup with a pose reference, legs split by distance and groups by measured velocity.
 
@@ -48,6 +49,9 @@ def pose_setup(
         ``legs.length`` (m), d0 of the model.
     vx_edges, vtheta_edges : sequences of float
         Bin edges of the measured mean vx (m/s) and vθ (rad/s).
+    wheels : dict, optional
+        The wheel odometry's nominal kinematics (``track``, ``radii``, ``ticks_per_rev``,
+        ``imported_by``: :mod:`jou_lib.io.setup`), for ``jou calibrate``.
     """
     reference: dict[str, Any] = {
         "kind": "pose",
@@ -57,7 +61,7 @@ def pose_setup(
     }
     if clock_search is not None:
         reference["clock_search"] = float(clock_search)
-    return {
+    out = {
         "name": name,
         "topics": dict(topics),
         "reference": reference,
@@ -68,6 +72,16 @@ def pose_setup(
             "vtheta_edges": [float(v) for v in vtheta_edges],
         },
     }
+    if wheels is not None:
+        w: dict[str, Any] = {"track": float(wheels["track"])}
+        if "radii" in wheels:
+            w["radii"] = [float(r) for r in wheels["radii"]]
+        if wheels.get("ticks_per_rev") is not None:
+            w["ticks_per_rev"] = float(wheels["ticks_per_rev"])
+        if wheels.get("imported_by"):
+            w["imported_by"] = str(wheels["imported_by"])
+        out["wheels"] = w
+    return out
 
 
 def setup_text(setup: dict[str, Any], header: str = "") -> str:

@@ -359,4 +359,6 @@ def import_ticks(
     return write_import(
         out_bag, odom, reference, setup_out=setup_out, body_in_base=body_in_base, leg_length_m=leg_length_m,
         compression=compression, notes=notes, source=f"jou import ticks from {Path(ticks_csv).name}",
+        wheels={"track": encoders.track_m, "radii": [encoders.radius_left_m, encoders.radius_right_m],
+                "ticks_per_rev": encoders.ticks_per_rev, "imported_by": "jou import ticks"},
     )  # fmt: skip

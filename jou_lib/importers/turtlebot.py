@@ -310,9 +310,12 @@ def import_turtlebot(
     }
     setup_path = write_setup_of = None
     if setup_out is not None:
+        right = kinematics.wheel_radius_m if kinematics.right_wheel_radius_m is None else kinematics.right_wheel_radius_m
         setup = pose_setup(
             f"turtlebot2-vicon-{Path(trial_dir).name}", TOPICS, MOCAP_TOPIC, bib, "auto",
             LEG_LENGTH_M, VX_EDGES, VTHETA_EDGES,
+            wheels={"track": kinematics.track_m, "radii": [kinematics.wheel_radius_m, right],
+                    "ticks_per_rev": kinematics.ticks_per_rev, "imported_by": "jou import turtlebot"},
         )  # fmt: skip
         src = "stated" if body_in_base is not None else f"estimated from this trial ({body.summary()})"
         header = (

@@ -283,7 +283,7 @@ def calibrate(
     from ..io.common import staged_folder
 
     def write(tmp: Path) -> dict:
-        return _write_all(tmp, res, texts, out.summary, figures)
+        return _write_all(tmp, res, texts, summary_line(res), figures)  # the report names no path
 
     out.files = staged_folder(out_dir, write)
     return out
