@@ -175,7 +175,7 @@ def test_the_command_line(robot, tmp_path, capsys):
                  "--jobs", "1", "--heldout", "session"]) == 0  # fmt: skip
     cap = capsys.readouterr()
     lines = cap.out.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou calibrate: ") and "3 session(s)" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("jou calibrate: ") and "3 sessions as the units" in lines[0]
     assert "it/s" not in cap.err and "bags:" not in cap.err  # no progress bar: stderr is not a terminal
     assert (out / "index.html").is_file()
     # errors: one line, exit 1, nothing written
@@ -347,3 +347,31 @@ def test_the_report_opens_in_chromium_with_every_figure(calibrated, robot):
               "What the data cannot tell"):  # fmt: skip
         assert h in heads, heads
     assert [u for u in requests if not u.startswith(("file:", "data:"))] == []
+
+
+def test_the_physical_prediction_of_many_legs_is_the_one_leg_prediction():
+    """A consistency check: the vectorised compounding (held-out legs by the thousand) against
+    :func:`jou_lib.models.physical.predict_cov`, leg by leg, both directions and curvatures."""
+    from jou_lib.models.physical import PhysicsParams, predict_cov, predict_cov_many
+
+    pp = PhysicsParams(scale=0.01, drift=-0.003, turn_bias=0.002, q_long=2e-6, q_lat=1e-6, q_theta=5e-6, r_x=1e-8)
+    vx = np.array([0.5, -0.3, 0.2, 1.5])
+    vt = np.array([0.0, 0.2, -0.4, 0.05])
+    d = np.array([0.5, 3.0, 1.0, 10.0])
+    many = predict_cov_many(pp, vx, vt, d)
+    for k in range(4):
+        assert np.allclose(many[k], predict_cov(pp, vx[k], vt[k], d[k]), rtol=1e-12, atol=1e-18)
+
+
+def test_the_closed_form_outlier_statistics_are_the_leave_one_out_loop():
+    """The O(n) leave-one-out Hotelling statistics (Sherman–Morrison) against the loop of
+    :func:`jou_lib.pipeline.groups.leave_one_out_outlier_test` (an independent computation: each
+    leg's mean and covariance of the others recomputed), a leg 8 σ out included."""
+    from jou_lib.pipeline.groups import leave_one_out_outlier_test
+    from jou_lib.studies.calibration import loo_outlier_statistics
+
+    rng = np.random.default_rng(11)
+    X = rng.multivariate_normal([0.01, -0.02, 0.003], [[4e-6, 1e-6, 0], [1e-6, 9e-6, 2e-7], [0, 2e-7, 1e-6]], 40)
+    X[7] += [0.0, 0.024, 0.0]
+    for a, b in zip(loo_outlier_statistics(X), leave_one_out_outlier_test(X)):
+        assert np.allclose(a, b, rtol=1e-8, atol=1e-300)

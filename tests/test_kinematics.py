@@ -131,3 +131,20 @@ def test_a_reference_pose_of_another_frame_is_not_absorbed():
     a = fit_wheel_correction(T_odo, T_ref, bags, track_width=B)
     b = fit_wheel_correction(T_odo, shifted, bags, track_width=B)
     assert np.max(a.rms_after) < 1e-9 and np.max(b.rms_after) > 0.1
+
+
+def test_the_analytic_jacobian_is_the_derivative_of_the_reintegration():
+    """The exact derivatives of the re-integrated legs' errors against central differences of
+    :meth:`WheelLegs.errors` (with the (K1) coupling term), away from the nominal point."""
+    from jou_lib.models.kinematics import WheelLegs
+
+    T_odo, T_ref, _ = _robot(np.random.default_rng(7), n_bags=2, legs_per_bag=4, samples=30)
+    legs = WheelLegs(T_odo, T_ref)
+    theta = np.array([1.01, 0.03, 0.96])
+    _, J = legs.errors_jacobian(theta, B)
+    for k, h in enumerate((1e-6, 1e-7, 1e-6)):
+        dp, dm = theta.copy(), theta.copy()
+        dp[k] += h
+        dm[k] -= h
+        num = (legs.errors(dp, B) - legs.errors(dm, B)) / (2 * h)
+        assert np.allclose(J[:, :, k], num, rtol=1e-6, atol=1e-8), (k, np.abs(J[:, :, k] - num).max())

@@ -205,31 +205,57 @@ class WheelLegs:
 
     def errors(self, theta: ArrayLike, track_width: float | None) -> NDArray[np.float64]:
         """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``."""
-        ds, dth = WheelCorrection(*theta, track_width=track_width).apply(self.ds, self.dth)
-        cum = np.cumsum(dth)
-        heading_before = cum - dth - np.repeat((cum - dth)[self.starts], self.n)  # θ at each step's start, per leg
-        mid = heading_before + dth / 2
-        x = np.add.reduceat(ds * np.cos(mid), self.starts)
-        y = np.add.reduceat(ds * np.sin(mid), self.starts)
-        th = np.add.reduceat(dth, self.starts)
-        return p(self.T_ref_inv @ se2(x, y, th))
+        return self.errors_jacobian(theta, track_width, jacobian=False)[0]
+
+    def errors_jacobian(self, theta: ArrayLike, track_width: float | None, jacobian: bool = True
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
+        """The errors (legs, 3) and their exact derivatives (legs, 3, 3) with respect to (σ, κ, ψ).
+
+        The re-integration is ``X = Σ Δs'ᵢ cos mᵢ``, ``Y = Σ Δs'ᵢ sin mᵢ``, ``Θ = Σ Δθ'ᵢ`` with the
+        midpoint heading ``mᵢ = Σ_{j<i} Δθ'ⱼ + Δθ'ᵢ/2`` and (K1)–(K2) for Δs', Δθ'; so
+        ``∂X/∂k = Σ (∂Δs'ᵢ cos mᵢ − Δs'ᵢ sin mᵢ ∂mᵢ)`` (and alike for Y), ``∂mᵢ`` the same running sum
+        of ``∂Δθ'ⱼ``, and e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation.
+        """
+        sg, ka, ps = (float(v) for v in theta)
+        c2 = (track_width or 0.0) ** 2 / 4
+        ds, dth = self.ds, self.dth
+        dsp = sg * ds + ka * (sg / ps) * c2 * dth  # (K1)
+        dthp = ka * ds + ps * dth  # (K2)
+        rep = self.n
+
+        def before(v):  # Σ_{j<i} v_j within each leg
+            cum = np.cumsum(v)
+            return cum - v - np.repeat((cum - v)[self.starts], rep)
+
+        mid = before(dthp) + dthp / 2
+        cm, sm = np.cos(mid), np.sin(mid)
+        x = np.add.reduceat(dsp * cm, self.starts)
+        y = np.add.reduceat(dsp * sm, self.starts)
+        th = np.add.reduceat(dthp, self.starts)
+        e = p(self.T_ref_inv @ se2(x, y, th))
+        if not jacobian:
+            return e, None
+        R = self.T_ref_inv[:, :2, :2]
+        J = np.zeros((len(self.n), 3, 3))
+        d_ds = (ds + ka / ps * c2 * dth, sg / ps * c2 * dth, -ka * sg / ps**2 * c2 * dth)  # ∂Δs'/∂(σ, κ, ψ)
+        d_dth = (None, ds, dth)  # ∂Δθ'/∂(σ, κ, ψ): σ does not turn
+        for k in range(3):
+            if d_dth[k] is None:
+                dx = np.add.reduceat(d_ds[k] * cm, self.starts)
+                dy = np.add.reduceat(d_ds[k] * sm, self.starts)
+                dt = np.zeros(len(self.n))
+            else:
+                dm = before(d_dth[k]) + d_dth[k] / 2
+                dx = np.add.reduceat(d_ds[k] * cm - dsp * sm * dm, self.starts)
+                dy = np.add.reduceat(d_ds[k] * sm + dsp * cm * dm, self.starts)
+                dt = np.add.reduceat(d_dth[k], self.starts)
+            J[:, 0, k] = R[:, 0, 0] * dx + R[:, 0, 1] * dy
+            J[:, 1, k] = R[:, 1, 0] * dx + R[:, 1, 1] * dy
+            J[:, 2, k] = dt
+        return e, J
 
 
 _Legs = WheelLegs  # the name the module used before
-
-
-def _gauss_newton(resid, x: NDArray[np.float64], h: NDArray[np.float64], steps: int = 6) -> NDArray[np.float64]:
-    """Gauss–Newton from a start near the optimum (forward differences of steps ``h``), until a step
-    moves no parameter by more than its difference step (the differences' own noise is below it)."""
-    x = np.array(x, dtype=float)
-    for _ in range(steps):
-        r = resid(x)
-        J = np.stack([(resid(x + h[j] * np.eye(len(x))[j]) - r) / h[j] for j in range(len(x))], axis=1)
-        dx = np.linalg.lstsq(J, -r, rcond=None)[0]
-        x = x + dx
-        if np.all(np.abs(dx) <= h):
-            break
-    return x
 
 
 def fit_wheel_correction(
@@ -256,7 +282,8 @@ def fit_wheel_correction(
     track_width : the odometry's nominal track width (m), for the (K1) coupling term; None drops it.
     fit : the parameters to fit; the others stay nominal.
     start : the starting values (default nominal): a refit of a subset of legs (a held-out fold)
-        from the pooled estimate converges in a few steps.
+        from the pooled estimate, by Gauss–Newton steps with the exact Jacobian (quadratic convergence
+        from within a few standard errors: two or three steps).
     q_per_m : fixed weights ``(Q d)⁻¹`` (3, 3, per metre) instead of the two passes that estimate
         them (a fold's refit with the pooled fit's Q).
     standard_errors : False skips the cluster-robust covariance (``cov`` NaN).
@@ -276,6 +303,7 @@ def fit_wheel_correction(
             raise JouError("legs", "need as many odometry tracks, reference motions and clusters as legs, and at least one leg")
         legs = WheelLegs(T_odo, T_ref)
     dist = legs.distance
+    sq = np.sqrt(dist)[:, None]
     free = np.array([name in fit for name in PARAMETERS])
     notes = []
     if free[2] and legs.turn.sum() < 0.5:  # less than half a radian of turning in all: ψ is not seen
@@ -285,7 +313,7 @@ def fit_wheel_correction(
         free[:2] = False
         notes.append(f"scale and heading drift not determined (the legs drive {dist.sum():.2f} m in all): kept nominal")
     theta0 = np.array([1.0, 0.0, 1.0])
-    e0 = legs.errors(theta0, track_width)
+    e0 = legs.errors(theta0, track_width) if (standard_errors or q_per_m is None) else None  # a fold's refit needs neither
     theta = theta0.copy()
     if start is not None:
         theta[free] = np.array([start.scale, start.heading_per_m, start.heading_scale])[free]
@@ -293,25 +321,45 @@ def fit_wheel_correction(
         W = np.linalg.inv(np.asarray(q_per_m, float) + 1e-18 * np.eye(3))
         passes = 1
     else:  # pass 1: weights from a robust per-component scale of the nominal errors per √metre
-        scale = np.median(np.abs(e0) / np.sqrt(dist)[:, None], axis=0) / 0.6745
+        scale = np.median(np.abs(e0) / sq, axis=0) / 0.6745
         W = np.diag(1.0 / np.maximum(scale, 1e-9) ** 2)
         passes = 2
-    for _ in range(passes):  # feasible GLS: weights (Q d)⁻¹ with Q from the previous pass's residuals
-        L = np.linalg.cholesky(W)
+    k = int(free.sum())
+    cache: dict = {}
 
-        def resid(x, L=L):
+    def eval_at(x, L):
+        """Whitened residuals (legs·3,) and their exact Jacobian (legs·3, k) at the free parameters x."""
+        key = (tuple(np.asarray(x, float)), id(L))
+        if key not in cache:
             full = theta0.copy()
             full[free] = x
-            e = legs.errors(full, track_width)
-            return ((e / np.sqrt(dist)[:, None]) @ L).ravel()
+            e, J = legs.errors_jacobian(full, track_width)
+            r = (e / sq) @ L
+            Jw = np.einsum("lci,cd->ldi", J[:, :, free] / sq[:, :, None], L)
+            cache.clear()
+            cache[key] = (r.ravel(), Jw.reshape(-1, k))
+        return cache[key]
 
-        if free.any() and start is not None:  # near the optimum: a few Gauss–Newton steps
-            theta[free] = _gauss_newton(resid, theta[free], np.array([1e-6, 1e-8, 1e-6])[free])
+    for rnd in range(passes):  # feasible GLS: weights (Q d)⁻¹ with Q from the previous pass's residuals
+        L = np.linalg.cholesky(W)
+        if free.any() and (start is not None or rnd > 0):  # near the optimum: Gauss–Newton with the exact Jacobian
+            x = theta[free].copy()
+            for _ in range(5):
+                r, Jw = eval_at(x, L)
+                dx = np.linalg.solve(Jw.T @ Jw, -(Jw.T @ r))
+                x = x + dx
+                if np.all(np.abs(dx) <= 1e-10 * np.array([1.0, 0.01, 1.0])[free]):
+                    break
+            theta[free] = x
         elif free.any():
-            sol = least_squares(resid, theta[free], x_scale=np.array([1.0, 0.01, 1.0])[free], xtol=1e-12, ftol=1e-12)
+            sol = least_squares(lambda x, L=L: eval_at(x, L)[0], theta[free], jac=lambda x, L=L: eval_at(x, L)[1],
+                                x_scale=np.array([1.0, 0.01, 1.0])[free], xtol=1e-12, ftol=1e-12, gtol=1e-12)  # fmt: skip
             theta[free] = sol.x
+        if e0 is None:  # a fold's refit with fixed weights: no residual covariance, no RMS
+            Q = np.asarray(q_per_m, float)
+            continue
         e = legs.errors(theta, track_width)
-        Q = (e / np.sqrt(dist)[:, None]).T @ (e / np.sqrt(dist)[:, None]) / max(len(e) - int(free.sum()), 1)
+        Q = (e / sq).T @ (e / sq) / max(len(e) - k, 1)
         W = np.linalg.inv(Q + 1e-18 * np.eye(3))
     cov = np.zeros((3, 3))
     ids, g = np.unique(np.asarray([str(c) for c in clusters]), return_inverse=True)
@@ -320,30 +368,24 @@ def fit_wheel_correction(
         cov[:] = np.nan
     elif free.any():
         L = np.linalg.cholesky(W)
-        x = theta[free]
-        h = np.array([1e-6, 1e-8, 1e-6])[free]
-
-        def r_of(xx):
-            full = theta0.copy()
-            full[free] = xx
-            return (legs.errors(full, track_width) / np.sqrt(dist)[:, None]) @ L
-
-        r = r_of(x)
-        J = np.stack([(r_of(x + h[j] * np.eye(len(x))[j]) - r_of(x - h[j] * np.eye(len(x))[j])) / (2 * h[j])
-                      for j in range(len(x))], axis=-1)  # fmt: skip  (legs, 3, k): central differences
-        bread = np.linalg.inv(np.einsum("lci,lcj->ij", J, J))
+        r, Jw = eval_at(theta[free], L)
+        r, Jw = r.reshape(-1, 3), Jw.reshape(-1, 3, k)  # (legs, 3), (legs, 3, k)
+        bread = np.linalg.inv(np.einsum("lci,lcj->ij", Jw, Jw))
         if G >= 2:
-            score = np.einsum("lci,lc->li", J, r)
-            S = np.zeros((G, len(x)))
+            score = np.einsum("lci,lc->li", Jw, r)
+            S = np.zeros((G, k))
             np.add.at(S, g, score)
             meat = S.T @ S * G / (G - 1)
             sub = bread @ meat @ bread
         else:
-            sub = np.full((len(x), len(x)), np.nan)
+            sub = np.full((k, k), np.nan)
             notes.append("one cluster only: no cluster-robust uncertainty (give several bags or sessions)")
         idx = np.flatnonzero(free)
         cov[np.ix_(idx, idx)] = sub
-    rms_before = np.sqrt(np.mean(e0**2, axis=0))
-    rms_after = np.sqrt(np.mean(legs.errors(theta, track_width) ** 2, axis=0))
+    if e0 is None:
+        rms_before = rms_after = np.full(3, np.nan)
+    else:
+        rms_before = np.sqrt(np.mean(e0**2, axis=0))
+        rms_after = np.sqrt(np.mean(legs.errors(theta, track_width) ** 2, axis=0))
     corr = WheelCorrection(*theta, track_width=track_width)
     return WheelCalibration(corr, cov, tuple(bool(f) for f in free), len(dist), G, Q, rms_before, rms_after, notes)

@@ -73,6 +73,7 @@ __all__ = [
     "predict_mean",
     "noise_design",
     "predict_cov",
+    "predict_cov_many",
     "predict",
     "odometry_paths",
     "simulate_leg_errors",
@@ -250,6 +251,18 @@ def predict_cov(params: PhysicsParams, vx: float, vtheta: float, d: float, Q: Ar
     """
     Qm = params.Q if Q is None else np.asarray(Q, dtype=float)
     return vec_to_cov(noise_design(params, vx, vtheta, d) @ cov_to_vec(Qm)) + params.R
+
+
+def predict_cov_many(params: PhysicsParams, vx: ArrayLike, vtheta: ArrayLike, d: ArrayLike) -> NDArray[np.float64]:
+    """:func:`predict_cov` of many legs at once, (n, 3, 3): the same quadrature of the compounded
+    per-metre noise diag(q_long, q_lat, q_theta) along each leg's arc, plus the readout."""
+    vx, vtheta, d = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (vx, vtheta, d))
+    sg = np.sign(vx)
+    k_o = (_curvature(vx, vtheta, params.turn_bias) + params.drift * sg) / (1.0 + params.scale)
+    s = (_GL_X[None, :] + 1) * d[:, None] / 2
+    w = _GL_W[None, :] * d[:, None] / 2
+    J = adjoint(arc(k_o[:, None], -(1.0 + params.scale) * sg[:, None] * (d[:, None] - s)))  # (n, m, 3, 3)
+    return np.einsum("nm,nmij,jk,nmlk->nil", w, J, params.Q, J) + params.R
 
 
 def predict(params: PhysicsParams, vx: float, vtheta: float, d: float, side: str) -> tuple[NDArray, NDArray]:

@@ -889,6 +889,11 @@ def _path_smoothing(t: NDArray[np.int64], xy: NDArray[np.float64], sigma: float)
     return w, sigma * float(np.linalg.norm(savgol_coeffs(w, 2)))
 
 
+#: The last reference_path computed (its ReferenceTrack, min_step, result): a bag's legs, its leg
+#: split and a calibration ask for the same path of the same track, a sequential scan worth keeping.
+_LAST_PATH: list = [None]
+
+
 def reference_path(ref: ReferenceTrack, setup: Setup) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     """The samples a distance split may use and the path along them: ``(idx, s, signed)``.
 
@@ -901,6 +906,15 @@ def reference_path(ref: ReferenceTrack, setup: Setup) -> tuple[NDArray[np.int64]
     ``σ²/c`` (σ the noise left, ``path_noise_m``; exact for white noise, too much by at most
     ``(σ/c)²`` ≤ 0.25 % where the smoothed noise of a chord's ends is correlated).
     """
+    last = _LAST_PATH[0]
+    if last is not None and last[0] is ref and last[1] == setup.legs.min_step:
+        return last[2]
+    out = _reference_path(ref, setup)
+    _LAST_PATH[0] = (ref, setup.legs.min_step, out)
+    return out
+
+
+def _reference_path(ref: ReferenceTrack, setup: Setup) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     ok = np.array([pr is None for pr in ref.problems], dtype=bool)
     if ref.cover is not None:  # legs start (and end) where the odometries cover too
         ok &= (ref.t_ns >= ref.cover[0]) & (ref.t_ns <= ref.cover[1])

@@ -58,7 +58,7 @@ from ..models.kinematics import (
 from ..models.quadratic import SIDES, fit_model, side_of
 from ..pipeline.calibration_legs import CalibrationLegs
 from .clustered import clustered_mean_test
-from .heldout import heldout_verdicts, pooled_groups
+from .heldout import POOLED, heldout_verdicts, pooled_groups
 
 __all__ = ["UNITS", "MAX_LOO_UNITS", "FOLDS", "CalibrationResult", "calibration_study", "systematic_error", "unit_labels",
            "fold_of_units", "corrected_legs", "reimport_parameters"]
@@ -202,14 +202,12 @@ def _predict(model, vx: NDArray[np.float64], vtheta: NDArray[np.float64], d: NDA
     quadratic's per-d0 values scaled by d/d0 (4.68), not made PSD (a Σ that is not one is a failure);
     the physical model's compounded on the leg's arc (with its lever arm)."""
     from ..core.statistics import vec_to_cov
-    from ..models.physical import predict
+    from ..models.physical import predict_cov_many, predict_mean
 
     n = len(vx)
-    mu, S = np.zeros((n, 3)), np.zeros((n, 3, 3))
     if getattr(model, "params", None) is not None:
-        for k in range(n):
-            mu[k], S[k] = predict(model.params, float(vx[k]), float(vtheta[k]), float(d[k]), "LEFT")
-        return mu, S
+        return predict_mean(model.params, vx, vtheta, d, "LEFT"), predict_cov_many(model.params, vx, vtheta, d)
+    mu, S = np.zeros((n, 3)), np.zeros((n, 3, 3))
     for side in SIDES:
         sel = np.array([side_of(v) == side for v in vx], dtype=bool)
         if sel.any():
@@ -223,7 +221,7 @@ def _heldout_rows(model, name: str, e: NDArray[np.float64], vx, vtheta, d, fitte
     """One row per held-out leg: the residual r = e − µ and Σ of the model (zero where ``fitted`` is
     False: the fold has no model there, a failure), in the columns of
     :func:`jou_lib.studies.heldout.heldout_verdicts`."""
-    from ..core.statistics import COV_KEYS, cov_to_vec
+    from ..core.statistics import COV_KEYS
 
     n = len(e)
     mu, S = np.zeros((n, 3)), np.zeros((n, 3, 3))
@@ -232,11 +230,71 @@ def _heldout_rows(model, name: str, e: NDArray[np.float64], vx, vtheta, d, fitte
     r = e - mu
     out = pd.DataFrame({"model": name, "scaling": SCALING, "checkpoint": 1, "distance": d, "r_x": r[:, 0], "r_y": r[:, 1],
                         "r_theta": r[:, 2]})  # fmt: skip
-    V = np.array([cov_to_vec(x) for x in S]) if n else np.zeros((0, 6))
+    iu, ju = np.triu_indices(3)  # the order of COV_KEYS: xx, xy, xθ, yy, yθ, θθ
     for j, k in enumerate(COV_KEYS):
-        out[f"s_{k[2:]}"] = V[:, j]
+        out[f"s_{k[2:]}"] = S[:, iu[j], ju[j]]
     out["fitted"] = fitted
     return out
+
+
+def loo_outlier_statistics(errors: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """:func:`jou_lib.pipeline.groups.leave_one_out_outlier_test` in closed form, O(n) for n legs.
+
+    With the full sample's mean x̄ and scatter W, leg i's residual rᵢ = xᵢ − x̄ and qᵢ = rᵢᵀW⁻¹rᵢ: the
+    other m = n − 1 legs have the mean x̄ − rᵢ/m and the scatter W − (n/m) rᵢrᵢᵀ, so xᵢ lies (n/m) rᵢ
+    from their mean and, by Sherman–Morrison, ``d²ᵢ = (m − 1)(n/m)² qᵢ / (1 − (n/m) qᵢ)``; T², F and
+    the p-value follow as there (NaN where the others' covariance is singular). The same statistics
+    to rounding, for the groups of thousands of legs a calibration has.
+    """
+    from scipy import stats as _sps
+
+    X = np.asarray(errors, dtype=float)
+    n, dim = X.shape
+    m = n - 1
+    if m <= dim:
+        raise ValueError(f"the leave-one-out test needs n >= {dim + 2} rows, got {n}")
+    r = X - X.mean(axis=0)
+    Wm = r.T @ r
+    w, V = np.linalg.eigh(Wm)
+    if not w[0] > 1e-12 * max(w[-1], np.finfo(float).tiny):
+        nan = np.full(n, np.nan)
+        return nan, nan, nan, nan
+    z = r @ V
+    q = np.sum(z * z / w, axis=1)
+    c = n / m
+    denom = 1 - c * q
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = np.where(denom > 1e-12, (m - 1) * c * c * q / denom, np.nan)
+    T2 = m / (m + 1) * d2
+    F = T2 * (m - dim) / (dim * (m - 1))
+    return d2, T2, F, _sps.f.sf(F, dim, m - dim)
+
+
+def _outlier_removals(df: pd.DataFrame, alpha: float | None) -> pd.DataFrame:
+    """The outlier rule of :func:`jou_lib.pipeline.groups.group_statistics` (leave-one-out Hotelling
+    T², Bonferroni over the group's legs, one leg at a time while n ≥ 5) on each group of ``df``, with
+    :func:`loo_outlier_statistics`; the removals in the columns of
+    :data:`jou_lib.pipeline.groups.REMOVAL_COLUMNS`."""
+    from ..pipeline.groups import GROUP_KEYS, REMOVAL_COLUMNS
+
+    rows = []
+    if alpha:
+        for key, grp in df.groupby(list(GROUP_KEYS), sort=False):
+            kept = grp
+            while len(kept) >= len(_E) + 2:
+                d2, T2, F, pv = loo_outlier_statistics(kept[list(_E)].to_numpy(float))
+                if np.all(np.isnan(pv)):
+                    break
+                i = int(np.nanargmin(pv))
+                n = len(kept)
+                if not pv[i] < alpha / n:
+                    break
+                leg = kept.iloc[i]
+                rows.append({"trajectory": key[0], "vx": key[1], "vtheta": key[2], "imu_ok": key[3], "reason": "outlier",
+                             "bag": leg["bag"], "leg": int(leg["leg"]), "loop": 0, "direction": leg["direction"], "n_group": n,
+                             "d2": d2[i], "T2": T2[i], "F": F[i], "p_value": pv[i], "threshold": alpha / n})  # fmt: skip
+                kept = kept.drop(index=kept.index[i])
+    return pd.DataFrame(rows, columns=list(REMOVAL_COLUMNS))
 
 
 def _removed(df: pd.DataFrame, outliers: pd.DataFrame) -> NDArray[np.bool_]:
@@ -295,12 +353,13 @@ def _fit_models(df: pd.DataFrame, velocity: str, variable: str, turn_bias: bool,
     if g.empty:
         out.why = {m: "no leg falls in the setup's groups" for m in ("quadratic", "physical")}
         return out
+    outliers = _outlier_removals(g.assign(trajectory=POOLED), alpha)  # the groups pooled_groups makes
     try:
-        groups, removals = pooled_groups(g, velocity=velocity, outlier_alpha=alpha)
+        groups, removals = pooled_groups(g[~_removed(g, outliers)], velocity=velocity, outlier_alpha=None)
     except JouError as err:
         out.why = {m: str(err) for m in ("quadratic", "physical")}
         return out
-    out.groups, out.removals = groups, removals
+    out.groups, out.removals = groups, pd.concat([outliers, removals], ignore_index=True) if len(outliers) else removals
     sides, why = [], []
     for side in SIDES:
         try:
@@ -492,8 +551,17 @@ def calibration_study(
     corr = corrected_legs(cl, cal.correction, wheel_legs=wl)
     fm_all = _fit_models(corr, velocity, variable, turn_bias, outlier_alpha)
     fm_all.members = _members(corr, fm_all.groups, fm_all.removals, velocity)
+    if fm_all.removals is not None and len(fm_all.removals):  # each group's outliers, removed before its statistics
+        out = fm_all.removals[fm_all.removals["reason"] == "outlier"]
+        counts = []
+        for g, mask in zip(fm_all.groups, fm_all.members):
+            b = corr[mask].iloc[0] if mask.any() else None
+            counts.append(0 if b is None else int(((out["vx"] == b["vx"]) & (out["vtheta"] == b["vtheta"])).sum()))
+        fm_all.groups = [replace(g, n_outliers=c) for g, c in zip(fm_all.groups, counts)]
     outliers = fm_all.removals[fm_all.removals["reason"] == "outlier"] if fm_all.removals is not None else None
     fold_rows, held, parts = [], [], []
+    untested = 0
+    e_nominal = leg_errors(wl)
     if G >= 2:
         for k in range(K):
             test_units = [u for u in order if folds_of[u] == k]
@@ -508,19 +576,21 @@ def calibration_study(
                                       start=cal.correction, q_per_m=cal.q_per_m, standard_errors=False).correction  # fmt: skip
             row.update({n: getattr(cf, n) for n in PARAMETERS})
             fold_rows.append(row)
-            wt = wl.subset(test)
-            e0, e1 = leg_errors(wt), leg_errors(wt, correction=cf)
+            corr_f = corrected_legs(cl, cf, wheel_legs=wl)  # every leg with this fold's correction
+            tr, te = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
+            e0, e1 = e_nominal[test], te[list(_E)].to_numpy(float)
             held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": legs["session"].to_numpy()[test],
                                       "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
                                       **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
                                       **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
             # the noise models of this fold: its training legs corrected by its correction; tested on its held-out legs
-            tr = corrected_legs(cl, cf, train, wl)
-            te = corrected_legs(cl, cf, test, wl)
             if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
                 tr = tr[~_removed(tr, outliers)]
             fm = _fit_models(tr, velocity, variable, turn_bias, None)
-            keep = te["in_group"].to_numpy()
+            # a held-out leg on a side none of the other units drove cannot be predicted by any model: not tested, counted
+            trained = {side_of(g.vx) for g in fm.groups}
+            keep = te["in_group"].to_numpy() & np.array([side_of(x) in trained for x in te[vcol]], dtype=bool)
+            untested += int((te["in_group"].to_numpy() & ~keep).sum())
             if not keep.any():
                 continue
             te = te[keep]
@@ -555,6 +625,9 @@ def calibration_study(
         scores = res
         comparison = _compare(res)
     chosen = _choose(models, nees, comparison, limitations)
+    if untested:
+        limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx that no other {unit} drove: no model "
+                           "fitted without them can predict them, so they were not tested")  # fmt: skip
     # --- what the data cannot tell
     limitations += _coverage(cl, corr, fm_all, G, unit, velocity)
     if G < 5 and G >= 2:

@@ -187,7 +187,9 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
     c = cal.correction
     se = cal.se
     bags = int(res.cl.bags.shape[0])
-    parts = [f"{cal.n_legs} legs of {bags} bag(s), {len(res.units)} {res.unit}(s)"]
+    G = len(res.units)
+    unit = res.unit if G == 1 else f"{res.unit}s"
+    parts = [f"{cal.n_legs} legs of {bags} bag(s), {G} {unit} as the units"]
     est = [f"scale {c.scale:.4f} ± {se[0]:.4f}"]
     if cal.free[1]:
         est.append(f"heading drift {c.heading_per_m * 1e3:+.1f} ± {se[1] * 1e3:.1f} mrad/m")
@@ -199,10 +201,11 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
 
         def fac(k: str) -> str:
             r = s.loc[k]
-            ci = f" [{r.lo:.2f}, {r.hi:.2f}]" if math.isfinite(r.lo) else ""
-            return f"×{r.factor:.2f}{ci}"
+            if not math.isfinite(r.lo):
+                return f"{r.factor:.2f} (no interval with {G} {unit})"
+            return f"{r.factor:.2f} [{r.lo:.2f}, {r.hi:.2f}]" + ("" if r.lo > 1 else " (the interval holds 1)")
 
-        parts.append(f"held out, the systematic error shrank {fac('position')} in position, {fac('theta')} in heading")
+        parts.append(f"held out, systematic error nominal/corrected: heading {fac('theta')}, position {fac('position')}")
     else:
         parts.append("no held-out test (one unit)")
     if res.chosen:
