@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -332,7 +334,7 @@ def test_real_bag_equals_rosbags(path: Path, monkeypatch: pytest.MonkeyPatch) ->
 def test_fast_reader_off(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"])
     monkeypatch.setattr(reader, "FAST_READER", False)
-    monkeypatch.setattr(reader, "_read_fast", None)  # would fail if called
+    monkeypatch.setattr(reader, "_read_fast_columns", None)  # would fail if called
     _assert_same(bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"]), fast)
 
 
@@ -482,7 +484,7 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
     (out / "fix.parquet").write_bytes(b"old")
     written = []
 
-    def write_table(table: object, where: str) -> None:  # the second file fails (disk full)
+    def write_table(table: object, where: str, **options: object) -> None:  # the second file fails (disk full)
         if written:
             raise OSError(28, "No space left on device")
         written.append(where)
@@ -505,3 +507,48 @@ def test_standard_md5sums() -> None:
 def test_export_name() -> None:
     assert bags.export_name("/jackal_velocity_controller/odom") == "jackal_velocity_controller_odom"
     assert bags.export_name("odom") == "odom"
+
+
+@given(st.text(st.sampled_from("/_aZ9.msg"), min_size=1, max_size=24))
+@settings(max_examples=300, deadline=None)
+def test_name_normalisation_is_rosbags(name: str) -> None:
+    """The fast reader's copies of rosbags' topic and message-type normalisation (it does not
+    import rosbags) give rosbags' answers."""
+    from rosbags.rosbag1.reader import normalize
+    from rosbags.typesys.msg import normalize_msgtype
+
+    assert fast._normalize_topic(name) == normalize(name)
+    assert fast._normalize_ros1_msgtype(name) == normalize_msgtype(name)
+
+
+def test_export_writes_what_from_pandas_writes(tmp_path: Path) -> None:
+    """The export's Arrow tables (built without pandas, the arrays not copied) are the tables
+    ``pa.Table.from_pandas`` makes of the DataFrames: the same schema and metadata, and the same
+    Parquet and CSV bytes."""
+    import io
+    import json
+
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    from jou_lib.io.bags.export import arrow_table
+
+    path = tmp_path / "all.bag"
+    bags.write_bag(path, _all_types())
+    for bag in (path, HUSKY):
+        topics = [t for t, mt in bags.list_topics(bag).items() if mt in bags.SUPPORTED_MSGTYPES]
+        frames, cols = bags.read_topics(bag, topics), reader.read_columns(bag, topics)
+        assert list(cols) == topics
+        for topic in topics:
+            df = frames[topic]
+            want = pa.Table.from_pandas(df, preserve_index=False)
+            want = want.replace_schema_metadata({**want.schema.metadata, b"jou": json.dumps(df.attrs).encode()})
+            got = arrow_table(cols[topic])
+            assert got.schema.metadata == want.schema.metadata and got.equals(want, check_metadata=True), topic
+            for name, values in cols[topic].data.items():  # the table's data are the reader's arrays
+                assert got.column(name).chunks[0].buffers()[1].address == values.ctypes.data, (topic, name)
+            for write in (lambda t, f: pq.write_table(t, f, use_dictionary=False), pa_csv.write_csv):
+                a, b = io.BytesIO(), io.BytesIO()
+                write(got, a)
+                write(want, b)
+                assert a.getvalue() == b.getvalue(), topic

@@ -63,3 +63,14 @@ def test_extract_needs_no_scipy_to_start():
 def test_the_probe_sees_an_import():
     """The check can fail: importing a module that loads scipy shows it."""
     assert _under(_loaded("import jou_lib.models.lever_arm"), ("scipy",))
+
+
+def test_export_to_parquet_needs_no_pandas(tmp_path):
+    """``jou export`` hands the fast reader's arrays to pyarrow: pandas (0.5 s, 80 MB) is not loaded."""
+    from pathlib import Path
+
+    bag = Path(__file__).resolve().parents[1] / "data" / "real" / "husky_robot_localization_test1.bag"
+    mods = _loaded(f"from jou_lib.cli import main\nassert main(['export', {str(bag)!r}, '--out', {str(tmp_path)!r}]) == 0")
+    assert "pyarrow.parquet" in mods and "jou_lib.io.bags.fast" in mods  # the probe exported
+    assert not _under(mods, ("pandas", "scipy", "matplotlib", "rosbags")), _under(mods, ("pandas", "scipy", "matplotlib", "rosbags"))
+    assert len(list(tmp_path.glob("*.parquet"))) == 3

@@ -5,10 +5,32 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from numpy.typing import NDArray
 
 from ...errors import JouError
 
 _NS = 1_000_000_000
+
+
+class Columns(NamedTuple):
+    """A topic's table before it is a DataFrame: what :func:`frame_of` makes one of, and what
+    :func:`~.export.export_bag` writes without pandas."""
+
+    data: dict[str, NDArray[Any]]  # column name → 1-D array, in the table's column order
+    attrs: dict[str, Any]  # the DataFrame's ``attrs``
+
+
+def frame_of(cols: Columns) -> pd.DataFrame:
+    """The DataFrame of a topic's columns (the arrays are taken, not copied)."""
+    import pandas as pd  # here: reading a bag needs no pandas until the tables are made
+
+    df = pd.DataFrame(cols.data, copy=False)
+    df.attrs.update(cols.attrs)
+    return df
 
 #: A bag larger than this (bytes) gets a progress bar when ``progress=None`` and stderr is a tty.
 PROGRESS_MIN_BYTES = 50 * 1024 * 1024

@@ -15,21 +15,19 @@ import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import lz4.frame
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.rosbag1.reader import normalize as _normalize_topic
-from rosbags.typesys.msg import normalize_msgtype as _normalize_ros1_msgtype
 
 if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
 from .codecs import _Q, _TWIST, columns
-from .common import _NS, _unreadable, _want_progress
+from .common import _NS, Columns, _unreadable, _want_progress, frame_of
 from .records import (
     _OP_BAGHEADER, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION, _OP_INDEXDATA, _OP_MSGDATA, _ROS1_MAGIC,
     _field_int, _field_str, _fields, _need, _need_all, _record, _Surprise,
@@ -106,6 +104,21 @@ class _R1Index(NamedTuple):
 
     connections: list[_R1Conn]
     chunks: list[_R1Chunk]
+
+
+def _normalize_topic(name: str) -> str:
+    """A topic name as rosbags gives it (``rosbags.rosbag1.reader.normalize``, copied: importing
+    rosbags' ROS1 reader and type system takes 40 ms, more than a small bag; tests compare)."""
+    return f'{"/" * (name[0] == "/")}{"/".join(x for x in name.split("/") if x)}'
+
+
+def _normalize_ros1_msgtype(name: str) -> str:
+    """A message type in ROS2 style as rosbags gives it (``rosbags.typesys.msg.normalize_msgtype``,
+    copied likewise)."""
+    path = PurePosixPath(name)
+    if path.parent.name not in ("msg", "action"):
+        path = path.parent / "msg" / path.name
+    return str(path)
 
 
 def _read_ros1_index(path: Path) -> _R1Index:
@@ -458,8 +471,8 @@ def _positions(buf: NDArray[np.uint8], pos: NDArray[np.int64], k: int) -> NDArra
 class _FastTable:
     """The arrays of one topic, allocated up front from the chunk infos' message counts.
 
-    The values of each run of fields (say Odometry's pose) are one (n, k) array; the table's
-    columns are views of them.
+    The values of each run of fields (say Odometry's pose) are one (k, n) array, each column one
+    of its rows: contiguous, so a DataFrame or an Arrow table takes it without a copy.
     """
 
     def __init__(self, topic: str, msgtype: str, conns: list[_R1Conn], n: int) -> None:
@@ -469,7 +482,7 @@ class _FastTable:
         self.layouts: dict[int, list[_Layout]] = {c.id: [] for c in conns}
         self.times = np.empty(n, np.int64)
         self.stamps = np.empty(n, np.int64)
-        self.runs = [np.empty((n, len(names)), dtype) for _, names, dtype in self.codec.runs]
+        self.runs = [np.empty((len(names), n), dtype) for _, names, dtype in self.codec.runs]
         self.ranks = np.empty(n, np.int32) if len(conns) > 1 else None
         self.poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
         self.fill = 0
@@ -492,7 +505,7 @@ class _FastTable:
         self.times[lo:hi] = b.times
         self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
         for run, values in zip(self.runs, b.runs, strict=True):
-            run[lo:hi] = values
+            run[:, lo:hi] = values.T
         self.poses.extend([(rows + lo, xyz) for rows, xyz in b.poses])  # list.extend: atomic under the GIL
         rank = self.rank[conn_id]
         if self.ranks is not None:
@@ -510,8 +523,9 @@ class _FastTable:
         used = {id(lay) for lay in layouts}
         known[:] = (layouts + [lay for lay in known if id(lay) not in used])[:_MAX_LAYOUTS]
 
-    def frame(self, bag_name: str) -> pd.DataFrame:
-        """The table; rows in rosbags' order (by time; equal times by connection, then bag order)."""
+    def columns(self, bag_name: str) -> Columns:
+        """The table's columns; rows in rosbags' order (by time; equal times by connection, then
+        bag order). The arrays are handed over, not copied (the table keeps none)."""
         _need(self.fill == self.n)  # the index data agree with the chunk infos
         order = None
         if self.ranks is not None:
@@ -520,10 +534,10 @@ class _FastTable:
                 order = None
         elif np.any(self.times[1:] < self.times[:-1]):
             order = np.argsort(self.times, kind="stable")
-        runs = self.runs if order is None else [run[order] for run in self.runs]
+        runs = self.runs if order is None else [run[:, order] for run in self.runs]
         data: dict[str, Any] = {"stamp_ns": self.stamps, "time_ns": self.times}
         for (_, names, _), run in zip(self.codec.runs, runs, strict=True):
-            data.update(zip(names, run.T, strict=True))
+            data.update(zip(names, run, strict=True))
         attrs: dict[str, Any] = {"bag": bag_name, "topic": self.topic, "msgtype": self.msgtype,
                                  "frame_id": self.frame_id, "child_frame_id": self.child_frame_id}  # fmt: skip
         if self.codec.block < 0:  # PoseArray: NaN-padded to the largest pose count
@@ -536,11 +550,7 @@ class _FastTable:
         if order is not None:
             data["stamp_ns"], data["time_ns"] = self.stamps[order], self.times[order]
         self.times = self.stamps = self.runs = self.poses = None  # type: ignore[assignment]
-        import pandas as pd  # here: reading a bag needs no pandas until the tables are made
-
-        df = pd.DataFrame(data, copy=False)
-        df.attrs.update(attrs)
-        return df
+        return Columns(data, attrs)
 
 
 def _worker_count() -> int:
@@ -743,9 +753,17 @@ def _groups(
 def _read_fast(
     path: str | os.PathLike, index: _R1Index, specs: dict[str, str], progress: bool | None, strict: bool = False
 ) -> tuple[dict[str, pd.DataFrame], list[str]]:
+    """:func:`_read_fast_columns` as DataFrames."""
+    cols, slow = _read_fast_columns(path, index, specs, progress, strict)
+    return {topic: frame_of(c) for topic, c in cols.items()}, slow
+
+
+def _read_fast_columns(
+    path: str | os.PathLike, index: _R1Index, specs: dict[str, str], progress: bool | None, strict: bool = False
+) -> tuple[dict[str, Columns], list[str]]:
     """Read the topics ``specs`` (topic → msgtype) with the fast path.
 
-    Returns the tables read and the topics left for rosbags (non-standard md5sum, or a message
+    Returns the tables read (as :class:`Columns`: no pandas) and the topics left for rosbags (non-standard md5sum, or a message
     that failed a check; with ``strict``, :class:`_Surprise` is raised instead). Raises
     :class:`_Surprise` when the bag's chunks are not as expected.
     """
@@ -803,12 +821,12 @@ def _read_fast(
     finally:
         if bar is not None:
             bar.close()
-    out: dict[str, pd.DataFrame] = {}
+    out: dict[str, Columns] = {}
     for topic, tab in tables.items():
         try:
             if tab.failed:
                 raise _Surprise
-            out[topic] = tab.frame(p.name)
+            out[topic] = tab.columns(p.name)
         except _Surprise:
             if strict:
                 raise

@@ -25,8 +25,8 @@ if TYPE_CHECKING:
 from ...errors import JouError
 from ..common import require_regular_file
 from .codecs import _CODECS, _Codec, _supported_text, columns
-from .common import _NS, _unreadable, _want_progress, _where_topic
-from .fast import _index_topics, _read_fast, _read_ros1_index
+from .common import _NS, Columns, _unreadable, _want_progress, _where_topic, frame_of
+from .fast import _index_topics, _read_fast_columns, _read_ros1_index
 from .records import _Surprise
 
 #: Everything that rosbags (and the libraries under it) raise on a file that is not a bag, is
@@ -182,8 +182,8 @@ class _Table:
             self.frame_id = str(msg.header.frame_id)
         self.child_frame_id = str(getattr(msg, "child_frame_id", "") or "")
 
-    def frame(self, bag_name: str) -> pd.DataFrame:
-        """The finished table (one DataFrame built from the lists)."""
+    def columns(self, bag_name: str) -> Columns:
+        """The finished table's columns, built from the lists (each column contiguous)."""
         n = len(self.rows)
         data: dict[str, Any] = {
             "stamp_ns": np.array(self.stamps, dtype=np.int64),
@@ -206,15 +206,12 @@ class _Table:
         else:
             names = list(self.codec.columns)
             values = np.array(self.rows, dtype=np.float64).reshape(n, len(names))
+        values = np.ascontiguousarray(values.T)  # a row per column
         for j, name in enumerate(names):
-            data[name] = values[:, j]
+            data[name] = values[j]
         if "status" in data:
             data["status"] = data["status"].astype(np.int8)
-        import pandas as pd  # here: the tables are the first thing that needs it
-
-        df = pd.DataFrame(data)
-        df.attrs.update(attrs)
-        return df
+        return Columns(data, attrs)
 
 
 def _check_topics(path: str | os.PathLike, present: dict[str, str], wanted: list[str]) -> dict[str, str]:
@@ -269,27 +266,39 @@ def read_topics(
         If the file is missing or not a readable bag (``where`` is the path as given), or a
         topic is absent or of an unsupported type (``where`` is ``'<bag name>: <topic>'``).
     """
+    return {topic: frame_of(cols) for topic, cols in read_columns(path, topics, progress).items()}
+
+
+def read_columns(path: str | os.PathLike, topics: Iterable[str], progress: bool | None = None) -> dict[str, Columns]:
+    """:func:`read_topics` without pandas: each table as its :class:`~.common.Columns` (name →
+    1-D array, and the ``attrs``), which :func:`~.common.frame_of` makes the DataFrame of. The
+    fast path imports no pandas; the rosbags path does."""
     wanted = [topics] if isinstance(topics, str) else list(dict.fromkeys(topics))
     try:
         if not FAST_READER:
             raise _Surprise
         index = _read_ros1_index(Path(path))
     except _Surprise:
-        return _read_rosbags(path, wanted, progress)
+        return _read_rosbags_columns(path, wanted, progress)
     specs = _check_topics(path, _index_topics(index), wanted)
     if not specs:
         return {}
     try:
-        tables, slow = _read_fast(path, index, specs, progress)
+        tables, slow = _read_fast_columns(path, index, specs, progress)
     except _Surprise:
-        return _read_rosbags(path, wanted, progress)
+        return _read_rosbags_columns(path, wanted, progress)
     if slow:
-        tables.update(_read_rosbags(path, slow, progress))
+        tables.update(_read_rosbags_columns(path, slow, progress))
     return {topic: tables[topic] for topic in specs}
 
 
 def _read_rosbags(path: str | os.PathLike, wanted: list[str], progress: bool | None) -> dict[str, pd.DataFrame]:
     """:func:`read_topics` through rosbags' ``AnyReader``, deserialising message by message."""
+    return {topic: frame_of(cols) for topic, cols in _read_rosbags_columns(path, wanted, progress).items()}
+
+
+def _read_rosbags_columns(path: str | os.PathLike, wanted: list[str], progress: bool | None) -> dict[str, Columns]:
+    """:func:`_read_rosbags`'s columns."""
     with _Bag(path) as bag:
         specs = _check_topics(path, bag.topics(), wanted)
         tables = {topic: _Table(topic, mt, _CODECS[mt], [], [], []) for topic, mt in specs.items()}
@@ -322,7 +331,7 @@ def _read_rosbags(path: str | os.PathLike, wanted: list[str], progress: bool | N
                 bar.update(count - bar.n)
                 bar.close()
     name = Path(path).name
-    return {topic: tab.frame(name) for topic, tab in tables.items()}
+    return {topic: tab.columns(name) for topic, tab in tables.items()}
 
 
 def read_topic(path: str | os.PathLike, topic: str, progress: bool | None = None) -> pd.DataFrame:
