@@ -26,11 +26,34 @@ and prints a table of wall time (median over the rounds), messages/s, MB/s, peak
 process's peak resident set, VmHWM, imports included, and that peak less the resident set
 just before the timed part) and the ratios, then the issue's goals, met or not.
 
+Those time the reading inside a process that has already imported what it needs. A user starts a
+process (``jou export``, a script, a ``--jobs`` worker), so the *process* contenders time whole
+fresh processes, from the start of the interpreter to its exit, with their peak resident set
+(``ru_maxrss`` of the process, read by a small launcher that starts it and is not timed):
+
+========================  ======================================================================
+``proc python read``      ``python -c "open(BAG, 'rb').read()"``
+``proc jou read_topics``  ``python -c "from jou_lib.io.bags import read_topics; read_topics(BAG,
+                          [the five topics])"`` → DataFrames
+``proc jou export``       ``python -m jou_lib export BAG --out DIR`` (what ``jou export`` runs):
+                          every supported topic to Parquet, into a new folder each time
+``proc rosbags``          ``python -c`` with rosbags' ``Reader`` + ``deserialize_ros1`` of every
+                          message of the five topics (the baseline of the ratios)
+========================  ======================================================================
+
+The jou process contenders run once per ``--tree NAME=PATH`` (``PYTHONPATH=PATH``: say ``before``,
+a ``git worktree`` of an older commit, against ``after``, this checkout, the default), alternating
+with the others in the same rounds, so "before" and "after" share the machine's load.
+
     .venv/bin/python benchmarks/bench_extract.py                 # generate into build/bench/, run
     .venv/bin/python benchmarks/bench_extract.py --rounds 5 --slow-rounds 2
     .venv/bin/python benchmarks/bench_extract.py --bag my.bag --contenders jou rosbags
+    git worktree add --detach /tmp/jou-before 5f64f0f     # an older commit, outside this checkout
+    .venv/bin/python benchmarks/bench_extract.py --durations 3600 --compressions none \
+        --contenders "proc python read" "proc jou read_topics" "proc jou export" "proc rosbags" \
+        --tree before=/tmp/jou-before --tree after=. --rounds 5 --slow-rounds 2
 
-The slow contenders (rosbags, AnyReader, jou rosbags, bagpy, evo) run in the first
+The slow contenders (rosbags, AnyReader, jou rosbags, bagpy, evo, proc rosbags) run in the first
 ``--slow-rounds`` rounds only (default 1), still alternating with the others.
 """
 
@@ -40,6 +63,8 @@ import argparse
 import json
 import os
 import platform
+import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -60,6 +85,10 @@ TOPICS = {  # topic: (msgtype, rate Hz, frame_id, child_frame_id)
 }
 FAST = ["cat", "python read", "decompress x2", "jou", "jou odom"]
 SLOW = ["jou rosbags", "rosbags", "AnyReader", "bagpy", "evo"]
+PROC_FAST = ["proc python read", "proc jou read_topics", "proc jou export"]
+PROC_SLOW = ["proc rosbags"]
+PROC = PROC_FAST + PROC_SLOW
+PER_TREE = ["proc jou read_topics", "proc jou export"]  # run once per --tree
 T0 = 1_700_000_000 * 10**9
 
 
@@ -220,6 +249,71 @@ def _result(start: float, base: float, messages: int, **extra: int) -> dict:
     return {"wall": wall, "messages": messages, "peak_mb": peak, "base_mb": base, **extra}
 
 
+# ---------------------------------------------------------------------------------------------
+# The process contenders (a fresh interpreter each, timed from its start to its exit)
+# ---------------------------------------------------------------------------------------------
+
+ROSBAGS_CODE = """\
+import sys
+from rosbags.rosbag1 import Reader
+from rosbags.typesys import Stores, get_typestore
+ts = get_typestore(Stores.ROS1_NOETIC)
+with Reader(sys.argv[1]) as reader:
+    conns = [c for c in reader.connections if c.topic in sys.argv[2:]]
+    for conn, _, raw in reader.messages(connections=conns):
+        ts.deserialize_ros1(raw, conn.msgtype)
+"""
+
+
+def _bags_module(tree: Path) -> str:
+    """The bag package of a checkout: ``jou_lib.io.bags`` since the layers, ``jou_lib.bags`` before."""
+    return "jou_lib.io.bags" if (tree / "jou_lib" / "io" / "bags").is_dir() else "jou_lib.bags"
+
+
+def proc_command(name: str, bag: Path, topics: list[str], tree: Path | None, out: Path) -> list[str]:
+    py = sys.executable
+    if name == "proc python read":
+        return [py, "-c", "import sys; open(sys.argv[1], 'rb').read()", str(bag)]
+    if name == "proc jou read_topics":
+        assert tree is not None
+        code = f"import sys; from {_bags_module(tree)} import read_topics; read_topics(sys.argv[1], sys.argv[2:])"
+        return [py, "-c", code, str(bag), *topics]
+    if name == "proc jou export":
+        return [py, "-m", "jou_lib", "export", str(bag), "--out", str(out)]
+    if name == "proc rosbags":
+        return [py, "-c", ROSBAGS_CODE, str(bag), *topics]
+    raise SystemExit(f"unknown contender {name}")
+
+
+def measure(cmd: list[str]) -> dict:
+    """Run ``cmd`` (the launcher: ``bench_extract.py --measure CMD…``, itself untimed) and return its
+    wall time and peak resident set. ``ru_maxrss`` of the children counts the launcher's own few MB
+    too (the child starts as a copy of it), so it is a floor of about 10 MB, not an overhead."""
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e6  # KiB on Linux
+    if proc.returncode:
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1][:120]}
+    return {"wall": wall, "messages": 0, "peak_mb": peak, "base_mb": float("nan")}
+
+
+def run_process(name: str, bag: Path, topics: list[str], tree: Path | None) -> dict:
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)  # the checkout's jou_lib before the installed one
+    out = Path(tempfile.mkdtemp(prefix="bench_export."))
+    try:
+        launcher = [sys.executable, __file__, "--measure", *proc_command(name, bag, topics, tree, out / "x")]
+        # cwd: a new folder, since `python -c` and `-m` put the working directory first on sys.path
+        res = subprocess.run(launcher, capture_output=True, text=True, env=env, cwd=out)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    if res.returncode:
+        return {"error": (res.stderr.strip().splitlines() or ["?"])[-1][:120]}
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
 def available(name: str) -> bool:
     mod = {"bagpy": "bagpy", "evo": "evo"}.get(name)
     if mod is None:
@@ -298,6 +392,29 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
     return lines
 
 
+def report_processes(results: dict, bags_: list[Path], names: list[str]) -> list[str]:
+    """The fresh-process table: wall (median), peak resident set, ratio of rosbags to it."""
+    lines = []
+    for bag in bags_:
+        rows = {n: results[(bag, n)] for n in names if results.get((bag, n))}
+        if not rows:
+            continue
+        ok = [r for r in rows.get("proc rosbags", []) if "error" not in r]
+        rosbags = statistics.median(r["wall"] for r in ok) if ok else float("nan")
+        lines += ["", f"{bag.name}, fresh processes (interpreter start to exit):", "",
+                  "| contender | runs | wall s (median) | min s | max s | peak MB (max) | rosbags ÷ this |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for name, runs in rows.items():
+            if "error" in runs[0]:
+                lines.append(f"| {name} | failed: {runs[0]['error']} | | | | | |")
+                continue
+            walls = [r["wall"] for r in runs]
+            wall = statistics.median(walls)
+            lines.append(f"| {name} | {len(runs)} | {wall:.3f} | {min(walls):.3f} | {max(walls):.3f} | "
+                         f"{max(r['peak_mb'] for r in runs):.0f} | {rosbags / wall:.1f} |")  # fmt: skip
+    return lines
+
+
 def goals(results: dict, bags_: list[Path]) -> list[str]:
     def med(bag: Path | None, name: str) -> float:
         runs = [r for r in results.get((bag, name), []) if "error" not in r] if bag else None
@@ -327,6 +444,18 @@ def goals(results: dict, bags_: list[Path]) -> list[str]:
             ok = "met" if peak <= 150 else "met above the imports" if above <= 150 else "NOT met"
             out.append(f"- peak memory <= 150 MB ({none.stat().st_size / 1e6:.0f} MB bag): {peak:.0f} MB resident "
                        f"at most, {above:.0f} MB above the imports -> {ok}")
+        base = med(none, "proc rosbags")
+        for key in sorted({k for b, k in results if b == none and k.startswith(("proc jou read_topics", "proc jou export"))}):
+            runs = [x for x in results[(none, key)] if "error" not in x]
+            if not runs:
+                continue
+            r = base / med(none, key)
+            goal = 10 if "export" in key else 20
+            extra = "" if "export" in key else f" (goal 40x: {'met' if r >= 40 else 'not met'})"
+            peak = max(x["peak_mb"] for x in runs)
+            out.append(f"- {key}, as a process, >= {goal}x rosbags per-message as a process: {r:.1f}x "
+                       f"-> {verdict(r >= goal, r)}{extra}; peak {peak:.0f} MB (goal <= 150: "
+                       f"{'met' if peak <= 150 else 'NOT met'})")  # fmt: skip
     if bz2:
         r = med(bz2, "jou") / med(bz2, "decompress x2")
         out.append(f"- bz2 within 1.2x of two-thread decompression of the same chunks: {r:.2f}x "
@@ -339,15 +468,22 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--child", nargs=2, metavar=("CONTENDER", "BAG"), help=argparse.SUPPRESS)
+    ap.add_argument("--measure", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     ap.add_argument("--bag", action="append", type=Path, help="a bag to use (instead of generating them); repeatable")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench", help="where to generate the bags")
     ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 3600.0], help="bag durations, s")
     ap.add_argument("--compressions", nargs="+", default=["none", "lz4", "bz2"], choices=["none", "lz4", "bz2"])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--slow-rounds", type=int, default=1, help="rounds in which the slow contenders run")
-    ap.add_argument("--contenders", nargs="+", default=FAST + SLOW, choices=FAST + SLOW)
+    ap.add_argument("--contenders", nargs="+", default=FAST + SLOW + PROC, choices=FAST + SLOW + PROC)
+    ap.add_argument("--tree", action="append", default=[], metavar="NAME=PATH",
+                    help="a checkout whose jou_lib the process contenders run (PYTHONPATH); repeatable; "
+                         "default: after=this checkout")  # fmt: skip
     ap.add_argument("--markdown", type=Path, help="also write the tables to this file")
     args = ap.parse_args(argv)
+    if args.measure:
+        print(json.dumps(measure(args.measure)))
+        return 0
     if args.child:
         print(json.dumps(child(args.child[0], Path(args.child[1]))))
         return 0
@@ -356,32 +492,59 @@ def main(argv: list[str] | None = None) -> int:
     for c in set(args.contenders) - set(contenders):
         print(f"{c} is not installed: skipped")
     if args.bag:
-        bags_ = args.bag
+        bags_ = [b.resolve() for b in args.bag]
     else:
         args.out.mkdir(parents=True, exist_ok=True)
         bags_ = make_bags(args.out, args.durations, args.compressions)
+    trees = dict(t.split("=", 1) for t in args.tree) if args.tree else {"after": str(ROOT)}
+    trees = {k: Path(v).resolve() for k, v in trees.items()}
+    expanded = [f"{c} [{t}]" if c in PER_TREE else c for c in contenders for t in (trees if c in PER_TREE else [None])]
+    topics = {bag: _topics(bag) for bag in bags_}
     results: dict = {}
     started = time.strftime("%Y-%m-%d %H:%M")
     load0 = os.getloadavg()
+    loads = [load0[0]]
     for rnd in range(args.rounds):
         for bag in bags_:
             compressed = not bag.name.endswith("_none.bag") and _compressed(bag)
-            names = [c for c in contenders
-                     if (c in FAST or rnd < args.slow_rounds) and (c != "decompress x2" or compressed)]  # fmt: skip
+            names = [c for c in expanded
+                     if (c.split(" [")[0] in FAST + PROC_FAST or rnd < args.slow_rounds)
+                     and (c != "decompress x2" or compressed)]  # fmt: skip
             k = rnd % len(names)
             for name in names[k:] + names[:k]:  # rotated from round to round
-                res = run(name, bag)
+                base, _, tree = name.partition(" [")
+                if base in PROC:
+                    res = run_process(base, bag, topics[bag], trees[tree.rstrip("]")] if tree else None)
+                else:
+                    res = run(name, bag)
+                loads.append(os.getloadavg()[0])
                 results.setdefault((bag, name), []).append(res)
                 what = res["error"] if "error" in res else f"{res['wall']:8.3f} s  peak {res['peak_mb']:6.0f} MB"
                 print(f"round {rnd + 1} {bag.name:28s} {name:14s} {what}", flush=True)
     head = [f"bench_extract.py, {started}; {machine()}",
-            f"load average (1 min) at the start {load0[0]:.2f}, at the end {os.getloadavg()[0]:.2f}; "
+            f"load average (1 min) at the start {load0[0]:.2f}, at the end {os.getloadavg()[0]:.2f}, "
+            f"median over the runs {statistics.median(loads):.2f} (min {min(loads):.2f}, max {max(loads):.2f}); "
             f"{args.rounds} rounds, slow contenders in {args.slow_rounds}"]  # fmt: skip
-    lines = head + report(results, bags_, contenders) + goals(results, bags_)
+    head += [f"trees: {', '.join(f'{k} = {_describe(v)}' for k, v in trees.items())}"]
+    inproc = [c for c in contenders if c not in PROC]
+    procs = [c for c in expanded if c.split(" [")[0] in PROC]
+    lines = head + report(results, bags_, inproc) + report_processes(results, bags_, procs) + goals(results, bags_)
     print("\n".join(lines))
     if args.markdown:
         args.markdown.write_text("\n".join(lines) + "\n")
     return 0
+
+
+def _describe(tree: Path) -> str:
+    """A checkout as its commit (and whether it has changes), not its path."""
+    try:
+        sha = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+        return sha + (" with uncommitted changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "a checkout (no git)"
 
 
 def _compressed(bag: Path) -> bool:

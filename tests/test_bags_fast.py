@@ -552,3 +552,83 @@ def test_export_writes_what_from_pandas_writes(tmp_path: Path) -> None:
                 write(got, a)
                 write(want, b)
                 assert a.getvalue() == b.getvalue(), topic
+
+
+def _export_both(bag: Path, topics: list[str], out: Path, fmt: str, monkeypatch: pytest.MonkeyPatch,
+                 budget: int) -> tuple[list[Path], list[Path]]:  # fmt: skip
+    """The export of ``bag`` in ranges of ``budget`` bytes of tables and in one piece."""
+    from jou_lib.io.bags import export
+
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", budget)
+    ranged = bags.export_bag(bag, out / "ranged", topics=topics, fmt=fmt)
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 1 << 40)
+    whole = bags.export_bag(bag, out / "whole", topics=topics, fmt=fmt)
+    return ranged, whole
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_export_in_ranges_is_the_whole_export(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fmt: str) -> None:
+    """A bag whose tables exceed EXPORT_RANGE_BYTES is read and written range by range: the same
+    tables (Parquet: read back, attrs included, in several row groups; CSV: the same bytes)."""
+    from jou_lib.io.bags import export
+
+    topics = [t for t, mt in bags.list_topics(HUSKY).items() if mt in bags.SUPPORTED_MSGTYPES]
+    assert export._ranges(HUSKY, topics) is None  # 1.5 MB of tables: one piece by default
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 64 * 1024)
+    assert len(export._ranges(HUSKY, topics)[2]) >= 5
+    ranged, whole = _export_both(HUSKY, topics, tmp_path, fmt, monkeypatch, 64 * 1024)
+    want = bags.read_topics(HUSKY, topics)
+    for a, b, (topic, df) in zip(ranged, whole, want.items(), strict=True):
+        if fmt == "csv":
+            assert a.read_bytes() == b.read_bytes(), topic
+            continue
+        assert pq.ParquetFile(a).metadata.num_row_groups >= 5 and pq.ParquetFile(b).metadata.num_row_groups == 1
+        back = pq.read_table(a).to_pandas()
+        pd.testing.assert_frame_equal(back, df, check_exact=True)
+        assert back.attrs == df.attrs and pq.read_table(a).schema.metadata == pq.read_table(b).schema.metadata
+
+
+def test_export_in_ranges_falls_back_when_times_go_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Times out of order across chunks (rosbags' order interleaves the ranges), a topic without
+    messages, several connections on a topic, PoseArray: the files are those of the whole tables."""
+    ms = np.array([5, 3, 3, 9, 1, 3, 7, 7, 2, 8] * 6, dtype=np.int64)
+    times = T0 + ms * 1_000_000 + np.repeat(np.arange(6), 10) * 10**9
+    messages = [("/pose", POSE, int(t), _pose("vive" if i % 3 else "v", i)) for i, t in enumerate(times)]
+    messages += [("/odom", ODOM, int(t) + 7, _odometry("odom", "base_link", i)) for i, t in enumerate(times[::-1])]
+    path = tmp_path / "multi.bag"
+    _write(path, messages, chunk_threshold=1500, pose=[{"callerid": "/a"}, {"callerid": "/b"}])
+    all_types = tmp_path / "all.bag"
+    bags.write_bag(all_types, _all_types(600))  # two chunks
+    calls = []
+    monkeypatch.setattr(bags.export, "read_columns", lambda *a, **k: calls.append(a) or reader.read_columns(*a, **k))
+    for bag, topics in ((path, ["/pose", "/odom"]), (all_types, ["/imu/data", "/set_pose", "/cmd_vel"]),
+                        (all_types, ["/leica/reflectors", "/imu/data"])):  # fmt: skip
+        ranged, whole = _export_both(bag, topics, tmp_path / bag.stem / str(len(calls)), "parquet", monkeypatch, 1024)
+        for a, b, topic in zip(ranged, whole, topics, strict=True):
+            back, want = pq.read_table(a).to_pandas(), bags.read_topic(bag, topic)
+            pd.testing.assert_frame_equal(back, want, check_exact=True)
+            assert back.attrs == want.attrs, topic
+    assert len(calls) == 2 + 2 + 1  # the times going back and PoseArray: whole; the second: in ranges
+
+
+def test_export_in_ranges_that_fails_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from jou_lib.io.bags import export
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "fix.parquet").write_bytes(b"old")
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 64 * 1024)
+    real = pq.ParquetWriter.write_table
+    count = []
+
+    def write_table(self: object, table: object, *a: object, **k: object) -> None:  # the disk fills up
+        count.append(1)
+        if len(count) == 7:
+            raise OSError(28, "No space left on device")
+        real(self, table, *a, **k)
+
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", write_table)
+    with pytest.raises(JouError, match="No space left") as info:
+        bags.export_bag(HUSKY, out)
+    assert info.value.where.endswith(".parquet")
+    assert sorted(p.name for p in out.iterdir()) == ["fix.parquet"] and (out / "fix.parquet").read_bytes() == b"old"

@@ -6,6 +6,7 @@ import contextlib
 import functools
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
@@ -21,9 +22,12 @@ from ..common import (
     _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, refuse_inputs,
     remove_empty_folders, user_umask,
 )  # fmt: skip
+from . import reader
 from .codecs import SUPPORTED_MSGTYPES
-from .common import Columns
-from .reader import list_topics, read_columns
+from .common import Columns, _want_progress
+from .fast import _FAST_CODECS, _R1Chunk, _R1Index, _read_fast_columns, _read_ros1_index, _index_topics
+from .reader import _check_topics, list_topics, read_columns
+from .records import _Surprise
 
 # --------------------------------------------------------------------------------------------
 # Export: one columnar file per topic
@@ -41,6 +45,12 @@ def export_name(topic: str) -> str:
     return "_".join(part for part in topic.split("/") if part)
 
 
+#: ``jou export`` holds at most about this many bytes of tables at a time: a bag whose tables are
+#: larger is read and written in consecutive ranges of its chunks, one row group per range (a
+#: 1-hour bag of five topics: 108 MB of tables, four ranges), so memory does not grow with the bag.
+EXPORT_RANGE_BYTES = 32 * 1024 * 1024
+
+
 def export_bag(
     path: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -54,12 +64,17 @@ def export_bag(
     nanoseconds, then the type's columns). Parquet files (pyarrow) keep the dtypes and
     ``df.attrs`` (``pyarrow.parquet.read_table(f).to_pandas()`` gives the table back, attrs
     included); CSV files have a header line, floats in their shortest round-trip form and NaN as
-    an empty field. Parquet columns are written plain (no dictionary encoding: 4–5 times faster to
-    write, and smaller, on every bag measured), snappy-compressed, one row group per file; the
-    tables go to pyarrow without pandas and without a copy. Files are named after the topic (:func:`export_name`, e.g.
+    an empty field. Files are named after the topic (:func:`export_name`, e.g.
     ``jackal_velocity_controller_odom.parquet``). All files are written to temporary names
     first and renamed into place at the end, so a failure leaves none behind; existing files
     are replaced.
+
+    The tables go to pyarrow without pandas and without a copy. Parquet columns are written plain
+    (no dictionary encoding: 4–5 times faster to write, and smaller, on every bag measured) and
+    snappy-compressed. A ROS1 bag whose tables exceed :data:`EXPORT_RANGE_BYTES` is read and
+    written range of chunks by range (a Parquet row group each; the CSV bytes are the same), when
+    the fast reader reads all its topics and their times do not go back across the ranges;
+    otherwise the whole tables are read first.
 
     Parameters
     ----------
@@ -88,8 +103,6 @@ def export_bag(
         raise JouError(os.fspath(out_dir), f"format must be one of {', '.join(EXPORT_FORMATS)}, not {fmt!r}")
     try:
         import pyarrow as pa
-        import pyarrow.csv as pa_csv
-        import pyarrow.parquet as pq
     except ImportError as err:  # pragma: no cover - pyarrow is in environment.txt
         raise JouError(os.fspath(out_dir), f"exporting needs pyarrow ({err})") from err
     if topics is None:
@@ -108,33 +121,35 @@ def export_bag(
     for target in targets.values():
         check_output(target)
     refuse_inputs(targets.values(), [path])
-    tables = read_columns(path, wanted, progress=progress)
-    temps: list[tuple[Path, Path]] = []
+    ranges = _ranges(path, wanted)
+    tables = read_columns(path, wanted, progress=progress) if ranges is None else None
+    temps: dict[str, Path] = {}
+    writing = [str(out)]  # the file being written, for the error message
     made, done = missing_folders(out), False
     try:
         ensure_folder(out)
-        for topic, target in targets.items():
-            with deferred_interrupts():  # a signal is taken once the name is in temps: it is removed
+        with deferred_interrupts():  # a signal is taken once the names are in temps: they are removed
+            for topic, target in targets.items():
                 fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(target.name), suffix=".tmp", dir=out)
                 os.close(fd)
-                temps.append((Path(tmp), target))
-            table = arrow_table(tables.pop(topic))  # the arrays go with the table: freed once written
-            if fmt == "parquet":
-                pq.write_table(table, tmp, use_dictionary=False)
-            else:
-                pa_csv.write_csv(table, tmp)
-            del table
+                temps[topic] = Path(tmp)
+        if ranges is not None and not _write_ranges(path, *ranges, fmt, temps, targets, writing, progress):
+            tables = read_columns(path, wanted, progress=progress)  # the ranges could not be read so
+        if tables is not None:
+            for topic, target in targets.items():
+                writing[0] = str(target)
+                _write_table(arrow_table(tables.pop(topic)), temps[topic], fmt)  # the arrays: freed once written
+        for tmp in temps.values():
             os.chmod(tmp, 0o666 & ~user_umask())
         with deferred_interrupts():  # all files or none: an interrupt waits for the renames
-            for tmp, target in temps:
-                os.replace(tmp, target)
+            for topic, target in targets.items():
+                os.replace(temps[topic], target)
         done = True
     except (OSError, pa.ArrowException) as err:
-        where = next((str(t) for tmp, t in temps[-1:]), str(out))
         reason = os_reason(err) if isinstance(err, OSError) else str(err)
-        raise JouError(where, f"cannot write the export: {reason}") from err
+        raise JouError(writing[0], f"cannot write the export: {reason}") from err
     finally:
-        for tmp, _ in temps:
+        for tmp in temps.values():
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
         if not done:
@@ -142,6 +157,108 @@ def export_bag(
     return list(targets.values())
 
 
+def _write_table(table: Any, where: Path, fmt: str) -> None:
+    import pyarrow.csv as pa_csv
+    import pyarrow.parquet as pq
+
+    if fmt == "parquet":
+        pq.write_table(table, where, use_dictionary=False)
+    else:
+        pa_csv.write_csv(table, where)
+
+
+def _ranges(path: str | os.PathLike, wanted: list[str]) -> tuple[_R1Index, dict[str, str], list[list[_R1Chunk]]] | None:
+    """The bag's index, the topics' types and the ranges of chunks of a streamed export, or None:
+    export the whole tables (not a ROS1 bag the fast reader reads, a PoseArray topic — its columns
+    are the largest pose count of the whole topic —, or tables within one range)."""
+    if not reader.FAST_READER:
+        return None
+    try:
+        index = _read_ros1_index(Path(path))
+    except _Surprise:
+        return None
+    specs = _check_topics(path, _index_topics(index), wanted)
+    if any(mt not in _FAST_CODECS or _FAST_CODECS[mt].block < 0 for mt in specs.values()):
+        return None
+    row = {c.id: 8 * (2 + sum(len(names) for _, names, _ in _FAST_CODECS[specs[c.topic]].runs))
+           for c in index.connections if c.topic in specs}  # fmt: skip
+    ranges: list[list[_R1Chunk]] = []
+    size = 0
+    for chunk in index.chunks:
+        need = sum(row.get(conn, 0) * count for conn, count in chunk.counts.items())
+        if not need:
+            continue
+        if not ranges or size + need > EXPORT_RANGE_BYTES:
+            ranges.append([])
+            size = 0
+        ranges[-1].append(chunk)
+        size += need
+    return (index, specs, ranges) if len(ranges) > 1 else None
+
+
+def _write_ranges(
+    path: str | os.PathLike,
+    index: _R1Index,
+    specs: dict[str, str],
+    ranges: list[list[_R1Chunk]],
+    fmt: str,
+    temps: dict[str, Path],
+    targets: dict[str, Path],
+    writing: list[str],
+    progress: bool | None,
+) -> bool:
+    """Write every topic's file range by range (a Parquet row group each); False when a range
+    is not for the fast reader (a surprise) or a topic's times go back across two ranges (rosbags'
+    order would interleave them): then the files must be written anew from the whole tables."""
+    import pyarrow.csv as pa_csv
+    import pyarrow.parquet as pq
+
+    several = {t for t in specs if sum(c.topic == t for c in index.connections) > 1}
+    writers: dict[str, Any] = {}
+    last: dict[str, int] = {}
+    empty: dict[str, Columns] = {}
+    bar = None
+    if _want_progress(progress, Path(path)):
+        from tqdm import tqdm
+
+        ids = {c.id for c in index.connections if c.topic in specs}
+        total = sum(k for ch in index.chunks for cid, k in ch.counts.items() if cid in ids)
+        bar = tqdm(total=total, unit="msg", unit_scale=True, desc=Path(path).name, file=sys.stderr)
+    try:
+        for chunks in ranges:
+            try:
+                cols, _ = _read_fast_columns(path, _R1Index(index.connections, chunks), specs, False, strict=True)
+            except _Surprise:
+                return False
+            for topic, c in cols.items():
+                times = c.data["time_ns"]
+                if not len(times):
+                    empty.setdefault(topic, c)
+                    continue
+                if topic in last and (times[0] < last[topic] or (topic in several and times[0] == last[topic])):
+                    return False
+                last[topic] = int(times[-1])
+                writing[0] = str(targets[topic])
+                table = arrow_table(c)
+                if topic not in writers:  # the schema's metadata: the attrs of the topic's first message
+                    open_ = pq.ParquetWriter if fmt == "parquet" else pa_csv.CSVWriter
+                    options = {"use_dictionary": False} if fmt == "parquet" else {}
+                    writers[topic] = open_(temps[topic], table.schema, **options)
+                writers[topic].write_table(table)
+                if bar is not None:
+                    bar.update(len(times))
+            cols = c = table = None  # this range's arrays go before the next range is read
+        for topic in specs:
+            if topic not in writers:  # no message in any range
+                writing[0] = str(targets[topic])
+                _write_table(arrow_table(empty[topic]), temps[topic], fmt)
+    finally:
+        for topic, writer in writers.items():
+            writing[0] = str(targets[topic])
+            writer.close()
+        if bar is not None:
+            bar.close()
+    return True
 
 
 def arrow_table(cols: Columns) -> Any:
