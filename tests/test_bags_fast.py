@@ -106,21 +106,13 @@ def _all_types(n: int = 60) -> dict[str, tuple[str, pd.DataFrame]]:
     }  # fmt: skip
 
 
-class _SmallChunks(Ros1Writer):
-    """rosbags' writer with 2 kB chunks instead of 1 MiB: many chunks in a small bag."""
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.chunk_threshold = 2048
-
-
 @pytest.mark.parametrize("compression", [None, "lz4", "bz2"])
 @pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups", "read, not mapped", "map fails"])
 def test_every_type_equals_rosbags(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str | None, chunks: str
 ) -> None:
     if chunks != "one chunk":
-        monkeypatch.setattr(writer, "Ros1Writer", _SmallChunks)
+        monkeypatch.setattr(writer, "CHUNK_THRESHOLD", 2048)  # 2 kB chunks instead of 1 MiB: many in a small bag
     if chunks == "small groups":  # a few chunks per group, many groups in flight
         monkeypatch.setattr(fast, "FAST_GROUP_BYTES", 5000)
     if chunks == "read, not mapped":  # uncompressed chunks read into a buffer, not mapped

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import bz2
+import io
 import os
+import struct
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+import lz4.frame
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.rosbag1 import Writer as Ros1Writer
-from rosbags.rosbag1 import WriterError as Ros1WriterError
+from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
 from rosbags.typesys import Stores, get_typestore
 
 if TYPE_CHECKING:
@@ -21,6 +24,7 @@ from ...errors import JouError
 from ..common import check_output, os_reason, temporary_folder, user_umask
 from .codecs import _CODECS, _Q, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
+from .fast import _FAST_CODECS
 
 _ROS1_TIME_MAX_NS = 2**32 * _NS  # ROS1 time is (uint32 sec, uint32 nsec)
 
@@ -105,7 +109,7 @@ class _Plan(NamedTuple):
 
     connection: Any
     msgtype: str
-    message: Any  # the template, mutated per row
+    message: Any  # the template, mutated per row (PoseArray) or serialized once (the others)
     encode: Callable[[Any, list[float]], None]
     stamped: bool
     stamps: NDArray[np.int64]
@@ -200,50 +204,208 @@ def write_bag(
 
     check_output(given)
     with temporary_folder(path, given) as tmpdir:  # removed on any failure or interrupt
-        tmp = tmpdir / path.name  # rosbags' Writer wants a path that does not exist yet
+        tmp = tmpdir / path.name
         try:
-            writer = Ros1Writer(tmp)
-            if compression is not None:
-                writer.set_compression(Ros1Writer.CompressionFormat[compression.upper()])
-            with writer:
-                plans: list[_Plan] = []
-                for topic, mt, codec, stamps, times, values, attrs in prepared:
-                    frame_id = str(attrs.get("frame_id") or "")
-                    child = str(attrs.get("child_frame_id") or "")
-                    conn = writer.add_connection(topic, mt, typestore=ts)
-                    encode = codec.encode if codec.encode is not None else _pose_array_encoder(ts)
-                    msg = _template(ts, mt, frame_id, child)
-                    plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
-                _write_interleaved(writer, ts, plans)
+            plans: list[_Plan] = []
+            for k, (topic, mt, codec, stamps, times, values, attrs) in enumerate(prepared):
+                frame_id = str(attrs.get("frame_id") or "")
+                child = str(attrs.get("child_frame_id") or "")
+                msgdef, md5sum = ts.generate_msgdef(mt)
+                conn = Connection(k, topic, mt, MessageDefinition(MessageDefinitionFormat.MSG, msgdef), md5sum, -1,
+                                  ConnectionExtRosbag1(None, None), None)  # fmt: skip
+                encode = codec.encode if codec.encode is not None else _pose_array_encoder(ts)
+                msg = _template(ts, mt, frame_id, child)
+                if codec.stamped and len(stamps) and stamps.max() >= 2**31 * _NS:
+                    raise JouError(f"{path.name}: {topic}", "column stamp_ns is beyond the header stamp's range (2**31 s)")
+                plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
+            with tmp.open("xb") as fh:
+                _write_ros1(fh, ts, plans, compression)
             os.chmod(tmp, 0o666 & ~user_umask())
             os.replace(tmp, path)
-        except (Ros1WriterError, OSError) as err:
-            cause = os_reason(err) if isinstance(err, OSError) else str(err)
-            if isinstance(err.__cause__ or err.__context__, OSError) and not isinstance(err, OSError):
-                cause = os_reason(err.__cause__ or err.__context__)
-            raise JouError(given, f"cannot write the bag: {cause}") from err
+        except OSError as err:
+            raise JouError(given, f"cannot write the bag: {os_reason(err)}") from err
 
 
-def _write_interleaved(writer: Any, ts: Any, plans: list[_Plan]) -> None:
-    """Write all rows of all topics in record-time order (stable: topic, then row order)."""
-    if not plans:
-        return
-    times = np.concatenate([p.times for p in plans])
-    which = np.concatenate([np.full(len(p.times), k, dtype=np.int64) for k, p in enumerate(plans)])
-    row = np.concatenate([np.arange(len(p.times), dtype=np.int64) for p in plans])
+# --------------------------------------------------------------------------------------------
+# The ROS1 file: the bytes rosbags' Writer writes, the messages serialized with numpy
+# --------------------------------------------------------------------------------------------
+#
+# rosbags' ``Writer`` takes one message at a time (``serialize_ros1`` and ``Writer.write``: 90 % of
+# what ``jou simulate`` spends). Here every message of a topic is one row of a fixed-size record
+# array — the record header (op, conn, time), the data length, then the message: its template
+# serialized once by rosbags, seq, stamp and the values written at their fixed offsets (the fast
+# reader's layout, :data:`.fast._FAST_CODECS`) — and the records are placed into the chunks in
+# record-time order with numpy. PoseArray, whose messages differ in length, is serialized message
+# by message as before. Chunks close where rosbags closes them (after the record that takes the
+# chunk past ``CHUNK_THRESHOLD``), the first chunk starting with the connection records; the small
+# records (bag header, chunk headers, index data, connections, chunk infos) are rosbags' own
+# ``Header``. ``tests/test_bags.py`` compares the bytes with rosbags' Writer fed message by message.
+
+#: rosbags' ``Writer.chunk_threshold``.
+CHUNK_THRESHOLD = 1 << 20
+
+_RECORD_HEAD = 46  # u32 38, (u32 4, "op=" 0x02), (u32 9, "conn=" u32), (u32 13, "time=" u32 u32), u32 length
+
+
+def _record_prefix(conn_id: int, length: int) -> bytes:
+    """A message data record's header (time zero) and data length, as rosbags writes them."""
+    head = struct.pack("<I", 4) + b"op=\x02" + struct.pack("<I", 9) + b"conn=" + struct.pack("<I", conn_id)
+    head += struct.pack("<I", 13) + b"time=" + bytes(8)
+    return struct.pack("<I", len(head)) + head + struct.pack("<I", length)
+
+
+def _records(ts: Any, plan: _Plan) -> list[tuple[NDArray[np.int64], NDArray[np.uint8]]]:
+    """Every message record of a topic, as (rows, (m, size) array of their records) parts: one
+    part, or (PoseArray) one per pose count."""
+    n = len(plan.times)
+    if plan.msgtype == "geometry_msgs/msg/PoseArray":  # x1 y1 z1 …: trailing all-NaN triplets are padding
+        nan = np.isnan(plan.values.reshape(n, plan.values.shape[1] // 3, 3)).all(axis=2)
+        k = nan.shape[1] - np.argmin(nan[:, ::-1], axis=1) if nan.shape[1] else np.zeros(n, np.int64)
+        k[nan.all(axis=1)] = 0
+        parts = []
+        for count in np.unique(k):
+            rows = np.flatnonzero(k == count)
+            plan.encode(plan.message, [0.0] * (3 * int(count)))  # the template of `count` identity poses
+            offsets = [(56 * i, (f"x{i + 1}", f"y{i + 1}", f"z{i + 1}"), "<f8") for i in range(int(count))]
+            parts.append((rows, _fixed_records(ts, plan, rows, 56 * int(count), offsets, columns(plan.msgtype, int(count))[2:])))
+        return parts
+    fast = _FAST_CODECS[plan.msgtype]
+    return [(np.arange(n), _fixed_records(ts, plan, None, fast.block, fast.runs, list(_CODECS[plan.msgtype].columns)))]
+
+
+def _fixed_records(
+    ts: Any, plan: _Plan, rows: NDArray[np.int64] | None, block: int, runs: Any, names: list[str]
+) -> NDArray[np.uint8]:
+    """The records of the messages ``rows`` (None: all) of one length: the template serialized
+    once, then the record times, seq, stamp and the values of ``runs`` (offset in the final
+    ``block`` bytes of the message, columns, dtype) written at their places."""
+    template = bytes(ts.serialize_ros1(plan.message, plan.msgtype))
+    size = _RECORD_HEAD + len(template)
+    seq = np.arange(len(plan.times)) if rows is None else rows
+    times = plan.times if rows is None else plan.times[rows]
+    rec = np.empty((len(seq), size), np.uint8)
+    rec[:] = np.frombuffer(_record_prefix(plan.connection.id, len(template)) + template, np.uint8)
+    at = size - block  # the fixed block ends the message
+    fields = [("sec", 34, "<u4"), ("nsec", 38, "<u4")]
+    if plan.stamped:
+        fields += [("seq", _RECORD_HEAD, "<u4"), ("ssec", _RECORD_HEAD + 4, "<i4"), ("snsec", _RECORD_HEAD + 8, "<u4")]
+    fields += [(f"run{j}", at + off, (dtype, (len(cols),))) for j, (off, cols, dtype) in enumerate(runs)]
+    view = rec.view(np.dtype({"names": [f[0] for f in fields], "formats": [f[2] for f in fields],
+                              "offsets": [f[1] for f in fields], "itemsize": size}))[:, 0]  # fmt: skip
+    view["sec"], view["nsec"] = np.divmod(times, _NS)
+    if plan.stamped:
+        view["seq"] = seq
+        view["ssec"], view["snsec"] = np.divmod(plan.stamps if rows is None else plan.stamps[rows], _NS)
+    values_all = plan.values if rows is None else plan.values[rows]
+    for j, (_, cols, dtype) in enumerate(runs):
+        values = values_all[:, [names.index(c) for c in cols]]
+        view[f"run{j}"] = values if dtype == "<f8" else values.astype(np.int64).astype(dtype)  # status: int()
+    return rec
+
+
+def _write_ros1(fh: Any, ts: Any, plans: list[_Plan], compression: str | None) -> None:
+    """The bag file of rosbags' ``Writer`` (one connection per plan, added before any message)."""
+    from rosbags.rosbag1.reader import RecordType
+    from rosbags.rosbag1.writer import Header, Writer
+
+    compressor: Callable[[bytes], bytes] = {None: bytes, "bz2": lambda x: bz2.compress(x, 9),
+                                            "lz4": lambda x: lz4.frame.compress(x, 0)}[compression]  # fmt: skip
+    fh.write(b"#ROSBAG V2.0\n")
+    _bag_header(fh, Header, RecordType, 0, 0, 0)
+    first = io.BytesIO()
+    for plan in plans:
+        Writer.write_connection(plan.connection, first)
+    chunks = _write_interleaved(fh, ts, plans, first.getvalue(), compressor, compression or "none", Header, RecordType)
+    index_pos = fh.tell()
+    for plan in plans:
+        Writer.write_connection(plan.connection, fh)
+    for pos, start, end, counts in chunks:
+        header = Header()
+        header.set_uint32("ver", 1)
+        header.set_uint64("chunk_pos", pos)
+        header.set_time("start_time", start)
+        header.set_time("end_time", end)
+        header.set_uint32("count", len(counts))
+        header.write(fh, RecordType.CHUNK_INFO)
+        fh.write(struct.pack("<I", 8 * len(counts)) + b"".join(struct.pack("<II", c, k) for c, k in counts))
+    fh.seek(13)
+    _bag_header(fh, Header, RecordType, index_pos, len(plans), len(chunks))
+
+
+def _bag_header(fh: Any, Header: Any, RecordType: Any, index_pos: int, conns: int, chunks: int) -> None:
+    header = Header()
+    header.set_uint64("index_pos", index_pos)
+    header.set_uint32("conn_count", conns)
+    header.set_uint32("chunk_count", chunks)
+    size = header.write(fh, RecordType.BAGHEADER)
+    fh.write(struct.pack("<I", 4096 - 4 - size) + b" " * (4096 - 4 - size))
+
+
+def _write_interleaved(
+    fh: Any, ts: Any, plans: list[_Plan], first: bytes, compressor: Callable[[bytes], bytes], compression: str,
+    Header: Any, RecordType: Any,
+) -> list[tuple[int, int, int, list[tuple[int, int]]]]:
+    """Write all rows of all topics in record-time order (stable: topic, then row order), in
+    chunks; return each chunk's (position, first and last time, (connection, count) pairs)."""
+    records = [_records(ts, p) for p in plans]
+    times = np.concatenate([p.times for p in plans]) if plans else np.empty(0, np.int64)
+    which = np.concatenate([np.full(len(p.times), k, dtype=np.int64) for k, p in enumerate(plans)]) if plans else times
+    row = np.concatenate([np.arange(len(p.times), dtype=np.int64) for p in plans]) if plans else times
     order = np.argsort(times, kind="stable")
-    serialize = ts.serialize_ros1
-    write = writer.write
-    stamps = [p.stamps.tolist() for p in plans]
-    for k, i, t in zip(which[order].tolist(), row[order].tolist(), times[order].tolist(), strict=True):
-        plan = plans[k]
-        msg = plan.message
-        if plan.stamped:
-            h = msg.header
-            h.seq = i
-            s = stamps[k][i]
-            h.stamp.sec, h.stamp.nanosec = divmod(s, _NS)
-        plan.encode(msg, plan.values[i].tolist())
-        write(plan.connection, t, serialize(msg, plan.msgtype))
-
-
+    times, which, row = times[order], which[order], row[order]
+    size_of = [np.empty(len(p.times), np.int64) for p in plans]  # per topic and row: its record's size
+    part_of = [np.empty(len(p.times), np.int64) for p in plans]  # and the part holding it
+    place = [np.empty(len(p.times), np.int64) for p in plans]  # and its place in the part
+    for k, parts in enumerate(records):
+        for j, (rows, rec) in enumerate(parts):
+            size_of[k][rows], part_of[k][rows], place[k][rows] = rec.shape[1], j, np.arange(len(rows))
+    sizes = np.empty(len(order), np.int64)
+    for k in range(len(plans)):
+        mine = which == k
+        sizes[mine] = size_of[k][row[mine]]
+    ends = np.cumsum(sizes)  # where each record ends in the stream of records
+    chunks = []
+    a, base, done = 0, len(first), 0
+    while a < len(order) or (a == 0 and base):
+        # rosbags closes a chunk after the record that takes it past the threshold
+        b = min(max(int(np.searchsorted(ends, CHUNK_THRESHOLD - base + done, side="right")), a) + 1, len(order))
+        buf = np.empty(base + int(ends[b - 1] - done if b else 0), np.uint8)
+        buf[:base] = np.frombuffer(first[:base], np.uint8)
+        at = base + ends[a:b] - sizes[a:b] - done  # each record's offset in the chunk
+        w, r = which[a:b], row[a:b]
+        for k, parts in enumerate(records):
+            mine = np.flatnonzero(w == k)
+            for j, (_, rec) in enumerate(parts):
+                these = mine[part_of[k][r[mine]] == j] if len(parts) > 1 else mine
+                if not len(these):
+                    continue
+                size = rec.shape[1]
+                windows = np.ndarray((buf.size - size + 1,), np.dtype(f"V{size}"), buffer=buf, strides=(1,))
+                windows[at[these]] = rec.view(f"V{size}")[place[k][r[these]], 0]
+        pos = fh.tell()
+        header = Header()
+        header.set_string("compression", compression)
+        header.set_uint32("size", buf.size)
+        header.write(fh, RecordType.CHUNK)
+        data = compressor(buf.data)
+        fh.write(struct.pack("<I", len(data)))
+        fh.write(data)
+        conns = [int(c) for c in w[np.sort(np.unique(w, return_index=True)[1])]]  # in order of first record
+        counts = []
+        for c in conns:
+            mine = w == c
+            header = Header()
+            header.set_uint32("ver", 1)
+            header.set_uint32("conn", c)
+            header.set_uint32("count", int(mine.sum()))
+            header.write(fh, RecordType.IDXDATA)
+            entries = np.empty(int(mine.sum()), np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")]))
+            entries["sec"], entries["nsec"] = np.divmod(times[a:b][mine], _NS)
+            entries["offset"] = at[mine]
+            fh.write(struct.pack("<I", 12 * len(entries)) + entries.tobytes())
+            counts.append((c, len(entries)))
+        t = times[a:b]
+        chunks.append((pos, int(t.min()) if len(t) else 0, int(t.max()) if len(t) else 0, counts))
+        done = int(ends[b - 1]) if b else 0
+        a, base = b, 0
+    return chunks
