@@ -10,10 +10,21 @@ STAMP  := $(VENV)/.installed-$(shell cat environment.txt pyproject.toml | cksum 
 help:  ## list the targets
 	@awk 'BEGIN {FS = ":.*## "} /^[a-z-]+:.*## / {printf "  make %-8s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
 
+UV     := $(VENV)/bin/uv
+PIP    := $(PY) -m pip install --quiet --disable-pip-version-check
+
+# uv (pinned in environment.txt, installed by pip) downloads the pins in parallel and installs them
+# without byte-compiling: ≈ 15 s instead of pip's 1.5-4 min; if uv cannot be had or fails, pip does it all
 $(STAMP): environment.txt pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r environment.txt
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@if $(PIP) $$(grep -m1 '^uv==' environment.txt) \
+	    && $(UV) pip install --quiet --python $(PY) -r environment.txt \
+	    && $(UV) pip install --quiet --python $(PY) --no-deps --no-build-isolation -e . ; then \
+	  echo "make venv: installed environment.txt with uv"; \
+	else \
+	  echo "make venv: uv failed; installing with pip"; \
+	  $(PIP) -r environment.txt && $(PIP) --no-deps --no-build-isolation -e . ; \
+	fi
 	@rm -f $(VENV)/.installed-* && touch $@
 
 venv: $(STAMP)  ## create .venv from environment.txt (exact pins) and install jou_lib editable
