@@ -4,3 +4,31 @@ before numpy loads, so the notebook kernels nbval starts compute as ``make repor
 from jou_lib.fpenv import apply_pinned_environment
 
 apply_pinned_environment()
+
+
+#: The files whose tests take longest, longest first (make test's profile, ``--durations``). pytest-xdist
+#: (``--dist loadfile``) hands a worker one file at a time in collection order, so these are put first
+#: and the short files fill in at the end; otherwise the order is pytest's (a file's tests, a
+#: notebook's cells, keep theirs).
+SLOW_FIRST = (
+    "notebooks/05_model_validation.ipynb",
+    "tests/test_detlinalg.py",
+    "notebooks/03_error_statistics.ipynb",
+    "tests/test_notebook03_own_data.py",
+    "tests/test_faults.py",
+    "notebooks/01_sensor_characterization.ipynb",
+    "tests/test_validation.py",
+    "notebooks/06_real_robots.ipynb",
+    "tests/test_determinism.py",
+    "tests/test_annotate.py",
+    "notebooks/02_vive_vs_leica.ipynb",
+    "tests/test_groups.py",
+    "tests/test_validation_fair.py",
+    "notebooks/04_quadratic_fit.ipynb",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {path: k for k, path in enumerate(SLOW_FIRST)}
+    root = config.rootpath
+    items.sort(key=lambda item: rank.get(item.path.relative_to(root).as_posix(), len(rank)))  # stable

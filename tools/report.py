@@ -3,18 +3,26 @@ in place (the committed notebooks carry these outputs), write the README's "Resu
 from the notebooks' findings, then export HTML into build/report/ with an index linking each
 notebook and every figure.
 
-Usage: ``python tools/report.py [--only 04] [--no-execute]``. With ``--no-execute`` the committed
-notebooks' outputs are used as they are (the README table is still regenerated from them).
+The notebooks do not read each other's outputs (01 data/sim/sensors and data/real, 02
+data/sim/vive_leica, 03 data/sim/uncertainty, 04 and 05 data/thesis — 05 writes and reads its own
+build/sim05 —, 06 data/imported; each writes its own figures, named after it), so they run side by
+side, ``--jobs`` at a time (default: the CPUs this process may use), each in a process and a kernel
+of its own, the longest first; every output is what a run one after the other writes.
+
+Usage: ``python tools/report.py [--only 04] [--no-execute] [--jobs N]``. With ``--no-execute`` the
+committed notebooks' outputs are used as they are (the README table is still regenerated from them).
 """
 
 from __future__ import annotations
 
 import argparse
 import html
+import os
 import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +58,25 @@ def execute(path: Path) -> float:
     subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count",
                     "--extra-keys", "metadata.language_info.version", str(path)], check=True)
     return time.perf_counter() - t0
+
+
+#: The notebooks' usual running times, longest first (they start in this order: the longest does
+#: not start last); a notebook not named here starts after these.
+LONGEST_FIRST = ["05", "03", "01", "06", "02", "04"]
+
+
+def execute_all(paths: list[Path], jobs: int) -> None:
+    """Execute the notebooks ``jobs`` at a time, each by ``report.py --execute-one`` in a process of
+    its own (a kernel of its own, as :func:`execute` one after the other)."""
+    order = sorted(paths, key=lambda p: (LONGEST_FIRST.index(p.name[:2]) if p.name[:2] in LONGEST_FIRST else len(LONGEST_FIRST), p.name))
+
+    def one(path: Path) -> None:
+        print(f"report: {path.name} ...", flush=True)
+        subprocess.run([sys.executable, __file__, "--execute-one", str(path)], check=True)
+
+    with ThreadPoolExecutor(max(1, jobs)) as pool:
+        for future in [pool.submit(one, p) for p in order]:
+            future.result()  # a notebook that fails stops the report (CalledProcessError)
 
 
 def write_findings(paths: list[Path], readme: Path = README) -> bool:
@@ -104,14 +131,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="notebook numbers to run, e.g. 04")
     ap.add_argument("--no-execute", action="store_true", help="only export the committed notebooks")
     ap.add_argument("--out", type=Path, default=OUT, help="the report folder (default build/report)")
+    ap.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+                    help="notebooks executed side by side (default: the CPUs this process may use)")
+    ap.add_argument("--execute-one", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.execute_one:
+        print(f"report: {args.execute_one.name} ran in {execute(args.execute_one):.0f} s", flush=True)
+        return 0
     paths = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
     if not args.no_execute:
         print(f"report: floating-point environment pinned: {' '.join(f'{k}={v!r}' for k, v in PINNED.items()) or 'as set by the caller'}", flush=True)
         run = [p for p in paths if args.only is None or p.name[:2] in args.only]
-        for p in run:
-            print(f"report: {p.name} ...", flush=True)
-            print(f"report: {p.name} ran in {execute(p):.0f} s", flush=True)
+        t0 = time.perf_counter()
+        execute_all(run, args.jobs)
+        print(f"report: {len(run)} notebook(s) in {time.perf_counter() - t0:.0f} s, {args.jobs} at a time", flush=True)
     changed = write_findings(paths)
     print(f"report: README.md results at a glance {'updated' if changed else 'unchanged'} ({len(collect_findings(paths))} findings)")
     export(paths, args.out)
