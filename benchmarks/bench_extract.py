@@ -26,7 +26,8 @@ and prints a table of wall time (median over the rounds), messages/s, MB/s, peak
 process's peak resident set, VmHWM, imports included, and that peak less the resident set
 just before the timed part) and the ratios, then the issue's goals, met or not.
 
-Those time the reading inside a process that has already imported what it needs. A user starts a
+Those time the reading inside a process that has already imported what it needs (pandas included:
+the reader imports it only to make the tables). A user starts a
 process (``jou export``, a script, a ``--jobs`` worker), so the *process* contenders time whole
 fresh processes, from the start of the interpreter to its exit, with their peak resident set
 (``ru_maxrss`` of the process, read by a small launcher that starts it and is not timed):
@@ -189,6 +190,8 @@ def child(name: str, bag: Path) -> dict:
             os.close(fd)
         return _result(start, base, 0, bytes_out=n)
     if name in ("jou", "jou odom", "jou rosbags"):
+        import pandas  # noqa: F401 - imported before the timer: in-process is reading, not starting (proc … is)
+
         from jou_lib.io import bags
 
         bags.reader.FAST_READER = name != "jou rosbags"
