@@ -3,7 +3,9 @@
 
 Each configuration runs in a fresh process (``python -m jou_lib extract …``), alternating with the
 others, the order rotated from round to round; the table gives the median wall time and its ratio
-to ``--jobs 1`` of the same bag set, measured in the same command. Not a test: nothing asserts a time.
+to ``--jobs 1`` of the same bag set, measured in the same command, and the peak resident set of the
+largest of its processes (``ru_maxrss``, read by bench_extract.py's untimed launcher). Not a test:
+nothing asserts a time.
 
 Usage: ``.venv/bin/python benchmarks/bench_jobs.py [--rounds 3] [--jobs 1 2]``
 """
@@ -11,6 +13,7 @@ Usage: ``.venv/bin/python benchmarks/bench_jobs.py [--rounds 3] [--jobs 1 2]``
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -22,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ROOT / "data" / "sim" / "uncertainty"
+LAUNCHER = ROOT / "benchmarks" / "bench_extract.py"  # its --measure: wall time and peak RSS of a command
 
 
 def _bag_sets(tmp: Path) -> dict[str, list[Path]]:
@@ -42,11 +46,14 @@ def _bag_sets(tmp: Path) -> dict[str, list[Path]]:
     return {f"{len(bags)} default bags (baglists)": lists, f"{len(out[:50])} bags": out[:50]}
 
 
-def _run(inputs: list[Path], jobs: int, out: Path) -> float:
+def _run(inputs: list[Path], jobs: int, out: Path) -> tuple[float, float]:
+    """Wall time (s) and the largest process's peak resident set (MB) of one ``jou extract``."""
     cmd = [sys.executable, "-m", "jou_lib", "extract", *map(str, inputs), "--jobs", str(jobs), "--out", str(out)]
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    res = subprocess.run([sys.executable, str(LAUNCHER), "--measure", *cmd], check=True, capture_output=True, text=True)
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    if "error" in got:
+        raise SystemExit(f"bench_jobs: jou extract failed: {got['error']}")
+    return got["wall"], got["peak_mb"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,12 +65,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sets = _bag_sets(tmp)
         times: dict[tuple[str, int], list[float]] = {}
+        peaks: dict[tuple[str, int], list[float]] = {}
         configs = [(name, j) for name in sets for j in args.jobs]
         for r in range(args.rounds):
             order = configs[r % len(configs):] + configs[: r % len(configs)]
             for name, j in order:
                 out = tmp / f"legs_{j}.csv"
-                times.setdefault((name, j), []).append(_run(sets[name], j, out))
+                wall, peak = _run(sets[name], j, out)
+                times.setdefault((name, j), []).append(wall)
+                peaks.setdefault((name, j), []).append(peak)
         # the output does not depend on --jobs
         same = {}
         for name in sets:
@@ -73,14 +83,16 @@ def main(argv: list[str] | None = None) -> int:
                 texts.add((tmp / f"check_{j}.csv").read_bytes())
             same[name] = len(texts) == 1
         cpus = len(os.sched_getaffinity(0))
-        print(f"jou extract --jobs, {args.rounds} rounds, {cpus} CPUs, median wall time (s)\n")
-        print("| bags | --jobs | median s | min s | ratio to --jobs 1 | same LEGS.csv |")
-        print("|---|---|---|---|---|---|")
+        print(f"jou extract --jobs, {args.rounds} rounds, {cpus} CPUs, median wall time (s), load average "
+              f"(1 min) at the end {os.getloadavg()[0]:.2f}\n")
+        print("| bags | --jobs | median s | min s | ratio to --jobs 1 | peak MB (largest process) | same LEGS.csv |")
+        print("|---|---|---|---|---|---|---|")
         for name in sets:
             base = statistics.median(times[(name, args.jobs[0])])
             for j in args.jobs:
                 t = times[(name, j)]
-                print(f"| {name} | {j} | {statistics.median(t):.2f} | {min(t):.2f} | {statistics.median(t) / base:.2f} | {same[name]} |")
+                print(f"| {name} | {j} | {statistics.median(t):.2f} | {min(t):.2f} | {statistics.median(t) / base:.2f} | "
+                      f"{max(peaks[(name, j)]):.0f} | {same[name]} |")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
