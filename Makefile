@@ -27,12 +27,12 @@ $(STAMP): environment.txt pyproject.toml
 	fi
 	@rm -f $(VENV)/.installed-* && touch $@
 
-venv: $(STAMP)  ## create .venv from environment.txt (exact pins) and install jou_lib editable
+venv: $(STAMP)  ## create .venv from environment.txt (exact pins; with uv, pip if uv fails) and install jou_lib editable
 
-data: $(STAMP)  ## make the default datasets under data/ (simulated bags; skipped when made by the same code)
+data: $(STAMP)  ## make the default datasets under data/ side by side (simulated bags; skipped when made by the same code)
 	$(PY) tools/make_data.py
 
-report: data  ## run every notebook in order (fresh kernel each), write figures/ and build/report/
+report: data  ## run every notebook (two at a time, a fresh kernel each), write figures/ and build/report/
 	$(PY) tools/report.py
 
 test: data  ## unit tests, notebook checks (nbval, lax) and structure checks
