@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -104,21 +106,13 @@ def _all_types(n: int = 60) -> dict[str, tuple[str, pd.DataFrame]]:
     }  # fmt: skip
 
 
-class _SmallChunks(Ros1Writer):
-    """rosbags' writer with 2 kB chunks instead of 1 MiB: many chunks in a small bag."""
-
-    def __init__(self, *args: object, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.chunk_threshold = 2048
-
-
 @pytest.mark.parametrize("compression", [None, "lz4", "bz2"])
 @pytest.mark.parametrize("chunks", ["one chunk", "small chunks", "small groups", "read, not mapped", "map fails"])
 def test_every_type_equals_rosbags(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str | None, chunks: str
 ) -> None:
     if chunks != "one chunk":
-        monkeypatch.setattr(writer, "Ros1Writer", _SmallChunks)
+        monkeypatch.setattr(writer, "CHUNK_THRESHOLD", 2048)  # 2 kB chunks instead of 1 MiB: many in a small bag
     if chunks == "small groups":  # a few chunks per group, many groups in flight
         monkeypatch.setattr(fast, "FAST_GROUP_BYTES", 5000)
     if chunks == "read, not mapped":  # uncompressed chunks read into a buffer, not mapped
@@ -332,7 +326,7 @@ def test_real_bag_equals_rosbags(path: Path, monkeypatch: pytest.MonkeyPatch) ->
 def test_fast_reader_off(monkeypatch: pytest.MonkeyPatch) -> None:
     fast = bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"])
     monkeypatch.setattr(reader, "FAST_READER", False)
-    monkeypatch.setattr(reader, "_read_fast", None)  # would fail if called
+    monkeypatch.setattr(reader, "_read_fast_columns", None)  # would fail if called
     _assert_same(bags.read_topics(TURTLEBOT, ["/odom", "/cmd_vel"]), fast)
 
 
@@ -482,7 +476,7 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
     (out / "fix.parquet").write_bytes(b"old")
     written = []
 
-    def write_table(table: object, where: str) -> None:  # the second file fails (disk full)
+    def write_table(table: object, where: str, **options: object) -> None:  # the second file fails (disk full)
         if written:
             raise OSError(28, "No space left on device")
         written.append(where)
@@ -505,3 +499,128 @@ def test_standard_md5sums() -> None:
 def test_export_name() -> None:
     assert bags.export_name("/jackal_velocity_controller/odom") == "jackal_velocity_controller_odom"
     assert bags.export_name("odom") == "odom"
+
+
+@given(st.text(st.sampled_from("/_aZ9.msg"), min_size=1, max_size=24))
+@settings(max_examples=300, deadline=None)
+def test_name_normalisation_is_rosbags(name: str) -> None:
+    """The fast reader's copies of rosbags' topic and message-type normalisation (it does not
+    import rosbags) give rosbags' answers."""
+    from rosbags.rosbag1.reader import normalize
+    from rosbags.typesys.msg import normalize_msgtype
+
+    assert fast._normalize_topic(name) == normalize(name)
+    assert fast._normalize_ros1_msgtype(name) == normalize_msgtype(name)
+
+
+def test_export_writes_what_from_pandas_writes(tmp_path: Path) -> None:
+    """The export's Arrow tables (built without pandas, the arrays not copied) are the tables
+    ``pa.Table.from_pandas`` makes of the DataFrames: the same schema and metadata, and the same
+    Parquet and CSV bytes."""
+    import io
+    import json
+
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    from jou_lib.io.bags.export import arrow_table
+
+    path = tmp_path / "all.bag"
+    bags.write_bag(path, _all_types())
+    for bag in (path, HUSKY):
+        topics = [t for t, mt in bags.list_topics(bag).items() if mt in bags.SUPPORTED_MSGTYPES]
+        frames, cols = bags.read_topics(bag, topics), reader.read_columns(bag, topics)
+        assert list(cols) == topics
+        for topic in topics:
+            df = frames[topic]
+            want = pa.Table.from_pandas(df, preserve_index=False)
+            want = want.replace_schema_metadata({**want.schema.metadata, b"jou": json.dumps(df.attrs).encode()})
+            got = arrow_table(cols[topic])
+            assert got.schema.metadata == want.schema.metadata and got.equals(want, check_metadata=True), topic
+            for name, values in cols[topic].data.items():  # the table's data are the reader's arrays
+                assert got.column(name).chunks[0].buffers()[1].address == values.ctypes.data, (topic, name)
+            for write in (lambda t, f: pq.write_table(t, f, use_dictionary=False), pa_csv.write_csv):
+                a, b = io.BytesIO(), io.BytesIO()
+                write(got, a)
+                write(want, b)
+                assert a.getvalue() == b.getvalue(), topic
+
+
+def _export_both(bag: Path, topics: list[str], out: Path, fmt: str, monkeypatch: pytest.MonkeyPatch,
+                 budget: int) -> tuple[list[Path], list[Path]]:  # fmt: skip
+    """The export of ``bag`` in ranges of ``budget`` bytes of tables and in one piece."""
+    from jou_lib.io.bags import export
+
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", budget)
+    ranged = bags.export_bag(bag, out / "ranged", topics=topics, fmt=fmt)
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 1 << 40)
+    whole = bags.export_bag(bag, out / "whole", topics=topics, fmt=fmt)
+    return ranged, whole
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_export_in_ranges_is_the_whole_export(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fmt: str) -> None:
+    """A bag whose tables exceed EXPORT_RANGE_BYTES is read and written range by range: the same
+    tables (Parquet: read back, attrs included, in several row groups; CSV: the same bytes)."""
+    from jou_lib.io.bags import export
+
+    topics = [t for t, mt in bags.list_topics(HUSKY).items() if mt in bags.SUPPORTED_MSGTYPES]
+    assert export._ranges(HUSKY, topics) is None  # 1.5 MB of tables: one piece by default
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 64 * 1024)
+    assert len(export._ranges(HUSKY, topics)[2]) >= 5
+    ranged, whole = _export_both(HUSKY, topics, tmp_path, fmt, monkeypatch, 64 * 1024)
+    want = bags.read_topics(HUSKY, topics)
+    for a, b, (topic, df) in zip(ranged, whole, want.items(), strict=True):
+        if fmt == "csv":
+            assert a.read_bytes() == b.read_bytes(), topic
+            continue
+        assert pq.ParquetFile(a).metadata.num_row_groups >= 5 and pq.ParquetFile(b).metadata.num_row_groups == 1
+        back = pq.read_table(a).to_pandas()
+        pd.testing.assert_frame_equal(back, df, check_exact=True)
+        assert back.attrs == df.attrs and pq.read_table(a).schema.metadata == pq.read_table(b).schema.metadata
+
+
+def test_export_in_ranges_falls_back_when_times_go_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Times out of order across chunks (rosbags' order interleaves the ranges), a topic without
+    messages, several connections on a topic, PoseArray: the files are those of the whole tables."""
+    ms = np.array([5, 3, 3, 9, 1, 3, 7, 7, 2, 8] * 6, dtype=np.int64)
+    times = T0 + ms * 1_000_000 + np.repeat(np.arange(6), 10) * 10**9
+    messages = [("/pose", POSE, int(t), _pose("vive" if i % 3 else "v", i)) for i, t in enumerate(times)]
+    messages += [("/odom", ODOM, int(t) + 7, _odometry("odom", "base_link", i)) for i, t in enumerate(times[::-1])]
+    path = tmp_path / "multi.bag"
+    _write(path, messages, chunk_threshold=1500, pose=[{"callerid": "/a"}, {"callerid": "/b"}])
+    all_types = tmp_path / "all.bag"
+    bags.write_bag(all_types, _all_types(600))  # two chunks
+    calls = []
+    monkeypatch.setattr(bags.export, "read_columns", lambda *a, **k: calls.append(a) or reader.read_columns(*a, **k))
+    for bag, topics in ((path, ["/pose", "/odom"]), (all_types, ["/imu/data", "/set_pose", "/cmd_vel"]),
+                        (all_types, ["/leica/reflectors", "/imu/data"])):  # fmt: skip
+        ranged, whole = _export_both(bag, topics, tmp_path / bag.stem / str(len(calls)), "parquet", monkeypatch, 1024)
+        for a, b, topic in zip(ranged, whole, topics, strict=True):
+            back, want = pq.read_table(a).to_pandas(), bags.read_topic(bag, topic)
+            pd.testing.assert_frame_equal(back, want, check_exact=True)
+            assert back.attrs == want.attrs, topic
+    assert len(calls) == 2 + 2 + 1  # the times going back and PoseArray: whole; the second: in ranges
+
+
+def test_export_in_ranges_that_fails_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from jou_lib.io.bags import export
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "fix.parquet").write_bytes(b"old")
+    monkeypatch.setattr(export, "EXPORT_RANGE_BYTES", 64 * 1024)
+    real = pq.ParquetWriter.write_table
+    count = []
+
+    def write_table(self: object, table: object, *a: object, **k: object) -> None:  # the disk fills up
+        count.append(1)
+        if len(count) == 7:
+            raise OSError(28, "No space left on device")
+        real(self, table, *a, **k)
+
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", write_table)
+    with pytest.raises(JouError, match="No space left") as info:
+        bags.export_bag(HUSKY, out)
+    assert info.value.where.endswith(".parquet")
+    assert sorted(p.name for p in out.iterdir()) == ["fix.parquet"] and (out / "fix.parquet").read_bytes() == b"old"
