@@ -1,16 +1,23 @@
 """jou_lib: a calibrated, validated model of the uncertainty of a wheeled robot's odometry.
 
-Modules by domain (the README's library map lists them all). Pure math: :mod:`geometry` (SE(2),
-triplets, alignment), :mod:`statistics` (group statistics), :mod:`model` (the quadratic velocity
-model), :mod:`physics` (the physical error model), :mod:`accumulator` (the §7 accumulator). Data:
-:mod:`bags` (ROS bags in and out), :mod:`formats` (jou's files), :mod:`baglist`, :mod:`legs`
-(recordings → legs), :mod:`groups` (legs → statistics). Figures: :mod:`plotting`. Only :mod:`bags`
-imports rosbags; only :mod:`plotting` imports pyplot.
+Layers, each importing only those below it (``.importlinter``; the README's library map lists every
+module): :mod:`.core` (pure math: geometry, statistics, the EKF), :mod:`.models` (the quadratic and
+physical error models, the wheel kinematics, the §7 accumulator), :mod:`.io` (bags, jou's files,
+setups), :mod:`.pipeline` (what a user runs: clock and body offsets, legs, groups, apply, annotate),
+:mod:`.simulate` and :mod:`.importers` (data made or converted), :mod:`.studies` (what the notebooks
+analyse), :mod:`.plotting`, :mod:`.cli`. User errors are :class:`jou_lib.errors.JouError`.
+
+This file imports nothing: ``python -m jou_lib`` and the ``jou`` executable run it before
+:mod:`jou_lib.entry` takes Ctrl-C, so it is kept to the few bytecodes of these assignments.
 """
-
-from __future__ import annotations
-
-from .errors import JouError
 
 __version__ = "0.1.0"
 __all__ = ["JouError", "__version__"]
+
+
+def __getattr__(name: str):
+    if name == "JouError":  # jou_lib.JouError, imported when first asked for
+        from .errors import JouError
+
+        return JouError
+    raise AttributeError(f"module 'jou_lib' has no attribute {name!r}")

@@ -228,8 +228,9 @@ def test_a_ctrl_c_while_starting_prints_no_traceback(tmp_path, delay_ms):
     """SIGINT at a moment of the start-up (the interpreter, the command line's import, parsing):
     never a traceback from jou's code; exit 130 with one line once jou runs. Before that the
     interpreter is still initialising (its ``site`` import) and reports the signal itself, a
-    "Fatal Python error" no program can catch; no jou frame is in it. The command writes nothing
-    (``--help``)."""
+    "Fatal Python error" no program can catch, or runpy is importing the package, whose
+    ``__init__`` holds three assignments and no import (a Ctrl-C there is Python's own
+    ``KeyboardInterrupt``, before any line of jou runs). The command writes nothing (``--help``)."""
     proc = subprocess.Popen([sys.executable, "-m", "jou_lib", "extract", "--help"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(delay_ms / 1000)
@@ -238,7 +239,11 @@ def test_a_ctrl_c_while_starting_prints_no_traceback(tmp_path, delay_ms):
     if "Fatal Python error" in err:  # the interpreter's own initialisation (site), before any jou code runs
         assert "jou_lib" not in err, err
         return
-    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    if "Traceback" in err:  # only before jou's first line: runpy, importlib and the package's import-free __init__
+        frames = [ln.split('"')[1] for ln in err.splitlines() if ln.strip().startswith("File ") and '"' in ln]
+        assert all("jou_lib" not in f or f.endswith("jou_lib/__init__.py") for f in frames), err
+        return
+    assert "KeyboardInterrupt" not in err, err
     assert proc.returncode in (0, 130, -signal.SIGINT), (proc.returncode, err)
     if proc.returncode == 130:
         assert err.count("\n") == 1 and err.startswith("jou: error: jou") and "SIGINT" in err, err
