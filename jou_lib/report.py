@@ -56,6 +56,7 @@ __all__ = [
     "replace_section",
     "signed",
     "roundoff",
+    "MAX_TEXT_CHARS",
     "VERDICT_WORDS",
     "UNITS",
     "source_problems",
@@ -98,13 +99,31 @@ def format_finding(key: str, text: str, source: str) -> str:
     return f"{_PREFIX}{key}: {text} [{source}]"
 
 
-def finding(key: str, text: str, source: str) -> None:
+#: A finding's text is what the README shows: one short sentence, read at a glance. What qualifies
+#: it (the caveats, the second-order numbers) goes in ``detail``, printed beneath it in the notebook.
+MAX_TEXT_CHARS = 240
+
+_DETAIL = "  · "
+
+
+def finding(key: str, text: str, source: str, detail: str | None = None) -> None:
     """Print a finding as one recognisable line (see the module docstring); returns None.
 
     Call it in a notebook's checked summary cell, with the numbers formatted from the cell's
     variables, e.g. ``finding("02.vive_trend", f"... grows {slope * 1e3:.1f} mm/m ...", f"simulated, seed {seed}")``.
+    ``text`` is the headline the README shows (at most :data:`MAX_TEXT_CHARS` characters);
+    ``detail``, if given, the caveats and further numbers, printed on the next line of the
+    notebook's summary (indented, so it is no finding line itself) and left out of the README.
     """
-    print(format_finding(key, text, source), flush=True)
+    line = format_finding(key, text, source)
+    if len(text) > MAX_TEXT_CHARS:
+        raise ValueError(f"finding {key}: the text has {len(text)} characters; the README shows at most {MAX_TEXT_CHARS}: "
+                         "put the caveats in detail=")  # fmt: skip
+    if detail is not None:
+        if not detail.strip() or "\n" in detail:
+            raise ValueError(f"finding {key}: detail must be a non-empty line")
+        line += "\n" + _DETAIL + detail.strip()
+    print(line, flush=True)
 
 
 def parse_findings(text: str, notebook: str = "") -> list[Finding]:

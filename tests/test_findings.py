@@ -11,6 +11,7 @@ import pytest
 
 from jou_lib.report import (
     END,
+    MAX_TEXT_CHARS,
     START,
     Finding,
     collect_findings,
@@ -180,6 +181,21 @@ def test_every_readme_finding_names_its_data_and_counts_its_units():
     problems = [f"{f.notebook} {f.key}: {p}" for f in collect_findings(NOTEBOOKS)
                 for p in source_problems(f.source) + verdict_problems(f.text)]  # fmt: skip
     assert not problems, "\n".join(problems)
+
+
+def test_every_readme_finding_is_read_at_a_glance():
+    """The README shows each finding's text alone: a short sentence; the caveats and second-order
+    numbers are the ``detail`` printed beneath it in the notebook."""
+    long = [f"{f.notebook} {f.key}: {len(f.text)} characters" for f in collect_findings(NOTEBOOKS) if len(f.text) > MAX_TEXT_CHARS]
+    assert not long, "\n".join(long)
+
+
+def test_a_finding_too_long_for_the_readme_is_refused_and_its_detail_printed_beneath(capsys):
+    with pytest.raises(ValueError, match="detail="):
+        finding("00.x", "y" * (MAX_TEXT_CHARS + 1), "thesis tables")
+    finding("00.x", "headline", "thesis tables", detail="a caveat")
+    out = capsys.readouterr().out
+    assert parse_findings(out) == [Finding("00.x", "headline", "thesis tables")] and "a caveat" in out.splitlines()[1]
 
 
 def test_every_finding_source_is_formatted_from_the_cells_variables():
