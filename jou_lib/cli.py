@@ -277,7 +277,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
             if getattr(args, flag) is not None:
                 raise JouError(f"--{flag}", "applies to --for diff_drive_controller or robot_localization, not to jou's own namespace")
         doc = write_rosparam(model, args.out, scaling=args.scaling, update_distance=args.update_distance,
-                             setup=_setup(args))  # fmt: skip
+                             setup=_setup(args), source=str(args.model))  # fmt: skip
         ns = next(iter(doc))
         if one_side:  # a robot that never reverses: said once the parameters are written
             _note(one_side)
@@ -295,7 +295,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
     kw = {k: getattr(args, k) for k in ("vx", "vtheta", "rate") if getattr(args, k) is not None}
     doc, header = node_parameter_file(
         args.for_node, model, ros=args.ros or 1, setup=args.setup, node=args.node,
-        distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=Path(args.model).name, **kw,
+        distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=str(args.model), **kw,
     )  # fmt: skip
     write_node_params(args.out, doc, header)
     if one_side:

@@ -200,7 +200,8 @@ def test_messages_outside_the_fitted_range_keep_their_covariance(sim, tmp_path):
 def test_a_setup_without_raw_odometry_or_commands(sim, tmp_path):
     _, model, bags, _ = sim
     setup = setup_from_dict({"name": "odom-only", "topics": {"odom_filtered": ODOM},
-                             "reference": {"kind": "pose", "topic": "/vive/pose"}, "groups": {"by": "measured",
+                             "reference": {"kind": "pose", "topic": "/vive/pose"}, "legs": {"split": "distance", "length": 3.0},
+                             "groups": {"by": "measured",
                              "vx_edges": [-1, 0, 1], "vtheta_edges": [-1, 0, 1]}}, source="odom_only.yaml")  # fmt: skip
     res = annotate_bag(model, bags["vtheta_-0.2_1.bag"], tmp_path / "out.bag", setup)
     assert res.annotation.imu_rule is False and res.annotation.velocity_source == "odometry"

@@ -238,7 +238,7 @@ def test_rosparam_with_a_one_sided_curvature_model(robot, capsys):
     args = ["rosparam", str(models["curvature"]), "--for", "diff_drive_controller", "--out", str(d / "dd.yaml")]
     assert main([*args, "--vx", "0.1", "--vtheta", "0.3"]) == 1  # κ = 3 1/m, outside [-2, 2]
     assert "the curvature 3 1/m, outside the range the model was fitted on [-2, 2]" in capsys.readouterr().err
-    assert main(["rosparam", str(models["curvature"]), "--for", "robot_localization", "--out", str(d / "rl.yaml")]) == 0
+    assert main(["rosparam", str(models["curvature"]), "--for", "robot_localization", "--topic", "/odom", "--out", str(d / "rl.yaml")]) == 0
     text = (d / "rl.yaml").read_text()
     assert "the forward side only" in text and "backward (vx < 0) is a side the model does not have" in text
 

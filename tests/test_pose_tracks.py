@@ -164,10 +164,9 @@ def test_odometry_track_interpolates_by_stamp_and_unwraps():
 
 
 def test_errors(straight_bag, tmp_path):
-    triplets = setup_from_dict({"topics": {"odom_filtered": "/odometry/filtered"},
+    triplets = setup_from_dict({"topics": {"odom_filtered": "/odometry/filtered", "cmd_vel": "/cmd_vel"},
                                 "reference": {"kind": "triplets", "topic": "/leica", "reflectors": {
-                                    "LEFT": [[0.2, 0.2, 0.3], [-0.2, 0.2, 0.3], [-0.1, 0.2, 0.36]]}},
-                                "groups": {"by": "measured", "vx_edges": [0.1, 0.5], "vtheta_edges": [-1, 1]}})  # fmt: skip
+                                    "LEFT": [[0.2, 0.2, 0.3], [-0.2, 0.2, 0.3], [-0.1, 0.2, 0.36]]}}})  # fmt: skip
     with pytest.raises(JouError, match="pose reference"):
         leg_tracks(straight_bag, triplets)
     with pytest.raises(ValueError, match="odometry"):

@@ -66,7 +66,8 @@ def params(tmp_path_factory):
     files = {}
     for node in ("diff_drive_controller", "robot_localization"):
         files[node] = d / f"{node}.yaml"
-        assert main(["rosparam", str(PUBLISHED_MODEL), "--for", node, "--ros", "2", "--out", str(files[node])]) == 0
+        topic = ["--topic", "/jackal_velocity_controller/odom"] if node == "robot_localization" else []  # not its own output
+        assert main(["rosparam", str(PUBLISHED_MODEL), "--for", node, "--ros", "2", *topic, "--out", str(files[node])]) == 0
     return files
 
 

@@ -195,6 +195,14 @@ class Setup:
         """The leg length the statistics and the model refer to (m)."""
         return float(self.legs.length)
 
+    @property
+    def bins(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """``(vx_edges, vtheta_edges)`` when the groups are bins of measured velocity, else None: a
+        model fitted on them holds over its groups' bins, not only at their centres
+        (:func:`jou_lib.models.ros_covariance.fitted_range`)."""
+        g = self.groups
+        return (g.vx_edges, g.vtheta_edges) if g.by == "measured" else None
+
     def where(self, key: str = "") -> str:
         """The place of an error about this setup's ``key``."""
         src = self.source or f"setup {self.name}"
@@ -270,6 +278,8 @@ def _topics(doc: Any, where: str) -> Topics:
     _check_keys(doc, ROLES, f"{where}topics.")
     if "odom_filtered" not in doc:
         raise JouError(f"{where}topics.odom_filtered", "missing (the odometry under test is required)")
+    if doc["odom_filtered"] is None:  # the other roles may be null (not recorded); this one may not
+        raise JouError(f"{where}topics.odom_filtered", "expected a topic name, got null (the odometry under test is required)")
     kw = {role: _string(doc[role], f"{where}topics.{role}") for role in ROLES if doc.get(role) is not None}
     return Topics(**kw)
 
@@ -302,6 +312,8 @@ def _triplet_reference(doc: Mapping, where: str) -> TripletReference:
 
 #: A clock rate further than this from 1 is refused (as :data:`jou_lib.pipeline.clock.MAX_RATE_ERROR`).
 MAX_CLOCK_RATE_ERROR = 0.2
+#: A stated clock offset beyond this (s) moves every stamp out of int64 nanoseconds (±9.22e9 s).
+MAX_CLOCK_OFFSET_S = 9.2e9
 
 
 def _auto(value: Any) -> bool:
@@ -329,6 +341,9 @@ def _pose_reference(doc: Mapping, where: str) -> PoseReference:
         if isinstance(off, str):
             raise JouError(f"{where}reference.clock_offset", f"expected a number of seconds or 'auto', got {off!r}")
         offset = _number(off, f"{where}reference.clock_offset")
+        if abs(offset) > MAX_CLOCK_OFFSET_S:
+            raise JouError(f"{where}reference.clock_offset", f"must lie within ±{MAX_CLOCK_OFFSET_S:.3g} s (stamps are int64 "
+                                                             f"nanoseconds: ±292 years), got {off!r}")  # fmt: skip
     search = 5.0
     if "clock_search" in doc:
         if offset is not None:
@@ -404,6 +419,28 @@ def _tracker(doc: Any, where: str) -> NDArray[np.float64]:
     return T
 
 
+def _check_combination(reference, has_legs: bool, legs: LegRule, groups: GroupRule, where: str) -> None:
+    """The reference kinds, leg splits and groupings that go together (the module docstring):
+    triplets are measured at the stops only, so their legs run from one measurement to the next and
+    their groups are the commands; a pose reference streams samples, so its legs are cut by distance."""
+    if isinstance(reference, TripletReference):
+        if legs.split == "distance":
+            raise JouError(f"{where}legs.split", "distance cuts legs along the reference's path, and triplets are measured "
+                                                 "only at the stops (the path between two is unknown): use split: events")  # fmt: skip
+        if groups.by == "measured":
+            raise JouError(f"{where}groups.by", "measured bins the reference's mean velocity over a leg, and triplets are "
+                                                "measured only at the stops: the time between two measurements includes the "
+                                                "standstills (and the chord is not the path), so it is not the robot's "
+                                                "velocity; record topics.cmd_vel and group by command")  # fmt: skip
+        return
+    if not has_legs:
+        raise JouError(f"{where}legs", "missing: a pose reference needs legs: {split: distance, length: D0} (m)")
+    if legs.split == "events":
+        raise JouError(f"{where}legs.split", "events cuts a leg between consecutive reference messages, and a pose "
+                                             "reference streams samples (every leg would last one sample period): use "
+                                             "split: distance")  # fmt: skip
+
+
 def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     """A :class:`Setup` from the mapping of a setup file; errors name ``source`` and the key."""
     where = f"{source}: "
@@ -420,6 +457,7 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     tracker = _tracker(doc["vive"], where) if "vive" in doc else None
     if groups.by == "command" and topics.cmd_vel is None:
         raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
+    _check_combination(reference, "legs" in doc, legs, groups, where)
     return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
                  tracker_in_base=tracker, source=source)  # fmt: skip
 

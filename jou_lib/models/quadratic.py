@@ -41,6 +41,7 @@ __all__ = [
     "THESIS_D0_M",
     "THESIS_SPEED_M_S",
     "curvature",
+    "bin_range",
     "side_speeds",
     "design_matrix",
     "fit_quadratic",
@@ -84,6 +85,17 @@ def curvature(vx: ArrayLike, vtheta: ArrayLike) -> NDArray[np.float64]:
     with np.errstate(divide="ignore", invalid="ignore"):
         k = vtheta / vx
     return np.where((vx == 0) & (vtheta == 0), 0.0, k) + 0.0
+
+
+def bin_range(value: float, edges) -> tuple[float, float] | None:
+    """The bin ``[lo, hi)`` of ``edges`` (increasing; the last bin closed) holding ``value``, or None
+    outside them: the binning of ``groups.by: measured`` (:mod:`jou_lib.pipeline.legs`)."""
+    e = [float(x) for x in edges]
+    v = float(value)
+    if not (len(e) >= 2 and e[0] <= v <= e[-1]):
+        return None
+    i = min(int(np.searchsorted(e, v, side="right")) - 1, len(e) - 2)
+    return e[i], e[i + 1]
 
 
 def side_speeds(groups: Iterable[GroupStats], side: str) -> tuple[float, ...]:
@@ -170,6 +182,32 @@ class SideFit:
         by :func:`fit_model`); None when no vx is recorded."""
         return float(np.median(np.abs(self.vx))) if len(self.vx) else None
 
+    def binned_range(self, variable: str, vx_edges, vtheta_edges) -> tuple[float, float] | None:
+        """The range of the variable the side's legs covered when its groups are bins of measured
+        velocity (``groups.by: measured``, :mod:`jou_lib.pipeline.legs`): a group at a bin's centre
+        stands for legs anywhere in that bin, so the range runs from the lowest bin's lower edge to
+        the highest bin's upper edge (:func:`bin_range`) — not from centre to centre, which a robot
+        driven at the edge of its range leaves with its own noise and drift. A group whose point lies
+        in no bin (a model of another setup) counts with its point; None when nothing is recorded."""
+        pts = self.points(variable)
+        if not pts:
+            return None
+        lows, highs = [], []
+        for i, pt in enumerate(pts):
+            lo = hi = float(pt)
+            bt = bin_range(self.vtheta[i], vtheta_edges)
+            if variable == "vtheta":
+                if bt is not None:
+                    lo, hi = bt
+            elif len(self.vx) == len(self.vtheta):
+                bx = bin_range(self.vx[i], vx_edges)
+                if bt is not None and bx is not None and (bx[0] > 0 or bx[1] < 0):  # κ bounded: vx keeps its sign
+                    ks = [v / x for v in bt for x in bx]
+                    lo, hi = min(ks), max(ks)
+            lows.append(min(lo, float(pt)))
+            highs.append(max(hi, float(pt)))
+        return min(lows), max(highs)
+
 
 @dataclass(frozen=True)
 class QuadraticModel:
@@ -208,10 +246,15 @@ class QuadraticModel:
             return curvature(vx, vtheta)
         return np.broadcast_arrays(np.asarray(vx, dtype=float), np.asarray(vtheta, dtype=float))[1] + 0.0
 
-    def fitted_range(self, vx: float) -> tuple[float, float] | None:
+    def fitted_range(self, vx: float, bins: tuple | None = None) -> tuple[float, float] | None:
         """The range of the model's variable (vθ in rad/s, κ in 1/m) the side of ``vx`` was fitted
-        on; None when the side records none."""
-        pts = self.side(vx).points(self.variable)
+        on: from its groups' lowest to their highest value, or with ``bins`` (``(vx_edges,
+        vtheta_edges)`` of a setup that groups by measured velocity) the bins' edges around them
+        (:meth:`SideFit.binned_range`); None when the side records none."""
+        side = self.side(vx)
+        if bins is not None:
+            return side.binned_range(self.variable, *bins)
+        pts = side.points(self.variable)
         return (float(min(pts)), float(max(pts))) if pts else None
 
     def speed(self, vx: float) -> float:

@@ -241,18 +241,20 @@ def model_argument(model, vx: ArrayLike, vtheta: ArrayLike) -> NDArray[np.float6
     return np.broadcast_arrays(np.asarray(vx, dtype=float), np.asarray(vtheta, dtype=float))[1] + 0.0
 
 
-def fitted_range(model, vx: float) -> tuple[float, float] | None:
+def fitted_range(model, vx: float, bins: tuple | None = None) -> tuple[float, float] | None:
     """The range of the model's variable the side of ``vx`` was fitted on: vθ (rad/s) for a vθ model,
     κ (1/m) for a curvature model (:func:`model_argument` gives a message's value).
 
     A quadratic model's side lists its groups (MODEL.yaml ``vtheta``, and ``vx`` for κ); a physical
     model (or a quadratic one written without them) stores none: ``None`` (not checked). The side
-    must exist (:func:`has_side`).
+    must exist (:func:`has_side`). ``bins``: the ``(vx_edges, vtheta_edges)`` of a setup that groups
+    by measured velocity; each group then stands for its bin, and the range runs over the bins'
+    edges (:meth:`jou_lib.models.quadratic.SideFit.binned_range`).
     """
     if is_physical(model):
         return None
     if isinstance(model, QuadraticModel):
-        return model.fitted_range(vx)
+        return model.fitted_range(vx, bins)
     side = model.side(vx) if hasattr(model, "side") else (model.forward if vx >= 0 else model.backward)
     vts = tuple(getattr(side, "vtheta", ()) or ())
     if not vts:

@@ -138,6 +138,7 @@ def annotation_covariances(
     reference_speed: float | None = None,
     include_mean: bool = False,
     unused_variance: float = UNUSED_VARIANCE,
+    bins: tuple | None = None,
 ) -> Annotation:
     """The pose and twist covariances of each odometry message (module docstring), from tables.
 
@@ -163,6 +164,10 @@ def annotation_covariances(
         Write ``Σ + ē ēᵀ`` (the second moment about the uncorrected pose) instead of Σ.
     unused_variance : float
         The variance of z, roll, pitch and their rates.
+    bins : (vx_edges, vtheta_edges), optional
+        The bins of a setup that groups by measured velocity (:attr:`jou_lib.io.setup.Setup.bins`): the
+        fitted range is then the bins' edges around the model's groups
+        (:func:`jou_lib.models.ros_covariance.fitted_range`), not their centres.
 
     Returns
     -------
@@ -189,7 +194,7 @@ def annotation_covariances(
     # mapped to the model's speed: jou apply's rule
     vx_m, vt_m, _ = model_velocities(model, t, filt["stamp_ns"].to_numpy(np.int64), poses, cmd, reference_speed)
     on_side = has_side(model, vx_m)
-    ranges = {side: fitted_range(model, v) if bool(has_side(model, v)) else None for side, v in zip(SIDES, (1.0, -1.0))}
+    ranges = {side: fitted_range(model, v, bins) if bool(has_side(model, v)) else None for side, v in zip(SIDES, (1.0, -1.0))}
     fw, bw = ranges["forward"] or (-np.inf, np.inf), ranges["backward"] or (-np.inf, np.inf)
     lo = np.where(vx_m >= 0, fw[0], bw[0])
     hi = np.where(vx_m >= 0, fw[1], bw[1])
@@ -338,6 +343,7 @@ def annotate_bag(
     ann = annotation_covariances(
         model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables[tp.cmd_vel] if command else None,
         scaling=scaling, update_distance=update_distance, reference_speed=reference_speed, include_mean=include_mean,
+        bins=setup.bins,
     )  # fmt: skip
     if ann.counts["missing_side"]:
         side = "backward (vx < 0)" if "backward" not in getattr(model, "sides", SIDES) else "forward (vx >= 0)"

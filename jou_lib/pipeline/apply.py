@@ -302,7 +302,7 @@ def apply_model(
     if apply:
         side_note = missing_side_note(model, vx_m)
         notes = ([side_note] if side_note else []) + _range_notes(model, vx_m, vt_m, moving & on_side,
-                                                                  "commanded" if command else "measured")  # fmt: skip
+                                                                  "commanded" if command else "measured", setup.bins)  # fmt: skip
     df = pd.DataFrame(out_rows, columns=list(POSES_COLUMNS))
     df["stamp_ns"] = filt["stamp_ns"].to_numpy(np.int64)
     df = df.astype({"applied": bool, "update": bool})
@@ -314,10 +314,12 @@ def apply_model(
     return df
 
 
-def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray, how: str = "commanded") -> list[str]:
+def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray, how: str = "commanded",
+                 bins: tuple | None = None) -> list[str]:  # fmt: skip
     """Where a quadratic model is applied outside the values of its variable (vθ, or κ) it was fitted
     on (its extrapolation); ``moving`` selects the poses to check (on a side the model has); ``how``:
-    whether the velocities are ``'commanded'`` or ``'measured'``."""
+    whether the velocities are ``'commanded'`` or ``'measured'``; ``bins``: a measured setup's bins
+    (the range over their edges, :func:`jou_lib.models.ros_covariance.fitted_range`)."""
     if not isinstance(model, QuadraticModel):
         return []
     notes = []
@@ -326,7 +328,7 @@ def _range_notes(model, vx_m: np.ndarray, vt_m: np.ndarray, moving: np.ndarray, 
     for side, sel in (("forward", moving & (vx_m >= 0)), ("backward", moving & (vx_m < 0))):
         if not sel.any():
             continue
-        rng = fitted_range(model, 1.0 if side == "forward" else -1.0)
+        rng = fitted_range(model, 1.0 if side == "forward" else -1.0, bins)
         used = model_argument(model, vx_m[sel], vt_m[sel])
         if rng is None:
             what = "commands" if how == "commanded" else "measured velocities"

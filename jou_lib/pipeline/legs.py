@@ -193,6 +193,13 @@ STEP_BACK_S = 0.05
 GAP_S = 0.5
 GAP_MOVE_M = 0.005
 GAP_MOVE_RAD = 0.01
+#: A position (m) beyond this from the origin of its frame is no measurement (no place on Earth is
+#: that far from any origin: UTM northings stay below 1e7 m): such a sample of a pose reference or
+#: of an odometry is dropped like a non-finite one, and reported.
+MAX_POSITION_M = 1e8
+#: At most this many legs per bag (a 1-hour run at 1 m/s in 0.5 m legs is 7200): a leg length far
+#: below the reference's own resolution would otherwise cut a leg at every sample.
+MAX_LEGS_PER_BAG = 100_000
 #: The path of a pose reference is accumulated over chords of at least this many times its
 #: position noise (and at least ``legs.min_step``): each chord then adds ``σ²/c`` of noise, a
 #: relative bias ``(σ/c)²`` ≤ 0.25 % (see :func:`path_length`).
@@ -250,6 +257,13 @@ def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, w
         first = int(np.flatnonzero(~finite)[0])
         notes.append(f"{where}: {int((~finite).sum())} non-finite {what} sample(s) dropped (the first: sample {first + 1}, "
                      f"stamp {int(t[first])} ns); the legs around them are kept")  # fmt: skip
+    far = finite & ~_plausible(pose)
+    if far.any():
+        first = int(np.flatnonzero(far)[0])
+        notes.append(f"{where}: {int(far.sum())} {what} sample(s) beyond {MAX_POSITION_M:g} m (MAX_POSITION_M: no "
+                     f"measurement) dropped (the first: sample {first + 1}, stamp {int(t[first])} ns, position "
+                     f"{float(np.max(np.abs(pose[first, :2]))):.3g} m); the legs around them are kept")  # fmt: skip
+    finite &= ~far
     t, pose = t[finite], pose[finite]
     if len(t) == 0:
         return []
@@ -271,6 +285,12 @@ def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, w
     if repeats:
         notes.append(f"{where}: {repeats} repeated {what} stamp(s) counted once (the first sample kept)")
     return parts
+
+
+def _plausible(pose: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Samples whose position lies within :data:`MAX_POSITION_M` (NaN compares False)."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.abs(pose[:, :2]) <= MAX_POSITION_M, axis=1)
 
 
 def _gaps(t: NDArray[np.int64], pose: NDArray[np.float64], move_m: float, what: str) -> list[tuple[int, int, str]]:
@@ -295,7 +315,7 @@ def _odometry_stream(df: pd.DataFrame, topic: str, bag: str, notes: list[str]) -
     t = df["stamp_ns"].to_numpy(np.int64)
     pose = p(_planar(df)) if len(df) else np.zeros((0, 3))
     where = f"{bag}: {topic}"
-    finite = np.all(np.isfinite(pose), axis=1)
+    finite = np.all(np.isfinite(pose), axis=1) & _plausible(pose)
     breaks = [(int(x), int(x), f"a non-finite odometry sample ({topic}) at {int(x)} ns") for x in t[~finite]]
     parts = _clean_stream(t, pose, where, "odometry", notes)
     if not parts:
@@ -410,7 +430,12 @@ def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) ->
     def mapped(k: int, t: NDArray[np.int64], model) -> NDArray[np.int64]:
         if model is not None:
             return model.to_odometry(t)
-        return apply_clock(t, int(round(ref.clock_offset * 1e9)), ref.clock_rate, int(t[0]))
+        off = int(round(ref.clock_offset * 1e9))
+        span = (int(t[0]) + off, int(t[-1]) + off)  # Python ints: an overflow is seen, not wrapped
+        if not all(-(2**63) <= x < 2**63 for x in span):
+            raise JouError(setup.where("reference.clock_offset"), f"{ref.clock_offset:+g} s moves {where}'s stamps "
+                                                                  f"({int(t[0])} … {int(t[-1])} ns) outside int64 nanoseconds")  # fmt: skip
+        return apply_clock(t, off, ref.clock_rate, int(t[0]))
 
     body_in_base = ref.body_in_base
     undetermined: tuple[str, ...] = ()
@@ -938,15 +963,24 @@ def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
     n = len(ref.t_ns)
     if setup.legs.split == "events":
         return [(k - 1, k) for k in range(1, n)]
+    if setup.legs.length <= ref.step_m:
+        raise JouError(setup.where("legs.length"), f"{setup.legs.length:g} m is not longer than the chords the reference's "
+                                                   f"path is measured over ({ref.step_m * 1e3:.3g} mm: {CHORD_NOISE_FACTOR:g} × "
+                                                   f"its noise, or legs.min_step): a leg's length would not be measured")  # fmt: skip
     idx, s, _ = reference_path(ref, setup)
     if len(idx) < 2:
         return []
     out, a = [], 0
     while True:
         target = s[a] + setup.legs.length
-        b = int(np.searchsorted(s, target - 1e-12, side="left"))  # the first sample reaching the length
+        # the first sample reaching the length (1e-12 m of round-off), and always a later one
+        b = max(a + 1, int(np.searchsorted(s, target - 1e-12, side="left")))
         if b >= len(idx):
             break
+        if len(out) >= MAX_LEGS_PER_BAG:
+            raise JouError(setup.where("legs.length"), f"{setup.legs.length:g} m cuts this bag's {s[-1] - s[0]:.4g} m of "
+                                                       f"reference path into more than {MAX_LEGS_PER_BAG} legs "
+                                                       f"(MAX_LEGS_PER_BAG): refused")  # fmt: skip
         out.append((int(idx[a]), int(idx[b])))
         a = b
     return out

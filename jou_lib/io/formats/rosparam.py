@@ -61,6 +61,7 @@ def rosparam_dict(
     reference_speed: float | None = None,
     namespace: str = ROSPARAM_NAMESPACE,
     setup: Setup | str | os.PathLike | None = None,
+    source: str = "",
 ) -> dict:
     """The model as a ROS-parameter mapping ``{namespace: {...}}`` (keys in the module docstring);
     ``topics`` are the setup's (default: the thesis's Jackal); ``reference_speed`` default: the
@@ -108,10 +109,35 @@ def rosparam_dict(
             else:
                 noise = {"vtheta": [float(v) for v in _GRID]}
                 at = {side: [(sg * v_ref, v) for v in _GRID] for side, sg, v_ref in (("forward", 1.0, speeds[0]), ("backward", -1.0, speeds[1]))}
-            for side in sides:
-                noise[side] = [float(q) for vx, vt in at[side] for q in cov_to_vec(per_metre_noise(model, vx, vt))]
+            with np.errstate(all="ignore"):  # checked below: no raw warning
+                for side in sides:
+                    try:
+                        noise[side] = [float(q) for vx, vt in at[side] for q in cov_to_vec(per_metre_noise(model, vx, vt))]
+                    except (np.linalg.LinAlgError, ValueError, OverflowError):
+                        noise[side] = [math.nan]
             doc["per_metre_noise"] = noise
+    bad = _first_non_finite(doc)
+    if bad is not None:
+        src = source or (getattr(model, "meta", None) or {}).get("source", "model")
+        raise JouError(str(src), f"{bad}: not finite: the model holds absurd values (numbers beyond the doubles' range)")
     return {namespace: doc}
+
+
+def _first_non_finite(doc, key: str = "") -> str | None:
+    """The key (``a/b[2]``) of the first NaN or infinity in a nested mapping of parameters, or None."""
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            bad = _first_non_finite(v, f"{key}/{k}" if key else str(k))
+            if bad is not None:
+                return bad
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            bad = _first_non_finite(v, f"{key}[{i}]")
+            if bad is not None:
+                return bad
+    elif isinstance(doc, float) and not math.isfinite(doc):
+        return key
+    return None
 
 
 def write_rosparam(model, path: str | os.PathLike, **kwargs) -> dict:
