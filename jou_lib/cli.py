@@ -182,8 +182,11 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     if args.jobs is not None and args.jobs < 1:
         raise JouError("--jobs", f"must be >= 1, got {args.jobs}")
     lists = _inputs(args.baglists)
-    _outputs(args.out, inputs=[*args.baglists, *(e.bag for bl in lists for e in bl.entries)])
-    legs = extract_legs(lists, progress=None, salvage=args.salvage, setup=_setup(args), jobs=args.jobs)
+    setup = _setup(args)
+    bags = [e.bag for bl in lists for e in bl.entries]
+    ref_files = [setup.reference.file_for(b) for b in bags] if getattr(setup.reference, "file", None) is not None else []
+    _outputs(args.out, inputs=[*args.baglists, *bags, *ref_files])  # a TUM reference beside a bag is an input too
+    legs = extract_legs(lists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs)
     for note in legs.attrs.get("notes", []):
         _note(f"jou extract: {note}")
     write_legs(legs, args.out)

@@ -89,7 +89,9 @@ def export_tum(
     at = "the Leica messages" if isinstance(setup.reference, TripletReference) else "the reference samples"
     trajectories = reference_trajectories(bag, setup)
     names = [f"{stem}_{n}.tum" for n in trajectories] + ([f"{stem}_corrected.tum"] if poses is not None else [])
-    refuse_inputs([out / n for n in names], [bag])
+    ref = setup.reference
+    reference_file = ref.file_for(bag) if getattr(ref, "file", None) is not None else None  # a TUM reference is an input too
+    refuse_inputs([out / n for n in names], [bag, reference_file])
     with atomic_files(out, f"{stem}.tum") as tmp:  # the files of one bag: all old or all new
         for name, (t, P) in trajectories.items():
             write_tum(tmp / f"{stem}_{name}.tum", t, P, comment=f"{bag.name}: {name} at {at} (jou tum)")
