@@ -65,6 +65,7 @@ __all__ = [
     "Interrupted",
     "interrupt",
     "deferred_interrupts",
+    "raise_swallowed_interrupt",
     "pending_interrupt",
 ]
 
@@ -256,6 +257,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
                 fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path.name, _name_max(path.parent)), suffix=".tmp", dir=path.parent)
             with os.fdopen(fd, mode, **kwargs) as fh:
                 yield fh
+            raise_swallowed_interrupt()
             os.chmod(tmp, 0o666 & ~user_umask())
             os.replace(tmp, path)
         except BaseException as exc:
@@ -315,6 +317,7 @@ def publish_folder(tmp: Path, out: str | os.PathLike, names: Sequence[str]) -> N
     for n in names:
         if (out / n).is_dir():
             raise JouError(str(out / n), "is a folder; cannot replace it by a file")
+    raise_swallowed_interrupt()
     try:
         with deferred_interrupts():
             if out.is_dir() and not any(out.iterdir()):
@@ -403,12 +406,21 @@ def interrupt(signum: int, frame=None) -> None:
     global _TAKEN
     if _TAKEN:
         return
+    if not _PENDING:  # also when raised: an Interrupted that code swallows still ends the command
+        _PENDING.append(signum)
     if _DEFER:
-        if not _PENDING:
-            _PENDING.append(signum)
         return
     _TAKEN = True
     raise Interrupted(signum)
+
+
+def raise_swallowed_interrupt() -> None:
+    """Raise :class:`Interrupted` again if a signal was taken but the command goes on: the handler
+    runs wherever the main thread is, and in a finaliser or a library's ``except BaseException`` its
+    exception is lost. Called before an output is published, so such a run ends interrupted with
+    nothing written, not with exit 0."""
+    if _TAKEN and _PENDING and not _DEFER:
+        raise Interrupted(_PENDING[0])
 
 
 def reset_interrupts() -> None:
@@ -434,7 +446,7 @@ def deferred_interrupts() -> Iterator[None]:
     finally:
         _DEFER -= 1
     if not _DEFER and _PENDING and not _TAKEN:
-        signum = _PENDING.pop()
+        signum = _PENDING[0]
         _TAKEN = True
         raise Interrupted(signum)
 

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -1261,18 +1262,76 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
     return _BagResult(legs, skip, notes, ref.side, tracks)
 
 
-def _worker_init() -> None:
-    """A worker process reads with one thread: the processes already share the CPUs."""
+#: The worker's record of the bags it starts: ``_STARTED[i]`` is the pid of the worker that took bag i.
+_STARTED = None
+#: The signals a worker leaves to its parent (module :mod:`jou_lib.cli`: they end ``jou`` cleanly).
+_PARENT_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+def _worker_init(started=None, tmp_root: str | None = None) -> None:
+    """A worker process reads with one thread (the processes already share the CPUs) and leaves the
+    signals to its parent: it starts with them blocked (:func:`extract_legs` forks it so), ignores
+    SIGINT (a Ctrl-C reaches the whole process group; the parent ends its workers), and dies at once
+    of SIGTERM and SIGHUP (the parent reports which bag it was reading, :func:`_broken_pool_error`).
+    ``started``: the shared array in which it writes its pid at the index of each bag it takes;
+    ``tmp_root``: the parent's temporary folder, where a salvaged bag is written (the parent removes
+    it whatever becomes of the worker)."""
+    import signal
+
     from ..io.bags import fast
 
+    global _STARTED
     fast.FAST_THREADS = 1
+    _STARTED = started
+    if tmp_root is not None:
+        tempfile.tempdir = tmp_root
+    sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+    for sig in sigs:
+        signal.signal(sig, signal.SIG_IGN if sig == signal.SIGINT else signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
 
 
 def _run_bag(args: tuple) -> _BagResult | JouError:
+    index, *work = args
+    if _STARTED is not None:
+        _STARTED[index] = os.getpid()
     try:
-        return _bag_legs(*args)
+        return _bag_legs(*work)
     except JouError as err:  # returned, not raised: the first error in input order is the one reported
         return err
+
+
+def _broken_pool_error(work: list, done: int, procs: dict, started) -> JouError:
+    """The one-line error of a worker process that died (killed: SIGKILL, SIGTERM, the OOM killer):
+    the bag it was reading (from ``started``) and how it ended; ``done``: the bags already taken."""
+    import signal
+
+    how = {}
+    for pid, proc in procs.items():
+        proc.join(timeout=5)
+        code = proc.exitcode
+        if code is not None and code != 0:
+            how[pid] = f"killed by {signal.Signals(-code).name}" if code < 0 and -code in signal.valid_signals() else f"exit status {code}"
+    pids = [started[i] for i in range(len(work))]
+    dead = [i for i in range(done, len(work)) if pids[i] in how]
+    i = dead[0] if dead else done
+    bag = work[i][1].bag
+    cause = how.get(pids[i]) or next(iter(how.values()), "it ended without a result")
+    what = "the worker process reading it" if dead else "a worker process (before it took this bag)"
+    return JouError(str(bag), f"{what} died ({cause}); nothing written")
+
+
+def _results(work: list, results, procs: dict, started):
+    """``zip(work, results)``, a worker process that died becoming the one-line error naming its bag."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    it = iter(results)
+    for k, item in enumerate(work):
+        try:
+            res = next(it)
+        except BrokenProcessPool:
+            raise _broken_pool_error(work, k, procs, started) from None
+        yield item, res
 
 
 def default_jobs() -> int:
@@ -1423,15 +1482,33 @@ def extract_legs(
     notes: list[str] = []
     lists = _unique_baglists(lists, notes)
     work = _unique_bags(lists, notes)
-    args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for bl, entry in work]
+    args = [(i, entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for i, (bl, entry) in enumerate(work)]
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
-    if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
-        results = pool.map(_run_bag, args)
-    else:
-        pool = None
+    procs: dict = {}
+    started = pool = tmp_root = None
+    if jobs <= 1:
         results = map(_run_bag, args)
+    else:
+        import multiprocessing
+        import signal
+
+        started = multiprocessing.Array("q", len(args), lock=False)  # the pid of the worker that took each bag
+        if salvage:
+            tmp_root = tempfile.mkdtemp(prefix="jou-salvage-")
+        sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+        # the workers are forked with the signals blocked (they unblock them once their own handlers are
+        # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes below
+        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+        try:
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(started, tmp_root))
+            # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
+            # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
+            futures = [pool.submit(_run_bag, a) for a in args]
+            procs = dict(pool._processes or {})  # the workers, to end them with the parent and to tell how one died
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
+        results = (f.result() for f in futures)
     if progress:
         from tqdm import tqdm
 
@@ -1448,8 +1525,11 @@ def extract_legs(
 
     tracks: list[LegTrack] = []
     no_raw = setup.topics.odom_raw is None
+    done = 0  # bags whose result was taken
+    finished = False
     try:
-        for (bl, entry), res in zip(work, results):
+        for (bl, entry), res in _results(work, results, procs, started):
+            done += 1
             if isinstance(res, JouError):
                 raise res
             blname = bl.path.name if bl.entries[0].line else ""
@@ -1488,9 +1568,15 @@ def extract_legs(
                 rows.append({"trajectory": title_of(bl), "side": side, "baglist": blname, "loop": loop, **leg})
                 if return_tracks:
                     tracks.append(track_of[leg["leg"]])
+        finished = True
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            if not finished:  # an error or a signal: the workers end with the parent, now (they hold no output)
+                for proc in procs.values():
+                    proc.kill()
+            pool.shutdown(wait=True)  # not cancel_futures (see above): once the workers are gone, the pool marks them broken
+        if tmp_root is not None:
+            shutil.rmtree(tmp_root, ignore_errors=True)
     if no_raw:
         notes.append(f"{setup.where('topics')}: no odom_raw: the IMU-state rule (§7) cannot be applied, every leg counts as imu_ok")
     if not rows:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ...errors import JouError
 from ..common import (
-    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, refuse_inputs,
+    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, raise_swallowed_interrupt, refuse_inputs,
     remove_empty_folders, user_umask,
 )  # fmt: skip
 from .codecs import SUPPORTED_MSGTYPES
@@ -118,6 +118,7 @@ def export_bag(
             else:
                 pa_csv.write_csv(table, tmp)
             os.chmod(tmp, 0o666 & ~user_umask())
+        raise_swallowed_interrupt()
         with deferred_interrupts():  # all files or none: an interrupt waits for the renames
             for tmp, target in temps:
                 os.replace(tmp, target)

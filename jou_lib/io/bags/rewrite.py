@@ -45,6 +45,7 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlu
 from rosbags.typesys import Stores, get_typestore
 
 from ...errors import JouError
+from ..common import raise_swallowed_interrupt
 from .common import _NS, _unreadable
 from .fast import _chunk_layout, _read_ros1_index
 from .mcap import faithful_mcap_writer, read_mcap_summary
@@ -179,6 +180,7 @@ def rewrite_bag(
     tmp = tmpdir / dst.name
     try:
         report = _copy(src, tmp, storage, edits, given_src)
+        raise_swallowed_interrupt()
         if dst.is_dir():  # a ROS2 bag folder being replaced: move it aside, put it back on failure
             old = tmpdir / ".replaced"
             os.replace(dst, old)

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from ..common import check_output, os_reason, temporary_folder, user_umask
+from ..common import check_output, os_reason, raise_swallowed_interrupt, temporary_folder, user_umask
 from .codecs import _CODECS, _Q, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
 
@@ -215,6 +215,7 @@ def write_bag(
                     msg = _template(ts, mt, frame_id, child)
                     plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
                 _write_interleaved(writer, ts, plans)
+            raise_swallowed_interrupt()
             os.chmod(tmp, 0o666 & ~user_umask())
             os.replace(tmp, path)
         except (Ros1WriterError, OSError) as err:
