@@ -350,6 +350,15 @@ def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _cmd_import(args: argparse.Namespace) -> str:
+    import numpy as np
+
+    # huge values in a log overflow on the way: computed quietly, refused where the bag's tables are
+    # checked (jou_lib.importers._outputs.check_tables): a one-line error, never a raw warning
+    with np.errstate(all="ignore"):
+        return _import(args)
+
+
+def _import(args: argparse.Namespace) -> str:
     from .importers._outputs import check_import_outputs
 
     kind = args.source

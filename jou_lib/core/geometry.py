@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from .detlinalg import det, matmul, svd
 
 __all__ = [
+    "MAX_POSITION_M",
     "QUATERNION_TOLERANCE",
     "unit_quaternions",
     "se2",
@@ -266,6 +267,11 @@ def yaw_from_quaternion(qx: ArrayLike, qy: ArrayLike, qz: ArrayLike, qw: ArrayLi
 #: A quaternion whose norm differs from 1 by up to this is a rotation written with rounding (and is
 #: normalised); beyond it, it is not a rotation (a scaled or zeroed one turns the heading).
 QUATERNION_TOLERANCE = 0.01
+
+#: A position (m) beyond this from the origin of its frame is no measurement: no place on Earth is that
+#: far from any origin (UTM northings stay below 1e7 m, the Earth's centre is 6.4e6 m away). The
+#: pipeline drops such a sample of a reference or an odometry (reported); an importer refuses it.
+MAX_POSITION_M = 1e8
 
 
 def unit_quaternions(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.int64]]:

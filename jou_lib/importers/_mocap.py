@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from ..core.geometry import MAX_POSITION_M
 from ..errors import JouError
 
 __all__ = ["MocapTrack", "UP_AXES", "QUATERNION_NORM_TOLERANCE", "to_z_up", "planar", "pose_table", "unit_quaternions"]
@@ -66,6 +67,18 @@ class MocapTrack:
     missing: int
     notes: list[str] = field(default_factory=list)
     lines: NDArray[np.int64] | None = None
+
+    def __post_init__(self) -> None:
+        """A position that is not finite or lies beyond :data:`~jou_lib.core.geometry.MAX_POSITION_M` is
+        no measurement: refused, naming the line (the pipeline would drop it; an import refuses)."""
+        pos = np.asarray(self.position_m, dtype=float)
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(~np.all(np.abs(pos) <= MAX_POSITION_M, axis=1)) if pos.ndim == 2 and len(pos) else []
+        if len(bad):
+            i = int(bad[0])
+            where = f"{self.path}:{int(self.lines[i])}" if self.lines is not None and len(self.lines) > i else self.path
+            raise JouError(where, f"{self.object}: position {pos[i].tolist()} m: {'not finite' if not np.all(np.isfinite(pos[i])) else f'beyond {MAX_POSITION_M:g} m (MAX_POSITION_M)'}: "
+                                  f"not a measurement ({len(bad)} such frame(s))")  # fmt: skip
 
 
 #: The Y-up world turned into a Z-up one: +90° about X (Y → Z, Z → −Y).

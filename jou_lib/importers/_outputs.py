@@ -21,7 +21,7 @@ from pathlib import Path
 from ..errors import JouError
 from ..io.common import check_output, deferred_interrupts, publish_folder, refuse_inputs, temporary_folder
 
-__all__ = ["check_import_outputs", "write_import_outputs"]
+__all__ = ["check_import_outputs", "check_tables", "write_import_outputs"]
 
 
 def _same(a: Path, b: Path) -> bool:
@@ -54,6 +54,31 @@ def check_import_outputs(
             raise JouError(os.fspath(setup_out), f"is also the bag's output (--out {os.fspath(out_bag)}); give the setup another name")
         outputs.append(setup_out)
     refuse_inputs(outputs, list(inputs))
+
+
+def check_tables(topics: dict, source: str | os.PathLike) -> None:
+    """Every number a bag would hold is finite, and every position within
+    :data:`~jou_lib.core.geometry.MAX_POSITION_M`: else a :class:`JouError` naming ``source`` (the input),
+    the topic, the column and the message. ``topics``: topic → (msgtype, table), as
+    :func:`jou_lib.io.bags.write_bag` takes them. (Huge values in an input are computed with
+    the floating-point warnings silenced; this is where they are refused.)"""
+    import numpy as np
+
+    from ..core.geometry import MAX_POSITION_M
+
+    for topic, (_, df) in topics.items():
+        for col in df.columns:
+            if col in ("stamp_ns", "time_ns") or df[col].dtype.kind not in "fiu":
+                continue
+            v = df[col].to_numpy(dtype=float)
+            limit = MAX_POSITION_M if col in ("x", "y", "z") else np.inf
+            with np.errstate(invalid="ignore"):
+                bad = np.flatnonzero(~(np.abs(v) <= limit) | ~np.isfinite(v))
+            if len(bad):
+                k = int(bad[0])
+                why = "not finite" if not np.isfinite(v[k]) else f"beyond {MAX_POSITION_M:g} m (MAX_POSITION_M)"
+                raise JouError(os.fspath(source), f"{topic}: {col} of message {k + 1} is {v[k]:.3g}: {why}; the input holds "
+                                                  f"absurd values (or the options scale it so: --radius, --ticks-per-rev, units)")  # fmt: skip
 
 
 def write_import_outputs(

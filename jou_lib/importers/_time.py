@@ -190,5 +190,5 @@ def column_stamps(
     a = np.asarray(stamps, dtype=object)
     bad = [i for i, s in enumerate(stamps) if not 0 <= s < _ROS1_MAX_S * 1_000_000_000]
     if bad:
-        raise JouError(where_row[bad[0]], f"{column} {values[bad[0]]} is {stamps[bad[0]] * 1e-9:.6g} s, outside the ROS1 time range [0, 2**32 s)")
+        raise JouError(where_row[bad[0]], f"{column} {values[bad[0]]} is {Decimal(stamps[bad[0]]).scaleb(-9):.6g} s, outside the ROS1 time range [0, 2**32 s)")
     return np.asarray(a.astype(np.int64), dtype=np.int64), note

@@ -201,7 +201,11 @@ def read_motive_csv(
     if len(vals) < 2:
         raise JouError(where, f"rigid body {object_name!r} is tracked in {len(vals)} frame(s) ({missing} without it)")
     a = np.asarray(vals, dtype=float)
-    t_ns = np.asarray([decimal_ns(t, 1_000_000_000) for t, i in stamps if i is not None], dtype=np.int64)
+    t_list = [decimal_ns(t, 1_000_000_000) for t, i in stamps if i is not None]
+    far = [k for k, t in enumerate(t_list) if not -(2**63) <= t < 2**63]
+    if far:
+        raise JouError(f"{where}:{lines[far[0]]}", f"Time {float(stamps[far[0]][0]):.6g} s is outside int64 nanoseconds (±292 years): not a take's time")
+    t_ns = np.asarray(t_list, dtype=np.int64)
     rows_where = [f"{where}:{ln}" for ln in lines]
     if order is None:
         q = unit_quaternions(a[:, :4], rows_where, f"rigid body {object_name!r}")

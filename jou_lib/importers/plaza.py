@@ -51,7 +51,7 @@ from ..pipeline.clock import ClockAlignment, estimate_clock_offset
 from ..core.ekf import unwrap_yaw
 from ..errors import JouError
 from ..core.geometry import quaternion_from_yaw
-from ._outputs import check_import_outputs, write_import_outputs
+from ._outputs import check_import_outputs, check_tables, write_import_outputs
 from .arcs import integrate_arcs
 from .setup_yaml import pose_setup, write_setup
 
@@ -412,5 +412,6 @@ def import_plaza(
         setup_path = Path(setup_out)
         write_setup_of = lambda p: write_setup(p, setup, header=header)  # noqa: E731
     # the bag and its setup: both new, or (on any failure) both as they were
+    check_tables(tables, mat_path)
     write_import_outputs(out_bag, lambda p: write_bag(p, tables, compression=compression), setup_out, write_setup_of)
     return PlazaImport(Path(out_bag), setup_path, align, glitches, facts, notes)

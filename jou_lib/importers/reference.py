@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import JouError
 from ._mocap import UP_AXES, MocapTrack, planar, pose_table, to_z_up
-from ._outputs import write_import_outputs
+from ._outputs import check_tables, write_import_outputs
 
 __all__ = [
     "REFERENCE_TOPIC",
@@ -191,6 +191,7 @@ def write_import(
     compression: str | None = None,
     notes: list[str] | None = None,
     source: str = "jou import",
+    odom_input: str | os.PathLike | None = None,
 ) -> ImportResult:
     """Write the odometry (``/odom``) and the reference (:data:`REFERENCE_TOPIC`) into a bag, and a setup.
 
@@ -205,6 +206,7 @@ def write_import(
     compression : None, 'bz2' or 'lz4'
     notes : the importer's notes so far (extended and returned)
     source : what wrote the files, for the setup's header
+    odom_input : the file the odometry was made from (named when its numbers are absurd)
     """
     from ..io.bags import write_bag
     from .setup_yaml import pose_setup, setup_text
@@ -272,6 +274,9 @@ def write_import(
     elif setup_out is not None:
         raise JouError("--setup-out", "a setup needs a reference in the bag")
 
+    check_tables({odom_topic: topics[odom_topic]}, odom_input if odom_input is not None else out_bag)
+    check_tables({t: v for t, v in topics.items() if t != odom_topic}, tr.path if reference is not None else out_bag)
+
     def _bag(p: Path) -> None:
         write_bag(p, topics, compression=compression)
 
@@ -325,5 +330,6 @@ def import_mocap(
     notes.append(f"{Path(tr.path).name}: {REFERENCE_TOPIC}: {len(ref)} poses, stamped from the export's own zero (t = 0)")
     from ..io.bags import write_bag
 
+    check_tables({REFERENCE_TOPIC: ("geometry_msgs/msg/PoseStamped", ref)}, tr.path)
     write_import_outputs(out_bag, lambda p: write_bag(p, {REFERENCE_TOPIC: ("geometry_msgs/msg/PoseStamped", ref)}, compression=compression))
     return ImportResult(Path(out_bag), None, {REFERENCE_TOPIC: "geometry_msgs/msg/PoseStamped"}, None, notes)

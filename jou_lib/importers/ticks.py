@@ -154,7 +154,13 @@ def _int_cell(cell: str, where: str, column: str) -> int:
         raise JouError(where, f"{column} is not a number ({cell!r})") from None
     if d != d.to_integral_value():
         raise JouError(where, f"{column} is not a whole number of ticks ({cell!r})")
+    if not abs(d) < MAX_TICKS:
+        raise JouError(where, f"{column} {cell.strip()} is beyond any counter (|ticks| < 2^62: a 64-bit counter and its differences)")
     return int(d)
+
+
+#: A tick reading at or beyond this is no counter's (a 64-bit counter and the differences of two readings fit int64).
+MAX_TICKS = 2**62
 
 
 #: Counter widths whose wrap is recognised when no modulus is given (bits).
@@ -358,5 +364,5 @@ def import_ticks(
     )
     return write_import(
         out_bag, odom, reference, setup_out=setup_out, body_in_base=body_in_base, leg_length_m=leg_length_m,
-        compression=compression, notes=notes, source=f"jou import ticks from {Path(ticks_csv).name}",
+        compression=compression, notes=notes, source=f"jou import ticks from {Path(ticks_csv).name}", odom_input=ticks_csv,
     )  # fmt: skip

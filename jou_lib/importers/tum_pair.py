@@ -94,5 +94,5 @@ def import_tum(
         raise JouError(os.fspath(odom_tum), "the velocities between poses are not finite")
     return write_import(
         out_bag, odom, ref, setup_out=setup_out, body_in_base=body_in_base, leg_length_m=leg_length_m,
-        compression=compression, notes=notes, source=f"jou import tum from {Path(odom_tum).name}",
+        compression=compression, notes=notes, source=f"jou import tum from {Path(odom_tum).name}", odom_input=odom_tum,
     )  # fmt: skip

@@ -45,7 +45,7 @@ from ..core.ekf import fuse_odometry, unwrap_yaw
 from ..errors import JouError
 from .kobuki import KOBUKI, MAX_STALE_S, KobukiKinematics, fresh_readings, read_kobuki_csv, wheel_increments, wheel_odometry
 from .navx import navx_imu_table, read_navx_csv
-from ._outputs import check_import_outputs, write_import_outputs
+from ._outputs import check_import_outputs, check_tables, write_import_outputs
 from .setup_yaml import pose_setup, write_setup
 from .vicon import planar_pose, read_vicon_csv, vicon_pose_table
 
@@ -325,6 +325,7 @@ def import_turtlebot(
         setup_path = Path(setup_out)
         write_setup_of = lambda p: write_setup(p, setup, header=header)  # noqa: E731
     # the bag and its setup: both new, or (on any failure) both as they were
+    check_tables(tables, trial_dir)
     write_import_outputs(out_bag, lambda p: write_bag(p, tables, compression=compression), setup_out, write_setup_of)
     return TurtlebotImport(
         bag=Path(out_bag), setup=setup_path, navx_alignment=nav_align, navx_offset_ns=int(nav_offset),

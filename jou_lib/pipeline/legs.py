@@ -82,7 +82,7 @@ from ..errors import JouError
 from ..io.common import os_reason
 from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from ..core.geometry import (
-    compose, layout_mismatch, p, pair_distances, pose_from_triplet, se2, se2_inv, se3_inv, triplet_problem, yaw_from_quaternion,
+    MAX_POSITION_M, compose, layout_mismatch, p, pair_distances, pose_from_triplet, se2, se2_inv, se3_inv, triplet_problem, yaw_from_quaternion,
 )  # fmt: skip
 from ..io.setup import PoseReference, Setup, TripletReference, as_setup
 
@@ -194,10 +194,6 @@ STEP_BACK_S = 0.05
 GAP_S = 0.5
 GAP_MOVE_M = 0.005
 GAP_MOVE_RAD = 0.01
-#: A position (m) beyond this from the origin of its frame is no measurement (no place on Earth is
-#: that far from any origin: UTM northings stay below 1e7 m): such a sample of a pose reference or
-#: of an odometry is dropped like a non-finite one, and reported.
-MAX_POSITION_M = 1e8
 #: At most this many legs per bag (a 1-hour run at 1 m/s in 0.5 m legs is 7200): a leg length far
 #: below the reference's own resolution would otherwise cut a leg at every sample.
 MAX_LEGS_PER_BAG = 100_000
