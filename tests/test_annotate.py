@@ -121,7 +121,7 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
     xy = filt[["x", "y"]].to_numpy()
     dd = np.concatenate([[0.0], np.hypot(*np.diff(xy, axis=0).T)])
     per_m = np.array([vec_to_cov(model.side(v).evaluate(w)[3:]) / model.d0 for v, w in zip(vx_m, vt_m)])
-    S = np.cumsum(per_m * dd[:, None, None], axis=0)
+    S = _floored(np.cumsum(per_m * dd[:, None, None], axis=0), model, vx_m, vt_m)
     yaw = yaw_from_quaternion(*(filt[c].to_numpy() for c in ("qx", "qy", "qz", "qw")))
     c, s = np.cos(yaw), np.sin(yaw)
     J = np.zeros((len(yaw), 3, 3))
@@ -137,13 +137,36 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
     for i in upd[3:6]:
         j = upd[upd < i].max()
         expect = (per_m[j + 1 : i + 1] * dd[j + 1 : i + 1, None, None]).sum(axis=0)
-        np.testing.assert_allclose(reset.pose_robot[i], expect, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(reset.pose_robot[i], _floored(expect[None], model, vx_m[i : i + 1], vt_m[i : i + 1])[0], rtol=1e-9, atol=1e-15)
         assert seg[i] - seg[j] >= 0.15
+    # right after an update the sum restarts from 0: the floor, one message period at 0.5 m/s, holds there
+    k = upd[3] + 1
+    floor = np.diag(_per_metre(model, vx_m[k], vt_m[k])) * 0.5 * 0.02
+    assert np.all(np.diag(reset.pose_robot[k]) >= floor * (1 - 1e-12)) and np.all(floor > 1e-9)
     # include_mean adds ē ēᵀ, ē the model's accumulated mean error (7.2) since the update
     wm = annotation_covariances(model, filt, raw, cmd, update_distance=np.inf, include_mean=True)
     e = np.cumsum(np.array([model.side(v).evaluate(w)[:3] / model.d0 for v, w in zip(vx_m, vt_m)]) * dd[:, None], axis=0)
     np.testing.assert_allclose(wm.mean_error, e, rtol=1e-7, atol=1e-12)
-    np.testing.assert_allclose(wm.pose_robot - ann.pose_robot, np.einsum("ni,nj->nij", e, e), rtol=1e-6, atol=1e-15)
+    late = seg > 0.05  # beyond the floor (which applies to each sum on its own)
+    np.testing.assert_allclose((wm.pose_robot - ann.pose_robot)[late], np.einsum("ni,nj->nij", e, e)[late], rtol=1e-6, atol=1e-15)
+
+
+def _per_metre(model, vx, vt):
+    from jou_lib.models.accumulator import per_metre_noise
+
+    return per_metre_noise(model, vx, vt)
+
+
+def _floored(S, model, vx_m, vt_m, v_ref=0.5, dt=0.02):
+    """The pose covariance's floor (README, issue 20 item 12), spelt out: each planar variance at least
+    the compounded per-metre noise over one message period at the model's speed, Q · v_ref · Δt, by a
+    diagonal added to the sum (so its correlations stay)."""
+    out = np.array(S, dtype=float)
+    for i in range(len(out)):
+        f = np.diag(_per_metre(model, vx_m[i], vt_m[i])) * v_ref * dt
+        for a in range(3):
+            out[i, a, a] = max(out[i, a, a], f[a])
+    return out
 
 
 def test_twist_covariance_is_per_metre_noise_times_speed_over_period(sim):
@@ -158,9 +181,30 @@ def test_twist_covariance_is_per_metre_noise_times_speed_over_period(sim):
     moving = np.flatnonzero(speed > 0.4)
     for i in moving[::97]:
         np.testing.assert_allclose(ros_to_planar(ann.twist[i]), per_metre_noise(model, vx_m[i], vt_m[i]) * speed[i] / 0.02, rtol=1e-12)
-    # the stops carry (almost) zero planar twist variance: no distance, no error
+    # the stops carry the floor: the model's twist covariance at 1 mm/s (README, issue 20 item 12), not an exact 0
     still = np.flatnonzero(speed < 1e-6)
-    assert len(still) and np.abs(ros_to_planar(ann.twist[still])).max() < 1e-9
+    assert len(still)
+    for i in still[::53]:
+        np.testing.assert_allclose(ros_to_planar(ann.twist[i]), per_metre_noise(model, vx_m[i], vt_m[i]) * 1e-3 / 0.02, rtol=1e-12)
+    assert np.diagonal(ros_to_planar(ann.twist[still]), axis1=1, axis2=2).min() > 1e-9
+
+
+def test_no_annotated_variance_is_an_exact_zero(sim, tmp_path):
+    """Issue 20 item 12: at standstill the twist and right after an update the pose had variance exactly 0
+    in x, y, yaw, which robot_localization raises to 1e-9 and then takes for an exact measurement. Every
+    annotated message now has planar variances above that: the floors of the README (the twist at
+    1 mm/s, the pose over one message period at the model's speed), here with an update every 0.15 m."""
+    _, model, bags, _ = sim
+    out = tmp_path / "out.bag"
+    res = annotate_bag(model, bags["vtheta_+0.1_1.bag"], out)
+    cov = read_covariances(out, ODOM)
+    edited = res.annotation.valid
+    assert edited.sum() > 100 and res.annotation.n_updates > 20
+    speed = np.hypot(*read_topics(bags["vtheta_+0.1_1.bag"], [ODOM])[ODOM][["vx", "vy"]].to_numpy().T)
+    assert (speed[edited] < 1e-6).sum() > 50  # the standstills between the legs are among them
+    for field in ("pose", "twist"):
+        d = cov[field].reshape(-1, 6, 6)[edited][:, [0, 1, 5], [0, 1, 5]]
+        assert d.min() > 1e-9, (field, d.min())
 
 
 def test_imu_gate_keeps_the_original_messages(sim, tmp_path):

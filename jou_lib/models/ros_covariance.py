@@ -46,9 +46,26 @@ own kinematics). The alternative reading — ``Q |v|`` as the spectral density o
 noise (m²/s) — has the wrong units for the message field, which holds a covariance of the velocity
 itself; it is the same statement per unit time instead of per sample. ``Δt`` is the period of the
 odometry messages (the median interval of their header stamps), so the numbers depend on the rate:
-at 50 Hz and 0.5 m/s, ``Σ_twist = 25 Q``. A robot standing still (|v| = 0) gets zero variance on the
-planar axes, which is what the model says (no distance, no error); robot_localization replaces a
-zero variance of a fused variable by 1e-6 (above).
+at 50 Hz and 0.5 m/s, ``Σ_twist = 25 Q``.
+
+**Floors.** The model gives exactly zero where nothing was driven: the twist of a robot standing still
+(|v| = 0), the pose right after an update (Σ := 0, and while the robot stands after it). A consumer
+takes a zero variance for an exact measurement: robot_localization's EKF raises any measurement
+variance below 1e-9 to 1e-9 ("no measurement can be completely without error", ``Ekf::correct`` in
+cra-ros-pkg/robot_localization ``src/ekf.cpp``) and then trusts it as nearly exact. The written
+covariances therefore have floors that say what the model cannot tell:
+
+* the twist is taken at ``max(|v|, STOP_SPEED_M_S)`` (:func:`twist_floor_speed`): a message that says
+  0 m/s cannot be told from a creep below :data:`STOP_SPEED_M_S` = 1 mm/s, the speed below which jou
+  counts a stop, so its covariance is the model's at that speed, ``Q · v_stop / Δt`` (at 50 Hz
+  0.05 Q); only messages slower than 1 mm/s change;
+* each planar pose variance is at least the model's growth over one message period at its
+  calibration speed, ``Q · v_ref · Δt`` (:func:`pose_floor`, applied by :func:`floor_variances`): a
+  pose reported every Δt is no better known than what the robot drives between two messages at the
+  speed the model describes (at 50 Hz and 0.5 m/s, 0.01 Q: 1 cm of travel); the pose covariance grows
+  with the distance since the update, so only the messages within 1 cm of an update change.
+
+Both are linear in Q: an axis the model itself gives zero per-metre noise stays zero.
 
 The per-metre ``Q`` of the twist is the **compounded** one — :func:`jou_lib.models.accumulator.per_metre_noise`
 for a quadratic model (the Q that, compounded over d0 on the commanded arc, gives the model's Σ(d0)
@@ -74,6 +91,10 @@ __all__ = [
     "ROS_AXES",
     "PLANAR_INDEX",
     "UNUSED_VARIANCE",
+    "STOP_SPEED_M_S",
+    "twist_floor_speed",
+    "pose_floor",
+    "floor_variances",
     "planar_to_ros",
     "ros_to_planar",
     "robot_to_parent",
@@ -96,6 +117,31 @@ PLANAR_INDEX = (0, 1, 5)
 #: The variance of the unused axes z, roll, pitch (and their rates): robot_localization's epsilon for
 #: a zero variance (module docstring).
 UNUSED_VARIANCE = 1e-6
+#: Below this speed (m/s) jou counts a motion as a stop (a command or an odometry's own velocity):
+#: the slowest motion it tells from standing still, and the speed of the twist covariance's floor.
+STOP_SPEED_M_S = 1e-3
+
+
+def twist_floor_speed(speed: ArrayLike) -> NDArray[np.float64]:
+    """The speed a message's twist covariance is taken at: its own, but at least :data:`STOP_SPEED_M_S`
+    (module docstring, *Floors*)."""
+    return np.maximum(np.abs(np.asarray(speed, dtype=float)), STOP_SPEED_M_S)
+
+
+def pose_floor(Q: ArrayLike, reference_speed: ArrayLike, period: float) -> NDArray[np.float64]:
+    """The pose covariance's floor: the model's growth over one message period at its calibration
+    speed, ``Q · v_ref · Δt`` (module docstring, *Floors*); shape of Q."""
+    v = np.asarray(reference_speed, dtype=float)
+    return np.asarray(Q, dtype=float) * (v * float(period))[..., None, None]
+
+
+def floor_variances(S: ArrayLike, F: ArrayLike) -> NDArray[np.float64]:
+    """``S`` with each variance raised to at least the floor's, ``S + diag(max(0, diag F − diag S))``:
+    adding a non-negative diagonal keeps a covariance symmetric PSD and its correlations' signs; a
+    variance already above its floor is untouched."""
+    S = np.asarray(S, dtype=float)
+    d = np.maximum(0.0, np.diagonal(np.asarray(F, dtype=float), axis1=-2, axis2=-1) - np.diagonal(S, axis1=-2, axis2=-1))
+    return S + d[..., :, None] * np.eye(S.shape[-1])
 
 
 def is_physical(model) -> bool:

@@ -52,13 +52,14 @@ from numpy.typing import NDArray
 
 from ..models.accumulator import SCALINGS, UncertaintyAccumulator
 # the §7 gate and the model's velocities are jou apply's (one rule for both)
-from .apply import UPDATE_DISTANCE_M, imu_state, measured_velocities, model_velocities, set_points  # noqa: F401 (re-exported)
+from .apply import UPDATE_DISTANCE_M, check_poses, imu_state, measured_velocities, model_velocities, set_points  # noqa: F401 (re-exported)
 from ..errors import JouError
 from ..io.formats.model import read_any_model
 from ..core.geometry import yaw_from_quaternion
 from ..models.quadratic import SIDES
-from ..models.ros_covariance import (UNUSED_VARIANCE, fitted_range, has_side, model_argument, model_variable,
-                                     per_metre_twist_noise, planar_to_ros, robot_to_parent, twist_covariance)  # fmt: skip
+from ..models.ros_covariance import (UNUSED_VARIANCE, fitted_range, floor_variances, has_side, model_argument, model_variable,
+                                     per_metre_twist_noise, planar_to_ros, pose_floor, reference_speeds, robot_to_parent,
+                                     twist_covariance, twist_floor_speed)  # fmt: skip
 from ..io.setup import Setup, as_setup
 
 __all__ = [
@@ -139,6 +140,7 @@ def annotation_covariances(
     include_mean: bool = False,
     unused_variance: float = UNUSED_VARIANCE,
     bins: tuple | None = None,
+    where: str = "odometry",
 ) -> Annotation:
     """The pose and twist covariances of each odometry message (module docstring), from tables.
 
@@ -168,6 +170,8 @@ def annotation_covariances(
         The bins of a setup that groups by measured velocity (:attr:`jou_lib.io.setup.Setup.bins`): the
         fitted range is then the bins' edges around the model's groups
         (:func:`jou_lib.models.ros_covariance.fitted_range`), not their centres.
+    where : str
+        The odometry's name in errors (a pose that is not finite, or beyond 1e8 m, is refused).
 
     Returns
     -------
@@ -185,6 +189,7 @@ def annotation_covariances(
     t = filt["time_ns"].to_numpy(np.int64)
     yaw = yaw_from_quaternion(*(filt[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
     poses = np.column_stack([filt["x"].to_numpy(float), filt["y"].to_numpy(float), yaw])
+    check_poses(poses, filt["stamp_ns"].to_numpy(np.int64), where)
     period = message_period(filt["stamp_ns"].to_numpy(np.int64), t)
 
     imu_rule = raw is not None
@@ -234,9 +239,6 @@ def annotation_covariances(
             acc.step(pose, float(vx_m[i]), float(vt_use[i]), gate and bool(on_side[i]))  # re-anchor at this EKF pose
             ekf_anchor, corr_anchor = pose, tuple(float(v) for v in st.pose)
             since = 0.0
-    S_out = S_robot + np.einsum("ni,nj->nij", mean, mean) if include_mean else S_robot
-    pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), unused_variance)
-
     cache: dict = {}
     Q = np.zeros((n, 3, 3))
     for i in range(n):
@@ -246,8 +248,13 @@ def annotation_covariances(
         if key not in cache:
             cache[key] = per_metre_twist_noise(model, float(vx_m[i]), float(vt_use[i]))
         Q[i] = cache[key]
+    S_out = S_robot + np.einsum("ni,nj->nij", mean, mean) if include_mean else S_robot
+    # the floors (jou_lib.models.ros_covariance, "Floors"): no variance of exactly 0 where nothing was driven
+    v_ref = np.where(vx_m >= 0, *(reference_speeds(model) if reference_speed is None else (reference_speed,) * 2))
+    S_out = floor_variances(S_out, pose_floor(Q, v_ref, period))
+    pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), unused_variance)
     speed = np.hypot(filt["vx"].to_numpy(float), filt["vy"].to_numpy(float))
-    twist6 = planar_to_ros(twist_covariance(Q, speed, period), unused_variance)
+    twist6 = planar_to_ros(twist_covariance(Q, twist_floor_speed(speed), period), unused_variance)
     return Annotation(pose6, twist6, S_out, mean, valid, update, counts, imu_ok, imu_rule,
                       "cmd_vel" if cmd is not None else "odometry", period, n_updates, acc.n_projected, ranges,
                       scaling, float(update_distance), bool(include_mean))  # fmt: skip
@@ -343,7 +350,7 @@ def annotate_bag(
     ann = annotation_covariances(
         model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables[tp.cmd_vel] if command else None,
         scaling=scaling, update_distance=update_distance, reference_speed=reference_speed, include_mean=include_mean,
-        bins=setup.bins,
+        bins=setup.bins, where=f"{bag.name}: {tp.odom_filtered}",
     )  # fmt: skip
     if ann.counts["missing_side"]:
         side = "backward (vx < 0)" if "backward" not in getattr(model, "sides", SIDES) else "forward (vx >= 0)"

@@ -39,15 +39,16 @@ from ..io.common import atomic_write, check_output, refuse_inputs
 from ..io.formats.model import read_any_model
 from ..models.accumulator import IMU_MIN_DIFFERENCE_M, IMU_MIN_DISTANCE_M, SCALINGS, UncertaintyAccumulator, imu_initialised
 from ..errors import JouError
-from ..core.geometry import p, yaw_from_quaternion
+from ..core.geometry import MAX_POSITION_M, p, yaw_from_quaternion
 from ..models.quadratic import QuadraticModel
 from ..models.physical import PhysicalModel
-from ..models.ros_covariance import fitted_range, has_side, model_argument, model_sides, model_variable, reference_speeds
+from ..models.ros_covariance import (STOP_SPEED_M_S, fitted_range, has_side, model_argument, model_sides, model_variable,
+                                     reference_speeds)  # fmt: skip
 from ..io.setup import Setup, as_setup
 
 __all__ = [
     "POSES_COLUMNS", "UPDATE_DISTANCE_M", "REFERENCE_SPEED", "STOP_SPEED", "imu_state", "commands_in_force", "set_points",
-    "measured_velocities", "model_velocities", "missing_side_note",
+    "measured_velocities", "model_velocities", "missing_side_note", "check_poses",
     "apply_model", "write_poses",
 ]  # fmt: skip
 
@@ -60,13 +61,26 @@ POSES_COLUMNS = (
 UPDATE_DISTANCE_M = 0.15
 #: The speed the thesis's model was calibrated at (m/s).
 REFERENCE_SPEED = 0.5
-#: Below this |vx| (m/s) a command is a stop.
-STOP_SPEED = 1e-3
+#: Below this |vx| (m/s) a command is a stop (:data:`jou_lib.models.ros_covariance.STOP_SPEED_M_S`).
+STOP_SPEED = STOP_SPEED_M_S
 
 
 def _planar(df: pd.DataFrame) -> np.ndarray:
     yaw = yaw_from_quaternion(*(df[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
     return np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw])
+
+
+def check_poses(poses: NDArray[np.float64], stamp_ns: NDArray[np.int64], where: str) -> None:
+    """Every pose of the odometry under test is a measurement: finite, and within
+    :data:`~jou_lib.core.geometry.MAX_POSITION_M`; else a :class:`JouError` naming the first message.
+    (One NaN pose turned every later distance into NaN: no update after it, NaN covariances.)"""
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(poses), axis=1) & np.all(np.abs(poses[:, :2]) <= MAX_POSITION_M, axis=1)
+    if not ok.all():
+        k = int(np.flatnonzero(~ok)[0])
+        raise JouError(where, f"message {k + 1} (stamp {int(stamp_ns[k])} ns): pose {poses[k].tolist()}: not finite or beyond "
+                              f"{MAX_POSITION_M:g} m, not a measurement ({int((~ok).sum())} such message(s)); the model cannot be "
+                              "carried across it")  # fmt: skip
 
 
 def imu_state(raw: pd.DataFrame, filt: pd.DataFrame) -> bool | None:
@@ -275,8 +289,9 @@ def apply_model(
         raise JouError(f"{bag.name}: {t.odom_filtered}", "no messages")
     if command and len(tables[t.cmd_vel]) == 0:  # without commands every pose would get the forward, straight model
         raise JouError(f"{bag.name}: {t.cmd_vel}", "no messages: the commanded velocities choose the model's side and vtheta")
-    imu_ok = imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
     poses = _planar(filt)
+    check_poses(poses, filt["stamp_ns"].to_numpy(np.int64), f"{bag.name}: {t.odom_filtered}")
+    imu_ok = imu_state(tables[t.odom_raw], filt) if t.odom_raw else True
     t_f = filt["time_ns"].to_numpy(np.int64)
     vx_m, vt_m, moving = model_velocities(model, t_f, filt["stamp_ns"].to_numpy(np.int64), poses,
                                           tables[t.cmd_vel] if command else None, reference_speed)  # fmt: skip

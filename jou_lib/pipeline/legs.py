@@ -312,8 +312,10 @@ def _odometry_stream(df: pd.DataFrame, topic: str, bag: str, notes: list[str]) -
     t = df["stamp_ns"].to_numpy(np.int64)
     pose = p(_planar(df)) if len(df) else np.zeros((0, 3))
     where = f"{bag}: {topic}"
-    finite = np.all(np.isfinite(pose), axis=1) & _plausible(pose)
+    finite = np.all(np.isfinite(pose), axis=1)
+    far = finite & ~_plausible(pose)
     breaks = [(int(x), int(x), f"a non-finite odometry sample ({topic}) at {int(x)} ns") for x in t[~finite]]
+    breaks += [(int(x), int(x), f"an odometry sample ({topic}) beyond {MAX_POSITION_M:g} m at {int(x)} ns") for x in t[far]]
     parts = _clean_stream(t, pose, where, "odometry", notes)
     if not parts:
         return np.zeros(0, np.int64), np.zeros((0, 3)), breaks
