@@ -54,6 +54,12 @@ Keys (SPEC §5; the jou additions are marked):
 ``vive`` (jou addition)
     ``tracker_in_base: [x, y, z, roll, pitch, yaw]`` (m, rad): the Vive tracker's mount.
 
+What goes together (:func:`_check_combination`): triplets are measured only at the stops, so their
+legs are ``split: events`` and their groups ``by: command`` (a distance split needs the path between
+two stops; the mean velocity between two measurements includes the standstills); a pose reference
+streams samples, so its legs are ``split: distance`` and it needs a ``legs`` section. Any other
+combination is refused naming the key.
+
 Unknown or misspelt keys, wrong types and impossible values are :class:`~jou_lib.errors.JouError`
 naming the file and the key (``jackal.yaml: topics.odom_filterd``).
 """

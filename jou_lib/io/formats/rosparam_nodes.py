@@ -21,7 +21,9 @@ The top-level key is the controller's name (default: the namespace of the setup'
 
 **robot_localization** (:func:`robot_localization_params`): an ``odom0`` input of
 ``ekf_localization_node`` / ``ukf_localization_node`` reading the odometry under test (the setup's
-``odom_filtered``, e.g. a copy written by ``jou annotate``): ``odom0_config`` (the 15 booleans in
+``odom_filtered``, e.g. a copy written by ``jou annotate``; where that is robot_localization's own
+output, ``odometry/filtered`` in any namespace, a node would subscribe to itself and the topic must
+be given, :func:`is_filter_output`): ``odom0_config`` (the 15 booleans in
 robot_localization's order x, y, z, roll, pitch, yaw, vx, vy, vz, vroll, vpitch, vyaw, ax, ay, az)
 fuses vx, vy and vyaw — wheel odometry's velocities, as *Configuring robot_localization* recommends
 for an odometry whose pose is integrated from the same data, vy being the nonholonomic robot's valid
