@@ -36,7 +36,7 @@ def paused(*a, **k):
     calls[0] += 1
     if calls[0] == {nth}:
         with open({marker!r} + "." + str(os.getpid()), "w") as fh:
-            fh.write(str(os.getpid()))
+            fh.write(str(os.getpid()) + " " + (str(a[0]) if a else ""))
         time.sleep(120)
     return orig(*a, **k)
 setattr(m, name, paused)
@@ -100,7 +100,9 @@ def _paused(bags, tmp_path, target: str, nth: int = 1):
         time.sleep(0.1)
     assert found, p.communicate(timeout=60)
     time.sleep(0.2)  # the other worker, if it pauses too, announces itself
-    pids = [int(f.read_text()) for f in sorted(tmp_path.glob("paused.*")) if f.read_text()]
+    announced = [f.read_text().split(" ", 1) for f in sorted(tmp_path.glob("paused.*")) if f.read_text()]
+    pids = [int(a[0]) for a in announced]
+    _paused.bags = {int(a[0]): a[1] for a in announced}  # pid -> the bag it reads (when the paused function takes one)
     return p, out, pids
 
 
@@ -124,7 +126,10 @@ def test_a_killed_worker_is_one_line_naming_its_bag(bags, tmp_path, sig):
     assert code == 1 and len(lines) == 1, err
     assert lines[0].startswith("jou: error: ") and f"killed by {sig.name}" in lines[0] and "nothing written" in lines[0]
     assert "Traceback" not in err and "BrokenProcessPool" not in err
-    assert any(f"run{k}.bag: the worker process reading it died" in lines[0] for k in range(3)), lines[0]
+    killed = Path(_paused.bags[pids[0]]).name
+    assert f"{killed}: the worker process reading it" in lines[0] or f"or {killed} died" in lines[0], lines[0]
+    if sig == signal.SIGKILL:  # the pool ends the other workers with SIGTERM: the SIGKILL is the cause, and named alone
+        assert f"{killed}: the worker process reading it died (killed by SIGKILL)" in lines[0], lines[0]
     assert not out.exists() and not [q for q in tmp_path.rglob("*.tmp")]
     assert not any(_alive(pid) for pid in pids)  # the other worker ended too
 

@@ -1300,8 +1300,11 @@ def _run_bag(args: tuple) -> _BagResult | JouError:
 
 
 def _broken_pool_error(work: list, done: int, procs: dict, started) -> JouError:
-    """The one-line error of a worker process that died (killed: SIGKILL, SIGTERM, the OOM killer):
-    the bag it was reading (from ``started``) and how it ended; ``done``: the bags already taken."""
+    """The one-line error of a worker process that died (killed: SIGKILL, SIGTERM, the OOM killer),
+    naming the bag it was reading (from ``started``) and how it ended; ``done``: the bags already
+    taken. Once one worker dies the pool ends the others with SIGTERM, so a death by another signal
+    or an exit status is the cause; when every worker died of SIGTERM, the bags then being read are
+    all named (which worker was killed first the exit statuses cannot tell)."""
     import signal
 
     how = {}
@@ -1310,13 +1313,19 @@ def _broken_pool_error(work: list, done: int, procs: dict, started) -> JouError:
         code = proc.exitcode
         if code is not None and code != 0:
             how[pid] = f"killed by {signal.Signals(-code).name}" if code < 0 and -code in signal.valid_signals() else f"exit status {code}"
-    pids = [started[i] for i in range(len(work))]
-    dead = [i for i in range(done, len(work)) if pids[i] in how]
-    i = dead[0] if dead else done
-    bag = work[i][1].bag
-    cause = how.get(pids[i]) or next(iter(how.values()), "it ended without a result")
-    what = "the worker process reading it" if dead else "a worker process (before it took this bag)"
-    return JouError(str(bag), f"{what} died ({cause}); nothing written")
+    reading: dict[int, int] = {}  # pid -> the last bag it took (bags are taken in order)
+    for i in range(len(work)):
+        if started[i] in how:
+            reading[started[i]] = i
+    reading = {pid: i for pid, i in reading.items() if i >= done}
+    cause = [pid for pid in reading if how[pid] != "killed by SIGTERM"] or list(reading)
+    if not cause:  # died before it took a bag
+        what = next(iter(how.values()), "it ended without a result")
+        return JouError(str(work[done][1].bag), f"a worker process died before it took this bag ({what}); nothing written")
+    bags = sorted(reading[pid] for pid in cause)
+    first = work[bags[0]][1].bag
+    others = "".join(f" or {work[i][1].bag.name}" for i in bags[1:])
+    return JouError(str(first), f"the worker process reading it{others} died ({how[cause[0]]}); nothing written")
 
 
 def _results(work: list, results, procs: dict, started):
