@@ -630,6 +630,7 @@ def _interrupts_raise():
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
+        reset_interrupts()  # a signal this run took stays with this run (the library's next writes are not interrupted)
 
 
 def _error(where: str, what: str) -> int:
