@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 from ...errors import JouError
 from ..common import (
-    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, refuse_inputs,
+    _tmp_prefix, check_output, deferred_interrupts, ensure_folder, missing_folders, os_reason, raise_swallowed_interrupt, refuse_inputs,
     remove_empty_folders, user_umask,
 )  # fmt: skip
 from . import reader
@@ -141,6 +141,7 @@ def export_bag(
                 _write_table(arrow_table(tables.pop(topic)), temps[topic], fmt)  # the arrays: freed once written
         for tmp in temps.values():
             os.chmod(tmp, 0o666 & ~user_umask())
+        raise_swallowed_interrupt()
         with deferred_interrupts():  # all files or none: an interrupt waits for the renames
             for topic, target in targets.items():
                 os.replace(temps[topic], target)

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from ..common import check_output, os_reason, temporary_folder, user_umask
+from ..common import check_output, os_reason, raise_swallowed_interrupt, temporary_folder, user_umask
 from .codecs import _CODECS, _Q, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
 from .fast import _FAST_CODECS
@@ -220,6 +220,7 @@ def write_bag(
                 plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
             with tmp.open("xb") as fh:
                 _write_ros1(fh, ts, plans, compression)
+            raise_swallowed_interrupt()
             os.chmod(tmp, 0o666 & ~user_umask())
             os.replace(tmp, path)
         except OSError as err:
