@@ -230,7 +230,8 @@ def test_a_ctrl_c_while_starting_prints_no_traceback(tmp_path, delay_ms):
     interpreter is still initialising (its ``site`` import) and reports the signal itself, a
     "Fatal Python error" no program can catch, or runpy is importing the package, whose
     ``__init__`` holds three assignments and no import (a Ctrl-C there is Python's own
-    ``KeyboardInterrupt``, before any line of jou runs). The command writes nothing (``--help``)."""
+    ``KeyboardInterrupt``, as it is while ``__main__`` imports :mod:`jou_lib.entry`, before the handler
+    exists). The command writes nothing (``--help``)."""
     proc = subprocess.Popen([sys.executable, "-m", "jou_lib", "extract", "--help"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(delay_ms / 1000)
@@ -239,9 +240,13 @@ def test_a_ctrl_c_while_starting_prints_no_traceback(tmp_path, delay_ms):
     if "Fatal Python error" in err:  # the interpreter's own initialisation (site), before any jou code runs
         assert "jou_lib" not in err, err
         return
-    if "Traceback" in err:  # only before jou's first line: runpy, importlib and the package's import-free __init__
-        frames = [ln.split('"')[1] for ln in err.splitlines() if ln.strip().startswith("File ") and '"' in ln]
-        assert all("jou_lib" not in f or f.endswith("jou_lib/__init__.py") for f in frames), err
+    if "Traceback" in err:  # only before the start-up handler exists: runpy, importlib, the package's
+        # import-free __init__, __main__'s import of jou_lib.entry and that module's own imports (no
+        # Python program can catch a signal before its first handler is installed)
+        frames = [(ln.split('"')[1], ln) for ln in err.splitlines() if ln.strip().startswith("File ") and '"' in ln]
+        jou = [(f, ln) for f, ln in frames if "jou_lib" in f]
+        assert all(f.endswith(("jou_lib/__init__.py", "jou_lib/__main__.py", "jou_lib/entry.py")) for f, _ in jou), err
+        assert all("in main" not in ln for f, ln in jou if f.endswith("entry.py")), err  # not once main() runs
         return
     assert "KeyboardInterrupt" not in err, err
     assert proc.returncode in (0, 130, -signal.SIGINT), (proc.returncode, err)
