@@ -182,8 +182,11 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     if args.jobs is not None and args.jobs < 1:
         raise JouError("--jobs", f"must be >= 1, got {args.jobs}")
     lists = _inputs(args.baglists)
-    _outputs(args.out, inputs=[*args.baglists, *(e.bag for bl in lists for e in bl.entries)])
-    legs = extract_legs(lists, progress=None, salvage=args.salvage, setup=_setup(args), jobs=args.jobs)
+    setup = _setup(args)
+    bags = [e.bag for bl in lists for e in bl.entries]
+    ref_files = [setup.reference.file_for(b) for b in bags] if getattr(setup.reference, "file", None) is not None else []
+    _outputs(args.out, inputs=[*args.baglists, *bags, *ref_files])  # a TUM reference beside a bag is an input too
+    legs = extract_legs(lists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs)
     for note in legs.attrs.get("notes", []):
         _note(f"jou extract: {note}")
     write_legs(legs, args.out)
@@ -277,7 +280,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
             if getattr(args, flag) is not None:
                 raise JouError(f"--{flag}", "applies to --for diff_drive_controller or robot_localization, not to jou's own namespace")
         doc = write_rosparam(model, args.out, scaling=args.scaling, update_distance=args.update_distance,
-                             setup=_setup(args))  # fmt: skip
+                             setup=_setup(args), source=str(args.model))  # fmt: skip
         ns = next(iter(doc))
         if one_side:  # a robot that never reverses: said once the parameters are written
             _note(one_side)
@@ -295,7 +298,7 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
     kw = {k: getattr(args, k) for k in ("vx", "vtheta", "rate") if getattr(args, k) is not None}
     doc, header = node_parameter_file(
         args.for_node, model, ros=args.ros or 1, setup=args.setup, node=args.node,
-        distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=Path(args.model).name, **kw,
+        distance=args.update_distance, scaling=args.scaling, topic=args.topic, source=str(args.model), **kw,
     )  # fmt: skip
     write_node_params(args.out, doc, header)
     if one_side:
@@ -359,6 +362,15 @@ def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _cmd_import(args: argparse.Namespace) -> str:
+    import numpy as np
+
+    # huge values in a log overflow on the way: computed quietly, refused where the bag's tables are
+    # checked (jou_lib.importers._outputs.check_tables): a one-line error, never a raw warning
+    with np.errstate(all="ignore"):
+        return _import(args)
+
+
+def _import(args: argparse.Namespace) -> str:
     from .importers._outputs import check_import_outputs
 
     kind = args.source
@@ -654,6 +666,7 @@ def _interrupts_raise():
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
+        reset_interrupts()  # a signal this run took stays with this run (the library's next writes are not interrupted)
 
 
 def _error(where: str, what: str) -> int:

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -81,7 +82,7 @@ from ..errors import JouError
 from ..io.common import os_reason
 from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from ..core.geometry import (
-    compose, layout_mismatch, p, pair_distances, pose_from_triplet, se2, se2_inv, se3_inv, triplet_problem, yaw_from_quaternion,
+    MAX_POSITION_M, compose, layout_mismatch, p, pair_distances, pose_from_triplet, se2, se2_inv, se3_inv, triplet_problem, yaw_from_quaternion,
 )  # fmt: skip
 from ..io.setup import PoseReference, Setup, TripletReference, as_setup
 
@@ -193,6 +194,9 @@ STEP_BACK_S = 0.05
 GAP_S = 0.5
 GAP_MOVE_M = 0.005
 GAP_MOVE_RAD = 0.01
+#: At most this many legs per bag (a 1-hour run at 1 m/s in 0.5 m legs is 7200): a leg length far
+#: below the reference's own resolution would otherwise cut a leg at every sample.
+MAX_LEGS_PER_BAG = 100_000
 #: The path of a pose reference is accumulated over chords of at least this many times its
 #: position noise (and at least ``legs.min_step``): each chord then adds ``σ²/c`` of noise, a
 #: relative bias ``(σ/c)²`` ≤ 0.25 % (see :func:`path_length`).
@@ -250,6 +254,13 @@ def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, w
         first = int(np.flatnonzero(~finite)[0])
         notes.append(f"{where}: {int((~finite).sum())} non-finite {what} sample(s) dropped (the first: sample {first + 1}, "
                      f"stamp {int(t[first])} ns); the legs around them are kept")  # fmt: skip
+    far = finite & ~_plausible(pose)
+    if far.any():
+        first = int(np.flatnonzero(far)[0])
+        notes.append(f"{where}: {int(far.sum())} {what} sample(s) beyond {MAX_POSITION_M:g} m (MAX_POSITION_M: no "
+                     f"measurement) dropped (the first: sample {first + 1}, stamp {int(t[first])} ns, position "
+                     f"{float(np.max(np.abs(pose[first, :2]))):.3g} m); the legs around them are kept")  # fmt: skip
+    finite &= ~far
     t, pose = t[finite], pose[finite]
     if len(t) == 0:
         return []
@@ -271,6 +282,12 @@ def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, w
     if repeats:
         notes.append(f"{where}: {repeats} repeated {what} stamp(s) counted once (the first sample kept)")
     return parts
+
+
+def _plausible(pose: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Samples whose position lies within :data:`MAX_POSITION_M` (NaN compares False)."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.abs(pose[:, :2]) <= MAX_POSITION_M, axis=1)
 
 
 def _gaps(t: NDArray[np.int64], pose: NDArray[np.float64], move_m: float, what: str) -> list[tuple[int, int, str]]:
@@ -296,7 +313,9 @@ def _odometry_stream(df: pd.DataFrame, topic: str, bag: str, notes: list[str]) -
     pose = p(_planar(df)) if len(df) else np.zeros((0, 3))
     where = f"{bag}: {topic}"
     finite = np.all(np.isfinite(pose), axis=1)
+    far = finite & ~_plausible(pose)
     breaks = [(int(x), int(x), f"a non-finite odometry sample ({topic}) at {int(x)} ns") for x in t[~finite]]
+    breaks += [(int(x), int(x), f"an odometry sample ({topic}) beyond {MAX_POSITION_M:g} m at {int(x)} ns") for x in t[far]]
     parts = _clean_stream(t, pose, where, "odometry", notes)
     if not parts:
         return np.zeros(0, np.int64), np.zeros((0, 3)), breaks
@@ -410,7 +429,12 @@ def _pose_reference(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) ->
     def mapped(k: int, t: NDArray[np.int64], model) -> NDArray[np.int64]:
         if model is not None:
             return model.to_odometry(t)
-        return apply_clock(t, int(round(ref.clock_offset * 1e9)), ref.clock_rate, int(t[0]))
+        off = int(round(ref.clock_offset * 1e9))
+        span = (int(t[0]) + off, int(t[-1]) + off)  # Python ints: an overflow is seen, not wrapped
+        if not all(-(2**63) <= x < 2**63 for x in span):
+            raise JouError(setup.where("reference.clock_offset"), f"{ref.clock_offset:+g} s moves {where}'s stamps "
+                                                                  f"({int(t[0])} … {int(t[-1])} ns) outside int64 nanoseconds")  # fmt: skip
+        return apply_clock(t, off, ref.clock_rate, int(t[0]))
 
     body_in_base = ref.body_in_base
     undetermined: tuple[str, ...] = ()
@@ -952,15 +976,24 @@ def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
     n = len(ref.t_ns)
     if setup.legs.split == "events":
         return [(k - 1, k) for k in range(1, n)]
+    if setup.legs.length <= ref.step_m:
+        raise JouError(setup.where("legs.length"), f"{setup.legs.length:g} m is not longer than the chords the reference's "
+                                                   f"path is measured over ({ref.step_m * 1e3:.3g} mm: {CHORD_NOISE_FACTOR:g} × "
+                                                   f"its noise, or legs.min_step): a leg's length would not be measured")  # fmt: skip
     idx, s, _ = reference_path(ref, setup)
     if len(idx) < 2:
         return []
     out, a = [], 0
     while True:
         target = s[a] + setup.legs.length
-        b = int(np.searchsorted(s, target - 1e-12, side="left"))  # the first sample reaching the length
+        # the first sample reaching the length (1e-12 m of round-off), and always a later one
+        b = max(a + 1, int(np.searchsorted(s, target - 1e-12, side="left")))
         if b >= len(idx):
             break
+        if len(out) >= MAX_LEGS_PER_BAG:
+            raise JouError(setup.where("legs.length"), f"{setup.legs.length:g} m cuts this bag's {s[-1] - s[0]:.4g} m of "
+                                                       f"reference path into more than {MAX_LEGS_PER_BAG} legs "
+                                                       f"(MAX_LEGS_PER_BAG): refused")  # fmt: skip
         out.append((int(idx[a]), int(idx[b])))
         a = b
     return out
@@ -1241,18 +1274,85 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
     return _BagResult(legs, skip, notes, ref.side, tracks)
 
 
-def _worker_init() -> None:
-    """A worker process reads with one thread: the processes already share the CPUs."""
+#: The worker's record of the bags it starts: ``_STARTED[i]`` is the pid of the worker that took bag i.
+_STARTED = None
+#: The signals a worker leaves to its parent (module :mod:`jou_lib.cli`: they end ``jou`` cleanly).
+_PARENT_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+def _worker_init(started=None, tmp_root: str | None = None) -> None:
+    """A worker process reads with one thread (the processes already share the CPUs) and leaves the
+    signals to its parent: it starts with them blocked (:func:`extract_legs` forks it so), ignores
+    SIGINT (a Ctrl-C reaches the whole process group; the parent ends its workers), and dies at once
+    of SIGTERM and SIGHUP (the parent reports which bag it was reading, :func:`_broken_pool_error`).
+    ``started``: the shared array in which it writes its pid at the index of each bag it takes;
+    ``tmp_root``: the parent's temporary folder, where a salvaged bag is written (the parent removes
+    it whatever becomes of the worker)."""
+    import signal
+
     from ..io.bags import fast
 
+    global _STARTED
     fast.FAST_THREADS = 1
+    _STARTED = started
+    if tmp_root is not None:
+        tempfile.tempdir = tmp_root
+    sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+    for sig in sigs:
+        signal.signal(sig, signal.SIG_IGN if sig == signal.SIGINT else signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
 
 
 def _run_bag(args: tuple) -> _BagResult | JouError:
+    index, *work = args
+    if _STARTED is not None:
+        _STARTED[index] = os.getpid()
     try:
-        return _bag_legs(*args)
+        return _bag_legs(*work)
     except JouError as err:  # returned, not raised: the first error in input order is the one reported
         return err
+
+
+def _broken_pool_error(work: list, done: int, procs: dict, started) -> JouError:
+    """The one-line error of a worker process that died (killed: SIGKILL, SIGTERM, the OOM killer),
+    naming the bag it was reading (from ``started``) and how it ended; ``done``: the bags already
+    taken. Once one worker dies the pool ends the others with SIGTERM, so a death by another signal
+    or an exit status is the cause; when every worker died of SIGTERM, the bags then being read are
+    all named (which worker was killed first the exit statuses cannot tell)."""
+    import signal
+
+    how = {}
+    for pid, proc in procs.items():
+        proc.join(timeout=5)
+        code = proc.exitcode
+        if code is not None and code != 0:
+            how[pid] = f"killed by {signal.Signals(-code).name}" if code < 0 and -code in signal.valid_signals() else f"exit status {code}"
+    reading: dict[int, int] = {}  # pid -> the last bag it took (bags are taken in order)
+    for i in range(len(work)):
+        if started[i] in how:
+            reading[started[i]] = i
+    reading = {pid: i for pid, i in reading.items() if i >= done}
+    cause = [pid for pid in reading if how[pid] != "killed by SIGTERM"] or list(reading)
+    if not cause:  # died before it took a bag
+        what = next(iter(how.values()), "it ended without a result")
+        return JouError(str(work[done][1].bag), f"a worker process died before it took this bag ({what}); nothing written")
+    bags = sorted(reading[pid] for pid in cause)
+    first = work[bags[0]][1].bag
+    others = "".join(f" or {work[i][1].bag.name}" for i in bags[1:])
+    return JouError(str(first), f"the worker process reading it{others} died ({how[cause[0]]}); nothing written")
+
+
+def _results(work: list, results, procs: dict, started):
+    """``zip(work, results)``, a worker process that died becoming the one-line error naming its bag."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    it = iter(results)
+    for k, item in enumerate(work):
+        try:
+            res = next(it)
+        except BrokenProcessPool:
+            raise _broken_pool_error(work, k, procs, started) from None
+        yield item, res
 
 
 def default_jobs() -> int:
@@ -1403,15 +1503,33 @@ def extract_legs(
     notes: list[str] = []
     lists = _unique_baglists(lists, notes)
     work = _unique_bags(lists, notes)
-    args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for bl, entry in work]
+    args = [(i, entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for i, (bl, entry) in enumerate(work)]
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
-    if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
-        results = pool.map(_run_bag, args)
-    else:
-        pool = None
+    procs: dict = {}
+    started = pool = tmp_root = None
+    if jobs <= 1:
         results = map(_run_bag, args)
+    else:
+        import multiprocessing
+        import signal
+
+        started = multiprocessing.Array("q", len(args), lock=False)  # the pid of the worker that took each bag
+        if salvage:
+            tmp_root = tempfile.mkdtemp(prefix="jou-salvage-")
+        sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+        # the workers are forked with the signals blocked (they unblock them once their own handlers are
+        # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes below
+        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+        try:
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(started, tmp_root))
+            # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
+            # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
+            futures = [pool.submit(_run_bag, a) for a in args]
+            procs = dict(pool._processes or {})  # the workers, to end them with the parent and to tell how one died
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
+        results = (f.result() for f in futures)
     if progress:
         from tqdm import tqdm
 
@@ -1428,8 +1546,11 @@ def extract_legs(
 
     tracks: list[LegTrack] = []
     no_raw = setup.topics.odom_raw is None
+    done = 0  # bags whose result was taken
+    finished = False
     try:
-        for (bl, entry), res in zip(work, results):
+        for (bl, entry), res in _results(work, results, procs, started):
+            done += 1
             if isinstance(res, JouError):
                 raise res
             blname = bl.path.name if bl.entries[0].line else ""
@@ -1468,9 +1589,15 @@ def extract_legs(
                 rows.append({"trajectory": title_of(bl), "side": side, "baglist": blname, "loop": loop, **leg})
                 if return_tracks:
                     tracks.append(track_of[leg["leg"]])
+        finished = True
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            if not finished:  # an error or a signal: the workers end with the parent, now (they hold no output)
+                for proc in procs.values():
+                    proc.kill()
+            pool.shutdown(wait=True)  # not cancel_futures (see above): once the workers are gone, the pool marks them broken
+        if tmp_root is not None:
+            shutil.rmtree(tmp_root, ignore_errors=True)
     if no_raw:
         notes.append(f"{setup.where('topics')}: no odom_raw: the IMU-state rule (§7) cannot be applied, every leg counts as imu_ok")
     if not rows:
