@@ -168,14 +168,23 @@ class WheelLegs:
     def __init__(self, T_odo: Sequence[ArrayLike] | None, T_ref: Sequence[ArrayLike] | None) -> None:
         if T_odo is None:  # an empty shell for subset()
             return
-        inc = []
-        for T in T_odo:  # a standstill's samples move nothing: their increments are dropped (at least one kept)
-            ds, dth = odometry_increments(T)
-            moving = (ds != 0) | (dth != 0)
-            moving[0] |= not moving.any()
-            inc.append((ds[moving], dth[moving]))
-        self._set(np.array([len(ds) for ds, _ in inc], dtype=np.int64), np.concatenate([ds for ds, _ in inc]),
-                  np.concatenate([d for _, d in inc]), se2_inv(np.stack([np.asarray(R, float) for R in T_ref])))  # fmt: skip
+        tracks = [np.asarray(T, float) for T in T_odo]
+        if any(T.ndim != 3 or T.shape[1:] != (3, 3) or len(T) < 2 for T in tracks):
+            raise ValueError("every leg's T_odo must be (n >= 2, 3, 3) poses")
+        # every leg's increments at once (odometry_increments on the legs end to end, the pairs across
+        # two legs dropped): the same numbers as leg by leg, without a Python loop over the legs
+        ds_all, dth_all = odometry_increments(np.concatenate(tracks))
+        sizes = np.array([len(T) for T in tracks], dtype=np.int64)
+        leg = np.repeat(np.arange(len(tracks)), sizes - 1)
+        within = np.ones(len(ds_all), dtype=bool)
+        within[np.cumsum(sizes)[:-1] - 1] = False  # the pair (last sample of a leg, first of the next)
+        ds_all, dth_all = ds_all[within], dth_all[within]
+        moving = (ds_all != 0) | (dth_all != 0)  # a standstill's samples move nothing: dropped (one kept per leg)
+        n_moving = np.bincount(leg[moving], minlength=len(tracks))
+        first = np.concatenate([[0], np.cumsum(sizes - 1)[:-1]])
+        moving[first[n_moving == 0]] = True
+        self._set(np.bincount(leg[moving], minlength=len(tracks)).astype(np.int64), ds_all[moving], dth_all[moving],
+                  se2_inv(np.stack([np.asarray(R, float) for R in T_ref])))  # fmt: skip
 
     def _set(self, n, ds, dth, T_ref_inv) -> None:
         self.n = n

@@ -700,32 +700,53 @@ def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float6
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
     """Cumulative path (and, with ``heading``, signed path) over chords of at least ``step`` (see
     :func:`path_length`); with ``noise`` σ (white, per axis) each chord c counts ``c − σ²/c`` (the
-    noise across it lengthens it by that on average). Written by hand: a running anchor is a
-    sequential scan that numpy has no primitive for."""
+    noise across it lengthens it by that on average).
+
+    Written by hand: a running anchor (the last chord's end) is a sequential scan that numpy has no
+    primitive for. The scan finds the chord ends alone, on Python floats; then every sample's
+    distance from its anchor, sign and path are computed with numpy at once — the numbers of a
+    sample-by-sample scan with numpy scalars, to the bit (``tests/test_chord_path.py``), ~20× faster.
+    """
+    xy = np.asarray(xy, dtype=float)
     n = len(xy)
     out = np.zeros(n)
     signed = np.zeros(n) if heading is not None else None
-    anchor, a_k, total, total_s = xy[0], 0, 0.0, 0.0
+    if n < 2:
+        return out, signed
+    x, y = xy[:, 0].tolist(), xy[:, 1].tolist()
+    hypot = math.hypot  # within an ulp of numpy's hypot; numpy decides at the threshold itself
+    near_lo, near_hi = step * (1 - 1e-12), step * (1 + 1e-12)
+    ends = []
+    ax, ay = x[0], y[0]
     for k in range(1, n):
-        dv = xy[k] - anchor
-        d = float(np.hypot(dv[0], dv[1]))
-        sgn = 1.0
-        if heading is not None:  # forward or backward: the chord along the mean heading of its ends
-            u = np.cos(heading[a_k]) + np.cos(heading[k]), np.sin(heading[a_k]) + np.sin(heading[k])
-            sgn = -1.0 if dv[0] * u[0] + dv[1] * u[1] < 0 else 1.0
-        if d >= step:
-            if noise > 0:
-                d -= noise * noise / d
-            total += d
-            total_s += sgn * d
-            anchor, a_k = xy[k], k
-            out[k] = total
-            if signed is not None:
-                signed[k] = total_s
-        else:  # between chords: the distance from the last chord's end
-            out[k] = total + d
-            if signed is not None:
-                signed[k] = total_s + sgn * d
+        d = hypot(x[k] - ax, y[k] - ay)
+        if d >= near_lo:
+            if d < near_hi and float(np.hypot(np.float64(x[k] - ax), np.float64(y[k] - ay))) < step:
+                continue
+            ends.append(k)
+            ax, ay = x[k], y[k]
+    idx = np.arange(n)
+    is_end = np.zeros(n, dtype=bool)
+    is_end[ends] = True
+    last = np.maximum.accumulate(np.where(is_end, idx, 0))  # the last chord end at or before each sample
+    ref = last[:-1]  # samples 1 .. n-1 measure from the last chord end before them
+    k = idx[1:]
+    dv = xy[k] - xy[ref]
+    d = np.hypot(dv[:, 0], dv[:, 1])
+    if heading is not None:  # forward or backward: the chord along the mean heading of its ends
+        ch, sh = np.cos(heading), np.sin(heading)
+        sgn = np.where(dv[:, 0] * (ch[ref] + ch[k]) + dv[:, 1] * (sh[ref] + sh[k]) < 0, -1.0, 1.0)
+    else:
+        sgn = np.ones(n - 1)
+    end = is_end[1:]
+    chord = d[end] - noise * noise / d[end] if noise > 0 else d[end]
+    total_at = np.zeros(n)  # the path up to each chord end (0 at the first sample)
+    total_at[np.asarray(ends, dtype=np.int64)] = np.cumsum(chord)
+    out[1:] = np.where(end, total_at[1:], total_at[ref] + d)
+    if signed is not None:
+        signed_at = np.zeros(n)
+        signed_at[np.asarray(ends, dtype=np.int64)] = np.cumsum(sgn[end] * chord)
+        signed[1:] = np.where(end, signed_at[1:], signed_at[ref] + sgn * d)
     return np.maximum.accumulate(out), signed
 
 

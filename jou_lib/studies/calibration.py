@@ -155,14 +155,23 @@ def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], cl
     hi = np.full(4, np.nan)
     if G >= 3 and n_boot > 0:
         rng = np.random.default_rng(seed)
-        draws = np.empty((n_boot, 4))
-        for k in range(n_boot):
-            pick = np.bincount(rng.integers(0, G, G), minlength=G).astype(float)
-            w = pick[unit_idx]
-            bc, bp = _class_means_stat(before, cls_idx, K, w)
-            ac, ap = _class_means_stat(after, cls_idx, K, w)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                draws[k] = np.concatenate([bc / ac, [bp / ap]])
+        picks = np.stack([np.bincount(rng.integers(0, G, G), minlength=G) for _ in range(n_boot)]).astype(float)
+        # a draw weighs each unit by its multiplicity: the statistic needs per class only the weighted
+        # count and sums, so the legs are summed per (unit, class) once and each draw is a product
+        # over the units (G × K numbers, not N legs)
+        cell = unit_idx * K + cls_idx
+        count = picks @ np.bincount(cell, minlength=G * K).reshape(G, K).astype(float)  # (n_boot, K)
+
+        def stat(e):
+            sums = np.stack([picks @ np.bincount(cell, weights=e[:, c], minlength=G * K).reshape(G, K) for c in range(3)], axis=2)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.where(count[..., None] > 0, sums / np.maximum(count, 1e-300)[..., None], 0.0)
+            ms = (count[..., None] * mean**2).sum(axis=1) / np.maximum(count.sum(axis=1), 1e-300)[:, None]
+            return np.sqrt(ms), np.sqrt(ms[:, 0] + ms[:, 1])
+
+        (bc, bp), (ac, ap) = stat(before), stat(after)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            draws = np.column_stack([bc / ac, bp / ap])
         q = (1 - level) / 2
         finite = np.where(np.isfinite(draws), draws, np.nan)
         lo = np.nanquantile(finite, q, axis=0)
@@ -482,6 +491,7 @@ def calibration_study(
     outlier_alpha: float | None = 0.01,
     n_boot: int = 2000,
     seed: int = 0,
+    jobs: int | None = None,
 ) -> CalibrationResult:
     """The calibration of the legs' wheel odometry, its held-out evidence and the noise model after it.
 
@@ -497,6 +507,8 @@ def calibration_study(
         The groups' outlier rule (:func:`jou_lib.pipeline.groups.group_statistics`).
     n_boot, seed
         Of the cluster bootstrap of the held-out factor.
+    jobs : int or None
+        Folds computed side by side (threads; None: every CPU); the result does not depend on it.
 
     Raises
     ------
@@ -562,49 +574,65 @@ def calibration_study(
     fold_rows, held, parts = [], [], []
     untested = 0
     e_nominal = leg_errors(wl)
+    def one_fold(k: int):
+        """Fold k: its correction, its held-out legs before and after, the noise models' held-out rows."""
+        test_units = [u for u in order if folds_of[u] == k]
+        is_test = np.isin(units, test_units)
+        test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
+        row = {"fold": k, "held_out": ", ".join(test_units), "legs_fitted": len(train), "legs_held_out": len(test), "reason": ""}
+        if len(train) < 3:
+            row["reason"] = f"{len(train)} leg(s) to fit on"
+            return row, None, [], 0
+        cf = fit_wheel_correction(wl.subset(train), None, units[train], track_width=track_width, fit=fit_names,
+                                  start=cal.correction, q_per_m=cal.q_per_m, standard_errors=False).correction  # fmt: skip
+        row.update({n: getattr(cf, n) for n in PARAMETERS})
+        corr_f = corrected_legs(cl, cf, wheel_legs=wl)  # every leg with this fold's correction
+        tr, te = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
+        e0, e1 = e_nominal[test], te[list(_E)].to_numpy(float)
+        held_k = pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": legs["session"].to_numpy()[test],
+                               "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
+                               **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
+                               **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}})  # fmt: skip
+        # the noise models of this fold: its training legs corrected by its correction; tested on its held-out legs
+        if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
+            tr = tr[~_removed(tr, outliers)]
+        fm = _fit_models(tr, velocity, variable, turn_bias, None)
+        # a held-out leg on a side none of the other units drove cannot be predicted by any model: it stays in
+        # the comparison, and every model fails there (no valid Σ), counted for the note
+        trained = {side_of(g.vx) for g in fm.groups}
+        keep = te["in_group"].to_numpy()
+        untested_k = int((keep & ~np.array([side_of(x) in trained for x in te[vcol]], dtype=bool)).sum())
+        parts_k: list[pd.DataFrame] = []
+        if not keep.any():
+            return row, held_k, parts_k, untested_k
+        te = te[keep]
+        v, w, d = te[vcol].to_numpy(float), te[tcol].to_numpy(float), te["distance"].to_numpy(float)
+        e = te[list(_E)].to_numpy(float)
+        for name, model in (("quadratic", fm.quadratic), ("physical", fm.physical)):
+            fitted = np.array([side_of(x) in _valid_sides(model) for x in v], dtype=bool)
+            rows_m = _heldout_rows(model, name, e, v, w, d, fitted)
+            rows_m["unit"] = units[test][keep]
+            rows_m["fold"] = k
+            rows_m["bag"] = te["bag"].to_numpy()
+            rows_m["leg"] = te["leg"].to_numpy()
+            rows_m["vx"], rows_m["vtheta"] = v, w
+            parts_k.append(rows_m)
+        return row, held_k, parts_k, untested_k
+
     if G >= 2:
-        for k in range(K):
-            test_units = [u for u in order if folds_of[u] == k]
-            is_test = np.isin(units, test_units)
-            test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
-            row = {"fold": k, "held_out": ", ".join(test_units), "legs_fitted": len(train), "legs_held_out": len(test), "reason": ""}
-            if len(train) < 3:
-                row["reason"] = f"{len(train)} leg(s) to fit on"
+        # the folds are independent: run side by side on threads (the re-integration's numpy work on
+        # the long increment arrays releases the GIL; the results are collected in fold order)
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ..pipeline.legs import default_jobs
+
+        with ThreadPoolExecutor(max_workers=max(1, min(K, jobs or default_jobs()))) as pool:
+            for row, held_k, parts_k, untested_k in pool.map(one_fold, range(K)):
                 fold_rows.append(row)
-                continue
-            cf = fit_wheel_correction(wl.subset(train), None, units[train], track_width=track_width, fit=fit_names,
-                                      start=cal.correction, q_per_m=cal.q_per_m, standard_errors=False).correction  # fmt: skip
-            row.update({n: getattr(cf, n) for n in PARAMETERS})
-            fold_rows.append(row)
-            corr_f = corrected_legs(cl, cf, wheel_legs=wl)  # every leg with this fold's correction
-            tr, te = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
-            e0, e1 = e_nominal[test], te[list(_E)].to_numpy(float)
-            held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": legs["session"].to_numpy()[test],
-                                      "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
-                                      **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
-                                      **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
-            # the noise models of this fold: its training legs corrected by its correction; tested on its held-out legs
-            if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
-                tr = tr[~_removed(tr, outliers)]
-            fm = _fit_models(tr, velocity, variable, turn_bias, None)
-            # a held-out leg on a side none of the other units drove cannot be predicted by any model: not tested, counted
-            trained = {side_of(g.vx) for g in fm.groups}
-            keep = te["in_group"].to_numpy() & np.array([side_of(x) in trained for x in te[vcol]], dtype=bool)
-            untested += int((te["in_group"].to_numpy() & ~keep).sum())
-            if not keep.any():
-                continue
-            te = te[keep]
-            v, w, d = te[vcol].to_numpy(float), te[tcol].to_numpy(float), te["distance"].to_numpy(float)
-            e = te[list(_E)].to_numpy(float)
-            for name, model in (("quadratic", fm.quadratic), ("physical", fm.physical)):
-                fitted = np.array([side_of(x) in _valid_sides(model) for x in v], dtype=bool)
-                rows_m = _heldout_rows(model, name, e, v, w, d, fitted)
-                rows_m["unit"] = units[test][keep]
-                rows_m["fold"] = k
-                rows_m["bag"] = te["bag"].to_numpy()
-                rows_m["leg"] = te["leg"].to_numpy()
-                rows_m["vx"], rows_m["vtheta"] = v, w
-                parts.append(rows_m)
+                if held_k is not None:
+                    held.append(held_k)
+                parts += parts_k
+                untested += untested_k
     folds = pd.DataFrame(fold_rows)
     heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
     systematic = None
@@ -627,7 +655,7 @@ def calibration_study(
     chosen = _choose(models, nees, comparison, limitations)
     if untested:
         limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx that no other {unit} drove: no model "
-                           "fitted without them can predict them, so they were not tested")  # fmt: skip
+                           "fitted without them can predict them, and every model fails there (counted in the held-out verdicts)")  # fmt: skip
     # --- what the data cannot tell
     limitations += _coverage(cl, corr, fm_all, G, unit, velocity)
     if G < 5 and G >= 2:

@@ -277,7 +277,7 @@ def calibrate(
         check_output(out_dir, folder=True)
         refuse_inputs([out_dir], [p for s in sess for p in s.inputs])
     cl = calibration_legs(sess, odometry=odometry, jobs=jobs, progress=progress, salvage=salvage)
-    res = calibration_study(cl, unit=heldout, track_width=track_width, n_boot=n_boot)
+    res = calibration_study(cl, unit=heldout, track_width=track_width, n_boot=n_boot, jobs=jobs)
     first_setup = sess[0].setup
     texts = _param_texts(res, first_setup)
     out = Calibration(res, {}, texts, summary_line(res, out_dir if out_dir is not None else ""))
