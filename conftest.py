@@ -1,9 +1,19 @@
 """pytest (``make test``): the pinned floating-point environment of the report (jou_lib.fpenv), set
 before numpy loads, so the notebook kernels nbval starts compute as ``make report`` did."""
 
+import signal
+
 from jou_lib.fpenv import apply_pinned_environment
 
 apply_pinned_environment()
+
+# The signal tests send SIGINT and SIGHUP to the commands they start, which inherit this process's
+# dispositions: run in the background of a script (``make test &``, nohup), both arrive ignored, and
+# jou keeps an ignored signal ignored (as a user's nohup asks). The suite starts from the defaults.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGHUP) is signal.SIG_IGN:
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 #: The files whose tests take longest, longest first (make test's profile, ``--durations``). pytest-xdist
@@ -16,6 +26,7 @@ SLOW_FIRST = (
     "notebooks/03_error_statistics.ipynb",
     "tests/test_notebook03_own_data.py",
     "tests/test_faults.py",
+    "tests/test_calibrate.py",
     "notebooks/01_sensor_characterization.ipynb",
     "tests/test_validation.py",
     "notebooks/06_real_robots.ipynb",
