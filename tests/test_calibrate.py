@@ -259,6 +259,37 @@ def test_systematic_error_against_closed_forms():
     assert np.isnan(two["lo"]).all()  # a bootstrap over two units is not made
 
 
+def test_the_bootstrap_on_unit_sums_is_the_bootstrap_of_weighted_legs():
+    """Each draw weighs every leg by its unit's multiplicity: summed per (unit, class) first (as the
+    study does) or leg by leg (the statistic's definition), the intervals are the same."""
+    from jou_lib.studies.calibration import _class_means_stat, systematic_error
+
+    rng = np.random.default_rng(3)
+    N, K, G, B = 600, 5, 9, 150
+    cls, units = rng.integers(0, K, N), rng.integers(0, G, N)
+    before = rng.normal(0, 0.01, (N, 3)) + rng.normal(0, 0.02, (K, 3))[cls]
+    after = rng.normal(0, 0.01, (N, 3))
+    t = systematic_error(before, after, cls, units, n_boot=B, seed=5)
+    draw = np.random.default_rng(5)
+    ratios = []
+    for _ in range(B):
+        w = np.bincount(draw.integers(0, G, G), minlength=G).astype(float)[units]
+        (bc, bp), (ac, ap) = _class_means_stat(before, cls, K, w), _class_means_stat(after, cls, K, w)
+        ratios.append(np.concatenate([bc / ac, [bp / ap]]))
+    want_lo, want_hi = np.nanquantile(ratios, 0.025, axis=0), np.nanquantile(ratios, 0.975, axis=0)
+    assert np.allclose(t["lo"], want_lo, rtol=1e-12) and np.allclose(t["hi"], want_hi, rtol=1e-12)
+
+
+def test_the_folds_side_by_side_give_the_result_of_one_at_a_time(calibrated):
+    """The held-out folds run on threads (``jobs``): the same corrections, held-out errors and scores."""
+    from jou_lib.studies.calibration import calibration_study
+
+    cl = calibrated.result.cl
+    one, two = (calibration_study(cl, n_boot=50, jobs=j) for j in (1, 2))
+    assert one.folds.equals(two.folds) and one.heldout.equals(two.heldout)
+    assert one.scores.equals(two.scores) and one.systematic.equals(two.systematic)
+
+
 def test_folds_hold_every_unit_out_once():
     from jou_lib.studies.calibration import FOLDS, MAX_LOO_UNITS, fold_of_units
 
