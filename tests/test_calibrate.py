@@ -406,3 +406,23 @@ def test_the_closed_form_outlier_statistics_are_the_leave_one_out_loop():
     X[7] += [0.0, 0.024, 0.0]
     for a, b in zip(loo_outlier_statistics(X), leave_one_out_outlier_test(X)):
         assert np.allclose(a, b, rtol=1e-8, atol=1e-300)
+
+
+def test_the_report_says_what_shrank_and_what_is_not_shown_to():
+    """The held-out table in words: an interval above 1 shrank; one holding 1 is not shown to, with
+    the reason its numbers give (already at the noise floor, or a remainder the wheel model lacks)."""
+    import pandas as pd
+
+    from jou_lib.plotting.calibration import _verdicts
+
+    s = pd.DataFrame([
+        {"component": "theta", "before": 0.03, "after": 0.01, "floor": 0.005, "factor": 3.0, "lo": 1.6, "hi": 3.7, "units": 6},
+        {"component": "x", "before": 0.004, "after": 0.0038, "floor": 0.003, "factor": 1.05, "lo": 0.8, "hi": 1.3, "units": 6},
+        {"component": "position", "before": 0.009, "after": 0.0074, "floor": 0.0033, "factor": 1.2, "lo": 0.78, "hi": 1.8, "units": 6},
+        {"component": "y", "before": 0.009, "after": 0.008, "floor": 0.002, "factor": 1.1, "lo": math.nan, "hi": math.nan, "units": 2},
+    ])  # fmt: skip
+    items = _verdicts(s, "bag").split("<li>")[1:]
+    assert "heading error shrinks (×3.00" in items[0]
+    assert "not shown to shrink" in items[1] and "already within 1.5× its noise floor" in items[1]
+    assert "not shown to shrink" in items[2] and "2.2× its noise floor" in items[2] and "do not tell which" in items[2]
+    assert "no interval with fewer than 3 bags" in items[3]

@@ -328,7 +328,29 @@ def _heldout_section(res) -> str:
             f"({int(s['legs'].iat[0])} legs in {int(s['classes'].iat[0])} classes). The systematic error is the RMS over the legs "
             "of their class's mean error (what a correction can remove); the noise floor is what zero-mean legs would show; "
             f"the interval is the percentile interval of a bootstrap over the {res.unit}s.</p>"
-            + _table(["component", "nominal", "corrected", "noise floor", "factor", "95 % interval"], rows))  # fmt: skip
+            + _table(["component", "nominal", "corrected", "noise floor", "factor", "95 % interval"], rows)
+            + _verdicts(s, res.unit))  # fmt: skip
+
+
+def _verdicts(s, unit: str) -> str:
+    """What the held-out table shows, component by component, in words: shrunk, or not shown to, and why."""
+    out = []
+    for r in s.itertuples():
+        name = {"x": "along-track", "y": "lateral", "theta": "heading", "position": "position"}[r.component]
+        if not math.isfinite(r.lo):
+            out.append(f"The {name} error: no interval with fewer than 3 {unit}s (factor ×{r.factor:.2f}, not tested).")
+        elif r.lo > 1:
+            out.append(f"The {name} error shrinks (×{r.factor:.2f}, interval above 1).")
+        elif r.before <= 1.5 * r.floor:
+            out.append(f"The {name} error is not shown to shrink: before the correction it was already within 1.5× its noise "
+                       "floor, so there was little systematic error to remove.")  # fmt: skip
+        else:
+            out.append(f"The {name} error is not shown to shrink (its interval over {int(r.units)} {unit}s holds 1): what "
+                       f"remains is {r.after / r.floor:.1f}× its noise floor — a systematic error the wheel model (a scale, a "
+                       "heading drift per metre, a heading scale) does not describe, such as a body offset or a lever arm, or "
+                       f"one that differs from {unit} to {unit} (the folds' estimates above); these recordings do not tell "
+                       "which.")  # fmt: skip
+    return "<ul>" + "".join(f"<li>{_e(x)}</li>" for x in out) + "</ul>"
 
 
 def _models_section(res) -> str:
