@@ -39,14 +39,22 @@ VENV = ROOT / "build" / "venv-ros2"
 
 @pytest.fixture(scope="module")
 def ros2_python() -> Path:
-    """The ROS 2 Jazzy environment's interpreter, made when the pins changed (≈ 25 s, 245 MB)."""
+    """The ROS 2 Jazzy environment's interpreter, made when the pins changed (≈ 5 s with uv, 25 s with pip; 245 MB)."""
     py = VENV / "bin" / "python"
     stamp = VENV / ".pins"
     pins = PINS.read_text(encoding="utf-8")
     if not (stamp.is_file() and stamp.read_text(encoding="utf-8") == pins and py.exists()):
-        subprocess.run([sys.executable, "-m", "venv", "--clear", str(VENV)], check=True, capture_output=True)
-        r = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--no-deps", "--disable-pip-version-check", "-r", str(PINS)],
-                           capture_output=True, text=True, timeout=1200)  # fmt: skip
+        uv = Path(sys.executable).with_name("uv")  # as make venv: uv (pinned) makes it in seconds; pip if it fails
+        r = None
+        if uv.is_file():
+            r = subprocess.run([str(uv), "venv", "--quiet", "--clear", "--python", sys.executable, str(VENV)], capture_output=True, text=True)
+            if r.returncode == 0:
+                r = subprocess.run([str(uv), "pip", "install", "--quiet", "--python", str(py), "--no-deps", "-r", str(PINS)],
+                                   capture_output=True, text=True, timeout=1200)  # fmt: skip
+        if r is None or r.returncode != 0:
+            subprocess.run([sys.executable, "-m", "venv", "--clear", str(VENV)], check=True, capture_output=True)
+            r = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--no-deps", "--disable-pip-version-check", "-r", str(PINS)],
+                               capture_output=True, text=True, timeout=1200)  # fmt: skip
         if r.returncode != 0:
             why = next((ln for ln in reversed(r.stderr.splitlines()) if ln.strip()), "pip failed")
             pytest.skip(f"the ROS 2 Jazzy wheels of {PINS.name} could not be installed ({why}): rclpy checks not run")
