@@ -13,12 +13,13 @@ help:  ## list the targets
 UV     := $(VENV)/bin/uv
 PIP    := $(PY) -m pip install --quiet --disable-pip-version-check
 
-# uv (pinned in environment.txt, installed by pip) downloads the pins in parallel and installs them
-# without byte-compiling: ≈ 15 s instead of pip's 1.5-4 min; if uv cannot be had or fails, pip does it all
+# uv (pinned in environment.txt, installed by pip) downloads the pins in parallel and installs them,
+# byte-compiled on all cores (else each of make test's concurrent processes compiles the same modules
+# on first import: minutes of CPU): ≈ 17 s instead of pip's 1.5-4 min; if uv fails, pip does it all
 $(STAMP): environment.txt pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@if $(PIP) $$(grep -m1 '^uv==' environment.txt) \
-	    && $(UV) pip install --quiet --python $(PY) -r environment.txt \
+	    && $(UV) pip install --quiet --compile-bytecode --python $(PY) -r environment.txt \
 	    && $(UV) pip install --quiet --python $(PY) --no-deps --no-build-isolation -e . ; then \
 	  echo "make venv: installed environment.txt with uv"; \
 	else \
