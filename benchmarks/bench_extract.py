@@ -49,10 +49,10 @@ with the others in the same rounds, so "before" and "after" share the machine's 
     .venv/bin/python benchmarks/bench_extract.py                 # generate into build/bench/, run
     .venv/bin/python benchmarks/bench_extract.py --rounds 5 --slow-rounds 2
     .venv/bin/python benchmarks/bench_extract.py --bag my.bag --contenders jou rosbags
-    git worktree add --detach /tmp/jou-before 5f64f0f     # an older commit, outside this checkout
+    git worktree add --detach ../jou-before 5f64f0f     # an older commit, outside this checkout
     .venv/bin/python benchmarks/bench_extract.py --durations 3600 --compressions none \
         --contenders "proc python read" "proc jou read_topics" "proc jou export" "proc rosbags" \
-        --tree before=/tmp/jou-before --tree after=. --rounds 5 --slow-rounds 2
+        --tree before=../jou-before --tree after=. --rounds 5 --slow-rounds 2
 
 The slow contenders (rosbags, AnyReader, jou rosbags, bagpy, evo, proc rosbags) run in the first
 ``--slow-rounds`` rounds only (default 1), still alternating with the others.
