@@ -42,7 +42,6 @@ line (:func:`jou_lib.cli.main`) in this process.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import math
 import sys
@@ -56,6 +55,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).parent))
 import synth_robot as sr  # noqa: E402
 
+from _cli import one_error, run  # noqa: E402
 from jou_lib.cli import main  # noqa: E402
 from jou_lib.core.geometry import yaw_from_quaternion  # noqa: E402
 from jou_lib.io.bags import read_topics, write_bag  # noqa: E402
@@ -86,24 +86,6 @@ V, W = 0.2, 0.5  # m/s, rad/s of the pose recordings
 D0 = 0.5
 VX_EDGES = [0.1, 0.3]
 VTHETA_EDGES = [-0.6, -0.4, -0.05, 0.05, 0.4, 0.6]  # centres -0.5, 0, +0.5: the driven ones (±0.225: a turn's ramp)
-
-
-def run(argv) -> tuple[int, str, str]:
-    """``jou ARGV`` in this process: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
-    return code, out.getvalue(), err.getvalue()
-
-
-def one_error(code: int, err: str, *expect: str) -> str:
-    assert code == 1, err
-    assert "Traceback" not in err and "Warning" not in err, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and ": " in lines[0][12:], err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
 
 
 def no_error(code: int, err: str) -> None:

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from _cli import one_error, run, unwritable_folder  # noqa: E402
 from jou_lib.io.setup import default_setup
 from jou_lib.io.bags import read_topics, write_bag
 from jou_lib.cli import main
@@ -39,23 +40,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # --- helpers ---------------------------------------------------------------------------------
-
-
-def run(argv, capsys) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def one_error(code: int, err: str, *expect: str) -> str:
-    """Exit 1 and exactly one line ``jou: error: <where>: <what>`` holding every ``expect``."""
-    assert code == 1, err
-    assert "Traceback" not in err, err
-    lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and ": " in lines[0][12:], err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
 
 
 def temporaries(*roots: Path) -> list[Path]:
@@ -186,22 +170,10 @@ def test_missing_output_folders_are_created_or_reported(chain, tmp_path, capsys)
     one_error(code, err, "/proc/jou-no-such-folder")
 
 
-def _unwritable_folder() -> Path:
-    """A folder that refuses new files even to root (/sys); skip where there is none."""
-    d = Path("/sys")
-    try:
-        fd = os.open(d / "jou-probe", os.O_CREAT | os.O_WRONLY, 0o600)
-    except OSError:
-        return d
-    os.close(fd)
-    os.unlink(d / "jou-probe")
-    pytest.skip("no folder that refuses writes to this user")
-
-
 @pytest.mark.parametrize("command", ["fit", "stats", "apply", "rosparam"])
 def test_unwritable_output_folder(chain, capsys, command):
     """Failed before: PermissionError traceback from mkstemp."""
-    ro = _unwritable_folder()
+    ro = unwritable_folder()
     code, _, err = run([*_file_commands(chain)[command], "--out", ro / "jou-test.out"], capsys)
     one_error(code, err, str(ro / "jou-test.out"))
 

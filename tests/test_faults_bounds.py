@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import synth_robot as sr  # noqa: E402
 from _import_files import arc_ticks, write_motive, write_ticks  # noqa: E402
 
+from _cli import one_error, run  # noqa: E402
 from jou_lib.cli import main  # noqa: E402
 from jou_lib.io.formats import read_legs  # noqa: E402
 
@@ -30,21 +31,6 @@ def _warnings_are_errors():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         yield
-
-
-def run(argv, capsys) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def one_error(code: int, err: str, *expect: str) -> str:
-    assert code == 1, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and "Traceback" not in err and "Warning" not in err, err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
 
 
 SETUP = {"name": "lab", "topics": {"odom_filtered": sr.ODOM_TOPIC},

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _cli import one_error, run  # noqa: E402
 from jou_lib.cli import main
 from jou_lib.errors import MAX_MESSAGE_CHARS, JouError
 from jou_lib.io.bags import list_topics, read_topics, write_bag
@@ -24,21 +25,6 @@ from jou_lib.studies.published import PUBLISHED_STATISTICS
 
 ROOT = Path(__file__).resolve().parents[1]
 JACKAL = ROOT / "data" / "setups" / "jackal_thesis.yaml"
-
-
-def run(argv, capsys) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def one_error(code: int, err: str, *expect: str) -> str:
-    assert code == 1, err
-    lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and "Traceback" not in err, err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
 
 
 # --- YAML that would never finish ---------------------------------------------------------------

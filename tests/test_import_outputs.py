@@ -11,7 +11,6 @@ silently; a struct or cell array gave a traceback.
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 from _import_files import arc_ticks, known_trajectory, write_motive, write_ticks, write_tum, write_vicon, y_up
 
+from _cli import one_error, unwritable_folder  # noqa: E402
 from jou_lib.cli import main
 from jou_lib.errors import JouError
 from jou_lib.importers.arcs import integrate_arcs
@@ -76,15 +76,6 @@ def _run(argv, capsys) -> tuple[int, str]:
     return code, capsys.readouterr().err
 
 
-def _one_error(code: int, err: str, *expect: str) -> str:
-    assert code == 1, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and "Traceback" not in err, err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
-
-
 def _temporaries(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if p.name.endswith(".tmp")]
 
@@ -100,9 +91,9 @@ def test_an_input_given_as_out_is_refused_and_kept(tmp_path, capsys, kind):
     for f in inputs:
         code, err = _run([*argv, "--out", f], capsys)
         if f.suffix == ".bag":
-            _one_error(code, err, "is also an input")
+            one_error(code, err, "is also an input")
         else:  # not even named *.bag: refused before anything else
-            _one_error(code, err, str(f))
+            one_error(code, err, str(f))
     assert _snapshot(inputs) == before
 
 
@@ -112,11 +103,11 @@ def test_an_input_given_as_setup_out_is_refused_and_kept(tmp_path, capsys, kind)
     before = _snapshot(inputs)
     bag = tmp_path / "run.bag"
     for f in inputs:
-        _one_error(*_run([*argv, "--out", bag, "--setup-out", f], capsys), str(f), "is also an input")
+        one_error(*_run([*argv, "--out", bag, "--setup-out", f], capsys), str(f), "is also an input")
         link = tmp_path / "link.yaml"  # under another name: a symbolic link to the input
         link.unlink(missing_ok=True)
         link.symlink_to(f)
-        _one_error(*_run([*argv, "--out", bag, "--setup-out", link], capsys), "is also an input")
+        one_error(*_run([*argv, "--out", bag, "--setup-out", link], capsys), "is also an input")
     assert _snapshot(inputs) == before and not bag.exists()
 
 
@@ -124,36 +115,24 @@ def test_an_input_given_as_setup_out_is_refused_and_kept(tmp_path, capsys, kind)
 def test_setup_out_equal_to_out_is_refused(tmp_path, capsys, kind):
     argv, _ = _case(kind, tmp_path / kind)
     bag = tmp_path / "run.bag"
-    _one_error(*_run([*argv, "--out", bag, "--setup-out", bag], capsys), "is also the bag's output")
+    one_error(*_run([*argv, "--out", bag, "--setup-out", bag], capsys), "is also the bag's output")
     assert not bag.exists()
     bag.write_bytes(b"the previous bag")
-    _one_error(*_run([*argv, "--out", bag, "--setup-out", tmp_path / "." / "run.bag"], capsys), "is also the bag's output")
+    one_error(*_run([*argv, "--out", bag, "--setup-out", tmp_path / "." / "run.bag"], capsys), "is also the bag's output")
     assert bag.read_bytes() == b"the previous bag"
-
-
-def _unwritable_folder() -> Path:
-    """A folder that refuses new files even to root (/sys); skip where there is none."""
-    d = Path("/sys")
-    try:
-        fd = os.open(d / "jou-probe", os.O_CREAT | os.O_WRONLY, 0o600)
-    except OSError:
-        return d
-    os.close(fd)
-    os.unlink(d / "jou-probe")
-    pytest.skip("no folder that refuses writes to this user")
 
 
 @pytest.mark.parametrize("kind", WITH_SETUP)
 def test_a_setup_that_cannot_be_written_keeps_the_previous_bag_and_the_reverse(tmp_path, capsys, kind):
     argv, _ = _case(kind, tmp_path / kind)
-    ro = _unwritable_folder()
+    ro = unwritable_folder()
     bag, setup = tmp_path / "out" / "run.bag", tmp_path / "out" / "run.yaml"
     bag.parent.mkdir()
     bag.write_bytes(b"the previous bag")
     setup.write_text("the previous setup\n")
-    _one_error(*_run([*argv, "--out", bag, "--setup-out", ro / "run.yaml"], capsys), str(ro / "run.yaml"))
+    one_error(*_run([*argv, "--out", bag, "--setup-out", ro / "run.yaml"], capsys), str(ro / "run.yaml"))
     assert bag.read_bytes() == b"the previous bag"
-    _one_error(*_run([*argv, "--out", ro / "run.bag", "--setup-out", setup], capsys), str(ro / "run.bag"))
+    one_error(*_run([*argv, "--out", ro / "run.bag", "--setup-out", setup], capsys), str(ro / "run.bag"))
     assert setup.read_text() == "the previous setup\n"
     assert not _temporaries(tmp_path)
     # and when both can be written, both are new
@@ -178,7 +157,7 @@ def test_a_failure_while_the_setup_is_written_leaves_both_outputs_as_they_were(t
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(setup_yaml, "setup_text", full)
-    line = _one_error(*_run([*argv, "--out", bag, "--setup-out", setup], capsys), "No space left on device")
+    line = one_error(*_run([*argv, "--out", bag, "--setup-out", setup], capsys), "No space left on device")
     assert ".tmp" not in line
     assert bag.read_bytes() == b"the previous bag" and setup.read_text() == "the previous setup\n"
     assert not _temporaries(tmp_path)

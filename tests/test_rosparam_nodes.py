@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from _cli import one_error  # noqa: E402
 from jou_lib.cli import main
 from jou_lib.io.formats import read_stats, write_model, write_physical_model
 from jou_lib.io.formats.rosparam_nodes import RL_STATE, diff_drive_params, node_parameter_file, robot_localization_params
@@ -114,15 +115,6 @@ def test_bad_input(tmp_path, refit, capsys):
         node_parameter_file("amcl", refit)
 
 
-def _one_error(code: int, err: str, *expect: str) -> str:
-    assert code == 1, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("jou: error: ") and "Traceback" not in err, err
-    for e in expect:
-        assert e in lines[0], lines[0]
-    return lines[0]
-
-
 def test_robot_localization_is_not_given_its_own_output(tmp_path, refit, capsys):
     """Issue 20 item 11: robot_localization publishes odometry/filtered; the thesis's odometry under
     test is /odometry/filtered, so as odom0 a node would subscribe to itself. The default is the
@@ -131,7 +123,7 @@ def test_robot_localization_is_not_given_its_own_output(tmp_path, refit, capsys)
     write_model(refit, tmp_path / "m.yaml")
     out = tmp_path / "rl.yaml"
     base = ["rosparam", str(tmp_path / "m.yaml"), "--for", "robot_localization", "--out", str(out)]
-    _one_error(main(base), capsys.readouterr().err, "--topic", "/odometry/filtered", "robot_localization's own output",
+    one_error(main(base), capsys.readouterr().err, "--topic", "/odometry/filtered", "robot_localization's own output",
                "subscribe to itself", "/jackal_velocity_controller/odom")  # the setup's odom_raw is suggested
     assert not out.exists()
     for topic, refused in (("/robot1/odometry/filtered", True), ("odometry/filtered", True), ("/odom", False),
@@ -142,7 +134,7 @@ def test_robot_localization_is_not_given_its_own_output(tmp_path, refit, capsys)
                                          "legs": {"split": "distance", "length": 0.5}}))  # fmt: skip
         code = main([*base, "--setup", str(setup)])
         if refused:
-            _one_error(code, capsys.readouterr().err, "--topic", topic)
+            one_error(code, capsys.readouterr().err, "--topic", topic)
             assert not out.exists()
         else:
             assert code == 0, capsys.readouterr().err
@@ -175,7 +167,7 @@ def test_bad_node_names(tmp_path, refit, capsys, ros, node):
     out = tmp_path / "p.yaml"
     code = main(["rosparam", str(tmp_path / "m.yaml"), "--for", "diff_drive_controller", "--ros", str(ros), "--node", node,
                  "--out", str(out)])  # fmt: skip
-    _one_error(code, capsys.readouterr().err, "--node: expected a node name", "ROS 1 has no wildcards" if ros == 1 else "wildcards")
+    one_error(code, capsys.readouterr().err, "--node: expected a node name", "ROS 1 has no wildcards" if ros == 1 else "wildcards")
     assert not out.exists()
 
 
@@ -202,7 +194,7 @@ def test_a_model_file_with_absurd_numbers(tmp_path, refit, capsys):
         bad = _edit_model(good, tmp_path / "bad.yaml", line.strip(), new)
         for node in ("jou", "diff_drive_controller", "robot_localization"):
             out = tmp_path / "p.yaml"
-            _one_error(main(["rosparam", str(bad), "--for", node, "--topic" if node == "robot_localization" else "--out",
+            one_error(main(["rosparam", str(bad), "--for", node, "--topic" if node == "robot_localization" else "--out",
                              *(["/odom", "--out"] if node == "robot_localization" else []), str(out)]),
                        capsys.readouterr().err, "bad.yaml: forward.coefficients.e_x", expect)  # fmt: skip
             assert not out.exists()
@@ -218,13 +210,13 @@ def test_a_model_file_with_absurd_numbers(tmp_path, refit, capsys):
             out.unlink()
         capsys.readouterr()
         for args in (["--for", "diff_drive_controller"], ["--for", "robot_localization", "--topic", "/odom"]):
-            _one_error(main(["rosparam", str(huge), *args, "--out", str(out)]), capsys.readouterr().err, "huge.yaml", "absurd values")
+            one_error(main(["rosparam", str(huge), *args, "--out", str(out)]), capsys.readouterr().err, "huge.yaml", "absurd values")
             assert not out.exists()
         m = str(good)
         for args, expect in ((["--vx", "1e308"], "--vx/--rate: 1e+308 m/s at 50 Hz gives a twist covariance beyond"),
                              (["--vx", "1e-300", "--vtheta", "1e10"], "--vtheta: 1e+10 rad/s at 1e-300 m/s is a curvature beyond"),
                              (["--vtheta", "nan"], "--vtheta: must be a finite number")):  # fmt: skip
-            _one_error(main(["rosparam", m, "--for", "diff_drive_controller", *args, "--out", str(out)]), capsys.readouterr().err, expect)
+            one_error(main(["rosparam", m, "--for", "diff_drive_controller", *args, "--out", str(out)]), capsys.readouterr().err, expect)
             assert not out.exists()
         # extreme, but representable: a correct result
         for args in (["--vx", "1e-300", "--vtheta", "1e-301"], ["--update-distance", "1e300"], ["--rate", "1e-300"]):
