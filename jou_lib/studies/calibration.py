@@ -104,16 +104,23 @@ def _classes(legs: pd.DataFrame) -> NDArray:
     return np.array(out)
 
 
+def _rms_of_class_means(n: NDArray[np.float64], s: NDArray[np.float64]):
+    """From each class's (weighted) leg count ``n`` (..., K) and error sums ``s`` (..., K, 3): the RMS
+    over the legs of their class mean, per component (..., 3), and position √(x² + y²) (...)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(n[..., None] > 0, s / np.maximum(n, 1e-300)[..., None], 0.0)
+    ms = (n[..., None] * mean**2).sum(axis=-2) / np.maximum(n.sum(axis=-1), 1e-300)[..., None]
+    return np.sqrt(ms), np.sqrt(ms[..., 0] + ms[..., 1])
+
+
 def _class_means_stat(e: NDArray[np.float64], cls_idx: NDArray[np.int64], n_cls: int, w: NDArray[np.float64] | None = None):
     """RMS over the legs of their class mean, per component (3,), and position √(x² + y²); ``w``:
     leg weights (a bootstrap's multiplicities)."""
     w = np.ones(len(e)) if w is None else w
     n = np.bincount(cls_idx, weights=w, minlength=n_cls)
     s = np.stack([np.bincount(cls_idx, weights=w * e[:, c], minlength=n_cls) for c in range(3)], axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(n[:, None] > 0, s / np.maximum(n, 1e-300)[:, None], 0.0)
-    ms = (n[:, None] * mean**2).sum(axis=0) / max(n.sum(), 1e-300)
-    return np.sqrt(ms), float(np.sqrt(ms[0] + ms[1]))
+    rms, pos = _rms_of_class_means(n, s)
+    return rms, float(pos)
 
 
 def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], classes: Sequence[str], units: Sequence[str],
@@ -164,10 +171,7 @@ def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], cl
 
         def stat(e):
             sums = np.stack([picks @ np.bincount(cell, weights=e[:, c], minlength=G * K).reshape(G, K) for c in range(3)], axis=2)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                mean = np.where(count[..., None] > 0, sums / np.maximum(count, 1e-300)[..., None], 0.0)
-            ms = (count[..., None] * mean**2).sum(axis=1) / np.maximum(count.sum(axis=1), 1e-300)[:, None]
-            return np.sqrt(ms), np.sqrt(ms[:, 0] + ms[:, 1])
+            return _rms_of_class_means(count, sums)
 
         (bc, bp), (ac, ap) = stat(before), stat(after)
         with np.errstate(divide="ignore", invalid="ignore"):
