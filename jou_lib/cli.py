@@ -177,11 +177,12 @@ def _cmd_simulate(args: argparse.Namespace) -> str:
 
 def _cmd_extract(args: argparse.Namespace) -> str:
     from .io.formats import write_legs
-    from .pipeline.legs import _inputs, extract_legs
+    from .pipeline.extract import extract_legs
+    from .pipeline.inputs import read_inputs
 
     if args.jobs is not None and args.jobs < 1:
         raise JouError("--jobs", f"must be >= 1, got {args.jobs}")
-    lists = _inputs(args.baglists)
+    lists = read_inputs(args.baglists)
     setup = _setup(args)
     bags = [e.bag for bl in lists for e in bl.entries]
     ref_files = [setup.reference.file_for(b) for b in bags] if getattr(setup.reference, "file", None) is not None else []

@@ -1,11 +1,11 @@
-"""The path over chords (:func:`jou_lib.pipeline.legs._chord_path`) against the sample-by-sample scan
+"""The path over chords (:func:`jou_lib.pipeline.track._chord_path`) against the sample-by-sample scan
 it replaces (numpy scalars, one sample at a time): the same numbers to the bit, on random paths with
 standstills, noise, both directions, every chord length."""
 
 import numpy as np
 import pytest
 
-from jou_lib.pipeline.legs import _chord_path
+from jou_lib.pipeline.track import _chord_path
 
 
 def _scan(xy, step, heading=None, noise=0.0):

@@ -118,7 +118,7 @@ def _finish(p) -> tuple[int, str]:
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_a_killed_worker_is_one_line_naming_its_bag(bags, tmp_path, sig):
-    p, out, pids = _paused(bags, tmp_path, "jou_lib.pipeline.legs:_bag_legs")
+    p, out, pids = _paused(bags, tmp_path, "jou_lib.pipeline.extract:_bag_legs")
     assert pids and p.pid not in pids  # workers, not the parent
     os.kill(pids[0], sig)
     code, err = _finish(p)
@@ -135,8 +135,8 @@ def test_a_killed_worker_is_one_line_naming_its_bag(bags, tmp_path, sig):
 
 
 @pytest.mark.parametrize("target, where", [
-    ("jou_lib.pipeline.legs:_worker_init", "worker"),  # while the workers start
-    ("jou_lib.pipeline.legs:_bag_legs", "worker"),  # while they read their bags
+    ("jou_lib.pipeline.batch:_worker_init", "worker"),  # while the workers start
+    ("jou_lib.pipeline.extract:_bag_legs", "worker"),  # while they read their bags
     ("jou_lib.io.formats.legs:write_legs", "parent"),  # every bag done, before the output is written
 ])  # fmt: skip
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

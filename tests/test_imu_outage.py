@@ -16,7 +16,7 @@ import pytest
 from jou_lib.io import bags
 from jou_lib.errors import JouError
 from jou_lib.core.geometry import pose_from_triplet, relative_error, se2, se2_inv, yaw_from_quaternion
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.io.baglist import parse_baglist
 from jou_lib.studies.rule_checks import imu_outage_study, outage_summary
 from jou_lib.simulate import simulate_uncertainty

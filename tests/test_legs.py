@@ -13,7 +13,8 @@ from jou_lib.errors import JouError
 from jou_lib.io.formats.legs import LEG_COLUMNS
 from jou_lib.core.geometry import p, quaternion_from_yaw, se2
 from jou_lib.core.geometry import triplet_problem
-from jou_lib.pipeline.legs import LegTrack, extract_legs, leg_track, pair_loops
+from jou_lib.pipeline.legs import LegTrack, leg_track, pair_loops
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.io.setup import SIDES, default_setup
 
 JACKAL = default_setup()  # the thesis's Jackal, data/setups/jackal_thesis.yaml

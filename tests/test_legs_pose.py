@@ -18,7 +18,8 @@ from jou_lib.errors import JouError
 from jou_lib.io.formats import read_legs, write_tum
 from jou_lib.core.geometry import p, quaternion_from_yaw, se2, se2_inv
 from jou_lib.pipeline.groups import group_statistics
-from jou_lib.pipeline.legs import extract_legs, path_length, reference_track
+from jou_lib.pipeline.extract import extract_legs
+from jou_lib.pipeline.track import path_length, reference_track
 from jou_lib.io.setup import setup_from_dict
 
 NS = 1_000_000_000

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from jou_lib.core.geometry import p, se2, se2_inv
-from jou_lib.pipeline.legs import ReferenceTrack
+from jou_lib.pipeline.track import ReferenceTrack
 from jou_lib.studies.odometry_checks import compare_odometries, fit_heading_law, frame_yaw_error, legs_containing, reference_checks, step_counts
 
 

@@ -15,7 +15,7 @@ import synth_robot as S
 from jou_lib.errors import JouError
 from jou_lib.io.formats import write_tum
 from jou_lib.io.setup import setup_from_dict
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 
 BODY = (0.05, -0.02, 0.8)
 NS = S.NS

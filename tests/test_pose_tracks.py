@@ -10,7 +10,7 @@ import pytest
 from jou_lib.io.bags import write_bag
 from jou_lib.errors import JouError
 from jou_lib.core.geometry import p, quaternion_from_yaw, se2
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.pipeline.pose_tracks import OdometryTrack, body_offsets, checkpoint_samples, clock_offsets, leg_tracks
 from jou_lib.io.setup import setup_from_dict
 

@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 
 from jou_lib.core.geometry import p, se2, se2_inv
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.pipeline.groups import group_statistics
 from jou_lib.io.baglist import parse_baglist
 from jou_lib.models.quadratic import COMPONENTS, QuadraticModel, SideFit, design_matrix, fit_model, fit_quadratic

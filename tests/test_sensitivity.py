@@ -32,7 +32,7 @@ def test_a_shifted_clock_gives_the_heading_error_of_the_yaw_rate_change(tmp_path
     setup = _setup(clock_offset="auto", length=1.0)
     out = clock_offset_sensitivity([("spiral", bag, setup)], {"spiral": 0.2}, [-0.03, 0.01])
     assert list(out["shift_s"].unique()) == [-0.03, 0.0, 0.01] and set(out["trajectory"]) == {"spiral", "all"}
-    from jou_lib.pipeline.legs import extract_legs
+    from jou_lib.pipeline.extract import extract_legs
     from dataclasses import replace
 
     for shift in (-0.03, 0.0, 0.01):

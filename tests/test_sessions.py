@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from jou_lib.errors import JouError
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.pipeline.pose_tracks import leg_tracks
 from jou_lib.pipeline.sessions import session_leg_tracks, session_legs, session_runs, session_table, sessions
 

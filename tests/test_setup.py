@@ -16,7 +16,7 @@ from jou_lib.io.bags import list_topics, read_topics, write_bag
 from jou_lib.errors import JouError
 from jou_lib.io.formats import read_legs
 from jou_lib.core.geometry import layout_mismatch
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.io.setup import DEFAULT_SETUP, PoseReference, TripletReference, load_setup, setup_from_dict
 
 JACKAL_DOC = yaml.safe_load(DEFAULT_SETUP.read_text())

@@ -449,7 +449,7 @@ def test_physics_files_and_topics(phys):
 
 
 def test_physics_legs_extract_unchanged_and_match_the_truth(phys):
-    from jou_lib.pipeline.legs import extract_legs
+    from jou_lib.pipeline.extract import extract_legs
 
     _, sim = phys
     df = extract_legs(sim.baglists)

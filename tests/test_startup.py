@@ -56,7 +56,7 @@ def test_a_package_namespace_loads_one_module_per_name():
 def test_extract_needs_no_scipy_to_start():
     """A ``--jobs`` worker imports the leg extraction: pandas for its tables, no scipy (the clock and
     body-offset estimators load it when a setup asks for ``auto``)."""
-    mods = _loaded("from jou_lib.pipeline.legs import extract_legs")
+    mods = _loaded("from jou_lib.pipeline.extract import extract_legs")
     assert not _under(mods, ("scipy", "matplotlib", "jou_lib.studies", "jou_lib.plotting", "jou_lib.simulate"))
 
 

@@ -1,7 +1,7 @@
 """Legs for a calibration of the wheel odometry (``jou calibrate``): every usable leg of every bag,
 with the wheel odometry's samples along it and the reference's motion of base_link over it.
 
-The legs are those of :func:`jou_lib.pipeline.legs.extract_bag_legs` for each session's setup (bags,
+The legs are those of :func:`jou_lib.pipeline.legs.bag_legs` for each session's setup (bags,
 baglists and folders, each bag once), with two differences, both because the systematic fit
 (:func:`jou_lib.models.kinematics.fit_wheel_correction`) wants every motion the robot made:
 
@@ -30,7 +30,8 @@ Per bag, :class:`CalibrationLegs` keeps what the report shows: the clock offset 
 the rate and its ppm), the body's pose with its jackknife precision and what the motion left
 undetermined, the odometry's median period, and the reference's path (for a map).
 
-Reads bags through :mod:`jou_lib.io.bags` (via :mod:`jou_lib.pipeline.legs`); the rest is numpy.
+Reads bags through :mod:`jou_lib.io.bags` (via :mod:`jou_lib.pipeline.recording`), in worker processes by
+:mod:`jou_lib.pipeline.batch`; the rest is numpy.
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ import math
 import os
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
@@ -51,11 +51,13 @@ from numpy.typing import NDArray
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
 from ..io.setup import PoseReference, Setup, TripletReference
-from .legs import (
-    _bin, _inputs, _read_bag, _stamp_notes, _Track, _unique_bags, _unique_baglists, _worker_init, default_jobs,
-    extract_bag_legs, reference_path, reference_track,
-)  # fmt: skip
+from .alignment import align
+from .batch import bag_results
+from .inputs import read_inputs, unique_baglists, unique_bags
+from .legs import bag_legs, bin_of
+from .recording import Track, read_recording
 from .sessions import Session
+from .track import aligned_track, reference_path
 
 __all__ = ["ODOMETRY_ROLES", "OdometryChoice", "CalibrationLegs", "odometry_role", "calibration_legs", "calibration_inputs",
            "triplet_in_base"]
@@ -200,7 +202,7 @@ def _body_info(ref, setup: Setup) -> dict:
     return out
 
 
-def _odometry_samples(track: _Track, t0: int, t1: int, by_stamp: bool) -> NDArray[np.float64] | None:
+def _odometry_samples(track: Track, t0: int, t1: int, by_stamp: bool) -> NDArray[np.float64] | None:
     """The wheel odometry along a leg, reset at its start (module docstring); None if it has no sample."""
     if by_stamp:
         t, _ = track.by_stamp()
@@ -216,18 +218,15 @@ def _odometry_samples(track: _Track, t0: int, t1: int, by_stamp: bool) -> NDArra
     return se2_inv(T[0]) @ T
 
 
-def _calibration_bag(args: tuple) -> _BagCal:
+def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role: str, salvage: bool) -> _BagCal:
     """Everything of one bag (the unit of work, run in a worker process with ``jobs`` > 1)."""
-    bag, side, title, setup, role, salvage = args
-    notes: list[str] = []
-    tables = _read_bag(bag, salvage, notes, setup=setup)
-    notes.extend(_stamp_notes(bag.name, tables, setup))
-    ref = reference_track(bag, setup, side=side, tables=tables)
-    notes.extend(ref.notes)
+    recording = read_recording(bag, setup, salvage=salvage)
+    ref = aligned_track(recording, align(recording.streams, setup) if recording.streams is not None else None, setup, side=side)
+    notes = recording.notes + ref.notes
     legs_setup = _legs_setup(setup)
-    legs, skipped = extract_bag_legs(bag, tables=tables, setup=legs_setup, reference=ref)
+    legs, skipped = bag_legs(recording, ref, legs_setup)
     topic = setup.topics.odom_raw if role == "raw" else setup.topics.odom_filtered
-    track = _Track(tables[topic])
+    track = Track(recording.tables[topic])
     triplets = isinstance(setup.reference, TripletReference)
     measured = setup.groups.by == "measured"
     path = reference_path(ref, legs_setup) if (ref.step_m > 0 and setup.legs.split == "distance") else None
@@ -258,7 +257,7 @@ def _calibration_bag(args: tuple) -> _BagCal:
                 th = heading_all[a : b + 1]
                 signed = float(np.sum(np.sign(d[:, 0] * np.cos(th[:-1]) + d[:, 1] * np.sin(th[:-1])) * np.hypot(*d.T)))
             vx_r, vt_r = signed / duration, float(heading_all[b] - heading_all[a]) / duration
-            bx, bt = _bin(vx_r, setup.groups.vx_edges), _bin(vt_r, setup.groups.vtheta_edges)
+            bx, bt = bin_of(vx_r, setup.groups.vx_edges), bin_of(vt_r, setup.groups.vtheta_edges)
             in_group = bx is not None and bt is not None and not (bx[0] < 0 < bx[1])
             vx_g = (bx[0] + bx[1]) / 2 + 0.0 if in_group else math.nan
             vt_g = (bt[0] + bt[1]) / 2 + 0.0 if in_group else math.nan
@@ -279,13 +278,6 @@ def _calibration_bag(args: tuple) -> _BagCal:
     xy = ref.T[:, :2, 2][np.all(np.isfinite(ref.T[:, :2, 2]), axis=1)]
     step = max(1, len(xy) // MAP_POINTS)
     return _BagCal(rows, T_odo, T_ref, info, xy[::step].copy(), skipped, notes)
-
-
-def _run(args: tuple) -> _BagCal | JouError:
-    try:
-        return _calibration_bag(args)
-    except JouError as err:  # returned: the first error in input order is the one reported
-        return err
 
 
 def calibration_legs(
@@ -323,21 +315,14 @@ def calibration_legs(
         choice = odometry_role(s.setup, odometry)
         choices[s.name] = choice
         setups[s.name] = s.setup
-        lists = _unique_baglists(_inputs(list(s.inputs)), notes)
-        for bl, entry in _unique_bags(lists, notes):
+        lists = unique_baglists(read_inputs(list(s.inputs)), notes)
+        for bl, entry in unique_bags(lists, notes):
             work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage)))
-    jobs = default_jobs() if jobs is None else max(1, int(jobs))
-    jobs = min(jobs, len(work))
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init) if jobs > 1 else None
-    results = pool.map(_run, [a for _, a in work]) if pool is not None else map(_run, [a for _, a in work])
     if progress is None:
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
-    if progress:
-        from tqdm import tqdm
-
-        results = tqdm(results, total=len(work), desc="bags", unit="bag", file=sys.stderr)
     rows, T_odo, T_ref, infos, paths, skipped = [], [], [], [], {}, []
-    try:
+    with bag_results(_calibration_bag, [a for _, a in work], [a[0] for _, a in work], jobs, progress=progress,
+                     salvage=salvage) as results:  # fmt: skip
         for (session, _), res in zip(work, results):
             if isinstance(res, JouError):
                 raise res
@@ -348,9 +333,6 @@ def calibration_legs(
             infos.append({"session": session, **res.info})
             paths[(session, res.info["bag"])] = res.path
             skipped += [{"session": session, **s} for s in res.skipped]
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
     if not rows:
         why = "; ".join(sorted({s["reason"] for s in skipped})) or "no reference samples"
         raise JouError(", ".join(str(i) for s in sessions for i in s.inputs), f"no usable leg found ({why})")

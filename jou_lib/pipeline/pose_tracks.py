@@ -12,10 +12,10 @@ measurements. The legs are those of :func:`jou_lib.pipeline.legs.extract_bag_leg
 
 * **checkpoints**: the reference samples of the leg at which the reference's path length since the
   leg start first reaches ``every``, ``2·every``, … (accumulated as the leg split does,
-  :func:`jou_lib.pipeline.legs.path_length` with the setup's ``min_step``), and the leg end;
+  :func:`jou_lib.pipeline.track.path_length` with the setup's ``min_step``), and the leg end;
 * **the reference**: ``T_ref(start)⁻¹ T_ref(checkpoint)`` (4.51), base_link's pose (the tracked
   body through ``body_in_base``), its stamps on the odometry's clock (the setup's clock offset,
-  or the estimate — both as :func:`jou_lib.pipeline.legs.reference_track` applies them);
+  or the estimate — both as :func:`jou_lib.pipeline.track.reference_track` applies them);
 * **the odometry**: interpolated by header stamp at the leg start, at each of its own samples
   during the leg and at each checkpoint (positions linearly, the heading continuous), reset at the
   leg start (``T_odo[0] = I``) — the same rule as for the leg ends in :mod:`jou_lib.pipeline.legs`, so the
@@ -46,7 +46,8 @@ from numpy.typing import NDArray
 from ..errors import JouError
 from ..io.formats.legs import LEG_COLUMNS
 from ..core.geometry import p, se2, se2_inv, yaw_from_quaternion
-from .legs import extract_bag_legs, path_length, reference_path, reference_track
+from .legs import extract_bag_legs
+from .track import path_length, reference_path, reference_track
 from ..io.setup import PoseReference, Setup, as_setup
 
 __all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_motions",

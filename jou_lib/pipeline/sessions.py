@@ -12,7 +12,7 @@ An entry of ``bags`` is a bag, a baglist, a folder (its baglists; without any, i
 relative to ``base``; ``name`` is optional (default: the setup's name, numbered when two sessions
 share it). :func:`sessions` reads such a list (``None``: one session of a given setup and bags, the
 notebooks' single-session default); :func:`session_legs` runs
-:func:`jou_lib.pipeline.legs.extract_legs` per session, :func:`session_leg_tracks`
+:func:`jou_lib.pipeline.extract.extract_legs` per session, :func:`session_leg_tracks`
 :func:`jou_lib.pipeline.pose_tracks.leg_tracks`, and :func:`session_table` any per-bag table (clock or
 body offsets), each concatenated with a ``session`` column.
 
@@ -169,13 +169,13 @@ def session_runs(sessions: Sequence[Session], *, trajectories: str = "keep") -> 
 
 
 def session_legs(sessions: Sequence[Session], *, return_tracks: bool = False, trajectories: str = "keep", **kwargs):
-    """:func:`jou_lib.pipeline.legs.extract_legs` of every session with its setup, concatenated.
+    """:func:`jou_lib.pipeline.extract.extract_legs` of every session with its setup, concatenated.
 
     ``kwargs`` go to ``extract_legs`` (``progress``, ``jobs``, ``salvage``, …). Returns the legs
     (with ``session``; ``attrs``: the notes prefixed with the session when there are several, the
     skipped legs with their session, ``sessions``) and, with ``return_tracks``, their tracks.
     """
-    from .legs import extract_legs
+    from .extract import extract_legs
 
     _check(trajectories)
     parts, tracks = [], []

@@ -32,7 +32,8 @@ def reference_trajectories(
     (``clock_offset`` applied), the odometries interpolated there by header stamp; samples the
     odometries do not cover are left out.
     """
-    from .legs import _Track, _read_bag, reference_track
+    from .recording import Track, read_tables
+    from .track import reference_track
 
     setup = as_setup(setup)
     bag = Path(bag)
@@ -58,9 +59,9 @@ def reference_trajectories(
             yaw = yaw_from_quaternion(*(sel[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
             out[name] = (stamps, np.column_stack([sel["x"].to_numpy(float), sel["y"].to_numpy(float), yaw]))
         return out
-    tables = _read_bag(bag, setup=setup)
+    tables = read_tables(bag, setup=setup)
     ref = reference_track(bag, setup, tables=tables)
-    poses = {name: p(_Track(tables[topic]).interp(ref.t_ns)) for name, topic in odometries}
+    poses = {name: p(Track(tables[topic]).interp(ref.t_ns)) for name, topic in odometries}
     ok = np.array([pr is None for pr in ref.problems]) & np.all([np.isfinite(v).all(axis=1) for v in poses.values()], axis=0)
     if not ok.any():
         raise JouError(f"{bag.name}: {t.odom_filtered}", "the odometry covers none of the reference samples")

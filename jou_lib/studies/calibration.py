@@ -628,7 +628,7 @@ def calibration_study(
         # the long increment arrays releases the GIL; the results are collected in fold order)
         from concurrent.futures import ThreadPoolExecutor
 
-        from ..pipeline.legs import default_jobs
+        from ..pipeline.batch import default_jobs
 
         with ThreadPoolExecutor(max_workers=max(1, min(K, jobs or default_jobs()))) as pool:
             for row, held_k, parts_k, untested_k in pool.map(one_fold, range(K)):

@@ -176,7 +176,7 @@ def reference_checks(legs: pd.DataFrame, references: Mapping, laws: Mapping[str,
     legs : DataFrame
         A legs table (``bag`` naming each leg's recording).
     references : mapping
-        Bag name → its :class:`jou_lib.pipeline.legs.ReferenceTrack` (the samples on the odometry's clock).
+        Bag name → its :class:`jou_lib.pipeline.track.ReferenceTrack` (the samples on the odometry's clock).
     laws : mapping, optional
         Bag name → a stated heading law (g, c) of :func:`fit_heading_law` to check in that bag
         (e.g. (1, 0): the odometry's heading is the reference's).

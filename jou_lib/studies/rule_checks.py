@@ -11,7 +11,7 @@ This module measures the rules where they can fail:
   not the outlier), by Monte Carlo over Gaussian groups of given sizes and covariances
   (:func:`outlier_power_study`), beside the closed form of one test (:func:`single_test_power`,
   noncentral F); :func:`outlier_rule` is the same rule vectorised over replicate groups;
-* **the §7 IMU-state rule** of :func:`jou_lib.pipeline.legs.extract_legs` under an IMU that starts late
+* **the §7 IMU-state rule** of :func:`jou_lib.pipeline.extract.extract_legs` under an IMU that starts late
   or fails within a bag (:func:`imu_outage_study`, simulated bags with
   :class:`jou_lib.simulate.uncertainty.ImuOutage`), including the leg that straddles the change.
 
@@ -258,7 +258,7 @@ def imu_outage_study(
     For each :class:`~jou_lib.simulate.uncertainty.ImuOutage`: experiment 3 simulated from
     ``truth`` (``loops`` per segment, no injected outliers, the same ``seed`` for every outage, so
     the drawn errors are the same and only the outage differs) into ``out_dir/outage_<i>``; the
-    legs extracted (:func:`jou_lib.pipeline.legs.extract_legs`), grouped with the outlier rule
+    legs extracted (:func:`jou_lib.pipeline.extract.extract_legs`), grouped with the outlier rule
     (:func:`jou_lib.pipeline.legs.group_statistics`) and matched with ``truth_legs.csv``.
 
     Parameters
@@ -278,7 +278,7 @@ def imu_outage_study(
         that group, :func:`jou_lib.pipeline.legs.leave_one_out_outlier_test`, NaN for groups under 5 legs),
         ``removed`` (by the outlier rule), ``e_x, e_y, e_theta`` (extracted, m, m, rad).
     """
-    from ..pipeline.legs import extract_legs
+    from ..pipeline.extract import extract_legs
     from ..pipeline.groups import GROUP_KEYS, group_statistics, leave_one_out_outlier_test, outlier_mask
     from ..io.baglist import parse_baglist
     from ..simulate.uncertainty import simulate_uncertainty

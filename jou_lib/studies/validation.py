@@ -988,7 +988,8 @@ def extract_tracks(baglists: Iterable, intermediate_topic: str | None = None, cm
     """
     from ..io.bags import list_topics, read_topics
     from ..io.baglist import Baglist, parse_baglist
-    from ..pipeline.legs import _triplets, extract_bag_legs, pair_loops
+    from ..pipeline.legs import extract_bag_legs, pair_loops
+    from ..pipeline.track import _triplets
     from ..io.setup import as_setup
     from ..simulate.uncertainty import TOPIC_LEICA_INTERMEDIATE
 

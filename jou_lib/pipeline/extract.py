@@ -1,0 +1,185 @@
+"""Many bags at once: :func:`extract_legs`, the stages of one bag (:mod:`jou_lib.pipeline.recording` →
+:mod:`jou_lib.pipeline.alignment` → :mod:`jou_lib.pipeline.track` → :mod:`jou_lib.pipeline.legs`) applied
+to every bag the inputs name (:mod:`jou_lib.pipeline.inputs`), in worker processes
+(:mod:`jou_lib.pipeline.batch`), into one table of legs.
+
+With triplets and events, a loop is a forward leg followed by the next, backward leg, and
+:func:`extract_legs` keeps at most a baglist line's wanted count of complete loops per bag; with
+other setups every usable leg is kept and ``loop`` is 0.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import NamedTuple
+
+import pandas as pd
+
+from ..errors import JouError
+from ..io.baglist import Baglist, BaglistEntry
+from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
+from ..io.setup import Setup, TripletReference, as_setup
+from .alignment import align
+from .batch import bag_results
+from .inputs import read_inputs, unique_baglists, unique_bags
+from .legs import LegTrack, _leg_track, bag_legs, pair_loops
+from .recording import Track, read_recording
+from .track import aligned_track
+
+__all__ = ["extract_legs"]
+
+
+class _BagResult(NamedTuple):
+    legs: list[dict]
+    skipped: list[dict]
+    notes: list[str]
+    side: str
+    tracks: list[LegTrack] | None  # per leg of ``legs`` when asked for
+
+
+def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salvage: bool, want_tracks: bool) -> _BagResult:
+    """Everything of one bag (the unit of work of :func:`extract_legs`, run in a worker process
+    with ``jobs`` > 1)."""
+    recording = read_recording(bag, setup, salvage=salvage)
+    alignment = align(recording.streams, setup) if recording.streams is not None else None
+    ref = aligned_track(recording, alignment, setup, side=side)
+    notes = recording.notes + ref.notes
+    legs, skip = bag_legs(recording, ref, setup, cmd_decimals)
+    tracks = None
+    if want_tracks:
+        tables, t = recording.tables, setup.topics
+        filt = Track(tables[t.odom_filtered])
+        raw = Track(tables[t.odom_raw]) if t.odom_raw else filt
+        names = (t.odom_raw or t.odom_filtered, t.odom_filtered)
+        tracks = [_leg_track(raw, filt, leg["t_start_ns"], leg["t_end_ns"], bag.name, leg["leg"], names) for leg in legs]
+    return _BagResult(legs, skip, notes, ref.side, tracks)
+
+
+def extract_legs(
+    baglists: Iterable[Baglist | str | os.PathLike] | Baglist | str | os.PathLike,
+    progress: bool = False,
+    cmd_decimals: int = 3,
+    *,
+    setup: Setup | str | os.PathLike | None = None,
+    return_tracks: bool = False,
+    salvage: bool = False,
+    jobs: int | None = 1,
+) -> pd.DataFrame | tuple[pd.DataFrame, list[LegTrack]]:
+    """One row per leg of the baglists' bags (§5.4.3, §6.4.2), columns :data:`LEG_COLUMNS`.
+
+    Each bag is read once. A bag given directly (not through a baglist) is a trajectory of its
+    own, named by its file stem; a folder gives every bag in it, sorted by name. With
+    ``groups.by: measured`` the groups are bins over all the bags given, whatever their titles
+    (SPEC §5): every leg's ``trajectory`` is then the setup's name, and ``bag`` names its bag. With triplets and events, from each bag at most the baglist's
+    wanted count of complete loops is taken, in order (a loop = a forward leg followed by the next,
+    backward leg; a bag given directly: all of them), and ``loop`` counts them from 1 across the
+    bags of a trajectory (a baglist title); with other setups every usable leg is taken and
+    ``loop`` is 0. Legs that cannot be used (an unusable reference sample at either end, no motion,
+    no odometry, an undecided IMU state) are skipped; with loops, a leg whose partner was skipped
+    belongs to no complete loop and is left out too. Nothing of this is an error: it is reported
+    in ``df.attrs['skipped']`` (dicts: baglist, bag, leg, t_start_ns, t_end_ns, reason) and as
+    lines of text in ``df.attrs['notes']`` (a bag with fewer loops than wanted, legs left out,
+    the clock offsets found, the IMU rule not applicable).
+    A baglist given twice is read once, and a bag listed twice (in two baglists, or under two
+    names: a symbolic or hard link) is counted once, where it is first listed; both are noted.
+
+    Parameters
+    ----------
+    baglists : Baglist, baglist path, bag path or folder of bags, or several
+    progress : bool
+        Show a progress bar over the bags (stderr).
+    cmd_decimals : int
+        Decimals the median commanded velocities are rounded to.
+    setup : Setup or path, optional
+        Default: the thesis's Jackal (``data/setups/jackal_thesis.yaml``).
+    return_tracks : bool
+        Also return the odometry time series of every leg (:func:`leg_track`), read from the
+        same pass over the bags: ``(df, tracks)`` with ``tracks[i]`` the leg of row ``i``.
+    salvage : bool
+        Read a ROS1 bag cut short up to its last complete chunk (reported in the notes).
+    jobs : int or None
+        Worker processes, one bag each (None: :func:`jou_lib.pipeline.batch.default_jobs`). The result does not depend
+        on it.
+
+    Raises
+    ------
+    JouError
+        A missing bag topic (``BAG: TOPIC``, naming the topics present), an unreadable bag, a
+        malformed baglist, or no leg at all.
+    """
+    setup = as_setup(setup)
+    if isinstance(baglists, (str, os.PathLike, Baglist)):
+        baglists = [baglists]
+    lists = read_inputs(baglists)
+    if not lists:
+        raise JouError("extract", "no baglist given")
+    loops_rule = isinstance(setup.reference, TripletReference) and setup.legs.split == "events"
+    notes: list[str] = []
+    lists = unique_baglists(lists, notes)
+    work = unique_bags(lists, notes)
+    args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for bl, entry in work]
+    rows: list[dict] = []
+    skipped: list[dict] = []
+    tracks: list[LegTrack] = []
+    loop_no: dict[str, int] = {}
+    with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage) as results:
+        for (bl, entry), res in zip(work, results):
+            if isinstance(res, JouError):
+                raise res
+            for leg, loop, track in _taken(bl, entry, res, loops_rule, loop_no, notes, skipped):
+                # measured groups are bins over all the bags given (SPEC §5): one trajectory, the setup's name
+                # (the bag column keeps each leg's bag); command groups keep the baglist title or the bag stem
+                title = setup.name if setup.groups.by == "measured" else bl.title
+                rows.append({"trajectory": title, "side": bl.side or res.side, "baglist": _baglist_name(bl), "loop": loop, **leg})
+                if return_tracks:
+                    tracks.append(track)
+    if setup.topics.odom_raw is None:
+        notes.append(f"{setup.where('topics')}: no odom_raw: the IMU-state rule (§7) cannot be applied, every leg counts as imu_ok")
+    if not rows:
+        why = "; ".join(sorted({s["reason"] for s in skipped})) or ("no Leica measurements" if loops_rule else "no reference samples")
+        what = "complete loop of legs" if loops_rule else "usable leg"
+        raise JouError(", ".join(str(b.path) for b in lists), f"no {what} found ({why})")
+    df = pd.DataFrame(rows, columns=list(LEG_COLUMNS))
+    df = df.astype({c: "int64" for c in _INT_COLUMNS} | {"imu_ok": bool})
+    df.attrs["skipped"] = skipped
+    df.attrs["notes"] = notes
+    df.attrs["source_files"] = [b.path.name for b in lists]
+    df.attrs["setup"] = setup.name
+    return (df, tracks) if return_tracks else df
+
+
+def _baglist_name(bl: Baglist) -> str:
+    return bl.path.name if bl.entries[0].line else ""
+
+
+def _taken(bl: Baglist, entry: BaglistEntry, res: _BagResult, loops_rule: bool, loop_no: dict[str, int], notes: list[str],
+           skipped: list[dict]) -> list[tuple[dict, int, LegTrack | None]]:  # fmt: skip
+    """The legs of one bag's result taken into the table, (leg, loop, its track); what is skipped or
+    left out is added to ``skipped`` and ``notes``; ``loop_no`` counts the loops per trajectory."""
+    blname = _baglist_name(bl)
+    notes.extend(res.notes)
+    for s in res.skipped:
+        skipped.append({"baglist": blname, **s})
+        notes.append(f"{entry.bag.name}: leg {s['leg']} skipped: {s['reason']}")
+    track_of = {leg["leg"]: tr for leg, tr in zip(res.legs, res.tracks)} if res.tracks is not None else {}
+    if not loops_rule:
+        return [(leg, 0, track_of.get(leg["leg"])) for leg in res.legs]
+    loops, orphans = pair_loops(res.legs)
+    for o in orphans:
+        skipped.append({"baglist": blname, **{k: o[k] for k in ("bag", "leg", "t_start_ns", "t_end_ns")},
+                        "reason": f"{o['direction']} leg in no complete loop"})  # fmt: skip
+        notes.append(f"{entry.bag.name}: leg {o['leg']} ({o['direction']}) left out: in no complete loop")
+    wanted = entry.loops or len(loops)
+    if len(loops) < wanted:
+        notes.append(f"{bl.path.name}:{entry.line}: {entry.bag.name} has {len(loops)} complete loops, "
+                     f"{entry.loops} wanted; all {len(loops)} taken")  # fmt: skip
+    elif len(loops) > wanted:
+        notes.append(f"{bl.path.name}:{entry.line}: {entry.bag.name} has {len(loops)} complete loops, "
+                     f"the first {entry.loops} taken")  # fmt: skip
+    chosen = []
+    for fwd, bwd in loops[:wanted]:
+        loop_no[bl.title] = loop_no.get(bl.title, 0) + 1
+        chosen += [(fwd, loop_no[bl.title], track_of.get(fwd["leg"])), (bwd, loop_no[bl.title], track_of.get(bwd["leg"]))]
+    return chosen

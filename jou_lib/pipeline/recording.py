@@ -1,0 +1,425 @@
+"""The second stage: a recording's streams, read and cleaned — a :class:`Recording`.
+
+:func:`read_recording` reads one bag's tables (the setup's topics, :func:`read_tables`; a bag cut short
+salvaged on request) and notes what its header stamps do (:func:`stamp_notes`). For a ``pose`` reference
+it also cleans the streams the alignment needs (:func:`pose_streams`): the reference as recorded (a
+topic or a TUM file), a quaternion that is not a rotation refused naming the sample, non-finite and
+absurd samples dropped, repeated stamps counted once, a clock that steps back cutting it into parts on
+one clock each; each odometry likewise, with its gaps while the robot moves and its non-finite samples
+as *breaks* no leg may cross, and the span both odometries cover. Every drop and cut is a note.
+
+The odometries as pose tracks (:class:`Track`: receive times, header stamps, SE(2) poses; the Vive's
+:class:`ViveTrack`) are built from the tables by the stages that use them. The next stage is the
+alignment (:mod:`jou_lib.pipeline.alignment`).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..core.geometry import MAX_POSITION_M, compose, p, se2, se2_inv, se3_inv, yaw_from_quaternion
+from ..errors import JouError
+from ..io.common import os_reason
+from ..io.setup import PoseReference, Setup, TripletReference, as_setup
+
+__all__ = ["Recording", "PoseStreams", "read_recording", "pose_streams", "read_tables", "required_topics", "stamp_notes",
+           "Track", "ViveTrack", "median_period_ns", "gaps_while_moving"]
+
+
+class PoseStreams(NamedTuple):
+    """A pose reference's streams, cleaned (:func:`pose_streams`): what the alignment works on.
+
+    ``parts``: the reference's stamps (ns, its own clock) and the tracked body's [x, y, yaw] (the
+    world frame of the reference), one part per stretch on one clock; ``odometry``: per odometry topic
+    its stamps (header, sorted), [x, y, continuous θ] and breaks; ``breaks``: (t0, t1, why) on the
+    odometry's clock that no leg may cross; ``cover``: the odometries' common span; ``notes``: what
+    the cleaning did.
+    """
+
+    where: str
+    parts: list[tuple[NDArray[np.int64], NDArray[np.float64]]]
+    odometry: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], list]]
+    breaks: tuple[tuple[int, int, str], ...]
+    cover: tuple[int, int]
+    notes: list[str]
+
+
+class Recording(NamedTuple):
+    """One bag as read: its tables by topic, the notes of reading it (a salvage, header stamps), and
+    for a pose reference its cleaned streams (:class:`PoseStreams`; None for triplets)."""
+
+    bag: Path
+    tables: dict[str, pd.DataFrame]
+    notes: list[str]
+    streams: PoseStreams | None
+
+
+def read_recording(bag: str | os.PathLike, setup: Setup | str | os.PathLike | None = None, *, salvage: bool = False,
+                   tables: dict[str, pd.DataFrame] | None = None) -> Recording:  # fmt: skip
+    """A bag's :class:`Recording` for the setup: its tables (read unless given), the notes of reading it,
+    the cleaned streams of a pose reference.
+
+    Raises
+    ------
+    JouError
+        A missing topic or field, an unreadable bag, a reference without usable samples, an odometry
+        with fewer than two finite samples.
+    """
+    setup = as_setup(setup)
+    bag = Path(bag)
+    notes: list[str] = []
+    if tables is None:
+        tables = read_tables(bag, salvage, notes, setup=setup)
+    notes.extend(stamp_notes(bag.name, tables, setup))
+    streams = pose_streams(bag, setup, tables) if isinstance(setup.reference, PoseReference) else None
+    return Recording(bag, tables, notes, streams)
+
+
+def pose_streams(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> PoseStreams:
+    """The cleaned streams of a pose reference (:class:`PoseStreams`, module docstring)."""
+    ref = setup.reference
+    t_in, body_in, where = _pose_reference_table(bag, ref, tables)
+    if len(t_in) == 0:
+        raise JouError(where, "the reference has no samples")
+    notes: list[str] = []
+    parts = _clean_stream(t_in, body_in, where, "reference", notes)
+    if not parts:
+        raise JouError(where, "the reference has no finite samples")
+    # the odometries: the filtered one is the clock's partner; both give the span legs may cover
+    o_topics = [setup.topics.odom_filtered] + ([setup.topics.odom_raw] if setup.topics.odom_raw else [])
+    breaks: list[tuple[int, int, str]] = []
+    streams = {}
+    for topic in o_topics:
+        streams[topic] = _odometry_stream(tables[topic], topic, bag.name, notes)
+        breaks += streams[topic][2]
+    o_t = streams[setup.topics.odom_filtered][0]
+    if len(o_t) < 2:
+        raise JouError(f"{bag.name}: {setup.topics.odom_filtered}", "fewer than 2 finite odometry samples")
+    cover = (max(int(streams[k][0][0]) for k in o_topics if len(streams[k][0])),
+             min(int(streams[k][0][-1]) for k in o_topics if len(streams[k][0])))  # fmt: skip
+    return PoseStreams(where, parts, streams, tuple(breaks), cover, notes)
+
+
+#: Stamps that go back by more than this (s; or 3 sample periods) are a clock step, not a
+#: reordering: the record is cut there into parts, each on its own clock.
+STEP_BACK_S = 0.05
+#: Consecutive samples further apart than this (s; or 5 sample periods) while the robot moves are a
+#: gap: no leg is taken across it. The robot moves across a gap when the stream's own pose changes
+#: by more than :data:`GAP_MOVE_M` (or the reference's chord spacing) or :data:`GAP_MOVE_RAD`.
+GAP_S = 0.5
+GAP_MOVE_M = 0.005
+GAP_MOVE_RAD = 0.01
+
+
+def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame]) -> tuple[NDArray, NDArray, str]:
+    """Stamps (ns, the reference's clock) and [x, y, yaw] of the tracked body in the order recorded,
+    and the place name; a quaternion that is not a rotation is an error naming the sample."""
+    from ..core.geometry import QUATERNION_TOLERANCE, unit_quaternions
+    from ..io.formats.tum import read_tum
+
+    if ref.file is not None:
+        path = ref.file_for(bag)
+        t, pose = read_tum(path)  # normalised, or refused naming the line
+        return t, pose, str(path)
+    df = tables[ref.topic]
+    where = f"{bag.name}: {ref.topic}"
+    q, bad = unit_quaternions(df[["qx", "qy", "qz", "qw"]].to_numpy(float)) if len(df) else (np.zeros((0, 4)), [])
+    if len(bad):
+        k = int(bad[0])
+        raw = df[["qx", "qy", "qz", "qw"]].to_numpy(float)[k]
+        raise JouError(where, f"message {k + 1} (stamp {int(df['stamp_ns'].iloc[k])} ns): the quaternion's norm is "
+                              f"{np.linalg.norm(raw):.6g}, not 1 within {QUATERNION_TOLERANCE:g}: not a rotation "
+                              f"({len(bad)} such message(s))")  # fmt: skip
+    yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    return df["stamp_ns"].to_numpy(np.int64), np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw]), where
+
+
+def median_period_ns(t: NDArray[np.int64]) -> float:
+    d = np.diff(t)
+    d = d[d > 0]
+    return float(np.median(d)) if len(d) else 0.0
+
+
+def _clean_stream(t: NDArray[np.int64], pose: NDArray[np.float64], where: str, what: str, notes: list[str]
+                  ) -> list[tuple[NDArray[np.int64], NDArray[np.float64]]]:  # fmt: skip
+    """A stream in recorded order cut into parts on one clock each, sorted, with repeats and
+    non-finite samples dropped; every drop and cut is noted."""
+    finite = np.all(np.isfinite(pose), axis=1)
+    if not finite.all():
+        first = int(np.flatnonzero(~finite)[0])
+        notes.append(f"{where}: {int((~finite).sum())} non-finite {what} sample(s) dropped (the first: sample {first + 1}, "
+                     f"stamp {int(t[first])} ns); the legs around them are kept")  # fmt: skip
+    far = finite & ~_plausible(pose)
+    if far.any():
+        first = int(np.flatnonzero(far)[0])
+        notes.append(f"{where}: {int(far.sum())} {what} sample(s) beyond {MAX_POSITION_M:g} m (MAX_POSITION_M: no "
+                     f"measurement) dropped (the first: sample {first + 1}, stamp {int(t[first])} ns, position "
+                     f"{float(np.max(np.abs(pose[first, :2]))):.3g} m); the legs around them are kept")  # fmt: skip
+    finite &= ~far
+    t, pose = t[finite], pose[finite]
+    if len(t) == 0:
+        return []
+    period = median_period_ns(np.sort(t))
+    tol = max(STEP_BACK_S * 1e9, 3 * period)
+    d = np.diff(t)
+    cuts = np.flatnonzero(d < -tol) + 1
+    for c in cuts:  # the clock's jump: where the sample would have been, less where it is stamped
+        notes.append(f"{where}: the {what} stamps step back {(t[c - 1] + period - t[c]) * 1e-9:.3f} s at sample {c + 1} "
+                     f"(a clock step): the record is cut there")  # fmt: skip
+    parts, repeats = [], 0
+    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]])):
+        tt, pp = t[a:b], pose[a:b]
+        order = np.argsort(tt, kind="stable")  # small reorderings: sorted, as header stamps jitter
+        tt, pp = tt[order], pp[order]
+        keep = np.concatenate([[True], np.diff(tt) > 0])
+        repeats += int((~keep).sum())
+        parts.append((tt[keep], pp[keep]))
+    if repeats:
+        notes.append(f"{where}: {repeats} repeated {what} stamp(s) counted once (the first sample kept)")
+    return parts
+
+
+def _plausible(pose: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Samples whose position lies within :data:`MAX_POSITION_M` (NaN compares False)."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.abs(pose[:, :2]) <= MAX_POSITION_M, axis=1)
+
+
+def gaps_while_moving(t: NDArray[np.int64], pose: NDArray[np.float64], move_m: float, what: str) -> list[tuple[int, int, str]]:
+    """The gaps of one sorted stream while the robot moves: (t0, t1, why)."""
+    if len(t) < 2:
+        return []
+    limit = max(GAP_S * 1e9, 5 * median_period_ns(t))
+    out = []
+    for k in np.flatnonzero(np.diff(t) > limit):
+        dxy = float(np.hypot(*(pose[k + 1, :2] - pose[k, :2])))
+        dth = abs(float(np.angle(np.exp(1j * (pose[k + 1, 2] - pose[k, 2])))))
+        if dxy > move_m or dth > GAP_MOVE_RAD:
+            out.append((int(t[k]), int(t[k + 1]), f"a gap of {(t[k + 1] - t[k]) * 1e-9:.2f} s in {what} while the robot "
+                                                  f"moves ({dxy * 1e3:.0f} mm, {dth:.2f} rad across it)"))  # fmt: skip
+    return out
+
+
+def _odometry_stream(df: pd.DataFrame, topic: str, bag: str, notes: list[str]) -> tuple[NDArray[np.int64], NDArray[np.float64], list]:
+    """An odometry by header stamp for a pose reference: its longest part on one clock (a clock step
+    drops the rest, noted), non-finite samples dropped (noted; the legs touching them are broken
+    there) and its gaps while moving."""
+    t = df["stamp_ns"].to_numpy(np.int64)
+    pose = p(_planar(df)) if len(df) else np.zeros((0, 3))
+    where = f"{bag}: {topic}"
+    finite = np.all(np.isfinite(pose), axis=1)
+    far = finite & ~_plausible(pose)
+    breaks = [(int(x), int(x), f"a non-finite odometry sample ({topic}) at {int(x)} ns") for x in t[~finite]]
+    breaks += [(int(x), int(x), f"an odometry sample ({topic}) beyond {MAX_POSITION_M:g} m at {int(x)} ns") for x in t[far]]
+    parts = _clean_stream(t, pose, where, "odometry", notes)
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), breaks
+    k = int(np.argmax([pt[0][-1] - pt[0][0] for pt in parts]))
+    if len(parts) > 1:
+        lost = sum(len(pt[0]) for i, pt in enumerate(parts) if i != k)
+        notes.append(f"{where}: only the longest part on one clock is used ({lost} samples of the others dropped)")
+    tt, pp = parts[k]
+    if len(pp):
+        pp = pp.copy()
+        pp[:, 2] = np.unwrap(pp[:, 2])
+    return tt, pp, breaks + gaps_while_moving(tt, pp, GAP_MOVE_M, topic)
+
+
+
+def _planar(df: pd.DataFrame) -> NDArray[np.float64]:
+    """SE(2) stack of a pose table (x, y and the yaw of qx qy qz qw)."""
+    yaw = yaw_from_quaternion(df["qx"].to_numpy(), df["qy"].to_numpy(), df["qz"].to_numpy(), df["qw"].to_numpy())
+    return se2(df["x"].to_numpy(float), df["y"].to_numpy(float), yaw)
+
+
+class Track:
+    """An odometry-like pose track: receive times, header stamps and SE(2) poses."""
+
+    def __init__(self, df: pd.DataFrame) -> None:
+        self.time_ns = df["time_ns"].to_numpy(np.int64)
+        self.stamp_ns = df["stamp_ns"].to_numpy(np.int64)
+        self.T = _planar(df) if len(df) else np.zeros((0, 3, 3))
+        self.xy = self.T[:, :2, 2]
+        self._by_stamp = None
+
+    def at(self, t_ns: int) -> int:
+        """Index of the last message received at or before ``t_ns`` (−1 if none)."""
+        return int(np.searchsorted(self.time_ns, t_ns, side="right")) - 1
+
+    def relative(self, i0: int, i1: int) -> NDArray[np.float64]:
+        """``T_start⁻¹ T_end``: the final pose with the odometry reset at the leg start."""
+        return compose(se2_inv(self.T[i0]), self.T[i1])
+
+    def reset_xy(self, i0: int, i1: int) -> NDArray[np.float64]:
+        """Positions of samples i0 … i1 in the frame of sample i0."""
+        return compose(se2_inv(self.T[i0]), self.T[i0 : i1 + 1])[:, :2, 2]
+
+    def by_stamp(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Header stamps (sorted, stable; repeats dropped) and [x, y, continuous θ] at them."""
+        if self._by_stamp is None:
+            order = np.argsort(self.stamp_ns, kind="stable")
+            t = self.stamp_ns[order]
+            keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+            pose = p(self.T[order][keep]) if keep.any() else np.zeros((0, 3))
+            if len(pose):
+                pose[:, 2] = np.unwrap(pose[:, 2])
+            self._by_stamp = (t[keep], pose)
+        return self._by_stamp
+
+    def interp(self, t_ns: NDArray[np.int64] | int) -> NDArray[np.float64]:
+        """SE(2) poses at header-stamp times ``t_ns`` (linear in x, y and the continuous θ); NaN
+        outside the stamps' span."""
+        t, pose = self.by_stamp()
+        q = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
+        out = np.full((len(q), 3), np.nan)
+        if len(t) >= 2:
+            inside = (q >= t[0]) & (q <= t[-1])
+            x = (q[inside] - t[0]).astype(float)  # relative ns keep the interpolation exact enough
+            tt = (t - t[0]).astype(float)
+            for c in range(3):
+                out[inside, c] = np.interp(x, tt, pose[:, c])
+        return se2(out[:, 0], out[:, 1], out[:, 2])
+
+
+class ViveTrack:
+    """The Vive poses T_V_T (SE(3)) of a bag, projected to the robot's planar motion.
+
+    The Vive frame V need not have z up (SteamVR's is y-up), so its poses are not projected
+    directly: the relative motion of the tracker, ``T_V_T(t0)⁻¹ T_V_T(t1)``, is expressed in
+    the robot frame through the tracker's mount (``T_R_T · … · T_R_T⁻¹``, the setup's
+    ``vive.tracker_in_base``), whose z axis is vertical, and projected to SE(2) there: x, y of
+    the translation and the yaw ``arctan2(R21, R11)`` of the rotation.
+    """
+
+    def __init__(self, df: pd.DataFrame, T_R_tracker: NDArray[np.float64]) -> None:
+        from scipy.spatial.transform import Rotation
+
+        self.time_ns = df["time_ns"].to_numpy(np.int64)
+        self.T_R_tracker = np.asarray(T_R_tracker, dtype=float)
+        n = len(df)
+        q = df[["qx", "qy", "qz", "qw"]].to_numpy(float)
+        norm = np.linalg.norm(q, axis=1)
+        ok = np.isfinite(norm) & (norm > 1e-9)
+        self.T = np.full((n, 4, 4), np.nan)
+        if ok.any():
+            self.T[ok, :3, :3] = Rotation.from_quat(q[ok] / norm[ok, None]).as_matrix()
+        self.T[:, :3, 3] = df[["x", "y", "z"]].to_numpy(float)
+        self.T[:, 3, :] = (0.0, 0.0, 0.0, 1.0)
+
+    def at(self, t_ns: int) -> int:
+        return int(np.searchsorted(self.time_ns, t_ns, side="right")) - 1
+
+    def relative(self, i0: int, i1: int) -> NDArray[np.float64]:
+        """Planar pose [x, y, θ] of the robot's motion between samples i0 and i1."""
+        M = compose(self.T_R_tracker, se3_inv(self.T[i0]), self.T[i1], se3_inv(self.T_R_tracker))
+        return np.array([M[0, 3], M[1, 3], np.arctan2(M[1, 0], M[0, 0])])
+
+
+# --- reading a bag ---------------------------------------------------------------------------------
+
+
+_POSE_COLUMNS = ("x", "y", "qx", "qy", "qz", "qw")
+
+
+def required_topics(setup: Setup) -> list[str]:
+    """The topics extraction needs, in the order a missing one is reported."""
+    t, ref = setup.topics, setup.reference
+    need = [t.odom_raw, t.odom_filtered] if t.odom_raw else [t.odom_filtered]
+    if setup.groups.by == "command":
+        need.append(t.cmd_vel)
+    if ref.topic is not None:
+        need.append(ref.topic)
+    return list(dict.fromkeys(need))
+
+
+def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None, *, setup: Setup | None = None) -> dict[str, pd.DataFrame]:
+    """The tables of one bag: the setup's required topics (JouError naming the missing one) and
+    the Vive where recorded.
+
+    ``salvage``: a bag that cannot be opened (cut short, its index lost) is read up to its last
+    complete chunk (:func:`jou_lib.io.bags.salvage_bag`), and what was lost is added to ``notes``.
+    """
+    from ..io.bags import list_topics, read_topics, salvage_bag  # only the bag package imports rosbags
+
+    setup = as_setup(setup)
+    bag = Path(bag)
+    try:
+        present = list_topics(bag)  # the bag's index only
+    except JouError:
+        if not salvage or bag.suffix != ".bag":
+            raise
+        try:  # cleaned up at exit even if a signal comes between here and the with
+            tmpdir = tempfile.TemporaryDirectory(prefix="jou-salvage-")
+        except OSError as err:
+            raise JouError(str(bag), f"salvage: cannot create a temporary folder in {tempfile.gettempdir()}: {os_reason(err)}") from err
+        with tmpdir as tmp:
+            try:
+                report = salvage_bag(bag, Path(tmp) / bag.name)
+            except JouError as err:
+                if not err.where.startswith(tmp):
+                    raise
+                raise JouError(str(bag), f"salvage: cannot write the salvaged bag in {tempfile.gettempdir()}: {err.what}") from err
+            if notes is not None:
+                notes.append(f"salvage: {report}")
+            return read_tables(Path(tmp) / bag.name, setup=setup)
+    required = required_topics(setup)
+    for topic in required:
+        if topic not in present:
+            have = ", ".join(sorted(present)) or "none"
+            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {have})")
+    vive = setup.topics.vive if setup.tracker_in_base is not None else None
+    wanted = list(required) + ([vive] if vive and vive in present and vive not in required else [])
+    tables = read_topics(bag, wanted)
+    t, ref = setup.topics, setup.reference
+    checks = [(t.odom_raw, _POSE_COLUMNS), (t.odom_filtered, _POSE_COLUMNS)]
+    if setup.groups.by == "command":
+        checks.append((t.cmd_vel, ("vx", "wz")))
+    checks.append((vive, _POSE_COLUMNS))
+    if isinstance(ref, PoseReference) and ref.topic is not None:
+        checks.append((ref.topic, _POSE_COLUMNS))
+    for topic, cols in checks:
+        if topic is None or topic not in tables:
+            continue
+        missing = [c for c in cols if c not in tables[topic].columns]
+        if missing:
+            msgtype = tables[topic].attrs.get("msgtype", "?")
+            raise JouError(f"{bag.name}: {topic}", f"type {msgtype} lacks the field(s) {', '.join(missing)}")
+    if isinstance(ref, TripletReference) and "x1" not in tables[ref.topic].columns and len(tables[ref.topic]):
+        msgtype = tables[ref.topic].attrs.get("msgtype", "?")
+        raise JouError(f"{bag.name}: {ref.topic}", f"type {msgtype} is not a PoseArray of reflectors")
+    return tables
+
+
+# --- one leg ---------------------------------------------------------------------------------------
+
+
+def stamp_notes(bag: str, tables: dict[str, pd.DataFrame], setup: Setup) -> list[str]:
+    """Report header stamps that go backwards or repeat in the odometry topics.
+
+    The stated rule: with triplets, poses are matched to the Leica measurements by *receive* time
+    (bag order, always sorted); the header stamps are used only to interpolate the filtered
+    odometry to the raw odometry's stamps for the IMU-state test, after a stable sort (repeats
+    keep bag order). With a pose reference the odometries are interpolated by header stamp, after
+    the same sort (repeats: the first).
+    """
+    out = []
+    rule = ("matched by receive time, stamps sorted for interpolation" if isinstance(setup.reference, TripletReference)
+            else "stamps sorted for interpolation, repeats dropped")  # fmt: skip
+    for topic in (setup.topics.odom_raw, setup.topics.odom_filtered):
+        if topic is None:
+            continue
+        d = np.diff(tables[topic]["stamp_ns"].to_numpy(np.int64))
+        back, same = int(np.sum(d < 0)), int(np.sum(d == 0))
+        if back or same:
+            out.append(f"{bag}: {topic}: header stamps go backwards {back} times and repeat {same} times; {rule}")
+    return out
+
+
+# --- many bags -----------------------------------------------------------------------------------
