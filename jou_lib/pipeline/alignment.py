@@ -161,7 +161,7 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
     parts = _aligned_parts(streams, setup, notes)
     auto_clock = ref.clock_offset is None
     label = (lambda k: where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})")
-    o_t, o_pose, _ = streams.odometry[setup.topics.odom_filtered]
+    o_t, o_pose, _ = streams.odometry["filtered"]
 
     def clock_of(k: int, t: NDArray[np.int64], pose: NDArray[np.float64]):
         if auto_clock:
@@ -174,8 +174,7 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
     first_pass = [clock_of(k, t, pose if body_in_base is None else base_from_body(pose, body_in_base))
                   for k, (t, pose) in enumerate(parts)]  # fmt: skip
     if body_in_base is None:
-        raw = setup.topics.odom_raw or setup.topics.odom_filtered
-        d_t, d_pose, _ = streams.odometry[raw]
+        d_t, d_pose, _ = streams.odometry.get("raw", streams.odometry["filtered"])
         mapped = [(odometry_times(m, t, setup, where), None) for (t, _), m in zip(parts, first_pass)]
         body_in_base, undetermined, body_fit = _body_auto(mapped, [pose for _, pose in parts], d_t, _signed_distance(d_pose),
                                                           where, notes)  # fmt: skip

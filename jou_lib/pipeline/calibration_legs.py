@@ -225,8 +225,8 @@ def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role
     notes = recording.notes + ref.notes
     legs_setup = _legs_setup(setup)
     legs, skipped = bag_legs(recording, ref, legs_setup)
-    topic = setup.topics.odom_raw if role == "raw" else setup.topics.odom_filtered
-    track = Track(recording.tables[topic])
+    track = recording.raw if role == "raw" else recording.filtered
+    topic = track.topic
     triplets = isinstance(setup.reference, TripletReference)
     measured = setup.groups.by == "measured"
     path = reference_path(ref, legs_setup) if (ref.step_m > 0 and setup.legs.split == "distance") else None

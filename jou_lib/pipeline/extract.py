@@ -20,12 +20,12 @@ import pandas as pd
 from ..errors import JouError
 from ..io.baglist import Baglist, BaglistEntry
 from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
-from ..io.setup import Setup, TripletReference, as_setup
+from ..io.setup import Setup, as_setup
 from .alignment import align
 from .batch import bag_results
 from .inputs import read_inputs, unique_baglists, unique_bags
-from .legs import LegTrack, _leg_track, bag_legs, pair_loops
-from .recording import Track, read_recording
+from .legs import LegTrack, _leg_track, bag_legs, pair_loops, takes_loops
+from .recording import read_recording
 from .track import aligned_track
 
 __all__ = ["extract_legs"]
@@ -37,6 +37,8 @@ class _BagResult(NamedTuple):
     notes: list[str]
     side: str
     tracks: list[LegTrack] | None  # per leg of ``legs`` when asked for
+    pooled: bool  # grouped by measured velocity (no commands): one trajectory over all bags
+    imu_rule: bool  # a raw odometry to apply the IMU-state rule (§7) with
 
 
 def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salvage: bool, want_tracks: bool) -> _BagResult:
@@ -49,12 +51,11 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
     legs, skip = bag_legs(recording, ref, setup, cmd_decimals)
     tracks = None
     if want_tracks:
-        tables, t = recording.tables, setup.topics
-        filt = Track(tables[t.odom_filtered])
-        raw = Track(tables[t.odom_raw]) if t.odom_raw else filt
-        names = (t.odom_raw or t.odom_filtered, t.odom_filtered)
+        filt = recording.filtered
+        raw = recording.raw or filt
+        names = (raw.topic, filt.topic)
         tracks = [_leg_track(raw, filt, leg["t_start_ns"], leg["t_end_ns"], bag.name, leg["leg"], names) for leg in legs]
-    return _BagResult(legs, skip, notes, ref.side, tracks)
+    return _BagResult(legs, skip, notes, ref.side, tracks, recording.command is None, recording.raw is not None)
 
 
 def extract_legs(
@@ -115,7 +116,7 @@ def extract_legs(
     lists = read_inputs(baglists)
     if not lists:
         raise JouError("extract", "no baglist given")
-    loops_rule = isinstance(setup.reference, TripletReference) and setup.legs.split == "events"
+    loops_rule = takes_loops(setup)
     notes: list[str] = []
     lists = unique_baglists(lists, notes)
     work = unique_bags(lists, notes)
@@ -124,18 +125,20 @@ def extract_legs(
     skipped: list[dict] = []
     tracks: list[LegTrack] = []
     loop_no: dict[str, int] = {}
+    imu_rule = True
     with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage) as results:
         for (bl, entry), res in zip(work, results):
             if isinstance(res, JouError):
                 raise res
+            imu_rule &= res.imu_rule
             for leg, loop, track in _taken(bl, entry, res, loops_rule, loop_no, notes, skipped):
                 # measured groups are bins over all the bags given (SPEC §5): one trajectory, the setup's name
                 # (the bag column keeps each leg's bag); command groups keep the baglist title or the bag stem
-                title = setup.name if setup.groups.by == "measured" else bl.title
+                title = setup.name if res.pooled else bl.title
                 rows.append({"trajectory": title, "side": bl.side or res.side, "baglist": _baglist_name(bl), "loop": loop, **leg})
                 if return_tracks:
                     tracks.append(track)
-    if setup.topics.odom_raw is None:
+    if not imu_rule:
         notes.append(f"{setup.where('topics')}: no odom_raw: the IMU-state rule (§7) cannot be applied, every leg counts as imu_ok")
     if not rows:
         why = "; ".join(sorted({s["reason"] for s in skipped})) or ("no Leica measurements" if loops_rule else "no reference samples")

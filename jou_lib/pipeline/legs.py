@@ -63,10 +63,10 @@ from ..errors import JouError
 from ..io.setup import Setup, TripletReference, as_setup
 from ..models.accumulator import imu_initialised
 from .alignment import BODY_MAX_TURN, align
-from .recording import Recording, Track, ViveTrack, read_recording, read_tables
+from .recording import Recording, Track, ViveTrack, read_recording, read_tables, recording_of
 from .track import CHORD_NOISE_FACTOR, ReferenceTrack, aligned_track, reference_path
 
-__all__ = ["extract_bag_legs", "bag_legs", "bin_of", "LegTrack", "leg_track", "pair_loops", "MAX_LEGS_PER_BAG"]
+__all__ = ["extract_bag_legs", "bag_legs", "bin_of", "LegTrack", "leg_track", "takes_loops", "pair_loops", "MAX_LEGS_PER_BAG"]
 
 
 #: At most this many legs per bag (a 1-hour run at 1 m/s in 0.5 m legs is 7200): a leg length far
@@ -135,8 +135,11 @@ def _imu_state(raw_xy: NDArray, raw_ts: NDArray, filt_xy: NDArray, filt_ts: NDAr
     return imu_initialised(raw_xy[inside], f_at) if inside.any() else None
 
 
-def _columns(vx, vth, imu_ok, distance, T_filt, T_raw, vive_pose, T_L, d0) -> dict:
-    """The per-leg columns of :data:`LEG_COLUMNS` from the leg's motions."""
+def _columns(vel: tuple[float, float], imu_ok: bool, distance: float, d0: float, T_L: NDArray[np.float64], motions: tuple) -> dict:
+    """The per-leg columns of :data:`LEG_COLUMNS` from the leg's (vx, vθ) and motions: the reference's
+    ``T_L`` and ``(T_filt, T_raw or None, the Vive's [x, y, θ])``."""
+    vx, vth = vel
+    T_filt, T_raw, vive_pose = motions
     ref = p(T_L)  # p(T_L), (4.51)–(4.52)
     e = p(compose(se2_inv(T_L), T_filt))  # (4.54)
     e_raw = p(compose(se2_inv(T_L), T_raw)) if T_raw is not None else np.full(3, np.nan)
@@ -158,6 +161,15 @@ def _columns(vx, vth, imu_ok, distance, T_filt, T_raw, vive_pose, T_L, d0) -> di
     }  # fmt: skip
 
 
+class _Odometries(NamedTuple):
+    """A recording's odometries as pose tracks: the raw one (None without ``odom_raw``), the filtered
+    one, the Vive (None unless recorded and mounted)."""
+
+    raw: Track | None
+    filt: Track
+    vive: ViveTrack | None
+
+
 def _vive_pose(vive: ViveTrack | None, t0: int, t1: int) -> NDArray[np.float64]:
     if vive is not None and len(vive.time_ns):
         v0, v1 = vive.at(t0), vive.at(t1)
@@ -166,8 +178,9 @@ def _vive_pose(vive: ViveTrack | None, t0: int, t1: int) -> NDArray[np.float64]:
     return np.full(3, np.nan)
 
 
-def _triplet_leg(raw: Track | None, filt: Track, vive, vel, T_ref0, T_ref1, t0: int, t1: int, d0: float) -> dict | str:
+def _triplet_leg(odo: _Odometries, vel: tuple[float, float], T_L: NDArray[np.float64], t0: int, t1: int, d0: float) -> dict | str:
     """One leg between two triplet measurements: the pose-at-a-measurement rule (module docstring)."""
+    raw, filt = odo.raw, odo.filt
     track = raw if raw is not None else filt
     i0, i1 = track.at(t0), track.at(t1)
     j0, j1 = filt.at(t0), filt.at(t1)
@@ -183,13 +196,13 @@ def _triplet_leg(raw: Track | None, filt: Track, vive, vel, T_ref0, T_ref1, t0: 
         imu_ok = True
     T_raw = raw.relative(i0, i1) if raw is not None else None  # the odometries reset at the leg start
     T_filt = filt.relative(j0, j1)
-    T_L = compose(se2_inv(T_ref0), T_ref1)  # (4.51)
     distance = float(np.sum(np.hypot(*np.diff(track.xy[i0 : i1 + 1], axis=0).T)))
-    return _columns(vel[0], vel[1], imu_ok, distance, T_filt, T_raw, _vive_pose(vive, t0, t1), T_L, d0)
+    return _columns(vel, imu_ok, distance, d0, T_L, (T_filt, T_raw, _vive_pose(odo.vive, t0, t1)))
 
 
-def _pose_leg(raw: Track | None, filt: Track, vive, vel, T_ref0, T_ref1, t0: int, t1: int, d0: float) -> dict | str:
+def _pose_leg(odo: _Odometries, vel: tuple[float, float], T_L: NDArray[np.float64], t0: int, t1: int, d0: float) -> dict | str:
     """One leg of a pose reference: the odometries interpolated by header stamp to the leg ends."""
+    raw, filt = odo.raw, odo.filt
     F = filt.interp(np.array([t0, t1]))
     if not np.all(np.isfinite(F)):
         return "the filtered odometry does not cover the leg (its stamps end before or start after it)"
@@ -219,14 +232,12 @@ def _pose_leg(raw: Track | None, filt: Track, vive, vel, T_ref0, T_ref1, t0: int
     ends = track.interp(np.array([t0, t1]))[:, :2, 2]
     xy = np.vstack([ends[:1], track.xy[sel], ends[1:]])
     distance = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-    T_L = compose(se2_inv(T_ref0), T_ref1)  # (4.51)
-    return _columns(vel[0], vel[1], imu_ok, distance, T_filt, T_raw, _vive_pose(vive, t0, t1), T_L, d0)
+    return _columns(vel, imu_ok, distance, d0, T_L, (T_filt, T_raw, _vive_pose(odo.vive, t0, t1)))
 
 
 #: Leg values that must be finite for a leg to be used.
 _MUST_BE_FINITE = ("filt_x", "filt_y", "filt_theta", "e_x", "e_y", "e_theta", "distance")
 _MUST_BE_FINITE_RAW = ("raw_x", "raw_y", "raw_theta")
-
 
 
 def _intervals(ref: ReferenceTrack, setup: Setup) -> list[tuple[int, int]]:
@@ -304,23 +315,15 @@ def extract_bag_legs(
         alignment = align(recording.streams, setup) if recording.streams is not None else None
         reference = aligned_track(recording, alignment, setup, side=side)
     else:
-        recording = Recording(bag, tables if tables is not None else read_tables(bag, setup=setup), [], None)
+        recording = recording_of(bag, tables if tables is not None else read_tables(bag, setup=setup), setup)
     return bag_legs(recording, reference, setup, cmd_decimals)
 
 
 def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_decimals: int = 3) -> tuple[list[dict], list[dict]]:
     """The legs of one recording along its aligned reference (the stage of :func:`extract_bag_legs`,
     which documents the result)."""
-    bag, tables, topics = recording.bag, recording.tables, setup.topics
-    raw = Track(tables[topics.odom_raw]) if topics.odom_raw else None
-    filt = Track(tables[topics.odom_filtered])
-    vive = None
-    if setup.tracker_in_base is not None and topics.vive in tables:
-        vive = ViveTrack(tables[topics.vive], setup.tracker_in_base)
-    cmd = None
-    if setup.groups.by == "command":
-        df = tables[topics.cmd_vel]
-        cmd = (df["time_ns"].to_numpy(np.int64), df["vx"].to_numpy(float), df["wz"].to_numpy(float))
+    bag, raw, cmd = recording.bag, recording.raw, recording.command
+    odo = _Odometries(raw, recording.filtered, recording.vive)
     what = "Leica triplet" if isinstance(setup.reference, TripletReference) else "reference pose"
     leg_fn = _triplet_leg if reference.by_receive_time else _pose_leg
     legs: list[dict] = []
@@ -345,7 +348,8 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
                 seq += not isinstance(vel, str)
             reason = vel if isinstance(vel, str) else None
         if reason is None:
-            res = leg_fn(raw, filt, vive, vel, reference.T[a], reference.T[b], t0, t1, setup.d0)
+            T_L = compose(se2_inv(reference.T[a]), reference.T[b])  # (4.51)
+            res = leg_fn(odo, vel, T_L, t0, t1, setup.d0)
             reason = res if isinstance(res, str) else _not_finite(res, raw is not None)
         if reason is not None:
             skipped.append({**base, "reason": reason})
@@ -469,6 +473,12 @@ def _leg_track(raw: Track, filt: Track, t_start_ns: int, t_end_ns: int, bag: str
             raise JouError(f"{bag or 'bag'}: {topic}", f"no odometry message at the start of leg {leg}")
         out[name] = (track.time_ns[i0 : i1 + 1].copy(), _reset_series(track, i0, i1))
     return LegTrack(bag, int(leg), int(t_start_ns), out["raw"][0], out["raw"][1], out["filt"][0], out["filt"][1])
+
+
+def takes_loops(setup: Setup) -> bool:
+    """Whether a bag's legs are taken as loops (:func:`pair_loops`): with triplets and events, the
+    thesis's trajectories; every usable leg otherwise."""
+    return isinstance(setup.reference, TripletReference) and setup.legs.split == "events"
 
 
 def pair_loops(legs: Sequence[dict]) -> tuple[list[tuple[dict, dict]], list[dict]]:

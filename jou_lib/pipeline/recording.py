@@ -29,21 +29,23 @@ from ..errors import JouError
 from ..io.common import os_reason
 from ..io.setup import PoseReference, Setup, TripletReference, as_setup
 
-__all__ = ["Recording", "PoseStreams", "read_recording", "pose_streams", "read_tables", "required_topics", "stamp_notes",
+__all__ = ["Recording", "PoseStreams", "read_recording", "recording_of", "pose_streams", "read_tables", "required_topics", "stamp_notes",
            "Track", "ViveTrack", "median_period_ns", "gaps_while_moving"]
 
 
 class PoseStreams(NamedTuple):
     """A pose reference's streams, cleaned (:func:`pose_streams`): what the alignment works on.
 
-    ``parts``: the reference's stamps (ns, its own clock) and the tracked body's [x, y, yaw] (the
-    world frame of the reference), one part per stretch on one clock; ``odometry``: per odometry topic
-    its stamps (header, sorted), [x, y, continuous θ] and breaks; ``breaks``: (t0, t1, why) on the
-    odometry's clock that no leg may cross; ``cover``: the odometries' common span; ``notes``: what
-    the cleaning did.
+    ``where``: the reference's place in messages (``BAG: TOPIC`` or the TUM file), ``source``: its
+    topic or ``'file'``; ``parts``: the reference's stamps (ns, its own clock) and the tracked body's
+    [x, y, yaw] (the world frame of the reference), one part per stretch on one clock; ``odometry``: per
+    odometry, ``'filtered'`` and ``'raw'`` (when the setup has one), its stamps (header, sorted),
+    [x, y, continuous θ] and breaks; ``breaks``: (t0, t1, why) on the odometry's clock that no leg may
+    cross; ``cover``: the odometries' common span; ``notes``: what the cleaning did.
     """
 
     where: str
+    source: str
     parts: list[tuple[NDArray[np.int64], NDArray[np.float64]]]
     odometry: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], list]]
     breaks: tuple[tuple[int, int, str], ...]
@@ -52,12 +54,25 @@ class PoseStreams(NamedTuple):
 
 
 class Recording(NamedTuple):
-    """One bag as read: its tables by topic, the notes of reading it (a salvage, header stamps), and
-    for a pose reference its cleaned streams (:class:`PoseStreams`; None for triplets)."""
+    """One bag as read for the setup, its streams by role: the later stages read no topic name.
+
+    ``tables``: the bag's tables by topic; ``notes``: what reading it found (a salvage, header
+    stamps); ``filtered`` and ``raw`` (None without ``topics.odom_raw``): the odometries as pose tracks;
+    ``vive``: the Vive tracker through its mount (``vive.tracker_in_base``; None unless both);
+    ``command``: with ``groups.by: command`` the commands' receive times, vx and wz (None otherwise: the
+    legs are then grouped by measured velocity); ``triplets``: a triplet reference's table of
+    reflectors (None for a pose reference); ``streams``: a pose reference's cleaned streams
+    (:class:`PoseStreams`; None for triplets).
+    """
 
     bag: Path
     tables: dict[str, pd.DataFrame]
     notes: list[str]
+    filtered: Track
+    raw: Track | None
+    vive: ViveTrack | None
+    command: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]] | None
+    triplets: pd.DataFrame | None
     streams: PoseStreams | None
 
 
@@ -79,7 +94,24 @@ def read_recording(bag: str | os.PathLike, setup: Setup | str | os.PathLike | No
         tables = read_tables(bag, salvage, notes, setup=setup)
     notes.extend(stamp_notes(bag.name, tables, setup))
     streams = pose_streams(bag, setup, tables) if isinstance(setup.reference, PoseReference) else None
-    return Recording(bag, tables, notes, streams)
+    return recording_of(bag, tables, setup, notes, streams)
+
+
+def recording_of(bag: Path, tables: dict[str, pd.DataFrame], setup: Setup, notes: list[str] | None = None,
+                 streams: PoseStreams | None = None) -> Recording:  # fmt: skip
+    """The :class:`Recording` of tables already read (and a pose reference's streams, when cleaned)."""
+    t, ref = setup.topics, setup.reference
+    vive = None
+    if setup.tracker_in_base is not None and t.vive in tables:
+        vive = ViveTrack(tables[t.vive], setup.tracker_in_base)
+    raw = Track(tables[t.odom_raw], t.odom_raw) if t.odom_raw else None
+    command = None
+    if setup.groups.by == "command":
+        df = tables[t.cmd_vel]
+        command = (df["time_ns"].to_numpy(np.int64), df["vx"].to_numpy(float), df["wz"].to_numpy(float))
+    triplets = tables[ref.topic] if isinstance(ref, TripletReference) else None
+    return Recording(bag, tables, list(notes or []), Track(tables[t.odom_filtered], t.odom_filtered), raw, vive, command,
+                     triplets, streams)  # fmt: skip
 
 
 def pose_streams(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> PoseStreams:
@@ -93,18 +125,18 @@ def pose_streams(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> Po
     if not parts:
         raise JouError(where, "the reference has no finite samples")
     # the odometries: the filtered one is the clock's partner; both give the span legs may cover
-    o_topics = [setup.topics.odom_filtered] + ([setup.topics.odom_raw] if setup.topics.odom_raw else [])
+    t = setup.topics
+    o_topics = {"filtered": t.odom_filtered} | ({"raw": t.odom_raw} if t.odom_raw else {})
     breaks: list[tuple[int, int, str]] = []
     streams = {}
-    for topic in o_topics:
-        streams[topic] = _odometry_stream(tables[topic], topic, bag.name, notes)
-        breaks += streams[topic][2]
-    o_t = streams[setup.topics.odom_filtered][0]
-    if len(o_t) < 2:
-        raise JouError(f"{bag.name}: {setup.topics.odom_filtered}", "fewer than 2 finite odometry samples")
+    for role, topic in o_topics.items():
+        streams[role] = _odometry_stream(tables[topic], topic, bag.name, notes)
+        breaks += streams[role][2]
+    if len(streams["filtered"][0]) < 2:
+        raise JouError(f"{bag.name}: {t.odom_filtered}", "fewer than 2 finite odometry samples")
     cover = (max(int(streams[k][0][0]) for k in o_topics if len(streams[k][0])),
              min(int(streams[k][0][-1]) for k in o_topics if len(streams[k][0])))  # fmt: skip
-    return PoseStreams(where, parts, streams, tuple(breaks), cover, notes)
+    return PoseStreams(where, ref.topic or "file", parts, streams, tuple(breaks), cover, notes)
 
 
 #: Stamps that go back by more than this (s; or 3 sample periods) are a clock step, not a
@@ -242,7 +274,8 @@ def _planar(df: pd.DataFrame) -> NDArray[np.float64]:
 class Track:
     """An odometry-like pose track: receive times, header stamps and SE(2) poses."""
 
-    def __init__(self, df: pd.DataFrame) -> None:
+    def __init__(self, df: pd.DataFrame, topic: str = "") -> None:
+        self.topic = topic
         self.time_ns = df["time_ns"].to_numpy(np.int64)
         self.stamp_ns = df["stamp_ns"].to_numpy(np.int64)
         self.T = _planar(df) if len(df) else np.zeros((0, 3, 3))

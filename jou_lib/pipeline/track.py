@@ -119,7 +119,7 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     """
     ref = setup.reference
     if isinstance(ref, TripletReference):
-        return _triplet_reference(recording.tables[ref.topic], ref, side, recording.bag.name)
+        return _triplet_reference(recording.triplets, ref, side, recording.bag.name)
     streams = recording.streams
     notes = list(streams.notes) + list(alignment.notes)
     breaks = list(streams.breaks)
@@ -139,7 +139,7 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     keep = np.concatenate([[True], np.diff(t_all) > 0])  # parts that overlap once on the odometry's clock
     t_all, base_all = t_all[keep], base_all[keep]
     sigma, smooth_n, sigma_s, step = _path_noise(t_all, base_all, Ts, setup, streams.where, notes)
-    for t0, t1, why in gaps_while_moving(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({ref.topic or 'file'})"):
+    for t0, t1, why in gaps_while_moving(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({streams.source})"):
         breaks.append((t0, t1, why))
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
     return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), streams.cover, float(step),
