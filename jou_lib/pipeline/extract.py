@@ -39,6 +39,7 @@ class _BagResult(NamedTuple):
     tracks: list[LegTrack] | None  # per leg of ``legs`` when asked for
     pooled: bool  # grouped by measured velocity (no commands): one trajectory over all bags
     imu_rule: bool  # a raw odometry to apply the IMU-state rule (§7) with
+    loops: bool  # the legs are taken as loops (legs.takes_loops)
 
 
 def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salvage: bool, want_tracks: bool) -> _BagResult:
@@ -55,7 +56,8 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
         raw = recording.raw or filt
         names = (raw.topic, filt.topic)
         tracks = [_leg_track(raw, filt, leg["t_start_ns"], leg["t_end_ns"], bag.name, leg["leg"], names) for leg in legs]
-    return _BagResult(legs, skip, notes, ref.side, tracks, recording.command is None, recording.raw is not None)
+    return _BagResult(legs, skip, notes, ref.side, tracks, recording.command is None, recording.raw is not None,
+                      takes_loops(ref, setup))  # fmt: skip
 
 
 def extract_legs(
@@ -116,7 +118,6 @@ def extract_legs(
     lists = read_inputs(baglists)
     if not lists:
         raise JouError("extract", "no baglist given")
-    loops_rule = takes_loops(setup)
     notes: list[str] = []
     lists = unique_baglists(lists, notes)
     work = unique_bags(lists, notes)
@@ -125,12 +126,13 @@ def extract_legs(
     skipped: list[dict] = []
     tracks: list[LegTrack] = []
     loop_no: dict[str, int] = {}
-    imu_rule = True
+    imu_rule, loops_rule = True, False
     with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage) as results:
         for (bl, entry), res in zip(work, results):
             if isinstance(res, JouError):
                 raise res
             imu_rule &= res.imu_rule
+            loops_rule = res.loops
             for leg, loop, track in _taken(bl, entry, res, loops_rule, loop_no, notes, skipped):
                 # measured groups are bins over all the bags given (SPEC §5): one trajectory, the setup's name
                 # (the bag column keeps each leg's bag); command groups keep the baglist title or the bag stem

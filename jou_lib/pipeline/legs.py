@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from ..core.geometry import compose, p, se2_inv
 from ..errors import JouError
-from ..io.setup import Setup, TripletReference, as_setup
+from ..io.setup import Setup, as_setup
 from ..models.accumulator import imu_initialised
 from .alignment import BODY_MAX_TURN, align
 from .recording import Recording, Track, ViveTrack, read_recording, read_tables, recording_of
@@ -324,7 +324,7 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
     which documents the result)."""
     bag, raw, cmd = recording.bag, recording.raw, recording.command
     odo = _Odometries(raw, recording.filtered, recording.vive)
-    what = "Leica triplet" if isinstance(setup.reference, TripletReference) else "reference pose"
+    what = "Leica triplet" if reference.by_receive_time else "reference pose"
     leg_fn = _triplet_leg if reference.by_receive_time else _pose_leg
     legs: list[dict] = []
     skipped: list[dict] = []
@@ -475,10 +475,10 @@ def _leg_track(raw: Track, filt: Track, t_start_ns: int, t_end_ns: int, bag: str
     return LegTrack(bag, int(leg), int(t_start_ns), out["raw"][0], out["raw"][1], out["filt"][0], out["filt"][1])
 
 
-def takes_loops(setup: Setup) -> bool:
-    """Whether a bag's legs are taken as loops (:func:`pair_loops`): with triplets and events, the
-    thesis's trajectories; every usable leg otherwise."""
-    return isinstance(setup.reference, TripletReference) and setup.legs.split == "events"
+def takes_loops(reference: ReferenceTrack, setup: Setup) -> bool:
+    """Whether a bag's legs are taken as loops (:func:`pair_loops`): with triplets (measured at stops,
+    matched by receive time) and events, the thesis's trajectories; every usable leg otherwise."""
+    return reference.by_receive_time and setup.legs.split == "events"
 
 
 def pair_loops(legs: Sequence[dict]) -> tuple[list[tuple[dict, dict]], list[dict]]:

@@ -118,7 +118,7 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     ``side``: triplets, the side facing the tracker (None: the side whose layout the triplets match).
     """
     ref = setup.reference
-    if isinstance(ref, TripletReference):
+    if recording.triplets is not None:
         return _triplet_reference(recording.triplets, ref, side, recording.bag.name)
     streams = recording.streams
     notes = list(streams.notes) + list(alignment.notes)
