@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jou_lib.pipeline import clock
-from jou_lib.pipeline.clock import align_signals, estimate_clock_offset, pose_signals, rate_signals
+from jou_lib.pipeline.clock import ClockSearch, align_signals, estimate_clock_offset, pose_signals, rate_signals
 from jou_lib.errors import JouError
 
 NS = 1_000_000_000
@@ -88,7 +88,7 @@ def test_noise_free_motion_is_recovered_to_well_under_a_millisecond():
     tau = 0.0417
     ref_t, ref, odo_t, odo, _ = _synthetic(4, tau, noise=False)
     # yaw rate alone: the body's speed differs from the base's on turns, its yaw rate does not
-    a = estimate_clock_offset(ref_t, ref, odo_t, odo, weights={"yaw_rate": 1.0, "speed": 0.0})
+    a = estimate_clock_offset(ref_t, ref, odo_t, odo, ClockSearch(weights={"yaw_rate": 1.0, "speed": 0.0}))
     assert abs(a.offset_s - tau) < 2e-4
 
 
@@ -181,9 +181,9 @@ def test_unrelated_motions_do_not_agree():
 def test_offset_outside_the_search_range_is_reported_not_guessed():
     ref_t, ref, odo_t, odo, _ = _synthetic(2, 4.0)
     with pytest.raises(JouError, match="edge of the search range"):
-        estimate_clock_offset(ref_t, ref, odo_t, odo, max_offset_s=2.0, where="ref")
+        estimate_clock_offset(ref_t, ref, odo_t, odo, ClockSearch(max_offset_s=2.0), where="ref")
     # widened, it is found
-    a = estimate_clock_offset(ref_t, ref, odo_t, odo, max_offset_s=6.0)
+    a = estimate_clock_offset(ref_t, ref, odo_t, odo, ClockSearch(max_offset_s=6.0))
     assert abs(a.offset_s - 4.0) < 3e-3
 
 
@@ -214,8 +214,11 @@ def test_a_gap_in_the_reference_is_not_bridged():
     assert not g.valid.all() and g.valid.sum() > 0.9 * g.n
 
 
-def test_module_examples():
-    assert doctest.testmod(clock, raise_on_error=False).failed == 0
+@pytest.mark.parametrize("module", ["signals", "search", "align", "model"])
+def test_module_examples(module):
+    # the examples live in the package's modules: a package's testmod sees its __init__ only
+    res = doctest.testmod(getattr(clock, module), raise_on_error=False)
+    assert res.failed == 0 and res.attempted > 0
 
 
 # --- estimate_clock: the motion of calibration runs, far clocks, clock rates (issue 18, items 1-3) ---
@@ -332,7 +335,7 @@ def test_no_half_sample_bias_on_a_noisy_reference():
     for seed in range(3):
         rec = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, ref_epoch_ns=SYN_T0 - 3_500_000_000,
                      mocap_span=(1.0, 70.0), seed=seed)  # fmt: skip
-        m = estimate_clock(*_arrays(rec), weights={"yaw_rate": 1.0, "speed2": 0.0})
+        m = estimate_clock(*_arrays(rec), search=ClockSearch(weights={"yaw_rate": 1.0, "speed2": 0.0}))
         errs.append((m.offset_ns - rec.offset_at_anchor_ns) * 1e-9)
     assert max(abs(e) for e in errs) < 0.25 * 0.02
 

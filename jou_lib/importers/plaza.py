@@ -47,7 +47,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from ..io.bags import write_bag
-from ..pipeline.clock import ClockAlignment, estimate_clock_offset
+from ..pipeline.clock import ClockAlignment, ClockSearch, estimate_clock_offset
 from ..core.ekf import unwrap_yaw
 from ..errors import JouError
 from ..core.geometry import quaternion_from_yaw
@@ -380,7 +380,8 @@ def import_plaza(
     ref_pose = np.stack([gt[:, 1], gt[:, 2], yaw], axis=-1)
     t_ns = odom["stamp_ns"].to_numpy()
     try:
-        align = estimate_clock_offset(t_ns, ref_pose, t_ns, odo_pose, max_offset_s=5.0, min_overlap_s=60.0, where=f"{name}: GT vs DR")
+        align = estimate_clock_offset(t_ns, ref_pose, t_ns, odo_pose, ClockSearch(max_offset_s=5.0, min_overlap_s=60.0),
+                                      where=f"{name}: GT vs DR")  # fmt: skip
         notes.append(align.summary() + " [not applied: the setup says auto]")
     except JouError as err:
         align = None

@@ -1,0 +1,134 @@
+"""Clock alignment of two recordings of one rigid body's motion, from the motion itself.
+
+A reference tracker (Vicon, RTK, a laser tracker) and the robot's odometry often run on different
+clocks, and the offset between them is unknown (a mocap export has frame numbers only) or known
+only roughly (two computers' logs started by hand). A 20 ms error already inflates the error
+variances of fast legs several times, so the offset is estimated from the data to well under one
+sample.
+
+The signals compared do not depend on the unknown placement of the two frames:
+
+``yaw_rate``
+    dθ/dt (rad/s) — the same for every point of a rigid body, and for every frame fixed to it, so
+    it is the primary signal;
+``speed``
+    ``|v|`` (m/s) of the frame's origin — frame-independent in orientation, but the speed of a
+    tracked body that sits off the base's centre of rotation differs from the base's on turns
+    (``|v_B| = |v + ω × r|``), so it gets a lower weight by default.
+
+Convention (SPEC §5, ``clock_offset``): the offset is the time **added to the reference's stamps to
+put them on the odometry's clock**, ``t_odo = t_ref + offset``.
+
+Method (:func:`align_signals`):
+
+1. each signal is put on a uniform grid of period ``h`` (the coarser of the two median sample
+   periods) by linear interpolation, then smoothed — or differentiated, for poses — by a
+   Savitzky–Golay filter of ``smooth_s`` seconds (:func:`scipy.signal.savgol_filter`); the same
+   symmetric filter on both sides leaves the delay between them unchanged;
+2. coarse: the Pearson correlation of every signal pair at every whole-sample lag, exactly over
+   each lag's overlap (six :func:`scipy.signal.correlate` sums, lags from
+   :func:`scipy.signal.correlation_lags`), combined as a weighted mean over the signals; the best
+   lag within ``±max_offset_s`` with at least ``min_overlap_s`` of overlap;
+3. fine: each signal's correlation as a continuous function of the offset (the reference's
+   signal as a cubic spline, evaluated at the odometry's grid shifted by the offset, on a fixed
+   set of points) maximised within ±3 samples of the coarse peak
+   (:func:`scipy.optimize.minimize_scalar`, bounded) — to a small fraction of a sample;
+4. precision: a delete-a-block jackknife (8 consecutive blocks of the compared points) of each
+   signal's offset; the result is the signals' inverse-variance mean, so that a signal that agrees
+   less well (the speed of a body off the rotation centre, a yaw rate that is mostly noise on a
+   straight run) pulls it little. The weights of step 2 only choose the coarse peak and combine
+   the reported correlation.
+
+Limits: a motion that repeats itself (the same loop driven twice) has several peaks — the
+runner-up is reported; a systematic lag between the signals (wheels that slip as the robot
+accelerates) is not noise and is not in the precision: compare the signals' own offsets.
+
+Pearson's correlation is insensitive to a scale error of either signal (wheel odometry turning
+5 % too much, a speed scale): only the shape of the motion in time matters.
+
+Everything here is pure numpy/scipy, no I/O. Times are int64 ns at the boundary; poses are
+``(n, 3)`` arrays ``[x, y, yaw]`` in m, m, rad.
+
+The package, stage by stage (every name below is importable from :mod:`jou_lib.pipeline.clock`):
+
+:mod:`~jou_lib.pipeline.clock.signals`
+    step 1: :class:`GridSignals`, :func:`pose_signals`, :func:`rate_signals`, :func:`noise_sd`;
+:mod:`~jou_lib.pipeline.clock.search`
+    the search's choices :class:`ClockSearch` (with the setup's defaults) and its result
+    :class:`ClockAlignment`, :class:`SignalAgreement`;
+:mod:`~jou_lib.pipeline.clock.correlation`
+    the correlations of steps 2–3 and the precisions of step 4 (package-private);
+:mod:`~jou_lib.pipeline.clock.align`
+    the search itself, :func:`align_signals` (steps 2–4 and the acceptance checks), and
+    :func:`estimate_clock_offset` for two pose tracks;
+:mod:`~jou_lib.pipeline.clock.model`
+    a linear clock from parts of the run: :func:`estimate_clock`, :class:`ClockModel`,
+    :func:`apply_clock`.
+
+Each module reads its own constants (``MIN_SNR`` in ``model``, ``MIN_MOTION`` in ``search``, …):
+to change one for a test, patch it in the module that defines it.
+"""
+
+from __future__ import annotations
+
+from .align import align_signals, estimate_clock_offset
+from .model import (
+    DRIFT_MIN_SAMPLES,
+    DRIFT_SIGMAS,
+    MAX_CLOCK_ERROR_M,
+    MAX_CLOCK_ERROR_RAD,
+    MAX_RATE_ERROR,
+    MIN_SNR,
+    PART_MIN_S,
+    PARTS,
+    ClockModel,
+    PartOffset,
+    apply_clock,
+    estimate_clock,
+)
+from .search import (
+    DEFAULT_MAX_OFFSET_S,
+    DEFAULT_MIN_CORRELATION,
+    DEFAULT_MIN_OVERLAP_S,
+    DEFAULT_WEIGHTS,
+    FINE_HALF_WIDTH,
+    JACKKNIFE_BLOCKS,
+    MIN_MOTION,
+    ClockAlignment,
+    ClockSearch,
+    SignalAgreement,
+)
+from .signals import DEFAULT_SMOOTH_S, SIGNALS, GridSignals, noise_sd, pose_signals, rate_signals
+
+__all__ = [
+    "SIGNALS",
+    "DEFAULT_WEIGHTS",
+    "MIN_MOTION",
+    "DEFAULT_MAX_OFFSET_S",
+    "DEFAULT_MIN_OVERLAP_S",
+    "DEFAULT_MIN_CORRELATION",
+    "DEFAULT_SMOOTH_S",
+    "FINE_HALF_WIDTH",
+    "JACKKNIFE_BLOCKS",
+    "GridSignals",
+    "SignalAgreement",
+    "ClockAlignment",
+    "ClockSearch",
+    "pose_signals",
+    "rate_signals",
+    "align_signals",
+    "estimate_clock_offset",
+    "MIN_SNR",
+    "PartOffset",
+    "ClockModel",
+    "apply_clock",
+    "noise_sd",
+    "estimate_clock",
+    "PARTS",
+    "PART_MIN_S",
+    "DRIFT_SIGMAS",
+    "DRIFT_MIN_SAMPLES",
+    "MAX_RATE_ERROR",
+    "MAX_CLOCK_ERROR_M",
+    "MAX_CLOCK_ERROR_RAD",
+]

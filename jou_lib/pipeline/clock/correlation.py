@@ -1,0 +1,159 @@
+"""The correlations the clock search maximises, and the precision of their optimum.
+
+Steps 2–4 of the method (:mod:`jou_lib.pipeline.clock`) as pure functions: the exact per-lag
+Pearson correlation of two masked grids (:func:`_lagged_pearson`, the coarse stage), the continuous
+correlation of a reference spline with the odometry's samples (:class:`_Fine`, the fine stage), its
+maximiser (:func:`_refine`), and the two precisions (:func:`_jackknife_sd`, :func:`_hac`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal as _sig
+from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
+
+__all__: list[str] = []  # package-private: the search's internals (jou_lib.pipeline.clock.align)
+
+
+def _lagged_pearson(
+    a: NDArray[np.float64], ma: NDArray[np.float64], b: NDArray[np.float64], mb: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Pearson correlation of ``a[n + k]`` with ``b[n]`` over the valid overlap, for every lag k.
+
+    Returns (correlation, overlap count) per lag in :func:`scipy.signal.correlation_lags` order.
+    Exact per-lag sums (not the usual normalisation by the whole records' norms), so the value at
+    a lag with a short overlap is a true correlation.
+    """
+    # centre first: the FFT path then loses no digits in the variance terms
+    a = (a - np.sum(a * ma) / max(ma.sum(), 1.0)) * ma
+    b = (b - np.sum(b * mb) / max(mb.sum(), 1.0)) * mb
+
+    def corr(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _sig.correlate(x, y, mode="full")
+
+    N = np.rint(corr(ma, mb))
+    Sa, Sb = corr(a, mb), corr(ma, b)
+    Saa, Sbb, Sab = corr(a * a, mb), corr(ma, b * b), corr(a, b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cov = Sab - Sa * Sb / N
+        va = Saa - Sa * Sa / N
+        vb = Sbb - Sb * Sb / N
+        r = cov / np.sqrt(va * vb)
+    r[~np.isfinite(r) | (N < 3) | (va <= 0) | (vb <= 0)] = np.nan
+    return r, N
+
+
+@dataclass(frozen=True)
+class _Fine:
+    """The fixed comparison points of the fine stage and the reference's splines.
+
+    ``objective`` is the function of the offset that the fine stage maximises per signal:
+    ``'pearson'``, Pearson's correlation of the odometry's signal with the reference's shifted by
+    τ; or ``'compensated'``, the same with the reference's variance taken at whole-sample shifts
+    only (interpolated linearly between them). A spline through a *noisy* signal, evaluated between
+    its knots, averages neighbouring samples and so has less noise variance there; Pearson's r,
+    divided by that smaller variance, then peaks up to half a sample away from the true offset
+    (on a tracker with 0.5 mm jitter the error is ±h/2, always). The covariance in the numerator
+    is unbiased (the reference's noise is independent of the odometry's signal), and the
+    variance at whole-sample shifts carries the signal's own change with τ without the dip.
+    """
+
+    t_eval: NDArray[np.float64]  # odometry grid times (s, relative to the odometry's t0)
+    a: dict[str, NDArray[np.float64]]  # odometry signals at t_eval
+    splines: dict[str, CubicSpline]  # reference signals, time relative to the odometry's t0 + offset 0
+    objective: str = "pearson"
+    h: float = 0.0  # grid period (s)
+    phase: float = 0.0  # τ at which the reference's knots meet the comparison points: phase + k h
+    _var: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, k) -> variance
+
+    def pearson(self, name: str, tau: float) -> float:
+        b = self.splines[name](self.t_eval - tau)
+        return float(np.corrcoef(self.a[name], b)[0, 1])
+
+    def _knot_var(self, name: str, k: int) -> float:
+        key = (name, k)
+        if key not in self._var:
+            self._var[key] = float(np.var(self.splines[name](self.t_eval - (self.phase + k * self.h))))
+        return self._var[key]
+
+    def compensated(self, name: str, tau: float) -> float:
+        a = self.a[name]
+        b = self.splines[name](self.t_eval - tau)
+        x = (tau - self.phase) / self.h
+        k = math.floor(x)
+        f = x - k
+        vb = (1.0 - f) * self._knot_var(name, k) + f * self._knot_var(name, k + 1)
+        cov = float(np.mean((a - a.mean()) * (b - b.mean())))
+        va = float(np.var(a))
+        return cov / math.sqrt(va * vb) if va > 0 and vb > 0 else math.nan
+
+    def score(self, name: str, tau: float) -> float:
+        """The objective maximised (``objective``)."""
+        return self.compensated(name, tau) if self.objective == "compensated" else self.pearson(name, tau)
+
+    def without(self, drop: NDArray[np.bool_]) -> _Fine:
+        """The same comparison without the points where ``drop`` is True (a jackknife block)."""
+        keep = ~drop
+        return _Fine(self.t_eval[keep], {k: v[keep] for k, v in self.a.items()}, self.splines, self.objective,
+                     self.h, self.phase)  # fmt: skip
+
+
+def _jackknife_sd(estimates: NDArray[np.float64]) -> float:
+    """Delete-one jackknife standard error of an estimate from its K leave-one-block-out values."""
+    K = len(estimates)
+    return math.sqrt((K - 1) / K * float(np.sum((estimates - estimates.mean()) ** 2)))
+
+
+def _hac(fine: _Fine, name: str, tau: float, bandwidth: int) -> tuple[float, float]:
+    """1σ of one signal's offset by a HAC sandwich, and the information-weighted time (s).
+
+    τ̂ maximises the objective ``f(τ)`` (:class:`_Fine`), ``f ∝ Σ ã b(t − τ)`` (ã the centred
+    odometry signal) up to a smooth normalisation, so ``τ̂ − τ ≈ −f'(τ)/f''`` and
+    ``Var τ̂ = Var f'(τ̂) / f''²``. The curvature ``f''`` is taken from the objective itself (a
+    central second difference over one sample: the reference's noise enters it linearly, so it does
+    not inflate it, as the squared slope of a noisy spline would); ``Var f'`` is the Newey–West
+    estimate (Bartlett weights over ``bandwidth`` lags, since smoothing correlates neighbouring
+    samples) of the sum of ``ε_i b'(t_i − τ)``, ``ε`` the residuals of ``ã`` on ``β b̃`` (its random
+    part: ``β Σ b̃ b'`` is a boundary term). Written by hand: statsmodels would be a new
+    dependency for two sums. Unlike the jackknife it needs only one place where the signals change
+    (a start, a stop). The time is the mean of the comparison times weighted by the squared slope
+    of the odometry's signal: where along the record the offset is determined.
+    """
+    t = fine.t_eval
+    a = fine.a[name]
+    at = a - a.mean()
+    va = float(np.var(a))
+    spline = fine.splines[name]
+    b = spline(t - tau)
+    vb = float(np.var(b))
+    d = fine.h if fine.h > 0 else float(np.median(np.diff(t)))
+    curv = (fine.score(name, tau + d) - 2.0 * fine.score(name, tau) + fine.score(name, tau - d)) / d**2
+    if not (curv < 0 and va > 0 and vb > 0 and math.isfinite(curv)):
+        return math.inf, math.nan
+    # f'(τ) = −Σ ã_i b'_i / (n σ_a σ_b); with ã = β b̃ + ε its random part is Σ ε_i b'_i (the part
+    # β Σ b̃ b' is a boundary term), so the residuals, not ã, carry its variance
+    bt = b - b.mean()
+    eps = at - (float(at @ bt) / float(bt @ bt)) * bt
+    u = eps * spline(t - tau, 1) / (len(t) * math.sqrt(va * vb))
+    u = u - u.mean()
+    V = float(u @ u)
+    for lag in range(1, min(bandwidth, len(u) - 1) + 1):
+        V += 2.0 * (1.0 - lag / (bandwidth + 1)) * float(u[lag:] @ u[:-lag])
+    wgt = np.gradient(a) ** 2
+    t_info = float(wgt @ t / wgt.sum()) if wgt.sum() > 0 else float(np.mean(t))
+    return math.sqrt(max(V, 0.0)) / -curv, t_info
+
+
+def _refine(fine: _Fine, names: list[str], weights: dict[str, float], lo: float, hi: float, xatol: float) -> float:
+    wsum = sum(weights[k] for k in names)
+
+    def cost(tau: float) -> float:
+        return -sum(weights[k] * fine.score(k, tau) for k in names) / wsum
+
+    res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": xatol})
+    return float(res.x)
