@@ -309,11 +309,11 @@ def _cmd_rosparam(args: argparse.Namespace) -> str:
 
 
 def _cmd_annotate(args: argparse.Namespace) -> str:
-    from .pipeline.annotate import annotate_bag
+    from .pipeline.annotate import AnnotationOptions, annotate_bag
 
     _outputs(args.out, inputs=[args.model, args.bag])
-    res = annotate_bag(args.model, args.bag, args.out, args.setup, scaling=args.scaling,
-                       update_distance=args.update_distance, include_mean=args.include_mean)  # fmt: skip
+    options = AnnotationOptions(scaling=args.scaling, update_distance=args.update_distance, include_mean=args.include_mean)
+    res = annotate_bag(args.model, args.bag, args.out, args.setup, options=options)
     for note in res.notes:
         print(f"jou annotate: {note}", file=sys.stderr)
     a = res.annotation

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from jou_lib.pipeline.annotate import REASONS, annotate_bag, annotation_covariances, set_points
+from jou_lib.pipeline.annotate import REASONS, AnnotationOptions, annotate_bag, annotation_covariances, set_points
 from jou_lib.io.bags import read_topics
 from jou_lib.io.bags.rewrite import bag_storage, convert_to_ros2, read_covariances
 from jou_lib.cli import main
@@ -116,7 +116,7 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
     _, model, bags, _ = sim
     tables = read_topics(bags["vtheta_+0.1_1.bag"], [ODOM, "/jackal_velocity_controller/odom", "/cmd_vel"])
     filt, raw, cmd = tables[ODOM], tables["/jackal_velocity_controller/odom"], tables["/cmd_vel"]
-    ann = annotation_covariances(model, filt, raw, cmd, update_distance=np.inf)
+    ann = annotation_covariances(model, filt, raw, cmd, options=AnnotationOptions(update_distance=np.inf))
     vx_m, vt_m = set_points(filt["time_ns"].to_numpy(), filt["vx"].to_numpy(), filt["wz"].to_numpy(), cmd)
     xy = filt[["x", "y"]].to_numpy()
     dd = np.concatenate([[0.0], np.hypot(*np.diff(xy, axis=0).T)])
@@ -129,7 +129,7 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
     np.testing.assert_allclose(ros_to_planar(ann.pose), J @ S @ np.swapaxes(J, 1, 2), rtol=1e-9, atol=1e-15)
     assert ann.n_updates == 0 and ann.n_projected == 0
 
-    reset = annotation_covariances(model, filt, raw, cmd, update_distance=0.15)
+    reset = annotation_covariances(model, filt, raw, cmd, options=AnnotationOptions(update_distance=0.15))
     upd = np.flatnonzero(reset.update)
     assert reset.n_updates == len(upd) > 20
     seg = np.cumsum(dd)
@@ -144,7 +144,7 @@ def test_pose_covariance_is_the_linear_sum_rotated_into_the_header_frame(sim):
     floor = np.diag(_per_metre(model, vx_m[k], vt_m[k])) * 0.5 * 0.02
     assert np.all(np.diag(reset.pose_robot[k]) >= floor * (1 - 1e-12)) and np.all(floor > 1e-9)
     # include_mean adds ē ēᵀ, ē the model's accumulated mean error (7.2) since the update
-    wm = annotation_covariances(model, filt, raw, cmd, update_distance=np.inf, include_mean=True)
+    wm = annotation_covariances(model, filt, raw, cmd, options=AnnotationOptions(update_distance=np.inf, include_mean=True))
     e = np.cumsum(np.array([model.side(v).evaluate(w)[:3] / model.d0 for v, w in zip(vx_m, vt_m)]) * dd[:, None], axis=0)
     np.testing.assert_allclose(wm.mean_error, e, rtol=1e-7, atol=1e-12)
     late = seg > 0.05  # beyond the floor (which applies to each sum on its own)

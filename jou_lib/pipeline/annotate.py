@@ -65,6 +65,7 @@ from ..io.setup import Setup, as_setup
 __all__ = [
     "REASONS",
     "Annotation",
+    "AnnotationOptions",
     "AnnotateResult",
     "message_period",
     "annotation_covariances",
@@ -128,17 +129,41 @@ def _between(a, b):
     return (c * dx + s * dy, -s * dx + c * dy, math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2])))
 
 
+@dataclass(frozen=True)
+class AnnotationOptions:
+    """How the covariances of :func:`annotation_covariances` are made (each checked, one line).
+
+    ``scaling``: {'linear', 'compounded'}, how the pose covariance grows with distance
+    (:mod:`jou_lib.models.accumulator`); ``update_distance``: m driven between updates (Σ := 0), ``inf``:
+    never, Σ grows from the first message; ``reference_speed``: m/s, the model's calibration speed
+    (None: the model's, :func:`jou_lib.models.ros_covariance.reference_speeds`); ``include_mean``: write
+    ``Σ + ē ēᵀ`` (the second moment about the uncorrected pose) instead of Σ; ``unused_variance``: the
+    variance of z, roll, pitch and their rates.
+    """
+
+    scaling: str = "linear"
+    update_distance: float = UPDATE_DISTANCE_M
+    reference_speed: float | None = None
+    include_mean: bool = False
+    unused_variance: float = UNUSED_VARIANCE
+
+    def __post_init__(self) -> None:
+        if self.scaling not in SCALINGS:
+            raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
+        if not (self.update_distance > 0):  # inf allowed, nan not
+            raise JouError("update distance", f"must be > 0 m (or inf: never reset), got {self.update_distance}")
+        rs = self.reference_speed
+        if rs is not None and not (math.isfinite(rs) and rs > 0):
+            raise JouError("reference speed", f"must be > 0 m/s, got {rs}")
+
+
 def annotation_covariances(
     model,
     filt: pd.DataFrame,
     raw: pd.DataFrame | None = None,
     cmd: pd.DataFrame | None = None,
     *,
-    scaling: str = "linear",
-    update_distance: float = UPDATE_DISTANCE_M,
-    reference_speed: float | None = None,
-    include_mean: bool = False,
-    unused_variance: float = UNUSED_VARIANCE,
+    options: AnnotationOptions | None = None,
     bins: tuple | None = None,
     where: str = "odometry",
 ) -> Annotation:
@@ -155,17 +180,9 @@ def annotation_covariances(
     cmd : DataFrame, optional
         The commands (``time_ns``, ``vx``, ``wz``); None: the odometry's own velocities
         (:func:`jou_lib.pipeline.apply.measured_velocities`), for a model grouped by measured velocity.
-    scaling : {'linear', 'compounded'}
-        How the pose covariance grows with distance (:mod:`jou_lib.models.accumulator`).
-    update_distance : float
-        m driven between updates (Σ := 0); ``inf``: never, Σ grows from the first message.
-    reference_speed : float, optional
-        m/s, the model's calibration speed (default: the model's,
-        :func:`jou_lib.models.ros_covariance.reference_speeds`).
-    include_mean : bool
-        Write ``Σ + ē ēᵀ`` (the second moment about the uncorrected pose) instead of Σ.
-    unused_variance : float
-        The variance of z, roll, pitch and their rates.
+    options : AnnotationOptions, optional
+        Scaling, update distance, reference speed, the mean's inclusion, the unused variance
+        (default: :class:`AnnotationOptions`).
     bins : (vx_edges, vtheta_edges), optional
         The bins of a setup that groups by measured velocity (:attr:`jou_lib.io.setup.Setup.bins`): the
         fitted range is then the bins' edges around the model's groups
@@ -177,12 +194,8 @@ def annotation_covariances(
     -------
     Annotation
     """
-    if scaling not in SCALINGS:
-        raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
-    if not (update_distance > 0):  # inf allowed, nan not
-        raise JouError("update distance", f"must be > 0 m (or inf: never reset), got {update_distance}")
-    if reference_speed is not None and not (math.isfinite(reference_speed) and reference_speed > 0):
-        raise JouError("reference speed", f"must be > 0 m/s, got {reference_speed}")
+    o = options or AnnotationOptions()
+    scaling, update_distance, reference_speed, include_mean = o.scaling, o.update_distance, o.reference_speed, o.include_mean
     n = len(filt)
     if n == 0:
         raise JouError(filt.attrs.get("topic", "odometry"), "no messages")
@@ -252,9 +265,9 @@ def annotation_covariances(
     # the floors (jou_lib.models.ros_covariance, "Floors"): no variance of exactly 0 where nothing was driven
     v_ref = np.where(vx_m >= 0, *(reference_speeds(model) if reference_speed is None else (reference_speed,) * 2))
     S_out = floor_variances(S_out, pose_floor(Q, v_ref, period))
-    pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), unused_variance)
+    pose6 = planar_to_ros(robot_to_parent(S_out, poses[:, 2]), o.unused_variance)
     speed = np.hypot(filt["vx"].to_numpy(float), filt["vy"].to_numpy(float))
-    twist6 = planar_to_ros(twist_covariance(Q, twist_floor_speed(speed), period), unused_variance)
+    twist6 = planar_to_ros(twist_covariance(Q, twist_floor_speed(speed), period), o.unused_variance)
     return Annotation(pose6, twist6, S_out, mean, valid, update, counts, imu_ok, imu_rule,
                       "cmd_vel" if cmd is not None else "odometry", period, n_updates, acc.n_projected, ranges,
                       scaling, float(update_distance), bool(include_mean))  # fmt: skip
@@ -288,10 +301,7 @@ def annotate_bag(
     out: str | os.PathLike,
     setup: Setup | str | os.PathLike | None = None,
     *,
-    scaling: str = "linear",
-    update_distance: float = UPDATE_DISTANCE_M,
-    reference_speed: float | None = None,
-    include_mean: bool = False,
+    options: AnnotationOptions | None = None,
 ) -> AnnotateResult:
     """Write a copy of ``bag`` whose odometry under test carries the model's covariances.
 
@@ -305,7 +315,7 @@ def annotate_bag(
         The copy (``*.bag`` for ROS1; a folder for ROS2, same storage). Written atomically.
     setup : Setup or path, optional
         The topics (default: the thesis's Jackal, :data:`jou_lib.io.setup.DEFAULT_SETUP`).
-    scaling, update_distance, reference_speed, include_mean
+    options : AnnotationOptions, optional
         As :func:`annotation_covariances`.
 
     Returns
@@ -349,8 +359,7 @@ def annotate_bag(
         raise JouError(f"{bag.name}: {tp.cmd_vel}", "no messages: the commanded velocities choose the model's side and vtheta")
     ann = annotation_covariances(
         model, filt, tables.get(tp.odom_raw) if tp.odom_raw else None, tables[tp.cmd_vel] if command else None,
-        scaling=scaling, update_distance=update_distance, reference_speed=reference_speed, include_mean=include_mean,
-        bins=setup.bins, where=f"{bag.name}: {tp.odom_filtered}",
+        options=options, bins=setup.bins, where=f"{bag.name}: {tp.odom_filtered}",
     )  # fmt: skip
     if ann.counts["missing_side"]:
         side = "backward (vx < 0)" if "backward" not in getattr(model, "sides", SIDES) else "forward (vx >= 0)"

@@ -137,8 +137,7 @@ def body_motion(
     odo_distance: ArrayLike | None = None,
     clock_offset_ns: int = 0,
     smooth_s: float = 0.1,
-    min_speed: float = 0.02,
-    min_yaw_rate: float = 0.1,
+    min_motion: tuple[float, float] = (0.02, 0.1),
     where: str = "reference",
 ) -> BodyMotion:
     """The constraint rows of one log: body-frame velocity, yaw rate and (optionally) odometry speed.
@@ -158,9 +157,9 @@ def body_motion(
         Added to the tracker's stamps to put them on the odometry's clock (SPEC §5).
     smooth_s : float
         Savitzky–Golay window (s) of the derivatives.
-    min_speed, min_yaw_rate : float
-        A sample is used when the body moves faster than ``min_speed`` (m/s) or turns faster than
-        ``min_yaw_rate`` (rad/s); standing still says nothing.
+    min_motion : (float, float)
+        ``(min_speed, min_yaw_rate)``: a sample is used when the body moves faster than ``min_speed``
+        (m/s) or turns faster than ``min_yaw_rate`` (rad/s); standing still says nothing.
     where : str
         For errors.
     """
@@ -201,6 +200,7 @@ def body_motion(
         ok &= (tg >= 0.0) & (tg <= (to[-1] - to[0]) * 1e-9)
         d = np.interp(tg, (to - to[0]) * 1e-9, so)
         v_odo = savgol_filter(d, w, 2, deriv=1, delta=h)
+    min_speed, min_yaw_rate = min_motion
     moving = ok & ((np.hypot(vx, vy) > min_speed) | (np.abs(om) > min_yaw_rate))
     return BodyMotion(ux[moving], uy[moving], om[moving], None if v_odo is None else v_odo[moving], where)
 
