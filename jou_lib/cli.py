@@ -357,6 +357,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> str:
     return res.summary
 
 
+def _cmd_inspect(args: argparse.Namespace) -> str:
+    from .workflows.inspect import inspect
+
+    res = inspect(args.inputs, write_setup=args.write_setup)
+    return res.text()
+
+
 def _add_setup(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--setup", metavar="SETUP.yaml", help=f"the recording setup (default: data/setups/jackal_thesis.yaml): {what}")
 
@@ -536,6 +543,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the odometry calibrated (default auto: topics.odom_raw when the setup has one, else odom_filtered)")
     p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk")
     p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("inspect", help="what bags hold (topics, rates, gaps, clocks), the roles their topics could play, "
+                                       "and a draft setup")  # fmt: skip
+    p.add_argument("inputs", nargs="+", metavar="BAG|BAGLIST|FOLDER", help="the recordings (a folder: its baglists, else its bags)")
+    p.add_argument("--write-setup", metavar="SETUP.yaml",
+                   help="write a draft setup (a comment on every key; auto where jou estimates) and check it on the first bag; "
+                        "never over an existing file")  # fmt: skip
+    p.set_defaults(func=_cmd_inspect)
 
     p = sub.add_parser("fit", help="fit the quadratic velocity model (eqs. 4.57-4.67) or the physical model to group statistics")
     p.add_argument("stats", metavar="STATS.csv", help="group statistics (SPEC §4 schema)")
