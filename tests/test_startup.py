@@ -32,7 +32,8 @@ def _under(modules: set[str], prefixes) -> list[str]:
 HELP = "import contextlib, io\nfrom jou_lib.cli import main\nwith contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n    main({argv!r})\n"
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["extract", "--help"], ["stats", "--help"], ["annotate", "--help"], ["calibrate", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["extract", "--help"], ["stats", "--help"], ["annotate", "--help"], ["calibrate", "--help"],
+                                  ["inspect", "--help"]])
 def test_the_command_line_starts_without_numpy(argv):
     mods = _loaded(HELP.format(argv=argv))
     assert "jou_lib.cli" in mods  # the probe ran the command line

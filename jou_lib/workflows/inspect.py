@@ -90,14 +90,14 @@ def survey_bag(path: str | os.PathLike) -> BagSurvey:
     from ..studies.bag_survey import ODOMETRY, paths_between, survey_topic
 
     path = Path(path)
-    present = list_topics(path)
-    readable = [t for t, m in present.items() if m in SUPPORTED_MSGTYPES]
     try:
+        present = list_topics(path)
+        readable = [t for t, m in present.items() if m in SUPPORTED_MSGTYPES]
         cols = read_columns(path, readable) if readable else {}
     except JouError as err:
-        if "salvage" not in err.what and path.suffix == ".bag":
-            raise JouError(err.where, f"{err.what} (a bag cut short: jou extract --salvage reads it up to its last "
-                                      "complete chunk; rosbag reindex mends a bag without its index)") from None  # fmt: skip
+        if "cannot read" in err.what and path.suffix == ".bag":
+            raise JouError(err.where, f"{err.what}; a bag cut short: jou extract --salvage reads it up to its last "
+                                      "complete chunk, rosbag reindex mends one without its index") from None  # fmt: skip
         raise
     out = []
     for topic, msgtype in present.items():
