@@ -1,0 +1,57 @@
+# The documentation site: `make docs` builds it into build/docs with warnings as errors (--strict).
+# The command reference is generated from jou's argument parser and the troubleshooting table is
+# read from the README at build time (tools/docs_hooks.py), so neither can drift from its source.
+site_name: jou
+site_description: How uncertain is a wheeled robot's odometry? Bags and a reference to a calibrated model.
+docs_dir: docs
+site_dir: build/docs
+strict: true
+use_directory_urls: false
+theme:
+  name: material
+  features:
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Setup reference: setup.md
+  - Commands: commands.md
+  - Troubleshooting: troubleshooting.md
+  - Design: design.md
+  - Contracts: CONTRACTS.md
+  - Pipeline: PIPELINE.md
+  - API:
+      - jou_lib.io.setup: api/setup.md
+      - jou_lib.workflows: api/workflows.md
+      - jou_lib.pipeline.legs: api/legs.md
+      - jou_lib.studies.bag_survey: api/bag_survey.md
+hooks:
+  - tools/docs_hooks.py
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            heading_level: 2
+            members_order: source
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
