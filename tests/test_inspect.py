@@ -10,6 +10,7 @@ are identical; the legs themselves (bag, index) are the same either way.
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -243,3 +244,30 @@ def test_a_draft_without_a_layout_is_written_with_its_gap_said(tmp_path):
     assert "# TO DO: reference.reflectors" in text
     with pytest.raises(Exception, match="reference.reflectors: missing"):
         setup_from_dict(yaml.safe_load(text), "draft.yaml")
+
+
+def test_a_synthetic_robots_draft_finds_its_truth(tmp_path):
+    """A robot simulated from its plan (tests/synth_robot.py): wheel odometry on /odom, a mocap body
+    2 cm ahead, 1 cm left and turned 90° on a clock 0.25 s ahead. The draft names the two topics, leaves
+    body and clock to jou, and its legs' errors are the closed-form truth (4.54) to the mocap's jitter."""
+    import synth_robot as sr
+
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    body = (0.02, 0.01, math.pi / 2)
+    recs = []
+    for k in range(2):
+        rec = sr.record(sr.calibration_run(v=0.2, radius=0.5), body=body, jitter_m=3e-4, jitter_rad=2e-4,
+                        ref_epoch_ns=sr.T0 + 250_000_000, seed=k)  # fmt: skip
+        rec.write(bags / f"run_{k}.bag")
+        recs.append(rec)
+    draft, out = _draft(tmp_path, bags)
+    doc = yaml.safe_load(draft.read_text())
+    assert doc["topics"] == {"odom_filtered": sr.ODOM_TOPIC}
+    assert doc["reference"] == {"kind": "pose", "topic": sr.MOCAP_TOPIC, "body_in_base": "auto", "clock_offset": "auto"}
+    assert doc["legs"]["split"] == "distance" and "check on run_0.bag:" in out and "legs extracted" in out
+    legs = extract_legs([str(bags)], setup=load_setup(draft), jobs=1)
+    assert len(legs) >= 10
+    for row in legs.itertuples():
+        truth = recs[int(row.bag[4])].leg_truth(row.t_start_ns, row.t_end_ns)
+        np.testing.assert_allclose([row.e_x, row.e_y, row.e_theta], truth["e"], atol=2e-3)  # as tests/test_command_matrix.py
