@@ -271,3 +271,18 @@ def test_a_synthetic_robots_draft_finds_its_truth(tmp_path):
     for row in legs.itertuples():
         truth = recs[int(row.bag[4])].leg_truth(row.t_start_ns, row.t_end_ns)
         np.testing.assert_allclose([row.e_x, row.e_y, row.e_theta], truth["e"], atol=2e-3)  # as tests/test_command_matrix.py
+
+
+@needs
+def test_bags_of_two_robots_get_no_common_draft(tmp_path):
+    """A folder holding a TurtleBot trial and a Plaza run: no one setup reads both; nothing written."""
+    mix = tmp_path / "mix"
+    mix.mkdir()
+    shutil.copy(TURTLEBOT / "trial_0.bag", mix)
+    shutil.copy(PLAZA / "Plaza1.bag", mix)
+    target = tmp_path / "x.yaml"
+    code, _, err = run(["inspect", mix, "--write-setup", target])
+    one_error(code, err, "mix", "is missing from Plaza1.bag", "no setup written")
+    assert not target.exists()
+    code, out, err = run(["inspect", mix])
+    assert code == 0 and "mix: note: /vicon/phil_turtlebot (geometry_msgs/PoseStamped) is missing from Plaza1.bag" in out, err

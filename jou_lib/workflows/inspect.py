@@ -48,6 +48,7 @@ class Inspection:
     written: Path | None = None
     check: list[str] = field(default_factory=list)
     check_ok: bool = False
+    next_command: str = ""  # the arguments of the jou calibrate the draft is written for
 
     def text(self) -> str:
         """The report, as ``jou inspect`` prints it."""
@@ -192,13 +193,26 @@ def inspect(inputs: Sequence[str | os.PathLike], write_setup: str | os.PathLike 
     res = Inspection(surveys, sessions, draft, roles)
     if target is None:
         return res
-    fatal = [p for p in draft.problems if p.startswith(("topics.odom_filtered", "reference:"))]
+    fatal = [p for p in draft.problems if p.startswith(("topics.odom_filtered", "reference:"))] + _not_everywhere(draft, surveys)
     if fatal:
         where = str(inputs[0]) if len(inputs) == 1 else f"{len(bags)} bags"
         raise JouError(where, f"{fatal[0]}; no setup written")
+    res.next_command = f"{os.fspath(write_setup)} {' '.join(os.fspath(i) for i in inputs)} --out calib/"
     _write(res, target, inputs)
     res.check, res.check_ok = _check(target, bags[0])
     return res
+
+
+def _not_everywhere(draft, surveys: Sequence[BagSurvey]) -> list[str]:
+    """The draft's topics that some bags lack: one setup cannot read those bags."""
+    doc = draft.doc
+    used = [*doc.get("topics", {}).values(), doc.get("reference", {}).get("topic")]
+    out = []
+    for t in (u for u in used if u):
+        lacking = [b.path.name for b in surveys if t not in {s.topic for s in b.topics}]
+        if lacking:
+            out.append(f"{t} is missing from {', '.join(lacking)}: these bags need a setup of their own (inspect them apart)")
+    return out
 
 
 def _write(res: Inspection, target: Path, inputs: Sequence[str | os.PathLike]) -> None:
@@ -207,7 +221,7 @@ def _write(res: Inspection, target: Path, inputs: Sequence[str | os.PathLike]) -
 
     names = " ".join(Path(i).name for i in inputs)
     header = [f"A draft setup (SPEC §5) written by jou inspect from {names}: check every value, then",
-              f"jou calibrate {target.name} {' '.join(os.fspath(i) for i in inputs)} --out calib/"]  # fmt: skip
+              f"jou calibrate {res.next_command}"]  # fmt: skip
     text = render_yaml(res.draft, header)
     with atomic_write(target) as fh:
         fh.write(text)
@@ -265,9 +279,22 @@ def report_lines(res: Inspection) -> list[str]:
     lines.append(f"sessions (jou calibrate SETUP {' '.join(n for n, _ in res.sessions)}):")
     for name, bags in res.sessions:
         lines.append(f"  {name}: {len(bags)} bag(s): {', '.join(b.name for b in bags)}")
+        lines += [f"  {name}: note: {n}" for n in _differences([b for b in res.bags if b.path in bags])]
     for p in res.draft.problems:
         lines.append(f"draft setup: to do: {p}")
     if res.written is not None:
         lines.append(f"draft setup -> {res.written}")
         lines += res.check
+        if res.check_ok and not res.draft.problems:
+            lines.append(f"next: read {res.written.name}, then jou calibrate {res.next_command}")
     return lines
+
+
+def _differences(bags: Sequence[BagSurvey]) -> list[str]:
+    """The topics (or types) that not every bag of a session has: one setup may not fit them all."""
+    seen: dict[str, set[str]] = {}
+    for b in bags:
+        for s in b.topics:
+            seen.setdefault(f"{s.topic} ({s.msgtype.replace('/msg/', '/')})", set()).add(b.path.name)
+    names = {b.path.name for b in bags}
+    return [f"{t} is missing from {', '.join(sorted(names - have))}" for t, have in seen.items() if have != names]
