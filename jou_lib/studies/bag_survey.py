@@ -314,11 +314,6 @@ def nice_length(x: float) -> float:
     return float(f"{best:.6g}")
 
 
-def as_mapping(topics: Sequence[TopicSurvey]) -> Mapping[str, TopicSurvey]:
-    """Topic name → survey."""
-    return {s.topic: s for s in topics}
-
-
 def yaw_of(qx, qy, qz, qw) -> NDArray[np.float64]:
     """The yaw (rad, about z) of unit quaternions."""
     qx, qy, qz, qw = (np.asarray(q, float) for q in (qx, qy, qz, qw))
