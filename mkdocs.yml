@@ -23,7 +23,7 @@ nav:
   - API:
       - jou_lib.io.setup: api/setup.md
       - jou_lib.workflows: api/workflows.md
-      - jou_lib.pipeline.legs: api/legs.md
+      - jou_lib.pipeline: api/pipeline.md
       - jou_lib.studies.bag_survey: api/bag_survey.md
 hooks:
   - tools/docs_hooks.py

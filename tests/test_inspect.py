@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from jou_lib.io.setup import load_setup, setup_from_dict
-from jou_lib.pipeline.legs import extract_legs
+from jou_lib.pipeline.extract import extract_legs
 from jou_lib.studies.bag_survey import nice_length, paths_between, planar_motion, reference_leg_length, timing
 from jou_lib.studies.setup_draft import nice_ceil
 

@@ -8,7 +8,7 @@ sessions ``jou calibrate SETUP INPUT…`` would form of the inputs (one per inpu
 
 With ``write_setup``, a draft setup (:func:`jou_lib.studies.setup_draft.draft_setup`) is written —
 ``auto`` where jou estimates a value from the motion, a comment on every key — and checked: the
-legs of the first bag are extracted with it (:func:`jou_lib.pipeline.legs.extract_legs`) and the
+legs of the first bag are extracted with it (:func:`jou_lib.pipeline.extract.extract_legs`) and the
 alignment's result (the clock and body offsets found, the legs) or the one-line reason it fails is
 reported. The file is never written over: an existing file, or one of the bags, is refused before
 any bag is read.
@@ -232,7 +232,7 @@ def _check(setup_path: Path, bag: Path) -> tuple[list[str], bool]:
     """Legs of one bag extracted with the draft: the notes (clock and body offsets) and the count,
     or the one-line reason it fails."""
     from ..io.setup import load_setup
-    from ..pipeline.legs import extract_legs
+    from ..pipeline.extract import extract_legs
 
     try:
         setup = load_setup(setup_path)
