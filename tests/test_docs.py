@@ -31,7 +31,7 @@ def test_the_site_builds_with_no_warning(tmp_path):
     commands = (tmp_path / "site" / "commands.html").read_text()
     assert "jou inspect" in commands and "--write-setup" in commands
     assert "jou: error: nope.csv: no such file" in (tmp_path / "site" / "troubleshooting.html").read_text()
-    assert "extract_legs" in (tmp_path / "site" / "api" / "legs.html").read_text()
+    assert "extract_legs" in (tmp_path / "site" / "api" / "pipeline.html").read_text()
 
 
 def _setup_keys() -> set[str]:
