@@ -112,7 +112,9 @@ def _fit_physical(args: argparse.Namespace, groups, setup, n_used: int) -> str:
     """``jou fit --model physical``: :func:`jou_lib.models.physical.fit_physical_model`, its YAML."""
     from .io.formats import write_physical_model
     from .models.physical import fit_physical_model
+    from .models.quadratic import refuse_standstill
 
+    refuse_standstill([g for g in groups if g.imu_ok], str(args.stats))  # the file named, as the quadratic fit's
     if args.variable is not None:
         raise JouError("--variable", "applies to the quadratic model only (the physical model depends on the curvature itself)")
     # a triplet reference's frame changes with the facing triplet (the thesis: mirrored lever arms);

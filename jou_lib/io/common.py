@@ -38,6 +38,7 @@ import yaml
 from ..errors import JouError
 
 __all__ = [
+    "as_double",
     "atomic_write",
     "check_output",
     "refuse_inputs",
@@ -551,13 +552,24 @@ def parse_int(text: str) -> int:
     return int(text)
 
 
+def as_double(value: int | float, where: str) -> float:
+    """``float(value)``, and an integer beyond the largest double (about 1.8e308: ``10**400``) a
+    :class:`JouError` naming ``where`` instead of an OverflowError (a YAML integer has no bound)."""
+    try:
+        return float(value)
+    except OverflowError:
+        k = math.floor(math.log10(abs(int(value))))
+        raise JouError(where, f"too large for a double: an integer of about {'-' if value < 0 else ''}10^{k} "
+                              "(the largest double is about 1.8e308)") from None  # fmt: skip
+
+
 def yaml_number(value, where: str, finite: bool = True) -> float:
     """A YAML value that must be a number: an int or a float, never a bool (``true`` is not 1)
     or a string (a quoted ``"0.5"``, ``1_0``); non-finite values are refused unless ``finite`` is
     False."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise JouError(where, f"expected a number, got {value!r}")
-    x = float(value)
+    x = as_double(value, where)
     if finite and not math.isfinite(x):
         raise JouError(where, f"value is not finite ({value!r})")
     return x

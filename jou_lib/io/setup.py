@@ -260,7 +260,9 @@ def _string(value: Any, where: str) -> str:
 def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise JouError(where, f"expected a number, got {value!r}")
-    x = float(value)
+    from .common import as_double  # here, as read_yaml below
+
+    x = as_double(value, where)  # 10**400 is a YAML integer: refused, not an OverflowError
     if not math.isfinite(x):
         raise JouError(where, f"expected a finite number, got {value!r}")
     if positive and not x > 0:

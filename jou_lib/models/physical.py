@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import JouError
 from ..core.geometry import compose, p, se2, se2_inv
-from .quadratic import SIDES, THESIS_D0_M, side_of
+from .quadratic import SIDES, THESIS_D0_M, refuse_standstill, side_of
 from ..core.statistics import GroupStats, cov_to_vec, vec_to_cov
 
 
@@ -495,6 +495,7 @@ def fit_physical_model(
     from scipy.optimize import least_squares, lsq_linear
 
     used = [g for g in groups if g.imu_ok or not imu_ok_only]
+    refuse_standstill(used, "physical fit")  # κ = vθ/vx has no value there
     if len(used) < 3:
         raise JouError("physical fit", f"{len(used)} groups; at least 3 needed")
     d0s = sorted({g.d0 for g in used})

@@ -43,6 +43,7 @@ __all__ = [
     "curvature",
     "bin_range",
     "side_speeds",
+    "refuse_standstill",
     "design_matrix",
     "fit_quadratic",
     "SideFit",
@@ -264,6 +265,18 @@ class QuadraticModel:
         return self.side(vx).speed() or THESIS_SPEED_M_S
 
 
+def refuse_standstill(groups: Iterable[GroupStats], where: str) -> None:
+    """A group at vx = 0 (turning on the spot, or standing) is refused: its legs drive no distance,
+    and a model is per d0 m driven (its mean and covariance scale with the distance, 4.68)."""
+    still = [g for g in groups if g.vx == 0]
+    if still:
+        g = still[0]
+        more = f" (and {len(still) - 1} more)" if len(still) > 1 else ""
+        raise JouError(where, f"the group {g.trajectory!r} (vx 0, vtheta {g.vtheta:g}, imu_ok {str(g.imu_ok).lower()}){more} has "
+                              f"vx = 0: turning on the spot or standing, its legs drive no distance, and the model is per "
+                              f"d0 = {g.d0:g} m driven; leave such groups out of the statistics")  # fmt: skip
+
+
 def fit_model(
     groups: Iterable[GroupStats],
     source: str = "",
@@ -293,7 +306,8 @@ def fit_model(
     ------
     JouError
         When a fitted side has fewer than three distinct values of the variable, no side has a group,
-        a vθ side holds several speeds (unless ``pool_speeds``), a curvature group stands still (vx = 0),
+        a vθ side holds several speeds (unless ``pool_speeds``), a group does not move (vx = 0: no
+        distance driven, for either variable; a curvature has none either),
         the d0 differ, or the fit is not finite (absurd statistics, e.g. e_x = 1e308).
     """
     if variable not in VARIABLES:
@@ -314,6 +328,7 @@ def fit_model(
     for side in sides:
         rows = [g for g in used if side_of(g.vx) == side]
         label = f"{side} (vx {'>=' if side == 'forward' else '<'} 0)"
+        refuse_standstill(rows, f"{where}: {label}")  # before the speeds: a group that does not move is no second speed
         speeds = side_speeds(rows, side)
         if variable == "vtheta" and len(speeds) > 1 and not pool_speeds:
             raise JouError(
@@ -323,8 +338,6 @@ def fit_model(
                 f"curvature vtheta/vx; fit the curvature (jou fit --variable curvature), the physical model "
                 f"(--model physical), or each speed's statistics on their own",
             )
-        if variable == "curvature" and any(g.vx == 0 for g in rows):
-            raise JouError(where, f"{label}: a group at vx = 0 (turning on the spot) has no curvature vtheta/vx; leave it out")
         v = np.array([g.vtheta for g in rows]) if variable == "vtheta" else curvature([g.vx for g in rows], [g.vtheta for g in rows])
         distinct = sorted({float(x) for x in v})
         if len(distinct) < 3:

@@ -125,7 +125,8 @@ def _sides(doc: dict, path: Path) -> tuple[str, ...]:
 def read_model(path: str | os.PathLike) -> QuadraticModel:
     """Read a ``MODEL.yaml``. Errors name the file and the key; a key the format does not have
     (:data:`MODEL_KEYS`, per side ``coefficients``, ``residuals``, ``vtheta``, ``vx``, the components)
-    is an error, and numbers must be numbers (not ``true``, not a quoted string). A side is absent
+    is an error, and numbers must be numbers (not ``true``, not a quoted string, finite, within a
+    double: ``10**400`` is refused), residuals sums of squares (>= 0). A side is absent
     only if ``sides`` says so; ``variable`` is ``vtheta`` (the default) or ``curvature``."""
     path = Path(path)
     doc = read_yaml(path)
@@ -169,6 +170,8 @@ def read_model(path: str | os.PathLike) -> QuadraticModel:
             r = residuals.get(k)
             if r is not None:
                 res[i] = _number(r, f"{path}: {side}.residuals.{k}")
+                if res[i] < 0:  # (4.67): a sum of squared errors
+                    raise JouError(f"{path}: {side}.residuals.{k}", f"a sum of squares must be >= 0, got {r!r}")
         vts = sec.get("vtheta") or ()
         if not isinstance(vts, (list, tuple)):
             raise JouError(f"{path}: {side}.vtheta", "expected a list of the fitted vtheta")
@@ -224,7 +227,9 @@ PHYSICAL_KEYS = ("kind", "d0", "sides", "stderr", "fit") + tuple(f.name for f in
 
 def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
     """Read a physical model YAML (``kind: physical``). Errors name the file and the key; a key
-    that is not a parameter (:data:`PHYSICAL_KEYS`: a misspelt one) is an error, not the default."""
+    that is not a parameter (:data:`PHYSICAL_KEYS`: a misspelt one) is an error, not the default;
+    numbers as in :func:`read_model`, variances >= 0 and ``scale`` > -1 (the odometry counts
+    (1 + scale) of a distance)."""
     path = Path(path)
     doc = read_yaml(path)
     if not isinstance(doc, dict) or doc.get("kind") != "physical":
@@ -244,6 +249,8 @@ def read_physical_model(path: str | os.PathLike) -> PhysicalModel:
     for k in NOISE_PARAMETERS:
         if kw.get(k, 0.0) < 0:
             raise JouError(f"{path}: {k}", "a variance must be >= 0")
+    if kw.get("scale", 0.0) <= -1:  # the odometry counts (1 + scale) d for a distance d driven
+        raise JouError(f"{path}: scale", f"must be > -1 (the odometry counts (1 + scale) of the distance driven), got {doc['scale']!r}")
     d0 = _number(doc.get("d0", THESIS_D0_M), f"{path}: d0")
     if not d0 > 0:
         raise JouError(f"{path}: d0", "must be > 0")
