@@ -197,8 +197,20 @@ def test_simulate_refuses_an_absurd_truth_before_writing(tmp_path, capsys, colum
     assert not (tmp_path / "sim").exists()
 
 
+def _constant_model(e_x: str) -> str:
+    """A MODEL.yaml whose error per 3 m leg does not depend on vθ: mean (e_x, 0, 0), Σ 1e-5·I."""
+    rows = {k: "[0.0, 0.0, 0.0]" for k in ("e_y", "e_theta", "c_xy", "c_xtheta", "c_ytheta")}
+    rows |= {"e_x": f"[0.0, 0.0, {e_x}]"} | {k: "[0.0, 0.0, 1.0e-5]" for k in ("c_xx", "c_yy", "c_thetatheta")}
+    side = "  coefficients:\n" + "".join(f"    {k}: {v}\n" for k, v in rows.items())
+    return f"d0: 3.0\nforward:\n{side}backward:\n{side}"
+
+
 def test_simulate_refuses_an_absurd_model_truth_before_writing(tmp_path, capsys):
-    truth = _edit(PUBLISHED_MODEL, tmp_path / "truth.yaml", _EX, "e_x: [-1.4798, -0.0983, 1e300]")
+    (tmp_path / "ok.yaml").write_text(_constant_model("0.05"))
+    code, _, err = run(["simulate", "uncertainty", "--truth", tmp_path / "ok.yaml", "--loops", "1", "--out", tmp_path / "ok"], capsys)
+    assert code == 0, err  # the bound refuses no truth of an odometry's size
+    truth = tmp_path / "truth.yaml"
+    truth.write_text(_constant_model("1e300"))
     one_error(*run(["simulate", "uncertainty", "--truth", truth, "--loops", "1", "--out", tmp_path / "sim"], capsys)[::2],
               "truth.yaml: trajectory 'straight' (vx 0.5, vtheta 0)", "e_x = 1e+300 m")  # fmt: skip
     assert not (tmp_path / "sim").exists()

@@ -112,6 +112,8 @@ __all__ = [
     "MAX_LOOPS",
     "MAX_RECORDING_H",
     "MAX_LEG_S",
+    "MAX_TRUTH_POSITION_ERROR_PER_M",
+    "MAX_TRUTH_HEADING_ERROR_RAD",
     "T_L_V",
     "leica_sigma",
     "TOPIC_LEICA_INTERMEDIATE",
@@ -169,6 +171,12 @@ MAX_RECORDING_H = 100.0
 #: The longest leg (s) a simulation may drive: the thesis's 3 m at 0.5 m/s take about 7 s, and a leg
 #: of an hour is a velocity typed wrong (a truth at vx = 1e-4 m/s: 8.3 h per 3 m leg), not an experiment.
 MAX_LEG_S = 3600.0
+#: A truth's error per leg of d metres, refused beyond: a mean or standard deviation of the position
+#: error larger than the leg itself (|e_x|, |e_y|, √c_xx, √c_yy > d), or of the heading error beyond
+#: half a turn (π rad), is no odometry's error (the thesis's are a few cm and 0.1 rad over 3 m), but
+#: a value typed wrong (1e300 m).
+MAX_TRUTH_POSITION_ERROR_PER_M = 1.0
+MAX_TRUTH_HEADING_ERROR_RAD = math.pi
 #: The five trajectories with a MODEL.yaml truth: (name, forward vθ in rad/s).
 MODEL_TRAJECTORIES = (
     ("straight", 0.0), ("vtheta_+0.1", 0.1), ("vtheta_-0.1", -0.1), ("vtheta_+0.2", 0.2), ("vtheta_-0.2", -0.2),
@@ -385,7 +393,9 @@ def _plan_from_stats(
             if f.vx == 0 or b.vx == 0:
                 raise JouError(where, f"trajectory {name!r}: vx must not be 0")
             for g in (f, b):
-                _check_truth_cov(g.cov, f"{where}: trajectory {name!r} (vx {g.vx:g}, vtheta {g.vtheta:g}, imu_ok {str(g.imu_ok).lower()})")
+                place = f"{where}: trajectory {name!r} (vx {g.vx:g}, vtheta {g.vtheta:g}, imu_ok {str(g.imu_ok).lower()})"
+                _check_truth_cov(g.cov, place)
+                _check_truth_size(g.mean, g.cov, g.d0, place)
             n = max(f.n + f.n_outliers, b.n + b.n_outliers)
             if loops is None and not (thesis and state in plan) and n > MAX_LOOPS:
                 raise JouError(where, f"trajectory {name!r}, imu_ok = {str(state).lower()}: n = {n} loops; "
@@ -441,6 +451,7 @@ def _plan_from_model(
         bwd = _model_direction(model, -0.5, -vt, d)
         for dr in (fwd, bwd):
             _check_truth_cov(dr.cov, f"{where}: trajectory {name!r} (vx {dr.vx:g}, vtheta {dr.vtheta:g})")
+            _check_truth_size(dr.mean, dr.cov, dr.d, f"{where}: trajectory {name!r} (vx {dr.vx:g}, vtheta {dr.vtheta:g})")
         segments = []
         if n - k > 0:
             segments.append(_Segment(True, _split(n - k), fwd, bwd))
@@ -451,6 +462,24 @@ def _plan_from_model(
 
 
 # --- drawing the errors ----------------------------------------------------------------------
+
+
+def _check_truth_size(mean: NDArray[np.float64], cov: NDArray[np.float64], d: float, where: str) -> None:
+    """A truth's mean error and standard deviations per leg of ``d`` m within the bounds
+    :data:`MAX_TRUTH_POSITION_ERROR_PER_M` (× d) and :data:`MAX_TRUTH_HEADING_ERROR_RAD`; the
+    covariance is checked first (:func:`_check_truth_cov`: finite, variances >= 0)."""
+    limit_m = MAX_TRUTH_POSITION_ERROR_PER_M * abs(d)
+    sd = np.sqrt(np.diag(np.asarray(cov, dtype=float)))
+    checks = (("e_x", mean[0], limit_m, "m", "MAX_TRUTH_POSITION_ERROR_PER_M"), ("e_y", mean[1], limit_m, "m", "MAX_TRUTH_POSITION_ERROR_PER_M"),
+              ("e_theta", mean[2], MAX_TRUTH_HEADING_ERROR_RAD, "rad", "MAX_TRUTH_HEADING_ERROR_RAD"),
+              ("c_xx", sd[0], limit_m, "m", "MAX_TRUTH_POSITION_ERROR_PER_M"), ("c_yy", sd[1], limit_m, "m", "MAX_TRUTH_POSITION_ERROR_PER_M"),
+              ("c_thetatheta", sd[2], MAX_TRUTH_HEADING_ERROR_RAD, "rad", "MAX_TRUTH_HEADING_ERROR_RAD"))  # fmt: skip
+    for name, value, limit, unit, bound in checks:
+        if not (math.isfinite(value) and abs(value) <= limit):
+            what = (f"the mean error {name} = {value:g} {unit} per leg" if name.startswith("e_")
+                    else f"the standard deviation of {name} = {value**2:g} is {value:g} {unit} per leg")  # fmt: skip
+            raise JouError(where, f"{what}, beyond {limit:g} {unit} ({bound}{', the leg length' if unit == 'm' else ''}): "
+                                  "no odometry's error; a value typed wrong?")  # fmt: skip
 
 
 def _check_truth_cov(cov: NDArray[np.float64], where: str) -> None:
