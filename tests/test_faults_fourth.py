@@ -270,8 +270,9 @@ def test_read_tum_sorts_stably_and_says_so(tum_rec, tmp_path):
     t, pose = read_tum(tmp_path / "s.tum", notes=notes)
     np.testing.assert_array_equal(t, t0)
     np.testing.assert_array_equal(pose, p0)
-    k = (len(lines) - 1) // 2  # the old first half starts at this pose of the swapped file
-    assert len(notes) == 1 and f"s.tum:{k + 2}: " in notes[0] and "sorted by stamp" in notes[0], notes
+    n = len(lines) - 1  # poses; the swapped file: the header, poses n//2 + 1 … n, then 1 … n//2
+    first_back = 1 + (n - n // 2) + 1  # the file's line of pose 1
+    assert len(notes) == 1 and f"s.tum:{first_back}: 1 line(s) stamped before" in notes[0] and "sorted by stamp" in notes[0], notes
     # a repeated stamp: both lines kept, in the file's order (the legs keep the first, and say so)
     dup = lines[:1] + lines[1:] + [lines[5].replace(lines[5].split()[1], "99.0", 1)]
     (tmp_path / "d.tum").write_text("\n".join(dup) + "\n")

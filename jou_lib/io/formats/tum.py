@@ -50,12 +50,17 @@ def stamp_ns(text: str) -> int:
     return ns
 
 
-def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion).
+def read_tum(path: str | os.PathLike, notes: list[str] | None = None) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Read a TUM file: int-ns stamps (n,) and planar poses (n, 3) (yaw of the quaternion), in time order.
 
     The quaternion is normalised when its norm is 1 within :data:`jou_lib.core.geometry.QUATERNION_TOLERANCE`;
     beyond it (scaled, all zeros) it is not a rotation and the file is refused, naming the line.
     A non-finite value gives a NaN pose (the caller drops it).
+
+    A TUM file's stamps are its time (one clock: the format has no clock steps), so the poses are
+    sorted by stamp, stably: the order of the lines cannot change a result, and lines with the same
+    stamp keep the file's order (a reader of repeated stamps keeps the first). A file out of order
+    is said in ``notes`` (when given), naming its first line out of order.
     """
     path = Path(path)
     stamps, rows, lines = [], [], []
@@ -82,4 +87,23 @@ def read_tum(path: str | os.PathLike) -> tuple[NDArray[np.int64], NDArray[np.flo
         raise JouError(f"{path}:{lines[k]}", f"the quaternion's norm is {np.linalg.norm(v[k, 3:7]):.6g}, not 1 within "
                                              f"{QUATERNION_TOLERANCE:g}: not a rotation ({len(bad)} such line(s))")  # fmt: skip
     yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-    return np.array(stamps, dtype=np.int64), np.column_stack([v[:, 0], v[:, 1], yaw])
+    t = np.array(stamps, dtype=np.int64)
+    pose = np.column_stack([v[:, 0], v[:, 1], yaw])
+    back = np.flatnonzero(np.diff(t) < 0)
+    if len(back) == 0:
+        return t, pose
+    if notes is not None:
+        k = int(back[0]) + 1
+        notes.append(f"{path}:{lines[k]}: {len(back)} line(s) stamped before the line above them (the first: "
+                     f"{_seconds(t[k])} s after {_seconds(t[k - 1])} s): the file's {len(t)} poses are sorted by stamp "
+                     f"(stable: lines with the same stamp keep their order)")  # fmt: skip
+    order = np.argsort(t, kind="stable")
+    return t[order], pose[order]
+
+
+def _seconds(ns: int) -> str:
+    """Int ns as the seconds a TUM file writes (``1700000000.123456789``, ``-0.500000000``)."""
+    if ns < 0:
+        return "-" + _seconds(-int(ns))
+    sec, frac = divmod(int(ns), 1_000_000_000)
+    return f"{sec}.{frac:09d}"
