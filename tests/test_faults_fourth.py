@@ -328,10 +328,10 @@ def _trial_with(trial: Path, tmp_path: Path, column: str, value: str, row: int) 
 @pytest.mark.parametrize(
     ("column", "value", "row", "expect"),
     [
-        ("fpga time", "1e300", 500, "fpga time 1e300 s"),  # failed before: the bag was written
-        ("fpga time", "1e300", -1, "fpga time 1e300 s"),  # the last row: an infinite int64 cast before
+        ("fpga time", "1e300", 500, "fpga time 1e+300 s"),  # failed before: the bag was written
+        ("fpga time", "1e300", -1, "fpga time 1e+300 s"),  # the last row: an infinite int64 cast before
         ("fpga time", "-5", 1, "fpga time -5 s"),  # the FPGA clock counts from the RoboRIO's boot
-        ("navx time", "1e300", 500, "navx time 1e300 ms"),
+        ("navx time", "1e300", 500, "navx time 1e+300 ms"),
     ],
 )
 def test_an_absurd_navx_or_fpga_time_is_refused_naming_the_line(trial, tmp_path, capsys, column, value, row, expect):

@@ -31,10 +31,14 @@ from ..errors import JouError
 from ..core.geometry import quaternion_from_yaw
 from ._csvtable import read_numeric_csv
 
-__all__ = ["STANDARD_GRAVITY", "NAVX_COLUMNS", "read_navx_csv", "navx_imu_table"]
+__all__ = ["STANDARD_GRAVITY", "NAVX_COLUMNS", "MAX_CLOCK", "read_navx_csv", "navx_imu_table"]
 
 #: m/s² per g.
 STANDARD_GRAVITY = 9.80665
+
+#: ``fpga time`` (s) and ``navx time`` (ms) lie in [0, MAX_CLOCK): 136 years of uptime, 50 days of navX
+#: stamps; beyond, a value is no clock reading (``1e300``) and the row is refused, naming its line.
+MAX_CLOCK = 2.0**32
 
 #: Columns of the RoboRIO log that the conversion reads.
 NAVX_COLUMNS = (
@@ -58,10 +62,17 @@ def read_navx_csv(path: str | os.PathLike) -> pd.DataFrame:
     ------
     JouError
         ``FILE``: missing, empty, missing columns, fewer than 2 samples; ``FILE:LINE``: a
-        malformed row, a non-finite value.
+        malformed row, a non-finite value, a time outside [0, :data:`MAX_CLOCK`).
     """
     tab = read_numeric_csv(path, NAVX_COLUMNS, "navX log")
     c = tab.columns
+    for col, unit, why in (("fpga time", "s", "the RoboRIO's FPGA clock counts seconds from its boot"),
+                           ("navx time", "ms", "the navX stamps its samples in ms, a 32-bit count")):  # fmt: skip
+        bad = np.flatnonzero(~((c[col] >= 0) & (c[col] < MAX_CLOCK)))
+        if len(bad):
+            i = int(bad[0])
+            raise JouError(tab.where(i), f"{col} {c[col][i]:.10g} {unit} is outside [0, 2**32) {unit}: {why} "
+                                         f"({len(bad)} such row(s))")  # fmt: skip
     fpga_ns = np.rint(c["fpga time"] * 1e9).astype(np.int64)
     navx = c["navx time"]
     repeat = np.concatenate([[False], navx[1:] == navx[:-1]])
