@@ -10,12 +10,16 @@ synthetic TurtleBot trial of tests/test_importers.py.
 from __future__ import annotations
 
 import shutil
+import signal
+import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
 import synth_robot as S  # noqa: E402
@@ -358,3 +362,68 @@ def test_read_navx_csv_bounds_both_clocks(tmp_path):
         with pytest.raises(JouError, match=f"{col} {big} ") as ei:
             read_navx_csv(g)
         assert ei.value.where == f"{g}:3"
+
+
+# --- 5 and 7 (jou_lib/pipeline/): how to reproduce them -------------------------------------------
+
+
+def _jou(argv, **kw) -> subprocess.CompletedProcess:
+    """``python -m jou_lib ARGV`` in a child process: its stderr as a user sees it (warnings included)."""
+    return subprocess.run([sys.executable, "-m", "jou_lib", *map(str, argv)], capture_output=True, text=True, timeout=300, **kw)
+
+
+@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/clock.py: np.polyfit of a signal that does not move warns (see the report)")
+def test_a_robot_turning_on_the_spot_gets_no_raw_warning(tmp_path):
+    """The clock search on a robot that only turns on the spot (its body at the rotation centre, no
+    jitter: the reference's speed is constant): the signal's scale was fitted by np.polyfit, whose
+    RankWarning ('Polyfit may be poorly conditioned', two lines with the source line) came before
+    the one-line error."""
+    rec = S.record(S.Drive(((0.0, 0.0, 2.0), (0.0, 0.6, 20.0), (0.0, -0.6, 20.0), (0.0, 0.0, 2.0))), seed=1)
+    bag = rec.write(tmp_path / "spin.bag")
+    setup = tmp_path / "s.yaml"
+    setup.write_text(yaml.safe_dump(S.pose_setup(body_in_base=[0.0, 0.0, 0.0], clock_offset="auto", clock_rate=1.0)))
+    r = _jou(["extract", bag, "--setup", setup, "--out", tmp_path / "L.csv"])
+    one_error(r.returncode, r.stderr, "spin.bag")
+
+
+_PAUSED_SUBMIT = """
+import os, sys, time
+import concurrent.futures.process as cfp
+orig = cfp.ProcessPoolExecutor.submit
+def paused(self, *a, **k):
+    if not os.path.exists({marker!r}):
+        open({marker!r}, "w").write(str(os.getpid()))
+        time.sleep(1.0)
+    return orig(self, *a, **k)
+cfp.ProcessPoolExecutor.submit = paused
+from jou_lib.cli import main
+sys.exit(main({argv!r}))
+"""
+
+
+def test_a_sigterm_while_the_pool_forks_its_workers_ends_the_command(tmp_path):
+    """Issue 32 item 7, the window tests/test_faults_workers.py does not pause in: the parent inside
+    ProcessPoolExecutor.submit, where it forks the workers with the signals blocked. Not reproduced
+    as lost on this version (exit 143, nothing written): kept so that the window stays covered."""
+    drive = S.Drive(((0.0, 0.0, 1.0), (0.2, 0.0, 8.0), (0.0, 0.0, 1.0)))
+    rec = S.record(drive, jitter_m=3e-4, seed=2)
+    bags = [rec.write(tmp_path / f"run{k}.bag") for k in range(2)]
+    setup = tmp_path / "lab.yaml"
+    setup.write_text(yaml.safe_dump({"name": "lab", "topics": {"odom_filtered": S.ODOM_TOPIC},
+                                     "reference": {"kind": "pose", "topic": S.MOCAP_TOPIC, "body_in_base": [0, 0, 0], "clock_offset": 0},
+                                     "legs": {"split": "distance", "length": 0.5},
+                                     "groups": {"by": "measured", "vx_edges": [0.1, 0.3], "vtheta_edges": [-1, 1]}}))  # fmt: skip
+    out, marker = tmp_path / "out" / "LEGS.csv", tmp_path / "paused"
+    argv = ["extract", *map(str, bags), "--setup", str(setup), "--jobs", "2", "--out", str(out)]
+    p = subprocess.Popen([sys.executable, "-c", _PAUSED_SUBMIT.format(marker=str(marker), argv=argv)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    for _ in range(3000):
+        if marker.exists() or p.poll() is not None:
+            break
+        time.sleep(0.02)
+    assert marker.exists(), p.communicate(timeout=60)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 128 + signal.SIGTERM, err
+    assert err.strip().splitlines() == ["jou: error: jou extract: interrupted by SIGTERM; no partial or temporary file left"], err
+    assert not out.exists()
