@@ -1151,7 +1151,8 @@ def simulate_uncertainty(
     ------
     JouError
         A missing or invalid truth file (a covariance that is not one: a negative variance, not
-        positive semi-definite), ``loops`` outside 1 … :data:`MAX_LOOPS`, a simulation longer
+        positive semi-definite; an error per leg beyond :data:`MAX_TRUTH_POSITION_ERROR_PER_M` × d or
+        :data:`MAX_TRUTH_HEADING_ERROR_RAD`), ``loops`` outside 1 … :data:`MAX_LOOPS`, a simulation longer
         than :data:`MAX_RECORDING_H`, invalid ``imu_faults``, an unusable ``out_dir`` or one
         where the truth file would be overwritten.
     """
