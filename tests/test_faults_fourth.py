@@ -296,7 +296,7 @@ def test_a_stamp_repeated_out_of_place_is_counted_once(tum_rec, tmp_path):
     np.testing.assert_array_equal(legs[["e_x", "e_y", "e_theta"]].to_numpy(), ref[["e_x", "e_y", "e_theta"]].to_numpy())
 
 
-@pytest.mark.xfail(strict=True, reason="needs jou_lib/pipeline/legs.py to pass its notes to read_tum (see the report)")
+@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/legs.py: _pose_reference does not pass its notes to read_tum yet")
 def test_the_legs_say_that_the_tum_file_was_sorted(tum_rec, tmp_path):
     rec, root = tum_rec
     lines = (root / "sorted.tum").read_text().splitlines()
@@ -372,7 +372,7 @@ def _jou(argv, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "jou_lib", *map(str, argv)], capture_output=True, text=True, timeout=300, **kw)
 
 
-@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/clock.py: np.polyfit of a signal that does not move warns (see the report)")
+@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/clock.py: a signal's scale by np.polyfit warns on a signal that does not move")
 def test_a_robot_turning_on_the_spot_gets_no_raw_warning(tmp_path):
     """The clock search on a robot that only turns on the spot (its body at the rotation centre, no
     jitter: the reference's speed is constant): the signal's scale was fitted by np.polyfit, whose
