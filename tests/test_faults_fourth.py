@@ -28,7 +28,7 @@ from jou_lib.errors import JouError  # noqa: E402
 from jou_lib.io.formats import read_any_model, read_stats, read_tum, write_physical_model, write_tum  # noqa: E402
 from jou_lib.io.setup import setup_from_dict  # noqa: E402
 from jou_lib.models.physical import PhysicsParams  # noqa: E402
-from jou_lib.pipeline.legs import extract_legs  # noqa: E402
+from jou_lib.pipeline.extract import extract_legs  # noqa: E402
 from jou_lib.studies.published import PUBLISHED_MODEL, PUBLISHED_STATISTICS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -296,7 +296,6 @@ def test_a_stamp_repeated_out_of_place_is_counted_once(tum_rec, tmp_path):
     np.testing.assert_array_equal(legs[["e_x", "e_y", "e_theta"]].to_numpy(), ref[["e_x", "e_y", "e_theta"]].to_numpy())
 
 
-@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/legs.py: _pose_reference does not pass its notes to read_tum yet")
 def test_the_legs_say_that_the_tum_file_was_sorted(tum_rec, tmp_path):
     rec, root = tum_rec
     lines = (root / "sorted.tum").read_text().splitlines()
@@ -372,7 +371,6 @@ def _jou(argv, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "jou_lib", *map(str, argv)], capture_output=True, text=True, timeout=300, **kw)
 
 
-@pytest.mark.xfail(strict=True, reason="jou_lib/pipeline/clock.py: a signal's scale by np.polyfit warns on a signal that does not move")
 def test_a_robot_turning_on_the_spot_gets_no_raw_warning(tmp_path):
     """The clock search on a robot that only turns on the spot (its body at the rotation centre, no
     jitter: the reference's speed is constant): the signal's scale was fitted by np.polyfit, whose

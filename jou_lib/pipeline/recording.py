@@ -117,10 +117,10 @@ def recording_of(bag: Path, tables: dict[str, pd.DataFrame], setup: Setup, notes
 def pose_streams(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> PoseStreams:
     """The cleaned streams of a pose reference (:class:`PoseStreams`, module docstring)."""
     ref = setup.reference
-    t_in, body_in, where = _pose_reference_table(bag, ref, tables)
+    notes: list[str] = []
+    t_in, body_in, where = _pose_reference_table(bag, ref, tables, notes)
     if len(t_in) == 0:
         raise JouError(where, "the reference has no samples")
-    notes: list[str] = []
     parts = _clean_stream(t_in, body_in, where, "reference", notes)
     if not parts:
         raise JouError(where, "the reference has no finite samples")
@@ -150,15 +150,17 @@ GAP_MOVE_M = 0.005
 GAP_MOVE_RAD = 0.01
 
 
-def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame]) -> tuple[NDArray, NDArray, str]:
-    """Stamps (ns, the reference's clock) and [x, y, yaw] of the tracked body in the order recorded,
-    and the place name; a quaternion that is not a rotation is an error naming the sample."""
+def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.DataFrame], notes: list[str]
+                          ) -> tuple[NDArray, NDArray, str]:  # fmt: skip
+    """Stamps (ns, the reference's clock) and [x, y, yaw] of the tracked body in the order recorded
+    (a TUM file's lines sorted by stamp, noted), and the place name; a quaternion that is not a
+    rotation is an error naming the sample."""
     from ..core.geometry import QUATERNION_TOLERANCE, unit_quaternions
     from ..io.formats.tum import read_tum
 
     if ref.file is not None:
         path = ref.file_for(bag)
-        t, pose = read_tum(path)  # normalised, or refused naming the line
+        t, pose = read_tum(path, notes=notes)  # sorted by stamp, normalised, or refused naming the line
         return t, pose, str(path)
     df = tables[ref.topic]
     where = f"{bag.name}: {ref.topic}"
