@@ -189,7 +189,7 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     bags = [e.bag for bl in lists for e in bl.entries]
     ref_files = [setup.reference.file_for(b) for b in bags] if getattr(setup.reference, "file", None) is not None else []
     _outputs(args.out, inputs=[*args.baglists, *bags, *ref_files])  # a TUM reference beside a bag is an input too
-    legs = extract_legs(lists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs)
+    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs)
     for note in legs.attrs.get("notes", []):
         _note(f"jou extract: {note}")
     write_legs(legs, args.out)

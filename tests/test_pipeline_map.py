@@ -3,7 +3,7 @@
 The setups are instrumented: a copy of each whose parts log every read of a key by a module of
 jou_lib.pipeline (the caller's module, from its frame). The extraction then runs on a triplet setup
 (the thesis's, with the Vive), on the TurtleBot's pose setup (a topic, the clock ``auto``) and on a
-synthetic mocap robot (``auto`` body, clock and rate; a TUM file) — every key set. The keys each stage
+synthetic mocap robot (``auto`` body, clock and rate; a TUM file; a session by a pattern, a bag alone, one left out) — every key set. The keys each stage
 module read must be the table's: one stage per key, and none for the keys the table gives to steps
 after the extraction (calibration, simulation)."""
 
@@ -22,7 +22,9 @@ import pytest
 import synth_robot as S
 from jou_lib.core.geometry import yaw_from_quaternion
 from jou_lib.io.formats.tum import write_tum
-from jou_lib.io.setup import GroupRule, LegRule, PoseReference, Setup, Topics, TripletReference, load_setup, setup_from_dict
+from jou_lib.io.setup import (
+    GroupRule, LegRule, PoseReference, SessionRule, Setup, Topics, TripletReference, load_setup, setup_from_dict,
+)  # fmt: skip
 from jou_lib.pipeline.extract import extract_legs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,7 +48,8 @@ def _documented() -> dict[str, str]:
 
 def _setup_keys() -> set[str]:
     """Every key a setup file can hold (the fields of jou_lib.io.setup's dataclasses)."""
-    parts = {"topics": [Topics], "reference": [TripletReference, PoseReference], "legs": [LegRule], "groups": [GroupRule]}
+    parts = {"topics": [Topics], "reference": [TripletReference, PoseReference], "legs": [LegRule], "groups": [GroupRule],
+             "session": [SessionRule]}
     out = set()
     for f in dataclasses.fields(Setup):
         if f.name in parts:
@@ -89,15 +92,17 @@ def reads(tmp_path_factory) -> dict[str, set[str]]:
     tb = ROOT / "data" / "imported" / "turtlebot2_vicon"
     extract_legs([tb / "trial_0.bag"], setup=_logged(load_setup(ROOT / "data" / "setups" / "turtlebot2_vicon.yaml"), "", log))
     root = tmp_path_factory.mktemp("map")
-    rec = S.record(S.calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, body=(0.04, -0.01, 0.3), rate=1.0005, seed=1)
-    bag = rec.write(root / "cal.bag")
-    m = rec.mocap
-    yaw = yaw_from_quaternion(*(m[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
-    write_tum(root / "cal.tum", m["stamp_ns"].to_numpy(np.int64), np.column_stack([m["x"], m["y"], yaw]))
+    for k, name in enumerate(("cal_a", "cal_b", "cal_c")):  # one session by the pattern; cal_b alone, cal_c left out
+        rec = S.record(S.calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, body=(0.04, -0.01, 0.3), rate=1.0005, seed=k)
+        rec.write(root / "bags" / f"{name}.bag")
+        m = rec.mocap
+        yaw = yaw_from_quaternion(*(m[c].to_numpy(float) for c in ("qx", "qy", "qz", "qw")))
+        write_tum(root / "bags" / f"{name}.tum", m["stamp_ns"].to_numpy(np.int64), np.column_stack([m["x"], m["y"], yaw]))
     doc = S.pose_setup(file="{stem}.tum", clock_search=3.0)
     del doc["reference"]["topic"]
     doc["legs"]["min_step"] = 0.002
-    extract_legs([bag], setup=_logged(setup_from_dict(doc, source="lab.yaml"), "", log))
+    doc["session"] = {"by": "pattern", "pattern": "^(cal)_", "alone": ["cal_b.bag"], "leave_out": ["cal_c.bag"]}
+    extract_legs([root / "bags"], setup=_logged(setup_from_dict(doc, source="lab.yaml"), "", log))
     return log
 
 

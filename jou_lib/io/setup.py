@@ -53,6 +53,17 @@ Keys (SPEC §5; the jou additions are marked):
     nor backward: the two directions are fitted apart), are skipped and reported.
 ``vive`` (jou addition)
     ``tracker_in_base: [x, y, z, roll, pitch, yaw]`` (m, rad): the Vive tracker's mount.
+``session`` (what several bags share)
+    A session is a set of runs that share what ``auto`` estimates of a pose reference — the tracked
+    body's pose in base_link (``body_in_base: auto``: the marker body does not move on the robot
+    within a session) and the reference's clock rate (``clock_rate: auto``: a crystal's rate); each
+    bag keeps its own clock offset. ``by`` (default ``input``): a folder or a baglist given is one
+    session, a bag given alone its own; ``bag``: every bag alone (nothing shared); ``pattern``: bags
+    whose file names give the same session name by the regular expression ``pattern`` (its first
+    group, else the whole match; a bag it does not match is a session of its own). ``alone``: bag
+    file names estimated alone (their own body and rate, said so); ``leave_out``: bag file names
+    left out (said so). Each bag's own estimate is tested against its session's, and a bag that
+    disagrees is named with the size of the disagreement (:mod:`jou_lib.pipeline.alignment`).
 ``wheels`` (jou addition)
     the wheel odometry's nominal kinematics, which ``jou calibrate``'s multipliers refer to:
     ``track`` (m, the distance between the wheels' contact points), optionally ``radii`` ``[left,
@@ -97,6 +108,7 @@ __all__ = [
     "PoseReference",
     "LegRule",
     "GroupRule",
+    "SessionRule",
     "Setup",
     "load_setup",
     "setup_from_dict",
@@ -190,6 +202,16 @@ class GroupRule:
     vtheta_edges: tuple[float, ...] | None = None  # rad/s
 
 
+@dataclass(frozen=True)
+class SessionRule:
+    """How bags group into sessions, and which bags are estimated alone or left out (module docstring)."""
+
+    by: str = "input"  # input | bag | pattern
+    pattern: str | None = None  # a regular expression on the bag's file name (by: pattern)
+    alone: tuple[str, ...] = ()  # bag file names estimated alone
+    leave_out: tuple[str, ...] = ()  # bag file names left out
+
+
 @dataclass(frozen=True, eq=False)
 class Setup:
     """One recording setup (module docstring)."""
@@ -202,6 +224,7 @@ class Setup:
     tracker_in_base: NDArray[np.float64] | None = None  # 4 × 4 pose of the Vive tracker in base_link
     source: str = ""  # the file it was read from (its name, for messages)
     wheels: Mapping[str, Any] | None = None  # the wheel odometry's nominal kinematics (module docstring)
+    session: SessionRule = SessionRule()  # how bags group into sessions (module docstring)
 
     @property
     def d0(self) -> float:
@@ -422,6 +445,38 @@ def _groups(doc: Any, where: str) -> GroupRule:
     return GroupRule(by=by, vx_edges=vx, vtheta_edges=vt)
 
 
+def _session(doc: Any, where: str) -> SessionRule:
+    import re
+
+    doc = _mapping(doc, where, "session")
+    w = f"{where}session."
+    _check_keys(doc, ("by", "pattern", "alone", "leave_out"), w)
+    by = doc.get("by", "input")
+    if by not in ("input", "bag", "pattern"):
+        raise JouError(f"{w}by", f"expected 'input', 'bag' or 'pattern', got {by!r}")
+    pattern = doc.get("pattern")
+    if (by == "pattern") != (pattern is not None):
+        raise JouError(f"{w}pattern", "by: pattern needs a pattern" if by == "pattern" else "a pattern applies to 'by: pattern' only")
+    if pattern is not None:
+        pattern = _string(pattern, f"{w}pattern")
+        try:
+            re.compile(pattern)
+        except re.error as err:
+            raise JouError(f"{w}pattern", f"not a regular expression: {err}") from None
+
+    def names(key: str) -> tuple[str, ...]:
+        value = doc.get(key, [])
+        if not isinstance(value, list):
+            raise JouError(f"{w}{key}", f"expected a list of bag file names, got {type(value).__name__}")
+        return tuple(_string(v, f"{w}{key}[{i}]") for i, v in enumerate(value))
+
+    alone, out = names("alone"), names("leave_out")
+    both = sorted(set(alone) & set(out))
+    if both:
+        raise JouError(f"{w}alone", f"{both[0]} is also in session.leave_out: a bag is estimated alone or left out, not both")
+    return SessionRule(by=by, pattern=pattern, alone=alone, leave_out=out)
+
+
 def _tracker(doc: Any, where: str) -> NDArray[np.float64]:
     from ..core.ekf import rotation_from_rpy
 
@@ -488,7 +543,7 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     """A :class:`Setup` from the mapping of a setup file; errors name ``source`` and the key."""
     where = f"{source}: "
     doc = _mapping(doc, source, "")
-    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive", "wheels"), where)
+    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive", "wheels", "session"), where)
     for key in ("topics", "reference"):
         if key not in doc:
             raise JouError(f"{where}{key}", "missing")
@@ -499,11 +554,12 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     groups = _groups(doc["groups"], where) if "groups" in doc else GroupRule()
     tracker = _tracker(doc["vive"], where) if "vive" in doc else None
     wheels = _wheels(doc["wheels"], where) if "wheels" in doc else None
+    session = _session(doc["session"], where) if "session" in doc else SessionRule()
     if groups.by == "command" and topics.cmd_vel is None:
         raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
     _check_combination(reference, "legs" in doc, legs, groups, where)
     return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
-                 tracker_in_base=tracker, source=source, wheels=wheels)  # fmt: skip
+                 tracker_in_base=tracker, source=source, wheels=wheels, session=session)  # fmt: skip
 
 
 def load_setup(path: str | os.PathLike | None = None) -> Setup:

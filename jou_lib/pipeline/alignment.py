@@ -17,6 +17,7 @@ The next stage applies it (:func:`jou_lib.pipeline.track.aligned_track`).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -27,7 +28,7 @@ from ..errors import JouError
 from ..io.setup import Setup
 from .recording import PoseStreams
 
-__all__ = ["Alignment", "align", "odometry_times", "base_from_body", "BODY_MAX_SD_M", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]
+__all__ = ["Alignment", "align", "align_session", "shares", "odometry_times", "base_from_body", "BODY_MAX_SD_M", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]
 
 #: ``body_in_base: auto``: a position component whose standard error exceeds this (m) is not
 #: determined by the bag's motion; a yaw whose standard error exceeds :data:`BODY_MAX_SD_YAW` (rad)
@@ -56,15 +57,30 @@ def base_from_body(body: NDArray[np.float64], body_in_base) -> NDArray[np.float6
     return p(compose(se2(body[:, 0], body[:, 1], body[:, 2]), se2_inv(se2(*body_in_base))))
 
 
-def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
-               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
-    """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
-    from .body_offset import body_motion, solve_body_in_base
+def _body_motions(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
+                  where: str) -> list:  # fmt: skip
+    """The body's motion rows of one bag's parts (:func:`jou_lib.pipeline.body_offset.body_motion`; the
+    reference's parts already on the odometry's clock)."""
+    from .body_offset import body_motion
 
     motions = []
     for (t, _), body in zip(parts_odo, parts_body):
         if len(t) >= 5:
             motions.append(body_motion(t, body, odo_t_ns=odo_t, odo_distance=odo_dist, smooth_s=BODY_SMOOTH_S, where=where))
+    return motions
+
+
+def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
+               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+    """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
+    return _body_solve(_body_motions(parts_odo, parts_body, odo_t, odo_dist, where), where, notes)
+
+
+def _body_solve(motions: list, where: str, notes: list[str], what: str = "this bag",
+                lead: str = "body_in_base auto") -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+    """``body_in_base: auto`` from motion rows (one bag's, or a session's), checked and noted."""
+    from .body_offset import solve_body_in_base
+
     if not motions:
         raise JouError(where, "body_in_base auto: no part of the reference to estimate it on; give body_in_base [x, y, yaw]")
     try:
@@ -72,7 +88,7 @@ def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArra
     except JouError as err:
         raise JouError(where, f"body_in_base auto: {err.what}; give body_in_base [x, y, yaw] in the setup") from None
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
-        raise JouError(where, f"body_in_base auto: this bag's motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
+        raise JouError(where, f"body_in_base auto: {what}'s motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
                               f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): it needs straight driving too (on a circle of one "
                               "curvature the yaw and x trade off); give body_in_base [x, y, yaw]")  # fmt: skip
     x_ok = b.x_identified and b.sd_x <= BODY_MAX_SD_M
@@ -82,14 +98,14 @@ def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArra
     def comp(name: str, v: float, sd: float, ok: bool, why: str) -> str:
         if ok:
             return f"{name} {v * 1e3:+.1f} ± {sd * 1e3:.1f} mm"
-        return f"{name} undetermined by this bag's motion ({why}): 0 used"
+        return f"{name} undetermined by {what}'s motion ({why}): 0 used"
 
     def why(identified: bool, sd: float, needs: str) -> str:
         return "no turning" if not identified else f"±{sd * 1e3:.0f} mm; it needs {needs}"
 
     nx = why(b.x_identified, b.sd_x, "turns")
     ny = why(b.y_identified, b.sd_y, "turns at more than one curvature, or on the spot")
-    text = (f"{where}: body_in_base auto: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny)}, "
+    text = (f"{where}: {lead}: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny)}, "
             f"yaw {np.degrees(b.yaw):+.2f} ± {np.degrees(b.sd_yaw):.2f} deg ({b.n_samples} moving samples, lateral residual "
             f"{b.lateral_rms * 1e3:.1f} mm/s)")  # fmt: skip
     if undetermined:
@@ -189,3 +205,186 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
             rate = f", rate {ref.clock_rate:g}" if ref.clock_rate != 1.0 else ""
             notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s{rate} (from the setup)")
     return Alignment(parts, clocks, tuple(float(v) for v in body_in_base), undetermined, body_fit, notes)
+
+
+# --- a session: what its bags share ------------------------------------------------------------------
+
+#: A bag's own estimate disagrees with its session's when they differ by more than this many standard
+#: errors of the difference (3.29: two-sided 0.1 %, so that a session of a few dozen bags that agree
+#: names none by chance in most batches).
+SESSION_Z = 3.29
+
+
+def shares(setup: Setup) -> bool:
+    """Whether the bags of a session share an estimate: a pose reference with ``body_in_base: auto``, or
+    ``clock_rate: auto`` (with ``clock_offset: auto``)."""
+    ref = setup.reference  # a triplet reference has none of these keys: nothing to estimate
+    auto = object()
+    return getattr(ref, "body_in_base", auto) is None or (getattr(ref, "clock_offset", auto) is None
+                                                          and getattr(ref, "clock_rate", auto) is None)  # fmt: skip
+
+
+def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> tuple[dict[str, Alignment], list[str]]:
+    """Every bag of one session aligned with what they share: one clock rate (``clock_rate: auto``) and
+    one body pose in base_link (``body_in_base: auto``), each estimated from every bag's motion
+    together; each bag keeps its own clock offset. A bag listed in ``session.alone`` (or a session of
+    one bag) is aligned alone (:func:`align`). Each bag's own rate and body are also estimated and
+    tested against the session's (:data:`SESSION_Z`); a bag that disagrees is named in the notes with
+    the size of the disagreement; a bag whose own motion cannot fix a parameter takes the session's and
+    the notes say so. Returns the alignments by bag name and the session's notes.
+
+    Raises
+    ------
+    JouError
+        The session as a whole cannot fix a shared parameter (no bag fixes the rate; the pooled body's
+        yaw too imprecise).
+    """
+    alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
+    out = {b: align(streams[b], setup) for b in alone}
+    pooled = [b for b in streams if b not in out]
+    notes = [f"session {name}: {b}: estimated alone (session.alone)" for b in alone if len(streams) > 1]
+    if not pooled:
+        return out, notes
+    where = f"session {name} ({len(pooled)} bags)"
+    parts, part_notes = {}, {}
+    for b in pooled:
+        part_notes[b] = []
+        parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
+    ref = setup.reference
+    rate = ref.clock_rate
+    if ref.clock_offset is None and ref.clock_rate is None:
+        rate = _session_rate({b: streams[b] for b in pooled}, parts, setup, where, notes)
+    body, undetermined, fit = ref.body_in_base, (), None
+    if body is None:
+        clocks = {}
+        for b in pooled:
+            clocks[b] = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, None), streams, setup, out, where, notes)
+        pooled = [b for b in pooled if b not in out]
+        if not pooled:
+            return {b: out[b] for b in streams}, notes
+        body, undetermined, fit = _session_body({b: streams[b] for b in pooled}, parts, clocks, setup, where, notes)
+    for b in pooled:
+        clocks = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, body), streams, setup, out, where, notes)
+        if b not in out:
+            own = list(part_notes[b]) + [_shared(m.summary(), rate, ref.clock_rate) for m in clocks if m is not None]
+            out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
+    return {b: out[b] for b in streams}, notes
+
+
+def _shared(summary: str, rate: float | None, given: float | None) -> str:
+    """A clock's summary whose rate is the session's, not the setup's, saying so."""
+    if given is None and rate is not None:
+        return summary.replace(f"rate {rate:.6f} (given)", f"rate {rate:.6f} (the session's)")
+    return summary
+
+
+def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str]):
+    """``clocks()`` of a bag at the session's rate; where the session's rate does not hold for it (its
+    clock search refuses it), the bag is aligned alone, named in the notes, and None returned."""
+    try:
+        return clocks()
+    except JouError as err:
+        out[bag] = align(streams[bag], setup)
+        notes.append(f"{where}: {bag}: aligned alone: at the session's clock rate {err.what}")
+        return None
+
+
+def _clocks(streams: PoseStreams, parts: list, setup: Setup, rate: float | None, body) -> list:
+    """The clock model of each part (``clock_offset: auto``; None per part with a fixed offset) at the
+    given rate (None: fitted), on base_link's motion (``body`` given) or on the body's (None)."""
+    from .clock import estimate_clock
+
+    ref = setup.reference
+    if ref.clock_offset is not None:
+        return [None] * len(parts)
+    o_t, o_pose, _ = streams.odometry["filtered"]
+    out = []
+    for k, (t, pose) in enumerate(parts):
+        where = streams.where if len(parts) == 1 else f"{streams.where} (part {k + 1} of {len(parts)})"
+        motion = pose if body is None else base_from_body(pose, body)
+        out.append(estimate_clock(t, motion, o_t, o_pose, rate=rate, search_s=ref.clock_search, where=where))
+    return out
+
+
+def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, where: str, notes: list[str]) -> float:
+    """One clock rate for the session: the precision-weighted mean of the rates its bags' parts fix
+    alone (each tested against it); a bag that fixes none takes it."""
+    body = setup.reference.body_in_base  # None: the body's motion (the clock before the body is known)
+    fitted, weak = [], []
+    for b, s in streams.items():
+        try:
+            models = _clocks(s, parts[b], setup, None, body)
+        except JouError as err:
+            weak.append((b, err.what))
+            continue
+        fitted += [(b, m.rate, m.rate_precision) for m in models if m is not None and m.rate_fitted and m.rate_precision > 0]
+    if not fitted:
+        why = weak[0][1] if weak else "no part fits a rate"
+        raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
+    r = np.array([f[1] for f in fitted])
+    sd = np.array([f[2] for f in fitted])
+    w = 1.0 / sd**2
+    rate = float(np.sum(w * r) / np.sum(w))
+    sd_rate = float(1.0 / math.sqrt(np.sum(w)))
+    chi2 = float(np.sum(w * (r - rate) ** 2))
+    notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
+                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
+    for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
+        notes.append(f"{where}: {b}: its own rate differs from the other bags' by {d * 1e6:+.0f} ppm ({z:+.1f} σ): list it in "
+                     "session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    for b, why in weak:
+        notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
+    return rate
+
+
+def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:
+    """The bags whose own estimate differs from the precision-weighted mean of the other bags' by more
+    than :data:`SESSION_Z` standard errors of the difference: (bag, difference, z). Against the others,
+    not the pooled value, which holds the bag itself and whose precision grows with the bags'
+    disagreement. With two bags that disagree both are named (which one moved, two cannot tell)."""
+    out = []
+    for b in dict.fromkeys(bags):
+        mine = np.array([x == b for x in bags])
+        if mine.all():
+            continue
+        w = 1.0 / sd[~mine] ** 2
+        ref = float(np.sum(w * value[~mine]) / np.sum(w))
+        for v, s in zip(value[mine], sd[mine]):
+            d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
+            z = d / math.sqrt(s**2 + 1.0 / float(np.sum(w)))
+            if abs(z) > SESSION_Z:
+                out.append((b, d, z))
+                break
+    return out
+
+
+def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, setup: Setup, where: str,
+                  notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+    """One body pose for the session from every bag's motion together, each bag's own estimate tested
+    against it."""
+    from .body_offset import solve_body_in_base
+
+    motions = {}
+    for b, s in streams.items():
+        d_t, d_pose, _ = s.odometry.get("raw", s.odometry["filtered"])
+        mapped = [(odometry_times(m, t, setup, s.where), None) for (t, _), m in zip(parts[b], clocks[b])]
+        motions[b] = _body_motions(mapped, [pose for _, pose in parts[b]], d_t, _signed_distance(d_pose), s.where)
+    everything = [m for ms in motions.values() for m in ms]
+    body, undetermined, fit = _body_solve(everything, where, notes, what="the session", lead="body_in_base auto (every bag together)")
+    own = {}
+    for b, ms in motions.items():
+        try:
+            own[b] = solve_body_in_base(ms, b) if ms else None
+        except JouError:
+            own[b] = None
+        if own[b] is None or not own[b].sd_yaw <= BODY_MAX_SD_YAW:
+            notes.append(f"{where}: {b}: its own motion does not fix the body's yaw: it takes the session's")
+            own.pop(b)
+    for c, k, unit in (("yaw", np.degrees(1.0), "deg"), ("x", 1e3, "mm"), ("y", 1e3, "mm")):
+        fixed = [b for b, o in own.items() if c == "yaw" or (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= BODY_MAX_SD_M)]
+        value = np.array([getattr(own[b], c) for b in fixed])
+        sd = np.array([getattr(own[b], f"sd_{c}") for b in fixed])
+        for b, d, z in _against_the_others(fixed, value, sd, wrap=c == "yaw"):
+            notes.append(f"{where}: {b}: its own body {c} differs from the other bags' by {d * k:+.2f} {unit} ({z:+.1f} σ; the "
+                         "marker moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    return body, undetermined, fit

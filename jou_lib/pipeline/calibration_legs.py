@@ -51,9 +51,10 @@ from numpy.typing import NDArray
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
 from ..io.setup import PoseReference, Setup, TripletReference
-from .alignment import align
+from .alignment import Alignment, align
 from .batch import bag_results
-from .inputs import read_inputs, unique_baglists, unique_bags
+from .extract import session_alignments
+from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
 from .legs import bag_legs, bin_of
 from .recording import Track, read_recording
 from .sessions import Session
@@ -218,10 +219,14 @@ def _odometry_samples(track: Track, t0: int, t1: int, by_stamp: bool) -> NDArray
     return se2_inv(T[0]) @ T
 
 
-def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role: str, salvage: bool) -> _BagCal:
-    """Everything of one bag (the unit of work, run in a worker process with ``jobs`` > 1)."""
+def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role: str, salvage: bool,
+                     alignment: Alignment | None = None) -> _BagCal:  # fmt: skip
+    """Everything of one bag (the unit of work, run in a worker process with ``jobs`` > 1); ``alignment``:
+    its session's (:func:`jou_lib.pipeline.extract.session_alignments`), else its own."""
     recording = read_recording(bag, setup, salvage=salvage)
-    ref = aligned_track(recording, align(recording.streams, setup) if recording.streams is not None else None, setup, side=side)
+    if alignment is None and recording.streams is not None:
+        alignment = align(recording.streams, setup)
+    ref = aligned_track(recording, alignment, setup, side=side)
     notes = recording.notes + ref.notes
     legs_setup = _legs_setup(setup)
     legs, skipped = bag_legs(recording, ref, legs_setup)
@@ -316,8 +321,13 @@ def calibration_legs(
         choices[s.name] = choice
         setups[s.name] = s.setup
         lists = unique_baglists(read_inputs(list(s.inputs)), notes)
-        for bl, entry in unique_bags(lists, notes):
-            work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage)))
+        pairs = left_out(unique_bags(lists, notes), s.setup.session, notes)
+        session_of = session_names(list(s.inputs), s.setup.session)  # what the session's bags share
+        found, shared = session_alignments([e.bag for _, e in pairs], [session_of[file_key(e.bag)] for _, e in pairs], s.setup,
+                                           jobs=jobs, salvage=salvage)  # fmt: skip
+        notes += [f"{s.name}: {n}" if len(sessions) > 1 else n for n in shared]
+        for (bl, entry), al in zip(pairs, found):
+            work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage, al)))
     if progress is None:
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
     rows, T_odo, T_ref, infos, paths, skipped = [], [], [], [], {}, []

@@ -21,14 +21,14 @@ from ..errors import JouError
 from ..io.baglist import Baglist, BaglistEntry
 from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from ..io.setup import Setup, as_setup
-from .alignment import align
+from .alignment import Alignment, align, align_session, shares
 from .batch import bag_results
-from .inputs import read_inputs, unique_baglists, unique_bags
+from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
 from .legs import LegTrack, _leg_track, bag_legs, pair_loops, takes_loops
-from .recording import read_recording
+from .recording import PoseStreams, read_recording
 from .track import aligned_track
 
-__all__ = ["extract_legs"]
+__all__ = ["extract_legs", "session_alignments"]
 
 
 class _BagResult(NamedTuple):
@@ -42,11 +42,13 @@ class _BagResult(NamedTuple):
     loops: bool  # the legs are taken as loops (legs.takes_loops)
 
 
-def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salvage: bool, want_tracks: bool) -> _BagResult:
+def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salvage: bool, want_tracks: bool,
+              alignment: Alignment | None = None) -> _BagResult:  # fmt: skip
     """Everything of one bag (the unit of work of :func:`extract_legs`, run in a worker process
-    with ``jobs`` > 1)."""
+    with ``jobs`` > 1); ``alignment``: its session's (:func:`session_alignments`), else its own."""
     recording = read_recording(bag, setup, salvage=salvage)
-    alignment = align(recording.streams, setup) if recording.streams is not None else None
+    if alignment is None and recording.streams is not None:
+        alignment = align(recording.streams, setup)
     ref = aligned_track(recording, alignment, setup, side=side)
     notes = recording.notes + ref.notes
     legs, skip = bag_legs(recording, ref, setup, cmd_decimals)
@@ -58,6 +60,39 @@ def _bag_legs(bag: Path, side: str | None, setup: Setup, cmd_decimals: int, salv
         tracks = [_leg_track(raw, filt, leg["t_start_ns"], leg["t_end_ns"], bag.name, leg["leg"], names) for leg in legs]
     return _BagResult(legs, skip, notes, ref.side, tracks, recording.command is None, recording.raw is not None,
                       takes_loops(ref, setup))  # fmt: skip
+
+
+def _bag_streams(bag: Path, setup: Setup, salvage: bool) -> PoseStreams:
+    """A bag's cleaned pose-reference streams (the first pass of a session's alignment)."""
+    return read_recording(bag, setup, salvage=salvage).streams
+
+
+def session_alignments(bags: list[Path], sessions: list[str], setup: Setup, *, jobs: int | None = 1,
+                       salvage: bool = False) -> tuple[list[Alignment | None], list[str]]:  # fmt: skip
+    """The alignment of every bag with what its session shares (:func:`jou_lib.pipeline.alignment.align_session`),
+    ``sessions[i]`` the session of ``bags[i]``; None for every bag when the setup shares nothing
+    (:func:`jou_lib.pipeline.alignment.shares`). The streams are read in worker processes; the notes
+    are the sessions'."""
+    if not shares(setup) or len(set(sessions)) == len(sessions):  # nothing to share, or no session of two bags
+        return [None] * len(bags), []
+    streams = []
+    with bag_results(_bag_streams, [(b, setup, salvage) for b in bags], bags, jobs) as results:
+        for res in results:
+            if isinstance(res, JouError):
+                raise res
+            streams.append(res)
+    out: list[Alignment | None] = [None] * len(bags)
+    notes: list[str] = []
+    for name in dict.fromkeys(sessions):
+        idx = [i for i, s in enumerate(sessions) if s == name]
+        label = {i: bags[i].name for i in idx}
+        if len(set(label.values())) < len(idx):  # two bags of one name in a session: their paths
+            label = {i: str(bags[i]) for i in idx}
+        found, session_notes = align_session({label[i]: streams[i] for i in idx}, setup, name)
+        notes += session_notes
+        for i in idx:
+            out[i] = found[label[i]]
+    return out, notes
 
 
 def extract_legs(
@@ -120,8 +155,12 @@ def extract_legs(
         raise JouError("extract", "no baglist given")
     notes: list[str] = []
     lists = unique_baglists(lists, notes)
-    work = unique_bags(lists, notes)
-    args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks) for bl, entry in work]
+    work = left_out(unique_bags(lists, notes), setup.session, notes)
+    session_of = session_names(baglists, setup.session)
+    sessions = [session_of[file_key(entry.bag)] for _, entry in work]
+    alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage)
+    notes += session_notes
+    args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks, al) for (bl, entry), al in zip(work, alignments)]
     rows: list[dict] = []
     skipped: list[dict] = []
     tracks: list[LegTrack] = []
@@ -152,6 +191,7 @@ def extract_legs(
     df.attrs["notes"] = notes
     df.attrs["source_files"] = [b.path.name for b in lists]
     df.attrs["setup"] = setup.name
+    df.attrs["sessions"] = {entry.bag.name: s for (_, entry), s in zip(work, sessions)}
     return (df, tracks) if return_tracks else df
 
 

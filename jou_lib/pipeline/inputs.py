@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import JouError
 from ..io.baglist import Baglist, BaglistEntry, parse_baglist
 
-__all__ = ["BAG_SUFFIXES", "is_bag", "folder_bags", "read_inputs", "unique_baglists", "unique_bags"]
+__all__ = ["BAG_SUFFIXES", "is_bag", "folder_bags", "read_inputs", "unique_baglists", "unique_bags", "session_names", "left_out"]
 
 #: Suffixes of a file given to :func:`jou_lib.pipeline.extract.extract_legs` that is a bag, not a baglist
 #: (a folder is a ROS2 bag).
@@ -58,7 +58,7 @@ def read_inputs(items: Iterable[Baglist | str | os.PathLike]) -> list[Baglist]:
     return out
 
 
-def _file_key(path: Path) -> tuple[int, int] | Path:
+def file_key(path: Path) -> tuple[int, int] | Path:
     """One file, however it is named (a symbolic or hard link): its device and inode."""
     try:
         st = os.stat(path)
@@ -72,7 +72,7 @@ def unique_baglists(lists: list[Baglist], notes: list[str]) -> list[Baglist]:
     seen: dict = {}
     out = []
     for bl in lists:
-        key = _file_key(bl.path)
+        key = file_key(bl.path)
         if key in seen:
             notes.append(f"{bl.path} is given twice (also as {seen[key].path}): read once")
             continue
@@ -88,7 +88,7 @@ def unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, B
     jobs = []
     for bl in lists:
         for entry in bl.entries:
-            key = _file_key(entry.bag)
+            key = file_key(entry.bag)
             if key in seen:
                 first_bl, first = seen[key]
                 here = f"{bl.path.name}:{entry.line}: {entry.bag.name}" if entry.line else str(entry.bag)
@@ -99,3 +99,56 @@ def unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, B
             jobs.append((bl, entry))
     return jobs
 
+
+
+def session_names(items: Iterable[Baglist | str | os.PathLike], rule) -> dict:
+    """The session of every bag the inputs name (:class:`jou_lib.io.setup.SessionRule`): file key (see
+    :func:`unique_bags`) → session name. ``by: input``: a folder or a baglist given is one session (the
+    folder's name, the baglist's title), a bag given alone its own (its stem); ``by: bag``: every bag its
+    own; ``by: pattern``: bags whose file names give the same first group of the pattern (else the whole
+    match) share a session; a bag it does not match is its own. Two sessions of one name (two folders
+    called ``monday``) are told apart by ``-2``, ``-3`` … appended."""
+    import re
+
+    groups: list[tuple[str, list[Path]]] = []  # (name, bags) per session, in input order
+    for item in [items] if isinstance(items, (str, os.PathLike, Baglist)) else items:
+        lists = read_inputs([item])
+        bags = [e.bag for bl in lists for e in bl.entries]
+        one_bag = not isinstance(item, Baglist) and is_bag(Path(item)) and not _is_folder(Path(item))
+        if rule.by == "pattern":
+            for b in bags:
+                m = re.search(rule.pattern, b.name)
+                groups.append(((m.group(1) if m.groups() else m.group(0)) if m else f"{b.stem} (no match)", [b]))
+        elif rule.by == "input" and not one_bag:
+            groups.append((item.title if isinstance(item, Baglist) else Path(item).name if _is_folder(Path(item)) else lists[0].title, bags))
+        else:
+            groups += [(b.stem, [b]) for b in bags]
+    out: dict = {}
+    used: dict[str, int] = {}
+    for name, bags in groups:
+        if rule.by != "pattern":  # each group a session of its own
+            used[name] = used.get(name, 0) + 1
+            name = name if used[name] == 1 else f"{name}-{used[name]}"
+        for b in bags:
+            out.setdefault(file_key(b), name)
+    return out
+
+
+def _is_folder(path: Path) -> bool:
+    """A folder of bags (not a ROS2 bag folder)."""
+    return path.is_dir() and not (path / "metadata.yaml").is_file()
+
+
+def left_out(work: list, rule, notes: list[str]) -> list:
+    """The (baglist, entry) pairs of :func:`unique_bags` less the bags the setup's ``session.leave_out``
+    names (noted; a name that matches no bag given is noted too)."""
+    names = set(rule.leave_out)
+    if not names:
+        return work
+    kept = [w for w in work if w[1].bag.name not in names]
+    for w in work:
+        if w[1].bag.name in names:
+            notes.append(f"{w[1].bag}: left out (session.leave_out)")
+    for n in sorted(names - {w[1].bag.name for w in work}):
+        notes.append(f"session.leave_out: {n} is none of the bags given")
+    return kept
