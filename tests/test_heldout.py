@@ -222,7 +222,7 @@ def test_groups_frame_units():
 
 def test_verdicts_use_every_leg_and_count_a_missing_covariance_as_that_models_failure():
     rows = []
-    for fold, legs in (("f", ((0.1, 0.0), (0.0, 0.2))), ("g", ((0.05, 0.0), (0.0, 0.1)))):
+    for fold, legs in (("f", ((0.1, 0.0), (0.0, 0.2))), ("g", ((0.05, 0.0), (0.0, 0.1))), ("h", ((0.1, 0.0), (0.0, 0.1)))):
         for model in ("A", "B"):
             for leg, (rx, ry) in enumerate(legs, 1):
                 s = {"s_xx": 0.01, "s_xy": 0.0, "s_xtheta": 0.0, "s_yy": 0.01, "s_ytheta": 0.0,
@@ -230,18 +230,21 @@ def test_verdicts_use_every_leg_and_count_a_missing_covariance_as_that_models_fa
                 rows.append({"fold": fold, "model": model, "scaling": "linear", "bag": f"{fold}.bag", "leg": leg,
                              "checkpoint": 1, "distance": 0.5, "r_x": rx, "r_y": ry, "r_theta": 0.0, **s})  # fmt: skip
     res = pd.DataFrame(rows)
-    np.testing.assert_allclose(H.leg_nees(res[res.model == "A"]), [1.0, 4.0, 0.25, 1.0])  # |r|²/0.01
+    np.testing.assert_allclose(H.leg_nees(res[res.model == "A"]), [1.0, 4.0, 0.25, 1.0, 1.0, 1.0])  # |r|²/0.01
     assert np.isinf(H.leg_nees(res[res.model == "B"])[1])
     v = H.heldout_verdicts(res).set_index("model")
-    assert (v["n"] == 4).all() and (v["trials"] == 2).all()  # no leg removed from A because B failed there
+    assert (v["n"] == 6).all() and (v["trials"] == 3).all()  # no leg removed from A because B failed there
     assert v.loc["A", "failed"] == 0 and v.loc["B", "failed"] == 1 and v.loc["B", "failed_trials"] == 1
     assert v.loc["B", "verdict"] == "fails" and v.loc["B", "p_holm"] == 0.0
-    want = clustered_anees([1.0, 4.0, 0.25, 1.0], ["f", "f", "g", "g"])
-    for k in ("anees", "se", "p", "lo", "hi", "design_effect", "anees_lo", "anees_hi"):
+    want = clustered_anees([1.0, 4.0, 0.25, 1.0, 1.0, 1.0], ["f", "f", "g", "g", "h", "h"])
+    for k in ("anees", "se", "p", "lo", "hi", "design_effect", "anees_lo", "anees_hi", "detectable"):
         assert v.loc["A", k] == pytest.approx(want[k])
-    assert v.loc["A", "anees"] == pytest.approx(6.25 / 4) and v.loc["B", "anees"] == pytest.approx(2.25 / 3)
+    assert v.loc["A", "anees"] == pytest.approx(8.25 / 6) and v.loc["B", "anees"] == pytest.approx(4.25 / 5)
     assert v.loc["A", "p_holm"] == pytest.approx(want["p"])  # Holm over two: B (p 0) first, x2; then A, x1
-    assert v.loc["A", "nees_x"] == pytest.approx((1.0 + 0.25) / 4)
+    assert v.loc["A", "nees_x"] == pytest.approx((1.0 + 0.25 + 1.0) / 6)
+    # two trials give no standard error: the verdict says the design cannot test, not "not rejected"
+    two = H.heldout_verdicts(res[res.fold != "h"]).set_index("model")
+    assert two.loc["A", "verdict"] == "untestable here" and np.isnan(two.loc["A", "se"]) and np.isnan(two.loc["A", "lo"])
 
 
 def test_frames_reexpress_every_leg_of_a_fold_fitted_and_held_out():

@@ -396,8 +396,10 @@ def heldout_verdicts(residuals: pd.DataFrame, level: float = 0.95, by: Sequence[
     ``design_effect``, the t(trials − 1) interval ``lo``–``hi`` of the mean NEES and the ``p`` of
     mean NEES = 3; the per-component means of rᵢ²/Σᵢᵢ over the valid legs (``nees_x``, ``nees_y``,
     ``nees_theta``); ``p_holm``, Holm's adjustment over all rows of the table (a failure counts as
-    p = 0), and ``verdict``: 'fails', 'rejected' (``p_holm`` below 1 − level) or 'not rejected' (the
-    data cannot tell it from consistent — not a confirmation).
+    p = 0), and ``verdict``: 'fails', 'rejected' (``p_holm`` below 1 − level), 'untestable here' (too few
+    trials, or so much spread between them that no ANEES could be rejected: ``detectable`` ∞) or
+    'not rejected' (the data cannot tell it from consistent — not a confirmation; ``detectable``:
+    the smallest ANEES these trials could have rejected, :func:`jou_lib.studies.clustered.detectable_anees`).
     """
     res = residuals.assign(_nees=leg_nees(residuals))
     rows = []
@@ -415,8 +417,10 @@ def heldout_verdicts(residuals: pd.DataFrame, level: float = 0.95, by: Sequence[
     out = pd.DataFrame(rows)
     p = np.where(out["failed"] > 0, 0.0, out["p"].to_numpy(float))
     out["p_holm"] = holm(p)
+    untestable = ~np.isfinite(out["p"].to_numpy(float)) | ~(out["detectable"].to_numpy(float) < np.inf)
     out["verdict"] = np.where(out["failed"] > 0, "fails",
-                              np.where(out["p_holm"] < 1 - level, "rejected", "not rejected"))  # fmt: skip
+                              np.where(out["p_holm"] < 1 - level, "rejected",
+                                       np.where(untestable, "untestable here", "not rejected")))  # fmt: skip
     return out
 
 
