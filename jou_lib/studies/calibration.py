@@ -59,6 +59,8 @@ from ..models.quadratic import SIDES, fit_model, side_of
 from ..pipeline.calibration_legs import CalibrationLegs
 from .clustered import clustered_mean_test
 from .heldout import POOLED, heldout_verdicts, pooled_groups
+from .wheel_choice import WITHOUT_DRIFT, choose_wheel_model, fold_fits, wheel_inference, worse_after
+from .wheel_choice import starts as wheel_starts
 
 __all__ = ["UNITS", "MAX_LOO_UNITS", "FOLDS", "CalibrationResult", "calibration_study", "systematic_error", "unit_labels",
            "fold_of_units", "corrected_legs", "reimport_parameters"]
@@ -461,6 +463,15 @@ class CalibrationResult:
     legs: pd.DataFrame
     limitations: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: (σ, κ, ψ) with CR2/Bell–McCaffrey intervals and the jackknife (:func:`jou_lib.studies.wheel_choice.wheel_inference`)
+    inference: pd.DataFrame | None = None
+    #: the held-out choice of the wheel model (:class:`jou_lib.studies.wheel_choice.WheelChoice`)
+    wheel_choice: object = None
+    #: per held-out unit / class: systematic error before and after, and whether it got worse
+    per_unit: pd.DataFrame | None = None
+    per_class: pd.DataFrame | None = None
+    #: why no model is written although one was fitted (its variances on their boundary), or ""
+    refused: str = ""
 
     @property
     def model(self):
@@ -538,9 +549,28 @@ def calibration_study(
     fit_names, fnotes = _fit_params(cl)
     limitations += fnotes
     wl = WheelLegs(cl.T_odo, cl.T_ref)
-    cal = fit_wheel_correction(wl, None, units, track_width=track_width, fit=fit_names)
+    folds_of = fold_of_units(units)
+    K = len(set(folds_of.values()))
+    pool = _pool(K if G >= 2 else 1, jobs)
+    # --- the wheel model: (σ, ψ) or (σ, κ, ψ), chosen on the held-out units; each fold's fits kept
+    candidates = {"sigma_psi": WITHOUT_DRIFT, "sigma_kappa_psi": PARAMETERS} if "heading_per_m" in fit_names else {"fitted": tuple(fit_names)}
+    pooled = wheel_starts(wl, units, candidates, track_width)
+    start = {n: c.correction for n, c in pooled.items()}
+
+    def wheel_fold(k: int):
+        is_test = np.isin(units, [u for u in order if folds_of[u] == k])
+        test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
+        return (fold_fits(wl, units, train, test, candidates, start, track_width), units[test]) if len(train) >= 3 else None
+
+    wheel = list(pool.map(wheel_fold, range(K))) if G >= 2 else []
+    done = [w for w in wheel if w is not None]
+    choice = choose_wheel_model([w[0] for w in done], [w[1] for w in done], candidates)
+    chosen_wheel = next(n for n, f in candidates.items() if f == choice.chosen)
+    cal = pooled[chosen_wheel]
     limitations += cal.notes
-    heading_ok = cal.free[2] and cal.free[1]
+    if len(candidates) > 1:
+        (notes if chosen_wheel == "sigma_kappa_psi" else limitations).append("wheel model: " + choice.reason)
+    heading_ok = cal.free[2]
     multipliers = None
     if track_width is not None:
         multipliers = cal.correction.multipliers(track_width)
@@ -556,8 +586,6 @@ def calibration_study(
     if wheels is not None and wheels.get("imported_by") and heading_ok:
         reimport = reimport_parameters(cal.correction, {**wheels, "track": track_width})
     # --- held out: the correction of each fold, the systematic error before and after
-    folds_of = fold_of_units(units)
-    K = len(set(folds_of.values()))
     classes = _classes(legs)
     velocity = _velocity(cl)
     variable = _variable(legs)
@@ -587,8 +615,7 @@ def calibration_study(
         if len(train) < 3:
             row["reason"] = f"{len(train)} leg(s) to fit on"
             return row, None, [], 0
-        cf = fit_wheel_correction(wl.subset(train), None, units[train], track_width=track_width, fit=fit_names,
-                                  start=cal.correction, q_per_m=cal.q_per_m, standard_errors=False).correction  # fmt: skip
+        cf = wheel[k][0][chosen_wheel]["correction"]  # fitted to the training units alone, their own weights
         row.update({n: getattr(cf, n) for n in PARAMETERS})
         corr_f = corrected_legs(cl, cf, wheel_legs=wl)  # every leg with this fold's correction
         tr, te = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
@@ -624,19 +651,13 @@ def calibration_study(
         return row, held_k, parts_k, untested_k
 
     if G >= 2:
-        # the folds are independent: run side by side on threads (the re-integration's numpy work on
-        # the long increment arrays releases the GIL; the results are collected in fold order)
-        from concurrent.futures import ThreadPoolExecutor
-
-        from ..pipeline.legs import default_jobs
-
-        with ThreadPoolExecutor(max_workers=max(1, min(K, jobs or default_jobs()))) as pool:
-            for row, held_k, parts_k, untested_k in pool.map(one_fold, range(K)):
-                fold_rows.append(row)
-                if held_k is not None:
-                    held.append(held_k)
-                parts += parts_k
-                untested += untested_k
+        for row, held_k, parts_k, untested_k in pool.map(one_fold, range(K)):
+            fold_rows.append(row)
+            if held_k is not None:
+                held.append(held_k)
+            parts += parts_k
+            untested += untested_k
+    pool.shutdown()
     folds = pd.DataFrame(fold_rows)
     heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
     systematic = None
@@ -656,23 +677,66 @@ def calibration_study(
         res["log_score"] = _log_score(res)
         scores = res
         comparison = _compare(res)
-    chosen = _choose(models, nees, comparison, limitations)
+    bad = {m: degenerate_variances(mod, fm_all.groups) for m, mod in models.items() if mod is not None}
+    bad = {m: why for m, why in bad.items() if why}
+    refused = ""
+    for m, why in bad.items():
+        limitations.append(f"the {m} model is degenerate and is not written: {why}")
+    chosen = _choose({m: v for m, v in models.items() if m not in bad}, nees, comparison, limitations)
+    if chosen is None and bad:
+        refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
     if untested:
         limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx that no other {unit} drove: no model "
                            "fitted without them can predict them, and every model fails there (counted in the held-out verdicts)")  # fmt: skip
     # --- what the data cannot tell
     limitations += _coverage(cl, corr, fm_all, G, unit, velocity)
-    if G < 5 and G >= 2:
-        limitations.append(f"only {G} {unit}s: the standard errors, the held-out tests and the bootstrap interval rest on "
-                           f"{G} independent units (t with {G - 1} degrees of freedom); they are rough")  # fmt: skip
+    if 2 <= G < 3:
+        limitations.append(f"only {G} {unit}s: no standard error, interval or test is given (fewer than 3 independent units); "
+                           "the estimates are printed without an uncertainty")  # fmt: skip
+    elif 3 <= G < 30:
+        limitations.append(f"only {G} {unit}s: the standard errors are CR2 with Bell-McCaffrey degrees of freedom (small-sample "
+                           "cluster-robust), the cluster jackknife beside them; the held-out tests and the bootstrap interval rest "
+                           f"on {G} independent units and are rough")  # fmt: skip
     for m, why in fm_all.why.items():
         if m == "quadratic_side":
             notes.append(f"the quadratic model lacks a side: {why}")
         else:
             limitations.append(f"the {m} model could not be fitted to the corrected legs: {why}")
+    inference = wheel_inference(wl, cal, units)
+    if G >= 3 and K == G and len(folds) and all(n in folds for n in PARAMETERS):  # leave one unit out: the refits' jackknife
+        th = folds[list(PARAMETERS)].to_numpy(float)
+        inference["se_jackknife_refit"] = np.where(inference["fitted"], np.sqrt((G - 1) / G * ((th - th.mean(axis=0)) ** 2).sum(axis=0)), np.nan)
+    per_unit = per_class = None
+    if len(heldout):
+        per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
+        limitations += _worse_lines(per_unit, per_class, unit)
     return CalibrationResult(cl, unit, order, track_width, source, cal, multipliers, reimport, folds, heldout, systematic,
                              variable, fm_all.groups, fm_all.members, fm_all.removals, models, fm_all.why, nees, scores, comparison, chosen,
-                             corr, limitations, notes)  # fmt: skip
+                             corr, limitations, notes, inference=inference, wheel_choice=choice, per_unit=per_unit,
+                             per_class=per_class, refused=refused)  # fmt: skip
+
+
+def _worse_lines(per_unit: pd.DataFrame, per_class: pd.DataFrame, unit: str) -> list[str]:
+    """One line per kind (held-out unit, class) naming those the written correction made worse."""
+    out = []
+    for tab, key, what in ((per_unit, "unit", f"held-out {unit}"), (per_class, "class", "class of held-out legs")):
+        for comp, f, u in (("theta", 1e3, "mrad"), ("position", 1e3, "mm")):
+            bad = tab[tab[f"worse_{comp}"]]
+            if len(bad):
+                name = "heading" if comp == "theta" else "position"
+                items = ", ".join(f"{r[key]} ({r[f'before_{comp}'] * f:.2f} -> {r[f'after_{comp}'] * f:.2f} {u})" for _, r in bad.iterrows())
+                out.append(f"the correction makes the {name} error worse on {len(bad)} {what}(s) of {len(tab)}: {items}")
+    return out
+
+
+def _pool(k: int, jobs: int | None):
+    """Threads for the folds (independent: the re-integration's numpy work on the long increment
+    arrays releases the GIL; the results are collected in fold order)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..pipeline.legs import default_jobs
+
+    return ThreadPoolExecutor(max_workers=max(1, min(k, jobs or default_jobs())))
 
 
 def _wheels(cl: CalibrationLegs) -> dict | None:
@@ -682,6 +746,34 @@ def _wheels(cl: CalibrationLegs) -> dict | None:
         return None
     first = found[0]
     return dict(first) if all(w == first for w in found) else None
+
+
+#: A per-metre noise variance at or below this (m²/m, rad²/m) sits on its lower bound 0.
+ZERO_VARIANCE = 1e-15
+
+
+def degenerate_variances(model, groups: Sequence[GroupStats] = ()) -> str:
+    """Why a fitted noise model is degenerate, or "": the physical model with a per-metre noise
+    variance (q_long, q_lat, q_theta) on its lower bound 0 (its covariance is singular: a leg's error
+    in that direction would be certain); the quadratic with a covariance that is not positive
+    definite at a velocity it was fitted to (``groups``)."""
+    params = getattr(model, "params", None)
+    if params is not None:
+        zero = [n for n in ("q_long", "q_lat", "q_theta") if not getattr(params, n) > ZERO_VARIANCE]
+        if zero:
+            return (f"its noise variance{'s' if len(zero) > 1 else ''} {', '.join(zero)} sit{'' if len(zero) > 1 else 's'} on 0, "
+                    "the lower bound of the fit (a singular covariance)")  # fmt: skip
+        return ""
+    sides = _valid_sides(model)
+    gs = [g for g in groups if side_of(g.vx) in sides]
+    if not gs:
+        return ""
+    vx = np.array([g.vx for g in gs])
+    vt = np.array([g.vtheta for g in gs])
+    _, S = _predict(model, vx, vt, np.full(len(gs), gs[0].d0))
+    w = np.linalg.eigvalsh(0.5 * (S + np.swapaxes(S, 1, 2)))
+    bad = int(np.sum(~(w[:, 0] > 1e-12 * np.maximum(w[:, -1], 1e-300))))
+    return f"its covariance is singular or not positive definite at {bad} of the {len(gs)} velocities it was fitted to" if bad else ""
 
 
 def _compare(res: pd.DataFrame) -> dict:

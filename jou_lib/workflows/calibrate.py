@@ -78,9 +78,39 @@ def load_sessions(setup, inputs: Sequence[str | os.PathLike]):
     return calibration_inputs(load_setup(path), inputs)
 
 
+#: Significant digits of the numbers in the files people paste (calibration.yaml, the multipliers).
+DIGITS = 6
+
+
 def _f(x) -> float | None:
+    """A number for a pasted file: 6 significant digits, None where not finite."""
     x = float(x)
-    return x if math.isfinite(x) else None
+    return float(f"{x:.{DIGITS}g}") if math.isfinite(x) else None
+
+
+def odometry_notes(res) -> list[tuple[str, list[str]]]:
+    """Each distinct sentence about the odometry calibrated, once, with the sessions it applies to."""
+    out: dict[str, list[str]] = {}
+    for s, ch in res.cl.odometry.items():
+        out.setdefault(ch.why, []).append(str(s))
+    return list(out.items())
+
+
+def _estimates(res) -> list[str]:
+    """The summary's estimates: ± the small-sample SE (CR2) with 3 or more units, none with fewer."""
+    cal = res.calibration
+    inf = res.inference.set_index("parameter") if res.inference is not None else None
+    out = []
+    for k, (name, label, f, fmt, u) in enumerate((("scale", "scale", 1, ".4f", ""), ("heading_per_m", "heading drift", 1e3, "+.1f", " mrad/m"),
+                                                  ("heading_scale", "heading scale", 1, ".4f", ""))):  # fmt: skip
+        if not cal.free[k]:
+            if name == "heading_per_m" and res.wheel_choice is not None and len(res.wheel_choice.candidates) > 1:
+                out.append("no heading drift (not supported held out)")
+            continue
+        v = getattr(cal.correction, name) * f
+        se = float(inf.loc[name, "se"]) if inf is not None else math.nan
+        out.append(f"{label} {v:{fmt}} ± {se * f:{fmt.lstrip('+')}}{u}" if math.isfinite(se) else f"{label} {v:{fmt}}{u} (no SE with {len(res.units)} {res.unit}s)")
+    return out
 
 
 def _nominal(res) -> tuple[float, float]:
@@ -126,7 +156,7 @@ def _param_texts(res, setup) -> dict[str, str]:
             doc, header = {_controller_name(setup): ({"ros__parameters": {}} if ros == 2 else {})}, [f"jou calibrate (ROS{ros}): no noise model"]
         node = next(iter(doc))
         inner = doc[node]["ros__parameters"] if ros == 2 else doc[node]
-        merged = {k: float(v) for k, v in mult.items()} | inner
+        merged = {k: _f(v) for k, v in mult.items()} | inner
         if ros == 2:
             doc[node]["ros__parameters"] = merged
         else:
@@ -155,12 +185,18 @@ def reimport_command(res) -> str | None:
 def _calibration_doc(res) -> dict:
     cal = res.calibration
     c = cal.correction
-    doc: dict = {"odometry": {s: ch.why for s, ch in res.cl.odometry.items()},
+    doc: dict = {"odometry": [{"note": why, "sessions": names} for why, names in odometry_notes(res)],
                  "units": {"kind": res.unit, "count": len(res.units)}, "legs": int(cal.n_legs)}  # fmt: skip
+    ch = res.wheel_choice
+    if ch is not None:
+        doc["wheel_model"] = {"written": list(ch.chosen), "why": ch.reason}
+    inf = res.inference.set_index("parameter")
     for k, name in enumerate(("scale", "heading_per_m", "heading_scale")):
-        lo, hi = cal.interval(name) if cal.n_clusters >= 2 and cal.free[k] else (math.nan, math.nan)
-        doc[name] = {"value": _f(getattr(c, name)), "se": _f(cal.se[k]) if cal.free[k] else 0.0,
-                     "interval_95": [_f(lo), _f(hi)], "fitted": bool(cal.free[k])}  # fmt: skip
+        r = inf.loc[name]
+        doc[name] = {"value": _f(getattr(c, name)), "fitted": bool(cal.free[k])}
+        if cal.free[k]:
+            doc[name].update(se=_f(r["se"]), interval_95=[_f(r["lo"]), _f(r["hi"])], dof=_f(r["dof"]), method=str(r["method"]),
+                             se_cr1=_f(r["se_cr1"]), se_jackknife=_f(r["se_jackknife"]))  # fmt: skip
     doc["track_width"] = {"value": _f(res.track_width), "source": res.track_source} if res.track_width else None
     doc["multipliers"] = {k: _f(v) for k, v in res.multipliers.items()} if res.multipliers else None
     if res.wheels:
@@ -173,6 +209,8 @@ def _calibration_doc(res) -> dict:
                                                              "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)]}
                                                for r in res.systematic.itertuples()}}  # fmt: skip
     doc["model"] = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
+    if res.refused:
+        doc["model"]["not_written"] = res.refused
     if res.nees is not None:
         doc["model"]["heldout_nees"] = {r.model: {"legs": int(r.n), "units": int(r.trials), "failed": int(r.failed),
                                                   "anees": _f(r.anees), "p_holm": _f(r.p_holm), "verdict": r.verdict}
@@ -184,18 +222,11 @@ def _calibration_doc(res) -> dict:
 def summary_line(res, out_dir: str | os.PathLike = "") -> str:
     """``jou calibrate: …``: the numbers that matter, on one line."""
     cal = res.calibration
-    c = cal.correction
-    se = cal.se
     bags = int(res.cl.bags.shape[0])
     G = len(res.units)
     unit = res.unit if G == 1 else f"{res.unit}s"
     parts = [f"{cal.n_legs} legs of {bags} bag(s), {G} {unit} as the units"]
-    est = [f"scale {c.scale:.4f} ± {se[0]:.4f}"]
-    if cal.free[1]:
-        est.append(f"heading drift {c.heading_per_m * 1e3:+.1f} ± {se[1] * 1e3:.1f} mrad/m")
-    if cal.free[2]:
-        est.append(f"heading scale {c.heading_scale:.4f} ± {se[2]:.4f}")
-    parts.append(", ".join(est))
+    parts.append(", ".join(_estimates(res)))
     if res.systematic is not None:
         s = res.systematic.set_index("component")
 
@@ -213,7 +244,13 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
         if res.nees is not None:
             r = res.nees.set_index("model").loc[res.chosen]
             m = f", held-out ANEES {r.anees:.2f}" + (f", no valid Σ on {int(r.failed)} of {int(r.n)} legs" if r.failed else "")
+            if r.verdict == "not rejected":
+                m += f" (not rejected; these {G} {unit} could reject only an ANEES above {r.detectable:.3g})"
+            elif r.verdict in ("untestable here", "rejected"):
+                m += f" ({r.verdict})"
         parts.append(f"MODEL.yaml: {res.chosen}{m}")
+    elif getattr(res, "refused", None):
+        parts.append(f"MODEL.yaml not written: {res.refused}")
     else:
         parts.append("no noise model")
     where = f" -> {Path(out_dir) / 'index.html'}" if out_dir != "" else ""
