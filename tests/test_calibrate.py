@@ -111,7 +111,8 @@ def test_the_files_are_written_and_say_what_they_hold(calibrated, robot):
                             "robot_localization.ros1.yaml", "robot_localization.ros2.yaml", "MODEL.yaml", "legs.csv"])  # fmt: skip
     doc = yaml.safe_load((out / "calibration.yaml").read_text())
     assert doc["units"] == {"kind": "bag", "count": 6}
-    assert doc["multipliers"]["wheel_separation_multiplier"] == pytest.approx(calibrated.result.multipliers["wheel_separation_multiplier"])
+    # the numbers people paste: 6 significant digits
+    assert doc["multipliers"]["wheel_separation_multiplier"] == float(f"{calibrated.result.multipliers['wheel_separation_multiplier']:.6g}")
     # the corrected wheels for a re-import: r' = c r, b' = c_b b
     assert doc["wheels"]["radii"] == pytest.approx([0.05 * C_L, 0.05 * C_R], abs=3e-4)
     assert doc["wheels"]["track"] == pytest.approx(B * C_B, abs=3e-3)

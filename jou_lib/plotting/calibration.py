@@ -75,27 +75,54 @@ def plot_runs_map(res):
     return fig
 
 
+#: Past this many units the per-unit axes carry no tick labels (the units are numbered, coloured by session).
+MAX_TICKS = 20
+_SESSION_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def _unit_axis(ax, labels: list[str], sessions: list[str]) -> list[str]:
+    """Ticks of a per-unit axis: each unit's name up to :data:`MAX_TICKS` units, else none (an index
+    axis); returns each unit's colour (its session's)."""
+    order = list(dict.fromkeys(sessions))
+    colours = [_SESSION_COLOURS[order.index(s) % len(_SESSION_COLOURS)] if len(order) > 1 else _SESSION_COLOURS[0] for s in sessions]
+    if len(labels) <= MAX_TICKS:
+        ax.set_xticks(np.arange(len(labels)))
+        ax.set_xticklabels([str(u)[:16] for u in labels], rotation=60, ha="right", fontsize=6)
+    else:
+        ax.set_xlabel(f"held-out unit (1 … {len(labels)}" + (", colour: session)" if len(order) > 1 else ")"), fontsize=7)
+    return colours
+
+
+def _fold_sessions(res) -> list[str]:
+    h = res.heldout
+    if not len(h):
+        return ["" for _ in range(len(res.folds))]
+    first = h.groupby("fold")["session"].first()
+    return [str(first.get(k, "")) for k in res.folds["fold"]]
+
+
 def plot_fold_estimates(res):
     """σ, κ, ψ fitted without each held-out fold (points), the fit on every unit (line) and its 95 %
-    cluster-robust t interval (band)."""
+    interval (band: CR2 with Bell–McCaffrey degrees of freedom; none with fewer than 3 units). Past
+    :data:`MAX_TICKS` folds the axis is numbered and coloured by session, without a label per unit."""
     from ..models.kinematics import PARAMETERS
 
     cal = res.calibration
+    inf = res.inference.set_index("parameter") if res.inference is not None else None
     labels = {"scale": ("scale σ", 1.0), "heading_per_m": ("heading drift κ (mrad/m)", 1e3), "heading_scale": ("heading scale ψ", 1.0)}
     fig = _figure(7.5, 2.3)
     axes = fig.subplots(1, 3, squeeze=False)[0]
+    sessions = _fold_sessions(res)
     for k, (ax, name) in enumerate(zip(axes, PARAMETERS)):
         lab, f = labels[name]
         v = getattr(cal.correction, name) * f
         ax.axhline(v, color="k", lw=1)
-        if cal.n_clusters >= 2 and cal.free[k]:
-            lo, hi = cal.interval(name)
-            ax.axhspan(lo * f, hi * f, color="0.85", zorder=0)
+        if inf is not None and math.isfinite(inf.loc[name, "lo"]):
+            ax.axhspan(inf.loc[name, "lo"] * f, inf.loc[name, "hi"] * f, color="0.85", zorder=0)
         if len(res.folds) and name in res.folds:
             y = res.folds[name].to_numpy(float) * f
-            ax.plot(np.arange(len(y)), y, "o", color="#1f77b4", ms=4)
-            ax.set_xticks(np.arange(len(y)))
-            ax.set_xticklabels([str(s)[:14] for s in res.folds["held_out"]], rotation=60, ha="right", fontsize=6)
+            colours = _unit_axis(ax, list(res.folds["held_out"]), sessions)
+            ax.scatter(np.arange(len(y)), y, c=colours, s=12 if len(y) <= MAX_TICKS else 5, linewidths=0)
         ax.set_title(lab + ("" if cal.free[k] else " (not fitted)"))
     axes[0].set_ylabel("without the held-out fold")
     return fig
@@ -124,10 +151,9 @@ def plot_before_after(res):
 
 
 def _class_label(cls: str) -> str:
-    parts = cls.split("|")
-    if parts[0] == "other":
-        return f"{parts[1]} {parts[2]}, no group"
-    return f"vx {float(parts[1]):+.2f}, vθ {float(parts[2]):+.2f}"
+    from ..studies.calibration import class_label
+
+    return class_label(cls)
 
 
 def _ellipse(mu, C, r: float, n: int = 121):
@@ -219,6 +245,7 @@ def plot_heldout_nees(res):
     units = list(dict.fromkeys(s["unit"]))
     x = np.arange(len(units))
     top = 1.0
+    many = len(units) > MAX_TICKS
     for k, (name, colour) in enumerate((("quadratic", "#ff7f0e"), ("physical", "#1f77b4"))):
         sub = s[s["model"] == name]
         if sub.empty:
@@ -226,12 +253,11 @@ def plot_heldout_nees(res):
         vals = _unit_anees(sub, units)
         finite = np.isfinite(vals)
         top = max(top, float(np.nanmax(vals[finite])) if finite.any() else top)
-        ax.plot(x[finite] + (k - 0.5) * 0.2, vals[finite], "o", color=colour, label=name)
-        ax.plot(x[~finite] + (k - 0.5) * 0.2, np.full((~finite).sum(), top * 3), "x", color=colour, ms=7)
+        ax.plot(x[finite] + (k - 0.5) * 0.2, vals[finite], "o", color=colour, label=name, ms=2.5 if many else 5)
+        ax.plot(x[~finite] + (k - 0.5) * 0.2, np.full((~finite).sum(), top * 3), "x", color=colour, ms=4 if many else 7)
     ax.axhline(3.0, color="k", lw=0.8, ls="--")
     ax.set_yscale("log")
-    ax.set_xticks(x)
-    ax.set_xticklabels([str(u)[:16] for u in units], rotation=60, ha="right", fontsize=6)
+    _unit_axis(ax, units, ["" for _ in units])
     ax.set_ylabel("average NEES of the held-out legs")
     ax.legend(frameon=False, fontsize=7)
     return fig
@@ -281,27 +307,69 @@ def _num(v, fmt: str = ".4g") -> str:
     return "—" if not math.isfinite(v) else format(v, fmt)
 
 
+def _details(summary: str, body: str, open_: bool = False) -> str:
+    return f"<details{' open' if open_ else ''}><summary>{_e(summary)}</summary>{body}</details>"
+
+
+def _odometry_notes(res) -> str:
+    """Each sentence about the odometry once, with the sessions it applies to (folded when many)."""
+    notes: dict[str, list[str]] = {}
+    for sess, ch in res.cl.odometry.items():
+        notes.setdefault(ch.why, []).append(str(sess))
+    n_all = len(res.cl.odometry)
+    out = []
+    for why, names in notes.items():
+        if len(notes) == 1 and n_all > 1:
+            where = f"all {n_all} sessions"
+        elif len(names) == 1:
+            where = names[0]
+        else:
+            where = f"{len(names)} sessions"
+        line = f"Odometry calibrated ({_e(where)}): {_e(why)}."
+        if len(names) > 1:
+            line += _details("the sessions", "<p>" + _e(", ".join(names)) + "</p>")
+        out.append(f"<p>{line}</p>")
+    return "\n".join(out)
+
+
 def _systematic_section(res) -> str:
     cal = res.calibration
     c = cal.correction
+    inf = res.inference.set_index("parameter")
     rows = []
-    labels = {"scale": ("scale σ", 1, ".5f"), "heading_per_m": ("heading drift κ (mrad/m)", 1e3, "+.3f"),
-              "heading_scale": ("heading scale ψ", 1, ".5f")}  # fmt: skip
+    labels = {"scale": ("scale σ", 1, ".6g"), "heading_per_m": ("heading drift κ (mrad/m)", 1e3, "+.4g"),
+              "heading_scale": ("heading scale ψ", 1, ".6g")}  # fmt: skip
     from ..models.kinematics import PARAMETERS
 
     for k, name in enumerate(PARAMETERS):
         lab, f, fmt = labels[name]
+        r = inf.loc[name]
         if cal.free[k]:
-            lo, hi = cal.interval(name) if cal.n_clusters >= 2 else (math.nan, math.nan)
-            rows.append([lab, _num(getattr(c, name) * f, fmt), _num(cal.se[k] * f, ".2g"), f"{_num(lo * f, fmt)} … {_num(hi * f, fmt)}"])
+            ci = f"{_num(r['lo'] * f, fmt)} … {_num(r['hi'] * f, fmt)}" if math.isfinite(r["lo"]) else f"— ({len(res.units)} {res.unit}s)"
+            rows.append([lab, _num(getattr(c, name) * f, fmt), _num(r["se"] * f, ".2g"), _num(r["dof"], ".1f"), ci,
+                         _num(r["se_cr1"] * f, ".2g"), _num(r["se_jackknife"] * f, ".2g")])  # fmt: skip
+        elif name == "heading_per_m" and res.wheel_choice is not None and len(res.wheel_choice.candidates) > 1:
+            rows.append([lab, "0 (not written)", "—", "—", "not supported held out (below)", "—", "—"])
         else:
-            rows.append([lab, _num(getattr(c, name) * f, fmt), "fixed", "not determined by the motion"])
+            rows.append([lab, _num(getattr(c, name) * f, fmt), "fixed", "—", "not determined by the motion", "—", "—"])
     out = [f"<p>Fitted to {cal.n_legs} legs by re-integrating each leg's odometry with (K1)–(K2) "
-           f"(<code>jou_lib.models.kinematics</code>); standard errors clustered by {res.unit} "
-           f"({cal.n_clusters} clusters), intervals Student-t with {max(cal.n_clusters - 1, 0)} degrees of freedom.</p>",
-           _table(["parameter", "estimate", "SE", "95 % interval"], rows)]  # fmt: skip
+           f"(<code>jou_lib.models.kinematics</code>), {cal.n_clusters} {res.unit}s as the independent units. The standard errors "
+           "are CR2 (small-sample cluster-robust, Bell &amp; McCaffrey) with Bell–McCaffrey degrees of freedom for the t interval; "
+           "CR1 (the large-sample sandwich, too small with few units) and the cluster jackknife beside them. With fewer than 3 "
+           "units no standard error or interval is given.</p>",
+           _table(["parameter", "estimate", "SE (CR2)", "dof", "95 % interval", "SE (CR1)", "SE (jackknife)"], rows)]  # fmt: skip
+    if res.wheel_choice is not None and len(res.wheel_choice.candidates) > 1:
+        out.append(f"<p><b>The wheel model</b>: {_e(res.wheel_choice.reason)}. Each {res.unit} held out, (σ, ψ) and (σ, κ, ψ) fitted "
+                   "to the others (their own weights) and every held-out leg scored by eᵀQ⁻¹e/d (Q: the training units' per-metre "
+                   "covariance); κ — unequal left and right radius multipliers — is written only when the paired difference has "
+                   "a 95 % interval above 0.</p>")  # fmt: skip
+        pu = res.wheel_choice.per_unit
+        if pu is not None and len(pu):
+            rows = [[r.unit, r.legs, f"{r.loss_sigma_psi:.3g}", f"{r.loss_sigma_kappa_psi:.3g}"] for r in pu.itertuples()]
+            out.append(_details(f"the held-out loss per {res.unit} ({len(pu)})",
+                                _table([res.unit, "legs", "without κ", "with κ"], rows), open_=len(pu) <= MAX_TICKS))  # fmt: skip
     if res.multipliers:
-        out.append(_table(["diff_drive_controller parameter", "value"], [[k, f"{v:.6f}"] for k, v in res.multipliers.items()]))
+        out.append(_table(["diff_drive_controller parameter", "value"], [[k, f"{v:.6g}"] for k, v in res.multipliers.items()]))
         out.append(f'<p class="note">Track width {res.track_width:g} m ({_e(res.track_source)}).</p>')
     out.append(f"<p>RMS of the legs' errors with the nominal → corrected odometry (the legs it was fitted on): "
                f"e_x {cal.rms_before[0] * _MM:.2f} → {cal.rms_after[0] * _MM:.2f} mm, e_y {cal.rms_before[1] * _MM:.2f} → "
@@ -329,7 +397,34 @@ def _heldout_section(res) -> str:
             "of their class's mean error (what a correction can remove); the noise floor is what zero-mean legs would show; "
             f"the interval is the percentile interval of a bootstrap over the {res.unit}s.</p>"
             + _table(["component", "nominal", "corrected", "noise floor", "factor", "95 % interval"], rows)
-            + _verdicts(s, res.unit))  # fmt: skip
+            + _verdicts(s, res.unit) + _per_unit_tables(res))  # fmt: skip
+
+
+def _per_unit_tables(res) -> str:
+    """Before → after per session (a summary), per held-out unit and per class (folded when many)."""
+    from ..studies.calibration import class_label
+    from ..studies.wheel_choice import worse_after
+
+    out = []
+    def rows_of(tab, key, label=str):
+        return [[label(r[key]), int(r["legs"]), f"{r['before_theta'] * _MM:.2f} → {r['after_theta'] * _MM:.2f}" + (" worse" if r["worse_theta"] else ""),
+                 f"{r['before_position'] * _MM:.2f} → {r['after_position'] * _MM:.2f}" + (" worse" if r["worse_position"] else "")]
+                for _, r in tab.iterrows()]  # fmt: skip
+
+    head = ["heading (mrad)", "position (mm)"]
+    if res.heldout["session"].nunique() > 1:
+        ps = worse_after(res.heldout, "session")
+        out.append("<p>Per session (its held-out legs; the systematic error nominal → corrected):</p>"
+                   + _table(["session", "legs"] + head, rows_of(ps, "session")))  # fmt: skip
+    if res.per_unit is not None:
+        n = len(res.per_unit)
+        bad = int((res.per_unit["worse_theta"] | res.per_unit["worse_position"]).sum())
+        out.append(_details(f"per held-out {res.unit} ({n}; {bad} made worse in heading or position)",
+                            _table([res.unit, "legs"] + head, rows_of(res.per_unit, "unit")), open_=n <= MAX_TICKS))  # fmt: skip
+    if res.per_class is not None:
+        out.append(_details(f"per class of held-out legs ({len(res.per_class)})",
+                            _table(["class", "legs"] + head, rows_of(res.per_class, "class", class_label)), open_=True))  # fmt: skip
+    return "\n".join(out)
 
 
 def _verdicts(s, unit: str) -> str:
@@ -382,8 +477,10 @@ def _nees_section(res) -> str:
     rows = []
     for r in res.nees.itertuples():
         ci = f"{r.lo:.2f} … {r.hi:.2f}" if math.isfinite(r.lo) else "—"
+        det = getattr(r, "detectable", math.nan)
+        det = "none (∞)" if det == math.inf else _num(det, ".3g")
         rows.append([r.model, int(r.n), int(r.trials), f"{int(r.failed)} ({int(r.failed_trials)} units)", _num(r.anees, ".3g"), ci,
-                     _num(r.p_holm, ".2g"), r.verdict])  # fmt: skip
+                     _num(r.p_holm, ".2g"), det, r.verdict])  # fmt: skip
     cmp = res.comparison
     txt = ""
     if "difference" in cmp:
@@ -391,11 +488,16 @@ def _nees_section(res) -> str:
                f"{cmp['difference']:+.3g} per leg, 95 % interval {cmp['lo']:+.3g} … {cmp['hi']:+.3g}, p = {cmp['p']:.2g} "
                f"({cmp['clusters']} {res.unit}s as the clusters).</p>")  # fmt: skip
     chosen = f"<p><b>Written as MODEL.yaml: the {res.chosen} model</b> (a model with a valid Σ on every held-out leg over one without; of two, the higher held-out log score).</p>" if res.chosen else ""
+    if getattr(res, "refused", ""):
+        chosen = f"<p><b>No MODEL.yaml written</b>: {_e(res.refused)}.</p>"
     return ("<p>Each fold's models (fitted to the other units' legs, corrected by the fold's own correction) predict the "
             "held-out legs of the setup's groups: NEES rᵀΣ⁻¹r of r = e − µ at the leg's velocity and length; a leg where a model has no "
             "valid Σ is a failure of that model. The mean NEES is tested against 3 with the unit as the independent unit "
-            "(t with units − 1 degrees of freedom), Holm-adjusted over the models.</p>"
-            + _table(["model", "legs", "units", "no valid Σ", "ANEES", "95 % interval", "p (Holm)", "verdict"], rows) + txt + chosen)  # fmt: skip
+            "(CR2, t with Bell–McCaffrey degrees of freedom), Holm-adjusted over the models. 'rejectable above': the smallest "
+            "ANEES these units could reject at their spread; where none could, the verdict is 'untestable here', not "
+            "'not rejected'.</p>"
+            + _table(["model", "legs", "units", "no valid Σ", "ANEES", "95 % interval", "p (Holm)", "rejectable above", "verdict"], rows)
+            + txt + chosen)  # fmt: skip
 
 
 def _offsets_section(res) -> str:
@@ -419,11 +521,12 @@ def _offsets_section(res) -> str:
         else:
             body = r.body
         rows.append([f"{r.session}: {r.bag}" if b["session"].nunique() > 1 else r.bag, int(r.legs), clock, rate, body])
+    table = _table(["bag", "legs", "clock offset", "rate", "body in base_link (x, y, yaw)"], rows)
     return ("<p>The reference's clock offset per bag (at its first stamp; ± its jackknife precision) and rate, and the tracked "
             "body's pose in base_link (± its jackknife precision; a component the bag's motion does not determine is said). "
             "These hold by construction only as well as the motion fixes them: the calibration's position errors depend on "
             "the body offset through 2 sin(|Δθ|/2)·|δ| per leg.</p>"
-            + _table(["bag", "legs", "clock offset", "rate", "body in base_link (x, y, yaw)"], rows))  # fmt: skip
+            + _details(f"per bag ({len(rows)})", table, open_=len(rows) <= MAX_TICKS))  # fmt: skip
 
 
 def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, reimport: str | None = None) -> str:
@@ -433,7 +536,7 @@ def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, re
              f"<style>{_CSS}</style></head><body>",
              f"<h1>jou calibrate: {_e(setups)}</h1>",
              f"<p class='summary'>{_e(summary)}</p>",
-             "<p>" + "<br>".join(f"Odometry calibrated ({_e(s)}): {_e(c.why)}." for s, c in res.cl.odometry.items()) + "</p>"]  # fmt: skip
+             _odometry_notes(res)]
     parts.append("<h2>The parameters to paste</h2>")
     for name in sorted(texts):
         parts.append(f"<p><code>{_e(name)}</code></p><pre>{_e(texts[name])}</pre>")

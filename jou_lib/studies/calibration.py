@@ -716,16 +716,34 @@ def calibration_study(
                              per_class=per_class, refused=refused)  # fmt: skip
 
 
+#: At most this many units or classes are named in one line (the report's tables hold them all).
+MAX_NAMED = 8
+
+
+def class_label(cls: str) -> str:
+    """A class of :func:`_classes` for people: its group's velocities, or its direction and turn."""
+    parts = cls.split("|")
+    if parts[0] == "other":
+        return f"{parts[1]} {parts[2]}, no group"
+    return f"vx {float(parts[1]):+.2f}, vθ {float(parts[2]):+.2f}"
+
+
 def _worse_lines(per_unit: pd.DataFrame, per_class: pd.DataFrame, unit: str) -> list[str]:
-    """One line per kind (held-out unit, class) naming those the written correction made worse."""
+    """One line per kind (held-out unit, class) and component naming those the written correction
+    made worse (the first :data:`MAX_NAMED`, the worst first)."""
     out = []
-    for tab, key, what in ((per_unit, "unit", f"held-out {unit}"), (per_class, "class", "class of held-out legs")):
-        for comp, f, u in (("theta", 1e3, "mrad"), ("position", 1e3, "mm")):
+    for tab, key, what in ((per_unit, "unit", f"held-out {unit}s"), (per_class, "class", "classes of held-out legs")):
+        for comp, u in (("theta", "mrad"), ("position", "mm")):
             bad = tab[tab[f"worse_{comp}"]]
-            if len(bad):
-                name = "heading" if comp == "theta" else "position"
-                items = ", ".join(f"{r[key]} ({r[f'before_{comp}'] * f:.2f} -> {r[f'after_{comp}'] * f:.2f} {u})" for _, r in bad.iterrows())
-                out.append(f"the correction makes the {name} error worse on {len(bad)} {what}(s) of {len(tab)}: {items}")
+            if not len(bad):
+                continue
+            bad = bad.assign(_d=bad[f"after_{comp}"] - bad[f"before_{comp}"]).sort_values("_d", ascending=False)
+            label = (lambda k: class_label(k)) if key == "class" else str
+            items = [f"{label(r[key])} ({r[f'before_{comp}'] * 1e3:.2f} -> {r[f'after_{comp}'] * 1e3:.2f} {u})" for _, r in bad.head(MAX_NAMED).iterrows()]
+            more = f" and {len(bad) - MAX_NAMED} more (the report's tables)" if len(bad) > MAX_NAMED else ""
+            name = "heading" if comp == "theta" else "position"
+            out.append(f"the correction makes the held-out {name} error worse on {len(bad)} of {len(tab)} {what}: "
+                       + "; ".join(items) + more)  # fmt: skip
     return out
 
 
