@@ -253,7 +253,8 @@ def test_systematic_error_against_closed_forms():
     assert t.loc["theta", "before"] == pytest.approx(rms[2], rel=0.02)
     assert t.loc["position", "before"] == pytest.approx(math.hypot(rms[0], rms[1]), rel=0.02)
     floor = 0.002 * math.sqrt(K / (K * n))
-    assert t.loc["x", "floor"] == pytest.approx(floor, rel=0.1)
+    assert t.loc["x", "floor_independent"] == pytest.approx(floor, rel=0.1)
+    assert t.loc["x", "floor"] == pytest.approx(floor, rel=0.35)  # clustered by 8 units: a noisier estimate of the same
     assert t.loc["x", "after"] == pytest.approx(floor, rel=0.6)  # zero-mean classes: the statistic is its floor
     assert t.loc["theta", "lo"] <= t.loc["theta", "factor"] <= t.loc["theta", "hi"]
     two = systematic_error(before, after, cls, units % 2, n_boot=200)

@@ -168,3 +168,36 @@ def test_the_study_refuses_a_degenerate_fit_end_to_end(equal_wheels, monkeypatch
     assert res.chosen != "physical"
     assert any(x.startswith("the physical model is degenerate and is not written: its noise variance q_lat sits on 0") for x in res.limitations)
     assert res.chosen == "quadratic" or res.refused
+
+
+def test_the_noise_floor_is_clustered_by_unit():
+    """Zero-mean classes whose legs share a per-unit offset (τ) besides their own noise (σ): what the
+    RMS of class means shows on average is Σ_k n_k Var(ē_k)/N with Var(ē_k) = (Σ_u n_ku² τ² + n_k σ²)/n_k²
+    (closed form); the clustered floor estimates it, the independent one (√(K s²/N)) is far below."""
+    from jou_lib.studies.calibration import systematic_error
+
+    rng = np.random.default_rng(8)
+    K, G, tau, sigma = 3, 6, 0.004, 0.002
+    sizes = rng.integers(4, 12, (G, K))
+    cls = np.concatenate([np.full(sizes[g, k], k) for g in range(G) for k in range(K)])
+    units = np.concatenate([np.full(sizes[g, k], g) for g in range(G) for k in range(K)])
+    n_k = sizes.sum(axis=0)
+    N = n_k.sum()
+    truth = math.sqrt(np.sum(n_k * ((sizes**2).sum(axis=0) * tau**2 + n_k * sigma**2) / n_k**2) / N)
+    after2, floor2, ind2, cover = [], [], [], []
+    for _ in range(300):
+        off = rng.normal(0, tau, (G, K, 3))
+        after = off[units, cls] + rng.normal(0, sigma, (N, 3))
+        t = systematic_error(after + 0.01, after, cls, units, n_boot=0).set_index("component")
+        after2.append(t.loc["x", "after"] ** 2)
+        floor2.append(t.loc["x", "floor"] ** 2)
+        ind2.append(t.loc["x", "floor_independent"] ** 2)
+        cover.append(t.loc["x", "loo_lo"] <= t.loc["x", "loo_hi"])
+    assert math.sqrt(np.mean(after2)) == pytest.approx(truth, rel=0.1)  # the simulation itself
+    assert math.sqrt(np.mean(floor2)) == pytest.approx(truth, rel=0.15)
+    assert math.sqrt(np.mean(ind2)) < 0.7 * truth
+    assert all(cover)
+    # the leave-one-unit-out range, against a direct recomputation without each unit
+    lo_hi = [systematic_error(after[units != g] + 0.01, after[units != g], cls[units != g], units[units != g], n_boot=0)
+             .set_index("component").loc["theta", "factor"] for g in range(G)]  # fmt: skip
+    assert (t.loc["theta", "loo_lo"], t.loc["theta", "loo_hi"]) == pytest.approx((min(lo_hi), max(lo_hi)), rel=1e-12)

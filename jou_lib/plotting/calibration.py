@@ -388,15 +388,19 @@ def _heldout_section(res) -> str:
         u = "mrad" if r.component == "theta" else "mm"
         ci = f"{r.lo:.2f} … {r.hi:.2f}" if math.isfinite(r.lo) else "— (fewer than 3 units)"
         at_floor = " (at the noise floor: a lower bound)" if r.after <= 1.2 * r.floor else ""
-        rows.append([r.component, f"{r.before * f:.3f} {u}", f"{r.after * f:.3f} {u}", f"{r.floor * f:.3f} {u}",
-                     f"×{r.factor:.2f}{at_floor}", ci])  # fmt: skip
+        loo = f"{r.loo_lo:.2f} … {r.loo_hi:.2f}" if math.isfinite(getattr(r, "loo_lo", math.nan)) else "—"
+        rows.append([r.component, f"{r.before * f:.3f} {u}", f"{r.after * f:.3f} {u}",
+                     f"{r.floor * f:.3f} {u} ({getattr(r, 'floor_independent', math.nan) * f:.3f})",
+                     f"×{r.factor:.2f}{at_floor}", ci, loo])  # fmt: skip
     k = len(res.folds)
     how = "each held out in turn (leave one out)" if k == units else f"in {k} folds of units, each held out once"
     return (f"<p>{units} {res.unit}s, {how}: the correction fitted on the others and applied to the held-out legs "
             f"({int(s['legs'].iat[0])} legs in {int(s['classes'].iat[0])} classes). The systematic error is the RMS over the legs "
-            "of their class's mean error (what a correction can remove); the noise floor is what zero-mean legs would show; "
-            f"the interval is the percentile interval of a bootstrap over the {res.unit}s.</p>"
-            + _table(["component", "nominal", "corrected", "noise floor", "factor", "95 % interval"], rows)
+            f"of their class's mean error (what a correction can remove); the noise floor is what zero-mean legs would show, the "
+            f"legs of one {res.unit} correlated (in brackets: as if every leg were independent, smaller); the interval is the "
+            f"percentile interval of a bootstrap over the {res.unit}s, the range the factor with each {res.unit} left out.</p>"
+            + _table(["component", "nominal", "corrected", "noise floor (independent)", "factor", "95 % interval",
+                      f"one {res.unit} left out"], rows)
             + _verdicts(s, res.unit) + _per_unit_tables(res))  # fmt: skip
 
 

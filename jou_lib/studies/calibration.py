@@ -18,8 +18,9 @@ each judged on recordings the step did not see:
    leg's class (its velocity group, or for a leg outside the groups its direction and sense of turn):
    what a correction can remove, unlike the legs' scatter about their class mean. It is computed with
    the nominal and with the corrected odometry on the same held-out legs, with its **noise floor**
-   (what the class means of zero-mean legs would show: √(classes · s²/N), s² the pooled within-class
-   variance after the correction), and the factor by which it shrank with a percentile interval of a
+   (what the class means of zero-mean legs would show, the legs of a unit correlated: each class
+   mean's variance from its units' sums of deviations; √(classes · s²/N) if they were
+   independent), its range with each unit left out, and the factor by which it shrank with a percentile interval of a
    **cluster bootstrap** over the held-out units (each unit's legs resampled together).
 3. **The noise model after the correction.** The legs' errors with the corrected odometry, grouped
    (:func:`jou_lib.studies.heldout.pooled_groups`), give the remaining mean error and covariance per
@@ -144,7 +145,9 @@ def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], cl
         One row per component (``x``, ``y``, ``theta``, ``position``): ``before``, ``after`` (m or rad
         per leg), ``floor`` (the noise floor of the statistic), ``factor`` (before/after), ``lo``,
         ``hi`` (the bootstrap's percentile interval of the factor, NaN with fewer than 3 units),
-        ``units``, ``legs``, ``classes``.
+        ``loo_lo``, ``loo_hi`` (the smallest and largest factor with one unit's legs left out in
+        turn), ``floor_independent`` (the floor as if the legs were independent), ``units``,
+        ``legs``, ``classes``.
     """
     before, after = np.asarray(before, float), np.asarray(after, float)
     cls_names, cls_idx = np.unique(np.asarray(classes).astype(str), return_inverse=True)
@@ -158,8 +161,11 @@ def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], cl
     dof = max(N - K, 1)
     s2 = (dev**2).sum(axis=0) / dof
     used_k = int(np.sum(n_k > 0))
-    floor = np.sqrt(used_k * s2 / max(N, 1))
-    floor_p = float(np.sqrt(used_k * (s2[0] + s2[1]) / max(N, 1)))
+    floor_ind = np.sqrt(used_k * s2 / max(N, 1))
+    floor = _clustered_floor(dev, cls_idx, unit_idx, K, G, s2)
+    floor_p = float(np.hypot(floor[0], floor[1]))
+    floor_ind_p = float(np.sqrt(used_k * (s2[0] + s2[1]) / max(N, 1)))
+    loo = _leave_unit_out_factors(before, after, cls_idx, unit_idx, K, G)
     lo = np.full(4, np.nan)
     hi = np.full(4, np.nan)
     if G >= 3 and n_boot > 0:
@@ -187,10 +193,50 @@ def systematic_error(before: NDArray[np.float64], after: NDArray[np.float64], cl
         bv = b_c[k] if k < 3 else b_p
         av = a_c[k] if k < 3 else a_p
         fl = floor[k] if k < 3 else floor_p
-        rows.append({"component": name, "before": float(bv), "after": float(av), "floor": float(fl),
+        fi = floor_ind[k] if k < 3 else floor_ind_p
+        rows.append({"component": name, "before": float(bv), "after": float(av), "floor": float(fl), "floor_independent": float(fi),
                      "factor": float(bv / av) if av > 0 else math.inf, "lo": float(lo[k]), "hi": float(hi[k]),
+                     "loo_lo": float(np.min(loo[:, k])) if len(loo) else math.nan,
+                     "loo_hi": float(np.max(loo[:, k])) if len(loo) else math.nan,
                      "units": G, "legs": N, "classes": used_k})  # fmt: skip
     return pd.DataFrame(rows)
+
+
+def _clustered_floor(dev: NDArray[np.float64], cls_idx: NDArray[np.int64], unit_idx: NDArray[np.int64], K: int, G: int,
+                     s2: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
+    """The noise floor with the legs of a unit correlated: for zero-mean classes ``E[Σ_k n_k ē_k²]/N =
+    Σ_k n_k Var(ē_k)/N``, each class mean's variance from its units' sums of deviations ``S_ku``
+    (the CR2 estimate of a mean, ``Σ_u S_ku²/(1 − n_ku/n_k)/n_k²``); a class driven in one unit alone
+    cannot tell its mean from that unit's effect and takes the independent ``s²/n_k``. (3,)."""
+    cell = unit_idx * K + cls_idx
+    n_uk = np.bincount(cell, minlength=G * K).reshape(G, K).astype(float)
+    n_k = n_uk.sum(axis=0)
+    units_k = (n_uk > 0).sum(axis=0)
+    N = max(float(n_k.sum()), 1.0)
+    out = np.zeros(3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(n_k > 0, n_uk / np.maximum(n_k, 1.0), 0.0)
+        for c in range(3):
+            S = np.bincount(cell, weights=dev[:, c], minlength=G * K).reshape(G, K)
+            v = np.where(frac < 1, S**2 / np.maximum(1 - frac, 1e-300), 0.0).sum(axis=0) / np.maximum(n_k, 1.0) ** 2
+            v = np.where(units_k >= 2, v, s2[c] / np.maximum(n_k, 1.0))
+            out[c] = math.sqrt(float(np.sum(n_k * v)) / N)
+    return out
+
+
+def _leave_unit_out_factors(before, after, cls_idx, unit_idx, K: int, G: int) -> NDArray[np.float64]:
+    """The factor before/after (x, y, θ, position) with each unit's held-out legs left out in turn (G, 4);
+    empty with fewer than 3 units."""
+    if G < 3:
+        return np.zeros((0, 4))
+    rows = []
+    for g in range(G):
+        keep = unit_idx != g
+        b_c, b_p = _class_means_stat(before[keep], cls_idx[keep], K)
+        a_c, a_p = _class_means_stat(after[keep], cls_idx[keep], K)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rows.append(np.append(b_c / a_c, b_p / a_p))
+    return np.array(rows)
 
 
 def corrected_legs(cl: CalibrationLegs, correction: WheelCorrection, rows: NDArray[np.int64] | None = None,
