@@ -115,7 +115,7 @@ def test_two_units_print_and_write_no_standard_error(tmp_path):
 
     bags, setup = _robot(tmp_path, (0.992, 1.006), 2)
     c = calibrate(setup, [bags], tmp_path / "out", jobs=1, n_boot=100, figures=False)
-    assert "±" not in c.summary and "(no SE with 2 bags)" in c.summary
+    assert "±" not in c.summary and "(no SE with 2 bags)" in c.summary and "no heading drift (not testable on 2 bags)" in c.summary
     inf = c.result.inference
     assert inf["se"].isna().all() and inf["lo"].isna().all()
     doc = yaml.safe_load((tmp_path / "out" / "calibration.yaml").read_text())

@@ -78,12 +78,13 @@ _C = ("x", "y", "theta")
 
 
 def unit_labels(legs: pd.DataFrame, unit: str) -> NDArray:
-    """Each leg's independent unit: its session, or its bag (``session/bag`` with several sessions)."""
+    """Each leg's independent unit: its session, or its bag (``session/bag`` when a bag's name recurs in
+    several sessions)."""
     if unit not in UNITS:
         raise JouError("--heldout", f"must be one of {', '.join(UNITS)}, got {unit!r}")
     if unit == "session":
         return legs["session"].astype(str).to_numpy()
-    several = legs["session"].nunique() > 1
+    several = bool(len(legs)) and int(legs.groupby("bag")["session"].nunique().max()) > 1
     return np.array([f"{s}/{b}" if several else str(b) for s, b in zip(legs["session"], legs["bag"])])
 
 
@@ -732,8 +733,9 @@ def calibration_study(
     if chosen is None and bad:
         refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
     if untested:
-        limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx that no other {unit} drove: no model "
-                           "fitted without them can predict them, and every model fails there (counted in the held-out verdicts)")  # fmt: skip
+        limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx where the other {unit}s give no group "
+                           "(they did not drive it, or too few legs to make one): no model fitted without them can predict them, "
+                           "and every model fails there (counted in the held-out verdicts)")  # fmt: skip
     # --- what the data cannot tell
     limitations += _coverage(cl, corr, fm_all, G, unit, velocity)
     if 2 <= G < 3:

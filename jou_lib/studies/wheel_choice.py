@@ -170,10 +170,10 @@ def choose_wheel_model(fits: Sequence[dict], test_units: Sequence[NDArray], cand
     better = [u for u, a, b in zip(order, per_unit[f"loss_{simple}"], per_unit[f"loss_{full}"]) if b < a]
     if math.isfinite(t["lo"]) and t["lo"] > 0:
         why = (f"the heading drift κ lowers the held-out loss by {t['mean']:.3g} per leg (95 % interval {t['lo']:.3g} … "
-               f"{t['hi']:.3g}, {G} units; better on {len(better)} of {G}): written")  # fmt: skip
+               f"{t['hi']:.3g}, {G} units; lower with κ on {len(better)} of {G}): written")  # fmt: skip
         return WheelChoice(candidates[full], candidates, per_unit, t, why)
     why = (f"the heading drift κ is not supported held out: loss change {t['mean']:+.3g} per leg (95 % interval "
-           f"{t['lo']:+.3g} … {t['hi']:+.3g}, {G} units; better on {len(better)} of {G}): not written (equal radius multipliers)")  # fmt: skip
+           f"{t['lo']:+.3g} … {t['hi']:+.3g}, {G} units; lower with κ on {len(better)} of {G}): not written (equal radius multipliers)")  # fmt: skip
     return WheelChoice(candidates[simple], candidates, per_unit, t, why)
 
 

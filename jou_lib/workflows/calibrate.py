@@ -105,7 +105,8 @@ def _estimates(res) -> list[str]:
                                                   ("heading_scale", "heading scale", 1, ".4f", ""))):  # fmt: skip
         if not cal.free[k]:
             if name == "heading_per_m" and res.wheel_choice is not None and len(res.wheel_choice.candidates) > 1:
-                out.append("no heading drift (not supported held out)")
+                tested = bool(res.wheel_choice.test)
+                out.append("no heading drift (" + ("not supported held out" if tested else f"not testable on {len(res.units)} {res.unit}s") + ")")
             continue
         v = getattr(cal.correction, name) * f
         se = float(inf.loc[name, "se"]) if inf is not None else math.nan
