@@ -201,3 +201,20 @@ def test_the_noise_floor_is_clustered_by_unit():
     lo_hi = [systematic_error(after[units != g] + 0.01, after[units != g], cls[units != g], units[units != g], n_boot=0)
              .set_index("component").loc["theta", "factor"] for g in range(G)]  # fmt: skip
     assert (t.loc["theta", "loo_lo"], t.loc["theta", "loo_hi"]) == pytest.approx((min(lo_hi), max(lo_hi)), rel=1e-12)
+
+
+def test_the_pasted_parameter_files_hold_six_significant_digits(equal_wheels):
+    c, out = equal_wheels
+
+    def floats(x):
+        if isinstance(x, dict):
+            return [f for v in x.values() for f in floats(v)]
+        if isinstance(x, list):
+            return [f for v in x for f in floats(v)]
+        return [x] if isinstance(x, float) else []
+
+    for name in ("diff_drive_controller.ros1.yaml", "diff_drive_controller.ros2.yaml", "robot_localization.ros2.yaml", "calibration.yaml"):
+        values = floats(yaml.safe_load((out / name).read_text()))
+        assert (values or name.startswith("robot_localization")) and all(v == float(f"{v:.6g}") for v in values), name
+    head = (out / "diff_drive_controller.ros1.yaml").read_text()
+    assert "no heading drift: equal radius multipliers" in head and "heading drift +0.0000" not in head

@@ -88,6 +88,17 @@ def _f(x) -> float | None:
     return float(f"{x:.{DIGITS}g}") if math.isfinite(x) else None
 
 
+def _rounded(doc):
+    """A parameter document with every float at :data:`DIGITS` significant digits (lists and maps too)."""
+    if isinstance(doc, dict):
+        return {k: _rounded(v) for k, v in doc.items()}
+    if isinstance(doc, (list, tuple)):
+        return type(doc)(_rounded(v) for v in doc)
+    if isinstance(doc, float) and math.isfinite(doc):
+        return float(f"{doc:.{DIGITS}g}")
+    return doc
+
+
 def odometry_notes(res) -> list[tuple[str, list[str]]]:
     """Each distinct sentence about the odometry calibrated, once, with the sessions it applies to."""
     out: dict[str, list[str]] = {}
@@ -138,10 +149,12 @@ def _param_texts(res, setup) -> dict[str, str]:
     mult = res.multipliers or {}
     choice = next(iter(res.cl.odometry.values()))
     vx, rate = _nominal(res) if model is not None else (0.5, 50.0)
+    c = res.calibration.correction
+    drift = (f"heading drift {c.heading_per_m * 1e3:+.4f} mrad/m" if res.calibration.free[1] else
+             "no heading drift: equal radius multipliers")  # fmt: skip
     head_mult = [f"jou calibrate: the wheel odometry {choice.topic}'s multipliers relative to the parameters it was recorded with",
-                 f"(scale {res.calibration.correction.scale:.6f}, heading drift {res.calibration.correction.heading_per_m * 1e3:+.4f} mrad/m, "
-                 f"heading scale {res.calibration.correction.heading_scale:.6f}; {res.calibration.n_clusters} {res.unit}s, see calibration.yaml):",
-                 "if the controller already had multipliers, multiply them by these."]  # fmt: skip
+                 f"(scale {c.scale:.6f}, {drift}, heading scale {c.heading_scale:.6f}; {res.calibration.n_clusters} {res.unit}s, "
+                 "see calibration.yaml):", "if the controller already had multipliers, multiply them by these."]  # fmt: skip
     if not mult:
         head_mult.append("No radius multipliers: " + ("no nominal track width (--track-width)" if res.track_width is None else
                                                         "the motion did not determine them") + ".")  # fmt: skip
@@ -162,11 +175,11 @@ def _param_texts(res, setup) -> dict[str, str]:
             doc[node]["ros__parameters"] = merged
         else:
             doc[node] = merged
-        out[f"diff_drive_controller.ros{ros}.yaml"] = node_params_text(doc, head_mult + [""] + header)
+        out[f"diff_drive_controller.ros{ros}.yaml"] = node_params_text(_rounded(doc), head_mult + [""] + header)
         if model is not None:
             doc, header = node_parameter_file("robot_localization", model, ros=ros, setup=setup, vx=vx, rate=rate,
                                               topic=choice.topic, source=f"MODEL.yaml ({res.chosen})")  # fmt: skip
-            out[f"robot_localization.ros{ros}.yaml"] = node_params_text(doc, header)
+            out[f"robot_localization.ros{ros}.yaml"] = node_params_text(_rounded(doc), header)
     return out
 
 
