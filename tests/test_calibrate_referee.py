@@ -155,15 +155,16 @@ def test_the_study_refuses_a_degenerate_fit_end_to_end(equal_wheels, monkeypatch
     """calibration_study itself: with the physical fit forced onto q_lat = 0 the study writes the other
     model or none, never the degenerate one, and says so among its limitations."""
     from jou_lib.studies import calibration as C
+    from jou_lib.studies import calibration_models as CM
 
     res0 = equal_wheels[0].result
-    real = C.fit_physical_model_common
+    real = CM.fit_physical_model_common
 
     def flat(groups, turn_bias):
         fit = real(groups, turn_bias)
         return replace(fit, params=replace(fit.params, q_lat=0.0))
 
-    monkeypatch.setattr(C, "fit_physical_model_common", flat)
+    monkeypatch.setattr(CM, "fit_physical_model_common", flat)
     res = C.calibration_study(res0.cl, n_boot=50, jobs=1)
     assert res.chosen != "physical"
     assert any(x.startswith("the physical model is degenerate and is not written: its noise variance q_lat sits on 0") for x in res.limitations)
