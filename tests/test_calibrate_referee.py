@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -219,3 +220,26 @@ def test_the_pasted_parameter_files_hold_six_significant_digits(equal_wheels):
         assert (values or name.startswith("robot_localization")) and all(v == float(f"{v:.6g}") for v in values), name
     head = (out / "diff_drive_controller.ros1.yaml").read_text()
     assert "no heading drift: equal radius multipliers" in head and "heading drift +0.0000" not in head
+
+
+def test_units_and_classes_the_correction_makes_worse_are_named():
+    """Held-out legs built by hand: unit c's heading class mean grows from 1 to 4 mrad, the others shrink;
+    the class 'straight' grows as a whole. worse_after computes each unit's RMS of its class means (closed
+    form here) and the limitation lines name exactly those."""
+    from jou_lib.studies.calibration import _worse_lines
+    from jou_lib.studies.wheel_choice import worse_after
+
+    rows = []
+    for unit, (b_turn, a_turn, b_str, a_str) in {"a": (10, 2, 1, 2), "b": (12, 3, 1, 2), "c": (1, 4, 1, 2)}.items():
+        for cls, b, a in (("wheels|0.3|0.6", b_turn, a_turn), ("wheels|0.3|0", b_str, a_str)):
+            for _ in range(4):
+                rows.append({"unit": unit, "class": cls, "before_x": 0.0, "before_y": 0.0, "before_theta": b * 1e-3,
+                             "after_x": 0.0, "after_y": 0.0, "after_theta": a * 1e-3})  # fmt: skip
+    h = pd.DataFrame(rows)
+    pu, pc = worse_after(h, "unit"), worse_after(h, "class")
+    assert pu.set_index("unit").loc["a", "before_theta"] == pytest.approx(math.sqrt((10**2 + 1) / 2) * 1e-3)
+    assert pu[pu.worse_theta].unit.tolist() == ["c"]
+    assert pc[pc.worse_theta]["class"].tolist() == ["wheels|0.3|0"]
+    lines = _worse_lines(pu, pc, "bag")
+    assert any(x.startswith("the correction makes the held-out heading error worse on 1 of 3 held-out bags: c (") for x in lines)
+    assert any("1 of 2 classes of held-out legs: vx +0.30, vθ +0.00 (1.00 -> 2.00 mrad)" in x for x in lines)
