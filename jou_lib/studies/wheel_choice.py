@@ -12,8 +12,8 @@ Two questions :func:`jou_lib.studies.calibration.calibration_study` asks of the 
 * **(σ, ψ) or (σ, κ, ψ)** (:func:`choose_wheel_model`). κ (a heading drift per metre: unequal left
   and right wheels, the left/right split of the radius multipliers) is written only when the
   held-out units support it: each unit (fold) held out in turn, both models fitted to the other
-  units (their own weights), and each held-out leg scored by its squared error whitened by the
-  training units' per-metre covariance. κ is chosen when the paired per-leg loss difference (without
+  units (weights from the training units' residuals alone), and each held-out leg scored by its
+  squared error whitened by the training units' per-metre covariance. κ is chosen when the paired per-leg loss difference (without
   κ − with κ), the unit as the cluster (CR2, Bell–McCaffrey), has a 95 % interval above 0; else the
   simpler model, with equal radius multipliers, is written. With fewer than three units there is no
   test and κ is not written.
@@ -122,26 +122,31 @@ class WheelChoice:
 
 def fold_fits(wl: WheelLegs, units: NDArray, train: NDArray[np.int64], test: NDArray[np.int64], candidates: dict,
               start: dict, track_width: float | None) -> dict:  # fmt: skip
-    """One fold: each candidate fitted to the training legs alone (its own weights: two passes from
-    ``start``, the pooled fit of that candidate) and its held-out legs' errors and loss.
+    """One fold: each candidate fitted to the training legs alone and its held-out legs' errors and loss.
+
+    The weights are the training legs' own: their per-metre residual covariance Q at the fullest
+    candidate's pooled estimate (``start``; within a few standard errors of the fold's optimum, so one
+    feasible-GLS pass from there), never the held-out legs'. Each candidate is then refitted from its
+    own pooled estimate by Gauss–Newton with those weights.
 
     Returns name → ``{"correction", "q_per_m", "errors" (test legs, 3), "loss" (test legs,)}``; the
-    loss of every candidate is ``eᵀQ⁻¹e/d`` with the per-metre covariance Q of the *first*
-    candidate's training fit, so the candidates are scored by one metric the held-out legs did not set.
+    loss of every candidate is ``eᵀQ⁻¹e/d`` with that one Q, so the candidates are scored by one
+    metric the held-out legs did not set.
     """
-    out = {}
     tr = wl.subset(train)
     te = wl.subset(test)
+    full = list(candidates)[-1]
+    c0 = start[full]
+    e0 = tr.errors((c0.scale, c0.heading_per_m, c0.heading_scale), track_width) / np.sqrt(tr.distance)[:, None]
+    Q = e0.T @ e0 / max(len(e0) - len(candidates[full]), 1)
+    W = np.linalg.inv(Q + 1e-18 * np.eye(3))
+    out = {}
     for name, fit in candidates.items():
-        cal = fit_wheel_correction(tr, None, units[train], track_width=track_width, fit=fit, start=start[name],
+        cal = fit_wheel_correction(tr, None, units[train], track_width=track_width, fit=fit, start=start[name], q_per_m=Q,
                                    standard_errors=False)  # fmt: skip
         e, _, _ = te.corrected(cal.correction)
-        out[name] = {"correction": cal.correction, "q_per_m": cal.q_per_m, "errors": e}
-    first = next(iter(out.values()))
-    W = np.linalg.inv(np.asarray(first["q_per_m"], float) + 1e-18 * np.eye(3))
-    for v in out.values():
-        e = v["errors"]
-        v["loss"] = np.einsum("li,ij,lj->l", e, W, e) / te.distance
+        out[name] = {"correction": cal.correction, "q_per_m": Q, "errors": e,
+                     "loss": np.einsum("li,ij,lj->l", e, W, e) / te.distance}  # fmt: skip
     return out
 
 
