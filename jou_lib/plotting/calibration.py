@@ -488,9 +488,10 @@ def _nees_section(res) -> str:
     cmp = res.comparison
     txt = ""
     if "difference" in cmp:
+        test = (f"95 % interval {cmp['lo']:+.3g} … {cmp['hi']:+.3g}, p = {cmp['p']:.2g}" if math.isfinite(cmp["lo"]) else
+                "no interval or test with fewer than 3 units")  # fmt: skip
         txt = (f"<p>Paired log score (physical − quadratic) over the {cmp['legs']} held-out legs where both have a valid Σ: "
-               f"{cmp['difference']:+.3g} per leg, 95 % interval {cmp['lo']:+.3g} … {cmp['hi']:+.3g}, p = {cmp['p']:.2g} "
-               f"({cmp['clusters']} {res.unit}s as the clusters).</p>")  # fmt: skip
+               f"{cmp['difference']:+.3g} per leg, {test} ({cmp['clusters']} {res.unit}s as the clusters).</p>")  # fmt: skip
     chosen = f"<p><b>Written as MODEL.yaml: the {res.chosen} model</b> (a model with a valid Σ on every held-out leg over one without; of two, the higher held-out log score).</p>" if res.chosen else ""
     if getattr(res, "refused", ""):
         chosen = f"<p><b>No MODEL.yaml written</b>: {_e(res.refused)}.</p>"
