@@ -111,7 +111,8 @@ def test_the_files_are_written_and_say_what_they_hold(calibrated, robot):
                             "robot_localization.ros1.yaml", "robot_localization.ros2.yaml", "MODEL.yaml", "legs.csv"])  # fmt: skip
     doc = yaml.safe_load((out / "calibration.yaml").read_text())
     assert doc["units"] == {"kind": "bag", "count": 6}
-    assert doc["multipliers"]["wheel_separation_multiplier"] == pytest.approx(calibrated.result.multipliers["wheel_separation_multiplier"])
+    # the numbers people paste: 6 significant digits
+    assert doc["multipliers"]["wheel_separation_multiplier"] == float(f"{calibrated.result.multipliers['wheel_separation_multiplier']:.6g}")
     # the corrected wheels for a re-import: r' = c r, b' = c_b b
     assert doc["wheels"]["radii"] == pytest.approx([0.05 * C_L, 0.05 * C_R], abs=3e-4)
     assert doc["wheels"]["track"] == pytest.approx(B * C_B, abs=3e-3)
@@ -252,7 +253,8 @@ def test_systematic_error_against_closed_forms():
     assert t.loc["theta", "before"] == pytest.approx(rms[2], rel=0.02)
     assert t.loc["position", "before"] == pytest.approx(math.hypot(rms[0], rms[1]), rel=0.02)
     floor = 0.002 * math.sqrt(K / (K * n))
-    assert t.loc["x", "floor"] == pytest.approx(floor, rel=0.1)
+    assert t.loc["x", "floor_independent"] == pytest.approx(floor, rel=0.1)
+    assert t.loc["x", "floor"] == pytest.approx(floor, rel=0.35)  # clustered by 8 units: a noisier estimate of the same
     assert t.loc["x", "after"] == pytest.approx(floor, rel=0.6)  # zero-mean classes: the statistic is its floor
     assert t.loc["theta", "lo"] <= t.loc["theta", "factor"] <= t.loc["theta", "hi"]
     two = systematic_error(before, after, cls, units % 2, n_boot=200)
