@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..models.kinematics import PARAMETERS, WheelCalibration, WheelCorrection, WheelLegs, fit_wheel_correction
+from ..models.kinematics import PARAMETERS, WheelCalibration, WheelLegs, fit_wheel_correction
 from .clustered import MIN_CLUSTERS, clustered_mean_test, cr2_regression
 
 __all__ = ["WITHOUT_DRIFT", "wheel_inference", "WheelChoice", "fold_fits", "choose_wheel_model"]
