@@ -267,7 +267,9 @@ def test_frames_reexpress_every_leg_of_a_fold_fitted_and_held_out():
     for fold, ref in (("t0", clean), ("t1", turned), ("t3", turned)):
         a = undone.residuals[undone.residuals.fold == fold][cols].to_numpy()
         b = ref.residuals[ref.residuals.fold == fold][cols].to_numpy()
-        np.testing.assert_allclose(a, b, atol=1e-12)
+        # the fold's model is refitted by an iterative solver on inputs equal to round-off: the residuals
+        # agree to its tolerance (1e-11 m here, 3e-7 relative), far below the turn's 1e-3 m checked below
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     a = turned.residuals[turned.residuals.fold == "t0"]["r_y"].to_numpy()
     assert np.abs(a - clean.residuals[clean.residuals.fold == "t0"]["r_y"].to_numpy()).max() > 1e-3  # the turn shows
     with pytest.raises(ValueError, match="fit_tracks"):

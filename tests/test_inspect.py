@@ -126,11 +126,19 @@ def test_the_plaza_draft_gives_the_hand_written_legs_where_the_motion_fixes_the_
     ones (which do not cover every leg), and body_in_base is auto where the hand-written setup states
     0 (the RTK pose is the mower's own): Plaza1's legs are the hand-written ones; Plaza2 (no turn that
     fixes the body's x) keeps the legs that do not turn and says why the others are skipped. With the
-    hand-written bins and body offset the legs are identical."""
+    hand-written bins and body offset the legs are identical. As one session (the folder, the default)
+    the two bags' body yaws disagree and both are named."""
     draft, _ = _draft(tmp_path, PLAZA)
     differ = _differing(draft, SETUPS / "plaza_mower.yaml")
     assert differ == {"name", "reference.body_in_base", "groups.vx_edges", "groups.vtheta_edges"}
-    a = extract_legs([str(PLAZA)], setup=load_setup(draft), jobs=1)
+    # as drafted, the folder is one session: the two bags' own body yaws disagree (0.3 deg, 4 sigma), and
+    # both are named (which one is off, two bags cannot tell)
+    pooled = extract_legs([str(PLAZA)], setup=load_setup(draft), jobs=1)
+    named = [n for n in pooled.attrs["notes"] if "its own body yaw differs from the other bags'" in n]
+    assert {n.split(": ")[1] for n in named} == {"Plaza1.bag", "Plaza2.bag"}, named
+    alone = tmp_path / "alone.yaml"  # each bag on its own: the per-bag estimates
+    alone.write_text(Path(draft).read_text() + "session: {by: bag}\n")
+    a = extract_legs([str(PLAZA)], setup=load_setup(alone), jobs=1)
     b = _legs([PLAZA], SETUPS / "plaza_mower.yaml")
     drafted, hand = set(zip(a["bag"], a["leg"])), set(zip(b["bag"], b["leg"]))
     assert {k for k in hand if k[0] == "Plaza1.bag"} <= drafted

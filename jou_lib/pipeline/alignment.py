@@ -380,6 +380,10 @@ def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, se
         if own[b] is None or not own[b].sd_yaw <= BODY_MAX_SD_YAW:
             notes.append(f"{where}: {b}: its own motion does not fix the body's yaw: it takes the session's")
             own.pop(b)
+    for b, o in own.items():
+        lent = [c for c in ("x", "y") if c not in undetermined and not (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= BODY_MAX_SD_M)]
+        if lent:
+            notes.append(f"{where}: {b}: its own motion does not fix the body's {' and '.join(lent)}: it takes the session's")
     for c, k, unit in (("yaw", np.degrees(1.0), "deg"), ("x", 1e3, "mm"), ("y", 1e3, "mm")):
         fixed = [b for b, o in own.items() if c == "yaw" or (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= BODY_MAX_SD_M)]
         value = np.array([getattr(own[b], c) for b in fixed])
