@@ -189,7 +189,7 @@ def _cmd_extract(args: argparse.Namespace) -> str:
     bags = [e.bag for bl in lists for e in bl.entries]
     ref_files = [setup.reference.file_for(b) for b in bags] if getattr(setup.reference, "file", None) is not None else []
     _outputs(args.out, inputs=[*args.baglists, *bags, *ref_files])  # a TUM reference beside a bag is an input too
-    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs)
+    legs = extract_legs(args.baglists, progress=None, salvage=args.salvage, setup=setup, jobs=args.jobs, scheduler=args.scheduler)
     for note in legs.attrs.get("notes", []):
         _note(f"jou extract: {note}")
     write_legs(legs, args.out)
@@ -354,7 +354,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> str:
     if args.track_width is not None:
         _finite("--track-width", args.track_width, low=0.0, low_open=True)
     res = calibrate(args.setup_file, args.inputs, args.out, heldout=args.heldout, jobs=args.jobs, track_width=args.track_width,
-                    odometry=args.odometry, progress=None, salvage=args.salvage)  # fmt: skip
+                    odometry=args.odometry, progress=None, salvage=args.salvage, scheduler=args.scheduler)  # fmt: skip
     for line in res.result.limitations:
         _note(f"jou calibrate: note: {line}")
     return res.summary
@@ -528,6 +528,12 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     setup_opts(k)
 
 
+def _add_scheduler(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scheduler", metavar="ADDRESS", help="read the bags on a Dask distributed cluster: its scheduler's address "
+                                                           "(tcp://host:8786), or local:N for N local workers; the output is "
+                                                           "that of --jobs (needs dask.distributed)")  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jou", description="Odometry uncertainty from ROS bags and a reference tracker (see README)."
@@ -540,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="*", metavar="BAG|BAGLIST|FOLDER", help="the recordings; each input is a session (a folder: its baglists, else its bags)")
     p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (index.html, calibration.yaml, the ROS parameters, MODEL.yaml, legs.csv)")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes reading bags (default: all CPUs); the output does not depend on it")
+    _add_scheduler(p)
     p.add_argument("--track-width", type=float, metavar="M", help="the odometry's nominal track width in m (default: the setup's wheels.track)")
     p.add_argument("--heldout", choices=("bag", "session"), default="bag", help="the independent unit, clustered and held out in turn (default bag)")
     p.add_argument("--odometry", choices=("auto", "raw", "filtered"), default="auto",
@@ -587,6 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="LEGS.csv")
     p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk, listing what was lost")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes, one bag each (default: all CPUs); the output does not depend on it")
+    _add_scheduler(p)
     p.set_defaults(func=_cmd_extract)
     _add_setup(p, "topics, reference, leg and grouping rules")
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import JouError
 
-__all__ = ["bag_results", "default_jobs"]
+__all__ = ["bag_results", "dask_results", "default_jobs"]
 
 #: The worker's record of the bags it starts: ``_STARTED[i]`` is the pid of the worker that took bag i.
 _STARTED = None
@@ -119,14 +119,20 @@ def default_jobs() -> int:
 
 @contextmanager
 def bag_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], jobs: int | None = 1, *,
-                progress: bool = False, salvage: bool = False) -> Iterator[Iterator]:  # fmt: skip
+                progress: bool = False, salvage: bool = False, scheduler: str | None = None) -> Iterator[Iterator]:  # fmt: skip
     """``task(*args[i])`` for every bag ``bags[i]``, as an iterator of results in input order.
 
     ``jobs``: worker processes (None: :func:`default_jobs`; at most one per bag; 1: this process).
     ``progress``: a progress bar over the bags on stderr. ``salvage``: the workers write salvaged bags
     in a temporary folder of this process, removed at the end. Leaving the ``with`` block by an
-    exception (an error, a signal) kills the workers at once; they hold no output.
+    exception (an error, a signal) kills the workers at once; they hold no output. ``scheduler``: a
+    Dask distributed scheduler's address, or ``local:N`` for a local cluster of N worker processes,
+    instead of ``jobs`` (:func:`dask_results`).
     """
+    if scheduler is not None:
+        with dask_results(task, args, bags, scheduler, progress=progress) as results:
+            yield results
+        return
     bags = list(bags)
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
@@ -172,3 +178,87 @@ def bag_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], job
             pool.shutdown(wait=True)  # not cancel_futures (see above): once the workers are gone, the pool marks them broken
         if tmp_root is not None:
             shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+# --- past one machine: Dask distributed -----------------------------------------------------------
+
+#: Seconds to reach a scheduler before giving up.
+SCHEDULER_TIMEOUT_S = 10.0
+
+
+def _dask_client(address: str, owned: list):
+    """A client of the scheduler at ``address``, or of a local cluster (``local:N``, appended to ``owned``
+    as soon as it exists: a signal while it starts is held back until then, so it is always closed)."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise JouError("--scheduler", "needs dask.distributed (pip install 'dask[distributed]'; environment.txt pins it); "
+                                      "--jobs N runs on this machine without it") from None  # fmt: skip
+    import logging
+
+    if address.startswith("local:"):
+        n = address[6:]
+        if not n.isdigit() or int(n) < 1:
+            raise JouError("--scheduler", f"local:N needs a number of workers >= 1, got {address!r}")
+        from ..io.common import deferred_interrupts
+
+        with deferred_interrupts():  # a half-started cluster cannot be closed (distributed asserts at exit)
+            owned.append(LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True, dashboard_address=None,
+                                      silence_logs=logging.ERROR))  # fmt: skip
+        return Client(owned[-1])
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise JouError(address, f"cannot reach the Dask scheduler there ({type(err).__name__}: "
+                                f"{str(err).splitlines()[0] if str(err) else 'no answer'}); nothing written")  # fmt: skip
+
+
+def _dask_call(task: Callable, args: tuple):
+    """The per-bag function on a Dask worker: its result, or the JouError it raised (returned)."""
+    from ..io.bags import fast
+
+    fast.FAST_THREADS = 1  # a worker process per core: one reading thread each
+    try:
+        return task(*args)
+    except JouError as err:
+        return err
+
+
+@contextmanager
+def dask_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], scheduler: str, *,
+                 progress: bool = False) -> Iterator[Iterator]:  # fmt: skip
+    """:func:`bag_results` on a Dask distributed cluster: the same per-bag function, the results in input
+    order (each released once taken: the client holds no more than the bags not yet taken). The workers
+    read the bags where they are (paths as given: a worker without access to one returns the error
+    naming it). A worker that dies with a bag is one error naming the bag; leaving the block (an error,
+    a signal) cancels every task and closes the client (and a local cluster)."""
+    client, owned, futures = None, [], []
+    try:
+        client = _dask_client(scheduler, owned)
+        futures = client.map(_dask_call, [task] * len(args), list(args), pure=False)
+        results = _dask_in_order(futures, list(bags))
+        if progress:
+            from tqdm import tqdm
+
+            results = tqdm(results, total=len(args), desc="bags", unit="bag")
+        yield results
+    finally:
+        try:
+            if client is not None:
+                client.cancel([f for f in futures if f is not None])
+                client.close()
+        finally:
+            for c in owned:
+                c.close()
+
+
+def _dask_in_order(futures: list, bags: list[Path]):
+    from dask.distributed import KilledWorker
+
+    for k, (f, bag) in enumerate(zip(futures, bags)):
+        try:
+            res = f.result()
+        except KilledWorker:
+            raise JouError(str(bag), "the Dask worker reading it died (killed, or out of memory); nothing written") from None
+        futures[k] = None  # released: the cluster forgets a result once taken
+        yield res

@@ -292,6 +292,7 @@ def calibration_legs(
     jobs: int | None = 1,
     progress: bool | None = None,
     salvage: bool = False,
+    scheduler: str | None = None,
 ) -> CalibrationLegs:
     """The legs of every session's bags for a calibration (module docstring).
 
@@ -305,6 +306,8 @@ def calibration_legs(
         Worker processes, one bag each (None: every CPU); the result does not depend on it.
     progress : bool or None
         A progress bar over the bags on stderr (None: when stderr is a terminal).
+    scheduler : str, optional
+        A Dask distributed scheduler's address (or ``local:N``) instead of ``jobs`` (:mod:`jou_lib.pipeline.batch`).
     salvage : bool
         Read a ROS1 bag cut short up to its last complete chunk.
 
@@ -324,7 +327,7 @@ def calibration_legs(
         pairs = left_out(unique_bags(lists, notes), s.setup.session, notes)
         session_of = session_names(list(s.inputs), s.setup.session)  # what the session's bags share
         found, shared = session_alignments([e.bag for _, e in pairs], [session_of[file_key(e.bag)] for _, e in pairs], s.setup,
-                                           jobs=jobs, salvage=salvage)  # fmt: skip
+                                           jobs=jobs, salvage=salvage, scheduler=scheduler)  # fmt: skip
         notes += [f"{s.name}: {n}" if len(sessions) > 1 else n for n in shared]
         for (bl, entry), al in zip(pairs, found):
             work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage, al)))
@@ -332,7 +335,7 @@ def calibration_legs(
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
     rows, T_odo, T_ref, infos, paths, skipped = [], [], [], [], {}, []
     with bag_results(_calibration_bag, [a for _, a in work], [a[0] for _, a in work], jobs, progress=progress,
-                     salvage=salvage) as results:  # fmt: skip
+                     salvage=salvage, scheduler=scheduler) as results:  # fmt: skip
         for (session, _), res in zip(work, results):
             if isinstance(res, JouError):
                 raise res

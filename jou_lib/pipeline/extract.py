@@ -68,7 +68,7 @@ def _bag_streams(bag: Path, setup: Setup, salvage: bool) -> PoseStreams:
 
 
 def session_alignments(bags: list[Path], sessions: list[str], setup: Setup, *, jobs: int | None = 1,
-                       salvage: bool = False) -> tuple[list[Alignment | None], list[str]]:  # fmt: skip
+                       salvage: bool = False, scheduler: str | None = None) -> tuple[list[Alignment | None], list[str]]:  # fmt: skip
     """The alignment of every bag with what its session shares (:func:`jou_lib.pipeline.alignment.align_session`),
     ``sessions[i]`` the session of ``bags[i]``; None for every bag when the setup shares nothing
     (:func:`jou_lib.pipeline.alignment.shares`). The streams are read in worker processes; the notes
@@ -76,7 +76,7 @@ def session_alignments(bags: list[Path], sessions: list[str], setup: Setup, *, j
     if not shares(setup) or len(set(sessions)) == len(sessions):  # nothing to share, or no session of two bags
         return [None] * len(bags), []
     streams = []
-    with bag_results(_bag_streams, [(b, setup, salvage) for b in bags], bags, jobs) as results:
+    with bag_results(_bag_streams, [(b, setup, salvage) for b in bags], bags, jobs, scheduler=scheduler) as results:
         for res in results:
             if isinstance(res, JouError):
                 raise res
@@ -104,6 +104,7 @@ def extract_legs(
     return_tracks: bool = False,
     salvage: bool = False,
     jobs: int | None = 1,
+    scheduler: str | None = None,
 ) -> pd.DataFrame | tuple[pd.DataFrame, list[LegTrack]]:
     """One row per leg of the baglists' bags (§5.4.3, §6.4.2), columns :data:`LEG_COLUMNS`.
 
@@ -140,6 +141,9 @@ def extract_legs(
     jobs : int or None
         Worker processes, one bag each (None: :func:`jou_lib.pipeline.batch.default_jobs`). The result does not depend
         on it.
+    scheduler : str, optional
+        A Dask distributed scheduler's address (or ``local:N``) to read the bags on instead
+        (:func:`jou_lib.pipeline.batch.dask_results`); the result is the same.
 
     Raises
     ------
@@ -158,7 +162,8 @@ def extract_legs(
     work = left_out(unique_bags(lists, notes), setup.session, notes)
     session_of = session_names(baglists, setup.session)
     sessions = [session_of[file_key(entry.bag)] for _, entry in work]
-    alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage)
+    alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage,
+                                                   scheduler=scheduler)  # fmt: skip
     notes += session_notes
     args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks, al) for (bl, entry), al in zip(work, alignments)]
     rows: list[dict] = []
@@ -166,7 +171,8 @@ def extract_legs(
     tracks: list[LegTrack] = []
     loop_no: dict[str, int] = {}
     imu_rule, loops_rule = True, False
-    with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage) as results:
+    with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage,
+                     scheduler=scheduler) as results:  # fmt: skip
         for (bl, entry), res in zip(work, results):
             if isinstance(res, JouError):
                 raise res

@@ -286,6 +286,7 @@ def calibrate(
     salvage: bool = False,
     n_boot: int = 2000,
     figures: bool = True,
+    scheduler: str | None = None,
 ) -> Calibration:
     """Calibrate a robot from its recordings (module docstring) and write the results to ``out_dir``.
 
@@ -310,6 +311,9 @@ def calibrate(
         A progress bar over the bags (None: when stderr is a terminal).
     figures : bool
         Draw the report's figures (False: a report without them, faster).
+    scheduler : str, optional
+        Read the bags on a Dask distributed cluster (its scheduler's address, or ``local:N``) instead of
+        ``jobs`` worker processes; the result is the same.
 
     Returns
     -------
@@ -329,7 +333,7 @@ def calibrate(
             raise JouError("--out", "an empty path; give a folder name")
         check_output(out_dir, folder=True)
         refuse_inputs([out_dir], [p for s in sess for p in s.inputs])
-    cl = calibration_legs(sess, odometry=odometry, jobs=jobs, progress=progress, salvage=salvage)
+    cl = calibration_legs(sess, odometry=odometry, jobs=jobs, progress=progress, salvage=salvage, scheduler=scheduler)
     res = calibration_study(cl, unit=heldout, track_width=track_width, n_boot=n_boot, jobs=jobs)
     first_setup = sess[0].setup
     texts = _param_texts(res, first_setup)

@@ -1,0 +1,107 @@
+"""Past one machine: ``--scheduler`` runs the same per-bag function on a Dask distributed cluster
+(jou_lib.pipeline.batch.dask_results). On a local cluster of 2 workers: the legs equal ``--jobs 1``'s,
+a bag that fails is one line naming it, a worker that dies with a bag is one line naming the bag, an
+unreachable scheduler is one line naming its address, and without dask only ``--scheduler`` is lost."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from _cli import one_error, run
+from jou_lib.errors import JouError
+from jou_lib.io.formats import read_legs
+from jou_lib.pipeline import batch
+
+pytest.importorskip("dask.distributed")
+
+ROOT = Path(__file__).resolve().parents[1]
+SIM = ROOT / "data" / "sim" / "uncertainty"
+
+
+def test_the_legs_on_a_local_cluster_are_those_of_jobs(tmp_path, capsys):
+    lists = [SIM / "straight.baglist", SIM / "vtheta_+0.1.baglist"]
+    code, _, err = run(["extract", *lists, "--out", tmp_path / "d.csv", "--scheduler", "local:2"], capsys)
+    assert code == 0, err
+    code, _, err = run(["extract", *lists, "--out", tmp_path / "j.csv", "--jobs", "1"], capsys)
+    assert code == 0, err
+    assert (tmp_path / "d.csv").read_bytes() == (tmp_path / "j.csv").read_bytes()
+    assert len(read_legs(tmp_path / "d.csv")) > 100
+
+
+def test_a_bag_that_fails_is_one_line_naming_it(tmp_path, capsys):
+    bag = ROOT / "data" / "imported" / "turtlebot2_vicon" / "trial_0.bag"  # not the thesis's topics
+    one_error(*run(["extract", bag, "--out", tmp_path / "L.csv", "--scheduler", "local:1"], capsys)[::2],
+              "trial_0.bag: /jackal_velocity_controller/odom", "topic missing from the bag")  # fmt: skip
+    assert not (tmp_path / "L.csv").exists()
+
+
+def test_an_unreachable_scheduler_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT_S", 1.0)
+    one_error(*run(["extract", SIM / "straight.baglist", "--out", tmp_path / "L.csv", "--scheduler", "tcp://127.0.0.1:1"],
+                   capsys)[::2], "tcp://127.0.0.1:1", "cannot reach the Dask scheduler")  # fmt: skip
+    assert not (tmp_path / "L.csv").exists()
+
+
+def _dies_on(bag: str, doomed: str) -> str:
+    """A per-bag function whose worker dies (no exception, no result) on the doomed bag."""
+    if bag == doomed:
+        os._exit(3)
+    return bag
+
+
+def test_a_worker_that_dies_is_one_error_naming_its_bag():
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with pytest.raises(JouError, match=r"^b\.bag: the Dask worker reading it died"):
+            with batch.bag_results(_dies_on, [("a.bag", "b.bag"), ("b.bag", "b.bag")], [Path("a.bag"), Path("b.bag")],
+                                   scheduler="local:2") as results:  # fmt: skip
+                assert next(results) == "a.bag"
+                next(results)
+
+
+def test_a_bad_local_cluster_size_is_one_line(tmp_path, capsys):
+    one_error(*run(["extract", SIM / "straight.baglist", "--out", tmp_path / "L.csv", "--scheduler", "local:0"], capsys)[::2],
+              "--scheduler", "local:N needs a number of workers >= 1")  # fmt: skip
+
+
+def test_without_dask_only_the_scheduler_is_lost(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if not installed: importing it fails
+    one_error(*run(["extract", SIM / "straight.baglist", "--out", tmp_path / "L.csv", "--scheduler", "local:2"], capsys)[::2],
+              "--scheduler", "needs dask.distributed")  # fmt: skip
+    code, _, err = run(["extract", SIM / "straight.baglist", "--out", tmp_path / "L.csv", "--jobs", "1"], capsys)
+    assert code == 0, err
+
+
+def test_an_interrupt_while_tasks_are_queued_ends_the_command(tmp_path):
+    """SIGINT while the local cluster's worker reads its first bags (the others queued): exit 130, one
+    line, no output, and the cluster's processes gone."""
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "L.csv"
+    argv = [sys.executable, "-m", "jou_lib", "extract", *map(str, sorted(SIM.glob("*.baglist"))), "--out", str(out),
+            "--scheduler", "local:1"]  # fmt: skip
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    for _ in range(300):  # until the cluster's worker runs (the command's session holds 3 processes or more)
+        if len(subprocess.run(["pgrep", "-s", str(p.pid)], capture_output=True, text=True).stdout.split()) >= 3:
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)  # the tasks are queued and the first bag is read
+    assert p.poll() is None, "the command ended before the signal: nothing tested"
+    os.kill(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    lines = err.strip().splitlines()
+    assert p.returncode == 130 and lines[-1].startswith("jou: error: jou extract: interrupted by SIGINT"), err
+    assert "Traceback" not in err and not out.exists()
+    for _ in range(100):  # the cluster's processes end with it (a worker may take a moment to stop)
+        left = subprocess.run(["pgrep", "-s", str(p.pid)], capture_output=True, text=True).stdout.split()
+        if not left:
+            break
+        time.sleep(0.1)
+    assert not left, f"processes of the command still running 10 s after it ended: {left}"
