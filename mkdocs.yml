@@ -1,6 +1,7 @@
 # The documentation site: `make docs` builds it into build/docs with warnings as errors (--strict).
-# The command reference is generated from jou's argument parser and the troubleshooting table is
-# read from the README at build time (tools/docs_hooks.py), so neither can drift from its source.
+# The command reference is generated from jou's argument parser and the notebooks page's results are
+# read from the README (which `make report` rewrites) at build time (tools/docs_hooks.py), so neither
+# can drift from its source.
 site_name: jou
 site_description: How uncertain is a wheeled robot's odometry? Bags and a reference to a calibrated model.
 docs_dir: docs
@@ -17,6 +18,8 @@ nav:
   - Setup reference: setup.md
   - Commands: commands.md
   - Troubleshooting: troubleshooting.md
+  - Notebooks: notebooks.md
+  - Reproducibility and speed: reproducibility.md
   - Design: design.md
   - Contracts: CONTRACTS.md
   - Pipeline: PIPELINE.md

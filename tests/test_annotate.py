@@ -158,7 +158,7 @@ def _per_metre(model, vx, vt):
 
 
 def _floored(S, model, vx_m, vt_m, v_ref=0.5, dt=0.02):
-    """The pose covariance's floor (README, issue 20 item 12), spelt out: each planar variance at least
+    """The pose covariance's floor (docs/commands.md, issue 20 item 12), spelt out: each planar variance at least
     the compounded per-metre noise over one message period at the model's speed, Q · v_ref · Δt, by a
     diagonal added to the sum (so its correlations stay)."""
     out = np.array(S, dtype=float)
@@ -181,7 +181,7 @@ def test_twist_covariance_is_per_metre_noise_times_speed_over_period(sim):
     moving = np.flatnonzero(speed > 0.4)
     for i in moving[::97]:
         np.testing.assert_allclose(ros_to_planar(ann.twist[i]), per_metre_noise(model, vx_m[i], vt_m[i]) * speed[i] / 0.02, rtol=1e-12)
-    # the stops carry the floor: the model's twist covariance at 1 mm/s (README, issue 20 item 12), not an exact 0
+    # the stops carry the floor: the model's twist covariance at 1 mm/s (docs/commands.md, issue 20 item 12), not an exact 0
     still = np.flatnonzero(speed < 1e-6)
     assert len(still)
     for i in still[::53]:
@@ -192,7 +192,7 @@ def test_twist_covariance_is_per_metre_noise_times_speed_over_period(sim):
 def test_no_annotated_variance_is_an_exact_zero(sim, tmp_path):
     """Issue 20 item 12: at standstill the twist and right after an update the pose had variance exactly 0
     in x, y, yaw, which robot_localization raises to 1e-9 and then takes for an exact measurement. Every
-    annotated message now has planar variances above that: the floors of the README (the twist at
+    annotated message now has planar variances above that: the floors of docs/commands.md (the twist at
     1 mm/s, the pose over one message period at the model's speed), here with an update every 0.15 m."""
     _, model, bags, _ = sim
     out = tmp_path / "out.bag"

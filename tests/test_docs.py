@@ -1,6 +1,7 @@
 """The documentation site: it builds with no warning (MkDocs --strict: a broken link, a missing page
 or a docstring mkdocstrings cannot read fails), and its setup reference names every key the setup
 reader accepts (``jou_lib/io/setup.py``'s ``_check_keys`` lists), so a new key cannot go undocumented.
+The README, which MkDocs does not build, stays short and its links into the documentation resolve.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ import argparse
 import ast
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -30,7 +32,10 @@ def test_the_site_builds_with_no_warning(tmp_path):
     assert "WARNING" not in res.stderr, res.stderr
     commands = (tmp_path / "site" / "commands.html").read_text()
     assert "jou inspect" in commands and "--write-setup" in commands
-    assert "jou: error: nope.csv: no such file" in (tmp_path / "site" / "troubleshooting.html").read_text()
+    troubleshooting = (tmp_path / "site" / "troubleshooting.html").read_text()
+    assert "jou: error: nope.csv: no such file" in troubleshooting and "Decisions instead of errors" in troubleshooting
+    notebooks = (tmp_path / "site" / "notebooks.html").read_text()  # the README's findings, read at build time
+    assert "<td>notebook 04, thesis tables</td>" in notebooks
     assert "extract_legs" in (tmp_path / "site" / "api" / "pipeline.html").read_text()
 
 
@@ -73,7 +78,47 @@ def test_the_command_reference_has_every_subcommand_and_option():
 
 
 def test_a_readme_section_is_read_whole():
-    body = readme_section("When things go wrong")
-    assert body.lstrip().startswith("Every user error is one line") and "\n## " not in body
+    body = readme_section("Results at a glance")
+    assert body.lstrip().startswith("Each row is a finding") and "\n## " not in body
+    assert "<!-- findings:start -->" in body and "<!-- findings:end -->" in body
     with pytest.raises(ValueError, match="no section"):
         readme_section("No such section")
+
+
+def _slug(heading: str) -> str:
+    """A heading's anchor as GitHub and MkDocs' toc both make it for these headings: lower case, the
+    characters other than letters, digits, spaces and hyphens dropped, spaces as hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def readme_link_problems(readme: str) -> list[str]:
+    """The README's relative links whose file is missing, or whose ``#anchor`` no heading of it makes."""
+    problems = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", readme):
+        if re.match(r"[a-z]+://", target):
+            continue
+        path, _, anchor = target.partition("#")
+        file = ROOT / path
+        if not file.is_file():
+            problems.append(f"{target}: no such file")
+        elif anchor:
+            headings = re.findall(r"^#+ (.+?)\s*$", file.read_text(encoding="utf-8"), flags=re.M)
+            if anchor not in {_slug(h) for h in headings}:
+                problems.append(f"{target}: no heading makes #{anchor}")
+    return problems
+
+
+def test_the_readmes_links_resolve():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "](docs/getting-started.md#what-jou-calibrate-does)" in readme
+    assert not readme_link_problems(readme), readme_link_problems(readme)
+    broken = "[a](docs/setup.md#no-such-heading) [b](docs/no-such-page.md) [c](docs/commands.md#which-to-use)"
+    assert readme_link_problems(broken) == ["docs/setup.md#no-such-heading: no heading makes #no-such-heading",
+                                            "docs/no-such-page.md: no such file"]  # fmt: skip
+
+
+def test_the_readme_is_short():
+    """What a visitor needs (what jou is, the two commands, jou calibrate in brief, the results, the
+    documentation's pages); the reference lives in docs/."""
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 250, f"README.md has {len(lines)} lines; move the reference to docs/"

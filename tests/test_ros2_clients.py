@@ -124,7 +124,7 @@ def test_nodes_read_the_parameters_with_the_types_they_declare(ros2_python, para
 def test_ros2_param_load_reads_exponent_doubles_as_strings(ros2_python, params):
     """rclpy's Python loader (``ros2 param load``) turns an array into a string when one of its
     doubles prints without a decimal point in Python (issue #1672); every other value keeps its
-    type. The parameters are right for nodes (``--params-file``, above): the README says to load
+    type. The parameters are right for nodes (``--params-file``, above): docs/commands.md says to load
     them that way."""
     got = _in_ros2(ros2_python, LOADER_TYPES, params["diff_drive_controller"], params["robot_localization"])
     for f, types in got.items():

@@ -4,7 +4,8 @@
   :func:`jou_lib.cli.build_parser` (every subcommand, its usage, its arguments with their defaults
   and help), so a flag renamed in the parser is renamed in the docs.
 * ``<!-- jou:readme SECTION -->`` becomes the README's section of that title (without its heading),
-  so a table kept in the README is not copied by hand.
+  so a table kept in the README is not copied by hand: the notebooks page shows "Results at a
+  glance", which ``make report`` rewrites in the README.
 
 :func:`commands_markdown` and :func:`readme_section` are plain functions; tests call them too.
 """
