@@ -1,6 +1,6 @@
 """jou_lib: a calibrated, validated model of the uncertainty of a wheeled robot's odometry.
 
-Layers, each importing only those below it (``.importlinter``; the README's library map lists every
+Layers, each importing only those below it (``.importlinter``; docs/design.md's library map lists every
 module): :mod:`.core` (pure math: geometry, statistics, the EKF), :mod:`.models` (the quadratic and
 physical error models, the wheel kinematics, the §7 accumulator), :mod:`.io` (bags, jou's files,
 setups), :mod:`.pipeline` (what a user runs: clock and body offsets, legs, groups, apply, annotate),

@@ -20,7 +20,7 @@ and NumPy's AVX-512 targets off. ``tools/make_data.py`` and ``tools/report.py`` 
 themselves (before numpy is imported) and so to every notebook kernel they start; ``conftest.py``
 applies it for ``make test``. A variable the caller has set is kept (so an experiment can override
 it). What this cannot pin — another architecture (arm64: other wheels), another libm — is listed in
-the README's "Reproducibility" section. The simulators do not rely on it: what they write is
+docs/reproducibility.md. The simulators do not rely on it: what they write is
 computed without BLAS/LAPACK (:mod:`jou_lib.core.detlinalg`).
 
 No numpy here: this module must run before numpy is imported.

@@ -24,7 +24,7 @@ body and the Y-up → Z-up conversion), :mod:`._outputs` (both outputs checked b
 written all-or-nothing), :mod:`.arcs` (dead reckoning as exact arcs).
 
 The command line: ``jou import KIND …`` with KIND ``turtlebot``, ``plaza``, ``ticks``,
-``motive``, ``vicon`` or ``tum`` (README, "The command line").
+``motive``, ``vicon`` or ``tum`` (docs/commands.md).
 """
 
 from __future__ import annotations

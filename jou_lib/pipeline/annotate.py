@@ -9,7 +9,7 @@ For every ``nav_msgs/Odometry`` message of the setup's ``topics.odom_filtered``:
   (``update_distance = inf``). With ``include_mean`` it is the second moment ``Σ + ē ēᵀ`` about the
   message's own pose, ē the model's mean error accumulated since the update (the message's pose is
   **not** corrected — the messages differ from the source only in their covariance fields — so the
-  spread Σ alone ignores the odometry's systematic error; see the README). Rotated from the robot
+  spread Σ alone ignores the odometry's systematic error; see docs/commands.md). Rotated from the robot
   frame into ``header.frame_id`` by the message's yaw (:func:`jou_lib.models.ros_covariance.robot_to_parent`).
 * ``twist.covariance`` — the per-distance model at the message's velocity, converted to a
   covariance of the velocity averaged over the message period: ``Σ_twist = Q(vx, vθ) · |v| / Δt``

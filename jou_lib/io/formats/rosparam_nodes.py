@@ -391,7 +391,7 @@ def _node_parameter_file(node_kind, model, ros, setup, node, vx, vtheta, distanc
             "controller's publish_rate (set --rate to yours). Order x, y, z, roll, pitch, yaw; z, roll, pitch at",
             f"{UNUSED_VARIANCE:g} (robot_localization's advice for planar robots: a small value, not an inflated one).",
             "A constant diagonal loses what `jou annotate` writes per message: the growth with distance (the pose),",
-            "the dependence on the velocity and the x-y-yaw correlations (see the README).",
+            "the dependence on the velocity and the x-y-yaw correlations (docs/commands.md).",
         ]
         return doc, head
     doc = robot_localization_params(model, ros, node, setup, topic)
