@@ -173,21 +173,24 @@ def test_lovo_regions_and_exact_parabolas():
     br = V.lovo_breakdown(cv, groups, exclude=[(-0.5, 0.2)]).set_index(["subset", "model", "region"])
     q = br.xs("quadratic", level="model")
     assert (q[["rms_e_x", "rms_e_y", "rms_e_theta"]].to_numpy() < 1e-9).all()  # 3 points fix a parabola exactly
-    assert q.loc[("all groups", "interpolation"), "n"] == 4 and q.loc[("without (-0.5, +0.2)", "extrapolation"), "n"] == 3
+    assert q.loc[("all groups", "interpolation"), "groups"] == 4 and q.loc[("without (-0.5, +0.2)", "extrapolation"), "groups"] == 3
 
 
 def test_lovo_breakdown_by_hand():
     cv = pd.DataFrame({"trajectory": list("abcd"), "vx": [0.5, 0.5, 0.5, -0.5], "vtheta": [0.0, 0.2, -0.2, 0.2],
                        "model": "m", "err_e_x": [0.0, 0.003, 0.004, 0.0], "err_e_y": [0.001, 0.0, 0.0, 0.010],
                        "err_e_theta": [0.0, 0.0, 0.0, 0.002]})  # fmt: skip
-    groups = [GroupStats("g", vx, vt, True, 10, 0, 3.0, 0, 0, 0, 1, 0, 0, 1, 0, 1)
-              for vx, vt in ((0.5, -0.2), (0.5, 0.0), (0.5, 0.2), (-0.5, -0.2), (-0.5, 0.0), (-0.5, 0.2))]
+    design = ((0.5, -0.2), (0.5, 0.0), (0.5, 0.2), (-0.5, -0.2), (-0.5, 0.0), (-0.5, 0.2))
+    n_legs = dict(zip(design, (11, 13, 17, 19, 23, 29)))
+    groups = [GroupStats("g", vx, vt, True, n_legs[vx, vt], 0, 3.0, 0, 0, 0, 1, 0, 0, 1, 0, 1) for vx, vt in design]
     br = V.lovo_breakdown(cv, groups, exclude=[(-0.5, 0.2)]).set_index(["subset", "model", "region"])
     r = br.loc[("all groups", "m", "extrapolation")]
-    assert r.n == 3 and r.rms_e_x == pytest.approx(math.sqrt((9 + 16) / 3)) and r.rms_e_y == pytest.approx(math.sqrt(100 / 3))
+    assert r.legs == 17 + 11 + 29 and br.loc[("all groups", "m", "interpolation")].legs == 13  # the held-out groups' n
+    assert br.loc[("without (-0.5, +0.2)", "m", "all")].legs == 13 + 17 + 11
+    assert r.groups == 3 and r.rms_e_x == pytest.approx(math.sqrt((9 + 16) / 3)) and r.rms_e_y == pytest.approx(math.sqrt(100 / 3))
     assert r.top_share_e_y == pytest.approx(1.0) and r.top_e_y == "(-0.5, +0.2)"
     w = br.loc[("without (-0.5, +0.2)", "m", "all")]
-    assert w.n == 3 and w.rms_e_y == pytest.approx(math.sqrt(1 / 3)) and w.top_share_e_x == pytest.approx(16 / 25)
+    assert w.groups == 3 and w.rms_e_y == pytest.approx(math.sqrt(1 / 3)) and w.top_share_e_x == pytest.approx(16 / 25)
 
 
 # --- PSD at the measured points -------------------------------------------------------------------

@@ -664,11 +664,14 @@ def lovo_breakdown(cv: pd.DataFrame, groups: Sequence[GroupStats], exclude: Sequ
     Returns
     -------
     DataFrame
-        One row per (subset, model, region ∈ interpolation, extrapolation, all): n, rms_e_x, rms_e_y
-        (mm), rms_e_theta (mrad), and for each of e_x, e_y, e_θ the share of the sum of squares
-        contributed by the largest single prediction (``top_share_*``) and that group (``top_*``).
+        One row per (subset, model, region ∈ interpolation, extrapolation, all): ``groups`` (the held-out
+        group means the cell's RMS is taken over, one prediction each), ``legs`` (the legs behind those
+        means, their ``n`` summed), rms_e_x, rms_e_y (mm), rms_e_theta (mrad), and for each of e_x, e_y,
+        e_θ the share of the sum of squares contributed by the largest single prediction (``top_share_*``)
+        and that group (``top_*``).
     """
     cv = cv.assign(region=lovo_regions(cv, groups))
+    n_legs = {(round(g.vx, 6), round(g.vtheta, 6)): g.n for g in groups if g.imu_ok}
     excl = np.zeros(len(cv), bool)
     for vx, vt in exclude:
         excl |= np.isclose(cv["vx"], vx) & np.isclose(cv["vtheta"], vt)
@@ -680,7 +683,8 @@ def lovo_breakdown(cv: pd.DataFrame, groups: Sequence[GroupStats], exclude: Sequ
             for region in ("interpolation", "extrapolation", "all"):
                 sel = keep & (cv["model"] == m).to_numpy() & ((cv["region"] == region).to_numpy() if region != "all" else True)
                 sub = cv[sel]
-                r = {"subset": sname, "model": m, "region": region, "n": len(sub)}
+                r = {"subset": sname, "model": m, "region": region, "groups": len(sub),
+                     "legs": int(sum(n_legs[(round(vx, 6), round(vt, 6))] for vx, vt in zip(sub["vx"], sub["vtheta"])))}
                 for c in _E:
                     e2 = sub[f"err_{c}"].to_numpy() ** 2
                     r[f"rms_{c}"] = float(np.sqrt(e2.mean()) * 1e3) if len(e2) else math.nan
