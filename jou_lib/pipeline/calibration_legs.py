@@ -26,6 +26,21 @@ reflector layout gives (the position reflector's xy, the heading from the rear t
 reflector), so the base's motion over a leg is ``X T_L X⁻¹`` (4.51). The kinematics of the wheels
 are about base_link; the lever arm of the triplet frame is not an error of the wheels.
 
+**The body offset of a held-out unit.** With ``body_in_base: auto`` the body's pose in base_link is
+estimated from the motion of every bag that shares it (a session's bags together), so a held-out
+bag's reference motion would be expressed in a frame its own motion helped to fix. Each bag keeps its
+rows of the no-lateral-velocity constraint (``body_motions``), and :func:`heldout_body_frames` gives a
+fold's reference motions in the frame of the body estimated from its **training** bags alone (their
+rows pooled, :func:`jou_lib.pipeline.body_offset.solve_body_in_base`): the base's motion over a leg
+``T_L`` becomes ``D⁻¹ T_L D`` with ``D = se2(b_used) se2(b_training)⁻¹``
+(:func:`jou_lib.pipeline.pose_tracks.body_frame_change`) — exact for the legs as cut: the odometry,
+the legs' ends and their measured velocities (their classes) stay those of ``b_used``, the body every
+bag together gives (where a leg ends follows the base's path, which a change of the body's position
+moves to first order only; the clock offsets were fitted on that path too). A component the training
+bags' motion does not fix stays ``b_used``'s (said). A body no training bag shares (a bag or session
+aligned alone, or every bag of a session held out) stays the one fitted on the held-out unit itself,
+and a body stated in the setup stays the setup's; :func:`heldout_body_frames` says which.
+
 Per bag, :class:`CalibrationLegs` keeps what the report shows: the clock offset found (its precision,
 the rate and its ppm), the body's pose with its jackknife precision and what the motion left
 undetermined, the odometry's median period, and the reference's path (for a map).
@@ -51,7 +66,7 @@ from numpy.typing import NDArray
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
 from ..io.setup import PoseReference, Setup, TripletReference
-from .alignment import Alignment, align
+from .alignment import BODY_MAX_SD_M, BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, odometry_times
 from .batch import bag_results
 from .extract import session_alignments
 from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
@@ -61,7 +76,7 @@ from .sessions import Session
 from .track import aligned_track, reference_path
 
 __all__ = ["ODOMETRY_ROLES", "OdometryChoice", "CalibrationLegs", "odometry_role", "calibration_legs", "calibration_inputs",
-           "triplet_in_base"]
+           "triplet_in_base", "heldout_body_frames", "BODY_SOURCES"]
 
 #: Which odometry a calibration uses: ``auto`` (the raw one when the setup has it), ``raw``, ``filtered``.
 ODOMETRY_ROLES = ("auto", "raw", "filtered")
@@ -143,6 +158,9 @@ class CalibrationLegs:
     setups: dict
     notes: list[str] = field(default_factory=list)
     skipped: list[dict] = field(default_factory=list)
+    #: (session, bag) → the bag's rows of the body's no-lateral-velocity constraint (list of
+    #: :class:`jou_lib.pipeline.body_offset.BodyMotion`), for a ``body_in_base: auto`` reference only
+    body_motions: dict = field(default_factory=dict)
 
 
 class _BagCal(NamedTuple):
@@ -153,6 +171,7 @@ class _BagCal(NamedTuple):
     path: NDArray[np.float64]
     skipped: list[dict]
     notes: list[str]
+    motions: list = []
 
 
 def _legs_setup(setup: Setup) -> Setup:
@@ -200,6 +219,26 @@ def _body_info(ref, setup: Setup) -> dict:
                    body_sd_y=float(f.sd_y) if f.y_identified else math.nan, body_sd_yaw=float(f.sd_yaw))  # fmt: skip
     else:
         out.update(body="setup", body_sd_x=0.0, body_sd_y=0.0, body_sd_yaw=0.0)
+    return out
+
+
+def _body_motions(recording, alignment: Alignment, setup: Setup) -> list:
+    """A ``body_in_base: auto`` bag's rows of the body's constraint (:func:`jou_lib.pipeline.body_offset.body_motion`),
+    its reference's parts on the odometry's clock by the alignment's clocks; [] for any other reference."""
+    from .body_offset import body_motion
+
+    ref = setup.reference
+    if not isinstance(ref, PoseReference) or ref.body_in_base is not None or alignment is None or recording.streams is None:
+        return []
+    s = recording.streams
+    d_t, d_pose, _ = s.odometry.get("raw", s.odometry["filtered"])
+    step = np.diff(d_pose[:, :2], axis=0)
+    dist = np.concatenate([[0.0], np.cumsum(step[:, 0] * np.cos(d_pose[:-1, 2]) + step[:, 1] * np.sin(d_pose[:-1, 2]))])
+    out = []
+    for (t, pose), clock in zip(alignment.parts, alignment.clocks):
+        if len(t) >= 5:
+            out.append(body_motion(odometry_times(clock, t, setup, s.where), pose, odo_t_ns=d_t, odo_distance=dist,
+                                   smooth_s=BODY_SMOOTH_S, where=s.where))  # fmt: skip
     return out
 
 
@@ -282,7 +321,7 @@ def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role
     info = {"bag": bag.name, "legs": len(rows), "odometry_period_s": period, **_clock_info(ref, setup), **_body_info(ref, setup)}
     xy = ref.T[:, :2, 2][np.all(np.isfinite(ref.T[:, :2, 2]), axis=1)]
     step = max(1, len(xy) // MAP_POINTS)
-    return _BagCal(rows, T_odo, T_ref, info, xy[::step].copy(), skipped, notes)
+    return _BagCal(rows, T_odo, T_ref, info, xy[::step].copy(), skipped, notes, _body_motions(recording, alignment, setup))
 
 
 def calibration_legs(
@@ -315,7 +354,7 @@ def calibration_legs(
     """
     if not sessions:
         raise JouError("calibrate", "no session given")
-    work, choices, setups, notes = [], {}, {}, []
+    work, choices, setups, notes, shares_of = [], {}, {}, [], {}
     for s in sessions:
         choice = odometry_role(s.setup, odometry)
         choices[s.name] = choice
@@ -328,19 +367,24 @@ def calibration_legs(
         notes += [f"{s.name}: {n}" if len(sessions) > 1 else n for n in shared]
         for (bl, entry), al in zip(pairs, found):
             work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage, al)))
+            shares_of[len(work) - 1] = session_of[file_key(entry.bag)]
     if progress is None:
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
-    rows, T_odo, T_ref, infos, paths, skipped = [], [], [], [], {}, []
+    rows, T_odo, T_ref, infos, paths, skipped, motions = [], [], [], [], {}, [], {}
     with bag_results(_calibration_bag, [a for _, a in work], [a[0] for _, a in work], jobs, progress=progress,
                      salvage=salvage) as results:  # fmt: skip
-        for (session, _), res in zip(work, results):
+        for k, ((session, _), res) in enumerate(zip(work, results)):
             if isinstance(res, JouError):
                 raise res
             notes.extend(f"{session}: {n}" if len(sessions) > 1 else n for n in res.notes)
             rows += [{"session": session, **r} for r in res.rows]
             T_odo += res.T_odo
             T_ref += res.T_ref
-            infos.append({"session": session, **res.info})
+            # who shares the bag's body: its session's bags aligned together carry the one pooled pose
+            group = f"{session}|{shares_of[k]}|{res.info['body_x']!r},{res.info['body_y']!r},{res.info['body_yaw']!r}"
+            infos.append({"session": session, **res.info, "body_group": group})
+            if res.motions:
+                motions[(session, res.info["bag"])] = res.motions
             paths[(session, res.info["bag"])] = res.path
             skipped += [{"session": session, **s} for s in res.skipped]
     if not rows:
@@ -348,7 +392,7 @@ def calibration_legs(
         raise JouError(", ".join(str(i) for s in sessions for i in s.inputs), f"no usable leg found ({why})")
     legs = pd.DataFrame(rows)
     legs = legs.astype({"leg": "int64", "t_start_ns": "int64", "t_end_ns": "int64", "imu_ok": bool, "in_group": bool})
-    return CalibrationLegs(legs, T_odo, np.stack(T_ref), pd.DataFrame(infos), paths, choices, setups, notes, skipped)
+    return CalibrationLegs(legs, T_odo, np.stack(T_ref), pd.DataFrame(infos), paths, choices, setups, notes, skipped, motions)
 
 
 def calibration_inputs(setup: Setup, inputs: Sequence[str | os.PathLike]) -> list[Session]:
@@ -372,3 +416,93 @@ def calibration_inputs(setup: Setup, inputs: Sequence[str | os.PathLike]) -> lis
         seen.add(name)
         out.append(Session(name, setup, expanded))
     return out
+
+
+#: Where a fold's body in base_link comes from (:func:`heldout_body_frames`): estimated from its training
+#: bags alone; fitted on the held-out unit itself (no training bag shares the body, or their motion does
+#: not fix it); the setup's ``body_in_base``; the setup's reflector layout (triplets).
+BODY_SOURCES = ("training units", "held-out unit", "setup", "reflector layout")
+
+
+def _training_body(motions: list, used: Sequence[float], undetermined: str) -> tuple[NDArray[np.float64] | None, list[str], str]:
+    """The body from the training bags' rows: [x, y, yaw] (None when their motion does not fix the yaw),
+    the components kept from the pooled estimate (their motion does not fix them), and why not."""
+    from .body_offset import solve_body_in_base
+
+    try:
+        b = solve_body_in_base(motions, "the training bags")
+    except JouError as err:
+        return None, [], err.what
+    if not b.sd_yaw <= BODY_MAX_SD_YAW:
+        return None, [], f"their motion fixes the yaw only to ±{math.degrees(b.sd_yaw):.2f}°"
+    out, kept = np.array([b.x, b.y, b.yaw]), []
+    for k, c in enumerate(("x", "y")):
+        if c in undetermined.split(", "):  # undetermined by every bag together: 0, as the legs were cut
+            out[k] = used[k]
+        elif not (getattr(b, f"{c}_identified") and getattr(b, f"sd_{c}") <= BODY_MAX_SD_M):
+            out[k] = used[k]
+            kept.append(c)
+    return out, kept, ""
+
+
+def heldout_body_frames(cl: CalibrationLegs, held_out: NDArray[np.bool_]) -> tuple[NDArray[np.float64], pd.DataFrame]:
+    """A fold's reference motions with the body in base_link estimated without its held-out legs' bags
+    (module docstring).
+
+    Parameters
+    ----------
+    cl : CalibrationLegs
+    held_out : (N,) bool
+        The fold's held-out legs.
+
+    Returns
+    -------
+    T_ref : (N, 3, 3)
+        Every leg's reference motion of base_link in the fold's frame: for the bags of a
+        ``body_in_base: auto`` body that held-out and training bags share, ``D⁻¹ T_L D`` with the body the
+        training bags alone give; every other leg's as it is (``cl.T_ref``).
+    bodies : DataFrame
+        One row per body (its bags) that holds held-out legs: ``session``, ``bags`` (the held-out
+        bags), ``source`` (:data:`BODY_SOURCES`), ``training_bags`` (their count), ``x``, ``y``, ``yaw``
+        (the body used for the held-out legs in this fold), ``pooled_x``, ``pooled_y``, ``pooled_yaw``
+        (the one the legs were cut with), ``from_heldout`` (components taken from an estimate the
+        held-out bags entered: all three for source 'held-out unit', else those the training bags' motion
+        does not fix), ``why``.
+    """
+    from .pose_tracks import body_frame_change
+
+    held_out = np.asarray(held_out, dtype=bool)
+    T_ref = cl.T_ref.copy()
+    bag_key = list(zip(cl.legs["session"].astype(str), cl.legs["bag"].astype(str)))
+    held_bags = {k for k, h in zip(bag_key, held_out) if h}
+    rows = []
+    bags = cl.bags.assign(key=list(zip(cl.bags["session"].astype(str), cl.bags["bag"].astype(str))))
+    if "body_group" not in bags:
+        bags["body_group"] = [f"{s}|{b}" for s, b in bags["key"]]
+    for group, g in bags.groupby("body_group", sort=False):
+        test = [k for k in g["key"] if k in held_bags]
+        if not test:
+            continue
+        r0 = g.iloc[0]
+        used = (float(r0["body_x"]), float(r0["body_y"]), float(r0["body_yaw"]))
+        row = {"session": r0["session"], "bags": ", ".join(b for _, b in test), "training_bags": 0, "x": used[0], "y": used[1],
+               "yaw": used[2], "pooled_x": used[0], "pooled_y": used[1], "pooled_yaw": used[2], "from_heldout": "", "why": ""}  # fmt: skip
+        if r0["body"] != "auto":
+            rows.append({**row, "source": "setup" if r0["body"] == "setup" else "reflector layout"})
+            continue
+        train = [k for k in g["key"] if k not in held_bags]
+        motions = [m for k in train for m in cl.body_motions.get(k, [])]
+        row["training_bags"] = len(train)
+        b, kept, why = _training_body(motions, used, str(r0["body_undetermined"] or "")) if motions else (None, [], "")
+        if b is None:
+            why = f"the training bags' {why}" if why else "no training bag shares this body"
+            rows.append({**row, "source": "held-out unit", "from_heldout": "x, y, yaw", "why": why})
+            continue
+        D = body_frame_change(used, b)
+        members = set(g["key"])
+        legs_of = np.array([k in members for k in bag_key], dtype=bool)
+        T_ref[legs_of] = se2_inv(D) @ T_ref[legs_of] @ D
+        rows.append({**row, "source": "training units", "x": float(b[0]), "y": float(b[1]), "yaw": float(b[2]),
+                     "from_heldout": ", ".join(kept), "why": f"the training bags' motion does not fix {' and '.join(kept)}" if kept else ""})  # fmt: skip
+    cols = ["session", "bags", "source", "training_bags", "x", "y", "yaw", "pooled_x", "pooled_y", "pooled_yaw", "from_heldout", "why"]
+    return T_ref, pd.DataFrame(rows, columns=cols)

@@ -394,13 +394,20 @@ def _heldout_section(res) -> str:
                      f"×{r.factor:.2f}{at_floor}", ci, loo])  # fmt: skip
     k = len(res.folds)
     how = "each held out in turn (leave one out)" if k == units else f"in {k} folds of units, each held out once"
+    bodies = getattr(res, "bodies", None)
+    body = ""
+    if bodies is not None and len(bodies):  # where the held-out legs' body in base_link came from
+        from ..studies.fold_bodies import body_line
+
+        line = body_line(bodies, res.unit)
+        body = f"<p>{_e(line[0].upper() + line[1:])}.</p>"
     return (f"<p>{units} {res.unit}s, {how}: the correction fitted on the others and applied to the held-out legs "
             f"({int(s['legs'].iat[0])} legs in {int(s['classes'].iat[0])} classes). The systematic error is the RMS over the legs "
             f"of their class's mean error (what a correction can remove); the noise floor is what zero-mean legs would show, the "
             f"legs of one {res.unit} correlated (in brackets: as if every leg were independent, smaller); the interval is the "
             f"percentile interval of a bootstrap over the {res.unit}s, the range the factor with each {res.unit} left out.</p>"
-            + _table(["component", "nominal", "corrected", "noise floor (independent)", "factor", "95 % interval",
-                      f"one {res.unit} left out"], rows)
+            + body + _table(["component", "nominal", "corrected", "noise floor (independent)", "factor", "95 % interval",
+                             f"one {res.unit} left out"], rows)
             + _verdicts(s, res.unit) + _per_unit_tables(res))  # fmt: skip
 
 

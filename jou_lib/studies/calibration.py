@@ -14,7 +14,11 @@ each judged on recordings the step did not see:
 2. **Evidence that the correction works** (:func:`systematic_error`): each unit is held out in turn
    (leave one unit out; with more than :data:`MAX_LOO_UNITS` units, :data:`FOLDS` folds of units, each
    unit held out once), the correction fitted on the other units and applied to the held-out unit's
-   legs. The **systematic error** of a set of legs is the RMS over its legs of the mean error of its
+   legs, every leg's reference motion expressed with the body in base_link estimated from the fold's
+   training bags alone where ``body_in_base: auto`` pooled it over bags that include held-out ones
+   (:func:`jou_lib.pipeline.calibration_legs.heldout_body_frames`; ``bodies`` says, per fold, which body
+   offsets were the setup's, the training units', or fitted on the held-out unit itself). The
+   **systematic error** of a set of legs is the RMS over its legs of the mean error of its
    leg's class (its velocity group, or for a leg outside the groups its direction and sense of turn):
    what a correction can remove, unlike the legs' scatter about their class mean. It is computed with
    the nominal and with the corrected odometry on the same held-out legs, with its **noise floor**
@@ -60,6 +64,7 @@ from .calibration_models import (
     ZERO_VARIANCE, _choose, _compare, _fit_models, _heldout_rows, _log_score, _members, _Models, _removed, _valid_sides,
     _variable, _velocity, degenerate_variances, fit_physical_model_common, loo_outlier_statistics,
 )  # fmt: skip
+from .fold_bodies import body_line, fold_frame
 from .heldout import heldout_verdicts
 from .wheel_choice import WITHOUT_DRIFT, choose_wheel_model, fold_fits, wheel_inference, worse_after
 from .wheel_choice import starts as wheel_starts
@@ -310,6 +315,9 @@ class CalibrationResult:
     per_class: pd.DataFrame | None = None
     #: why no model is written although one was fitted (its variances on their boundary), or ""
     refused: str = ""
+    #: per fold, the body in base_link of its held-out legs and where it comes from
+    #: (:func:`jou_lib.pipeline.calibration_legs.heldout_body_frames`; column ``fold``)
+    bodies: pd.DataFrame | None = None
 
     @property
     def model(self):
@@ -395,10 +403,14 @@ def calibration_study(
     pooled = wheel_starts(wl, units, candidates, track_width)
     start = {n: c.correction for n, c in pooled.items()}
 
+    # each fold's legs: the reference motions with the body its training bags give (module docstring)
+    frames = [fold_frame(cl, wl, np.isin(units, [u for u in order if folds_of[u] == k])) for k in range(K)] if G >= 2 else []
+    bodies = pd.concat([b.assign(fold=k) for k, (_, b) in enumerate(frames)], ignore_index=True) if frames else None
+
     def wheel_fold(k: int):
         is_test = np.isin(units, [u for u in order if folds_of[u] == k])
         test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
-        return (fold_fits(wl, units, train, test, candidates, start, track_width), units[test]) if len(train) >= 3 else None
+        return (fold_fits(frames[k][0], units, train, test, candidates, start, track_width), units[test]) if len(train) >= 3 else None
 
     wheel = list(pool.map(wheel_fold, range(K))) if G >= 2 else []
     done = [w for w in wheel if w is not None]
@@ -443,7 +455,7 @@ def calibration_study(
     outliers = fm_all.removals[fm_all.removals["reason"] == "outlier"] if fm_all.removals is not None else None
     fold_rows, held, parts = [], [], []
     untested = 0
-    e_nominal = leg_errors(wl)
+
     def one_fold(k: int):
         """Fold k: its correction, its held-out legs before and after, the noise models' held-out rows."""
         test_units = [u for u in order if folds_of[u] == k]
@@ -455,9 +467,10 @@ def calibration_study(
             return row, None, [], 0
         cf = wheel[k][0][chosen_wheel]["correction"]  # fitted to the training units alone, their own weights
         row.update({n: getattr(cf, n) for n in PARAMETERS})
-        corr_f = corrected_legs(cl, cf, wheel_legs=wl)  # every leg with this fold's correction
+        wl_k = frames[k][0]  # every leg in this fold's frame (the training units' body)
+        corr_f = corrected_legs(cl, cf, wheel_legs=wl_k)  # every leg with this fold's correction
         tr, te = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
-        e0, e1 = e_nominal[test], te[list(_E)].to_numpy(float)
+        e0, e1 = leg_errors(wl_k.subset(test)), te[list(_E)].to_numpy(float)
         held_k = pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": legs["session"].to_numpy()[test],
                                "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
                                **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
@@ -549,14 +562,17 @@ def calibration_study(
     if len(heldout):
         per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
         limitations += _worse_lines(per_unit, per_class, unit)
+    if bodies is not None and len(bodies):
+        (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
     return CalibrationResult(cl, unit, order, track_width, source, cal, multipliers, reimport, folds, heldout, systematic,
                              variable, fm_all.groups, fm_all.members, fm_all.removals, models, fm_all.why, nees, scores, comparison, chosen,
                              corr, limitations, notes, inference=inference, wheel_choice=choice, per_unit=per_unit,
-                             per_class=per_class, refused=refused)  # fmt: skip
+                             per_class=per_class, refused=refused, bodies=bodies)  # fmt: skip
 
 
 #: At most this many units or classes are named in one line (the report's tables hold them all).
 MAX_NAMED = 8
+
 
 
 def class_label(cls: str) -> str:

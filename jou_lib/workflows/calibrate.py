@@ -224,6 +224,11 @@ def _calibration_doc(res) -> dict:
                                                              "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
                                                              "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
                                                for r in res.systematic.itertuples()}}  # fmt: skip
+        bodies = getattr(res, "bodies", None)
+        if bodies is not None and len(bodies):  # where each held-out leg's body in base_link came from
+            from ..studies.fold_bodies import body_line
+
+            doc["heldout"]["body_in_base"] = {"sources": sorted(set(bodies["source"])), "note": body_line(bodies, res.unit)}
     doc["model"] = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
     if res.refused:
         doc["model"]["not_written"] = res.refused
