@@ -125,9 +125,9 @@ def fold_fits(wl: WheelLegs, units: NDArray, train: NDArray[np.int64], test: NDA
     """One fold: each candidate fitted to the training legs alone and its held-out legs' errors and loss.
 
     The weights are the training legs' own: their per-metre residual covariance Q at the fullest
-    candidate's pooled estimate (``start``; within a few standard errors of the fold's optimum, so one
-    feasible-GLS pass from there), never the held-out legs'. Each candidate is then refitted from its
-    own pooled estimate by Gauss–Newton with those weights.
+    candidate fitted to them alone (its two feasible-GLS passes; the pooled estimate ``start`` is only
+    where Gauss–Newton starts), so nothing of the held-out legs enters them. Each candidate is then
+    refitted from its own pooled estimate by Gauss–Newton with those weights.
 
     Returns name → ``{"correction", "q_per_m", "errors" (test legs, 3), "loss" (test legs,)}``; the
     loss of every candidate is ``eᵀQ⁻¹e/d`` with that one Q, so the candidates are scored by one
@@ -136,9 +136,9 @@ def fold_fits(wl: WheelLegs, units: NDArray, train: NDArray[np.int64], test: NDA
     tr = wl.subset(train)
     te = wl.subset(test)
     full = list(candidates)[-1]
-    c0 = start[full]
-    e0 = tr.errors((c0.scale, c0.heading_per_m, c0.heading_scale), track_width) / np.sqrt(tr.distance)[:, None]
-    Q = e0.T @ e0 / max(len(e0) - len(candidates[full]), 1)
+    own = fit_wheel_correction(tr, None, units[train], track_width=track_width, fit=candidates[full], start=start[full],
+                               standard_errors=False)  # the training legs alone: their weights  # fmt: skip
+    Q = np.asarray(own.q_per_m, float)
     W = np.linalg.inv(Q + 1e-18 * np.eye(3))
     out = {}
     for name, fit in candidates.items():
