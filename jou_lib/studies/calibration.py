@@ -574,7 +574,6 @@ def calibration_study(
 MAX_NAMED = 8
 
 
-
 def class_label(cls: str) -> str:
     """A class of :func:`_classes` for people: its group's velocities, or its direction and turn."""
     parts = cls.split("|")
