@@ -14,6 +14,7 @@ rotated from round to round):
 ``decompress x2``  compressed bags: every chunk decompressed by two threads (the chunks located
                    beforehand, untimed) — the floor for bz2
 ``jou``            ``jou_lib.io.bags.read_topics``: all five topics into DataFrames
+``jou arrays``     ``jou_lib.io.bags.read_columns``: the same into numpy arrays (no pandas)
 ``jou odom``       the same, one topic (``/jackal_velocity_controller/odom``)
 ``jou rosbags``    ``read_topics`` with ``FAST_READER = False``: jou's rosbags path
 ``rosbags``        ``rosbags.rosbag1.Reader`` + ``deserialize_ros1`` of every message of the topics
@@ -32,19 +33,29 @@ process (``jou export``, a script, a ``--jobs`` worker), so the *process* conten
 fresh processes, from the start of the interpreter to its exit, with their peak resident set
 (``ru_maxrss`` of the process, read by a small launcher that starts it and is not timed):
 
-========================  ======================================================================
-``proc python read``      ``python -c "open(BAG, 'rb').read()"``
-``proc jou read_topics``  ``python -c "from jou_lib.io.bags import read_topics; read_topics(BAG,
-                          [the five topics])"`` → DataFrames
-``proc jou export``       ``python -m jou_lib export BAG --out DIR`` (what ``jou export`` runs):
-                          every supported topic to Parquet, into a new folder each time
-``proc rosbags``          ``python -c`` with rosbags' ``Reader`` + ``deserialize_ros1`` of every
-                          message of the five topics (the baseline of the ratios)
-========================  ======================================================================
+=========================  =====================================================================
+``proc python start``      ``python -c pass``: the interpreter alone
+``proc import pandas``     ``python -c "import pandas"``: what the array reader does not pay
+``proc import reader``     ``python -c "from jou_lib.io.bags import read_columns"``: the array
+                           reader's start-up (numpy and the reader's modules)
+``proc python read``       ``python -c "open(BAG, 'rb').read()"``
+``proc jou read_columns``  ``python -c "from jou_lib.io.bags import read_columns; read_columns(BAG,
+                           [the five topics])"`` → numpy arrays, no pandas
+``proc jou read_topics``   ``python -c "from jou_lib.io.bags import read_topics; read_topics(BAG,
+                           [the five topics])"`` → DataFrames (of those arrays)
+``proc jou export``        ``python -m jou_lib export BAG --out DIR`` (what ``jou export`` runs):
+                           every supported topic to Parquet, into a new folder each time
+``proc rosbags``           ``python -c`` with rosbags' ``Reader`` + ``deserialize_ros1`` of every
+                           message of the five topics (the baseline of the ratios)
+=========================  =====================================================================
 
 The jou process contenders run once per ``--tree NAME=PATH`` (``PYTHONPATH=PATH``: say ``before``,
 a ``git worktree`` of an older commit, against ``after``, this checkout, the default), alternating
-with the others in the same rounds, so "before" and "after" share the machine's load.
+with the others in the same rounds, so "before" and "after" share the machine's load. A tree whose
+``jou_lib.io.bags`` does not export ``read_columns`` is run with ``jou_lib.io.bags.reader``'s (it
+fails where there is none). Each tree's ``jou_lib`` is byte-compiled first (untimed), as an installed
+package is, so that no process pays for compiling it (``PYTHONDONTWRITEBYTECODE`` would otherwise
+make every process compile it again).
 
     .venv/bin/python benchmarks/bench_extract.py                 # generate into build/bench/, run
     .venv/bin/python benchmarks/bench_extract.py --rounds 5 --slow-rounds 2
@@ -53,6 +64,9 @@ with the others in the same rounds, so "before" and "after" share the machine's 
     .venv/bin/python benchmarks/bench_extract.py --durations 3600 --compressions none \
         --contenders "proc python read" "proc jou read_topics" "proc jou export" "proc rosbags" \
         --tree before=../jou-before --tree after=. --rounds 5 --slow-rounds 2
+    .venv/bin/python benchmarks/bench_extract.py --durations 3600 --compressions none --rounds 5 \
+        --slow-rounds 2 --contenders "proc python start" "proc import pandas" "proc import reader" \
+        "proc jou read_columns" "proc jou read_topics" "proc rosbags"   # arrays, DataFrames, rosbags
 
 The slow contenders (rosbags, AnyReader, jou rosbags, bagpy, evo, proc rosbags) run in the first
 ``--slow-rounds`` rounds only (default 1), still alternating with the others.
@@ -84,12 +98,13 @@ TOPICS = {  # topic: (msgtype, rate Hz, frame_id, child_frame_id)
     "/cmd_vel": ("geometry_msgs/msg/Twist", 20.0, "", ""),
     "/vive/pose": ("geometry_msgs/msg/PoseStamped", 130.0, "vive", ""),
 }
-FAST = ["cat", "python read", "decompress x2", "jou", "jou odom"]
+FAST = ["cat", "python read", "decompress x2", "jou", "jou arrays", "jou odom"]
 SLOW = ["jou rosbags", "rosbags", "AnyReader", "bagpy", "evo"]
-PROC_FAST = ["proc python read", "proc jou read_topics", "proc jou export"]
+PROC_FAST = ["proc python start", "proc import pandas", "proc import reader", "proc python read",
+             "proc jou read_columns", "proc jou read_topics", "proc jou export"]  # fmt: skip
 PROC_SLOW = ["proc rosbags"]
 PROC = PROC_FAST + PROC_SLOW
-PER_TREE = ["proc jou read_topics", "proc jou export"]  # run once per --tree
+PER_TREE = ["proc import reader", "proc jou read_columns", "proc jou read_topics", "proc jou export"]  # once per --tree
 T0 = 1_700_000_000 * 10**9
 
 
@@ -189,6 +204,13 @@ def child(name: str, bag: Path) -> dict:
                 n = sum(pool.map(one, chunks))
             os.close(fd)
         return _result(start, base, 0, bytes_out=n)
+    if name == "jou arrays":  # no pandas: it is neither imported nor needed
+        from jou_lib.io import bags
+
+        start, base = time.perf_counter(), _rss_mb()
+        cols = bags.read_columns(bag, topics, progress=False)
+        assert "pandas" not in sys.modules
+        return _result(start, base, sum(len(c.data["time_ns"]) for c in cols.values()))
     if name in ("jou", "jou odom", "jou rosbags"):
         import pandas  # noqa: F401 - imported before the timer: in-process is reading, not starting (proc … is)
 
@@ -275,6 +297,18 @@ def _bags_module(tree: Path) -> str:
 
 def proc_command(name: str, bag: Path, topics: list[str], tree: Path | None, out: Path) -> list[str]:
     py = sys.executable
+    if name == "proc python start":
+        return [py, "-c", "pass"]
+    if name == "proc import pandas":
+        return [py, "-c", "import pandas"]
+    if name in ("proc import reader", "proc jou read_columns"):
+        assert tree is not None
+        mod = _bags_module(tree)
+        code = f"import sys\ntry:\n    from {mod} import read_columns\nexcept ImportError:\n" \
+               f"    from {mod}.reader import read_columns\n"  # fmt: skip
+        if name == "proc jou read_columns":
+            code += "read_columns(sys.argv[1], sys.argv[2:])\n"
+        return [py, "-c", code, str(bag), *topics]
     if name == "proc python read":
         return [py, "-c", "import sys; open(sys.argv[1], 'rb').read()", str(bag)]
     if name == "proc jou read_topics":
@@ -448,17 +482,25 @@ def goals(results: dict, bags_: list[Path]) -> list[str]:
             out.append(f"- peak memory <= 150 MB ({none.stat().st_size / 1e6:.0f} MB bag): {peak:.0f} MB resident "
                        f"at most, {above:.0f} MB above the imports -> {ok}")
         base = med(none, "proc rosbags")
-        for key in sorted({k for b, k in results if b == none and k.startswith(("proc jou read_topics", "proc jou export"))}):
+        readers = ("proc jou read_columns", "proc jou read_topics", "proc jou export")
+        for key in sorted({k for b, k in results if b == none and k.startswith(readers)}):
             runs = [x for x in results[(none, key)] if "error" not in x]
             if not runs:
                 continue
             r = base / med(none, key)
-            goal = 10 if "export" in key else 20
-            extra = "" if "export" in key else f" (goal 40x: {'met' if r >= 40 else 'not met'})"
+            goal = 10 if "export" in key else 40 if "read_columns" in key else 20
+            extra = f" (goal 40x: {'met' if r >= 40 else 'not met'})" if "read_topics" in key else ""
             peak = max(x["peak_mb"] for x in runs)
             out.append(f"- {key}, as a process, >= {goal}x rosbags per-message as a process: {r:.1f}x "
                        f"-> {verdict(r >= goal, r)}{extra}; peak {peak:.0f} MB (goal <= 150: "
                        f"{'met' if peak <= 150 else 'NOT met'})")  # fmt: skip
+        for key in sorted({k for b, k in results if b == none and k.startswith("proc jou read_columns")}):
+            frames, arrays = med(none, key.replace("read_columns", "read_topics")), med(none, key)
+            tree = key[len("proc jou read_columns") :]
+            if frames == frames and arrays == arrays:
+                out.append(f"- DataFrames as a process cost {frames - arrays:.3f} s more than arrays{tree} "
+                           f"({frames:.3f} against {arrays:.3f} s, {frames / arrays:.2f}x); "
+                           f"import pandas alone {med(none, 'proc import pandas'):.3f} s")  # fmt: skip
     if bz2:
         r = med(bz2, "jou") / med(bz2, "decompress x2")
         out.append(f"- bz2 within 1.2x of two-thread decompression of the same chunks: {r:.2f}x "
@@ -501,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
         bags_ = make_bags(args.out, args.durations, args.compressions)
     trees = dict(t.split("=", 1) for t in args.tree) if args.tree else {"after": str(ROOT)}
     trees = {k: Path(v).resolve() for k, v in trees.items()}
+    for tree in trees.values():  # as installed: no process compiles jou_lib (untimed)
+        compile_all = [sys.executable, "-m", "compileall", "-q", str(tree / "jou_lib")]
+        subprocess.run(compile_all, stdout=subprocess.DEVNULL, check=True)
     expanded = [f"{c} [{t}]" if c in PER_TREE else c for c in contenders for t in (trees if c in PER_TREE else [None])]
     topics = {bag: _topics(bag) for bag in bags_}
     results: dict = {}
@@ -551,12 +596,12 @@ def _describe(tree: Path) -> str:
 
 
 def _compressed(bag: Path) -> bool:
-    from jou_lib.io import bags
+    from jou_lib.io.bags import fast
 
-    index = bags._read_ros1_index(bag)
+    index = fast._read_ros1_index(bag)
     fd = os.open(bag, os.O_RDONLY)
     try:
-        return bags._chunk_layout(fd, index.chunks[0], {}).compression != "none"
+        return fast._chunk_layout(fd, index.chunks[0], {}).compression != "none"
     finally:
         os.close(fd)
 

@@ -2,8 +2,9 @@
 
 This is the only package of jou_lib that imports :mod:`rosbags`; one module per concern:
 
-* :mod:`.reader` — :func:`list_topics`, :func:`read_topics`, :func:`read_topic` (rosbags' ``AnyReader``
-  path, and the dispatch to the fast reader);
+* :mod:`.reader` — :func:`list_topics`, :func:`read_columns` and :func:`read_topic_columns` (numpy
+  arrays), :func:`read_topics` and :func:`read_topic` (DataFrames of those arrays); rosbags'
+  ``AnyReader`` path, and the dispatch to the fast reader;
 * :mod:`.fast` — the fast ROS1 reader (numpy, whole connections of a group of chunks at once);
 * :mod:`.records` — ROS1 record parsing shared by the fast reader and the salvage;
 * :mod:`.codecs` — the supported message types, their columns, decoders and encoders;
@@ -22,7 +23,9 @@ does not repeat the layout of its connection — is read by rosbags' ``AnyReader
 message; the two give identical tables (``tests/test_bags_fast.py``). Writing produces ROS1
 bags only; :func:`export_bag` writes the tables of a bag to Parquet or CSV files.
 
-Every table is a :class:`pandas.DataFrame` with the schema of ``docs/CONTRACTS.md``:
+Every table is a :class:`pandas.DataFrame` with the schema of ``docs/CONTRACTS.md`` (:func:`read_topics`),
+or the same columns as numpy arrays without pandas (:func:`read_columns`: a :class:`Columns` of name →
+1-D array and the ``attrs``; ``cols.frame()`` is the DataFrame, the arrays not copied):
 
 ``stamp_ns``
     int64, the message's **header stamp** (``header.stamp``) in ns; for types without a
@@ -61,20 +64,24 @@ from ...lazy import lazy_namespace
 
 if TYPE_CHECKING:  # for type checkers and editors; at run time each name is imported when first used
     from .codecs import SUPPORTED_MSGTYPES, columns
+    from .common import Columns
     from .export import EXPORT_FORMATS, export_bag, export_name
-    from .reader import list_topics, read_topic, read_topics
+    from .reader import list_topics, read_columns, read_topic, read_topic_columns, read_topics
     from .salvage import SalvageReport, salvage_bag
     from .writer import write_bag
 
 _EXPORTS = {
     "SUPPORTED_MSGTYPES": ".codecs",
     "columns": ".codecs",
+    "Columns": ".common",
     "EXPORT_FORMATS": ".export",
     "export_bag": ".export",
     "export_name": ".export",
     "list_topics": ".reader",
     "read_topic": ".reader",
     "read_topics": ".reader",
+    "read_columns": ".reader",
+    "read_topic_columns": ".reader",
     "SalvageReport": ".salvage",
     "salvage_bag": ".salvage",
     "write_bag": ".writer",
@@ -86,12 +93,15 @@ __all__ = [
     "SUPPORTED_MSGTYPES",
     "EXPORT_FORMATS",
     "SalvageReport",
+    "Columns",
     "columns",
     "export_bag",
     "export_name",
     "list_topics",
     "read_topics",
     "read_topic",
+    "read_columns",
+    "read_topic_columns",
     "write_bag",
     "salvage_bag",
 ]

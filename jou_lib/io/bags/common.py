@@ -17,11 +17,15 @@ _NS = 1_000_000_000
 
 
 class Columns(NamedTuple):
-    """A topic's table before it is a DataFrame: what :func:`frame_of` makes one of, and what
-    :func:`~.export.export_bag` writes without pandas."""
+    """A topic's table as numpy arrays (what :func:`~.reader.read_columns` returns): what
+    :func:`frame_of` makes a DataFrame of, and what :func:`~.export.export_bag` writes without pandas."""
 
     data: dict[str, NDArray[Any]]  # column name → 1-D array, in the table's column order
     attrs: dict[str, Any]  # the DataFrame's ``attrs``
+
+    def frame(self) -> pd.DataFrame:
+        """The table as :func:`~.reader.read_topics` returns it (:func:`frame_of`: imports pandas)."""
+        return frame_of(self)
 
 
 def frame_of(cols: Columns) -> pd.DataFrame:

@@ -6,7 +6,6 @@ not handle raises :class:`~.records.Surprise` and is read by rosbags instead (:m
 
 from __future__ import annotations
 
-import bz2
 import itertools
 import mmap
 import os
@@ -14,11 +13,9 @@ import struct
 import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-import lz4.frame
 import numpy as np
 from numpy.typing import NDArray
 
@@ -78,7 +75,21 @@ FAST_GROUP_BYTES = 8 * 1024 * 1024
 #: Map uncompressed chunks from the file instead of reading them (no copy).
 FAST_MMAP = True
 
-_DECOMPRESS: dict[str, Callable[[Any], bytes]] = {"bz2": bz2.decompress, "lz4": lz4.frame.decompress}
+
+
+def _bz2_decompress(data: Any) -> bytes:
+    import bz2  # here: a bag of uncompressed chunks needs neither module
+
+    return bz2.decompress(data)
+
+
+def _lz4_decompress(data: Any) -> bytes:
+    import lz4.frame
+
+    return lz4.frame.decompress(data)
+
+
+_DECOMPRESS: dict[str, Callable[[Any], bytes]] = {"bz2": _bz2_decompress, "lz4": _lz4_decompress}
 
 
 class _R1Conn(NamedTuple):
@@ -789,6 +800,8 @@ def _read_fast_columns(
         by_conn.update(dict.fromkeys(ids, tables[topic]))
     needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]
     _need(hasattr(os, "preadv"))
+    from concurrent.futures import ThreadPoolExecutor  # here: importing the reader and list_topics need none
+
     bar = None
     if _want_progress(progress, p):
         from tqdm import tqdm

@@ -1,19 +1,23 @@
-"""Reading bags into stamped tables: :func:`list_topics`, :func:`read_topics`, :func:`read_topic`.
+"""Reading bags into stamped tables: :func:`list_topics`, :func:`read_columns` (numpy arrays, no
+pandas), :func:`read_topics` and :func:`read_topic` (DataFrames of those arrays).
 
 ROS1 bags of the supported types go through the fast reader (:mod:`.fast`); everything else —
 ROS2 bags, unindexed or damaged bags, non-standard message definitions — through rosbags'
 ``AnyReader``, message by message. The two give identical tables (``tests/test_bags_fast.py``).
+
+Importing this module and reading a bag into arrays imports numpy (and lz4 for lz4 chunks), never
+pandas, pyarrow or, on the fast path, rosbags: a process that only needs arrays does not pay
+pandas' import (0.3–0.5 s, longer than reading an hour of a robot's odometry). What only the
+rosbags path or an error needs (rosbags, sqlite3, :mod:`jou_lib.io.common`) is imported there.
 """
 
 from __future__ import annotations
 
 import functools
 import os
-import sqlite3
 import struct
 import sys
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,7 +27,6 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from ..common import require_regular_file
 from .codecs import _CODECS, _Codec, _supported_text, columns
 from .common import _NS, Columns, _unreadable, _want_progress, _where_topic, frame_of
 from .fast import _index_topics, _read_fast_columns, _read_ros1_index
@@ -40,6 +43,8 @@ def read_errors() -> tuple[type[BaseException], ...]:
     """The exception classes above (a function: the rosbags modules that define them are imported
     when a bag is read through rosbags, not when this module is; ``except read_errors()`` evaluates
     it only when an exception is raised)."""
+    import sqlite3  # a ROS2 .db3 bag's errors: imported with rosbags, not by the fast path
+
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Ros1ReaderError
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
@@ -81,6 +86,8 @@ class _Bag:
         self.path = Path(path)
         if not self.path.exists():
             raise JouError(self.given, "no such file or directory")
+        from ..common import require_regular_file  # here: the fast path needs none of jou_lib.io.common
+
         require_regular_file(self.path, folder_ok=True, what="bag")  # /dev/zero would be read forever
         if self.path.is_file() and self.path.suffix != ".bag" and self._has_ros1_magic():
             raise JouError(self.given, "this is a ROS1 bag, but ROS1 bags must be named *.bag to be read")
@@ -163,18 +170,16 @@ def list_topics(path: str | os.PathLike) -> dict[str, str]:
         return bag.topics()
 
 
-@dataclass
 class _Table:
-    """Rows of one topic, accumulated as plain Python lists during the pass over the bag."""
+    """Rows of one topic, accumulated as plain Python lists during the pass over the bag (a plain
+    class: :mod:`dataclasses` would add ``inspect`` to the reader's imports)."""
 
-    topic: str
-    msgtype: str
-    codec: _Codec
-    stamps: list[int]
-    times: list[int]
-    rows: list[tuple[float, ...]]
-    frame_id: str = ""
-    child_frame_id: str = ""
+    def __init__(self, topic: str, msgtype: str, codec: _Codec) -> None:
+        self.topic, self.msgtype, self.codec = topic, msgtype, codec
+        self.stamps: list[int] = []
+        self.times: list[int] = []
+        self.rows: list[tuple[float, ...]] = []
+        self.frame_id = self.child_frame_id = ""
 
     def first(self, msg: Any) -> None:
         """Take the frame ids of the first message."""
@@ -244,6 +249,9 @@ def read_topics(
     receive time, and rows are in bag order (by ``time_ns``). Columns and ``df.attrs`` are
     described in the module docstring and ``docs/CONTRACTS.md``.
 
+    Each DataFrame is made of :func:`read_columns`' arrays, taken without a copy; a caller that
+    needs no DataFrame calls that and does not import pandas.
+
     Parameters
     ----------
     path : str or path-like
@@ -269,10 +277,65 @@ def read_topics(
     return {topic: frame_of(cols) for topic, cols in read_columns(path, topics, progress).items()}
 
 
+def read_topic_columns(path: str | os.PathLike, topic: str, progress: bool | None = None) -> Columns:
+    """Read one topic of a bag into numpy arrays; see :func:`read_columns` (:func:`read_topic`
+    without pandas).
+
+    Parameters
+    ----------
+    path : str or path-like
+    topic : str
+    progress : bool or None
+
+    Returns
+    -------
+    Columns
+
+    Raises
+    ------
+    JouError
+        As :func:`read_topics`.
+    """
+    return read_columns(path, [topic], progress=progress)[topic]
+
+
 def read_columns(path: str | os.PathLike, topics: Iterable[str], progress: bool | None = None) -> dict[str, Columns]:
-    """:func:`read_topics` without pandas: each table as its :class:`~.common.Columns` (name →
-    1-D array, and the ``attrs``), which :func:`~.common.frame_of` makes the DataFrame of. The
-    fast path imports no pandas; the rosbags path does."""
+    """Read several topics of a bag into numpy arrays, without pandas: :func:`read_topics`'s tables
+    before they are DataFrames.
+
+    ``read_topics(path, topics)[t]`` is ``read_columns(path, topics)[t].frame()``: the same column
+    names in the same order, dtypes, values and ``attrs`` (the DataFrame takes these arrays without
+    a copy). Neither path imports pandas (the fast one no rosbags either), so a process that
+    needs arrays starts and ends without pandas' import.
+
+    Parameters
+    ----------
+    path : str or path-like
+        As :func:`read_topics`.
+    topics : iterable of str
+        As :func:`read_topics`.
+    progress : bool or None
+        As :func:`read_topics`.
+
+    Returns
+    -------
+    dict
+        Topic → :class:`~.common.Columns`, in the order asked for: ``.data`` maps each column name
+        (``stamp_ns``, ``time_ns``, then :func:`columns` of the type) to a 1-D C-contiguous array
+        (int64 times in ns, float64 values, int8 ``status``), all of one length; ``.attrs`` is
+        the table's ``attrs`` (``bag``, ``topic``, ``msgtype``, ``frame_id``, ``child_frame_id``,
+        PoseArray's ``n_poses``).
+
+    Raises
+    ------
+    JouError
+        As :func:`read_topics`.
+
+    Examples
+    --------
+    >>> cols = read_columns("run.bag", ["/odom"])["/odom"]  # doctest: +SKIP
+    >>> t_s = (cols.data["time_ns"] - cols.data["time_ns"][0]) / 1e9  # doctest: +SKIP
+    """
     wanted = [topics] if isinstance(topics, str) else list(dict.fromkeys(topics))
     try:
         if not FAST_READER:
@@ -301,7 +364,7 @@ def _read_rosbags_columns(path: str | os.PathLike, wanted: list[str], progress: 
     """:func:`_read_rosbags`'s columns."""
     with _Bag(path) as bag:
         specs = _check_topics(path, bag.topics(), wanted)
-        tables = {topic: _Table(topic, mt, _CODECS[mt], [], [], []) for topic, mt in specs.items()}
+        tables = {topic: _Table(topic, mt, _CODECS[mt]) for topic, mt in specs.items()}
         if not tables:
             return {}
         conns = [c for c in bag.reader.connections if c.topic in tables]
