@@ -86,6 +86,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -324,15 +325,19 @@ def proc_command(name: str, bag: Path, topics: list[str], tree: Path | None, out
 
 def measure(cmd: list[str]) -> dict:
     """Run ``cmd`` (the launcher: ``bench_extract.py --measure CMD…``, itself untimed) and return its
-    wall time and peak resident set. ``ru_maxrss`` of the children counts the launcher's own few MB
-    too (the child starts as a copy of it), so it is a floor of about 10 MB, not an overhead."""
+    wall time, CPU time (user + system, all its threads) and peak resident set. ``ru_maxrss`` of the
+    children counts the launcher's own few MB too (the child starts as a copy of it), so it is a
+    floor of about 10 MB, not an overhead. On a shared machine the CPU time varies less than the
+    wall time: a process's CPU seconds do not count the time it waited for a core."""
     start = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e6  # KiB on Linux
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak = usage.ru_maxrss * 1024 / 1e6  # KiB on Linux
     if proc.returncode:
         return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1][:120]}
-    return {"wall": wall, "messages": 0, "peak_mb": peak, "base_mb": float("nan")}
+    return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime, "load": os.getloadavg()[0], "messages": 0,
+            "peak_mb": peak, "base_mb": float("nan")}  # fmt: skip
 
 
 def run_process(name: str, bag: Path, topics: list[str], tree: Path | None) -> dict:
@@ -429,26 +434,34 @@ def report(results: dict, bags_: list[Path], contenders: list[str]) -> list[str]
     return lines
 
 
+def _stat(runs: list[dict], key: str, how: Any = statistics.median) -> float:
+    vals = [r[key] for r in runs if "error" not in r and key in r]
+    return how(vals) if vals else float("nan")
+
+
 def report_processes(results: dict, bags_: list[Path], names: list[str]) -> list[str]:
-    """The fresh-process table: wall (median), peak resident set, ratio of rosbags to it."""
+    """The fresh-process table: wall (median, min, max), CPU time (median), peak resident set, and
+    rosbags' figure over each: of the median walls, of the minimum walls (the runs least slowed by
+    other work) and of the median CPU times."""
     lines = []
     for bag in bags_:
         rows = {n: results[(bag, n)] for n in names if results.get((bag, n))}
         if not rows:
             continue
-        ok = [r for r in rows.get("proc rosbags", []) if "error" not in r]
-        rosbags = statistics.median(r["wall"] for r in ok) if ok else float("nan")
+        ros = rows.get("proc rosbags", [])
+        ros_wall, ros_min, ros_cpu = _stat(ros, "wall"), _stat(ros, "wall", min), _stat(ros, "cpu")
         lines += ["", f"{bag.name}, fresh processes (interpreter start to exit):", "",
-                  "| contender | runs | wall s (median) | min s | max s | peak MB (max) | rosbags ÷ this |",
-                  "|---|---|---|---|---|---|---|"]  # fmt: skip
+                  "| contender | runs | wall s (median) | min s | max s | CPU s (median) | peak MB (max) "
+                  "| rosbags ÷ this (median wall) | (min wall) | (CPU) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for name, runs in rows.items():
             if "error" in runs[0]:
-                lines.append(f"| {name} | failed: {runs[0]['error']} | | | | | |")
+                lines.append(f"| {name} | failed: {runs[0]['error']} | | | | | | | | |")
                 continue
-            walls = [r["wall"] for r in runs]
-            wall = statistics.median(walls)
-            lines.append(f"| {name} | {len(runs)} | {wall:.3f} | {min(walls):.3f} | {max(walls):.3f} | "
-                         f"{max(r['peak_mb'] for r in runs):.0f} | {rosbags / wall:.1f} |")  # fmt: skip
+            wall, low, cpu = _stat(runs, "wall"), _stat(runs, "wall", min), _stat(runs, "cpu")
+            lines.append(f"| {name} | {len(runs)} | {wall:.3f} | {low:.3f} | {_stat(runs, 'wall', max):.3f} | "
+                         f"{cpu:.3f} | {_stat(runs, 'peak_mb', max):.0f} | {ros_wall / wall:.1f} | "
+                         f"{ros_min / low:.1f} | {ros_cpu / cpu:.1f} |")  # fmt: skip
     return lines
 
 
@@ -488,12 +501,15 @@ def goals(results: dict, bags_: list[Path]) -> list[str]:
             if not runs:
                 continue
             r = base / med(none, key)
+            ros = results.get((none, "proc rosbags"), [])
+            r_min = _stat(ros, "wall", min) / _stat(runs, "wall", min)
+            r_cpu = _stat(ros, "cpu") / _stat(runs, "cpu")
             goal = 10 if "export" in key else 40 if "read_columns" in key else 20
             extra = f" (goal 40x: {'met' if r >= 40 else 'not met'})" if "read_topics" in key else ""
             peak = max(x["peak_mb"] for x in runs)
             out.append(f"- {key}, as a process, >= {goal}x rosbags per-message as a process: {r:.1f}x "
-                       f"-> {verdict(r >= goal, r)}{extra}; peak {peak:.0f} MB (goal <= 150: "
-                       f"{'met' if peak <= 150 else 'NOT met'})")  # fmt: skip
+                       f"-> {verdict(r >= goal, r)}{extra} (fastest runs {r_min:.1f}x, CPU time {r_cpu:.1f}x); "
+                       f"peak {peak:.0f} MB (goal <= 150: {'met' if peak <= 150 else 'NOT met'})")  # fmt: skip
         for key in sorted({k for b, k in results if b == none and k.startswith("proc jou read_columns")}):
             frames, arrays = med(none, key.replace("read_columns", "read_topics")), med(none, key)
             tree = key[len("proc jou read_columns") :]
