@@ -30,7 +30,7 @@ just before the timed part) and the ratios, then the issue's goals, met or not.
 Those time the reading inside a process that has already imported what it needs (pandas included:
 the reader imports it only to make the tables). A user starts a
 process (``jou export``, a script, a ``--jobs`` worker), so the *process* contenders time whole
-fresh processes, from the start of the interpreter to its exit, with their peak resident set
+fresh processes, from the start of the interpreter to its exit, with their CPU time and peak resident set
 (``ru_maxrss`` of the process, read by a small launcher that starts it and is not timed):
 
 =========================  =====================================================================
@@ -48,6 +48,10 @@ fresh processes, from the start of the interpreter to its exit, with their peak 
 ``proc rosbags``           ``python -c`` with rosbags' ``Reader`` + ``deserialize_ros1`` of every
                            message of the five topics (the baseline of the ratios)
 =========================  =====================================================================
+
+``proc jou read_columns, 1 BLAS thread`` is ``proc jou read_columns`` with ``OPENBLAS_NUM_THREADS=1``:
+numpy's OpenBLAS otherwise starts a thread per CPU when numpy is imported, which spins for a while
+(≈ 0.08 s of CPU here) beside the reader's two threads, though nothing in the process uses BLAS.
 
 The jou process contenders run once per ``--tree NAME=PATH`` (``PYTHONPATH=PATH``: say ``before``,
 a ``git worktree`` of an older commit, against ``after``, this checkout, the default), alternating
@@ -101,11 +105,12 @@ TOPICS = {  # topic: (msgtype, rate Hz, frame_id, child_frame_id)
 }
 FAST = ["cat", "python read", "decompress x2", "jou", "jou arrays", "jou odom"]
 SLOW = ["jou rosbags", "rosbags", "AnyReader", "bagpy", "evo"]
+ONE_BLAS_THREAD = "proc jou read_columns, 1 BLAS thread"
 PROC_FAST = ["proc python start", "proc import pandas", "proc import reader", "proc python read",
-             "proc jou read_columns", "proc jou read_topics", "proc jou export"]  # fmt: skip
+             "proc jou read_columns", ONE_BLAS_THREAD, "proc jou read_topics", "proc jou export"]  # fmt: skip
 PROC_SLOW = ["proc rosbags"]
 PROC = PROC_FAST + PROC_SLOW
-PER_TREE = ["proc import reader", "proc jou read_columns", "proc jou read_topics", "proc jou export"]  # once per --tree
+PER_TREE = ["proc import reader", "proc jou read_columns", ONE_BLAS_THREAD, "proc jou read_topics", "proc jou export"]
 T0 = 1_700_000_000 * 10**9
 
 
@@ -342,6 +347,9 @@ def measure(cmd: list[str]) -> dict:
 
 def run_process(name: str, bag: Path, topics: list[str], tree: Path | None) -> dict:
     env = dict(os.environ)
+    if name == ONE_BLAS_THREAD:  # numpy's OpenBLAS starts a thread per CPU at import, which spins a while
+        env["OPENBLAS_NUM_THREADS"] = "1"
+        name = "proc jou read_columns"
     if tree is not None:
         env["PYTHONPATH"] = str(tree)  # the checkout's jou_lib before the installed one
     out = Path(tempfile.mkdtemp(prefix="bench_export."))
