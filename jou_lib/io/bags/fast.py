@@ -76,7 +76,6 @@ FAST_GROUP_BYTES = 8 * 1024 * 1024
 FAST_MMAP = True
 
 
-
 def _bz2_decompress(data: Any) -> bytes:
     import bz2  # here: a bag of uncompressed chunks needs neither module
 

@@ -7,8 +7,9 @@ ROS2 bags, unindexed or damaged bags, non-standard message definitions — throu
 
 Importing this module and reading a bag into arrays imports numpy (and lz4 for lz4 chunks), never
 pandas, pyarrow or, on the fast path, rosbags: a process that only needs arrays does not pay
-pandas' import (0.3–0.5 s, longer than reading an hour of a robot's odometry). What only the
-rosbags path or an error needs (rosbags, sqlite3, :mod:`jou_lib.io.common`) is imported there.
+pandas' import (0.4–0.6 s on the machine of ``benchmarks/README.md``, about as long as reading a
+1-h bag there). What only the rosbags path or an error needs (rosbags, sqlite3,
+:mod:`jou_lib.io.common`) is imported there.
 """
 
 from __future__ import annotations
