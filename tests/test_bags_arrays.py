@@ -248,7 +248,7 @@ def test_reading_arrays_imports_no_pandas(written: tuple[Path, dict], fast: bool
 
 
 def test_importing_the_array_reader_imports_numpy_and_little_else() -> None:
-    """``import numpy`` and the reader's own modules; threads, decompressors and rosbags' helpers
+    """``import numpy`` and the reader's own modules; threads, decompressors and the rosbags path's modules
     are imported when a bag needs them."""
     mods = _loaded("from jou_lib.io.bags import read_columns, list_topics, Columns")
     assert "jou_lib.io.bags.reader" in mods
