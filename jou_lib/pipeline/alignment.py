@@ -18,6 +18,7 @@ The next stage applies it (:func:`jou_lib.pipeline.track.aligned_track`).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -251,9 +252,9 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> t
         part_notes[b] = []
         parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
     ref = setup.reference
-    rate = ref.clock_rate
+    rate, sd_rate = ref.clock_rate, None
     if ref.clock_offset is None and ref.clock_rate is None:
-        rate = _session_rate({b: streams[b] for b in pooled}, parts, setup, where, notes)
+        rate, sd_rate = _session_rate({b: streams[b] for b in pooled}, parts, setup, where, notes)
     body, undetermined, fit = ref.body_in_base, (), None
     if body is None:
         clocks = {}
@@ -266,6 +267,7 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> t
     for b in pooled:
         clocks = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, body), streams, setup, out, where, notes)
         if b not in out:
+            clocks = [_with_session_rate(m, sd_rate) for m in clocks]
             own = list(part_notes[b]) + [_shared(m.summary(), rate, ref.clock_rate) for m in clocks if m is not None]
             out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
     return {b: out[b] for b in streams}, notes
@@ -276,6 +278,19 @@ def _shared(summary: str, rate: float | None, given: float | None) -> str:
     if given is None and rate is not None:
         return summary.replace(f"rate {rate:.6f} (given)", f"rate {rate:.6f} (the session's)")
     return summary
+
+
+def _with_session_rate(model, sd_rate: float | None):
+    """A clock model at the session's rate, with the rate's 1σ and its share in the offset's: the
+    offset is stated at the anchor, the alignment fixes it at its information time ``t_info`` (s after
+    the anchor), so that a rate error δ moves the anchor's offset by ``t_info · δ / rate²``."""
+    if model is None or sd_rate is None:
+        return model
+    al = model.alignment
+    info = al.info_time_ns if al.info_time_ns is not None else model.anchor_ns + al.offset_ns
+    t_info = (info - al.offset_ns - model.anchor_ns) * 1e-9
+    share = abs(t_info) * sd_rate / model.rate**2
+    return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)))
 
 
 def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str]):
@@ -306,9 +321,12 @@ def _clocks(streams: PoseStreams, parts: list, setup: Setup, rate: float | None,
     return out
 
 
-def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, where: str, notes: list[str]) -> float:
-    """One clock rate for the session: the precision-weighted mean of the rates its bags' parts fix
-    alone (each tested against it); a bag that fixes none takes it."""
+def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, where: str,
+                  notes: list[str]) -> tuple[float, float]:  # fmt: skip
+    """One clock rate for the session and its 1σ: the precision-weighted mean of the rates its bags'
+    parts fix alone (each tested against it); a bag that fixes none takes it. The 1σ is the weighted
+    mean's, scaled up by the Birge ratio √(χ²/(n − 1)) when the parts scatter more than their own
+    precisions say (never down)."""
     body = setup.reference.body_in_base  # None: the body's motion (the clock before the body is known)
     fitted, weak = [], []
     for b, s in streams.items():
@@ -325,8 +343,9 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
     sd = np.array([f[2] for f in fitted])
     w = 1.0 / sd**2
     rate = float(np.sum(w * r) / np.sum(w))
-    sd_rate = float(1.0 / math.sqrt(np.sum(w)))
     chi2 = float(np.sum(w * (r - rate) ** 2))
+    birge = math.sqrt(chi2 / (len(r) - 1)) if len(r) > 1 else 1.0
+    sd_rate = float(max(1.0, birge) / math.sqrt(np.sum(w)))
     notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
                  f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
     for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
@@ -334,7 +353,7 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
                      "session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
     for b, why in weak:
         notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
-    return rate
+    return rate, sd_rate
 
 
 def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:

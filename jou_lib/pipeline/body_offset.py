@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import savgol_filter
+from scipy.signal import savgol_coeffs, savgol_filter
 
 from ..errors import JouError
 
@@ -68,6 +68,9 @@ class BodyMotion:
     w : (m,) yaw rate (rad/s)
     v_odo : (m,) or None — the odometry's signed speed on the tracker's clock (m/s)
     where : str
+    w_noise_var : float
+        The variance ((rad/s)²) of the tracker's yaw noise in ``w`` (its white noise through the
+        derivative filter; 0 when not known): for the precision of x only (:func:`solve_body_in_base`).
     """
 
     ux: NDArray[np.float64]
@@ -75,6 +78,7 @@ class BodyMotion:
     w: NDArray[np.float64]
     v_odo: NDArray[np.float64] | None
     where: str
+    w_noise_var: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -202,7 +206,12 @@ def body_motion(
         v_odo = savgol_filter(d, w, 2, deriv=1, delta=h)
     min_speed, min_yaw_rate = min_motion
     moving = ok & ((np.hypot(vx, vy) > min_speed) | (np.abs(om) > min_yaw_rate))
-    return BodyMotion(ux[moving], uy[moving], om[moving], None if v_odo is None else v_odo[moving], where)
+    from .clock.signals import noise_sd
+
+    yaw_sd = noise_sd(np.unwrap(P[:, 2]))  # the tracker's white yaw noise, through the filter's gain
+    gain = float(np.linalg.norm(savgol_coeffs(w, 2, deriv=1, delta=h)))
+    w_noise_var = (yaw_sd * gain) ** 2 if math.isfinite(yaw_sd) else 0.0
+    return BodyMotion(ux[moving], uy[moving], om[moving], None if v_odo is None else v_odo[moving], where, w_noise_var)
 
 
 def _solve(ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> tuple[float, float, float, float, float, float]:
@@ -239,6 +248,45 @@ def _solve(ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> tuple[flo
 
 def _wrap(a: NDArray | float) -> NDArray | float:
     return np.arctan2(np.sin(a), np.cos(a))
+
+
+def _trade_off(ux: NDArray, uy: NDArray, w: NDArray, phi: float) -> float:
+    """``√VIF`` of the yaw–x trade-off of the rows: the factor by which the stated standard errors of
+    the yaw and x are widened beyond the jackknife's.
+
+    The lateral equation's derivatives in ``(φ, bx)`` are the body's forward speed in base_link
+    ``f = cos φ · u_x − sin φ · u_y`` and ``−ω``; ``ρ`` is their uncentred correlation over the rows
+    and ``VIF = 1/(1 − ρ²)``. Where the motion shows one curvature only (a steady circle) ``f`` and
+    ``ω`` are proportional, ρ → 1, and only a combination of yaw and x is fixed: along the other the
+    estimate is pinned by the tracker's noise (errors in the variables: the same in every block, so
+    that the delete-a-block jackknife, which sees the blocks' scatter, not that bias, states a
+    precision the truth escapes — on a simulated 1.5-turn circle the yaw's error is 2 jackknife σ on
+    average, benchmarks/coverage_sessions.py). The widening by √VIF is an allowance for that bias,
+    large where the trade-off is (×45 on such a circle, so that the bag is refused) and ≈ 1 where
+    straight driving or both turning directions separate yaw from x (a calibration run: 1.001);
+    with one turning direction and straight driving in equal parts it is about √2, conservative.
+    Without turning (ω ≡ 0) it is 1.
+    """
+    ww = float(w @ w)
+    f = math.cos(phi) * ux - math.sin(phi) * uy
+    ff = float(f @ f)
+    if ww <= 0.0 or ff <= 0.0:
+        return 1.0
+    rho2 = min(float(f @ w) ** 2 / (ff * ww), 1.0 - 1e-12)
+    return 1.0 / math.sqrt(1.0 - rho2)
+
+
+def _attenuation(motions: Sequence[BodyMotion], w: NDArray) -> float:
+    """The relative bias of x from the noise in the yaw rate it is regressed on (errors in the
+    variables): ``bx`` comes out ``(1 − a) bx`` on average, ``a = Σ var(δω) / Σ ω²`` over the rows,
+    ``var(δω)`` each log's :attr:`BodyMotion.w_noise_var`. No replicate of the rows sees a bias that
+    is the same in every block; pooled over many bags (a session), the jackknife's σ of x falls below
+    it (on simulated sessions about 0.06 % of x, 2 σ: benchmarks/coverage_sessions.py), so the stated
+    σ of x adds ``a · |bx|`` in quadrature."""
+    ww = float(w @ w)
+    if ww <= 0.0:
+        return 0.0
+    return sum(len(m.w) * m.w_noise_var for m in motions) / ww
 
 
 def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) -> BodyOffset:
@@ -282,10 +330,12 @@ def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) 
     def jk(a: NDArray) -> float:
         return math.sqrt((_BLOCKS - 1) / _BLOCKS * float(np.sum((a - a.mean()) ** 2)))
 
+    widen = _trade_off(ux, uy, w, phi)
+    sd_x, sd_yaw = math.hypot(widen * jk(E[:, 0]), _attenuation(motions, w) * bx), widen * jk(E[:, 2])
     y_ok = v is not None and turns
     return BodyOffset(
         x=bx if turns else 0.0, y=by if y_ok else 0.0, yaw=float(_wrap(phi)),
-        sd_x=jk(E[:, 0]) if turns else math.nan, sd_y=jk(E[:, 1]) if y_ok else math.nan, sd_yaw=jk(E[:, 2]),
+        sd_x=sd_x if turns else math.nan, sd_y=jk(E[:, 1]) if y_ok else math.nan, sd_yaw=sd_yaw,
         x_identified=turns, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n,
     )  # fmt: skip
 
