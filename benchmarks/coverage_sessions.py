@@ -129,7 +129,7 @@ def run_session(seed: int, folder: Path, setup_=None) -> dict:
     try:
         found, _ = align_session(streams, setup_, f"s{seed}")
     except JouError as err:  # counted, not hidden: the table says how many sessions were refused
-        return {"alone": alone, "session": [], "refused": refused, "session_refused": err.what}
+        return {"alone": alone, "session": [], "refused": refused, "session_refused": str(err)}
     together = []
     for i, (name, a) in enumerate(found.items()):
         rows = _rows(a, truth["recs"][name], truth)
