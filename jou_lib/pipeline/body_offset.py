@@ -133,6 +133,17 @@ class BodyOffset:
         )
 
 
+def _white_sd(x: NDArray) -> float:
+    """Robust 1σ of the white noise on a smooth sampled series: the third differences (variance 20 σ²
+    for white noise, a bounded jerk negligible at tracker rates) by the normalised MAD (as
+    ``jou_lib.pipeline.clock.noise_sd``, which a sibling stage may not import)."""
+    d = np.diff(x, n=3)
+    d = d[np.isfinite(d)]
+    if len(d) < 5:
+        return math.nan
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(20.0))
+
+
 def body_motion(
     ref_t_ns: ArrayLike,
     ref_pose: ArrayLike,
@@ -206,9 +217,7 @@ def body_motion(
         v_odo = savgol_filter(d, w, 2, deriv=1, delta=h)
     min_speed, min_yaw_rate = min_motion
     moving = ok & ((np.hypot(vx, vy) > min_speed) | (np.abs(om) > min_yaw_rate))
-    from .clock.signals import noise_sd
-
-    yaw_sd = noise_sd(np.unwrap(P[:, 2]))  # the tracker's white yaw noise, through the filter's gain
+    yaw_sd = _white_sd(np.unwrap(P[:, 2]))  # the tracker's white yaw noise, through the filter's gain
     gain = float(np.linalg.norm(savgol_coeffs(w, 2, deriv=1, delta=h)))
     w_noise_var = (yaw_sd * gain) ** 2 if math.isfinite(yaw_sd) else 0.0
     return BodyMotion(ux[moving], uy[moving], om[moving], None if v_odo is None else v_odo[moving], where, w_noise_var)
