@@ -70,7 +70,7 @@ def test_the_stated_intervals_cover_the_truth(results, how, quantity):
     assert covered >= _fewest(len(z)), f"{quantity} ({how}): {covered} of {len(z)} intervals hold the truth; z = {np.round(z, 2)}"
 
 
-@pytest.mark.parametrize("quantity", ["body x", "body yaw", "clock offset", "rate"])
+@pytest.mark.parametrize("quantity", ["body x", "body y", "body yaw", "clock offset", "rate"])
 def test_the_bags_scatter_as_their_precisions_say(results, quantity):
     # the Birge ratio over the sessions: sqrt(chi2 / dof) of the bags' own estimates about their
     # session's weighted mean; too large (beyond the upper 1 % point of chi2(dof) / dof) fails —

@@ -285,14 +285,17 @@ def _trade_off(ux: NDArray, uy: NDArray, w: NDArray, phi: float) -> float:
     return 1.0 / math.sqrt(1.0 - rho2)
 
 
-def _attenuation(motions: Sequence[BodyMotion], w: NDArray) -> float:
-    """The relative bias of x from the noise in the yaw rate it is regressed on (errors in the
-    variables): ``bx`` comes out ``(1 − a) bx`` on average, ``a = Σ var(δω) / Σ ω²`` over the rows,
-    ``var(δω)`` each log's :attr:`BodyMotion.w_noise_var`. No replicate of the rows sees a bias that
-    is the same in every block; pooled over many bags (a session), the jackknife's σ of x falls below
-    it (on simulated sessions about 0.06 % of x, 2 σ: benchmarks/coverage_sessions.py), so the stated
-    σ of x adds ``a · |bx|`` in quadrature."""
-    ww = float(w @ w)
+def _attenuation(motions: Sequence[BodyMotion], w: NDArray, v: NDArray | None = None) -> float:
+    """The relative bias of x (or, with ``v``, of y) from the noise in the yaw rate it is regressed on
+    (errors in the variables): the coefficient comes out ``(1 − a)`` times its value on average,
+    ``a = Σ var(δω) / Σ ω⊥²`` over the rows, ``var(δω)`` each log's :attr:`BodyMotion.w_noise_var`
+    and ``ω⊥`` the yaw rate (less its part along the odometry's speed ``v`` for y, regressed on both).
+    No replicate of the rows sees a bias that is the same in every block; pooled over many bags (a
+    session) the jackknife's σ falls below it (on simulated sessions about 0.06 % of x and 0.07 % of
+    y, near 2 σ: benchmarks/coverage_sessions.py), so the stated σ adds ``a · |coefficient|`` in
+    quadrature."""
+    w_perp = w if v is None or not float(v @ v) > 0.0 else w - v * (float(v @ w) / float(v @ v))
+    ww = float(w_perp @ w_perp)
     if ww <= 0.0:
         return 0.0
     return sum(len(m.w) * m.w_noise_var for m in motions) / ww
@@ -341,10 +344,11 @@ def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) 
 
     widen = _trade_off(ux, uy, w, phi)
     sd_x, sd_yaw = math.hypot(widen * jk(E[:, 0]), _attenuation(motions, w) * bx), widen * jk(E[:, 2])
+    sd_y = math.hypot(jk(E[:, 1]), _attenuation(motions, w, v) * by) if v is not None else math.nan
     y_ok = v is not None and turns
     return BodyOffset(
         x=bx if turns else 0.0, y=by if y_ok else 0.0, yaw=float(_wrap(phi)),
-        sd_x=sd_x if turns else math.nan, sd_y=jk(E[:, 1]) if y_ok else math.nan, sd_yaw=sd_yaw,
+        sd_x=sd_x if turns else math.nan, sd_y=sd_y if y_ok else math.nan, sd_yaw=sd_yaw,
         x_identified=turns, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n,
     )  # fmt: skip
 
