@@ -29,7 +29,9 @@ i.e. (lateral) ``sin φ · u_x + cos φ · u_y − ω bx = 0`` and (forward)
 
 Signals are derived on a uniform grid by Savitzky–Golay filters (:func:`scipy.signal.savgol_filter`)
 as in :mod:`jou_lib.pipeline.clock`; standard errors by a delete-a-block jackknife (8 blocks), which allows
-for the residuals' correlation in time.
+for the residuals' correlation in time, widened for what no block replicate sees: the yaw–x trade-off
+of a motion with one curvature (:func:`_trade_off`) and, for x and y, the attenuation by the noise in
+the yaw rate (:func:`_attenuation`).
 
 :func:`leave_one_out_body_in_base` pools the rows of every log but one: the body offset a held-out
 trial's reference would be given by the other trials alone, so that nothing of the held-out trial
