@@ -92,7 +92,8 @@ class BodyOffset:
     x, y : float, m
     yaw : float, rad, in (−π, π]
     sd_x, sd_y, sd_yaw : float
-        Jackknife standard errors (``nan`` for ``y`` when it is not identified).
+        Jackknife standard errors, widened by the yaw–x trade-off and the yaw-rate noise's attenuation
+        (module docstring; ``nan`` for ``y`` when it is not identified).
     x_identified : bool
         False when the log hardly turns (rms yaw rate below :data:`MIN_TURN_RMS`): then ``x`` (and
         ``y``) are 0 by convention, not estimates.
