@@ -173,7 +173,8 @@ def test_unrelated_motions_do_not_agree():
     dt = 1 / 40.5
     th = np.cumsum(w) * dt
     odo = np.c_[np.cumsum(v * np.cos(th)) * dt, np.cumsum(v * np.sin(th)) * dt, th]
-    with pytest.raises(JouError, match="does not agree.*below the threshold 0.7") as ei:
+    # refused by the peak's significance: no shift of one makes the other, so the best peak is chance
+    with pytest.raises(JouError, match="does not agree.*may be chance.*at most 0.001 is accepted") as ei:
         estimate_clock_offset(ref_t, ref, odo_t, odo, where="ref")
     _one_line(ei.value, "ref")
 

@@ -32,8 +32,8 @@ def test_the_search_defaults_are_the_setups():
     default = {f.name: f.default for f in dataclasses.fields(PoseReference)}["clock_search"]
     assert ClockSearch().max_offset_s == default == clock.DEFAULT_MAX_OFFSET_S
     s = ClockSearch()
-    assert (s.min_overlap_s, s.min_correlation, s.smooth_s) == (
-        clock.DEFAULT_MIN_OVERLAP_S, clock.DEFAULT_MIN_CORRELATION, clock.DEFAULT_SMOOTH_S)  # fmt: skip
+    assert (s.min_overlap_s, s.max_false_alignment, s.smooth_s) == (
+        clock.DEFAULT_MIN_OVERLAP_S, clock.DEFAULT_MAX_FALSE_ALIGNMENT, clock.DEFAULT_SMOOTH_S)  # fmt: skip
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.max_offset_s = 1.0  # type: ignore[misc]
 

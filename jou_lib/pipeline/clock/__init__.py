@@ -37,7 +37,16 @@ Method (:func:`align_signals`):
    signal's offset; the result is the signals' inverse-variance mean, so that a signal that agrees
    less well (the speed of a body off the rotation centre, a yaw rate that is mostly noise on a
    straight run) pulls it little. The weights of step 2 only choose the coarse peak and combine
-   the reported correlation.
+   the reported correlation;
+5. acceptance, by the statistics of the peak, not a fixed correlation: each signal's correlation at
+   the offset is tested against the null of two unrelated motions — Fisher's z with Bartlett's
+   effective sample size from both signals' autocorrelations (smooth motion has far fewer
+   independent samples than grid points) — and the search's best of many lags and signals is
+   allowed for by the union bound; the peak is accepted when a false alignment as significant has a
+   probability of at most ``max_false_alignment`` (:class:`ClockSearch`, 0.001). A noisy reference
+   (a 10 Hz GNSS whose heading is its course over ground) then aligns on the signal it carries well
+   (its speed profile), however low the noisy signal's correlation. The offset must also have a
+   finite precision, and :func:`estimate_clock` bounds what that precision does to a leg's end.
 
 Limits: a motion that repeats itself (the same loop driven twice) has several peaks — the
 runner-up is reported; a systematic lag between the signals (wheels that slip as the robot
@@ -88,7 +97,7 @@ from .model import (
 )
 from .search import (
     DEFAULT_MAX_OFFSET_S,
-    DEFAULT_MIN_CORRELATION,
+    DEFAULT_MAX_FALSE_ALIGNMENT,
     DEFAULT_MIN_OVERLAP_S,
     DEFAULT_WEIGHTS,
     FINE_HALF_WIDTH,
@@ -106,7 +115,7 @@ __all__ = [
     "MIN_MOTION",
     "DEFAULT_MAX_OFFSET_S",
     "DEFAULT_MIN_OVERLAP_S",
-    "DEFAULT_MIN_CORRELATION",
+    "DEFAULT_MAX_FALSE_ALIGNMENT",
     "DEFAULT_SMOOTH_S",
     "FINE_HALF_WIDTH",
     "JACKKNIFE_BLOCKS",

@@ -5,7 +5,7 @@ function here: which signals show motion (:func:`_moving_signals`), the coarse w
 (:func:`_coarse`), the fine stage's comparison points (:func:`_comparison`), each signal's own
 offset (:func:`_own_offsets`), their precision (:func:`_precision`) and inverse-variance mean
 (:func:`_combine`), the agreement at the result (:func:`_agreement`) and the acceptance checks
-(:func:`_accept`). :func:`estimate_clock_offset` is the same for two pose tracks.
+(:func:`_significance`, :func:`_accept`). :func:`estimate_clock_offset` is the same for two pose tracks.
 """
 
 from __future__ import annotations
@@ -18,9 +18,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal as _sig
 from scipy.interpolate import CubicSpline
+from scipy.special import ndtri
 
 from ...errors import JouError
-from .correlation import _Fine, _hac, _jackknife_sd, _lagged_pearson, _refine
+from .correlation import _effective_n, _Fine, _hac, _jackknife_sd, _lagged_pearson, _refine
 from .search import (
     DEFAULT_WEIGHTS,
     FINE_HALF_WIDTH,
@@ -34,6 +35,12 @@ from .signals import _NS, GridSignals, _check_times, _median_period_s, _spread, 
 
 __all__ = ["align_signals", "estimate_clock_offset"]
 
+#: One-sided level at which each signal used must correlate positively at the accepted offset (its
+#: Fisher z at least 1.64 over its effective samples): a signal that moves in both recordings but does
+#: not correlate there says they do not show one rigid motion (a heading of the robot, positions of
+#: something else). A single test at a given lag: the search's multiplicity is in the peak's test.
+SIGNAL_ALPHA = 0.05
+
 
 @dataclass(frozen=True)
 class _Coarse:
@@ -42,6 +49,7 @@ class _Coarse:
     tau0: float
     runner_tau: float | None
     runner_c: float | None
+    lags: int  # whole-sample lags searched (allowed)
 
 
 @dataclass(frozen=True)
@@ -163,7 +171,7 @@ def _coarse(
     if far:
         p = max(far, key=lambda q: combined[q])
         runner_tau, runner_c = float(tau_lag[p]), float(combined[p])
-    return _Coarse(tau0, runner_tau, runner_c)
+    return _Coarse(tau0, runner_tau, runner_c, int(np.count_nonzero(allowed)))
 
 
 def _comparison(
@@ -291,18 +299,101 @@ def _agreement(
     )
 
 
+@dataclass(frozen=True)
+class _Peak:
+    """The significance of the chosen peak against chance (:func:`_significance`).
+
+    ``z``, ``n_eff`` and ``independent`` per signal: Fisher's ``atanh r · √(n_eff − 3)``, Bartlett's
+    effective number of pairs (:func:`~jou_lib.pipeline.clock.correlation._effective_n`) and the
+    number of independent lags among the ``lags`` searched; ``best`` the most significant signal;
+    ``p`` the probability that chance gives a peak as significant anywhere in the search (the union
+    bound over the independent lags and the signals); ``z_needed`` what ``best`` would need for
+    ``p = alpha``.
+    """
+
+    z: dict[str, float]
+    n_eff: dict[str, float]
+    independent: dict[str, float]
+    best: str
+    p: float
+    lags: int
+    alpha: float
+    z_needed: float
+
+    def r_needed(self, name: str) -> float:
+        """The correlation ``name`` would need over its effective samples for ``p = alpha``."""
+        m = self.n_eff[name] - 3.0
+        return math.tanh(self.z_needed / math.sqrt(m)) if m > 0 else math.nan
+
+
+def _significance(fine: _Fine, per: tuple[SignalAgreement, ...], tau: float, lags: int, alpha: float) -> _Peak:
+    """Is the peak chance? Each signal's correlation at ``tau`` against the null of two unrelated
+    autocorrelated series: Fisher's z with Bartlett's effective sample size ``n_eff`` (one-sided: the
+    same motion correlates positively). The search took the best of ``lags`` lags and ``len(per)``
+    signals; under the null the correlation changes with the lag on the scale the signals decorrelate
+    on, ``n / n_eff`` samples (Bartlett's sum ``Σ ρ_a ρ_b``), so the lags searched hold about
+    ``1 + lags · n_eff / n`` independent ones, and the family-wise probability is bounded by the union
+    bound over them and the signals."""
+    z: dict[str, float] = {}
+    n_eff: dict[str, float] = {}
+    indep: dict[str, float] = {}
+    n = len(fine.t_eval)
+    for s in per:
+        b = fine.splines[s.name](fine.t_eval - tau)
+        n_eff[s.name] = _effective_n(fine.a[s.name], b)
+        indep[s.name] = min(1.0 + max(lags, 1) * n_eff[s.name] / n, float(max(lags, 1)))
+        r = min(max(s.correlation, -0.999999), 0.999999) if math.isfinite(s.correlation) else 0.0
+        z[s.name] = math.atanh(r) * math.sqrt(max(n_eff[s.name] - 3.0, 0.0))
+    S = len(per)
+    p_of = {k: min(1.0, S * indep[k] * 0.5 * math.erfc(z[k] / math.sqrt(2.0))) for k in z}
+    best = min(p_of, key=lambda k: p_of[k])
+    return _Peak(z, n_eff, indep, best, p_of[best], max(lags, 1), alpha, float(-ndtri(alpha / (S * indep[best]))))
+
+
+def _peak_r(per: tuple[SignalAgreement, ...], name: str) -> float:
+    """The correlation of the signal ``name`` at the offset."""
+    return next(s.correlation for s in per if s.name == name)
+
+
 def _accept(
-    per: tuple[SignalAgreement, ...], wts: dict[str, float], tau: float, precision_s: float, min_correlation: float,
+    per: tuple[SignalAgreement, ...], wts: dict[str, float], tau: float, precision_s: float, peak: _Peak,
     where: str,
 ) -> float:  # fmt: skip
-    """The combined correlation, if the motions agree and the offset has a finite precision (else a JouError)."""
+    """The combined correlation, if its peak is not chance (:func:`_significance`), no signal that moves in
+    both recordings contradicts it (at the true offset of one rigid motion every such signal correlates
+    positively, a noisy one weakly: each must, at the one-sided level :data:`SIGNAL_ALPHA` at that
+    offset), and the offset has a finite precision; else a JouError saying the significance and
+    precision reached, and what was needed."""
     corr = sum(s.weight * s.correlation for s in per) / sum(wts.values())
-    if not corr >= min_correlation:
-        detail = ", ".join(f"{s.name} {s.correlation:.3f}" for s in per)
+    reached = f"±{precision_s * 1e3:.1f} ms" if math.isfinite(precision_s) else "none"
+    if not peak.p <= peak.alpha:
+        detail = ", ".join(f"{s.name} {s.correlation:.3f} over {peak.n_eff[s.name]:.0f} effective samples" for s in per)
+        k = peak.best
+        need = peak.r_needed(k)
+        needs = (f"{k} would need a correlation of {need:.3f} over its {peak.n_eff[k]:.0f} effective samples, or a "
+                 "longer run with more motion" if math.isfinite(need) else
+                 f"{k} has too few effective samples ({peak.n_eff[k]:.1f}): a longer run with more motion")  # fmt: skip
         raise JouError(
             where,
-            f"the reference's motion does not agree with the odometry's: best correlation {corr:.3f} "
-            f"({detail}) at offset {tau:+.3f} s, below the threshold {min_correlation:g}",
+            f"the reference's motion does not agree with the odometry's: the best peak, correlation {corr:.3f} "
+            f"({detail}) at offset {tau:+.3f} s, may be chance: z = {peak.z[k]:.1f} for {k}, a false alignment "
+            f"as good has a probability up to {peak.p:.2g} over the {peak.lags} lags (≈ {peak.independent[k]:.0f} independent) "
+            f"and {len(per)} signal(s) searched, "
+            f"at most {peak.alpha:g} is accepted (z {peak.z_needed:.1f}): {needs}; precision reached {reached}; "
+            "give the clock offset in seconds",
+        )
+    z_signal = float(-ndtri(SIGNAL_ALPHA))
+    against = [s for s in per if not peak.z[s.name] >= z_signal]
+    if against:  # a signal that moves in both recordings correlates positively at the true offset
+        k = peak.best
+        raise JouError(
+            where,
+            f"the reference's motion does not agree with the odometry's: at offset {tau:+.3f} s, where {k} agrees "
+            f"(correlation {_peak_r(per, k):.3f}, z = {peak.z[k]:.1f}), "
+            + ", ".join(f"{s.name} moves in both but does not correlate ({s.correlation:.3f}, z = {peak.z[s.name]:.1f} "
+                        f"< {z_signal:.2f})" for s in against)
+            + ": the two do not show one rigid motion (another body, positions from another source); precision "
+            f"reached {reached}; give the clock offset in seconds",
         )
     if not math.isfinite(precision_s):  # an estimate is never returned without a precision
         raise JouError(
@@ -348,7 +439,8 @@ def align_signals(
         One line naming ``where``: no shared signal shows motion in both recordings; no lag within
         the search range overlaps ``min_overlap_s``; the best agreement lies at the edge of the
         search range (the true offset may lie outside it); the combined correlation is below
-        ``min_correlation``; no finite precision (an estimate is never returned without one).
+        ``max_false_alignment`` (the peak may be chance: :func:`_significance`); no finite precision (an
+        estimate is never returned without one).
     ValueError
         Grids of two periods, or an unknown ``precision`` or ``objective``.
     """
@@ -360,7 +452,8 @@ def align_signals(
     est = _precision(fine, wts, br, s.smooth_s, s.precision)
     tau, precision_s, t_info_s = _combine(fine, wts, br, est)
     per = _agreement(fine, wts, tau, est, initial_offset_ns)
-    corr = _accept(per, wts, tau, precision_s, s.min_correlation, where)
+    peak = _significance(fine, per, tau, coarse.lags, s.max_false_alignment)
+    corr = _accept(per, wts, tau, precision_s, peak, where)
     return ClockAlignment(
         offset_ns=int(initial_offset_ns + round(tau * _NS)),
         correlation=float(corr),
@@ -376,6 +469,8 @@ def align_signals(
         where=where,
         precision_method=est.method,
         info_time_ns=int(odo.t0_ns + round(t_info_s * _NS)) if math.isfinite(t_info_s) else None,
+        peak_z=float(peak.z[peak.best]),
+        false_alignment_p=float(peak.p),
     )
 
 
@@ -407,7 +502,7 @@ def estimate_clock_offset(
         ``[x, y, yaw]`` of base_link in the odometry's frame.
     search : ClockSearch, optional
         The search's choices (default ``ClockSearch()``): ``max_offset_s`` around
-        ``initial_offset_ns``, ``min_overlap_s``, ``min_correlation``, the ``weights`` of
+        ``initial_offset_ns``, ``min_overlap_s``, ``max_false_alignment``, the ``weights`` of
         ``yaw_rate`` and ``speed``, the Savitzky–Golay window ``smooth_s``, ….
     initial_offset_ns : int
         Prior offset (ns), default 0.

@@ -157,3 +157,29 @@ def _refine(fine: _Fine, names: list[str], weights: dict[str, float], lo: float,
 
     res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": xatol})
     return float(res.x)
+
+
+def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """The effective number of independent pairs of two autocorrelated series, for their correlation.
+
+    Bartlett's large-sample variance of the correlation of two *independent* series,
+    ``Var r ≈ (1/n) Σ_j ρ_a(j) ρ_b(j)`` over all lags j, in the form of Pyper & Peterman (1998,
+    Can. J. Fish. Aquat. Sci. 55, eq. 1): ``1/n_eff = 1/n + (2/n) Σ_{j=1}^{n/5} ((n − j)/n) ρ_a(j) ρ_b(j)``,
+    ρ the sample autocorrelations (lags up to n/5: further ones are mostly noise). Smoothing and slow
+    motion make neighbouring samples alike, so ``n_eff`` is far below ``n``: a speed profile with three
+    stops has a few tens of independent samples, not thousands. Clipped to ``[1, n]``.
+    """
+    n = len(a)
+    if n < 8:
+        return float(max(n, 1))
+    J = n // 5
+
+    def acf(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = x - x.mean()
+        c = _sig.correlate(x, x, mode="full", method="fft")[n - 1 : n + J]
+        return c / c[0] if c[0] > 0 else np.zeros(J + 1)
+
+    j = np.arange(1, J + 1)
+    s = float(np.sum((n - j) / n * acf(a)[1:] * acf(b)[1:]))
+    inv = 1.0 / n + 2.0 / n * s
+    return float(min(max(1.0 / inv, 1.0), n)) if inv > 0 else float(n)

@@ -227,7 +227,7 @@ def _best_overlap_s(ref_span: tuple[int, int], odo_span: tuple[int, int], centre
 def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSearch, where: str) -> list[PartOffset]:
     """Offsets of up to :data:`PARTS` consecutive parts of the odometry's record, each aligned on
     its own (HAC precision) within ``centre_ns ± search.max_offset_s``; parts that do not align (no
-    motion in them, no agreement) are left out."""
+    motion in them, a peak that may be chance, no precision) are left out."""
     search_s = search.max_offset_s
     idx = np.flatnonzero(odo.valid)
     if len(idx) < 2:
@@ -453,10 +453,11 @@ def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str) -
     v95 = float(np.percentile(np.sqrt(np.maximum(odo.values["speed2"][odo.valid], 0.0)), 95)) if odo.valid.any() else 0.0
     w95 = float(np.percentile(np.abs(odo.values["yaw_rate"][odo.valid]), 95)) if odo.valid.any() else 0.0
     if not (math.isfinite(worst_sd) and v95 * worst_sd <= MAX_CLOCK_ERROR_M and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
+        need = min(MAX_CLOCK_ERROR_M / v95 if v95 > 0 else math.inf, MAX_CLOCK_ERROR_RAD / w95 if w95 > 0 else math.inf)
         raise JouError(where, f"the motion pins the clock only to ±{worst_sd * 1e3:.0f} ms along the run: at the robot's "
                               f"{v95:.2f} m/s and {w95:.2f} rad/s that misplaces a leg's end by up to {v95 * worst_sd * 1e3:.1f} mm "
                               f"and {w95 * worst_sd * 1e3:.1f} mrad (limits {MAX_CLOCK_ERROR_M * 1e3:g} mm, "
-                              f"{MAX_CLOCK_ERROR_RAD * 1e3:g} mrad): {advice}")  # fmt: skip
+                              f"{MAX_CLOCK_ERROR_RAD * 1e3:g} mrad, which need ±{need * 1e3:.1f} ms): {advice}")  # fmt: skip
     return v95 * worst_sd, w95 * worst_sd
 
 
@@ -496,7 +497,7 @@ def estimate_clock(
     search_s : float
         Half-width (s) of the search around 0, or around the onsets' difference (``reference.clock_search``).
     search : ClockSearch, optional
-        Its ``weights``, ``min_overlap_s``, ``min_correlation`` and ``smooth_s`` (default
+        Its ``weights``, ``min_overlap_s``, ``max_false_alignment`` and ``smooth_s`` (default
         ``ClockSearch()``); the half-width, the motion test, the precision and the objective are
         set here (a ValueError if the search sets them).
     where : str

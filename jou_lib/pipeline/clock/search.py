@@ -5,6 +5,7 @@ Pure data: the search itself is :func:`jou_lib.pipeline.clock.align.align_signal
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -15,7 +16,7 @@ __all__ = [
     "MIN_MOTION",
     "DEFAULT_MAX_OFFSET_S",
     "DEFAULT_MIN_OVERLAP_S",
-    "DEFAULT_MIN_CORRELATION",
+    "DEFAULT_MAX_FALSE_ALIGNMENT",
     "FINE_HALF_WIDTH",
     "JACKKNIFE_BLOCKS",
     "ClockSearch",
@@ -37,8 +38,11 @@ MIN_MOTION: dict[str, float] = {"yaw_rate": 0.05, "speed": 0.02}
 #: (:class:`jou_lib.io.setup.PoseReference`, SPEC §5).
 DEFAULT_MAX_OFFSET_S = 5.0
 DEFAULT_MIN_OVERLAP_S = 10.0
-#: Below this combined correlation the two motions are taken not to be the same motion.
-DEFAULT_MIN_CORRELATION = 0.7
+#: The largest probability, under the null of two unrelated motions, of a peak as significant as the
+#: one found anywhere in the search (:func:`~jou_lib.pipeline.clock.align._significance`): above it the
+#: two motions are taken not to be shown the same. One false alignment in a thousand searches; with
+#: a few hundred lags and two signals searched it asks for z ≈ 4.6.
+DEFAULT_MAX_FALSE_ALIGNMENT = 1e-3
 
 #: Half-width of the fine search around the coarse peak, in grid samples: wide enough for a
 #: signal whose own peak lies a sample or two from the combined one, narrow enough that the
@@ -66,8 +70,14 @@ class ClockSearch:
         Half-width of the search around the prior offset (s).
     min_overlap_s : float
         Lags whose overlap of valid data is shorter than this are not considered (s).
-    min_correlation : float
-        The combined correlation must reach this, else the motions are taken not to agree.
+    max_false_alignment : float
+        The peak is accepted when the probability that two unrelated motions give one as significant
+        somewhere in the search is at most this (Fisher's z of each signal's correlation with Bartlett's
+        effective sample size, the union bound over the lags and signals searched:
+        :func:`~jou_lib.pipeline.clock.align._significance`). It replaces a fixed least correlation
+        (0.7 before): a noisy reference's correlation is low however well it aligns, and a short
+        record's can be high by chance; the precision is tested as well (finite here, and what it does
+        to a leg's end in :func:`~jou_lib.pipeline.clock.model.estimate_clock`).
     min_motion : mapping, optional
         Spread below which a signal shows no motion (absolute; default :data:`MIN_MOTION` when
         ``min_snr`` is None, none otherwise).
@@ -94,8 +104,8 @@ class ClockSearch:
     --------
     >>> from dataclasses import replace
     >>> s = ClockSearch()
-    >>> s.max_offset_s, s.min_overlap_s, s.min_correlation, s.precision
-    (5.0, 10.0, 0.7, 'jackknife')
+    >>> s.max_offset_s, s.min_overlap_s, s.max_false_alignment, s.precision
+    (5.0, 10.0, 0.001, 'jackknife')
     >>> replace(s, max_offset_s=10.0).max_offset_s
     10.0
     """
@@ -103,7 +113,7 @@ class ClockSearch:
     weights: Mapping[str, float] | None = None
     max_offset_s: float = DEFAULT_MAX_OFFSET_S
     min_overlap_s: float = DEFAULT_MIN_OVERLAP_S
-    min_correlation: float = DEFAULT_MIN_CORRELATION
+    max_false_alignment: float = DEFAULT_MAX_FALSE_ALIGNMENT
     min_motion: Mapping[str, float] | None = None
     smooth_s: float = DEFAULT_SMOOTH_S
     min_snr: float | None = None
@@ -185,6 +195,13 @@ class ClockAlignment:
         The odometry-clock time at which the offset is determined: the mean time of the comparison
         points weighted by their information (the squared slope of the signal), e.g. the moment a
         robot that drives at a constant speed starts and stops.
+    peak_z : float
+        Fisher's z of the most significant signal's correlation at the offset, over its effective
+        sample size (Bartlett; :func:`~jou_lib.pipeline.clock.align._significance`).
+    false_alignment_p : float
+        Upper bound of the probability that two unrelated motions give a peak as significant anywhere
+        in the search (the union bound over the lags and signals searched); at most
+        :attr:`ClockSearch.max_false_alignment` for an accepted offset.
     """
 
     offset_ns: int
@@ -201,6 +218,8 @@ class ClockAlignment:
     where: str
     precision_method: str = "jackknife"
     info_time_ns: int | None = None
+    peak_z: float = math.nan
+    false_alignment_p: float = math.nan
 
     @property
     def offset_s(self) -> float:
