@@ -12,11 +12,13 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
-from synth_robot import T0, Drive, calibration_run, record, straight_run
-from jou_lib.core.geometry import yaw_from_quaternion
+from _cli import run
+from synth_robot import T0, Drive, calibration_run, pose_setup, record, straight_run
+from jou_lib.core.geometry import quaternion_from_yaw, yaw_from_quaternion
 from jou_lib.errors import JouError
-from jou_lib.pipeline.clock import estimate_clock, estimate_clock_offset
+from jou_lib.pipeline.clock import ClockSearch, align_signals, estimate_clock, estimate_clock_offset, rate_signals
 from jou_lib.pipeline.clock.correlation import _effective_n
 
 LATENCY_S = 0.1  # the GNSS fix is stamped by the robot's ROS clock when it is read, 0.1 s late
@@ -109,15 +111,33 @@ def test_a_10hz_gnss_with_a_noisy_course_is_aligned_within_its_precision(seed):
     (calibration_run(0.1, 0.4), straight_run(0.1, 2.0)),
 ])  # fmt: skip
 def test_two_different_drives_are_not_aligned(ref_drive, odo_drive):
+    # two guards, each enough: the peak's significance, and the precision a false peak has
     ref = record(ref_drive, jitter_m=5e-4, jitter_rad=2e-3)
     odo = record(odo_drive, jitter_m=5e-4, jitter_rad=2e-3, seed=3)
     tr, R, _, _ = _arrays(ref)
     _, _, to, O = _arrays(odo)
-    with pytest.raises(JouError, match="does not agree with the odometry's: the best peak, correlation .* may be "
-                                       "chance: z = .* at most 0.001 is accepted .* would need a correlation of "
-                                       r"0\.\d+ over its \d+ effective samples.*precision reached") as ei:  # fmt: skip
+    with pytest.raises(JouError, match="may be chance: z = .* at most 0.001 is accepted") as ei:
         estimate_clock(tr, R, to, O, where="run.bag: /gnss")
     assert ei.value.where == "run.bag: /gnss" and "\n" not in str(ei.value)
+    # without the significance test the false peak is still refused (the drives stop at similar times,
+    # the first pair's speed profiles correlate at 0.59, just short of significance: 0.61 was needed)
+    with pytest.raises(JouError, match="pins the clock only|no finite precision|the clocks drift"):
+        estimate_clock(tr, R, to, O, search=ClockSearch(max_false_alignment=1.0))
+
+
+def test_a_refusal_as_chance_says_what_would_be_needed():
+    ref = record(calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3)
+    odo = record(straight_run(0.1, 2.0), jitter_m=5e-4, jitter_rad=2e-3, seed=3)
+    tr, R, _, _ = _arrays(ref)
+    _, _, to, O = _arrays(odo)
+    with pytest.raises(JouError, match=r"does not agree with the odometry's: the best peak, correlation 0\.\d+ \(speed2 "
+                                       r"0\.\d+ over \d+ effective samples\) at offset [-+]\d\.\d+ s, may be chance: "
+                                       r"z = \d\.\d for speed2, a false alignment as good has a probability up to "
+                                       r"0\.\d+ over the \d+ lags \(≈ \d+ independent\) and 1 signal\(s\) searched, "
+                                       r"at most 0\.001 is accepted \(z \d\.\d\): speed2 would need a correlation of "
+                                       r"0\.\d+ over its \d+ effective samples, or a longer run with more motion; "
+                                       r"precision reached (±[\d.]+ ms|none); give the clock offset in seconds$"):  # fmt: skip
+        estimate_clock(tr, R, to, O)
 
 
 def test_the_noisy_gnss_against_another_drive_is_refused():
@@ -159,8 +179,6 @@ def test_a_precision_refusal_says_what_was_reached_and_what_is_needed(seed):
 def test_unrelated_smooth_signals_are_refused_as_chance():
     # the null itself: pairs of independent smooth random rates (1 s correlation, 40 s at 20 Hz); the
     # union bound allows at most 0.001 false alignments per search, so none of 30 may pass
-    from jou_lib.pipeline.clock import align_signals, rate_signals
-
     h, n, refused = 0.05, 800, 0
     t = np.arange(n) * int(h * 1e9)
     kernel = np.bartlett(41)
@@ -189,3 +207,22 @@ def test_a_signal_that_moves_but_does_not_correlate_contradicts_the_alignment():
                                            r"but does not correlate .* do not show one rigid motion") as ei:  # fmt: skip
             align(tr, R, to, O, where="run.bag: /gnss")
         assert "\n" not in str(ei.value) and ei.value.where == "run.bag: /gnss"
+
+
+def test_jou_extract_aligns_the_noisy_gnss_bag(tmp_path):
+    # the reported command: one bag of the GNSS run, clock_offset auto; it exited 1 with "below the
+    # threshold 0.7", it now extracts legs and reports the offset it found
+    rec, (_, R, _, _) = _gnss(0)
+    mocap = rec.mocap.copy()
+    mocap[["qx", "qy", "qz", "qw"]] = quaternion_from_yaw(R[:, 2])  # the noisy course as the pose's heading
+    bag = rec.write(tmp_path / "field.bag", mocap=mocap)
+    setup = pose_setup(body_in_base=[0.0, 0.0, 0.0], clock_offset="auto", clock_rate=1.0)
+    (tmp_path / "gnss.yaml").write_text(yaml.safe_dump(setup))
+    code, _, err = run(["extract", bag, "--setup", tmp_path / "gnss.yaml", "--out", tmp_path / "legs.csv"])
+    assert code == 0, err
+    assert "Traceback" not in err and "Warning" not in err, err
+    line = next(x for x in err.splitlines() if ": clock offset " in x)
+    found = float(line.split(": clock offset ")[1].split(" s")[0])
+    sd = float(line.split("(±")[1].split(" ms")[0]) * 1e-3
+    assert abs(found + LATENCY_S) < 3 * sd, line
+
