@@ -45,8 +45,10 @@ Method (:func:`align_signals`):
    allowed for by the union bound; the peak is accepted when a false alignment as significant has a
    probability of at most ``max_false_alignment`` (:class:`ClockSearch`, 0.001). A noisy reference
    (a 10 Hz GNSS whose heading is its course over ground) then aligns on the signal it carries well
-   (its speed profile), however low the noisy signal's correlation. The offset must also have a
-   finite precision, and :func:`estimate_clock` bounds what that precision does to a leg's end.
+   (its speed profile), however low the noisy signal's correlation. Every signal that moves in
+   both recordings must still correlate positively at the offset (one-sided, :data:`SIGNAL_ALPHA`):
+   a heading that agrees with positions that do not is no rigid motion. The offset must also have
+   a finite precision, and :func:`estimate_clock` bounds what that precision does to a leg's end.
 
 Limits: a motion that repeats itself (the same loop driven twice) has several peaks — the
 runner-up is reported; a systematic lag between the signals (wheels that slip as the robot
@@ -66,7 +68,8 @@ The package, stage by stage (every name below is importable from :mod:`jou_lib.p
     the search's choices :class:`ClockSearch` (with the setup's defaults) and its result
     :class:`ClockAlignment`, :class:`SignalAgreement`;
 :mod:`~jou_lib.pipeline.clock.correlation`
-    the correlations of steps 2–3 and the precisions of step 4 (package-private);
+    the correlations of steps 2–3, the precisions of step 4 and the effective sample size of
+    step 5 (package-private);
 :mod:`~jou_lib.pipeline.clock.align`
     the search itself, :func:`align_signals` (steps 2–4 and the acceptance checks), and
     :func:`estimate_clock_offset` for two pose tracks;
@@ -80,7 +83,7 @@ to change one for a test, patch it in the module that defines it.
 
 from __future__ import annotations
 
-from .align import align_signals, estimate_clock_offset
+from .align import SIGNAL_ALPHA, align_signals, estimate_clock_offset
 from .model import (
     DRIFT_MIN_SAMPLES,
     DRIFT_SIGMAS,
@@ -116,6 +119,7 @@ __all__ = [
     "DEFAULT_MAX_OFFSET_S",
     "DEFAULT_MIN_OVERLAP_S",
     "DEFAULT_MAX_FALSE_ALIGNMENT",
+    "SIGNAL_ALPHA",
     "DEFAULT_SMOOTH_S",
     "FINE_HALF_WIDTH",
     "JACKKNIFE_BLOCKS",

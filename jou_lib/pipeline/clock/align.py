@@ -33,7 +33,7 @@ from .search import (
 )
 from .signals import _NS, GridSignals, _check_times, _median_period_s, _spread, _window, pose_signals
 
-__all__ = ["align_signals", "estimate_clock_offset"]
+__all__ = ["SIGNAL_ALPHA", "align_signals", "estimate_clock_offset"]
 
 #: One-sided level at which each signal used must correlate positively at the accepted offset (its
 #: Fisher z at least 1.64 over its effective samples): a signal that moves in both recordings but does
@@ -438,9 +438,10 @@ def align_signals(
     JouError
         One line naming ``where``: no shared signal shows motion in both recordings; no lag within
         the search range overlaps ``min_overlap_s``; the best agreement lies at the edge of the
-        search range (the true offset may lie outside it); the combined correlation is below
-        ``max_false_alignment`` (the peak may be chance: :func:`_significance`); no finite precision (an
-        estimate is never returned without one).
+        search range (the true offset may lie outside it); the peak may be chance (a false alignment
+        as significant is more probable than ``max_false_alignment``: :func:`_significance`); a signal
+        that moves in both recordings does not correlate at the peak (:data:`SIGNAL_ALPHA`); no finite
+        precision (an estimate is never returned without one). Each says the precision reached.
     ValueError
         Grids of two periods, or an unknown ``precision`` or ``objective``.
     """
