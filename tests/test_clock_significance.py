@@ -133,7 +133,7 @@ def test_a_refusal_as_chance_says_what_would_be_needed():
     with pytest.raises(JouError, match=r"does not agree with the odometry's: the best peak, correlation 0\.\d+ \(speed2 "
                                        r"0\.\d+ over \d+ effective samples\) at offset [-+]\d\.\d+ s, may be chance: "
                                        r"z = \d\.\d for speed2, a false alignment as good has a probability up to "
-                                       r"0\.\d+ over the \d+ lags \(≈ \d+ independent\) and 1 signal\(s\) searched, "
+                                       r"0\.\d+ over the \d+ lags and 1 signal\(s\) searched \(Davies' bound\), "
                                        r"at most 0\.001 is accepted \(z \d\.\d\): speed2 would need a correlation of "
                                        r"0\.\d+ over its \d+ effective samples, or a longer run with more motion; "
                                        r"precision reached (±[\d.]+ ms|none); give the clock offset in seconds$"):  # fmt: skip
@@ -176,20 +176,29 @@ def test_a_precision_refusal_says_what_was_reached_and_what_is_needed(seed):
     assert needed < reached  # what is needed is what was not reached
 
 
-def test_unrelated_smooth_signals_are_refused_as_chance():
-    # the null itself: pairs of independent smooth random rates (1 s correlation, 40 s at 20 Hz); the
-    # union bound allows at most 0.001 false alignments per search, so none of 30 may pass
-    h, n, refused = 0.05, 800, 0
+def test_the_chance_of_a_false_alignment_is_what_it_says():
+    # the null itself: 200 pairs of independent smooth random rates (≈ 1 s correlation, 40 s at 20 Hz,
+    # searched over ±5 s). The stated probability of a false alignment as good, p, must be about right:
+    # at most twice its level (the bound is approximate: Bartlett's n_eff from sample autocorrelations,
+    # Davies' bound for the search) and not so conservative that it says nothing
+    h, n = 0.05, 800
     t = np.arange(n) * int(h * 1e9)
     kernel = np.bartlett(41)
-    for seed in range(30):
-        rng = np.random.default_rng(500 + seed)
+    p = []
+    for seed in range(200):
+        rng = np.random.default_rng(5000 + seed)
         a, b = (np.convolve(rng.normal(size=n + 40), kernel, mode="valid")[:n] for _ in range(2))
-        try:
-            align_signals(rate_signals(t, {"yaw_rate": a}, h), rate_signals(t, {"yaw_rate": b}, h))
+        ref, odo = rate_signals(t, {"yaw_rate": a}, h), rate_signals(t, {"yaw_rate": b}, h)
+        try:  # the significance test off, to read p; refused for another reason: not significant
+            p.append(align_signals(ref, odo, ClockSearch(max_false_alignment=1.0)).false_alignment_p)
         except JouError as err:
-            refused += ("may be chance" in str(err)) or ("no finite precision" in str(err)) or ("edge" in str(err))
-    assert refused == 30
+            assert "may be chance" not in str(err)
+            p.append(1.0)
+    p = np.array(p)
+    for level in (0.01, 0.05, 0.1):
+        assert np.sum(p <= level) <= 2 * level * len(p) + 2, (level, np.sum(p <= level))
+    assert np.sum(p <= 1e-3) <= 1  # the default: one false alignment in a thousand searches
+    assert np.sum(p <= 0.2) >= 0.5 * 0.2 * len(p)
 
 
 def test_a_signal_that_moves_but_does_not_correlate_contradicts_the_alignment():

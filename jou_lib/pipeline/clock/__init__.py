@@ -42,7 +42,8 @@ Method (:func:`align_signals`):
    the offset is tested against the null of two unrelated motions — Fisher's z with Bartlett's
    effective sample size from both signals' autocorrelations (smooth motion has far fewer
    independent samples than grid points) — and the search's best of many lags and signals is
-   allowed for by the union bound; the peak is accepted when a false alignment as significant has a
+   allowed for by Davies' bound (Rice's count of the null correlation's upcrossings over the lags
+   searched) and the union bound over the signals; the peak is accepted when a false alignment as significant has a
    probability of at most ``max_false_alignment`` (:class:`ClockSearch`, 0.001). A noisy reference
    (a 10 Hz GNSS whose heading is its course over ground) then aligns on the signal it carries well
    (its speed profile), however low the noisy signal's correlation. Every signal that moves in

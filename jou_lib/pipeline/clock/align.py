@@ -21,7 +21,7 @@ from scipy.interpolate import CubicSpline
 from scipy.special import ndtri
 
 from ...errors import JouError
-from .correlation import _effective_n, _Fine, _hac, _jackknife_sd, _lagged_pearson, _refine
+from .correlation import _effective_n, _Fine, _hac, _jackknife_sd, _lag_roughness, _lagged_pearson, _refine
 from .search import (
     DEFAULT_WEIGHTS,
     FINE_HALF_WIDTH,
@@ -303,17 +303,17 @@ def _agreement(
 class _Peak:
     """The significance of the chosen peak against chance (:func:`_significance`).
 
-    ``z``, ``n_eff`` and ``independent`` per signal: Fisher's ``atanh r · √(n_eff − 3)``, Bartlett's
-    effective number of pairs (:func:`~jou_lib.pipeline.clock.correlation._effective_n`) and the
-    number of independent lags among the ``lags`` searched; ``best`` the most significant signal;
-    ``p`` the probability that chance gives a peak as significant anywhere in the search (the union
-    bound over the independent lags and the signals); ``z_needed`` what ``best`` would need for
-    ``p = alpha``.
+    ``z``, ``n_eff`` and ``roughness`` per signal: Fisher's ``atanh r · √(n_eff − 3)``, Bartlett's
+    effective number of pairs (:func:`~jou_lib.pipeline.clock.correlation._effective_n`) and how fast
+    the null correlation changes with the lag
+    (:func:`~jou_lib.pipeline.clock.correlation._lag_roughness`); ``best`` the most significant
+    signal; ``p`` the probability that chance gives a peak as significant anywhere in the search
+    (:func:`_chance`); ``z_needed`` what ``best`` would need for ``p = alpha``.
     """
 
     z: dict[str, float]
     n_eff: dict[str, float]
-    independent: dict[str, float]
+    roughness: dict[str, float]
     best: str
     p: float
     lags: int
@@ -326,28 +326,38 @@ class _Peak:
         return math.tanh(self.z_needed / math.sqrt(m)) if m > 0 else math.nan
 
 
+def _chance(z: float, lags: int, roughness: float, signals: int) -> float:
+    """Davies' (1987) bound on the probability that a unit-variance Gaussian process searched over
+    ``lags`` samples exceeds ``z`` somewhere, ``Φ(−z) + lags · √λ₂ · exp(−z²/2) / (2π)`` (Rice's count
+    of upcrossings), times the number of signals tried (the union bound over them); at most 1."""
+    one = 0.5 * math.erfc(z / math.sqrt(2.0)) + max(lags - 1, 0) * roughness * math.exp(-0.5 * z * z) / (2.0 * math.pi)
+    return min(1.0, signals * one)
+
+
 def _significance(fine: _Fine, per: tuple[SignalAgreement, ...], tau: float, lags: int, alpha: float) -> _Peak:
     """Is the peak chance? Each signal's correlation at ``tau`` against the null of two unrelated
     autocorrelated series: Fisher's z with Bartlett's effective sample size ``n_eff`` (one-sided: the
     same motion correlates positively). The search took the best of ``lags`` lags and ``len(per)``
-    signals; under the null the correlation changes with the lag on the scale the signals decorrelate
-    on, ``n / n_eff`` samples (Bartlett's sum ``Σ ρ_a ρ_b``), so the lags searched hold about
-    ``1 + lags · n_eff / n`` independent ones, and the family-wise probability is bounded by the union
-    bound over them and the signals."""
+    signals: the probability of a peak as significant anywhere in it is Davies' bound (:func:`_chance`),
+    with the rate at which the null correlation changes with the lag estimated from both signals'
+    autocorrelations."""
     z: dict[str, float] = {}
     n_eff: dict[str, float] = {}
-    indep: dict[str, float] = {}
-    n = len(fine.t_eval)
+    rough: dict[str, float] = {}
     for s in per:
         b = fine.splines[s.name](fine.t_eval - tau)
         n_eff[s.name] = _effective_n(fine.a[s.name], b)
-        indep[s.name] = min(1.0 + max(lags, 1) * n_eff[s.name] / n, float(max(lags, 1)))
+        rough[s.name] = _lag_roughness(fine.a[s.name], b)
         r = min(max(s.correlation, -0.999999), 0.999999) if math.isfinite(s.correlation) else 0.0
         z[s.name] = math.atanh(r) * math.sqrt(max(n_eff[s.name] - 3.0, 0.0))
-    S = len(per)
-    p_of = {k: min(1.0, S * indep[k] * 0.5 * math.erfc(z[k] / math.sqrt(2.0))) for k in z}
-    best = min(p_of, key=lambda k: p_of[k])
-    return _Peak(z, n_eff, indep, best, p_of[best], max(lags, 1), alpha, float(-ndtri(alpha / (S * indep[best]))))
+    S, L = len(per), max(lags, 1)
+    p_of = {k: _chance(z[k], L, rough[k], S) for k in z}
+    best = min(p_of, key=lambda k: (p_of[k], -z[k]))
+    lo, hi = 0.0, 40.0  # the z for p = alpha: _chance decreases in z
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chance(mid, L, rough[best], S) > alpha else (lo, mid)
+    return _Peak(z, n_eff, rough, best, p_of[best], L, alpha, hi)
 
 
 def _peak_r(per: tuple[SignalAgreement, ...], name: str) -> float:
@@ -377,8 +387,8 @@ def _accept(
             where,
             f"the reference's motion does not agree with the odometry's: the best peak, correlation {corr:.3f} "
             f"({detail}) at offset {tau:+.3f} s, may be chance: z = {peak.z[k]:.1f} for {k}, a false alignment "
-            f"as good has a probability up to {peak.p:.2g} over the {peak.lags} lags (≈ {peak.independent[k]:.0f} independent) "
-            f"and {len(per)} signal(s) searched, "
+            f"as good has a probability up to {peak.p:.2g} over the {peak.lags} lags and {len(per)} signal(s) searched "
+            "(Davies' bound), "
             f"at most {peak.alpha:g} is accepted (z {peak.z_needed:.1f}): {needs}; precision reached {reached}; "
             "give the clock offset in seconds",
         )

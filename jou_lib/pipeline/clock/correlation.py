@@ -159,6 +159,14 @@ def _refine(fine: _Fine, names: list[str], weights: dict[str, float], lo: float,
     return float(res.x)
 
 
+def _acf(x: NDArray[np.float64], J: int) -> NDArray[np.float64]:
+    """Sample autocorrelation of ``x`` at lags 0 … J (FFT)."""
+    n = len(x)
+    x = x - x.mean()
+    c = _sig.correlate(x, x, mode="full", method="fft")[n - 1 : n + J]
+    return c / c[0] if c[0] > 0 else np.r_[1.0, np.zeros(J)]
+
+
 def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     """The effective number of independent pairs of two autocorrelated series, for their correlation.
 
@@ -173,13 +181,31 @@ def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     if n < 8:
         return float(max(n, 1))
     J = n // 5
-
-    def acf(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        x = x - x.mean()
-        c = _sig.correlate(x, x, mode="full", method="fft")[n - 1 : n + J]
-        return c / c[0] if c[0] > 0 else np.zeros(J + 1)
-
     j = np.arange(1, J + 1)
-    s = float(np.sum((n - j) / n * acf(a)[1:] * acf(b)[1:]))
+    s = float(np.sum((n - j) / n * _acf(a, J)[1:] * _acf(b, J)[1:]))
     inv = 1.0 / n + 2.0 / n * s
     return float(min(max(1.0 / inv, 1.0), n)) if inv > 0 else float(n)
+
+
+def _lag_roughness(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """How fast the correlation of two *independent* series changes with the lag: ``√λ₂`` per sample.
+
+    Under the null, Bartlett's covariance of the correlations at lags ℓ and ℓ + d is proportional to
+    ``C(d) = Σ_j ρ_a(j) ρ_b(j + d)``; the second spectral moment of that process is
+    ``λ₂ = −C''(0)/C(0) = 2 (C(0) − C(1)) / C(0)`` (one-sample differences, C symmetric), which
+    sets the rate at which the correlation, searched over lags, crosses a high level (Rice's
+    formula): :func:`~jou_lib.pipeline.clock.align._significance` uses it for the search's
+    multiplicity (Davies 1987, Biometrika 74, 33–43).
+    """
+    n = len(a)
+    if n < 8:
+        return 1.0
+    J = n // 5
+    ra, rb = _acf(a, J), _acf(b, J)
+    full_a = np.r_[ra[:0:-1], ra]  # lags −J … J
+    full_b = np.r_[rb[:0:-1], rb]
+    c0 = float(full_a @ full_b)
+    c1 = float(full_a[1:] @ full_b[:-1])
+    if not c0 > 0:
+        return 1.0
+    return math.sqrt(max(2.0 * (c0 - c1) / c0, 0.0))

@@ -40,8 +40,10 @@ DEFAULT_MAX_OFFSET_S = 5.0
 DEFAULT_MIN_OVERLAP_S = 10.0
 #: The largest probability, under the null of two unrelated motions, of a peak as significant as the
 #: one found anywhere in the search (:func:`~jou_lib.pipeline.clock.align._significance`): above it the
-#: two motions are taken not to be shown the same. One false alignment in a thousand searches; with
-#: a few hundred lags and two signals searched it asks for z ≈ 4.6.
+#: two motions are taken not to be shown the same. One false alignment in a thousand searches (about
+#: z ≥ 4 for a search of ±5 s). The probability is approximate (Bartlett's n_eff from sample
+#: autocorrelations, Davies' bound for the search): on pairs of unrelated smooth random signals the
+#: share of searches below a level is within about twice the level (tests/test_clock_significance.py).
 DEFAULT_MAX_FALSE_ALIGNMENT = 1e-3
 
 #: Half-width of the fine search around the coarse peak, in grid samples: wide enough for a
@@ -73,7 +75,7 @@ class ClockSearch:
     max_false_alignment : float
         The peak is accepted when the probability that two unrelated motions give one as significant
         somewhere in the search is at most this (Fisher's z of each signal's correlation with Bartlett's
-        effective sample size, the union bound over the lags and signals searched:
+        effective sample size, Davies' bound for the lags searched, the union bound over the signals:
         :func:`~jou_lib.pipeline.clock.align._significance`). It replaces a fixed least correlation
         (0.7 before): a noisy reference's correlation is low however well it aligns, and a short
         record's can be high by chance; the precision is tested as well (finite here, and what it does
@@ -200,7 +202,7 @@ class ClockAlignment:
         sample size (Bartlett; :func:`~jou_lib.pipeline.clock.align._significance`).
     false_alignment_p : float
         Upper bound of the probability that two unrelated motions give a peak as significant anywhere
-        in the search (the union bound over the lags and signals searched); at most
+        in the search (Davies' bound over the lags, the union bound over the signals); at most
         :attr:`ClockSearch.max_false_alignment` for an accepted offset.
     """
 
