@@ -40,6 +40,7 @@ __all__ = [
     "MIN_SNR",
     "PARTS",
     "PART_MIN_S",
+    "PART_FALSE_ALIGNMENT",
     "DRIFT_SIGMAS",
     "DRIFT_MIN_SAMPLES",
     "MAX_RATE_ERROR",
@@ -61,6 +62,14 @@ MIN_SNR = 5.0
 #: many, each at least :data:`PART_MIN_S` long.
 PARTS = 8
 PART_MIN_S = 5.0
+
+#: A part searched narrowly around an offset already established (by the whole record, or by the
+#: parts' line) is accepted when its peak's probability of chance (:attr:`ClockSearch.max_false_alignment`)
+#: is at most this: the question there is whether the part pins the offset, not whether the two
+#: recordings show one motion, and a part of a few seconds' smooth motion has a handful of
+#: effective samples; a part that lies off the line is dropped by :func:`_line`. Parts searched with
+#: nothing established (the whole record refused) take the search's own, strict, level.
+PART_FALSE_ALIGNMENT = 0.05
 
 #: A fixed rate is refused when the parts' offsets drift (their weighted least-squares slope) by more
 #: than :data:`DRIFT_SIGMAS` standard errors from it **and** the drift over the run exceeds a quarter
@@ -224,10 +233,12 @@ def _best_overlap_s(ref_span: tuple[int, int], odo_span: tuple[int, int], centre
     return best
 
 
-def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSearch, where: str) -> list[PartOffset]:
+def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSearch, where: str,
+           established: bool = True) -> list[PartOffset]:  # fmt: skip
     """Offsets of up to :data:`PARTS` consecutive parts of the odometry's record, each aligned on
     its own (HAC precision) within ``centre_ns ± search.max_offset_s``; parts that do not align (no
-    motion in them, a peak that may be chance, no precision) are left out."""
+    motion in them, a peak that may be chance at the level :data:`PART_FALSE_ALIGNMENT` (``established``) or
+    the search's own, no precision) are left out."""
     search_s = search.max_offset_s
     idx = np.flatnonzero(odo.valid)
     if len(idx) < 2:
@@ -247,7 +258,9 @@ def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSear
         r_part = ref.crop(ref.index(t_a - (search_s + margin) * _NS), ref.index(t_b + (search_s + margin) * _NS) + 1)
         if r_part.n < 8 or o_part.n < 8:
             continue
-        part = replace(search, min_overlap_s=0.5 * part_s, min_snr=MIN_SNR, precision="hac", objective="compensated")
+        alpha = max(PART_FALSE_ALIGNMENT, search.max_false_alignment) if established else search.max_false_alignment
+        part = replace(search, min_overlap_s=0.5 * part_s, min_snr=MIN_SNR, precision="hac", objective="compensated",
+                       max_false_alignment=alpha)  # fmt: skip
         try:
             al = align_signals(r_part, o_part, part, initial_offset_ns=centre_ns, where=where)
         except JouError:
@@ -323,9 +336,10 @@ class _Run:
         search = replace(self.search, max_offset_s=half, min_snr=MIN_SNR, objective="compensated")
         return align_signals(ref, self.odo, search, initial_offset_ns=centre, where=self.where)
 
-    def parts_at(self, ref: GridSignals, centre: int, half: float) -> list[PartOffset]:
-        """The parts' offsets within ``centre ± half`` (:func:`_parts`)."""
-        return _parts(ref, self.odo, centre, replace(self.search, max_offset_s=half), self.where)
+    def parts_at(self, ref: GridSignals, centre: int, half: float, established: bool = True) -> list[PartOffset]:
+        """The parts' offsets within ``centre ± half`` (:func:`_parts`; ``established``: ``centre`` is an
+        accepted offset, :data:`PART_FALSE_ALIGNMENT`)."""
+        return _parts(ref, self.odo, centre, replace(self.search, max_offset_s=half), self.where, established)
 
     def drift_of(self, parts: list[PartOffset]) -> tuple[float, float, list[PartOffset]] | None:
         """The parts' drift (slope of their offsets), its 1σ and the parts used (None: no line)."""
@@ -398,8 +412,8 @@ def _rate_fitted(run: _Run, ref: GridSignals, prior: int) -> _Clock:
     except JouError as err:
         centre, half, first_err = prior, search_s, err
     fitted_sd = math.nan
-    for _ in range(8):
-        fit = _line(run.parts_at(ref, centre, half), anchor, 2 * h)
+    for i in range(8):
+        fit = _line(run.parts_at(ref, centre, half, established=first_err is None or i > 0), anchor, 2 * h)
         if fit is None and first_err is not None:  # nothing aligns: what the whole record said
             raise first_err
         if fit is None:
@@ -435,7 +449,7 @@ def _rate_given(run: _Run, ref: GridSignals, prior: int) -> _Clock:
         al = run.whole(ref, prior, run.search.max_offset_s)
     except JouError as err:
         # a drift smears the whole record's correlation: say so if the parts show it
-        raise (run.drift_error(run.parts_at(ref, prior, run.search.max_offset_s)) or err) from None
+        raise (run.drift_error(run.parts_at(ref, prior, run.search.max_offset_s, established=False)) or err) from None
     parts = run.parts_at(ref, al.offset_ns, narrow)
     res = run.drift_of(parts)
     drift, drift_sd = (res[0], res[1]) if res else (math.nan, math.nan)
