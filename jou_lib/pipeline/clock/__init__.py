@@ -37,7 +37,19 @@ Method (:func:`align_signals`):
    signal's offset; the result is the signals' inverse-variance mean, so that a signal that agrees
    less well (the speed of a body off the rotation centre, a yaw rate that is mostly noise on a
    straight run) pulls it little. The weights of step 2 only choose the coarse peak and combine
-   the reported correlation.
+   the reported correlation;
+5. acceptance, by the statistics of the peak, not a fixed correlation: each signal's correlation at
+   the offset is tested against the null of two unrelated motions — Fisher's z with Bartlett's
+   effective sample size from both signals' autocorrelations (smooth motion has far fewer
+   independent samples than grid points) — and the search's best of many lags and signals is
+   allowed for by Davies' bound (Rice's count of the null correlation's upcrossings over the lags
+   searched) and the union bound over the signals; the peak is accepted when a false alignment as significant has a
+   probability of at most ``max_false_alignment`` (:class:`ClockSearch`, 0.001). A noisy reference
+   (a 10 Hz GNSS whose heading is its course over ground) then aligns on the signal it carries well
+   (its speed profile), however low the noisy signal's correlation. Every signal that moves in
+   both recordings must still correlate positively at the offset (one-sided, :data:`SIGNAL_ALPHA`):
+   a heading that agrees with positions that do not is no rigid motion. The offset must also have
+   a finite precision, and :func:`estimate_clock` bounds what that precision does to a leg's end.
 
 Limits: a motion that repeats itself (the same loop driven twice) has several peaks — the
 runner-up is reported; a systematic lag between the signals (wheels that slip as the robot
@@ -57,7 +69,8 @@ The package, stage by stage (every name below is importable from :mod:`jou_lib.p
     the search's choices :class:`ClockSearch` (with the setup's defaults) and its result
     :class:`ClockAlignment`, :class:`SignalAgreement`;
 :mod:`~jou_lib.pipeline.clock.correlation`
-    the correlations of steps 2–3 and the precisions of step 4 (package-private);
+    the correlations of steps 2–3, the precisions of step 4 and the effective sample size of
+    step 5 (package-private);
 :mod:`~jou_lib.pipeline.clock.align`
     the search itself, :func:`align_signals` (steps 2–4 and the acceptance checks), and
     :func:`estimate_clock_offset` for two pose tracks;
@@ -71,7 +84,7 @@ to change one for a test, patch it in the module that defines it.
 
 from __future__ import annotations
 
-from .align import align_signals, estimate_clock_offset
+from .align import SIGNAL_ALPHA, align_signals, estimate_clock_offset
 from .model import (
     DRIFT_MIN_SAMPLES,
     DRIFT_SIGMAS,
@@ -79,6 +92,7 @@ from .model import (
     MAX_CLOCK_ERROR_RAD,
     MAX_RATE_ERROR,
     MIN_SNR,
+    PART_FALSE_ALIGNMENT,
     PART_MIN_S,
     PARTS,
     ClockModel,
@@ -88,7 +102,7 @@ from .model import (
 )
 from .search import (
     DEFAULT_MAX_OFFSET_S,
-    DEFAULT_MIN_CORRELATION,
+    DEFAULT_MAX_FALSE_ALIGNMENT,
     DEFAULT_MIN_OVERLAP_S,
     DEFAULT_WEIGHTS,
     FINE_HALF_WIDTH,
@@ -106,7 +120,8 @@ __all__ = [
     "MIN_MOTION",
     "DEFAULT_MAX_OFFSET_S",
     "DEFAULT_MIN_OVERLAP_S",
-    "DEFAULT_MIN_CORRELATION",
+    "DEFAULT_MAX_FALSE_ALIGNMENT",
+    "SIGNAL_ALPHA",
     "DEFAULT_SMOOTH_S",
     "FINE_HALF_WIDTH",
     "JACKKNIFE_BLOCKS",
@@ -126,6 +141,7 @@ __all__ = [
     "estimate_clock",
     "PARTS",
     "PART_MIN_S",
+    "PART_FALSE_ALIGNMENT",
     "DRIFT_SIGMAS",
     "DRIFT_MIN_SAMPLES",
     "MAX_RATE_ERROR",
