@@ -180,3 +180,17 @@ def test_a_component_the_training_bags_cannot_fix_is_the_pooled_one_and_said_so(
     np.testing.assert_allclose(T_ref, se2_inv(D) @ cl.T_ref @ D, atol=1e-12)  # every bag of the session: one frame change
     assert "fitted on the held-out bag itself: the body x, y of run_0.bag (the training bags' motion does not fix x and y)" \
         in body_line(bodies.assign(fold=0), "bag")
+
+
+def test_the_report_says_the_held_out_clock_offsets_are_the_units_own():
+    """Issue: the report says which offsets were fitted on the held-out unit itself: with clock_offset: auto,
+    every bag's (its stamps can be aligned with nothing else); none when the offsets are the setup's."""
+    import pandas as pd
+
+    from jou_lib.studies.fold_bodies import clock_line
+
+    bags = pd.DataFrame({"bag": ["a.bag", "b.bag", "c.bag"], "clock": ["auto", "auto", "setup"]})
+    line = clock_line(bags, "bag")
+    assert line.startswith("held-out clock offsets: fitted on each held-out bag's own motion") and "a.bag, b.bag" in line
+    assert "c.bag" not in line
+    assert clock_line(bags.assign(clock="setup"), "bag") is None

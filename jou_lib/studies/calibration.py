@@ -64,7 +64,7 @@ from .calibration_models import (
     ZERO_VARIANCE, _choose, _compare, _fit_models, _heldout_rows, _log_score, _members, _Models, _removed, _valid_sides,
     _variable, _velocity, degenerate_variances, fit_physical_model_common, loo_outlier_statistics,
 )  # fmt: skip
-from .fold_bodies import body_line, fold_frame
+from .fold_bodies import body_line, clock_line, fold_frame
 from .heldout import heldout_verdicts
 from .wheel_choice import WITHOUT_DRIFT, choose_wheel_model, fold_fits, wheel_inference, worse_after
 from .wheel_choice import starts as wheel_starts
@@ -564,6 +564,8 @@ def calibration_study(
         limitations += _worse_lines(per_unit, per_class, unit)
     if bodies is not None and len(bodies):
         (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
+    if (clock := clock_line(cl.bags, unit)) is not None:
+        notes.append(clock)
     return CalibrationResult(cl, unit, order, track_width, source, cal, multipliers, reimport, folds, heldout, systematic,
                              variable, fm_all.groups, fm_all.members, fm_all.removals, models, fm_all.why, nees, scores, comparison, chosen,
                              corr, limitations, notes, inference=inference, wheel_choice=choice, per_unit=per_unit,

@@ -63,3 +63,16 @@ def body_line(bodies: pd.DataFrame, unit: str) -> str:
     if len(tri):
         parts.append(f"the triplet frame of {_named(tri['bags'])} is the setup's reflector layout")
     return "held-out body offsets: " + "; ".join(parts)
+
+
+def clock_line(bags: pd.DataFrame, unit: str) -> str | None:
+    """One sentence on the held-out units' clock offsets (``CalibrationLegs.bags``): with
+    ``clock_offset: auto`` each bag's offset is fitted on its own motion — the held-out one's too (a bag's
+    stamps can be aligned with nothing else) — and where its session shares one clock rate, that rate
+    was estimated with the held-out bag among the others. None without estimated offsets."""
+    auto = bags[bags["clock"] == "auto"]
+    if not len(auto):
+        return None
+    return (f"held-out clock offsets: fitted on each held-out {unit}'s own motion (clock_offset: auto) for "
+            f"{_named(auto['bag'])}; a clock rate its session shares (clock_rate: auto) is estimated with the held-out "
+            f"{unit} among the others")
