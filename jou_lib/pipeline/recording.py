@@ -361,6 +361,8 @@ class ViveTrack:
 
 
 _POSE_COLUMNS = ("x", "y", "qx", "qy", "qz", "qw")
+#: The next step of an error that puts the setup's topics in doubt.
+_INSPECT = "jou inspect {bag} shows each topic's type and the roles it could play"
 
 
 def required_topics(setup: Setup) -> list[str]:
@@ -408,7 +410,7 @@ def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None
     for topic in required:
         if topic not in present:
             have = ", ".join(sorted(present)) or "none"
-            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {have})")
+            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {have}); {_INSPECT.format(bag=bag.name)}")
     vive = setup.topics.vive if setup.tracker_in_base is not None else None
     wanted = list(required) + ([vive] if vive and vive in present and vive not in required else [])
     tables = read_topics(bag, wanted)
@@ -425,10 +427,10 @@ def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None
         missing = [c for c in cols if c not in tables[topic].columns]
         if missing:
             msgtype = tables[topic].attrs.get("msgtype", "?")
-            raise JouError(f"{bag.name}: {topic}", f"type {msgtype} lacks the field(s) {', '.join(missing)}")
+            raise JouError(f"{bag.name}: {topic}", f"type {msgtype} lacks the field(s) {', '.join(missing)}; {_INSPECT.format(bag=bag.name)}")
     if isinstance(ref, TripletReference) and "x1" not in tables[ref.topic].columns and len(tables[ref.topic]):
         msgtype = tables[ref.topic].attrs.get("msgtype", "?")
-        raise JouError(f"{bag.name}: {ref.topic}", f"type {msgtype} is not a PoseArray of reflectors")
+        raise JouError(f"{bag.name}: {ref.topic}", f"type {msgtype} is not a PoseArray of reflectors; {_INSPECT.format(bag=bag.name)}")
     return tables
 
 
