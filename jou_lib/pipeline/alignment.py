@@ -91,7 +91,9 @@ def _body_solve(motions: list, where: str, notes: list[str], what: str = "this b
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
         raise JouError(where, f"body_in_base auto: {what}'s motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
                               f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): it needs straight driving too (on a circle of one "
-                              "curvature the yaw and x trade off); give body_in_base [x, y, yaw]")  # fmt: skip
+                              "curvature the yaw and x trade off); give body_in_base [x, y, yaw]"
+                              + (", or share it with runs of its session that drive straight and turn (setup key session)"
+                                 if what == "this bag" else ""))  # fmt: skip
     x_ok = b.x_identified and b.sd_x <= BODY_MAX_SD_M
     y_ok = b.y_identified and b.sd_y <= BODY_MAX_SD_M
     undetermined = tuple(c for c, ok in (("x", x_ok), ("y", y_ok)) if not ok)
