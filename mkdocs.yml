@@ -1,7 +1,8 @@
 # The documentation site: `make docs` builds it into build/docs with warnings as errors (--strict).
 # The command reference is generated from jou's argument parser and the notebooks page's results are
 # read from the README (which `make report` rewrites) at build time (tools/docs_hooks.py), so neither
-# can drift from its source.
+# can drift from its source; the notebooks are rendered with their committed outputs (mkdocs-jupyter, not
+# re-executed: docs/notebooks-rendered links to notebooks/).
 site_name: jou
 site_description: How uncertain is a wheeled robot's odometry? Bags and a reference to a calibrated model.
 docs_dir: docs
@@ -18,7 +19,14 @@ nav:
   - Setup reference: setup.md
   - Commands: commands.md
   - Troubleshooting: troubleshooting.md
-  - Notebooks: notebooks.md
+  - Notebooks:
+      - The notebooks: notebooks.md
+      - 01 Sensor characterisation: notebooks-rendered/01_sensor_characterization.ipynb
+      - 02 Vive vs Leica: notebooks-rendered/02_vive_vs_leica.ipynb
+      - 03 Error statistics: notebooks-rendered/03_error_statistics.ipynb
+      - 04 Quadratic fit: notebooks-rendered/04_quadratic_fit.ipynb
+      - 05 Model validation: notebooks-rendered/05_model_validation.ipynb
+      - 06 Real robots: notebooks-rendered/06_real_robots.ipynb
   - Reproducibility and speed: reproducibility.md
   - Design: design.md
   - Contracts: CONTRACTS.md
@@ -38,6 +46,10 @@ markdown_extensions:
   - pymdownx.superfences
 plugins:
   - search
+  - mkdocs-jupyter:
+      include: ["notebooks-rendered/*.ipynb"]
+      execute: false  # the committed outputs of make report, as they are
+      include_source: true
   - mkdocstrings:
       default_handler: python
       handlers:

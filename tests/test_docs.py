@@ -37,6 +37,10 @@ def test_the_site_builds_with_no_warning(tmp_path):
     notebooks = (tmp_path / "site" / "notebooks.html").read_text()  # the README's findings, read at build time
     assert "<td>notebook 04, thesis tables</td>" in notebooks
     assert "extract_legs" in (tmp_path / "site" / "api" / "pipeline.html").read_text()
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):  # every notebook rendered with its committed outputs
+        page = (tmp_path / "site" / "notebooks-rendered" / f"{nb.stem}.html").read_text()
+        assert "data:image/png" in page and nb.stem[:2] in page, nb.name
+    assert "A leg's life, stage by stage" in (tmp_path / "site" / "notebooks-rendered" / "06_real_robots.html").read_text()
 
 
 def _setup_keys() -> set[str]:
