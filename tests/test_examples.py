@@ -170,3 +170,22 @@ def test_the_documentation_examples_run(page, tmp_path):
         assert "Traceback" not in res.stderr, f"{b.where}: {res.stderr[-3000:]}"
         ran += 1
     assert ran, f"{page}: every example is skipped"
+
+
+@pytest.mark.skipif(not (ROOT / "data" / "imported").is_dir(), reason="make data has not been run")
+def test_the_readmes_quick_start_runs(tmp_path):
+    """The README's quick start — jou inspect writing a draft setup, then jou calibrate with it, no edit —
+    run as a reader types it in a clone whose data is made (``make data`` itself is left out: the suite
+    runs after it)."""
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Quick start", 1)[1].split("```sh\n", 1)[1].split("```", 1)[0]
+    lines = [ln for ln in block.splitlines() if ln.strip() and ln.strip() != "make data"]
+    assert any("jou inspect" in ln and "--write-setup" in ln for ln in lines) and any("jou calibrate" in ln for ln in lines)
+    (tmp_path / "data").symlink_to(ROOT / "data")
+    (tmp_path / ".venv").symlink_to(Path(sys.executable).parents[1])
+    res = subprocess.run(["bash", "-euo", "pipefail", "-c", "\n".join(lines)], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "Traceback" not in res.stderr
+    assert (tmp_path / "my.yaml").is_file() and (tmp_path / "calib" / "calibration.yaml").is_file()
+    assert "jou calibrate: " in res.stdout and " legs of 6 bag(s)" in res.stdout, res.stdout
