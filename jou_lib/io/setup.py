@@ -62,7 +62,10 @@ Keys (SPEC §5; the jou additions are marked):
     whose file names give the same session name by the regular expression ``pattern`` (its first
     group, else the whole match; a bag it does not match is a session of its own). ``alone``: bag
     file names estimated alone (their own body and rate, said so); ``leave_out``: bag file names
-    left out (said so). Each bag's own estimate is tested against its session's, and a bag that
+    left out (said so); ``one_clock`` (default false): the reference and the odometry are stamped by
+    one clock, so one latency holds for every bag of a session — each bag's offset is estimated alone,
+    pooled (needs ``clock_offset: auto`` and ``clock_rate`` 1), and every bag uses the session's.
+    Each bag's own estimate is tested against its session's, and a bag that
     disagrees is named with the size of the disagreement (:mod:`jou_lib.pipeline.alignment`).
 ``wheels`` (jou addition)
     the wheel odometry's nominal kinematics, which ``jou calibrate``'s multipliers refer to:
@@ -210,6 +213,7 @@ class SessionRule:
     pattern: str | None = None  # a regular expression on the bag's file name (by: pattern)
     alone: tuple[str, ...] = ()  # bag file names estimated alone
     leave_out: tuple[str, ...] = ()  # bag file names left out
+    one_clock: bool = False  # the reference and the odometry carry one clock: one latency per session
 
 
 @dataclass(frozen=True, eq=False)
@@ -450,7 +454,7 @@ def _session(doc: Any, where: str) -> SessionRule:
 
     doc = _mapping(doc, where, "session")
     w = f"{where}session."
-    _check_keys(doc, ("by", "pattern", "alone", "leave_out"), w)
+    _check_keys(doc, ("by", "pattern", "alone", "leave_out", "one_clock"), w)
     by = doc.get("by", "input")
     if by not in ("input", "bag", "pattern"):
         raise JouError(f"{w}by", f"expected 'input', 'bag' or 'pattern', got {by!r}")
@@ -474,7 +478,10 @@ def _session(doc: Any, where: str) -> SessionRule:
     both = sorted(set(alone) & set(out))
     if both:
         raise JouError(f"{w}alone", f"{both[0]} is also in session.leave_out: a bag is estimated alone or left out, not both")
-    return SessionRule(by=by, pattern=pattern, alone=alone, leave_out=out)
+    one_clock = doc.get("one_clock", False)
+    if not isinstance(one_clock, bool):
+        raise JouError(f"{w}one_clock", f"expected true or false, got {one_clock!r}")
+    return SessionRule(by=by, pattern=pattern, alone=alone, leave_out=out, one_clock=one_clock)
 
 
 def _tracker(doc: Any, where: str) -> NDArray[np.float64]:
@@ -558,6 +565,11 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     if groups.by == "command" and topics.cmd_vel is None:
         raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
     _check_combination(reference, "legs" in doc, legs, groups, where)
+    if session.one_clock and not (isinstance(reference, PoseReference) and reference.clock_offset is None
+                                  and reference.clock_rate == 1.0):  # fmt: skip
+        raise JouError(f"{where}session.one_clock", "one clock stamps both recordings: it needs a pose reference with "
+                                                   "clock_offset: auto (one latency estimated for the session) and "
+                                                   "clock_rate 1 (one clock has no rate of its own)")  # fmt: skip
     return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
                  tracker_in_base=tracker, source=source, wheels=wheels, session=session)  # fmt: skip
 

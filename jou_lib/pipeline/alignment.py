@@ -219,28 +219,37 @@ SESSION_Z = 3.29
 
 
 def shares(setup: Setup) -> bool:
-    """Whether the bags of a session share an estimate: a pose reference with ``body_in_base: auto``, or
-    ``clock_rate: auto`` (with ``clock_offset: auto``)."""
+    """Whether the bags of a session share an estimate: a pose reference with ``body_in_base: auto``,
+    ``clock_rate: auto`` (with ``clock_offset: auto``), or one latency (``session.one_clock``)."""
     ref = setup.reference  # a triplet reference has none of these keys: nothing to estimate
     auto = object()
+    if setup.session.one_clock:  # a pose reference with clock_offset: auto (jou_lib.io.setup)
+        return True
     return getattr(ref, "body_in_base", auto) is None or (getattr(ref, "clock_offset", auto) is None
                                                           and getattr(ref, "clock_rate", auto) is None)  # fmt: skip
 
 
-def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> tuple[dict[str, Alignment], list[str]]:
+def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
+                  refused: dict[str, JouError] | None = None) -> tuple[dict[str, Alignment], list[str]]:  # fmt: skip
     """Every bag of one session aligned with what they share: one clock rate (``clock_rate: auto``) and
     one body pose in base_link (``body_in_base: auto``), each estimated from every bag's motion
-    together; each bag keeps its own clock offset. A bag listed in ``session.alone`` (or a session of
-    one bag) is aligned alone (:func:`align`). Each bag's own rate and body are also estimated and
-    tested against the session's (:data:`SESSION_Z`); a bag that disagrees is named in the notes with
-    the size of the disagreement; a bag whose own motion cannot fix a parameter takes the session's and
-    the notes say so. Returns the alignments by bag name and the session's notes.
+    together; each bag keeps its own clock offset, unless the two recordings carry one clock
+    (``session.one_clock``: one latency for the session, :func:`_session_latency`). A bag listed in
+    ``session.alone`` (or a session of one bag) is aligned alone (:func:`align`). Each bag's own rate,
+    offset and body are also estimated and tested against the session's (:data:`SESSION_Z`); a bag that
+    disagrees is named in the notes with the size of the disagreement; a bag whose own motion cannot
+    fix a parameter takes the session's and the notes say so. Returns the alignments by bag name and
+    the session's notes.
+
+    ``refused``: given, a bag whose clock refuses the session's rate and that cannot be aligned alone
+    either is left out of the result, its error put here and named in the notes; not given, its error
+    is raised.
 
     Raises
     ------
     JouError
-        The session as a whole cannot fix a shared parameter (no bag fixes the rate; the pooled body's
-        yaw too imprecise).
+        The session as a whole cannot fix a shared parameter (no bag fixes the rate or the offset; the
+        pooled body's yaw too imprecise).
     """
     alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
     out = {b: align(streams[b], setup) for b in alone}
@@ -254,6 +263,11 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> t
         part_notes[b] = []
         parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
     ref = setup.reference
+    if setup.session.one_clock:
+        _one_clock({b: streams[b] for b in pooled}, parts, part_notes, setup, where, notes, out)
+        return {b: out[b] for b in streams}, notes
+    lost: dict[str, JouError] = {} if refused is None else refused
+    keep_going = refused is not None
     rate, sd_rate = ref.clock_rate, None
     if ref.clock_offset is None and ref.clock_rate is None:
         rate, sd_rate = _session_rate({b: streams[b] for b in pooled}, parts, setup, where, notes)
@@ -261,18 +275,20 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str) -> t
     if body is None:
         clocks = {}
         for b in pooled:
-            clocks[b] = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, None), streams, setup, out, where, notes)
-        pooled = [b for b in pooled if b not in out]
+            clocks[b] = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, None), streams, setup, out, where, notes,
+                                  lost if keep_going else None)  # fmt: skip
+        pooled = [b for b in pooled if b not in out and b not in lost]
         if not pooled:
-            return {b: out[b] for b in streams}, notes
+            return {b: out[b] for b in streams if b in out}, notes
         body, undetermined, fit = _session_body({b: streams[b] for b in pooled}, parts, clocks, setup, where, notes)
     for b in pooled:
-        clocks = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, body), streams, setup, out, where, notes)
-        if b not in out:
+        clocks = _or_alone(b, lambda: _clocks(streams[b], parts[b], setup, rate, body), streams, setup, out, where, notes,
+                           lost if keep_going else None)  # fmt: skip
+        if b not in out and b not in lost:
             clocks = [_with_session_rate(m, sd_rate) for m in clocks]
             own = list(part_notes[b]) + [_shared(m.summary(), rate, ref.clock_rate) for m in clocks if m is not None]
             out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
-    return {b: out[b] for b in streams}, notes
+    return {b: out[b] for b in streams if b in out}, notes
 
 
 def _shared(summary: str, rate: float | None, given: float | None) -> str:
@@ -295,13 +311,24 @@ def _with_session_rate(model, sd_rate: float | None):
     return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)))
 
 
-def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str]):
+def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str],
+              refused: dict[str, JouError] | None = None):  # fmt: skip
     """``clocks()`` of a bag at the session's rate; where the session's rate does not hold for it (its
-    clock search refuses it), the bag is aligned alone, named in the notes, and None returned."""
+    clock search refuses it), the bag is aligned alone, named in the notes, and None returned. Where it
+    cannot be aligned alone either, its error is raised, or with ``refused`` put there (the bag left
+    out, named in the notes)."""
     try:
         return clocks()
     except JouError as err:
-        out[bag] = align(streams[bag], setup)
+        try:
+            out[bag] = align(streams[bag], setup)
+        except JouError as alone_err:
+            if refused is None:
+                raise
+            refused[bag] = alone_err
+            notes.append(f"{where}: {bag}: refused, left out: at the session's clock rate {err.what}; aligned alone, "
+                         f"{alone_err.what}")  # fmt: skip
+            return None
         notes.append(f"{where}: {bag}: aligned alone: at the session's clock rate {err.what}")
         return None
 
@@ -413,3 +440,75 @@ def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, se
             notes.append(f"{where}: {b}: its own body {c} differs from the other bags' by {d * k:+.2f} {unit} ({z:+.1f} σ; the "
                          "marker moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
     return body, undetermined, fit
+
+
+
+# --- one clock: one latency for a session (session.one_clock) ----------------------------------------
+
+
+def _one_clock(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, setup: Setup, where: str, notes: list[str],
+               out: dict) -> None:  # fmt: skip
+    """The bags of a session whose reference and odometry carry one clock: each bag's clock offset
+    estimated alone and pooled into one latency (:func:`_session_latency`), which every bag uses (a
+    fixed offset: :func:`_fixed_clocks`); with ``body_in_base: auto`` the body is estimated from every
+    bag's motion at that latency, then the latency again on base_link's motion. Into ``out``."""
+    body, undetermined, fit = setup.reference.body_in_base, (), None
+    if body is None:  # the first latency on the body's motion: its notes are the second's
+        offset, sd, models = _session_latency(streams, parts, setup, None, where, [])
+        clocks = {b: _fixed_clocks(streams[b].where, parts[b], models.get(b), models, offset, sd) for b in streams}
+        body, undetermined, fit = _session_body(streams, parts, clocks, setup, where, notes)
+    offset, sd, models = _session_latency(streams, parts, setup, body, where, notes)
+    for b, s in streams.items():
+        clocks = _fixed_clocks(s.where, parts[b], models.get(b), models, offset, sd)
+        own = list(part_notes[b]) + [f"{s.where}: clock offset {offset:+.4f} s ± {sd * 1e3:.1f} ms: the session's latency "
+                                     "(session.one_clock: one clock stamps both recordings)"]  # fmt: skip
+        out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
+
+
+def _fixed_clocks(where: str, parts: list, own: list | None, models: dict, offset_s: float, sd_s: float) -> list:
+    """A bag's clock per part at the session's latency: its own clock model (or, where its motion fixed
+    none, the session's most precise one, its correlation not the bag's: nan) with the session's offset
+    and 1σ (the rate is 1: one clock)."""
+    template = min((m for ms in models.values() for m in ms), key=lambda m: m.offset_precision_s)
+    out = []
+    for k, (t, _) in enumerate(parts):
+        label = where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})"
+        m = own[k] if own else replace(template, alignment=replace(template.alignment, correlation=math.nan, where=label))
+        out.append(replace(m, offset_ns=int(round(offset_s * 1e9)), offset_precision_s=float(sd_s), anchor_ns=int(t[0]), where=label))
+    return out
+
+
+def _session_latency(streams: dict[str, PoseStreams], parts: dict, setup: Setup, body, where: str,
+                     notes: list[str]) -> tuple[float, float, dict]:  # fmt: skip
+    """One clock offset (s) for the session and its 1σ: the precision-weighted mean of the offsets its
+    bags' parts fix alone (at the setup's rate 1, on base_link's motion with ``body`` given, else on the
+    body's), each tested against the others (:func:`_against_the_others`); the 1σ scaled up by the
+    Birge ratio when they scatter more than their precisions say. Also the bags' own clock models (a
+    bag whose motion fixes no offset has none: it takes the session's, said)."""
+    fitted, weak, models = [], [], {}
+    for b, s in streams.items():
+        try:
+            ms = _clocks(s, parts[b], setup, setup.reference.clock_rate, body)
+        except JouError as err:
+            weak.append((b, err.what))
+            continue
+        models[b] = ms
+        fitted += [(b, m.offset_ns * 1e-9, m.offset_precision_s) for m in ms if m.offset_precision_s > 0]
+    if not fitted:
+        why = weak[0][1] if weak else "no part fixes an offset"
+        raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
+    v = np.array([f[1] for f in fitted])
+    sd = np.array([f[2] for f in fitted])
+    w = 1.0 / sd**2
+    offset = float(np.sum(w * v) / np.sum(w))
+    chi2 = float(np.sum(w * (v - offset) ** 2))
+    birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
+    sd_offset = float(max(1.0, birge) / math.sqrt(np.sum(w)))
+    notes.append(f"{where}: one clock (session.one_clock): latency {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms from {len(fitted)} "
+                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
+    for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
+        notes.append(f"{where}: {b}: its own clock offset differs from the other bags' by {d * 1e3:+.1f} ms ({z:+.1f} σ): list it "
+                     "in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    for b, why in weak:
+        notes.append(f"{where}: {b}: its own motion does not fix the clock offset ({why}): it takes the session's")
+    return offset, sd_offset, models

@@ -68,11 +68,14 @@ def _bag_streams(bag: Path, setup: Setup, salvage: bool) -> PoseStreams:
 
 
 def session_alignments(bags: list[Path], sessions: list[str], setup: Setup, *, jobs: int | None = 1,
-                       salvage: bool = False, scheduler: str | None = None) -> tuple[list[Alignment | None], list[str]]:  # fmt: skip
+                       salvage: bool = False, scheduler: str | None = None,
+                       refused: dict[int, JouError] | None = None) -> tuple[list[Alignment | None], list[str]]:  # fmt: skip
     """The alignment of every bag with what its session shares (:func:`jou_lib.pipeline.alignment.align_session`),
     ``sessions[i]`` the session of ``bags[i]``; None for every bag when the setup shares nothing
     (:func:`jou_lib.pipeline.alignment.shares`). The streams are read in worker processes; the notes
-    are the sessions'."""
+    are the sessions'. ``refused``: given, a bag that its session refuses (its clock refuses the
+    session's rate and it cannot be aligned alone) is put there by its index, its error, and its
+    alignment is None; not given, the error is raised."""
     if not shares(setup) or len(set(sessions)) == len(sessions):  # nothing to share, or no session of two bags
         return [None] * len(bags), []
     streams = []
@@ -88,10 +91,15 @@ def session_alignments(bags: list[Path], sessions: list[str], setup: Setup, *, j
         label = {i: bags[i].name for i in idx}
         if len(set(label.values())) < len(idx):  # two bags of one name in a session: their paths
             label = {i: str(bags[i]) for i in idx}
-        found, session_notes = align_session({label[i]: streams[i] for i in idx}, setup, name)
+        lost: dict[str, JouError] = {}
+        found, session_notes = align_session({label[i]: streams[i] for i in idx}, setup, name,
+                                             refused=lost if refused is not None else None)  # fmt: skip
         notes += session_notes
         for i in idx:
-            out[i] = found[label[i]]
+            if label[i] in lost:
+                refused[i] = lost[label[i]]
+            else:
+                out[i] = found[label[i]]
     return out, notes
 
 
@@ -162,9 +170,15 @@ def extract_legs(
     work = left_out(unique_bags(lists, notes), setup.session, notes)
     session_of = session_names(baglists, setup.session)
     sessions = [session_of[file_key(entry.bag)] for _, entry in work]
+    refused: dict[int, JouError] = {}
     alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage,
-                                                   scheduler=scheduler)  # fmt: skip
+                                                   scheduler=scheduler, refused=refused)  # fmt: skip
     notes += session_notes
+    if refused:  # left out like a leave_out (its session's notes say so); every bag refused: the first one's error
+        if len(refused) == len(work):
+            raise refused[min(refused)]
+        keep = [i for i in range(len(work)) if i not in refused]
+        work, sessions, alignments = [work[i] for i in keep], [sessions[i] for i in keep], [alignments[i] for i in keep]
     args = [(entry.bag, bl.side, setup, cmd_decimals, salvage, return_tracks, al) for (bl, entry), al in zip(work, alignments)]
     rows: list[dict] = []
     skipped: list[dict] = []
