@@ -3,7 +3,7 @@
 The setups are instrumented: a copy of each whose parts log every read of a key by a module of
 jou_lib.pipeline (the caller's module, from its frame). The extraction then runs on a triplet setup
 (the thesis's, with the Vive), on the TurtleBot's pose setup (a topic, the clock ``auto``) and on a
-synthetic mocap robot (``auto`` body, clock and rate; a TUM file; a session by a pattern, a bag alone, one left out) — every key set. The keys each stage
+synthetic mocap robot (``auto`` body, clock and rate; a TUM file; a session by a pattern, a bag alone, one left out; and a session of one clock) — every key set. The keys each stage
 module read must be the table's: one stage per key, and none for the keys the table gives to steps
 after the extraction (calibration, simulation)."""
 
@@ -103,6 +103,12 @@ def reads(tmp_path_factory) -> dict[str, set[str]]:
     doc["legs"]["min_step"] = 0.002
     doc["session"] = {"by": "pattern", "pattern": "^(cal)_", "alone": ["cal_b.bag"], "leave_out": ["cal_c.bag"]}
     extract_legs([root / "bags"], setup=_logged(setup_from_dict(doc, source="lab.yaml"), "", log))
+    for k, name in enumerate(("one_a", "one_b")):  # one clock stamps both recordings: one latency for the folder's session
+        S.record(S.calibration_run(0.1, 0.4), jitter_m=5e-4, jitter_rad=2e-3, ref_epoch_ns=S.T0 + 70_000_000,
+                 seed=10 + k).write(root / "one" / f"{name}.bag")  # fmt: skip
+    doc = S.pose_setup(body_in_base=[0.0, 0.0, 0.0], clock_rate=1.0, clock_search=1.0)
+    doc["session"] = {"one_clock": True}
+    extract_legs([root / "one"], setup=_logged(setup_from_dict(doc, source="one.yaml"), "", log))
     return log
 
 
