@@ -2,14 +2,15 @@
 working — exit 0 and a sane output, checked against a known answer where there is one — or refusing
 in one line ``jou: error: <where>: <what>`` with exit 1 and nothing written.
 
-Setups: the reference {triplets, pose topic, pose TUM file} × the legs {events, distance} × the groups
+Setups: the reference {triplets, pose topic, pose TUM file, pose session} × the legs {events, distance} × the groups
 {command, measured}; commands: extract, stats, fit, apply, annotate, tum, export, rosparam (jou's
 namespace and diff_drive_controller) and rosparam --for robot_localization (its default odom0). The
 recordings are written once per module: the triplets by ``jou simulate uncertainty`` (three
 trajectories of the thesis's truth, 5 loops), the pose references by :mod:`synth_robot` (a
 differential drive at 0.2 m/s straight and on circles at ±0.5 rad/s, odometry 1 % long and turning 2 %
 too much, a mocap at 100 Hz with 0.3 mm of jitter; its commands on /cmd_vel at 10 Hz), once with the
-mocap on a topic and once as a TUM file beside the bag. LEGS, STATS and MODEL are made once per
+mocap on a topic and once as a TUM file beside the bag, and three runs of one session (a marker body
+in base_link, a mocap clock 500 ppm fast and starting seconds apart from the robot's). LEGS, STATS and MODEL are made once per
 working setup and reused by the other commands' cells.
 
 What each cell does, and why (the decisions):
@@ -32,6 +33,12 @@ pose topic / TUM, distance, *  works: extract (legs against the recording's clos
                                apply, annotate (every message annotated: with measured groups the range
                                is the bins' edges, so the odometry's own 2 % over-turning stays inside),
                                tum, export, rosparam (all three)
+pose session, events, *        refuses (legs.split), as above
+pose session, distance, *      works, as a pose topic: three runs of one session (``session.by: pattern``)
+                               with ``auto`` body, clock offset and rate, given to one extract: the legs
+                               against each run's truth, the session's rate against the truth within its
+                               stated precision, the pooled body within 1 mm and 0.1 deg, no run named;
+                               the one-bag commands on one run (aligned alone)
 =============================  ==========================================================================
 
 A refusal at setup load is the rule of every command ("a broken --setup is refused by every command,
@@ -64,7 +71,7 @@ from jou_lib.io.formats.tum import write_tum  # noqa: E402
 from jou_lib.io.setup import DEFAULT_SETUP  # noqa: E402
 from jou_lib.studies.published import PUBLISHED_STATISTICS  # noqa: E402
 
-REFS = ("triplets", "pose_topic", "pose_tum")
+REFS = ("triplets", "pose_topic", "pose_tum", "pose_session")
 SPLITS = ("events", "distance")
 GROUPS = ("command", "measured")
 COMMANDS = ("extract", "stats", "fit", "apply", "annotate", "tum", "export", "rosparam", "rosparam_rl")
@@ -75,7 +82,7 @@ REFUSED = {
     ("triplets", "events", "measured"): ("groups.by", "triplets are measured only at the stops"),
     ("triplets", "distance", "command"): ("legs.split", "triplets are measured only at the stops"),
     ("triplets", "distance", "measured"): ("legs.split", "triplets are measured only at the stops"),
-    **{(r, "events", g): ("legs.split", "a pose reference streams samples") for r in ("pose_topic", "pose_tum") for g in GROUPS},
+    **{(r, "events", g): ("legs.split", "a pose reference streams samples") for r in REFS[1:] for g in GROUPS},
 }
 #: Cells of working setups that refuse, and why.
 REFUSED_CELLS = {
@@ -83,6 +90,9 @@ REFUSED_CELLS = {
 }
 
 V, W = 0.2, 0.5  # m/s, rad/s of the pose recordings
+#: The session's runs (pose_session): one marker body and one clock rate, each run its own clock offset.
+SESSION_BODY, SESSION_RATE, SESSION_PATTERN = (0.04, -0.01, 0.3), 1.0005, "^(lab)_"
+SESSION_RUNS = {"lab_run1.bag": 1_500_000_000, "lab_run2.bag": -800_000_000, "lab_run3.bag": 2_200_000_000}  # ns: its epoch
 D0 = 0.5
 VX_EDGES = [0.1, 0.3]
 VTHETA_EDGES = [-0.6, -0.4, -0.05, 0.05, 0.4, 0.6]  # centres -0.5, 0, +0.5: the driven ones (±0.225: a turn's ramp)
@@ -115,9 +125,13 @@ def _setup_doc(ref: str, split: str, groups: str, topics: dict) -> dict:
             doc["legs"] = {"split": "distance", "length": 3.0}
     else:
         reference = {"kind": "pose", "body_in_base": [0.0, 0.0, 0.0], "clock_offset": 0.0}
-        reference |= {"topic": sr.MOCAP_TOPIC} if ref == "pose_topic" else {"file": "{stem}.tum"}
+        reference |= {"topic": sr.MOCAP_TOPIC} if ref != "pose_tum" else {"file": "{stem}.tum"}
+        if ref == "pose_session":  # every run of one session: its body and clock rate estimated from them all
+            reference |= {"body_in_base": "auto", "clock_offset": "auto", "clock_rate": "auto", "clock_search": 3.0}
         doc = {"name": f"matrix-{ref}-{split}-{groups}", "topics": dict(topics), "reference": reference,
                "legs": {"split": split, "length": D0}}  # fmt: skip
+        if ref == "pose_session":
+            doc["session"] = {"by": "pattern", "pattern": SESSION_PATTERN}
     doc["groups"] = {"by": "command"} if groups == "command" else {"by": "measured", "vx_edges": VX_EDGES, "vtheta_edges": VTHETA_EDGES}
     return doc
 
@@ -153,9 +167,20 @@ def world(tmp_path_factory):
         f.parent.mkdir(exist_ok=True)
         f.write_text(yaml.safe_dump(_setup_doc(*key, {"odom_filtered": sr.ODOM_TOPIC, "cmd_vel": "/cmd_vel"}), sort_keys=False))
         setups[key] = f
-    bags = {"triplets": sim / "straight_1.bag", "pose_topic": topic / "run.bag", "pose_tum": tum / "run.bag"}
-    extract_inputs = {"triplets": sorted(sim.glob("*.baglist")), "pose_topic": [topic / "run.bag"], "pose_tum": [tum / "run.bag"]}
-    return {"root": root, "sim": sim, "rec": rec, "setups": setups, "bags": bags, "extract_inputs": extract_inputs}
+    session = root / "session"
+    session.mkdir()
+    recs = {}
+    for k, (name, epoch) in enumerate(SESSION_RUNS.items()):
+        recs[name] = sr.record(drive, scale=0.01, gain=0.02, jitter_m=3e-4, jitter_rad=2e-4, body=SESSION_BODY,
+                               rate=SESSION_RATE, ref_epoch_ns=sr.T0 + epoch, seed=10 + k)  # fmt: skip
+        write_bag(session / name, {sr.ODOM_TOPIC: ("nav_msgs/msg/Odometry", recs[name].odom),
+                                   sr.MOCAP_TOPIC: ("geometry_msgs/msg/PoseStamped", recs[name].mocap),
+                                   "/cmd_vel": ("geometry_msgs/msg/Twist", cmd)})  # fmt: skip
+    bags = {"triplets": sim / "straight_1.bag", "pose_topic": topic / "run.bag", "pose_tum": tum / "run.bag",
+            "pose_session": session / "lab_run1.bag"}  # fmt: skip
+    extract_inputs = {"triplets": sorted(sim.glob("*.baglist")), "pose_topic": [topic / "run.bag"], "pose_tum": [tum / "run.bag"],
+                      "pose_session": [session / name for name in SESSION_RUNS]}  # fmt: skip
+    return {"root": root, "sim": sim, "rec": rec, "recs": recs, "setups": setups, "bags": bags, "extract_inputs": extract_inputs}
 
 
 @pytest.fixture(scope="module")
@@ -232,14 +257,34 @@ def _check_extract(world, c, key, err):
         for e in ("e_x", "e_y", "e_theta"):
             np.testing.assert_allclose(both[e], both[f"{e}_truth"], atol=5e-4)
         return
-    rec = world["rec"]
-    assert len(legs) >= 15 and (legs["trajectory"] == (f"matrix-{'-'.join(key)}" if key[2] == "measured" else "run")).all()
+    runs = {"run.bag": world["rec"]} if key[0] != "pose_session" else world["recs"]
+    assert set(legs["bag"]) == set(runs) and all((legs["bag"] == b).sum() >= 15 for b in runs)
+    stems = legs["bag"].str.removesuffix(".bag")
+    assert (legs["trajectory"] == (f"matrix-{'-'.join(key)}" if key[2] == "measured" else stems)).all()
+    if key[0] == "pose_session":
+        _check_session(err)
     for row in legs.itertuples():  # against the recording's closed form (4.54); the mocap's jitter is 0.3 mm, 0.2 mrad
-        tr = rec.leg_truth(row.t_start_ns, row.t_end_ns)
+        tr = runs[row.bag].leg_truth(row.t_start_ns, row.t_end_ns)
         np.testing.assert_allclose([row.e_x, row.e_y, row.e_theta], tr["e"], atol=2e-3)
         centres = (-W, 0.0, W) if key[2] == "command" else (-0.5, -0.225, 0.0, 0.225, 0.5)  # the bins: the turns' ramps too
         assert row.vx == pytest.approx(V) and row.vtheta in centres
         assert tr["path"] == pytest.approx(D0, abs=0.01)  # the reference's path, not its jitter
+
+
+def _check_session(err):
+    """The session's rate against the truth within its stated precision (3σ), the body pooled over the
+    three runs within 1 mm and 0.1 deg (each run alone fixes it: straight and both circles), no run named."""
+    import re
+
+    m = re.search(r"session lab \(3 bags\): clock_rate auto: ([\d.]+) \([-+\d]+ ± ([\d.]+) ppm\)", err)
+    assert m, err
+    assert abs(float(m[1]) - SESSION_RATE) < max(3 * float(m[2]) * 1e-6, 1e-6), m[0]
+    b = re.search(r"session lab \(3 bags\): body_in_base auto \(every bag together\): x ([-+\d.]+) ± [\d.]+ mm, "
+                  r"y ([-+\d.]+) ± [\d.]+ mm, yaw ([-+\d.]+) ± ", err)  # fmt: skip
+    assert b, err
+    assert abs(float(b[1]) - 1e3 * SESSION_BODY[0]) < 1.0 and abs(float(b[2]) - 1e3 * SESSION_BODY[1]) < 1.0
+    assert abs(float(b[3]) - math.degrees(SESSION_BODY[2])) < 0.1
+    assert "differs from the other bags'" not in err and "refused" not in err, err
 
 
 def _check_stats(world, c, key, err):
@@ -247,7 +292,14 @@ def _check_stats(world, c, key, err):
     if key[0] == "triplets":
         assert sorted((g.vx, g.vtheta) for g in groups) == [(-0.5, -0.2), (-0.5, -0.1), (-0.5, 0.0), (0.5, 0.0), (0.5, 0.1), (0.5, 0.2)]
     else:
-        assert sorted((g.vx, g.vtheta) for g in groups) == [(V, -W), (V, 0.0), (V, W)]
+        got = sorted((g.vx, g.vtheta) for g in groups)
+        if key[0] != "pose_session":
+            assert got == [(V, -W), (V, 0.0), (V, W)]
+        elif key[2] == "command":  # by command each run is its trajectory: its three groups
+            assert got == sorted([(V, -W), (V, 0.0), (V, W)] * 3)
+        else:  # three runs' legs on the turns' ramps (the bins at ±0.225 rad/s) may fill a group too
+            assert {(V, -W), (V, 0.0), (V, W)} <= set(got) <= {(V, -W), (V, -0.225), (V, 0.0), (V, 0.225), (V, W)}
+            assert len(got) == len(set(got))
         assert all(g.n >= 4 and g.d0 == D0 for g in groups)
 
 
@@ -257,7 +309,10 @@ def _check_fit(world, c, key, err):
         assert model.sides == ("forward", "backward")
     else:  # the robot never reverses: a forward-only model, said
         assert model.sides == ("forward",) and "forward side only" in err
-        assert sorted(model.forward.vtheta) == [-W, 0.0, W]
+        if key[0] != "pose_session":
+            assert sorted(model.forward.vtheta) == [-W, 0.0, W]
+        else:  # the groups of _check_stats
+            assert {-W, 0.0, W} <= set(model.forward.vtheta) <= {-W, -0.225, 0.0, 0.225, W}
 
 
 def _check_apply(world, c, key, err):
@@ -278,7 +333,8 @@ def _check_annotate(world, c, key, err):
 
 def _check_tum(world, c, key, err):
     files = sorted(p.name for p in c["out"].iterdir())
-    assert files == ["run_filtered.tum", "run_reference.tum"] if key[0] != "triplets" else "straight_1_reference.tum" in files
+    stem = world["bags"][key[0]].stem
+    assert files == [f"{stem}_filtered.tum", f"{stem}_reference.tum"] if key[0] != "triplets" else "straight_1_reference.tum" in files
     assert all(p.stat().st_size > 100 for p in c["out"].iterdir())
 
 

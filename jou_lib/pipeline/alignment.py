@@ -460,8 +460,10 @@ def _one_clock(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, s
     offset, sd, models = _session_latency(streams, parts, setup, body, where, notes)
     for b, s in streams.items():
         clocks = _fixed_clocks(s.where, parts[b], models.get(b), models, offset, sd)
+        alone = ("; its own " + ", ".join(f"{m.offset_ns * 1e-9:+.4f} s ± {m.offset_precision_s * 1e3:.1f} ms" for m in models[b])
+                 if b in models else "; its own motion fixes none")  # fmt: skip
         own = list(part_notes[b]) + [f"{s.where}: clock offset {offset:+.4f} s ± {sd * 1e3:.1f} ms: the session's latency "
-                                     "(session.one_clock: one clock stamps both recordings)"]  # fmt: skip
+                                     f"(session.one_clock: one clock stamps both recordings){alone}"]  # fmt: skip
         out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
 
 
