@@ -389,20 +389,31 @@ def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool
     """The bags whose own estimate differs from the precision-weighted mean of the other bags' by more
     than :data:`SESSION_Z` standard errors of the difference: (bag, difference, z). Against the others,
     not the pooled value, which holds the bag itself and whose precision grows with the bags'
-    disagreement. With two bags that disagree both are named (which one moved, two cannot tell)."""
-    out = []
-    for b in dict.fromkeys(bags):
-        mine = np.array([x == b for x in bags])
-        if mine.all():
-            continue
-        w = 1.0 / sd[~mine] ** 2
-        ref = float(np.sum(w * value[~mine]) / np.sum(w))
-        for v, s in zip(value[mine], sd[mine]):
-            d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
-            z = d / math.sqrt(s**2 + 1.0 / float(np.sum(w)))
-            if abs(z) > SESSION_Z:
-                out.append((b, d, z))
-                break
+    disagreement; the worst first, each bag named left out of the others' mean for the next, so that
+    one bag that moved does not make the others disagree. With two bags that disagree both are named
+    (which one moved, two cannot tell)."""
+    out: list[tuple[str, float, float]] = []
+    live = list(dict.fromkeys(bags))
+    while len(live) >= 2:
+        found = []
+        for b in live:
+            mine = np.array([x == b for x in bags])
+            others = np.array([x in live and x != b for x in bags])
+            w = 1.0 / sd[others] ** 2
+            ref = float(np.sum(w * value[others]) / np.sum(w))
+            for v, s_ in zip(value[mine], sd[mine]):
+                d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
+                z = d / math.sqrt(s_**2 + 1.0 / float(np.sum(w)))
+                if abs(z) > SESSION_Z:
+                    found.append((b, d, z))
+                    break
+        if not found:
+            break
+        if len(live) == 2:
+            return out + found
+        worst = max(found, key=lambda f: abs(f[2]))
+        out.append(worst)
+        live.remove(worst[0])
     return out
 
 
