@@ -42,6 +42,8 @@ def _table(msgtype: str, n: int, seed: int, period_ns: int, offset_ns: int = 0, 
         data[c] = rng.normal(size=n) * 10
     if msgtype == "sensor_msgs/msg/NavSatFix":
         data["status"] = rng.integers(-1, 3, n).astype(np.int8)
+        data["service"] = rng.integers(0, 16, n).astype(np.uint16)
+        data["covariance_type"] = rng.integers(0, 4, n).astype(np.uint8)
     if msgtype == "geometry_msgs/msg/Twist":
         data["stamp_ns"] = time_ns  # unstamped: the stamp is the record time
     df = pd.DataFrame(data)
@@ -66,7 +68,21 @@ def _all_types() -> dict[str, tuple[str, pd.DataFrame]]:
                        _table("geometry_msgs/msg/PoseStamped", 30, 5, 20_000_000, 1, frame_id="vive")),
         "/leica/reflectors": ("geometry_msgs/msg/PoseArray", pose_array),
         "/fix": ("sensor_msgs/msg/NavSatFix", _table("sensor_msgs/msg/NavSatFix", 8, 7, 400_000_000, 2, frame_id="gps")),
+        "/prism": ("geometry_msgs/msg/PointStamped",
+                   _table("geometry_msgs/msg/PointStamped", 9, 8, 50_000_000, 4, frame_id="tracker")),
+        "/nmea_sentence": ("nmea_msgs/msg/Sentence", _sentences(7, 9, 100_000_000, 6)),
     }  # fmt: skip
+
+
+def _sentences(n: int, seed: int, period_ns: int, offset_ns: int) -> pd.DataFrame:
+    """nmea_msgs/Sentence rows of different lengths (one empty, one not ASCII, one with two '$')."""
+    rng = np.random.default_rng(seed)
+    time_ns = T0 + offset_ns + np.arange(n, dtype=np.int64) * period_ns + rng.integers(0, 999, n)
+    text = ["$GPGGA,120000.00,4717.11399,N,00833.91590,E,4,12,0.6,500.2,M,48.0,M,1.0,0000*5B", "",
+            "$GPRMC,x*00$GPGGA,y*11", "ä°", *(f"${'x' * int(k)}" for k in rng.integers(1, 90, n - 4))]
+    df = pd.DataFrame({"stamp_ns": time_ns - rng.integers(1, 50_000_000, n), "time_ns": time_ns, "sentence": text})
+    df.attrs["frame_id"] = "gps"
+    return df
 
 
 @pytest.fixture(scope="module")

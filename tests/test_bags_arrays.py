@@ -29,7 +29,7 @@ REAL_BAGS = sorted(REAL.glob("*.bag"))
 
 T0 = 1_600_000_000 * 10**9 + 987_654_321  # beyond 2**53 ns: a float64 could not hold it
 
-DTYPES = {"stamp_ns": np.int64, "time_ns": np.int64, "status": np.int8}  # of the schema; every other column float64
+DTYPES = {"stamp_ns": np.int64, "time_ns": np.int64, "status": np.int8, "service": np.uint16, "covariance_type": np.uint8}  # of the schema; every other column float64
 
 
 def _table(msgtype: str, n: int, seed: int, period_ns: int, **attrs: str) -> pd.DataFrame:
@@ -43,6 +43,8 @@ def _table(msgtype: str, n: int, seed: int, period_ns: int, **attrs: str) -> pd.
     data[first][::7] = np.nan
     if msgtype == "sensor_msgs/msg/NavSatFix":
         data["status"] = rng.integers(-1, 3, n).astype(np.int8)
+        data["service"] = rng.integers(0, 16, n).astype(np.uint16)
+        data["covariance_type"] = rng.integers(0, 4, n).astype(np.uint8)
     if msgtype == "geometry_msgs/msg/Twist":
         data["stamp_ns"] = time_ns  # unstamped: the stamp is the record time
     df = pd.DataFrame(data)

@@ -76,6 +76,8 @@ def _table(msgtype: str, n: int, seed: int, period_ns: int, **attrs: str) -> pd.
         data[c] = rng.normal(size=n) * 10
     if msgtype == "sensor_msgs/msg/NavSatFix":
         data["status"] = rng.integers(-1, 3, n).astype(np.int8)
+        data["service"] = rng.integers(0, 16, n).astype(np.uint16)
+        data["covariance_type"] = rng.integers(0, 4, n).astype(np.uint8)
         data["altitude"][::7] = np.nan  # type: ignore[index]
     if msgtype == "geometry_msgs/msg/Twist":
         data["stamp_ns"] = time_ns  # unstamped: the stamp is the record time
@@ -457,7 +459,7 @@ def test_export_csv_round_trip(tmp_path: Path) -> None:
     assert [f.name for f in files] == ["leica_reflectors.csv", "fix.csv", "cmd_vel.csv"]
     want = bags.read_topics(path, ["/leica/reflectors", "/fix", "/cmd_vel"])
     for f, df in zip(files, want.values(), strict=True):
-        back = pd.read_csv(f, dtype={"status": np.int8})
+        back = pd.read_csv(f, dtype={"status": np.int8, "service": np.uint16, "covariance_type": np.uint8})
         pd.testing.assert_frame_equal(back, df, check_exact=True, check_dtype=True)
 
 
@@ -491,7 +493,8 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 
 def test_standard_md5sums() -> None:
-    assert set(fast._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) == set(fast._FAST_CODECS)
+    # nmea_msgs/Sentence (one string per message, of its own length) is read by rosbags only
+    assert set(fast._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) - {"nmea_msgs/msg/Sentence"} == set(fast._FAST_CODECS)
     for msgtype, md5 in fast._STANDARD_MD5.items():
         assert TS.generate_msgdef(msgtype)[1] == md5, msgtype
 

@@ -53,7 +53,17 @@ def _decode_pose_array(m: Any) -> tuple[float, ...]:
 
 
 def _decode_navsatfix(m: Any) -> tuple[float, ...]:
-    return (m.latitude, m.longitude, m.altitude, m.status.status)
+    st = m.status
+    return (m.latitude, m.longitude, m.altitude, *m.position_covariance, st.status, st.service, m.position_covariance_type)
+
+
+def _decode_point_stamped(m: Any) -> tuple[float, ...]:
+    p = m.point
+    return (p.x, p.y, p.z)
+
+
+def _decode_sentence(m: Any) -> tuple[str, ...]:
+    return (str(m.sentence),)
 
 
 def _set_pose(pose: Any, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float) -> None:
@@ -100,7 +110,13 @@ def _encode_transform_stamped(m: Any, r: list[float]) -> None:
 
 def _encode_navsatfix(m: Any, r: list[float]) -> None:
     m.latitude, m.longitude, m.altitude = r[0:3]
-    m.status.status = int(r[3])
+    m.position_covariance[:] = r[3:12]
+    m.status.status, m.status.service, m.position_covariance_type = (int(v) for v in r[12:15])
+
+
+def _encode_point_stamped(m: Any, r: list[float]) -> None:
+    p = m.point
+    p.x, p.y, p.z = r[0:3]
 
 
 # PoseArray is encoded by _pose_array_encoder (it needs the typestore to create poses).
@@ -113,10 +129,15 @@ class _Codec(NamedTuple):
     stamped: bool  # has a std_msgs/Header
     decode: Callable[[Any], tuple[float, ...]]
     encode: Callable[[Any, list[float]], None] | None
+    text: bool = False  # the one value column is the message's text (nmea_msgs/Sentence), not floats
 
 
 _Q = ("qx", "qy", "qz", "qw")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
+#: NavSatFix's position_covariance (row-major, m², in the ENU frame at the fix, as REP 145 states).
+NAVSAT_COV = tuple(f"cov_{a}{b}" for a in "enu" for b in "enu")
+#: NavSatFix's integer columns and the values the writer gives them when a table has none.
+NAVSAT_DEFAULTS = {"service": 1.0, "covariance_type": 0.0, **dict.fromkeys(NAVSAT_COV, 0.0)}
 
 _CODECS: dict[str, _Codec] = {
     "nav_msgs/msg/Odometry": _Codec(("x", "y", "z", *_Q, *_TWIST), True, _decode_odometry, _encode_odometry),
@@ -129,9 +150,18 @@ _CODECS: dict[str, _Codec] = {
     ),
     "geometry_msgs/msg/PoseArray": _Codec((), True, _decode_pose_array, None),
     "sensor_msgs/msg/NavSatFix": _Codec(
-        ("latitude", "longitude", "altitude", "status"), True, _decode_navsatfix, _encode_navsatfix
+        ("latitude", "longitude", "altitude", *NAVSAT_COV, "status", "service", "covariance_type"),
+        True, _decode_navsatfix, _encode_navsatfix,
     ),
+    "geometry_msgs/msg/PointStamped": _Codec(("x", "y", "z"), True, _decode_point_stamped, _encode_point_stamped),
+    "nmea_msgs/msg/Sentence": _Codec(("sentence",), True, _decode_sentence, None, text=True),
 }
+
+#: The integer columns and their dtypes (NavSatStatus, NavSatFix), on both read paths.
+INT_COLUMNS = {"status": "i1", "service": "<u2", "covariance_type": "u1"}
+
+#: nmea_msgs/Sentence is not in rosbags' noetic store: its definition (nmea_msgs 1.1), for the writer.
+NMEA_SENTENCE_MSG = "std_msgs/Header header\nstring sentence\n"
 
 #: The message types that can be read and written (ROS2-style names, as rosbags reports them).
 SUPPORTED_MSGTYPES: tuple[str, ...] = tuple(_CODECS)
@@ -166,7 +196,7 @@ def columns(msgtype: str, n_poses: int = 0) -> list[str]:
     """
     codec = _CODECS[_normalize_msgtype(msgtype)]
     cols = list(codec.columns)
-    if codec.encode is None:  # PoseArray
+    if codec.encode is None and not codec.text:  # PoseArray
         cols = [f"{c}{i}" for i in range(1, n_poses + 1) for c in ("x", "y", "z")]
     return ["stamp_ns", "time_ns", *cols]
 

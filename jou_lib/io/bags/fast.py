@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from .codecs import _Q, _TWIST, columns
+from .codecs import _Q, _TWIST, NAVSAT_COV, columns
 from .common import _NS, Columns, _unreadable, _want_progress, frame_of
 from .records import (
     _OP_BAGHEADER, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION, _OP_INDEXDATA, _OP_MSGDATA, _ROS1_MAGIC,
@@ -203,6 +203,7 @@ _STANDARD_MD5 = {
     "geometry_msgs/msg/TransformStamped": "b5764a33bfeb3588febc2682852579b0",
     "geometry_msgs/msg/PoseArray": "916c28c5764443f268b296bb671b9d97",
     "sensor_msgs/msg/NavSatFix": "2d3a8cd499b9b4a0249fb98fd05cfa48",
+    "geometry_msgs/msg/PointStamped": "c63aecb41bfdfd6b7e1fac37c7cbe7bf",
 }
 
 
@@ -237,9 +238,12 @@ _FAST_CODECS: dict[str, _FastCodec] = {
     "geometry_msgs/msg/TransformStamped": _FastCodec(True, 2, 56, (_run(0, ("x", "y", "z", *_Q)),)),
     "geometry_msgs/msg/PoseArray": _FastCodec(True, 1, -1, ()),  # u32 count, count × Pose (56 bytes)
     # NavSatStatus (i8 status, u16 service), latitude, longitude, altitude, covariance 72, u8 type
-    "sensor_msgs/msg/NavSatFix": _FastCodec(
-        True, 1, 100, (_run(3, ("latitude", "longitude", "altitude")), _run(0, ("status",), "i1"))
-    ),
+    "sensor_msgs/msg/NavSatFix": _FastCodec(True, 1, 100, (
+        _run(3, ("latitude", "longitude", "altitude", *NAVSAT_COV)), _run(0, ("status",), "i1"),
+        _run(1, ("service",), "<u2"), _run(99, ("covariance_type",), "u1"),
+    )),  # fmt: skip
+    "geometry_msgs/msg/PointStamped": _FastCodec(True, 1, 24, (_run(0, ("x", "y", "z")),)),
+    # nmea_msgs/Sentence (a string of its own length per message) is read by rosbags
 }
 
 def _block(fields: Iterable[tuple[str, int, str]], itemsize: int) -> np.dtype:

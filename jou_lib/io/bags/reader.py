@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from .codecs import _CODECS, _Codec, _supported_text, columns
+from .codecs import _CODECS, INT_COLUMNS, _Codec, _supported_text, columns
 from .common import _NS, Columns, _unreadable, _want_progress, _where_topic, frame_of
 from .fast import _index_topics, _read_fast_columns, _read_ros1_index
 from .records import _Surprise
@@ -202,6 +202,9 @@ class _Table:
             "frame_id": self.frame_id,
             "child_frame_id": self.child_frame_id,
         }
+        if self.codec.text:  # nmea_msgs/Sentence: the text, as Python strings
+            data["sentence"] = np.array([r[0] for r in self.rows], dtype=object)
+            return Columns(data, attrs)
         if self.codec.encode is None:  # PoseArray: k varies, pad with NaN
             k = max((len(r) for r in self.rows), default=0) // 3
             values = np.full((n, 3 * k), np.nan)
@@ -215,8 +218,9 @@ class _Table:
         values = np.ascontiguousarray(values.T)  # a row per column
         for j, name in enumerate(names):
             data[name] = values[j]
-        if "status" in data:
-            data["status"] = data["status"].astype(np.int8)
+        for name, dtype in INT_COLUMNS.items():
+            if name in data:
+                data[name] = data[name].astype(dtype)
         return Columns(data, attrs)
 
 

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 from ...errors import JouError
 from ..common import check_output, os_reason, raise_swallowed_interrupt, temporary_folder, user_umask
-from .codecs import _CODECS, _Q, _Codec, _normalize_msgtype, _supported_text, columns
+from .codecs import _CODECS, _Q, NAVSAT_DEFAULTS, NMEA_SENTENCE_MSG, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
 from .fast import _FAST_CODECS
 
@@ -35,7 +35,11 @@ _ROS1_TIME_MAX_NS = 2**32 * _NS  # ROS1 time is (uint32 sec, uint32 nsec)
 
 @cache
 def _ros1_typestore() -> Any:
-    return get_typestore(Stores.ROS1_NOETIC)
+    from rosbags.typesys import get_types_from_msg
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg(NMEA_SENTENCE_MSG, "nmea_msgs/msg/Sentence"))
+    return ts
 
 
 def _template(ts: Any, msgtype: str, frame_id: str, child_frame_id: str) -> Any:
@@ -75,6 +79,10 @@ def _template(ts: Any, msgtype: str, frame_id: str, child_frame_id: str) -> Any:
         return T[msgtype](header, pose())
     if msgtype == "geometry_msgs/msg/PoseArray":
         return T[msgtype](header, [])
+    if msgtype == "geometry_msgs/msg/PointStamped":
+        return T[msgtype](header, T["geometry_msgs/msg/Point"](0.0, 0.0, 0.0))
+    if msgtype == "nmea_msgs/msg/Sentence":
+        return T[msgtype](header, "")
     if msgtype == "sensor_msgs/msg/NavSatFix":
         status = T["sensor_msgs/msg/NavSatStatus"](0, 1)  # STATUS_FIX, SERVICE_GPS
         return T[msgtype](header, status, 0.0, 0.0, 0.0, np.zeros(9), 0)  # covariance unknown
@@ -92,6 +100,24 @@ def _pose_array_encoder(ts: Any) -> Callable[[Any, list[float]], None]:
         m.poses = [Pose(Point(*r[3 * i : 3 * i + 3]), Quat(0.0, 0.0, 0.0, 1.0)) for i in range(k)]
 
     return encode
+
+
+def _no_encode(m: Any, r: list[float]) -> None:
+    """nmea_msgs/Sentence has no float values (its text is written by :func:`_text_records`)."""
+
+
+def _texts(where: str, df: pd.DataFrame) -> list[str]:
+    """The ``sentence`` column of an nmea_msgs/Sentence table, as strings."""
+    if "sentence" not in df.columns:
+        raise JouError(where, "missing column(s) sentence for nmea_msgs/msg/Sentence")
+    texts = df["sentence"].tolist()
+    if not all(isinstance(t, str) for t in texts):
+        raise JouError(where, "column sentence must hold strings")
+    return texts
+
+
+#: NavSatFix's integer columns: their ranges and types, checked before writing.
+_INT_RANGES = {"status": (-128, 127, "int8"), "service": (0, 65535, "uint16"), "covariance_type": (0, 255, "uint8")}
 
 
 def _int_ns(df: pd.DataFrame, col: str, where: str) -> NDArray[np.int64]:
@@ -115,6 +141,7 @@ class _Plan(NamedTuple):
     stamps: NDArray[np.int64]
     times: NDArray[np.int64]
     values: NDArray[np.float64]
+    texts: list[str] | None = None  # nmea_msgs/Sentence: the sentences
 
 
 def _prepare(
@@ -132,7 +159,9 @@ def _prepare(
     times = _int_ns(df, "time_ns", where) if "time_ns" in df.columns else stamps
     if not codec.stamped:  # unstamped Twist: its stamp *is* the record time
         stamps = times
-    if codec.encode is None:  # PoseArray: x1 y1 z1 … as long as they go
+    if codec.text:  # nmea_msgs/Sentence: the text column, checked by _texts
+        names = []
+    elif codec.encode is None:  # PoseArray: x1 y1 z1 … as long as they go
         k = 0
         while all(f"{c}{k + 1}" in df.columns for c in "xyz"):
             k += 1
@@ -147,14 +176,17 @@ def _prepare(
             values[:, j] = df[name].to_numpy(dtype=np.float64)
         elif name in _Q:
             values[:, j] = 1.0 if name == "qw" else 0.0
+        elif mt == "sensor_msgs/msg/NavSatFix" and name in NAVSAT_DEFAULTS:
+            values[:, j] = NAVSAT_DEFAULTS[name]
         else:
             missing.append(name)
     if missing:
         raise JouError(where, f"missing column(s) {' '.join(missing)} for {mt}")
-    if "status" in names:
-        status = values[:, names.index("status")]
-        if not np.all(np.isfinite(status) & (status == np.round(status)) & (np.abs(status) < 128)):
-            raise JouError(where, "column status must hold int8 values (NavSatStatus)")
+    for name, (lo, hi, what) in _INT_RANGES.items():
+        if name in names:
+            v = values[:, names.index(name)]
+            if not np.all(np.isfinite(v) & (v == np.round(v)) & (v >= lo) & (v <= hi)):
+                raise JouError(where, f"column {name} must hold {what} values (NavSatFix)")
     return mt, codec, stamps, times, values
 
 
@@ -213,11 +245,12 @@ def write_bag(
                 msgdef, md5sum = ts.generate_msgdef(mt)
                 conn = Connection(k, topic, mt, MessageDefinition(MessageDefinitionFormat.MSG, msgdef), md5sum, -1,
                                   ConnectionExtRosbag1(None, None), None)  # fmt: skip
-                encode = codec.encode if codec.encode is not None else _pose_array_encoder(ts)
+                encode = codec.encode or (_pose_array_encoder(ts) if not codec.text else _no_encode)
                 msg = _template(ts, mt, frame_id, child)
                 if codec.stamped and len(stamps) and stamps.max() >= 2**31 * _NS:
                     raise JouError(f"{path.name}: {topic}", "column stamp_ns is beyond the header stamp's range (2**31 s)")
-                plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values))
+                texts = _texts(f"{path.name}: {topic}", topics[topic][1]) if codec.text else None
+                plans.append(_Plan(conn, mt, msg, encode, codec.stamped, stamps, times, values, texts))
             with tmp.open("xb") as fh:
                 _write_ros1(fh, ts, plans, compression)
             raise_swallowed_interrupt()
@@ -270,8 +303,30 @@ def _records(ts: Any, plan: _Plan) -> list[tuple[NDArray[np.int64], NDArray[np.u
             offsets = [(56 * i, (f"x{i + 1}", f"y{i + 1}", f"z{i + 1}"), "<f8") for i in range(int(count))]
             parts.append((rows, _fixed_records(ts, plan, rows, 56 * int(count), offsets, columns(plan.msgtype, int(count))[2:])))
         return parts
+    if plan.texts is not None:
+        return _text_records(ts, plan)
     fast = _FAST_CODECS[plan.msgtype]
     return [(np.arange(n), _fixed_records(ts, plan, None, fast.block, fast.runs, list(_CODECS[plan.msgtype].columns)))]
+
+
+def _text_records(ts: Any, plan: _Plan) -> list[tuple[NDArray[np.int64], NDArray[np.uint8]]]:
+    """The records of a topic of strings (nmea_msgs/Sentence), serialized message by message by
+    rosbags and grouped by record length (one part per length)."""
+    by_size: dict[int, tuple[list[int], list[bytes]]] = {}
+    msg = plan.message
+    for i, text in enumerate(plan.texts or []):
+        msg.header.seq = i
+        msg.header.stamp.sec, msg.header.stamp.nanosec = (int(v) for v in divmod(int(plan.stamps[i]), _NS))
+        msg.sentence = text
+        data = bytes(ts.serialize_ros1(msg, plan.msgtype))
+        sec, nsec = divmod(int(plan.times[i]), _NS)
+        prefix = bytearray(_record_prefix(plan.connection.id, len(data)))
+        prefix[34:42] = struct.pack("<II", sec, nsec)
+        rows, recs = by_size.setdefault(len(prefix) + len(data), ([], []))
+        rows.append(i)
+        recs.append(bytes(prefix) + data)
+    return [(np.array(rows, np.int64), np.frombuffer(b"".join(recs), np.uint8).reshape(len(rows), size))
+            for size, (rows, recs) in sorted(by_size.items())]  # fmt: skip
 
 
 def _fixed_records(
