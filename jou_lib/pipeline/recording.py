@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -376,6 +377,17 @@ def required_topics(setup: Setup) -> list[str]:
     return list(dict.fromkeys(need))
 
 
+def recorded_name(topic: str, present: Iterable[str]) -> str:
+    """The bag's name of the setup's ``topic``: itself if recorded so, else the same name with or
+    without the leading slash when the bag has that (ROS 1 allows ``odometry/filtered``), else
+    ``topic`` unchanged (absent)."""
+    names = set(present)
+    if topic in names:
+        return topic
+    other = topic[1:] if topic.startswith("/") else f"/{topic}"
+    return other if other in names else topic
+
+
 def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None, *, setup: Setup | None = None) -> dict[str, pd.DataFrame]:
     """The tables of one bag: the setup's required topics (JouError naming the missing one) and
     the Vive where recorded.
@@ -408,12 +420,13 @@ def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None
             return read_tables(Path(tmp) / bag.name, setup=setup)
     required = required_topics(setup)
     for topic in required:
-        if topic not in present:
+        if recorded_name(topic, present) not in present:
             have = ", ".join(sorted(present)) or "none"
             raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {have}); {_INSPECT.format(bag=bag.name)}")
     vive = setup.topics.vive if setup.tracker_in_base is not None else None
-    wanted = list(required) + ([vive] if vive and vive in present and vive not in required else [])
-    tables = read_topics(bag, wanted)
+    wanted = list(required) + ([vive] if vive and recorded_name(vive, present) in present and vive not in required else [])
+    recorded = read_topics(bag, [recorded_name(t, present) for t in wanted])
+    tables = {t: recorded[recorded_name(t, present)] for t in wanted}  # keyed by the setup's names
     t, ref = setup.topics, setup.reference
     checks = [(t.odom_raw, _POSE_COLUMNS), (t.odom_filtered, _POSE_COLUMNS)]
     if setup.groups.by == "command":

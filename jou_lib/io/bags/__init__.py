@@ -43,7 +43,11 @@ then per message type (see :func:`columns`):
 ``geometry_msgs/msg/PoseStamped``  ``x y z qx qy qz qw``
 ``geometry_msgs/msg/TransformStamped`` ``x y z qx qy qz qw`` (translation, rotation)
 ``geometry_msgs/msg/PoseArray``    ``x1 y1 z1 … xk yk zk`` (NaN-padded when the count varies)
-``sensor_msgs/msg/NavSatFix``      ``latitude longitude altitude status`` (status int8, as in ROS)
+``sensor_msgs/msg/NavSatFix``      ``latitude longitude altitude cov_ee cov_en … cov_uu status service
+                                   covariance_type`` (position_covariance row-major, ENU, m²;
+                                   status int8, service uint16, covariance_type uint8, as in ROS)
+``geometry_msgs/msg/PointStamped`` ``x y z``
+``nmea_msgs/msg/Sentence``         ``sentence`` (the text: an object array of str)
 =================================  ==============================================================
 
 Values are float64 in the message's units (m, rad, m/s, rad/s, m/s², deg for latitude and
