@@ -179,3 +179,20 @@ def test_navsatfix_unknown_covariance_is_ignored() -> None:
     df["time_ns"] = df["stamp_ns"]
     got = navsat.navsat_positions(df, max_sigma_m=0.05)
     assert got.dropped == {} and len(got.table) == 50 and got.table["sigma_h_m"].isna().all()
+
+
+def test_sentences_through_a_bag_and_its_export(tmp_path: Path) -> None:
+    """nmea_msgs/Sentence written, read back (one sentence split, two in one message), exported."""
+    df, lat, _ = _run(8)
+    texts = df["sentence"].tolist()
+    texts[2], texts[3] = texts[2][:25], texts[2][25:] + "\r\n" + texts[3]
+    df["sentence"] = texts
+    df.attrs["frame_id"] = "gps"
+    bags.write_bag(tmp_path / "nmea.bag", {"nmea_sentence": ("nmea_msgs/msg/Sentence", df)})
+    table = bags.read_topic(tmp_path / "nmea.bag", "nmea_sentence")
+    assert table["sentence"].tolist() == texts and table.attrs["frame_id"] == "gps"
+    assert (table["time_ns"] == df["time_ns"]).all() and (table["stamp_ns"] == df["stamp_ns"]).all()
+    got = nmea.gga_positions(table)
+    assert got.dropped == {} and np.allclose(got.table["latitude"], lat, atol=1e-9)
+    (path,) = bags.export_bag(tmp_path / "nmea.bag", tmp_path / "out", fmt="parquet")
+    pd.testing.assert_frame_equal(pd.read_parquet(path), table)

@@ -286,6 +286,8 @@ def arrow_table(cols: Columns) -> Any:
 def _arrow_array(pa: Any, values: NDArray[Any]) -> Any:
     """A 1-D numeric array as a ``pyarrow.Array`` over the same memory (``pa.array`` would import
     pandas); NaN is null, as ``pa.array(values, from_pandas=True)`` makes it."""
+    if values.dtype == object:  # nmea_msgs/Sentence's text: a list of str (copied)
+        return pa.array(values.tolist(), pa.string())
     values = np.ascontiguousarray(values)
     valid = None
     nulls = 0

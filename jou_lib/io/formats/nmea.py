@@ -74,6 +74,9 @@ def sentences(
                 dropped["fragment"] += 1
             else:
                 pending = pending._replace(text=pending.text + head)
+                if _CHECKSUM.search(pending.text):
+                    out.append(pending)
+                    pending = None
         for piece in rest:
             if pending is not None:
                 dropped["incomplete"] += 1
