@@ -12,6 +12,8 @@ model YAML                                                            ``read_phy
                                                                       ``read_any_model``
 TUM trajectories              :mod:`jou_lib.io.formats.tum`              ``read_tum``, ``write_tum``
 ROS-parameter YAML            :mod:`jou_lib.io.formats.rosparam`         ``rosparam_dict``, ``write_rosparam``
+NMEA GGA sentences (a table)  :mod:`jou_lib.io.formats.nmea`             ``gga_positions``, ``parse_gga``
+NavSatFix fixes (a table)     :mod:`jou_lib.io.formats.navsat`           ``navsat_positions``
 (shared)                      :mod:`jou_lib.io.common`           ``atomic_write``, ``read_yaml`` …
 ============================  ======================================  ==============================
 """
@@ -24,6 +26,8 @@ from ...lazy import lazy_namespace
 
 if TYPE_CHECKING:  # for type checkers and editors; at run time each name is imported when first used
     from .legs import LEG_COLUMNS, read_legs, write_legs
+    from .navsat import navsat_positions
+    from .nmea import gga_positions, parse_gga
     from .model import read_any_model, read_model, read_physical_model, write_model, write_physical_model
     from .rosparam import ROSPARAM_NAMESPACE, rosparam_dict, write_rosparam
     from .stats import STATS_COLUMNS, read_stats, write_stats
@@ -38,6 +42,9 @@ _EXPORTS = {
     "read_physical_model": ".model",
     "write_model": ".model",
     "write_physical_model": ".model",
+    "navsat_positions": ".navsat",
+    "gga_positions": ".nmea",
+    "parse_gga": ".nmea",
     "ROSPARAM_NAMESPACE": ".rosparam",
     "rosparam_dict": ".rosparam",
     "write_rosparam": ".rosparam",
@@ -67,4 +74,7 @@ __all__ = [
     "write_tum",
     "rosparam_dict",
     "write_rosparam",
+    "gga_positions",
+    "parse_gga",
+    "navsat_positions",
 ]
