@@ -365,10 +365,15 @@ def calibration_legs(
         lists = unique_baglists(read_inputs(list(s.inputs)), notes)
         pairs = left_out(unique_bags(lists, notes), s.setup.session, notes)
         session_of = session_names(list(s.inputs), s.setup.session)  # what the session's bags share
+        refused: dict = {}
         found, shared = session_alignments([e.bag for _, e in pairs], [session_of[file_key(e.bag)] for _, e in pairs], s.setup,
-                                           jobs=jobs, salvage=salvage, scheduler=scheduler)  # fmt: skip
+                                           jobs=jobs, salvage=salvage, scheduler=scheduler, refused=refused)  # fmt: skip
         notes += [f"{s.name}: {n}" if len(sessions) > 1 else n for n in shared]
-        for (bl, entry), al in zip(pairs, found):
+        if refused and len(refused) == len(pairs):  # every bag of the session refused: the first one's error
+            raise refused[min(refused)]
+        for k, ((bl, entry), al) in enumerate(zip(pairs, found)):
+            if k in refused:  # left out like a leave_out (its session's notes say so)
+                continue
             work.append((s.name, (entry.bag, bl.side, bl.title, s.setup, choice.role, salvage, al)))
             shares_of[len(work) - 1] = session_of[file_key(entry.bag)]
     if progress is None:
