@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from jou_lib.io.setup import load_setup, setup_from_dict
+from jou_lib.pipeline.alignment import body_max_sd_m
 from jou_lib.pipeline.extract import extract_legs
 from jou_lib.studies.bag_survey import nice_length, paths_between, planar_motion, reference_leg_length, timing
 from jou_lib.studies.setup_draft import nice_ceil
@@ -124,8 +125,9 @@ def test_the_turtlebot_draft_gives_the_hand_written_legs(tmp_path):
 def test_the_plaza_draft_gives_the_hand_written_legs_where_the_motion_fixes_the_body(tmp_path):
     """The Plaza mower: the same leg length (10 m) and split. Its bins are wider than the hand-written
     ones (which do not cover every leg), and body_in_base is auto where the hand-written setup states
-    0 (the RTK pose is the mower's own): Plaza1's legs are the hand-written ones; Plaza2 (no turn that
-    fixes the body's x) keeps the legs that do not turn and says why the others are skipped. With the
+    0 (the RTK pose is the mower's own): each bag keeps every hand-written leg — Plaza2's motion fixes
+    the body's x only to about ±21 mm, more than 1 cm but 0.2 % of a 10 m leg, within the limit of 2 %
+    of legs.length (it was undetermined, and its turning legs skipped, under a fixed 1 cm). With the
     hand-written bins and body offset the legs are identical. As one session (the folder, the default)
     the two bags' body yaws disagree and both are named."""
     draft, _ = _draft(tmp_path, PLAZA)
@@ -141,10 +143,11 @@ def test_the_plaza_draft_gives_the_hand_written_legs_where_the_motion_fixes_the_
     a = extract_legs([str(PLAZA)], setup=load_setup(alone), jobs=1)
     b = _legs([PLAZA], SETUPS / "plaza_mower.yaml")
     drafted, hand = set(zip(a["bag"], a["leg"])), set(zip(b["bag"], b["leg"]))
-    assert {k for k in hand if k[0] == "Plaza1.bag"} <= drafted
-    skipped = {(r["bag"], r["leg"]): r["reason"] for r in a.attrs["skipped"]}
-    lost = hand - drafted
-    assert lost and all(k[0] == "Plaza2.bag" and "body_in_base's x is undetermined" in skipped[k] for k in lost)
+    assert hand <= drafted
+    (note,) = [n for n in a.attrs["notes"] if n.startswith("Plaza2.bag: /rtk/pose: body_in_base auto: x ")]
+    assert "undetermined" not in note, note
+    sd_x = float(note.split(" x ")[1].split(" mm")[0].split(" ± ")[1]) * 1e-3
+    assert 0.01 < sd_x <= body_max_sd_m(load_setup(alone).d0), note
     same = _with_hand(draft, SETUPS / "plaza_mower.yaml", differ - {"name"}, tmp_path / "same.yaml")
     pd.testing.assert_frame_equal(_legs([PLAZA], load_setup(same)), b)
 

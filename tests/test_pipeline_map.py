@@ -4,8 +4,8 @@ The setups are instrumented: a copy of each whose parts log every read of a key 
 jou_lib.pipeline (the caller's module, from its frame). The extraction then runs on a triplet setup
 (the thesis's, with the Vive), on the TurtleBot's pose setup (a topic, the clock ``auto``) and on a
 synthetic mocap robot (``auto`` body, clock and rate; a TUM file; a session by a pattern, a bag alone, one left out) — every key set. The keys each stage
-module read must be the table's: one stage per key, and none for the keys the table gives to steps
-after the extraction (calibration, simulation)."""
+module read must be the table's: one stage per key (and the further stages a row names with "also in
+STAGE:"), and none for the keys the table gives to steps after the extraction (calibration, simulation)."""
 
 from __future__ import annotations
 
@@ -44,6 +44,12 @@ def _documented() -> dict[str, str]:
     keys = [k for k, _ in rows]
     assert len(keys) == len(set(keys)), "a key is listed twice"
     return dict(rows)
+
+
+def _also() -> dict[str, set[str]]:
+    """key -> the further stages its row names as also reading it ("also in STAGE: why")."""
+    rows = re.findall(r"^\| `([\w.]+)` \| \w+ \| (.*) \|$", MAP.read_text(), flags=re.M)
+    return {k: set(re.findall(r"also in (\w+):", what)) for k, what in rows if "also in " in what}
 
 
 def _setup_keys() -> set[str]:
@@ -131,10 +137,12 @@ def test_each_key_is_consumed_in_the_one_stage_the_map_names(reads):
     documented = _documented()
     stage_reads = {k: {m for m in mods if m in STAGES} for k, mods in reads.items()}
     stage_reads["reference.kind"] = _kind_checks()
+    also = _also()
     for key, stage in documented.items():
         got = stage_reads.get(key, set())
         if stage in STAGES:
-            assert got == {stage}, f"{key}: read by {sorted(got) or 'no stage'}, the map says {stage}"
+            want = {stage} | also.get(key, set())
+            assert got == want, f"{key}: read by {sorted(got) or 'no stage'}, the map says {sorted(want)}"
         else:
             assert not got, f"{key}: the map gives it to {stage}, but {sorted(got)} read it"
     unknown = set(stage_reads) - set(documented)

@@ -29,21 +29,41 @@ from ..errors import JouError
 from ..io.setup import Setup
 from .recording import PoseStreams
 
-__all__ = ["Alignment", "align", "align_session", "shares", "odometry_times", "base_from_body", "BODY_MAX_SD_M", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]
+__all__ = ["Alignment", "align", "align_session", "shares", "odometry_times", "base_from_body", "leg_length_m", "body_max_sd_m",
+           "BODY_MAX_SD_FRACTION", "BODY_MAX_SD_M", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]  # fmt: skip
 
-#: ``body_in_base: auto``: a position component whose standard error exceeds this (m) is not
-#: determined by the bag's motion; a yaw whose standard error exceeds :data:`BODY_MAX_SD_YAW` (rad)
-#: refuses the bag (it turns every leg's error). With an undetermined position the legs that turn by
-#: more than :data:`BODY_MAX_TURN` (rad) are skipped: an error δ of the body's position changes a
-#: leg's error by exactly ``2 sin(|Δθ|/2) |δ|`` (Δθ the leg's heading change), nothing on a straight leg.
-BODY_MAX_SD_M = 0.01
+#: ``body_in_base: auto``: a position component whose standard error exceeds this fraction of the
+#: legs' length (``legs.length``, d0; :func:`body_max_sd_m`) is not determined by the bag's motion; a
+#: yaw whose standard error exceeds :data:`BODY_MAX_SD_YAW` (rad) refuses the bag: a yaw error ε turns
+#: every leg's displacement by ε, moving its end by ε·d0, so the yaw's limit is 2 % of any leg. With an
+#: undetermined position the legs that turn by more than :data:`BODY_MAX_TURN` (rad) are skipped: an
+#: error δ of the body's position changes a leg's error by exactly ``2 sin(|Δθ|/2) |δ|`` (Δθ the leg's
+#: heading change), nothing on a straight leg; a determined one (δ within 2 % of d0 at 1σ) changes a
+#: leg turning by a quarter turn by at most 2.8 % of its length at 1σ. Relative to the leg, so that a
+#: lab robot's 0.5 m legs (10 mm) and a car's 20 m legs (400 mm) are judged alike.
+BODY_MAX_SD_FRACTION = 0.02
 BODY_MAX_SD_YAW = 0.02
+#: The position limit at 0.5 m legs (m), for users that do not pass the legs' length yet
+#: (``calibration_legs``'s held-out body); :func:`body_max_sd_m` is the limit for a given length.
+BODY_MAX_SD_M = BODY_MAX_SD_FRACTION * 0.5
 BODY_MAX_TURN = 0.05
 #: The Savitzky–Golay window (s) of the body's velocities for ``body_in_base: auto``: long against a
 #: tracker's jitter, whose noise in the yaw rate would otherwise shrink x and y toward 0 (the
 #: errors-in-variables bias of a regression on a noisy ω: −1 % at 0.1 s with 2 mrad of yaw jitter
 #: at 100 Hz, below 0.1 % at 0.3 s).
 BODY_SMOOTH_S = 0.3
+
+
+def leg_length_m(setup: Setup) -> float:
+    """The legs' length (m) the ``auto`` estimates' precisions are judged against (the one place this
+    stage reads ``legs.length``)."""
+    return float(setup.d0)
+
+
+def body_max_sd_m(leg_length: float) -> float:
+    """The standard error (m) beyond which a body position component is undetermined, for legs of
+    ``leg_length`` m (:data:`BODY_MAX_SD_FRACTION` of it)."""
+    return BODY_MAX_SD_FRACTION * leg_length
 
 
 def _signed_distance(pose: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -72,14 +92,15 @@ def _body_motions(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDA
 
 
 def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
-               where: str, notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+               where: str, notes: list[str], leg_length: float) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
     """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
-    return _body_solve(_body_motions(parts_odo, parts_body, odo_t, odo_dist, where), where, notes)
+    return _body_solve(_body_motions(parts_odo, parts_body, odo_t, odo_dist, where), where, notes, leg_length)
 
 
-def _body_solve(motions: list, where: str, notes: list[str], what: str = "this bag",
+def _body_solve(motions: list, where: str, notes: list[str], leg_length: float, what: str = "this bag",
                 lead: str = "body_in_base auto") -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
-    """``body_in_base: auto`` from motion rows (one bag's, or a session's), checked and noted."""
+    """``body_in_base: auto`` from motion rows (one bag's, or a session's), checked against legs of
+    ``leg_length`` m and noted."""
     from .body_offset import solve_body_in_base
 
     if not motions:
@@ -90,12 +111,14 @@ def _body_solve(motions: list, where: str, notes: list[str], what: str = "this b
         raise JouError(where, f"body_in_base auto: {err.what}; give body_in_base [x, y, yaw] in the setup") from None
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
         raise JouError(where, f"body_in_base auto: {what}'s motion fixes the body's yaw only to ±{np.degrees(b.sd_yaw):.2f} deg "
-                              f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}): it needs straight driving too (on a circle of one "
+                              f"(more than {np.degrees(BODY_MAX_SD_YAW):.2f}), which turns every leg and moves its end by up to "
+                              f"{100 * b.sd_yaw:.2g} % of its length (limit {100 * BODY_MAX_SD_YAW:g} %): it needs straight driving too (on a circle of one "
                               "curvature the yaw and x trade off); give body_in_base [x, y, yaw]"
                               + (", or share it with runs of its session that drive straight and turn (setup key session)"
                                  if what == "this bag" else ""))  # fmt: skip
-    x_ok = b.x_identified and b.sd_x <= BODY_MAX_SD_M
-    y_ok = b.y_identified and b.sd_y <= BODY_MAX_SD_M
+    max_sd = body_max_sd_m(leg_length)
+    x_ok = b.x_identified and b.sd_x <= max_sd
+    y_ok = b.y_identified and b.sd_y <= max_sd
     undetermined = tuple(c for c, ok in (("x", x_ok), ("y", y_ok)) if not ok)
 
     def comp(name: str, v: float, sd: float, ok: bool, why: str) -> str:
@@ -104,7 +127,10 @@ def _body_solve(motions: list, where: str, notes: list[str], what: str = "this b
         return f"{name} undetermined by {what}'s motion ({why}): 0 used"
 
     def why(identified: bool, sd: float, needs: str) -> str:
-        return "no turning" if not identified else f"±{sd * 1e3:.0f} mm; it needs {needs}"
+        if not identified:
+            return "no turning"
+        return (f"±{sd * 1e3:.0f} mm, {100 * sd / leg_length:.2g} % of a {leg_length:g} m leg (limit "
+                f"{100 * BODY_MAX_SD_FRACTION:g} %); it needs {needs}")
 
     nx = why(b.x_identified, b.sd_x, "turns")
     ny = why(b.y_identified, b.sd_y, "turns at more than one curvature, or on the spot")
@@ -176,6 +202,7 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
     from .clock import estimate_clock
 
     ref, where = setup.reference, streams.where
+    d0 = leg_length_m(setup)
     notes: list[str] = []
     parts = _aligned_parts(streams, setup, notes)
     auto_clock = ref.clock_offset is None
@@ -184,7 +211,8 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
 
     def clock_of(k: int, t: NDArray[np.int64], pose: NDArray[np.float64]):
         if auto_clock:
-            return estimate_clock(t, pose, o_t, o_pose, rate=ref.clock_rate, search_s=ref.clock_search, where=label(k))
+            return estimate_clock(t, pose, o_t, o_pose, rate=ref.clock_rate, search_s=ref.clock_search, where=label(k),
+                                  leg_length_m=d0)  # fmt: skip
         return None
 
     body_in_base = ref.body_in_base
@@ -196,7 +224,7 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
         d_t, d_pose, _ = streams.odometry.get("raw", streams.odometry["filtered"])
         mapped = [(odometry_times(m, t, setup, where), None) for (t, _), m in zip(parts, first_pass)]
         body_in_base, undetermined, body_fit = _body_auto(mapped, [pose for _, pose in parts], d_t, _signed_distance(d_pose),
-                                                          where, notes)  # fmt: skip
+                                                          where, notes, d0)  # fmt: skip
         # the clock again on base_link's motion: the body's speed differs from the base's on turns
         clocks = [clock_of(k, t, base_from_body(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
     else:
@@ -319,7 +347,8 @@ def _clocks(streams: PoseStreams, parts: list, setup: Setup, rate: float | None,
     for k, (t, pose) in enumerate(parts):
         where = streams.where if len(parts) == 1 else f"{streams.where} (part {k + 1} of {len(parts)})"
         motion = pose if body is None else base_from_body(pose, body)
-        out.append(estimate_clock(t, motion, o_t, o_pose, rate=rate, search_s=ref.clock_search, where=where))
+        out.append(estimate_clock(t, motion, o_t, o_pose, rate=rate, search_s=ref.clock_search, where=where,
+                                  leg_length_m=leg_length_m(setup)))  # fmt: skip
     return out
 
 
@@ -391,7 +420,8 @@ def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, se
         mapped = [(odometry_times(m, t, setup, s.where), None) for (t, _), m in zip(parts[b], clocks[b])]
         motions[b] = _body_motions(mapped, [pose for _, pose in parts[b]], d_t, _signed_distance(d_pose), s.where)
     everything = [m for ms in motions.values() for m in ms]
-    body, undetermined, fit = _body_solve(everything, where, notes, what="the session", lead="body_in_base auto (every bag together)")
+    d0 = leg_length_m(setup)
+    body, undetermined, fit = _body_solve(everything, where, notes, d0, what="the session", lead="body_in_base auto (every bag together)")
     own = {}
     for b, ms in motions.items():
         try:
@@ -402,11 +432,11 @@ def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, se
             notes.append(f"{where}: {b}: its own motion does not fix the body's yaw: it takes the session's")
             own.pop(b)
     for b, o in own.items():
-        lent = [c for c in ("x", "y") if c not in undetermined and not (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= BODY_MAX_SD_M)]
+        lent = [c for c in ("x", "y") if c not in undetermined and not (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= body_max_sd_m(d0))]
         if lent:
             notes.append(f"{where}: {b}: its own motion does not fix the body's {' and '.join(lent)}: it takes the session's")
     for c, k, unit in (("yaw", np.degrees(1.0), "deg"), ("x", 1e3, "mm"), ("y", 1e3, "mm")):
-        fixed = [b for b, o in own.items() if c == "yaw" or (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= BODY_MAX_SD_M)]
+        fixed = [b for b, o in own.items() if c == "yaw" or (getattr(o, f"{c}_identified") and getattr(o, f"sd_{c}") <= body_max_sd_m(d0))]
         value = np.array([getattr(own[b], c) for b in fixed])
         sd = np.array([getattr(own[b], f"sd_{c}") for b in fixed])
         for b, d, z in _against_the_others(fixed, value, sd, wrap=c == "yaw"):

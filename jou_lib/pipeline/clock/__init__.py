@@ -88,7 +88,8 @@ from .align import SIGNAL_ALPHA, align_signals, estimate_clock_offset
 from .model import (
     DRIFT_MIN_SAMPLES,
     DRIFT_SIGMAS,
-    MAX_CLOCK_ERROR_M,
+    DEFAULT_LEG_LENGTH_M,
+    MAX_CLOCK_ERROR_FRACTION,
     MAX_CLOCK_ERROR_RAD,
     MAX_RATE_ERROR,
     MIN_SNR,
@@ -145,6 +146,7 @@ __all__ = [
     "DRIFT_SIGMAS",
     "DRIFT_MIN_SAMPLES",
     "MAX_RATE_ERROR",
-    "MAX_CLOCK_ERROR_M",
+    "DEFAULT_LEG_LENGTH_M",
+    "MAX_CLOCK_ERROR_FRACTION",
     "MAX_CLOCK_ERROR_RAD",
 ]

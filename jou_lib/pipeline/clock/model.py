@@ -44,7 +44,8 @@ __all__ = [
     "DRIFT_SIGMAS",
     "DRIFT_MIN_SAMPLES",
     "MAX_RATE_ERROR",
-    "MAX_CLOCK_ERROR_M",
+    "MAX_CLOCK_ERROR_FRACTION",
+    "DEFAULT_LEG_LENGTH_M",
     "MAX_CLOCK_ERROR_RAD",
     "PartOffset",
     "ClockModel",
@@ -81,10 +82,18 @@ DRIFT_MIN_SAMPLES = 0.25
 MAX_RATE_ERROR = 0.2
 
 #: :func:`estimate_clock` refuses a clock whose 1σ, at its worst along the run, times the robot's
-#: 95th-percentile speed (yaw rate) exceeds this many metres (radians): it would misplace the legs'
-#: ends by more than a wheel odometry's error over a short leg. Below it, the summary says how much.
-MAX_CLOCK_ERROR_M = 0.005
+#: 95th-percentile speed misplaces a leg's end by more than this fraction of the leg's length
+#: (``legs.length``, d0), or times its 95th-percentile yaw rate turns a leg's heading by more than
+#: :data:`MAX_CLOCK_ERROR_RAD`: a heading error ε turns the leg's displacement by ε, moving its end
+#: by ε·d0, so 10 mrad is the same 1 % of the leg. Relative to the leg, so that the same limit holds
+#: for a slow robot on short legs and a fast one on long legs (5 mm on the 0.5 m legs of a lab
+#: robot, 200 mm on the 20 m legs of a car; a wheel odometry's own error over a leg grows with its
+#: length). Below it, the summary says how much.
+MAX_CLOCK_ERROR_FRACTION = 0.01
 MAX_CLOCK_ERROR_RAD = 0.01
+#: The leg length (m) :func:`estimate_clock` scales its limit by when none is given: a short leg, a lab
+#: robot's, so that a caller that does not say gets the strict limit (5 mm) rather than a lax one.
+DEFAULT_LEG_LENGTH_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -460,17 +469,20 @@ def _rate_given(run: _Run, ref: GridSignals, prior: int) -> _Clock:
                   "give reference.clock_offset in seconds")  # fmt: skip
 
 
-def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str) -> tuple[float, float]:
+def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str, leg_length_m: float) -> tuple[float, float]:
     """What the clock's uncertainty does to a leg's end, (m, rad): the robot's fast motion (its
-    95th-percentile speed and yaw rate) times it; a JouError beyond :data:`MAX_CLOCK_ERROR_M` or
-    :data:`MAX_CLOCK_ERROR_RAD`."""
+    95th-percentile speed and yaw rate) times it; a JouError, saying so as a share of the leg, beyond
+    :data:`MAX_CLOCK_ERROR_FRACTION` of ``leg_length_m`` or :data:`MAX_CLOCK_ERROR_RAD`."""
     v95 = float(np.percentile(np.sqrt(np.maximum(odo.values["speed2"][odo.valid], 0.0)), 95)) if odo.valid.any() else 0.0
     w95 = float(np.percentile(np.abs(odo.values["yaw_rate"][odo.valid]), 95)) if odo.valid.any() else 0.0
-    if not (math.isfinite(worst_sd) and v95 * worst_sd <= MAX_CLOCK_ERROR_M and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
-        need = min(MAX_CLOCK_ERROR_M / v95 if v95 > 0 else math.inf, MAX_CLOCK_ERROR_RAD / w95 if w95 > 0 else math.inf)
+    max_m = MAX_CLOCK_ERROR_FRACTION * leg_length_m
+    if not (math.isfinite(worst_sd) and v95 * worst_sd <= max_m and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
+        need = min(max_m / v95 if v95 > 0 else math.inf, MAX_CLOCK_ERROR_RAD / w95 if w95 > 0 else math.inf)
+        share = 100 * v95 * worst_sd / leg_length_m
         raise JouError(where, f"the motion pins the clock only to ±{worst_sd * 1e3:.0f} ms along the run: at the robot's "
                               f"{v95:.2f} m/s and {w95:.2f} rad/s that misplaces a leg's end by up to {v95 * worst_sd * 1e3:.1f} mm "
-                              f"and {w95 * worst_sd * 1e3:.1f} mrad (limits {MAX_CLOCK_ERROR_M * 1e3:g} mm, "
+                              f"({share:.2g} % of a {leg_length_m:g} m leg) and turns its heading by {w95 * worst_sd * 1e3:.1f} mrad "
+                              f"(limits {100 * MAX_CLOCK_ERROR_FRACTION:g} % of legs.length, {max_m * 1e3:g} mm, and "
                               f"{MAX_CLOCK_ERROR_RAD * 1e3:g} mrad, which need ±{need * 1e3:.1f} ms): {advice}")  # fmt: skip
     return v95 * worst_sd, w95 * worst_sd
 
@@ -494,6 +506,7 @@ def estimate_clock(
     search_s: float = DEFAULT_MAX_OFFSET_S,
     search: ClockSearch | None = None,
     where: str = "reference",
+    leg_length_m: float = DEFAULT_LEG_LENGTH_M,
 ) -> ClockModel:
     """A reference's clock on the odometry's, from the motion: offset, and the rate (fitted or checked).
 
@@ -516,6 +529,9 @@ def estimate_clock(
         set here (a ValueError if the search sets them).
     where : str
         Names the reference in errors and in the summary.
+    leg_length_m : float
+        The legs' length (``legs.length``, d0) the clock's precision is judged against
+        (:data:`MAX_CLOCK_ERROR_FRACTION`; default :data:`DEFAULT_LEG_LENGTH_M`).
 
     Returns
     -------
@@ -525,8 +541,9 @@ def estimate_clock(
     ------
     JouError
         One line naming ``where``: no motion to align on, no agreement, too little overlap, the best
-        offset at the edge of the search, no finite precision, a drift beyond a given rate, too few
-        parts with motion to fit a rate; each says what to give instead.
+        offset at the edge of the search, no finite precision, a precision that misplaces a leg's
+        end by more than the limits (saying by how much, as a share of the leg), a drift beyond a
+        given rate, too few parts with motion to fit a rate; each says what to give instead.
 
     Examples
     --------
@@ -539,6 +556,8 @@ def estimate_clock(
     (10000, 0)
     """
     base = _estimate_clock_search(search, search_s)
+    if not (math.isfinite(leg_length_m) and leg_length_m > 0):
+        raise ValueError(f"leg_length_m {leg_length_m!r}: must be a positive length (m)")
     R = np.asarray(ref_pose, dtype=float)
     O = np.asarray(odo_pose, dtype=float)
     tr = _check_times(ref_t_ns, len(R), where, "reference poses")
@@ -551,7 +570,7 @@ def estimate_clock(
     t_k, ref = run.ref_signals(0.0 if rate is None else 1.0 / rate - 1.0)
     prior, prior_from = _prior(run, ref, t_k)
     c = _rate_fitted(run, ref, prior) if rate is None else _rate_given(run, ref, prior)
-    leg_end_error = _leg_end_error(odo, c.worst_sd, c.advice, where)
+    leg_end_error = _leg_end_error(odo, c.worst_sd, c.advice, where, leg_length_m)
     drift, drift_sd = c.drift, c.drift_sd
     offset_at_anchor = int(c.al.offset_ns)  # the corrected stamps keep the anchor: the offset there
     return ClockModel(
