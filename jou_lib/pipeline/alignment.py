@@ -30,7 +30,7 @@ from ..io.setup import Setup
 from .recording import PoseStreams
 
 __all__ = ["Alignment", "align", "align_session", "shares", "odometry_times", "base_from_body", "leg_length_m", "body_max_sd_m",
-           "BODY_MAX_SD_FRACTION", "BODY_MAX_SD_M", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]  # fmt: skip
+           "BODY_MAX_SD_FRACTION", "BODY_MAX_SD_YAW", "BODY_MAX_TURN"]  # fmt: skip
 
 #: ``body_in_base: auto``: a position component whose standard error exceeds this fraction of the
 #: legs' length (``legs.length``, d0; :func:`body_max_sd_m`) is not determined by the bag's motion; a
@@ -43,9 +43,6 @@ __all__ = ["Alignment", "align", "align_session", "shares", "odometry_times", "b
 #: lab robot's 0.5 m legs (10 mm) and a car's 20 m legs (400 mm) are judged alike.
 BODY_MAX_SD_FRACTION = 0.02
 BODY_MAX_SD_YAW = 0.02
-#: The position limit at 0.5 m legs (m), for users that do not pass the legs' length yet
-#: (``calibration_legs``'s held-out body); :func:`body_max_sd_m` is the limit for a given length.
-BODY_MAX_SD_M = BODY_MAX_SD_FRACTION * 0.5
 BODY_MAX_TURN = 0.05
 #: The Savitzky–Golay window (s) of the body's velocities for ``body_in_base: auto``: long against a
 #: tracker's jitter, whose noise in the yaw rate would otherwise shrink x and y toward 0 (the

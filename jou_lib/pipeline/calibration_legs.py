@@ -66,7 +66,7 @@ from numpy.typing import NDArray
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
 from ..io.setup import PoseReference, Setup, TripletReference
-from .alignment import BODY_MAX_SD_M, BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, odometry_times
+from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_max_sd_m, odometry_times
 from .batch import bag_results
 from .extract import session_alignments
 from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
@@ -432,9 +432,11 @@ def calibration_inputs(setup: Setup, inputs: Sequence[str | os.PathLike]) -> lis
 BODY_SOURCES = ("training units", "held-out unit", "setup", "reflector layout")
 
 
-def _training_body(motions: list, used: Sequence[float], undetermined: str) -> tuple[NDArray[np.float64] | None, list[str], str]:
+def _training_body(motions: list, used: Sequence[float], undetermined: str, max_sd_m: float
+                   ) -> tuple[NDArray[np.float64] | None, list[str], str]:  # fmt: skip
     """The body from the training bags' rows: [x, y, yaw] (None when their motion does not fix the yaw),
-    the components kept from the pooled estimate (their motion does not fix them), and why not."""
+    the components kept from the pooled estimate (their motion does not fix them to ``max_sd_m``, the
+    alignment's limit for the setup's leg length), and why not."""
     from .body_offset import solve_body_in_base
 
     try:
@@ -447,7 +449,7 @@ def _training_body(motions: list, used: Sequence[float], undetermined: str) -> t
     for k, c in enumerate(("x", "y")):
         if c in undetermined.split(", "):  # undetermined by every bag together: 0, as the legs were cut
             out[k] = used[k]
-        elif not (getattr(b, f"{c}_identified") and getattr(b, f"sd_{c}") <= BODY_MAX_SD_M):
+        elif not (getattr(b, f"{c}_identified") and getattr(b, f"sd_{c}") <= max_sd_m):
             out[k] = used[k]
             kept.append(c)
     return out, kept, ""
@@ -501,7 +503,8 @@ def heldout_body_frames(cl: CalibrationLegs, held_out: NDArray[np.bool_]) -> tup
         train = [k for k in g["key"] if k not in held_bags]
         motions = [m for k in train for m in cl.body_motions.get(k, [])]
         row["training_bags"] = len(train)
-        b, kept, why = _training_body(motions, used, str(r0["body_undetermined"] or "")) if motions else (None, [], "")
+        limit = body_max_sd_m(cl.setups[r0["session"]].d0)
+        b, kept, why = _training_body(motions, used, str(r0["body_undetermined"] or ""), limit) if motions else (None, [], "")
         if b is None:
             why = f"the training bags' {why}" if why else "no training bag shares this body"
             rows.append({**row, "source": "held-out unit", "from_heldout": "x, y, yaw", "why": why})

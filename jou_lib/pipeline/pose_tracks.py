@@ -303,7 +303,7 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
         for name, topic in odoms:
             odo = OdometryTrack(tables[topic])
             model = estimate_clock(t_ref, pose_ref, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search,
-                                   where=f"{bag.name}: {ref.topic}")  # fmt: skip
+                                   where=f"{bag.name}: {ref.topic}", leg_length_m=setup.d0)  # fmt: skip
             est = model.alignment
             sig = {s.name: s.offset_ns * 1e-9 for s in est.signals}
             rows.append({"bag": bag.name, "trajectory": bag.stem, "odometry": name, "offset_s": model.offset_ns * 1e-9,
@@ -345,7 +345,8 @@ def body_motions(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: S
         step = np.diff(odo.pose[:, :2], axis=0)
         ds = step[:, 0] * np.cos(odo.pose[:-1, 2]) + step[:, 1] * np.sin(odo.pose[:-1, 2])  # signed, along the heading
         where = f"{bag.name}: {ref.topic}"
-        model = estimate_clock(t_ref, body, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search, where=where)
+        model = estimate_clock(t_ref, body, odo.t_ns, odo.pose, rate=ref.clock_rate, search_s=ref.clock_search, where=where,
+                               leg_length_m=setup.d0)  # fmt: skip
         out[bag.stem] = body_motion(model.to_odometry(t_ref), body, odo_t_ns=odo.t_ns,
                                     odo_distance=np.concatenate([[0.0], np.cumsum(ds)]), where=where)  # fmt: skip
     return out
