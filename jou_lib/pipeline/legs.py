@@ -277,7 +277,7 @@ def extract_bag_legs(
     side: str | None = None,
     reference: ReferenceTrack | None = None,
 ) -> tuple[list[dict], list[dict]]:
-    """All legs of one bag, before the loop selection of :func:`extract_legs`.
+    """All legs of one bag, before the loop selection of :func:`jou_lib.pipeline.extract.extract_legs`.
 
     Leg ``k`` (1-based) runs between two reference samples (``legs.split``, module docstring).
     The odometries are taken at its ends by the pose-at-a-measurement rule (triplets) or by
