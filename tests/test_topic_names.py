@@ -71,3 +71,13 @@ def test_a_topic_absent_either_way_names_the_setups_name(tmp_path: Path) -> None
     with pytest.raises(JouError) as err:
         read_tables(out, setup=load_setup())
     assert err.value.where == "no_cmd.bag: /cmd_vel" and "topic missing from the bag" in str(err.value)
+
+
+@pytest.mark.skipif(not BAG.exists(), reason="simulated data not made (make data)")
+def test_jou_apply_reads_a_slashless_bag_as_the_slashed_one(tmp_path: Path) -> None:
+    """jou apply (the model's covariances along a bag) gives the same poses on the slash-less copy."""
+    from jou_lib.pipeline.apply import apply_model
+
+    model = Path(__file__).resolve().parents[1] / "data" / "thesis" / "published_model.yaml"
+    copy = _slashless_copy(tmp_path)
+    pd.testing.assert_frame_equal(apply_model(model, copy), apply_model(model, BAG), check_exact=True)

@@ -259,7 +259,7 @@ def apply_model(
         A missing file or topic, a ``/cmd_vel`` without messages, an unreadable model, a bad
         argument, an ``out`` that is one of the inputs.
     """
-    from ..io.bags import list_topics, read_topics  # only the bag module imports rosbags
+    from .recording import read_named  # the bag package (and rosbags) only when a bag is read
 
     if scaling not in SCALINGS:
         raise JouError("scaling", f"must be one of {', '.join(SCALINGS)}, got {scaling!r}")
@@ -277,13 +277,9 @@ def apply_model(
         raise JouError(str(bag), "no such file")
     setup = as_setup(setup)
     t = setup.topics
-    present = list_topics(bag)
     command = setup.groups.by == "command"
     need = tuple(x for x in (t.odom_filtered, t.odom_raw, t.cmd_vel if command else None) if x is not None)
-    for topic in need:
-        if topic not in present:
-            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
-    tables = read_topics(bag, need)
+    tables = read_named(bag, list(need))  # the setup's names, recorded with or without the leading slash
     filt = tables[t.odom_filtered]
     if len(filt) == 0:
         raise JouError(f"{bag.name}: {t.odom_filtered}", "no messages")

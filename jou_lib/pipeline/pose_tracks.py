@@ -145,13 +145,9 @@ def _topics(setup: Setup) -> list[str]:
 
 
 def _read(bag: Path, setup: Setup) -> dict[str, pd.DataFrame]:
-    from ..io.bags import list_topics, read_topics  # only the bag package imports rosbags
+    from .recording import read_named
 
-    present = list_topics(bag)
-    for topic in _topics(setup):
-        if topic not in present:
-            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {', '.join(sorted(present)) or 'none'})")
-    return read_topics(bag, _topics(setup))
+    return read_named(bag, list(_topics(setup)))  # the setup's names, recorded with or without the leading slash
 
 
 def _track(leg: dict, ref, odo: OdometryTrack, every: float, min_step: float, side: str, trajectory: str,

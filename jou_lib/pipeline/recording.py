@@ -388,6 +388,21 @@ def recorded_name(topic: str, present: Iterable[str]) -> str:
     return other if other in names else topic
 
 
+def read_named(bag: Path, topics: list[str]) -> dict[str, pd.DataFrame]:
+    """The tables of ``topics`` keyed by these names, each read under the bag's own name of it
+    (:func:`recorded_name`); a topic the bag lacks is the one-line error naming it and the topics present."""
+    from ..io.bags import list_topics, read_topics  # only the bag package imports rosbags
+
+    present = list_topics(bag)
+    names = {t: recorded_name(t, present) for t in dict.fromkeys(topics)}
+    for topic, name in names.items():
+        if name not in present:
+            have = ", ".join(sorted(present)) or "none"
+            raise JouError(f"{bag.name}: {topic}", f"topic missing from the bag (topics present: {have}); {_INSPECT.format(bag=bag.name)}")
+    tables = read_topics(bag, list(dict.fromkeys(names.values())))
+    return {t: tables[name] for t, name in names.items()}
+
+
 def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None, *, setup: Setup | None = None) -> dict[str, pd.DataFrame]:
     """The tables of one bag: the setup's required topics (JouError naming the missing one) and
     the Vive where recorded.
