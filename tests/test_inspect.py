@@ -297,3 +297,21 @@ def test_bags_of_two_robots_get_no_common_draft(tmp_path):
     assert not target.exists()
     code, out, err = run(["inspect", mix])
     assert code == 0 and "mix: note: /vicon/phil_turtlebot (geometry_msgs/PoseStamped) is missing from Plaza1.bag" in out, err
+
+
+def test_a_thousand_topics_are_listed_and_a_draft_without_odometry_is_refused(tmp_path, capsys):
+    """A bag of 1000 topics (none an odometry): every topic listed once, no traceback; --write-setup
+    refuses in one line naming the missing role and writes nothing."""
+    from jou_lib.io import bags
+
+    stamps = np.array([1_700_000_000_000_000_000, 1_700_000_000_100_000_000], np.int64)
+    table = pd.DataFrame({"stamp_ns": stamps, "time_ns": stamps, "x": [0.0, 1.0], "y": [0.0, 0.0], "z": [0.0, 0.0]})
+    table.attrs["frame_id"] = "map"
+    bag = tmp_path / "many.bag"
+    bags.write_bag(bag, {f"/p{k:04d}": ("geometry_msgs/msg/PointStamped", table) for k in range(1000)})
+    code, out, err = run(["inspect", bag], capsys)
+    assert code == 0 and "Traceback" not in err, err
+    assert "many.bag: 1000 topics" in out and sum(line.startswith("  /p") for line in out.splitlines()) == 1000
+    one_error(*run(["inspect", bag, "--write-setup", tmp_path / "d.yaml"], capsys)[::2],
+              "topics.odom_filtered", "no nav_msgs/Odometry topic that moves", "no setup written")  # fmt: skip
+    assert not (tmp_path / "d.yaml").exists()
