@@ -81,3 +81,19 @@ def test_jou_apply_reads_a_slashless_bag_as_the_slashed_one(tmp_path: Path) -> N
     model = Path(__file__).resolve().parents[1] / "data" / "thesis" / "published_model.yaml"
     copy = _slashless_copy(tmp_path)
     pd.testing.assert_frame_equal(apply_model(model, copy), apply_model(model, BAG), check_exact=True)
+
+
+@pytest.mark.skipif(not BAG.exists(), reason="simulated data not made (make data)")
+def test_jou_annotate_writes_a_slashless_bag_as_the_slashed_one(tmp_path: Path) -> None:
+    """jou annotate reads and rewrites the odometry of the slash-less copy under its own name: the same
+    covariances in the same number of messages."""
+    import numpy as np
+
+    from jou_lib.pipeline.annotate import annotate_bag
+
+    model = Path(__file__).resolve().parents[1] / "data" / "thesis" / "published_model.yaml"
+    a = annotate_bag(model, _slashless_copy(tmp_path), tmp_path / "a.bag")
+    b = annotate_bag(model, BAG, tmp_path / "b.bag")
+    assert a.topic == "odometry/filtered" and b.topic == "/odometry/filtered"
+    assert a.n_edited == b.n_edited > 0
+    np.testing.assert_array_equal(a.annotation.pose, b.annotation.pose)

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -330,6 +330,7 @@ def annotate_bag(
     """
     from ..io.bags import list_topics, read_topics  # only the bag module imports rosbags
     from ..io.bags.rewrite import rewrite_bag
+    from .recording import recorded_name
 
     if isinstance(model, (str, os.PathLike)):
         model = read_any_model(model)
@@ -337,8 +338,10 @@ def annotate_bag(
     bag = Path(bag)
     if not bag.exists():
         raise JouError(str(bag), "no such file or directory")
-    tp = setup.topics
     present = list_topics(bag)
+    # the setup's topics as the bag records them (with or without the leading slash): read and rewritten so
+    tp = replace(setup.topics, **{f.name: recorded_name(v, present) for f in fields(setup.topics)
+                                  if isinstance(v := getattr(setup.topics, f.name), str)})  # fmt: skip
     _check_topic(bag, present, tp.odom_filtered, "topics.odom_filtered", ("nav_msgs/msg/Odometry",))
     need = [tp.odom_filtered]
     notes = []
