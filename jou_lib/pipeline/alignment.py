@@ -394,13 +394,7 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
     if not fitted:
         why = weak[0][1] if weak else "no part fits a rate"
         raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
-    r = np.array([f[1] for f in fitted])
-    sd = np.array([f[2] for f in fitted])
-    w = 1.0 / sd**2
-    rate = float(np.sum(w * r) / np.sum(w))
-    chi2 = float(np.sum(w * (r - rate) ** 2))
-    birge = math.sqrt(chi2 / (len(r) - 1)) if len(r) > 1 else 1.0
-    sd_rate = float(max(1.0, birge) / math.sqrt(np.sum(w)))
+    r, sd, rate, sd_rate, chi2 = _pooled(fitted)
     notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
                  f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
     for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
@@ -409,6 +403,19 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
     for b, why in weak:
         notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
     return rate, sd_rate
+
+
+def _pooled(fitted: list[tuple[str, float, float]]) -> tuple[NDArray, NDArray, float, float, float]:
+    """The bags' values and standard errors from ``(bag, value, sd)`` rows, their precision-weighted
+    mean, its 1σ (scaled up by the Birge ratio when they scatter more than their precisions say) and
+    their spread χ²."""
+    v = np.array([f[1] for f in fitted])
+    sd = np.array([f[2] for f in fitted])
+    w = 1.0 / sd**2
+    mean = float(np.sum(w * v) / np.sum(w))
+    chi2 = float(np.sum(w * (v - mean) ** 2))
+    birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
+    return v, sd, mean, float(max(1.0, birge) / math.sqrt(np.sum(w))), chi2
 
 
 def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:
@@ -537,13 +544,7 @@ def _session_latency(streams: dict[str, PoseStreams], parts: dict, setup: Setup,
     if not fitted:
         why = weak[0][1] if weak else "no part fixes an offset"
         raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
-    v = np.array([f[1] for f in fitted])
-    sd = np.array([f[2] for f in fitted])
-    w = 1.0 / sd**2
-    offset = float(np.sum(w * v) / np.sum(w))
-    chi2 = float(np.sum(w * (v - offset) ** 2))
-    birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
-    sd_offset = float(max(1.0, birge) / math.sqrt(np.sum(w)))
+    v, sd, offset, sd_offset, chi2 = _pooled(fitted)
     notes.append(f"{where}: one clock (session.one_clock): latency {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms from {len(fitted)} "
                  f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
     for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
