@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .nmea import GnssPositions
+from .nmea import GnssPositions, flag_jumps
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -42,7 +42,7 @@ def navsat_positions(
     """
     import pandas as pd
 
-    from ...core.geodesy import check_latlon, geodetic_to_enu, step_outliers
+    from ...core.geodesy import check_latlon
 
     df = fix_table
     lat, lon, h = (df[c].to_numpy(float) for c in ("latitude", "longitude", "altitude"))
@@ -67,10 +67,4 @@ def navsat_positions(
     table = pd.DataFrame({"stamp_ns": df["stamp_ns"].to_numpy(np.int64)[keep], "time_ns": df["time_ns"].to_numpy(np.int64)[keep],
                           "latitude": lat[keep], "longitude": lon[keep], "altitude": h[keep],
                           "status": df["status"].to_numpy()[keep], "sigma_h_m": sigma[keep]})  # fmt: skip
-    jump = np.zeros(len(table), bool)
-    if len(table):
-        e, n, _, _ = geodetic_to_enu(table["latitude"], table["longitude"], table["altitude"], where=where)
-        jump = step_outliers(e, n, factor=jump_factor)
-    table["jump"] = jump
-    table.attrs.update({k: v for k, v in df.attrs.items() if k in ("bag", "topic", "frame_id")})
-    return GnssPositions(table, {k: v for k, v in dropped.items() if v})
+    return GnssPositions(flag_jumps(table, df, where, jump_factor), {k: v for k, v in dropped.items() if v})

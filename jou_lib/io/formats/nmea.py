@@ -196,8 +196,6 @@ def gga_positions(
     """
     import pandas as pd
 
-    from ...core.geodesy import geodetic_to_enu, step_outliers
-
     df = sentences_table
     pieces, dropped = sentences(df["sentence"].tolist(), df["stamp_ns"].tolist(), df["time_ns"].tolist())
     accepted = {4, 5} if accept_float else {4}
@@ -224,10 +222,19 @@ def gga_positions(
     table = pd.DataFrame(rows, columns=names).astype(
         {"stamp_ns": np.int64, "time_ns": np.int64, "utc_ns": np.int64, "latitude": float, "longitude": float,
          "altitude": float, "quality": np.int8, "satellites": np.int16, "hdop": float})  # fmt: skip
+    return GnssPositions(flag_jumps(table, df, where, jump_factor), dict(dropped))
+
+
+def flag_jumps(table: pd.DataFrame, source: pd.DataFrame, where: str, jump_factor: float) -> pd.DataFrame:
+    """``table`` (positions kept: latitude, longitude, altitude) with a ``jump`` column — a fix a step far
+    beyond the track's own (:func:`jou_lib.core.geodesy.step_outliers`), flagged, not dropped — and the
+    source table's bag, topic and frame in its attrs."""
+    from ...core.geodesy import geodetic_to_enu, step_outliers
+
     jump = np.zeros(len(table), bool)
     if len(table):
         e, n, _, _ = geodetic_to_enu(table["latitude"], table["longitude"], table["altitude"], where=where)
         jump = step_outliers(e, n, factor=jump_factor)
     table["jump"] = jump
-    table.attrs.update({k: v for k, v in df.attrs.items() if k in ("bag", "topic", "frame_id")})
-    return GnssPositions(table, dict(dropped))
+    table.attrs.update({k: v for k, v in source.attrs.items() if k in ("bag", "topic", "frame_id")})
+    return table
