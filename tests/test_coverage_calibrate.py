@@ -7,24 +7,16 @@ inference has to carry). The full table (4–30 units, every kind of interval) i
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 
-
-def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "coverage_calibrate.py"
-    spec = importlib.util.spec_from_file_location("coverage_calibrate", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from _bench import load_benchmark
 
 
 def test_the_printed_intervals_cover_the_truth_across_seeds():
     seeds = 150
-    rates = _bench().coverage(6, seeds)
+    rates = load_benchmark("coverage_calibrate").coverage(6, seeds)
     mc = math.sqrt(0.95 * 0.05 / seeds)  # 1.8 points
     np.testing.assert_array_equal(rates["printed"], rates["CR2, Bell-McCaffrey"])  # the row printed is the CR2 one
     # near nominal: within 4 Monte Carlo SEs below 95 % (CR2 is unbiased only under its working model of

@@ -6,26 +6,17 @@ training legs do not."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
+
+from _bench import load_benchmark
 
 from jou_lib.core.geometry import se2
 from jou_lib.models.kinematics import PARAMETERS, WheelLegs
 from jou_lib.studies.wheel_choice import WITHOUT_DRIFT, fold_fits, starts
 
 
-def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "coverage_calibrate.py"
-    spec = importlib.util.spec_from_file_location("coverage_calibrate", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_a_folds_weights_and_fits_do_not_see_its_held_out_legs():
-    bench = _bench()
+    bench = load_benchmark("coverage_calibrate")
     rng = np.random.default_rng(4)
     T_odo, T_ref, units = [], [], []
     for u in range(5):

@@ -11,28 +11,19 @@ the full table over more seeds (benchmarks/README.md)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.stats import binom, chi2
+
+from _bench import load_benchmark
 
 SEEDS = range(12)
 Z95 = 1.959964
 
 
-def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "coverage_sessions.py"
-    spec = importlib.util.spec_from_file_location("coverage_sessions", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
-    bench = _bench()
+    bench = load_benchmark("coverage_sessions")
     setup = bench.setup()
     return bench, [bench.run_session(seed, tmp_path_factory.mktemp(f"s{seed}"), setup) for seed in SEEDS]
 
