@@ -69,7 +69,7 @@ from ..io.setup import PoseReference, Setup, TripletReference
 from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_max_sd_m, odometry_times
 from .batch import bag_results
 from .extract import session_alignments
-from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
+from .inputs import file_key, inputs_by_item, is_folder, left_out, session_names, unique_baglists, unique_bags
 from .legs import bag_legs, bin_of
 from .recording import Track, read_recording
 from .sessions import Session
@@ -362,9 +362,10 @@ def calibration_legs(
         choice = odometry_role(s.setup, odometry)
         choices[s.name] = choice
         setups[s.name] = s.setup
-        lists = unique_baglists(read_inputs(list(s.inputs)), notes)
+        by_item = inputs_by_item(list(s.inputs))
+        lists = unique_baglists([bl for _, ls in by_item for bl in ls], notes)
         pairs = left_out(unique_bags(lists, notes), s.setup.session, notes)
-        session_of = session_names(list(s.inputs), s.setup.session)  # what the session's bags share
+        session_of = session_names(by_item, s.setup.session)  # what the session's bags share
         refused: dict = {}
         found, shared = session_alignments([e.bag for _, e in pairs], [session_of[file_key(e.bag)] for _, e in pairs], s.setup,
                                            jobs=jobs, salvage=salvage, scheduler=scheduler, refused=refused)  # fmt: skip
@@ -410,7 +411,7 @@ def calibration_inputs(setup: Setup, inputs: Sequence[str | os.PathLike]) -> lis
     out, seen = [], set()
     for item in inputs:
         path = Path(item)
-        if path.is_dir() and not (path / "metadata.yaml").is_file():
+        if is_folder(path):
             lists = sorted(path.glob("*.baglist"))
             expanded = tuple(lists) if lists else (path,)
         else:

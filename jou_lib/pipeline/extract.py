@@ -23,7 +23,7 @@ from ..io.formats.legs import _INT_COLUMNS, LEG_COLUMNS
 from ..io.setup import Setup, as_setup
 from .alignment import Alignment, align, align_session, shares
 from .batch import bag_results
-from .inputs import file_key, left_out, read_inputs, session_names, unique_baglists, unique_bags
+from .inputs import file_key, inputs_by_item, left_out, session_names, unique_baglists, unique_bags
 from .legs import LegTrack, _leg_track, bag_legs, pair_loops, takes_loops
 from .recording import PoseStreams, read_recording
 from .track import aligned_track
@@ -162,13 +162,14 @@ def extract_legs(
     setup = as_setup(setup)
     if isinstance(baglists, (str, os.PathLike, Baglist)):
         baglists = [baglists]
-    lists = read_inputs(baglists)
+    by_item = inputs_by_item(baglists)  # each input read once: its baglists, and the sessions they form
+    lists = [bl for _, ls in by_item for bl in ls]
     if not lists:
         raise JouError("extract", "no baglist given")
     notes: list[str] = []
     lists = unique_baglists(lists, notes)
     work = left_out(unique_bags(lists, notes), setup.session, notes)
-    session_of = session_names(baglists, setup.session)
+    session_of = session_names(by_item, setup.session)
     sessions = [session_of[file_key(entry.bag)] for _, entry in work]
     refused: dict[int, JouError] = {}
     alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage,

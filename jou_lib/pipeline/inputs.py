@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import JouError
 from ..io.baglist import Baglist, BaglistEntry, parse_baglist
 
-__all__ = ["BAG_SUFFIXES", "is_bag", "folder_bags", "read_inputs", "unique_baglists", "unique_bags", "session_names", "left_out"]
+__all__ = ["BAG_SUFFIXES", "is_bag", "is_bag_path", "is_folder", "folder_bags", "read_inputs", "inputs_by_item", "unique_baglists", "unique_bags", "session_names", "left_out"]
 
 #: Suffixes of a file given to :func:`jou_lib.pipeline.extract.extract_legs` that is a bag, not a baglist
 #: (a folder is a ROS2 bag).
@@ -29,33 +29,42 @@ def is_bag(path: Path) -> bool:
 def folder_bags(folder: Path) -> list[Path]:
     """The bags in a folder, sorted by name: ``*.bag``, ``*.db3`` and ``*.mcap`` files and ROS2 bag
     folders (a sub-folder with a ``metadata.yaml``); not recursive."""
-    found = [p for p in folder.iterdir()
-             if (p.is_file() and p.suffix in BAG_SUFFIXES) or (p.is_dir() and (p / "metadata.yaml").is_file())]  # fmt: skip
-    return sorted(found, key=lambda p: p.name)
+    return sorted((p for p in folder.iterdir() if is_bag_path(p)), key=lambda p: p.name)
+
+
+def is_bag_path(path: Path) -> bool:
+    """A bag as it lies on disk: a ``*.bag``, ``*.db3`` or ``*.mcap`` file, or a ROS2 bag folder (a
+    folder with a ``metadata.yaml``)."""
+    return (path.is_file() and path.suffix in BAG_SUFFIXES) or (path.is_dir() and (path / "metadata.yaml").is_file())
 
 
 def read_inputs(items: Iterable[Baglist | str | os.PathLike]) -> list[Baglist]:
     """Baglists, bags given directly (each a trajectory of its own: its file stem) and folders of
     bags (every bag in it, :func:`folder_bags`; a folder with a ``metadata.yaml`` is one ROS2 bag)."""
-    out = []
-    for item in items:
-        if isinstance(item, Baglist):
-            out.append(item)
-            continue
-        path = Path(item)
-        if path.is_dir() and not (path / "metadata.yaml").is_file():
-            bags = folder_bags(path)
-            if not bags:
-                raise JouError(str(path), f"a folder with no bag in it (looked for {', '.join('*' + s for s in BAG_SUFFIXES)} "
-                                          "and ROS2 bag folders)")  # fmt: skip
-            out.extend(Baglist(path=b, side=None, title=b.stem, entries=(BaglistEntry(b, 0, 0),)) for b in bags)
-        elif is_bag(path):
-            if not path.exists():
-                raise JouError(str(path), "no such bag")
-            out.append(Baglist(path=path, side=None, title=path.stem, entries=(BaglistEntry(path, 0, 0),)))
-        else:
-            out.append(parse_baglist(path))
-    return out
+    return [bl for _, lists in inputs_by_item(items) for bl in lists]
+
+
+def inputs_by_item(items: Iterable[Baglist | str | os.PathLike]) -> list[tuple[Baglist | str | os.PathLike, list[Baglist]]]:
+    """Each input with its baglists (:func:`read_inputs`, which flattens them; :func:`session_names`
+    groups by them)."""
+    return [(item, _baglists(item)) for item in items]
+
+
+def _baglists(item: Baglist | str | os.PathLike) -> list[Baglist]:
+    if isinstance(item, Baglist):
+        return [item]
+    path = Path(item)
+    if is_folder(path):
+        bags = folder_bags(path)
+        if not bags:
+            raise JouError(str(path), f"a folder with no bag in it (looked for {', '.join('*' + s for s in BAG_SUFFIXES)} "
+                                      "and ROS2 bag folders)")  # fmt: skip
+        return [Baglist(path=b, side=None, title=b.stem, entries=(BaglistEntry(b, 0, 0),)) for b in bags]
+    if is_bag(path):
+        if not path.exists():
+            raise JouError(str(path), "no such bag")
+        return [Baglist(path=path, side=None, title=path.stem, entries=(BaglistEntry(path, 0, 0),))]
+    return [parse_baglist(path)]
 
 
 def file_key(path: Path) -> tuple[int, int] | Path:
@@ -101,8 +110,8 @@ def unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, B
 
 
 
-def session_names(items: Iterable[Baglist | str | os.PathLike], rule) -> dict:
-    """The session of every bag the inputs name (:class:`jou_lib.io.setup.SessionRule`): file key (see
+def session_names(by_item: list[tuple[Baglist | str | os.PathLike, list[Baglist]]], rule) -> dict:
+    """The session of every bag of the inputs (:func:`inputs_by_item`; :class:`jou_lib.io.setup.SessionRule`): file key (see
     :func:`unique_bags`) → session name. ``by: input``: a folder or a baglist given is one session (the
     folder's name, the baglist's title), a bag given alone its own (its stem); ``by: bag``: every bag its
     own; ``by: pattern``: bags whose file names give the same first group of the pattern (else the whole
@@ -111,16 +120,15 @@ def session_names(items: Iterable[Baglist | str | os.PathLike], rule) -> dict:
     import re
 
     groups: list[tuple[str, list[Path]]] = []  # (name, bags) per session, in input order
-    for item in [items] if isinstance(items, (str, os.PathLike, Baglist)) else items:
-        lists = read_inputs([item])
+    for item, lists in by_item:
         bags = [e.bag for bl in lists for e in bl.entries]
-        one_bag = not isinstance(item, Baglist) and is_bag(Path(item)) and not _is_folder(Path(item))
+        one_bag = not isinstance(item, Baglist) and is_bag(Path(item)) and not is_folder(Path(item))
         if rule.by == "pattern":
             for b in bags:
                 m = re.search(rule.pattern, b.name)
                 groups.append(((m.group(1) if m.groups() else m.group(0)) if m else f"{b.stem} (no match)", [b]))
         elif rule.by == "input" and not one_bag:
-            groups.append((item.title if isinstance(item, Baglist) else Path(item).name if _is_folder(Path(item)) else lists[0].title, bags))
+            groups.append((item.title if isinstance(item, Baglist) else Path(item).name if is_folder(Path(item)) else lists[0].title, bags))
         else:
             groups += [(b.stem, [b]) for b in bags]
     out: dict = {}
@@ -134,7 +142,7 @@ def session_names(items: Iterable[Baglist | str | os.PathLike], rule) -> dict:
     return out
 
 
-def _is_folder(path: Path) -> bool:
+def is_folder(path: Path) -> bool:
     """A folder of bags (not a ROS2 bag folder)."""
     return path.is_dir() and not (path / "metadata.yaml").is_file()
 

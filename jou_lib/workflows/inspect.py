@@ -23,11 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import JouError
+from ..pipeline.inputs import folder_bags, is_bag_path
 
 __all__ = ["BagSurvey", "Inspection", "bags_of", "survey_bag", "inspect", "report_lines"]
-
-BAG_SUFFIXES = (".bag", ".db3", ".mcap")
-
 
 @dataclass(frozen=True)
 class BagSurvey:
@@ -55,10 +53,6 @@ class Inspection:
         return "\n".join(report_lines(self))
 
 
-def _is_bag(p: Path) -> bool:
-    return (p.is_file() and p.suffix in BAG_SUFFIXES) or (p.is_dir() and (p / "metadata.yaml").is_file())
-
-
 def bags_of(inputs: Sequence[str | os.PathLike]) -> list[Path]:
     """The bags of the inputs, in order, each once: a bag; a baglist's bags; a folder's baglists'
     bags, or without baglists its bags (as ``jou calibrate`` reads a folder)."""
@@ -69,12 +63,11 @@ def bags_of(inputs: Sequence[str | os.PathLike]) -> list[Path]:
         p = Path(item)
         if not p.exists():
             raise JouError(str(item), "no such bag, baglist or folder")
-        if _is_bag(p):
+        if is_bag_path(p):
             found = [p]
         elif p.is_dir():
             lists = sorted(p.glob("*.baglist"))
-            found = [e.bag for bl in lists for e in parse_baglist(bl).entries] if lists else sorted(
-                (q for q in p.iterdir() if _is_bag(q)), key=lambda q: q.name)  # fmt: skip
+            found = [e.bag for bl in lists for e in parse_baglist(bl).entries] if lists else folder_bags(p)
             if not found:
                 raise JouError(str(item), "a folder with no bag or baglist in it")
         else:
