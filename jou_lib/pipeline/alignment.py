@@ -311,16 +311,9 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
                            lost if keep_going else None)  # fmt: skip
         if b not in out and b not in lost:
             clocks = [_with_session_rate(m, sd_rate) for m in clocks]
-            own = list(part_notes[b]) + [_shared(m.summary(), rate, ref.clock_rate) for m in clocks if m is not None]
+            own = list(part_notes[b]) + [m.summary() for m in clocks if m is not None]
             out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
     return {b: out[b] for b in streams if b in out}, notes
-
-
-def _shared(summary: str, rate: float | None, given: float | None) -> str:
-    """A clock's summary whose rate is the session's, not the setup's, saying so."""
-    if given is None and rate is not None:
-        return summary.replace(f"rate {rate:.6f} (given)", f"rate {rate:.6f} (the session's)")
-    return summary
 
 
 def _with_session_rate(model, sd_rate: float | None):
@@ -333,7 +326,8 @@ def _with_session_rate(model, sd_rate: float | None):
     info = al.info_time_ns if al.info_time_ns is not None else model.anchor_ns + al.offset_ns
     t_info = (info - al.offset_ns - model.anchor_ns) * 1e-9
     share = abs(t_info) * sd_rate / model.rate**2
-    return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)))
+    return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)),
+                   rate_from="the session's")  # fmt: skip
 
 
 def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str],

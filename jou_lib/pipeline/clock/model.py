@@ -146,6 +146,9 @@ class ClockModel:
         Where the search was centred; ``prior_from`` says why (``'shared epoch'``, ``'motion onset'``).
     prior_from : str
     where : str
+    rate_from : str
+        Where a rate that was not fitted comes from: ``'given'`` (the setup, or the caller), or
+        ``"the session's"`` (:func:`jou_lib.pipeline.alignment.align_session`).
     leg_end_error : (float, float)
         What the clock's 1σ (at its worst along the run) does to a leg's end at the robot's
         95th-percentile speed and yaw rate: (m, rad).
@@ -165,6 +168,7 @@ class ClockModel:
     prior_from: str
     where: str
     leg_end_error: tuple[float, float] = (math.nan, math.nan)
+    rate_from: str = "given"
 
     @property
     def ppm(self) -> float:
@@ -185,7 +189,7 @@ class ClockModel:
             rate = (f"rate {self.rate:.6f} ({self.ppm:+.0f} ± {self.rate_precision * 1e6:.0f} ppm, fitted on "
                     f"{len(self.parts)} parts of the run)")  # fmt: skip
         else:
-            given = "1 (the clocks tick alike)" if self.rate == 1.0 else f"{self.rate:.6f} (given)"
+            given = "1 (the clocks tick alike)" if self.rate == 1.0 else f"{self.rate:.6f} ({self.rate_from})"
             check = (f"the parts' offsets agree: drift {self.drift_ppm:+.0f} ± {self.drift_sd_ppm:.0f} ppm over "
                      f"{len(self.parts)} parts" if math.isfinite(self.drift_sd_ppm)
                      else f"drift not checked: {len(self.parts)} part(s) of the run show motion")  # fmt: skip
