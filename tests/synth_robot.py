@@ -250,6 +250,50 @@ def record(
     return Recording(drive, t, base, odo, odom, mocap, float(rate), int(ref_epoch_ns), tuple(body), tuple(world), params)
 
 
+def navsat_table(rec: Recording, origin: tuple[float, float, float] = (47.3, 8.5, 400.0), drop: slice = slice(0, 0),
+                 sigma_m: float = 0.015) -> pd.DataFrame:
+    """The reference's tracked point as GNSS fixes (``sensor_msgs/NavSatFix``): its x (east) and y
+    (north) taken to latitude and longitude on the tangent plane at ``origin`` (lat, lon deg, h m);
+    the fixes in ``drop`` without a fix (status -1); a stated covariance of ``sigma_m``."""
+    from jou_lib.core.geodesy import Origin, enu_to_geodetic
+
+    m = rec.mocap
+    lat, lon, h = enu_to_geodetic(m["x"], m["y"], np.full(len(m), 0.5), Origin(*origin))
+    n = len(m)
+    status = np.zeros(n, np.int8)
+    status[drop] = -1
+    return pd.DataFrame({"stamp_ns": m["stamp_ns"], "time_ns": m["time_ns"], "latitude": lat, "longitude": lon,
+                         "altitude": h, "status": status, "service": np.ones(n, np.uint16),
+                         "covariance_type": np.full(n, 2, np.uint8),
+                         **{f"cov_{a}{b}": (sigma_m**2 if a == b else 0.0) for a in "enu" for b in "enu"}})  # fmt: skip
+
+
+def _gga(t_s: float, lat: float, lon: float, h: float, quality: int) -> str:
+    """A GGA sentence, written independently of jou's parser (format, then the XOR checksum)."""
+    from functools import reduce
+
+    hh, rem = divmod(t_s % 86_400, 3600)
+    mm, ss = divmod(rem, 60)
+    la, lo = abs(lat), abs(lon)
+    body = (f"GNGGA,{int(hh):02d}{int(mm):02d}{ss:05.2f},{int(la):02d}{(la % 1) * 60:012.9f},{'NS'[int(lat < 0)]},"
+            f"{int(lo):03d}{(lo % 1) * 60:012.9f},{'EW'[int(lon < 0)]},{quality},14,0.7,{h - 47.5:.4f},M,47.5,M,1.0,0001")
+    return f"${body}*{reduce(lambda x, c: x ^ ord(c), body, 0):02X}"
+
+
+def nmea_table(rec: Recording, origin: tuple[float, float, float] = (47.3, 8.5, 400.0), latency_ns: int = 0,
+               float_from: int | None = None) -> pd.DataFrame:
+    """The reference's tracked point as NMEA GGA sentences (``nmea_msgs/Sentence``, one per message,
+    9 decimals of minutes: 0.02 mm), RTK fixed (quality 4), RTK float (5) from fix ``float_from`` on;
+    the sentence's UTC time is the stamp less ``latency_ns``."""
+    fix = navsat_table(rec, origin)
+    q = np.full(len(fix), 4)
+    if float_from is not None:
+        q[float_from:] = 5
+    utc = (fix["stamp_ns"].to_numpy() - latency_ns) * 1e-9
+    text = [_gga(u, a, o, h, int(k)) for u, a, o, h, k in zip(utc, fix["latitude"], fix["longitude"], fix["altitude"], q)]
+    return pd.DataFrame({"stamp_ns": fix["stamp_ns"], "time_ns": fix["time_ns"], "sentence": text})
+
+
 def pose_setup(**reference) -> dict:
     """A setup (as a dict) for these recordings: /odom only (no IMU, no raw odometry), the mocap topic,
     0.5 m distance legs, measured groups; ``reference`` keys override the defaults (all ``auto``)."""

@@ -24,7 +24,8 @@ import synth_robot as S
 from jou_lib.core.geometry import yaw_from_quaternion
 from jou_lib.io.formats.tum import write_tum
 from jou_lib.io.setup import (
-    GroupRule, LegRule, PoseReference, SessionRule, Setup, Topics, TripletReference, load_setup, setup_from_dict,
+    GroupRule, LegRule, PoseReference, PositionReference, SessionRule, Setup, Topics, TripletReference, load_setup,
+    setup_from_dict,
 )  # fmt: skip
 from jou_lib.pipeline.extract import extract_legs
 
@@ -35,7 +36,8 @@ MODULES = {f"jou_lib.pipeline.{s}": s for s in STAGES}
 #: Setup fields by their key in the setup file; properties and methods by the key they read (``where``
 #: names a key in an error message: not a use of it).
 FIELD_KEY = {"tracker_in_base": "vive.tracker_in_base"}
-PROPERTY_KEY = {"d0": "legs.length", "triplet": "reference.reflectors", "file_for": "reference.file"}
+PROPERTY_KEY = {"d0": "legs.length", "triplet": "reference.reflectors", "file_for": "reference.file",
+                "point_in_base": "reference.point_in_base"}
 
 
 def _documented() -> dict[str, str]:
@@ -55,7 +57,8 @@ def _also() -> dict[str, set[str]]:
 
 def _setup_keys() -> set[str]:
     """Every key a setup file can hold (the fields of jou_lib.io.setup's dataclasses)."""
-    parts = {"topics": [Topics], "reference": [TripletReference, PoseReference], "legs": [LegRule], "groups": [GroupRule],
+    parts = {"topics": [Topics], "reference": [TripletReference, PoseReference, PositionReference], "legs": [LegRule],
+             "groups": [GroupRule],
              "session": [SessionRule]}
     out = set()
     for f in dataclasses.fields(Setup):
@@ -116,6 +119,19 @@ def reads(tmp_path_factory) -> dict[str, set[str]]:
     doc = S.pose_setup(body_in_base=[0.0, 0.0, 0.0], clock_rate=1.0, clock_search=1.0)
     doc["session"] = {"one_clock": True}
     extract_legs([root / "one"], setup=_logged(setup_from_dict(doc, source="one.yaml"), "", log))
+    gnss = S.record(S.calibration_run(0.3, 1.0, turns=2.0), mocap_hz=10, jitter_m=0.01, body=(0.3, 0.0, 0.0),
+                    ref_epoch_ns=S.T0 + 70_000_000, seed=20)  # an RTK antenna ahead of the axle, every position key set
+    from jou_lib.io.bags import write_bag
+
+    write_bag(root / "gnss" / "fix.bag", {S.ODOM_TOPIC: ("nav_msgs/msg/Odometry", gnss.odom),
+                                          "/fix": ("sensor_msgs/msg/NavSatFix", S.navsat_table(gnss, drop=slice(40, 45)))})
+    write_bag(root / "gnss" / "nmea.bag", {S.ODOM_TOPIC: ("nav_msgs/msg/Odometry", gnss.odom),
+                                           "/fix": ("nmea_msgs/msg/Sentence", S.nmea_table(gnss, float_from=100))})
+    doc = S.pose_setup(kind="position", topic="/fix", clock_rate=1.0)
+    del doc["reference"]["body_in_base"]
+    doc["reference"].update(point_in_base="auto", fix="float", max_sigma=0.05, origin=[47.3, 8.5, 400.0], heading_window=1.0)
+    doc["legs"]["length"] = 2.0
+    extract_legs([root / "gnss" / "fix.bag", root / "gnss" / "nmea.bag"], setup=_logged(setup_from_dict(doc, source="gnss.yaml"), "", log))
     return log
 
 
@@ -133,7 +149,8 @@ def _kind_checks() -> set[str]:
         tree = ast.parse((ROOT / "jou_lib" / "pipeline" / f"{stage}.py").read_text())
         for node in ast.walk(tree):
             if (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "isinstance" and len(node.args) == 2
-                    and any(getattr(n, "id", "") in ("PoseReference", "TripletReference") for n in ast.walk(node.args[1]))):
+                    and any(getattr(n, "id", "") in ("PoseReference", "TripletReference", "PositionReference")
+                            for n in ast.walk(node.args[1]))):
                 out.add(stage)
             if isinstance(node, ast.Attribute) and node.attr == "kind":
                 out.add(stage)

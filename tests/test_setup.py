@@ -88,7 +88,7 @@ def test_a_mocap_setup_reads():
         ({"topics__odom_filtered": None}, "topics.odom_filtered", "missing"),
         ({"topics__imu": 5}, "topics.imu", "non-empty string"),
         ({"topics__cmd_vel": None}, "groups.by", "needs topics.cmd_vel"),
-        ({"reference__kind": "lidar"}, "reference.kind", "'triplets' or 'pose'"),
+        ({"reference__kind": "lidar"}, "reference.kind", "'triplets', 'pose' or 'position'"),
         ({"reference__reflectors__LEFT": [[0, 0, 0], [1, 0, 0]]}, "reference.reflectors.LEFT", "three reflectors"),
         ({"reference__reflectors__LEFT": [[0, 0, 0], [1, 0, 0], [2, 0, 0]]}, "reference.reflectors.LEFT", "collinear"),
         ({"reference__reflectors__left": [[0.2, 0.2, 0.3], [-0.2, 0.2, 0.3], [0, 0.2, 0.4]]}, "reference.reflectors.left", "unknown side"),

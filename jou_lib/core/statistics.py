@@ -75,17 +75,17 @@ def mean_and_covariance(errors: ArrayLike, ddof: int = 1) -> tuple[NDArray[np.fl
 
     Parameters
     ----------
-    errors : array, shape (n, 3)
-        Leg errors ``[e_x, e_y, e_θ]`` (m, m, rad).
+    errors : array, shape (n, 3) or (n, 2)
+        Leg errors ``[e_x, e_y, e_θ]`` (m, m, rad), or ``[e_x, e_y]`` where the heading is not observed.
 
     Returns
     -------
-    mu : ndarray, shape (3,)
-    sigma : ndarray, shape (3, 3)
+    mu : ndarray, shape (3,) (or (2,))
+    sigma : ndarray, shape (3, 3) (or (2, 2))
     """
     e = np.asarray(errors, dtype=float)
-    if e.ndim != 2 or e.shape[1] != 3:
-        raise ValueError(f"errors must have shape (n, 3), got {e.shape}")
+    if e.ndim != 2 or e.shape[1] not in (2, 3):
+        raise ValueError(f"errors must have shape (n, 3) or (n, 2), got {e.shape}")
     n = e.shape[0]
     if n - ddof < 1:
         raise ValueError(f"{n} legs are too few for a covariance (need at least {ddof + 1})")

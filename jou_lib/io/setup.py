@@ -38,6 +38,22 @@ Keys (SPEC §5; the jou additions are marked):
     and rate, fitted and reported in ppm; needs ``clock_offset: auto``). With a stated rate the
     offset applies at the reference's first stamp: ``t_odo = t_ref + offset + (1/rate − 1)(t_ref − t_first)``;
     with ``auto`` and a given rate, a drift of the offset along the run beyond its precision is an error.
+    ``kind: position`` — a point without orientation (jou addition, :class:`PositionReference`): an
+    RTK-GNSS antenna or a prism. ``topic`` (sensor_msgs/NavSatFix, nmea_msgs/Sentence with GGA
+    sentences, or geometry_msgs/PointStamped) or ``file`` (a TUM file; its orientations are ignored);
+    ``point_in_base`` (``[x, y]``, m, the antenna or prism in base_link, default 0; or ``auto``:
+    estimated per bag from the track against the odometry, a component the motion does not fix is
+    said and set to 0); ``clock_offset``, ``clock_search``, ``clock_rate`` as for a pose (aligned on
+    the speed alone); ``fix`` (``rtk_fixed``, the default, or ``float``: which NMEA GGA fix qualities
+    are kept); ``max_sigma`` (m: fixes whose stated horizontal 1σ is larger are dropped; NavSatFix with
+    a covariance); ``origin`` (``[lat, lon, h]``, deg, deg, m: the tangent plane's origin; default each
+    bag's first fix); ``heading_window`` (m of path either side of a sample over which the heading
+    is reconstructed, default half of ``legs.length``). Latitude and longitude go to a local
+    east-north-up plane (:mod:`jou_lib.core.geodesy`). The heading of base_link is not measured:
+    it is the odometry's heading rotated by the best fit of the odometry's track of the point onto
+    the reference's over the window (:mod:`jou_lib.pipeline.track`), with its precision from the
+    position noise; a leg's heading error is reported only where that precision is within the
+    limits, else left empty and said.
 ``legs``
     ``split: events`` — a leg runs from one reference message to the next (triplets);
     ``split: distance`` — consecutive, non-overlapping legs, each ending at the first reference
@@ -109,6 +125,8 @@ __all__ = [
     "Topics",
     "TripletReference",
     "PoseReference",
+    "PositionReference",
+    "POSITION_MSGTYPES",
     "LegRule",
     "GroupRule",
     "SessionRule",
@@ -128,6 +146,10 @@ ROLES = ("odom_filtered", "odom_raw", "imu", "cmd_vel", "vive", "guidance")
 SIDES = ("LEFT", "RIGHT")
 #: Message types a pose reference topic may have.
 POSE_MSGTYPES = ("geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TransformStamped")
+#: Message types a position reference topic may have.
+POSITION_MSGTYPES = ("sensor_msgs/msg/NavSatFix", "nmea_msgs/msg/Sentence", "geometry_msgs/msg/PointStamped")
+#: A position reference's accepted fixes: ``rtk_fixed`` (NMEA quality 4), ``float`` (4 and 5).
+FIX_CHOICES = ("rtk_fixed", "float")
 
 
 @dataclass(frozen=True)
@@ -185,6 +207,26 @@ class PoseReference:
         bag = Path(bag)
         name = Path(str(self.file).replace("{stem}", bag.stem))
         return name if name.is_absolute() else bag.parent / name
+
+
+@dataclass(frozen=True)
+class PositionReference(PoseReference):
+    """A reference that gives positions only (module docstring: ``kind: position``): GNSS fixes
+    (NavSatFix, NMEA GGA), a prism's PointStamped, or a TUM file whose orientations are ignored.
+
+    ``body_in_base`` is the point's ``(x, y, 0)`` in base_link (None: ``point_in_base: auto``); the
+    heading of base_link is not measured but reconstructed from the track (:mod:`jou_lib.pipeline.track`)."""
+
+    fix: str = "rtk_fixed"  # rtk_fixed | float (NMEA GGA quality 4, or 4 and 5)
+    max_sigma: float | None = None  # m: fixes whose stated horizontal 1σ exceeds it are dropped
+    origin: tuple[float, float, float] | None = None  # lat, lon (deg), h (m); None: each bag's first fix
+    heading_window: float | None = None  # m of path either side of a sample; None: half of legs.length
+    kind: str = field(default="position", init=False)
+
+    @property
+    def point_in_base(self) -> tuple[float, float] | None:
+        """The point's [x, y] in base_link (m), None when estimated."""
+        return None if self.body_in_base is None else (self.body_in_base[0], self.body_in_base[1])
 
 
 @dataclass(frozen=True)
@@ -405,6 +447,39 @@ def _pose_reference(doc: Mapping, where: str) -> PoseReference:
     return PoseReference(topic=topic, file=file, body_in_base=body, clock_offset=offset, clock_search=search, clock_rate=rate)
 
 
+def _position_reference(doc: Mapping, where: str) -> PositionReference:
+    w = f"{where}reference."
+    _check_keys(doc, ("kind", "topic", "file", "point_in_base", "clock_offset", "clock_search", "clock_rate", "fix",
+                      "max_sigma", "origin", "heading_window"), w)  # fmt: skip
+    pose = {k: v for k, v in doc.items() if k in ("kind", "topic", "file", "clock_offset", "clock_search", "clock_rate")}
+    try:
+        base = _pose_reference(pose, where)
+    except JouError as err:
+        raise JouError(err.where, err.what.replace("kind: pose", "kind: position")) from None
+    pt = doc.get("point_in_base", [0.0, 0.0])
+    if _auto(pt):
+        body = None
+    elif isinstance(pt, str):
+        raise JouError(f"{w}point_in_base", f"expected [x, y] (m) or 'auto', got {pt!r}")
+    else:
+        x, y = _numbers(pt, 2, f"{w}point_in_base")
+        body = (x, y, 0.0)
+    fix = _string(doc.get("fix", "rtk_fixed"), f"{w}fix")
+    if fix not in FIX_CHOICES:
+        raise JouError(f"{w}fix", f"one of {', '.join(FIX_CHOICES)}, got {fix!r}")
+    sigma = _number(doc["max_sigma"], f"{w}max_sigma", positive=True) if "max_sigma" in doc else None
+    origin = None
+    if "origin" in doc:
+        lat, lon, h = _numbers(doc["origin"], 3, f"{w}origin")
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise JouError(f"{w}origin", f"latitude {lat:g} must lie in [-90, 90] deg and longitude {lon:g} in [-180, 180] deg")
+        origin = (lat, lon, h)
+    window = _number(doc["heading_window"], f"{w}heading_window", positive=True) if "heading_window" in doc else None
+    return PositionReference(topic=base.topic, file=base.file, body_in_base=body, clock_offset=base.clock_offset,
+                             clock_search=base.clock_search, clock_rate=base.clock_rate, fix=fix, max_sigma=sigma,
+                             origin=origin, heading_window=window)  # fmt: skip
+
+
 def _reference(doc: Any, where: str) -> TripletReference | PoseReference:
     doc = _mapping(doc, where, "reference")
     kind = doc.get("kind")
@@ -412,7 +487,9 @@ def _reference(doc: Any, where: str) -> TripletReference | PoseReference:
         return _triplet_reference(doc, where)
     if kind == "pose":
         return _pose_reference(doc, where)
-    raise JouError(f"{where}reference.kind", f"expected 'triplets' or 'pose', got {kind!r}")
+    if kind == "position":
+        return _position_reference(doc, where)
+    raise JouError(f"{where}reference.kind", f"expected 'triplets', 'pose' or 'position', got {kind!r}")
 
 
 def _legs(doc: Any, where: str) -> LegRule:

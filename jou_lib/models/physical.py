@@ -359,6 +359,21 @@ def wishart_cov(S: ArrayLike, n: int) -> NDArray[np.float64]:
     return V / max(n - 1, 1)
 
 
+#: The covariance entries (of :func:`cov_to_vec`'s six: xx, xy, xθ, yy, yθ, θθ) a group that did not
+#: observe the heading has: xx, xy, yy.
+_XY_ENTRIES = np.array([0, 1, 3])
+
+
+def _mean_whitener(C: NDArray[np.float64], heading: bool) -> NDArray[np.float64]:
+    """W with W C Wᵀ = I for a group's mean (C its sampling covariance); a group that did not observe
+    the heading is whitened on x, y alone (its θ row and column of W zero: its θ residual counts nothing)."""
+    if heading:
+        return np.linalg.inv(np.linalg.cholesky(C))
+    W = np.zeros((3, 3))
+    W[:2, :2] = np.linalg.inv(np.linalg.cholesky(C[:2, :2]))
+    return W
+
+
 def _whitener(V: NDArray[np.float64]) -> NDArray[np.float64]:
     """W with W V Wᵀ = I (V made positive definite by a floor on its eigenvalues)."""
     lam, U = np.linalg.eigh((V + V.T) / 2)
@@ -514,7 +529,9 @@ def fit_physical_model(
     vx = np.array([g.vx for g in used])
     vt = np.array([g.vtheta for g in used])
     mu = np.array([g.mean for g in used])
-    W = np.array([np.linalg.inv(np.linalg.cholesky(g.cov / g.n)) for g in used])  # whitening
+    heading = np.isfinite(mu[:, 2])  # a position reference's group may not observe the heading: x, y alone
+    mu[~heading, 2] = 0.0
+    W = np.array([_mean_whitener(g.cov / g.n, h) for g, h in zip(used, heading)])
     names = _mean_free(lever, turn_bias)
     x0 = []
     for nm in names:
@@ -551,15 +568,17 @@ def fit_physical_model(
             designs.append(M)
         pred = S.copy()
         for _ in range(3):
-            Ws = [_whitener(wishart_cov(_nearest_psd(vec_to_cov(pv)), g.n)) for pv, g in zip(pred, used + extra)]
-            Aw = np.vstack([Wc @ M for Wc, M in zip(Ws, designs)])
-            bw = np.concatenate([Wc @ sv for Wc, sv in zip(Ws, S)])
+            keep = [_XY_ENTRIES if np.isnan(sv).any() else slice(None) for sv in S]  # the entries a group observed
+            Ws = [_whitener(wishart_cov(_nearest_psd(vec_to_cov(pv)), g.n)[np.ix_(*[np.arange(6)[k]] * 2)])
+                  for pv, g, k in zip(pred, used + extra, keep)]  # fmt: skip
+            Aw = np.vstack([Wc @ M[k] for Wc, M, k in zip(Ws, designs, keep)])
+            bw = np.concatenate([Wc @ sv[k] for Wc, sv, k in zip(Ws, S, keep)])
             q = lsq_linear(Aw, bw, bounds=(0.0, np.inf), method="bvls").x
             pred = np.array([M @ q for M in designs])
         # the model's covariances pool all groups: less noisy weights for the second round
         model_cov = [vec_to_cov(pv) / g.n for pv, g in zip(pred[: len(used)], used)]
         if all(np.linalg.eigvalsh(C)[0] > 1e-9 * np.trace(C) for C in model_cov):
-            W = np.array([np.linalg.inv(np.linalg.cholesky(C)) for C in model_cov])
+            W = np.array([_mean_whitener(C, h) for C, h in zip(model_cov, heading)])
         else:
             break
     chi2_m = float(np.sum(sol.fun**2))

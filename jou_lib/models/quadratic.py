@@ -147,6 +147,29 @@ def fit_quadratic(vtheta: ArrayLike, B: ArrayLike) -> tuple[NDArray[np.float64],
     return X, residuals
 
 
+def _fit_observed(v: NDArray[np.float64], B: NDArray[np.float64], where: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`fit_quadratic` of every column of B, a column with empty (NaN) rows — the heading's parts
+    of groups whose legs did not observe it (a position reference) — fitted on its rows that have
+    them; a JouError when those rows hold fewer than 3 distinct values of the variable."""
+    has = np.isfinite(B)
+    if has.all():
+        return fit_quadratic(v, B)
+    X = np.empty((3, B.shape[1]))
+    res = np.empty(B.shape[1])
+    for cols in ({k for k in range(B.shape[1]) if has[:, k].all()}, {k for k in range(B.shape[1]) if not has[:, k].all()}):
+        cols = sorted(cols)
+        if not cols:
+            continue
+        rows = np.all(has[:, cols], axis=1)
+        distinct = sorted({float(x) for x in v[rows]})
+        if len(distinct) < 3:
+            raise JouError(where, f"the heading is observed in {int(rows.sum())} group(s) of {len(v)} at {len(distinct)} distinct "
+                                  "value(s) of the variable; its parts of the model need 3 (longer legs, a longer "
+                                  "reference.heading_window, or a reference with orientation)")  # fmt: skip
+        X[:, cols], res[cols] = fit_quadratic(v[rows], B[np.ix_(rows, cols)])
+    return X, res
+
+
 @dataclass(frozen=True)
 class SideFit:
     """The fit for one sign of vx: ``coefficients`` X (3 × 9) and ``residuals`` (9,), in the model's
@@ -349,7 +372,7 @@ def fit_model(
             )
         B = np.array([g.b_row for g in rows])
         with np.errstate(over="ignore", invalid="ignore"):
-            X, res = fit_quadratic(v, B)
+            X, res = _fit_observed(v, B, f"{where}: {label}")
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(res))):
             raise JouError(where, f"{side}: the fit is not finite (statistics up to {np.max(np.abs(B)):.3g}): the statistics hold absurd values")
         fits[side] = SideFit(X, res, tuple(float(g.vtheta) for g in rows), tuple(float(g.vx) for g in rows))

@@ -65,7 +65,7 @@ from numpy.typing import NDArray
 
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
-from ..io.setup import PoseReference, Setup, TripletReference
+from ..io.setup import PoseReference, PositionReference, Setup, TripletReference
 from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_max_sd_m, odometry_times
 from .batch import bag_results
 from .extract import session_alignments
@@ -215,6 +215,9 @@ def _body_info(ref, setup: Setup) -> dict:
     out.update(body_x=b[0], body_y=b[1], body_yaw=b[2], body_undetermined=", ".join(ref.undetermined))
     if ref.body_fit is not None:
         f = ref.body_fit
+        if isinstance(r, PositionReference):  # a point: no yaw (jou_lib.pipeline.point_offset)
+            out.update(body="auto (point)", body_sd_x=float(f.sd_x), body_sd_y=float(f.sd_y), body_sd_yaw=0.0)
+            return out
         out.update(body="auto", body_sd_x=float(f.sd_x) if f.x_identified else math.nan,
                    body_sd_y=float(f.sd_y) if f.y_identified else math.nan, body_sd_yaw=float(f.sd_yaw))  # fmt: skip
     else:
@@ -228,7 +231,8 @@ def _body_motions(recording, alignment: Alignment, setup: Setup) -> list:
     from .body_offset import body_motion
 
     ref = setup.reference
-    if not isinstance(ref, PoseReference) or ref.body_in_base is not None or alignment is None or recording.streams is None:
+    if (not isinstance(ref, PoseReference) or isinstance(ref, PositionReference) or ref.body_in_base is not None
+            or alignment is None or recording.streams is None):  # a position reference's point: each bag its own
         return []
     s = recording.streams
     d_t, d_pose, _ = s.odometry.get("raw", s.odometry["filtered"])

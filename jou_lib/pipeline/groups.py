@@ -210,22 +210,23 @@ def group_statistics(
     for key, grp in df.groupby(list(GROUP_KEYS), sort=False):
         traj, vx, vth, imu = key
         head = {"trajectory": traj, "vx": float(vx), "vtheta": float(vth), "imu_ok": bool(imu)}
+        grp, E = _observed(grp, head, records)
         n0 = len(grp)
         sizes.append(f"{traj} ({vx:g}, {vth:g}, imu_ok={bool(imu)}): {n0}")
         if n0 < MIN_LEGS_FOR_COVARIANCE:
             records.append({**head, "reason": "too few legs", "n_group": n0})
             continue
         with np.errstate(over="ignore", invalid="ignore"):  # absurd values: an error, not an outlier to remove
-            mu0, s0 = mean_and_covariance(grp[list(_E)].to_numpy(float), ddof=ddof)
+            mu0, s0 = mean_and_covariance(grp[list(E)].to_numpy(float), ddof=ddof)
         if not (np.all(np.isfinite(mu0)) and np.all(np.isfinite(s0))):
-            big = float(np.max(np.abs(grp[list(_E)].to_numpy(float))))
+            big = float(np.max(np.abs(grp[list(E)].to_numpy(float))))
             raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
                            f"the mean or covariance is not finite (errors up to {big:.3g}): the legs hold absurd values")  # fmt: skip
         kept = grp
-        while alpha > 0 and len(kept) >= len(_E) + 2:
+        while alpha > 0 and len(kept) >= len(E) + 2:
             n = len(kept)
             with np.errstate(over="ignore", invalid="ignore"):
-                d2, T2, F, pv = leave_one_out_outlier_test(kept[list(_E)].to_numpy(float))
+                d2, T2, F, pv = leave_one_out_outlier_test(kept[list(E)].to_numpy(float))
             if np.all(np.isnan(pv)):
                 records.append({**head, "reason": "no outlier test: singular covariance", "n_group": n})
                 break
@@ -241,14 +242,16 @@ def group_statistics(
                 }  # fmt: skip
             )
             kept = kept.drop(index=kept.index[i])
-        if alpha > 0 and n0 < len(_E) + 2:
+        if alpha > 0 and n0 < len(E) + 2:
             records.append({**head, "reason": "no outlier test", "n_group": n0})
         with np.errstate(over="ignore", invalid="ignore"):  # absurd values: reported below, not warned
-            mu, sigma = mean_and_covariance(kept[list(_E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
+            mu, sigma = mean_and_covariance(kept[list(E)].to_numpy(float), ddof=ddof)  # (4.55), (4.56)
         if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
-            big = float(np.max(np.abs(kept[list(_E)].to_numpy(float))))
+            big = float(np.max(np.abs(kept[list(E)].to_numpy(float))))
             raise JouError(f"{where}: {traj} (vx {vx:g}, vtheta {vth:g})",
                            f"the mean or covariance is not finite (errors up to {big:.3g}): the legs hold absurd values")  # fmt: skip
+        if len(E) == 2:  # the heading not observed: its parts empty
+            mu, sigma = np.append(mu, np.nan), np.pad(sigma, ((0, 1), (0, 1)), constant_values=np.nan)
         out.append(
             GroupStats(
                 trajectory=str(traj), vx=float(vx), vtheta=float(vth), imu_ok=bool(imu),
@@ -263,6 +266,26 @@ def group_statistics(
         raise JouError(where, f"no group has {MIN_LEGS_FOR_COVARIANCE} or more legs ({'; '.join(sizes)})")
     removals = pd.DataFrame(records, columns=list(REMOVAL_COLUMNS))
     return out, removals
+
+
+def _observed(grp: pd.DataFrame, head: dict, records: list[dict]) -> tuple[pd.DataFrame, tuple[str, ...]]:
+    """A group's legs and the error components its statistics use. Legs of a position reference may
+    leave ``e_theta`` empty (the heading not observed, :mod:`jou_lib.pipeline.legs`): when at least
+    :data:`MIN_LEGS_FOR_COVARIANCE` legs and half of the group observe it, the group is those legs
+    (the others recorded, ``reason`` 'heading not observed'; whether a leg observes the heading
+    depends on the reference's noise and path, not on the odometry's error, so the subset is not
+    selected by the error); else all legs on e_x, e_y alone, the heading's parts empty (recorded)."""
+    theta = np.isfinite(grp["e_theta"].to_numpy(float))
+    if theta.all():
+        return grp, _E
+    k, n = int(theta.sum()), len(grp)
+    if k >= MIN_LEGS_FOR_COVARIANCE and 2 * k >= n:
+        for _, leg in grp[~theta].iterrows():
+            records.append({**head, "reason": "heading not observed", "n_group": n,
+                            **{c: leg[c] for c in ("bag", "leg", "loop", "direction") if c in grp.columns}})  # fmt: skip
+        return grp[theta], _E
+    records.append({**head, "reason": f"heading not observed by {n - k} of {n} legs: e_x, e_y only", "n_group": n})
+    return grp, _E[:2]
 
 
 #: The columns that identify one leg of one recording (bag, leg, start) and its content (group and

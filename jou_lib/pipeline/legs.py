@@ -49,6 +49,7 @@ With triplets and events, a loop is a forward leg followed by the next, backward
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -62,7 +63,7 @@ from ..core.geometry import compose, p, se2_inv
 from ..errors import JouError
 from ..io.setup import Setup, as_setup
 from ..models.accumulator import imu_initialised
-from .alignment import BODY_MAX_TURN, align
+from .alignment import BODY_MAX_SD_FRACTION, BODY_MAX_TURN, align
 from .recording import Recording, Track, ViveTrack, read_recording, read_tables, recording_of
 from .track import CHORD_NOISE_FACTOR, ReferenceTrack, aligned_track, reference_path
 
@@ -347,15 +348,46 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
                 vel = _measured_velocity(reference, a, b, setup, path)
                 seq += not isinstance(vel, str)
             reason = vel if isinstance(vel, str) else None
+        if reason is None and reference.heading_sd is not None:
+            reason = _start_heading(reference, a, setup.d0)
         if reason is None:
             T_L = compose(se2_inv(reference.T[a]), reference.T[b])  # (4.51)
             res = leg_fn(odo, vel, T_L, t0, t1, setup.d0)
+            if reference.heading_sd is not None and not isinstance(res, str):
+                _heading_observed(res, reference, a, b)
             reason = res if isinstance(res, str) else _not_finite(res, raw is not None)
         if reason is not None:
             skipped.append({**base, "reason": reason})
         else:
             legs.append({**base, **res, "seq": seq})
     return legs, skipped
+
+
+#: A position reference: a leg's heading error (from the reconstructed headings at its two ends,
+#: :mod:`jou_lib.core.heading`) is reported only when its 1σ is at most this (rad); else ``e_theta``
+#: is left empty (said in the notes) and the statistics use e_x, e_y alone for it.
+E_THETA_MAX_SD_RAD = 0.005
+
+
+def _start_heading(reference: ReferenceTrack, a: int, d0: float) -> str | None:
+    """Why a position reference's leg cannot be used: the heading at its start, which turns the whole
+    leg, reconstructed too imprecisely (its 1σ times the leg beyond 2 % of the leg, the limit of the
+    body's position, :data:`jou_lib.pipeline.alignment.BODY_MAX_SD_FRACTION`)."""
+    sd = float(reference.heading_sd[a])
+    if sd <= BODY_MAX_SD_FRACTION:
+        return None
+    return (f"the heading at the leg's start is reconstructed only to ±{sd * 1e3:.1f} mrad, which moves the leg's end by "
+            f"±{sd * d0 * 1e3:.1f} mm ({100 * sd:.2g} % of the leg; limit {100 * BODY_MAX_SD_FRACTION:g} %): too little path "
+            "or too few fixes in the heading window (reference.heading_window)")  # fmt: skip
+
+
+def _heading_observed(res: dict, reference: ReferenceTrack, a: int, b: int) -> None:
+    """A position reference's leg: its heading errors emptied (NaN) when the two ends' reconstructed
+    headings do not fix them to :data:`E_THETA_MAX_SD_RAD`; ``heading_sd`` holds their 1σ."""
+    sd = math.hypot(float(reference.heading_sd[a]), float(reference.heading_sd[b]))
+    res["heading_sd"] = sd
+    if not sd <= E_THETA_MAX_SD_RAD:
+        res["e_theta"] = res["raw_e_theta"] = math.nan
 
 
 def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what: str) -> str | None:
@@ -395,7 +427,9 @@ def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, 
 def _not_finite(res: dict, with_raw: bool) -> str | None:
     """A leg whose values are not all finite: a NaN/inf pose in the bag must not turn into a number (or
     a NaN) in the statistics."""
-    bad = [c for c in _MUST_BE_FINITE + (_MUST_BE_FINITE_RAW if with_raw else ()) if not np.isfinite(res[c])]
+    heading = "heading_sd" not in res  # a position reference's e_theta may be empty (not observed)
+    bad = [c for c in _MUST_BE_FINITE + (_MUST_BE_FINITE_RAW if with_raw else ())
+           if not np.isfinite(res[c]) and (heading or c not in ("e_theta", "raw_e_theta"))]  # fmt: skip
     return f"non-finite odometry during the leg ({', '.join(bad)})" if bad else None
 
 

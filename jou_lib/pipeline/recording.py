@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from ..core.geometry import MAX_POSITION_M, compose, p, se2, se2_inv, se3_inv, yaw_from_quaternion
 from ..errors import JouError
 from ..io.common import os_reason
-from ..io.setup import PoseReference, Setup, TripletReference, as_setup
+from ..io.setup import POSITION_MSGTYPES, PoseReference, PositionReference, Setup, TripletReference, as_setup
 
 __all__ = ["Recording", "PoseStreams", "read_recording", "recording_of", "pose_streams", "read_tables", "required_topics", "stamp_notes",
            "Track", "ViveTrack", "median_period_ns", "gaps_while_moving"]
@@ -119,7 +119,8 @@ def pose_streams(bag: Path, setup: Setup, tables: dict[str, pd.DataFrame]) -> Po
     """The cleaned streams of a pose reference (:class:`PoseStreams`, module docstring)."""
     ref = setup.reference
     notes: list[str] = []
-    t_in, body_in, where = _pose_reference_table(bag, ref, tables, notes)
+    read = _position_reference_table if isinstance(ref, PositionReference) else _pose_reference_table
+    t_in, body_in, where = read(bag, ref, tables, notes)
     if len(t_in) == 0:
         raise JouError(where, "the reference has no samples")
     parts = _clean_stream(t_in, body_in, where, "reference", notes)
@@ -174,6 +175,48 @@ def _pose_reference_table(bag: Path, ref: PoseReference, tables: dict[str, pd.Da
                               f"({len(bad)} such message(s))")  # fmt: skip
     yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
     return df["stamp_ns"].to_numpy(np.int64), np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), yaw]), where
+
+
+def _position_reference_table(bag: Path, ref: PositionReference, tables: dict[str, pd.DataFrame], notes: list[str]
+                              ) -> tuple[NDArray, NDArray, str]:  # fmt: skip
+    """Stamps (ns, the reference's clock) and [x, y, 0] of a position reference's point (module
+    docstring of :mod:`jou_lib.io.setup`, ``kind: position``): GNSS fixes filtered by quality and
+    covariance and put on the east-north plane at the setup's origin or the first fix, a jumping fix
+    dropped; every drop counted in the notes. The third column is a placeholder: no orientation."""
+    from ..core.geodesy import Origin, geodetic_to_enu
+    from ..io.formats.navsat import navsat_positions
+    from ..io.formats.nmea import gga_positions
+    from ..io.formats.tum import read_tum
+
+    if ref.file is not None:
+        path = ref.file_for(bag)
+        t, pose = read_tum(path, notes=notes)
+        return t, np.column_stack([pose[:, :2], np.zeros(len(t))]), str(path)
+    df = tables[ref.topic]
+    where = f"{bag.name}: {ref.topic}"
+    msgtype = df.attrs.get("msgtype", "")
+    if msgtype == "geometry_msgs/msg/PointStamped":
+        t = df["stamp_ns"].to_numpy(np.int64)
+        return t, np.column_stack([df["x"].to_numpy(float), df["y"].to_numpy(float), np.zeros(len(t))]), where
+    if msgtype == "sensor_msgs/msg/NavSatFix":
+        fixes = navsat_positions(df, ref.max_sigma, where)
+    elif msgtype == "nmea_msgs/msg/Sentence":
+        fixes = gga_positions(df, accept_float=ref.fix == "float", where=where)
+    else:
+        raise JouError(where, f"type {msgtype or '?'}: kind: position reads {', '.join(POSITION_MSGTYPES)}; {_INSPECT.format(bag=bag.name)}")
+    table = fixes.table
+    notes.append(f"{where}: {fixes.summary()}" + ("; the jumps dropped" if len(table) and table["jump"].any() else ""))
+    table = table[~table["jump"].to_numpy(bool)]
+    if not len(table):
+        what = ", ".join(f"{k} {r}" for r, k in fixes.dropped.items()) or "no messages"
+        accept = " (fix: float accepts RTK float)" if ref.fix == "rtk_fixed" and msgtype == "nmea_msgs/msg/Sentence" else ""
+        raise JouError(where, f"no usable fix: {what}{accept}")
+    e, n, _, origin = geodetic_to_enu(table["latitude"], table["longitude"], table["altitude"],
+                                      None if ref.origin is None else Origin(*ref.origin), where=where)  # fmt: skip
+    notes.append(f"{where}: east-north plane at ({origin.lat_deg:.7f}, {origin.lon_deg:.7f}, {origin.h_m:.2f} m)"
+                 + (" (the setup's origin)" if ref.origin is not None else " (the first fix)"))  # fmt: skip
+    t = table["stamp_ns"].to_numpy(np.int64)
+    return t, np.column_stack([e, n, np.zeros(len(t))]), where
 
 
 def median_period_ns(t: NDArray[np.int64]) -> float:
@@ -447,7 +490,7 @@ def read_tables(bag: Path, salvage: bool = False, notes: list[str] | None = None
     if setup.groups.by == "command":
         checks.append((t.cmd_vel, ("vx", "wz")))
     checks.append((vive, _POSE_COLUMNS))
-    if isinstance(ref, PoseReference) and ref.topic is not None:
+    if isinstance(ref, PoseReference) and not isinstance(ref, PositionReference) and ref.topic is not None:
         checks.append((ref.topic, _POSE_COLUMNS))
     for topic, cols in checks:
         if topic is None or topic not in tables:

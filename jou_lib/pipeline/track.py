@@ -24,8 +24,8 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..core.geometry import layout_mismatch, pair_distances, pose_from_triplet, se2, triplet_problem
-from ..io.setup import Setup, TripletReference, as_setup
-from .alignment import Alignment, align, base_from_body, odometry_times
+from ..io.setup import PositionReference, Setup, TripletReference, as_setup
+from .alignment import Alignment, align, base_from_body, heading_half_window_m, odometry_times, point_track
 from .recording import GAP_MOVE_M, GAP_S, Recording, gaps_while_moving, median_period_ns, read_recording
 
 __all__ = ["ReferenceTrack", "aligned_track", "reference_track", "reference_path", "path_length", "CHORD_NOISE_FACTOR"]
@@ -83,6 +83,7 @@ class ReferenceTrack(NamedTuple):
     noise_m: float = 0.0  # the reference's position noise (1σ per axis, m; :func:`jou_lib.pipeline.clock.noise_sd`)
     smooth_n: int = 1  # samples of the path's smoothing (reference_path), 1: none
     path_noise_m: float = 0.0  # the noise left on the smoothed positions (m)
+    heading_sd: NDArray[np.float64] | None = None  # a position reference: 1σ (rad) of each sample's reconstructed heading
 
 
 def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None, where: str) -> ReferenceTrack:
@@ -121,6 +122,7 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     if recording.triplets is not None:
         return _triplet_reference(recording.triplets, ref, side, recording.bag.name)
     streams = recording.streams
+    positions = isinstance(ref, PositionReference)
     notes = list(streams.notes) + list(alignment.notes)
     breaks = list(streams.breaks)
     ts, Ts, first_offset = [], [], None
@@ -131,7 +133,7 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
         if k:  # no leg across the join of two parts
             breaks.append((int(ts[-1][-1]), int(tm[0]), f"the reference's clock step between parts {k} and {k + 1}"))
         ts.append(tm)
-        Ts.append(base_from_body(pose, alignment.body_in_base))
+        Ts.append(pose if positions else base_from_body(pose, alignment.body_in_base))
     t_all = np.concatenate(ts)
     base_all = np.concatenate(Ts)
     order = np.argsort(t_all, kind="stable")
@@ -139,12 +141,44 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     keep = np.concatenate([[True], np.diff(t_all) > 0])  # parts that overlap once on the odometry's clock
     t_all, base_all = t_all[keep], base_all[keep]
     sigma, smooth_n, sigma_s, step = _path_noise(t_all, base_all, Ts, setup, streams.where, notes)
+    heading_sd = None
+    if positions:  # the point's track → base_link's poses, the heading from the odometry's shape
+        base_all, heading_sd = _position_poses(t_all, base_all[:, :2], recording, alignment, setup, (sigma, step), notes)
     for t0, t1, why in gaps_while_moving(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({streams.source})"):
         breaks.append((t0, t1, why))
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
     return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), streams.cover, float(step),
                           first_offset, tuple(c for c in alignment.clocks if c is not None), alignment.body_in_base,
-                          alignment.undetermined, alignment.body_fit, sigma, smooth_n, sigma_s)  # fmt: skip
+                          alignment.undetermined, alignment.body_fit, sigma, smooth_n, sigma_s, heading_sd)  # fmt: skip
+
+
+def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Recording, alignment: Alignment, setup: Setup,
+                    noise: tuple[float, float], notes: list[str]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+    """base_link's [x, y, θ] at a position reference's samples and each heading's 1σ (rad): the
+    odometry's heading rotated by the rigid fit of its track of the point onto the reference's over
+    the heading window (:func:`jou_lib.core.heading.windowed_rotation`), the point's lever then taken
+    off. Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step) of the
+    reference's positions."""
+    from ..core.heading import windowed_rotation
+
+    o_t, o_pose, _ = recording.streams.odometry["filtered"]
+    inside = (t >= o_t[0]) & (t <= o_t[-1])
+    odo = np.column_stack([np.interp(t, o_t, o_pose[:, k]) for k in range(3)])
+    point = alignment.body_in_base[:2]
+    q = point_track(odo, point)
+    sigma, step = noise
+    half = heading_half_window_m(setup)
+    fit = windowed_rotation(path_length(xy, step), q[:, :2], xy, half, sigma)
+    theta = odo[:, 2] + fit.phi_rad
+    c, s_ = np.cos(theta), np.sin(theta)
+    base = np.column_stack([xy[:, 0] - c * point[0] + s_ * point[1], xy[:, 1] - s_ * point[0] - c * point[1], theta])
+    base[~inside] = np.nan
+    sd = np.where(inside, fit.sd_rad, np.inf)
+    ok = np.isfinite(sd)
+    med = float(np.median(sd[ok])) if ok.any() else math.inf
+    notes.append(f"{recording.streams.where}: heading reconstructed from the odometry's track of the point fitted over ±{half:g} m of "
+                 f"path: median 1σ {med * 1e3:.2f} mrad")  # fmt: skip
+    return base, sd
 
 
 def _path_noise(t_all: NDArray[np.int64], base_all: NDArray[np.float64], parts: list, setup: Setup, where: str,

@@ -270,8 +270,8 @@ def candidate_roles(topics: Sequence[TopicSurvey]) -> dict[str, list[Candidate]]
             out["imu"].append(Candidate("imu", s.topic, "sensor_msgs/Imu"))
         elif s.msgtype in COMMANDS:
             out["cmd_vel"].append(Candidate("cmd_vel", s.topic, s.msgtype.replace("/msg/", "/")))
-        elif s.msgtype == "sensor_msgs/msg/NavSatFix":
-            out["position"].append(Candidate("position", s.topic, "sensor_msgs/NavSatFix (kind: position is not read by this jou)"))
+        elif s.msgtype in ("sensor_msgs/msg/NavSatFix", "nmea_msgs/msg/Sentence"):
+            out["position"].append(Candidate("position", s.topic, s.msgtype.replace("/msg/", "/") + " (kind: position)"))
     odo_path = odo[0].motion.path_m if odo else math.nan
     _references(topics, odo_refs, odo_path, out)
     return out

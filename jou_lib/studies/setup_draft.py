@@ -230,11 +230,18 @@ def draft_setup(name: str, topics: Sequence[TopicSurvey], *, layouts: Mapping[st
         else:
             draft.problems.append("groups.by: triplets need a cmd_vel topic to group by command, and the bags have none")
         return draft
+    if not roles["pose"] and roles["position"]:
+        c = roles["position"][0]
+        draft.comments["reference"] = "position: a point without orientation (GNSS antenna, prism)"
+        draft.put("reference.kind", "position", "a GNSS topic: positions only, the heading reconstructed from the odometry's shape")
+        draft.put("reference.topic", c.topic, c.why + _also(c, roles["position"]))
+        draft.put("reference.point_in_base", "auto", "the antenna in base_link, estimated per bag from the turns; could be [x, y] (m)")
+        draft.put("reference.clock_offset", "auto", "the receiver's latency, estimated from the speed")
+        _pose_legs_groups(draft, odo)
+        return draft
     if not roles["pose"]:
-        found = ", ".join(c.topic for c in roles["position"])
-        draft.problems.append("reference: no pose or triplet topic that moves with the odometry" +
-                              (f" (position topics {found} are not read by this jou)" if found else "") +
-                              "; give reference.file (a TUM trajectory) or record a reference")  # fmt: skip
+        draft.problems.append("reference: no pose or triplet topic that moves with the odometry; give reference.file "
+                              "(a TUM trajectory) or record a reference")  # fmt: skip
         return draft
     _pose_reference(draft, roles["pose"][0], roles["pose"])
     _pose_legs_groups(draft, odo)

@@ -32,7 +32,8 @@ LEG_COLUMNS = (
 )  # fmt: skip
 _STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction")
 _INT_COLUMNS = ("leg", "loop", "t_start_ns", "t_end_ns")
-_NAN_OK = ("vive_x", "vive_y", "vive_theta", "raw_x", "raw_y", "raw_theta", "raw_e_x", "raw_e_y", "raw_e_theta")
+_NAN_OK = ("vive_x", "vive_y", "vive_theta", "raw_x", "raw_y", "raw_theta", "raw_e_x", "raw_e_y", "raw_e_theta",
+           "e_theta")  # e_theta: empty where a position reference does not observe the heading
 #: Columns a LEGS.csv of an older jou may lack (read as NaN: ``jou stats`` then needs ``--d0``).
 _OPTIONAL = ("d0",)
 _FLOAT_COLUMNS = tuple(c for c in LEG_COLUMNS if c not in _STR_COLUMNS + _INT_COLUMNS + ("imu_ok",))
@@ -65,7 +66,7 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
     trajectory title); fields may be quoted (commas, quotes, newlines); the header must hold every
     column of :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent). Numbers must
     be finite except ``vive_*``, ``raw_*`` and ``raw_e_*`` (empty or NaN without a Vive or a raw
-    odometry). ``df.attrs['source_files']`` holds the file name.
+    odometry) and ``e_theta`` (empty where a position reference does not observe the heading). ``df.attrs['source_files']`` holds the file name.
     """
     path = Path(path)
     reader = read_csv_rows(path, [c for c in LEG_COLUMNS if c not in _OPTIONAL], "LEGS.csv")

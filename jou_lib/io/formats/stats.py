@@ -27,7 +27,8 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
     """Read a ``STATS.csv`` (SPEC §4). Errors name the file and the row.
 
     Lines starting with ``#`` before the header are comments (a row may start with ``#``). The header must hold every column of
-    :data:`STATS_COLUMNS` (extra columns are ignored); values must be finite numbers.
+    :data:`STATS_COLUMNS` (extra columns are ignored); values must be finite numbers, but the heading's four (``e_theta``, ``c_xtheta``, ``c_ytheta``,
+    ``c_thetatheta``) may all be empty or NaN together: a group whose legs did not observe the heading.
     """
     path = Path(path)
     reader = read_csv_rows(path, STATS_COLUMNS, "STATS.csv")
@@ -38,7 +39,9 @@ def read_stats(path: str | os.PathLike) -> list[GroupStats]:
             raise JouError(where, f"expected {len(reader.fieldnames)} fields")
         try:
             kw = {c: parse_float(rec[c]) for c in _FLOATS}
-            bad = [c for c, v in kw.items() if not math.isfinite(v)]
+            heading = ("e_theta", "c_xtheta", "c_ytheta", "c_thetatheta")  # all empty: the heading not observed
+            unobserved = all(math.isnan(kw[c]) for c in heading)
+            bad = [c for c, v in kw.items() if not math.isfinite(v) and not (unobserved and c in heading)]
             if bad:
                 raise ValueError(f"{bad[0]} is not finite ({rec[bad[0]]})")
             kw["n"] = parse_int(rec["n"])

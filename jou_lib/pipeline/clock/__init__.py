@@ -113,10 +113,11 @@ from .search import (
     ClockSearch,
     SignalAgreement,
 )
-from .signals import DEFAULT_SMOOTH_S, SIGNALS, GridSignals, noise_sd, pose_signals, rate_signals
+from .signals import DEFAULT_SMOOTH_S, SIGNALS, GridSignals, noise_sd, pose_signals, rate_signals, smoothing_for_noise
 
 __all__ = [
     "SIGNALS",
+    "smoothing_for_noise",
     "DEFAULT_WEIGHTS",
     "MIN_MOTION",
     "DEFAULT_MAX_OFFSET_S",

@@ -19,7 +19,7 @@ from scipy.ndimage import minimum_filter1d
 
 from ...errors import JouError
 
-__all__ = ["SIGNALS", "DEFAULT_SMOOTH_S", "GridSignals", "noise_sd", "pose_signals", "rate_signals"]
+__all__ = ["SIGNALS", "DEFAULT_SMOOTH_S", "GridSignals", "noise_sd", "pose_signals", "rate_signals", "smoothing_for_noise"]
 
 #: The motion signals of a planar pose track, in the order they are reported.
 SIGNALS = ("yaw_rate", "speed")
@@ -142,6 +142,27 @@ def noise_sd(x: ArrayLike) -> float:
     if len(d) < 5:
         return math.nan
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(20.0))
+
+
+#: :func:`smoothing_for_noise`: the speed's noise is brought to at most this (m/s), a quarter of the
+#: spread below which a signal shows no motion (:data:`jou_lib.pipeline.clock.search.MIN_MOTION`).
+SPEED_NOISE_TARGET = 0.005
+#: … by a window of at most this (s): longer, it would smooth away the starts and stops the clock
+#: is aligned on.
+MAX_SMOOTH_S = 2.0
+
+
+def smoothing_for_noise(noise_m: float, period_s: float) -> float:
+    """The Savitzky–Golay window (s) from :data:`DEFAULT_SMOOTH_S` up (doubling, to at most
+    :data:`MAX_SMOOTH_S`) that brings a track's speed noise — position noise ``noise_m`` (1σ per axis)
+    sampled every ``period_s`` — to :data:`SPEED_NOISE_TARGET`: a GNSS receiver's centimetres at
+    10 Hz need about 1–2 s where a motion-capture system's millimetres at 100 Hz need the default."""
+    smooth = DEFAULT_SMOOTH_S
+    if not (math.isfinite(noise_m) and noise_m > 0 and math.isfinite(period_s) and period_s > 0):
+        return smooth
+    while smooth < MAX_SMOOTH_S and noise_m * _filter_gain(_window(smooth, period_s), 1, period_s) > SPEED_NOISE_TARGET:
+        smooth = min(2.0 * smooth, MAX_SMOOTH_S)
+    return smooth
 
 
 def _filter_gain(w: int, deriv: int, h: float) -> float:

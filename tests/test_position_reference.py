@@ -1,0 +1,216 @@
+"""``reference: kind: position`` — a GNSS antenna (NavSatFix, NMEA GGA) or a prism (PointStamped) that
+gives positions only, on synthetic robots whose truth is known (tests/synth_robot.py): the antenna
+0.3 m ahead of the axle, RTK noise of 1.5 cm at 10 Hz, fixes dropped mid-run, a 70 ms read latency
+(both streams stamped by the robot's clock). The legs against the truth, the heading reported only
+where observed, the point and the clock recovered, stats/fit/calibrate on e_x, e_y where θ is
+empty, and the one-line errors."""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+import pandas as pd
+import pytest
+
+import synth_robot as sr
+from _cli import one_error, run
+from jou_lib.core.geodesy import Origin
+from jou_lib.errors import JouError
+from jou_lib.io.bags import write_bag
+from jou_lib.io.formats.legs import read_legs
+from jou_lib.io.setup import PositionReference, setup_from_dict
+from jou_lib.pipeline.legs import E_THETA_MAX_SD_RAD, extract_bag_legs
+
+ORIGIN = Origin(47.3, 8.5, 400.0)
+LATENCY_NS = 70_000_000  # the fix is stamped when read: 70 ms after it was taken
+POINT = (0.3, 0.0)  # the antenna in base_link (m)
+
+
+def _drive(seed: int) -> sr.Drive:
+    """Speeds and turns both ways that change every few seconds (the speed profile the clock aligns on)."""
+    rng = np.random.default_rng(seed)
+    segs = [(0.0, 0.0, 3.0)]
+    for _ in range(24):
+        segs.append((float(rng.choice([0.2, 0.35, 0.5])), float(rng.choice([0.0, 0.0, 0.3, -0.3, 0.15, -0.15])),
+                     float(rng.uniform(3, 8))))  # fmt: skip
+    return sr.Drive(tuple(segs + [(0.0, 0.0, 3.0)]), ramp_s=1.0)
+
+
+def _recording(seed: int = 1, noise_m: float = 0.015, scale: float = 0.01, gain: float = 0.02) -> sr.Recording:
+    return sr.record(_drive(seed), scale=scale, gain=gain, mocap_hz=10, jitter_m=noise_m, body=(*POINT, 0.0),
+                     ref_epoch_ns=sr.T0 + LATENCY_NS, seed=seed)  # fmt: skip
+
+
+def _navsat(rec: sr.Recording, drop: slice = slice(50, 60), sigma_m: float = 0.015) -> pd.DataFrame:
+    """The reference's antenna positions as NavSatFix (through latitude and longitude), ``drop`` without a fix."""
+    return sr.navsat_table(rec, tuple(ORIGIN), drop, sigma_m)
+
+
+def _nmea(rec: sr.Recording, float_from: int | None = None) -> pd.DataFrame:
+    return sr.nmea_table(rec, tuple(ORIGIN), latency_ns=LATENCY_NS, float_from=float_from)
+
+
+def _setup(**reference) -> dict:
+    doc = sr.pose_setup(kind="position", topic="/fix", clock_rate=1.0)
+    doc["reference"].pop("body_in_base")
+    doc["reference"]["point_in_base"] = "auto"
+    doc["reference"].update(reference)
+    doc["legs"]["length"] = 4.0
+    return doc
+
+
+def _write(tmp_path, rec: sr.Recording, name: str = "gnss.bag", fix=None, msgtype="sensor_msgs/msg/NavSatFix"):
+    path = tmp_path / name
+    write_bag(path, {sr.ODOM_TOPIC: ("nav_msgs/msg/Odometry", rec.odom), "/fix": (msgtype, _navsat(rec) if fix is None else fix)})
+    return path
+
+
+def _code_err(result: tuple[int, str, str]) -> tuple[int, str]:
+    return result[0], result[2]
+
+
+def _against_truth(rec: sr.Recording, legs: list[dict]) -> np.ndarray:
+    """Per leg: measured − true (e_x, e_y, e_θ) and the stated 1σ of e_θ."""
+    out = []
+    for leg in legs:
+        e = rec.leg_truth(leg["t_start_ns"], leg["t_end_ns"])["e"]
+        out.append([leg["e_x"] - e[0], leg["e_y"] - e[1], leg["e_theta"] - e[2], leg["heading_sd"]])
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    """One noisy GNSS bag (1.5 cm RTK noise, fixes dropped, 70 ms latency) and its legs."""
+    tmp = tmp_path_factory.mktemp("gnss")
+    rec = _recording()
+    path = _write(tmp, rec)
+    setup = setup_from_dict(_setup(), "gnss.yaml")
+    legs, skipped = extract_bag_legs(path, setup=setup)
+    return rec, path, setup, legs, skipped
+
+
+def test_setup_reads_the_position_kind() -> None:
+    s = setup_from_dict(_setup(fix="float", max_sigma=0.05, origin=[47.3, 8.5, 400.0], heading_window=1.5), "g.yaml")
+    ref = s.reference
+    assert isinstance(ref, PositionReference) and ref.kind == "position"
+    assert (ref.point_in_base, ref.fix, ref.max_sigma, ref.origin, ref.heading_window) == (None, "float", 0.05, (47.3, 8.5, 400.0), 1.5)
+    assert setup_from_dict(_setup(point_in_base=[0.3, -0.1]), "g.yaml").reference.point_in_base == (0.3, -0.1)
+    for key, value, says in (("fix", "dgps", "g.yaml: reference.fix"), ("origin", [95.0, 8.5, 0.0], "g.yaml: reference.origin"),
+                             ("point_in_base", "front", "g.yaml: reference.point_in_base"),
+                             ("body_in_base", [0, 0, 0], "g.yaml: reference.body_in_base")):  # fmt: skip
+        with pytest.raises(JouError) as err:
+            setup_from_dict(_setup(**{key: value}), "g.yaml")
+        assert str(err.value).startswith(says), str(err.value)
+
+
+def test_exact_data_give_the_true_legs(tmp_path) -> None:
+    """A consistency check of the geometry (no noise, an exact odometry): point, clock, legs and
+    headings as the truth to a fraction of a millimetre."""
+    rec = _recording(noise_m=0.0, scale=0.0, gain=0.0)
+    path = _write(tmp_path, rec, fix=_navsat(rec, sigma_m=0.001))
+    legs, _ = extract_bag_legs(path, setup=setup_from_dict(_setup(), "gnss.yaml"))
+    d = _against_truth(rec, legs)
+    assert len(legs) >= 8
+    assert np.max(np.abs(d[:, :2])) < 5e-4 and np.max(np.abs(d[:, 2])) < 5e-4
+
+
+def test_noisy_legs_match_the_truth_within_the_noise(noisy) -> None:
+    """RTK noise σ = 1.5 cm at each end of a leg: e_x, e_y differ from the truth by about √2 σ per leg,
+    with no bias beyond the standard error of the mean; e_θ, where reported, within a few of its stated 1σ."""
+    rec, _, _, legs, skipped = noisy
+    d = _against_truth(rec, legs)
+    n = len(d)
+    assert n >= 8
+    sd_expected = math.sqrt(2) * 0.015
+    for k in (0, 1):
+        assert np.std(d[:, k]) < 2.0 * sd_expected
+        assert abs(np.mean(d[:, k])) < 4.0 * sd_expected / math.sqrt(n) + 0.005  # + the point's and clock's share
+    seen = np.isfinite(d[:, 2])
+    assert seen.any()
+    assert np.all(d[seen, 3] <= E_THETA_MAX_SD_RAD)
+    assert np.all(np.isnan(d[~seen, 2]) & (d[~seen, 3] > E_THETA_MAX_SD_RAD))
+    z = d[seen, 2] / d[seen, 3]
+    assert np.sqrt(np.mean(z**2)) < 3.0  # the odometry's own shape error within the windows adds to the noise
+
+
+def test_the_point_and_the_latency_are_recovered(noisy) -> None:
+    rec, path, setup, _, _ = noisy
+    from jou_lib.pipeline.alignment import align
+    from jou_lib.pipeline.recording import read_recording
+
+    al = align(read_recording(path, setup).streams, setup)
+    fit, clock = al.body_fit, al.clocks[0]
+    # the odometry turns 2 % too much: its shape over a window of 4 m biases the point by up to ~ 2 % of the window
+    assert abs(fit.x - POINT[0]) < 4 * fit.sd_x + 0.02 * 4.0 and abs(fit.y - POINT[1]) < 4 * fit.sd_y + 0.02
+    assert abs(clock.offset_ns - rec.offset_at_anchor_ns) < 4 * clock.offset_precision_s * 1e9 + 5e6
+    notes = " ".join(al.notes)
+    assert "point_in_base auto" in notes
+
+
+def test_nmea_gives_the_legs_of_navsatfix(tmp_path) -> None:
+    """The same fixes as NMEA GGA sentences (their own format, 9 decimals of minutes) give the same legs."""
+    rec = _recording(seed=2)
+    a = _write(tmp_path, rec, "fix.bag", fix=_navsat(rec, drop=slice(0, 0)))
+    b = _write(tmp_path, rec, "nmea.bag", fix=_nmea(rec), msgtype="nmea_msgs/msg/Sentence")
+    setup = setup_from_dict(_setup(), "gnss.yaml")
+    la, _ = extract_bag_legs(a, setup=setup)
+    lb, _ = extract_bag_legs(b, setup=setup)
+    assert len(la) == len(lb) >= 8
+    np.testing.assert_allclose([x["e_x"] for x in la], [x["e_x"] for x in lb], atol=2e-4)
+    np.testing.assert_allclose([x["e_y"] for x in la], [x["e_y"] for x in lb], atol=2e-4)
+
+
+def test_prism_point_stamped(tmp_path) -> None:
+    """A prism followed by a total station: PointStamped in the station's frame, 2 mm noise at 20 Hz."""
+    rec = sr.record(_drive(3), mocap_hz=20, jitter_m=0.002, body=(0.1, 0.05, 0.0), seed=3)
+    pts = rec.mocap[["stamp_ns", "time_ns", "x", "y", "z"]].copy()
+    path = _write(tmp_path, rec, "prism.bag", fix=pts, msgtype="geometry_msgs/msg/PointStamped")
+    legs, _ = extract_bag_legs(path, setup=setup_from_dict(_setup(), "prism.yaml"))
+    d = _against_truth(rec, legs)
+    assert len(legs) >= 8 and np.all(np.isfinite(d[:, 2]))  # mm noise: the heading observed on every leg
+    assert np.sqrt(np.mean(d[:, :2] ** 2)) < 0.01 and np.sqrt(np.mean(d[:, 2] ** 2)) < 0.01
+
+
+def test_extract_stats_fit_calibrate_from_a_dozen_lines(tmp_path) -> None:
+    """The command line on three GNSS bags: a dozen lines of setup, no converter."""
+    bags = [str(_write(tmp_path, _recording(seed=s), f"run{s}.bag")) for s in (4, 5, 6)]
+    setup = tmp_path / "gnss.yaml"
+    setup.write_text("name: rtk robot\ntopics: {odom_filtered: /odom}\n"
+                     "reference: {kind: position, topic: /fix, point_in_base: auto, clock_offset: auto}\n"
+                     "legs: {split: distance, length: 4.0}\n"
+                     "groups: {by: measured, vx_edges: [0.05, 0.3, 0.6], vtheta_edges: [-0.5, -0.05, 0.05, 0.5]}\n")  # fmt: skip
+    legs_csv = tmp_path / "LEGS.csv"
+    code, _, err = run(["extract", *bags, "--setup", setup, "--out", legs_csv, "--jobs", "1"])
+    assert code == 0, err
+    assert "point_in_base auto" in err and "heading reconstructed" in err
+    legs = read_legs(legs_csv)
+    assert len(legs) >= 24 and np.isfinite(legs["e_x"]).all()
+    code, _, err = run(["stats", legs_csv, "--out", tmp_path / "STATS.csv"])
+    assert code == 0, err
+    code, _, err = run(["calibrate", setup, *bags, "--out", tmp_path / "cal", "--jobs", "1"])
+    assert code == 0, err
+    assert (tmp_path / "cal" / "calibration.yaml").exists()
+
+
+@pytest.mark.parametrize("case", ["no fix", "all float", "origin far", "wrong type"])
+def test_one_line_errors(tmp_path, case) -> None:
+    rec = _recording(seed=7)
+    if case == "no fix":
+        path, extra = _write(tmp_path, rec, fix=_navsat(rec, drop=slice(0, None))), {}
+        says = "no usable fix"
+    elif case == "all float":
+        path, extra = _write(tmp_path, rec, fix=_nmea(rec, float_from=0), msgtype="nmea_msgs/msg/Sentence"), {}
+        says = "fix: float accepts RTK float"
+    elif case == "origin far":
+        path, extra = _write(tmp_path, rec), {"origin": [48.3, 8.5, 400.0]}
+        says = "km from the origin"
+    else:
+        path, extra = _write(tmp_path, rec, fix=rec.mocap, msgtype="geometry_msgs/msg/PoseStamped"), {}
+        says = "kind: position reads"
+    setup = tmp_path / "s.yaml"
+    import yaml
+
+    setup.write_text(yaml.safe_dump(_setup(**extra)))
+    line = one_error(*_code_err(run(["extract", path, "--setup", setup, "--out", tmp_path / "L.csv"])), "gnss.bag: /fix", says)
+    assert line
+    assert not (tmp_path / "L.csv").exists()
