@@ -49,7 +49,6 @@ line (:func:`jou_lib.cli.main`) in this process.
 
 from __future__ import annotations
 
-import io
 import math
 import sys
 from pathlib import Path
@@ -63,7 +62,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 import synth_robot as sr  # noqa: E402
 
 from _cli import one_error, run  # noqa: E402
-from jou_lib.cli import main  # noqa: E402
 from jou_lib.core.geometry import yaw_from_quaternion  # noqa: E402
 from jou_lib.io.bags import read_topics, write_bag  # noqa: E402
 from jou_lib.io.formats import read_legs, read_model, read_stats  # noqa: E402

@@ -22,7 +22,6 @@ import synth_robot as sr  # noqa: E402
 from _import_files import arc_ticks, write_motive, write_ticks  # noqa: E402
 
 from _cli import one_error, run  # noqa: E402
-from jou_lib.cli import main  # noqa: E402
 from jou_lib.io.formats import read_legs  # noqa: E402
 
 

@@ -22,7 +22,6 @@ from jou_lib.errors import JouError
 from jou_lib.core.geometry import wrap_angle, yaw_from_quaternion
 from jou_lib.importers.arcs import integrate_arcs
 from jou_lib.importers.kobuki import (
-    KOBUKI,
     fresh_readings,
     read_kobuki_csv,
     unwrap_ticks,

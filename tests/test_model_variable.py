@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from jou_lib.cli import main
-from jou_lib.core.statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
+from jou_lib.core.statistics import GroupStats, cov_to_vec, mean_and_covariance, vec_to_cov
 from jou_lib.errors import JouError
 from jou_lib.io.formats import read_any_model, read_model, read_stats, write_model, write_stats
 from jou_lib.models.physical import PhysicalModel, PhysicsParams, simulate_leg_errors
