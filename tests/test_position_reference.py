@@ -214,3 +214,35 @@ def test_one_line_errors(tmp_path, case) -> None:
     line = one_error(*_code_err(run(["extract", path, "--setup", setup, "--out", tmp_path / "L.csv"])), "gnss.bag: /fix", says)
     assert line
     assert not (tmp_path / "L.csv").exists()
+
+
+def test_mower_rtk_round_trip_through_latitude_longitude(tmp_path) -> None:
+    """The real mower's RTK positions (data/imported/plaza_mower) written back as NavSatFix: the legs are
+    cut at the same places with the same reference displacements (a consistency check of the geodesy
+    and of the leg cutting). Their errors differ from the pose reference's, whose heading disagrees
+    with its own track's direction by tens of mrad (slip, or the heading's own error): a position
+    reference sees only the track."""
+    import yaml
+
+    from jou_lib.core.geodesy import enu_to_geodetic
+    from jou_lib.io.bags import read_topics
+    root = sr.Path(__file__).resolve().parents[1]
+    src = root / "data" / "imported" / "plaza_mower" / "Plaza1.bag"
+    t = read_topics(src, ["/odometry/filtered", "/rtk/pose"])
+    m = t["/rtk/pose"]
+    lat, lon, h = enu_to_geodetic(m["x"], m["y"], np.zeros(len(m)), ORIGIN)
+    n = len(m)
+    fix = pd.DataFrame({"stamp_ns": m["stamp_ns"], "time_ns": m["time_ns"], "latitude": lat, "longitude": lon, "altitude": h,
+                        "status": np.full(n, 2, np.int8), "service": np.ones(n, np.uint16),
+                        "covariance_type": np.zeros(n, np.uint8), **{f"cov_{a}{b}": 0.0 for a in "enu" for b in "enu"}})  # fmt: skip
+    out = tmp_path / "Plaza1.bag"
+    write_bag(out, {"/odometry/filtered": ("nav_msgs/msg/Odometry", t["/odometry/filtered"]), "/rtk/fix": ("sensor_msgs/msg/NavSatFix", fix)})
+    doc = yaml.safe_load((root / "data" / "setups" / "plaza_mower.yaml").read_text())
+    doc["reference"]["clock_offset"] = 0.0  # one clock: the ground truth is on the odometry's stamps
+    pose, _ = extract_bag_legs(src, setup=setup_from_dict(doc, "plaza_mower.yaml"))
+    doc["reference"] = {"kind": "position", "topic": "/rtk/fix", "point_in_base": [0.0, 0.0], "clock_offset": 0.0}
+    position, _ = extract_bag_legs(out, setup=setup_from_dict(doc, "plaza_position.yaml"))
+    assert [(a["t_start_ns"], a["t_end_ns"]) for a in pose] == [(b["t_start_ns"], b["t_end_ns"]) for b in position]
+    np.testing.assert_allclose([a["distance"] for a in pose], [b["distance"] for b in position], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([math.hypot(a["ref_x"], a["ref_y"]) for a in pose],
+                               [math.hypot(b["ref_x"], b["ref_y"]) for b in position], rtol=0, atol=1e-3)  # fmt: skip
