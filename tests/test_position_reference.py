@@ -103,6 +103,23 @@ def test_setup_reads_the_position_kind() -> None:
         assert str(err.value).startswith(says), str(err.value)
 
 
+def test_reintegrate_takes_out_a_known_shape_error() -> None:
+    """The synthetic odometry (distance ×1.01, turning ×1.02 + 3 mrad/m) re-integrated with that error
+    out has the true track's shape: its steps equal the truth's to the integration's accuracy."""
+    from jou_lib.core.heading import reintegrate
+    from jou_lib.core.geometry import se2, se2_inv
+
+    rec = sr.record(_drive(4), scale=0.01, gain=0.02, drift=0.003)
+    k = slice(None, None, 20)  # 50 Hz
+    back = reintegrate(rec.odo[k], 0.01, 0.02, 0.003)
+    truth = rec.base[k]
+    assert np.allclose(reintegrate(rec.odo[k]), rec.odo[k])
+    rel = lambda P: se2_inv(se2(*P[0])) @ se2(P[:, 0], P[:, 1], P[:, 2])  # noqa: E731  each pose in the first's frame
+    err = rel(back)[:, :2, 2] - rel(truth)[:, :2, 2]
+    raw = rel(rec.odo[k])[:, :2, 2] - rel(truth)[:, :2, 2]
+    assert np.max(np.abs(err)) < 0.01 * np.max(np.abs(raw)) and np.max(np.abs(err)) < 5e-3
+
+
 def test_exact_data_give_the_true_legs(tmp_path) -> None:
     """A consistency check of the geometry (no noise, an exact odometry): point, clock, legs and
     headings as the truth to a fraction of a millimetre."""
@@ -140,8 +157,11 @@ def test_the_point_and_the_latency_are_recovered(noisy) -> None:
 
     al = align(read_recording(path, setup).streams, setup)
     fit, clock = al.body_fit, al.clocks[0]
-    # the odometry turns 2 % too much: its shape over a window of 4 m biases the point by up to ~ 2 % of the window
-    assert abs(fit.x - POINT[0]) < 4 * fit.sd_x + 0.02 * 4.0 and abs(fit.y - POINT[1]) < 4 * fit.sd_y + 0.02
+    # the odometry counts 1 % too far and turns 2 % too much: fitted with the point, not taken for a lever
+    # (the stated 1σ are about 1.5 times too small over 12 seeds: the clock's own error is not in them)
+    assert abs(fit.x - POINT[0]) < 6 * fit.sd_x and abs(fit.y - POINT[1]) < 6 * fit.sd_y
+    scale, gain, _ = fit.shape
+    assert abs(scale - 0.01) < 6 * fit.shape_sd[0] and abs(gain - 0.02) < 6 * fit.shape_sd[1]
     assert abs(clock.offset_ns - rec.offset_at_anchor_ns) < 4 * clock.offset_precision_s * 1e9 + 5e6
     notes = " ".join(al.notes)
     assert "point_in_base auto" in notes

@@ -26,11 +26,34 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["WindowFit", "windowed_rotation"]
+__all__ = ["WindowFit", "reintegrate", "windowed_rotation"]
 
 #: At most this many points of a window enter its fit (evenly spaced; the precision is scaled to the
 #: window's full count): a 1 kHz tracker's window of 10⁴ samples costs what a 10 Hz receiver's does.
 MAX_POINTS = 256
+
+
+def reintegrate(pose: NDArray[np.float64], scale: float = 0.0, gain: float = 0.0, drift: float = 0.0) -> NDArray[np.float64]:
+    """An odometry's track ``[x, y, θ]`` (θ continuous) with a shape error taken out: the odometry that
+    counts ``1 + scale`` times the distance driven and turns ``(1 + gain) Δθ + drift · d`` (drift in rad
+    per metre) is re-integrated step by step from its first pose with each step's distance divided by
+    ``1 + scale`` and its turn by ``(Δθ − drift · d) / (1 + gain)``, the step's direction relative to the
+    heading at its start kept. With all three 0 it returns the track unchanged (to rounding)."""
+    P = np.asarray(pose, float)
+    if not (scale or gain or drift) or len(P) < 2:
+        return P.copy()
+    th = P[:, 2]
+    dq = np.diff(P[:, :2], axis=0)
+    c, s = np.cos(th[:-1]), np.sin(th[:-1])
+    bx, by = c * dq[:, 0] + s * dq[:, 1], -s * dq[:, 0] + c * dq[:, 1]  # each step in the frame at its start
+    d = np.hypot(bx, by) / (1.0 + scale)
+    dth = (np.diff(th) - drift * d) / (1.0 + gain)
+    th2 = th[0] + np.concatenate([[0.0], np.cumsum(dth)])
+    c2, s2 = np.cos(th2[:-1]), np.sin(th2[:-1])
+    k = 1.0 / (1.0 + scale)
+    x = P[0, 0] + np.concatenate([[0.0], np.cumsum(k * (c2 * bx - s2 * by))])
+    y = P[0, 1] + np.concatenate([[0.0], np.cumsum(k * (s2 * bx + c2 * by))])
+    return np.column_stack([x, y, th2])
 
 
 class WindowFit(NamedTuple):

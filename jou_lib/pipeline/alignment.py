@@ -281,7 +281,7 @@ def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
                                       leg_length_m=d0, search=ClockSearch(smooth_s=smooth)))  # fmt: skip
         return out
 
-    point, undetermined, fit = ref.point_in_base, (), None
+    point, undetermined = ref.point_in_base, ()
     if point is None:  # a first clock on the axle's motion: the point's lever skews the speed in turns, which can
         try:           # look like a drift of the clock; then with the rate free
             clocks = clocks_for((0.0, 0.0))
@@ -292,6 +292,8 @@ def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
                 raise err from None
         point, undetermined, fit = _point_auto(parts, clocks, streams, setup, notes)
     clocks = clocks_for(point)
+    if ref.point_in_base is not None:  # the odometry's shape error, for the heading (jou_lib.pipeline.track)
+        _, _, fit = _point_auto(parts, clocks, streams, setup, notes, point)
     for model in clocks:
         if model is not None:
             notes.append(model.summary())
@@ -301,27 +303,34 @@ def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
     return Alignment(parts, clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, notes)
 
 
-def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, notes: list[str]):
-    """``point_in_base: auto`` for one bag: windows of twice the heading half-window of path, each
-    with its own rotation (:func:`jou_lib.pipeline.point_offset.solve_point_in_base`), checked against
+def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, notes: list[str],
+                point: tuple[float, float] | None = None):
+    """The point in base_link (``point_in_base: auto``; or the setup's ``point``) and the odometry's
+    shape error for one bag: windows of twice the heading half-window of path, each with its own
+    rotation (:func:`jou_lib.pipeline.point_offset.solve_point_in_base`), the point checked against
     the legs' limit (:func:`body_max_sd_m`) and noted."""
     from .point_offset import solve_point_in_base
 
     where, d0 = streams.where, leg_length_m(setup)
     o_t, o_pose, _ = streams.odometry["filtered"]
     span = 2.0 * heading_half_window_m(setup)
-    windows = []
+    ts, xys, wins, first = [], [], [], 0
     for (t, pos), model in zip(parts, clocks):
         tm = odometry_times(model, t, setup, where)
         inside = (tm >= o_t[0]) & (tm <= o_t[-1])
         tm, xy = tm[inside], pos[inside, :2]
-        odo = np.column_stack([np.interp(tm, o_t, o_pose[:, k]) for k in range(3)])
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])  # the noise's path too: windows only
         cut = np.floor(s / span).astype(np.int64)
-        for w in np.unique(cut):
-            sel = cut == w
-            windows.append((odo[sel], xy[sel]))
-    b = solve_point_in_base(windows)
+        ts.append(tm)
+        xys.append(xy)
+        wins.append(first + cut)
+        first += int(cut.max()) + 1 if len(cut) else 0
+    b = solve_point_in_base(o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins), point)
+    scale, gain, drift = b.shape
+    shape = f"; the odometry's shape fitted with it: distance ×{1 + scale:.4f}, turning ×{1 + gain:.4f}, drift {drift * 1e3:+.2f} mrad/m"
+    if point is not None:
+        notes.append(f"{where}: point_in_base [{point[0]:g}, {point[1]:g}] (from the setup){shape}")
+        return point, (), b
     max_sd = body_max_sd_m(d0)
     ok = {"x": b.sd_x <= max_sd, "y": b.sd_y <= max_sd}
     undetermined = tuple(c for c in ("x", "y") if not ok[c])
@@ -333,7 +342,7 @@ def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, n
                 f"{d0:g} m leg; it needs turns): 0 used")  # fmt: skip
 
     text = (f"{where}: point_in_base auto: {comp('x', b.x, b.sd_x)}, {comp('y', b.y, b.sd_y)} ({b.windows} turning windows of "
-            f"{span:g} m, residual {b.sigma_m * 1e3:.1f} mm)")  # fmt: skip
+            f"{span:g} m, residual {b.sigma_m * 1e3:.1f} mm){shape}")  # fmt: skip
     if undetermined:
         text += (f"; an error δ in {' and '.join(undetermined)} changes a leg's error by 2 sin(|Δθ|/2)·|δ|: legs turning by more "
                  f"than {BODY_MAX_TURN:g} rad are skipped")  # fmt: skip

@@ -1,18 +1,25 @@
-"""``point_in_base: auto``: where a position reference's point (a GNSS antenna, a prism) sits in
-base_link, from its track against the odometry.
+"""A position reference's point (a GNSS antenna, a prism) in base_link, and the odometry's own shape
+error, from the point's track against the odometry (``point_in_base: auto``).
 
 A point ahead of the axle moves sideways when the robot turns, one beside it moves along: over a
 stretch of path in which the robot turns, the point's track differs from base_link's by the lever
-``R(θ) p``. The model, over windows ``w`` of path (each with its own rotation ``φ_w`` and
-translation ``t_w`` of the odometry's frame into the reference's, which the odometry's drift moves
-slowly): ``r_i = R(φ_w) (q_i + R(θ_i) p) + t_w``, with ``q_i, θ_i`` base_link by the odometry and
-``r_i`` the reference's point at the same instant. Given ``p`` each window's rotation is a rigid fit
-(:func:`jou_lib.core.heading.windowed_rotation`'s); given the rotations ``p`` is linear least
-squares; the two alternate to convergence. The precision of ``p`` is the least-squares one with the
-residual scatter; a component whose 1σ exceeds the limit the legs allow (the caller's) is
-undetermined. Straight runs fix nothing; turns both ways fix both components.
+``R(θ) p``. But the odometry's track that base_link's is read from has a shape error of its own — it
+counts distance ``1 + scale`` times, turns ``1 + gain`` times and drifts ``drift`` rad per metre —
+which over a turning stretch also bends the point's track, and would be taken for a lever (2 % of
+turning over a 4 m stretch moves the point by about 4 cm). So both are fitted together.
 
-Pure numpy on arrays; no I/O.
+The model, over windows ``w`` of path (each with its own rotation ``φ_w`` and translation ``t_w`` of
+the odometry's frame into the reference's, which the odometry's heading error moves slowly):
+``r_i = R(φ_w) (q'_i + R(θ'_i) p) + t_w``, with ``q'_i, θ'_i`` the odometry re-integrated with its
+shape error taken out (:func:`jou_lib.core.heading.reintegrate`) and ``r_i`` the reference's point at
+the same instant. Each window's rotation and translation are the closed-form rigid fit for the rest
+(projected out: variable projection, Golub & Pereyra 1973, *SIAM J. Numer. Anal.* 10(2), 413–432);
+``p`` and the shape error are the least-squares solution of what is left
+(:func:`scipy.optimize.least_squares`), their covariance the reduced problem's ``σ² (JᵀJ)⁺`` with the
+residual scatter σ. Straight runs fix neither ``p`` nor the turning gain; turns both ways fix both
+components; a component whose 1σ exceeds the limit the legs allow (the caller's) is undetermined.
+
+Pure numpy/scipy on arrays; no I/O.
 """
 
 from __future__ import annotations
@@ -22,12 +29,16 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.heading import reintegrate
+
 __all__ = ["PointOffset", "solve_point_in_base"]
+
 
 class PointOffset(NamedTuple):
     """The point's estimate in base_link: ``x``, ``y`` (m), their 1σ ``sd_x``, ``sd_y`` (inf where
-    the motion gives no information), the residual scatter ``sigma_m`` (1σ per axis) and the
-    number of windows ``windows`` that carried information."""
+    the motion gives no information), the odometry's shape error ``shape`` = (scale, gain, drift rad/m)
+    fitted with it and its 1σ ``shape_sd``, the residual scatter ``sigma_m`` (1σ per axis) and the
+    number of windows ``windows`` that turn (carry information on the point)."""
 
     x: float
     y: float
@@ -35,13 +46,12 @@ class PointOffset(NamedTuple):
     sd_y: float
     sigma_m: float
     windows: int
+    shape: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    shape_sd: tuple[float, float, float] = (np.inf, np.inf, np.inf)
 
 
-def _residuals(p: NDArray[np.float64], odo: NDArray[np.float64], ref_c: NDArray[np.float64], win: NDArray[np.int64],
-               n_win: int) -> NDArray[np.float64]:
-    """The residuals ``r' − R(φ_w) a'`` (centred per window) with each window's best rotation for the point ``p``."""
-    c, s = np.cos(odo[:, 2]), np.sin(odo[:, 2])
-    a = np.column_stack([odo[:, 0] + c * p[0] - s * p[1], odo[:, 1] + s * p[0] + c * p[1]])
+def _rigid_residuals(a: NDArray[np.float64], ref_c: NDArray[np.float64], win: NDArray[np.int64], n_win: int) -> NDArray[np.float64]:
+    """``r' − R(φ_w) a'`` (both centred per window) at each window's best rotation."""
     count = np.bincount(win, minlength=n_win)
     a = a - np.column_stack([np.bincount(win, a[:, k], n_win) / count for k in range(2)])[win]
     dot = np.bincount(win, a[:, 0] * ref_c[:, 0] + a[:, 1] * ref_c[:, 1], n_win)
@@ -52,29 +62,59 @@ def _residuals(p: NDArray[np.float64], odo: NDArray[np.float64], ref_c: NDArray[
 
 
 def solve_point_in_base(
-    windows: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    odo_t_ns: NDArray[np.int64],
+    odo_pose: NDArray[np.float64],
+    ref_t_ns: NDArray[np.int64],
+    ref_xy: NDArray[np.float64],
+    window: NDArray[np.int64],
+    point: tuple[float, float] | None = None,
 ) -> PointOffset:
-    """The point ``p`` (module docstring) from windows ``(odo_pose (k, 3) [x, y, θ], ref_xy (k, 2))``.
+    """The point and the odometry's shape error (module docstring).
 
-    Each window is one stretch of path, its odometry poses and reference points at the same instants
-    (a window of fewer than 3 samples is ignored). The rotations are projected out (each is the closed-form
-    best for a given point: variable projection, Golub & Pereyra 1973), and the point is the
-    least-squares solution of what is left (:func:`scipy.optimize.least_squares`); its covariance is
-    the reduced problem's ``σ² (JᵀJ)⁻¹``."""
+    Parameters
+    ----------
+    odo_t_ns, odo_pose : arrays (n,), (n, 3)
+        The odometry (base_link's [x, y, θ], θ continuous), its stamps.
+    ref_t_ns, ref_xy : arrays (m,), (m, 2)
+        The reference's point, its stamps on the odometry's clock (within the odometry's span).
+    window : int array (m,)
+        Each reference sample's window (0, 1, …); a window of fewer than 3 samples is ignored.
+    point : (x, y), optional
+        The point when known (the setup's): only the shape error is fitted.
+    """
     from scipy.optimize import least_squares
 
-    wins = [(np.asarray(o, float), np.asarray(r, float)) for o, r in windows if len(o) >= 3]
-    informative = sum(1 for odo, _ in wins if np.ptp(odo[:, 2]) > 0.05)
-    if not wins:
+    counts = np.bincount(window)
+    keep = counts[window] >= 3
+    _, win = np.unique(window[keep], return_inverse=True)
+    t, xy = np.asarray(ref_t_ns)[keep], np.asarray(ref_xy, float)[keep]
+    n_win = int(win.max()) + 1 if len(win) else 0
+    if n_win == 0:
         return PointOffset(0.0, 0.0, np.inf, np.inf, np.nan, 0)
-    odo = np.concatenate([o for o, _ in wins])
-    ref_c = np.concatenate([r - r.mean(0) for _, r in wins])
-    win = np.concatenate([np.full(len(o), k) for k, (o, _) in enumerate(wins)])
-    fit = least_squares(_residuals, np.zeros(2), args=(odo, ref_c, win, len(wins)), method="lm", x_scale=0.1)
-    dof = 2 * len(odo) - 3 * len(wins) - 2
+    ref_c = xy - np.column_stack([np.bincount(win, xy[:, k], n_win) / np.bincount(win) for k in range(2)])[win]
+    ts = (np.asarray(odo_t_ns) - odo_t_ns[0]) * 1e-9
+    tr = (t - odo_t_ns[0]) * 1e-9
+    fixed = point is not None
+
+    def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        p = np.asarray(point, float) if fixed else x[:2]
+        shape = x[-3:]
+        q = reintegrate(odo_pose, *shape)
+        qi = np.column_stack([np.interp(tr, ts, q[:, k]) for k in range(3)])
+        c, s = np.cos(qi[:, 2]), np.sin(qi[:, 2])
+        a = np.column_stack([qi[:, 0] + c * p[0] - s * p[1], qi[:, 1] + s * p[0] + c * p[1]])
+        return _rigid_residuals(a, ref_c, win, n_win)
+
+    x0 = np.zeros(3 if fixed else 5)
+    fit = least_squares(residuals, x0, method="lm", x_scale=np.array(([] if fixed else [0.1, 0.1]) + [0.01, 0.01, 0.001]))
+    dof = 2 * len(t) - 3 * n_win - len(x0)
     sigma = float(np.sqrt(np.sum(fit.fun**2) / max(dof, 1)))
-    H = fit.jac.T @ fit.jac
-    if not np.all(np.isfinite(H)) or np.linalg.cond(H) > 1e12:
-        return PointOffset(0.0, 0.0, np.inf, np.inf, sigma, informative)
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H)), 0.0, None)) * sigma
-    return PointOffset(float(fit.x[0]), float(fit.x[1]), float(sd[0]), float(sd[1]), sigma, informative)
+    cov = np.linalg.pinv(fit.jac.T @ fit.jac) * sigma**2
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sd = np.where(np.linalg.norm(fit.jac, axis=0) > 1e-9, sd, np.inf)  # a parameter the data do not touch
+    theta = np.interp(tr, ts, odo_pose[:, 2])
+    turning = int(sum(np.ptp(theta[win == w]) > 0.05 for w in range(n_win)))
+    shape, shape_sd = tuple(float(v) for v in fit.x[-3:]), tuple(float(v) for v in sd[-3:])
+    if fixed:
+        return PointOffset(float(point[0]), float(point[1]), 0.0, 0.0, sigma, turning, shape, shape_sd)
+    return PointOffset(float(fit.x[0]), float(fit.x[1]), float(sd[0]), float(sd[1]), sigma, turning, shape, shape_sd)

@@ -159,9 +159,10 @@ def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Re
     the heading window (:func:`jou_lib.core.heading.windowed_rotation`), the point's lever then taken
     off. Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step) of the
     reference's positions."""
-    from ..core.heading import windowed_rotation
+    from ..core.heading import reintegrate, windowed_rotation
 
     o_t, o_pose, _ = recording.streams.odometry["filtered"]
+    o_pose = reintegrate(o_pose, *alignment.body_fit.shape)  # its shape error out: the windows' shape is then the truth's
     inside = (t >= o_t[0]) & (t <= o_t[-1])
     odo = np.column_stack([np.interp(t, o_t, o_pose[:, k]) for k in range(3)])
     point = alignment.body_in_base[:2]
