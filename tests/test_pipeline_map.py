@@ -40,6 +40,18 @@ PROPERTY_KEY = {"d0": "legs.length", "triplet": "reference.reflectors", "file_fo
                 "point_in_base": "reference.point_in_base"}
 
 
+def _stage_of(module: str) -> str:
+    """The stage of a module of jou_lib.pipeline: itself, or the stage package it is part of."""
+    parts = module.split(".")
+    return MODULES.get(".".join(parts[:3]), module)
+
+
+def _stage_files(stage: str) -> list[Path]:
+    """A stage's source: its module, or every module of its package."""
+    path = ROOT / "jou_lib" / "pipeline" / stage
+    return sorted(path.glob("*.py")) if path.is_dir() else [path.with_suffix(".py")]
+
+
 def _documented() -> dict[str, str]:
     """key -> stage, from the table of docs/PIPELINE.md."""
     rows = re.findall(r"^\| `([\w.]+)` \| (\w+) \|", MAP.read_text(), flags=re.M)
@@ -85,7 +97,7 @@ def _logged(obj, prefix: str, log: dict[str, set[str]]):
             is_part = dataclasses.is_dataclass(value) and not isinstance(value, type)
             if module.startswith("jou_lib.pipeline.") and not is_part:
                 key = PROPERTY_KEY.get(name) or f"{prefix}{FIELD_KEY.get(name, name)}"
-                log.setdefault(key, set()).add(MODULES.get(module, module))
+                log.setdefault(key, set()).add(_stage_of(module))
         return value
 
     cls = type(type(obj).__name__, (type(obj),), {"__getattribute__": __getattribute__, "__module__": type(obj).__module__})
@@ -146,8 +158,7 @@ def _kind_checks() -> set[str]:
     ``kind``): the one read a logged attribute cannot see."""
     out = set()
     for stage in STAGES:
-        tree = ast.parse((ROOT / "jou_lib" / "pipeline" / f"{stage}.py").read_text())
-        for node in ast.walk(tree):
+        for node in (n for f in _stage_files(stage) for n in ast.walk(ast.parse(f.read_text()))):
             if (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "isinstance" and len(node.args) == 2
                     and any(getattr(n, "id", "") in ("PoseReference", "TripletReference", "PositionReference")
                             for n in ast.walk(node.args[1]))):
