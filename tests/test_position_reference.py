@@ -266,3 +266,30 @@ def test_mower_rtk_round_trip_through_latitude_longitude(tmp_path) -> None:
     np.testing.assert_allclose([a["distance"] for a in pose], [b["distance"] for b in position], rtol=0, atol=1e-9)
     np.testing.assert_allclose([math.hypot(a["ref_x"], a["ref_y"]) for a in pose],
                                [math.hypot(b["ref_x"], b["ref_y"]) for b in position], rtol=0, atol=1e-3)  # fmt: skip
+
+
+def test_a_session_shares_its_point_and_names_a_bag_whose_antenna_moved(tmp_path) -> None:
+    """Four bags of one session: one point in base_link from all their tracks together, within its
+    precision of the truth and more precise than a bag's own; a fifth bag whose antenna sits 15 cm
+    further forward is named with the size of the disagreement."""
+    from jou_lib.pipeline.alignment import align, align_session
+    from jou_lib.pipeline.recording import read_recording
+
+    # the clock given (its estimate is tested above): the speed-only clock's parts understate their
+    # precision about 1.5 times, and a bag of this session would be refused for a drift it does not have
+    setup = setup_from_dict(_setup(clock_offset=-LATENCY_NS * 1e-9), "gnss.yaml")
+    streams = {}
+    for s in (11, 12, 13, 14):
+        streams[f"run{s}.bag"] = read_recording(_write(tmp_path, _recording(seed=s), f"run{s}.bag"), setup).streams
+    moved = sr.record(_drive(15), scale=0.01, gain=0.02, mocap_hz=10, jitter_m=0.015, body=(0.45, 0.0, 0.0),
+                      ref_epoch_ns=sr.T0 + LATENCY_NS, seed=15)  # fmt: skip
+    found, notes = align_session(dict(streams), setup, "field")
+    fit = found["run11.bag"].body_fit
+    own = align(streams["run11.bag"], setup).body_fit
+    assert abs(fit.x - POINT[0]) < 6 * fit.sd_x and fit.sd_x < own.sd_x
+    assert all(a.body_in_base == found["run11.bag"].body_in_base for a in found.values())
+    assert not any("differs from the other bags'" in n for n in notes), notes
+    streams["moved.bag"] = read_recording(_write(tmp_path, moved, "moved.bag"), setup).streams
+    _, notes = align_session(streams, setup, "field")
+    named = [n for n in notes if "differs from the other bags'" in n]
+    assert len(named) == 1 and "moved.bag: its own point x differs" in named[0], notes

@@ -62,58 +62,65 @@ def _rigid_residuals(a: NDArray[np.float64], ref_c: NDArray[np.float64], win: ND
 
 
 def solve_point_in_base(
-    odo_t_ns: NDArray[np.int64],
-    odo_pose: NDArray[np.float64],
-    ref_t_ns: NDArray[np.int64],
-    ref_xy: NDArray[np.float64],
-    window: NDArray[np.int64],
+    runs: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]],
     point: tuple[float, float] | None = None,
 ) -> PointOffset:
-    """The point and the odometry's shape error (module docstring).
+    """The point and the odometry's shape error (module docstring), shared by every run given.
 
     Parameters
     ----------
-    odo_t_ns, odo_pose : arrays (n,), (n, 3)
-        The odometry (base_link's [x, y, θ], θ continuous), its stamps.
-    ref_t_ns, ref_xy : arrays (m,), (m, 2)
-        The reference's point, its stamps on the odometry's clock (within the odometry's span).
-    window : int array (m,)
-        Each reference sample's window (0, 1, …); a window of fewer than 3 samples is ignored.
+    runs : list of (odo_t_ns, odo_pose, ref_t_ns, ref_xy, window)
+        Per run (a bag): the odometry (base_link's [x, y, θ], θ continuous) and its stamps; the
+        reference's point and its stamps on the odometry's clock (within the odometry's span); each
+        reference sample's window (0, 1, …), a window of fewer than 3 samples ignored.
     point : (x, y), optional
         The point when known (the setup's): only the shape error is fitted.
     """
     from scipy.optimize import least_squares
 
-    counts = np.bincount(window)
-    keep = counts[window] >= 3
-    _, win = np.unique(window[keep], return_inverse=True)
-    t, xy = np.asarray(ref_t_ns)[keep], np.asarray(ref_xy, float)[keep]
-    n_win = int(win.max()) + 1 if len(win) else 0
-    if n_win == 0:
+    data, first = [], 0
+    for odo_t, odo_pose, ref_t, ref_xy, window in runs:
+        window = np.asarray(window, np.int64)
+        if not len(window):
+            continue
+        keep = np.bincount(window)[window] >= 3
+        if not keep.any():
+            continue
+        _, win = np.unique(window[keep], return_inverse=True)
+        xy = np.asarray(ref_xy, float)[keep]
+        n_win = int(win.max()) + 1
+        ref_c = xy - np.column_stack([np.bincount(win, xy[:, k], n_win) / np.bincount(win) for k in range(2)])[win]
+        ts = (np.asarray(odo_t) - odo_t[0]) * 1e-9
+        tr = (np.asarray(ref_t)[keep] - odo_t[0]) * 1e-9
+        data.append((ts, np.asarray(odo_pose, float), tr, ref_c, win, n_win))
+        first += n_win
+    if not data:
         return PointOffset(0.0, 0.0, np.inf, np.inf, np.nan, 0)
-    ref_c = xy - np.column_stack([np.bincount(win, xy[:, k], n_win) / np.bincount(win) for k in range(2)])[win]
-    ts = (np.asarray(odo_t_ns) - odo_t_ns[0]) * 1e-9
-    tr = (t - odo_t_ns[0]) * 1e-9
     fixed = point is not None
 
     def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(point, float) if fixed else x[:2]
-        shape = x[-3:]
-        q = reintegrate(odo_pose, *shape)
-        qi = np.column_stack([np.interp(tr, ts, q[:, k]) for k in range(3)])
-        c, s = np.cos(qi[:, 2]), np.sin(qi[:, 2])
-        a = np.column_stack([qi[:, 0] + c * p[0] - s * p[1], qi[:, 1] + s * p[0] + c * p[1]])
-        return _rigid_residuals(a, ref_c, win, n_win)
+        out = []
+        for ts, pose, tr, ref_c, win, n_win in data:
+            q = reintegrate(pose, *x[-3:])
+            qi = np.column_stack([np.interp(tr, ts, q[:, k]) for k in range(3)])
+            c, s = np.cos(qi[:, 2]), np.sin(qi[:, 2])
+            a = np.column_stack([qi[:, 0] + c * p[0] - s * p[1], qi[:, 1] + s * p[0] + c * p[1]])
+            out.append(_rigid_residuals(a, ref_c, win, n_win))
+        return np.concatenate(out)
 
     x0 = np.zeros(3 if fixed else 5)
     fit = least_squares(residuals, x0, method="lm", x_scale=np.array(([] if fixed else [0.1, 0.1]) + [0.01, 0.01, 0.001]))
-    dof = 2 * len(t) - 3 * n_win - len(x0)
+    m = sum(len(d[2]) for d in data)
+    dof = 2 * m - 3 * first - len(x0)
     sigma = float(np.sqrt(np.sum(fit.fun**2) / max(dof, 1)))
     cov = np.linalg.pinv(fit.jac.T @ fit.jac) * sigma**2
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     sd = np.where(np.linalg.norm(fit.jac, axis=0) > 1e-9, sd, np.inf)  # a parameter the data do not touch
-    theta = np.interp(tr, ts, odo_pose[:, 2])
-    turning = int(sum(np.ptp(theta[win == w]) > 0.05 for w in range(n_win)))
+    turning = 0
+    for ts, pose, tr, _, win, n_win in data:
+        theta = np.interp(tr, ts, pose[:, 2])
+        turning += int(sum(np.ptp(theta[win == w]) > 0.05 for w in range(n_win)))
     shape, shape_sd = tuple(float(v) for v in fit.x[-3:]), tuple(float(v) for v in sd[-3:])
     if fixed:
         return PointOffset(float(point[0]), float(point[1]), 0.0, 0.0, sigma, turning, shape, shape_sd)

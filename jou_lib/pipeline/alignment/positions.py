@@ -32,68 +32,47 @@ def heading_half_window_m(setup: Setup) -> float:
     return float(w) if w is not None else 0.5 * leg_length_m(setup)
 
 
-def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
-    """A position reference's clock (on the speed alone: the point's speed by the reference against
-    the same point's by the odometry) and its point in base_link (given, or ``point_in_base: auto``,
-    :mod:`jou_lib.pipeline.point_offset`, after which the clock is fitted again on the point's motion)."""
+def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[float, float], rate) -> list:
+    """Each part's clock on the speed alone: the point's speed by the reference against the same point's
+    by the odometry, smoothed as the positions' noise needs; None per part with the setup's offset."""
     from ..clock import ClockSearch, estimate_clock, noise_sd, smoothing_for_noise
     from ..recording import median_period_ns
 
     ref, where = setup.reference, streams.where
-    d0 = leg_length_m(setup)
-    notes: list[str] = []
-    parts = _aligned_parts(streams, setup, notes)
+    if ref.clock_offset is not None:
+        return [None] * len(parts)
     o_t, o_pose, _ = streams.odometry["filtered"]
-
-    def clocks_for(point: tuple[float, float], rate: float | None = ref.clock_rate) -> list:
-        if ref.clock_offset is not None:
-            return [None] * len(parts)
-        label = (lambda k: where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})")
-        odo_point = point_track(o_pose, point)
-        out = []
-        for k, (t, pos) in enumerate(parts):  # the speed's smoothing from the positions' noise
-            smooth = smoothing_for_noise(math.hypot(noise_sd(pos[:, 0]), noise_sd(pos[:, 1])) / math.sqrt(2.0),
-                                         median_period_ns(t) * 1e-9)  # fmt: skip
-            out.append(estimate_clock(t, pos, o_t, odo_point, rate=rate, search_s=ref.clock_search, where=label(k),
-                                      leg_length_m=d0, search=ClockSearch(smooth_s=smooth)))  # fmt: skip
-        return out
-
-    point, undetermined = ref.point_in_base, ()
-    if point is None:  # a first clock on the axle's motion: the point's lever skews the speed in turns, which can
-        try:           # look like a drift of the clock; then with the rate free
-            clocks = clocks_for((0.0, 0.0))
-        except JouError as err:
-            try:
-                clocks = clocks_for((0.0, 0.0), None)
-            except JouError:
-                raise err from None
-        point, undetermined, fit = _point_auto(parts, clocks, streams, setup, notes)
-    clocks = clocks_for(point)
-    if ref.point_in_base is not None:  # the odometry's shape error, for the heading (jou_lib.pipeline.track)
-        _, _, fit = _point_auto(parts, clocks, streams, setup, notes, point)
-    for model in clocks:
-        if model is not None:
-            notes.append(model.summary())
-    if ref.clock_offset is not None and (ref.clock_offset or ref.clock_rate != 1.0):
-        rate = f", rate {ref.clock_rate:g}" if ref.clock_rate != 1.0 else ""
-        notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s{rate} (from the setup)")
-    return Alignment(parts, clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, notes)
+    odo_point = point_track(o_pose, point)
+    out = []
+    for k, (t, pos) in enumerate(parts):
+        smooth = smoothing_for_noise(math.hypot(noise_sd(pos[:, 0]), noise_sd(pos[:, 1])) / math.sqrt(2.0), median_period_ns(t) * 1e-9)
+        out.append(estimate_clock(t, pos, o_t, odo_point, rate=rate, search_s=ref.clock_search,
+                                  where=where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})",
+                                  leg_length_m=leg_length_m(setup), search=ClockSearch(smooth_s=smooth)))  # fmt: skip
+    return out
 
 
-def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, notes: list[str],
-                point: tuple[float, float] | None = None):
-    """The point in base_link (``point_in_base: auto``; or the setup's ``point``) and the odometry's
-    shape error for one bag: windows of twice the heading half-window of path, each with its own
-    rotation (:func:`jou_lib.pipeline.point_offset.solve_point_in_base`), the point checked against
-    the legs' limit (:func:`body_max_sd_m`) and noted."""
-    from ..point_offset import solve_point_in_base
+def _first_clocks(streams: PoseStreams, parts: list, setup: Setup) -> list:
+    """A first clock on the axle's motion, for the point's estimate: the point's lever skews the speed
+    in turns, which can look like a drift of the clock; then with the rate free."""
+    try:
+        return _clocks_for(streams, parts, setup, (0.0, 0.0), setup.reference.clock_rate)
+    except JouError as err:
+        try:
+            return _clocks_for(streams, parts, setup, (0.0, 0.0), None)
+        except JouError:
+            raise err from None
 
-    where, d0 = streams.where, leg_length_m(setup)
+
+def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup) -> tuple:
+    """One bag's data for :func:`jou_lib.pipeline.point_offset.solve_point_in_base`: its odometry, its
+    reference on the odometry's clock within the odometry's span, cut into windows of twice the heading
+    half-window of path."""
     o_t, o_pose, _ = streams.odometry["filtered"]
     span = 2.0 * heading_half_window_m(setup)
     ts, xys, wins, first = [], [], [], 0
     for (t, pos), model in zip(parts, clocks):
-        tm = odometry_times(model, t, setup, where)
+        tm = odometry_times(model, t, setup, streams.where)
         inside = (tm >= o_t[0]) & (tm <= o_t[-1])
         tm, xy = tm[inside], pos[inside, :2]
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])  # the noise's path too: windows only
@@ -102,20 +81,27 @@ def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, n
         xys.append(xy)
         wins.append(first + cut)
         first += int(cut.max()) + 1 if len(cut) else 0
-    b = solve_point_in_base(o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins), point)
+    return o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins)
+
+
+def _judged(b, setup: Setup, where: str, notes: list[str], what: str = "this bag", given: tuple[float, float] | None = None
+            ) -> tuple[tuple[float, float], tuple[str, ...]]:  # fmt: skip
+    """The point to use from an estimate ``b`` (:class:`~jou_lib.pipeline.point_offset.PointOffset`): a
+    component whose 1σ exceeds the legs' limit (:func:`body_max_sd_m`) undetermined (0 used); noted
+    with the odometry's shape error fitted with it."""
+    d0, span = leg_length_m(setup), 2.0 * heading_half_window_m(setup)
     scale, gain, drift = b.shape
     shape = f"; the odometry's shape fitted with it: distance ×{1 + scale:.4f}, turning ×{1 + gain:.4f}, drift {drift * 1e3:+.2f} mrad/m"
-    if point is not None:
-        notes.append(f"{where}: point_in_base [{point[0]:g}, {point[1]:g}] (from the setup){shape}")
-        return point, (), b
-    max_sd = body_max_sd_m(d0)
-    ok = {"x": b.sd_x <= max_sd, "y": b.sd_y <= max_sd}
+    if given is not None:
+        notes.append(f"{where}: point_in_base [{given[0]:g}, {given[1]:g}] (from the setup){shape}")
+        return given, ()
+    ok = {"x": b.sd_x <= body_max_sd_m(d0), "y": b.sd_y <= body_max_sd_m(d0)}
     undetermined = tuple(c for c in ("x", "y") if not ok[c])
 
     def comp(name: str, v: float, sd: float) -> str:
         if ok[name]:
             return f"{name} {v * 1e3:+.1f} ± {sd * 1e3:.1f} mm"
-        return (f"{name} undetermined by this bag's motion (±{sd * 1e3:.0f} mm, limit {100 * BODY_MAX_SD_FRACTION:g} % of a "
+        return (f"{name} undetermined by {what}'s motion (±{sd * 1e3:.0f} mm, limit {100 * BODY_MAX_SD_FRACTION:g} % of a "
                 f"{d0:g} m leg; it needs turns): 0 used")  # fmt: skip
 
     text = (f"{where}: point_in_base auto: {comp('x', b.x, b.sd_x)}, {comp('y', b.y, b.sd_y)} ({b.windows} turning windows of "
@@ -124,4 +110,97 @@ def _point_auto(parts: list, clocks: list, streams: PoseStreams, setup: Setup, n
         text += (f"; an error δ in {' and '.join(undetermined)} changes a leg's error by 2 sin(|Δθ|/2)·|δ|: legs turning by more "
                  f"than {BODY_MAX_TURN:g} rad are skipped")  # fmt: skip
     notes.append(text)
-    return (b.x if ok["x"] else 0.0, b.y if ok["y"] else 0.0), undetermined, b
+    return (b.x if ok["x"] else 0.0, b.y if ok["y"] else 0.0), undetermined
+
+
+def _setup_notes(clocks: list, setup: Setup, where: str, notes: list[str]) -> None:
+    ref = setup.reference
+    notes.extend(m.summary() for m in clocks if m is not None)
+    if ref.clock_offset is not None and (ref.clock_offset or ref.clock_rate != 1.0):
+        rate = f", rate {ref.clock_rate:g}" if ref.clock_rate != 1.0 else ""
+        notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s{rate} (from the setup)")
+
+
+def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
+    """One bag's position reference: its clock on the speed alone (:func:`_clocks_for`) and its point in
+    base_link (given, or ``point_in_base: auto``) with the odometry's shape error
+    (:mod:`jou_lib.pipeline.point_offset`), after which the clock is fitted again on the point's motion."""
+    from ..point_offset import solve_point_in_base
+
+    ref, where = setup.reference, streams.where
+    notes: list[str] = []
+    parts = _aligned_parts(streams, setup, notes)
+    given = ref.point_in_base
+    clocks = _clocks_for(streams, parts, setup, given, ref.clock_rate) if given is not None else _first_clocks(streams, parts, setup)
+    fit = solve_point_in_base([_run(streams, parts, clocks, setup)], given)
+    point, undetermined = _judged(fit, setup, where, notes, given=given)
+    if given is None:
+        clocks = _clocks_for(streams, parts, setup, point, ref.clock_rate)
+    _setup_notes(clocks, setup, where, notes)
+    return Alignment(parts, clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, notes)
+
+
+def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
+                           refused: dict[str, JouError] | None = None) -> tuple[dict[str, Alignment], list[str]]:  # fmt: skip
+    """A session's position references: one point in base_link and one odometry shape error from every
+    bag's track together (the antenna does not move on the robot within a session; the shape error is
+    the robot's), each bag's own point tested against the other bags' (:func:`._against_the_others`),
+    each bag's clock its own. A bag in ``session.alone`` (or a session of one bag) is aligned alone. A
+    bag whose clock cannot be fitted is put in ``refused`` when given (named in the notes), else raised."""
+    from ..point_offset import solve_point_in_base
+    from .sessions import _against_the_others
+
+    out: dict[str, Alignment] = {}
+    notes: list[str] = []
+
+    def attempt(b: str, fn):
+        try:
+            return fn()
+        except JouError as err:
+            if refused is None:
+                raise
+            refused[b] = err
+            notes.append(f"session {name}: {b} refused: {err}")
+            return None
+
+    alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
+    for b in alone:
+        a = attempt(b, lambda: align_positions(streams[b], setup))
+        if a is not None:
+            out[b] = a
+    notes += [f"session {name}: {b}: estimated alone (session.alone)" for b in alone if len(streams) > 1]
+    given, parts, part_notes, runs = setup.reference.point_in_base, {}, {}, {}
+    for b in (b for b in streams if b not in alone):
+        part_notes[b] = []
+        parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
+        first = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, given, setup.reference.clock_rate)
+                        if given is not None else _first_clocks(streams[b], parts[b], setup))  # fmt: skip
+        if first is not None:
+            runs[b] = _run(streams[b], parts[b], first, setup)
+    if not runs:
+        return out, notes
+    where = f"session {name} ({len(runs)} bags)"
+    fit = solve_point_in_base(list(runs.values()), given)
+    point, undetermined = _judged(fit, setup, where, notes, "the session", given)
+    if given is None and len(runs) > 1:
+        own = {b: solve_point_in_base([r]) for b, r in runs.items()}
+        max_sd = body_max_sd_m(leg_length_m(setup))
+        for c in ("x", "y"):
+            if c in undetermined:
+                continue
+            fixed = [b for b, o in own.items() if getattr(o, f"sd_{c}") <= max_sd]
+            lent = [b for b in own if b not in fixed]
+            if lent:
+                notes.append(f"{where}: {', '.join(lent)}: its own motion does not fix the point's {c}: it takes the session's")
+            for b, d, z in _against_the_others(fixed, np.array([getattr(own[b], c) for b in fixed]),
+                                               np.array([getattr(own[b], f"sd_{c}") for b in fixed])):  # fmt: skip
+                notes.append(f"{where}: {b}: its own point {c} differs from the other bags' by {d * 1e3:+.1f} mm ({z:+.1f} σ; the "
+                             "antenna moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    for b in runs:
+        clocks = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, point, setup.reference.clock_rate))
+        if clocks is None:
+            continue
+        own_notes = list(part_notes[b])
+        _setup_notes(clocks, setup, streams[b].where, own_notes)
+        out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own_notes)
+    return {b: out[b] for b in streams if b in out}, notes

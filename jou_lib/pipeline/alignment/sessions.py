@@ -57,8 +57,10 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
         The session as a whole cannot fix a shared parameter (no bag fixes the rate or the offset; the
         pooled body's yaw too imprecise).
     """
-    if isinstance(setup.reference, PositionReference):  # a position reference's point and rate: per bag in this version
-        return _bag_by_bag(streams, setup, name, refused)
+    if isinstance(setup.reference, PositionReference):  # its point and the odometry's shape: jou_lib.pipeline.alignment.positions
+        from .positions import align_position_session
+
+        return align_position_session(streams, setup, name, refused)
     alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
     out = {b: align(streams[b], setup) for b in alone}
     pooled = [b for b in streams if b not in out]
@@ -97,24 +99,6 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
             own = list(part_notes[b]) + [m.summary() for m in clocks if m is not None]
             out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
     return {b: out[b] for b in streams if b in out}, notes
-
-
-def _bag_by_bag(streams: dict[str, PoseStreams], setup: Setup, name: str, refused: dict[str, JouError] | None
-                ) -> tuple[dict[str, Alignment], list[str]]:  # fmt: skip
-    """Each bag aligned alone (a position reference: its point and clock rate are not pooled in this
-    version), a refused bag put in ``refused`` when given (else raised)."""
-    out: dict[str, Alignment] = {}
-    notes = [f"session {name}: a position reference is aligned bag by bag (its point and clock rate are not pooled)"] \
-        if len(streams) > 1 else []  # fmt: skip
-    for b, st in streams.items():
-        try:
-            out[b] = align(st, setup)
-        except JouError as err:
-            if refused is None:
-                raise
-            refused[b] = err
-            notes.append(f"session {name}: {b} refused: {err}")
-    return out, notes
 
 
 def _with_session_rate(model, sd_rate: float | None):
