@@ -73,6 +73,16 @@ Keys (SPEC §5; the jou additions are marked):
     right]`` (m), ``ticks_per_rev`` and ``imported_by`` (``jou import ticks`` or ``jou import
     turtlebot``: the odometry was integrated from wheel ticks by jou, so it can be imported again with
     corrected wheels). ``jou import ticks|turtlebot --setup-out`` writes it.
+``kinematics`` (jou addition)
+    the robot's kinematics, which ``jou calibrate`` fits (:func:`_kinematics`): ``type``
+    ``differential`` (the default when the key is absent), ``skid-steer`` (calibrated as a
+    differential drive's effective kinematics) or ``car-like`` (a bicycle model,
+    :mod:`jou_lib.models.bicycle`), and for a car ``wheelbase`` (m, required), ``steering_factor``
+    (steering-wheel angle per road-wheel angle, > 0; absent: the steering reading is the road-wheel
+    angle), ``steering_offset`` (rad of road-wheel angle, default 0: ``δ = steering/factor − offset``),
+    ``speed_scale`` (> 0, default 1: the speed reading's multiplier) and ``wheel_radius`` (m, the
+    traction wheel's, optional: for the ROS 2 steering controller's radius). ``jou import steering``
+    integrates speed and steering with them.
 
 What goes together (:func:`_check_combination`): triplets are measured only at the stops, so their
 legs are ``split: events`` and their groups ``by: command`` (a distance split needs the path between
@@ -229,6 +239,7 @@ class Setup:
     source: str = ""  # the file it was read from (its name, for messages)
     wheels: Mapping[str, Any] | None = None  # the wheel odometry's nominal kinematics (module docstring)
     session: SessionRule = SessionRule()  # how bags group into sessions (module docstring)
+    kinematics: Mapping[str, Any] | None = None  # the robot's kinematics; None: a differential drive (module docstring)
 
     @property
     def d0(self) -> float:
@@ -524,6 +535,38 @@ def _wheels(doc: Any, where: str) -> dict[str, Any]:
     return out
 
 
+#: The kinds of robot ``kinematics.type`` names.
+KINEMATICS = ("differential", "skid-steer", "car-like")
+
+
+def _kinematics(doc: Any, where: str) -> dict[str, Any]:
+    """The ``kinematics`` key (module docstring): its type, and a car's nominal bicycle parameters."""
+    doc = _mapping(doc, where, "kinematics")
+    w = f"{where}kinematics."
+    car = ("wheelbase", "steering_factor", "steering_offset", "speed_scale", "wheel_radius")
+    _check_keys(doc, ("type",) + car, w)
+    kind = _string(doc.get("type", ""), f"{w}type") if "type" in doc else None
+    if kind not in KINEMATICS:
+        raise JouError(f"{w}type", f"one of {', '.join(KINEMATICS)}, got {kind!r}" if kind else f"missing (one of {', '.join(KINEMATICS)})")
+    if kind != "car-like":
+        extra = [k for k in car if k in doc]
+        if extra:
+            raise JouError(f"{w}{extra[0]}", f"a parameter of a car-like robot's bicycle model; type is {kind}")
+        return {"type": kind}
+    if "wheelbase" not in doc:
+        raise JouError(f"{w}wheelbase", "missing (a car-like robot's wheelbase in m: the front to the rear axle)")
+    out: dict[str, Any] = {"type": kind, "wheelbase": _number(doc["wheelbase"], f"{w}wheelbase", positive=True),
+                           "steering_factor": None, "steering_offset": 0.0, "speed_scale": 1.0, "wheel_radius": None}  # fmt: skip
+    for key in ("steering_factor", "speed_scale", "wheel_radius"):
+        if key in doc:
+            out[key] = _number(doc[key], f"{w}{key}", positive=True)
+    if "steering_offset" in doc:
+        out["steering_offset"] = _number(doc["steering_offset"], f"{w}steering_offset")
+        if abs(out["steering_offset"]) >= math.pi / 4:
+            raise JouError(f"{w}steering_offset", f"must be a road-wheel angle in rad within ±π/4, got {doc['steering_offset']!r}")
+    return out
+
+
 def _check_combination(reference, has_legs: bool, legs: LegRule, groups: GroupRule, where: str) -> None:
     """The reference kinds, leg splits and groupings that go together (the module docstring):
     triplets are measured at the stops only, so their legs run from one measurement to the next and
@@ -550,7 +593,7 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     """A :class:`Setup` from the mapping of a setup file; errors name ``source`` and the key."""
     where = f"{source}: "
     doc = _mapping(doc, source, "")
-    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive", "wheels", "session"), where)
+    _check_keys(doc, ("name", "topics", "reference", "legs", "groups", "vive", "wheels", "kinematics", "session"), where)
     for key in ("topics", "reference"):
         if key not in doc:
             raise JouError(f"{where}{key}", "missing")
@@ -562,6 +605,7 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
     tracker = _tracker(doc["vive"], where) if "vive" in doc else None
     wheels = _wheels(doc["wheels"], where) if "wheels" in doc else None
     session = _session(doc["session"], where) if "session" in doc else SessionRule()
+    kinematics = _kinematics(doc["kinematics"], where) if "kinematics" in doc else None
     if groups.by == "command" and topics.cmd_vel is None:
         raise JouError(f"{where}groups.by", "command grouping needs topics.cmd_vel (or use by: measured)")
     _check_combination(reference, "legs" in doc, legs, groups, where)
@@ -571,7 +615,7 @@ def setup_from_dict(doc: Any, source: str = "setup") -> Setup:
                                                    "clock_offset: auto (one latency estimated for the session) and "
                                                    "clock_rate 1 (one clock has no rate of its own)")  # fmt: skip
     return Setup(name=name, topics=topics, reference=reference, legs=legs, groups=groups,
-                 tracker_in_base=tracker, source=source, wheels=wheels, session=session)  # fmt: skip
+                 tracker_in_base=tracker, source=source, wheels=wheels, session=session, kinematics=kinematics)  # fmt: skip
 
 
 def load_setup(path: str | os.PathLike | None = None) -> Setup:

@@ -17,6 +17,9 @@ writes into ``out_dir``, all files together (a failure leaves the folder as it w
 ``legs.csv``                           every leg: its errors with the nominal and the corrected odometry
 =====================================  ==============================================================
 
+A setup whose ``kinematics`` is ``car-like`` is calibrated as a bicycle model instead
+(:mod:`jou_lib.workflows.car_calibrate`: other files, never a differential drive's multipliers).
+
 The inputs: one setup and its bags, baglists or folders (each input a **session**, the unit of
 ``heldout='session'``), or a sessions file (a YAML list of ``{setup, bags, name}``,
 :func:`jou_lib.pipeline.sessions.sessions`) in place of the setup.
@@ -333,12 +336,19 @@ def calibrate(
     if track_width is not None and not (math.isfinite(track_width) and track_width > 0):
         raise JouError("--track-width", f"must be a positive number of metres, got {track_width!r}")
     sess = load_sessions(setup, inputs)
+    from .car_calibrate import car_kinematics_of
+
+    car = car_kinematics_of(sess, track_width)  # a car-like robot: the bicycle model (jou_lib.workflows.car_calibrate)
     if out_dir is not None:
         if os.fspath(out_dir) == "":
             raise JouError("--out", "an empty path; give a folder name")
         check_output(out_dir, folder=True)
         refuse_inputs([out_dir], [p for s in sess for p in s.inputs])
     cl = calibration_legs(sess, odometry=odometry, jobs=jobs, progress=progress, salvage=salvage, scheduler=scheduler)
+    if car is not None:
+        from .car_calibrate import calibrate_car
+
+        return Calibration(*calibrate_car(cl, car, out_dir, heldout=heldout, n_boot=n_boot, figures=figures))
     res = calibration_study(cl, unit=heldout, track_width=track_width, n_boot=n_boot, jobs=jobs)
     first_setup = sess[0].setup
     texts = _param_texts(res, first_setup)

@@ -1,0 +1,245 @@
+"""A car-like robot's odometry calibrated from its recordings (``jou calibrate`` with ``kinematics:
+{type: car-like}``), and the evidence for it.
+
+From the legs of :func:`jou_lib.pipeline.calibration_legs.calibration_legs` (the odometry along each
+leg, the reference's motion of base_link — the rear axle's centre — over it), :func:`car_calibration_study`
+
+1. fits the bicycle model's speed scale σ, steering scale k and steering offset δ₀
+   (:mod:`jou_lib.models.bicycle` (B2)), the wheelbase fixed at the setup's, to every leg by
+   re-integrating its odometry, with CR1 standard errors clustered by the independent **unit** (a
+   bag, or a session) and, with three or more units, the small-sample CR2 standard errors with
+   Bell–McCaffrey degrees of freedom (the t intervals printed) and the cluster jackknife
+   (:func:`jou_lib.studies.clustered.cr2_regression`, as :func:`jou_lib.studies.wheel_choice.wheel_inference`
+   does for a differential drive); with every unit held out in turn also the jackknife of the refits;
+2. gives the corrected setup values (``steering_factor F/k``, ``steering_offset k(o + δ₀)``,
+   ``speed_scale σ``: :func:`jou_lib.models.bicycle.corrected_setup`);
+3. tests the correction held out, as the differential drive's
+   (:func:`jou_lib.studies.calibration.systematic_error`): each unit (or fold of units) held out, σ, k,
+   δ₀ fitted to the other units (the reference motions in the frame of the body their bags give,
+   :func:`jou_lib.pipeline.calibration_legs.heldout_body_frames`) and applied to the held-out legs; the
+   systematic error (the RMS over the legs of their class mean) with the nominal and the corrected
+   odometry, its noise floor and the factor with a cluster bootstrap interval.
+
+A differential drive's multipliers mean nothing for a car and are never computed here. No noise model
+is fitted after the correction in this version (said in the limitations). Pure computation on the legs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..errors import JouError
+from ..models.bicycle import PARAMETERS, BicycleCalibration, BicycleCorrection, BicycleLegs, corrected_setup, fit_bicycle, whitened
+from ..pipeline.calibration_legs import CalibrationLegs, heldout_body_frames
+from .calibration import _classes, _worse_lines, fold_of_units, systematic_error, unit_labels
+from .clustered import MIN_CLUSTERS, cr2_regression
+from .fold_bodies import body_line, clock_line
+from .wheel_choice import worse_after
+
+__all__ = ["CarCalibrationResult", "car_calibration_study", "car_inference", "car_kinematics"]
+
+_C = ("x", "y", "theta")
+
+
+@dataclass
+class CarCalibrationResult:
+    """What :func:`car_calibration_study` found (module docstring).
+
+    ``kinematics``: the setup's nominal kinematics; ``calibration``: the fit on every unit;
+    ``inference``: one row per parameter (:func:`car_inference`); ``corrected``: the corrected setup
+    values; ``folds``: one row per fold (its held-out units, its σ, k, δ₀); ``heldout``: one row per
+    held-out leg (unit, fold, class, errors before and after); ``systematic``:
+    :func:`jou_lib.studies.calibration.systematic_error` (None with one unit); ``legs``: the legs
+    with the corrected odometry's errors; ``per_unit``/``per_class``: the held-out systematic error
+    before and after per unit and class; ``bodies``: per fold, where the held-out legs' body came from.
+    """
+
+    cl: CalibrationLegs
+    unit: str
+    units: list[str]
+    kinematics: dict
+    calibration: BicycleCalibration
+    inference: pd.DataFrame
+    corrected: dict
+    folds: pd.DataFrame
+    heldout: pd.DataFrame
+    systematic: pd.DataFrame | None
+    legs: pd.DataFrame
+    limitations: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    per_unit: pd.DataFrame | None = None
+    per_class: pd.DataFrame | None = None
+    bodies: pd.DataFrame | None = None
+
+
+def car_kinematics(setups) -> dict | None:
+    """The car-like kinematics the sessions' setups state (None when they describe another robot).
+
+    Raises
+    ------
+    JouError
+        Setups of one calibration that state different kinematics.
+    """
+    found = [getattr(s, "kinematics", None) or {"type": "differential"} for s in setups]
+    first = found[0]
+    for s, k in zip(setups, found):
+        if k != first:
+            raise JouError(s.where("kinematics"), f"the sessions of one calibration must state one robot's kinematics; "
+                                                  f"this one is {k['type']}, the first {first['type']}")  # fmt: skip
+    return dict(first) if first["type"] == "car-like" else None
+
+
+def car_inference(legs: BicycleLegs, cal: BicycleCalibration, units, level: float = 0.95) -> pd.DataFrame:
+    """The small-sample uncertainty of (σ, k, δ₀): per parameter ``estimate``, ``fitted``, ``units``,
+    ``se_cr1`` (the fit's), ``se_cr2``, ``dof`` (Bell–McCaffrey), ``se_jackknife`` (the linearised
+    cluster jackknife), ``se``, ``lo``, ``hi`` (CR2 with a t(dof) interval; NaN with fewer than 3
+    units or a parameter not fitted), ``method``."""
+    from scipy import stats
+
+    units = np.asarray(units).astype(str)
+    G = len(set(units))
+    free = np.array(cal.free)
+    k = int(free.sum())
+    est = cal.correction.theta
+    se1 = np.sqrt(np.clip(np.diag(cal.cov), 0.0, None))
+    se2, dof, sej = np.full(3, np.nan), np.full(3, np.nan), np.full(3, np.nan)
+    if k and G >= MIN_CLUSTERS:
+        r, Jw = whitened(legs, cal)
+        out = cr2_regression(Jw.reshape(-1, k), r.ravel(), np.repeat(units, 3))
+        idx = np.flatnonzero(free)
+        se2[idx] = np.sqrt(np.clip(np.diag(out["cr2"]), 0.0, None))
+        dof[idx] = out["dof"]
+        sej[idx] = np.sqrt(np.clip(np.diag(out["jackknife"]), 0.0, None))
+    rows = []
+    for j, name in enumerate(PARAMETERS):
+        ok = bool(free[j]) and G >= MIN_CLUSTERS and math.isfinite(se2[j])
+        h = float(stats.t.ppf(0.5 + level / 2, dof[j])) * se2[j] if ok else math.nan
+        rows.append({"parameter": name, "estimate": float(est[j]), "fitted": bool(free[j]), "units": G,
+                     "se_cr1": float(se1[j]) if free[j] and G >= 2 else math.nan, "se_cr2": float(se2[j]), "dof": float(dof[j]),
+                     "se_jackknife": float(sej[j]), "se": float(se2[j]) if ok else math.nan,
+                     "lo": est[j] - h if ok else math.nan, "hi": est[j] + h if ok else math.nan,
+                     "method": "CR2, Bell-McCaffrey dof" if ok else ("not fitted" if not free[j] else f"none: {G} unit(s)")})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _corrected_legs(cl: CalibrationLegs, bl: BicycleLegs, correction: BicycleCorrection) -> pd.DataFrame:
+    """The legs with the corrected odometry's errors ``e_*``, its path ``distance`` and mean velocities."""
+    e, path, turn = bl.corrected(correction)
+    df = cl.legs.reset_index(drop=True).copy()
+    df[[f"e_{c}" for c in _C]] = e
+    df["distance"] = path
+    sign = np.where(df["direction"].to_numpy() == "backward", -1.0, 1.0)
+    df["vx_odometry"] = sign * path / df["duration_s"].to_numpy()
+    df["vtheta_odometry"] = turn / df["duration_s"].to_numpy()
+    return df
+
+
+def _fit_names(cl: CalibrationLegs) -> tuple[tuple[str, ...], list[str]]:
+    fused = [s for s, c in cl.odometry.items() if not c.heading_is_wheels]
+    if fused:
+        return ("speed_scale",), [f"the odometry's heading is fused with a gyro ({', '.join(cl.odometry[s].topic for s in fused)}): "
+                                  "its turns are not the steering's, so only the speed scale is fitted; the steering scale and "
+                                  "offset are kept at 1 and 0"]  # fmt: skip
+    return PARAMETERS, []
+
+
+def _folds(cl, bl, units, order, folds_of, fit, start):
+    """Each fold's fit on its training units and its held-out legs' errors before and after."""
+    K = len(set(folds_of.values()))
+    classes = _classes(cl.legs)
+    rows, held, bodies = [], [], []
+    for k in range(K):
+        test_units = [u for u in order if folds_of[u] == k]
+        is_test = np.isin(units, test_units)
+        test, train = np.flatnonzero(is_test), np.flatnonzero(~is_test)
+        row = {"fold": k, "held_out": ", ".join(test_units), "legs_fitted": len(train), "legs_held_out": len(test), "reason": ""}
+        if len(train) < 3:
+            rows.append({**row, "reason": f"{len(train)} leg(s) to fit on"})
+            continue
+        T_ref, b = heldout_body_frames(cl, is_test)
+        bodies.append(b.assign(fold=k))
+        blk = bl.with_reference(T_ref)
+        cf = fit_bicycle(blk.subset(train), units[train], fit, start=start, standard_errors=False).correction
+        row.update({n: float(v) for n, v in zip(PARAMETERS, cf.theta)})
+        rows.append(row)
+        te = blk.subset(test)
+        e0, e1 = te.errors((1.0, 1.0, 0.0)), te.errors(cf.theta)
+        held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": cl.legs["session"].to_numpy()[test],
+                                  "bag": cl.legs["bag"].to_numpy()[test], "leg": cl.legs["leg"].to_numpy()[test],
+                                  **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
+                                  **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
+    heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
+    return pd.DataFrame(rows), heldout, (pd.concat(bodies, ignore_index=True) if bodies else None)
+
+
+def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = "bag", n_boot: int = 2000, seed: int = 0) -> CarCalibrationResult:
+    """The bicycle calibration of the legs' odometry and its held-out evidence (module docstring).
+
+    Parameters
+    ----------
+    cl : CalibrationLegs
+    kinematics : the setup's ``kinematics`` (type car-like: its wheelbase, steering factor and offset).
+    unit : {'bag', 'session'}
+        The independent unit: standard errors are clustered by it and it is what is held out.
+    n_boot, seed
+        Of the cluster bootstrap of the held-out factor.
+
+    Raises
+    ------
+    JouError
+        Fewer than 3 usable legs.
+    """
+    legs = cl.legs
+    if len(legs) < 3:
+        raise JouError("calibrate", f"{len(legs)} usable leg(s); the systematic fit needs at least 3 (drive more, or longer)")
+    units = unit_labels(legs, unit)
+    order = list(dict.fromkeys(units))
+    G = len(order)
+    fit, limitations = _fit_names(cl)
+    notes: list[str] = []
+    bl = BicycleLegs(cl.T_odo, cl.T_ref, kinematics["wheelbase"])
+    if bl.clipped:
+        limitations.append(f"{bl.clipped} odometry interval(s) turn more than a bicycle model can with the distance they "
+                           "move (a road-wheel angle beyond ±80°): clipped there — is the odometry a car's?")  # fmt: skip
+    cal = fit_bicycle(bl, units, fit)
+    limitations += cal.notes
+    inference = car_inference(bl, cal, units)
+    corrected = corrected_setup(cal.correction, kinematics.get("steering_factor"), kinematics.get("steering_offset", 0.0),
+                                kinematics.get("speed_scale", 1.0))  # fmt: skip
+    folds_of = fold_of_units(units)
+    folds, heldout, bodies = (pd.DataFrame(), pd.DataFrame(), None)
+    systematic = None
+    if G >= 2:
+        folds, heldout, bodies = _folds(cl, bl, units, order, folds_of, fit, cal.correction)
+    if len(heldout):
+        systematic = systematic_error(heldout[[f"before_{c}" for c in _C]].to_numpy(), heldout[[f"after_{c}" for c in _C]].to_numpy(),
+                                      heldout["class"], heldout["unit"], n_boot=n_boot, seed=seed)  # fmt: skip
+    else:
+        limitations.append(f"one {unit} only: no held-out comparison is possible (the calibration is fitted on it and not "
+                           f"tested; record several {unit}s)")  # fmt: skip
+    K = len(set(folds_of.values()))
+    if G >= 3 and K == G and len(folds) and all(n in folds for n in PARAMETERS):
+        th = folds[list(PARAMETERS)].to_numpy(float)
+        inference["se_jackknife_refit"] = np.where(inference["fitted"], np.sqrt((G - 1) / G * ((th - th.mean(axis=0)) ** 2).sum(axis=0)), np.nan)
+    if 2 <= G < 3:
+        limitations.append(f"only {G} {unit}s: no standard error, interval or test is given (fewer than 3 independent units)")
+    elif 3 <= G < 30:
+        limitations.append(f"only {G} {unit}s: the standard errors are CR2 with Bell-McCaffrey degrees of freedom (small-sample "
+                           "cluster-robust), the cluster jackknife beside them; the held-out bootstrap interval rests on "
+                           f"{G} independent units and is rough")  # fmt: skip
+    limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): "
+                       "the correction only")  # fmt: skip
+    per_unit = per_class = None
+    if len(heldout):
+        per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
+        limitations += _worse_lines(per_unit, per_class, unit)
+    if bodies is not None and len(bodies):
+        (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
+    if (clock := clock_line(cl.bags, unit)) is not None:
+        notes.append(clock)
+    return CarCalibrationResult(cl, unit, order, dict(kinematics), cal, inference, corrected, folds, heldout, systematic,
+                                _corrected_legs(cl, bl, cal.correction), limitations, notes, per_unit, per_class, bodies)  # fmt: skip
