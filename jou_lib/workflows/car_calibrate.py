@@ -124,7 +124,7 @@ def _calibration_doc(res) -> dict:
     if res.systematic is not None:
         doc["heldout"] = {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
                           "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
-                                                             "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
+                                                             "noise_floor_independent_legs": _f(r.floor_independent), "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
                                                              "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
                                                for r in res.systematic.itertuples()}}  # fmt: skip
     doc["residual_per_m"] = [[_f(v) for v in row] for row in cal.q_per_m]
