@@ -427,6 +427,21 @@ def _import(args: argparse.Namespace) -> str:
             args.input, args.out, enc, columns=args.columns, time_basis=basis, reference=ref, setup_out=setup_out,
             body_in_base=args.body_in_base, leg_length_m=args.leg_length,
         )  # fmt: skip
+    elif kind == "steering":
+        from .importers._time import TimeBasis
+        from .importers.reference import parse_reference
+        from .importers.steering import import_steering
+        from .io.setup import load_setup
+
+        mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
+        ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
+        if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
+            raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+        inputs = [args.input] + ([ref.path] if ref is not None else [])
+        check_import_outputs(args.out, None, inputs)
+        res = import_steering(args.input, args.out, load_setup(args.setup), columns=args.columns,
+                              time_basis=TimeBasis.from_options(args.time_unit, args.period, args.rate),
+                              steering_unit=args.steering_unit, reference=ref)  # fmt: skip
     elif kind == "tum":
         from .importers.tum_pair import import_tum
 
@@ -509,6 +524,23 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
     mocap(k, vicon=True, motive=True)
     setup_opts(k)
+
+    k = kinds.add_parser("steering", help="a car's speed and steering (CSV: time, speed, steering) -> nav_msgs/Odometry through "
+                                          "the bicycle model of the setup's kinematics, and a reference")  # fmt: skip
+    k.add_argument("input", metavar="READINGS.csv")
+    common(k, setup=False)
+    k.add_argument("--setup", required=True, metavar="SETUP.yaml",
+                   help="the car's setup: its kinematics (car-like: wheelbase, steering_factor, steering_offset, speed_scale) "
+                        "and its odometry topic")  # fmt: skip
+    k.add_argument("--columns", nargs=3, default=("time", "speed", "steering"), metavar=("TIME", "SPEED", "STEERING"),
+                   help="the column names (default time speed steering)")  # fmt: skip
+    k.add_argument("--steering-unit", choices=("rad", "deg"), default="rad", help="the steering column's unit (default rad)")
+    t = k.add_mutually_exclusive_group()
+    t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
+    t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
+    t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
+    k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
+    mocap(k, vicon=True, motive=True)
 
     k = kinds.add_parser("motive", help="an OptiTrack Motive CSV export -> geometry_msgs/PoseStamped")
     k.add_argument("input", metavar="TAKE.csv")

@@ -1,0 +1,156 @@
+"""A car's speed and steering readings (a CSV of time, speed, steering) → odometry through the bicycle
+model of the setup's ``kinematics`` (``jou import steering``).
+
+The log is a CSV file with a header line naming at least three columns (by default ``time``,
+``speed``, ``steering``; others are ignored), one row per reading::
+
+    time,speed,steering
+    1700000000.00,8.12,0.512
+    1700000000.02,8.13,0.515
+    …
+
+``speed`` is the car's speed reading (m/s, signed: negative reversing), ``steering`` its steering
+reading (rad, or degrees with ``steering_unit='deg'``): a steering-wheel angle when the setup's
+``kinematics.steering_factor`` is given, else the road-wheel angle. The time column is read by
+:mod:`._time` (a clock in s, ms, µs or ns, or a counter of cycles of a stated period).
+
+The odometry integrates (B1) of :mod:`jou_lib.models.bicycle` with the setup's wheelbase, steering
+factor, steering offset and speed scale: each interval's mean speed and road-wheel angle (the
+trapezoid of its two readings) give its travel and turn, integrated exactly as an arc
+(:func:`jou_lib.importers.arcs.odometry_table`). So an import with the corrected ``kinematics`` that
+``jou calibrate`` writes (``car_calibration.yaml``) gives the corrected odometry — the one
+``jou calibrate`` re-integrated. It is written to the setup's odometry topic (``topics.odom_raw``
+when it has one, else ``topics.odom_filtered``), with a reference on request (:func:`write_import`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import JouError
+from ..io.common import read_text
+from ._time import TimeBasis, column_stamps, parse_decimal
+from .arcs import odometry_table
+from .reference import ImportResult, ReferenceSource, write_import
+
+__all__ = ["STEERING_UNITS", "read_steering_csv", "setup_car_kinematics", "steering_odometry", "import_steering"]
+
+#: The units a steering column may be in.
+STEERING_UNITS = ("rad", "deg")
+
+
+def setup_car_kinematics(setup) -> dict:
+    """The setup's car-like kinematics (its ``kinematics`` key), or a :class:`JouError` naming it."""
+    kin = getattr(setup, "kinematics", None)
+    if not kin or kin.get("type") != "car-like":
+        what = f"type {kin['type']}" if kin else "none"
+        raise JouError(setup.where("kinematics"), f"jou import steering integrates a car's bicycle model: the setup needs "
+                                                  f"kinematics: {{type: car-like, wheelbase: M, ...}} (it states {what})")  # fmt: skip
+    return dict(kin)
+
+
+def read_steering_csv(path: str | os.PathLike, columns: Sequence[str] = ("time", "speed", "steering"),
+                      basis: TimeBasis = TimeBasis()):  # fmt: skip
+    """Read a speed and steering CSV: the stamps (ns), speed, steering (as written), and notes.
+
+    Raises
+    ------
+    JouError
+        ``FILE``: missing or empty, fewer than 2 rows, a time unit that cannot be told; ``FILE:LINE``:
+        the header lacks a column, a row with the wrong number of fields, a value that is not a
+        number, a time not after the previous row's.
+    """
+    where = os.fspath(path)
+    reader = csv.reader(read_text(Path(path)).splitlines())
+    header, header_line = None, 0
+    for lineno, row in enumerate(reader, start=1):
+        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
+            header, header_line = [c.strip() for c in row], lineno
+            break
+    if header is None:
+        raise JouError(where, "empty file, expected a CSV with a header line (e.g. time,speed,steering)")
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise JouError(f"{where}:{header_line}", f"header lacks column(s) {', '.join(missing)} (it has {', '.join(header)}); "
+                                                 "name them with --columns TIME SPEED STEERING")  # fmt: skip
+    idx = [header.index(c) for c in columns]
+    times, values, rows = [], [], []
+    for lineno, row in enumerate(reader, start=header_line + 1):
+        if not row or not any(c.strip() for c in row):
+            continue
+        w = f"{where}:{lineno}"
+        if len(row) != len(header):
+            raise JouError(w, f"{len(row)} fields, the header has {len(header)}")
+        cells = []
+        for j, name in zip(idx, columns):
+            try:
+                cells.append(parse_decimal(row[j]))
+            except ValueError:
+                raise JouError(w, f"{name} is not a number ({row[j]!r})") from None
+        times.append(cells[0])
+        values.append([float(c) for c in cells[1:]])
+        rows.append(w)
+    if len(times) < 2:
+        raise JouError(where, f"{len(times)} data row(s); at least 2 are needed")
+    stamps, note = column_stamps(times, rows, columns[0], where, basis)
+    v = np.asarray(values, float)
+    return stamps, v[:, 0], v[:, 1], [f"{Path(where).name}: time: {note}", f"{Path(where).name}: {len(times)} readings"]
+
+
+def steering_odometry(stamp_ns, speed, steering, kinematics: dict, topic: str = "/odom"):
+    """The odometry table (nav_msgs/Odometry, odom → base_link, the rear axle) of speed and steering
+    readings (m/s, rad) through the bicycle model of ``kinematics`` (module docstring)."""
+    from ..models.bicycle import bicycle_increments, road_wheel_angle
+
+    t = np.asarray(stamp_ns, np.int64)
+    delta = road_wheel_angle(steering, kinematics.get("steering_factor"), kinematics.get("steering_offset", 0.0))
+    ds, dth = bicycle_increments((t - t[0]) * 1e-9, speed, delta, kinematics["wheelbase"], kinematics.get("speed_scale", 1.0))
+    df = odometry_table(t, ds, dth, frame_id="odom", child_frame_id="base_link")
+    df.attrs["topic"] = topic
+    return df, delta
+
+
+def import_steering(readings_csv: str | os.PathLike, out_bag: str | os.PathLike, setup, *,
+                    columns: Sequence[str] = ("time", "speed", "steering"), time_basis: TimeBasis = TimeBasis(),
+                    steering_unit: str = "rad", reference: ReferenceSource | None = None,
+                    compression: str | None = None) -> ImportResult:  # fmt: skip
+    """Convert a speed and steering CSV (and optionally a reference) into a ROS1 bag (module docstring).
+
+    Parameters
+    ----------
+    readings_csv : path
+    out_bag : path (``*.bag``), written all-or-nothing
+    setup : Setup (its ``kinematics`` car-like: the bicycle model's parameters; its odometry topic)
+    columns : (time, speed, steering) column names
+    time_basis : what the time column means
+    steering_unit : 'rad' or 'deg'
+    reference : a motion-capture export or a TUM file for ``/reference/pose`` in the same bag
+    """
+    from ._outputs import check_import_outputs
+
+    if steering_unit not in STEERING_UNITS:
+        raise JouError("--steering-unit", f"one of {', '.join(STEERING_UNITS)}, got {steering_unit!r}")
+    kin = setup_car_kinematics(setup)
+    check_import_outputs(out_bag, None, [readings_csv] + ([reference.path] if reference is not None else []))
+    stamps, speed, steering, notes = read_steering_csv(readings_csv, columns, time_basis)
+    if steering_unit == "deg":
+        steering = np.radians(steering)
+    topic = setup.topics.odom_raw or setup.topics.odom_filtered
+    odom, delta = steering_odometry(stamps, speed, steering, kin, topic)
+    big = np.abs(delta) >= math.radians(60)
+    if big.any():
+        raise JouError(f"{readings_csv}", f"{int(big.sum())} reading(s) give a road-wheel angle of 60° or more (the first "
+                                          f"{math.degrees(float(delta[big][0])):+.1f}°): is the steering in {steering_unit}, "
+                                          "and is kinematics.steering_factor right?")  # fmt: skip
+    f = kin.get("steering_factor")
+    notes.append(f"{Path(readings_csv).name}: odometry {topic}: bicycle model, wheelbase {kin['wheelbase']:g} m, road-wheel angle = "
+                 f"steering{f' / {f:g}' if f else ''} - {kin.get('steering_offset', 0.0):+g} rad, speed x {kin.get('speed_scale', 1.0):g}; "
+                 f"{float(np.sum(np.abs(odom['vx'].to_numpy()[1:] * np.diff(stamps) * 1e-9))):.3f} m of path")  # fmt: skip
+    return write_import(out_bag, odom, reference, compression=compression, notes=notes,
+                        source=f"jou import steering from {Path(readings_csv).name}", odom_input=readings_csv)  # fmt: skip
