@@ -543,8 +543,8 @@ def _kinematics(doc: Any, where: str) -> dict[str, Any]:
     """The ``kinematics`` key (module docstring): its type, and a car's nominal bicycle parameters."""
     doc = _mapping(doc, where, "kinematics")
     w = f"{where}kinematics."
+    _check_keys(doc, ("type", "wheelbase", "steering_factor", "steering_offset", "speed_scale", "wheel_radius"), w)
     car = ("wheelbase", "steering_factor", "steering_offset", "speed_scale", "wheel_radius")
-    _check_keys(doc, ("type",) + car, w)
     kind = _string(doc.get("type", ""), f"{w}type") if "type" in doc else None
     if kind not in KINEMATICS:
         raise JouError(f"{w}type", f"one of {', '.join(KINEMATICS)}, got {kind!r}" if kind else f"missing (one of {', '.join(KINEMATICS)})")
