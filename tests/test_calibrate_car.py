@@ -173,3 +173,19 @@ def test_a_track_width_for_a_car_is_refused(car, tmp_path):
     code, _, err = run(["calibrate", setup, tmp / "bags" / "lap_0.bag", "--out", tmp_path / "out", "--track-width", "1.5"])
     one_error(code, err, "--track-width", "car-like")
     assert not (tmp_path / "out").exists()
+
+
+def test_with_the_body_and_the_clock_auto_the_truth_is_recovered_without_a_refusal(car, tmp_path):
+    """The issue's 'done when': one setup with ``auto`` for the clock offset and the body in base_link
+    (the antenna 1.2 m ahead of the rear axle) goes through calibrate with no refusal and finds the truth."""
+    tmp, setup = car
+    doc = yaml.safe_load(setup.read_text())
+    doc["reference"].update(body_in_base="auto", clock_offset="auto")
+    auto = tmp_path / "auto.yaml"
+    auto.write_text(yaml.safe_dump(doc))
+    code, _, err = run(["calibrate", auto, tmp / "bags", "--out", tmp_path / "out", "--jobs", "1"])
+    assert code == 0, err
+    cal = yaml.safe_load((tmp_path / "out" / "car_calibration.yaml").read_text())
+    for name, truth in TRUTH.items():
+        lo, hi = cal[name]["interval_95"]
+        assert lo <= truth <= hi, (name, truth, lo, hi)
