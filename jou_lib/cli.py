@@ -441,7 +441,7 @@ def _import(args: argparse.Namespace) -> str:
         check_import_outputs(args.out, None, inputs)
         res = import_steering(args.input, args.out, load_setup(args.setup), columns=args.columns,
                               time_basis=TimeBasis.from_options(args.time_unit, args.period, args.rate),
-                              steering_unit=args.steering_unit, reference=ref)  # fmt: skip
+                              steering_unit=args.steering_unit, reference=ref, topic=args.topic)  # fmt: skip
     elif kind == "tum":
         from .importers.tum_pair import import_tum
 
@@ -525,9 +525,9 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     mocap(k, vicon=True, motive=True)
     setup_opts(k)
 
-    k = kinds.add_parser("steering", help="a car's speed and steering (CSV: time, speed, steering) -> nav_msgs/Odometry through "
-                                          "the bicycle model of the setup's kinematics, and a reference")  # fmt: skip
-    k.add_argument("input", metavar="READINGS.csv")
+    k = kinds.add_parser("steering", help="a car's speed and steering (CSV: time, speed, steering; or a bag's AckermannDriveStamped) "
+                                          "-> nav_msgs/Odometry through the bicycle model of the setup's kinematics, and a reference")  # fmt: skip
+    k.add_argument("input", metavar="READINGS.csv|BAG")
     common(k, setup=False)
     k.add_argument("--setup", required=True, metavar="SETUP.yaml",
                    help="the car's setup: its kinematics (car-like: wheelbase, steering_factor, steering_offset, speed_scale) "
@@ -535,6 +535,8 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     k.add_argument("--columns", nargs=3, default=("time", "speed", "steering"), metavar=("TIME", "SPEED", "STEERING"),
                    help="the column names (default time speed steering)")  # fmt: skip
     k.add_argument("--steering-unit", choices=("rad", "deg"), default="rad", help="the steering column's unit (default rad)")
+    k.add_argument("--topic", help="a bag's ackermann_msgs/AckermannDriveStamped topic (default: its only one); the setup's "
+                                   "reference topic is copied from the bag")  # fmt: skip
     t = k.add_mutually_exclusive_group()
     t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
     t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")

@@ -34,6 +34,7 @@ from synth_robot import NS, T0, _odometry_table, integrate
 DT = 1e-3
 ODOM_TOPIC = "/odom"
 POSE_TOPIC = "/gnss/pose"
+ACKERMANN_TOPIC = "/vehicle/drive"
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,18 @@ class CarRecording:
         """The reference alone (for an import that adds the odometry)."""
         path = Path(path)
         write_bag(path, {POSE_TOPIC: ("geometry_msgs/msg/PoseStamped", self.pose)})
+        return path
+
+    def write_ackermann_bag(self, path: str | Path, topic: str = ACKERMANN_TOPIC) -> Path:
+        """The readings as ackermann_msgs/AckermannDriveStamped (``drive.speed``; ``drive.steering_angle``
+        the steering reading as logged) and the reference, in one bag."""
+        r = self.readings()
+        ns = T0 + np.round((r["time"].to_numpy() - T0 / NS) * NS).astype(np.int64)
+        z = np.zeros(len(r))
+        drive = pd.DataFrame({"stamp_ns": ns, "steering_angle": r["steering"], "steering_angle_velocity": z, "speed": r["speed"],
+                              "acceleration": z, "jerk": z})  # fmt: skip
+        path = Path(path)
+        write_bag(path, {topic: ("ackermann_msgs/msg/AckermannDriveStamped", drive), POSE_TOPIC: ("geometry_msgs/msg/PoseStamped", self.pose)})
         return path
 
     def readings(self) -> pd.DataFrame:

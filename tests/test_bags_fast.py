@@ -493,8 +493,10 @@ def test_export_errors_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 
 def test_standard_md5sums() -> None:
-    # nmea_msgs/Sentence (one string per message, of its own length) is read by rosbags only
-    assert set(fast._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) - {"nmea_msgs/msg/Sentence"} == set(fast._FAST_CODECS)
+    # nmea_msgs/Sentence (one string per message, of its own length) and ackermann_msgs/AckermannDriveStamped (in no
+    # store of rosbags: read with the bag's own definition) are read by rosbags only
+    rosbags_only = {"nmea_msgs/msg/Sentence", "ackermann_msgs/msg/AckermannDriveStamped"}
+    assert set(fast._STANDARD_MD5) == set(bags.SUPPORTED_MSGTYPES) - rosbags_only == set(fast._FAST_CODECS)
     for msgtype, md5 in fast._STANDARD_MD5.items():
         assert TS.generate_msgdef(msgtype)[1] == md5, msgtype
 

@@ -134,3 +134,28 @@ def test_a_steering_in_degrees_read_as_radians_is_refused(tmp_path):
     code, _, err = run(["import", "steering", tmp_path / "readings.csv", "--setup", tmp_path / "car.yaml", "--steering-unit", "deg",
                         "--out", tmp_path / "o.bag"])  # fmt: skip
     assert code == 0, err
+
+
+def test_a_bags_ackermann_topic_gives_the_odometry_of_the_same_readings_and_keeps_the_reference(tmp_path):
+    """The readings as ackermann_msgs/AckermannDriveStamped (float32) in a bag with the reference: the odometry
+    is the CSV's (to float32's rounding) and the setup's reference topic is copied."""
+    rec = _rec(jitter_m=0.02, jitter_rad=0.002)
+    kin = {"steering_factor": F_TRUE, "steering_offset": O_TRUE, "speed_scale": SIGMA}
+    doc = C.car_setup(L, F_TRUE, O_TRUE, speed_scale=SIGMA)
+    (tmp_path / "true.yaml").write_text(yaml.safe_dump(doc))
+    code, _, err = run(["import", "steering", rec.write_ackermann_bag(tmp_path / "drive.bag"), "--setup", tmp_path / "true.yaml",
+                        "--out", tmp_path / "out.bag"])  # fmt: skip
+    assert code == 0, err
+    code, _, err = run(["import", "steering", rec.write_csv(tmp_path / "r.csv"), "--setup", _setup(tmp_path / "csv.yaml", **kin),
+                        "--out", tmp_path / "csv.bag"])  # fmt: skip
+    assert code == 0, err
+    t, pose = _odometry(tmp_path / "out.bag")
+    t2, pose2 = _odometry(tmp_path / "csv.bag")
+    assert np.array_equal(t, t2)
+    assert _path_error(pose, pose2)[0] < 1e-3  # float32 speeds: ~6e-8 of the 580 m
+    assert _path_error(pose, rec.truth_at(t))[0] < 0.01
+    ref = read_topic(tmp_path / "out.bag", C.POSE_TOPIC)
+    np.testing.assert_array_equal(ref["x"].to_numpy(), rec.pose["x"].to_numpy())
+    code, _, err = run(["import", "steering", tmp_path / "drive.bag", "--setup", tmp_path / "true.yaml", "--topic", "/nope",
+                        "--out", tmp_path / "o.bag"])  # fmt: skip
+    one_error(code, err, "drive.bag: /nope", "AckermannDriveStamped")

@@ -1,5 +1,6 @@
-"""A car's speed and steering readings (a CSV of time, speed, steering) → odometry through the bicycle
-model of the setup's ``kinematics`` (``jou import steering``).
+"""A car's speed and steering readings (a CSV of time, speed, steering, or a bag's
+ackermann_msgs/AckermannDriveStamped topic) → odometry through the bicycle model of the setup's
+``kinematics`` (``jou import steering``).
 
 The log is a CSV file with a header line naming at least three columns (by default ``time``,
 ``speed``, ``steering``; others are ignored), one row per reading::
@@ -39,7 +40,7 @@ from ._time import TimeBasis, column_stamps, parse_decimal
 from .arcs import odometry_table
 from .reference import ImportResult, ReferenceSource, write_import
 
-__all__ = ["STEERING_UNITS", "read_steering_csv", "setup_car_kinematics", "steering_odometry", "import_steering"]
+__all__ = ["STEERING_UNITS", "ACKERMANN", "read_steering_csv", "read_ackermann", "setup_car_kinematics", "steering_odometry", "import_steering"]
 
 #: The units a steering column may be in.
 STEERING_UNITS = ("rad", "deg")
@@ -103,6 +104,51 @@ def read_steering_csv(path: str | os.PathLike, columns: Sequence[str] = ("time",
     return stamps, v[:, 0], v[:, 1], [f"{Path(where).name}: time: {note}", f"{Path(where).name}: {len(times)} readings"]
 
 
+#: The message type of a bag's speed and steering (its ``drive.speed`` and ``drive.steering_angle``).
+ACKERMANN = "ackermann_msgs/msg/AckermannDriveStamped"
+
+
+def read_ackermann(bag: str | os.PathLike, topic: str | None = None):
+    """A bag's ackermann_msgs/AckermannDriveStamped topic (``topic``, or the bag's only one): the header
+    stamps (ns), ``drive.speed``, ``drive.steering_angle``, the topic's name and notes.
+
+    Raises
+    ------
+    JouError
+        ``BAG: TOPIC`` missing or of another type; ``BAG`` with none or several such topics and no ``--topic``.
+    """
+    from ..io.bags import list_topics, read_topic
+
+    name = Path(bag).name
+    topics = list_topics(bag)
+    if topic is None:
+        found = sorted(t for t, mt in topics.items() if mt == ACKERMANN)
+        if len(found) != 1:
+            raise JouError(name, f"{'no' if not found else len(found)} {ACKERMANN} topic(s){': ' + ', '.join(found) if found else ''}; "
+                                 "name the speed and steering topic with --topic")  # fmt: skip
+        topic = found[0]
+    elif topics.get(topic) != ACKERMANN:
+        raise JouError(f"{name}: {topic}", f"expected a {ACKERMANN} topic, the bag has {topics.get(topic) or 'no such topic'}")
+    df = read_topic(bag, topic)
+    if len(df) < 2:
+        raise JouError(f"{name}: {topic}", f"{len(df)} message(s); at least 2 are needed")
+    t = df["stamp_ns"].to_numpy(np.int64)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if len(bad):
+        raise JouError(f"{name}: {topic}", f"message {int(bad[0]) + 2}'s header stamp is not after the previous one's")
+    return t, df["speed"].to_numpy(float), df["steering_angle"].to_numpy(float), topic, [f"{name}: {topic}: {len(df)} messages (header stamps)"]
+
+
+def _bag_reference(bag: str | os.PathLike, setup) -> dict:
+    """The setup's pose reference topic in the input bag, to be copied: topic → (msgtype, table); {} without one."""
+    from ..io.bags import list_topics, read_topic
+    from ..io.setup import POSE_MSGTYPES
+
+    topic = getattr(setup.reference, "topic", None)
+    msgtype = list_topics(bag).get(topic) if topic else None
+    return {topic: (msgtype, read_topic(bag, topic))} if msgtype in POSE_MSGTYPES else {}
+
+
 def steering_odometry(stamp_ns, speed, steering, kinematics: dict, topic: str = "/odom"):
     """The odometry table (nav_msgs/Odometry, odom → base_link, the rear axle) of speed and steering
     readings (m/s, rad) through the bicycle model of ``kinematics`` (module docstring)."""
@@ -116,41 +162,61 @@ def steering_odometry(stamp_ns, speed, steering, kinematics: dict, topic: str = 
     return df, delta
 
 
-def import_steering(readings_csv: str | os.PathLike, out_bag: str | os.PathLike, setup, *,
+def import_steering(readings: str | os.PathLike, out_bag: str | os.PathLike, setup, *,
                     columns: Sequence[str] = ("time", "speed", "steering"), time_basis: TimeBasis = TimeBasis(),
-                    steering_unit: str = "rad", reference: ReferenceSource | None = None,
+                    steering_unit: str = "rad", reference: ReferenceSource | None = None, topic: str | None = None,
                     compression: str | None = None) -> ImportResult:  # fmt: skip
-    """Convert a speed and steering CSV (and optionally a reference) into a ROS1 bag (module docstring).
+    """Convert speed and steering readings (and optionally a reference) into a ROS1 bag (module docstring).
 
     Parameters
     ----------
-    readings_csv : path
+    readings : path of a CSV, or of a bag with an ackermann_msgs/AckermannDriveStamped topic (``topic``;
+        its ``drive.steering_angle`` is the steering reading, its ``drive.speed`` the speed). From a
+        bag, the setup's pose reference topic is copied into the output when the bag has it.
     out_bag : path (``*.bag``), written all-or-nothing
     setup : Setup (its ``kinematics`` car-like: the bicycle model's parameters; its odometry topic)
-    columns : (time, speed, steering) column names
-    time_basis : what the time column means
+    columns : (time, speed, steering) column names of a CSV
+    time_basis : what a CSV's time column means
     steering_unit : 'rad' or 'deg'
     reference : a motion-capture export or a TUM file for ``/reference/pose`` in the same bag
     """
-    from ._outputs import check_import_outputs
+    from ..pipeline.inputs import is_bag_path
+    from ._outputs import check_import_outputs, check_tables, write_import_outputs
 
     if steering_unit not in STEERING_UNITS:
         raise JouError("--steering-unit", f"one of {', '.join(STEERING_UNITS)}, got {steering_unit!r}")
     kin = setup_car_kinematics(setup)
-    check_import_outputs(out_bag, None, [readings_csv] + ([reference.path] if reference is not None else []))
-    stamps, speed, steering, notes = read_steering_csv(readings_csv, columns, time_basis)
+    check_import_outputs(out_bag, None, [readings] + ([reference.path] if reference is not None else []))
+    from_bag = is_bag_path(Path(readings))
+    if from_bag:
+        stamps, speed, steering, what, notes = read_ackermann(readings, topic)
+        where = f"{Path(readings).name}: {what}"
+    else:
+        if topic is not None:
+            raise JouError("--topic", "names a bag's topic; the readings are a CSV")
+        stamps, speed, steering, notes = read_steering_csv(readings, columns, time_basis)
+        where = os.fspath(readings)
     if steering_unit == "deg":
         steering = np.radians(steering)
-    topic = setup.topics.odom_raw or setup.topics.odom_filtered
-    odom, delta = steering_odometry(stamps, speed, steering, kin, topic)
+    odom_topic = setup.topics.odom_raw or setup.topics.odom_filtered
+    odom, delta = steering_odometry(stamps, speed, steering, kin, odom_topic)
     big = np.abs(delta) >= math.radians(60)
     if big.any():
-        raise JouError(f"{readings_csv}", f"{int(big.sum())} reading(s) give a road-wheel angle of 60° or more (the first "
-                                          f"{math.degrees(float(delta[big][0])):+.1f}°): is the steering in {steering_unit}, "
-                                          "and is kinematics.steering_factor right?")  # fmt: skip
+        raise JouError(where, f"{int(big.sum())} reading(s) give a road-wheel angle of 60° or more (the first "
+                              f"{math.degrees(float(delta[big][0])):+.1f}°): is the steering in {steering_unit}, "
+                              "and is kinematics.steering_factor right?")  # fmt: skip
     f = kin.get("steering_factor")
-    notes.append(f"{Path(readings_csv).name}: odometry {topic}: bicycle model, wheelbase {kin['wheelbase']:g} m, road-wheel angle = "
+    notes.append(f"{Path(readings).name}: odometry {odom_topic}: bicycle model, wheelbase {kin['wheelbase']:g} m, road-wheel angle = "
                  f"steering{f' / {f:g}' if f else ''} - {kin.get('steering_offset', 0.0):+g} rad, speed x {kin.get('speed_scale', 1.0):g}; "
                  f"{float(np.sum(np.abs(odom['vx'].to_numpy()[1:] * np.diff(stamps) * 1e-9))):.3f} m of path")  # fmt: skip
-    return write_import(out_bag, odom, reference, compression=compression, notes=notes,
-                        source=f"jou import steering from {Path(readings_csv).name}", odom_input=readings_csv)  # fmt: skip
+    copied = _bag_reference(readings, setup) if from_bag and reference is None else {}
+    if not copied:
+        return write_import(out_bag, odom, reference, compression=compression, notes=notes,
+                            source=f"jou import steering from {Path(readings).name}", odom_input=readings)  # fmt: skip
+    from ..io.bags import write_bag
+
+    topics = {odom_topic: ("nav_msgs/msg/Odometry", odom), **copied}
+    check_tables(topics, readings)
+    notes += [f"{Path(readings).name}: {t}: {len(tab)} messages copied (the setup's reference)" for t, (_, tab) in copied.items()]
+    write_import_outputs(out_bag, lambda p: write_bag(p, topics, compression=compression))
+    return ImportResult(Path(out_bag), None, {t: mt for t, (mt, _) in topics.items()}, None, notes)

@@ -48,6 +48,8 @@ then per message type (see :func:`columns`):
                                    status int8, service uint16, covariance_type uint8, as in ROS)
 ``geometry_msgs/msg/PointStamped`` ``x y z``
 ``nmea_msgs/msg/Sentence``         ``sentence`` (the text: an object array of str)
+``ackermann_msgs/msg/AckermannDriveStamped`` ``steering_angle steering_angle_velocity speed acceleration jerk``
+                                   (read by rosbags with the bag's own definition)
 =================================  ==============================================================
 
 Values are float64 in the message's units (m, rad, m/s, rad/s, m/s², deg for latitude and

@@ -62,6 +62,11 @@ def _decode_point_stamped(m: Any) -> tuple[float, ...]:
     return (p.x, p.y, p.z)
 
 
+def _decode_ackermann(m: Any) -> tuple[float, ...]:
+    d = m.drive
+    return (d.steering_angle, d.steering_angle_velocity, d.speed, d.acceleration, d.jerk)
+
+
 def _decode_sentence(m: Any) -> tuple[str, ...]:
     return (str(m.sentence),)
 
@@ -119,6 +124,11 @@ def _encode_point_stamped(m: Any, r: list[float]) -> None:
     p.x, p.y, p.z = r[0:3]
 
 
+def _encode_ackermann(m: Any, r: list[float]) -> None:
+    d = m.drive
+    d.steering_angle, d.steering_angle_velocity, d.speed, d.acceleration, d.jerk = r[0:5]
+
+
 # PoseArray is encoded by _pose_array_encoder (it needs the typestore to create poses).
 
 
@@ -133,6 +143,8 @@ class _Codec(NamedTuple):
 
 
 _Q = ("qx", "qy", "qz", "qw")
+#: ackermann_msgs/AckermannDriveStamped's drive: the road-wheel angle (rad), its rate, the speed (m/s), ….
+ACKERMANN_COLUMNS = ("steering_angle", "steering_angle_velocity", "speed", "acceleration", "jerk")
 _TWIST = ("vx", "vy", "vz", "wx", "wy", "wz")
 #: NavSatFix's position_covariance (row-major, m², in the ENU frame at the fix, as REP 145 states).
 NAVSAT_COV = tuple(f"cov_{a}{b}" for a in "enu" for b in "enu")
@@ -155,6 +167,7 @@ _CODECS: dict[str, _Codec] = {
     ),
     "geometry_msgs/msg/PointStamped": _Codec(("x", "y", "z"), True, _decode_point_stamped, _encode_point_stamped),
     "nmea_msgs/msg/Sentence": _Codec(("sentence",), True, _decode_sentence, None, text=True),
+    "ackermann_msgs/msg/AckermannDriveStamped": _Codec(ACKERMANN_COLUMNS, True, _decode_ackermann, _encode_ackermann),
 }
 
 #: The integer columns and their dtypes (NavSatStatus, NavSatFix), on both read paths.
@@ -162,6 +175,12 @@ INT_COLUMNS = {"status": "i1", "service": "<u2", "covariance_type": "u1"}
 
 #: nmea_msgs/Sentence is not in rosbags' noetic store: its definition (nmea_msgs 1.1), for the writer.
 NMEA_SENTENCE_MSG = "std_msgs/Header header\nstring sentence\n"
+
+#: ackermann_msgs (1.0) is not in rosbags' stores either: its two definitions, for the writer (a bag's own
+#: definitions are what the reader uses; the fast reader does not read it).
+ACKERMANN_MSGS = {"ackermann_msgs/msg/AckermannDrive": "float32 steering_angle\nfloat32 steering_angle_velocity\nfloat32 speed\n"
+                                                     "float32 acceleration\nfloat32 jerk\n",
+                  "ackermann_msgs/msg/AckermannDriveStamped": "std_msgs/Header header\nackermann_msgs/AckermannDrive drive\n"}  # fmt: skip
 
 #: The message types that can be read and written (ROS2-style names, as rosbags reports them).
 SUPPORTED_MSGTYPES: tuple[str, ...] = tuple(_CODECS)

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 from ...errors import JouError
 from ..common import check_output, os_reason, raise_swallowed_interrupt, temporary_folder, user_umask
-from .codecs import _CODECS, _Q, NAVSAT_DEFAULTS, NMEA_SENTENCE_MSG, _Codec, _normalize_msgtype, _supported_text, columns
+from .codecs import _CODECS, _Q, ACKERMANN_MSGS, NAVSAT_DEFAULTS, NMEA_SENTENCE_MSG, _Codec, _normalize_msgtype, _supported_text, columns
 from .common import _NS
 from .fast import _FAST_CODECS
 
@@ -39,6 +39,8 @@ def _ros1_typestore() -> Any:
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     ts.register(get_types_from_msg(NMEA_SENTENCE_MSG, "nmea_msgs/msg/Sentence"))
+    for name, text in ACKERMANN_MSGS.items():
+        ts.register(get_types_from_msg(text, name))
     return ts
 
 
@@ -83,6 +85,8 @@ def _template(ts: Any, msgtype: str, frame_id: str, child_frame_id: str) -> Any:
         return T[msgtype](header, T["geometry_msgs/msg/Point"](0.0, 0.0, 0.0))
     if msgtype == "nmea_msgs/msg/Sentence":
         return T[msgtype](header, "")
+    if msgtype == "ackermann_msgs/msg/AckermannDriveStamped":
+        return T[msgtype](header, T["ackermann_msgs/msg/AckermannDrive"](0.0, 0.0, 0.0, 0.0, 0.0))
     if msgtype == "sensor_msgs/msg/NavSatFix":
         status = T["sensor_msgs/msg/NavSatStatus"](0, 1)  # STATUS_FIX, SERVICE_GPS
         return T[msgtype](header, status, 0.0, 0.0, 0.0, np.zeros(9), 0)  # covariance unknown
@@ -305,8 +309,14 @@ def _records(ts: Any, plan: _Plan) -> list[tuple[NDArray[np.int64], NDArray[np.u
         return parts
     if plan.texts is not None:
         return _text_records(ts, plan)
-    fast = _FAST_CODECS[plan.msgtype]
-    return [(np.arange(n), _fixed_records(ts, plan, None, fast.block, fast.runs, list(_CODECS[plan.msgtype].columns)))]
+    block, runs = _WRITE_ONLY_LAYOUTS.get(plan.msgtype) or (_FAST_CODECS[plan.msgtype].block, _FAST_CODECS[plan.msgtype].runs)
+    return [(np.arange(n), _fixed_records(ts, plan, None, block, runs, list(_CODECS[plan.msgtype].columns)))]
+
+
+#: The serialized layout of the types the fast reader does not read (the bag's own definitions are read
+#: by rosbags): after the header, AckermannDrive's five float32.
+_WRITE_ONLY_LAYOUTS = {"ackermann_msgs/msg/AckermannDriveStamped": (20, ((0, ("steering_angle", "steering_angle_velocity", "speed",
+                                                                                "acceleration", "jerk"), "<f4"),))}  # fmt: skip
 
 
 def _text_records(ts: Any, plan: _Plan) -> list[tuple[NDArray[np.int64], NDArray[np.uint8]]]:
@@ -355,7 +365,7 @@ def _fixed_records(
     values_all = plan.values if rows is None else plan.values[rows]
     for j, (_, cols, dtype) in enumerate(runs):
         values = values_all[:, [names.index(c) for c in cols]]
-        view[f"run{j}"] = values if dtype == "<f8" else values.astype(np.int64).astype(dtype)  # status: int()
+        view[f"run{j}"] = values if dtype in ("<f8", "<f4") else values.astype(np.int64).astype(dtype)  # status: int()
     return rec
 
 
