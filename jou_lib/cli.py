@@ -441,7 +441,7 @@ def _import(args: argparse.Namespace) -> str:
         check_import_outputs(args.out, None, inputs)
         res = import_steering(args.input, args.out, load_setup(args.setup), columns=args.columns,
                               time_basis=TimeBasis.from_options(args.time_unit, args.period, args.rate),
-                              steering_unit=args.steering_unit, reference=ref, topic=args.topic)  # fmt: skip
+                              steering_unit=args.steering_unit, reference=ref, topic=args.topic, fields=args.fields)  # fmt: skip
     elif kind == "tum":
         from .importers.tum_pair import import_tum
 
@@ -537,6 +537,8 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     k.add_argument("--steering-unit", choices=("rad", "deg"), default="rad", help="the steering column's unit (default rad)")
     k.add_argument("--topic", help="a bag's ackermann_msgs/AckermannDriveStamped topic (default: its only one); the setup's "
                                    "reference topic is copied from the bag")  # fmt: skip
+    k.add_argument("--fields", nargs=2, metavar=("SPEED", "STEERING"),
+                   help="a bag topic of another stamped type: its speed and steering columns (e.g. vx wz of a TwistStamped)")
     t = k.add_mutually_exclusive_group()
     t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
     t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")

@@ -158,4 +158,31 @@ def test_a_bags_ackermann_topic_gives_the_odometry_of_the_same_readings_and_keep
     np.testing.assert_array_equal(ref["x"].to_numpy(), rec.pose["x"].to_numpy())
     code, _, err = run(["import", "steering", tmp_path / "drive.bag", "--setup", tmp_path / "true.yaml", "--topic", "/nope",
                         "--out", tmp_path / "o.bag"])  # fmt: skip
-    one_error(code, err, "drive.bag: /nope", "AckermannDriveStamped")
+    one_error(code, err, "drive.bag: /nope", "no such topic", "/vehicle/drive")
+
+
+def test_a_two_number_stamped_topic_is_read_through_its_fields(tmp_path):
+    """A CAN bridge's speed and steering in a geometry_msgs/TwistStamped (linear.x, angular.z): with
+    ``--fields vx wz`` the odometry of the same readings; without, one line asking for them."""
+    import pandas as pd
+
+    from jou_lib.io.bags import write_bag
+
+    rec = _rec()
+    r = rec.readings()
+    ns = C.T0 + np.round((r["time"].to_numpy() - C.T0 / 1e9) * 1e9).astype(np.int64)
+    z = np.zeros(len(r))
+    tw = pd.DataFrame({"stamp_ns": ns, "vx": r["speed"], "vy": z, "vz": z, "wx": z, "wy": z, "wz": r["steering"]})
+    write_bag(tmp_path / "can.bag", {"/can/speed_steer": ("geometry_msgs/msg/TwistStamped", tw)})
+    setup = _setup(tmp_path / "car.yaml")
+    code, _, err = run(["import", "steering", tmp_path / "can.bag", "--setup", setup, "--topic", "/can/speed_steer",
+                        "--out", tmp_path / "o.bag"])  # fmt: skip
+    one_error(code, err, "can.bag: /can/speed_steer", "--fields SPEED STEERING")
+    code, _, err = run(["import", "steering", tmp_path / "can.bag", "--setup", setup, "--topic", "/can/speed_steer", "--fields", "vx", "w",
+                        "--out", tmp_path / "o.bag"])  # fmt: skip
+    one_error(code, err, "can.bag: /can/speed_steer", "no column(s) w")
+    code, _, err = run(["import", "steering", tmp_path / "can.bag", "--setup", setup, "--topic", "/can/speed_steer", "--fields", "vx", "wz",
+                        "--out", tmp_path / "o.bag"])  # fmt: skip
+    assert code == 0, err
+    t, pose = _odometry(tmp_path / "o.bag")
+    assert _path_error(pose, np.column_stack([np.interp((t - C.T0) / 1e9, rec.t, rec.odo[:, k]) for k in range(3)]))[0] < 0.01

@@ -108,16 +108,20 @@ def read_steering_csv(path: str | os.PathLike, columns: Sequence[str] = ("time",
 ACKERMANN = "ackermann_msgs/msg/AckermannDriveStamped"
 
 
-def read_ackermann(bag: str | os.PathLike, topic: str | None = None):
-    """A bag's ackermann_msgs/AckermannDriveStamped topic (``topic``, or the bag's only one): the header
-    stamps (ns), ``drive.speed``, ``drive.steering_angle``, the topic's name and notes.
+def read_ackermann(bag: str | os.PathLike, topic: str | None = None, fields: Sequence[str] | None = None):
+    """A bag's speed and steering topic: ``topic`` (or the bag's only ackermann_msgs/AckermannDriveStamped
+    one), its header stamps (ns), speed and steering — ``drive.speed`` and ``drive.steering_angle`` of an
+    AckermannDriveStamped, or the two columns ``fields`` of any stamped type the bag reader knows (a
+    two-number topic as CAN bridges publish: ``vx wz`` of a TwistStamped, ``x y`` of a PointStamped) —,
+    the topic's name and notes.
 
     Raises
     ------
     JouError
-        ``BAG: TOPIC`` missing or of another type; ``BAG`` with none or several such topics and no ``--topic``.
+        ``BAG: TOPIC`` missing, of a type without ``fields``, or without those columns; ``BAG`` with
+        none or several AckermannDriveStamped topics and no ``--topic``.
     """
-    from ..io.bags import list_topics, read_topic
+    from ..io.bags import SUPPORTED_MSGTYPES, columns, list_topics, read_topic
 
     name = Path(bag).name
     topics = list_topics(bag)
@@ -127,8 +131,18 @@ def read_ackermann(bag: str | os.PathLike, topic: str | None = None):
             raise JouError(name, f"{'no' if not found else len(found)} {ACKERMANN} topic(s){': ' + ', '.join(found) if found else ''}; "
                                  "name the speed and steering topic with --topic")  # fmt: skip
         topic = found[0]
-    elif topics.get(topic) != ACKERMANN:
-        raise JouError(f"{name}: {topic}", f"expected a {ACKERMANN} topic, the bag has {topics.get(topic) or 'no such topic'}")
+    msgtype = topics.get(topic)
+    if msgtype is None:
+        raise JouError(f"{name}: {topic}", f"no such topic in the bag (it has {', '.join(sorted(topics)) or 'none'})")
+    if fields is None and msgtype != ACKERMANN:
+        raise JouError(f"{name}: {topic}", f"a {msgtype} topic: name its speed and steering columns with --fields SPEED STEERING "
+                                           f"(or give a {ACKERMANN} topic)")  # fmt: skip
+    speed_col, steer_col = fields or ("speed", "steering_angle")
+    have = columns(msgtype)[2:] if msgtype in SUPPORTED_MSGTYPES else []
+    missing = [c for c in (speed_col, steer_col) if c not in have]
+    if missing:
+        raise JouError(f"{name}: {topic}", f"a {msgtype} has no column(s) {', '.join(missing)}"
+                                           + (f" (it has {' '.join(have)})" if have else " (a type the bag reader does not read)"))  # fmt: skip
     df = read_topic(bag, topic)
     if len(df) < 2:
         raise JouError(f"{name}: {topic}", f"{len(df)} message(s); at least 2 are needed")
@@ -136,7 +150,8 @@ def read_ackermann(bag: str | os.PathLike, topic: str | None = None):
     bad = np.flatnonzero(np.diff(t) <= 0)
     if len(bad):
         raise JouError(f"{name}: {topic}", f"message {int(bad[0]) + 2}'s header stamp is not after the previous one's")
-    return t, df["speed"].to_numpy(float), df["steering_angle"].to_numpy(float), topic, [f"{name}: {topic}: {len(df)} messages (header stamps)"]
+    note = f"{name}: {topic}: {len(df)} messages (header stamps), speed {speed_col}, steering {steer_col}"
+    return t, df[speed_col].to_numpy(float), df[steer_col].to_numpy(float), topic, [note]
 
 
 def _bag_reference(bag: str | os.PathLike, setup) -> dict:
@@ -165,14 +180,16 @@ def steering_odometry(stamp_ns, speed, steering, kinematics: dict, topic: str = 
 def import_steering(readings: str | os.PathLike, out_bag: str | os.PathLike, setup, *,
                     columns: Sequence[str] = ("time", "speed", "steering"), time_basis: TimeBasis = TimeBasis(),
                     steering_unit: str = "rad", reference: ReferenceSource | None = None, topic: str | None = None,
-                    compression: str | None = None) -> ImportResult:  # fmt: skip
+                    fields: Sequence[str] | None = None, compression: str | None = None) -> ImportResult:  # fmt: skip
     """Convert speed and steering readings (and optionally a reference) into a ROS1 bag (module docstring).
 
     Parameters
     ----------
     readings : path of a CSV, or of a bag with an ackermann_msgs/AckermannDriveStamped topic (``topic``;
-        its ``drive.steering_angle`` is the steering reading, its ``drive.speed`` the speed). From a
-        bag, the setup's pose reference topic is copied into the output when the bag has it.
+        its ``drive.steering_angle`` is the steering reading, its ``drive.speed`` the speed) or another
+        stamped topic whose two columns ``fields`` are the speed and the steering
+        (:func:`read_ackermann`). From a bag, the setup's pose reference topic is copied into the
+        output when the bag has it.
     out_bag : path (``*.bag``), written all-or-nothing
     setup : Setup (its ``kinematics`` car-like: the bicycle model's parameters; its odometry topic)
     columns : (time, speed, steering) column names of a CSV
@@ -189,11 +206,11 @@ def import_steering(readings: str | os.PathLike, out_bag: str | os.PathLike, set
     check_import_outputs(out_bag, None, [readings] + ([reference.path] if reference is not None else []))
     from_bag = is_bag_path(Path(readings))
     if from_bag:
-        stamps, speed, steering, what, notes = read_ackermann(readings, topic)
+        stamps, speed, steering, what, notes = read_ackermann(readings, topic, fields)
         where = f"{Path(readings).name}: {what}"
     else:
-        if topic is not None:
-            raise JouError("--topic", "names a bag's topic; the readings are a CSV")
+        if topic is not None or fields is not None:
+            raise JouError("--topic" if topic is not None else "--fields", "names a bag's topic or its columns; the readings are a CSV")
         stamps, speed, steering, notes = read_steering_csv(readings, columns, time_basis)
         where = os.fspath(readings)
     if steering_unit == "deg":
