@@ -577,7 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jou {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("calibrate", help="a robot's wheel odometry calibrated from its recordings: multipliers, noise model, ROS parameters, a report")
+    p = sub.add_parser("calibrate", help="a robot's wheel odometry calibrated from its recordings: multipliers, noise model, ROS parameters, "
+                                         "a report (a setup with kinematics: {type: car-like}: the bicycle model's speed scale, "
+                                         "steering scale and offset)")  # fmt: skip
     p.add_argument("setup_file", metavar="SETUP.yaml", help="the recording setup, or a sessions file (a YAML list of {setup, bags, name})")
     p.add_argument("inputs", nargs="*", metavar="BAG|BAGLIST|FOLDER", help="the recordings; each input is a session (a folder: its baglists, else its bags)")
     p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (index.html, calibration.yaml, the ROS parameters, MODEL.yaml, legs.csv)")

@@ -121,6 +121,8 @@ def _calibration_doc(res) -> dict:
     doc["kinematics"] = {"type": "car-like", "wheelbase": _f(k["wheelbase"]), **{n: _f(v) for n, v in res.corrected.items()}}
     if k.get("wheel_radius"):
         doc["kinematics"]["wheel_radius"] = _f(k["wheel_radius"])
+    if k.get("steering_factor"):  # the offset as the steering wheel reads it (what a steering sensor's zero is set by)
+        doc["steering_wheel_offset_rad"] = _f(res.corrected["steering_offset"] * res.corrected["steering_factor"])
     if res.systematic is not None:
         doc["heldout"] = {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
                           "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
