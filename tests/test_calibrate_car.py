@@ -189,3 +189,17 @@ def test_with_the_body_and_the_clock_auto_the_truth_is_recovered_without_a_refus
     for name, truth in TRUTH.items():
         lo, hi = cal[name]["interval_95"]
         assert lo <= truth <= hi, (name, truth, lo, hi)
+
+
+def test_reversing_with_the_wheels_turned_is_the_same_bicycle():
+    """Backward legs (Δs < 0) turn the other way for the same angle: the angle recovered from each
+    interval, and the fit, hold for them too (noise-free, the truth to the solver's precision)."""
+    f = F_NOM
+    drive = C.CarDrive(((0.0, 0.0, 2.0), (-3.0, 0.10 * f, 10.0), (-3.0, -0.12 * f, 10.0), (-3.0, 0.0, 5.0), (0.0, 0.0, 2.0),
+                        (5.0, 0.08 * f, 10.0), (5.0, -0.10 * f, 10.0)))  # fmt: skip
+    rec = C.record_car(drive, wheelbase=L, factor_true=F_TRUE, offset_true=O_TRUE, speed_scale_true=SIGMA, factor_nom=F_NOM)
+    T_odo, T_ref = _legs(rec, 50)
+    bl = BicycleLegs(T_odo, T_ref, L)
+    assert bl.clipped == 0 and (bl.ds < 0).sum() > 0.3 * len(bl.ds)
+    cal = fit_bicycle(bl, np.arange(len(bl)) % 3)
+    assert np.all(np.abs(cal.correction.theta - [TRUTH[k] for k in TRUTH]) < [2e-5, 2e-5, 2e-6]), cal.correction
