@@ -32,7 +32,7 @@ from ..errors import JouError
 
 __all__ = ["CAR_OUTPUTS", "car_kinematics_of", "calibrate_car", "car_summary_line"]
 
-#: The files :func:`calibrate_car` writes (the controller's only with a nominal wheel radius or always: see the docstring).
+#: The files :func:`calibrate_car` writes, every one every time.
 CAR_OUTPUTS = ("index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv")
 DIGITS = 6
 _LABEL = {"speed_scale": ("speed scale", 1.0, ".4f", ""), "steering_scale": ("steering scale", 1.0, ".4f", ""),
@@ -126,7 +126,8 @@ def _calibration_doc(res) -> dict:
     if res.systematic is not None:
         doc["heldout"] = {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
                           "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
-                                                             "noise_floor_independent_legs": _f(r.floor_independent), "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
+                                                             "noise_floor_independent_legs": _f(r.floor_independent),
+                                                             "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
                                                              "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
                                                for r in res.systematic.itertuples()}}  # fmt: skip
     doc["residual_per_m"] = [[_f(v) for v in row] for row in cal.q_per_m]
