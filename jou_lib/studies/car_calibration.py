@@ -231,8 +231,9 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
         limitations.append(f"only {G} {unit}s: the standard errors are CR2 with Bell-McCaffrey degrees of freedom (small-sample "
                            "cluster-robust), the cluster jackknife beside them; the held-out bootstrap interval rests on "
                            f"{G} independent units and is rough")  # fmt: skip
-    limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): "
-                       "the correction only")  # fmt: skip
+    limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): the "
+                       "correction only; for the corrected odometry's model, import it again with the corrected kinematics "
+                       "(jou import steering) and run jou extract, stats and fit on it")  # fmt: skip
     per_unit = per_class = None
     if len(heldout):
         per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
