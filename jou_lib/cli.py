@@ -427,6 +427,21 @@ def _import(args: argparse.Namespace) -> str:
             args.input, args.out, enc, columns=args.columns, time_basis=basis, reference=ref, setup_out=setup_out,
             body_in_base=args.body_in_base, leg_length_m=args.leg_length,
         )  # fmt: skip
+    elif kind == "steering":
+        from .importers._time import TimeBasis
+        from .importers.reference import parse_reference
+        from .importers.steering import import_steering
+        from .io.setup import load_setup
+
+        mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
+        ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
+        if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
+            raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+        inputs = [args.input] + ([ref.path] if ref is not None else [])
+        check_import_outputs(args.out, None, inputs)
+        res = import_steering(args.input, args.out, load_setup(args.setup), columns=args.columns,
+                              time_basis=TimeBasis.from_options(args.time_unit, args.period, args.rate),
+                              steering_unit=args.steering_unit, reference=ref, topic=args.topic, fields=args.fields)  # fmt: skip
     elif kind == "tum":
         from .importers.tum_pair import import_tum
 
@@ -510,6 +525,27 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
     mocap(k, vicon=True, motive=True)
     setup_opts(k)
 
+    k = kinds.add_parser("steering", help="a car's speed and steering (CSV: time, speed, steering; or a bag's AckermannDriveStamped) "
+                                          "-> nav_msgs/Odometry through the bicycle model of the setup's kinematics, and a reference")  # fmt: skip
+    k.add_argument("input", metavar="READINGS.csv|BAG")
+    common(k, setup=False)
+    k.add_argument("--setup", required=True, metavar="SETUP.yaml",
+                   help="the car's setup: its kinematics (car-like: wheelbase, steering_factor, steering_offset, speed_scale) "
+                        "and its odometry topic")  # fmt: skip
+    k.add_argument("--columns", nargs=3, default=("time", "speed", "steering"), metavar=("TIME", "SPEED", "STEERING"),
+                   help="the column names (default time speed steering)")  # fmt: skip
+    k.add_argument("--steering-unit", choices=("rad", "deg"), default="rad", help="the steering column's unit (default rad)")
+    k.add_argument("--topic", help="a bag's ackermann_msgs/AckermannDriveStamped topic (default: its only one); the setup's "
+                                   "reference topic is copied from the bag")  # fmt: skip
+    k.add_argument("--fields", nargs=2, metavar=("SPEED", "STEERING"),
+                   help="a bag topic of another stamped type: its speed and steering columns (e.g. vx wz of a TwistStamped)")
+    t = k.add_mutually_exclusive_group()
+    t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
+    t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
+    t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
+    k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
+    mocap(k, vicon=True, motive=True)
+
     k = kinds.add_parser("motive", help="an OptiTrack Motive CSV export -> geometry_msgs/PoseStamped")
     k.add_argument("input", metavar="TAKE.csv")
     common(k, setup=False)
@@ -541,7 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jou {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("calibrate", help="a robot's wheel odometry calibrated from its recordings: multipliers, noise model, ROS parameters, a report")
+    p = sub.add_parser("calibrate", help="a robot's wheel odometry calibrated from its recordings: multipliers, noise model, ROS parameters, "
+                                         "a report (a setup with kinematics: {type: car-like}: the bicycle model's speed scale, "
+                                         "steering scale and offset)")  # fmt: skip
     p.add_argument("setup_file", metavar="SETUP.yaml", help="the recording setup, or a sessions file (a YAML list of {setup, bags, name})")
     p.add_argument("inputs", nargs="*", metavar="BAG|BAGLIST|FOLDER", help="the recordings; each input is a session (a folder: its baglists, else its bags)")
     p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (index.html, calibration.yaml, the ROS parameters, MODEL.yaml, legs.csv)")
