@@ -17,6 +17,7 @@ The next stage applies it (:func:`jou_lib.pipeline.track.aligned_track`).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -237,6 +238,46 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
     return Alignment(parts, clocks, tuple(float(v) for v in body_in_base), undetermined, body_fit, notes)
 
 
+# --- what the sessions' estimates share: the test of a bag against the others ---------------------
+
+#: A bag's own estimate disagrees with its session's when they differ by more than this many standard
+#: errors of the difference (3.29: two-sided 0.1 %, so that a session of a few dozen bags that agree
+#: names none by chance in most batches).
+SESSION_Z = 3.29
+
+
+def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:
+    """The bags whose own estimate differs from the precision-weighted mean of the other bags' by more
+    than :data:`SESSION_Z` standard errors of the difference: (bag, difference, z). Against the others,
+    not the pooled value, which holds the bag itself and whose precision grows with the bags'
+    disagreement; the worst first, each bag named left out of the others' mean for the next, so that
+    one bag that moved does not make the others disagree. With two bags that disagree both are named
+    (which one moved, two cannot tell)."""
+    out: list[tuple[str, float, float]] = []
+    live = list(dict.fromkeys(bags))
+    while len(live) >= 2:
+        found = []
+        for b in live:
+            mine = np.array([x == b for x in bags])
+            others = np.array([x in live and x != b for x in bags])
+            w = 1.0 / sd[others] ** 2
+            ref = float(np.sum(w * value[others]) / np.sum(w))
+            for v, s_ in zip(value[mine], sd[mine]):
+                d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
+                z = d / math.sqrt(s_**2 + 1.0 / float(np.sum(w)))
+                if abs(z) > SESSION_Z:
+                    found.append((b, d, z))
+                    break
+        if not found:
+            break
+        if len(live) == 2:
+            return out + found
+        worst = max(found, key=lambda f: abs(f[2]))
+        out.append(worst)
+        live.remove(worst[0])
+    return out
+
+
 # the parts of the stage in their own modules (imported last: they use the names above)
 from .positions import align_positions, heading_half_window_m, point_track  # noqa: E402
-from .sessions import SESSION_Z, align_session, shares  # noqa: E402
+from .sessions import align_session, shares  # noqa: E402

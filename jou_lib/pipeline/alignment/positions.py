@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
-from . import (Alignment, odometry_times, leg_length_m, body_max_sd_m, _aligned_parts, BODY_MAX_SD_FRACTION, BODY_MAX_TURN)  # fmt: skip
+from . import (_against_the_others, Alignment, odometry_times, leg_length_m, body_max_sd_m, _aligned_parts, BODY_MAX_SD_FRACTION, BODY_MAX_TURN)  # fmt: skip
 
 
 # --- a position reference ---------------------------------------------------------------------------
@@ -148,7 +148,6 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
     each bag's clock its own. A bag in ``session.alone`` (or a session of one bag) is aligned alone. A
     bag whose clock cannot be fitted is put in ``refused`` when given (named in the notes), else raised."""
     from ..point_offset import solve_point_in_base
-    from .sessions import _against_the_others
 
     out: dict[str, Alignment] = {}
     notes: list[str] = []

@@ -13,15 +13,11 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
-from . import (Alignment, align, odometry_times, leg_length_m, body_max_sd_m, base_from_body, _aligned_parts, _body_motions, _body_solve, _signed_distance, BODY_MAX_SD_YAW)  # fmt: skip
+from . import (_against_the_others, Alignment, align, odometry_times, leg_length_m, body_max_sd_m, base_from_body, _aligned_parts, _body_motions, _body_solve, _signed_distance, BODY_MAX_SD_YAW)  # fmt: skip
 
 
 # --- a session: what its bags share ------------------------------------------------------------------
 
-#: A bag's own estimate disagrees with its session's when they differ by more than this many standard
-#: errors of the difference (3.29: two-sided 0.1 %, so that a session of a few dozen bags that agree
-#: names none by chance in most batches).
-SESSION_Z = 3.29
 
 
 def shares(setup: Setup) -> bool:
@@ -195,38 +191,6 @@ def _pooled(fitted: list[tuple[str, float, float]]) -> tuple[NDArray, NDArray, f
     chi2 = float(np.sum(w * (v - mean) ** 2))
     birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
     return v, sd, mean, float(max(1.0, birge) / math.sqrt(np.sum(w))), chi2
-
-
-def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:
-    """The bags whose own estimate differs from the precision-weighted mean of the other bags' by more
-    than :data:`SESSION_Z` standard errors of the difference: (bag, difference, z). Against the others,
-    not the pooled value, which holds the bag itself and whose precision grows with the bags'
-    disagreement; the worst first, each bag named left out of the others' mean for the next, so that
-    one bag that moved does not make the others disagree. With two bags that disagree both are named
-    (which one moved, two cannot tell)."""
-    out: list[tuple[str, float, float]] = []
-    live = list(dict.fromkeys(bags))
-    while len(live) >= 2:
-        found = []
-        for b in live:
-            mine = np.array([x == b for x in bags])
-            others = np.array([x in live and x != b for x in bags])
-            w = 1.0 / sd[others] ** 2
-            ref = float(np.sum(w * value[others]) / np.sum(w))
-            for v, s_ in zip(value[mine], sd[mine]):
-                d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
-                z = d / math.sqrt(s_**2 + 1.0 / float(np.sum(w)))
-                if abs(z) > SESSION_Z:
-                    found.append((b, d, z))
-                    break
-        if not found:
-            break
-        if len(live) == 2:
-            return out + found
-        worst = max(found, key=lambda f: abs(f[2]))
-        out.append(worst)
-        live.remove(worst[0])
-    return out
 
 
 def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, setup: Setup, where: str,
