@@ -207,6 +207,8 @@ def test_extract_stats_fit_calibrate_from_a_dozen_lines(tmp_path) -> None:
     assert len(legs) >= 24 and np.isfinite(legs["e_x"]).all()
     code, _, err = run(["stats", legs_csv, "--out", tmp_path / "STATS.csv"])
     assert code == 0, err
+    code, _, err = run(["fit", tmp_path / "STATS.csv", "--variable", "curvature", "--out", tmp_path / "MODEL.yaml"])
+    assert code == 0, err
     code, _, err = run(["calibrate", setup, *bags, "--out", tmp_path / "cal", "--jobs", "1"])
     assert code == 0, err
     assert (tmp_path / "cal" / "calibration.yaml").exists()
@@ -293,3 +295,23 @@ def test_a_session_shares_its_point_and_names_a_bag_whose_antenna_moved(tmp_path
     _, notes = align_session(streams, setup, "field")
     named = [n for n in notes if "differs from the other bags'" in n]
     assert len(named) == 1 and "moved.bag: its own point x differs" in named[0], notes
+
+
+def test_inspect_drafts_a_position_setup_that_extracts(tmp_path) -> None:
+    """A folder of GNSS bags: jou inspect --write-setup drafts kind: position (point and clock auto, legs
+    of metres) and checks it on the first bag; jou extract then runs with it unchanged."""
+    import yaml
+
+    (tmp_path / "runs").mkdir()
+    for s in (21, 22):
+        _write(tmp_path / "runs", _recording(seed=s), f"run{s}.bag")
+    draft = tmp_path / "draft.yaml"
+    code, out, err = run(["inspect", tmp_path / "runs", "--write-setup", draft])
+    assert code == 0, err
+    doc = yaml.safe_load(draft.read_text())
+    assert doc["reference"]["kind"] == "position" and doc["reference"]["point_in_base"] == "auto"
+    assert doc["legs"]["length"] >= 4.0
+    assert "no reference" not in out + err
+    code, _, err = run(["extract", tmp_path / "runs", "--setup", draft, "--out", tmp_path / "LEGS.csv", "--jobs", "1"])
+    assert code == 0, err
+    assert len(read_legs(tmp_path / "LEGS.csv")) >= 16

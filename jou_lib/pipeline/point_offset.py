@@ -15,8 +15,9 @@ shape error taken out (:func:`jou_lib.core.heading.reintegrate`) and ``r_i`` the
 the same instant. Each window's rotation and translation are the closed-form rigid fit for the rest
 (projected out: variable projection, Golub & Pereyra 1973, *SIAM J. Numer. Anal.* 10(2), 413–432);
 ``p`` and the shape error are the least-squares solution of what is left
-(:func:`scipy.optimize.least_squares`), their covariance the reduced problem's ``σ² (JᵀJ)⁺`` with the
-residual scatter σ. Straight runs fix neither ``p`` nor the turning gain; turns both ways fix both
+(:func:`scipy.optimize.least_squares`), the shape error with a broad Gaussian prior
+(:data:`SHAPE_PRIOR_SD`), their covariance the reduced problem's ``σ² (JᵀJ)⁺`` with the residual
+scatter σ. Straight runs fix neither ``p`` nor the turning gain; turns both ways fix both
 components; a component whose 1σ exceeds the limit the legs allow (the caller's) is undetermined.
 
 Pure numpy/scipy on arrays; no I/O.
@@ -32,6 +33,13 @@ from numpy.typing import NDArray
 from ..core.heading import reintegrate
 
 __all__ = ["PointOffset", "solve_point_in_base"]
+
+
+#: The prior 1σ of the odometry's shape error (distance scale, turning gain, drift rad/m): broad against
+#: a wheel odometry's (a few % and mrad/m), it keeps a shape the windows hardly see (short windows,
+#: little turning) at 0 instead of letting it wander (the penalty is ``σ x / prior`` beside the
+#: residuals, a Gaussian prior at the scatter σ without a shape error).
+SHAPE_PRIOR_SD = np.array([0.05, 0.05, 0.01])
 
 
 class PointOffset(NamedTuple):
@@ -109,14 +117,25 @@ def solve_point_in_base(
             out.append(_rigid_residuals(a, ref_c, win, n_win))
         return np.concatenate(out)
 
-    x0 = np.zeros(3 if fixed else 5)
-    fit = least_squares(residuals, x0, method="lm", x_scale=np.array(([] if fixed else [0.1, 0.1]) + [0.01, 0.01, 0.001]))
     m = sum(len(d[2]) for d in data)
+    scales = np.array(([] if fixed else [0.1, 0.1]) + [0.01, 0.01, 0.001])
+    # the scatter without a shape error, for the prior's weight: σ per axis
+    x0 = np.zeros(3 if fixed else 5)
+    sigma0 = float(np.sqrt(np.mean(residuals(x0) ** 2)))
+    if not fixed:
+        sigma0 = float(np.sqrt(np.mean(least_squares(lambda q: residuals(np.concatenate([q, np.zeros(3)])), np.zeros(2),
+                                                     method="lm", x_scale=0.1).fun ** 2)))  # fmt: skip
+    prior = np.concatenate([np.full(len(x0) - 3, np.inf), SHAPE_PRIOR_SD])
+
+    def penalised(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.concatenate([residuals(x), sigma0 * x / prior])
+
+    fit = least_squares(penalised, x0, method="lm", x_scale=scales)
     dof = 2 * m - 3 * first - len(x0)
-    sigma = float(np.sqrt(np.sum(fit.fun**2) / max(dof, 1)))
+    sigma = float(np.sqrt(np.sum(fit.fun[: 2 * m] ** 2) / max(dof, 1)))
     cov = np.linalg.pinv(fit.jac.T @ fit.jac) * sigma**2
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    sd = np.where(np.linalg.norm(fit.jac, axis=0) > 1e-9, sd, np.inf)  # a parameter the data do not touch
+    sd = np.where(np.linalg.norm(fit.jac[: 2 * m], axis=0) > 1e-9, sd, np.inf)  # a parameter the data do not touch
     turning = 0
     for ts, pose, tr, _, win, n_win in data:
         theta = np.interp(tr, ts, pose[:, 2])

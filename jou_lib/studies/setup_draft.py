@@ -131,6 +131,10 @@ def _triplet_reference(draft: Draft, c: Candidate, tri: TopicSurvey, layouts: Ma
     draft.put("reference.layout_tolerance", float(ref.layout_tolerance), f"m, as {name} (the default 0.005)")
 
 
+#: The shortest leg a draft gives a GNSS (position) reference (m).
+POSITION_MIN_LEG_M = 4.0
+
+
 def _pose_reference(draft: Draft, c: Candidate, pose: list[Candidate]) -> None:
     draft.comments["reference"] = "pose: a trajectory that moves with the odometry"
     draft.put("reference.kind", "pose", "a pose topic whose path matches the odometry's; could be a TUM file (file:)")
@@ -235,9 +239,13 @@ def draft_setup(name: str, topics: Sequence[TopicSurvey], *, layouts: Mapping[st
         draft.comments["reference"] = "position: a point without orientation (GNSS antenna, prism)"
         draft.put("reference.kind", "position", "a GNSS topic: positions only, the heading reconstructed from the odometry's shape")
         draft.put("reference.topic", c.topic, c.why + _also(c, roles["position"]))
-        draft.put("reference.point_in_base", "auto", "the antenna in base_link, estimated per bag from the turns; could be [x, y] (m)")
+        draft.put("reference.point_in_base", "auto", "the antenna in base_link, estimated per session from the turns; could be [x, y] (m)")
         draft.put("reference.clock_offset", "auto", "the receiver's latency, estimated from the speed")
         _pose_legs_groups(draft, odo)
+        if draft.doc.get("legs", {}).get("length", POSITION_MIN_LEG_M) < POSITION_MIN_LEG_M:
+            draft.put("legs.length", POSITION_MIN_LEG_M, f"m, d0: at least {POSITION_MIN_LEG_M:g} m for a GNSS reference: its "
+                                                          "heading is rebuilt over half a leg either side, and centimetre "
+                                                          "noise needs metres of path for a heading to a few mrad")  # fmt: skip
         return draft
     if not roles["pose"]:
         draft.problems.append("reference: no pose or triplet topic that moves with the odometry; give reference.file "

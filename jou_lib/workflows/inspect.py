@@ -267,7 +267,7 @@ def report_lines(res: Inspection) -> list[str]:
     missing = [r for r in ("odom_filtered", "pose", "triplets") if not res.roles.get(r)]
     if "odom_filtered" in missing:
         lines.append("  no odometry: no nav_msgs/Odometry topic that moves")
-    if "pose" in missing and "triplets" in missing:
+    if "pose" in missing and "triplets" in missing and not res.roles.get("position"):
         lines.append("  no reference: no pose or triplet topic that moves with the odometry")
     lines.append(f"sessions (jou calibrate SETUP {' '.join(n for n, _ in res.sessions)}):")
     for name, bags in res.sessions:
