@@ -20,7 +20,8 @@ def _legs_frame(rng, n=6) -> pd.DataFrame:
         row = {c: rng.normal() for c in LEG_COLUMNS}
         row |= {"trajectory": "straight, \"q\"", "side": "LEFT", "baglist": "b.baglist", "bag": "a.bag",
                 "leg": k + 1, "loop": k // 2 + 1, "direction": ("forward", "backward")[k % 2],
-                "t_start_ns": 10**18 + k, "t_end_ns": 10**18 + k + 1, "imu_ok": bool(k % 3), "d0": 3.0}  # fmt: skip
+                "t_start_ns": 10**18 + k, "t_end_ns": 10**18 + k + 1, "imu_ok": bool(k % 3), "d0": 3.0,
+                "session": "monday"}  # fmt: skip
         rows.append(row)
     df = pd.DataFrame(rows, columns=list(LEG_COLUMNS))
     df.loc[1, ["vive_x", "vive_y", "vive_theta"]] = np.nan
@@ -107,3 +108,8 @@ def test_legs_without_d0_read_as_nan_and_raw_may_be_empty(tmp_path):
     back = read_legs(old)
     assert "d0" in back.columns and back["d0"].isna().all()
     pd.testing.assert_frame_equal(back.drop(columns="d0"), df.drop(columns="d0"), check_exact=True)
+    older = tmp_path / "older.csv"  # before sessions: no session column, read as empty
+    pd.read_csv(f, dtype=str, keep_default_na=False).drop(columns="session").to_csv(older, index=False)
+    back = read_legs(older)
+    assert (back["session"] == "").all()
+    pd.testing.assert_frame_equal(back.drop(columns="session"), df.drop(columns="session"), check_exact=True)

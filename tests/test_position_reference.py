@@ -314,4 +314,5 @@ def test_inspect_drafts_a_position_setup_that_extracts(tmp_path) -> None:
     assert "no reference" not in out + err
     code, _, err = run(["extract", tmp_path / "runs", "--setup", draft, "--out", tmp_path / "LEGS.csv", "--jobs", "1"])
     assert code == 0, err
-    assert len(read_legs(tmp_path / "LEGS.csv")) >= 16
+    legs = read_legs(tmp_path / "LEGS.csv")
+    assert len(legs) >= 16 and (legs["session"] == "runs").all()  # a folder is a session, named in LEGS.csv

@@ -47,11 +47,11 @@ def test_one_session_is_the_single_call(two_sessions):
     assert [s.name for s in one] == ["lab"] and [p.name for p in one[0].inputs] == ["trial_1.bag", "trial_2.bag"]
     legs = session_legs(one)
     ref = extract_legs(sorted((d / "a").glob("*.bag")), setup=d / "a.yaml")
-    pd.testing.assert_frame_equal(legs.drop(columns="session"), ref)
+    pd.testing.assert_frame_equal(legs.drop(columns="session"), ref.drop(columns="session"))
     assert (legs["session"] == "lab").all() and legs.attrs["notes"] == ref.attrs["notes"]
     lt, tracks = session_leg_tracks(one, trajectories="session")  # one session: nothing renamed
     ref_lt, ref_tracks = leg_tracks(sorted((d / "a").glob("*.bag")), d / "a.yaml")
-    pd.testing.assert_frame_equal(lt.drop(columns="session"), ref_lt)
+    pd.testing.assert_frame_equal(lt.drop(columns="session"), ref_lt.drop(columns="session"))
     assert lt.attrs["clock_offset_s"] == ref_lt.attrs["clock_offset_s"]
     assert [t.trajectory for t in tracks] == [t.trajectory for t in ref_tracks]
 

@@ -188,7 +188,7 @@ def extract_legs(
     imu_rule, loops_rule = True, False
     with bag_results(_bag_legs, args, [entry.bag for _, entry in work], jobs, progress=progress, salvage=salvage,
                      scheduler=scheduler) as results:  # fmt: skip
-        for (bl, entry), res in zip(work, results):
+        for (bl, entry), session, res in zip(work, sessions, results):
             if isinstance(res, JouError):
                 raise res
             imu_rule &= res.imu_rule
@@ -197,7 +197,8 @@ def extract_legs(
                 # measured groups are bins over all the bags given (SPEC §5): one trajectory, the setup's name
                 # (the bag column keeps each leg's bag); command groups keep the baglist title or the bag stem
                 title = setup.name if res.pooled else bl.title
-                rows.append({"trajectory": title, "side": bl.side or res.side, "baglist": _baglist_name(bl), "loop": loop, **leg})
+                rows.append({"trajectory": title, "side": bl.side or res.side, "baglist": _baglist_name(bl), "loop": loop,
+                             "session": session, **leg})  # fmt: skip
                 if return_tracks:
                     tracks.append(track)
     if not imu_rule:

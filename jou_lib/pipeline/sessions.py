@@ -142,7 +142,7 @@ def _concat(parts: list[tuple[Session, pd.DataFrame]], trajectories: str) -> pd.
         df = df.copy()
         if "trajectory" in df:
             df["trajectory"] = [name(t) for t in df["trajectory"]]
-        df["session"] = s.name
+        df["session"] = s.name  # the sessions file's session names its legs (extract's own session within it is replaced)
         frames.append(df)
         prefix = f"{s.name}: " if several else ""
         notes += [prefix + n for n in df.attrs.get("notes", [])]

@@ -19,7 +19,8 @@ __all__ = ["LEG_COLUMNS", "write_legs", "read_legs"]
 #: a Vive, ``raw_*`` and ``raw_e_*`` without a raw odometry in the setup; ``side`` is empty without a
 #: triplet reference (or when the triplets cannot tell the side), ``baglist`` for a bag given
 #: directly; ``loop`` is 0 outside the thesis's loops (triplets and events). ``d0`` is the setup's leg
-#: length, which the statistics refer to (``jou stats`` takes it from here).
+#: length, which the statistics refer to (``jou stats`` takes it from here). ``session`` names the
+#: session of the leg's bag (:mod:`jou_lib.pipeline.inputs`: its folder, baglist, or the setup's rule).
 LEG_COLUMNS = (
     "trajectory", "side", "baglist", "bag", "leg", "loop", "direction",
     "t_start_ns", "t_end_ns", "vx", "vtheta", "imu_ok", "distance", "d0",
@@ -29,13 +30,15 @@ LEG_COLUMNS = (
     "ref_x", "ref_y", "ref_theta",
     "e_x", "e_y", "e_theta",
     "raw_e_x", "raw_e_y", "raw_e_theta",
+    "session",
 )  # fmt: skip
-_STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction")
+_STR_COLUMNS = ("trajectory", "side", "baglist", "bag", "direction", "session")
 _INT_COLUMNS = ("leg", "loop", "t_start_ns", "t_end_ns")
 _NAN_OK = ("vive_x", "vive_y", "vive_theta", "raw_x", "raw_y", "raw_theta", "raw_e_x", "raw_e_y", "raw_e_theta",
            "e_theta")  # e_theta: empty where a position reference does not observe the heading
-#: Columns a LEGS.csv of an older jou may lack (read as NaN: ``jou stats`` then needs ``--d0``).
-_OPTIONAL = ("d0",)
+#: Columns a LEGS.csv of an older jou may lack (read as NaN: ``jou stats`` then needs ``--d0``; the
+#: session as empty).
+_OPTIONAL = ("d0", "session")
 _FLOAT_COLUMNS = tuple(c for c in LEG_COLUMNS if c not in _STR_COLUMNS + _INT_COLUMNS + ("imu_ok",))
 
 
@@ -64,7 +67,8 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
 
     Lines starting with ``#`` before the header are comments (a row may start with ``#``: a
     trajectory title); fields may be quoted (commas, quotes, newlines); the header must hold every
-    column of :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent). Numbers must
+    column of :data:`LEG_COLUMNS` (extra columns are kept) but ``d0`` (NaN when absent) and ``session``
+    (empty when absent). Numbers must
     be finite except ``vive_*``, ``raw_*`` and ``raw_e_*`` (empty or NaN without a Vive or a raw
     odometry) and ``e_theta`` (empty where a position reference does not observe the heading). ``df.attrs['source_files']`` holds the file name.
     """
@@ -104,6 +108,10 @@ def read_legs(path: str | os.PathLike) -> pd.DataFrame:
         rows.append(out)
     if not rows:
         raise JouError(str(path), "no data rows")
+    for c in absent:
+        if c in _STR_COLUMNS:
+            for r in rows:
+                r[c] = ""
     df = pd.DataFrame(rows, columns=names + absent)
     df = df.astype({c: "int64" for c in _INT_COLUMNS} | {c: float for c in _FLOAT_COLUMNS} | {"imu_ok": bool})
     df.attrs["source_files"] = [path.name]
