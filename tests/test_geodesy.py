@@ -95,3 +95,20 @@ def test_jump_flags_a_50_m_spike_and_a_shift_only() -> None:
 def test_standing_still_flags_nothing() -> None:
     e, n = _track(np.random.default_rng(4), speed_m_s=0.0)
     assert not geodesy.step_outliers(e, n).any()
+
+
+def test_a_stretch_without_fixes_is_no_jump_when_the_times_are_given() -> None:
+    """A robot at 0.4 m/s, 10 Hz fixes, 4 s without any: the step across the stretch (1.6 m) is the
+    driving, not a jump, once the fixes' times are given; a 50 m spike is flagged either way."""
+    t = np.arange(200) * 100_000_000
+    keep = (t < 8_000_000_000) | (t >= 12_000_000_000)
+    t = t[keep]
+    e = 0.04 * np.arange(200)[keep]
+    n = np.zeros_like(e)
+    n[150] += 50.0
+    from jou_lib.core.geodesy import step_outliers
+
+    without, with_times = step_outliers(e, n), step_outliers(e, n, t_ns=t)
+    gap = int(np.flatnonzero(np.diff(t) > 100_000_000)[0]) + 1
+    assert without[gap] and not with_times[gap]
+    assert with_times[150] and without[150] and with_times.sum() == 1

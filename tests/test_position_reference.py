@@ -214,7 +214,7 @@ def test_extract_stats_fit_calibrate_from_a_dozen_lines(tmp_path) -> None:
     assert (tmp_path / "cal" / "calibration.yaml").exists()
 
 
-@pytest.mark.parametrize("case", ["no fix", "all float", "origin far", "wrong type"])
+@pytest.mark.parametrize("case", ["no fix", "all float", "origin far", "wrong type", "another run"])
 def test_one_line_errors(tmp_path, case) -> None:
     rec = _recording(seed=7)
     if case == "no fix":
@@ -226,9 +226,14 @@ def test_one_line_errors(tmp_path, case) -> None:
     elif case == "origin far":
         path, extra = _write(tmp_path, rec), {"origin": [48.3, 8.5, 400.0]}
         says = "km from the origin"
-    else:
+    elif case == "wrong type":
         path, extra = _write(tmp_path, rec, fix=rec.mocap, msgtype="geometry_msgs/msg/PoseStamped"), {}
         says = "kind: position reads"
+    else:  # the fixes of another run, an hour later: no motion in common
+        other = _navsat(_recording(seed=8))
+        other[["stamp_ns", "time_ns"]] += 3600 * 10**9
+        path, extra = _write(tmp_path, rec, fix=other), {}
+        says = "does not agree with the odometry's"
     setup = tmp_path / "s.yaml"
     import yaml
 
@@ -316,3 +321,36 @@ def test_inspect_drafts_a_position_setup_that_extracts(tmp_path) -> None:
     assert code == 0, err
     legs = read_legs(tmp_path / "LEGS.csv")
     assert len(legs) >= 16 and (legs["session"] == "runs").all()  # a folder is a session, named in LEGS.csv
+
+
+def test_multipath_jump_and_float_mid_run_are_dropped_and_counted(tmp_path) -> None:
+    """NMEA with a 50 m multipath jump at one fix and RTK float then no fix for a stretch mid-run: the
+    jump and the fixes not RTK fixed are dropped and counted in the notes, no leg crosses the stretch,
+    and the legs elsewhere match the clean run's."""
+
+    rec = _recording(seed=9)
+    clean = _nmea(rec)
+    bad = clean.copy()
+    text = list(bad["sentence"])
+    fix = _navsat(rec, drop=slice(0, 0))
+    k = 300
+    lat = fix["latitude"].to_numpy().copy()
+    lat[k] += 50.0 / 111_000.0  # 50 m north, one fix
+    text[k] = sr._gga((int(fix["stamp_ns"].iloc[k]) - LATENCY_NS) * 1e-9, lat[k], fix["longitude"].iloc[k], fix["altitude"].iloc[k], 4)
+    for i in range(600, 640):  # RTK float, then no fix
+        q = 5 if i < 620 else 0
+        text[i] = sr._gga((int(fix["stamp_ns"].iloc[i]) - LATENCY_NS) * 1e-9, fix["latitude"].iloc[i], fix["longitude"].iloc[i],
+                          fix["altitude"].iloc[i], q)  # fmt: skip
+    bad["sentence"] = text
+    setup = setup_from_dict(_setup(), "gnss.yaml")
+    a, _ = extract_bag_legs(_write(tmp_path, rec, "clean.bag", fix=clean, msgtype="nmea_msgs/msg/Sentence"), setup=setup)
+    from jou_lib.pipeline.recording import read_recording
+
+    path = _write(tmp_path, rec, "bad.bag", fix=bad, msgtype="nmea_msgs/msg/Sentence")
+    notes = " ".join(read_recording(path, setup).streams.notes)
+    assert "20 quality 5 (RTK float)" in notes and "20 quality 0 (no fix)" in notes and "1 flagged as jumps" in notes, notes
+    b, skipped = extract_bag_legs(path, setup=setup)
+    t_gap = (int(fix["stamp_ns"].iloc[600]) - LATENCY_NS, int(fix["stamp_ns"].iloc[639]) - LATENCY_NS)
+    assert not [leg for leg in b if leg["t_start_ns"] < t_gap[1] and leg["t_end_ns"] > t_gap[0]]
+    assert any("gap" in s["reason"] for s in skipped)
+    assert len(b) >= len(a) - 3

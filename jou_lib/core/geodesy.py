@@ -128,12 +128,14 @@ def enu_to_geodetic(
 
 
 def step_outliers(
-    east_m: ArrayLike, north_m: ArrayLike, factor: float = 10.0, floor_m: float = 0.05
+    east_m: ArrayLike, north_m: ArrayLike, factor: float = 10.0, floor_m: float = 0.05, t_ns: ArrayLike | None = None
 ) -> NDArray[np.bool_]:
     """Fixes that jump: a robust flag on the steps between consecutive fixes.
 
     A step is large when it exceeds ``factor`` × the median step (at least ``floor_m``, so a
-    robot standing still, whose median step is the noise, does not flag every wobble). A fix
+    robot standing still, whose median step is the noise, does not flag every wobble); with the
+    fixes' times ``t_ns``, × the median step per median interval times the step's own interval, so
+    that the step across a stretch without fixes (the robot drove on) is not taken for a jump. A fix
     between two large steps is a spike (out and back); a large step alone is a shift, and the
     fix after it is flagged (what follows it may be right: the caller reports it, not this
     function).
@@ -154,7 +156,13 @@ def step_outliers(
     if len(e) < 3:
         return flags
     step = np.hypot(np.diff(e), np.diff(n))
-    big = step > factor * max(float(np.median(step)), floor_m)
+    if t_ns is None:
+        big = step > factor * max(float(np.median(step)), floor_m)
+    else:
+        dt = np.diff(np.asarray(t_ns, np.int64)).astype(float)
+        med_dt = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
+        span = np.maximum(dt / med_dt, 1.0)  # intervals of the usual length the step spans
+        big = step > factor * np.maximum(float(np.median(step)) * span, floor_m)
     spike = big[:-1] & big[1:]  # fix i + 1 between steps i and i + 1
     flags[1:-1] |= spike
     lone = big.copy()

@@ -234,7 +234,7 @@ def flag_jumps(table: pd.DataFrame, source: pd.DataFrame, where: str, jump_facto
     jump = np.zeros(len(table), bool)
     if len(table):
         e, n, _, _ = geodetic_to_enu(table["latitude"], table["longitude"], table["altitude"], where=where)
-        jump = step_outliers(e, n, factor=jump_factor)
+        jump = step_outliers(e, n, factor=jump_factor, t_ns=table["stamp_ns"].to_numpy(np.int64))
     table["jump"] = jump
     table.attrs.update({k: v for k, v in source.attrs.items() if k in ("bag", "topic", "frame_id")})
     return table
