@@ -31,6 +31,11 @@ __all__ = ["WindowFit", "reintegrate", "windowed_rotation"]
 #: At most this many points of a window enter its fit (evenly spaced; the precision is scaled to the
 #: window's full count): a 1 kHz tracker's window of 10⁴ samples costs what a 10 Hz receiver's does.
 MAX_POINTS = 256
+#: At most this many windows are fitted at once (memory: CHUNK × MAX_POINTS points), and at most
+#: :data:`MAX_CENTRES` per record: beyond, the fit is made at every k-th sample and φ interpolated (it
+#: follows the odometry's slowly growing heading error; a 1 h record at 1 kHz is fitted every 72 ms).
+CHUNK = 4096
+MAX_CENTRES = 50_000
 
 
 def reintegrate(pose: NDArray[np.float64], scale: float = 0.0, gain: float = 0.0, drift: float = 0.0) -> NDArray[np.float64]:
@@ -96,9 +101,32 @@ def windowed_rotation(
     a = np.asarray(odo_xy, float)
     b = np.asarray(ref_xy, float)
     n = len(s)
-    lo = np.searchsorted(s, s - half_window_m, side="left")
-    hi = np.searchsorted(s, s + half_window_m, side="right")  # window: [lo, hi)
+    stride = max(1, -(-n // MAX_CENTRES))
+    if stride > 1:  # a long, fast record: the fit at every stride-th sample, φ and its 1σ interpolated between
+        at = np.unique(np.append(np.arange(0, n, stride), n - 1))
+        part = _fits(s, a, b, half_window_m, noise_m, at)
+        k = np.arange(n)
+        sd = np.interp(k, at, np.minimum(part.sd_rad, 1e9))  # inf (a window without extent) through the interpolation
+        return WindowFit(np.interp(k, at, np.unwrap(part.phi_rad)), np.where(sd >= 1e9, np.inf, sd),
+                         np.rint(np.interp(k, at, part.n)).astype(np.int64))  # fmt: skip
+    return _fits(s, a, b, half_window_m, noise_m, np.arange(n))
+
+
+def _fits(s: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64], half_window_m: float, noise_m: float,
+          at: NDArray[np.int64]) -> WindowFit:  # fmt: skip
+    """:func:`windowed_rotation` at the samples ``at``, in chunks of :data:`CHUNK` (bounded memory)."""
+    out = [_fit_chunk(s, a, b, half_window_m, noise_m, at[i : i + CHUNK]) for i in range(0, len(at), CHUNK)]
+    if not out:
+        return WindowFit(np.zeros(0), np.zeros(0), np.zeros(0, np.int64))
+    return WindowFit(*(np.concatenate(v) for v in zip(*out)))
+
+
+def _fit_chunk(s: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64], half_window_m: float, noise_m: float,
+               at: NDArray[np.int64]) -> WindowFit:  # fmt: skip
+    lo = np.searchsorted(s, s[at] - half_window_m, side="left")
+    hi = np.searchsorted(s, s[at] + half_window_m, side="right")  # window: [lo, hi)
     count = hi - lo
+    n = len(at)
     m = int(min(MAX_POINTS, max(int(count.max()) if n else 1, 1)))
     frac = (np.arange(m) + 0.5) / m
     idx = np.minimum(lo[:, None] + np.floor(frac[None, :] * count[:, None]).astype(np.int64), hi[:, None] - 1)
