@@ -211,7 +211,8 @@ def test_extract_stats_fit_calibrate_from_a_dozen_lines(tmp_path) -> None:
     assert code == 0, err
     code, _, err = run(["calibrate", setup, *bags, "--out", tmp_path / "cal", "--jobs", "1"])
     assert code == 0, err
-    assert (tmp_path / "cal" / "calibration.yaml").exists()
+    cal = (tmp_path / "cal" / "calibration.yaml").read_text()
+    assert "a position reference's point is estimated from every bag" in cal  # the held-out body: said, not hidden
 
 
 @pytest.mark.parametrize("case", ["no fix", "all float", "origin far", "wrong type", "another run"])

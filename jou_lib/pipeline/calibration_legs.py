@@ -70,7 +70,7 @@ from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_ma
 from .batch import bag_results
 from .extract import session_alignments
 from .inputs import file_key, inputs_by_item, is_folder, left_out, session_names, unique_baglists, unique_bags
-from .legs import bag_legs, bin_of
+from .legs import E_THETA_MAX_SD_RAD, bag_legs, bin_of
 from .recording import Track, read_recording
 from .sessions import Session
 from .track import aligned_track, reference_path
@@ -282,6 +282,11 @@ def _calibration_bag(bag: Path, side: str | None, title: str, setup: Setup, role
     rows, T_odo, T_ref = [], [], []
     for leg in legs:
         t0, t1 = int(leg["t_start_ns"]), int(leg["t_end_ns"])
+        if math.isnan(leg["e_theta"]):  # a position reference that does not observe this leg's heading error
+            skipped.append({"bag": bag.name, "leg": leg["leg"], "t_start_ns": t0, "t_end_ns": t1,
+                            "reason": "the heading is not observed (a position reference, its 1σ above "
+                                      f"{E_THETA_MAX_SD_RAD * 1e3:g} mrad): a calibration and its noise model need it"})  # fmt: skip
+            continue
         T = _odometry_samples(track, t0, t1, by_stamp=not ref.by_receive_time)
         if T is None:
             skipped.append({"bag": bag.name, "leg": leg["leg"], "t_start_ns": t0, "t_end_ns": t1,
@@ -502,6 +507,10 @@ def heldout_body_frames(cl: CalibrationLegs, held_out: NDArray[np.bool_]) -> tup
         used = (float(r0["body_x"]), float(r0["body_y"]), float(r0["body_yaw"]))
         row = {"session": r0["session"], "bags": ", ".join(b for _, b in test), "training_bags": 0, "x": used[0], "y": used[1],
                "yaw": used[2], "pooled_x": used[0], "pooled_y": used[1], "pooled_yaw": used[2], "from_heldout": "", "why": ""}  # fmt: skip
+        if r0["body"] == "auto (point)":  # a position reference's point: estimated with every bag, not per fold
+            rows.append({**row, "source": "held-out unit", "from_heldout": "x, y",
+                         "why": "a position reference's point is estimated from every bag of its session, the held-out ones too"})  # fmt: skip
+            continue
         if r0["body"] != "auto":
             rows.append({**row, "source": "setup" if r0["body"] == "setup" else "reflector layout"})
             continue

@@ -299,6 +299,11 @@ def _choose(models: dict, nees: pd.DataFrame | None, comparison: dict, limitatio
                            "(its covariance is valid at every velocity by construction)")  # fmt: skip
         return "physical"
     fail = comparison["failed"]
+    if comparison.get("legs") and all(fail[m] == comparison["legs"] for m in fitted):
+        limitations.append(f"no model is written: neither predicts a single one of the {comparison['legs']} held-out legs "
+                           "(no valid Σ there: no model fitted without a held-out unit could be made, or none covers its "
+                           "legs); the held-out data support neither")  # fmt: skip
+        return None
     if fail["physical"] == 0 and fail["quadratic"] > 0:
         return "physical"
     if fail["quadratic"] == 0 and fail["physical"] > 0:
