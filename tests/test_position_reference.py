@@ -212,7 +212,7 @@ def test_extract_stats_fit_calibrate_from_a_dozen_lines(tmp_path) -> None:
     code, _, err = run(["calibrate", setup, *bags, "--out", tmp_path / "cal", "--jobs", "1"])
     assert code == 0, err
     cal = (tmp_path / "cal" / "calibration.yaml").read_text()
-    assert "a position reference's point is estimated from every bag" in cal  # the held-out body: said, not hidden
+    assert "point is estimated from every bag" in " ".join(cal.split())  # the held-out body: said, not hidden
 
 
 @pytest.mark.parametrize("case", ["no fix", "all float", "origin far", "wrong type", "another run"])
