@@ -5,7 +5,9 @@ unreachable scheduler is one line naming its address, and without dask only ``--
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -105,3 +107,87 @@ def test_an_interrupt_while_tasks_are_queued_ends_the_command(tmp_path):
             break
         time.sleep(0.1)
     assert not left, f"processes of the command still running 10 s after it ended: {left}"
+
+
+@contextlib.contextmanager
+def _cluster(tmp_path: Path, worker_dir: Path, user: int | None = None):
+    """A scheduler and one worker as a deployment starts them (``dask scheduler``, ``dask worker``), the
+    worker in its own folder (and as the user ``user``; without a nanny, which another user could not
+    spawn from this Python): the scheduler's address."""
+    import json
+    import signal
+    import subprocess
+    import time
+    import warnings
+
+    from dask.distributed import Client
+
+    dask_cli = str(Path(sys.executable).parent / "dask")
+    if not os.access(dask_cli, os.X_OK):
+        pytest.skip("no dask command next to this Python")
+    sf = tmp_path / "scheduler.json"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))  # the worker imports jou_lib wherever it runs
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True, "env": env}
+    as_user = [] if user is None else ["setpriv", f"--reuid={user}", f"--regid={user}", "--clear-groups"]
+    procs = [subprocess.Popen([dask_cli, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sf)], cwd=tmp_path, **quiet)]  # fmt: skip
+    try:
+        for _ in range(300):
+            if sf.exists() and sf.stat().st_size:
+                break
+            time.sleep(0.1)
+        address = json.loads(sf.read_text())["address"]
+        procs.append(subprocess.Popen([*as_user, dask_cli, "worker", address, "--no-nanny", "--nthreads", "1",
+                                       "--no-dashboard"], cwd=worker_dir, **quiet))  # fmt: skip
+        with warnings.catch_warnings():  # the other user's Python may be another patch release: not tested here
+            warnings.simplefilter("ignore")
+            with Client(address, timeout=10) as c:
+                c.wait_for_workers(1, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            os.killpg(p.pid, signal.SIGTERM)
+            p.wait(timeout=30)
+
+
+def _bags_in(folder: Path) -> Path:
+    """The straight baglist and its bags, copied into ``folder``: the baglist's path there."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in SIM.glob("straight*"):
+        shutil.copy(f, folder / f.name)
+    return folder / "straight.baglist"
+
+
+def test_a_worker_without_the_bags_path_is_one_line_naming_the_bag_and_the_worker(tmp_path, capsys, monkeypatch):
+    """The client finds the bags (a path relative to its folder); the worker, started in another folder,
+    does not: one line naming the bag and the worker's address, nothing written."""
+    _bags_in(tmp_path / "client")
+    (tmp_path / "worker").mkdir()
+    with _cluster(tmp_path, tmp_path / "worker") as address:
+        monkeypatch.chdir(tmp_path / "client")
+        line = one_error(*run(["extract", "straight.baglist", "--out", "L.csv", "--scheduler", address], capsys)[::2],
+                         "straight_1.bag: the Dask worker tcp://127.0.0.1:", "cannot read it", "no such file")  # fmt: skip
+    assert "nothing written" in line and not (tmp_path / "client" / "L.csv").exists()
+
+
+@pytest.mark.filterwarnings("ignore::distributed.versions.VersionMismatchWarning")  # another user's Python may differ
+def test_a_worker_that_may_not_read_the_bag_is_one_line_naming_the_bag_and_the_worker(capsys):
+    """The bags in a folder only the client's user may read; the worker runs as another user: one line
+    naming the bag and the worker's address, nothing written."""
+    import tempfile
+
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root and setpriv to run the worker as another user")
+    top = Path(tempfile.mkdtemp(prefix="jou-dask-"))  # not pytest's folder: the other user must enter it
+    try:
+        top.chmod(0o755)
+        if any(d.stat().st_mode & 0o001 == 0 for d in top.parents):
+            pytest.skip("the other user cannot reach the temporary folder")
+        baglist = _bags_in(top / "private")
+        (top / "private").chmod(0o700)
+        with _cluster(top, top, user=65534) as address:
+            line = one_error(*run(["extract", baglist, "--out", top / "L.csv", "--scheduler", address], capsys)[::2],
+                             "straight_1.bag: the Dask worker tcp://127.0.0.1:", "cannot read it", "permission denied")  # fmt: skip
+        assert "nothing written" in line and not (top / "L.csv").exists()
+    finally:
+        shutil.rmtree(top, ignore_errors=True)

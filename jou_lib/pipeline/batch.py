@@ -213,15 +213,37 @@ def _dask_client(address: str, owned: list):
                                 f"{str(err).splitlines()[0] if str(err) else 'no answer'}); nothing written")  # fmt: skip
 
 
-def _dask_call(task: Callable, args: tuple):
-    """The per-bag function on a Dask worker: its result, or the JouError it raised (returned)."""
+def _unreadable_here(bag: str | os.PathLike) -> str | None:
+    """Why this process cannot read the bag at ``bag`` (a file, or a ROS2 bag's folder), or None."""
+    import stat
+
+    try:
+        mode = os.stat(bag).st_mode
+    except OSError as err:
+        return (err.strerror or type(err).__name__).lower()
+    return None if os.access(bag, os.R_OK | (os.X_OK if stat.S_ISDIR(mode) else 0)) else "permission denied"
+
+
+def _dask_call(task: Callable, args: tuple, bag: str | os.PathLike | None = None):
+    """The per-bag function on a Dask worker: its result, or the JouError it raised (returned). An
+    error (a JouError or an OSError) on a bag that this worker cannot read (the client found it: the worker is on another machine,
+    in another folder or runs as another user) is the error naming the bag and the worker instead."""
     from ..io.bags import fast
 
     fast.FAST_THREADS = 1  # a worker process per core: one reading thread each
     try:
         return task(*args)
-    except JouError as err:
-        return err
+    except (JouError, OSError) as err:  # an OSError: one the reader let through (a folder it may not enter)
+        why = None if bag is None else _unreadable_here(bag)
+        if why is None:
+            if isinstance(err, JouError):
+                return err
+            raise
+    from dask.distributed import get_worker
+
+    where = "" if Path(bag).is_absolute() else f", relative to its folder {os.getcwd()}"
+    return JouError(str(bag), f"the Dask worker {get_worker().address} cannot read it ({why} there{where}); "
+                              "every worker reads the bags at the paths the client gives; nothing written")  # fmt: skip
 
 
 @contextmanager
@@ -230,12 +252,13 @@ def dask_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], sc
     """:func:`bag_results` on a Dask distributed cluster: the same per-bag function, the results in input
     order (each released once taken: the client holds no more than the bags not yet taken). The workers
     read the bags where they are (paths as given: a worker without access to one returns the error
-    naming it). A worker that dies with a bag is one error naming the bag; leaving the block (an error,
-    a signal) cancels every task and closes the client (and a local cluster)."""
+    naming the bag and the worker, :func:`_dask_call`). A worker that dies with a bag is one error
+    naming the bag; leaving the block (an error, a signal) cancels every task and closes the client
+    (and a local cluster)."""
     client, owned, futures = None, [], []
     try:
         client = _dask_client(scheduler, owned)
-        futures = client.map(_dask_call, [task] * len(args), list(args), pure=False)
+        futures = client.map(_dask_call, [task] * len(args), list(args), [str(b) for b in bags], pure=False)
         results = _dask_in_order(futures, list(bags))
         if progress:
             from tqdm import tqdm
