@@ -226,8 +226,9 @@ def _unreadable_here(bag: str | os.PathLike) -> str | None:
 
 def _dask_call(task: Callable, args: tuple, bag: str | os.PathLike | None = None):
     """The per-bag function on a Dask worker: its result, or the JouError it raised (returned). An
-    error (a JouError or an OSError) on a bag that this worker cannot read (the client found it: the worker is on another machine,
-    in another folder or runs as another user) is the error naming the bag and the worker instead."""
+    error (a JouError or an OSError) on a bag that this worker cannot read (the client found it: the
+    worker is on another machine, in another folder or runs as another user) is the error naming the
+    bag and the worker instead."""
     from ..io.bags import fast
 
     fast.FAST_THREADS = 1  # a worker process per core: one reading thread each
