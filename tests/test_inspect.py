@@ -315,3 +315,51 @@ def test_a_thousand_topics_are_listed_and_a_draft_without_odometry_is_refused(tm
     one_error(*run(["inspect", bag, "--write-setup", tmp_path / "d.yaml"], capsys)[::2],
               "topics.odom_filtered", "no nav_msgs/Odometry topic that moves", "no setup written")  # fmt: skip
     assert not (tmp_path / "d.yaml").exists()
+
+
+@needs
+def test_an_unindexed_bag_is_one_line_naming_it_and_the_mend(tmp_path):
+    """A ROS1 recording killed before it wrote its index (what ``rosbag record`` leaves as .bag.active:
+    the header's index_pos 0, the chunks complete, no index records): one line naming the bag and the
+    two ways to read it, nothing written."""
+    import struct
+
+    data = bytearray((TURTLEBOT / "trial_0.bag").read_bytes())
+    header = bytes(data[17 : 17 + struct.unpack_from("<I", data, 13)[0]])  # the bag header record's fields
+    fields, i = {}, 0
+    while i < len(header):
+        n = struct.unpack_from("<I", header, i)[0]
+        key = header[i + 4 : i + 4 + n].split(b"=", 1)[0]
+        fields[key] = 17 + i + 4 + len(key) + 1  # the value's offset in the file
+        i += 4 + n
+    index_pos = struct.unpack_from("<Q", data, fields[b"index_pos"])[0]
+    cut = data[:index_pos]  # the chunks, not the index after them
+    struct.pack_into("<Q", cut, fields[b"index_pos"], 0)
+    for key in (b"conn_count", b"chunk_count"):
+        struct.pack_into("<I", cut, fields[key], 0)
+    bag = tmp_path / "active.bag"
+    bag.write_bytes(bytes(cut))
+    target = tmp_path / "x.yaml"
+    for argv in (["inspect", bag], ["inspect", bag, "--write-setup", target]):
+        one_error(*run(argv)[::2], "active.bag: cannot read", "not indexed", "--salvage", "rosbag reindex")
+    assert not target.exists()
+    code, _, err = run(["extract", bag, "--salvage", "--setup", SETUPS / "turtlebot2_vicon.yaml", "--out", tmp_path / "L.csv"])
+    assert code == 0 and len(pd.read_csv(tmp_path / "L.csv")) > 0, err  # the mend the line names reads it
+
+
+def test_an_mcap_cut_short_is_one_line_naming_it_and_the_mend(tmp_path):
+    """A ROS 2 recording to MCAP killed mid-run (no summary, no footer), as a file and as a bag folder:
+    one line naming it and the tool that mends it, nothing written."""
+    from test_mcap import _jazzy_mcap
+
+    data = _jazzy_mcap(tmp_path / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    (folder / "rec_0.mcap").write_bytes(data[: len(data) // 2])
+    target = tmp_path / "x.yaml"
+    for bag, name in ((cut, "cut.mcap"), (folder, "rec_0.mcap")):  # a folder without metadata.yaml: a folder of bags
+        for argv in (["inspect", bag], ["inspect", bag, "--write-setup", target]):
+            one_error(*run(argv)[::2], f"{name}: cannot read", "mcap recover")
+    assert not target.exists()

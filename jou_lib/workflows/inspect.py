@@ -90,8 +90,11 @@ def survey_bag(path: str | os.PathLike) -> BagSurvey:
         cols = read_columns(path, readable) if readable else {}
     except JouError as err:
         if "cannot read" in err.what and path.suffix == ".bag":
-            raise JouError(err.where, f"{err.what}; a bag cut short: jou extract --salvage reads it up to its last "
+            raise JouError(err.where, f"{err.what.rstrip('.')}; a bag cut short: jou extract --salvage reads it up to its last "
                                       "complete chunk, rosbag reindex mends one without its index") from None  # fmt: skip
+        if "cannot read" in err.what and Path(err.where).suffix == ".mcap":  # the file itself, or one in a folder
+            raise JouError(err.where, f"{err.what.rstrip('.')}; an MCAP cut short (a recording killed) has no summary: "
+                                      "mcap recover (the MCAP command-line tool) writes a readable copy") from None  # fmt: skip
         raise
     out = []
     for topic, msgtype in present.items():
