@@ -425,3 +425,48 @@ def test_a_sigterm_while_the_pool_forks_its_workers_ends_the_command(tmp_path):
     assert p.returncode == 128 + signal.SIGTERM, err
     assert err.strip().splitlines() == ["jou: error: jou extract: interrupted by SIGTERM; no partial or temporary file left"], err
     assert not out.exists()
+
+
+_SIGNAL_IN_SUBMIT = """
+import os, sys, time, signal
+import concurrent.futures.process as cfp
+import jou_lib.pipeline.extract as ex
+real_task = ex._bag_legs
+def slow(*a, **k):  # each bag takes 2 s in its worker: a batch left running outlives the command's end
+    time.sleep(2.0)
+    return real_task(*a, **k)
+ex._bag_legs = slow
+orig = cfp.ProcessPoolExecutor.submit
+workers = []
+def submit(self, *a, **k):
+    f = orig(self, *a, **k)
+    if not workers:  # the first bag submitted, the workers forked: a SIGTERM now waits (blocked) until
+        workers.extend(self._processes)  # the pool is ready, and comes when the runner unblocks it
+        os.kill(os.getpid(), signal.SIGTERM)
+    return f
+cfp.ProcessPoolExecutor.submit = submit
+from jou_lib.cli import main
+rc = main({argv!r})
+alive = [p for p in workers if os.path.exists(f"/proc/{{p}}") and open(f"/proc/{{p}}/stat").read().split()[2] != "Z"]
+sys.stderr.write(f"workers alive when the command ended: {{alive}}\\n")
+sys.exit(rc)
+"""
+
+
+def test_a_sigterm_that_comes_as_the_pool_is_ready_ends_its_workers(tmp_path):
+    """Issue 32 item 7: a SIGTERM held back while the pool forks its workers comes when the runner
+    unblocks it, before it enters the block that ends the workers on a signal. The command printed
+    its one line and exit 143, but the workers went on reading every bag (here 6 × 2 s) while the
+    interpreter waited for them at exit: the command ran on after it said it was interrupted."""
+    sim = ROOT / "data" / "sim" / "uncertainty"
+    out = tmp_path / "L.csv"
+    argv = ["extract", str(sim / "straight.baglist"), str(sim / "vtheta_+0.1.baglist"), "--jobs", "2", "--out", str(out)]
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_IN_SUBMIT.format(argv=argv)], capture_output=True, text=True, timeout=120)
+    took = time.monotonic() - t0
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    assert lines == ["jou: error: jou extract: interrupted by SIGTERM; no partial or temporary file left",
+                     "workers alive when the command ended: []"], p.stderr  # fmt: skip
+    assert not out.exists()
+    assert took < 6 * 2.0 / 2, f"the command took {took:.1f} s: its workers read the bags after the signal"

@@ -136,48 +136,63 @@ def bag_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], job
     bags = list(bags)
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
-    procs: dict = {}
-    started = pool = tmp_root = None
-    if jobs <= 1:
-        global _TASK
-        _TASK = task
-        results = map(_run_bag, [(i, *a) for i, a in enumerate(args)])
-    else:
-        import multiprocessing
-        import signal
+    held: dict = {"procs": {}, "pool": None, "tmp_root": None}  # filled by _start_pool before a signal can come
+    started = None
+    try:  # from before the pool exists: a signal held back while it forks comes at the unblock, in here
+        if jobs <= 1:
+            global _TASK
+            _TASK = task
+            results = map(_run_bag, [(i, *a) for i, a in enumerate(args)])
+        else:
+            started = _pid_array(len(args))
+            results = _start_pool(task, args, jobs, salvage, started, held)
+        if progress:
+            from tqdm import tqdm
 
-        started = multiprocessing.Array("q", len(args), lock=False)  # the pid of the worker that took each bag
-        if salvage:
-            tmp_root = tempfile.mkdtemp(prefix="jou-salvage-")
-        sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
-        # the workers are forked with the signals blocked (they unblock them once their own handlers are
-        # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes below
-        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-        try:
-            pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(started, tmp_root, task))
-            # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
-            # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
-            futures = [pool.submit(_run_bag, (i, *a)) for i, a in enumerate(args)]
-            procs = dict(pool._processes or {})  # the workers, to end them with the parent and to tell how one died
-        finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
-        results = (f.result() for f in futures)
-    if progress:
-        from tqdm import tqdm
-
-        results = tqdm(results, total=len(args), desc="bags", unit="bag")
-    try:
-        yield _results(bags, results, procs, started)
+            results = tqdm(results, total=len(args), desc="bags", unit="bag")
+        yield _results(bags, results, held["procs"], started)
     except BaseException:
-        if pool is not None:  # an error or a signal: the workers end with the parent, now (they hold no output)
-            for proc in procs.values():
-                proc.kill()
+        for proc in held["procs"].values():  # an error or a signal: the workers end with the parent, now (no output)
+            proc.kill()
         raise
     finally:
-        if pool is not None:
-            pool.shutdown(wait=True)  # not cancel_futures (see above): once the workers are gone, the pool marks them broken
-        if tmp_root is not None:
-            shutil.rmtree(tmp_root, ignore_errors=True)
+        if held["pool"] is not None:
+            held["pool"].shutdown(wait=True)  # not cancel_futures (_start_pool): the pool marks killed workers broken
+        if held["tmp_root"] is not None:
+            shutil.rmtree(held["tmp_root"], ignore_errors=True)
+
+
+def _pid_array(n: int):
+    """A shared array of ``n`` pids: the worker that took each bag (written by :func:`_run_bag`)."""
+    import multiprocessing
+
+    return multiprocessing.Array("q", n, lock=False)
+
+
+def _start_pool(task: Callable, args: Sequence[tuple], jobs: int, salvage: bool, started, held: dict):
+    """The worker pool of :func:`bag_results` with every bag submitted: the iterator of its results.
+    ``held`` gets the pool, its workers (pid -> process) and the salvage folder before the signals
+    are unblocked, so that the caller ends them whatever comes then."""
+    import signal
+
+    if salvage:
+        held["tmp_root"] = tempfile.mkdtemp(prefix="jou-salvage-")
+    sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+    # the workers are forked with the signals blocked (they unblock them once their own handlers are
+    # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes at the
+    # unblock below: in the caller's block that ends the workers, which ``held`` names by then
+    signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        held["pool"] = pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+                                                  initargs=(started, held["tmp_root"], task))  # fmt: skip
+        # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
+        # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
+        futures = [pool.submit(_run_bag, (i, *a)) for i, a in enumerate(args)]
+    finally:
+        if held["pool"] is not None:  # the workers: to end them with the parent, and to tell how one died
+            held["procs"].update(held["pool"]._processes or {})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
+    return (f.result() for f in futures)
 
 
 # --- past one machine: Dask distributed -----------------------------------------------------------
