@@ -193,3 +193,26 @@ def test_a_swallowed_interrupt_still_ends_the_command(tmp_path, monkeypatch, cap
     assert main(["fit", str(PUBLISHED_STATISTICS), "--out", str(out)]) == 128 + _signal.SIGTERM
     assert capsys.readouterr().err.strip().splitlines() == ["jou: error: jou fit: interrupted by SIGTERM; no partial or temporary file left"]
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("target", ["jou_lib.pipeline.extract:_bag_legs", "jou_lib.pipeline.batch:_worker_init"])
+def test_a_parent_killed_outright_takes_its_workers_with_it(bags, tmp_path, target):
+    """SIGKILL to the parent (the OOM killer choosing it, ``kill -9``, a supervisor's last resort) runs
+    no handler of jou's: its workers, paused in a bag or as they start, went on for ever (an idle one
+    waits for work on a queue it holds both ends of), holding the caller's pipes open: the caller
+    waiting for the command's output hung. They end with the parent."""
+    p, out, pids = _paused(bags, tmp_path, target)
+    children = _children(p.pid)
+    assert len(children) == 2, children
+    p.kill()
+    p.wait()
+    for _ in range(100):
+        left = [c for c in children if _alive(c)]
+        if not left:
+            break
+        time.sleep(0.1)
+    for c in left:  # this test's own processes: not left behind whatever the result
+        os.kill(c, signal.SIGKILL)
+    p.communicate(timeout=60)
+    assert not left, f"workers still running 10 s after their parent was killed: {left}"
+    assert not out.exists()

@@ -57,6 +57,39 @@ def _worker_init(started=None, tmp_root: str | None = None, task=None) -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel to end this process with SIGKILL when its parent dies (Linux ``prctl``
+    PR_SET_PDEATHSIG): a parent killed outright (SIGKILL: the OOM killer, ``kill -9``) runs no handler,
+    and its workers, holding both ends of their work queue, would wait for work for ever, holding the
+    caller's pipes open. Elsewhere nothing is asked (the parent's signal handlers still end them)."""
+    import ctypes
+    import signal
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # the parent died before the request: it will not come
+        os._exit(1)
+
+
+def _worker_context():
+    """The pool's multiprocessing context: fork (the workers inherit the per-bag function, see
+    :func:`_worker_init`), each worker asking first of all to die with its parent (:func:`_die_with_parent`)."""
+    from multiprocessing.context import ForkContext, ForkProcess
+
+    class WorkerProcess(ForkProcess):
+        def run(self):
+            _die_with_parent(self._parent_pid)
+            super().run()
+
+    class WorkerContext(ForkContext):
+        Process = WorkerProcess
+
+    return WorkerContext()
+
+
 def _run_bag(args: tuple):
     index, *work = args
     if _STARTED is not None:
@@ -183,7 +216,7 @@ def _start_pool(task: Callable, args: Sequence[tuple], jobs: int, salvage: bool,
     # unblock below: in the caller's block that ends the workers, which ``held`` names by then
     signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
     try:
-        held["pool"] = pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+        held["pool"] = pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_worker_context(), initializer=_worker_init,
                                                   initargs=(started, held["tmp_root"], task))  # fmt: skip
         # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
         # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
