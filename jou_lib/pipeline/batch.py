@@ -6,8 +6,9 @@ processes: a per-bag function of theirs (``task(*args)``, returning a result or 
 in this process (``jobs`` 1) or in ``jobs`` forked worker processes, and yields each bag's result (a
 ``JouError`` as a value: the caller reports the first in input order) as they come in input order. A
 worker killed (SIGKILL, the OOM killer) is one error naming the bag it was reading; a signal to the
-parent ends every worker with it; nothing is left running or written when the caller's loop ends by an
-error or a signal.
+parent ends every worker with it, also one that comes while the workers are forked; a parent killed
+outright (SIGKILL) takes its workers with it (Linux); nothing is left running or written when the
+caller's loop ends by an error or a signal.
 """
 
 from __future__ import annotations
