@@ -1,7 +1,10 @@
 """Past one machine: ``--scheduler`` runs the same per-bag function on a Dask distributed cluster
 (jou_lib.pipeline.batch.dask_results). On a local cluster of 2 workers: the legs equal ``--jobs 1``'s,
 a bag that fails is one line naming it, a worker that dies with a bag is one line naming the bag, an
-unreachable scheduler is one line naming its address, and without dask only ``--scheduler`` is lost."""
+unreachable scheduler is one line naming its address, and without dask only ``--scheduler`` is lost.
+On a scheduler and a worker started as a deployment starts them (``dask scheduler``, ``dask worker``): a
+bag the client finds but the worker cannot read (another folder, another user) is one line naming the
+bag and the worker's address."""
 
 from __future__ import annotations
 
