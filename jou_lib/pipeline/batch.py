@@ -6,8 +6,9 @@ processes: a per-bag function of theirs (``task(*args)``, returning a result or 
 in this process (``jobs`` 1) or in ``jobs`` forked worker processes, and yields each bag's result (a
 ``JouError`` as a value: the caller reports the first in input order) as they come in input order. A
 worker killed (SIGKILL, the OOM killer) is one error naming the bag it was reading; a signal to the
-parent ends every worker with it; nothing is left running or written when the caller's loop ends by an
-error or a signal.
+parent ends every worker with it, also one that comes while the workers are forked; a parent killed
+outright (SIGKILL) takes its workers with it (Linux); nothing is left running or written when the
+caller's loop ends by an error or a signal.
 """
 
 from __future__ import annotations
@@ -55,6 +56,39 @@ def _worker_init(started=None, tmp_root: str | None = None, task=None) -> None:
     for sig in sigs:
         signal.signal(sig, signal.SIG_IGN if sig == signal.SIGINT else signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel to end this process with SIGKILL when its parent dies (Linux ``prctl``
+    PR_SET_PDEATHSIG): a parent killed outright (SIGKILL: the OOM killer, ``kill -9``) runs no handler,
+    and its workers, holding both ends of their work queue, would wait for work for ever, holding the
+    caller's pipes open. Elsewhere nothing is asked (the parent's signal handlers still end them)."""
+    import ctypes
+    import signal
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # the parent died before the request: it will not come
+        os._exit(1)
+
+
+def _worker_context():
+    """The pool's multiprocessing context: fork (the workers inherit the per-bag function, see
+    :func:`_worker_init`), each worker asking first of all to die with its parent (:func:`_die_with_parent`)."""
+    from multiprocessing.context import ForkContext, ForkProcess
+
+    class WorkerProcess(ForkProcess):
+        def run(self):
+            _die_with_parent(self._parent_pid)
+            super().run()
+
+    class WorkerContext(ForkContext):
+        Process = WorkerProcess
+
+    return WorkerContext()
 
 
 def _run_bag(args: tuple):
@@ -136,48 +170,63 @@ def bag_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], job
     bags = list(bags)
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
     jobs = min(jobs, len(args))
-    procs: dict = {}
-    started = pool = tmp_root = None
-    if jobs <= 1:
-        global _TASK
-        _TASK = task
-        results = map(_run_bag, [(i, *a) for i, a in enumerate(args)])
-    else:
-        import multiprocessing
-        import signal
+    held: dict = {"procs": {}, "pool": None, "tmp_root": None}  # filled by _start_pool before a signal can come
+    started = None
+    try:  # from before the pool exists: a signal held back while it forks comes at the unblock, in here
+        if jobs <= 1:
+            global _TASK
+            _TASK = task
+            results = map(_run_bag, [(i, *a) for i, a in enumerate(args)])
+        else:
+            started = _pid_array(len(args))
+            results = _start_pool(task, args, jobs, salvage, started, held)
+        if progress:
+            from tqdm import tqdm
 
-        started = multiprocessing.Array("q", len(args), lock=False)  # the pid of the worker that took each bag
-        if salvage:
-            tmp_root = tempfile.mkdtemp(prefix="jou-salvage-")
-        sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
-        # the workers are forked with the signals blocked (they unblock them once their own handlers are
-        # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes below
-        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-        try:
-            pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(started, tmp_root, task))
-            # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
-            # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
-            futures = [pool.submit(_run_bag, (i, *a)) for i, a in enumerate(args)]
-            procs = dict(pool._processes or {})  # the workers, to end them with the parent and to tell how one died
-        finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
-        results = (f.result() for f in futures)
-    if progress:
-        from tqdm import tqdm
-
-        results = tqdm(results, total=len(args), desc="bags", unit="bag")
-    try:
-        yield _results(bags, results, procs, started)
+            results = tqdm(results, total=len(args), desc="bags", unit="bag")
+        yield _results(bags, results, held["procs"], started)
     except BaseException:
-        if pool is not None:  # an error or a signal: the workers end with the parent, now (they hold no output)
-            for proc in procs.values():
-                proc.kill()
+        for proc in held["procs"].values():  # an error or a signal: the workers end with the parent, now (no output)
+            proc.kill()
         raise
     finally:
-        if pool is not None:
-            pool.shutdown(wait=True)  # not cancel_futures (see above): once the workers are gone, the pool marks them broken
-        if tmp_root is not None:
-            shutil.rmtree(tmp_root, ignore_errors=True)
+        if held["pool"] is not None:
+            held["pool"].shutdown(wait=True)  # not cancel_futures (_start_pool): the pool marks killed workers broken
+        if held["tmp_root"] is not None:
+            shutil.rmtree(held["tmp_root"], ignore_errors=True)
+
+
+def _pid_array(n: int):
+    """A shared array of ``n`` pids: the worker that took each bag (written by :func:`_run_bag`)."""
+    import multiprocessing
+
+    return multiprocessing.Array("q", n, lock=False)
+
+
+def _start_pool(task: Callable, args: Sequence[tuple], jobs: int, salvage: bool, started, held: dict):
+    """The worker pool of :func:`bag_results` with every bag submitted: the iterator of its results.
+    ``held`` gets the pool, its workers (pid -> process) and the salvage folder before the signals
+    are unblocked, so that the caller ends them whatever comes then."""
+    import signal
+
+    if salvage:
+        held["tmp_root"] = tempfile.mkdtemp(prefix="jou-salvage-")
+    sigs = [getattr(signal, n) for n in _PARENT_SIGNALS if hasattr(signal, n)]
+    # the workers are forked with the signals blocked (they unblock them once their own handlers are
+    # set), so none runs the parent's handler; a signal to the parent meanwhile waits, and comes at the
+    # unblock below: in the caller's block that ends the workers, which ``held`` names by then
+    signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        held["pool"] = pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_worker_context(), initializer=_worker_init,
+                                                  initargs=(started, held["tmp_root"], task))  # fmt: skip
+        # futures, not pool.map: its iterator cancels them when a signal interrupts it, and a cancelled
+        # future that the pool then marks broken is an InvalidStateError traceback in its thread (CPython 3.11)
+        futures = [pool.submit(_run_bag, (i, *a)) for i, a in enumerate(args)]
+    finally:
+        if held["pool"] is not None:  # the workers: to end them with the parent, and to tell how one died
+            held["procs"].update(held["pool"]._processes or {})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
+    return (f.result() for f in futures)
 
 
 # --- past one machine: Dask distributed -----------------------------------------------------------
@@ -213,15 +262,38 @@ def _dask_client(address: str, owned: list):
                                 f"{str(err).splitlines()[0] if str(err) else 'no answer'}); nothing written")  # fmt: skip
 
 
-def _dask_call(task: Callable, args: tuple):
-    """The per-bag function on a Dask worker: its result, or the JouError it raised (returned)."""
+def _unreadable_here(bag: str | os.PathLike) -> str | None:
+    """Why this process cannot read the bag at ``bag`` (a file, or a ROS2 bag's folder), or None."""
+    import stat
+
+    try:
+        mode = os.stat(bag).st_mode
+    except OSError as err:
+        return (err.strerror or type(err).__name__).lower()
+    return None if os.access(bag, os.R_OK | (os.X_OK if stat.S_ISDIR(mode) else 0)) else "permission denied"
+
+
+def _dask_call(task: Callable, args: tuple, bag: str | os.PathLike | None = None):
+    """The per-bag function on a Dask worker: its result, or the JouError it raised (returned). An
+    error (a JouError or an OSError) on a bag that this worker cannot read (the client found it: the
+    worker is on another machine, in another folder or runs as another user) is the error naming the
+    bag and the worker instead."""
     from ..io.bags import fast
 
     fast.FAST_THREADS = 1  # a worker process per core: one reading thread each
     try:
         return task(*args)
-    except JouError as err:
-        return err
+    except (JouError, OSError) as err:  # an OSError: one the reader let through (a folder it may not enter)
+        why = None if bag is None else _unreadable_here(bag)
+        if why is None:
+            if isinstance(err, JouError):
+                return err
+            raise
+    from dask.distributed import get_worker
+
+    where = "" if Path(bag).is_absolute() else f", relative to its folder {os.getcwd()}"
+    return JouError(str(bag), f"the Dask worker {get_worker().address} cannot read it ({why} there{where}); "
+                              "every worker reads the bags at the paths the client gives; nothing written")  # fmt: skip
 
 
 @contextmanager
@@ -230,12 +302,13 @@ def dask_results(task: Callable, args: Sequence[tuple], bags: Sequence[Path], sc
     """:func:`bag_results` on a Dask distributed cluster: the same per-bag function, the results in input
     order (each released once taken: the client holds no more than the bags not yet taken). The workers
     read the bags where they are (paths as given: a worker without access to one returns the error
-    naming it). A worker that dies with a bag is one error naming the bag; leaving the block (an error,
-    a signal) cancels every task and closes the client (and a local cluster)."""
+    naming the bag and the worker, :func:`_dask_call`). A worker that dies with a bag is one error
+    naming the bag; leaving the block (an error, a signal) cancels every task and closes the client
+    (and a local cluster)."""
     client, owned, futures = None, [], []
     try:
         client = _dask_client(scheduler, owned)
-        futures = client.map(_dask_call, [task] * len(args), list(args), pure=False)
+        futures = client.map(_dask_call, [task] * len(args), list(args), [str(b) for b in bags], pure=False)
         results = _dask_in_order(futures, list(bags))
         if progress:
             from tqdm import tqdm
