@@ -126,8 +126,6 @@ def test_a_bag_in_two_sessions_is_counted_once_in_the_first(lab, tmp_path, capsy
     assert np.max(np.abs(_deviation(legs, recs)[:, :2])) < 3e-3
 
 
-@pytest.mark.xfail(strict=True, reason="jou_lib.pipeline.sessions extracts each SESSIONS entry on its own: a bag listed "
-                                       "in two entries is read twice and its legs are pooled twice, without a note")  # fmt: skip
 def test_a_bag_in_two_entries_of_a_sessions_list_is_refused(lab):
     """A ``SESSIONS`` list (the notebooks' parameter) naming one bag in two sessions: each session may
     have its own setup (body, clock), so there is no one right reading of it, and pooling both counts

@@ -120,7 +120,24 @@ def sessions(
     names = [s.name for s in named]
     if len(set(names)) != len(names):
         raise JouError("SESSIONS", f"two sessions named alike: {', '.join(names)}")
+    _one_session_per_bag(named)
     return named
+
+
+def _one_session_per_bag(named: list[Session]) -> None:
+    """A bag in two sessions (each with its own setup: body, clock) has no one reading, and pooling
+    both would count its legs twice: refused, naming it and both sessions."""
+    from .inputs import file_key, read_inputs
+
+    first: dict = {}
+    for s in named:
+        for bl in read_inputs(list(s.inputs)):
+            for entry in bl.entries:
+                key = file_key(entry.bag)
+                other = first.setdefault(key, s.name)
+                if other != s.name:
+                    raise JouError("SESSIONS", f"{entry.bag.name} is in two sessions ({other}, {s.name}): a bag belongs to one "
+                                               "session (its setup); list it once")  # fmt: skip
 
 
 def _check(trajectories: str) -> None:
