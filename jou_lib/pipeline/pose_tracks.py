@@ -48,7 +48,7 @@ from ..io.formats.legs import LEG_COLUMNS
 from ..core.geometry import p, se2, se2_inv, yaw_from_quaternion
 from .legs import extract_bag_legs
 from .track import path_length, reference_path, reference_track
-from ..io.setup import PoseReference, Setup, as_setup
+from ..io.setup import PoseReference, PositionReference, Setup, as_setup
 
 __all__ = ["CheckpointTrack", "ODOMETRIES", "OdometryTrack", "checkpoint_samples", "leg_tracks", "clock_offsets", "body_motions",
            "body_offsets", "loto_body_offsets", "body_frame_change", "reframe_tracks"]
@@ -222,8 +222,8 @@ def leg_tracks(
         Not a pose reference or not a distance split, a missing topic, an unreadable bag.
     """
     setup = as_setup(setup)
-    if not isinstance(setup.reference, PoseReference) or setup.legs.split != "distance":
-        raise JouError(setup.where("reference"), "leg tracks need a pose reference and legs.split: distance")
+    if not _is_pose(setup.reference) or setup.legs.split != "distance":
+        raise JouError(setup.where("reference"), "leg tracks need a pose reference (kind: pose: a position has no orientation) and legs.split: distance")
     if odometry not in ODOMETRIES:
         raise ValueError(f"odometry must be one of {ODOMETRIES}, got {odometry!r}")
     if odometry == "raw" and setup.topics.odom_raw is None:
@@ -286,7 +286,7 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
 
     setup = as_setup(setup)
     ref = setup.reference
-    if not isinstance(ref, PoseReference) or ref.topic is None:
+    if not _is_pose(ref) or ref.topic is None:
         raise JouError(setup.where("reference"), "clock offsets need a pose reference on a topic")
     if ref.body_in_base is None:
         raise JouError(setup.where("reference.body_in_base"), "clock offsets of base_link need a stated body_in_base, not auto")
@@ -311,9 +311,14 @@ def clock_offsets(bags: Iterable[str | os.PathLike] | str | os.PathLike, setup: 
     return pd.DataFrame(rows)
 
 
+def _is_pose(ref) -> bool:
+    """A reference with orientation (``kind: pose``): a position reference (``kind: position``) has none."""
+    return isinstance(ref, PoseReference) and not isinstance(ref, PositionReference)
+
+
 def _pose_setup(setup: Setup | str | os.PathLike, what: str) -> Setup:
     setup = as_setup(setup)
-    if not isinstance(setup.reference, PoseReference) or setup.reference.topic is None:
+    if not _is_pose(setup.reference) or setup.reference.topic is None:
         raise JouError(setup.where("reference"), f"{what} need a pose reference on a topic")
     return setup
 
