@@ -355,3 +355,24 @@ def test_multipath_jump_and_float_mid_run_are_dropped_and_counted(tmp_path) -> N
     assert not [leg for leg in b if leg["t_start_ns"] < t_gap[1] and leg["t_end_ns"] > t_gap[0]]
     assert any("gap" in s["reason"] for s in skipped)
     assert len(b) >= len(a) - 3
+
+
+def test_one_clock_pools_the_receivers_latency_over_the_session(tmp_path) -> None:
+    """session.one_clock with GNSS read by the robot's computer (one clock, a 70 ms read latency): one
+    latency for the session from every bag's own, within its (Birge-scaled) precision of the truth and
+    used by every bag."""
+    from jou_lib.pipeline.alignment import align_session
+    from jou_lib.pipeline.recording import read_recording
+
+    doc = _setup()
+    doc["session"] = {"one_clock": True}
+    setup = setup_from_dict(doc, "gnss.yaml")
+    recs = {f"run{s}.bag": _recording(seed=s) for s in (7, 8, 9, 10)}
+    streams = {n: read_recording(_write(tmp_path, r, n), setup).streams for n, r in recs.items()}
+    found, notes = align_session(streams, setup, "field")
+    truth = recs["run7.bag"].offset_at_anchor_ns  # the same latency for every bag
+    offsets = {n: a.clocks[0].offset_ns for n, a in found.items()}
+    assert len(set(offsets.values())) == 1 and len(found) == 4
+    m = found["run7.bag"].clocks[0]
+    assert abs(m.offset_ns - truth) < 3 * m.offset_precision_s * 1e9 and m.offset_precision_s < 0.01
+    assert any("one clock (session.one_clock): latency" in n for n in notes)

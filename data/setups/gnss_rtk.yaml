@@ -11,6 +11,8 @@ reference:
   clock_offset: auto       # the receiver's read latency
   fix: rtk_fixed           # NMEA: RTK fixed only (float: also RTK float)
   max_sigma: 0.05          # m: drop fixes whose stated horizontal 1 sigma is larger
+session:
+  one_clock: true          # the receiver is read by the robot's computer: one latency for all bags of a session
 legs:
   split: distance
   length: 4.0              # m: centimetre RTK noise needs legs of metres

@@ -18,6 +18,7 @@ The next stage applies it (:func:`jou_lib.pipeline.track.aligned_track`).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -275,6 +276,32 @@ def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool
         worst = max(found, key=lambda f: abs(f[2]))
         out.append(worst)
         live.remove(worst[0])
+    return out
+
+
+def _pooled(fitted: list[tuple[str, float, float]]) -> tuple[NDArray, NDArray, float, float, float]:
+    """The bags' values and standard errors from ``(bag, value, sd)`` rows, their precision-weighted
+    mean, its 1σ (scaled up by the Birge ratio when they scatter more than their precisions say) and
+    their spread χ²."""
+    v = np.array([f[1] for f in fitted])
+    sd = np.array([f[2] for f in fitted])
+    w = 1.0 / sd**2
+    mean = float(np.sum(w * v) / np.sum(w))
+    chi2 = float(np.sum(w * (v - mean) ** 2))
+    birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
+    return v, sd, mean, float(max(1.0, birge) / math.sqrt(np.sum(w))), chi2
+
+
+def _fixed_clocks(where: str, parts: list, own: list | None, models: dict, offset_s: float, sd_s: float) -> list:
+    """A bag's clock per part at the session's latency: its own clock model (or, where its motion fixed
+    none, the session's most precise one, its correlation not the bag's: nan) with the session's offset
+    and 1σ (the rate is 1: one clock)."""
+    template = min((m for ms in models.values() for m in ms), key=lambda m: m.offset_precision_s)
+    out = []
+    for k, (t, _) in enumerate(parts):
+        label = where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})"
+        m = own[k] if own else replace(template, alignment=replace(template.alignment, correlation=math.nan, where=label))
+        out.append(replace(m, offset_ns=int(round(offset_s * 1e9)), offset_precision_s=float(sd_s), anchor_ns=int(t[0]), where=label))
     return out
 
 

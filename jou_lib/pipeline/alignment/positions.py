@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
-from . import (_against_the_others, Alignment, odometry_times, leg_length_m, body_max_sd_m, _aligned_parts, BODY_MAX_SD_FRACTION, BODY_MAX_TURN)  # fmt: skip
+from . import (_against_the_others, _fixed_clocks, _pooled, Alignment, odometry_times, leg_length_m, body_max_sd_m, _aligned_parts, BODY_MAX_SD_FRACTION, BODY_MAX_TURN)  # fmt: skip
 
 
 # --- a position reference ---------------------------------------------------------------------------
@@ -195,6 +195,9 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
                                                np.array([getattr(own[b], f"sd_{c}") for b in fixed])):  # fmt: skip
                 notes.append(f"{where}: {b}: its own point {c} differs from the other bags' by {d * 1e3:+.1f} mm ({z:+.1f} σ; the "
                              "antenna moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    if setup.session.one_clock:
+        _one_latency({b: streams[b] for b in runs}, parts, part_notes, setup, (point, undetermined, fit), where, notes, out)
+        return {b: out[b] for b in streams if b in out}, notes
     for b in runs:
         clocks = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, point, setup.reference.clock_rate))
         if clocks is None:
@@ -203,3 +206,36 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         _setup_notes(clocks, setup, streams[b].where, own_notes)
         out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own_notes)
     return {b: out[b] for b in streams if b in out}, notes
+
+
+def _one_latency(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, setup: Setup, found: tuple, where: str,
+                 notes: list[str], out: dict) -> None:  # fmt: skip
+    """``session.one_clock`` for a position reference (both recordings stamped by one clock, as a GNSS
+    receiver read by the robot's computer): each bag's offset on the speed alone at the session's point,
+    pooled into one latency (precision-weighted, Birge-scaled: :func:`._pooled`), each bag tested against
+    the others, and every bag's clock at the session's latency (:func:`._fixed_clocks`). Into ``out``."""
+    point, undetermined, fit = found
+    models, fitted, weak = {}, [], []
+    for b, st in streams.items():
+        try:
+            models[b] = _clocks_for(st, parts[b], setup, point, 1.0)
+        except JouError as err:
+            weak.append((b, err.what))
+            continue
+        fitted += [(b, m.offset_ns * 1e-9, m.offset_precision_s) for m in models[b] if m.offset_precision_s > 0]
+    if not fitted:
+        why = weak[0][1] if weak else "no part fixes an offset"
+        raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
+    v, sd, offset, sd_offset, chi2 = _pooled(fitted)
+    notes.append(f"{where}: one clock (session.one_clock): latency {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms from {len(fitted)} "
+                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
+    for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
+        notes.append(f"{where}: {b}: its own clock offset differs from the other bags' by {d * 1e3:+.1f} ms ({z:+.1f} σ): list it "
+                     "in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    for b, why in weak:
+        notes.append(f"{where}: {b}: its own motion does not fix the clock offset ({why}): it takes the session's")
+    for b, st in streams.items():
+        clocks = _fixed_clocks(st.where, parts[b], models.get(b), models, offset, sd_offset)
+        own = list(part_notes[b]) + [f"{st.where}: clock offset {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms: the session's latency "
+                                     "(session.one_clock: one clock stamps both recordings)"]  # fmt: skip
+        out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own)

@@ -8,12 +8,11 @@ import math
 from dataclasses import replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
-from . import (_against_the_others, Alignment, align, odometry_times, leg_length_m, body_max_sd_m, base_from_body, _aligned_parts, _body_motions, _body_solve, _signed_distance, BODY_MAX_SD_YAW)  # fmt: skip
+from . import (_against_the_others, _fixed_clocks, _pooled, Alignment, align, odometry_times, leg_length_m, body_max_sd_m, base_from_body, _aligned_parts, _body_motions, _body_solve, _signed_distance, BODY_MAX_SD_YAW)  # fmt: skip
 
 
 # --- a session: what its bags share ------------------------------------------------------------------
@@ -180,19 +179,6 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
     return rate, sd_rate
 
 
-def _pooled(fitted: list[tuple[str, float, float]]) -> tuple[NDArray, NDArray, float, float, float]:
-    """The bags' values and standard errors from ``(bag, value, sd)`` rows, their precision-weighted
-    mean, its 1σ (scaled up by the Birge ratio when they scatter more than their precisions say) and
-    their spread χ²."""
-    v = np.array([f[1] for f in fitted])
-    sd = np.array([f[2] for f in fitted])
-    w = 1.0 / sd**2
-    mean = float(np.sum(w * v) / np.sum(w))
-    chi2 = float(np.sum(w * (v - mean) ** 2))
-    birge = math.sqrt(chi2 / (len(v) - 1)) if len(v) > 1 else 1.0
-    return v, sd, mean, float(max(1.0, birge) / math.sqrt(np.sum(w))), chi2
-
-
 def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, setup: Setup, where: str,
                   notes: list[str]) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
     """One body pose for the session from every bag's motion together, each bag's own estimate tested
@@ -253,19 +239,6 @@ def _one_clock(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, s
         own = list(part_notes[b]) + [f"{s.where}: clock offset {offset:+.4f} s ± {sd * 1e3:.1f} ms: the session's latency "
                                      f"(session.one_clock: one clock stamps both recordings){alone}"]  # fmt: skip
         out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
-
-
-def _fixed_clocks(where: str, parts: list, own: list | None, models: dict, offset_s: float, sd_s: float) -> list:
-    """A bag's clock per part at the session's latency: its own clock model (or, where its motion fixed
-    none, the session's most precise one, its correlation not the bag's: nan) with the session's offset
-    and 1σ (the rate is 1: one clock)."""
-    template = min((m for ms in models.values() for m in ms), key=lambda m: m.offset_precision_s)
-    out = []
-    for k, (t, _) in enumerate(parts):
-        label = where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})"
-        m = own[k] if own else replace(template, alignment=replace(template.alignment, correlation=math.nan, where=label))
-        out.append(replace(m, offset_ns=int(round(offset_s * 1e9)), offset_precision_s=float(sd_s), anchor_ns=int(t[0]), where=label))
-    return out
 
 
 def _session_latency(streams: dict[str, PoseStreams], parts: dict, setup: Setup, body, where: str,
