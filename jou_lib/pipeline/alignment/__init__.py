@@ -247,9 +247,20 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
 SESSION_Z = 3.29
 
 
+def _birge(v: NDArray, w: NDArray, mean: float, wrap: bool) -> float:
+    """The Birge ratio of values about their weighted mean (at least 1; 1 with fewer than 3): how much
+    more they scatter than their precisions say. The others' scatter widens a bag's test, so that
+    precisions understated alike for every bag do not name bags that agree."""
+    if len(v) < 3:
+        return 1.0
+    d = np.angle(np.exp(1j * (v - mean))) if wrap else v - mean
+    return max(1.0, math.sqrt(float(np.sum(w * d**2)) / (len(v) - 1)))
+
+
 def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool = False) -> list[tuple[str, float, float]]:
     """The bags whose own estimate differs from the precision-weighted mean of the other bags' by more
-    than :data:`SESSION_Z` standard errors of the difference: (bag, difference, z). Against the others,
+    than :data:`SESSION_Z` standard errors of the difference, widened by the others' Birge ratio
+    (:func:`_birge`): (bag, difference, z). Against the others,
     not the pooled value, which holds the bag itself and whose precision grows with the bags'
     disagreement; the worst first, each bag named left out of the others' mean for the next, so that
     one bag that moved does not make the others disagree. With two bags that disagree both are named
@@ -263,9 +274,10 @@ def _against_the_others(bags: list[str], value: NDArray, sd: NDArray, wrap: bool
             others = np.array([x in live and x != b for x in bags])
             w = 1.0 / sd[others] ** 2
             ref = float(np.sum(w * value[others]) / np.sum(w))
+            scale = _birge(value[others], w, ref, wrap)
             for v, s_ in zip(value[mine], sd[mine]):
                 d = float(np.angle(np.exp(1j * (v - ref)))) if wrap else float(v - ref)
-                z = d / math.sqrt(s_**2 + 1.0 / float(np.sum(w)))
+                z = d / (scale * math.sqrt(s_**2 + 1.0 / float(np.sum(w))))
                 if abs(z) > SESSION_Z:
                     found.append((b, d, z))
                     break
