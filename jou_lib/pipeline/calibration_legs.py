@@ -194,7 +194,7 @@ def _clock_info(ref, setup: Setup) -> dict:
         return out
     if ref.clocks:
         m = ref.clocks[0]
-        out.update(clock="auto", clock_offset_s=m.offset_ns * 1e-9, clock_precision_s=float(m.offset_precision_s),
+        out.update(clock="session latency" if setup.session.one_clock else "auto", clock_offset_s=m.offset_ns * 1e-9, clock_precision_s=float(m.offset_precision_s),
                    clock_rate=float(m.rate), clock_ppm=float(m.ppm), clock_correlation=float(m.alignment.correlation),
                    clock_ppm_sd=float(m.rate_precision * 1e6) if m.rate_fitted else float(m.drift_sd_ppm),
                    clock_parts=len(ref.clocks))  # fmt: skip

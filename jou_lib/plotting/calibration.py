@@ -516,7 +516,7 @@ def _offsets_section(res) -> str:
     b = res.cl.bags
     rows = []
     for r in b.itertuples():
-        if r.clock == "auto":
+        if r.clock in ("auto", "session latency"):  # estimated: per bag, or one latency per session
             clock = f"{r.clock_offset_s:+.4f} s ± {r.clock_precision_s * 1e3:.1f} ms"
             rate = f"{r.clock_ppm:+.0f} ± {r.clock_ppm_sd:.0f} ppm" if math.isfinite(r.clock_ppm_sd) else f"{r.clock_ppm:+.0f} ppm"
         elif r.clock == "setup":
@@ -528,6 +528,8 @@ def _offsets_section(res) -> str:
                 return f"{v * f:+.1f} ± {sd * f:.1f} {u}" if math.isfinite(sd) else f"{v * f:+.1f} {u} (undetermined)"
             body = ", ".join([comp(r.body_x, r.body_sd_x, _MM, "mm"), comp(r.body_y, r.body_sd_y, _MM, "mm"),
                               comp(r.body_yaw, r.body_sd_yaw, 180 / math.pi, "°")])  # fmt: skip
+        elif r.body == "auto (point)":  # a position reference's antenna or prism: no yaw
+            body = f"point {r.body_x * _MM:+.1f} ± {r.body_sd_x * _MM:.1f} mm, {r.body_y * _MM:+.1f} ± {r.body_sd_y * _MM:.1f} mm"
         elif r.body == "setup":
             body = f"{r.body_x * _MM:+.1f} mm, {r.body_y * _MM:+.1f} mm, {math.degrees(r.body_yaw):+.2f}° (the setup's)"
         else:

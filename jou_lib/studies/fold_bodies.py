@@ -69,10 +69,14 @@ def clock_line(bags: pd.DataFrame, unit: str) -> str | None:
     """One sentence on the held-out units' clock offsets (``CalibrationLegs.bags``): with
     ``clock_offset: auto`` each bag's offset is fitted on its own motion — the held-out one's too (a bag's
     stamps can be aligned with nothing else) — and where its session shares one clock rate, that rate
-    was estimated with the held-out bag among the others. None without estimated offsets."""
-    auto = bags[bags["clock"] == "auto"]
-    if not len(auto):
-        return None
-    return (f"held-out clock offsets: fitted on each held-out {unit}'s own motion (clock_offset: auto) for "
-            f"{_named(auto['bag'])}; a clock rate its session shares (clock_rate: auto) is estimated with the held-out "
-            f"{unit} among the others")
+    was estimated with the held-out bag among the others; with ``session.one_clock`` the one latency
+    was pooled over the session's bags, the held-out one among them. None without estimated offsets."""
+    auto, one = bags[bags["clock"] == "auto"], bags[bags["clock"] == "session latency"]
+    parts = []
+    if len(auto):
+        parts.append(f"fitted on each held-out {unit}'s own motion (clock_offset: auto) for {_named(auto['bag'])}; a clock rate "
+                     f"its session shares (clock_rate: auto) is estimated with the held-out {unit} among the others")  # fmt: skip
+    if len(one):
+        parts.append(f"one latency per session (session.one_clock) for {_named(one['bag'])}, pooled over the session's bags "
+                     f"with the held-out {unit} among them")  # fmt: skip
+    return "held-out clock offsets: " + "; ".join(parts) if parts else None
