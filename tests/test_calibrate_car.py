@@ -189,6 +189,11 @@ def test_with_the_body_and_the_clock_auto_the_truth_is_recovered_without_a_refus
     for name, truth in TRUTH.items():
         lo, hi = cal[name]["interval_95"]
         assert lo <= truth <= hi, (name, truth, lo, hi)
+    # the laps through extract and stats with the same setup
+    code, _, err = run(["extract", tmp / "bags", "--setup", auto, "--out", tmp_path / "LEGS.csv", "--jobs", "1"])
+    assert code == 0, err
+    code, _, err = run(["stats", tmp_path / "LEGS.csv", "--out", tmp_path / "STATS.csv"])
+    assert code == 0, err
 
 
 def test_reversing_with_the_wheels_turned_is_the_same_bicycle():
