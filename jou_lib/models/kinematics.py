@@ -192,6 +192,20 @@ class WheelLegs:
         self.ds, self.dth, self.T_ref_inv = ds, dth, T_ref_inv
         self.distance = np.maximum(np.add.reduceat(np.abs(ds), self.starts), 1e-6)
         self.turn = np.add.reduceat(np.abs(dth), self.starts)
+        self._mid_ds = self._mid_dth = None  # Σ_{j<i} v_j + v_i/2 of Δs and Δθ: made when a Jacobian first needs them
+
+    def _before(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Σ_{j<i} v_j within each leg (the running sum before each sample)."""
+        t = np.cumsum(v) - v
+        return t - np.repeat(t[self.starts], self.n)
+
+    def _mids(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The midpoint sums of the reported Δs and Δθ, the same at every correction: the derivatives of
+        the midpoint heading with respect to κ and ψ (computed once per set of legs)."""
+        if self._mid_ds is None:
+            self._mid_ds = self._before(self.ds) + self.ds / 2
+            self._mid_dth = self._before(self.dth) + self.dth / 2
+        return self._mid_ds, self._mid_dth
 
     def __len__(self) -> int:
         return len(self.n)
@@ -199,7 +213,9 @@ class WheelLegs:
     def subset(self, rows: ArrayLike) -> WheelLegs:
         """The legs ``rows`` (indices, in that order)."""
         rows = np.asarray(rows, dtype=np.int64)
-        idx = np.concatenate([np.arange(self.starts[r], self.starts[r] + self.n[r]) for r in rows]) if len(rows) else np.zeros(0, np.int64)
+        n = self.n[rows]
+        # the samples of each chosen leg in order: its start plus 0 … n − 1 (one vectorised ramp, no loop over legs)
+        idx = np.repeat(self.starts[rows] - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(int(n.sum()), dtype=np.int64)
         out = WheelLegs(None, None)
         out._set(self.n[rows], self.ds[idx], self.dth[idx], self.T_ref_inv[rows])
         return out
@@ -216,47 +232,48 @@ class WheelLegs:
         """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``."""
         return self.errors_jacobian(theta, track_width, jacobian=False)[0]
 
-    def errors_jacobian(self, theta: ArrayLike, track_width: float | None, jacobian: bool = True
-                        ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
+    def errors_jacobian(self, theta: ArrayLike, track_width: float | None, jacobian: bool = True,
+                        columns: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
         """The errors (legs, 3) and their exact derivatives (legs, 3, 3) with respect to (σ, κ, ψ).
 
         The re-integration is ``X = Σ Δs'ᵢ cos mᵢ``, ``Y = Σ Δs'ᵢ sin mᵢ``, ``Θ = Σ Δθ'ᵢ`` with the
         midpoint heading ``mᵢ = Σ_{j<i} Δθ'ⱼ + Δθ'ᵢ/2`` and (K1)–(K2) for Δs', Δθ'; so
         ``∂X/∂k = Σ (∂Δs'ᵢ cos mᵢ − Δs'ᵢ sin mᵢ ∂mᵢ)`` (and alike for Y), ``∂mᵢ`` the same running sum
-        of ``∂Δθ'ⱼ``, and e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation.
+        of ``∂Δθ'ⱼ``, and e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation. ``columns`` (3 bools):
+        the derivatives computed (a fit's free parameters; the others' columns are left 0).
         """
         sg, ka, ps = (float(v) for v in theta)
         c2 = (track_width or 0.0) ** 2 / 4
         ds, dth = self.ds, self.dth
         dsp = sg * ds + ka * (sg / ps) * c2 * dth  # (K1)
         dthp = ka * ds + ps * dth  # (K2)
-        rep = self.n
-
-        def before(v):  # Σ_{j<i} v_j within each leg
-            cum = np.cumsum(v)
-            return cum - v - np.repeat((cum - v)[self.starts], rep)
-
-        mid = before(dthp) + dthp / 2
+        mid = self._before(dthp) + dthp / 2
         cm, sm = np.cos(mid), np.sin(mid)
-        x = np.add.reduceat(dsp * cm, self.starts)
-        y = np.add.reduceat(dsp * sm, self.starts)
+        dsp_cm, dsp_sm = dsp * cm, dsp * sm
+        x = np.add.reduceat(dsp_cm, self.starts)
+        y = np.add.reduceat(dsp_sm, self.starts)
         th = np.add.reduceat(dthp, self.starts)
         e = p(self.T_ref_inv @ se2(x, y, th))
         if not jacobian:
             return e, None
         R = self.T_ref_inv[:, :2, :2]
         J = np.zeros((len(self.n), 3, 3))
-        d_ds = (ds + ka / ps * c2 * dth, sg / ps * c2 * dth, -ka * sg / ps**2 * c2 * dth)  # ∂Δs'/∂(σ, κ, ψ)
+        wanted = (True, True, True) if columns is None else tuple(bool(c) for c in columns)
+        d_ds = (lambda: ds + ka / ps * c2 * dth, lambda: sg / ps * c2 * dth, lambda: -ka * sg / ps**2 * c2 * dth)  # ∂Δs'/∂(σ, κ, ψ)
         d_dth = (None, ds, dth)  # ∂Δθ'/∂(σ, κ, ψ): σ does not turn
+        d_mid = (None, *self._mids()) if wanted[1] or wanted[2] else (None, None, None)  # ∂m/∂(σ, κ, ψ)
         for k in range(3):
+            if not wanted[k]:
+                continue
+            dsk = d_ds[k]()
             if d_dth[k] is None:
-                dx = np.add.reduceat(d_ds[k] * cm, self.starts)
-                dy = np.add.reduceat(d_ds[k] * sm, self.starts)
+                dx = np.add.reduceat(dsk * cm, self.starts)
+                dy = np.add.reduceat(dsk * sm, self.starts)
                 dt = np.zeros(len(self.n))
             else:
-                dm = before(d_dth[k]) + d_dth[k] / 2
-                dx = np.add.reduceat(d_ds[k] * cm - dsp * sm * dm, self.starts)
-                dy = np.add.reduceat(d_ds[k] * sm + dsp * cm * dm, self.starts)
+                dm = d_mid[k]
+                dx = np.add.reduceat(dsk * cm - dsp_sm * dm, self.starts)
+                dy = np.add.reduceat(dsk * sm + dsp_cm * dm, self.starts)
                 dt = np.add.reduceat(d_dth[k], self.starts)
             J[:, 0, k] = R[:, 0, 0] * dx + R[:, 0, 1] * dy
             J[:, 1, k] = R[:, 1, 0] * dx + R[:, 1, 1] * dy
@@ -342,7 +359,7 @@ def fit_wheel_correction(
         if key not in cache:
             full = theta0.copy()
             full[free] = x
-            e, J = legs.errors_jacobian(full, track_width)
+            e, J = legs.errors_jacobian(full, track_width, columns=free)
             r = (e / sq) @ L
             Jw = np.einsum("lci,cd->ldi", J[:, :, free] / sq[:, :, None], L)
             cache.clear()

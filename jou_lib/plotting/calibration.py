@@ -27,10 +27,34 @@ MAX_PANELS = 12
 _MM = 1e3
 
 
+#: The report's PNG resolution (dots per inch).
+DPI = 100
+
+
 def figure_png(fig) -> str:
-    """A figure as a ``data:image/png;base64,…`` URI (no metadata: the same bytes every run)."""
+    """A figure as a ``data:image/png;base64,…`` URI (no metadata: the same bytes every run).
+
+    Rendered by Agg with one layout pass and one draw: the layout engine (constrained) is run once at
+    the PNG's resolution, the tight bounding box (``savefig.bbox``, padded by ``savefig.pad_inches``)
+    taken from that layout, and the figure drawn once into it. ``savefig(bbox_inches='tight')`` alone
+    lays out the figure in a draw without rendering before it measures the box and draws again."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.set_dpi(DPI)
+    canvas = FigureCanvasAgg(fig)
+    bbox = None
+    if mpl.rcParams["savefig.bbox"] == "tight":
+        renderer = canvas.get_renderer()
+        engine = fig.get_layout_engine()
+        if engine is not None:
+            engine.execute(fig)
+            with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+                fig.set_layout_engine(None)  # laid out: no engine, so the draw below keeps these positions
+        pad = mpl.rcParams["savefig.pad_inches"]
+        bbox = fig.get_tightbbox(renderer).padded(0.1 if pad == "layout" else pad)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    canvas.print_figure(buf, format="png", dpi=DPI, bbox_inches=bbox, metadata={"Software": None})
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
