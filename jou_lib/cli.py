@@ -545,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("setup_file", metavar="SETUP.yaml", help="the recording setup, or a sessions file (a YAML list of {setup, bags, name})")
     p.add_argument("inputs", nargs="*", metavar="BAG|BAGLIST|FOLDER", help="the recordings; each input is a session (a folder: its baglists, else its bags)")
     p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (index.html, calibration.yaml, the ROS parameters, MODEL.yaml, legs.csv)")
-    p.add_argument("--jobs", type=int, metavar="N", help="worker processes reading bags (default: all CPUs); the output does not depend on it")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes reading bags and drawing the report's figures (default: all CPUs); the output does not depend on it")
     _add_scheduler(p)
     p.add_argument("--track-width", type=float, metavar="M", help="the odometry's nominal track width in m (default: the setup's wheels.track)")
     p.add_argument("--heldout", choices=("bag", "session"), default="bag", help="the independent unit, clustered and held out in turn (default bag)")

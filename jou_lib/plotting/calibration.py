@@ -10,52 +10,20 @@ no global state) and embedded as base64 PNG: the page needs no other file and no
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import math
 
 import numpy as np
 
 from .core import SIDE_COLOURS, style
+from .render import figure_png, figure_uris
 
-__all__ = ["calibration_html", "figure_png", "plot_runs_map", "plot_fold_estimates", "plot_before_after",
+__all__ = ["calibration_html", "report_figures", "figure_png", "plot_runs_map", "plot_fold_estimates", "plot_before_after",
            "plot_group_ellipses", "plot_model_fits", "plot_heldout_nees"]
 
 #: At most this many bags (groups) get a panel of the map (of the ellipses).
 MAX_PANELS = 12
 _MM = 1e3
-
-
-#: The report's PNG resolution (dots per inch).
-DPI = 100
-
-
-def figure_png(fig) -> str:
-    """A figure as a ``data:image/png;base64,…`` URI (no metadata: the same bytes every run).
-
-    Rendered by Agg with one layout pass and one draw: the layout engine (constrained) is run once at
-    the PNG's resolution, the tight bounding box (``savefig.bbox``, padded by ``savefig.pad_inches``)
-    taken from that layout, and the figure drawn once into it. ``savefig(bbox_inches='tight')`` alone
-    lays out the figure in a draw without rendering before it measures the box and draws again."""
-    import matplotlib as mpl
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    fig.set_dpi(DPI)
-    canvas = FigureCanvasAgg(fig)
-    bbox = None
-    if mpl.rcParams["savefig.bbox"] == "tight":
-        renderer = canvas.get_renderer()
-        engine = fig.get_layout_engine()
-        if engine is not None:
-            engine.execute(fig)
-            with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
-                fig.set_layout_engine(None)  # laid out: no engine, so the draw below keeps these positions
-        pad = mpl.rcParams["savefig.pad_inches"]
-        bbox = fig.get_tightbbox(renderer).padded(0.1 if pad == "layout" else pad)
-    buf = io.BytesIO()
-    canvas.print_figure(buf, format="png", dpi=DPI, bbox_inches=bbox, metadata={"Software": None})
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
 def _figure(w: float, h: float):
@@ -319,8 +287,31 @@ def _table(header: list[str], rows: list[list], left: int = 1) -> str:
     return f"<table><tr>{th}</tr>{body}</table>"
 
 
-def _img(fig, alt: str) -> str:
-    return f'<p><img alt="{_e(alt)}" src="{figure_png(fig)}"></p>'
+def _img(uri: str, alt: str) -> str:
+    return f'<p><img alt="{_e(alt)}" src="{uri}"></p>'
+
+
+def _figure_names(res) -> list[str]:
+    """The report's figures for this result (each name its image's alt text), the costliest first: the
+    order :func:`figure_uris` hands them to its workers."""
+    names = ["calibration_map"]
+    if res.groups:
+        names += ["calibration_ellipses", "calibration_fits"]
+    if len(res.folds):
+        names.append("calibration_folds")
+    if res.scores is not None:
+        names.append("calibration_nees")
+    if len(res.heldout):
+        names.append("calibration_before_after")
+    return names
+
+
+def report_figures(res, jobs: int | None = 1) -> dict[str, str]:
+    """The report's figures of a result as PNG data URIs (name → URI), in ``jobs`` worker processes."""
+    plots = {"calibration_map": plot_runs_map, "calibration_ellipses": plot_group_ellipses, "calibration_fits": plot_model_fits,
+             "calibration_folds": plot_fold_estimates, "calibration_nees": plot_heldout_nees,
+             "calibration_before_after": plot_before_after}  # fmt: skip
+    return figure_uris(lambda name: plots[name](res), _figure_names(res), jobs, style=style)
 
 
 def _num(v, fmt: str = ".4g") -> str:
@@ -565,8 +556,11 @@ def _offsets_section(res) -> str:
             + _details(f"per bag ({len(rows)})", table, open_=len(rows) <= MAX_TICKS))  # fmt: skip
 
 
-def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, reimport: str | None = None) -> str:
-    """The report page (module docstring) as one HTML string."""
+def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, reimport: str | None = None,
+                     jobs: int | None = 1) -> str:  # fmt: skip
+    """The report page (module docstring) as one HTML string; ``jobs``: worker processes drawing its figures
+    (:func:`report_figures`; None: every CPU), the same page whatever their number."""
+    uris = report_figures(res, jobs) if figures else {}
     setups = ", ".join(sorted({s.name for s in res.cl.setups.values()}))
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>jou calibrate: {_e(setups)}</title>"
              f"<style>{_CSS}</style></head><body>",
@@ -584,18 +578,18 @@ def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, re
     with style():
         parts.append("<h2>The systematic calibration</h2>")
         parts.append(_systematic_section(res))
-        if figures and len(res.folds):
-            parts.append(_img(plot_fold_estimates(res), "calibration_folds"))
+        if "calibration_folds" in uris:
+            parts.append(_img(uris["calibration_folds"], "calibration_folds"))
         parts.append("<h2>Does the correction work? Held out, before and after</h2>")
         parts.append(_heldout_section(res))
-        if figures and len(res.heldout):
-            parts.append(_img(plot_before_after(res), "calibration_before_after"))
+        if "calibration_before_after" in uris:
+            parts.append(_img(uris["calibration_before_after"], "calibration_before_after"))
         parts.append("<h2>The runs and legs</h2>")
         n_bags = len(res.cl.paths)
         parts.append(f"<p>{len(res.cl.legs)} legs of {n_bags} bag(s); legs in a velocity group filled, outside (turning on the spot, "
                      f"outside the bins) open{'; the first ' + str(MAX_PANELS) + ' bags shown' if n_bags > MAX_PANELS else ''}.</p>")  # fmt: skip
-        if figures:
-            parts.append(_img(plot_runs_map(res), "calibration_map"))
+        if "calibration_map" in uris:
+            parts.append(_img(uris["calibration_map"], "calibration_map"))
         parts.append("<h2>The noise model after the correction</h2>")
         if res.groups:
             rows = [[f"{g.trajectory}", f"{g.vx:+.3f}", f"{g.vtheta:+.3f}", g.n, g.n_outliers, f"{g.e_x * _MM:+.2f}", f"{g.e_y * _MM:+.2f}",
@@ -603,14 +597,14 @@ def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, re
                      f"{math.sqrt(g.c_thetatheta) * _MM:.2f}"] for g in res.groups]  # fmt: skip
             parts.append(f"<p>The corrected legs' groups, per {res.groups[0].d0:g} m leg (mm, mrad):</p>")
             parts.append(_table(["group", "vx", "vθ", "n", "outliers", "mean e_x", "mean e_y", "mean e_θ", "SD e_x", "SD e_y", "SD e_θ"], rows))
-            if figures:
-                parts.append(_img(plot_group_ellipses(res), "calibration_ellipses"))
-                parts.append(_img(plot_model_fits(res), "calibration_fits"))
+            if "calibration_ellipses" in uris:
+                parts.append(_img(uris["calibration_ellipses"], "calibration_ellipses"))
+                parts.append(_img(uris["calibration_fits"], "calibration_fits"))
         parts.append(_models_section(res))
         parts.append("<h2>The models held out</h2>")
         parts.append(_nees_section(res))
-        if figures and res.scores is not None:
-            parts.append(_img(plot_heldout_nees(res), "calibration_nees"))
+        if "calibration_nees" in uris:
+            parts.append(_img(uris["calibration_nees"], "calibration_nees"))
     parts.append("<h2>Clock and body offsets found</h2>")
     parts.append(_offsets_section(res))
     parts.append("<h2>What the data cannot tell</h2>")

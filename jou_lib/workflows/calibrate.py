@@ -307,7 +307,7 @@ def calibrate(
     heldout : {'bag', 'session'}
         The independent unit: standard errors clustered by it, held out in turn.
     jobs : int or None
-        Worker processes reading bags (None: every CPU).
+        Worker processes reading bags and drawing the report's figures (None: every CPU).
     track_width : float, optional
         The odometry's nominal track width (m), instead of the setup's ``wheels.track``.
     odometry : {'auto', 'raw', 'filtered'}
@@ -348,13 +348,13 @@ def calibrate(
     from ..io.common import staged_folder
 
     def write(tmp: Path) -> dict:
-        return _write_all(tmp, res, texts, summary_line(res), figures)  # the report names no path
+        return _write_all(tmp, res, texts, summary_line(res), figures, jobs)  # the report names no path
 
     out.files = staged_folder(out_dir, write)
     return out
 
 
-def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool) -> dict:
+def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool, jobs: int | None = 1) -> dict:
     import yaml
 
     from ..io.common import atomic_write
@@ -390,7 +390,7 @@ def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool) -> dict
     with atomic_write(tmp / "legs.csv", "w", newline="", encoding="utf-8") as fh:
         table.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
     files["legs.csv"] = tmp / "legs.csv"
-    html = calibration_html(res, texts, summary, figures=figures, reimport=reimport_command(res))
+    html = calibration_html(res, texts, summary, figures=figures, reimport=reimport_command(res), jobs=jobs)  # figures on `jobs` processes
     with atomic_write(tmp / "index.html", "w", encoding="utf-8") as fh:
         fh.write(html)
     files["index.html"] = tmp / "index.html"
