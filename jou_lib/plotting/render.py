@@ -53,16 +53,20 @@ def figure_uris(draw: Callable[[str], object], names: Sequence[str], jobs: int |
                 style: Callable | None = None) -> dict[str, str]:  # fmt: skip
     """Each figure ``draw(name)`` (a new ``Figure``) as a PNG data URI (:func:`figure_png`): name → URI.
 
-    ``jobs``: worker processes (None: every CPU; 1: this process, in turn); the figures are handed out
-    in the order given (the costliest first balances the workers). ``style``: a context manager
+    ``jobs``: worker processes (None: every CPU; 1: this process, in turn; this process too where processes
+    are not forked); the figures are handed out in the order given (the costliest first balances the workers). ``style``: a context manager
     factory applied around each figure's drawing and rendering (the report's rcParams)."""
     import contextlib
 
     from ..errors import JouError
     from ..pipeline.batch import bag_results, default_jobs
 
+    import multiprocessing
+
     names = list(names)
     jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    if multiprocessing.get_start_method() != "fork":  # the workers must inherit `draw` (a closure is not pickled)
+        jobs = 1
 
     def one(name: str) -> str:
         with style() if style is not None else contextlib.nullcontext():
