@@ -262,7 +262,8 @@ def corrected_legs(cl: CalibrationLegs, correction: WheelCorrection, rows: NDArr
     sign = np.where(df["direction"].to_numpy() == "backward", -1.0, 1.0)
     df["vx_odometry"] = sign * path / df["duration_s"].to_numpy()
     df["vtheta_odometry"] = turn / df["duration_s"].to_numpy()
-    df["imu_ok"] = [True if cl.odometry[s].role == "raw" else bool(v) for s, v in zip(df["session"], df["imu_ok"])]
+    raw = [s for s, c in cl.odometry.items() if c.role == "raw"]
+    df["imu_ok"] = df["session"].isin(raw).to_numpy(bool) | df["imu_ok"].to_numpy(bool)  # a wheel odometry does not depend on the IMU
     return df
 
 

@@ -130,8 +130,11 @@ def _outlier_removals(df: pd.DataFrame, alpha: float | None) -> pd.DataFrame:
 
 def _removed(df: pd.DataFrame, outliers: pd.DataFrame) -> NDArray[np.bool_]:
     """Which legs of ``df`` are among the removed outliers (by bag and leg)."""
-    gone = set(zip(outliers["bag"].astype(str), outliers["leg"].astype(int)))
-    return np.array([(str(b), int(k)) in gone for b, k in zip(df["bag"], df["leg"])], dtype=bool)
+    if not len(df) or not len(outliers):
+        return np.zeros(len(df), dtype=bool)
+    gone = pd.MultiIndex.from_arrays([outliers["bag"].astype(str).to_numpy(object), outliers["leg"].astype(int).to_numpy()])
+    keys = pd.MultiIndex.from_arrays([df["bag"].astype(str).to_numpy(object), df["leg"].astype(int).to_numpy()])
+    return np.asarray(keys.isin(gone), dtype=bool)
 
 
 def _velocity(cl: CalibrationLegs) -> str:
