@@ -98,3 +98,19 @@ def test_a_figure_that_fails_is_its_error():
     for jobs in (1, 2):
         with pytest.raises(JouError, match="cannot draw this"):
             figure_uris(draw, ["good", "bad"], jobs=jobs, style=style)
+
+
+def test_a_killed_worker_is_one_error_naming_its_figure():
+    import os
+    import signal
+
+    parent = os.getpid()
+
+    def draw(name):
+        if name == "b" and os.getpid() != parent:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return _figure(name)
+
+    with pytest.raises(JouError) as err:
+        figure_uris(draw, ["a", "b", "c"], jobs=2, style=style)
+    assert str(err.value) == "the report's figure b: the worker process drawing it died (killed by SIGKILL); nothing written"

@@ -72,10 +72,16 @@ def figure_uris(draw: Callable[[str], object], names: Sequence[str], jobs: int |
         with style() if style is not None else contextlib.nullcontext():
             return figure_png(draw(name))
 
-    with bag_results(one, [(n,) for n in names], [Path(n) for n in names], jobs=min(jobs, len(names)) or 1) as results:
-        out = {}
-        for name, uri in zip(names, results):
-            if isinstance(uri, JouError):
-                raise uri
-            out[name] = uri
+    out = {}
+    try:
+        with bag_results(one, [(n,) for n in names], [Path(n) for n in names], jobs=min(jobs, len(names)) or 1) as results:
+            for name, uri in zip(names, results):
+                if isinstance(uri, JouError):
+                    raise uri
+                out[name] = uri
+    except JouError as err:
+        if err.where in names and "worker process" in err.what:  # the batch runner's line, its bags these figures
+            raise JouError(f"the report's figure {err.where}", err.what.replace("this bag", "this figure").replace(
+                "reading it", "drawing it")) from None  # fmt: skip
+        raise
     return out
