@@ -192,7 +192,7 @@ class WheelLegs:
         self.ds, self.dth, self.T_ref_inv = ds, dth, T_ref_inv
         self.distance = np.maximum(np.add.reduceat(np.abs(ds), self.starts), 1e-6)
         self.turn = np.add.reduceat(np.abs(dth), self.starts)
-        self._mid_ds = self._mid_dth = None  # Σ_{j<i} v_j + v_i/2 of Δs and Δθ: made when a Jacobian first needs them
+        self._mid_sums = None  # (Σ_{j<i} v_j + v_i/2 of Δs, of Δθ): made when a Jacobian first needs them
 
     def _before(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
         """Σ_{j<i} v_j within each leg (the running sum before each sample)."""
@@ -202,10 +202,9 @@ class WheelLegs:
     def _mids(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The midpoint sums of the reported Δs and Δθ, the same at every correction: the derivatives of
         the midpoint heading with respect to κ and ψ (computed once per set of legs)."""
-        if self._mid_ds is None:
-            self._mid_ds = self._before(self.ds) + self.ds / 2
-            self._mid_dth = self._before(self.dth) + self.dth / 2
-        return self._mid_ds, self._mid_dth
+        if self._mid_sums is None:  # one assignment: a thread sees both sums or neither
+            self._mid_sums = (self._before(self.ds) + self.ds / 2, self._before(self.dth) + self.dth / 2)
+        return self._mid_sums
 
     def __len__(self) -> int:
         return len(self.n)
