@@ -575,36 +575,35 @@ def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, re
         parts.append(f"<p>The odometry was integrated from wheel ticks by <code>{_e(w.get('imported_by'))}</code>: import them again "
                      f"with the corrected wheels (radii {w['radii'][0]:.6f} / {w['radii'][1]:.6f} m, track {w['track']:.6f} m):</p>"
                      f"<pre>{_e(reimport)}</pre>")  # fmt: skip
-    with style():
-        parts.append("<h2>The systematic calibration</h2>")
-        parts.append(_systematic_section(res))
-        if "calibration_folds" in uris:
-            parts.append(_img(uris["calibration_folds"], "calibration_folds"))
-        parts.append("<h2>Does the correction work? Held out, before and after</h2>")
-        parts.append(_heldout_section(res))
-        if "calibration_before_after" in uris:
-            parts.append(_img(uris["calibration_before_after"], "calibration_before_after"))
-        parts.append("<h2>The runs and legs</h2>")
-        n_bags = len(res.cl.paths)
-        parts.append(f"<p>{len(res.cl.legs)} legs of {n_bags} bag(s); legs in a velocity group filled, outside (turning on the spot, "
-                     f"outside the bins) open{'; the first ' + str(MAX_PANELS) + ' bags shown' if n_bags > MAX_PANELS else ''}.</p>")  # fmt: skip
-        if "calibration_map" in uris:
-            parts.append(_img(uris["calibration_map"], "calibration_map"))
-        parts.append("<h2>The noise model after the correction</h2>")
-        if res.groups:
-            rows = [[f"{g.trajectory}", f"{g.vx:+.3f}", f"{g.vtheta:+.3f}", g.n, g.n_outliers, f"{g.e_x * _MM:+.2f}", f"{g.e_y * _MM:+.2f}",
-                     f"{g.e_theta * _MM:+.2f}", f"{math.sqrt(g.c_xx) * _MM:.2f}", f"{math.sqrt(g.c_yy) * _MM:.2f}",
-                     f"{math.sqrt(g.c_thetatheta) * _MM:.2f}"] for g in res.groups]  # fmt: skip
-            parts.append(f"<p>The corrected legs' groups, per {res.groups[0].d0:g} m leg (mm, mrad):</p>")
-            parts.append(_table(["group", "vx", "vθ", "n", "outliers", "mean e_x", "mean e_y", "mean e_θ", "SD e_x", "SD e_y", "SD e_θ"], rows))
-            if "calibration_ellipses" in uris:
-                parts.append(_img(uris["calibration_ellipses"], "calibration_ellipses"))
-                parts.append(_img(uris["calibration_fits"], "calibration_fits"))
-        parts.append(_models_section(res))
-        parts.append("<h2>The models held out</h2>")
-        parts.append(_nees_section(res))
-        if "calibration_nees" in uris:
-            parts.append(_img(uris["calibration_nees"], "calibration_nees"))
+    parts.append("<h2>The systematic calibration</h2>")
+    parts.append(_systematic_section(res))
+    if "calibration_folds" in uris:
+        parts.append(_img(uris["calibration_folds"], "calibration_folds"))
+    parts.append("<h2>Does the correction work? Held out, before and after</h2>")
+    parts.append(_heldout_section(res))
+    if "calibration_before_after" in uris:
+        parts.append(_img(uris["calibration_before_after"], "calibration_before_after"))
+    parts.append("<h2>The runs and legs</h2>")
+    n_bags = len(res.cl.paths)
+    parts.append(f"<p>{len(res.cl.legs)} legs of {n_bags} bag(s); legs in a velocity group filled, outside (turning on the spot, "
+                 f"outside the bins) open{'; the first ' + str(MAX_PANELS) + ' bags shown' if n_bags > MAX_PANELS else ''}.</p>")  # fmt: skip
+    if "calibration_map" in uris:
+        parts.append(_img(uris["calibration_map"], "calibration_map"))
+    parts.append("<h2>The noise model after the correction</h2>")
+    if res.groups:
+        rows = [[f"{g.trajectory}", f"{g.vx:+.3f}", f"{g.vtheta:+.3f}", g.n, g.n_outliers, f"{g.e_x * _MM:+.2f}", f"{g.e_y * _MM:+.2f}",
+                 f"{g.e_theta * _MM:+.2f}", f"{math.sqrt(g.c_xx) * _MM:.2f}", f"{math.sqrt(g.c_yy) * _MM:.2f}",
+                 f"{math.sqrt(g.c_thetatheta) * _MM:.2f}"] for g in res.groups]  # fmt: skip
+        parts.append(f"<p>The corrected legs' groups, per {res.groups[0].d0:g} m leg (mm, mrad):</p>")
+        parts.append(_table(["group", "vx", "vθ", "n", "outliers", "mean e_x", "mean e_y", "mean e_θ", "SD e_x", "SD e_y", "SD e_θ"], rows))
+        if "calibration_ellipses" in uris:
+            parts.append(_img(uris["calibration_ellipses"], "calibration_ellipses"))
+            parts.append(_img(uris["calibration_fits"], "calibration_fits"))
+    parts.append(_models_section(res))
+    parts.append("<h2>The models held out</h2>")
+    parts.append(_nees_section(res))
+    if "calibration_nees" in uris:
+        parts.append(_img(uris["calibration_nees"], "calibration_nees"))
     parts.append("<h2>Clock and body offsets found</h2>")
     parts.append(_offsets_section(res))
     parts.append("<h2>What the data cannot tell</h2>")
