@@ -194,3 +194,23 @@ def test_a_worker_that_may_not_read_the_bag_is_one_line_naming_the_bag_and_the_w
         assert "nothing written" in line and not (top / "L.csv").exists()
     finally:
         shutil.rmtree(top, ignore_errors=True)
+
+
+def test_a_version_mismatch_warning_is_one_line(capsys):
+    """distributed warns in a table of many lines when the cluster's packages differ from the client's
+    (a worker on another Python): one line on stderr naming the packages, no raw warning."""
+    import warnings
+
+    from distributed.versions import VersionMismatchWarning
+
+    from jou_lib.pipeline.batch import _version_note
+
+    table = ("Mismatched versions found\n\n+---------+--------+-----------+---------+\n| Package | Client | Scheduler | Workers |\n"
+             "+---------+--------+-----------+---------+\n| python  | 3.11.7 | 3.11.7    | 3.11.2  |\n"
+             "+---------+--------+-----------+---------+")  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.warn(table, VersionMismatchWarning, stacklevel=1)
+    _version_note("tcp://10.0.0.2:8786", caught)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "tcp://10.0.0.2:8786" in err and "(python)" in err and "Warning" not in err, err

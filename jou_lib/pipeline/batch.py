@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import tempfile
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -256,10 +258,28 @@ def _dask_client(address: str, owned: list):
                                       silence_logs=logging.ERROR))  # fmt: skip
         return Client(owned[-1])
     try:
-        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            client = Client(address, timeout=SCHEDULER_TIMEOUT_S)
+        _version_note(address, caught)
+        return client
     except (OSError, TimeoutError, ValueError) as err:
         raise JouError(address, f"cannot reach the Dask scheduler there ({type(err).__name__}: "
                                 f"{str(err).splitlines()[0] if str(err) else 'no answer'}); nothing written")  # fmt: skip
+
+
+def _version_note(address: str, caught: list) -> None:
+    """distributed's warning that the scheduler's or the workers' packages differ from the client's (a
+    table of many lines) as one line on stderr; any other warning of the connection, one line each."""
+    import re
+
+    for w in caught:
+        text = str(w.message)
+        if type(w.message).__name__ == "VersionMismatchWarning":
+            names = [n for n in re.findall(r"^\|\s*([\w.-]+)\s*\|", text, flags=re.M) if n.lower() != "package"]
+            text = (f"the Dask cluster's package versions differ from this client's ({', '.join(names) or 'see dask'}): "
+                    "its results may differ from --jobs")  # fmt: skip
+        print(f"jou: note: {address}: {' '.join(text.split())}", file=sys.stderr)
 
 
 def _unreadable_here(bag: str | os.PathLike) -> str | None:
