@@ -173,7 +173,6 @@ def test_a_worker_without_the_bags_path_is_one_line_naming_the_bag_and_the_worke
     assert "nothing written" in line and not (tmp_path / "client" / "L.csv").exists()
 
 
-@pytest.mark.filterwarnings("ignore::distributed.versions.VersionMismatchWarning")  # another user's Python may differ
 def test_a_worker_that_may_not_read_the_bag_is_one_line_naming_the_bag_and_the_worker(capsys):
     """The bags in a folder only the client's user may read; the worker runs as another user: one line
     naming the bag and the worker's address, nothing written."""
@@ -189,8 +188,12 @@ def test_a_worker_that_may_not_read_the_bag_is_one_line_naming_the_bag_and_the_w
         baglist = _bags_in(top / "private")
         (top / "private").chmod(0o700)
         with _cluster(top, top, user=65534) as address:
-            line = one_error(*run(["extract", baglist, "--out", top / "L.csv", "--scheduler", address], capsys)[::2],
-                             "straight_1.bag: the Dask worker tcp://127.0.0.1:", "cannot read it", "permission denied")  # fmt: skip
+            code, _, err = run(["extract", baglist, "--out", top / "L.csv", "--scheduler", address], capsys)
+        # another user's Python may differ from the client's: distributed's warning is then one note line before
+        notes = [x for x in err.splitlines() if x.startswith("jou: note: ")]
+        assert all("package versions differ" in x for x in notes), err
+        line = one_error(code, "".join(x + "\n" for x in err.splitlines() if not x.startswith("jou: note: ")),
+                         "straight_1.bag: the Dask worker tcp://127.0.0.1:", "cannot read it", "permission denied")  # fmt: skip
         assert "nothing written" in line and not (top / "L.csv").exists()
     finally:
         shutil.rmtree(top, ignore_errors=True)
