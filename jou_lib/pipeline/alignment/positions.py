@@ -12,7 +12,8 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
-from . import (_against_the_others, _fixed_clocks, _pooled, Alignment, odometry_times, leg_length_m, body_max_sd_m, _aligned_parts, BODY_MAX_SD_FRACTION, BODY_MAX_TURN)  # fmt: skip
+from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _aligned_parts, Alignment, body_max_sd_m,
+    _fixed_clocks, leg_length_m, odometry_times, _pooled)
 
 
 # --- a position reference ---------------------------------------------------------------------------

@@ -12,7 +12,8 @@ import numpy as np
 from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
-from . import (_against_the_others, _fixed_clocks, _pooled, Alignment, align, odometry_times, leg_length_m, body_max_sd_m, base_from_body, _aligned_parts, _body_motions, _body_solve, _signed_distance, BODY_MAX_SD_YAW)  # fmt: skip
+from . import (BODY_MAX_SD_YAW, _against_the_others, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
+    _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _pooled, _signed_distance)
 
 
 # --- a session: what its bags share ------------------------------------------------------------------
