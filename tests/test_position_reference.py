@@ -245,15 +245,18 @@ def test_one_line_errors(tmp_path, case) -> None:
 
 
 def test_mower_rtk_round_trip_through_latitude_longitude(tmp_path) -> None:
-    """The real mower's RTK positions (data/imported/plaza_mower) written back as NavSatFix: the legs are
-    cut at the same places with the same reference displacements (a consistency check of the geodesy
-    and of the leg cutting). Their errors differ from the pose reference's, whose heading disagrees
+    """The real mower's RTK positions (data/imported/plaza_mower) written back as NavSatFix and read as a
+    position reference: the positions come back to 1 mm through latitude and longitude, and every leg's
+    reference displacement is the ground truth's between the same two fixes (a consistency check of the
+    geodesy and of the legs). Their errors differ from the pose reference's, whose heading disagrees
     with its own track's direction by tens of mrad (slip, or the heading's own error): a position
     reference sees only the track."""
     import yaml
 
     from jou_lib.core.geodesy import enu_to_geodetic
     from jou_lib.io.bags import read_topics
+    from jou_lib.pipeline.recording import read_recording
+
     root = sr.Path(__file__).resolve().parents[1]
     src = root / "data" / "imported" / "plaza_mower" / "Plaza1.bag"
     t = read_topics(src, ["/odometry/filtered", "/rtk/pose"])
@@ -266,14 +269,17 @@ def test_mower_rtk_round_trip_through_latitude_longitude(tmp_path) -> None:
     out = tmp_path / "Plaza1.bag"
     write_bag(out, {"/odometry/filtered": ("nav_msgs/msg/Odometry", t["/odometry/filtered"]), "/rtk/fix": ("sensor_msgs/msg/NavSatFix", fix)})
     doc = yaml.safe_load((root / "data" / "setups" / "plaza_mower.yaml").read_text())
-    doc["reference"]["clock_offset"] = 0.0  # one clock: the ground truth is on the odometry's stamps
-    pose, _ = extract_bag_legs(src, setup=setup_from_dict(doc, "plaza_mower.yaml"))
     doc["reference"] = {"kind": "position", "topic": "/rtk/fix", "point_in_base": [0.0, 0.0], "clock_offset": 0.0}
-    position, _ = extract_bag_legs(out, setup=setup_from_dict(doc, "plaza_position.yaml"))
-    assert [(a["t_start_ns"], a["t_end_ns"]) for a in pose] == [(b["t_start_ns"], b["t_end_ns"]) for b in position]
-    np.testing.assert_allclose([a["distance"] for a in pose], [b["distance"] for b in position], rtol=0, atol=1e-9)
-    np.testing.assert_allclose([math.hypot(a["ref_x"], a["ref_y"]) for a in pose],
-                               [math.hypot(b["ref_x"], b["ref_y"]) for b in position], rtol=0, atol=1e-3)  # fmt: skip
+    setup = setup_from_dict(doc, "plaza_position.yaml")
+    (ts, pos), = read_recording(out, setup).streams.parts
+    gt = {int(k): (x, y) for k, x, y in zip(m["stamp_ns"], m["x"], m["y"])}
+    xy = np.array([gt[int(k)] for k in ts])
+    np.testing.assert_allclose(pos[:, :2] - pos[0, :2], xy - xy[0], rtol=0, atol=1e-3)  # the plane's origin: the first fix
+    legs, _ = extract_bag_legs(out, setup=setup)
+    assert len(legs) >= 150
+    for leg in legs:
+        d = np.subtract(gt[leg["t_end_ns"]], gt[leg["t_start_ns"]])
+        assert abs(math.hypot(leg["ref_x"], leg["ref_y"]) - math.hypot(*d)) < 1e-3
 
 
 def test_a_session_shares_its_point_and_names_a_bag_whose_antenna_moved(tmp_path) -> None:
@@ -376,3 +382,18 @@ def test_one_clock_pools_the_receivers_latency_over_the_session(tmp_path) -> Non
     m = found["run7.bag"].clocks[0]
     assert abs(m.offset_ns - truth) < 3 * m.offset_precision_s * 1e9 and m.offset_precision_s < 0.01
     assert any("one clock (session.one_clock): latency" in n for n in notes)
+
+
+def test_no_bias_of_the_legs_over_seeds(tmp_path) -> None:
+    """Over 8 seeds (about 80 legs): the legs' e_x and e_y minus the truth average to 0 within 3 standard
+    errors — the legs are cut on the odometry's path, not on the noisy positions', which would end each
+    leg at a sample whose noise carries it forward (−6 mm along the track before, 2.9 standard errors)."""
+    d = []
+    setup = setup_from_dict(_setup(), "gnss.yaml")
+    for s in range(60, 68):
+        rec = _recording(seed=s)
+        legs, _ = extract_bag_legs(_write(tmp_path, rec, f"s{s}.bag"), setup=setup)
+        d.append(_against_truth(rec, legs)[:, :2])
+    d = np.concatenate(d)
+    se = d.std(axis=0, ddof=1) / math.sqrt(len(d))
+    assert len(d) >= 60 and np.all(np.abs(d.mean(axis=0)) < 3 * se), (d.mean(axis=0), se)

@@ -84,6 +84,7 @@ class ReferenceTrack(NamedTuple):
     smooth_n: int = 1  # samples of the path's smoothing (reference_path), 1: none
     path_noise_m: float = 0.0  # the noise left on the smoothed positions (m)
     heading_sd: NDArray[np.float64] | None = None  # a position reference: 1σ (rad) of each sample's reconstructed heading
+    odometry_path: tuple | None = None  # a position reference: (path, signed path) (m) at each sample, the legs' cut (reference_path)
 
 
 def _triplet_reference(df: pd.DataFrame, ref: TripletReference, side: str | None, where: str) -> ReferenceTrack:
@@ -141,23 +142,27 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     keep = np.concatenate([[True], np.diff(t_all) > 0])  # parts that overlap once on the odometry's clock
     t_all, base_all = t_all[keep], base_all[keep]
     sigma, smooth_n, sigma_s, step = _path_noise(t_all, base_all, Ts, setup, streams.where, notes)
-    heading_sd = None
+    heading_sd = odometry_path = None
     if positions:  # the point's track → base_link's poses, the heading from the odometry's shape
-        base_all, heading_sd = _position_poses(t_all, base_all[:, :2], recording, alignment, setup, (sigma, step), notes)
+        base_all, heading_sd, odometry_path = _position_poses(t_all, base_all[:, :2], recording, alignment, setup, (sigma, step),
+                                                              notes)  # fmt: skip
     for t0, t1, why in gaps_while_moving(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({streams.source})"):
         breaks.append((t0, t1, why))
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
     return ReferenceTrack(t_all, T, [None] * len(t_all), False, "", notes, tuple(sorted(breaks)), streams.cover, float(step),
                           first_offset, tuple(c for c in alignment.clocks if c is not None), alignment.body_in_base,
-                          alignment.undetermined, alignment.body_fit, sigma, smooth_n, sigma_s, heading_sd)  # fmt: skip
+                          alignment.undetermined, alignment.body_fit, sigma, smooth_n, sigma_s, heading_sd, odometry_path)  # fmt: skip
 
 
 def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Recording, alignment: Alignment, setup: Setup,
-                    noise: tuple[float, float], notes: list[str]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
-    """base_link's [x, y, θ] at a position reference's samples and each heading's 1σ (rad): the
-    odometry's heading rotated by the rigid fit of its track of the point onto the reference's over
-    the heading window (:func:`jou_lib.core.heading.windowed_rotation`), the point's lever then taken
-    off. Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step) of the
+                    noise: tuple[float, float], notes: list[str]) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple]:  # fmt: skip
+    """base_link's [x, y, θ] at a position reference's samples, each heading's 1σ (rad), and the path the
+    legs are cut on. The heading: the odometry's rotated by the rigid fit of its track of the point
+    onto the reference's over the heading window (:func:`jou_lib.core.heading.windowed_rotation`), the
+    point's lever then taken off. The path: the odometry's own with its shape error out (path and signed
+    path, m, at each sample): a path of the noisy positions would end each leg at the first sample whose
+    noise carries it past the length, a selection that lengthens every leg by a share of the noise.
+    Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step) of the
     reference's positions."""
     from ..core.heading import reintegrate, windowed_rotation
 
@@ -178,8 +183,13 @@ def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Re
     ok = np.isfinite(sd)
     med = float(np.median(sd[ok])) if ok.any() else math.inf
     notes.append(f"{recording.streams.where}: heading reconstructed from the odometry's track of the point fitted over ±{half:g} m of "
-                 f"path: median 1σ {med * 1e3:.2f} mrad")  # fmt: skip
-    return base, sd
+                 f"path: median 1σ {med * 1e3:.2f} mrad; the legs cut on the odometry's path, its shape error out")  # fmt: skip
+    step = np.diff(o_pose[:, :2], axis=0)
+    length = np.hypot(step[:, 0], step[:, 1])
+    forward = np.sign(step[:, 0] * np.cos(o_pose[:-1, 2]) + step[:, 1] * np.sin(o_pose[:-1, 2]))
+    path = np.interp(t, o_t, np.concatenate([[0.0], np.cumsum(length)]))
+    signed = np.interp(t, o_t, np.concatenate([[0.0], np.cumsum(forward * length)]))
+    return base, sd, (path, signed)
 
 
 def _path_noise(t_all: NDArray[np.int64], base_all: NDArray[np.float64], parts: list, setup: Setup, where: str,
@@ -359,6 +369,9 @@ def _reference_path(ref: ReferenceTrack, setup: Setup) -> tuple[NDArray[np.int64
     idx = np.flatnonzero(ok)
     if len(idx) < 2:
         return idx, np.zeros(len(idx)), np.zeros(len(idx))
+    if ref.odometry_path is not None:  # a position reference: the odometry's path (_position_poses)
+        path, signed = ref.odometry_path
+        return idx, path[idx] - path[idx[0]], signed[idx] - signed[idx[0]]
     xy = ref.T[idx, :2, 2]
     th = np.unwrap(np.arctan2(ref.T[idx, 1, 0], ref.T[idx, 0, 0]))
     step = max(setup.legs.min_step, ref.step_m)
