@@ -397,3 +397,27 @@ def test_no_bias_of_the_legs_over_seeds(tmp_path) -> None:
     d = np.concatenate(d)
     se = d.std(axis=0, ddof=1) / math.sqrt(len(d))
     assert len(d) >= 60 and np.all(np.abs(d.mean(axis=0)) < 3 * se), (d.mean(axis=0), se)
+
+
+def test_a_session_shares_its_clock_rate_and_a_weak_bag_borrows_it(tmp_path) -> None:
+    """clock_rate auto with a reference whose clock runs 500 ppm fast: one rate for the session from the
+    bags that fix one alone, within its precision of the truth; a bag whose own clock does not fit alone
+    (seed 2: its motion pins the clock only to ±38 ms with the rate free) is aligned at the session's
+    rate instead of refused (one draw of 4 bags: a check of the mechanism)."""
+    from jou_lib.pipeline.alignment import align, align_session
+    from jou_lib.pipeline.recording import read_recording
+
+    setup = setup_from_dict(_setup(clock_rate="auto"), "gnss.yaml")
+    recs = {f"rr{s}.bag": sr.record(_drive(s), scale=0.01, gain=0.02, mocap_hz=10, jitter_m=0.015, body=(*POINT, 0.0), rate=1.0005,
+                                    ref_epoch_ns=sr.T0 + 2_000_000_000 + (s % 3) * 500_000_000, seed=s) for s in (1, 2, 3, 4)}  # fmt: skip
+    streams = {n: read_recording(_write(tmp_path, r, n), setup).streams for n, r in recs.items()}
+    with pytest.raises(JouError, match="pins the clock only to"):
+        align(streams["rr2.bag"], setup)
+    found, notes = align_session(streams, setup, "field")
+    assert set(found) == set(recs)
+    m = found["rr2.bag"].clocks[0]
+    assert m.rate_from == "the session's" and abs(m.ppm - 500.0) < 3 * m.rate_precision * 1e6
+    for n, a in found.items():
+        c = a.clocks[0]
+        assert abs(c.offset_ns - recs[n].offset_at_anchor_ns) < 3 * c.offset_precision_s * 1e9, n
+    assert any("rr2.bag: its own clock does not fit alone" in n for n in notes)

@@ -317,6 +317,20 @@ def _fixed_clocks(where: str, parts: list, own: list | None, models: dict, offse
     return out
 
 
+def _with_session_rate(model, sd_rate: float | None):
+    """A clock model at the session's rate, with the rate's 1σ and its share in the offset's: the
+    offset is stated at the anchor, the alignment fixes it at its information time ``t_info`` (s after
+    the anchor), so that a rate error δ moves the anchor's offset by ``t_info · δ / rate²``."""
+    if model is None or sd_rate is None:
+        return model
+    al = model.alignment
+    info = al.info_time_ns if al.info_time_ns is not None else model.anchor_ns + al.offset_ns
+    t_info = (info - al.offset_ns - model.anchor_ns) * 1e-9
+    share = abs(t_info) * sd_rate / model.rate**2
+    return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)),
+                   rate_from="the session's")  # fmt: skip
+
+
 # the parts of the stage in their own modules (imported last: they use the names above)
 from .positions import align_positions, heading_half_window_m, point_track  # noqa: E402
 from .sessions import align_session, shares  # noqa: E402

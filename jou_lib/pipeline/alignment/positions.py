@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
-from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _aligned_parts, Alignment, body_max_sd_m,
+from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _with_session_rate, _aligned_parts, Alignment, body_max_sd_m,
     _fixed_clocks, leg_length_m, odometry_times, _pooled)
 
 
@@ -153,14 +153,17 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
     out: dict[str, Alignment] = {}
     notes: list[str] = []
 
+    def refuse(b: str, err: JouError) -> None:
+        if refused is None:
+            raise err
+        refused[b] = err
+        notes.append(f"session {name}: {b} refused: {err}")
+
     def attempt(b: str, fn):
         try:
             return fn()
         except JouError as err:
-            if refused is None:
-                raise
-            refused[b] = err
-            notes.append(f"session {name}: {b} refused: {err}")
+            refuse(b, err)
             return None
 
     alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
@@ -169,17 +172,23 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         if a is not None:
             out[b] = a
     notes += [f"session {name}: {b}: estimated alone (session.alone)" for b in alone if len(streams) > 1]
-    given, parts, part_notes, runs = setup.reference.point_in_base, {}, {}, {}
+    given, parts, part_notes, runs, borrow = setup.reference.point_in_base, {}, {}, {}, {}
     for b in (b for b in streams if b not in alone):
         part_notes[b] = []
         parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
-        first = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, given, setup.reference.clock_rate)
-                        if given is not None else _first_clocks(streams[b], parts[b], setup))  # fmt: skip
-        if first is not None:
-            runs[b] = _run(streams[b], parts[b], first, setup)
+        try:  # a first clock of its own, for the point: a bag that cannot fix one alone borrows the session's later
+            first = (_clocks_for(streams[b], parts[b], setup, given, setup.reference.clock_rate) if given is not None
+                     else _first_clocks(streams[b], parts[b], setup))  # fmt: skip
+        except JouError as err:
+            borrow[b] = err
+            continue
+        runs[b] = _run(streams[b], parts[b], first, setup)
     if not runs:
+        for b, err in borrow.items():
+            refuse(b, err)
         return out, notes
-    where = f"session {name} ({len(runs)} bags)"
+    where = f"session {name} ({len(runs) + len(borrow)} bags)"
+    notes += [f"{where}: {b}: its own clock does not fit alone ({err.what}): left out of the point's estimate" for b, err in borrow.items()]
     fit = solve_point_in_base(list(runs.values()), given)
     point, undetermined = _judged(fit, setup, where, notes, "the session", given)
     if given is None and len(runs) > 1:
@@ -197,16 +206,48 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
                 notes.append(f"{where}: {b}: its own point {c} differs from the other bags' by {d * 1e3:+.1f} mm ({z:+.1f} σ; the "
                              "antenna moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
     if setup.session.one_clock:
-        _one_latency({b: streams[b] for b in runs}, parts, part_notes, setup, (point, undetermined, fit), where, notes, out)
+        _one_latency({b: streams[b] for b in streams if b in runs or b in borrow}, parts, part_notes, setup,
+                     (point, undetermined, fit), where, notes, out)  # fmt: skip
         return {b: out[b] for b in streams if b in out}, notes
-    for b in runs:
-        clocks = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, point, setup.reference.clock_rate))
+    rate, sd_rate = setup.reference.clock_rate, None
+    if rate is None and setup.reference.clock_offset is None and len(runs) > 1:  # clock_rate auto: one rate per session
+        rate, sd_rate = _session_rate({b: streams[b] for b in runs}, parts, setup, point, where, notes)
+    for b in [b for b in streams if b in runs or b in borrow]:
+        clocks = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, point, rate))
         if clocks is None:
             continue
+        clocks = [_with_session_rate(m, sd_rate) for m in clocks]
         own_notes = list(part_notes[b])
         _setup_notes(clocks, setup, streams[b].where, own_notes)
         out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own_notes)
     return {b: out[b] for b in streams if b in out}, notes
+
+
+def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], where: str,
+                  notes: list[str]) -> tuple[float, float]:  # fmt: skip
+    """``clock_rate: auto`` for a position reference's session: one rate (a crystal's) from every bag's
+    own (fitted on the speed at the session's point), precision-weighted and Birge-scaled
+    (:func:`._pooled`), each bag tested against the others; a bag whose motion fixes none takes it."""
+    fitted, weak = [], []
+    for b, st in streams.items():
+        try:
+            models = _clocks_for(st, parts[b], setup, point, None)
+        except JouError as err:
+            weak.append((b, err.what))
+            continue
+        fitted += [(b, m.rate, m.rate_precision) for m in models if m.rate_fitted and m.rate_precision > 0]
+    if not fitted:
+        why = weak[0][1] if weak else "no part fits a rate"
+        raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
+    r, sd, rate, sd_rate, chi2 = _pooled(fitted)
+    notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
+                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
+    for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
+        notes.append(f"{where}: {b}: its own rate differs from the other bags' by {d * 1e6:+.0f} ppm ({z:+.1f} σ): list it in "
+                     "session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+    for b, why in weak:
+        notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
+    return rate, sd_rate
 
 
 def _one_latency(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, setup: Setup, found: tuple, where: str,

@@ -4,15 +4,13 @@ rate, or one latency), each bag's own estimate tested against it. Part of the th
 
 from __future__ import annotations
 
-import math
-from dataclasses import replace
 
 import numpy as np
 
 from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
-from . import (BODY_MAX_SD_YAW, _against_the_others, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
+from . import (BODY_MAX_SD_YAW, _against_the_others, _with_session_rate, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
     _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _pooled, _signed_distance)
 
 
@@ -95,20 +93,6 @@ def align_session(streams: dict[str, PoseStreams], setup: Setup, name: str,
             own = list(part_notes[b]) + [m.summary() for m in clocks if m is not None]
             out[b] = Alignment(parts[b], clocks, tuple(float(v) for v in body), undetermined, fit, own)
     return {b: out[b] for b in streams if b in out}, notes
-
-
-def _with_session_rate(model, sd_rate: float | None):
-    """A clock model at the session's rate, with the rate's 1σ and its share in the offset's: the
-    offset is stated at the anchor, the alignment fixes it at its information time ``t_info`` (s after
-    the anchor), so that a rate error δ moves the anchor's offset by ``t_info · δ / rate²``."""
-    if model is None or sd_rate is None:
-        return model
-    al = model.alignment
-    info = al.info_time_ns if al.info_time_ns is not None else model.anchor_ns + al.offset_ns
-    t_info = (info - al.offset_ns - model.anchor_ns) * 1e-9
-    share = abs(t_info) * sd_rate / model.rate**2
-    return replace(model, rate_precision=float(sd_rate), offset_precision_s=float(math.hypot(model.offset_precision_s, share)),
-                   rate_from="the session's")  # fmt: skip
 
 
 def _or_alone(bag: str, clocks, streams: dict, setup: Setup, out: dict, where: str, notes: list[str],
