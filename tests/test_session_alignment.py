@@ -112,7 +112,7 @@ def test_by_bag_shares_nothing(lab):
 
 
 @pytest.mark.parametrize("session, key, text", [
-    ({"by": "day"}, "session.by", "expected 'input', 'bag' or 'pattern'"),
+    ({"by": "day"}, "session.by", "expected 'input', 'bag', 'pattern' or 'all'"),
     ({"by": "pattern"}, "session.pattern", "by: pattern needs a pattern"),
     ({"pattern": "x"}, "session.pattern", "applies to 'by: pattern' only"),
     ({"by": "pattern", "pattern": "(["}, "session.pattern", "not a regular expression"),

@@ -100,3 +100,31 @@ def test_malformed_sessions(two_sessions, spec, match):
         sessions(None, base=two_sessions)
     with pytest.raises(ValueError):
         session_legs(sessions(None, base=two_sessions, setup="a.yaml", bags="a"), trajectories="merge")
+
+
+def test_an_entry_of_a_sessions_list_is_one_session_of_loose_bags(tmp_path):
+    """session.by: all — the bags of a sessions list's entry, given loose (not as a folder), form one
+    session: one body in base_link estimated from all of them, as a folder of them would; a setup's
+    by: all does the same for bags given to jou extract."""
+    import synth_robot as sr
+
+    from jou_lib.io.setup import setup_from_dict
+    from jou_lib.pipeline.extract import extract_legs
+
+    runs = tmp_path / "runs"
+    for k, drive in enumerate((sr.calibration_run(0.1, 0.4), sr.straight_run(0.1, 2.0), sr.calibration_run(0.15, 0.6))):
+        sr.record(drive, jitter_m=3e-4, jitter_rad=1e-3, body=(0.04, -0.01, 0.3), seed=k).write(runs / f"r{k}.bag")
+    doc = sr.pose_setup(clock_rate=1.0)
+    loose = sorted(runs.glob("*.bag"))
+    folder = extract_legs([runs], setup=setup_from_dict(doc, "lab.yaml"))
+    alone = extract_legs(loose, setup=setup_from_dict(doc, "lab.yaml"))  # by: input, loose bags: each its own session
+    doc["session"] = {"by": "all"}
+    together = extract_legs(loose, setup=setup_from_dict(doc, "lab.yaml"))
+    assert set(together["session"]) == {"newcomer"} and set(alone["session"]) == {"r0", "r1", "r2"}
+    cols = ["e_x", "e_y", "e_theta"]
+    np.testing.assert_array_equal(together[cols].to_numpy(), folder[cols].to_numpy())
+    assert alone[cols].shape != folder[cols].shape or not np.array_equal(alone[cols].to_numpy(), folder[cols].to_numpy())
+    (tmp_path / "lab.yaml").write_text(yaml.safe_dump(sr.pose_setup(clock_rate=1.0)))
+    spec = [{"setup": tmp_path / "lab.yaml", "bags": [str(p) for p in loose], "name": "monday"}]
+    listed = session_legs(sessions(spec))
+    np.testing.assert_array_equal(listed[cols].to_numpy(), folder[cols].to_numpy())

@@ -76,7 +76,9 @@ Keys (SPEC §5; the jou additions are marked):
     bag keeps its own clock offset. ``by`` (default ``input``): a folder or a baglist given is one
     session, a bag given alone its own; ``bag``: every bag alone (nothing shared); ``pattern``: bags
     whose file names give the same session name by the regular expression ``pattern`` (its first
-    group, else the whole match; a bag it does not match is a session of its own). ``alone``: bag
+    group, else the whole match; a bag it does not match is a session of its own); ``all``: every bag
+    given is one session (named after the setup; an entry of a sessions list is one, unless its setup
+    says ``bag`` or ``pattern``). ``alone``: bag
     file names estimated alone (their own body and rate, said so); ``leave_out``: bag file names
     left out (said so); ``one_clock`` (default false): the reference and the odometry are stamped by
     one clock, so one latency holds for every bag of a session — each bag's offset is estimated alone,
@@ -261,7 +263,7 @@ class GroupRule:
 class SessionRule:
     """How bags group into sessions, and which bags are estimated alone or left out (module docstring)."""
 
-    by: str = "input"  # input | bag | pattern
+    by: str = "input"  # input | bag | pattern | all
     pattern: str | None = None  # a regular expression on the bag's file name (by: pattern)
     alone: tuple[str, ...] = ()  # bag file names estimated alone
     leave_out: tuple[str, ...] = ()  # bag file names left out
@@ -537,6 +539,10 @@ def _groups(doc: Any, where: str) -> GroupRule:
     return GroupRule(by=by, vx_edges=vx, vtheta_edges=vt)
 
 
+#: The rules of ``session.by`` (module docstring).
+SESSION_BY = ("input", "bag", "pattern", "all")
+
+
 def _session(doc: Any, where: str) -> SessionRule:
     import re
 
@@ -544,8 +550,8 @@ def _session(doc: Any, where: str) -> SessionRule:
     w = f"{where}session."
     _check_keys(doc, ("by", "pattern", "alone", "leave_out", "one_clock"), w)
     by = doc.get("by", "input")
-    if by not in ("input", "bag", "pattern"):
-        raise JouError(f"{w}by", f"expected 'input', 'bag' or 'pattern', got {by!r}")
+    if by not in SESSION_BY:
+        raise JouError(f"{w}by", f"expected 'input', 'bag', 'pattern' or 'all', got {by!r}")
     pattern = doc.get("pattern")
     if (by == "pattern") != (pattern is not None):
         raise JouError(f"{w}pattern", "by: pattern needs a pattern" if by == "pattern" else "a pattern applies to 'by: pattern' only")

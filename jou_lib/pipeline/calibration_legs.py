@@ -374,7 +374,7 @@ def calibration_legs(
         by_item = inputs_by_item(list(s.inputs))
         lists = unique_baglists([bl for _, ls in by_item for bl in ls], notes)
         pairs = left_out(unique_bags(lists, notes), s.setup.session, notes)
-        session_of = session_names(by_item, s.setup.session)  # what the session's bags share
+        session_of = session_names(by_item, s.setup.session, s.name or s.setup.name)  # what the session's bags share
         refused: dict = {}
         found, shared = session_alignments([e.bag for _, e in pairs], [session_of[file_key(e.bag)] for _, e in pairs], s.setup,
                                            jobs=jobs, salvage=salvage, scheduler=scheduler, refused=refused)  # fmt: skip

@@ -169,7 +169,7 @@ def extract_legs(
     notes: list[str] = []
     lists = unique_baglists(lists, notes)
     work = left_out(unique_bags(lists, notes), setup.session, notes)
-    session_of = session_names(by_item, setup.session)
+    session_of = session_names(by_item, setup.session, setup.name)
     sessions = [session_of[file_key(entry.bag)] for _, entry in work]
     refused: dict[int, JouError] = {}
     alignments, session_notes = session_alignments([e.bag for _, e in work], sessions, setup, jobs=jobs, salvage=salvage,

@@ -110,16 +110,20 @@ def unique_bags(lists: list[Baglist], notes: list[str]) -> list[tuple[Baglist, B
 
 
 
-def session_names(by_item: list[tuple[Baglist | str | os.PathLike, list[Baglist]]], rule) -> dict:
+def session_names(by_item: list[tuple[Baglist | str | os.PathLike, list[Baglist]]], rule, name: str = "all") -> dict:
     """The session of every bag of the inputs (:func:`inputs_by_item`; :class:`jou_lib.io.setup.SessionRule`): file key (see
     :func:`unique_bags`) → session name. ``by: input``: a folder or a baglist given is one session (the
     folder's name, the baglist's title), a bag given alone its own (its stem); ``by: bag``: every bag its
     own; ``by: pattern``: bags whose file names give the same first group of the pattern (else the whole
-    match) share a session; a bag it does not match is its own. Two sessions of one name (two folders
+    match) share a session; a bag it does not match is its own; ``by: all``: every bag one session,
+    ``name``. Two sessions of one name (two folders
     called ``monday``) are told apart by ``-2``, ``-3`` … appended."""
     import re
 
     groups: list[tuple[str, list[Path]]] = []  # (name, bags) per session, in input order
+    if rule.by == "all":
+        groups.append((name, [e.bag for _, lists in by_item for bl in lists for e in bl.entries]))
+        by_item = []
     for item, lists in by_item:
         bags = [e.bag for bl in lists for e in bl.entries]
         one_bag = not isinstance(item, Baglist) and is_bag(Path(item)) and not is_folder(Path(item))

@@ -92,6 +92,7 @@ def sessions(
         matching nothing, two sessions of one name.
     """
     base = Path(base)
+    explicit = spec is not None
     if spec is None:
         if setup is None or bags is None:
             raise JouError("SESSIONS", "None means one session: give its setup and bags")
@@ -106,6 +107,8 @@ def sessions(
             raise JouError(where, f"keys setup, bags and optionally name, got {item!r}")
         s = item["setup"]
         s = as_setup(s if isinstance(s, Setup) else (Path(s) if Path(s).is_absolute() else base / s))
+        if explicit and s.session.by == "input":  # an entry of a sessions list is one session, its bags given loose too
+            s = replace(s, session=replace(s.session, by="all"))
         entries = item["bags"]
         if isinstance(entries, (str, os.PathLike)) or not entries:
             raise JouError(f"{where}: bags", f"a non-empty list of bags, baglists, folders or globs, got {entries!r}")
