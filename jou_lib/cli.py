@@ -586,7 +586,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes reading bags and drawing the report's figures (default: all CPUs); the output does not depend on it")
     _add_scheduler(p)
     p.add_argument("--track-width", type=float, metavar="M", help="the odometry's nominal track width in m (default: the setup's wheels.track)")
-    p.add_argument("--heldout", choices=("bag", "session"), default="bag", help="the independent unit, clustered and held out in turn (default bag)")
+    p.add_argument("--heldout", choices=("auto", "bag", "session"), default="auto",
+                   help="the independent unit, clustered and held out in turn (default auto: the session where a session's bags "
+                        "share estimated parameters and there are 3 sessions or more, else the bag)")
     p.add_argument("--odometry", choices=("auto", "raw", "filtered"), default="auto",
                    help="the odometry calibrated (default auto: topics.odom_raw when the setup has one, else odom_filtered)")
     p.add_argument("--salvage", action="store_true", help="read a bag cut short up to its last complete chunk")

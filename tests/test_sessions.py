@@ -128,3 +128,26 @@ def test_an_entry_of_a_sessions_list_is_one_session_of_loose_bags(tmp_path):
     spec = [{"setup": tmp_path / "lab.yaml", "bags": [str(p) for p in loose], "name": "monday"}]
     listed = session_legs(sessions(spec))
     np.testing.assert_array_equal(listed[cols].to_numpy(), folder[cols].to_numpy())
+
+
+@pytest.mark.parametrize("n_sessions, bags, unit", [(3, 2, "session"), (1, 4, "bag"), (3, 1, "bag")])
+def test_calibrates_default_unit_is_the_session_where_its_bags_share_estimates(n_sessions, bags, unit):
+    """jou calibrate --heldout auto (the default): the session is the unit where a session's bags share a
+    pooled estimate (here body_in_base: auto) and there are 3 sessions or more; else the bag, said when
+    they share one (fewer sessions); nothing said when no bag shares anything with another."""
+    from types import SimpleNamespace
+
+    import synth_robot as sr
+
+    from jou_lib.io.setup import setup_from_dict
+    from jou_lib.pipeline.sessions import Session
+    from jou_lib.workflows.calibrate import held_out_unit
+
+    setup = setup_from_dict(sr.pose_setup(clock_rate=1.0), "lab.yaml")
+    sess = [Session(f"s{k}", setup, ()) for k in range(n_sessions)]
+    cl = SimpleNamespace(bags=pd.DataFrame({"session": [f"s{k}" for k in range(n_sessions) for _ in range(bags)],
+                                            "bag": [f"b{k}_{j}.bag" for k in range(n_sessions) for j in range(bags)]}))  # fmt: skip
+    got, why = held_out_unit("auto", cl, sess)
+    assert got == unit
+    assert bool(why) == (bags > 1)
+    assert held_out_unit("bag", cl, sess) == ("bag", "")

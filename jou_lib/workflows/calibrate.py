@@ -281,12 +281,33 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
     return "jou calibrate: " + "; ".join(parts) + where
 
 
+def held_out_unit(heldout: str, cl, sess) -> tuple[str, str]:
+    """The independent unit (``--heldout``): ``bag`` or ``session`` as given; ``auto`` (the default) the
+    session where the bags of a session share estimated parameters (a pooled body, clock rate or
+    latency: :func:`jou_lib.pipeline.alignment.shares`) and there are 3 sessions or more, else the bag.
+    With the reason, or "" when there is nothing to say."""
+    from ..pipeline.alignment import shares
+
+    if heldout != "auto":
+        return heldout, ""
+    sizes = cl.bags.groupby("session")["bag"].nunique()
+    shared = any(shares(s.setup) for s in sess) and bool((sizes > 1).any())
+    if not shared:
+        return "bag", ""
+    if len(sizes) >= 3:
+        return "session", (f"the unit is the session ({len(sizes)} sessions): the bags of a session share parameters estimated "
+                           "from all of them (body, clock rate or latency), so they are not independent")  # fmt: skip
+    return "bag", (f"the unit is the bag: its session's shared parameters (body, clock rate or latency) are estimated with every "
+                   f"bag, but {len(sizes)} session(s) are too few to be the units; a held-out bag's body is estimated without it, "
+                   "its clock rate or latency with it")  # fmt: skip
+
+
 def calibrate(
     setup,
     inputs: Sequence[str | os.PathLike] = (),
     out_dir: str | os.PathLike | None = None,
     *,
-    heldout: str = "bag",
+    heldout: str = "auto",
     jobs: int | None = None,
     track_width: float | None = None,
     odometry: str = "auto",
@@ -307,8 +328,9 @@ def calibrate(
     out_dir : path, optional
         The folder written (created; existing files of the same names replaced together). None: nothing
         is written (a notebook that wants the numbers only).
-    heldout : {'bag', 'session'}
-        The independent unit: standard errors clustered by it, held out in turn.
+    heldout : {'auto', 'bag', 'session'}
+        The independent unit: standard errors clustered by it, held out in turn; ``auto``: see
+        :func:`held_out_unit`.
     jobs : int or None
         Worker processes reading bags and drawing the report's figures (None: every CPU).
     track_width : float, optional
@@ -345,11 +367,14 @@ def calibrate(
         check_output(out_dir, folder=True)
         refuse_inputs([out_dir], [p for s in sess for p in s.inputs])
     cl = calibration_legs(sess, odometry=odometry, jobs=jobs, progress=progress, salvage=salvage, scheduler=scheduler)
+    heldout, why = held_out_unit(heldout, cl, sess)
     if car is not None:
         from .car_calibrate import calibrate_car
 
         return Calibration(*calibrate_car(cl, car, out_dir, heldout=heldout, n_boot=n_boot, figures=figures))
     res = calibration_study(cl, unit=heldout, track_width=track_width, n_boot=n_boot, jobs=jobs)
+    if why:
+        res.notes.insert(0, why)
     first_setup = sess[0].setup
     texts = _param_texts(res, first_setup)
     out = Calibration(res, {}, texts, summary_line(res, out_dir if out_dir is not None else ""))
