@@ -331,6 +331,49 @@ def _with_session_rate(model, sd_rate: float | None):
                    rate_from="the session's")  # fmt: skip
 
 
+def _session_clock(streams: dict[str, PoseStreams], clocks_of, quantity: str, where: str,
+                   notes: list[str]) -> tuple[float, float, dict]:  # fmt: skip
+    """One clock ``quantity`` for a session — ``'rate'`` (``clock_rate: auto``) or ``'latency'`` (the
+    offset of ``session.one_clock``) — and its 1σ: the precision-weighted mean of what its bags' parts
+    fix alone (``clocks_of(bag, streams)``: the bag's clock models), the 1σ scaled up by the Birge ratio
+    √(χ²/(n − 1)) when they scatter more than their precisions say (never down, :func:`_pooled`), each bag
+    tested against the others (:func:`_against_the_others`) and noted, a bag whose motion fixes none
+    taking the session's, said. Also the bags' own clock models (by bag; none for such a bag)."""
+    rate = quantity == "rate"
+    fitted, weak, models = [], [], {}
+    for b, s in streams.items():
+        try:
+            models[b] = ms = clocks_of(b, s)
+        except JouError as err:
+            weak.append((b, err.what))
+            continue
+        if rate:
+            fitted += [(b, m.rate, m.rate_precision) for m in ms if m is not None and m.rate_fitted and m.rate_precision > 0]
+        else:
+            fitted += [(b, m.offset_ns * 1e-9, m.offset_precision_s) for m in ms if m is not None and m.offset_precision_s > 0]
+    if not fitted:
+        if rate:
+            why = weak[0][1] if weak else "no part fits a rate"
+            raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
+        why = weak[0][1] if weak else "no part fixes an offset"
+        raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
+    v, sd, value, sd_value, chi2 = _pooled(fitted)
+    spread = (f"from {len(fitted)} part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on "
+              f"{len(fitted) - 1} dof")  # fmt: skip
+    if rate:
+        notes.append(f"{where}: clock_rate auto: {value:.6f} ({(value - 1) * 1e6:+.0f} ± {sd_value * 1e6:.1f} ppm) {spread}")
+    else:
+        notes.append(f"{where}: one clock (session.one_clock): latency {value:+.4f} s ± {sd_value * 1e3:.1f} ms {spread}")
+    for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
+        size = f"rate differs from the other bags' by {d * 1e6:+.0f} ppm" if rate else \
+            f"clock offset differs from the other bags' by {d * 1e3:+.1f} ms"  # fmt: skip
+        notes.append(f"{where}: {b}: its own {size} ({z:+.1f} σ): list it in session.alone to estimate it alone, or in "
+                     "session.leave_out")  # fmt: skip
+    for b, why in weak:
+        notes.append(f"{where}: {b}: its own motion does not fix the {'rate' if rate else 'clock offset'} ({why}): it takes the session's")
+    return value, sd_value, models
+
+
 # the parts of the stage in their own modules (imported last: they use the names above)
 from .positions import align_positions, heading_half_window_m, point_track  # noqa: E402
 from .sessions import align_session, shares  # noqa: E402

@@ -12,8 +12,8 @@ from numpy.typing import NDArray
 from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
-from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _with_session_rate, _aligned_parts, Alignment, body_max_sd_m,
-    _fixed_clocks, leg_length_m, odometry_times, _pooled)
+from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _session_clock, _with_session_rate, _aligned_parts, Alignment, body_max_sd_m,
+    _fixed_clocks, leg_length_m, odometry_times)
 
 
 # --- a position reference ---------------------------------------------------------------------------
@@ -228,25 +228,7 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, po
     """``clock_rate: auto`` for a position reference's session: one rate (a crystal's) from every bag's
     own (fitted on the speed at the session's point), precision-weighted and Birge-scaled
     (:func:`._pooled`), each bag tested against the others; a bag whose motion fixes none takes it."""
-    fitted, weak = [], []
-    for b, st in streams.items():
-        try:
-            models = _clocks_for(st, parts[b], setup, point, None)
-        except JouError as err:
-            weak.append((b, err.what))
-            continue
-        fitted += [(b, m.rate, m.rate_precision) for m in models if m.rate_fitted and m.rate_precision > 0]
-    if not fitted:
-        why = weak[0][1] if weak else "no part fits a rate"
-        raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
-    r, sd, rate, sd_rate, chi2 = _pooled(fitted)
-    notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
-                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
-    for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
-        notes.append(f"{where}: {b}: its own rate differs from the other bags' by {d * 1e6:+.0f} ppm ({z:+.1f} σ): list it in "
-                     "session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
-    for b, why in weak:
-        notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
+    rate, sd_rate, _ = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, None), "rate", where, notes)
     return rate, sd_rate
 
 
@@ -257,25 +239,8 @@ def _one_latency(streams: dict[str, PoseStreams], parts: dict, part_notes: dict,
     pooled into one latency (precision-weighted, Birge-scaled: :func:`._pooled`), each bag tested against
     the others, and every bag's clock at the session's latency (:func:`._fixed_clocks`). Into ``out``."""
     point, undetermined, fit = found
-    models, fitted, weak = {}, [], []
-    for b, st in streams.items():
-        try:
-            models[b] = _clocks_for(st, parts[b], setup, point, 1.0)
-        except JouError as err:
-            weak.append((b, err.what))
-            continue
-        fitted += [(b, m.offset_ns * 1e-9, m.offset_precision_s) for m in models[b] if m.offset_precision_s > 0]
-    if not fitted:
-        why = weak[0][1] if weak else "no part fixes an offset"
-        raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
-    v, sd, offset, sd_offset, chi2 = _pooled(fitted)
-    notes.append(f"{where}: one clock (session.one_clock): latency {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms from {len(fitted)} "
-                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
-    for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
-        notes.append(f"{where}: {b}: its own clock offset differs from the other bags' by {d * 1e3:+.1f} ms ({z:+.1f} σ): list it "
-                     "in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
-    for b, why in weak:
-        notes.append(f"{where}: {b}: its own motion does not fix the clock offset ({why}): it takes the session's")
+    offset, sd_offset, models = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, 1.0), "latency",
+                                               where, notes)  # fmt: skip
     for b, st in streams.items():
         clocks = _fixed_clocks(st.where, parts[b], models.get(b), models, offset, sd_offset)
         own = list(part_notes[b]) + [f"{st.where}: clock offset {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms: the session's latency "

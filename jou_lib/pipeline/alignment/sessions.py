@@ -10,8 +10,8 @@ import numpy as np
 from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
-from . import (BODY_MAX_SD_YAW, _against_the_others, _with_session_rate, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
-    _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _pooled, _signed_distance)
+from . import (BODY_MAX_SD_YAW, _against_the_others, _session_clock, _with_session_rate, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
+    _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _signed_distance)
 
 
 # --- a session: what its bags share ------------------------------------------------------------------
@@ -142,25 +142,7 @@ def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, wh
     mean's, scaled up by the Birge ratio √(χ²/(n − 1)) when the parts scatter more than their own
     precisions say (never down)."""
     body = setup.reference.body_in_base  # None: the body's motion (the clock before the body is known)
-    fitted, weak = [], []
-    for b, s in streams.items():
-        try:
-            models = _clocks(s, parts[b], setup, None, body)
-        except JouError as err:
-            weak.append((b, err.what))
-            continue
-        fitted += [(b, m.rate, m.rate_precision) for m in models if m is not None and m.rate_fitted and m.rate_precision > 0]
-    if not fitted:
-        why = weak[0][1] if weak else "no part fits a rate"
-        raise JouError(where, f"clock_rate auto: no bag of the session fixes the rate alone ({why}); give clock_rate")
-    r, sd, rate, sd_rate, chi2 = _pooled(fitted)
-    notes.append(f"{where}: clock_rate auto: {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm) from {len(fitted)} "
-                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
-    for b, d, z in _against_the_others([f[0] for f in fitted], r, sd):
-        notes.append(f"{where}: {b}: its own rate differs from the other bags' by {d * 1e6:+.0f} ppm ({z:+.1f} σ): list it in "
-                     "session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
-    for b, why in weak:
-        notes.append(f"{where}: {b}: its own motion does not fix the rate ({why}): it takes the session's")
+    rate, sd_rate, _ = _session_clock(streams, lambda b, st: _clocks(st, parts[b], setup, None, body), "rate", where, notes)
     return rate, sd_rate
 
 
@@ -233,24 +215,5 @@ def _session_latency(streams: dict[str, PoseStreams], parts: dict, setup: Setup,
     body's), each tested against the others (:func:`_against_the_others`); the 1σ scaled up by the
     Birge ratio when they scatter more than their precisions say. Also the bags' own clock models (a
     bag whose motion fixes no offset has none: it takes the session's, said)."""
-    fitted, weak, models = [], [], {}
-    for b, s in streams.items():
-        try:
-            ms = _clocks(s, parts[b], setup, setup.reference.clock_rate, body)
-        except JouError as err:
-            weak.append((b, err.what))
-            continue
-        models[b] = ms
-        fitted += [(b, m.offset_ns * 1e-9, m.offset_precision_s) for m in ms if m.offset_precision_s > 0]
-    if not fitted:
-        why = weak[0][1] if weak else "no part fixes an offset"
-        raise JouError(where, f"session.one_clock: no bag of the session fixes the clock offset alone ({why}); give clock_offset")
-    v, sd, offset, sd_offset, chi2 = _pooled(fitted)
-    notes.append(f"{where}: one clock (session.one_clock): latency {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms from {len(fitted)} "
-                 f"part(s) of {len({f[0] for f in fitted})} bag(s); their spread χ² {chi2:.1f} on {len(fitted) - 1} dof")  # fmt: skip
-    for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
-        notes.append(f"{where}: {b}: its own clock offset differs from the other bags' by {d * 1e3:+.1f} ms ({z:+.1f} σ): list it "
-                     "in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
-    for b, why in weak:
-        notes.append(f"{where}: {b}: its own motion does not fix the clock offset ({why}): it takes the session's")
-    return offset, sd_offset, models
+    return _session_clock(streams, lambda b, st: _clocks(st, parts[b], setup, setup.reference.clock_rate, body), "latency",
+                          where, notes)  # fmt: skip
