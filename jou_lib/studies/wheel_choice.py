@@ -75,24 +75,33 @@ def wheel_inference(wl: WheelLegs, cal: WheelCalibration, units: Sequence[str], 
         print: CR2 with a t(dof) interval; NaN with fewer than 3 units or a parameter not fitted),
         ``method``.
     """
+    est = np.array([getattr(cal.correction, n) for n in PARAMETERS])
+    return parameter_inference(PARAMETERS, est, cal, lambda: _whitened(wl, cal), units, level)
+
+
+def parameter_inference(names: Sequence[str], est: NDArray[np.float64], cal, whitened_fit, units: Sequence[str],
+                        level: float = 0.95) -> pd.DataFrame:  # fmt: skip
+    """The table of :func:`wheel_inference` for any three-parameter correction fitted by weighted least
+    squares over legs (the wheels' (σ, κ, ψ), a bicycle's (σ, k, δ₀)): ``cal`` its fit (``free``, ``cov``),
+    ``whitened_fit()`` the whitened residuals and Jacobian ``(r (legs, 3), Jw (legs, 3, free))``,
+    asked for only where CR2 is given (3 units or more)."""
     from scipy import stats
 
     units = np.asarray(units).astype(str)
     G = len(set(units))
     free = np.array(cal.free)
     k = int(free.sum())
-    est = np.array([getattr(cal.correction, n) for n in PARAMETERS])
     se1 = np.sqrt(np.clip(np.diag(cal.cov), 0.0, None))
     se2, dof, sej = np.full(3, np.nan), np.full(3, np.nan), np.full(3, np.nan)
     if k and G >= MIN_CLUSTERS:
-        r, Jw = _whitened(wl, cal)
+        r, Jw = whitened_fit()
         out = cr2_regression(Jw.reshape(-1, k), r.ravel(), np.repeat(units, 3))
         idx = np.flatnonzero(free)
         se2[idx] = np.sqrt(np.clip(np.diag(out["cr2"]), 0.0, None))
         dof[idx] = out["dof"]
         sej[idx] = np.sqrt(np.clip(np.diag(out["jackknife"]), 0.0, None))
     rows = []
-    for j, name in enumerate(PARAMETERS):
+    for j, name in enumerate(names):
         ok = bool(free[j]) and G >= MIN_CLUSTERS and math.isfinite(se2[j])
         h = float(stats.t.ppf(0.5 + level / 2, dof[j])) * se2[j] if ok else math.nan
         rows.append({"parameter": name, "estimate": float(est[j]), "fitted": bool(free[j]), "units": G,
