@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import JouError
+from .calibration_text import DIGITS, _f, heldout_summary
 
 __all__ = ["Calibration", "calibrate", "load_sessions", "summary_line", "OUTPUTS"]
 
@@ -81,14 +82,6 @@ def load_sessions(setup, inputs: Sequence[str | os.PathLike]):
     return calibration_inputs(load_setup(path), inputs)
 
 
-#: Significant digits of the numbers in the files people paste (calibration.yaml, the multipliers).
-DIGITS = 6
-
-
-def _f(x) -> float | None:
-    """A number for a pasted file: 6 significant digits, None where not finite."""
-    x = float(x)
-    return float(f"{x:.{DIGITS}g}") if math.isfinite(x) else None
 
 
 def _rounded(doc):
@@ -251,18 +244,7 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
     unit = res.unit if G == 1 else f"{res.unit}s"
     parts = [f"{cal.n_legs} legs of {bags} bag(s), {G} {unit} as the units"]
     parts.append(", ".join(_estimates(res)))
-    if res.systematic is not None:
-        s = res.systematic.set_index("component")
-
-        def fac(k: str) -> str:
-            r = s.loc[k]
-            if not math.isfinite(r.lo):
-                return f"{r.factor:.2f} (no interval with {G} {unit})"
-            return f"{r.factor:.2f} [{r.lo:.2f}, {r.hi:.2f}]" + ("" if r.lo > 1 else " (the interval holds 1)")
-
-        parts.append(f"held out, systematic error nominal/corrected: heading {fac('theta')}, position {fac('position')}")
-    else:
-        parts.append("no held-out test (one unit)")
+    parts.append(heldout_summary(res))
     if res.chosen:
         m = ""
         if res.nees is not None:

@@ -29,19 +29,14 @@ import os
 from pathlib import Path
 
 from ..errors import JouError
+from .calibration_text import _f, heldout_summary
 
 __all__ = ["CAR_OUTPUTS", "car_kinematics_of", "calibrate_car", "car_summary_line"]
 
 #: The files :func:`calibrate_car` writes, every one every time.
 CAR_OUTPUTS = ("index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv")
-DIGITS = 6
 _LABEL = {"speed_scale": ("speed scale", 1.0, ".4f", ""), "steering_scale": ("steering scale", 1.0, ".4f", ""),
           "steering_offset": ("steering offset", 1e3, "+.2f", " mrad")}  # fmt: skip
-
-
-def _f(x) -> float | None:
-    x = float(x)
-    return float(f"{x:.{DIGITS}g}") if math.isfinite(x) else None
 
 
 def car_kinematics_of(sessions, track_width: float | None) -> dict | None:
@@ -86,18 +81,7 @@ def car_summary_line(res, out_dir: str | os.PathLike = "") -> str:
              f"{int(res.cl.bags.shape[0])} bag(s), {G} {unit} as the units", ", ".join(_estimates(res)),
              f"corrected kinematics: steering_factor {c['steering_factor']:.4g}, steering_offset {c['steering_offset']:+.5f} rad, "
              f"speed_scale {c['speed_scale']:.5f}"]  # fmt: skip
-    if res.systematic is not None:
-        s = res.systematic.set_index("component")
-
-        def fac(k: str) -> str:
-            r = s.loc[k]
-            if not math.isfinite(r.lo):
-                return f"{r.factor:.2f} (no interval with {G} {unit})"
-            return f"{r.factor:.2f} [{r.lo:.2f}, {r.hi:.2f}]" + ("" if r.lo > 1 else " (the interval holds 1)")
-
-        parts.append(f"held out, systematic error nominal/corrected: heading {fac('theta')}, position {fac('position')}")
-    else:
-        parts.append("no held-out test (one unit)")
+    parts.append(heldout_summary(res))
     parts.append("no diff-drive multipliers (a car)")
     where = f" -> {Path(out_dir) / 'index.html'}" if out_dir != "" else ""
     return "jou calibrate: " + "; ".join(parts) + where
