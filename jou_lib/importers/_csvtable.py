@@ -19,7 +19,17 @@ from numpy.typing import NDArray
 from ..io.common import read_text
 from ..errors import JouError
 
-__all__ = ["NumericTable", "read_numeric_csv"]
+__all__ = ["NumericTable", "find_header", "read_numeric_csv"]
+
+
+def find_header(reader, where: str, expected: str) -> tuple[list[str], int]:
+    """The first line of ``reader`` (a :func:`csv.reader`) that is neither blank nor a ``#`` comment, as
+    the header's stripped names, and its line number; a JouError at ``where`` for a file without one
+    (``expected``: what it should have been, e.g. ``'a CSV with a header line (e.g. time,speed,steering)'``)."""
+    for lineno, row in enumerate(reader, start=1):
+        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
+            return [c.strip() for c in row], lineno
+    raise JouError(where, f"empty file, expected {expected}")
 
 
 class NumericTable:

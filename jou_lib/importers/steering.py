@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import JouError
 from ..io.common import read_text
+from ._csvtable import find_header
 from ._time import TimeBasis, column_stamps, parse_decimal
 from .arcs import odometry_table
 from .reference import ImportResult, ReferenceSource, write_import
@@ -69,13 +70,7 @@ def read_steering_csv(path: str | os.PathLike, columns: Sequence[str] = ("time",
     """
     where = os.fspath(path)
     reader = csv.reader(read_text(Path(path)).splitlines())
-    header, header_line = None, 0
-    for lineno, row in enumerate(reader, start=1):
-        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
-            header, header_line = [c.strip() for c in row], lineno
-            break
-    if header is None:
-        raise JouError(where, "empty file, expected a CSV with a header line (e.g. time,speed,steering)")
+    header, header_line = find_header(reader, where, "a CSV with a header line (e.g. time,speed,steering)")
     missing = [c for c in columns if c not in header]
     if missing:
         raise JouError(f"{where}:{header_line}", f"header lacks column(s) {', '.join(missing)} (it has {', '.join(header)}); "

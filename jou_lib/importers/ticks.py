@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import JouError
 from ..io.common import read_text
+from ._csvtable import find_header
 from ._time import TimeBasis, column_stamps, parse_decimal
 from .arcs import odometry_table
 from .kobuki import unwrap_ticks
@@ -223,13 +224,7 @@ def read_ticks_csv(
     tcol, lcol, rcol = columns
     text = read_text(Path(path))
     reader = csv.reader(text.splitlines())
-    header, header_line = None, 0
-    for lineno, row in enumerate(reader, start=1):
-        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#"):
-            header, header_line = [c.strip() for c in row], lineno
-            break
-    if header is None:
-        raise JouError(where, "empty file, expected a ticks CSV with a header line (e.g. time,left,right)")
+    header, header_line = find_header(reader, where, "a ticks CSV with a header line (e.g. time,left,right)")
     missing = [c for c in columns if c not in header]
     if missing:
         raise JouError(
