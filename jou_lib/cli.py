@@ -380,6 +380,18 @@ def _cmd_import(args: argparse.Namespace) -> str:
         return _import(args)
 
 
+def _import_reference(args):
+    """``jou import ticks|steering``'s ``--reference KIND:FILE`` with its mocap options, or None; the
+    mocap options without a reference are refused."""
+    from .importers.reference import parse_reference
+
+    mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
+    ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
+    if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
+        raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+    return ref
+
+
 def _import(args: argparse.Namespace) -> str:
     from .importers._outputs import check_import_outputs
 
@@ -411,13 +423,9 @@ def _import(args: argparse.Namespace) -> str:
         inputs = [args.input]
     elif kind == "ticks":
         from .importers._time import TimeBasis
-        from .importers.reference import parse_reference
         from .importers.ticks import WheelEncoders, import_ticks, parse_wrap
 
-        mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
-        ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
-        if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
-            raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+        ref = _import_reference(args)
         inputs = [args.input] + ([ref.path] if ref is not None else [])
         check_import_outputs(args.out, setup_out, inputs)
         rl, rr = args.radii if args.radii is not None else (args.radius, args.radius)
@@ -429,14 +437,10 @@ def _import(args: argparse.Namespace) -> str:
         )  # fmt: skip
     elif kind == "steering":
         from .importers._time import TimeBasis
-        from .importers.reference import parse_reference
         from .importers.steering import import_steering
         from .io.setup import load_setup
 
-        mocap = {"object": args.object, "up": args.up, "angles": args.angles, "euler": args.euler, "length_unit": args.length_unit}
-        ref = parse_reference(args.reference, **mocap) if args.reference is not None else None
-        if ref is None and any(v is not None for k, v in mocap.items() if k != "euler"):
-            raise JouError("--object/--up/--angles/--length-unit", "describe the reference: give --reference KIND:FILE")
+        ref = _import_reference(args)
         inputs = [args.input] + ([ref.path] if ref is not None else [])
         check_import_outputs(args.out, None, inputs)
         res = import_steering(args.input, args.out, load_setup(args.setup), columns=args.columns,
