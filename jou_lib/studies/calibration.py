@@ -345,6 +345,22 @@ def _fit_params(cl: CalibrationLegs) -> tuple[tuple[str, ...], list[str]]:
     return PARAMETERS, []
 
 
+
+def heldout_lines(cl: CalibrationLegs, heldout: pd.DataFrame, bodies, unit: str, limitations: list[str], notes: list[str]):
+    """What a calibration's held-out test says beyond its numbers, into ``limitations`` and ``notes``:
+    the units and classes the correction makes worse, where the held-out bodies and clock offsets came
+    from. Returns the per-unit and per-class tables (None without held-out legs)."""
+    per_unit = per_class = None
+    if len(heldout):
+        per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
+        limitations += _worse_lines(per_unit, per_class, unit)
+    if bodies is not None and len(bodies):
+        (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
+    if (clock := clock_line(cl.bags, unit)) is not None:
+        notes.append(clock)
+    return per_unit, per_class
+
+
 def calibration_study(
     cl: CalibrationLegs,
     *,
@@ -559,14 +575,7 @@ def calibration_study(
     if G >= 3 and K == G and len(folds) and all(n in folds for n in PARAMETERS):  # leave one unit out: the refits' jackknife
         th = folds[list(PARAMETERS)].to_numpy(float)
         inference["se_jackknife_refit"] = np.where(inference["fitted"], np.sqrt((G - 1) / G * ((th - th.mean(axis=0)) ** 2).sum(axis=0)), np.nan)
-    per_unit = per_class = None
-    if len(heldout):
-        per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
-        limitations += _worse_lines(per_unit, per_class, unit)
-    if bodies is not None and len(bodies):
-        (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
-    if (clock := clock_line(cl.bags, unit)) is not None:
-        notes.append(clock)
+    per_unit, per_class = heldout_lines(cl, heldout, bodies, unit, limitations, notes)
     return CalibrationResult(cl, unit, order, track_width, source, cal, multipliers, reimport, folds, heldout, systematic,
                              variable, fm_all.groups, fm_all.members, fm_all.removals, models, fm_all.why, nees, scores, comparison, chosen,
                              corr, limitations, notes, inference=inference, wheel_choice=choice, per_unit=per_unit,

@@ -34,9 +34,8 @@ import pandas as pd
 from ..errors import JouError
 from ..models.bicycle import PARAMETERS, BicycleCalibration, BicycleCorrection, BicycleLegs, corrected_setup, fit_bicycle, whitened
 from ..pipeline.calibration_legs import CalibrationLegs, heldout_body_frames
-from .calibration import _classes, _worse_lines, fold_of_units, systematic_error, unit_labels
-from .fold_bodies import body_line, clock_line
-from .wheel_choice import parameter_inference, worse_after
+from .calibration import _classes, fold_of_units, heldout_lines, systematic_error, unit_labels
+from .wheel_choice import parameter_inference
 
 __all__ = ["CarCalibrationResult", "car_calibration_study", "car_inference", "car_kinematics"]
 
@@ -207,13 +206,6 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
     limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): the "
                        "correction only; for the corrected odometry's model, import it again with the corrected kinematics "
                        "(jou import steering) and run jou extract, stats and fit on it")  # fmt: skip
-    per_unit = per_class = None
-    if len(heldout):
-        per_unit, per_class = worse_after(heldout, "unit"), worse_after(heldout, "class")
-        limitations += _worse_lines(per_unit, per_class, unit)
-    if bodies is not None and len(bodies):
-        (limitations if (bodies["from_heldout"] != "").any() else notes).append(body_line(bodies, unit))
-    if (clock := clock_line(cl.bags, unit)) is not None:
-        notes.append(clock)
+    per_unit, per_class = heldout_lines(cl, heldout, bodies, unit, limitations, notes)
     return CarCalibrationResult(cl, unit, order, dict(kinematics), cal, inference, corrected, folds, heldout, systematic,
                                 _corrected_legs(cl, bl, cal.correction), limitations, notes, per_unit, per_class, bodies)  # fmt: skip
