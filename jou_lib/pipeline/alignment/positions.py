@@ -192,19 +192,7 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
     fit = solve_point_in_base(list(runs.values()), given)
     point, undetermined = _judged(fit, setup, where, notes, "the session", given)
     if given is None and len(runs) > 1:
-        own = {b: solve_point_in_base([r]) for b, r in runs.items()}
-        max_sd = body_max_sd_m(leg_length_m(setup))
-        for c in ("x", "y"):
-            if c in undetermined:
-                continue
-            fixed = [b for b, o in own.items() if getattr(o, f"sd_{c}") <= max_sd]
-            lent = [b for b in own if b not in fixed]
-            if lent:
-                notes.append(f"{where}: {', '.join(lent)}: its own motion does not fix the point's {c}: it takes the session's")
-            for b, d, z in _against_the_others(fixed, np.array([getattr(own[b], c) for b in fixed]),
-                                               np.array([getattr(own[b], f"sd_{c}") for b in fixed])):  # fmt: skip
-                notes.append(f"{where}: {b}: its own point {c} differs from the other bags' by {d * 1e3:+.1f} mm ({z:+.1f} σ; the "
-                             "antenna moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
+        _points_against_the_others(runs, undetermined, setup, where, notes)
     if setup.session.one_clock:
         _one_latency({b: streams[b] for b in streams if b in runs or b in borrow}, parts, part_notes, setup,
                      (point, undetermined, fit), where, notes, out)  # fmt: skip
@@ -221,6 +209,27 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         _setup_notes(clocks, setup, streams[b].where, own_notes)
         out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own_notes)
     return {b: out[b] for b in streams if b in out}, notes
+
+
+def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup: Setup, where: str, notes: list[str]) -> None:
+    """Each bag's own point (its run alone, :func:`jou_lib.pipeline.point_offset.solve_point_in_base`)
+    tested against the other bags' (:func:`._against_the_others`), per component the session fixes; a
+    bag whose own motion does not fix a component takes the session's, said."""
+    from ..point_offset import solve_point_in_base
+
+    own = {b: solve_point_in_base([r]) for b, r in runs.items()}
+    max_sd = body_max_sd_m(leg_length_m(setup))
+    for c in ("x", "y"):
+        if c in undetermined:
+            continue
+        fixed = [b for b, o in own.items() if getattr(o, f"sd_{c}") <= max_sd]
+        lent = [b for b in own if b not in fixed]
+        if lent:
+            notes.append(f"{where}: {', '.join(lent)}: its own motion does not fix the point's {c}: it takes the session's")
+        for b, d, z in _against_the_others(fixed, np.array([getattr(own[b], c) for b in fixed]),
+                                           np.array([getattr(own[b], f"sd_{c}") for b in fixed])):  # fmt: skip
+            notes.append(f"{where}: {b}: its own point {c} differs from the other bags' by {d * 1e3:+.1f} mm ({z:+.1f} σ; the "
+                         "antenna moved, or another robot?): list it in session.alone to estimate it alone, or in session.leave_out")  # fmt: skip
 
 
 def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], where: str,
