@@ -201,7 +201,7 @@ def _comparison(
         t_eval=t_odo[sel],
         a={k: odo.values[k][sel] for k in names},
         splines={k: CubicSpline(t_ref, np.where(ref.valid, ref.values[k], 0.0)) for k in names},
-        objective=search.objective, h=h, phase=float(t_odo[0] - t_ref[0]) % h,
+        objective=search.objective, h=h, phase=float(t_odo[0] - t_ref[0]) % h, grid_index=np.flatnonzero(sel),
     )
     return fine, _Bracket(lo, hi, 1e-4 * h), float(sel.sum() * h)
 
@@ -288,7 +288,7 @@ def _agreement(
     """How each signal agrees at the offset ``tau`` (s beyond the prior): correlation, own offset, scale."""
     scale = {}
     for k in wts:
-        b = fine.splines[k](fine.t_eval - tau)
+        b = fine.values(k, tau)
         scale[k] = _scale(b, fine.a[k])
     return tuple(
         SignalAgreement(
@@ -345,7 +345,7 @@ def _significance(fine: _Fine, per: tuple[SignalAgreement, ...], tau: float, lag
     n_eff: dict[str, float] = {}
     rough: dict[str, float] = {}
     for s in per:
-        b = fine.splines[s.name](fine.t_eval - tau)
+        b = fine.values(s.name, tau)
         n_eff[s.name] = _effective_n(fine.a[s.name], b)
         rough[s.name] = _lag_roughness(fine.a[s.name], b)
         r = min(max(s.correlation, -0.999999), 0.999999) if math.isfinite(s.correlation) else 0.0

@@ -69,27 +69,67 @@ class _Fine:
     objective: str = "pearson"
     h: float = 0.0  # grid period (s)
     phase: float = 0.0  # τ at which the reference's knots meet the comparison points: phase + k h
+    grid_index: NDArray[np.int64] | None = None  # each comparison point's index on its uniform grid of period h
     _var: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, k) -> variance
+    _pieces: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, shift) -> _pieces_at
+    _centred: dict = field(default_factory=dict, compare=False, repr=False)  # signal -> (a − ā, var a)
+
+    def values(self, name: str, tau: float) -> NDArray[np.float64]:
+        """The reference's spline at ``t_eval − τ``: the values of ``splines[name](t_eval − tau)``, bit
+        for bit (the same interval, the same offset within it, the same sums in the same order as
+        scipy's piecewise-polynomial evaluation; ``tests/test_clock_fine.py`` compares them).
+
+        Written by hand because it is what the search spends its time on: the comparison points lie on
+        a grid of the knots' period, so at any τ every point sits the same number of knots away from
+        its grid index, and the polynomial pieces it needs are the coefficients at ``grid_index +
+        shift`` — a slice of them where the points are consecutive — instead of a search of every
+        point's interval (about 9× faster). Where a point is not inside the piece so found (τ on a
+        knot, the spline's ends), scipy evaluates."""
+        spline = self.splines[name]
+        tq = self.t_eval - tau
+        if self.grid_index is None or len(tq) == 0:
+            return spline(tq)
+        x = spline.x
+        shift = int(np.searchsorted(x, tq[0], side="right")) - 1 - int(self.grid_index[0])
+        key = (name, shift)
+        if key not in self._pieces:
+            self._pieces[key] = _pieces_at(spline, self.grid_index + shift)
+        got = self._pieces[key]
+        if got is None:
+            return spline(tq)
+        x0, x1, c0, c1, c2, c3 = got
+        if not (np.all(tq >= x0) and np.all(tq < x1)):
+            return spline(tq)
+        s = tq - x0
+        # scipy's order (evaluate_poly1): c3 + c2 s + c1 s² + c0 s³, the powers built by repeated products
+        out = c3 + c2 * s
+        z = s * s
+        out += c1 * z
+        z *= s
+        out += c0 * z
+        return out
 
     def pearson(self, name: str, tau: float) -> float:
-        b = self.splines[name](self.t_eval - tau)
+        b = self.values(name, tau)
         return float(np.corrcoef(self.a[name], b)[0, 1])
 
     def _knot_var(self, name: str, k: int) -> float:
         key = (name, k)
         if key not in self._var:
-            self._var[key] = float(np.var(self.splines[name](self.t_eval - (self.phase + k * self.h))))
+            self._var[key] = float(np.var(self.values(name, self.phase + k * self.h)))
         return self._var[key]
 
     def compensated(self, name: str, tau: float) -> float:
-        a = self.a[name]
-        b = self.splines[name](self.t_eval - tau)
+        if name not in self._centred:
+            a = self.a[name]
+            self._centred[name] = (a - a.mean(), float(np.var(a)))
+        a_c, va = self._centred[name]
+        b = self.values(name, tau)
         x = (tau - self.phase) / self.h
         k = math.floor(x)
         f = x - k
         vb = (1.0 - f) * self._knot_var(name, k) + f * self._knot_var(name, k + 1)
-        cov = float(np.mean((a - a.mean()) * (b - b.mean())))
-        va = float(np.var(a))
+        cov = float(np.mean(a_c * (b - b.mean())))
         return cov / math.sqrt(va * vb) if va > 0 and vb > 0 else math.nan
 
     def score(self, name: str, tau: float) -> float:
@@ -100,7 +140,19 @@ class _Fine:
         """The same comparison without the points where ``drop`` is True (a jackknife block)."""
         keep = ~drop
         return _Fine(self.t_eval[keep], {k: v[keep] for k, v in self.a.items()}, self.splines, self.objective,
-                     self.h, self.phase)  # fmt: skip
+                     self.h, self.phase, None if self.grid_index is None else self.grid_index[keep])  # fmt: skip
+
+
+def _pieces_at(spline: CubicSpline, i: NDArray[np.int64]) -> tuple[NDArray[np.float64], ...] | None:
+    """The knots either side of pieces ``i`` and their four coefficients (views where ``i`` is a run of
+    consecutive pieces), or None where a piece lies outside the spline."""
+    if i[0] < 0 or i[-1] > len(spline.x) - 2:
+        return None
+    c = spline.c
+    if i[-1] - i[0] == len(i) - 1:  # consecutive: slices, no copy
+        sl, sl1 = slice(int(i[0]), int(i[-1]) + 1), slice(int(i[0]) + 1, int(i[-1]) + 2)
+        return spline.x[sl], spline.x[sl1], c[0, sl], c[1, sl], c[2, sl], c[3, sl]
+    return spline.x[i], spline.x[i + 1], c[0, i], c[1, i], c[2, i], c[3, i]
 
 
 def _jackknife_sd(estimates: NDArray[np.float64]) -> float:
@@ -129,7 +181,7 @@ def _hac(fine: _Fine, name: str, tau: float, bandwidth: int) -> tuple[float, flo
     at = a - a.mean()
     va = float(np.var(a))
     spline = fine.splines[name]
-    b = spline(t - tau)
+    b = fine.values(name, tau)
     vb = float(np.var(b))
     d = fine.h if fine.h > 0 else float(np.median(np.diff(t)))
     curv = (fine.score(name, tau + d) - 2.0 * fine.score(name, tau) + fine.score(name, tau - d)) / d**2

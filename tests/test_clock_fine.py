@@ -1,0 +1,49 @@
+"""The fine stage's spline evaluation (:meth:`jou_lib.pipeline.clock.correlation._Fine.values`) against
+scipy's: the same values bit for bit, at offsets between knots, on a knot, near the spline's ends, with
+comparison points that have gaps (a jackknife block left out, invalid samples)."""
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from jou_lib.pipeline.clock.correlation import _Fine
+
+
+@pytest.fixture(scope="module")
+def fine():
+    rng = np.random.default_rng(3)
+    h, n = 0.02, 3000
+    t_ref = 0.7131 + np.arange(n) * h  # the reference's grid, on the odometry's axis with a phase
+    t_odo = np.arange(n + 40) * h
+    sel = (t_odo > t_ref[0] + 0.5) & (t_odo < t_ref[-1] - 0.5)
+    sel[1200:1290] = False  # a gap
+    y = np.cumsum(rng.normal(size=n))
+    return _Fine(t_eval=t_odo[sel], a={"speed": rng.normal(size=sel.sum())}, splines={"speed": CubicSpline(t_ref, y)},
+                 objective="compensated", h=h, phase=float(t_odo[0] - t_ref[0]) % h, grid_index=np.flatnonzero(sel))
+
+
+def _taus(fine):
+    rng = np.random.default_rng(4)
+    on_knot = [fine.phase + k * fine.h for k in range(-5, 6)]
+    return list(rng.uniform(-0.4, 0.4, 40)) + on_knot + [0.0, -0.499, 0.499]
+
+
+def test_values_equal_scipy_bit_for_bit(fine):
+    for tau in _taus(fine):
+        want = fine.splines["speed"](fine.t_eval - tau)
+        got = fine.values("speed", tau)
+        assert np.array_equal(got, want), tau
+
+
+def test_values_equal_scipy_on_a_subset_and_beyond_the_ends(fine):
+    block = np.zeros(len(fine.t_eval), dtype=bool)
+    block[:500] = True
+    sub = fine.without(block)
+    for tau in _taus(fine) + [0.6, -0.6]:  # ±0.6 s: some points beyond the spline's ends (extrapolated)
+        assert np.array_equal(sub.values("speed", tau), sub.splines["speed"](sub.t_eval - tau)), tau
+
+
+def test_the_objective_is_unchanged_by_the_fast_path(fine):
+    slow = _Fine(fine.t_eval, fine.a, fine.splines, fine.objective, fine.h, fine.phase)  # no grid index: scipy throughout
+    for tau in _taus(fine):
+        assert fine.score("speed", tau) == slow.score("speed", tau)
