@@ -47,3 +47,28 @@ def test_the_objective_is_unchanged_by_the_fast_path(fine):
     slow = _Fine(fine.t_eval, fine.a, fine.splines, fine.objective, fine.h, fine.phase)  # no grid index: scipy throughout
     for tau in _taus(fine):
         assert fine.score("speed", tau) == slow.score("speed", tau)
+
+
+def test_the_fast_path_is_taken_between_knots_and_on_them(fine):
+    """Interior offsets, on a knot too (where rounding splits the points between two pieces), never fall
+    back to scipy's evaluation: the speed the search relies on is there."""
+
+    class Counting(CubicSpline):
+        calls = 0
+
+        def __call__(self, *args, **kwargs):
+            Counting.calls += 1
+            return super().__call__(*args, **kwargs)
+
+    sp = fine.splines["speed"]
+    counted = _Fine(fine.t_eval, fine.a, {"speed": Counting(sp.x, sp(sp.x))}, fine.objective, fine.h, fine.phase,
+                    fine.grid_index)
+    split = 0
+    for tau in _taus(fine):
+        tq = counted.t_eval - tau
+        shift = int(np.searchsorted(sp.x, tq[0], side="right")) - 1 - int(counted.grid_index[0])
+        x0 = sp.x[counted.grid_index + shift]
+        split += bool(np.any(tq < x0) or np.any(tq >= sp.x[counted.grid_index + shift + 1]))
+        counted.values("speed", tau)
+    assert Counting.calls == 0
+    assert split > 0  # some offsets did split the points between pieces

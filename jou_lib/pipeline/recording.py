@@ -327,6 +327,7 @@ class Track:
         self.T = _planar(df) if len(df) else np.zeros((0, 3, 3))
         self.xy = self.T[:, :2, 2]
         self._by_stamp = None
+        self._stamp_axis: tuple[NDArray[np.float64], ...] | None = None  # interp()'s: (ns after the first stamp, x, y, θ)
 
     def at(self, t_ns: int) -> int:
         """Index of the last message received at or before ``t_ns`` (−1 if none)."""
@@ -361,9 +362,11 @@ class Track:
         if len(t) >= 2:
             inside = (q >= t[0]) & (q <= t[-1])
             x = (q[inside] - t[0]).astype(float)  # relative ns keep the interpolation exact enough
-            tt = (t - t[0]).astype(float)
+            if self._stamp_axis is None:  # made once, contiguous (np.interp copies a column view each call): a bag's legs interpolate here a few times each
+                self._stamp_axis = ((t - t[0]).astype(float), *(np.ascontiguousarray(pose[:, c]) for c in range(3)))
+            tt, *cols = self._stamp_axis
             for c in range(3):
-                out[inside, c] = np.interp(x, tt, pose[:, c])
+                out[inside, c] = np.interp(x, tt, cols[c])
         return se2(out[:, 0], out[:, 1], out[:, 2])
 
 

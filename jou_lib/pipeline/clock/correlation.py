@@ -83,31 +83,36 @@ class _Fine:
         a grid of the knots' period, so at any τ every point sits the same number of knots away from
         its grid index, and the polynomial pieces it needs are the coefficients at ``grid_index +
         shift`` — a slice of them where the points are consecutive — instead of a search of every
-        point's interval (about 9× faster). Where a point is not inside the piece so found (τ on a
-        knot, the spline's ends), scipy evaluates."""
+        point's interval (about 9× faster). A point that rounding puts in the piece before or after
+        (τ on a knot) is evaluated in that one; beyond the spline's ends scipy evaluates."""
         spline = self.splines[name]
         tq = self.t_eval - tau
         if self.grid_index is None or len(tq) == 0:
             return spline(tq)
         x = spline.x
         shift = int(np.searchsorted(x, tq[0], side="right")) - 1 - int(self.grid_index[0])
-        key = (name, shift)
-        if key not in self._pieces:
-            self._pieces[key] = _pieces_at(spline, self.grid_index + shift)
-        got = self._pieces[key]
+        got = self._piece(name, shift)
         if got is None:
             return spline(tq)
-        x0, x1, c0, c1, c2, c3 = got
-        if not (np.all(tq >= x0) and np.all(tq < x1)):
-            return spline(tq)
-        s = tq - x0
-        # scipy's order (evaluate_poly1): c3 + c2 s + c1 s² + c0 s³, the powers built by repeated products
-        out = c3 + c2 * s
-        z = s * s
-        out += c1 * z
-        z *= s
-        out += c0 * z
+        x0, x1 = got[0], got[1]
+        below, above = tq < x0, tq >= x1
+        if not (below.any() or above.any()):
+            return _power_sum(tq - x0, got)
+        # τ on a knot: rounding puts some points in the piece before or after; each is evaluated in its own
+        out = np.where(below | above, np.nan, _power_sum(tq - x0, got))
+        for side, d in ((below, -1), (above, 1)):
+            if side.any():
+                nb = self._piece(name, shift + d)
+                if nb is None or not (np.all(tq[side] >= nb[0][side]) and np.all(tq[side] < nb[1][side])):
+                    return spline(tq)
+                out = np.where(side, _power_sum(tq - nb[0], nb), out)
         return out
+
+    def _piece(self, name: str, shift: int) -> tuple[NDArray[np.float64], ...] | None:
+        key = (name, shift)
+        if key not in self._pieces:
+            self._pieces[key] = _pieces_at(self.splines[name], self.grid_index + shift)
+        return self._pieces[key]
 
     def pearson(self, name: str, tau: float) -> float:
         b = self.values(name, tau)
@@ -141,6 +146,18 @@ class _Fine:
         keep = ~drop
         return _Fine(self.t_eval[keep], {k: v[keep] for k, v in self.a.items()}, self.splines, self.objective,
                      self.h, self.phase, None if self.grid_index is None else self.grid_index[keep])  # fmt: skip
+
+
+def _power_sum(s: NDArray[np.float64], piece: tuple[NDArray[np.float64], ...]) -> NDArray[np.float64]:
+    """A cubic's value ``s`` after its piece's knot in scipy's order (``evaluate_poly1``):
+    c3 + c2 s + c1 s² + c0 s³, the powers built by repeated products."""
+    c0, c1, c2, c3 = piece[2:]
+    out = c3 + c2 * s
+    z = s * s
+    out += c1 * z
+    z *= s
+    out += c0 * z
+    return out
 
 
 def _pieces_at(spline: CubicSpline, i: NDArray[np.int64]) -> tuple[NDArray[np.float64], ...] | None:
