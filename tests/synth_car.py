@@ -17,6 +17,13 @@ receiver) of the body ``W · T_base · B`` with Gaussian jitter, on the odometry
 The truth the tests compare with is this module's: the true steering factor ``F_true``, offset
 ``o_true`` and speed scale ``σ_true`` — jou should find ``σ = σ_true``, ``k = F_nom/F_true``,
 ``δ₀ = o_true/k − o_nom`` (:mod:`jou_lib.models.bicycle` (B2)) — and the true pose.
+
+**Slip.** With ``slip_true`` (rad per m/s²) the car's rear axle slips: base_link's velocity points
+outward of the turn by the sideslip angle ``β = slip_true · a_y`` (``a_y = v ω`` the lateral
+acceleration), i.e. its lateral velocity is ``v_y = −slip_true · v · a_y = −slip_true · v² ω``; the yaw
+rate stays the kinematic ``v tan δ / L`` (a neutral-steer car, equal slip angles at both axles). The
+odometry, which integrates speed and steering, knows nothing of it: jou should find the slip
+coefficient ``slip_true`` (:mod:`jou_lib.models.bicycle` (B3)).
 """
 
 from __future__ import annotations
@@ -60,15 +67,18 @@ class CarDrive:
         return np.interp(t, kt, kv), np.interp(t, kt, ks)
 
 
-def lap(v: float = 8.0, factor: float = 16.0, k: int = 0) -> CarDrive:
+def lap(v: float = 8.0, factor: float = 16.0, k: int = 0, spread: float = 0.0) -> CarDrive:
     """A lap with turns both ways at three steering angles, straights between (the order and the
-    speed vary with ``k``); the steering-wheel angles are for a road-wheel angle of about ±0.05 … 0.15 rad."""
+    speed vary with ``k``); the steering-wheel angles are for a road-wheel angle of about ±0.05 … 0.15 rad.
+    With ``spread`` the turns are driven at ``v (1 − spread)``, ``v`` and ``v (1 + spread)`` in turn
+    (a lap whose lateral acceleration varies independently of its yaw rate: what tells a slip from a lever arm)."""
     v = v * (1 + 0.1 * (k % 3))
     turns = [0.06, -0.10, 0.15, -0.06, 0.10, -0.15]
     turns = turns[k % 3:] + turns[:k % 3]
     segs = [(0.0, 0.0, 2.0), (v, 0.0, 40.0 / v)]
-    for d in turns:
-        segs += [(v, d * factor, 60.0 / v), (v, 0.0, 30.0 / v)]
+    for j, d in enumerate(turns):
+        vj = v * (1 + spread * (j % 3 - 1))
+        segs += [(vj, d * factor, 60.0 / vj), (vj, 0.0, 30.0 / vj)]
     segs += [(0.0, 0.0, 3.0)]
     return CarDrive(tuple(segs))
 
@@ -124,14 +134,28 @@ class CarRecording:
         return np.column_stack([np.interp(ts, self.t, self.base[:, k]) for k in range(3)])
 
 
+def integrate_slipping(t: np.ndarray, v: np.ndarray, w: np.ndarray, slip: float) -> np.ndarray:
+    """:func:`synth_robot.integrate` with a lateral velocity ``v_y = −slip · v² ω`` of base_link
+    (module docstring): each step's lateral displacement at the midpoint heading beside its travel."""
+    if not slip:
+        return integrate(t, v, w)
+    P = integrate(t, v, w)
+    vy = -slip * v**2 * w
+    th_mid = 0.5 * (P[1:, 2] + P[:-1, 2])
+    dl = 0.5 * (vy[1:] + vy[:-1]) * np.diff(t)
+    P[:, 0] += np.concatenate([[0.0], np.cumsum(-dl * np.sin(th_mid))])
+    P[:, 1] += np.concatenate([[0.0], np.cumsum(dl * np.cos(th_mid))])
+    return P
+
+
 def record_car(drive: CarDrive, *, wheelbase: float, factor_true: float, offset_true: float, speed_scale_true: float,
                factor_nom: float, offset_nom: float = 0.0, odom_hz: float = 50.0, pose_hz: float = 10.0,
                jitter_m: float = 0.0, jitter_rad: float = 0.0, body=(1.2, 0.0, 0.0), world=(30.0, -12.0, 0.7),
-               seed: int = 0) -> CarRecording:  # fmt: skip
+               seed: int = 0, slip_true: float = 0.0) -> CarRecording:  # fmt: skip
     """Integrate ``drive`` into the true pose and the car's own odometry (module docstring)."""
     t = np.arange(0.0, drive.duration + DT / 2, DT)
     v, s = drive.at(t)
-    base = integrate(t, v, v * np.tan(s / factor_true - offset_true) / wheelbase)
+    base = integrate_slipping(t, v, v * np.tan(s / factor_true - offset_true) / wheelbase, slip_true)
     v_read = v / speed_scale_true
     odo = integrate(t, v_read, v_read * np.tan(s / factor_nom - offset_nom) / wheelbase)
     to = np.arange(0.0, t[-1] + 1e-9, 1 / odom_hz)

@@ -20,8 +20,32 @@ straight at the reported angle ``δ₀`` —, the true increments follow from th
 with ``δ = atan(L Δθ / Δs)`` recovered from each reported interval (exact for an odometry
 integrated by (B1)). The corrected setup values are ``F' = F/k`` and ``o' = k (o + δ₀)``, so that
 ``s/F' − o' = k (s/F − o − δ₀)``; the speed scale multiplies the speed (a wheel radius ``σ r``).
-The wheelbase is not fitted: a change of ``L`` is a change of ``k`` at small angles (tan δ ≈ δ),
-and the two differ only at large steering angles, which few recordings hold long enough to tell.
+The wheelbase is not fitted, and with the steering scale fitted it cannot be from these data: the
+odometry's curvature is ``tan(δ)/L`` and a leg measures only the curvature driven, so a wheelbase
+``L' = L/λ`` is the steering scale's ``tan(k δ) ≈ λ tan δ`` exactly at small angles, and the two
+differ by ``(k² − 1) δ³/3`` only (≈ 0.1 mrad of road-wheel angle at 0.15 rad and a 5 % error):
+telling them apart needs an observable of the length itself (the distance between the axles, or the
+front axle's path), which neither the odometry nor a reference of base_link gives. A wrong wheelbase
+is therefore corrected *as* a steering factor (``F/k``): the car drives the curvature the corrected
+factor and the nominal wheelbase give, which is all the odometry uses.
+
+**Slip** (B3). A car at speed slips: its rear axle's velocity points outward of the turn by a sideslip
+angle ``β = c · a_y`` proportional to the lateral acceleration ``a_y = v ω`` (a linear tyre; the yaw
+rate is the kinematic one, a neutral-steer car), i.e. a lateral displacement of base_link, in each
+interval, of
+
+    Δl' = −c · v'² · Δθ'                                              (B3)
+
+with ``v'`` the interval's true speed. The odometry integrated from speed and steering has no such
+term. ``c`` (rad per m/s², :data:`PARAMETERS`' ``slip``) is fitted with the others where the legs'
+lateral acceleration determines it (:data:`MIN_LATERAL_ACCEL`; the legs' durations given): ``v'`` is
+the leg's mean speed ``σ · path/duration`` (the odometry's samples carry no stamps here; exact for a
+leg driven at one speed). It is told from the steering scale by the legs' heading errors (a slip moves
+a leg's end sideways, it does not turn it). It is *not* told from an error ``δx`` of the body's lever
+arm along base_link's x, which moves a turning leg's end sideways by ``Δθ · δx`` as a slip does by
+``c v² Δθ``: at one speed the two are one; with the body fixed from a no-slip estimate (which takes up
+the slip as ``δx = −c v̄²``) the slip fitted is only what the speeds' spread about ``v̄`` shows — the
+body is to be estimated with its slip (:mod:`jou_lib.pipeline.body_offset`).
 
 To first order (small angles) (B2) is the differential drive's (K2) of
 :mod:`jou_lib.models.kinematics` with the heading scale ``ψ = σk`` and the heading drift
@@ -50,11 +74,12 @@ from ..core.geometry import p, se2, se2_inv
 from ..errors import JouError
 from .kinematics import odometry_increments
 
-__all__ = ["PARAMETERS", "MAX_STEER_RAD", "BicycleCorrection", "BicycleCalibration", "BicycleLegs", "road_wheel_angle",
+__all__ = ["PARAMETERS", "MAX_STEER_RAD", "BicycleCorrection", "BicycleCalibration", "BicycleLegs", "MIN_LATERAL_ACCEL", "road_wheel_angle",
            "bicycle_increments", "integrate_bicycle", "fit_bicycle", "whitened", "corrected_setup"]
 
-#: The fitted parameters, in this order: speed scale σ, steering scale k, steering offset δ₀ (rad).
-PARAMETERS = ("speed_scale", "steering_scale", "steering_offset")
+#: The fitted parameters, in this order: speed scale σ, steering scale k, steering offset δ₀ (rad),
+#: slip c (rad of sideslip per m/s² of lateral acceleration, positive outward of the turn, (B3)).
+PARAMETERS = ("speed_scale", "steering_scale", "steering_offset", "slip")
 #: A recovered road-wheel angle is kept within ±this (rad, 80°): an interval that turns without
 #: moving (a car cannot) would give ±90°, where tan is unbounded.
 MAX_STEER_RAD = math.radians(80.0)
@@ -62,12 +87,13 @@ MAX_STEER_RAD = math.radians(80.0)
 
 @dataclass(frozen=True)
 class BicycleCorrection:
-    """(σ, k, δ₀) of (B2) for a wheelbase ``L`` (m, nominal, fixed)."""
+    """(σ, k, δ₀) of (B2) and the slip c of (B3) for a wheelbase ``L`` (m, nominal, fixed)."""
 
     wheelbase: float
     speed_scale: float = 1.0
     steering_scale: float = 1.0
     steering_offset: float = 0.0
+    slip: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.wheelbase) and self.wheelbase > 0):
@@ -75,7 +101,7 @@ class BicycleCorrection:
 
     @property
     def theta(self) -> NDArray[np.float64]:
-        return np.array([self.speed_scale, self.steering_scale, self.steering_offset])
+        return np.array([self.speed_scale, self.steering_scale, self.steering_offset, self.slip])
 
 
 def road_wheel_angle(steering: ArrayLike, factor: float | None = None, offset: float = 0.0) -> NDArray[np.float64]:
@@ -123,11 +149,20 @@ def corrected_setup(correction: BicycleCorrection, steering_factor: float | None
             "speed_scale": correction.speed_scale * speed_scale}  # fmt: skip
 
 
+def _theta(theta: ArrayLike) -> tuple[float, float, float, float]:
+    """(σ, k, δ₀, c) from θ of 4, or of 3 (σ, k, δ₀: no slip)."""
+    t = [float(v) for v in theta]
+    return (t[0], t[1], t[2], t[3] if len(t) > 3 else 0.0)
+
+
 class BicycleLegs:
     """Every leg's reported intervals end to end — travel Δs (m, the arc) and road-wheel angle δ
-    (rad, recovered by (B1)) — and its reference motion; :meth:`subset` selects legs."""
+    (rad, recovered by (B1)) — and its reference motion; :meth:`subset` selects legs. With the legs'
+    durations ``duration_s`` (s) each interval carries its leg's reported mean speed squared
+    ``speed2`` ((m/s)², for the slip (B3)); without, 0 (no slip can be fitted)."""
 
-    def __init__(self, T_odo: Sequence[ArrayLike] | None, T_ref: Sequence[ArrayLike] | None, wheelbase: float = 1.0) -> None:
+    def __init__(self, T_odo: Sequence[ArrayLike] | None, T_ref: Sequence[ArrayLike] | None, wheelbase: float = 1.0,
+                 duration_s: ArrayLike | None = None) -> None:  # fmt: skip
         self.wheelbase = float(wheelbase)
         if T_odo is None:  # an empty shell for subset()
             return
@@ -150,13 +185,21 @@ class BicycleLegs:
             delta = np.where(ds_all != 0, np.arctan(self.wheelbase * dth_all / np.where(ds_all != 0, ds_all, 1.0)), 0.0)
         #: intervals whose angle was clipped at ±MAX_STEER_RAD (they turned without moving enough)
         self.clipped = int(np.sum(np.abs(delta) > MAX_STEER_RAD))
-        self._set(np.bincount(leg_all, minlength=len(tracks)).astype(np.int64), ds_all,
-                  np.clip(delta, -MAX_STEER_RAD, MAX_STEER_RAD), se2_inv(np.stack([np.asarray(R, float) for R in T_ref])))  # fmt: skip
+        n_legs = np.bincount(leg_all, minlength=len(tracks)).astype(np.int64)
+        speed2 = np.zeros(len(ds_all))
+        if duration_s is not None:
+            dur = np.asarray(duration_s, float)
+            if dur.shape != (len(tracks),) or not np.all(dur > 0):
+                raise ValueError("duration_s must give every leg a positive duration")
+            path = np.bincount(leg_all, np.abs(ds_all), minlength=len(tracks))
+            speed2 = ((path / dur) ** 2)[leg_all]
+        self._set(n_legs, ds_all, np.clip(delta, -MAX_STEER_RAD, MAX_STEER_RAD),
+                  se2_inv(np.stack([np.asarray(R, float) for R in T_ref])), speed2)  # fmt: skip
 
-    def _set(self, n, ds, delta, T_ref_inv) -> None:
+    def _set(self, n, ds, delta, T_ref_inv, speed2) -> None:
         self.n = n
         self.starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
-        self.ds, self.delta, self.T_ref_inv = ds, delta, T_ref_inv
+        self.ds, self.delta, self.T_ref_inv, self.speed2 = ds, delta, T_ref_inv, speed2
         self.distance = np.maximum(np.add.reduceat(np.abs(ds), self.starts), 1e-6) if len(n) else np.zeros(0)
 
     def __len__(self) -> int:
@@ -168,14 +211,14 @@ class BicycleLegs:
         idx = np.concatenate([np.arange(self.starts[r], self.starts[r] + self.n[r]) for r in rows]) if len(rows) else np.zeros(0, np.int64)
         out = BicycleLegs(None, None, self.wheelbase)
         out.clipped = 0
-        out._set(self.n[rows], self.ds[idx], self.delta[idx], self.T_ref_inv[rows])
+        out._set(self.n[rows], self.ds[idx], self.delta[idx], self.T_ref_inv[rows], self.speed2[idx])
         return out
 
     def with_reference(self, T_ref: ArrayLike) -> BicycleLegs:
         """The same odometry against other reference motions (N, 3, 3): a fold's body frame."""
         out = BicycleLegs(None, None, self.wheelbase)
         out.clipped = self.clipped
-        out._set(self.n, self.ds, self.delta, se2_inv(np.asarray(T_ref, float)))
+        out._set(self.n, self.ds, self.delta, se2_inv(np.asarray(T_ref, float)), self.speed2)
         return out
 
     @property
@@ -188,9 +231,19 @@ class BicycleLegs:
         m = float(np.sum(w * self.delta) / w.sum())
         return math.sqrt(float(np.sum(w * (self.delta - m) ** 2) / w.sum()))
 
+    @property
+    def lateral_accel_rms(self) -> float:
+        """The distance-weighted RMS of the reported lateral acceleration ``v² tan δ / L`` over every
+        interval (m/s²; 0 without durations): the slip (B3) is seen only where the car turns at speed."""
+        w = np.abs(self.ds)
+        if w.sum() <= 0:
+            return 0.0
+        a = self.speed2 * np.tan(self.delta) / self.wheelbase
+        return math.sqrt(float(np.sum(w * a**2) / w.sum()))
+
     def increments(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(B2): the corrected Δs' (m) and Δθ' (rad) of every interval for θ = (σ, k, δ₀)."""
-        sg, k, d0 = (float(v) for v in theta)
+        """(B2): the corrected Δs' (m) and Δθ' (rad) of every interval for θ = (σ, k, δ₀[, c])."""
+        sg, k, d0, _ = _theta(theta)
         dsp = sg * self.ds
         return dsp, dsp * np.tan(k * (self.delta - d0)) / self.wheelbase
 
@@ -200,22 +253,26 @@ class BicycleLegs:
         return self.errors(correction.theta), np.add.reduceat(np.abs(dsp), self.starts), np.add.reduceat(dthp, self.starts)
 
     def errors(self, theta: ArrayLike) -> NDArray[np.float64]:
-        """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) for θ = (σ, k, δ₀)."""
+        """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) for θ = (σ, k, δ₀[, c])."""
         return self.errors_jacobian(theta, jacobian=False)[0]
 
     def errors_jacobian(self, theta: ArrayLike, jacobian: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-        """The errors (legs, 3) and their exact derivatives (legs, 3, 3) with respect to (σ, k, δ₀).
+        """The errors (legs, 3) and their exact derivatives (legs, 3, 4) with respect to (σ, k, δ₀, c).
 
-        The re-integration is ``X = Σ cᵢ cos mᵢ``, ``Y = Σ cᵢ sin mᵢ``, ``Θ = Σ Δθ'ᵢ`` with the chord
-        ``cᵢ = Δs'ᵢ g(Δθ'ᵢ)`` and the half-turn heading ``mᵢ = Σ_{j<i} Δθ'ⱼ + Δθ'ᵢ/2``; so
-        ``∂X = Σ (∂cᵢ cos mᵢ − cᵢ sin mᵢ ∂mᵢ)`` (alike for Y) with ``∂c = ∂Δs' g + Δs' g' ∂Δθ'``, and
-        e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation.
+        The re-integration is ``X = Σ (aᵢ cos mᵢ − bᵢ sin mᵢ)``, ``Y = Σ (aᵢ sin mᵢ + bᵢ cos mᵢ)``,
+        ``Θ = Σ Δθ'ᵢ`` with the chord ``aᵢ = Δs'ᵢ g(Δθ'ᵢ)``, the slip's sideways displacement
+        ``bᵢ = Δl'ᵢ g(Δθ'ᵢ)`` (B3) and the half-turn heading ``mᵢ = Σ_{j<i} Δθ'ⱼ + Δθ'ᵢ/2``; so
+        ``∂X = Σ (∂aᵢ cos mᵢ − ∂bᵢ sin mᵢ − (aᵢ sin mᵢ + bᵢ cos mᵢ) ∂mᵢ)`` (alike for Y) with
+        ``∂a = ∂Δs' g + Δs' g' ∂Δθ'``, and e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation.
         """
-        sg, k, d0 = (float(v) for v in theta)
+        sg, k, d0, cs = _theta(theta)
         L = self.wheelbase
         dsp, dthp = self.increments(theta)
         g, dg = _g(dthp)
-        c = dsp * g
+        a = dsp * g
+        V = self.speed2
+        h, dh = dthp * g, g + dthp * dg  # b = −c σ² V h(Δθ')
+        b = -cs * sg**2 * V * h
         rep = self.n
 
         def before(v):  # Σ_{j<i} v_j within each leg
@@ -224,22 +281,25 @@ class BicycleLegs:
 
         mid = before(dthp) + dthp / 2
         cm, sm = np.cos(mid), np.sin(mid)
-        x, y = np.add.reduceat(c * cm, self.starts), np.add.reduceat(c * sm, self.starts)
+        x, y = np.add.reduceat(a * cm - b * sm, self.starts), np.add.reduceat(a * sm + b * cm, self.starts)
         th = np.add.reduceat(dthp, self.starts)
         e = p(self.T_ref_inv @ se2(x, y, th))
         if not jacobian:
             return e, None
         sec2 = 1.0 / np.cos(k * (self.delta - d0)) ** 2
-        d_ds = (self.ds, np.zeros_like(dsp), np.zeros_like(dsp))  # ∂Δs'/∂(σ, k, δ₀)
+        zero = np.zeros_like(dsp)
+        d_ds = (self.ds, zero, zero, zero)  # ∂Δs'/∂(σ, k, δ₀, c)
         d_dth = (dthp / sg if sg != 0 else self.ds * np.tan(k * (self.delta - d0)) / L,
-                 dsp * sec2 * (self.delta - d0) / L, -dsp * sec2 * k / L)  # ∂Δθ'/∂(σ, k, δ₀)  # fmt: skip
+                 dsp * sec2 * (self.delta - d0) / L, -dsp * sec2 * k / L, zero)  # ∂Δθ'/∂(σ, k, δ₀, c)  # fmt: skip
+        d_b = [-cs * V * (sg**2 * dh * d_dth[j]) for j in range(3)] + [-(sg**2) * V * h]  # ∂b/∂(σ, k, δ₀, c)
+        d_b[0] = d_b[0] - cs * V * 2 * sg * h
         R = self.T_ref_inv[:, :2, :2]
-        J = np.zeros((len(self.n), 3, 3))
-        for j in range(3):
-            dc = d_ds[j] * g + dsp * dg * d_dth[j]
+        J = np.zeros((len(self.n), 3, 4))
+        for j in range(4):
+            da = d_ds[j] * g + dsp * dg * d_dth[j]
             dm = before(d_dth[j]) + d_dth[j] / 2
-            dx = np.add.reduceat(dc * cm - c * sm * dm, self.starts)
-            dy = np.add.reduceat(dc * sm + c * cm * dm, self.starts)
+            dx = np.add.reduceat(da * cm - d_b[j] * sm - (a * sm + b * cm) * dm, self.starts)
+            dy = np.add.reduceat(da * sm + d_b[j] * cm + (a * cm - b * sm) * dm, self.starts)
             J[:, 0, j] = R[:, 0, 0] * dx + R[:, 0, 1] * dy
             J[:, 1, j] = R[:, 1, 0] * dx + R[:, 1, 1] * dy
             J[:, 2, j] = np.add.reduceat(d_dth[j], self.starts)
@@ -248,14 +308,14 @@ class BicycleLegs:
 
 @dataclass
 class BicycleCalibration:
-    """The fitted (σ, k, δ₀) and its cluster-robust uncertainty (as
-    :class:`jou_lib.models.kinematics.WheelCalibration`): ``cov`` (3, 3, zero for a fixed
+    """The fitted (σ, k, δ₀, c) and its cluster-robust uncertainty (as
+    :class:`jou_lib.models.kinematics.WheelCalibration`): ``cov`` (4, 4, zero for a fixed
     parameter), ``free``, ``n_legs``, ``n_clusters``, ``q_per_m`` (the residuals' per-metre
     covariance, the weights), ``rms_before``/``rms_after`` (e_x, e_y m, e_θ rad), ``notes``."""
 
     correction: BicycleCorrection
     cov: NDArray[np.float64]
-    free: tuple[bool, bool, bool]
+    free: tuple[bool, bool, bool, bool]
     n_legs: int
     n_clusters: int
     q_per_m: NDArray[np.float64]
@@ -267,6 +327,10 @@ class BicycleCalibration:
 #: Below this distance-weighted spread of the road-wheel angle (rad) the steering scale is not told
 #: from the offset: the legs were driven at one angle.
 MIN_STEER_SPREAD_RAD = 0.01
+#: Below this distance-weighted RMS lateral acceleration (m/s², :attr:`BicycleLegs.lateral_accel_rms`)
+#: the slip (B3) is not fitted: a sideslip of a few mrad per m/s² moves a leg's end by less than the
+#: odometry's own scatter there (and a car that hardly turns at speed hardly slips).
+MIN_LATERAL_ACCEL = 0.5
 
 
 def whitened(legs: BicycleLegs, cal: BicycleCalibration) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -289,19 +353,26 @@ def _determined(legs: BicycleLegs, fit: Sequence[str]) -> tuple[NDArray[np.bool_
         free[1] = False
         notes.append(f"steering scale not determined (the legs' road-wheel angle spreads {math.degrees(spread):.2f}° only: "
                      "drive turns both ways and straight): kept at 1")  # fmt: skip
+    if free[3]:
+        a = legs.lateral_accel_rms
+        if not a >= MIN_LATERAL_ACCEL:
+            free[3] = False
+            why = "the legs' durations are not known" if not np.any(legs.speed2) else (
+                f"the legs' lateral acceleration is {a:.2f} m/s² rms, below {MIN_LATERAL_ACCEL:g}: turn at speed")
+            notes.append(f"slip not determined ({why}): kept at 0")
     return free, notes
 
 
 def fit_bicycle(legs: BicycleLegs, clusters: Sequence, fit: Sequence[str] = PARAMETERS, *, start: BicycleCorrection | None = None,
                 q_per_m: ArrayLike | None = None, standard_errors: bool = True) -> BicycleCalibration:  # fmt: skip
-    """Fit (σ, k, δ₀) of (B2) to legs (module docstring).
+    """Fit (σ, k, δ₀) of (B2) and the slip c of (B3) to legs (module docstring).
 
     Parameters
     ----------
     legs : BicycleLegs
     clusters : per leg, its independent unit: the standard errors are clustered by it (CR1, the
         sandwich with the scores summed per cluster, ``G/(G − 1)``).
-    fit : the parameters fitted; the others stay nominal (σ = k = 1, δ₀ = 0).
+    fit : the parameters fitted; the others stay nominal (σ = k = 1, δ₀ = c = 0).
     start : the starting values (a fold's refit from the pooled estimate).
     q_per_m : fixed weights ``(Q d)⁻¹`` (per metre) instead of the two passes that estimate them.
     standard_errors : False skips the covariance (NaN).
@@ -312,7 +383,7 @@ def fit_bicycle(legs: BicycleLegs, clusters: Sequence, fit: Sequence[str] = PARA
         raise JouError("legs", "need as many clusters as legs, and at least one leg")
     sq = np.sqrt(legs.distance)[:, None]
     free, notes = _determined(legs, fit)
-    theta0 = np.array([1.0, 1.0, 0.0])
+    theta0 = np.array([1.0, 1.0, 0.0, 0.0])
     theta = theta0.copy() if start is None else np.where(free, start.theta, theta0)
     e0 = legs.errors(theta0)
     if q_per_m is not None:
@@ -335,7 +406,7 @@ def fit_bicycle(legs: BicycleLegs, clusters: Sequence, fit: Sequence[str] = PARA
         Lw = np.linalg.cholesky(W)
         if k:
             sol = least_squares(resid, theta[free], jac=lambda x, Lw=Lw: resid(x, Lw, True), args=(Lw,),
-                                x_scale=np.array([1.0, 1.0, 0.01])[free], xtol=1e-12, ftol=1e-12, gtol=1e-12)  # fmt: skip
+                                x_scale=np.array([1.0, 1.0, 0.01, 0.001])[free], xtol=1e-12, ftol=1e-12, gtol=1e-12)  # fmt: skip
             theta[free] = sol.x
         if q_per_m is None:
             e = legs.errors(theta)
@@ -344,7 +415,7 @@ def fit_bicycle(legs: BicycleLegs, clusters: Sequence, fit: Sequence[str] = PARA
     ids, g = np.unique(np.asarray([str(c) for c in clusters]), return_inverse=True)
     G = len(ids)
     corr = BicycleCorrection(legs.wheelbase, *theta)
-    cal = BicycleCalibration(corr, np.zeros((3, 3)), tuple(bool(f) for f in free), len(legs), G, Q, np.sqrt(np.mean(e0**2, axis=0)),
+    cal = BicycleCalibration(corr, np.zeros((4, 4)), tuple(bool(f) for f in free), len(legs), G, Q, np.sqrt(np.mean(e0**2, axis=0)),
                              np.sqrt(np.mean(legs.errors(theta) ** 2, axis=0)), notes)  # fmt: skip
     if k and standard_errors and G >= 2:
         r, Jw = whitened(legs, cal)

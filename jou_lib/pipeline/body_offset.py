@@ -27,6 +27,24 @@ i.e. (lateral) ``sin φ · u_x + cos φ · u_y − ω bx = 0`` and (forward)
   without odometry ``by`` is not identified (reported 0) and the π is resolved by assuming the
   robot mostly drives forward.
 
+**A vehicle that slips** (a car at speed: its rear axle's velocity points outward of the turn by a
+sideslip angle ``β ≈ c · a_y`` proportional to the lateral acceleration ``a_y = v ω``, a linear tyre)
+breaks the lateral equation: base_link's lateral velocity is ``−c v² ω``, not 0. Fitted without it, the
+lever arm takes it up — ``bx`` comes out ``c v̄²`` too far back/forward (``v̄²`` the turns' mean squared
+speed): on a car at 8 m/s with 3 mrad per m/s² a quarter of a metre. With ``slip=True``
+(:func:`solve_body_in_base`) the lateral equation is
+
+    ``sin φ · u_x + cos φ · u_y = bx · ω − c · q ω``,  ``q = (f + ω by)²``,
+
+``q`` base_link's squared forward speed (``f`` the body's forward speed in base_link), and ``c`` is
+fitted with ``bx`` (the eigenproblem projects both regressors out; ``q`` is updated from the previous
+pass's ``φ`` and ``by``, three passes). Identifiability: ``φ`` still rests on straight driving (``ω =
+0``: no lateral velocity there, slip or not); ``bx`` and ``c`` are told apart only by turns at different
+speeds — on turns all driven at one speed (a constant-speed circle) ``q ω ∝ ω`` and only ``bx − c v²``
+is fixed: then ``c`` is reported not determined and ``bx`` with the precision the jackknife gives
+(large). The heading the reference gives (a pose reference: mocap, a dual-antenna receiver) is what
+makes this possible: ``φ``, ``bx`` and ``c`` come from the reference alone.
+
 Signals are derived on a uniform grid by Savitzky–Golay filters (:func:`scipy.signal.savgol_filter`)
 as in :mod:`jou_lib.pipeline.clock`; standard errors by a delete-a-block jackknife (8 blocks), which allows
 for the residuals' correlation in time, widened for what no block replicate sees: the yaw–x trade-off
@@ -50,7 +68,7 @@ from scipy.signal import savgol_coeffs, savgol_filter
 
 from ..errors import JouError
 
-__all__ = ["MIN_TURN_RMS", "BodyMotion", "BodyOffset", "body_motion", "solve_body_in_base", "estimate_body_in_base",
+__all__ = ["MIN_TURN_RMS", "MAX_SLIP_VIF", "BodyMotion", "BodyOffset", "body_motion", "solve_body_in_base", "estimate_body_in_base",
            "leave_one_out_body_in_base"]
 
 _BLOCKS = 8
@@ -58,6 +76,10 @@ _BLOCKS = 8
 #: Below this rms yaw rate (rad/s) over the moving samples a log does not turn enough to locate the
 #: body's x and y (the PHIL trial 6, straight driving, has 0.015 rad/s; the others 0.2–0.6).
 MIN_TURN_RMS = 0.05
+#: ``slip=True``: beyond this variance inflation of the slip's regressor ``q ω`` against the yaw rate
+#: ``ω`` (uncentred, ``1/(1 − ρ²)``) the turns are driven at too nearly one speed to tell a slip from
+#: the lever arm ``bx``: the slip is not determined (VIF 100: the turns' squared speeds vary by about 10 %).
+MAX_SLIP_VIF = 100.0
 
 
 @dataclass(frozen=True)
@@ -106,6 +128,16 @@ class BodyOffset:
         tracker noise, timing).
     n_samples : int
         Moving samples used.
+    slip, sd_slip : float
+        ``slip=True`` only: base_link's sideslip angle per unit lateral acceleration (rad per m/s²,
+        positive outward of the turn; module docstring) and its jackknife standard error; 0 and
+        ``nan`` when not fitted.
+    slip_identified : bool
+        True when the slip was fitted and the turns' speeds vary enough to tell it from ``bx``
+        (:data:`MAX_SLIP_VIF`).
+    slip_note : str
+        ``slip=True`` but the slip not told from ``bx``: why (then ``x`` is the no-slip estimate, which
+        takes up a slip ``c`` as ``−c v̄²``).
     """
 
     x: float
@@ -119,6 +151,10 @@ class BodyOffset:
     scale: float
     lateral_rms: float
     n_samples: int
+    slip: float = 0.0
+    sd_slip: float = math.nan
+    slip_identified: bool = False
+    slip_note: str = ""
 
     @property
     def body_in_base(self) -> list[float]:
@@ -129,6 +165,10 @@ class BodyOffset:
         x = f"{self.x * 1e3:+.1f} ± {self.sd_x * 1e3:.1f} mm" if self.x_identified else "not identified (0: no turning)"
         y = f"{self.y * 1e3:+.1f} ± {self.sd_y * 1e3:.1f} mm" if self.y_identified else "not identified (0)"
         k = f", odometry distance scale {self.scale:.4f}" if math.isfinite(self.scale) else ""
+        if self.slip_identified:
+            k += f", slip {self.slip * 1e3:+.2f} ± {self.sd_slip * 1e3:.2f} mrad per m/s²"
+        elif self.slip_note:
+            k += f"; {self.slip_note}"
         return (
             f"body_in_base x {x}, y {y}, yaw "
             f"{math.degrees(self.yaw):+.2f} ± {math.degrees(self.sd_yaw):.2f} deg "
@@ -258,6 +298,48 @@ def _solve(ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> tuple[flo
     return bx, float(by), phi, float(k), rms, 1.0
 
 
+def _slip_rows(ux: NDArray, uy: NDArray, w: NDArray, phi: float, by: float) -> NDArray:
+    """The slip's regressor ``−q ω`` (module docstring) at the yaw ``phi`` and the lateral offset ``by``."""
+    f = math.cos(phi) * ux - math.sin(phi) * uy
+    return -((f + w * by) ** 2) * w
+
+
+def _solve_slip(ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> tuple[float, float, float, float, float, float]:
+    """(x, y, yaw, scale, lateral_rms, slip) of stacked rows with base_link's lateral velocity ``−c q ω``
+    (module docstring): :func:`_solve`'s eigenproblem with both ``ω`` and ``−q ω`` projected out, ``q``
+    from the previous pass (the first from the no-slip solution), three passes."""
+    bx, by, phi, k, _, _ = _solve(ux, uy, w, v)
+    slip = 0.0
+    for _ in range(3):
+        A = np.stack([w, _slip_rows(ux, uy, w, phi, by if math.isfinite(by) else 0.0)], axis=1)
+        Q, _ = np.linalg.qr(A)
+        px, py = ux - Q @ (Q.T @ ux), uy - Q @ (Q.T @ uy)
+        G = np.array([[px @ px, px @ py], [px @ py, py @ py]])
+        sphi, cphi = np.linalg.eigh(G)[1][:, 0]
+        phi = math.atan2(sphi, cphi)
+        f = math.cos(phi) * ux - math.sin(phi) * uy
+        if (float(f @ v) if v is not None else float(np.sum(f))) < 0:
+            phi = phi + math.pi if phi <= 0 else phi - math.pi
+        sn, cs = math.sin(phi), math.cos(phi)
+        lat = sn * ux + cs * uy
+        (bx, slip), *_ = np.linalg.lstsq(A, lat, rcond=None)
+        if v is not None:
+            (k, by), *_ = np.linalg.lstsq(np.stack([v, -w], axis=1), cs * ux - sn * uy, rcond=None)
+    rms = float(np.sqrt(np.mean((lat - A @ np.array([bx, slip])) ** 2)))
+    return float(bx), float(by), phi, float(k), rms, float(slip)
+
+
+def _slip_vif(ux: NDArray, uy: NDArray, w: NDArray, phi: float, by: float) -> float:
+    """The variance inflation ``1/(1 − ρ²)`` of the slip's regressor against ``ω`` (uncentred): large
+    where the turns are driven at one speed (:data:`MAX_SLIP_VIF`)."""
+    r = _slip_rows(ux, uy, w, phi, by if math.isfinite(by) else 0.0)
+    ww, rr = float(w @ w), float(r @ r)
+    if ww <= 0.0 or rr <= 0.0:
+        return math.inf
+    rho2 = float(w @ r) ** 2 / (ww * rr)
+    return 1.0 / max(1.0 - rho2, 1e-300)
+
+
 def _wrap(a: NDArray | float) -> NDArray | float:
     return np.arctan2(np.sin(a), np.cos(a))
 
@@ -288,6 +370,19 @@ def _trade_off(ux: NDArray, uy: NDArray, w: NDArray, phi: float) -> float:
     return 1.0 / math.sqrt(1.0 - rho2)
 
 
+def _trade_off_slip(ux: NDArray, uy: NDArray, w: NDArray, phi: float, by: float) -> float:
+    """:func:`_trade_off` with the slip: ``√VIF`` of the forward speed ``f`` against both regressors
+    of the lateral equation, ``ω`` and ``−q ω`` (the multiple uncentred R² of ``f`` on them)."""
+    f = math.cos(phi) * ux - math.sin(phi) * uy
+    A = np.stack([w, _slip_rows(ux, uy, w, phi, by if math.isfinite(by) else 0.0)], axis=1)
+    ff = float(f @ f)
+    if ff <= 0.0 or not np.any(A):
+        return 1.0
+    Q, _ = np.linalg.qr(A)
+    rho2 = min(float(np.sum((Q.T @ f) ** 2)) / ff, 1.0 - 1e-12)
+    return 1.0 / math.sqrt(1.0 - rho2)
+
+
 def _attenuation(motions: Sequence[BodyMotion], w: NDArray, v: NDArray | None = None) -> float:
     """The relative bias of x (or, with ``v``, of y) from the noise in the yaw rate it is regressed on
     (errors in the variables): the coefficient comes out ``(1 − a)`` times its value on average,
@@ -304,8 +399,44 @@ def _attenuation(motions: Sequence[BodyMotion], w: NDArray, v: NDArray | None = 
     return sum(len(m.w) * m.w_noise_var for m in motions) / ww
 
 
-def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) -> BodyOffset:
+def _jackknife_sd(a: NDArray) -> float:
+    return math.sqrt((_BLOCKS - 1) / _BLOCKS * float(np.sum((a - a.mean()) ** 2)))
+
+
+def _solve_body_slipping(motions: Sequence[BodyMotion], ux: NDArray, uy: NDArray, w: NDArray, v: NDArray | None) -> BodyOffset | None:
+    """:func:`solve_body_in_base` with the slip fitted (module docstring); None where the turns' speeds
+    do not tell the slip from the lever arm (:data:`MAX_SLIP_VIF`)."""
+    n = len(ux)
+    bx, by, phi, k, rms, c = _solve_slip(ux, uy, w, v)
+    if not _slip_vif(ux, uy, w, phi, by) <= MAX_SLIP_VIF:
+        return None
+    block = np.minimum((np.arange(n) * _BLOCKS) // n, _BLOCKS - 1)
+    rows = []
+    for b in range(_BLOCKS):
+        keep = block != b
+        e = _solve_slip(ux[keep], uy[keep], w[keep], None if v is None else v[keep])
+        rows.append((e[0], e[1], e[2], e[5]))
+    E = np.array(rows)
+    E[:, 2] = phi + _wrap(E[:, 2] - phi)
+    widen = _trade_off_slip(ux, uy, w, phi, by)
+    r = _slip_rows(ux, uy, w, phi, by if math.isfinite(by) else 0.0)
+    sd_x = math.hypot(widen * _jackknife_sd(E[:, 0]), _attenuation(motions, w, r) * bx)
+    y_ok = v is not None
+    sd_y = math.hypot(_jackknife_sd(E[:, 1]), _attenuation(motions, w, v) * by) if y_ok else math.nan
+    return BodyOffset(
+        x=bx, y=by if y_ok else 0.0, yaw=float(_wrap(phi)), sd_x=sd_x, sd_y=sd_y, sd_yaw=widen * _jackknife_sd(E[:, 2]),
+        x_identified=True, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n, slip=c,
+        sd_slip=_jackknife_sd(E[:, 3]), slip_identified=True,
+    )  # fmt: skip
+
+
+def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None, *, slip: bool = False) -> BodyOffset:
     """``body_in_base`` from the rows of one or several logs of the same robot and body (pooled).
+
+    With ``slip`` (a car-like robot) base_link may slip sideways in proportion to the lateral
+    acceleration, and the slip is fitted with the lever arm where the turns' speeds tell them apart
+    (module docstring; else the no-slip estimate, ``slip_identified`` False). Without it, the estimate
+    is the no-slip one, as it always was.
 
     Raises
     ------
@@ -333,7 +464,13 @@ def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) 
     turns = w_rms >= MIN_TURN_RMS
     if not turns:  # x and y need turning: not identified; the yaw still is (by driving)
         w = np.zeros_like(w)
+    elif slip:
+        slipping = _solve_body_slipping(motions, ux, uy, w, v)
+        if slipping is not None:
+            return slipping
     bx, by, phi, k, rms, _ = _solve(ux, uy, w, v)
+    note = ("slip not told from x (the turns are driven at too nearly one speed): x is the no-slip estimate, which takes "
+            "up a slip c as -c v^2") if slip and turns else ""  # fmt: skip
     block = np.minimum((np.arange(n) * _BLOCKS) // n, _BLOCKS - 1)
     est = []
     for b in range(_BLOCKS):
@@ -352,7 +489,7 @@ def solve_body_in_base(motions: Sequence[BodyMotion], where: str | None = None) 
     return BodyOffset(
         x=bx if turns else 0.0, y=by if y_ok else 0.0, yaw=float(_wrap(phi)),
         sd_x=sd_x if turns else math.nan, sd_y=sd_y if y_ok else math.nan, sd_yaw=sd_yaw,
-        x_identified=turns, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n,
+        x_identified=turns, y_identified=y_ok, scale=k, lateral_rms=rms, n_samples=n, slip_note=note,
     )  # fmt: skip
 
 
@@ -365,10 +502,11 @@ def estimate_body_in_base(
     clock_offset_ns: int = 0,
     smooth_s: float = 0.1,
     where: str = "reference",
+    slip: bool = False,
 ) -> BodyOffset:
     """``body_in_base`` of one log: :func:`body_motion` then :func:`solve_body_in_base`.
 
-    Parameters are those of :func:`body_motion`.
+    Parameters are those of :func:`body_motion`; ``slip`` that of :func:`solve_body_in_base`.
 
     Returns
     -------
@@ -378,16 +516,18 @@ def estimate_body_in_base(
         ref_t_ns, ref_pose, odo_t_ns=odo_t_ns, odo_distance=odo_distance, clock_offset_ns=clock_offset_ns,
         smooth_s=smooth_s, where=where,
     )  # fmt: skip
-    return solve_body_in_base([m], where)
+    return solve_body_in_base([m], where, slip=slip)
 
 
-def leave_one_out_body_in_base(motions: Mapping[str, BodyMotion]) -> dict[str, BodyOffset]:
+def leave_one_out_body_in_base(motions: Mapping[str, BodyMotion], *, slip: bool = False) -> dict[str, BodyOffset]:
     """For each log, ``body_in_base`` from the other logs' rows pooled (:func:`solve_body_in_base`).
 
     Parameters
     ----------
     motions : mapping
         Log name (e.g. a trial) → its :class:`BodyMotion`; at least two logs of the same robot and body.
+    slip : bool
+        As :func:`solve_body_in_base`.
 
     Returns
     -------
@@ -397,5 +537,5 @@ def leave_one_out_body_in_base(motions: Mapping[str, BodyMotion]) -> dict[str, B
     """
     if len(motions) < 2:
         raise ValueError(f"leaving one out needs at least two logs, got {len(motions)}")
-    return {name: solve_body_in_base([m for other, m in motions.items() if other != name], f"without {name}")
+    return {name: solve_body_in_base([m for other, m in motions.items() if other != name], f"without {name}", slip=slip)
             for name in motions}  # fmt: skip

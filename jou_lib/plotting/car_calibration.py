@@ -40,7 +40,7 @@ def plot_car_heldout(res, ax=None):
 def _estimates_table(res) -> str:
     rows = []
     for r in res.inference.itertuples():
-        f, u = (1e3, "mrad") if r.parameter == "steering_offset" else (1.0, "")
+        f, u = {"steering_offset": (1e3, "mrad"), "slip": (1e3, "mrad per m/s²")}.get(r.parameter, (1.0, ""))
         rows.append([r.parameter, _num(r.estimate * f, ".6g"), u, _num(r.se * f), f"[{_num(r.lo * f, '.6g')}, {_num(r.hi * f, '.6g')}]",
                      _num(r.dof, ".3g"), _num(r.se_cr1 * f), _num(r.se_jackknife * f), r.method])  # fmt: skip
     return _table(["parameter", "estimate", "unit", "SE", "95 % interval", "dof", "SE CR1", "SE jackknife", "method"], rows)
@@ -67,9 +67,11 @@ def car_calibration_html(res, texts: dict, summary: str, *, figures: bool = True
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>jou calibrate: {_e(setups)}</title>"
              f"<style>{_CSS}</style></head><body>", f"<h1>jou calibrate: {_e(setups)} (car-like)</h1>",
              f"<p class='summary'>{_e(summary)}</p>",
-             f"<p>The odometry is a bicycle model's (wheelbase {k['wheelbase']:g} m, fixed): its speed scale, steering scale and "
-             "steering offset are fitted to every leg by re-integrating the odometry. A differential drive's multipliers are not "
-             "written: a car is steered by its road-wheel angle, not by a difference of wheel speeds.</p>",
+             f"<p>The odometry is a bicycle model's (wheelbase {k['wheelbase']:g} m, fixed: beside the steering scale a "
+             "wheelbase is not identifiable from these data, and a wrong one is corrected as the steering factor): its speed "
+             "scale, steering scale and steering offset are fitted to every leg by re-integrating the odometry, and the slip "
+             "(the rear axle's sideslip per unit lateral acceleration) where the legs turn at speed. A differential drive's "
+             "multipliers are not written: a car is steered by its road-wheel angle, not by a difference of wheel speeds.</p>",
              "<h2>The parameters to paste</h2>"]  # fmt: skip
     for name in sorted(texts):
         parts.append(f"<p><code>{_e(name)}</code></p><pre>{_e(texts[name])}</pre>")

@@ -5,7 +5,9 @@ From the legs of :func:`jou_lib.pipeline.calibration_legs.calibration_legs` (the
 leg, the reference's motion of base_link — the rear axle's centre — over it), :func:`car_calibration_study`
 
 1. fits the bicycle model's speed scale σ, steering scale k and steering offset δ₀
-   (:mod:`jou_lib.models.bicycle` (B2)), the wheelbase fixed at the setup's, to every leg by
+   (:mod:`jou_lib.models.bicycle` (B2)) and, where the legs turn at speed, the slip c (the rear
+   axle's sideslip per unit lateral acceleration, (B3)), the wheelbase fixed at the setup's (not
+   identifiable beside the steering scale: the module docstring there), to every leg by
    re-integrating its odometry, with CR1 standard errors clustered by the independent **unit** (a
    bag, or a session) and, with three or more units, the small-sample CR2 standard errors with
    Bell–McCaffrey degrees of freedom (the t intervals printed) and the cluster jackknife
@@ -26,6 +28,7 @@ is fitted after the correction in this version (said in the limitations). Pure c
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,7 +38,7 @@ from ..errors import JouError
 from ..models.bicycle import PARAMETERS, BicycleCalibration, BicycleCorrection, BicycleLegs, corrected_setup, fit_bicycle, whitened
 from ..pipeline.calibration_legs import CalibrationLegs, heldout_body_frames
 from .calibration import _classes, fold_of_units, heldout_lines, systematic_error, unit_labels
-from .wheel_choice import parameter_inference
+from .clustered import MIN_CLUSTERS, cr2_regression
 
 __all__ = ["CarCalibrationResult", "car_calibration_study", "car_inference", "car_kinematics"]
 
@@ -91,11 +94,37 @@ def car_kinematics(setups) -> dict | None:
 
 
 def car_inference(legs: BicycleLegs, cal: BicycleCalibration, units, level: float = 0.95) -> pd.DataFrame:
-    """The small-sample uncertainty of (σ, k, δ₀): per parameter ``estimate``, ``fitted``, ``units``,
+    """The small-sample uncertainty of (σ, k, δ₀, c): per parameter ``estimate``, ``fitted``, ``units``,
     ``se_cr1`` (the fit's), ``se_cr2``, ``dof`` (Bell–McCaffrey), ``se_jackknife`` (the linearised
     cluster jackknife), ``se``, ``lo``, ``hi`` (CR2 with a t(dof) interval; NaN with fewer than 3
-    units or a parameter not fitted), ``method``."""
-    return parameter_inference(PARAMETERS, cal.correction.theta, cal, lambda: whitened(legs, cal), units, level)
+    units or a parameter not fitted), ``method`` — the table of
+    :func:`jou_lib.studies.wheel_choice.parameter_inference`, for the bicycle's four parameters."""
+    from scipy import stats
+
+    est = cal.correction.theta
+    units = np.asarray(units).astype(str)
+    G, m = len(set(units)), len(PARAMETERS)
+    free = np.array(cal.free)
+    k = int(free.sum())
+    se1 = np.sqrt(np.clip(np.diag(cal.cov), 0.0, None))
+    se2, dof, sej = np.full(m, np.nan), np.full(m, np.nan), np.full(m, np.nan)
+    if k and G >= MIN_CLUSTERS:
+        r, Jw = whitened(legs, cal)
+        out = cr2_regression(Jw.reshape(-1, k), r.ravel(), np.repeat(units, 3))
+        idx = np.flatnonzero(free)
+        se2[idx] = np.sqrt(np.clip(np.diag(out["cr2"]), 0.0, None))
+        dof[idx] = out["dof"]
+        sej[idx] = np.sqrt(np.clip(np.diag(out["jackknife"]), 0.0, None))
+    rows = []
+    for j, name in enumerate(PARAMETERS):
+        ok = bool(free[j]) and G >= MIN_CLUSTERS and math.isfinite(se2[j])
+        h = float(stats.t.ppf(0.5 + level / 2, dof[j])) * se2[j] if ok else math.nan
+        rows.append({"parameter": name, "estimate": float(est[j]), "fitted": bool(free[j]), "units": G,
+                     "se_cr1": float(se1[j]) if free[j] and G >= 2 else math.nan, "se_cr2": float(se2[j]), "dof": float(dof[j]),
+                     "se_jackknife": float(sej[j]), "se": float(se2[j]) if ok else math.nan,
+                     "lo": est[j] - h if ok else math.nan, "hi": est[j] + h if ok else math.nan,
+                     "method": "CR2, Bell-McCaffrey dof" if ok else ("not fitted" if not free[j] else f"none: {G} unit(s)")})  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def _corrected_legs(cl: CalibrationLegs, bl: BicycleLegs, correction: BicycleCorrection) -> pd.DataFrame:
@@ -139,7 +168,7 @@ def _folds(cl, bl, units, order, folds_of, fit, start):
         row.update({n: float(v) for n, v in zip(PARAMETERS, cf.theta)})
         rows.append(row)
         te = blk.subset(test)
-        e0, e1 = te.errors((1.0, 1.0, 0.0)), te.errors(cf.theta)
+        e0, e1 = te.errors((1.0, 1.0, 0.0, 0.0)), te.errors(cf.theta)
         held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": cl.legs["session"].to_numpy()[test],
                                   "bag": cl.legs["bag"].to_numpy()[test], "leg": cl.legs["leg"].to_numpy()[test],
                                   **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
@@ -173,7 +202,7 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
     G = len(order)
     fit, limitations = _fit_names(cl)
     notes: list[str] = []
-    bl = BicycleLegs(cl.T_odo, cl.T_ref, kinematics["wheelbase"])
+    bl = BicycleLegs(cl.T_odo, cl.T_ref, kinematics["wheelbase"], duration_s=legs["duration_s"].to_numpy(float))
     if bl.clipped:
         limitations.append(f"{bl.clipped} odometry interval(s) turn more than a bicycle model can with the distance they "
                            "move (a road-wheel angle beyond ±80°): clipped there — is the odometry a car's?")  # fmt: skip
@@ -203,6 +232,16 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
         limitations.append(f"only {G} {unit}s: the standard errors are CR2 with Bell-McCaffrey degrees of freedom (small-sample "
                            "cluster-robust), the cluster jackknife beside them; the held-out bootstrap interval rests on "
                            f"{G} independent units and is rough")  # fmt: skip
+    limitations.append(f"the wheelbase is not fitted (the nominal {kinematics['wheelbase']:g} m): beside the steering scale it "
+                       "is not identifiable from the odometry and a reference of base_link (a wheelbase L/λ is a steering "
+                       "scale λ to within (λ² − 1)·δ³/3 of road-wheel angle); a wrong one is corrected as the steering factor")  # fmt: skip
+    if cal.free[3]:
+        limitations.append("the slip (the rear axle's sideslip per unit lateral acceleration) is reported, not written to the "
+                           "kinematics: the odometry integrated from speed and steering has no lateral velocity to apply it to")  # fmt: skip
+        if "body" in cl.bags and (cl.bags["body"] == "auto").any():
+            limitations.append("with body_in_base auto the body's x was estimated without a slip term, so it takes up a slip c "
+                               "as -c·v² at the turns' mean squared speed; the slip fitted here is then only what the spread "
+                               "of the turns' speeds shows (state the body, or estimate it with its slip)")  # fmt: skip
     limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): the "
                        "correction only; for the corrected odometry's model, import it again with the corrected kinematics "
                        "(jou import steering) and run jou extract, stats and fit on it")  # fmt: skip

@@ -7,7 +7,7 @@ read, and writes into ``out_dir``, all files together (a failure leaves the fold
 
 =========================================  ==========================================================
 ``index.html``                             the report, self-contained
-``car_calibration.yaml``                   σ, k, δ₀ with their cluster-robust standard errors and
+``car_calibration.yaml``                   σ, k, δ₀ (and the slip c where determined) with their cluster-robust standard errors and
                                            intervals, the corrected ``kinematics`` for the setup, the
                                            held-out systematic error before and after
 ``bicycle_steering_controller.ros2.yaml``  ros2_controllers' bicycle steering controller: its
@@ -36,7 +36,7 @@ __all__ = ["CAR_OUTPUTS", "car_kinematics_of", "calibrate_car", "car_summary_lin
 #: The files :func:`calibrate_car` writes, every one every time.
 CAR_OUTPUTS = ("index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv")
 _LABEL = {"speed_scale": ("speed scale", 1.0, ".4f", ""), "steering_scale": ("steering scale", 1.0, ".4f", ""),
-          "steering_offset": ("steering offset", 1e3, "+.2f", " mrad")}  # fmt: skip
+          "steering_offset": ("steering offset", 1e3, "+.2f", " mrad"), "slip": ("slip", 1e3, "+.2f", " mrad per m/s²")}  # fmt: skip
 
 
 def car_kinematics_of(sessions, track_width: float | None) -> dict | None:
@@ -77,7 +77,7 @@ def car_summary_line(res, out_dir: str | os.PathLike = "") -> str:
     G = len(res.units)
     unit = res.unit if G == 1 else f"{res.unit}s"
     c = res.corrected
-    parts = [f"car-like (bicycle model, wheelbase {res.kinematics['wheelbase']:g} m fixed): {res.calibration.n_legs} legs of "
+    parts = [f"car-like (bicycle model, wheelbase {res.kinematics['wheelbase']:g} m fixed: not identifiable beside the steering scale): {res.calibration.n_legs} legs of "
              f"{int(res.cl.bags.shape[0])} bag(s), {G} {unit} as the units", ", ".join(_estimates(res)),
              f"corrected kinematics: steering_factor {c['steering_factor']:.4g}, steering_offset {c['steering_offset']:+.5f} rad, "
              f"speed_scale {c['speed_scale']:.5f}"]  # fmt: skip
@@ -102,6 +102,10 @@ def _calibration_doc(res) -> dict:
             if "se_jackknife_refit" in r:
                 doc[name]["se_jackknife_refit"] = _f(r["se_jackknife_refit"])
     doc["steering_offset"]["unit"] = "rad of road-wheel angle, relative to the odometry's (the angle it reports when the car drives straight)"
+    doc["slip"]["unit"] = ("rad of base_link's sideslip (outward of the turn) per m/s² of lateral acceleration; "
+                           "not part of the kinematics (the odometry has no lateral velocity)")
+    doc["wheelbase"] = {"value": _f(k["wheelbase"]), "fitted": False,
+                        "why": "not identifiable beside the steering scale: at small angles a wheelbase is a steering scale"}
     doc["kinematics"] = {"type": "car-like", "wheelbase": _f(k["wheelbase"]), **{n: _f(v) for n, v in res.corrected.items()}}
     if k.get("wheel_radius"):
         doc["kinematics"]["wheel_radius"] = _f(k["wheel_radius"])
@@ -130,7 +134,7 @@ def _texts(res) -> dict[str, str]:
     k = res.kinematics
     params: dict = {"wheelbase": _f(k["wheelbase"])}
     lines = ["# jou calibrate: ros2_controllers' bicycle_steering_controller (ROS 2, --params-file).",
-             "# wheelbase: the setup's nominal one (not fitted: at small angles a wheelbase is a steering scale)."]  # fmt: skip
+             "# wheelbase: the setup's nominal one (not fitted: beside the steering scale it is not identifiable, at small angles a wheelbase is a steering scale)."]  # fmt: skip
     if k.get("wheel_radius"):
         r = k["wheel_radius"] * res.corrected["speed_scale"] / k.get("speed_scale", 1.0)
         params.update(traction_wheel_radius=_f(r), rear_wheel_radius=_f(r))
