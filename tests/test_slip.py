@@ -210,3 +210,36 @@ def test_with_the_clock_and_body_auto_a_slipping_car_passes_extract_stats_and_ca
     assert code == 0, err
     code, _, err = run(["stats", tmp_path / "LEGS.csv", "--out", tmp_path / "STATS.csv"])
     assert code == 0, err
+
+
+def _point_run(rec: C.CarRecording, span_m: float = 20.0):
+    """A recording as :func:`jou_lib.pipeline.point_offset.solve_point_in_base` takes it: the odometry,
+    the reference's point (its position only) and windows of ``span_m`` of path (as the alignment cuts them)."""
+    o, P = rec.odom, rec.pose
+    pose = np.column_stack([o.x, o.y, np.unwrap(yaw_from_quaternion(o.qx, o.qy, o.qz, o.qw))])
+    xy, t = np.column_stack([P.x, P.y]), P.stamp_ns.to_numpy()
+    path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return o.stamp_ns.to_numpy(), pose, t, xy, np.floor(path / span_m).astype(np.int64)
+
+
+@pytest.fixture(scope="module")
+def point_laps():
+    """Three laps per kind of a car whose steering is right (the point's fit takes the odometry's shape
+    error as a distance scale, a turning gain and a drift), the reference a point 1.2 m ahead, 0.3 m left."""
+    def rec(k, slip):
+        return C.record_car(C.lap(k=k, spread=0.3), wheelbase=L, factor_true=F_NOM, offset_true=0.0, speed_scale_true=SIGMA,
+                            factor_nom=F_NOM, jitter_m=0.02, body=(BODY[0], BODY[1], 0.0), seed=k, slip_true=slip)  # fmt: skip
+
+    return {slip: [_point_run(rec(k, slip)) for k in range(3)] for slip in (0.0, SLIP)}
+
+
+def test_a_position_reference_point_takes_up_the_slip_without_the_slip_term_and_not_with_it(point_laps):
+    from jou_lib.pipeline.point_offset import solve_point_in_base
+
+    old, new = solve_point_in_base(point_laps[SLIP]), solve_point_in_base(point_laps[SLIP], slip=True)
+    assert old.x - BODY[0] < -0.15 and abs(old.x - BODY[0]) > 5 * old.sd_x, old
+    assert abs(new.x - BODY[0]) < 3 * new.sd_x and abs(new.y - BODY[1]) < 3 * new.sd_y, new
+    assert abs(new.slip - SLIP) < 3 * new.sd_slip and new.sd_slip < 0.3 * SLIP, new
+    grip = solve_point_in_base(point_laps[0.0], slip=True)
+    assert abs(grip.slip) < 3 * grip.sd_slip and abs(grip.x - BODY[0]) < 3 * grip.sd_x, grip
+    assert solve_point_in_base(point_laps[0.0]).slip == 0.0

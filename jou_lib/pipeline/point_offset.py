@@ -20,6 +20,16 @@ the same instant. Each window's rotation and translation are the closed-form rig
 scatter σ. Straight runs fix neither ``p`` nor the turning gain; turns both ways fix both
 components; a component whose 1σ exceeds the limit the legs allow (the caller's) is undetermined.
 
+**A vehicle that slips** (a car at speed: base_link's velocity points outward of the turn by a sideslip
+angle ``c · a_y``, :mod:`jou_lib.pipeline.body_offset`) drifts sideways by ``−c v² Δθ`` in each step of
+odometry that turns by ``Δθ`` at speed ``v``: in a window that turns at one speed this is the lever arm's
+own signature (``x`` comes out ``−c v²`` off). With ``slip=True`` the drift is added to the re-integrated
+odometry (``v`` each step's length over its duration) and ``c`` fitted with ``p`` and the shape error,
+without a prior: it is told from ``x`` only by turns at different speeds, and where they are all driven
+at one speed the two trade off and the covariance says so (``x``'s 1σ grows). A position reference has
+no heading of its own; the windows' rotations rest on the odometry's shape, which the slip does not bend
+on the straight parts (no lateral acceleration), where most of a window's extent lies.
+
 Pure numpy/scipy on arrays; no I/O.
 """
 
@@ -46,7 +56,8 @@ class PointOffset(NamedTuple):
     """The point's estimate in base_link: ``x``, ``y`` (m), their 1σ ``sd_x``, ``sd_y`` (inf where
     the motion gives no information), the odometry's shape error ``shape`` = (scale, gain, drift rad/m)
     fitted with it and its 1σ ``shape_sd``, the residual scatter ``sigma_m`` (1σ per axis) and the
-    number of windows ``windows`` that turn (carry information on the point)."""
+    number of windows ``windows`` that turn (carry information on the point); with ``slip=True`` the
+    slip ``slip`` (rad of sideslip per m/s² of lateral acceleration, module docstring) and its 1σ."""
 
     x: float
     y: float
@@ -56,6 +67,8 @@ class PointOffset(NamedTuple):
     windows: int
     shape: tuple[float, float, float] = (0.0, 0.0, 0.0)
     shape_sd: tuple[float, float, float] = (np.inf, np.inf, np.inf)
+    slip: float = 0.0
+    sd_slip: float = np.inf
 
 
 def _rigid_residuals(a: NDArray[np.float64], ref_c: NDArray[np.float64], win: NDArray[np.int64], n_win: int) -> NDArray[np.float64]:
@@ -69,9 +82,24 @@ def _rigid_residuals(a: NDArray[np.float64], ref_c: NDArray[np.float64], win: ND
     return np.concatenate([ref_c[:, 0] - (cp * a[:, 0] - sp * a[:, 1]), ref_c[:, 1] - (sp * a[:, 0] + cp * a[:, 1])])
 
 
+def _slipped(q: NDArray[np.float64], ts: NDArray[np.float64], slip: float) -> NDArray[np.float64]:
+    """The track ``q`` with base_link's sideways drift ``−slip · v² Δθ`` added step by step (module
+    docstring; ``v`` each step's length over its duration, at the step's mid heading)."""
+    step = np.diff(q, axis=0)
+    v2 = (np.hypot(step[:, 0], step[:, 1]) / np.maximum(np.diff(ts), 1e-9)) ** 2
+    lat = -slip * v2 * step[:, 2]
+    mid = q[:-1, 2] + 0.5 * step[:, 2]
+    out = q.copy()
+    out[:, 0] += np.concatenate([[0.0], np.cumsum(-lat * np.sin(mid))])
+    out[:, 1] += np.concatenate([[0.0], np.cumsum(lat * np.cos(mid))])
+    return out
+
+
 def solve_point_in_base(
     runs: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]],
     point: tuple[float, float] | None = None,
+    *,
+    slip: bool = False,
 ) -> PointOffset:
     """The point and the odometry's shape error (module docstring), shared by every run given.
 
@@ -83,6 +111,8 @@ def solve_point_in_base(
         reference sample's window (0, 1, …), a window of fewer than 3 samples ignored.
     point : (x, y), optional
         The point when known (the setup's): only the shape error is fitted.
+    slip : bool
+        Fit base_link's sideslip per lateral acceleration too (a car-like robot; module docstring).
     """
     from scipy.optimize import least_squares
 
@@ -105,12 +135,15 @@ def solve_point_in_base(
     if not data:
         return PointOffset(0.0, 0.0, np.inf, np.inf, np.nan, 0)
     fixed = point is not None
+    n_p = (0 if fixed else 2) + (1 if slip else 0)  # the parameters before the shape error: p, then the slip
 
     def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(point, float) if fixed else x[:2]
         out = []
         for ts, pose, tr, ref_c, win, n_win in data:
             q = reintegrate(pose, *x[-3:])
+            if slip:
+                q = _slipped(q, ts, x[n_p - 1])
             qi = np.column_stack([np.interp(tr, ts, q[:, k]) for k in range(3)])
             c, s = np.cos(qi[:, 2]), np.sin(qi[:, 2])
             a = np.column_stack([qi[:, 0] + c * p[0] - s * p[1], qi[:, 1] + s * p[0] + c * p[1]])
@@ -118,13 +151,13 @@ def solve_point_in_base(
         return np.concatenate(out)
 
     m = sum(len(d[2]) for d in data)
-    scales = np.array(([] if fixed else [0.1, 0.1]) + [0.01, 0.01, 0.001])
+    scales = np.array(([] if fixed else [0.1, 0.1]) + ([0.001] if slip else []) + [0.01, 0.01, 0.001])
     # the scatter without a shape error, for the prior's weight: σ per axis
-    x0 = np.zeros(3 if fixed else 5)
+    x0 = np.zeros(3 + n_p)
     sigma0 = float(np.sqrt(np.mean(residuals(x0) ** 2)))
-    if not fixed:
-        sigma0 = float(np.sqrt(np.mean(least_squares(lambda q: residuals(np.concatenate([q, np.zeros(3)])), np.zeros(2),
-                                                     method="lm", x_scale=0.1).fun ** 2)))  # fmt: skip
+    if n_p:
+        sigma0 = float(np.sqrt(np.mean(least_squares(lambda q: residuals(np.concatenate([q, np.zeros(3)])), np.zeros(n_p),
+                                                     method="lm", x_scale=scales[:n_p] if slip else 0.1).fun ** 2)))  # fmt: skip
     prior = np.concatenate([np.full(len(x0) - 3, np.inf), SHAPE_PRIOR_SD])
 
     def penalised(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -141,6 +174,7 @@ def solve_point_in_base(
         theta = np.interp(tr, ts, pose[:, 2])
         turning += int(sum(np.ptp(theta[win == w]) > 0.05 for w in range(n_win)))
     shape, shape_sd = tuple(float(v) for v in fit.x[-3:]), tuple(float(v) for v in sd[-3:])
+    c, sd_c = (float(fit.x[n_p - 1]), float(sd[n_p - 1])) if slip else (0.0, np.inf)
     if fixed:
-        return PointOffset(float(point[0]), float(point[1]), 0.0, 0.0, sigma, turning, shape, shape_sd)
-    return PointOffset(float(fit.x[0]), float(fit.x[1]), float(sd[0]), float(sd[1]), sigma, turning, shape, shape_sd)
+        return PointOffset(float(point[0]), float(point[1]), 0.0, 0.0, sigma, turning, shape, shape_sd, c, sd_c)
+    return PointOffset(float(fit.x[0]), float(fit.x[1]), float(sd[0]), float(sd[1]), sigma, turning, shape, shape_sd, c, sd_c)
