@@ -193,21 +193,20 @@ def test_the_pipeline_rows_of_slipping_bags_give_the_body_with_its_slip(slipping
 
 
 def test_with_the_clock_and_body_auto_a_slipping_car_passes_extract_stats_and_calibrate(slipping_bags, tmp_path):
-    """No refusal with ``auto`` for the clock and the body on a slipping car; the steering's errors are
-    found. (The body the pipeline estimates has no slip term: its x takes up most of the slip, and
-    calibrate says so; the slip fitted is then only the part the turns' speeds show, and the speed
-    scale, whose interval is a few 1e-5 wide, is off by about as much: checked to 0.02 %.)"""
+    """No refusal with ``auto`` for the clock and the body on a slipping car; the steering's errors and
+    the slip are found: the body's estimate fits the slip with the lever arm (a car-like setup), so its x
+    does not take the slip up. (The speed scale, whose interval is a few 1e-5 wide, is checked to 0.02 %.)"""
     tmp = slipping_bags
-    code, _, err = run(["calibrate", tmp / "auto.yaml", tmp / "bags", "--out", tmp_path / "out", "--jobs", "1"])
+    code, out, err = run(["calibrate", tmp / "auto.yaml", tmp / "bags", "--out", tmp_path / "out", "--jobs", "1"])
     assert code == 0, err
     doc = yaml.safe_load((tmp_path / "out" / "car_calibration.yaml").read_text())
-    for name in PARAMETERS[1:3]:
+    for name in PARAMETERS[1:]:
         lo, hi = doc[name]["interval_95"]
         assert lo <= TRUTH[name] <= hi, (name, TRUTH[name], lo, hi)
     assert doc["speed_scale"]["value"] == pytest.approx(SIGMA, rel=2e-4)
-    assert any("body's x was estimated without a slip term" in t for t in doc["limitations"])
     code, _, err = run(["extract", tmp / "bags", "--setup", tmp / "auto.yaml", "--out", tmp_path / "LEGS.csv", "--jobs", "1"])
     assert code == 0, err
+    assert "mrad per m/s² fitted with it" in err  # the alignment's note gives the body's slip
     code, _, err = run(["stats", tmp_path / "LEGS.csv", "--out", tmp_path / "STATS.csv"])
     assert code == 0, err
 

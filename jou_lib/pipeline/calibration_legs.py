@@ -66,7 +66,7 @@ from numpy.typing import NDArray
 from ..core.geometry import se2, se2_inv
 from ..errors import JouError
 from ..io.setup import PoseReference, PositionReference, Setup, TripletReference
-from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_max_sd_m, odometry_times
+from .alignment import BODY_MAX_SD_YAW, BODY_SMOOTH_S, Alignment, align, body_max_sd_m, odometry_times, slips
 from .batch import bag_results
 from .extract import session_alignments
 from .inputs import file_key, inputs_by_item, is_folder, left_out, session_names, unique_baglists, unique_bags
@@ -442,15 +442,16 @@ def calibration_inputs(setup: Setup, inputs: Sequence[str | os.PathLike]) -> lis
 BODY_SOURCES = ("training units", "held-out unit", "setup", "reflector layout")
 
 
-def _training_body(motions: list, used: Sequence[float], undetermined: str, max_sd_m: float
+def _training_body(motions: list, used: Sequence[float], undetermined: str, max_sd_m: float, slip: bool = False
                    ) -> tuple[NDArray[np.float64] | None, list[str], str]:  # fmt: skip
     """The body from the training bags' rows: [x, y, yaw] (None when their motion does not fix the yaw),
     the components kept from the pooled estimate (their motion does not fix them to ``max_sd_m``, the
-    alignment's limit for the setup's leg length), and why not."""
+    alignment's limit for the setup's leg length), and why not; ``slip``: base_link's sideslip fitted with it
+    (:func:`jou_lib.pipeline.alignment.slips`)."""
     from .body_offset import solve_body_in_base
 
     try:
-        b = solve_body_in_base(motions, "the training bags")
+        b = solve_body_in_base(motions, "the training bags", slip=slip)
     except JouError as err:
         return None, [], err.what
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
@@ -517,8 +518,9 @@ def heldout_body_frames(cl: CalibrationLegs, held_out: NDArray[np.bool_]) -> tup
         train = [k for k in g["key"] if k not in held_bags]
         motions = [m for k in train for m in cl.body_motions.get(k, [])]
         row["training_bags"] = len(train)
-        limit = body_max_sd_m(cl.setups[r0["session"]].d0)
-        b, kept, why = _training_body(motions, used, str(r0["body_undetermined"] or ""), limit) if motions else (None, [], "")
+        setup = cl.setups[r0["session"]]
+        limit = body_max_sd_m(setup.d0)
+        b, kept, why = _training_body(motions, used, str(r0["body_undetermined"] or ""), limit, slips(setup)) if motions else (None, [], "")
         if b is None:
             why = f"the training bags' {why}" if why else "no training bag shares this body"
             rows.append({**row, "source": "held-out unit", "from_heldout": "x, y, yaw", "why": why})

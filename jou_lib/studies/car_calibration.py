@@ -177,6 +177,22 @@ def _folds(cl, bl, units, order, folds_of, fit, start):
     return pd.DataFrame(rows), heldout, (pd.concat(bodies, ignore_index=True) if bodies else None)
 
 
+def _slip_body_note(cl: CalibrationLegs, unit: str) -> list[str]:
+    """What the body's error does to the slip: a body (auto) estimated once from these bags is common to
+    every unit, so its error is not in the slip's interval; an x error δ reads as a slip δ / v² (the
+    body's lateral constraint sees ``x − c v²``)."""
+    bags = cl.bags
+    auto = bags[bags["body"] == "auto"] if "body" in bags else bags.iloc[:0]
+    sd_x = float(np.nanmax(auto["body_sd_x"])) if len(auto) and np.isfinite(auto["body_sd_x"]).any() else math.nan
+    if not math.isfinite(sd_x):
+        return []
+    legs = cl.legs
+    v2 = float(np.median((legs["distance"] / legs["duration_s"]) ** 2))
+    return [f"the slip's interval is the legs' given the body in base_link; the body (auto) is estimated once from these same "
+            f"bags, so its error is common to every {unit} and not in the interval: its x (±{sd_x * 1e3:.1f} mm) moves the slip "
+            f"by about ±{sd_x / v2 * 1e3:.2f} mrad per m/s² at the legs' median speed ({math.sqrt(v2):.1f} m/s)"]  # fmt: skip
+
+
 def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = "bag", n_boot: int = 2000, seed: int = 0) -> CarCalibrationResult:
     """The bicycle calibration of the legs' odometry and its held-out evidence (module docstring).
 
@@ -238,10 +254,7 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
     if cal.free[3]:
         limitations.append("the slip (the rear axle's sideslip per unit lateral acceleration) is reported, not written to the "
                            "kinematics: the odometry integrated from speed and steering has no lateral velocity to apply it to")  # fmt: skip
-        if "body" in cl.bags and (cl.bags["body"] == "auto").any():
-            limitations.append("with body_in_base auto the body's x was estimated without a slip term, so it takes up a slip c "
-                               "as -c·v² at the turns' mean squared speed; the slip fitted here is then only what the spread "
-                               "of the turns' speeds shows (state the body, or estimate it with its slip)")  # fmt: skip
+        limitations += _slip_body_note(cl, unit)
     limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): the "
                        "correction only; for the corrected odometry's model, import it again with the corrected kinematics "
                        "(jou import steering) and run jou extract, stats and fit on it")  # fmt: skip

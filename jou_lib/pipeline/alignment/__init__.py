@@ -89,22 +89,30 @@ def _body_motions(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDA
     return motions
 
 
+def slips(setup: Setup) -> bool:
+    """Whether the robot may slip sideways at the turns (a car-like robot, ``kinematics.type``): its body
+    and point estimates then fit base_link's sideslip per lateral acceleration with the lever arm
+    (:func:`jou_lib.pipeline.body_offset.solve_body_in_base`, ``slip``)."""
+    return (setup.kinematics or {}).get("type") == "car-like"
+
+
 def _body_auto(parts_odo: list[tuple[NDArray, NDArray]], parts_body: list[NDArray], odo_t: NDArray, odo_dist: NDArray,
-               where: str, notes: list[str], leg_length: float) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
-    """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock)."""
-    return _body_solve(_body_motions(parts_odo, parts_body, odo_t, odo_dist, where), where, notes, leg_length)
+               where: str, notes: list[str], leg_length: float, slip: bool = False
+               ) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+    """``body_in_base: auto`` of one bag (the reference's parts already on the odometry's clock); ``slip``: :func:`slips`."""
+    return _body_solve(_body_motions(parts_odo, parts_body, odo_t, odo_dist, where), where, notes, leg_length, slip=slip)
 
 
 def _body_solve(motions: list, where: str, notes: list[str], leg_length: float, what: str = "this bag",
-                lead: str = "body_in_base auto") -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
+                lead: str = "body_in_base auto", slip: bool = False) -> tuple[tuple[float, float, float], tuple[str, ...], object]:  # fmt: skip
     """``body_in_base: auto`` from motion rows (one bag's, or a session's), checked against legs of
-    ``leg_length`` m and noted."""
+    ``leg_length`` m and noted; ``slip``: base_link's sideslip fitted with it (:func:`slips`)."""
     from ..body_offset import solve_body_in_base
 
     if not motions:
         raise JouError(where, "body_in_base auto: no part of the reference to estimate it on; give body_in_base [x, y, yaw]")
     try:
-        b = solve_body_in_base(motions, where)
+        b = solve_body_in_base(motions, where, slip=slip)
     except JouError as err:
         raise JouError(where, f"body_in_base auto: {err.what}; give body_in_base [x, y, yaw] in the setup") from None
     if not b.sd_yaw <= BODY_MAX_SD_YAW:
@@ -135,6 +143,9 @@ def _body_solve(motions: list, where: str, notes: list[str], leg_length: float, 
     text = (f"{where}: {lead}: {comp('x', b.x, b.sd_x, x_ok, nx)}, {comp('y', b.y, b.sd_y, y_ok, ny)}, "
             f"yaw {np.degrees(b.yaw):+.2f} ± {np.degrees(b.sd_yaw):.2f} deg ({b.n_samples} moving samples, lateral residual "
             f"{b.lateral_rms * 1e3:.1f} mm/s)")  # fmt: skip
+    if slip:
+        text += (f"; slip {b.slip * 1e3:+.2f} ± {b.sd_slip * 1e3:.2f} mrad per m/s² fitted with it" if b.slip_identified
+                 else f"; {b.slip_note}" if b.slip_note else "")  # fmt: skip
     if undetermined:
         text += (f"; an error δ in {' and '.join(undetermined)} changes a leg's error by 2 sin(|Δθ|/2)·|δ|: legs turning by more "
                  f"than {BODY_MAX_TURN:g} rad are skipped")  # fmt: skip
@@ -225,7 +236,7 @@ def align(streams: PoseStreams, setup: Setup) -> Alignment:
         d_t, d_pose, _ = streams.odometry.get("raw", streams.odometry["filtered"])
         mapped = [(odometry_times(m, t, setup, where), None) for (t, _), m in zip(parts, first_pass)]
         body_in_base, undetermined, body_fit = _body_auto(mapped, [pose for _, pose in parts], d_t, _signed_distance(d_pose),
-                                                          where, notes, d0)  # fmt: skip
+                                                          where, notes, d0, slips(setup))  # fmt: skip
         # the clock again on base_link's motion: the body's speed differs from the base's on turns
         clocks = [clock_of(k, t, base_from_body(pose, body_in_base)) for k, (t, pose) in enumerate(parts)]
     else:

@@ -13,7 +13,7 @@ from ...errors import JouError
 from ...io.setup import Setup
 from ..recording import PoseStreams
 from . import (BODY_MAX_SD_FRACTION, BODY_MAX_TURN, _against_the_others, _session_clock, _with_session_rate, _aligned_parts, Alignment, body_max_sd_m,
-    _fixed_clocks, leg_length_m, odometry_times)
+    _fixed_clocks, leg_length_m, odometry_times, slips)
 
 
 # --- a position reference ---------------------------------------------------------------------------
@@ -133,7 +133,7 @@ def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
     parts = _aligned_parts(streams, setup, notes)
     given = ref.point_in_base
     clocks = _clocks_for(streams, parts, setup, given, ref.clock_rate) if given is not None else _first_clocks(streams, parts, setup)
-    fit = solve_point_in_base([_run(streams, parts, clocks, setup)], given)
+    fit = solve_point_in_base([_run(streams, parts, clocks, setup)], given, slip=slips(setup))
     point, undetermined = _judged(fit, setup, where, notes, given=given)
     if given is None:
         clocks = _clocks_for(streams, parts, setup, point, ref.clock_rate)
@@ -189,7 +189,7 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         return out, notes
     where = f"session {name} ({len(runs) + len(borrow)} bags)"
     notes += [f"{where}: {b}: its own clock does not fit alone ({err.what}): left out of the point's estimate" for b, err in borrow.items()]
-    fit = solve_point_in_base(list(runs.values()), given)
+    fit = solve_point_in_base(list(runs.values()), given, slip=slips(setup))
     point, undetermined = _judged(fit, setup, where, notes, "the session", given)
     if given is None and len(runs) > 1:
         _points_against_the_others(runs, undetermined, setup, where, notes)
@@ -217,7 +217,7 @@ def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup:
     bag whose own motion does not fix a component takes the session's, said."""
     from ..point_offset import solve_point_in_base
 
-    own = {b: solve_point_in_base([r]) for b, r in runs.items()}
+    own = {b: solve_point_in_base([r], slip=slips(setup)) for b, r in runs.items()}
     max_sd = body_max_sd_m(leg_length_m(setup))
     for c in ("x", "y"):
         if c in undetermined:

@@ -11,7 +11,7 @@ from ...errors import JouError
 from ...io.setup import PositionReference, Setup
 from ..recording import PoseStreams
 from . import (BODY_MAX_SD_YAW, _against_the_others, _session_clock, _with_session_rate, align, _aligned_parts, Alignment, base_from_body, body_max_sd_m,
-    _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _signed_distance)
+    _body_motions, _body_solve, _fixed_clocks, leg_length_m, odometry_times, _signed_distance, slips)
 
 
 # --- a session: what its bags share ------------------------------------------------------------------
@@ -159,11 +159,12 @@ def _session_body(streams: dict[str, PoseStreams], parts: dict, clocks: dict, se
         motions[b] = _body_motions(mapped, [pose for _, pose in parts[b]], d_t, _signed_distance(d_pose), s.where)
     everything = [m for ms in motions.values() for m in ms]
     d0 = leg_length_m(setup)
-    body, undetermined, fit = _body_solve(everything, where, notes, d0, what="the session", lead="body_in_base auto (every bag together)")
+    body, undetermined, fit = _body_solve(everything, where, notes, d0, what="the session", lead="body_in_base auto (every bag together)",
+                                          slip=slips(setup))  # fmt: skip
     own = {}
     for b, ms in motions.items():
         try:
-            own[b] = solve_body_in_base(ms, b) if ms else None
+            own[b] = solve_body_in_base(ms, b, slip=slips(setup)) if ms else None
         except JouError:
             own[b] = None
         if own[b] is None or not own[b].sd_yaw <= BODY_MAX_SD_YAW:
