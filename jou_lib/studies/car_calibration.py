@@ -38,7 +38,7 @@ from ..errors import JouError
 from ..models.bicycle import PARAMETERS, BicycleCalibration, BicycleCorrection, BicycleLegs, corrected_setup, fit_bicycle, whitened
 from ..pipeline.calibration_legs import CalibrationLegs, heldout_body_frames
 from .calibration import _classes, fold_of_units, heldout_lines, systematic_error, unit_labels
-from .clustered import MIN_CLUSTERS, cr2_regression
+from .wheel_choice import parameter_inference
 
 __all__ = ["CarCalibrationResult", "car_calibration_study", "car_inference", "car_kinematics"]
 
@@ -99,32 +99,7 @@ def car_inference(legs: BicycleLegs, cal: BicycleCalibration, units, level: floa
     cluster jackknife), ``se``, ``lo``, ``hi`` (CR2 with a t(dof) interval; NaN with fewer than 3
     units or a parameter not fitted), ``method`` — the table of
     :func:`jou_lib.studies.wheel_choice.parameter_inference`, for the bicycle's four parameters."""
-    from scipy import stats
-
-    est = cal.correction.theta
-    units = np.asarray(units).astype(str)
-    G, m = len(set(units)), len(PARAMETERS)
-    free = np.array(cal.free)
-    k = int(free.sum())
-    se1 = np.sqrt(np.clip(np.diag(cal.cov), 0.0, None))
-    se2, dof, sej = np.full(m, np.nan), np.full(m, np.nan), np.full(m, np.nan)
-    if k and G >= MIN_CLUSTERS:
-        r, Jw = whitened(legs, cal)
-        out = cr2_regression(Jw.reshape(-1, k), r.ravel(), np.repeat(units, 3))
-        idx = np.flatnonzero(free)
-        se2[idx] = np.sqrt(np.clip(np.diag(out["cr2"]), 0.0, None))
-        dof[idx] = out["dof"]
-        sej[idx] = np.sqrt(np.clip(np.diag(out["jackknife"]), 0.0, None))
-    rows = []
-    for j, name in enumerate(PARAMETERS):
-        ok = bool(free[j]) and G >= MIN_CLUSTERS and math.isfinite(se2[j])
-        h = float(stats.t.ppf(0.5 + level / 2, dof[j])) * se2[j] if ok else math.nan
-        rows.append({"parameter": name, "estimate": float(est[j]), "fitted": bool(free[j]), "units": G,
-                     "se_cr1": float(se1[j]) if free[j] and G >= 2 else math.nan, "se_cr2": float(se2[j]), "dof": float(dof[j]),
-                     "se_jackknife": float(sej[j]), "se": float(se2[j]) if ok else math.nan,
-                     "lo": est[j] - h if ok else math.nan, "hi": est[j] + h if ok else math.nan,
-                     "method": "CR2, Bell-McCaffrey dof" if ok else ("not fitted" if not free[j] else f"none: {G} unit(s)")})  # fmt: skip
-    return pd.DataFrame(rows)
+    return parameter_inference(PARAMETERS, cal.correction.theta, cal, lambda: whitened(legs, cal), units, level)
 
 
 def _corrected_legs(cl: CalibrationLegs, bl: BicycleLegs, correction: BicycleCorrection) -> pd.DataFrame:

@@ -81,8 +81,8 @@ def wheel_inference(wl: WheelLegs, cal: WheelCalibration, units: Sequence[str], 
 
 def parameter_inference(names: Sequence[str], est: NDArray[np.float64], cal, whitened_fit, units: Sequence[str],
                         level: float = 0.95) -> pd.DataFrame:  # fmt: skip
-    """The table of :func:`wheel_inference` for any three-parameter correction fitted by weighted least
-    squares over legs (the wheels' (σ, κ, ψ), a bicycle's (σ, k, δ₀)): ``cal`` its fit (``free``, ``cov``),
+    """The table of :func:`wheel_inference` for any correction of ``names`` fitted by weighted least
+    squares over legs (the wheels' (σ, κ, ψ), a bicycle's (σ, k, δ₀, c)): ``cal`` its fit (``free``, ``cov``),
     ``whitened_fit()`` the whitened residuals and Jacobian ``(r (legs, 3), Jw (legs, 3, free))``,
     asked for only where CR2 is given (3 units or more)."""
     from scipy import stats
@@ -92,7 +92,8 @@ def parameter_inference(names: Sequence[str], est: NDArray[np.float64], cal, whi
     free = np.array(cal.free)
     k = int(free.sum())
     se1 = np.sqrt(np.clip(np.diag(cal.cov), 0.0, None))
-    se2, dof, sej = np.full(3, np.nan), np.full(3, np.nan), np.full(3, np.nan)
+    m = len(names)
+    se2, dof, sej = np.full(m, np.nan), np.full(m, np.nan), np.full(m, np.nan)
     if k and G >= MIN_CLUSTERS:
         r, Jw = whitened_fit()
         out = cr2_regression(Jw.reshape(-1, k), r.ravel(), np.repeat(units, 3))
