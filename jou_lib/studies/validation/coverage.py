@@ -17,7 +17,9 @@ from ...models.quadratic import COMPONENTS, SIDES, THESIS_D0_M, design_matrix, f
 from ...models.physical import PhysicsParams, fit_physical_model, predict, side_of_group, simulate_leg_errors
 from ...core.statistics import COV_KEYS, GroupStats, cov_to_vec, mean_and_covariance
 from ._common import _E, _side_groups
-from .intervals import TERMS, bootstrap_intervals, coefficient_intervals, fitted_value_intervals, parametric_bootstrap_intervals
+from .intervals import (
+    TERMS, bootstrap_intervals, coefficient_intervals, fitted_value_intervals, parametric_bootstrap_intervals,
+)  # fmt: skip
 from .rates import _wilson, clustered_rate
 
 __all__ = ["model_groups", "draw_groups", "true_coefficients", "coverage_study", "physical_coverage"]
