@@ -1,6 +1,6 @@
 """The documentation site: it builds with no warning (MkDocs --strict: a broken link, a missing page
 or a docstring mkdocstrings cannot read fails), and its setup reference names every key the setup
-reader accepts (``jou_lib/io/setup.py``'s ``_check_keys`` lists), so a new key cannot go undocumented.
+reader accepts (the ``_check_keys`` lists of ``jou_lib/io/setup/``), so a new key cannot go undocumented.
 The README, which MkDocs does not build, stays short and its links into the documentation resolve.
 """
 
@@ -45,11 +45,12 @@ def test_the_site_builds_with_no_warning(tmp_path):
 
 def _setup_keys() -> set[str]:
     """Every dotted key ``jou_lib.io.setup`` accepts: the tuples given to ``_check_keys`` with the
-    f-string prefix of their place (``f"{where}topics."`` → ``topics.``), read function by function."""
-    tree = ast.parse((ROOT / "jou_lib" / "io" / "setup.py").read_text())
-    top = {n.targets[0].id: n.value for n in tree.body if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
+    f-string prefix of their place (``f"{where}topics."`` → ``topics.``), read function by function over
+    the package's modules."""
+    body = [n for f in sorted((ROOT / "jou_lib" / "io" / "setup").glob("*.py")) for n in ast.parse(f.read_text()).body]
+    top = {n.targets[0].id: n.value for n in body if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
     keys: set[str] = set()
-    for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef)):
+    for fn in (n for n in body if isinstance(n, ast.FunctionDef)):
         local = dict(top)
         local |= {n.targets[0].id: n.value for n in ast.walk(fn) if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
         for call in ast.walk(fn):
