@@ -9,7 +9,6 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-
 from ...errors import JouError
 from .fields import _check_keys, _mapping, _string
 from .records import DEFAULT_SETUP, GroupRule, LegRule, PoseReference, SessionRule, Setup, TripletReference

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-
 from ...models.quadratic import side_of
 from ...core.statistics import GroupStats
 

@@ -10,7 +10,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats as _sps
 
-
 __all__ = ["clustered_rate"]
 
 
