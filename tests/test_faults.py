@@ -368,8 +368,7 @@ def test_signals_remove_temporaries_and_keep_the_previous_output(chain, tmp_path
 def test_interrupt_during_the_renames_waits_for_them(tmp_path, monkeypatch):
     """A signal while several files are renamed into place is taken after the last rename: the
     output is wholly the new one; before the renames, wholly the old one."""
-    from jou_lib.io import common
-    from jou_lib.io.common import Interrupted, atomic_files, interrupt, reset_interrupts
+    from jou_lib.io.common import Interrupted, atomic_files, interrupt, outputs, reset_interrupts
 
     (tmp_path / "a").write_text("old a")
     (tmp_path / "b").write_text("old b")
@@ -380,12 +379,12 @@ def test_interrupt_during_the_renames_waits_for_them(tmp_path, monkeypatch):
         real_replace(src, dst)
 
     reset_interrupts()
-    monkeypatch.setattr(common.os, "replace", replace_with_a_signal)
+    monkeypatch.setattr(outputs.os, "replace", replace_with_a_signal)
     with pytest.raises(Interrupted) as e:
         with atomic_files(tmp_path, "ab") as tmp:
             (tmp / "a").write_text("new a")
             (tmp / "b").write_text("new b")
-    monkeypatch.setattr(common.os, "replace", real_replace)
+    monkeypatch.setattr(outputs.os, "replace", real_replace)
     assert e.value.signum == signal.SIGTERM
     assert (tmp_path / "a").read_text() == "new a" and (tmp_path / "b").read_text() == "new b"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b"]
