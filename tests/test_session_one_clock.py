@@ -149,3 +149,27 @@ def test_one_clock_with_what_contradicts_it_is_one_line(tmp_path, capsys, change
     s = tmp_path / "lab.yaml"
     s.write_text(yaml.safe_dump(doc))
     one_error(*run(["extract", tmp_path, "--setup", s, "--out", tmp_path / "L.csv"], capsys)[::2], "lab.yaml: session.one_clock", text)
+
+
+def test_each_bag_left_out_in_turn_the_latency_moves_by_what_the_note_says(lab):
+    """What a held-out bag puts into its session's one latency: the note names the bag whose leaving out
+    moves the pooled latency most, by how much — with lab_late.bag 30 ms off, that bag, by about a third
+    of the 30 ms (three bags of about equal precision) — and the function behind it is the closed form
+    (the precision-weighted mean of the others' minus the pooled)."""
+    import re
+
+    from jou_lib.pipeline.alignment import _left_out_in_turn
+
+    rows = [("a", 1.0, 1.0), ("a", 3.0, 1.0), ("b", 2.0, 0.5), ("c", 10.0, 2.0)]
+    w = np.array([1.0, 1.0, 4.0, 0.25])
+    v = np.array([1.0, 3.0, 2.0, 10.0])
+    pooled = float(w @ v / w.sum())
+    want = {b: float(w[m] @ v[m] / w[m].sum()) - pooled for b, m in (("a", [2, 3]), ("b", [0, 1, 3]), ("c", [0, 1, 2]))}
+    worst = max(want, key=lambda b: abs(want[b]))
+    assert _left_out_in_turn(rows, pooled) == (worst, pytest.approx(want[worst]))
+    assert _left_out_in_turn(rows[:2], pooled) is None  # one bag: nothing to leave out
+    d, _ = lab
+    _, notes = _aligned(d, ["lab_cal1.bag", "lab_cal2.bag", "lab_late.bag"], _doc(one_clock=True))
+    m = re.search(r"latency with each bag left out in turn: at most ([-+\d.]+) ms from the pooled value \(without (\S+)\)", notes)
+    assert m, notes
+    assert m[2] == "lab_late.bag" and 5.0 < float(m[1]) < 20.0, m[0]  # without the late bag the latency rises toward the others'

@@ -75,8 +75,9 @@ def clock_line(bags: pd.DataFrame, unit: str) -> str | None:
     parts = []
     if len(auto):
         parts.append(f"fitted on each held-out {unit}'s own motion (clock_offset: auto) for {_named(auto['bag'])}; a clock rate "
-                     f"its session shares (clock_rate: auto) is estimated with the held-out {unit} among the others")  # fmt: skip
+                     f"its session shares (clock_rate: auto) is estimated with the held-out {unit} among the others (the "
+                     "alignment's notes give how far leaving each bag out moves it)")  # fmt: skip
     if len(one):
         parts.append(f"one latency per session (session.one_clock) for {_named(one['bag'])}, pooled over the session's bags "
-                     f"with the held-out {unit} among them")  # fmt: skip
+                     f"with the held-out {unit} among them (the alignment's notes give how far leaving each bag out moves it)")  # fmt: skip
     return "held-out clock offsets: " + "; ".join(parts) if parts else None

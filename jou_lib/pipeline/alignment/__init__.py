@@ -315,6 +315,24 @@ def _pooled(fitted: list[tuple[str, float, float]]) -> tuple[NDArray, NDArray, f
     return v, sd, mean, float(max(1.0, birge) / math.sqrt(np.sum(w))), chi2
 
 
+def _left_out_in_turn(fitted: list[tuple[str, float, float]], value: float) -> tuple[str, float] | None:
+    """The bag whose leaving out moves the precision-weighted mean of ``(bag, value, sd)`` rows most, and
+    by how much (its value without the bag minus ``value``); None with fewer than two bags. A calibration
+    that holds a bag out keeps the session's pooled clock (estimated with it): this is the most the
+    held-out bag's own parts put into it."""
+    bags = list(dict.fromkeys(f[0] for f in fitted))
+    if len(bags) < 2:
+        return None
+    worst = None
+    for b in bags:
+        rest = [f for f in fitted if f[0] != b]
+        w = np.array([1.0 / f[2] ** 2 for f in rest])
+        d = float(np.sum(w * np.array([f[1] for f in rest])) / np.sum(w)) - value
+        if worst is None or abs(d) > abs(worst[1]):
+            worst = (b, d)
+    return worst
+
+
 def _fixed_clocks(where: str, parts: list, own: list | None, models: dict, offset_s: float, sd_s: float) -> list:
     """A bag's clock per part at the session's latency: its own clock model (or, where its motion fixed
     none, the session's most precise one, its correlation not the bag's: nan) with the session's offset
@@ -375,6 +393,12 @@ def _session_clock(streams: dict[str, PoseStreams], clocks_of, quantity: str, wh
         notes.append(f"{where}: clock_rate auto: {value:.6f} ({(value - 1) * 1e6:+.0f} ± {sd_value * 1e6:.1f} ppm) {spread}")
     else:
         notes.append(f"{where}: one clock (session.one_clock): latency {value:+.4f} s ± {sd_value * 1e3:.1f} ms {spread}")
+    loo = _left_out_in_turn(fitted, value)
+    if loo is not None:
+        b, d = loo
+        notes.append(f"{where}: {quantity} with each bag left out in turn: at most "
+                     + (f"{d * 1e6:+.1f} ppm" if rate else f"{d * 1e3:+.2f} ms")
+                     + f" from the pooled value (without {b}): what a bag held out of a calibration puts into the clock its own legs are cut with")  # fmt: skip
     for b, d, z in _against_the_others([f[0] for f in fitted], v, sd):
         size = f"rate differs from the other bags' by {d * 1e6:+.0f} ppm" if rate else \
             f"clock offset differs from the other bags' by {d * 1e3:+.1f} ms"  # fmt: skip
