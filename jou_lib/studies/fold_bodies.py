@@ -75,7 +75,7 @@ def clock_line(bags: pd.DataFrame, unit: str) -> str | None:
     parts = []
     if len(auto):
         parts.append(f"fitted on each held-out {unit}'s own motion (clock_offset: auto) for {_named(auto['bag'])}; a clock rate "
-                     f"its session shares (clock_rate: auto) is estimated with the held-out {unit} among the others (the "
+                     f"its session shares (clock_rate: auto) is estimated with the held-out {unit} among the others (then the "
                      "alignment's notes give how far leaving each bag out moves it)")  # fmt: skip
     if len(one):
         parts.append(f"one latency per session (session.one_clock) for {_named(one['bag'])}, pooled over the session's bags "
