@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -61,11 +61,10 @@ from ..models.kinematics import (
 from ..models.quadratic import SIDES, side_of
 from ..pipeline.calibration_legs import CalibrationLegs
 from .calibration_models import (
-    ZERO_VARIANCE, _choose, _compare, _fit_models, _heldout_rows, _log_score, _members, _Models, _removed, _valid_sides,
-    _variable, _velocity, degenerate_variances, fit_physical_model_common, loo_outlier_statistics,
+    ZERO_VARIANCE, _Models, _variable, _velocity, choose_noise_model, degenerate_variances, fit_all_models, fit_physical_model_common,
+    fold_noise_rows, loo_outlier_statistics,
 )  # fmt: skip
 from .fold_bodies import body_line, clock_line, fold_frame
-from .heldout import heldout_verdicts
 from .wheel_choice import WITHOUT_DRIFT, choose_wheel_model, fold_fits, wheel_inference, worse_after
 from .wheel_choice import starts as wheel_starts
 
@@ -460,16 +459,7 @@ def calibration_study(
     vcol, tcol = ("vx_odometry", "vtheta_odometry") if velocity == "odometry" else ("vx", "vtheta")
     # the noise model after the correction, fitted to every unit (its outliers are left out of every fold's fit too)
     corr = corrected_legs(cl, cal.correction, wheel_legs=wl)
-    fm_all = _fit_models(corr, velocity, variable, turn_bias, outlier_alpha)
-    fm_all.members = _members(corr, fm_all.groups, fm_all.removals, velocity)
-    if fm_all.removals is not None and len(fm_all.removals):  # each group's outliers, removed before its statistics
-        out = fm_all.removals[fm_all.removals["reason"] == "outlier"]
-        counts = []
-        for g, mask in zip(fm_all.groups, fm_all.members):
-            b = corr[mask].iloc[0] if mask.any() else None
-            counts.append(0 if b is None else int(((out["vx"] == b["vx"]) & (out["vtheta"] == b["vtheta"])).sum()))
-        fm_all.groups = [replace(g, n_outliers=c) for g, c in zip(fm_all.groups, counts)]
-    outliers = fm_all.removals[fm_all.removals["reason"] == "outlier"] if fm_all.removals is not None else None
+    fm_all, outliers = fit_all_models(corr, velocity, variable, turn_bias, outlier_alpha)
     fold_rows, held, parts = [], [], []
     untested = 0
 
@@ -492,30 +482,7 @@ def calibration_study(
                                "bag": legs["bag"].to_numpy()[test], "leg": legs["leg"].to_numpy()[test],
                                **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
                                **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}})  # fmt: skip
-        # the noise models of this fold: its training legs corrected by its correction; tested on its held-out legs
-        if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
-            tr = tr[~_removed(tr, outliers)]
-        fm = _fit_models(tr, velocity, variable, turn_bias, None)
-        # a held-out leg on a side none of the other units drove cannot be predicted by any model: it stays in
-        # the comparison, and every model fails there (no valid Σ), counted for the note
-        trained = {side_of(g.vx) for g in fm.groups}
-        keep = te["in_group"].to_numpy()
-        untested_k = int((keep & ~np.array([side_of(x) in trained for x in te[vcol]], dtype=bool)).sum())
-        parts_k: list[pd.DataFrame] = []
-        if not keep.any():
-            return row, held_k, parts_k, untested_k
-        te = te[keep]
-        v, w, d = te[vcol].to_numpy(float), te[tcol].to_numpy(float), te["distance"].to_numpy(float)
-        e = te[list(_E)].to_numpy(float)
-        for name, model in (("quadratic", fm.quadratic), ("physical", fm.physical)):
-            fitted = np.array([side_of(x) in _valid_sides(model) for x in v], dtype=bool)
-            rows_m = _heldout_rows(model, name, e, v, w, d, fitted)
-            rows_m["unit"] = units[test][keep]
-            rows_m["fold"] = k
-            rows_m["bag"] = te["bag"].to_numpy()
-            rows_m["leg"] = te["leg"].to_numpy()
-            rows_m["vx"], rows_m["vtheta"] = v, w
-            parts_k.append(rows_m)
+        parts_k, untested_k = fold_noise_rows(tr, te, units[test], k, velocity, variable, turn_bias, outliers)
         return row, held_k, parts_k, untested_k
 
     if G >= 2:
@@ -536,23 +503,7 @@ def calibration_study(
         limitations.append(f"one {unit} only: no held-out comparison is possible (the calibration and the model are fitted "
                            f"on it and not tested; record several {unit}s)")  # fmt: skip
     # --- the models compared on the held-out units
-    models = {"quadratic": fm_all.quadratic, "physical": fm_all.physical}
-    nees = scores = None
-    comparison: dict = {"units": 0}
-    if parts:
-        res = pd.concat(parts, ignore_index=True)
-        nees = heldout_verdicts(res, by=("model",), cluster="unit")
-        res["log_score"] = _log_score(res)
-        scores = res
-        comparison = _compare(res)
-    bad = {m: degenerate_variances(mod, fm_all.groups) for m, mod in models.items() if mod is not None}
-    bad = {m: why for m, why in bad.items() if why}
-    refused = ""
-    for m, why in bad.items():
-        limitations.append(f"the {m} model is degenerate and is not written: {why}")
-    chosen = _choose({m: v for m, v in models.items() if m not in bad}, nees, comparison, limitations)
-    if chosen is None and bad:
-        refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
+    models, nees, scores, comparison, chosen, refused = choose_noise_model(fm_all, parts, limitations)
     if untested:
         limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx where the other {unit}s give no group "
                            "(they did not drive it, or too few legs to make one): no model fitted without them can predict them, "

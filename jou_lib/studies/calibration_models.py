@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -20,9 +20,10 @@ from ..errors import JouError
 from ..models.quadratic import SIDES, fit_model, side_of
 from ..pipeline.calibration_legs import CalibrationLegs
 from .clustered import clustered_mean_test
-from .heldout import POOLED, pooled_groups
+from .heldout import POOLED, heldout_verdicts, pooled_groups
 
-__all__ = ["loo_outlier_statistics", "fit_physical_model_common", "degenerate_variances", "ZERO_VARIANCE"]
+__all__ = ["loo_outlier_statistics", "fit_physical_model_common", "degenerate_variances", "ZERO_VARIANCE", "fit_all_models",
+           "fold_noise_rows", "choose_noise_model"]
 
 #: The distance scaling of the held-out accumulation (one checkpoint at the leg end: the two agree at d0).
 SCALING = "compounded"
@@ -315,3 +316,76 @@ def _choose(models: dict, nees: pd.DataFrame | None, comparison: dict, limitatio
     if not all(math.isfinite(v) for v in ms.values()):
         return "physical"
     return "physical" if ms["physical"] >= ms["quadratic"] else "quadratic"
+
+
+def fit_all_models(corr: pd.DataFrame, velocity: str, variable: str, turn_bias: bool, alpha: float | None
+                   ) -> tuple[_Models, pd.DataFrame | None]:  # fmt: skip
+    """Both models fitted to every unit's corrected legs, the legs of each group kept (``members``) and its
+    outliers counted (removed before its statistics); also the outliers, which stay out of every fold's fit."""
+    fm_all = _fit_models(corr, velocity, variable, turn_bias, alpha)
+    fm_all.members = _members(corr, fm_all.groups, fm_all.removals, velocity)
+    if fm_all.removals is not None and len(fm_all.removals):  # each group's outliers, removed before its statistics
+        out = fm_all.removals[fm_all.removals["reason"] == "outlier"]
+        counts = []
+        for g, mask in zip(fm_all.groups, fm_all.members):
+            b = corr[mask].iloc[0] if mask.any() else None
+            counts.append(0 if b is None else int(((out["vx"] == b["vx"]) & (out["vtheta"] == b["vtheta"])).sum()))
+        fm_all.groups = [replace(g, n_outliers=c) for g, c in zip(fm_all.groups, counts)]
+    outliers = fm_all.removals[fm_all.removals["reason"] == "outlier"] if fm_all.removals is not None else None
+    return fm_all, outliers
+
+
+def fold_noise_rows(tr: pd.DataFrame, te: pd.DataFrame, test_units: NDArray, k: int, velocity: str, variable: str,
+                    turn_bias: bool, outliers: pd.DataFrame | None) -> tuple[list[pd.DataFrame], int]:  # fmt: skip
+    """Fold ``k``'s noise models: both fitted to its training legs ``tr`` corrected by its correction, each
+    predicting its held-out legs ``te`` (of ``test_units``; :func:`_heldout_rows`). Also the held-out legs
+    in the groups on a side none of the training units drove (no model can predict them: they stay in the
+    comparison as failures, counted for the note)."""
+    vcol, tcol = ("vx_odometry", "vtheta_odometry") if velocity == "odometry" else ("vx", "vtheta")
+    if outliers is not None:  # the legs the outlier rule removed from every unit's groups stay out of the folds' fits
+        tr = tr[~_removed(tr, outliers)]
+    fm = _fit_models(tr, velocity, variable, turn_bias, None)
+    trained = {side_of(g.vx) for g in fm.groups}
+    keep = te["in_group"].to_numpy()
+    untested = int((keep & ~np.array([side_of(x) in trained for x in te[vcol]], dtype=bool)).sum())
+    parts: list[pd.DataFrame] = []
+    if not keep.any():
+        return parts, untested
+    te = te[keep]
+    v, w, d = te[vcol].to_numpy(float), te[tcol].to_numpy(float), te["distance"].to_numpy(float)
+    e = te[list(_E)].to_numpy(float)
+    for name, model in (("quadratic", fm.quadratic), ("physical", fm.physical)):
+        fitted = np.array([side_of(x) in _valid_sides(model) for x in v], dtype=bool)
+        rows_m = _heldout_rows(model, name, e, v, w, d, fitted)
+        rows_m["unit"] = test_units[keep]
+        rows_m["fold"] = k
+        rows_m["bag"] = te["bag"].to_numpy()
+        rows_m["leg"] = te["leg"].to_numpy()
+        rows_m["vx"], rows_m["vtheta"] = v, w
+        parts.append(rows_m)
+    return parts, untested
+
+
+def choose_noise_model(fm_all: _Models, parts: list[pd.DataFrame], limitations: list[str]
+                       ) -> tuple[dict, pd.DataFrame | None, pd.DataFrame | None, dict, str | None, str]:  # fmt: skip
+    """The models fitted to every unit, compared on the held-out legs of the folds (``parts``:
+    :func:`fold_noise_rows`): (models, the held-out verdicts by model, the per-leg scores, the paired
+    comparison, the model written (:func:`_choose`; None: none), why none where a degenerate fit was refused)."""
+    models = {"quadratic": fm_all.quadratic, "physical": fm_all.physical}
+    nees = scores = None
+    comparison: dict = {"units": 0}
+    if parts:
+        res = pd.concat(parts, ignore_index=True)
+        nees = heldout_verdicts(res, by=("model",), cluster="unit")
+        res["log_score"] = _log_score(res)
+        scores = res
+        comparison = _compare(res)
+    bad = {m: degenerate_variances(mod, fm_all.groups) for m, mod in models.items() if mod is not None}
+    bad = {m: why for m, why in bad.items() if why}
+    refused = ""
+    for m, why in bad.items():
+        limitations.append(f"the {m} model is degenerate and is not written: {why}")
+    chosen = _choose({m: v for m, v in models.items() if m not in bad}, nees, comparison, limitations)
+    if chosen is None and bad:
+        refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
+    return models, nees, scores, comparison, chosen, refused
