@@ -80,7 +80,7 @@ def test_the_true_speed_scale_steering_factor_and_offset_lie_in_the_intervals(ca
 def test_car_parameters_are_written_and_no_diff_drive_multipliers(calibrated):
     out, _, _ = calibrated
     names = {f.name for f in out.iterdir()}
-    assert names == {"index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv"}
+    assert names == {"index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv", "MODEL.yaml"}
     ctrl = yaml.safe_load((out / "bicycle_steering_controller.ros2.yaml").read_text())
     params = ctrl["bicycle_steering_controller"]["ros__parameters"]
     assert params["wheelbase"] == L and params["traction_wheel_radius"] == pytest.approx(0.3 * SIGMA, rel=1e-3)
@@ -92,6 +92,26 @@ def test_car_parameters_are_written_and_no_diff_drive_multipliers(calibrated):
         assert not any("multiplier" in k for k in keys(yaml.safe_load((out / name).read_text()))), name
     html = (out / "index.html").read_text()
     assert "steering_offset" in html and "<img" in html and "wheel_separation_multiplier" not in html
+
+
+def test_the_noise_model_of_the_corrected_car_is_the_references_jitter(calibrated):
+    """The odometry of the simulated car is exact once corrected, so what is left of a leg's error is the
+    reference's jitter at its two ends (2 cm per axis, 2 mrad, independent): a heading variance of
+    2 · (2 mrad)², along the leg 2 · (2 cm)², across it that plus the start heading's jitter swinging the
+    10 m leg, (10 m · 2 mrad)². The noise model written (MODEL.yaml, chosen on the held-out laps) predicts
+    them at a straight 10 m leg within a third; the summary names it."""
+    import numpy as np
+
+    from jou_lib.io.formats import read_any_model
+    from jou_lib.studies.calibration_models import _predict
+
+    out, summary, _ = calibrated
+    assert "MODEL.yaml: " in summary
+    model = read_any_model(out / "MODEL.yaml")
+    _, S = _predict(model, np.array([8.0]), np.array([0.0]), np.array([10.0]))
+    want = np.array([2 * 0.02**2, 2 * 0.02**2 + (10 * 0.002) ** 2, 2 * 0.002**2])
+    got = np.diag(S[0])
+    assert np.all(np.abs(got / want - 1) < 1 / 3), (got, want)
 
 
 def test_the_correction_shrinks_the_held_out_heading_error(calibrated):

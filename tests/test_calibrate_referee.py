@@ -138,11 +138,11 @@ def test_a_physical_model_with_variances_on_zero_is_not_written(equal_wheels, tm
     why = degenerate_variances(flat)
     assert "q_lat, q_theta sit on 0" in why
     # the study's choice with that model: refused, said once, nothing written silently
-    from jou_lib.studies import calibration as C
+    from jou_lib.studies import calibration_models as CM
 
     models = {"quadratic": None, "physical": flat}
     bad = {m: degenerate_variances(v, res.groups) for m, v in models.items() if v is not None}
-    assert C._choose({m: v for m, v in models.items() if m not in bad or not bad[m]}, res.nees, res.comparison, []) is None
+    assert CM._choose({m: v for m, v in models.items() if m not in bad or not bad[m]}, res.nees, res.comparison, []) is None
     res2 = replace(res, models=models, chosen=None, refused=f"the physical model: {why}")
     line = summary_line(res2)
     assert "MODEL.yaml not written: the physical model: its noise variances q_lat, q_theta sit on 0" in line and "\n" not in line

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibration import _CSS, _e, _img, _num, _table
+from .calibration import _CSS, _e, _img, _models_section, _nees_section, _num, _table
 from .core import style
 
 __all__ = ["car_calibration_html", "plot_car_heldout"]
@@ -80,6 +80,7 @@ def car_calibration_html(res, texts: dict, summary: str, *, figures: bool = True
     if figures and len(res.heldout):
         with style():
             parts.append(_img(plot_car_heldout(res).figure, "car_calibration_heldout"))
+    parts += ["<h2>The noise model of the corrected odometry</h2>", _models_section(res), _nees_section(res)]
     parts.append("<h2>What the data cannot tell</h2>")
     parts.append("<ul>" + "".join(f"<li>{_e(x)}</li>" for x in res.limitations) + "</ul>" if res.limitations else "<p>Nothing flagged.</p>")
     if res.notes or res.cl.notes:

@@ -62,7 +62,7 @@ from ..models.quadratic import SIDES, side_of
 from ..pipeline.calibration_legs import CalibrationLegs
 from .calibration_models import (
     ZERO_VARIANCE, _Models, _variable, _velocity, choose_noise_model, degenerate_variances, fit_all_models, fit_physical_model_common,
-    fold_noise_rows, loo_outlier_statistics,
+    fold_noise_rows, loo_outlier_statistics, model_notes,
 )  # fmt: skip
 from .fold_bodies import body_line, clock_line, fold_frame
 from .wheel_choice import WITHOUT_DRIFT, choose_wheel_model, fold_fits, wheel_inference, worse_after
@@ -517,11 +517,7 @@ def calibration_study(
         limitations.append(f"only {G} {unit}s: the standard errors are CR2 with Bell-McCaffrey degrees of freedom (small-sample "
                            "cluster-robust), the cluster jackknife beside them; the held-out tests and the bootstrap interval rest "
                            f"on {G} independent units and are rough")  # fmt: skip
-    for m, why in fm_all.why.items():
-        if m == "quadratic_side":
-            notes.append(f"the quadratic model lacks a side: {why}")
-        else:
-            limitations.append(f"the {m} model could not be fitted to the corrected legs: {why}")
+    model_notes(fm_all, notes, limitations)
     inference = wheel_inference(wl, cal, units)
     if G >= 3 and K == G and len(folds) and all(n in folds for n in PARAMETERS):  # leave one unit out: the refits' jackknife
         th = folds[list(PARAMETERS)].to_numpy(float)

@@ -23,7 +23,7 @@ from .clustered import clustered_mean_test
 from .heldout import POOLED, heldout_verdicts, pooled_groups
 
 __all__ = ["loo_outlier_statistics", "fit_physical_model_common", "degenerate_variances", "ZERO_VARIANCE", "fit_all_models",
-           "fold_noise_rows", "choose_noise_model"]
+           "fold_noise_rows", "choose_noise_model", "model_notes"]
 
 #: The distance scaling of the held-out accumulation (one checkpoint at the leg end: the two agree at d0).
 SCALING = "compounded"
@@ -389,3 +389,13 @@ def choose_noise_model(fm_all: _Models, parts: list[pd.DataFrame], limitations: 
     if chosen is None and bad:
         refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
     return models, nees, scores, comparison, chosen, refused
+
+
+def model_notes(fm: _Models, notes: list[str], limitations: list[str]) -> None:
+    """What could not be fitted to the corrected legs: a side the quadratic model lacks (a note), a model
+    not fitted at all (a limitation)."""
+    for m, why in fm.why.items():
+        if m == "quadratic_side":
+            notes.append(f"the quadratic model lacks a side: {why}")
+        else:
+            limitations.append(f"the {m} model could not be fitted to the corrected legs: {why}")

@@ -38,6 +38,7 @@ from ..errors import JouError
 from ..models.bicycle import PARAMETERS, BicycleCalibration, BicycleCorrection, BicycleLegs, corrected_setup, fit_bicycle, whitened
 from ..pipeline.calibration_legs import CalibrationLegs, heldout_body_frames
 from .calibration import _classes, fold_of_units, heldout_lines, systematic_error, unit_labels
+from .calibration_models import _variable, _velocity, choose_noise_model, fit_all_models, fold_noise_rows, model_notes
 from .wheel_choice import parameter_inference
 
 __all__ = ["CarCalibrationResult", "car_calibration_study", "car_inference", "car_kinematics"]
@@ -55,7 +56,10 @@ class CarCalibrationResult:
     held-out leg (unit, fold, class, errors before and after); ``systematic``:
     :func:`jou_lib.studies.calibration.systematic_error` (None with one unit); ``legs``: the legs
     with the corrected odometry's errors; ``per_unit``/``per_class``: the held-out systematic error
-    before and after per unit and class; ``bodies``: per fold, where the held-out legs' body came from.
+    before and after per unit and class; ``bodies``: per fold, where the held-out legs' body came from;
+    ``groups``, ``models``, ``nees``, ``scores``, ``comparison``, ``chosen``, ``refused``, ``variable``, ``why``: the
+    noise models of the corrected odometry (both fitted to every unit's corrected legs, compared on the
+    folds' held-out legs, as for a differential drive: :func:`jou_lib.studies.calibration_models.choose_noise_model`).
     """
 
     cl: CalibrationLegs
@@ -74,6 +78,20 @@ class CarCalibrationResult:
     per_unit: pd.DataFrame | None = None
     per_class: pd.DataFrame | None = None
     bodies: pd.DataFrame | None = None
+    groups: list = field(default_factory=list)
+    models: dict = field(default_factory=dict)
+    nees: pd.DataFrame | None = None
+    scores: pd.DataFrame | None = None
+    comparison: dict = field(default_factory=dict)
+    chosen: str | None = None
+    refused: str = ""
+    variable: str = ""
+    why: dict = field(default_factory=dict)
+
+    @property
+    def model(self):
+        """The noise model written (fitted to every unit), or None."""
+        return self.models.get(self.chosen) if self.chosen else None
 
 
 def car_kinematics(setups) -> dict | None:
@@ -123,11 +141,13 @@ def _fit_names(cl: CalibrationLegs) -> tuple[tuple[str, ...], list[str]]:
     return PARAMETERS, []
 
 
-def _folds(cl, bl, units, order, folds_of, fit, start):
-    """Each fold's fit on its training units and its held-out legs' errors before and after."""
+def _folds(cl, bl, units, order, folds_of, fit, start, noise):
+    """Each fold's fit on its training units, its held-out legs' errors before and after, and its noise
+    models' rows on them (``noise``: (velocity, variable, turn_bias, outliers) of
+    :func:`jou_lib.studies.calibration_models.fold_noise_rows`)."""
     K = len(set(folds_of.values()))
     classes = _classes(cl.legs)
-    rows, held, bodies = [], [], []
+    rows, held, bodies, parts, untested = [], [], [], [], 0
     for k in range(K):
         test_units = [u for u in order if folds_of[u] == k]
         is_test = np.isin(units, test_units)
@@ -148,8 +168,13 @@ def _folds(cl, bl, units, order, folds_of, fit, start):
                                   "bag": cl.legs["bag"].to_numpy()[test], "leg": cl.legs["leg"].to_numpy()[test],
                                   **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
                                   **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
+        corr_f = _corrected_legs(cl, blk, cf)  # every leg with this fold's correction, in its body's frame
+        parts_k, untested_k = fold_noise_rows(corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True),
+                                              units[test], k, *noise)  # fmt: skip
+        parts += parts_k
+        untested += untested_k
     heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
-    return pd.DataFrame(rows), heldout, (pd.concat(bodies, ignore_index=True) if bodies else None)
+    return pd.DataFrame(rows), heldout, (pd.concat(bodies, ignore_index=True) if bodies else None), parts, untested
 
 
 def _slip_body_note(cl: CalibrationLegs, unit: str) -> list[str]:
@@ -168,7 +193,8 @@ def _slip_body_note(cl: CalibrationLegs, unit: str) -> list[str]:
             f"by about ±{sd_x / v2 * 1e3:.2f} mrad per m/s² at the legs' median speed ({math.sqrt(v2):.1f} m/s)"]  # fmt: skip
 
 
-def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = "bag", n_boot: int = 2000, seed: int = 0) -> CarCalibrationResult:
+def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = "bag", n_boot: int = 2000, seed: int = 0,
+                          outlier_alpha: float | None = 0.01) -> CarCalibrationResult:  # fmt: skip
     """The bicycle calibration of the legs' odometry and its held-out evidence (module docstring).
 
     Parameters
@@ -179,6 +205,8 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
         The independent unit: standard errors are clustered by it and it is what is held out.
     n_boot, seed
         Of the cluster bootstrap of the held-out factor.
+    outlier_alpha : float or None
+        The groups' outlier rule of the noise models (:func:`jou_lib.pipeline.groups.group_statistics`).
 
     Raises
     ------
@@ -203,10 +231,15 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
     corrected = corrected_setup(cal.correction, kinematics.get("steering_factor"), kinematics.get("steering_offset", 0.0),
                                 kinematics.get("speed_scale", 1.0))  # fmt: skip
     folds_of = fold_of_units(units)
-    folds, heldout, bodies = (pd.DataFrame(), pd.DataFrame(), None)
+    # the noise models of the corrected odometry, as for a differential drive (jou_lib.studies.calibration)
+    corr = _corrected_legs(cl, bl, cal.correction)
+    velocity, variable = _velocity(cl), _variable(legs)
+    fm_all, outliers = fit_all_models(corr, velocity, variable, velocity == "bin", outlier_alpha)
+    folds, heldout, bodies, parts, untested = (pd.DataFrame(), pd.DataFrame(), None, [], 0)
     systematic = None
     if G >= 2:
-        folds, heldout, bodies = _folds(cl, bl, units, order, folds_of, fit, cal.correction)
+        folds, heldout, bodies, parts, untested = _folds(cl, bl, units, order, folds_of, fit, cal.correction,
+                                                         (velocity, variable, velocity == "bin", outliers))  # fmt: skip
     if len(heldout):
         systematic = systematic_error(heldout[[f"before_{c}" for c in _C]].to_numpy(), heldout[[f"after_{c}" for c in _C]].to_numpy(),
                                       heldout["class"], heldout["unit"], n_boot=n_boot, seed=seed)  # fmt: skip
@@ -230,9 +263,12 @@ def car_calibration_study(cl: CalibrationLegs, kinematics: dict, *, unit: str = 
         limitations.append("the slip (the rear axle's sideslip per unit lateral acceleration) is reported, not written to the "
                            "kinematics: the odometry integrated from speed and steering has no lateral velocity to apply it to")  # fmt: skip
         limitations += _slip_body_note(cl, unit)
-    limitations.append("no noise model is fitted for a car-like robot in this version (no MODEL.yaml, no covariances): the "
-                       "correction only; for the corrected odometry's model, import it again with the corrected kinematics "
-                       "(jou import steering) and run jou extract, stats and fit on it")  # fmt: skip
+    models, nees, scores, comparison, chosen, refused = choose_noise_model(fm_all, parts, limitations)
+    if untested:
+        limitations.append(f"{untested} held-out leg(s) in the groups lie on a side of vx where the other {unit}s give no group: "
+                           "no noise model fitted without them can predict them (counted as failures in the held-out verdicts)")  # fmt: skip
+    model_notes(fm_all, notes, limitations)
     per_unit, per_class = heldout_lines(cl, heldout, bodies, unit, limitations, notes)
     return CarCalibrationResult(cl, unit, order, dict(kinematics), cal, inference, corrected, folds, heldout, systematic,
-                                _corrected_legs(cl, bl, cal.correction), limitations, notes, per_unit, per_class, bodies)  # fmt: skip
+                                corr, limitations, notes, per_unit, per_class, bodies, fm_all.groups, models, nees, scores,
+                                comparison, chosen, refused, variable, fm_all.why)  # fmt: skip

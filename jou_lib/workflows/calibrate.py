@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import JouError
-from .calibration_text import DIGITS, _f, heldout_summary
+from .calibration_text import DIGITS, _f, heldout_summary, model_summary, write_noise_model
 
 __all__ = ["Calibration", "calibrate", "load_sessions", "summary_line", "OUTPUTS"]
 
@@ -245,20 +245,7 @@ def summary_line(res, out_dir: str | os.PathLike = "") -> str:
     parts = [f"{cal.n_legs} legs of {bags} bag(s), {G} {unit} as the units"]
     parts.append(", ".join(_estimates(res)))
     parts.append(heldout_summary(res))
-    if res.chosen:
-        m = ""
-        if res.nees is not None:
-            r = res.nees.set_index("model").loc[res.chosen]
-            m = f", held-out ANEES {r.anees:.2f}" + (f", no valid Σ on {int(r.failed)} of {int(r.n)} legs" if r.failed else "")
-            if r.verdict == "not rejected":
-                m += f" (not rejected; these {G} {unit} could reject only an ANEES above {r.detectable:.3g})"
-            elif r.verdict in ("untestable here", "rejected"):
-                m += f" ({r.verdict})"
-        parts.append(f"MODEL.yaml: {res.chosen}{m}")
-    elif getattr(res, "refused", None):
-        parts.append(f"MODEL.yaml not written: {res.refused}")
-    else:
-        parts.append("no noise model")
+    parts.append(model_summary(res))
     where = f" -> {Path(out_dir) / 'index.html'}" if out_dir != "" else ""
     return "jou calibrate: " + "; ".join(parts) + where
 
@@ -375,7 +362,6 @@ def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool, jobs: i
     import yaml
 
     from ..io.common import atomic_write
-    from ..io.formats import write_model, write_physical_model
     from ..plotting.calibration import calibration_html
 
     files = {}
@@ -387,14 +373,7 @@ def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool, jobs: i
     with atomic_write(tmp / "calibration.yaml", "w", encoding="utf-8") as fh:
         fh.write(head + yaml.safe_dump(_calibration_doc(res), sort_keys=False, allow_unicode=True, width=110))
     files["calibration.yaml"] = tmp / "calibration.yaml"
-    if res.model is not None:
-        comment = (f"jou calibrate: the {res.chosen} model of the corrected wheel odometry's legs (base_link), "
-                   f"fitted to {len(res.units)} {res.unit}(s); chosen on the held-out {res.unit}s (see index.html)")  # fmt: skip
-        if res.chosen == "quadratic":
-            write_model(res.model, tmp / "MODEL.yaml", comment=comment)
-        else:
-            write_physical_model(res.model, tmp / "MODEL.yaml", comment=comment)
-        files["MODEL.yaml"] = tmp / "MODEL.yaml"
+    files.update(write_noise_model(tmp, res, "wheel odometry"))
     cols = ["session", "bag", "leg", "trajectory", "direction", "t_start_ns", "t_end_ns", "duration_s", "vx_ref", "vtheta_ref",
             "in_group", "vx", "vtheta"]  # fmt: skip
     table = res.cl.legs[cols].copy()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DIGITS", "heldout_summary"]
+__all__ = ["DIGITS", "heldout_summary", "model_summary", "write_noise_model"]
 
 #: Significant digits of the numbers in the files people paste (calibration.yaml, the multipliers).
 DIGITS = 6
@@ -33,3 +33,39 @@ def heldout_summary(res) -> str:
         return f"{r.factor:.2f} [{r.lo:.2f}, {r.hi:.2f}]" + ("" if r.lo > 1 else " (the interval holds 1)")
 
     return f"held out, systematic error nominal/corrected: heading {fac('theta')}, position {fac('position')}"
+
+
+def model_summary(res) -> str:
+    """The summary line's part on the noise model: the one written with its held-out ANEES and what these
+    units could detect, or why none is (a wheel or a car calibration's result)."""
+    G = len(res.units)
+    unit = res.unit if G == 1 else f"{res.unit}s"
+    if res.chosen:
+        m = ""
+        if res.nees is not None:
+            r = res.nees.set_index("model").loc[res.chosen]
+            m = f", held-out ANEES {r.anees:.2f}" + (f", no valid Σ on {int(r.failed)} of {int(r.n)} legs" if r.failed else "")
+            if r.verdict == "not rejected":
+                m += f" (not rejected; these {G} {unit} could reject only an ANEES above {r.detectable:.3g})"
+            elif r.verdict in ("untestable here", "rejected"):
+                m += f" ({r.verdict})"
+        return f"MODEL.yaml: {res.chosen}{m}"
+    if getattr(res, "refused", None):
+        return f"MODEL.yaml not written: {res.refused}"
+    return "no noise model"
+
+
+def write_noise_model(tmp, res, odometry: str) -> dict:
+    """MODEL.yaml in the folder ``tmp`` where a noise model was chosen (name → path; empty otherwise):
+    the model of the corrected ``odometry``'s legs (base_link)."""
+    from ..io.formats import write_model, write_physical_model
+
+    if res.model is None:
+        return {}
+    comment = (f"jou calibrate: the {res.chosen} model of the corrected {odometry}'s legs (base_link), "
+               f"fitted to {len(res.units)} {res.unit}(s); chosen on the held-out {res.unit}s (see index.html)")  # fmt: skip
+    if res.chosen == "quadratic":
+        write_model(res.model, tmp / "MODEL.yaml", comment=comment)
+    else:
+        write_physical_model(res.model, tmp / "MODEL.yaml", comment=comment)
+    return {"MODEL.yaml": tmp / "MODEL.yaml"}

@@ -14,12 +14,14 @@ read, and writes into ``out_dir``, all files together (a failure leaves the fold
                                            ``wheelbase`` (nominal: not fitted) and, with a nominal
                                            ``kinematics.wheel_radius``, the corrected traction radius
 ``legs.csv``                               every leg: its errors with the nominal and the corrected odometry
+``MODEL.yaml``                             the corrected odometry's noise model (the better one held out; only
+                                           where one is supported), as for a differential drive
 =========================================  ==========================================================
 
 A differential drive's multipliers (diff_drive_controller's wheel radius and separation multipliers)
 are not written: a car has no wheel separation that steers it, and its heading follows the steering
-angle, not a difference of wheel speeds. No robot_localization or MODEL.yaml file is written: no noise
-model is fitted for a car in this version.
+angle, not a difference of wheel speeds. No robot_localization file is written; MODEL.yaml's model
+gives the car's odometry covariances.
 """
 
 from __future__ import annotations
@@ -29,12 +31,12 @@ import os
 from pathlib import Path
 
 from ..errors import JouError
-from .calibration_text import _f, heldout_summary
+from .calibration_text import _f, heldout_summary, model_summary, write_noise_model
 
 __all__ = ["CAR_OUTPUTS", "car_kinematics_of", "calibrate_car", "car_summary_line"]
 
-#: The files :func:`calibrate_car` writes, every one every time.
-CAR_OUTPUTS = ("index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv")
+#: The files :func:`calibrate_car` writes (``MODEL.yaml`` only when a noise model is supported).
+CAR_OUTPUTS = ("index.html", "car_calibration.yaml", "bicycle_steering_controller.ros2.yaml", "legs.csv", "MODEL.yaml")
 _LABEL = {"speed_scale": ("speed scale", 1.0, ".4f", ""), "steering_scale": ("steering scale", 1.0, ".4f", ""),
           "steering_offset": ("steering offset", 1e3, "+.2f", " mrad"), "slip": ("slip", 1e3, "+.2f", " mrad per m/s²")}  # fmt: skip
 
@@ -82,6 +84,7 @@ def car_summary_line(res, out_dir: str | os.PathLike = "") -> str:
              f"corrected kinematics: steering_factor {c['steering_factor']:.4g}, steering_offset {c['steering_offset']:+.5f} rad, "
              f"speed_scale {c['speed_scale']:.5f}"]  # fmt: skip
     parts.append(heldout_summary(res))
+    parts.append(model_summary(res))
     parts.append("no diff-drive multipliers (a car)")
     where = f" -> {Path(out_dir) / 'index.html'}" if out_dir != "" else ""
     return "jou calibrate: " + "; ".join(parts) + where
@@ -119,6 +122,7 @@ def _calibration_doc(res) -> dict:
                                                              "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
                                                for r in res.systematic.itertuples()}}  # fmt: skip
     doc["residual_per_m"] = [[_f(v) for v in row] for row in cal.q_per_m]
+    doc["model"] = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
     doc["limitations"] = list(res.limitations)
     return doc
 
@@ -187,6 +191,7 @@ def _write_all(tmp: Path, res, texts: dict, summary: str, figures: bool) -> dict
     with atomic_write(tmp / "legs.csv", "w", newline="", encoding="utf-8") as fh:
         table.to_csv(fh, index=False, float_format="%.9g", lineterminator="\n")
     files["legs.csv"] = tmp / "legs.csv"
+    files.update(write_noise_model(tmp, res, "car odometry"))
     with atomic_write(tmp / "index.html", "w", encoding="utf-8") as fh:
         fh.write(car_calibration_html(res, texts, summary, figures=figures))
     files["index.html"] = tmp / "index.html"
