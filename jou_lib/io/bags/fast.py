@@ -20,6 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    import queue
+    import threading
+
     import pandas as pd
 
 from ...errors import JouError
@@ -170,10 +173,7 @@ def _read_ros1_index(path: Path) -> _R1Index:
         pos = end
     infos: list[tuple[int, dict[int, int]]] = []
     for _ in range(chunk_count):
-        fields, start, end = _record(raw, pos, _OP_CHUNKINFO)
-        _need(_field_int(fields, "ver", "<I") == 1)
-        chunk_pos = _field_int(fields, "chunk_pos", "<Q")
-        count = _field_int(fields, "count", "<I")
+        chunk_pos, count, start, end = _chunk_info(raw, pos)
         _need(end - start == 8 * count)
         pairs = struct.unpack_from(f"<{2 * count}I", raw, start)
         infos.append((chunk_pos, dict(zip(pairs[0::2], pairs[1::2], strict=True))))
@@ -183,6 +183,55 @@ def _read_ros1_index(path: Path) -> _R1Index:
     _need(len(starts) == len(infos) and starts[0] > 13 and starts[-1] < index_pos)
     ends = dict(zip(starts, [*starts[1:], index_pos], strict=True))
     return _R1Index(conns, [_R1Chunk(p, ends[p], counts) for p, counts in infos])
+
+
+def _lead(name: str, size: int) -> bytes:
+    """A record header field's length prefix and ``name=``, for a value of ``size`` bytes."""
+    return struct.pack("<I", len(name) + 1 + size) + name.encode() + b"="
+
+
+# The headers of the index's records as rosbag (C++) and rosbags write them, the fields in this
+# order: each read by one struct (its constant bytes compared, its values unpacked). Parsed field
+# by field in Python, the 417 chunk infos and 2085 index data records of a 1-h bag took 60 ms, on
+# the main thread while it holds the GIL from the decoding threads; by the struct, a tenth of it.
+# A header whose bytes differ (another field order, more fields) is parsed field by field, to the
+# same values.
+_INDEX_DATA_CONST = (
+    struct.pack("<I", 47) + _lead("op", 1) + bytes([_OP_INDEXDATA]) + _lead("ver", 4) + struct.pack("<I", 1)
+    + _lead("conn", 4), _lead("count", 4),
+)  # fmt: skip
+_INDEX_DATA = struct.Struct("<{}sI{}sII".format(*map(len, _INDEX_DATA_CONST)))  # …, conn, …, count, data length
+_CHUNK_INFO_CONST = (
+    struct.pack("<I", 100) + _lead("op", 1) + bytes([_OP_CHUNKINFO]) + _lead("ver", 4) + struct.pack("<I", 1)
+    + _lead("chunk_pos", 8), _lead("start_time", 8), _lead("end_time", 8), _lead("count", 4),
+)  # fmt: skip
+_CHUNK_INFO = struct.Struct("<{}sQ{}s8x{}s8x{}sII".format(*map(len, _CHUNK_INFO_CONST)))  # chunk_pos, count, data length
+
+
+def _index_data(raw: bytes, pos: int) -> tuple[int, int, int, int]:
+    """The index data record at ``pos``: (conn, count, data start, data end)."""
+    if pos + _INDEX_DATA.size <= len(raw):
+        lead, conn, mid, count, dlen = _INDEX_DATA.unpack_from(raw, pos)
+        if (lead, mid) == _INDEX_DATA_CONST:
+            start = pos + _INDEX_DATA.size
+            _need(start + dlen <= len(raw))
+            return conn, count, start, start + dlen
+    fields, start, end = _record(raw, pos, _OP_INDEXDATA)
+    _need(_field_int(fields, "ver", "<I") == 1)
+    return _field_int(fields, "conn", "<I"), _field_int(fields, "count", "<I"), start, end
+
+
+def _chunk_info(raw: bytes, pos: int) -> tuple[int, int, int, int]:
+    """The chunk info record at ``pos``: (chunk_pos, count, data start, data end)."""
+    if pos + _CHUNK_INFO.size <= len(raw):
+        c0, chunk_pos, c1, c2, c3, count, dlen = _CHUNK_INFO.unpack_from(raw, pos)
+        if (c0, c1, c2, c3) == _CHUNK_INFO_CONST:
+            start = pos + _CHUNK_INFO.size
+            _need(start + dlen <= len(raw))
+            return chunk_pos, count, start, start + dlen
+    fields, start, end = _record(raw, pos, _OP_CHUNKINFO)
+    _need(_field_int(fields, "ver", "<I") == 1)
+    return _field_int(fields, "chunk_pos", "<Q"), _field_int(fields, "count", "<I"), start, end
 
 
 def _index_topics(index: _R1Index) -> dict[str, str]:
@@ -300,6 +349,71 @@ class _FastTable:
         return Columns(data, attrs)
 
 
+class _Task:
+    """A call submitted to a :class:`_Pool`: :meth:`result` waits for it and returns its value
+    (or raises its exception)."""
+
+    def __init__(self, fn: Callable[..., Any], args: tuple[Any, ...], done: threading.Event) -> None:
+        self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = (fn, args)
+        self._done = done
+        self._value: Any = None
+        self._error: BaseException | None = None
+
+    def run(self, cancelled: bool) -> None:
+        fn, args = self._call or (None, ())
+        self._call = None
+        try:
+            if fn is not None and not cancelled:
+                self._value = fn(*args)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
+            self._error = err
+        finally:
+            self._done.set()
+
+    def result(self) -> Any:
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+class _Pool:
+    """``workers`` threads that run the submitted calls in order of submission.
+
+    Written here rather than taken from :mod:`concurrent.futures`, whose import (it imports
+    :mod:`logging`) took about 10 ms of a fresh process that reads a bag in a few tenths of a second;
+    this needs only :mod:`threading` and :mod:`queue` (1–2 ms), and does no more than the reader uses.
+    """
+
+    def __init__(self, workers: int) -> None:
+        import queue  # here, as threading: importing the reader starts no threads
+        import threading
+
+        self._event = threading.Event
+        self._tasks: queue.SimpleQueue[_Task | None] = queue.SimpleQueue()
+        self._cancelled = False
+        self._threads = [threading.Thread(target=self._work, name=f"jou-bag_{i}", daemon=True) for i in range(workers)]
+        for thread in self._threads:
+            thread.start()
+
+    def _work(self) -> None:
+        while (task := self._tasks.get()) is not None:
+            task.run(self._cancelled)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> _Task:
+        task = _Task(fn, args, self._event())
+        self._tasks.put(task)
+        return task
+
+    def close(self) -> None:
+        """Cancel the calls not yet started and wait for the running ones and the threads to end."""
+        self._cancelled = True
+        for _ in self._threads:
+            self._tasks.put(None)
+        for thread in self._threads:
+            thread.join()
+
+
 def _worker_count() -> int:
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -336,29 +450,46 @@ def _fill(fd: int, dst: memoryview, compression: str, pos: int, size: int) -> No
     dst[:] = out
 
 
-def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
-    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
-    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+#: Chunk record headers as rosbag and rosbags write them (op, compression, size): up to the size.
+_CHUNK_HEADS = {
+    c: struct.pack("<I", 37 + len(c)) + _lead("op", 1) + bytes([_OP_CHUNK]) + _lead("compression", len(c))
+    + c.encode() + _lead("size", 4)
+    for c in ("none", "lz4", "bz2")
+}  # fmt: skip
+
+
+def _chunk_header(head: bytes) -> tuple[str, int, int, int]:
+    """The chunk record's (compression, header length, size, data length), from its first bytes
+    (which must hold its header and data length; else, the header length alone is right)."""
+    for compression, const in _CHUNK_HEADS.items():
+        if head.startswith(const) and len(head) >= len(const) + 8:
+            size, dlen = struct.unpack_from("<II", head, len(const))
+            return compression, len(const), size, dlen
     _need(len(head) >= 4)
     (hlen,) = struct.unpack_from("<I", head, 0)
     if 8 + hlen > len(head):
-        head = os.pread(fd, 8 + hlen, chunk.pos)
-    _need(len(head) >= 8 + hlen)
+        return "", hlen, 0, 0
     fields = _fields(head, 4, 4 + hlen)
     _need(_field_int(fields, "op", "<B") == _OP_CHUNK)
-    compression = _field_str(fields, "compression")
-    _need(compression == "none" or compression in _DECOMPRESS)
-    size = _field_int(fields, "size", "<I")
     (dlen,) = struct.unpack_from("<I", head, 4 + hlen)
+    return _field_str(fields, "compression"), hlen, _field_int(fields, "size", "<I"), dlen
+
+
+def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
+    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
+    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+    compression, hlen, size, dlen = _chunk_header(head)
+    if 8 + hlen > len(head):
+        head = os.pread(fd, 8 + hlen, chunk.pos)
+        compression, hlen, size, dlen = _chunk_header(head)
+    _need(compression == "none" or compression in _DECOMPRESS)
     data = chunk.pos + 8 + hlen
     _need(data + dlen <= chunk.end and (compression != "none" or dlen == size))
     tail = os.pread(fd, chunk.end - data - dlen, data + dlen)
     _need(len(tail) == chunk.end - data - dlen)
     pos, entries = 0, []
     for _ in range(len(chunk.counts)):
-        f, a, b = _record(tail, pos, _OP_INDEXDATA)
-        _need(_field_int(f, "ver", "<I") == 1)
-        conn, count = _field_int(f, "conn", "<I"), _field_int(f, "count", "<I")
+        conn, count, a, b = _index_data(tail, pos)
         _need(b - a == 12 * count)
         if conn in wanted and count:
             entries.append((conn, np.frombuffer(tail, _INDEX_ENTRY, count, a)))
@@ -449,7 +580,7 @@ def _group_job(
 
 
 def _groups(
-    fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any
+    fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: _Pool
 ) -> Iterator[list[_Note]]:
     """Read, decompress and decode the chunks in groups of about :data:`FAST_GROUP_BYTES`
     (decompressed), in the pool's threads (the decompressors and numpy release the GIL); yield
@@ -536,15 +667,14 @@ def _read_fast_columns(
         by_conn.update(dict.fromkeys(ids, tables[topic]))
     needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]
     _need(hasattr(os, "preadv"))
-    from concurrent.futures import ThreadPoolExecutor  # here: importing the reader and list_topics need none
-
     bar = None
     if _want_progress(progress, p):
         from tqdm import tqdm
 
         bar = tqdm(total=sum(t.n for t in tables.values()), unit="msg", unit_scale=True, desc=p.name, file=sys.stderr)
     try:
-        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count(), thread_name_prefix="jou-bag") as pool:
+        with p.open("rb") as fh:
+            pool = _Pool(_worker_count())
             try:
                 for notes in _groups(fh.fileno(), needed, by_conn, given, pool):
                     done = 0
@@ -564,7 +694,7 @@ def _read_fast_columns(
                 if strict and any(t.failed for t in tables.values()):
                     raise _Surprise
             finally:
-                pool.shutdown(cancel_futures=True)
+                pool.close()
     except OSError as err:
         raise _unreadable(given, err) from err
     finally:
