@@ -22,7 +22,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from jou_lib.io import bags
-from jou_lib.io.bags import fast, reader, records, writer
+from jou_lib.io.bags import _decode, fast, reader, records, writer
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"
@@ -212,6 +212,27 @@ def test_frame_ids_that_change_within_a_topic(tmp_path: Path, compression: str |
     assert odom.attrs["frame_id"] == "odom" and odom.attrs["child_frame_id"] == "base_link"
     np.testing.assert_array_equal(odom["x"].to_numpy(), np.arange(120.0))
     assert odom["vz"].isna().sum() == 24
+
+
+@pytest.mark.parametrize("rows", [1, 4, 25])
+def test_layouts_that_change_between_the_decoders_calls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        rows: int) -> None:  # fmt: skip
+    """The decoder takes ``_ROWS`` messages at a time: a layout found in one call is tried first in
+    the next ones, where it may match none, some or all of the messages; the values equal rosbags'."""
+    monkeypatch.setattr(_decode, "_ROWS", rows)
+    frames = ["odom", "o", "", "odometry_frame_with_a_long_name", "odöm"]
+    messages = [("/odom", ODOM, T0 + 10_000_000 * i, _odometry(frames[i // 3 % 5 if i > 9 else 0], "base_link", i))
+                for i in range(150)]  # fmt: skip
+    messages += [("/pose", POSE, T0 + 10_000_000 * i + 1, _pose("vive" if (i + 1) % 40 < 30 else "v", i)) for i in range(150)]
+    path = tmp_path / "frames.bag"
+    _write(path, sorted(messages, key=lambda m: m[2]), chunk_threshold=1 << 20)
+    got = _compare(path)
+    np.testing.assert_array_equal(got["/odom"]["x"].to_numpy(), np.arange(150.0))
+    assert got["/odom"].attrs["frame_id"] == "odom" and got["/pose"].attrs["frame_id"] == "vive"
+    unique = [("/odom", ODOM, T0 + i, _odometry(f"frame_{i}", "base_link", i)) for i in range(60)]
+    _write(tmp_path / "unique.bag", unique, chunk_threshold=1 << 20)
+    with pytest.raises(records._Surprise):  # more than _MAX_LAYOUTS layouts in a group, however taken
+        _fast(tmp_path / "unique.bag")
 
 
 def test_frame_ids_that_never_repeat_go_to_rosbags(tmp_path: Path) -> None:

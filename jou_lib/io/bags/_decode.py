@@ -8,6 +8,7 @@ the bag's index and streams its chunks.
 
 from __future__ import annotations
 
+import itertools
 import struct
 from collections.abc import Callable, Iterable
 from typing import Any, NamedTuple
@@ -73,6 +74,32 @@ def _gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: np.dtype) -> 
     return windows[pos].view(dtype)
 
 
+class _Span(NamedTuple):
+    """Bytes ``start…end`` of a record, gathered at once, and the codec's runs of values in them."""
+
+    start: int
+    end: int
+    runs: tuple[tuple[int, int], ...]  # (run index in the codec, its offset in the span)
+
+
+#: Runs of values at most this many bytes apart (and from the prefix) are gathered as one span:
+#: an extra byte or cache line copied costs less than another pass over the records.
+_SPAN_GAP = 64
+
+
+def _spans(words: int, block: int, codec: _FastCodec) -> tuple[_Span, ...]:
+    """The spans of a record of ``words`` prefix words and its fixed block at ``block``."""
+    runs = sorted((block + offset, block + offset + np.dtype(dtype).itemsize * len(names), k)
+                  for k, (offset, names, dtype) in enumerate(codec.runs))  # fmt: skip
+    spans = [[0, 8 * words, []]]
+    for start, end, k in runs:
+        if start - spans[-1][1] > _SPAN_GAP:
+            spans.append([start, end, []])
+        spans[-1][1] = max(spans[-1][1], end)
+        spans[-1][2].append((k, start))
+    return tuple(_Span(a, b, tuple((k, at - a) for k, at in found)) for a, b, found in spans)
+
+
 class _Layout(NamedTuple):
     """The layout of a message record, taken from one record and checked on the others.
 
@@ -90,6 +117,7 @@ class _Layout(NamedTuple):
     size: int  # the record's length
     poses: int  # PoseArray: the pose count
     text: tuple[str, ...]  # frame_id (and child_frame_id)
+    spans: tuple[_Span, ...]  # the bytes gathered of each record: the prefix's span first
 
 
 def _layout(buf: NDArray[np.uint8], o: int, limit: int, conn_id: int, codec: _FastCodec) -> _Layout:
@@ -150,51 +178,85 @@ def _layout(buf: NDArray[np.uint8], o: int, limit: int, conn_id: int, codec: _Fa
             var[name] = 0
     tail = (1 << 8 * (width - 8 * (words - 1))) - 1 if width % 8 else 0
     template[-1] &= np.uint64(tail or 2**64 - 1)
-    return _Layout(words, template, fields, tail, width, end - o, poses, tuple(text))
+    return _Layout(words, template, fields, tail, width, end - o, poses, tuple(text), _spans(words, width, codec))
 
 
 #: At most this many different layouts per connection and group (say, frame ids that change).
 _MAX_LAYOUTS = 16
 
 
-class _Batch(NamedTuple):
-    """The messages of one connection in one group of chunks, decoded, in index order."""
+class _Rows(NamedTuple):
+    """Where a batch is decoded to: views of its rows in the table's arrays."""
 
     times: NDArray[np.int64]
-    stamps: NDArray[np.int64] | None  # None: unstamped (the stamp is the record time)
-    runs: list[NDArray[Any]]  # per run of the codec: (m, k) values
+    stamps: NDArray[np.int64]
+    runs: list[NDArray[Any]]  # per run of the codec: (k, m), a row per column
+
+
+class _Batch(NamedTuple):
+    """What a decoded batch leaves beside its rows: PoseArray's positions, the frame ids, the layouts."""
+
     poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]]  # PoseArray: (rows, (m, k, 3))
     text: Callable[[int], tuple[str, ...]]  # the frame ids of message i
     layouts: list[_Layout]
 
 
-def _matching(
-    buf: NDArray[np.uint8], o: NDArray[np.int64], rtime: NDArray[np.uint64], lay: _Layout
-) -> tuple[NDArray[np.bool_] | None, NDArray[np.int64] | None]:
-    """Which records at ``o`` have the layout ``lay`` (None: all), and their header stamps.
+#: Records decoded per numpy call. Few enough that a call's gathered bytes and temporary arrays
+#: stay in the core's cache and are reused by malloc instead of being mapped and faulted in anew:
+#: in a fresh process reading a 1-h bag, a quarter less CPU time in the decoding and 25 % fewer
+#: page faults than a whole group's records per call; fewer records per call cost more calls.
+_ROWS = 1024
 
-    Also checks that the record times are those of the index (rosbags asserts it).
+
+def _decode_rows(
+    buf: NDArray[np.uint8], o: NDArray[np.int64], rtime: NDArray[np.uint64], lay: _Layout, codec: _FastCodec,
+    rows: _Rows, at: slice | NDArray[np.int64],
+) -> NDArray[np.bool_] | None:
+    """Decode the records at ``o`` as of layout ``lay`` into ``rows[at]``; return which have that
+    layout (None: all). The others' rows are written too, and must be written again with theirs.
+
+    Each span of the layout is gathered once; the values are copied out of it before the prefix
+    is compared (in place, zeroing the varying fields), and the record times checked against the
+    index's ``rtime`` (rosbags asserts it).
     """
-    _need(int(o.max()) + 8 * lay.words <= buf.size)
-    prefix = _gather(buf, o, np.dtype(f"V{8 * lay.words}"))
-    var = prefix.view(lay.fields)
+    m = len(o)
+    outside = None
+    gathered = []
+    for span in lay.spans:
+        k = span.end - span.start
+        first = o + span.start
+        last = buf.size - k  # a record that would end past the buffer is not of this layout
+        if int(first.max()) > last:
+            outside = first > last if outside is None else outside | (first > last)
+            first = np.minimum(first, last)
+        gathered.append(_gather(buf, first, np.dtype(f"V{k}")))
+    for span, got in zip(lay.spans, gathered, strict=True):
+        for run, offset in span.runs:
+            _, names, dtype = codec.runs[run]
+            size = np.dtype(dtype).itemsize
+            rows.runs[run][:, at] = np.ndarray((len(names), m), dtype, got, offset, (size, got.itemsize))
+    prefix = gathered[0]
+    var = np.ndarray((m,), lay.fields, prefix, 0, (prefix.itemsize,))
     in_time = var["rtime"] == rtime
     var["rtime"] = 0
-    stamps = None
     if "sec" in lay.fields.names:
-        stamps = var["sec"].astype(np.int64) * _NS + var["nsec"]
+        rows.stamps[at] = var["sec"].astype(np.int64) * _NS + var["nsec"]
         var["seq"] = 0
         var["stamp"] = 0
-    words = prefix.view("<u8").reshape(len(o), lay.words)
+    else:
+        rows.stamps[at] = rows.times[at]
+    words = np.ndarray((m, lay.words), "<u8", prefix, 0, (prefix.itemsize, 8))
     if lay.tail:
         words[:, -1] &= np.uint64(lay.tail)
     same = words == lay.template
-    if same.all():
+    if outside is None and same.all():
         _need_all(in_time)
-        return None, stamps
+        return None
     match = same.all(axis=1)
+    if outside is not None:
+        match &= ~outside
     _need_all(in_time[match])
-    return match, stamps
+    return match
 
 
 def _decode_batch(
@@ -205,80 +267,61 @@ def _decode_batch(
     conn_id: int,
     codec: _FastCodec,
     known: list[_Layout],
+    rows: _Rows,
 ) -> _Batch:
-    """Decode the messages of one connection in a group of chunks.
+    """Decode the messages of one connection in a group of chunks into ``rows``.
 
     ``off`` are the positions of their records in ``buf``, ``rtime`` their index times
     (``sec | nsec << 32``), ``limit`` the end of each one's chunk, ``known`` the layouts of the
-    connection seen so far. The messages are taken layout by layout: the first message that
-    matches none gives the next layout.
+    connection seen so far. The messages are taken :data:`_ROWS` at a time, layout by layout:
+    the first message that matches no layout tried gives the next one.
     """
     n = len(off)
     _need(int(off.max()) + 8 <= buf.size)
-    parts = []  # (rows or None for all, layout, record positions, chunk ends, stamps)
-    rows: NDArray[np.int64] | None = None  # the messages not yet decoded (None: all)
-    candidates = list(known)
-    for _ in range(_MAX_LAYOUTS):
-        o = off if rows is None else off[rows]
-        r = rtime if rows is None else rtime[rows]
-        lim = limit if rows is None or isinstance(limit, int) else limit[rows]
-        if candidates:
-            lay = candidates.pop(0)
-        else:
-            lay = _layout(buf, int(o[0]), int(lim if isinstance(lim, int) else lim[0]), conn_id, codec)
-        match, stamps = _matching(buf, o, r, lay)
-        if match is None:
-            parts.append((rows, lay, o, lim, stamps))
-            break
-        if match.any():
-            idx = np.flatnonzero(match)
-            parts.append((idx if rows is None else rows[idx], lay, o[idx],
-                          lim if isinstance(lim, int) else lim[idx],
-                          None if stamps is None else stamps[idx]))  # fmt: skip
-        elif all(lay is not k for k in known):
-            raise _Surprise  # pragma: no cover - a layout matches the record it was taken from
-        rest = np.flatnonzero(~match)
-        rows = rest if rows is None else rows[rest]
-    else:
-        raise _Surprise  # the layout does not repeat: rosbags decodes this topic
-
-    times = _rtime_ns(rtime)
-    layouts = [lay for _, lay, _, _, _ in parts]
-    poses = []
-    if len(parts) == 1:  # the usual case: one layout
-        _, lay, _, _, stamps = parts[0]
-        _need_all(off + lay.size <= limit)
-        runs = _values(buf, off + lay.block, codec)
-        if lay.poses:
-            poses.append((np.arange(n), _positions(buf, off + lay.block, lay.poses)))
-        return _Batch(times, stamps, runs, poses, lambda i: lay.text, layouts)
-    stamps = np.empty(n, np.int64) if codec.stamped else None
-    runs = [np.empty((n, len(names)), dtype) for _, names, dtype in codec.runs]
-    which = np.empty(n, np.int64)
-    for k, (sel, lay, o, lim, stamp) in enumerate(parts):
-        _need_all(o + lay.size <= lim)
-        which[sel] = k
-        if stamps is not None:
-            stamps[sel] = stamp
-        for run, values in zip(runs, _values(buf, o + lay.block, codec), strict=True):
-            run[sel] = values
-        if lay.poses:
-            poses.append((sel, _positions(buf, o + lay.block, lay.poses)))
-    return _Batch(times, stamps, runs, poses, lambda i: parts[int(which[i])][1].text, layouts)
+    _rtime_ns(rtime, rows.times)
+    tried = list(known)  # in the order tried; a new layout is appended
+    used: set[int] = set()  # indexes in tried of the layouts matched
+    which = np.zeros(n, np.int8)  # the layout of each message (an index in tried)
+    poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
+    for lo in range(0, n, _ROWS):
+        todo: slice | NDArray[np.int64] = slice(lo, min(lo + _ROWS, n))
+        for t in itertools.count():
+            o = off[todo]
+            fresh = t == len(tried)
+            if fresh:
+                _need(t < _MAX_LAYOUTS)  # else the layout does not repeat: rosbags decodes this topic
+                end = limit if isinstance(limit, int) else int(limit[todo][0])
+                tried.append(_layout(buf, int(o[0]), end, conn_id, codec))
+            lay = tried[t]
+            match = _decode_rows(buf, o, rtime[todo], lay, codec, rows, todo)
+            done = todo if match is None else (np.arange(todo.start, todo.stop) if isinstance(todo, slice) else todo)[match]
+            if match is None or match.any():
+                _need_all(off[done] + lay.size <= (limit if isinstance(limit, int) else limit[done]))
+                used.add(t)
+                which[done] = t
+                if lay.poses:
+                    idx = np.arange(todo.start, todo.stop) if isinstance(done, slice) else done
+                    poses.append((idx, _positions(buf, off[idx] + lay.block, lay.poses)))
+            elif fresh:
+                raise _Surprise  # pragma: no cover - a layout matches the record it was taken from
+            if match is None:
+                break
+            rest = np.flatnonzero(~match)
+            if not len(rest):
+                break
+            todo = (np.arange(todo.start, todo.stop) if isinstance(todo, slice) else todo)[rest]
+    layouts = [tried[t] for t in sorted(used)]
+    if len(used) == 1:
+        text = tried[next(iter(used))].text
+        return _Batch(poses, lambda i: text, layouts)
+    return _Batch(poses, lambda i: tried[int(which[i])].text, layouts)
 
 
-def _rtime_ns(rtime: NDArray[np.uint64]) -> NDArray[np.int64]:
-    """ROS1 times (``u32 sec | u32 nsec << 32``) → int64 ns."""
-    return (rtime & 0xFFFFFFFF).astype(np.int64) * _NS + (rtime >> 32).astype(np.int64)
-
-
-def _values(buf: NDArray[np.uint8], pos: NDArray[np.int64], codec: _FastCodec) -> list[NDArray[Any]]:
-    """The table's values from the fixed blocks at ``pos``: one (m, k) gather per run of fields."""
-    out = []
-    for offset, names, dtype in codec.runs:
-        size = np.dtype(dtype).itemsize * len(names)
-        out.append(_gather(buf, pos + offset, np.dtype(f"V{size}")).view(dtype).reshape(len(pos), len(names)))
-    return out
+def _rtime_ns(rtime: NDArray[np.uint64], out: NDArray[np.int64]) -> None:
+    """ROS1 times (``u32 sec | u32 nsec << 32``) → int64 ns, into ``out``."""
+    np.bitwise_and(rtime, 0xFFFFFFFF, out=out.view(np.uint64))  # sec (< 2**32: the same as int64)
+    out *= _NS
+    out += (rtime >> 32).view(np.int64)  # nsec
 
 
 def _positions(buf: NDArray[np.uint8], pos: NDArray[np.int64], k: int) -> NDArray[np.float64]:

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from ...errors import JouError
-from ._decode import _FAST_CODECS, _MAX_LAYOUTS, _Batch, _block, _decode_batch, _Layout
+from ._decode import _FAST_CODECS, _MAX_LAYOUTS, _Batch, _block, _decode_batch, _Layout, _Rows
 from .codecs import columns
 from .common import Columns, _unreadable, _want_progress, frame_of
 from .records import (
@@ -294,20 +294,22 @@ class _FastTable:
         _need(self.fill <= self.n)
         return lo
 
-    def store(self, conn_id: int, lo: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
-        """Write a batch into its rows (a worker thread; batches have disjoint rows). Returns the
-        (time, rank, row) key and the frame ids of the batch's first message in rosbags' order."""
-        hi = lo + len(b.times)
-        self.times[lo:hi] = b.times
-        self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
-        for run, values in zip(self.runs, b.runs, strict=True):
-            run[:, lo:hi] = values.T
+    def rows(self, lo: int, m: int) -> _Rows:
+        """The arrays' rows ``lo…lo + m``, where a batch is decoded (a worker thread; batches have
+        disjoint rows)."""
+        hi = lo + m
+        return _Rows(self.times[lo:hi], self.stamps[lo:hi], [run[:, lo:hi] for run in self.runs])
+
+    def store(self, conn_id: int, lo: int, m: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
+        """Take a batch decoded into rows ``lo…lo + m`` (a worker thread). Returns the (time, rank,
+        row) key and the frame ids of the batch's first message in rosbags' order."""
+        hi = lo + m
         self.poses.extend([(rows + lo, xyz) for rows, xyz in b.poses])  # list.extend: atomic under the GIL
         rank = self.rank[conn_id]
         if self.ranks is not None:
             self.ranks[lo:hi] = rank
-        i = int(np.argmin(b.times))
-        return (int(b.times[i]), rank, lo + i), b.text(i)
+        i = int(np.argmin(self.times[lo:hi]))
+        return (int(self.times[lo + i]), rank, lo + i), b.text(i)
 
     def note(self, conn_id: int, key: tuple[int, int, int], text: tuple[str, ...], layouts: list[_Layout]) -> None:
         """Take a stored batch's first message and layouts into account (main thread)."""
@@ -572,8 +574,9 @@ def _group_job(
             rtime = np.concatenate([e["rtime"] for _, _, e in parts])
             limit = np.repeat([end for _, end, _ in parts], [len(e) for _, _, e in parts])
         try:
-            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]))
-            notes.append((job, (*tab.store(job.conn, job.lo, batch), batch.layouts)))
+            rows = tab.rows(job.lo, len(off))
+            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]), rows)
+            notes.append((job, (*tab.store(job.conn, job.lo, len(off), batch), batch.layouts)))
         except _Surprise as err:
             notes.append((job, err))
     return notes
