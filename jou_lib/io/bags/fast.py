@@ -522,12 +522,26 @@ def _mapped_span(members: list[tuple[int, _ChunkLayout]], size: int) -> tuple[in
     return start, end
 
 
+def _spare_buffer(spare: list[NDArray[np.uint8]], size: int) -> NDArray[np.uint8]:
+    """``size`` bytes of a buffer handed back by an earlier group (:func:`_group_job`), or of a new
+    one. Reused because a new buffer's pages are faulted in and zeroed by the kernel when first
+    written: for a 1-h bag of uncompressed chunks, 450 MB of them, more CPU time than the copy."""
+    while True:
+        try:
+            buf = spare.pop()  # list.pop and append: atomic under the GIL
+        except IndexError:
+            return np.empty(max(size, FAST_GROUP_BYTES + 8), np.uint8)[:size]
+        if buf.size >= size:
+            return buf[:size]
+
+
 def _group_buffer(
-    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None,
+    spare: list[NDArray[np.uint8]],
 ) -> NDArray[np.uint8]:
     """The group's chunks side by side: mapped from the file (``span``: uncompressed chunks at
     their places in that span; no copy, the mapping goes away with the array) or read and
-    decompressed into a new buffer, one after the other."""
+    decompressed into a buffer (``spare``'s or a new one), one after the other."""
     if span is not None:
         start, end = span
         base = start - start % mmap.ALLOCATIONGRANULARITY
@@ -535,10 +549,10 @@ def _group_buffer(
             mapped = mmap.mmap(fd, end - base, offset=base, access=mmap.ACCESS_READ)
             return np.frombuffer(mapped, np.uint8)[start - base :]
         except (OSError, ValueError):  # a file that cannot be mapped: read it into the same places
-            buf = np.empty(end - start, np.uint8)
+            buf = _spare_buffer(spare, end - start)
             places = [layout.data - start for _, layout in members]
     else:
-        buf = np.empty(sum(layout.size for _, layout in members) + 8, np.uint8)
+        buf = _spare_buffer(spare, sum(layout.size for _, layout in members) + 8)
         places = list(itertools.accumulate((layout.size for _, layout in members[:-1]), initial=0))
     buf[-8:] = 0  # the records' prefixes are read in whole 8-byte words
     view = memoryview(buf)
@@ -555,11 +569,22 @@ def _group_buffer(
 
 
 def _group_job(
-    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job]
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job],
+    spare: list[NDArray[np.uint8]],
 ) -> list[_Note]:
     """Job of the pool: the group's chunks side by side in one buffer (:func:`_group_buffer`),
-    then every wanted connection in it decoded straight into its table's rows."""
-    buf = _group_buffer(fd, given, members, span)
+    then every wanted connection in it decoded straight into its table's rows; the buffer is
+    then handed back to ``spare`` (nothing decoded refers to it)."""
+    buf = _group_buffer(fd, given, members, span, spare)
+    try:
+        return _decode_group(buf, jobs)
+    finally:
+        if buf.flags.writeable:  # read into a buffer, not mapped (read-only)
+            spare.append(buf.base)
+
+
+def _decode_group(buf: NDArray[np.uint8], jobs: list[_Job]) -> list[_Note]:
+    """Decode every wanted connection of a group's buffer into its table's rows."""
     notes: list[_Note] = []
     for job in jobs:
         tab, parts = job.table, job.pieces
@@ -589,6 +614,7 @@ def _groups(
     (decompressed), in the pool's threads (the decompressors and numpy release the GIL); yield
     each group's notes, in order. At most ``workers + 1`` groups are in flight."""
     pending: deque[Any] = deque()
+    spare: list[NDArray[np.uint8]] = []  # buffers of groups decoded, to read the next ones into
     members: list[tuple[int, _ChunkLayout]] = []
     total = 0
     size = os.fstat(fd).st_size
@@ -614,7 +640,7 @@ def _groups(
                 tab.failed = True
                 continue
             jobs.append(_Job(conn, tab, lo, parts))
-        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs))
+        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs, spare))
 
     for chunk in chunks:
         layout = _chunk_layout(fd, chunk, tables)
