@@ -201,11 +201,12 @@ class _Batch(NamedTuple):
     layouts: list[_Layout]
 
 
-#: Records decoded per numpy call. Few enough that a call's gathered bytes and temporary arrays
-#: stay in the core's cache and are reused by malloc instead of being mapped and faulted in anew:
-#: in a fresh process reading a 1-h bag, a quarter less CPU time in the decoding and 25 % fewer
-#: page faults than a whole group's records per call; fewer records per call cost more calls.
-_ROWS = 1024
+#: Records decoded per numpy call, at most: the temporary arrays of a call stay a few MB. Fewer
+#: per call hand the GIL between the two reading threads more often: a 1-h bag read in-process
+#: took 0.35 s with 1024 (1.3× the CPU time of one thread, for no gain) and 0.23 s with 16384
+#: (one thread: 0.33 s), when the machine had both its cores free; in a fresh process, with
+#: one core free, the two were alike (0.45 s of CPU time either way).
+_ROWS = 16384
 
 
 def _decode_rows(
