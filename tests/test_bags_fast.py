@@ -424,6 +424,33 @@ def test_damaged_chunk_info_count_goes_to_rosbags(tmp_path: Path, count: int) ->
     assert len(got["/vive/pose"]) == 60
 
 
+def _header_record(fields: list[tuple[str, bytes]], data: bytes) -> bytes:
+    header = b"".join(struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v for k, v in fields)
+    return struct.pack("<I", len(header)) + header + struct.pack("<I", len(data)) + data
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2, 3], [3, 2, 1, 0], [2, 0, 3, 1]])
+def test_index_record_headers_in_any_field_order(order: list[int]) -> None:
+    """The index's record headers are read by one struct when their fields are in rosbag's order,
+    field by field otherwise: the same values either way (and the same checks)."""
+    u32, u64 = (lambda v: struct.pack("<I", v)), (lambda v: struct.pack("<Q", v))
+    entries = struct.pack("<IIIIII", 5, 6, 7, 8, 9, 10)  # two (time, offset) entries
+    index_data = [("op", bytes([records._OP_INDEXDATA])), ("ver", u32(1)), ("conn", u32(3)), ("count", u32(2))]
+    raw = b"junk" + _header_record([index_data[i] for i in order], entries) + b"more"
+    assert fast._index_data(raw, 4) == (3, 2, len(raw) - 4 - 24, len(raw) - 4)
+    info = [("op", bytes([records._OP_CHUNKINFO])), ("ver", u32(1)), ("chunk_pos", u64(123_456_789_012)),
+            ("start_time", u64(1)), ("end_time", u64(2)), ("count", u32(2))]  # fmt: skip
+    raw = _header_record([info[i] for i in order] + info[4:], struct.pack("<IIII", 0, 10, 1, 20))
+    assert fast._chunk_info(raw, 0) == (123_456_789_012, 2, len(raw) - 16, len(raw))
+    for compression in ("none", "lz4", "bz2"):
+        chunk = [("op", bytes([records._OP_CHUNK])), ("compression", compression.encode()), ("size", u32(4096))]
+        raw = _header_record([chunk[i] for i in order if i < 3], b"x" * 100)
+        assert fast._chunk_header(raw) == (compression, len(raw) - 108, 4096, 100)  # header length
+    bad = _header_record([index_data[i] for i in order[:2]] + [("ver", u32(2)), ("count", u32(2))], entries)
+    with pytest.raises(records._Surprise):
+        fast._index_data(bad, 0)  # no conn, a version 2
+
+
 def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
     path = tmp_path / "all.bag"
     bags.write_bag(path, _all_types())
