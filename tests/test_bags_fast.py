@@ -22,7 +22,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from jou_lib.io import bags
-from jou_lib.io.bags import _decode, fast, reader, records, writer
+from jou_lib.io.bags import _decode, _index, fast, reader, records, writer
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"
@@ -437,18 +437,18 @@ def test_index_record_headers_in_any_field_order(order: list[int]) -> None:
     entries = struct.pack("<IIIIII", 5, 6, 7, 8, 9, 10)  # two (time, offset) entries
     index_data = [("op", bytes([records._OP_INDEXDATA])), ("ver", u32(1)), ("conn", u32(3)), ("count", u32(2))]
     raw = b"junk" + _header_record([index_data[i] for i in order], entries) + b"more"
-    assert fast._index_data(raw, 4) == (3, 2, len(raw) - 4 - 24, len(raw) - 4)
+    assert _index._index_data(raw, 4) == (3, 2, len(raw) - 4 - 24, len(raw) - 4)
     info = [("op", bytes([records._OP_CHUNKINFO])), ("ver", u32(1)), ("chunk_pos", u64(123_456_789_012)),
             ("start_time", u64(1)), ("end_time", u64(2)), ("count", u32(2))]  # fmt: skip
     raw = _header_record([info[i] for i in order] + info[4:], struct.pack("<IIII", 0, 10, 1, 20))
-    assert fast._chunk_info(raw, 0) == (123_456_789_012, 2, len(raw) - 16, len(raw))
+    assert _index._chunk_info(raw, 0) == (123_456_789_012, 2, len(raw) - 16, len(raw))
     for compression in ("none", "lz4", "bz2"):
         chunk = [("op", bytes([records._OP_CHUNK])), ("compression", compression.encode()), ("size", u32(4096))]
         raw = _header_record([chunk[i] for i in order if i < 3], b"x" * 100)
         assert fast._chunk_header(raw) == (compression, len(raw) - 108, 4096, 100)  # header length
     bad = _header_record([index_data[i] for i in order[:2]] + [("ver", u32(2)), ("count", u32(2))], entries)
     with pytest.raises(records._Surprise):
-        fast._index_data(bad, 0)  # no conn, a version 2
+        _index._index_data(bad, 0)  # no conn, a version 2
 
 
 def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
@@ -562,8 +562,8 @@ def test_name_normalisation_is_rosbags(name: str) -> None:
     from rosbags.rosbag1.reader import normalize
     from rosbags.typesys.msg import normalize_msgtype
 
-    assert fast._normalize_topic(name) == normalize(name)
-    assert fast._normalize_ros1_msgtype(name) == normalize_msgtype(name)
+    assert _index._normalize_topic(name) == normalize(name)
+    assert _index._normalize_ros1_msgtype(name) == normalize_msgtype(name)
 
 
 def test_export_writes_what_from_pandas_writes(tmp_path: Path) -> None:

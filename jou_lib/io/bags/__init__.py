@@ -5,7 +5,8 @@ This is the only package of jou_lib that imports :mod:`rosbags`; one module per 
 * :mod:`.reader` — :func:`list_topics`, :func:`read_columns` and :func:`read_topic_columns` (numpy
   arrays), :func:`read_topics` and :func:`read_topic` (DataFrames of those arrays); rosbags'
   ``AnyReader`` path, and the dispatch to the fast reader;
-* :mod:`.fast` — the fast ROS1 reader (numpy, whole connections of a group of chunks at once);
+* :mod:`.fast` — the fast ROS1 reader (numpy, whole connections of a group of chunks at once),
+  with :mod:`._index` (the bag's index) and :mod:`._decode` (the messages' layouts and decoding);
 * :mod:`.records` — ROS1 record parsing shared by the fast reader and the salvage;
 * :mod:`.codecs` — the supported message types, their columns, decoders and encoders;
 * :mod:`.writer` — :func:`write_bag` (ROS1);
@@ -59,7 +60,7 @@ such field or the topic is empty), and for PoseArray ``n_poses`` (the largest po
 
 On the rosbags path the decoding of each message type is one small function (``_decode_*`` in
 :mod:`.codecs`) and its encoding one more (``_encode_*``); on the fast path each type is a
-``_FastCodec``, its serialized layout (``_FAST_CODECS`` in :mod:`.fast`).
+``_FastCodec``, its serialized layout (``_FAST_CODECS`` in :mod:`._decode`).
 """
 
 from __future__ import annotations
