@@ -22,7 +22,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from jou_lib.io import bags
-from jou_lib.io.bags import fast, reader, records, writer
+from jou_lib.io.bags import _decode, _index, fast, reader, records, writer
 from jou_lib.errors import JouError
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "real"
@@ -214,6 +214,27 @@ def test_frame_ids_that_change_within_a_topic(tmp_path: Path, compression: str |
     assert odom["vz"].isna().sum() == 24
 
 
+@pytest.mark.parametrize("rows", [1, 4, 25])
+def test_layouts_that_change_between_the_decoders_calls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        rows: int) -> None:  # fmt: skip
+    """The decoder takes ``_ROWS`` messages at a time: a layout found in one call is tried first in
+    the next ones, where it may match none, some or all of the messages; the values equal rosbags'."""
+    monkeypatch.setattr(_decode, "_ROWS", rows)
+    frames = ["odom", "o", "", "odometry_frame_with_a_long_name", "odöm"]
+    messages = [("/odom", ODOM, T0 + 10_000_000 * i, _odometry(frames[i // 3 % 5 if i > 9 else 0], "base_link", i))
+                for i in range(150)]  # fmt: skip
+    messages += [("/pose", POSE, T0 + 10_000_000 * i + 1, _pose("vive" if (i + 1) % 40 < 30 else "v", i)) for i in range(150)]
+    path = tmp_path / "frames.bag"
+    _write(path, sorted(messages, key=lambda m: m[2]), chunk_threshold=1 << 20)
+    got = _compare(path)
+    np.testing.assert_array_equal(got["/odom"]["x"].to_numpy(), np.arange(150.0))
+    assert got["/odom"].attrs["frame_id"] == "odom" and got["/pose"].attrs["frame_id"] == "vive"
+    unique = [("/odom", ODOM, T0 + i, _odometry(f"frame_{i}", "base_link", i)) for i in range(60)]
+    _write(tmp_path / "unique.bag", unique, chunk_threshold=1 << 20)
+    with pytest.raises(records._Surprise):  # more than _MAX_LAYOUTS layouts in a group, however taken
+        _fast(tmp_path / "unique.bag")
+
+
 def test_frame_ids_that_never_repeat_go_to_rosbags(tmp_path: Path) -> None:
     """More layouts in a group than the fast reader tries: that topic is read by rosbags."""
     messages = [("/odom", ODOM, T0 + i, _odometry(f"frame_{i}", "base_link", i)) for i in range(60)]
@@ -403,6 +424,33 @@ def test_damaged_chunk_info_count_goes_to_rosbags(tmp_path: Path, count: int) ->
     assert len(got["/vive/pose"]) == 60
 
 
+def _header_record(fields: list[tuple[str, bytes]], data: bytes) -> bytes:
+    header = b"".join(struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v for k, v in fields)
+    return struct.pack("<I", len(header)) + header + struct.pack("<I", len(data)) + data
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2, 3], [3, 2, 1, 0], [2, 0, 3, 1]])
+def test_index_record_headers_in_any_field_order(order: list[int]) -> None:
+    """The index's record headers are read by one struct when their fields are in rosbag's order,
+    field by field otherwise: the same values either way (and the same checks)."""
+    u32, u64 = (lambda v: struct.pack("<I", v)), (lambda v: struct.pack("<Q", v))
+    entries = struct.pack("<IIIIII", 5, 6, 7, 8, 9, 10)  # two (time, offset) entries
+    index_data = [("op", bytes([records._OP_INDEXDATA])), ("ver", u32(1)), ("conn", u32(3)), ("count", u32(2))]
+    raw = b"junk" + _header_record([index_data[i] for i in order], entries) + b"more"
+    assert _index._index_data(raw, 4) == (3, 2, len(raw) - 4 - 24, len(raw) - 4)
+    info = [("op", bytes([records._OP_CHUNKINFO])), ("ver", u32(1)), ("chunk_pos", u64(123_456_789_012)),
+            ("start_time", u64(1)), ("end_time", u64(2)), ("count", u32(2))]  # fmt: skip
+    raw = _header_record([info[i] for i in order] + info[4:], struct.pack("<IIII", 0, 10, 1, 20))
+    assert _index._chunk_info(raw, 0) == (123_456_789_012, 2, len(raw) - 16, len(raw))
+    for compression in ("none", "lz4", "bz2"):
+        chunk = [("op", bytes([records._OP_CHUNK])), ("compression", compression.encode()), ("size", u32(4096))]
+        raw = _header_record([chunk[i] for i in order if i < 3], b"x" * 100)
+        assert fast._chunk_header(raw) == (compression, len(raw) - 108, 4096, 100)  # header length
+    bad = _header_record([index_data[i] for i in order[:2]] + [("ver", u32(2)), ("count", u32(2))], entries)
+    with pytest.raises(records._Surprise):
+        _index._index_data(bad, 0)  # no conn, a version 2
+
+
 def test_unknown_chunk_compression_goes_to_rosbags(tmp_path: Path) -> None:
     path = tmp_path / "all.bag"
     bags.write_bag(path, _all_types())
@@ -514,8 +562,8 @@ def test_name_normalisation_is_rosbags(name: str) -> None:
     from rosbags.rosbag1.reader import normalize
     from rosbags.typesys.msg import normalize_msgtype
 
-    assert fast._normalize_topic(name) == normalize(name)
-    assert fast._normalize_ros1_msgtype(name) == normalize_msgtype(name)
+    assert _index._normalize_topic(name) == normalize(name)
+    assert _index._normalize_ros1_msgtype(name) == normalize_msgtype(name)
 
 
 def test_export_writes_what_from_pandas_writes(tmp_path: Path) -> None:

@@ -12,23 +12,27 @@ import os
 import struct
 import sys
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
-from pathlib import Path, PurePosixPath
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    import queue
+    import threading
+
     import pandas as pd
 
 from ...errors import JouError
-from .codecs import _Q, _TWIST, NAVSAT_COV, columns
-from .common import _NS, Columns, _unreadable, _want_progress, frame_of
-from .records import (
-    _OP_BAGHEADER, _OP_CHUNK, _OP_CHUNKINFO, _OP_CONNECTION, _OP_INDEXDATA, _OP_MSGDATA, _ROS1_MAGIC,
-    _field_int, _field_str, _fields, _need, _need_all, _record, _Surprise,
-)  # fmt: skip
+from ._decode import _FAST_CODECS, _MAX_LAYOUTS, _Batch, _block, _decode_batch, _Layout, _Rows
+from ._index import (  # noqa: F401 - _index_topics, _read_ros1_index: the other modules import them from here
+    _index_data, _index_topics, _lead, _R1Chunk, _R1Conn, _R1Index, _read_ros1_index,
+)
+from .codecs import columns
+from .common import Columns, _unreadable, _want_progress, frame_of
+from .records import _OP_CHUNK, _field_int, _field_str, _fields, _need, _Surprise
 
 # --------------------------------------------------------------------------------------------
 # The ROS1 fast path: whole connections of a chunk decoded at once with numpy
@@ -91,107 +95,6 @@ def _lz4_decompress(data: Any) -> bytes:
 _DECOMPRESS: dict[str, Callable[[Any], bytes]] = {"bz2": _bz2_decompress, "lz4": _lz4_decompress}
 
 
-class _R1Conn(NamedTuple):
-    """A connection record of the bag index."""
-
-    id: int
-    rank: int  # position among the index's connection records: rosbags' order on equal times
-    topic: str
-    msgtype: str
-    md5sum: str
-
-
-class _R1Chunk(NamedTuple):
-    """A chunk info record, with the end of the chunk's byte span in the file."""
-
-    pos: int  # the chunk record; its index data records follow it
-    end: int  # where the next chunk (or the index) begins
-    counts: dict[int, int]  # connection id → message count
-
-
-class _R1Index(NamedTuple):
-    """What rosbags' ``Reader.open`` reads of a bag: its connections and chunk infos, in order."""
-
-    connections: list[_R1Conn]
-    chunks: list[_R1Chunk]
-
-
-def _normalize_topic(name: str) -> str:
-    """A topic name as rosbags gives it (``rosbags.rosbag1.reader.normalize``, copied: importing
-    rosbags' ROS1 reader and type system takes 40 ms, more than a small bag; tests compare)."""
-    return f'{"/" * (name[0] == "/")}{"/".join(x for x in name.split("/") if x)}'
-
-
-def _normalize_ros1_msgtype(name: str) -> str:
-    """A message type in ROS2 style as rosbags gives it (``rosbags.typesys.msg.normalize_msgtype``,
-    copied likewise)."""
-    path = PurePosixPath(name)
-    if path.parent.name not in ("msg", "action"):
-        path = path.parent / "msg" / path.name
-    return str(path)
-
-
-def _read_ros1_index(path: Path) -> _R1Index:
-    """The connections and chunk infos of a ROS1 bag, as rosbags' ``Reader.open`` reads them.
-
-    Raises :class:`_Surprise` for anything else than a readable, indexed, unencrypted ROS1 bag
-    (including a missing or truncated index): rosbags then reads it, or says why it cannot.
-    """
-    if path.suffix != ".bag" or not path.is_file():
-        raise _Surprise
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(13 + 8192)
-            _need(head[:13] == _ROS1_MAGIC)
-            fields, _, _ = _record(head, 13, _OP_BAGHEADER)
-            index_pos = _field_int(fields, "index_pos", "<Q")
-            conn_count = _field_int(fields, "conn_count", "<I")
-            chunk_count = _field_int(fields, "chunk_count", "<I")
-            _need(not fields.get("encryptor"))
-            _need(index_pos > 0)  # not indexed: rosbags says "reindex"
-            if chunk_count == 0:
-                return _R1Index([], [])  # rosbags: no chunks, no connections
-            fh.seek(index_pos)
-            raw = fh.read()
-    except OSError:
-        raise _Surprise from None
-    pos = 0
-    conns: list[_R1Conn] = []
-    for rank in range(conn_count):
-        fields, start, end = _record(raw, pos, _OP_CONNECTION)
-        conn = _field_int(fields, "conn", "<I")
-        topic = _normalize_topic(_field_str(fields, "topic"))
-        data = _fields(raw, start, end)
-        msgtype = _normalize_ros1_msgtype(_field_str(data, "type"))
-        md5 = _field_str(data, "md5sum")
-        _field_str(data, "message_definition")
-        conns.append(_R1Conn(conn, rank, topic, msgtype, md5))
-        pos = end
-    infos: list[tuple[int, dict[int, int]]] = []
-    for _ in range(chunk_count):
-        fields, start, end = _record(raw, pos, _OP_CHUNKINFO)
-        _need(_field_int(fields, "ver", "<I") == 1)
-        chunk_pos = _field_int(fields, "chunk_pos", "<Q")
-        count = _field_int(fields, "count", "<I")
-        _need(end - start == 8 * count)
-        pairs = struct.unpack_from(f"<{2 * count}I", raw, start)
-        infos.append((chunk_pos, dict(zip(pairs[0::2], pairs[1::2], strict=True))))
-        pos = end
-    _need(len({c.id for c in conns}) == len(conns))
-    starts = sorted({p for p, _ in infos})
-    _need(len(starts) == len(infos) and starts[0] > 13 and starts[-1] < index_pos)
-    ends = dict(zip(starts, [*starts[1:], index_pos], strict=True))
-    return _R1Index(conns, [_R1Chunk(p, ends[p], counts) for p, counts in infos])
-
-
-def _index_topics(index: _R1Index) -> dict[str, str]:
-    """Topic → msgtype as :meth:`_Bag.topics` gives it (sorted; several types joined)."""
-    types: dict[str, set[str]] = {}
-    for c in index.connections:
-        types.setdefault(c.topic, set()).add(c.msgtype)
-    return {t: " | ".join(sorted(types[t])) for t in sorted(types)}
-
-
 #: The md5sums of the standard (noetic) definitions of the supported types; checked against
 #: rosbags' typestore by the tests (building that typestore takes 0.1 s, longer than many a bag).
 _STANDARD_MD5 = {
@@ -211,275 +114,7 @@ def _standard_md5(msgtype: str) -> str:
     return _STANDARD_MD5.get(msgtype, "")
 
 
-class _FastCodec(NamedTuple):
-    """The serialized layout of one message type, after its length-prefixed strings."""
-
-    stamped: bool  # starts with std_msgs/Header: u32 seq, i32 sec, u32 nsec, string frame_id
-    strings: int  # length-prefixed strings before the fixed block (frame_id, child_frame_id)
-    block: int  # exact size of the fixed-size block after the strings (-1: PoseArray)
-    runs: tuple[tuple[int, tuple[str, ...], str], ...]  # (offset in the block, columns, dtype)
-
-
-def _run(offset: int, names: Iterable[str], dtype: str = "<f8") -> tuple[int, tuple[str, ...], str]:
-    return (offset, tuple(names), dtype)
-
-
-_FAST_CODECS: dict[str, _FastCodec] = {
-    # PoseWithCovariance (pose 56 + covariance 288) then TwistWithCovariance (twist 48 + 288)
-    "nav_msgs/msg/Odometry": _FastCodec(True, 2, 680, (_run(0, ("x", "y", "z", *_Q)), _run(344, _TWIST))),
-    # orientation 32 + covariance 72, angular_velocity 24 + 72, linear_acceleration 24 + 72
-    "sensor_msgs/msg/Imu": _FastCodec(
-        True, 1, 296, (_run(0, _Q), _run(104, ("wx", "wy", "wz")), _run(200, ("ax", "ay", "az")))
-    ),
-    "geometry_msgs/msg/Twist": _FastCodec(False, 0, 48, (_run(0, _TWIST),)),
-    "geometry_msgs/msg/TwistStamped": _FastCodec(True, 1, 48, (_run(0, _TWIST),)),
-    "geometry_msgs/msg/PoseStamped": _FastCodec(True, 1, 56, (_run(0, ("x", "y", "z", *_Q)),)),
-    # child_frame_id, then Transform: translation 24 + rotation 32
-    "geometry_msgs/msg/TransformStamped": _FastCodec(True, 2, 56, (_run(0, ("x", "y", "z", *_Q)),)),
-    "geometry_msgs/msg/PoseArray": _FastCodec(True, 1, -1, ()),  # u32 count, count × Pose (56 bytes)
-    # NavSatStatus (i8 status, u16 service), latitude, longitude, altitude, covariance 72, u8 type
-    "sensor_msgs/msg/NavSatFix": _FastCodec(True, 1, 100, (
-        _run(3, ("latitude", "longitude", "altitude", *NAVSAT_COV)), _run(0, ("status",), "i1"),
-        _run(1, ("service",), "<u2"), _run(99, ("covariance_type",), "u1"),
-    )),  # fmt: skip
-    "geometry_msgs/msg/PointStamped": _FastCodec(True, 1, 24, (_run(0, ("x", "y", "z")),)),
-    # nmea_msgs/Sentence (a string of its own length per message) is read by rosbags
-}
-
-def _block(fields: Iterable[tuple[str, int, str]], itemsize: int) -> np.dtype:
-    """A structured dtype of ``(name, offset, format)`` fields and ``itemsize`` bytes."""
-    names, offsets, formats = zip(*fields, strict=True)
-    return np.dtype({"names": list(names), "formats": list(formats), "offsets": list(offsets), "itemsize": itemsize})
-
-
 _INDEX_ENTRY = _block([("rtime", 0, "<u8"), ("offset", 8, "<u4")], 12)  # time: u32 sec, u32 nsec
-
-
-def _gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: np.dtype) -> NDArray[Any]:
-    """``dtype`` items read at the byte positions ``pos`` of ``buf`` (bounds checked by the caller).
-
-    The items are copied as opaque ``V<itemsize>`` (a memcpy each, several times faster than a
-    structured gather) and then viewed as ``dtype``.
-    """
-    size = dtype.itemsize
-    if not len(pos):
-        return np.empty(0, dtype)
-    windows = np.ndarray((buf.size - size + 1,), np.dtype(f"V{size}"), buffer=buf, strides=(1,))
-    return windows[pos].view(dtype)
-
-
-class _Layout(NamedTuple):
-    """The layout of a message record, taken from one record and checked on the others.
-
-    The *prefix* of a record runs from its header to the message's fixed block (record header,
-    data length, message header, strings, pose count). Records of one layout have the same
-    prefix but for the record time and the header's seq and stamp: the same header fields, the
-    same data length, the same frame ids, so the same field offsets.
-    """
-
-    words: int  # the prefix length in 8-byte words (rounded up)
-    template: NDArray[np.uint64]  # the prefix's words with the varying bytes zeroed
-    fields: np.dtype  # the varying fields: rtime (record time), seq, stamp = sec, nsec; tail
-    tail: int  # mask of the last word (the bytes after the prefix are not compared)
-    block: int  # offset of the fixed block (PoseArray: of the first pose) in the record
-    size: int  # the record's length
-    poses: int  # PoseArray: the pose count
-    text: tuple[str, ...]  # frame_id (and child_frame_id)
-
-
-def _layout(buf: NDArray[np.uint8], o: int, limit: int, conn_id: int, codec: _FastCodec) -> _Layout:
-    """Parse the message record at ``o`` (which must end by ``limit``) as rosbags would."""
-    mv = memoryview(buf)
-
-    def u32(at: int) -> int:
-        _need(at + 4 <= limit)
-        return int(struct.unpack_from("<I", mv, at)[0])
-
-    hlen = u32(o)
-    names: dict[bytes, tuple[int, bytes]] = {}
-    pos = o + 4
-    while pos < o + 4 + hlen:
-        size = u32(pos)
-        _need(pos + 4 + size <= o + 4 + hlen)
-        name, sep, value = bytes(mv[pos + 4 : pos + 4 + size]).partition(b"=")
-        _need(bool(sep) and name not in names)
-        names[name] = (pos + 4 + len(name) + 1 - o, value)
-        pos += 4 + size
-    _need(names.get(b"op", (0, b""))[1] == bytes([_OP_MSGDATA]))
-    _need(names.get(b"conn", (0, b""))[1] == struct.pack("<I", conn_id))
-    rtime, value = names.get(b"time", (0, b""))
-    _need(len(value) == 8)
-    start = o + 8 + hlen
-    end = start + u32(o + 4 + hlen)
-    _need(end <= limit)
-    varying = [("rtime", rtime, "<u8")]
-    text: list[str] = []
-    pos = start
-    if codec.stamped:
-        varying += [("seq", start - o, "<u4"), ("stamp", start - o + 4, "<u8")]
-        varying += [("sec", start - o + 4, "<i4"), ("nsec", start - o + 8, "<u4")]  # the stamp, read
-        pos = start + 12
-        for _ in range(codec.strings):
-            length = u32(pos)
-            _need(pos + 4 + length <= end)
-            try:
-                text.append(bytes(mv[pos + 4 : pos + 4 + length]).decode())  # as rosbags: UTF-8
-            except UnicodeDecodeError:
-                raise _Surprise from None
-            pos += 4 + length
-    poses = 0
-    if codec.block < 0:  # PoseArray
-        poses = u32(pos)
-        pos += 4
-        _need(end - pos == 56 * poses)
-    else:
-        _need(end - pos == codec.block)
-    width = pos - o
-    words = -(-width // 8)
-    _need(o + 8 * words <= buf.size)
-    template = np.frombuffer(buf[o : o + 8 * words].tobytes(), "<u8").copy()
-    fields = _block(varying, 8 * words)
-    var = template.view(fields)
-    for name in ("rtime", "seq", "stamp"):
-        if name in fields.names:
-            var[name] = 0
-    tail = (1 << 8 * (width - 8 * (words - 1))) - 1 if width % 8 else 0
-    template[-1] &= np.uint64(tail or 2**64 - 1)
-    return _Layout(words, template, fields, tail, width, end - o, poses, tuple(text))
-
-
-#: At most this many different layouts per connection and group (say, frame ids that change).
-_MAX_LAYOUTS = 16
-
-
-class _Batch(NamedTuple):
-    """The messages of one connection in one group of chunks, decoded, in index order."""
-
-    times: NDArray[np.int64]
-    stamps: NDArray[np.int64] | None  # None: unstamped (the stamp is the record time)
-    runs: list[NDArray[Any]]  # per run of the codec: (m, k) values
-    poses: list[tuple[NDArray[np.int64], NDArray[np.float64]]]  # PoseArray: (rows, (m, k, 3))
-    text: Callable[[int], tuple[str, ...]]  # the frame ids of message i
-    layouts: list[_Layout]
-
-
-def _matching(
-    buf: NDArray[np.uint8], o: NDArray[np.int64], rtime: NDArray[np.uint64], lay: _Layout
-) -> tuple[NDArray[np.bool_] | None, NDArray[np.int64] | None]:
-    """Which records at ``o`` have the layout ``lay`` (None: all), and their header stamps.
-
-    Also checks that the record times are those of the index (rosbags asserts it).
-    """
-    _need(int(o.max()) + 8 * lay.words <= buf.size)
-    prefix = _gather(buf, o, np.dtype(f"V{8 * lay.words}"))
-    var = prefix.view(lay.fields)
-    in_time = var["rtime"] == rtime
-    var["rtime"] = 0
-    stamps = None
-    if "sec" in lay.fields.names:
-        stamps = var["sec"].astype(np.int64) * _NS + var["nsec"]
-        var["seq"] = 0
-        var["stamp"] = 0
-    words = prefix.view("<u8").reshape(len(o), lay.words)
-    if lay.tail:
-        words[:, -1] &= np.uint64(lay.tail)
-    same = words == lay.template
-    if same.all():
-        _need_all(in_time)
-        return None, stamps
-    match = same.all(axis=1)
-    _need_all(in_time[match])
-    return match, stamps
-
-
-def _decode_batch(
-    buf: NDArray[np.uint8],
-    off: NDArray[np.int64],
-    rtime: NDArray[np.uint64],
-    limit: NDArray[np.int64] | int,
-    conn_id: int,
-    codec: _FastCodec,
-    known: list[_Layout],
-) -> _Batch:
-    """Decode the messages of one connection in a group of chunks.
-
-    ``off`` are the positions of their records in ``buf``, ``rtime`` their index times
-    (``sec | nsec << 32``), ``limit`` the end of each one's chunk, ``known`` the layouts of the
-    connection seen so far. The messages are taken layout by layout: the first message that
-    matches none gives the next layout.
-    """
-    n = len(off)
-    _need(int(off.max()) + 8 <= buf.size)
-    parts = []  # (rows or None for all, layout, record positions, chunk ends, stamps)
-    rows: NDArray[np.int64] | None = None  # the messages not yet decoded (None: all)
-    candidates = list(known)
-    for _ in range(_MAX_LAYOUTS):
-        o = off if rows is None else off[rows]
-        r = rtime if rows is None else rtime[rows]
-        lim = limit if rows is None or isinstance(limit, int) else limit[rows]
-        if candidates:
-            lay = candidates.pop(0)
-        else:
-            lay = _layout(buf, int(o[0]), int(lim if isinstance(lim, int) else lim[0]), conn_id, codec)
-        match, stamps = _matching(buf, o, r, lay)
-        if match is None:
-            parts.append((rows, lay, o, lim, stamps))
-            break
-        if match.any():
-            idx = np.flatnonzero(match)
-            parts.append((idx if rows is None else rows[idx], lay, o[idx],
-                          lim if isinstance(lim, int) else lim[idx],
-                          None if stamps is None else stamps[idx]))  # fmt: skip
-        elif all(lay is not k for k in known):
-            raise _Surprise  # pragma: no cover - a layout matches the record it was taken from
-        rest = np.flatnonzero(~match)
-        rows = rest if rows is None else rows[rest]
-    else:
-        raise _Surprise  # the layout does not repeat: rosbags decodes this topic
-
-    times = _rtime_ns(rtime)
-    layouts = [lay for _, lay, _, _, _ in parts]
-    poses = []
-    if len(parts) == 1:  # the usual case: one layout
-        _, lay, _, _, stamps = parts[0]
-        _need_all(off + lay.size <= limit)
-        runs = _values(buf, off + lay.block, codec)
-        if lay.poses:
-            poses.append((np.arange(n), _positions(buf, off + lay.block, lay.poses)))
-        return _Batch(times, stamps, runs, poses, lambda i: lay.text, layouts)
-    stamps = np.empty(n, np.int64) if codec.stamped else None
-    runs = [np.empty((n, len(names)), dtype) for _, names, dtype in codec.runs]
-    which = np.empty(n, np.int64)
-    for k, (sel, lay, o, lim, stamp) in enumerate(parts):
-        _need_all(o + lay.size <= lim)
-        which[sel] = k
-        if stamps is not None:
-            stamps[sel] = stamp
-        for run, values in zip(runs, _values(buf, o + lay.block, codec), strict=True):
-            run[sel] = values
-        if lay.poses:
-            poses.append((sel, _positions(buf, o + lay.block, lay.poses)))
-    return _Batch(times, stamps, runs, poses, lambda i: parts[int(which[i])][1].text, layouts)
-
-
-def _rtime_ns(rtime: NDArray[np.uint64]) -> NDArray[np.int64]:
-    """ROS1 times (``u32 sec | u32 nsec << 32``) → int64 ns."""
-    return (rtime & 0xFFFFFFFF).astype(np.int64) * _NS + (rtime >> 32).astype(np.int64)
-
-
-def _values(buf: NDArray[np.uint8], pos: NDArray[np.int64], codec: _FastCodec) -> list[NDArray[Any]]:
-    """The table's values from the fixed blocks at ``pos``: one (m, k) gather per run of fields."""
-    out = []
-    for offset, names, dtype in codec.runs:
-        size = np.dtype(dtype).itemsize * len(names)
-        out.append(_gather(buf, pos + offset, np.dtype(f"V{size}")).view(dtype).reshape(len(pos), len(names)))
-    return out
-
-
-def _positions(buf: NDArray[np.uint8], pos: NDArray[np.int64], k: int) -> NDArray[np.float64]:
-    """The positions (m, k, 3) of the k poses (geometry_msgs/Pose, 56 bytes each) at ``pos``."""
-    block = _gather(buf, pos, np.dtype(f"V{56 * k}"))
-    return block.view("<f8").reshape(len(pos), k, 7)[:, :, :3].copy()
 
 
 class _FastTable:
@@ -512,20 +147,22 @@ class _FastTable:
         _need(self.fill <= self.n)
         return lo
 
-    def store(self, conn_id: int, lo: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
-        """Write a batch into its rows (a worker thread; batches have disjoint rows). Returns the
-        (time, rank, row) key and the frame ids of the batch's first message in rosbags' order."""
-        hi = lo + len(b.times)
-        self.times[lo:hi] = b.times
-        self.stamps[lo:hi] = b.times if b.stamps is None else b.stamps
-        for run, values in zip(self.runs, b.runs, strict=True):
-            run[:, lo:hi] = values.T
+    def rows(self, lo: int, m: int) -> _Rows:
+        """The arrays' rows ``lo…lo + m``, where a batch is decoded (a worker thread; batches have
+        disjoint rows)."""
+        hi = lo + m
+        return _Rows(self.times[lo:hi], self.stamps[lo:hi], [run[:, lo:hi] for run in self.runs])
+
+    def store(self, conn_id: int, lo: int, m: int, b: _Batch) -> tuple[tuple[int, int, int], tuple[str, ...]]:
+        """Take a batch decoded into rows ``lo…lo + m`` (a worker thread). Returns the (time, rank,
+        row) key and the frame ids of the batch's first message in rosbags' order."""
+        hi = lo + m
         self.poses.extend([(rows + lo, xyz) for rows, xyz in b.poses])  # list.extend: atomic under the GIL
         rank = self.rank[conn_id]
         if self.ranks is not None:
             self.ranks[lo:hi] = rank
-        i = int(np.argmin(b.times))
-        return (int(b.times[i]), rank, lo + i), b.text(i)
+        i = int(np.argmin(self.times[lo:hi]))
+        return (int(self.times[lo + i]), rank, lo + i), b.text(i)
 
     def note(self, conn_id: int, key: tuple[int, int, int], text: tuple[str, ...], layouts: list[_Layout]) -> None:
         """Take a stored batch's first message and layouts into account (main thread)."""
@@ -567,6 +204,71 @@ class _FastTable:
         return Columns(data, attrs)
 
 
+class _Task:
+    """A call submitted to a :class:`_Pool`: :meth:`result` waits for it and returns its value
+    (or raises its exception)."""
+
+    def __init__(self, fn: Callable[..., Any], args: tuple[Any, ...], done: threading.Event) -> None:
+        self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = (fn, args)
+        self._done = done
+        self._value: Any = None
+        self._error: BaseException | None = None
+
+    def run(self, cancelled: bool) -> None:
+        fn, args = self._call or (None, ())
+        self._call = None
+        try:
+            if fn is not None and not cancelled:
+                self._value = fn(*args)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
+            self._error = err
+        finally:
+            self._done.set()
+
+    def result(self) -> Any:
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+class _Pool:
+    """``workers`` threads that run the submitted calls in order of submission.
+
+    Written here rather than taken from :mod:`concurrent.futures`, whose import (it imports
+    :mod:`logging`) took about 10 ms of a fresh process that reads a bag in a few tenths of a second;
+    this needs only :mod:`threading` and :mod:`queue` (1–2 ms), and does no more than the reader uses.
+    """
+
+    def __init__(self, workers: int) -> None:
+        import queue  # here, as threading: importing the reader starts no threads
+        import threading
+
+        self._event = threading.Event
+        self._tasks: queue.SimpleQueue[_Task | None] = queue.SimpleQueue()
+        self._cancelled = False
+        self._threads = [threading.Thread(target=self._work, name=f"jou-bag_{i}", daemon=True) for i in range(workers)]
+        for thread in self._threads:
+            thread.start()
+
+    def _work(self) -> None:
+        while (task := self._tasks.get()) is not None:
+            task.run(self._cancelled)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> _Task:
+        task = _Task(fn, args, self._event())
+        self._tasks.put(task)
+        return task
+
+    def close(self) -> None:
+        """Cancel the calls not yet started and wait for the running ones and the threads to end."""
+        self._cancelled = True
+        for _ in self._threads:
+            self._tasks.put(None)
+        for thread in self._threads:
+            thread.join()
+
+
 def _worker_count() -> int:
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -603,29 +305,46 @@ def _fill(fd: int, dst: memoryview, compression: str, pos: int, size: int) -> No
     dst[:] = out
 
 
-def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
-    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
-    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+#: Chunk record headers as rosbag and rosbags write them (op, compression, size): up to the size.
+_CHUNK_HEADS = {
+    c: struct.pack("<I", 37 + len(c)) + _lead("op", 1) + bytes([_OP_CHUNK]) + _lead("compression", len(c))
+    + c.encode() + _lead("size", 4)
+    for c in ("none", "lz4", "bz2")
+}  # fmt: skip
+
+
+def _chunk_header(head: bytes) -> tuple[str, int, int, int]:
+    """The chunk record's (compression, header length, size, data length), from its first bytes
+    (which must hold its header and data length; else, the header length alone is right)."""
+    for compression, const in _CHUNK_HEADS.items():
+        if head.startswith(const) and len(head) >= len(const) + 8:
+            size, dlen = struct.unpack_from("<II", head, len(const))
+            return compression, len(const), size, dlen
     _need(len(head) >= 4)
     (hlen,) = struct.unpack_from("<I", head, 0)
     if 8 + hlen > len(head):
-        head = os.pread(fd, 8 + hlen, chunk.pos)
-    _need(len(head) >= 8 + hlen)
+        return "", hlen, 0, 0
     fields = _fields(head, 4, 4 + hlen)
     _need(_field_int(fields, "op", "<B") == _OP_CHUNK)
-    compression = _field_str(fields, "compression")
-    _need(compression == "none" or compression in _DECOMPRESS)
-    size = _field_int(fields, "size", "<I")
     (dlen,) = struct.unpack_from("<I", head, 4 + hlen)
+    return _field_str(fields, "compression"), hlen, _field_int(fields, "size", "<I"), dlen
+
+
+def _chunk_layout(fd: int, chunk: _R1Chunk, wanted: Any) -> _ChunkLayout:
+    """Read the chunk record header at ``chunk.pos`` and the index data records after its data."""
+    head = os.pread(fd, min(4096, chunk.end - chunk.pos), chunk.pos)
+    compression, hlen, size, dlen = _chunk_header(head)
+    if 8 + hlen > len(head):
+        head = os.pread(fd, 8 + hlen, chunk.pos)
+        compression, hlen, size, dlen = _chunk_header(head)
+    _need(compression == "none" or compression in _DECOMPRESS)
     data = chunk.pos + 8 + hlen
     _need(data + dlen <= chunk.end and (compression != "none" or dlen == size))
     tail = os.pread(fd, chunk.end - data - dlen, data + dlen)
     _need(len(tail) == chunk.end - data - dlen)
     pos, entries = 0, []
     for _ in range(len(chunk.counts)):
-        f, a, b = _record(tail, pos, _OP_INDEXDATA)
-        _need(_field_int(f, "ver", "<I") == 1)
-        conn, count = _field_int(f, "conn", "<I"), _field_int(f, "count", "<I")
+        conn, count, a, b = _index_data(tail, pos)
         _need(b - a == 12 * count)
         if conn in wanted and count:
             entries.append((conn, np.frombuffer(tail, _INDEX_ENTRY, count, a)))
@@ -656,12 +375,26 @@ def _mapped_span(members: list[tuple[int, _ChunkLayout]], size: int) -> tuple[in
     return start, end
 
 
+def _spare_buffer(spare: list[NDArray[np.uint8]], size: int) -> NDArray[np.uint8]:
+    """``size`` bytes of a buffer handed back by an earlier group (:func:`_group_job`), or of a new
+    one. Reused because a new buffer's pages are faulted in and zeroed by the kernel when first
+    written: for a 1-h bag of uncompressed chunks, 450 MB of them, more CPU time than the copy."""
+    while True:
+        try:
+            buf = spare.pop()  # list.pop and append: atomic under the GIL
+        except IndexError:
+            return np.empty(max(size, FAST_GROUP_BYTES + 8), np.uint8)[:size]
+        if buf.size >= size:
+            return buf[:size]
+
+
 def _group_buffer(
-    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None,
+    spare: list[NDArray[np.uint8]],
 ) -> NDArray[np.uint8]:
     """The group's chunks side by side: mapped from the file (``span``: uncompressed chunks at
     their places in that span; no copy, the mapping goes away with the array) or read and
-    decompressed into a new buffer, one after the other."""
+    decompressed into a buffer (``spare``'s or a new one), one after the other."""
     if span is not None:
         start, end = span
         base = start - start % mmap.ALLOCATIONGRANULARITY
@@ -669,10 +402,10 @@ def _group_buffer(
             mapped = mmap.mmap(fd, end - base, offset=base, access=mmap.ACCESS_READ)
             return np.frombuffer(mapped, np.uint8)[start - base :]
         except (OSError, ValueError):  # a file that cannot be mapped: read it into the same places
-            buf = np.empty(end - start, np.uint8)
+            buf = _spare_buffer(spare, end - start)
             places = [layout.data - start for _, layout in members]
     else:
-        buf = np.empty(sum(layout.size for _, layout in members) + 8, np.uint8)
+        buf = _spare_buffer(spare, sum(layout.size for _, layout in members) + 8)
         places = list(itertools.accumulate((layout.size for _, layout in members[:-1]), initial=0))
     buf[-8:] = 0  # the records' prefixes are read in whole 8-byte words
     view = memoryview(buf)
@@ -689,11 +422,22 @@ def _group_buffer(
 
 
 def _group_job(
-    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job]
+    fd: int, given: str, members: list[tuple[int, _ChunkLayout]], span: tuple[int, int] | None, jobs: list[_Job],
+    spare: list[NDArray[np.uint8]],
 ) -> list[_Note]:
     """Job of the pool: the group's chunks side by side in one buffer (:func:`_group_buffer`),
-    then every wanted connection in it decoded straight into its table's rows."""
-    buf = _group_buffer(fd, given, members, span)
+    then every wanted connection in it decoded straight into its table's rows; the buffer is
+    then handed back to ``spare`` (nothing decoded refers to it)."""
+    buf = _group_buffer(fd, given, members, span, spare)
+    try:
+        return _decode_group(buf, jobs)
+    finally:
+        if buf.flags.writeable:  # read into a buffer, not mapped (read-only)
+            spare.append(buf.base)
+
+
+def _decode_group(buf: NDArray[np.uint8], jobs: list[_Job]) -> list[_Note]:
+    """Decode every wanted connection of a group's buffer into its table's rows."""
     notes: list[_Note] = []
     for job in jobs:
         tab, parts = job.table, job.pieces
@@ -708,20 +452,22 @@ def _group_job(
             rtime = np.concatenate([e["rtime"] for _, _, e in parts])
             limit = np.repeat([end for _, end, _ in parts], [len(e) for _, _, e in parts])
         try:
-            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]))
-            notes.append((job, (*tab.store(job.conn, job.lo, batch), batch.layouts)))
+            rows = tab.rows(job.lo, len(off))
+            batch = _decode_batch(buf, off, rtime, limit, job.conn, tab.codec, list(tab.layouts[job.conn]), rows)
+            notes.append((job, (*tab.store(job.conn, job.lo, len(off), batch), batch.layouts)))
         except _Surprise as err:
             notes.append((job, err))
     return notes
 
 
 def _groups(
-    fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: Any
+    fd: int, chunks: list[_R1Chunk], tables: dict[int, _FastTable], given: str, pool: _Pool
 ) -> Iterator[list[_Note]]:
     """Read, decompress and decode the chunks in groups of about :data:`FAST_GROUP_BYTES`
     (decompressed), in the pool's threads (the decompressors and numpy release the GIL); yield
     each group's notes, in order. At most ``workers + 1`` groups are in flight."""
     pending: deque[Any] = deque()
+    spare: list[NDArray[np.uint8]] = []  # buffers of groups decoded, to read the next ones into
     members: list[tuple[int, _ChunkLayout]] = []
     total = 0
     size = os.fstat(fd).st_size
@@ -747,7 +493,7 @@ def _groups(
                 tab.failed = True
                 continue
             jobs.append(_Job(conn, tab, lo, parts))
-        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs))
+        pending.append(pool.submit(_group_job, fd, given, list(members), span, jobs, spare))
 
     for chunk in chunks:
         layout = _chunk_layout(fd, chunk, tables)
@@ -803,15 +549,14 @@ def _read_fast_columns(
         by_conn.update(dict.fromkeys(ids, tables[topic]))
     needed = [ch for ch in index.chunks if any(cid in by_conn for cid in ch.counts)]
     _need(hasattr(os, "preadv"))
-    from concurrent.futures import ThreadPoolExecutor  # here: importing the reader and list_topics need none
-
     bar = None
     if _want_progress(progress, p):
         from tqdm import tqdm
 
         bar = tqdm(total=sum(t.n for t in tables.values()), unit="msg", unit_scale=True, desc=p.name, file=sys.stderr)
     try:
-        with p.open("rb") as fh, ThreadPoolExecutor(_worker_count(), thread_name_prefix="jou-bag") as pool:
+        with p.open("rb") as fh:
+            pool = _Pool(_worker_count())
             try:
                 for notes in _groups(fh.fileno(), needed, by_conn, given, pool):
                     done = 0
@@ -831,7 +576,7 @@ def _read_fast_columns(
                 if strict and any(t.failed for t in tables.values()):
                     raise _Surprise
             finally:
-                pool.shutdown(cancel_futures=True)
+                pool.close()
     except OSError as err:
         raise _unreadable(given, err) from err
     finally:
