@@ -20,6 +20,18 @@ the same instant. Each window's rotation and translation are the closed-form rig
 scatter σ. Straight runs fix neither ``p`` nor the turning gain; turns both ways fix both
 components; a component whose 1σ exceeds the limit the legs allow (the caller's) is undetermined.
 
+**The clock's share.** The reference's samples are put on the odometry's clock by a clock fitted on the
+speed (:mod:`jou_lib.pipeline.clock`), whose error ``δ`` shifts every sample along the track by ``v δ``:
+at a steady speed exactly what a lever ``−v δ`` along the heading does, so ``x`` errs by about ``−v δ``
+(a 10 ms error at 0.35 m/s is 3.5 mm, as much as the noise's share). The clock is not fitted here; its
+error is a *consider parameter* (Schmidt 1966; Tapley, Schutz & Born 2004, *Statistical Orbit
+Determination*, §6.3): held at its estimate, its stated variance carried into the solution's,
+``Cov = σ² (JᵀJ)⁺ + S Σ_c Sᵀ`` with ``S = −(JᵀJ)⁺ Jᵀ J_c`` the solution's sensitivity to the clock
+(``J_c`` the residuals' derivative along each of the clock's error modes, by central differences of one
+σ: an offset, and with a fitted rate the offset's growth along the run; a mode shared by several runs —
+a session's rate — is one error). Without it the point's 1σ was about three times too small on
+simulated RTK runs (benchmarks/coverage_positions.py).
+
 **A vehicle that slips** (a car at speed: base_link's velocity points outward of the turn by a sideslip
 angle ``c · a_y``, :mod:`jou_lib.pipeline.body_offset`) drifts sideways by ``−c v² Δθ`` in each step of
 odometry that turns by ``Δθ`` at speed ``v``: in a window that turns at one speed this is the lever arm's
@@ -95,11 +107,27 @@ def _slipped(q: NDArray[np.float64], ts: NDArray[np.float64], slip: float) -> ND
     return out
 
 
+def _clock_share(info: NDArray[np.float64], jac: NDArray[np.float64], shifted, data: list) -> NDArray[np.float64]:
+    """The clock's share of the solution's covariance, ``S Sᵀ`` over its unit error modes (module
+    docstring): ``S = −(JᵀJ)⁺ Jᵀ J_c``, ``J_c`` by central differences of one σ of each mode
+    (``shifted(name, ±1)``: the residuals with the stamps moved by ± that mode); the prior's rows do not
+    depend on the clock."""
+    names = sorted({k for d in data for k in d[6]})
+    out = np.zeros_like(info)
+    for k in names:
+        jc = np.zeros(len(jac))
+        jc[: len(jac) - info.shape[0]] = 0.5 * (shifted(k, 1.0) - shifted(k, -1.0))
+        sens = -info @ (jac.T @ jc)
+        out += np.outer(sens, sens)
+    return out
+
+
 def solve_point_in_base(
     runs: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]],
     point: tuple[float, float] | None = None,
     *,
     slip: bool = False,
+    clock_modes: list[dict[str, NDArray[np.float64]]] | None = None,
 ) -> PointOffset:
     """The point and the odometry's shape error (module docstring), shared by every run given.
 
@@ -113,11 +141,16 @@ def solve_point_in_base(
         The point when known (the setup's): only the shape error is fitted.
     slip : bool
         Fit base_link's sideslip per lateral acceleration too (a car-like robot; module docstring).
+    clock_modes : list of dict, optional
+        Per run, the clock's independent error modes: name → the 1σ shift (s) of each reference
+        stamp (same length as ``ref_t_ns``); a name in several runs is one error shared by them.
+        Their variance is carried into the precisions (the clock's share, module docstring).
     """
     from scipy.optimize import least_squares
 
     data, first = [], 0
-    for odo_t, odo_pose, ref_t, ref_xy, window in runs:
+    for r, (odo_t, odo_pose, ref_t, ref_xy, window) in enumerate(runs):
+        modes = {} if clock_modes is None else clock_modes[r]
         window = np.asarray(window, np.int64)
         if not len(window):
             continue
@@ -130,17 +163,19 @@ def solve_point_in_base(
         ref_c = xy - np.column_stack([np.bincount(win, xy[:, k], n_win) / np.bincount(win) for k in range(2)])[win]
         ts = (np.asarray(odo_t) - odo_t[0]) * 1e-9
         tr = (np.asarray(ref_t)[keep] - odo_t[0]) * 1e-9
-        data.append((ts, np.asarray(odo_pose, float), tr, ref_c, win, n_win))
+        data.append((ts, np.asarray(odo_pose, float), tr, ref_c, win, n_win, {k: np.asarray(v, float)[keep] for k, v in modes.items()}))
         first += n_win
     if not data:
         return PointOffset(0.0, 0.0, np.inf, np.inf, np.nan, 0)
     fixed = point is not None
     n_p = (0 if fixed else 2) + (1 if slip else 0)  # the parameters before the shape error: p, then the slip
 
-    def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    def residuals(x: NDArray[np.float64], shift: tuple[str, float] | None = None) -> NDArray[np.float64]:
         p = np.asarray(point, float) if fixed else x[:2]
         out = []
-        for ts, pose, tr, ref_c, win, n_win in data:
+        for ts, pose, tr, ref_c, win, n_win, modes in data:
+            if shift is not None and shift[0] in modes:  # the reference's stamps moved along a clock error mode
+                tr = tr + shift[1] * modes[shift[0]]
             q = reintegrate(pose, *x[-3:])
             if slip:
                 q = _slipped(q, ts, x[n_p - 1])
@@ -166,11 +201,12 @@ def solve_point_in_base(
     fit = least_squares(penalised, x0, method="lm", x_scale=scales)
     dof = 2 * m - 3 * first - len(x0)
     sigma = float(np.sqrt(np.sum(fit.fun[: 2 * m] ** 2) / max(dof, 1)))
-    cov = np.linalg.pinv(fit.jac.T @ fit.jac) * sigma**2
+    info = np.linalg.pinv(fit.jac.T @ fit.jac)
+    cov = info * sigma**2 + _clock_share(info, fit.jac, lambda k, h: residuals(fit.x, (k, h)), data)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     sd = np.where(np.linalg.norm(fit.jac[: 2 * m], axis=0) > 1e-9, sd, np.inf)  # a parameter the data do not touch
     turning = 0
-    for ts, pose, tr, _, win, n_win in data:
+    for ts, pose, tr, _, win, n_win, _ in data:
         theta = np.interp(tr, ts, pose[:, 2])
         turning += int(sum(np.ptp(theta[win == w]) > 0.05 for w in range(n_win)))
     shape, shape_sd = tuple(float(v) for v in fit.x[-3:]), tuple(float(v) for v in sd[-3:])

@@ -65,24 +65,49 @@ def _first_clocks(streams: PoseStreams, parts: list, setup: Setup) -> list:
             raise err from None
 
 
-def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup) -> tuple:
+def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup, shared: str | None = None) -> tuple[tuple, dict]:
     """One bag's data for :func:`jou_lib.pipeline.point_offset.solve_point_in_base`: its odometry, its
     reference on the odometry's clock within the odometry's span, cut into windows of twice the heading
-    half-window of path."""
+    half-window of path; and its clock's error modes at those samples (:func:`_clock_modes`)."""
     o_t, o_pose, _ = streams.odometry["filtered"]
     span = 2.0 * heading_half_window_m(setup)
-    ts, xys, wins, first = [], [], [], 0
-    for (t, pos), model in zip(parts, clocks):
+    ts, xys, wins, first, modes = [], [], [], 0, {}
+    for k, ((t, pos), model) in enumerate(zip(parts, clocks)):
         tm = odometry_times(model, t, setup, streams.where)
         inside = (tm >= o_t[0]) & (tm <= o_t[-1])
         tm, xy = tm[inside], pos[inside, :2]
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])  # the noise's path too: windows only
         cut = np.floor(s / span).astype(np.int64)
+        at = sum(len(x) for x in ts)
+        for name, shift in _clock_modes(model, tm, f"{streams.where} part {k}", shared).items():
+            modes.setdefault(name, np.zeros(0))
+            modes[name] = np.concatenate([modes[name], np.zeros(at - len(modes[name])), shift])
         ts.append(tm)
         xys.append(xy)
         wins.append(first + cut)
         first += int(cut.max()) + 1 if len(cut) else 0
-    return o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins)
+    n = sum(len(x) for x in ts)
+    modes = {name: np.concatenate([v, np.zeros(n - len(v))]) for name, v in modes.items()}
+    return (o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins)), modes
+
+
+def _clock_modes(model, tm: NDArray[np.int64], name: str, shared: str | None = None) -> dict[str, NDArray[np.float64]]:
+    """A part's clock's independent error modes at its samples (odometry-clock stamps ``tm``), for the
+    point's consider covariance (:func:`jou_lib.pipeline.point_offset.solve_point_in_base`): mode → the
+    1σ shift (s) of each sample's time. The offset where the alignment fixes it (its information time,
+    :attr:`~jou_lib.pipeline.clock.ClockAlignment.precision_s`) and, with a rate fitted or the session's,
+    the rate's ``σ_rate (t − t_info) / rate²``; without a rate's 1σ, the offset's stated 1σ. A clock
+    given by the setup (None) has none. ``shared``: the session's rate (``"rate"``) or latency
+    (``"latency"``) is one error for every bag of the session, its mode named alike in each."""
+    if model is None:
+        return {}
+    al = model.alignment
+    if not math.isfinite(model.rate_precision) or al.info_time_ns is None:
+        key = "session latency" if shared == "latency" else f"{name} offset"
+        return {key: np.full(len(tm), float(model.offset_precision_s))}
+    rate_key = "session rate" if shared == "rate" else f"{name} rate"
+    return {f"{name} offset": np.full(len(tm), float(al.precision_s)),
+            rate_key: (tm - al.info_time_ns) * 1e-9 * float(model.rate_precision) / model.rate**2}  # fmt: skip
 
 
 def _judged(b, setup: Setup, where: str, notes: list[str], what: str = "this bag", given: tuple[float, float] | None = None
@@ -122,21 +147,27 @@ def _setup_notes(clocks: list, setup: Setup, where: str, notes: list[str]) -> No
         notes.append(f"{where}: clock offset {ref.clock_offset:+.6f} s{rate} (from the setup)")
 
 
+def _solve(runs: list[tuple[tuple, dict]], given: tuple[float, float] | None, setup: Setup):
+    """:func:`jou_lib.pipeline.point_offset.solve_point_in_base` on runs of :func:`_run` (with their clocks' error modes)."""
+    from ..point_offset import solve_point_in_base
+
+    return solve_point_in_base([r for r, _ in runs], given, slip=slips(setup), clock_modes=[m for _, m in runs])
+
+
 def align_positions(streams: PoseStreams, setup: Setup) -> Alignment:
     """One bag's position reference: its clock on the speed alone (:func:`_clocks_for`) and its point in
     base_link (given, or ``point_in_base: auto``) with the odometry's shape error
     (:mod:`jou_lib.pipeline.point_offset`), after which the clock is fitted again on the point's motion."""
-    from ..point_offset import solve_point_in_base
-
     ref, where = setup.reference, streams.where
     notes: list[str] = []
     parts = _aligned_parts(streams, setup, notes)
     given = ref.point_in_base
     clocks = _clocks_for(streams, parts, setup, given, ref.clock_rate) if given is not None else _first_clocks(streams, parts, setup)
-    fit = solve_point_in_base([_run(streams, parts, clocks, setup)], given, slip=slips(setup))
+    fit = _solve([_run(streams, parts, clocks, setup)], given, setup)
+    if given is None:  # the clock again at the point, and the point again with that clock (far more precise than the axle's)
+        clocks = _clocks_for(streams, parts, setup, _judged(fit, setup, where, [])[0], ref.clock_rate)
+        fit = _solve([_run(streams, parts, clocks, setup)], given, setup)
     point, undetermined = _judged(fit, setup, where, notes, given=given)
-    if given is None:
-        clocks = _clocks_for(streams, parts, setup, point, ref.clock_rate)
     _setup_notes(clocks, setup, where, notes)
     return Alignment(parts, clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, notes)
 
@@ -148,7 +179,6 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
     the robot's), each bag's own point tested against the other bags' (:func:`._against_the_others`),
     each bag's clock its own. A bag in ``session.alone`` (or a session of one bag) is aligned alone. A
     bag whose clock cannot be fitted is put in ``refused`` when given (named in the notes), else raised."""
-    from ..point_offset import solve_point_in_base
 
     out: dict[str, Alignment] = {}
     notes: list[str] = []
@@ -189,7 +219,7 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         return out, notes
     where = f"session {name} ({len(runs) + len(borrow)} bags)"
     notes += [f"{where}: {b}: its own clock does not fit alone ({err.what}): left out of the point's estimate" for b, err in borrow.items()]
-    fit = solve_point_in_base(list(runs.values()), given, slip=slips(setup))
+    fit = _solve(list(runs.values()), given, setup)
     point, undetermined = _judged(fit, setup, where, notes, "the session", given)
     if given is None and len(runs) > 1:
         _points_against_the_others(runs, undetermined, setup, where, notes)
@@ -215,9 +245,8 @@ def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup:
     """Each bag's own point (its run alone, :func:`jou_lib.pipeline.point_offset.solve_point_in_base`)
     tested against the other bags' (:func:`._against_the_others`), per component the session fixes; a
     bag whose own motion does not fix a component takes the session's, said."""
-    from ..point_offset import solve_point_in_base
 
-    own = {b: solve_point_in_base([r], slip=slips(setup)) for b, r in runs.items()}
+    own = {b: _solve([r], None, setup) for b, r in runs.items()}
     max_sd = body_max_sd_m(leg_length_m(setup))
     for c in ("x", "y"):
         if c in undetermined:
