@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from ..core.geometry import layout_mismatch, pair_distances, pose_from_triplet, se2, triplet_problem
 from ..io.setup import PositionReference, Setup, TripletReference, as_setup
 from .alignment import Alignment, align, base_from_body, heading_half_window_m, odometry_times, point_track
+from .alignment.positions import clock_modes
 from .recording import GAP_MOVE_M, GAP_S, Recording, gaps_while_moving, median_period_ns, read_recording
 
 __all__ = ["ReferenceTrack", "aligned_track", "reference_track", "reference_path", "path_length", "CHORD_NOISE_FACTOR"]
@@ -126,9 +127,10 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     positions = isinstance(ref, PositionReference)
     notes = list(streams.notes) + list(alignment.notes)
     breaks = list(streams.breaks)
-    ts, Ts, first_offset = [], [], None
+    ts, Ts, first_offset, modes = [], [], None, []
     for k, ((t, pose), model) in enumerate(zip(alignment.parts, alignment.clocks)):
         tm = odometry_times(model, t, setup, streams.where)
+        modes.append(clock_modes(model, tm, f"part {k}") if positions else {})
         if first_offset is None:
             first_offset = int(tm[0] - t[0])
         if k:  # no leg across the join of two parts
@@ -144,8 +146,10 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
     sigma, smooth_n, sigma_s, step = _path_noise(t_all, base_all, Ts, setup, streams.where, notes)
     heading_sd = odometry_path = None
     if positions:  # the point's track → base_link's poses, the heading from the odometry's shape
+        names = dict.fromkeys(n for m in modes for n in m)  # each part's clock modes over every sample, in t_all's order
+        clock = {n: np.concatenate([m.get(n, np.zeros(len(t))) for m, t in zip(modes, ts)])[order][keep] for n in names}
         base_all, heading_sd, odometry_path = _position_poses(t_all, base_all[:, :2], recording, alignment, setup, (sigma, step),
-                                                              notes)  # fmt: skip
+                                                              notes, clock)  # fmt: skip
     for t0, t1, why in gaps_while_moving(t_all, base_all, max(step, GAP_MOVE_M), f"the reference ({streams.source})"):
         breaks.append((t0, t1, why))
     T = se2(base_all[:, 0], base_all[:, 1], base_all[:, 2])
@@ -155,15 +159,18 @@ def aligned_track(recording: Recording, alignment: Alignment | None, setup: Setu
 
 
 def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Recording, alignment: Alignment, setup: Setup,
-                    noise: tuple[float, float], notes: list[str]) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple]:  # fmt: skip
+                    noise: tuple[float, float], notes: list[str], clock: dict[str, NDArray[np.float64]] | None = None
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple]:  # fmt: skip
     """base_link's [x, y, θ] at a position reference's samples, each heading's 1σ (rad), and the path the
     legs are cut on. The heading: the odometry's rotated by the rigid fit of its track of the point
     onto the reference's over the heading window (:func:`jou_lib.core.heading.windowed_rotation`), the
-    point's lever then taken off. The path: the odometry's own with its shape error out (path and signed
-    path, m, at each sample): a path of the noisy positions would end each leg at the first sample whose
-    noise carries it past the length, a selection that lengthens every leg by a share of the noise.
-    Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step) of the
-    reference's positions."""
+    point's lever then taken off; its 1σ the fit's, with the shares of the point's and the clock's errors
+    (:func:`_heading_shares`; ``clock``: the clock's error modes at the samples,
+    :func:`jou_lib.pipeline.alignment.positions.clock_modes`). The path: the odometry's own with its shape
+    error out (path and signed path, m, at each sample): a path of the noisy positions would end each leg
+    at the first sample whose noise carries it past the length, a selection that lengthens every leg by a
+    share of the noise. Samples outside the odometry's span get NaN (unusable); ``noise``: (σ, chord step)
+    of the reference's positions."""
     from ..core.heading import reintegrate, windowed_rotation
 
     o_t, o_pose, _ = recording.streams.odometry["filtered"]
@@ -174,12 +181,21 @@ def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Re
     q = point_track(odo, point)
     sigma, step = noise
     half = heading_half_window_m(setup)
-    fit = windowed_rotation(path_length(xy, step), q[:, :2], xy, half, sigma)
+    path = path_length(xy, step)
+    fit = windowed_rotation(path, q[:, :2], xy, half, sigma)
     theta = odo[:, 2] + fit.phi_rad
     c, s_ = np.cos(theta), np.sin(theta)
     base = np.column_stack([xy[:, 0] - c * point[0] + s_ * point[1], xy[:, 1] - s_ * point[0] - c * point[1], theta])
     base[~inside] = np.nan
-    sd = np.where(inside, fit.sd_rad, np.inf)
+
+    def phi(shift_s: NDArray[np.float64] | float = 0.0, lever: tuple[float, float] = (0.0, 0.0)) -> NDArray[np.float64]:
+        """φ with the samples' times moved by ``shift_s`` and the point by ``lever``."""
+        at = t + np.asarray(shift_s) * 1e9
+        o = np.column_stack([np.interp(at, o_t, o_pose[:, k]) for k in range(3)])
+        return windowed_rotation(path, point_track(o, (point[0] + lever[0], point[1] + lever[1]))[:, :2], xy, half, sigma).phi_rad
+
+    share = _heading_shares(fit.phi_rad, phi, alignment, clock or {})
+    sd = np.where(inside, np.sqrt(fit.sd_rad**2 + share), np.inf)
     ok = np.isfinite(sd)
     med = float(np.median(sd[ok])) if ok.any() else math.inf
     notes.append(f"{recording.streams.where}: heading reconstructed from the odometry's track of the point fitted over ±{half:g} m of "
@@ -190,6 +206,30 @@ def _position_poses(t: NDArray[np.int64], xy: NDArray[np.float64], recording: Re
     path = np.interp(t, o_t, np.concatenate([[0.0], np.cumsum(length)]))
     signed = np.interp(t, o_t, np.concatenate([[0.0], np.cumsum(forward * length)]))
     return base, sd, (path, signed)
+
+
+def _heading_shares(phi0: NDArray[np.float64], phi, alignment: Alignment, clock: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
+    """The variance (rad²) the point's and the clock's errors add to each sample's reconstructed heading.
+
+    Each is an error common to the whole run, which moves the windows' fits: a lever error δ ahead of the
+    axle rotates a turning window by about δ × its curvature, a clock error shifts the odometry along the
+    track. Linear propagation (the sensitivities by re-fitting at one σ of each error: the point's
+    ``sd_x``, ``sd_y``, each clock mode's shift; ``phi(shift_s, lever)``): the variance at sample i is
+    ``Σ_k (φ_i(ε_k) − φ_i)²``. A leg's ``e_θ`` takes the difference of its two ends' headings, whose
+    sensitivities — at places 2 × ``heading_window`` apart, turning and changing speed independently —
+    are about as often alike as opposite: the shares are added per end, right on average over the legs
+    (exact only where one end's sensitivity is 0). A point given by the setup has none (its error is not
+    stated), nor a clock given."""
+    var = np.zeros(len(phi0))
+    b = alignment.body_fit
+    for k, c in enumerate("xy"):
+        sd = float(getattr(b, f"sd_{c}", 0.0)) if b is not None else 0.0
+        if c not in alignment.undetermined and math.isfinite(sd) and sd > 0:
+            lever = (sd, 0.0) if k == 0 else (0.0, sd)
+            var += np.angle(np.exp(1j * (phi(0.0, lever) - phi0))) ** 2
+    for shift in clock.values():
+        var += np.angle(np.exp(1j * (phi(shift) - phi0))) ** 2
+    return var
 
 
 def _path_noise(t_all: NDArray[np.int64], base_all: NDArray[np.float64], parts: list, setup: Setup, where: str,

@@ -68,7 +68,7 @@ def _first_clocks(streams: PoseStreams, parts: list, setup: Setup) -> list:
 def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup, shared: str | None = None) -> tuple[tuple, dict]:
     """One bag's data for :func:`jou_lib.pipeline.point_offset.solve_point_in_base`: its odometry, its
     reference on the odometry's clock within the odometry's span, cut into windows of twice the heading
-    half-window of path; and its clock's error modes at those samples (:func:`_clock_modes`)."""
+    half-window of path; and its clock's error modes at those samples (:func:`clock_modes`)."""
     o_t, o_pose, _ = streams.odometry["filtered"]
     span = 2.0 * heading_half_window_m(setup)
     ts, xys, wins, first, modes = [], [], [], 0, {}
@@ -79,7 +79,7 @@ def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup, shared: 
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])  # the noise's path too: windows only
         cut = np.floor(s / span).astype(np.int64)
         at = sum(len(x) for x in ts)
-        for name, shift in _clock_modes(model, tm, f"{streams.where} part {k}", shared).items():
+        for name, shift in clock_modes(model, tm, f"{streams.where} part {k}", shared).items():
             modes.setdefault(name, np.zeros(0))
             modes[name] = np.concatenate([modes[name], np.zeros(at - len(modes[name])), shift])
         ts.append(tm)
@@ -91,7 +91,7 @@ def _run(streams: PoseStreams, parts: list, clocks: list, setup: Setup, shared: 
     return (o_t, o_pose, np.concatenate(ts), np.concatenate(xys), np.concatenate(wins)), modes
 
 
-def _clock_modes(model, tm: NDArray[np.int64], name: str, shared: str | None = None) -> dict[str, NDArray[np.float64]]:
+def clock_modes(model, tm: NDArray[np.int64], name: str, shared: str | None = None) -> dict[str, NDArray[np.float64]]:
     """A part's clock's independent error modes at its samples (odometry-clock stamps ``tm``), for the
     point's consider covariance (:func:`jou_lib.pipeline.point_offset.solve_point_in_base`): mode → the
     1σ shift (s) of each sample's time. The offset where the alignment fixes it (its information time,
