@@ -400,24 +400,30 @@ def test_no_bias_of_the_legs_over_seeds(tmp_path) -> None:
 
 
 def test_a_session_shares_its_clock_rate_and_a_weak_bag_borrows_it(tmp_path) -> None:
-    """clock_rate auto with a reference whose clock runs 500 ppm fast: one rate for the session from the
-    bags that fix one alone, within its precision of the truth; a bag whose own clock does not fit alone
-    (seed 2: its motion pins the clock only to ±38 ms with the rate free) is aligned at the session's
-    rate instead of refused (one draw of 4 bags: a check of the mechanism)."""
+    """clock_rate auto with a reference whose clock runs 500 ppm fast: one rate for the session from every
+    bag's own, within its precision of the truth; a bag whose own clock does not fit alone (a run of under a
+    minute: its motion pins the clock only to ±0.1 s with the rate free) is aligned at the session's rate
+    instead of refused, and said (one draw of 4 bags: a check of the mechanism; the coverage of the stated
+    precisions over many draws is tests/test_position_coverage.py's)."""
     from jou_lib.pipeline.alignment import align, align_session
     from jou_lib.pipeline.recording import read_recording
 
     setup = setup_from_dict(_setup(clock_rate="auto"), "gnss.yaml")
-    recs = {f"rr{s}.bag": sr.record(_drive(s), scale=0.01, gain=0.02, mocap_hz=10, jitter_m=0.015, body=(*POINT, 0.0), rate=1.0005,
-                                    ref_epoch_ns=sr.T0 + 2_000_000_000 + (s % 3) * 500_000_000, seed=s) for s in (1, 2, 3, 4)}  # fmt: skip
+
+    def rec(s: int, segments: int | None = None) -> sr.Recording:
+        drive = _drive(s) if segments is None else sr.Drive(_drive(s).segments[:segments] + ((0.0, 0.0, 3.0),), ramp_s=1.0)
+        return sr.record(drive, scale=0.01, gain=0.02, mocap_hz=10, jitter_m=0.015, body=(*POINT, 0.0), rate=1.0005,
+                         ref_epoch_ns=sr.T0 + 2_000_000_000 + (s % 3) * 500_000_000, seed=s)  # fmt: skip
+
+    recs = {"rr1.bag": rec(1), "rr3.bag": rec(3), "rr4.bag": rec(4), "weak2.bag": rec(2, segments=10)}
     streams = {n: read_recording(_write(tmp_path, r, n), setup).streams for n, r in recs.items()}
     with pytest.raises(JouError, match="pins the clock only to"):
-        align(streams["rr2.bag"], setup)
+        align(streams["weak2.bag"], setup)
     found, notes = align_session(streams, setup, "field")
     assert set(found) == set(recs)
-    m = found["rr2.bag"].clocks[0]
+    m = found["weak2.bag"].clocks[0]
     assert m.rate_from == "the session's" and abs(m.ppm - 500.0) < 3 * m.rate_precision * 1e6
-    for n, a in found.items():
+    for n, a in found.items():  # one draw: within 4σ (the offsets share the session's rate error)
         c = a.clocks[0]
-        assert abs(c.offset_ns - recs[n].offset_at_anchor_ns) < 3 * c.offset_precision_s * 1e9, n
-    assert any("rr2.bag: its own clock does not fit alone" in n for n in notes)
+        assert abs(c.offset_ns - recs[n].offset_at_anchor_ns) < 4 * c.offset_precision_s * 1e9, n
+    assert any("weak2.bag: its own clock does not fit alone" in n for n in notes), notes

@@ -33,9 +33,13 @@ def heading_half_window_m(setup: Setup) -> float:
     return float(w) if w is not None else 0.5 * leg_length_m(setup)
 
 
-def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[float, float], rate) -> list:
+def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[float, float], rate, judged: bool = True) -> list:
     """Each part's clock on the speed alone: the point's speed by the reference against the same point's
-    by the odometry, smoothed as the positions' noise needs; None per part with the setup's offset."""
+    by the odometry, smoothed as the positions' noise needs; None per part with the setup's offset.
+    ``judged``: refused when its precision misplaces a leg's end beyond the limits (else a clock for an
+    estimate that carries its precision: the point's, a session's pooled rate). The line through the
+    parts' offsets weighs them alike (``part_weights='equal'``: their HAC precisions do not hold on a
+    heavily smoothed speed, :func:`jou_lib.pipeline.clock.model._line_equal`)."""
     from ..clock import ClockSearch, estimate_clock, noise_sd, smoothing_for_noise
     from ..recording import median_period_ns
 
@@ -49,18 +53,20 @@ def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[fl
         smooth = smoothing_for_noise(math.hypot(noise_sd(pos[:, 0]), noise_sd(pos[:, 1])) / math.sqrt(2.0), median_period_ns(t) * 1e-9)
         out.append(estimate_clock(t, pos, o_t, odo_point, rate=rate, search_s=ref.clock_search,
                                   where=where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})",
-                                  leg_length_m=leg_length_m(setup), search=ClockSearch(smooth_s=smooth)))  # fmt: skip
+                                  leg_length_m=leg_length_m(setup) if judged else None, search=ClockSearch(smooth_s=smooth),
+                                  part_weights="equal"))  # fmt: skip
     return out
 
 
 def _first_clocks(streams: PoseStreams, parts: list, setup: Setup) -> list:
-    """A first clock on the axle's motion, for the point's estimate: the point's lever skews the speed
-    in turns, which can look like a drift of the clock; then with the rate free."""
+    """A first clock on the axle's motion, for the point's first estimate (not judged against the legs:
+    the point's precision carries the clock's): the point's lever skews the speed in turns, which can
+    look like a drift of the clock; then with the rate free."""
     try:
-        return _clocks_for(streams, parts, setup, (0.0, 0.0), setup.reference.clock_rate)
+        return _clocks_for(streams, parts, setup, (0.0, 0.0), setup.reference.clock_rate, judged=False)
     except JouError as err:
         try:
-            return _clocks_for(streams, parts, setup, (0.0, 0.0), None)
+            return _clocks_for(streams, parts, setup, (0.0, 0.0), None, judged=False)
         except JouError:
             raise err from None
 
@@ -177,9 +183,10 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
     """A session's position references: one point in base_link and one odometry shape error from every
     bag's track together (the antenna does not move on the robot within a session; the shape error is
     the robot's), each bag's own point tested against the other bags' (:func:`._against_the_others`),
-    each bag's clock its own. A bag in ``session.alone`` (or a session of one bag) is aligned alone. A
-    bag whose clock cannot be fitted is put in ``refused`` when given (named in the notes), else raised."""
-
+    each bag's clock its own (or the session's rate, or latency: :func:`_session_clocks`). The point is
+    fitted on first clocks (the axle's), then again on the clocks found at it, with their errors in its
+    precision. A bag in ``session.alone`` (or a session of one bag) is aligned alone. A bag whose clock
+    cannot be fitted is put in ``refused`` when given (named in the notes), else raised."""
     out: dict[str, Alignment] = {}
     notes: list[str] = []
 
@@ -189,56 +196,67 @@ def align_position_session(streams: dict[str, PoseStreams], setup: Setup, name: 
         refused[b] = err
         notes.append(f"session {name}: {b} refused: {err}")
 
-    def attempt(b: str, fn):
-        try:
-            return fn()
-        except JouError as err:
-            refuse(b, err)
-            return None
-
     alone = [b for b in streams if b in setup.session.alone or len(streams) == 1]
     for b in alone:
-        a = attempt(b, lambda: align_positions(streams[b], setup))
-        if a is not None:
-            out[b] = a
+        try:
+            out[b] = align_positions(streams[b], setup)
+        except JouError as err:
+            refuse(b, err)
     notes += [f"session {name}: {b}: estimated alone (session.alone)" for b in alone if len(streams) > 1]
-    given, parts, part_notes, runs, borrow = setup.reference.point_in_base, {}, {}, {}, {}
+    given, parts, part_notes, first, borrow = setup.reference.point_in_base, {}, {}, {}, {}
     for b in (b for b in streams if b not in alone):
         part_notes[b] = []
         parts[b] = _aligned_parts(streams[b], setup, part_notes[b])
         try:  # a first clock of its own, for the point: a bag that cannot fix one alone borrows the session's later
-            first = (_clocks_for(streams[b], parts[b], setup, given, setup.reference.clock_rate) if given is not None
-                     else _first_clocks(streams[b], parts[b], setup))  # fmt: skip
+            first[b] = (_clocks_for(streams[b], parts[b], setup, given, setup.reference.clock_rate, judged=False)
+                        if given is not None else _first_clocks(streams[b], parts[b], setup))  # fmt: skip
         except JouError as err:
             borrow[b] = err
-            continue
-        runs[b] = _run(streams[b], parts[b], first, setup)
-    if not runs:
+    if not first:
         for b, err in borrow.items():
             refuse(b, err)
         return out, notes
-    where = f"session {name} ({len(runs) + len(borrow)} bags)"
+    where = f"session {name} ({len(first) + len(borrow)} bags)"
     notes += [f"{where}: {b}: its own clock does not fit alone ({err.what}): left out of the point's estimate" for b, err in borrow.items()]
-    fit = _solve(list(runs.values()), given, setup)
+    fit = _solve([_run(streams[b], parts[b], c, setup) for b, c in first.items()], given, setup)
+    point = _judged(fit, setup, where, [], "the session", given)[0]
+    clocks, shared, own_notes = _session_clocks({b: streams[b] for b in streams if b in first or b in borrow}, parts, setup, point,
+                                                (where, notes, refuse), len(first) > 1)  # fmt: skip
+    runs = {b: _run(streams[b], parts[b], clocks[b], setup, shared) for b in first if b in clocks}
+    if given is None and runs:  # the point again, on the clocks found at it
+        fit = _solve(list(runs.values()), given, setup)
     point, undetermined = _judged(fit, setup, where, notes, "the session", given)
     if given is None and len(runs) > 1:
         _points_against_the_others(runs, undetermined, setup, where, notes)
-    if setup.session.one_clock:
-        _one_latency({b: streams[b] for b in streams if b in runs or b in borrow}, parts, part_notes, setup,
-                     (point, undetermined, fit), where, notes, out)  # fmt: skip
-        return {b: out[b] for b in streams if b in out}, notes
-    rate, sd_rate = setup.reference.clock_rate, None
-    if rate is None and setup.reference.clock_offset is None and len(runs) > 1:  # clock_rate auto: one rate per session
-        rate, sd_rate = _session_rate({b: streams[b] for b in runs}, parts, setup, point, where, notes)
-    for b in [b for b in streams if b in runs or b in borrow]:
-        clocks = attempt(b, lambda: _clocks_for(streams[b], parts[b], setup, point, rate))
-        if clocks is None:
-            continue
-        clocks = [_with_session_rate(m, sd_rate) for m in clocks]
-        own_notes = list(part_notes[b])
-        _setup_notes(clocks, setup, streams[b].where, own_notes)
-        out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own_notes)
+    for b, cl in clocks.items():
+        own = list(part_notes[b]) + own_notes.get(b, [])
+        if not own_notes.get(b):
+            _setup_notes(cl, setup, streams[b].where, own)
+        out[b] = Alignment(parts[b], cl, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own)
     return {b: out[b] for b in streams if b in out}, notes
+
+
+def _session_clocks(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], said: tuple,
+                    pool: bool) -> tuple[dict[str, list], str | None, dict[str, list[str]]]:  # fmt: skip
+    """Each bag's clocks at the session's point: at the session's latency (``session.one_clock``,
+    :func:`_one_latency`), at the session's rate (``clock_rate: auto`` and ``pool``, :func:`_session_rate`),
+    or its own. ``said``: (where, the session's notes, refuse(bag, error)). Returns the clocks by bag,
+    what the bags' clocks share (``"latency"``, ``"rate"`` or None: the point's consider modes) and notes
+    by bag that replace the clocks' own summaries."""
+    where, notes, refuse = said
+    if setup.session.one_clock:
+        clocks, own = _one_latency(streams, parts, setup, point, where, notes)
+        return clocks, "latency", own
+    rate, sd_rate = setup.reference.clock_rate, None
+    if rate is None and setup.reference.clock_offset is None and pool:  # clock_rate auto: one rate per session
+        rate, sd_rate = _session_rate(streams, parts, setup, point, where, notes)
+    out = {}
+    for b, st in streams.items():
+        try:
+            out[b] = [_with_session_rate(m, sd_rate) for m in _clocks_for(st, parts[b], setup, point, rate)]
+        except JouError as err:
+            refuse(b, err)
+    return out, ("rate" if sd_rate is not None else None), {}
 
 
 def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup: Setup, where: str, notes: list[str]) -> None:
@@ -264,23 +282,37 @@ def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup:
 def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], where: str,
                   notes: list[str]) -> tuple[float, float]:  # fmt: skip
     """``clock_rate: auto`` for a position reference's session: one rate (a crystal's) from every bag's
-    own (fitted on the speed at the session's point), precision-weighted and Birge-scaled
-    (:func:`._pooled`), each bag tested against the others; a bag whose motion fixes none takes it."""
-    rate, sd_rate, _ = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, None), "rate", where, notes)
+    own (fitted on the speed at the session's point, not judged against the legs: the pooled rate is,
+    when each bag is aligned at it), precision-weighted and Birge-scaled (:func:`._pooled`), each bag
+    tested against the others; a bag whose motion fixes none takes it, and so, said, does a bag whose own
+    rate would misplace its legs' ends beyond the limits."""
+    from ..clock import MAX_CLOCK_ERROR_FRACTION, MAX_CLOCK_ERROR_RAD
+
+    rate, sd_rate, models = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, None, judged=False),
+                                           "rate", where, notes)  # fmt: skip
+    max_m = MAX_CLOCK_ERROR_FRACTION * leg_length_m(setup)
+    for b, ms in models.items():
+        worst = max((m.leg_end_error for m in ms if m is not None), key=lambda e: e[0] / max_m + e[1] / MAX_CLOCK_ERROR_RAD,
+                    default=(0.0, 0.0))  # fmt: skip
+        if worst[0] > max_m or worst[1] > MAX_CLOCK_ERROR_RAD:
+            notes.append(f"{where}: {b}: its own clock does not fit alone (its own rate misplaces a leg's end by up to "
+                         f"{worst[0] * 1e3:.1f} mm and turns its heading by {worst[1] * 1e3:.1f} mrad, beyond the limits "
+                         f"{max_m * 1e3:g} mm and {MAX_CLOCK_ERROR_RAD * 1e3:g} mrad): it takes the session's rate")  # fmt: skip
     return rate, sd_rate
 
 
-def _one_latency(streams: dict[str, PoseStreams], parts: dict, part_notes: dict, setup: Setup, found: tuple, where: str,
-                 notes: list[str], out: dict) -> None:  # fmt: skip
+def _one_latency(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], where: str,
+                 notes: list[str]) -> tuple[dict[str, list], dict[str, list[str]]]:  # fmt: skip
     """``session.one_clock`` for a position reference (both recordings stamped by one clock, as a GNSS
     receiver read by the robot's computer): each bag's offset on the speed alone at the session's point,
     pooled into one latency (precision-weighted, Birge-scaled: :func:`._pooled`), each bag tested against
-    the others, and every bag's clock at the session's latency (:func:`._fixed_clocks`). Into ``out``."""
-    point, undetermined, fit = found
+    the others, and every bag's clock at the session's latency (:func:`._fixed_clocks`): the clocks by
+    bag and each bag's note."""
     offset, sd_offset, models = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, 1.0), "latency",
                                                where, notes)  # fmt: skip
+    clocks, own = {}, {}
     for b, st in streams.items():
-        clocks = _fixed_clocks(st.where, parts[b], models.get(b), models, offset, sd_offset)
-        own = list(part_notes[b]) + [f"{st.where}: clock offset {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms: the session's latency "
-                                     "(session.one_clock: one clock stamps both recordings)"]  # fmt: skip
-        out[b] = Alignment(parts[b], clocks, (float(point[0]), float(point[1]), 0.0), undetermined, fit, own)
+        clocks[b] = _fixed_clocks(st.where, parts[b], models.get(b), models, offset, sd_offset)
+        own[b] = [f"{st.where}: clock offset {offset:+.4f} s ± {sd_offset * 1e3:.1f} ms: the session's latency "
+                  "(session.one_clock: one clock stamps both recordings)"]  # fmt: skip
+    return clocks, own

@@ -30,6 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import ndtri, stdtrit
 
 from ...errors import JouError
 from .align import align_signals
@@ -284,14 +285,27 @@ def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSear
     return out
 
 
-def _line(parts: list[PartOffset], anchor_ns: int, floor_s: float
+#: :func:`_line` with ``weights="equal"`` needs at least this many parts (two degrees of freedom of the
+#: scatter about the line); with fewer it weighs them by their own precisions.
+EQUAL_MIN_PARTS = 4
+#: The least-squares line's standard errors from the scatter alone are Student-t with K − 2 degrees of
+#: freedom: they are multiplied by ``t(0.975, K − 2) / z(0.975)`` so that ±1.96 of them is the 95 % interval.
+_Z975 = float(ndtri(0.975))
+
+
+def _line(parts: list[PartOffset], anchor_ns: int, floor_s: float, weights: str = "precision"
           ) -> tuple[float, float, float, float, list[PartOffset]] | None:  # fmt: skip
     """Weighted least squares ``offset = c + κ (t_ref − anchor)`` over the parts: (c ns, κ, sd_c s,
     sd_κ, the parts used). The standard errors are scaled up by the reduced χ² when the parts scatter
     more than their precision. A part whose residual exceeds 5 of its standard errors and
     ``floor_s`` is left out (the worst first, while three or more remain): a motion that repeats
-    itself (forward and back along one line) can align one part on the wrong repetition."""
+    itself (forward and back along one line) can align one part on the wrong repetition.
+
+    ``weights="equal"`` (:func:`_line_equal`): ordinary least squares, its standard errors from the
+    parts' scatter about the line alone, for parts whose own precisions are not to be trusted."""
     kept = [q for q in parts if q.precision_s > 0 and math.isfinite(q.precision_s)]
+    if weights == "equal" and len(kept) >= EQUAL_MIN_PARTS:
+        return _line_equal(kept, anchor_ns, floor_s)
     while len(kept) >= 2:
         t = np.array([(q.ref_time_ns - anchor_ns) * 1e-9 for q in kept])
         if np.ptp(t) <= 0:
@@ -314,6 +328,47 @@ def _line(parts: list[PartOffset], anchor_ns: int, floor_s: float
     return None
 
 
+def _line_equal(kept: list[PartOffset], anchor_ns: int, floor_s: float
+                ) -> tuple[float, float, float, float, list[PartOffset]] | None:  # fmt: skip
+    """:func:`_line` by ordinary least squares, its covariance ``s² (XᵀX)⁻¹`` from the residual scatter
+    ``s² = RSS / (K − 2)`` and widened by the Student-t coverage factor ``t(0.975, K − 2) / z(0.975)``
+    (the GUM's for a standard uncertainty of K − 2 degrees of freedom, JCGM 100:2008, Annex G), so that
+    its ±1.96σ is the exact 95 % interval of a line through K points of one unknown scatter. For parts
+    whose own precisions do not hold: a part aligned on a few seconds of a heavily smoothed signal (a
+    10 Hz GNSS track smoothed over 1–2 s) has a HAC precision whose score sums to nearly 0 over the
+    Bartlett bandwidth at the optimum, 2.5 times too small on simulated RTK and unevenly so, and weights
+    that wrong fit worse than none (benchmarks/coverage_positions.py). A part is left out (the worst
+    first, while :data:`EQUAL_MIN_PARTS` remain) when it lies more than 5 standard errors from the line
+    through the others (its externally studentized residual, t with K − 3 degrees of freedom) and
+    further than ``floor_s``."""
+    while True:
+        t = np.array([(q.ref_time_ns - anchor_ns) * 1e-9 for q in kept])
+        if np.ptp(t) <= 0:
+            return None
+        y = np.array([q.offset_ns * 1e-9 for q in kept])
+        X = np.column_stack([np.ones_like(t), t])
+        K = len(kept)
+        if K > EQUAL_MIN_PARTS:
+            z = np.zeros(K)
+            for i in range(K):
+                others = np.arange(K) != i
+                XtX = np.linalg.inv(X[others].T @ X[others])
+                b = XtX @ (X[others].T @ y[others])
+                s2 = float(np.sum((y[others] - X[others] @ b) ** 2)) / (K - 3)
+                d = y[i] - float(X[i] @ b)
+                z[i] = abs(d) / math.sqrt(max(s2 * (1.0 + float(X[i] @ XtX @ X[i])), 1e-30)) if abs(d) > floor_s else 0.0
+            worst = int(np.argmax(z))
+            if z[worst] > 5.0:
+                kept = kept[:worst] + kept[worst + 1 :]
+                continue
+        cov = np.linalg.inv(X.T @ X)
+        beta = cov @ (X.T @ y)
+        s2 = float(np.sum((y - X @ beta) ** 2)) / (K - 2)
+        factor = float(stdtrit(K - 2, 0.975)) / _Z975
+        cov = cov * s2 * factor**2
+        return float(beta[0]) * 1e9, float(beta[1]), math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), kept
+
+
 #: The fields of a :class:`ClockSearch` that :func:`estimate_clock` sets itself (the half-width from
 #: ``search_s``, the relative motion test, the precision and the objective of each alignment).
 _SET_BY_ESTIMATE_CLOCK = ("max_offset_s", "min_motion", "min_snr", "precision", "objective")
@@ -333,6 +388,7 @@ class _Run:
     search: ClockSearch
     rate: float | None
     where: str
+    part_weights: str = "precision"
 
     @property
     def anchor(self) -> int:
@@ -356,7 +412,7 @@ class _Run:
 
     def drift_of(self, parts: list[PartOffset]) -> tuple[float, float, list[PartOffset]] | None:
         """The parts' drift (slope of their offsets), its 1σ and the parts used (None: no line)."""
-        fit = _line(parts, self.anchor, 2 * self.h)
+        fit = _line(parts, self.anchor, 2 * self.h, self.part_weights)
         return None if fit is None else (fit[1], fit[3], fit[4])
 
     def drift_error(self, parts: list[PartOffset]) -> JouError | None:
@@ -426,7 +482,7 @@ def _rate_fitted(run: _Run, ref: GridSignals, prior: int) -> _Clock:
         centre, half, first_err = prior, search_s, err
     fitted_sd = math.nan
     for i in range(8):
-        fit = _line(run.parts_at(ref, centre, half, established=first_err is None or i > 0), anchor, 2 * h)
+        fit = _line(run.parts_at(ref, centre, half, established=first_err is None or i > 0), anchor, 2 * h, run.part_weights)
         if fit is None and first_err is not None:  # nothing aligns: what the whole record said
             raise first_err
         if fit is None:
@@ -473,12 +529,14 @@ def _rate_given(run: _Run, ref: GridSignals, prior: int) -> _Clock:
                   "give reference.clock_offset in seconds")  # fmt: skip
 
 
-def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str, leg_length_m: float) -> tuple[float, float]:
+def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str, leg_length_m: float | None) -> tuple[float, float]:
     """What the clock's uncertainty does to a leg's end, (m, rad): the robot's fast motion (its
     95th-percentile speed and yaw rate) times it; a JouError, saying so as a share of the leg, beyond
-    :data:`MAX_CLOCK_ERROR_FRACTION` of ``leg_length_m`` or :data:`MAX_CLOCK_ERROR_RAD`."""
+    :data:`MAX_CLOCK_ERROR_FRACTION` of ``leg_length_m`` or :data:`MAX_CLOCK_ERROR_RAD` (None: not judged)."""
     v95 = float(np.percentile(np.sqrt(np.maximum(odo.values["speed2"][odo.valid], 0.0)), 95)) if odo.valid.any() else 0.0
     w95 = float(np.percentile(np.abs(odo.values["yaw_rate"][odo.valid]), 95)) if odo.valid.any() else 0.0
+    if leg_length_m is None:
+        return v95 * worst_sd, w95 * worst_sd
     max_m = MAX_CLOCK_ERROR_FRACTION * leg_length_m
     if not (math.isfinite(worst_sd) and v95 * worst_sd <= max_m and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
         need = min(max_m / v95 if v95 > 0 else math.inf, MAX_CLOCK_ERROR_RAD / w95 if w95 > 0 else math.inf)
@@ -510,7 +568,8 @@ def estimate_clock(
     search_s: float = DEFAULT_MAX_OFFSET_S,
     search: ClockSearch | None = None,
     where: str = "reference",
-    leg_length_m: float = DEFAULT_LEG_LENGTH_M,
+    leg_length_m: float | None = DEFAULT_LEG_LENGTH_M,
+    part_weights: str = "precision",
 ) -> ClockModel:
     """A reference's clock on the odometry's, from the motion: offset, and the rate (fitted or checked).
 
@@ -533,9 +592,14 @@ def estimate_clock(
         set here (a ValueError if the search sets them).
     where : str
         Names the reference in errors and in the summary.
-    leg_length_m : float
+    leg_length_m : float or None
         The legs' length (``legs.length``, d0) the clock's precision is judged against
-        (:data:`MAX_CLOCK_ERROR_FRACTION`; default :data:`DEFAULT_LEG_LENGTH_M`).
+        (:data:`MAX_CLOCK_ERROR_FRACTION`; default :data:`DEFAULT_LEG_LENGTH_M`); None: not judged (a
+        clock that serves an estimate whose precision carries the clock's, not the legs).
+    part_weights : {'precision', 'equal'}
+        How the line through the parts' offsets (the rate, the drift test) weighs them: by their own
+        HAC precisions, or alike with its precision from their scatter (:func:`_line_equal`; a position
+        reference's heavily smoothed speed, whose parts' HAC precisions do not hold).
 
     Returns
     -------
@@ -560,7 +624,7 @@ def estimate_clock(
     (10000, 0)
     """
     base = _estimate_clock_search(search, search_s)
-    if not (math.isfinite(leg_length_m) and leg_length_m > 0):
+    if leg_length_m is not None and not (math.isfinite(leg_length_m) and leg_length_m > 0):
         raise ValueError(f"leg_length_m {leg_length_m!r}: must be a positive length (m)")
     R = np.asarray(ref_pose, dtype=float)
     O = np.asarray(odo_pose, dtype=float)
@@ -570,7 +634,9 @@ def estimate_clock(
         raise JouError(where, f"clock rate {rate!r}: must lie within 1 ± {MAX_RATE_ERROR:g}")
     h = max(_median_period_s(tr), _median_period_s(to))
     odo = pose_signals(to, O, h, smooth_s=base.smooth_s, where=where, squared_speed=True)
-    run = _Run(tr, R, to, odo, h, base, rate, where)
+    if part_weights not in ("precision", "equal"):
+        raise ValueError(f"part_weights must be 'precision' or 'equal', got {part_weights!r}")
+    run = _Run(tr, R, to, odo, h, base, rate, where, part_weights)
     t_k, ref = run.ref_signals(0.0 if rate is None else 1.0 / rate - 1.0)
     prior, prior_from = _prior(run, ref, t_k)
     c = _rate_fitted(run, ref, prior) if rate is None else _rate_given(run, ref, prior)
