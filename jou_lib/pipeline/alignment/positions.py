@@ -39,7 +39,8 @@ def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[fl
     ``judged``: refused when its precision misplaces a leg's end beyond the limits (else a clock for an
     estimate that carries its precision: the point's, a session's pooled rate). The line through the
     parts' offsets weighs them alike (``part_weights='equal'``: their HAC precisions do not hold on a
-    heavily smoothed speed, :func:`jou_lib.pipeline.clock.model._line_equal`)."""
+    heavily smoothed speed, :func:`jou_lib.pipeline.clock.model._line_equal`), and the whole record's
+    jackknife 1σ has Student's coverage factor (:attr:`~jou_lib.pipeline.clock.ClockSearch.jackknife_t`)."""
     from ..clock import ClockSearch, estimate_clock, noise_sd, smoothing_for_noise
     from ..recording import median_period_ns
 
@@ -53,7 +54,7 @@ def _clocks_for(streams: PoseStreams, parts: list, setup: Setup, point: tuple[fl
         smooth = smoothing_for_noise(math.hypot(noise_sd(pos[:, 0]), noise_sd(pos[:, 1])) / math.sqrt(2.0), median_period_ns(t) * 1e-9)
         out.append(estimate_clock(t, pos, o_t, odo_point, rate=rate, search_s=ref.clock_search,
                                   where=where if len(parts) == 1 else f"{where} (part {k + 1} of {len(parts)})",
-                                  leg_length_m=leg_length_m(setup) if judged else None, search=ClockSearch(smooth_s=smooth),
+                                  leg_length_m=leg_length_m(setup) if judged else None, search=ClockSearch(smooth_s=smooth, jackknife_t=True),
                                   part_weights="equal"))  # fmt: skip
     return out
 

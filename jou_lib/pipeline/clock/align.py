@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal as _sig
 from scipy.interpolate import CubicSpline
-from scipy.special import ndtri
+from scipy.special import ndtri, stdtrit
 
 from ...errors import JouError
 from .correlation import _effective_n, _Fine, _hac, _jackknife_sd, _lag_roughness, _lagged_pearson, _refine
@@ -247,10 +247,11 @@ def _precision(fine: _Fine, wts: dict[str, float], br: _Bracket, smooth_s: float
     return _Offsets(own, hac, prec, loo, method)
 
 
-def _combine(fine: _Fine, wts: dict[str, float], br: _Bracket, est: _Offsets) -> tuple[float, float, float]:
+def _combine(fine: _Fine, wts: dict[str, float], br: _Bracket, est: _Offsets, student: bool = False) -> tuple[float, float, float]:
     """The signals' inverse-variance mean offset, its 1σ and its information time (s), so that a signal
     that agrees badly (the speed of a body off the rotation centre on turns, a yaw rate that is mostly
-    noise on a straight run) pulls it little; without any finite precision, the weighted optimum."""
+    noise on a straight run) pulls it little; without any finite precision, the weighted optimum.
+    ``student``: a jackknife 1σ widened by ``t(0.975, K − 1) / z(0.975)`` (:attr:`ClockSearch.jackknife_t`)."""
     names, own, loo, prec, hac = list(wts), est.own, est.loo, est.prec, est.hac
     floor = 1e-6 * fine.h  # a noise-free record gives identical block estimates
     inv = {k: 1.0 / prec[k] ** 2 for k in names if math.isfinite(prec[k]) and prec[k] > 0}
@@ -262,6 +263,8 @@ def _combine(fine: _Fine, wts: dict[str, float], br: _Bracket, est: _Offsets) ->
         if est.method == "jackknife":
             combined_loo = sum(loo[k] * v for k, v in inv.items()) / sum(inv.values())
             precision_s = max(_jackknife_sd(combined_loo), floor)
+            if student:
+                precision_s *= float(stdtrit(len(combined_loo) - 1, 0.975) / ndtri(0.975))
         else:  # independent noise in the signals: the inverse-variance mean's 1σ
             precision_s = max(1.0 / math.sqrt(sum(inv.values())), floor)
         t_info_s = sum(hac[k][1] * v for k, v in inv.items()) / sum(inv.values())
@@ -461,7 +464,7 @@ def align_signals(
     coarse = _coarse(ref, odo, wts, s, initial_offset_ns, where)
     fine, br, overlap_s = _comparison(ref, odo, list(wts), coarse.tau0, s, initial_offset_ns, where)
     est = _precision(fine, wts, br, s.smooth_s, s.precision)
-    tau, precision_s, t_info_s = _combine(fine, wts, br, est)
+    tau, precision_s, t_info_s = _combine(fine, wts, br, est, s.jackknife_t)
     per = _agreement(fine, wts, tau, est, initial_offset_ns)
     peak = _significance(fine, per, tau, coarse.lags, s.max_false_alignment)
     corr = _accept(per, wts, tau, precision_s, peak, where)

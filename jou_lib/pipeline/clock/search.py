@@ -101,6 +101,15 @@ class ClockSearch:
         correlation, or the correlation with the reference's variance taken at whole-sample shifts,
         which has no half-sample bias on a noisy reference (what
         :func:`~jou_lib.pipeline.clock.model.estimate_clock` uses).
+    jackknife_t : bool
+        Widen the jackknife's 1σ of the offset by Student's coverage factor ``t(0.975, K − 1) / z(0.975)``
+        (K = :data:`JACKKNIFE_BLOCKS`): a delete-a-block jackknife's standard error has K − 1 degrees of
+        freedom, and its interval is Student's t (Tukey 1958, *Ann. Math. Statist.* 29, 614; Efron &
+        Tibshirani 1993, *An Introduction to the Bootstrap*, §11.5), so that ±1.96 of the widened 1σ
+        holds 95 %. Where a few of the blocks carry the motion the record aligns on (a 10 Hz GNSS speed
+        smoothed over 1–2 s, a few starts and stops per block), the jackknife's z-scores have the t's
+        tails (rms 1.20, 87 % in ±1.96 on simulated RTK runs; benchmarks/coverage_positions.py); on
+        motion capture it is already conservative (rms 0.91, benchmarks/coverage_sessions.py), and off.
 
     Examples
     --------
@@ -121,6 +130,7 @@ class ClockSearch:
     min_snr: float | None = None
     precision: str = "jackknife"
     objective: str = "pearson"
+    jackknife_t: bool = False
 
 
 @dataclass(frozen=True)
