@@ -161,15 +161,16 @@ def run_session(seeds: list[int], sims: dict, setup_=None) -> dict:
     setup_ = setup_ or setup("auto")
     streams = {sims[s]["drifting"][0].name: read_recording(sims[s]["drifting"][0], setup_).streams for s in seeds}
     recs = {sims[s]["drifting"][0].name: sims[s]["drifting"][1] for s in seeds}
+    refused: dict = {}  # as jou extract: a bag whose clock fails at the session's is left out, named
     try:
-        found, _ = align_session(streams, setup_, f"s{seeds[0]}")
+        found, _ = align_session(streams, setup_, f"s{seeds[0]}", refused)
     except JouError as err:
-        return {"rows": [], "refused": [str(err)]}
+        return {"rows": [], "refused": [f"session of seeds {seeds}: {err}"]}
     rows = []
     for i, (name, a) in enumerate(found.items()):
         r = _clock_rows(a.clocks[0], recs[name], "session clock offset")
         rows += [q for q in r if q[0] != "rate" or i == 0]
-    return {"rows": rows, "refused": []}
+    return {"rows": rows, "refused": [f"in a session: {err}" for err in refused.values()]}
 
 
 def _cover(z: np.ndarray) -> str:

@@ -401,8 +401,8 @@ def test_no_bias_of_the_legs_over_seeds(tmp_path) -> None:
 
 def test_a_session_shares_its_clock_rate_and_a_weak_bag_borrows_it(tmp_path) -> None:
     """clock_rate auto with a reference whose clock runs 500 ppm fast: one rate for the session from every
-    bag's own, within its precision of the truth; a bag whose own clock does not fit alone (a run of under a
-    minute: its motion pins the clock only to ±0.1 s with the rate free) is aligned at the session's rate
+    bag's own, within its precision of the truth; a bag whose own clock does not fit alone (a run of about a
+    minute: its motion pins the clock only to ±54 ms with the rate free) is aligned at the session's rate
     instead of refused, and said (one draw of 4 bags: a check of the mechanism; the coverage of the stated
     precisions over many draws is tests/test_position_coverage.py's)."""
     from jou_lib.pipeline.alignment import align, align_session
@@ -415,7 +415,7 @@ def test_a_session_shares_its_clock_rate_and_a_weak_bag_borrows_it(tmp_path) -> 
         return sr.record(drive, scale=0.01, gain=0.02, mocap_hz=10, jitter_m=0.015, body=(*POINT, 0.0), rate=1.0005,
                          ref_epoch_ns=sr.T0 + 2_000_000_000 + (s % 3) * 500_000_000, seed=s)  # fmt: skip
 
-    recs = {"rr1.bag": rec(1), "rr3.bag": rec(3), "rr4.bag": rec(4), "weak2.bag": rec(2, segments=10)}
+    recs = {"rr1.bag": rec(1), "rr3.bag": rec(3), "rr4.bag": rec(4), "weak2.bag": rec(2, segments=14)}
     streams = {n: read_recording(_write(tmp_path, r, n), setup).streams for n, r in recs.items()}
     with pytest.raises(JouError, match="pins the clock only to"):
         align(streams["weak2.bag"], setup)

@@ -282,15 +282,25 @@ def _points_against_the_others(runs: dict, undetermined: tuple[str, ...], setup:
 
 def _session_rate(streams: dict[str, PoseStreams], parts: dict, setup: Setup, point: tuple[float, float], where: str,
                   notes: list[str]) -> tuple[float, float]:  # fmt: skip
-    """``clock_rate: auto`` for a position reference's session: one rate (a crystal's) from every bag's
-    own (fitted on the speed at the session's point, not judged against the legs: the pooled rate is,
-    when each bag is aligned at it), precision-weighted and Birge-scaled (:func:`._pooled`), each bag
-    tested against the others; a bag whose motion fixes none takes it, and so, said, does a bag whose own
-    rate would misplace its legs' ends beyond the limits."""
-    from ..clock import MAX_CLOCK_ERROR_FRACTION, MAX_CLOCK_ERROR_RAD
+    """``clock_rate: auto`` for a position reference's session: one rate (a crystal's) fitted through every
+    bag's parts together (:func:`jou_lib.pipeline.clock.common_rate`: a line per bag, one slope; each bag's
+    own clock fitted on the speed at the session's point, not judged against the legs: the session's rate
+    is, when each bag is aligned at it); each bag's own rate tested against the others' (:func:`._session_clock`);
+    a bag whose motion fixes none takes it, and so, said, does a bag whose own rate would misplace its
+    legs' ends beyond the limits."""
+    from ..clock import MAX_CLOCK_ERROR_FRACTION, MAX_CLOCK_ERROR_RAD, common_rate
 
+    said: list[str] = []
     rate, sd_rate, models = _session_clock(streams, lambda b, st: _clocks_for(st, parts[b], setup, point, None, judged=False),
-                                           "rate", where, notes)  # fmt: skip
+                                           "rate", where, said)  # fmt: skip
+    common = common_rate([m for ms in models.values() for m in ms if m is not None and m.rate_fitted])
+    if common is not None:  # one line through every bag's parts: the rate and its 1σ (the bags' own are tested above)
+        rate, sd_rate, used = common
+        lead = f"{where}: clock_rate auto:"
+        said = [f"{lead} {rate:.6f} ({(rate - 1) * 1e6:+.0f} ± {sd_rate * 1e6:.1f} ppm), one line with a common slope "
+                f"through {used} parts of {len(models)} bag(s) (the bags' own rates: " + n[len(lead):].strip() + ")"
+                if n.startswith(lead) else n for n in said]  # fmt: skip
+    notes += said
     max_m = MAX_CLOCK_ERROR_FRACTION * leg_length_m(setup)
     for b, ms in models.items():
         worst = max((m.leg_end_error for m in ms if m is not None), key=lambda e: e[0] / max_m + e[1] / MAX_CLOCK_ERROR_RAD,

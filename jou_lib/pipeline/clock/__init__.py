@@ -99,6 +99,7 @@ from .model import (
     ClockModel,
     PartOffset,
     apply_clock,
+    common_rate,
     estimate_clock,
 )
 from .search import (
@@ -139,6 +140,7 @@ __all__ = [
     "PartOffset",
     "ClockModel",
     "apply_clock",
+    "common_rate",
     "noise_sd",
     "estimate_clock",
     "PARTS",
