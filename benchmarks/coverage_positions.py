@@ -10,7 +10,8 @@ a read latency of 30–120 ms. Per seed two bags: one whose reference clock tick
 (aligned with ``clock_rate: 1`` — the clock offset, the point, e_θ — and with ``clock_rate: auto``),
 one whose clock runs up to ±1000 ppm off (``clock_rate: auto``: its offset and rate). With
 ``--sessions`` the drifting bags of every five seeds form one session (one rate) aligned together
-(:func:`jou_lib.pipeline.alignment.align_session`): the pooled rate and the bags' offsets.
+(:func:`jou_lib.pipeline.alignment.align_session`, a bag whose clock fails even at the session's left out
+and counted, as ``jou extract`` does): the session's rate and the bags' offsets at it.
 
 Per quantity the table gives ``cover``, the share of the stated ±1.96σ intervals that hold the truth,
 the number of draws, and ``rms z``, the root mean square of (estimate − truth) / stated σ (1 when the

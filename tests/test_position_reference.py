@@ -158,8 +158,8 @@ def test_the_point_and_the_latency_are_recovered(noisy) -> None:
     al = align(read_recording(path, setup).streams, setup)
     fit, clock = al.body_fit, al.clocks[0]
     # the odometry counts 1 % too far and turns 2 % too much: fitted with the point, not taken for a lever
-    # (the stated 1σ are about 1.5 times too small over 12 seeds: the clock's own error is not in them)
-    assert abs(fit.x - POINT[0]) < 6 * fit.sd_x and abs(fit.y - POINT[1]) < 6 * fit.sd_y
+    # (one draw, loose bounds: whether the stated 1σ hold is tests/test_position_coverage.py's)
+    assert abs(fit.x - POINT[0]) < 4 * fit.sd_x and abs(fit.y - POINT[1]) < 4 * fit.sd_y
     scale, gain, _ = fit.shape
     assert abs(scale - 0.01) < 6 * fit.shape_sd[0] and abs(gain - 0.02) < 6 * fit.shape_sd[1]
     assert abs(clock.offset_ns - rec.offset_at_anchor_ns) < 4 * clock.offset_precision_s * 1e9 + 5e6
@@ -289,8 +289,7 @@ def test_a_session_shares_its_point_and_names_a_bag_whose_antenna_moved(tmp_path
     from jou_lib.pipeline.alignment import align, align_session
     from jou_lib.pipeline.recording import read_recording
 
-    # the clock given (its estimate is tested above): the speed-only clock's parts understate their
-    # precision about 1.5 times, and a bag of this session would be refused for a drift it does not have
+    # the clock given (its estimate is tested above and in tests/test_position_coverage.py)
     setup = setup_from_dict(_setup(clock_offset=-LATENCY_NS * 1e-9), "gnss.yaml")
     streams = {}
     for s in (11, 12, 13, 14):

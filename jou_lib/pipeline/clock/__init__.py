@@ -76,7 +76,10 @@ The package, stage by stage (every name below is importable from :mod:`jou_lib.p
     :func:`estimate_clock_offset` for two pose tracks;
 :mod:`~jou_lib.pipeline.clock.model`
     a linear clock from parts of the run: :func:`estimate_clock`, :class:`ClockModel`,
-    :func:`apply_clock`.
+    :func:`apply_clock`;
+:mod:`~jou_lib.pipeline.clock.lines`
+    the lines through the parts' offsets (the drift, the rate) and :func:`common_rate`, one rate
+    through several runs' parts.
 
 Each module reads its own constants (``MIN_SNR`` in ``model``, ``MIN_MOTION`` in ``search``, …):
 to change one for a test, patch it in the module that defines it.
@@ -99,9 +102,9 @@ from .model import (
     ClockModel,
     PartOffset,
     apply_clock,
-    common_rate,
     estimate_clock,
 )
+from .lines import common_rate
 from .search import (
     DEFAULT_MAX_OFFSET_S,
     DEFAULT_MAX_FALSE_ALIGNMENT,
