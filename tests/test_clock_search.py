@@ -42,7 +42,7 @@ def test_every_name_of_the_package_is_its_modules_object():
     # `from jou_lib.pipeline.clock import X` keeps working for every name it exported as one module
     for name in clock.__all__:
         obj = getattr(clock, name)
-        homes = [m for m in ("signals", "search", "align", "model") if getattr(importlib.import_module(f"jou_lib.pipeline.clock.{m}"), name, None) is obj]
+        homes = [m for m in ("signals", "search", "align", "model", "lines") if getattr(importlib.import_module(f"jou_lib.pipeline.clock.{m}"), name, None) is obj]
         assert homes, name
     for name in ("MIN_MOTION", "DEFAULT_MIN_OVERLAP_S", "apply_clock", "noise_sd", "ClockAlignment", "rate_signals"):
         assert name in clock.__all__
