@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ...errors import JouError
 from .align import align_signals
+from .lines import _line
 from .search import DEFAULT_MAX_OFFSET_S, ClockAlignment, ClockSearch
 from .signals import _NS, GridSignals, _check_times, _median_period_s, pose_signals
 
@@ -284,36 +285,6 @@ def _parts(ref: GridSignals, odo: GridSignals, centre_ns: int, search: ClockSear
     return out
 
 
-def _line(parts: list[PartOffset], anchor_ns: int, floor_s: float
-          ) -> tuple[float, float, float, float, list[PartOffset]] | None:  # fmt: skip
-    """Weighted least squares ``offset = c + κ (t_ref − anchor)`` over the parts: (c ns, κ, sd_c s,
-    sd_κ, the parts used). The standard errors are scaled up by the reduced χ² when the parts scatter
-    more than their precision. A part whose residual exceeds 5 of its standard errors and
-    ``floor_s`` is left out (the worst first, while three or more remain): a motion that repeats
-    itself (forward and back along one line) can align one part on the wrong repetition."""
-    kept = [q for q in parts if q.precision_s > 0 and math.isfinite(q.precision_s)]
-    while len(kept) >= 2:
-        t = np.array([(q.ref_time_ns - anchor_ns) * 1e-9 for q in kept])
-        if np.ptp(t) <= 0:
-            return None
-        y = np.array([q.offset_ns * 1e-9 for q in kept])
-        sd = np.array([q.precision_s for q in kept])
-        w = 1.0 / sd**2
-        X = np.column_stack([np.ones_like(t), t])
-        cov = np.linalg.inv(X.T @ (w[:, None] * X))
-        beta = cov @ (X.T @ (w * y))
-        res = y - X @ beta
-        if len(kept) > 2:
-            z = np.abs(res) / sd
-            worst = int(np.argmax(z))
-            if z[worst] > 5.0 and abs(res[worst]) > floor_s:
-                kept.pop(worst)
-                continue
-            cov = cov * max(1.0, float(np.sum(w * res**2)) / (len(kept) - 2))
-        return float(beta[0]) * 1e9, float(beta[1]), math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), kept
-    return None
-
-
 #: The fields of a :class:`ClockSearch` that :func:`estimate_clock` sets itself (the half-width from
 #: ``search_s``, the relative motion test, the precision and the objective of each alignment).
 _SET_BY_ESTIMATE_CLOCK = ("max_offset_s", "min_motion", "min_snr", "precision", "objective")
@@ -333,6 +304,7 @@ class _Run:
     search: ClockSearch
     rate: float | None
     where: str
+    part_weights: str = "precision"
 
     @property
     def anchor(self) -> int:
@@ -356,7 +328,7 @@ class _Run:
 
     def drift_of(self, parts: list[PartOffset]) -> tuple[float, float, list[PartOffset]] | None:
         """The parts' drift (slope of their offsets), its 1σ and the parts used (None: no line)."""
-        fit = _line(parts, self.anchor, 2 * self.h)
+        fit = _line(parts, self.anchor, 2 * self.h, self.part_weights)
         return None if fit is None else (fit[1], fit[3], fit[4])
 
     def drift_error(self, parts: list[PartOffset]) -> JouError | None:
@@ -426,7 +398,7 @@ def _rate_fitted(run: _Run, ref: GridSignals, prior: int) -> _Clock:
         centre, half, first_err = prior, search_s, err
     fitted_sd = math.nan
     for i in range(8):
-        fit = _line(run.parts_at(ref, centre, half, established=first_err is None or i > 0), anchor, 2 * h)
+        fit = _line(run.parts_at(ref, centre, half, established=first_err is None or i > 0), anchor, 2 * h, run.part_weights)
         if fit is None and first_err is not None:  # nothing aligns: what the whole record said
             raise first_err
         if fit is None:
@@ -473,12 +445,14 @@ def _rate_given(run: _Run, ref: GridSignals, prior: int) -> _Clock:
                   "give reference.clock_offset in seconds")  # fmt: skip
 
 
-def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str, leg_length_m: float) -> tuple[float, float]:
+def _leg_end_error(odo: GridSignals, worst_sd: float, advice: str, where: str, leg_length_m: float | None) -> tuple[float, float]:
     """What the clock's uncertainty does to a leg's end, (m, rad): the robot's fast motion (its
     95th-percentile speed and yaw rate) times it; a JouError, saying so as a share of the leg, beyond
-    :data:`MAX_CLOCK_ERROR_FRACTION` of ``leg_length_m`` or :data:`MAX_CLOCK_ERROR_RAD`."""
+    :data:`MAX_CLOCK_ERROR_FRACTION` of ``leg_length_m`` or :data:`MAX_CLOCK_ERROR_RAD` (None: not judged)."""
     v95 = float(np.percentile(np.sqrt(np.maximum(odo.values["speed2"][odo.valid], 0.0)), 95)) if odo.valid.any() else 0.0
     w95 = float(np.percentile(np.abs(odo.values["yaw_rate"][odo.valid]), 95)) if odo.valid.any() else 0.0
+    if leg_length_m is None:
+        return v95 * worst_sd, w95 * worst_sd
     max_m = MAX_CLOCK_ERROR_FRACTION * leg_length_m
     if not (math.isfinite(worst_sd) and v95 * worst_sd <= max_m and w95 * worst_sd <= MAX_CLOCK_ERROR_RAD):
         need = min(max_m / v95 if v95 > 0 else math.inf, MAX_CLOCK_ERROR_RAD / w95 if w95 > 0 else math.inf)
@@ -510,7 +484,8 @@ def estimate_clock(
     search_s: float = DEFAULT_MAX_OFFSET_S,
     search: ClockSearch | None = None,
     where: str = "reference",
-    leg_length_m: float = DEFAULT_LEG_LENGTH_M,
+    leg_length_m: float | None = DEFAULT_LEG_LENGTH_M,
+    part_weights: str = "precision",
 ) -> ClockModel:
     """A reference's clock on the odometry's, from the motion: offset, and the rate (fitted or checked).
 
@@ -533,9 +508,14 @@ def estimate_clock(
         set here (a ValueError if the search sets them).
     where : str
         Names the reference in errors and in the summary.
-    leg_length_m : float
+    leg_length_m : float or None
         The legs' length (``legs.length``, d0) the clock's precision is judged against
-        (:data:`MAX_CLOCK_ERROR_FRACTION`; default :data:`DEFAULT_LEG_LENGTH_M`).
+        (:data:`MAX_CLOCK_ERROR_FRACTION`; default :data:`DEFAULT_LEG_LENGTH_M`); None: not judged (a
+        clock that serves an estimate whose precision carries the clock's, not the legs).
+    part_weights : {'precision', 'equal'}
+        How the line through the parts' offsets (the rate, the drift test) weighs them: by their own
+        HAC precisions, or alike with its precision from their scatter (:func:`_line_equal`; a position
+        reference's heavily smoothed speed, whose parts' HAC precisions do not hold).
 
     Returns
     -------
@@ -560,7 +540,7 @@ def estimate_clock(
     (10000, 0)
     """
     base = _estimate_clock_search(search, search_s)
-    if not (math.isfinite(leg_length_m) and leg_length_m > 0):
+    if leg_length_m is not None and not (math.isfinite(leg_length_m) and leg_length_m > 0):
         raise ValueError(f"leg_length_m {leg_length_m!r}: must be a positive length (m)")
     R = np.asarray(ref_pose, dtype=float)
     O = np.asarray(odo_pose, dtype=float)
@@ -570,7 +550,9 @@ def estimate_clock(
         raise JouError(where, f"clock rate {rate!r}: must lie within 1 ± {MAX_RATE_ERROR:g}")
     h = max(_median_period_s(tr), _median_period_s(to))
     odo = pose_signals(to, O, h, smooth_s=base.smooth_s, where=where, squared_speed=True)
-    run = _Run(tr, R, to, odo, h, base, rate, where)
+    if part_weights not in ("precision", "equal"):
+        raise ValueError(f"part_weights must be 'precision' or 'equal', got {part_weights!r}")
+    run = _Run(tr, R, to, odo, h, base, rate, where, part_weights)
     t_k, ref = run.ref_signals(0.0 if rate is None else 1.0 / rate - 1.0)
     prior, prior_from = _prior(run, ref, t_k)
     c = _rate_fitted(run, ref, prior) if rate is None else _rate_given(run, ref, prior)
