@@ -14,11 +14,16 @@ import sys
 
 
 def _starting(signum: int, frame) -> None:
+    """The start-up handler: one line, exit 128 + n. It stays installed until :func:`jou_lib.cli.main`
+    installs its own (which put Python's default back, not this one, when they end: marked ``startup``)."""
     name = signal.Signals(signum).name
     try:
         os.write(2, f"jou: error: jou: interrupted by {name} while starting; nothing done\n".encode())
     finally:
         os._exit(128 + signum)  # nothing to clean up yet: no file is open for writing
+
+
+_starting.startup = True  # type: ignore[attr-defined]
 
 
 def main() -> int:
@@ -27,8 +32,8 @@ def main() -> int:
         signal.signal(signal.SIGINT, _starting)
     from .cli import main as run  # noqa: PLC0415 - here, after the handler: this import is the start-up
 
-    if signal.getsignal(signal.SIGINT) is _starting:
-        signal.signal(signal.SIGINT, signal.default_int_handler)  # jou_lib.cli.main takes over from here
+    # no hand-back to Python's default here: a SIGINT that arrives during the import can be run by Python
+    # only later, under whatever handler is then installed; jou_lib.cli.main replaces this one with its own
     return run()
 
 

@@ -27,7 +27,8 @@ _SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if 
 def _interrupts_raise():
     """SIGINT, SIGTERM and SIGHUP raise :class:`~jou_lib.io.common.Interrupted` while ``jou``
     runs (so every ``finally`` removes its temporary files); a signal the caller ignores (``nohup``)
-    stays ignored. The previous handlers come back afterwards."""
+    stays ignored. The previous handlers come back afterwards (Python's default for ``jou``'s start-up
+    handler, :func:`jou_lib.entry._starting`: the start is over)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -42,6 +43,8 @@ def _interrupts_raise():
         yield
     finally:
         for sig, prev in old.items():
+            if getattr(prev, "startup", False):
+                prev = signal.default_int_handler
             signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
         reset_interrupts()  # a signal this run took stays with this run (the library's next writes are not interrupted)
 
