@@ -243,3 +243,41 @@ def test_units_and_classes_the_correction_makes_worse_are_named():
     lines = _worse_lines(pu, pc, "bag")
     assert any(x.startswith("the correction makes the held-out heading error worse on 1 of 3 held-out bags: c (") for x in lines)
     assert any("1 of 2 classes of held-out legs: vx +0.30, vθ +0.00 (1.00 -> 2.00 mrad)" in x for x in lines)
+
+
+def test_a_model_the_held_out_units_do_not_support_is_left_out():
+    """MODEL.yaml is only what held-out data support: a model whose held-out verdict is 'fails' (no valid Σ
+    on some held-out legs) or 'rejected' is named with its numbers and left out of the choice; 'not
+    rejected' and 'untestable here' are not (the latter is written with its verdict said)."""
+    from jou_lib.studies.calibration_models import _unsupported
+
+    nees = pd.DataFrame({"model": ["quadratic", "physical"], "verdict": ["not rejected", "fails"], "anees": [3.1, 8.46],
+                         "n": [59, 59], "trials": [6, 6], "failed": [0, 9]})  # fmt: skip
+    both = {"quadratic": object(), "physical": object()}
+    got = _unsupported(both, nees)
+    assert set(got) == {"physical"} and got["physical"] == "held out it fails (ANEES 8.46 over 59 legs of 6 units, no valid Σ on 9 of 59)"
+    assert set(_unsupported(both, nees.assign(verdict=["rejected", "untestable here"]))) == {"quadratic"}
+    assert _unsupported({"quadratic": None, "physical": object()}, nees.assign(verdict=["fails", "not rejected"])) == {}
+    assert _unsupported(both, None) == {}  # no held-out comparison: nothing to judge by (said elsewhere)
+
+
+@pytest.mark.skipif(not (Path(__file__).resolve().parents[1] / "data" / "imported").is_dir(), reason="make data has not been run")
+def test_the_turtlebots_noise_models_fail_held_out_and_no_model_is_written(tmp_path):
+    """The real TurtleBot 2: both models fail on its held-out trials (a backward bin only one other trial
+    drives, an ANEES of 8.5 where the physical model has a Σ), so jou calibrate writes no MODEL.yaml, no
+    robot_localization file and no covariances, and says why in its summary and limitations."""
+    from _cli import run
+
+    root = Path(__file__).resolve().parents[1]
+    code, out, err = run(["calibrate", root / "data" / "setups" / "turtlebot2_vicon.yaml", root / "data" / "imported" / "turtlebot2_vicon",
+                          "--out", tmp_path / "calib", "--jobs", "1"])  # fmt: skip
+    assert code == 0, err
+    assert "MODEL.yaml not written: " in out and "the physical model: held out it fails (ANEES 8.46 over 59 legs of 6 units" in out, out
+    names = {p.name for p in (tmp_path / "calib").iterdir()}
+    assert "MODEL.yaml" not in names and not any(n.startswith("robot_localization") for n in names), names
+    doc = yaml.safe_load((tmp_path / "calib" / "calibration.yaml").read_text())
+    assert doc["model"]["written"] is None
+    assert any(x.startswith("the physical model is not written: held out it fails") for x in doc["limitations"])
+    ros2 = yaml.safe_load((tmp_path / "calib" / "diff_drive_controller.ros2.yaml").read_text())
+    params = next(iter(ros2.values()))["ros__parameters"]
+    assert not any("covariance" in k for k in params), params

@@ -385,10 +385,30 @@ def choose_noise_model(fm_all: _Models, parts: list[pd.DataFrame], limitations: 
     refused = ""
     for m, why in bad.items():
         limitations.append(f"the {m} model is degenerate and is not written: {why}")
-    chosen = _choose({m: v for m, v in models.items() if m not in bad}, nees, comparison, limitations)
-    if chosen is None and bad:
-        refused = "; ".join(f"the {m} model: {why}" for m, why in bad.items())
+    candidates = {m: v for m, v in models.items() if m not in bad}
+    unsupported = _unsupported(candidates, nees)
+    chosen = _choose({m: v for m, v in candidates.items() if m not in unsupported}, nees, comparison, limitations)
+    if chosen is None and (bad or unsupported):
+        refused = "; ".join([f"the {m} model: {why}" for m, why in bad.items()] + [f"the {m} model: {why}" for m, why in unsupported.items()])
+    for m, why in unsupported.items():
+        limitations.append(f"the {m} model is not written: {why}: the held-out units do not support it")
     return models, nees, scores, comparison, chosen, refused
+
+
+def _unsupported(models: dict, nees: pd.DataFrame | None) -> dict[str, str]:
+    """The fitted models that the held-out units do not support — their held-out verdict is 'fails' (no
+    valid Σ on some held-out legs) or 'rejected' (:func:`jou_lib.studies.heldout.heldout_verdicts`) — and
+    why: MODEL.yaml is only what held-out data support (without a held-out comparison, or where the units
+    cannot test it, a model is written with that said)."""
+    if nees is None:
+        return {}
+    out = {}
+    for r in nees.itertuples():
+        if models.get(r.model) is None or r.verdict not in ("fails", "rejected"):
+            continue
+        failed = f", no valid Σ on {int(r.failed)} of {int(r.n)}" if r.failed else ""
+        out[r.model] = f"held out it {r.verdict} (ANEES {r.anees:.3g} over {int(r.n)} legs of {int(r.trials)} units{failed})"
+    return out
 
 
 def model_notes(fm: _Models, notes: list[str], limitations: list[str]) -> None:
