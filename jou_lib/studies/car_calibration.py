@@ -20,10 +20,14 @@ leg, the reference's motion of base_link — the rear axle's centre — over it)
    δ₀ fitted to the other units (the reference motions in the frame of the body their bags give,
    :func:`jou_lib.pipeline.calibration_legs.heldout_body_frames`) and applied to the held-out legs; the
    systematic error (the RMS over the legs of their class mean) with the nominal and the corrected
-   odometry, its noise floor and the factor with a cluster bootstrap interval.
+   odometry, its noise floor and the factor with a cluster bootstrap interval;
+4. models what remains as for a differential drive: the physical and the quadratic model fitted to the
+   corrected legs' groups, each fold's fitted to its training units' legs corrected by the fold's own
+   correction and tested on its held-out legs, the better one chosen where the held-out units support it
+   (:mod:`jou_lib.studies.calibration_models`).
 
-A differential drive's multipliers mean nothing for a car and are never computed here. No noise model
-is fitted after the correction in this version (said in the limitations). Pure computation on the legs.
+A differential drive's multipliers mean nothing for a car and are never computed here. Pure
+computation on the legs.
 """
 
 from __future__ import annotations
