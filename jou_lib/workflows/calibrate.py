@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import JouError
-from .calibration_text import DIGITS, _f, heldout_summary, model_summary, write_noise_model
+from .calibration_text import DIGITS, _f, heldout_doc, heldout_summary, model_doc, model_summary, write_noise_model
 
 __all__ = ["Calibration", "calibrate", "load_sessions", "summary_line", "OUTPUTS"]
 
@@ -214,24 +214,13 @@ def _calibration_doc(res) -> dict:
                          "reimport": reimport_command(res)}  # fmt: skip
     doc["residual_per_m"] = [[_f(v) for v in row] for row in cal.q_per_m]
     if res.systematic is not None:
-        doc["heldout"] = {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
-                          "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
-                                                             "noise_floor_independent_legs": _f(r.floor_independent),
-                                                             "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
-                                                             "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
-                                               for r in res.systematic.itertuples()}}  # fmt: skip
+        doc["heldout"] = heldout_doc(res)
         bodies = getattr(res, "bodies", None)
         if bodies is not None and len(bodies):  # where each held-out leg's body in base_link came from
             from ..studies.fold_bodies import body_line
 
             doc["heldout"]["body_in_base"] = {"sources": sorted(set(bodies["source"])), "note": body_line(bodies, res.unit)}
-    doc["model"] = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
-    if res.refused:
-        doc["model"]["not_written"] = res.refused
-    if res.nees is not None:
-        doc["model"]["heldout_nees"] = {r.model: {"legs": int(r.n), "units": int(r.trials), "failed": int(r.failed),
-                                                  "anees": _f(r.anees), "p_holm": _f(r.p_holm), "verdict": r.verdict}
-                                        for r in res.nees.itertuples()}  # fmt: skip
+    doc["model"] = model_doc(res)
     doc["limitations"] = list(res.limitations)
     return doc
 

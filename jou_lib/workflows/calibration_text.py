@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DIGITS", "heldout_summary", "model_summary", "write_noise_model"]
+__all__ = ["DIGITS", "heldout_summary", "heldout_doc", "model_summary", "model_doc", "write_noise_model"]
 
 #: Significant digits of the numbers in the files people paste (calibration.yaml, the multipliers).
 DIGITS = 6
@@ -69,3 +69,28 @@ def write_noise_model(tmp, res, odometry: str) -> dict:
     else:
         write_physical_model(res.model, tmp / "MODEL.yaml", comment=comment)
     return {"MODEL.yaml": tmp / "MODEL.yaml"}
+
+
+def heldout_doc(res) -> dict:
+    """calibration.yaml's ``heldout``: the units and folds, and per component the systematic error before and
+    after with its noise floors, the factor, its interval and its range with each unit left out (a wheel or a
+    car calibration's result with a held-out test)."""
+    return {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
+            "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
+                                               "noise_floor_independent_legs": _f(r.floor_independent),
+                                               "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
+                                               "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
+                                 for r in res.systematic.itertuples()}}  # fmt: skip
+
+
+def model_doc(res) -> dict:
+    """calibration.yaml's ``model``: the noise model written (None: none), why none where refused, and each
+    model's held-out verdict."""
+    doc: dict = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
+    if res.refused:
+        doc["not_written"] = res.refused
+    if res.nees is not None:
+        doc["heldout_nees"] = {r.model: {"legs": int(r.n), "units": int(r.trials), "failed": int(r.failed),
+                                         "anees": _f(r.anees), "p_holm": _f(r.p_holm), "verdict": r.verdict}
+                               for r in res.nees.itertuples()}  # fmt: skip
+    return doc

@@ -31,7 +31,7 @@ import os
 from pathlib import Path
 
 from ..errors import JouError
-from .calibration_text import _f, heldout_summary, model_summary, write_noise_model
+from .calibration_text import _f, heldout_doc, heldout_summary, model_doc, model_summary, write_noise_model
 
 __all__ = ["CAR_OUTPUTS", "car_kinematics_of", "calibrate_car", "car_summary_line"]
 
@@ -115,14 +115,9 @@ def _calibration_doc(res) -> dict:
     if k.get("steering_factor"):  # the offset as the steering wheel reads it (what a steering sensor's zero is set by)
         doc["steering_wheel_offset_rad"] = _f(res.corrected["steering_offset"] * res.corrected["steering_factor"])
     if res.systematic is not None:
-        doc["heldout"] = {"units": int(res.systematic["units"].iat[0]), "folds": int(len(res.folds)),
-                          "systematic_error": {r.component: {"before": _f(r.before), "after": _f(r.after), "noise_floor": _f(r.floor),
-                                                             "noise_floor_independent_legs": _f(r.floor_independent),
-                                                             "factor": _f(r.factor), "interval_95": [_f(r.lo), _f(r.hi)],
-                                                             "factor_one_unit_left_out": [_f(r.loo_lo), _f(r.loo_hi)]}
-                                               for r in res.systematic.itertuples()}}  # fmt: skip
+        doc["heldout"] = heldout_doc(res)
     doc["residual_per_m"] = [[_f(v) for v in row] for row in cal.q_per_m]
-    doc["model"] = {"written": res.chosen, "variable": res.variable if res.chosen == "quadratic" else None}
+    doc["model"] = model_doc(res)
     doc["limitations"] = list(res.limitations)
     return doc
 
