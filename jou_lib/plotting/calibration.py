@@ -558,6 +558,19 @@ def _offsets_section(res) -> str:
             + _details(f"per bag ({len(rows)})", table, open_=len(rows) <= MAX_TICKS))  # fmt: skip
 
 
+def _closing_sections(res, writer: str) -> list[str]:
+    """The report's last parts, a wheel or a car calibration's: what the data cannot tell, the notes of the
+    extraction and the fits (folded), and who wrote the page (``writer``: the workflow's module)."""
+    parts = ["<h2>What the data cannot tell</h2>",
+             "<ul>" + "".join(f"<li>{_e(x)}</li>" for x in res.limitations) + "</ul>" if res.limitations else "<p>Nothing flagged.</p>"]
+    if res.notes or res.cl.notes:
+        parts.append("<details><summary>Notes of the extraction and the fits</summary><ul>"
+                     + "".join(f"<li>{_e(x)}</li>" for x in list(res.notes) + list(res.cl.notes)) + "</ul></details>")  # fmt: skip
+    parts.append(f"<p class='note'>Written by jou calibrate ({writer}); every number above was computed from "
+                 "the recordings given.</p></body></html>")
+    return parts
+
+
 def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, reimport: str | None = None,
                      jobs: int | None = 1) -> str:  # fmt: skip
     """The report page (module docstring) as one HTML string; ``jobs``: worker processes drawing its figures
@@ -608,11 +621,5 @@ def calibration_html(res, texts: dict, summary: str, *, figures: bool = True, re
         parts.append(_img(uris["calibration_nees"], "calibration_nees"))
     parts.append("<h2>Clock and body offsets found</h2>")
     parts.append(_offsets_section(res))
-    parts.append("<h2>What the data cannot tell</h2>")
-    parts.append("<ul>" + "".join(f"<li>{_e(x)}</li>" for x in res.limitations) + "</ul>" if res.limitations else "<p>Nothing flagged.</p>")
-    if res.notes or res.cl.notes:
-        parts.append("<details><summary>Notes of the extraction and the fits</summary><ul>"
-                     + "".join(f"<li>{_e(x)}</li>" for x in list(res.notes) + list(res.cl.notes)) + "</ul></details>")  # fmt: skip
-    parts.append("<p class='note'>Written by jou calibrate (jou_lib.workflows.calibrate); every number above was computed from "
-                 "the recordings given.</p></body></html>")
+    parts += _closing_sections(res, "jou_lib.workflows.calibrate")
     return "\n".join(parts) + "\n"

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibration import _CSS, _e, _img, _models_section, _nees_section, _num, _table
+from .calibration import _CSS, _e, _img, _models_section, _nees_section, _num, _table, _closing_sections
 from .core import style
 
 __all__ = ["car_calibration_html", "plot_car_heldout"]
@@ -81,12 +81,6 @@ def car_calibration_html(res, texts: dict, summary: str, *, figures: bool = True
         with style():
             parts.append(_img(plot_car_heldout(res).figure, "car_calibration_heldout"))
     parts += ["<h2>The noise model of the corrected odometry</h2>", _models_section(res), _nees_section(res)]
-    parts.append("<h2>What the data cannot tell</h2>")
-    parts.append("<ul>" + "".join(f"<li>{_e(x)}</li>" for x in res.limitations) + "</ul>" if res.limitations else "<p>Nothing flagged.</p>")
-    if res.notes or res.cl.notes:
-        parts.append("<details><summary>Notes of the extraction and the fits</summary><ul>"
-                     + "".join(f"<li>{_e(x)}</li>" for x in list(res.notes) + list(res.cl.notes)) + "</ul></details>")  # fmt: skip
-    parts.append("<p class='note'>Written by jou calibrate (jou_lib.workflows.car_calibrate); every number above was computed from "
-                 "the recordings given.</p></body></html>")
+    parts += _closing_sections(res, "jou_lib.workflows.car_calibrate")
     return "\n".join(parts) + "\n"
 
