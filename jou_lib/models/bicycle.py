@@ -65,14 +65,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.geometry import p, se2, se2_inv
 from ..errors import JouError
-from .kinematics import odometry_increments
+from .kinematics import FittedCorrection, odometry_increments
 
 __all__ = ["PARAMETERS", "MAX_STEER_RAD", "BicycleCorrection", "BicycleCalibration", "BicycleLegs", "MIN_LATERAL_ACCEL", "road_wheel_angle",
            "bicycle_increments", "integrate_bicycle", "fit_bicycle", "whitened", "corrected_setup"]
@@ -307,21 +307,9 @@ class BicycleLegs:
 
 
 @dataclass
-class BicycleCalibration:
-    """The fitted (σ, k, δ₀, c) and its cluster-robust uncertainty (as
-    :class:`jou_lib.models.kinematics.WheelCalibration`): ``cov`` (4, 4, zero for a fixed
-    parameter), ``free``, ``n_legs``, ``n_clusters``, ``q_per_m`` (the residuals' per-metre
-    covariance, the weights), ``rms_before``/``rms_after`` (e_x, e_y m, e_θ rad), ``notes``."""
-
-    correction: BicycleCorrection
-    cov: NDArray[np.float64]
-    free: tuple[bool, bool, bool, bool]
-    n_legs: int
-    n_clusters: int
-    q_per_m: NDArray[np.float64]
-    rms_before: NDArray[np.float64]
-    rms_after: NDArray[np.float64]
-    notes: list[str] = field(default_factory=list)
+class BicycleCalibration(FittedCorrection):
+    """The fitted (σ, k, δ₀, c) (a :class:`BicycleCorrection`, ``cov`` 4 × 4) and its cluster-robust
+    uncertainty (:class:`jou_lib.models.kinematics.FittedCorrection`)."""
 
 
 #: Below this distance-weighted spread of the road-wheel angle (rad) the steering scale is not told

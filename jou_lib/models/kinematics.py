@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,6 +45,7 @@ from ..errors import JouError
 
 __all__ = [
     "WheelCorrection",
+    "FittedCorrection",
     "WheelCalibration",
     "odometry_increments",
     "integrate_increments",
@@ -114,19 +116,21 @@ def corrected_track(T_odo: ArrayLike, correction: WheelCorrection) -> NDArray[np
 
 
 @dataclass
-class WheelCalibration:
-    """The fitted correction and its cluster-robust uncertainty.
+class FittedCorrection:
+    """A correction of an odometry's parameters fitted to legs, and its cluster-robust uncertainty
+    (a differential drive's :class:`WheelCalibration`, a car's
+    :class:`jou_lib.models.bicycle.BicycleCalibration`).
 
-    ``correction``: the estimate; ``cov`` (3, 3): the cluster-robust covariance of (σ, κ, ψ) (rows
-    and columns of a fixed parameter are zero); ``free``: which parameters were fitted; ``notes``:
-    what the motion could not determine; ``n_legs``, ``n_clusters``; ``q_per_m`` (3, 3): the
-    residuals' per-metre covariance after the correction; ``rms_before``/``rms_after``: the RMS of
-    the legs' e_x, e_y (m), e_θ (rad) with the nominal and the corrected odometry.
+    ``correction``: the estimate; ``cov`` (p, p): the cluster-robust covariance of its p parameters
+    (rows and columns of a fixed parameter are zero); ``free``: which parameters were fitted;
+    ``notes``: what the motion could not determine; ``n_legs``, ``n_clusters``; ``q_per_m`` (3, 3):
+    the residuals' per-metre covariance after the correction (the weights); ``rms_before``/``rms_after``:
+    the RMS of the legs' e_x, e_y (m), e_θ (rad) with the nominal and the corrected odometry.
     """
 
-    correction: WheelCorrection
+    correction: Any
     cov: NDArray[np.float64]
-    free: tuple[bool, bool, bool]
+    free: tuple[bool, ...]
     n_legs: int
     n_clusters: int
     q_per_m: NDArray[np.float64]
@@ -136,8 +140,14 @@ class WheelCalibration:
 
     @property
     def se(self) -> NDArray[np.float64]:
-        """Cluster-robust standard errors of (σ, κ, ψ); 0 for a fixed one, NaN without two clusters."""
+        """Cluster-robust standard errors of the parameters; 0 for a fixed one, NaN without two clusters."""
         return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+
+
+@dataclass
+class WheelCalibration(FittedCorrection):
+    """The fitted (σ, κ, ψ) (a :class:`WheelCorrection`, ``cov`` 3 × 3) and its cluster-robust
+    uncertainty (:class:`FittedCorrection`)."""
 
     def interval(self, name: str, level: float = 0.95) -> tuple[float, float]:
         """A Student-t interval with G − 1 degrees of freedom (G clusters), as for a cluster mean."""
