@@ -128,6 +128,15 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
         if motive:
             k.add_argument("--length-unit", choices=("m", "cm", "mm"), help="Motive: only for an export whose header has no Length Units")
 
+    def readings(k: argparse.ArgumentParser) -> None:
+        """A CSV of readings' time column (a clock, or a cycle counter) and the reference in the same bag."""
+        t = k.add_mutually_exclusive_group()
+        t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
+        t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
+        t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
+        k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
+        mocap(k, vicon=True, motive=True)
+
     def setup_opts(k: argparse.ArgumentParser) -> None:
         k.add_argument("--body-in-base", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                        help="the setup's body_in_base (m, m, rad; default auto: estimated per bag by jou extract)")  # fmt: skip
@@ -161,12 +170,7 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
                    help="tick direction per wheel: +1 if the count grows driving forward, -1 if mirrored (default 1 1)")  # fmt: skip
     k.add_argument("--columns", nargs=3, default=("time", "left", "right"), metavar=("TIME", "LEFT", "RIGHT"),
                    help="the column names (default time left right)")  # fmt: skip
-    t = k.add_mutually_exclusive_group()
-    t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
-    t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
-    t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
-    k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
-    mocap(k, vicon=True, motive=True)
+    readings(k)
     setup_opts(k)
 
     k = kinds.add_parser("steering", help="a car's speed and steering (CSV: time, speed, steering; or a bag's AckermannDriveStamped) "
@@ -183,12 +187,7 @@ def _add_import_parsers(p: argparse.ArgumentParser) -> None:
                                    "reference topic is copied from the bag")  # fmt: skip
     k.add_argument("--fields", nargs=2, metavar=("SPEED", "STEERING"),
                    help="a bag topic of another stamped type: its speed and steering columns (e.g. vx wz of a TwistStamped)")
-    t = k.add_mutually_exclusive_group()
-    t.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="the time column is a clock in this unit")
-    t.add_argument("--period", type=float, metavar="S", help="the time column counts cycles of S seconds")
-    t.add_argument("--rate", type=float, metavar="HZ", help="the time column counts cycles at HZ")
-    k.add_argument("--reference", metavar="KIND:FILE", help="the reference in the same bag: motive:TAKE.csv, vicon:EXPORT.csv or tum:REF.tum")
-    mocap(k, vicon=True, motive=True)
+    readings(k)
 
     k = kinds.add_parser("motive", help="an OptiTrack Motive CSV export -> geometry_msgs/PoseStamped")
     k.add_argument("input", metavar="TAKE.csv")
