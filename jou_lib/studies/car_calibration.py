@@ -166,15 +166,14 @@ def _folds(cl, bl, units, order, folds_of, fit, start, noise):
         cf = fit_bicycle(blk.subset(train), units[train], fit, start=start, standard_errors=False).correction
         row.update({n: float(v) for n, v in zip(PARAMETERS, cf.theta)})
         rows.append(row)
-        te = blk.subset(test)
-        e0, e1 = te.errors((1.0, 1.0, 0.0, 0.0)), te.errors(cf.theta)
+        corr_f = _corrected_legs(cl, blk, cf)  # every leg with this fold's correction, in its body's frame
+        tr_f, te_f = corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True)
+        e0, e1 = blk.subset(test).errors((1.0, 1.0, 0.0, 0.0)), te_f[[f"e_{c}" for c in _C]].to_numpy(float)
         held.append(pd.DataFrame({"unit": units[test], "fold": k, "class": classes[test], "session": cl.legs["session"].to_numpy()[test],
                                   "bag": cl.legs["bag"].to_numpy()[test], "leg": cl.legs["leg"].to_numpy()[test],
                                   **{f"before_{c}": e0[:, m] for m, c in enumerate(_C)},
                                   **{f"after_{c}": e1[:, m] for m, c in enumerate(_C)}}))  # fmt: skip
-        corr_f = _corrected_legs(cl, blk, cf)  # every leg with this fold's correction, in its body's frame
-        parts_k, untested_k = fold_noise_rows(corr_f.iloc[train].reset_index(drop=True), corr_f.iloc[test].reset_index(drop=True),
-                                              units[test], k, *noise)  # fmt: skip
+        parts_k, untested_k = fold_noise_rows(tr_f, te_f, units[test], k, *noise)
         parts += parts_k
         untested += untested_k
     heldout = pd.concat(held, ignore_index=True) if held else pd.DataFrame()
