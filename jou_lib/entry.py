@@ -4,6 +4,13 @@ The console script calls :func:`main`; ``python -m jou_lib`` does the same. Unti
 :func:`jou_lib.cli.main` installs its own handlers (SIGINT, SIGTERM, SIGHUP raise and every
 temporary file is removed), a SIGINT while the command line loads ends with the same one-line
 message and exit status 130, not a ``KeyboardInterrupt`` traceback. Nothing has been written then.
+
+Before numpy loads, :func:`main` also pins the floating-point environment of ``make report`` and
+``make test`` (:func:`jou_lib.fpenv.apply_pinned_environment`; a variable the caller set is kept), so
+that what ``jou`` writes has the same bits on every x86-64 machine as the report and the tests: NumPy's
+AVX-512 ``exp``/``log``/``arctan2`` round differently from its AVX2 ones and moved the legs' last digits
+on an AVX-512 CPU. One OpenBLAS thread also spares a process the idle threads OpenBLAS starts per CPU
+(``--jobs`` runs bags in processes, not BLAS threads).
 """
 
 from __future__ import annotations
@@ -30,6 +37,9 @@ def main() -> int:
     """Install the start-up handler, import the command line, run it."""
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # an ignored SIGINT (nohup) stays ignored
         signal.signal(signal.SIGINT, _starting)
+    from .fpenv import apply_pinned_environment  # noqa: PLC0415 - no numpy: before anything loads it
+
+    apply_pinned_environment()
     from .cli import main as run  # noqa: PLC0415 - here, after the handler: this import is the start-up
 
     # no hand-back to Python's default here: a SIGINT that arrives during the import can be run by Python

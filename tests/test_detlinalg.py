@@ -88,6 +88,36 @@ def test_pinned_environment():
     assert env["OPENBLAS_NUM_THREADS"] == "1" and set_now["OPENBLAS_NUM_THREADS"] == "1"
 
 
+def test_the_jou_command_pins_the_environment_before_numpy_loads(monkeypatch):
+    """entry.main sets the pinned variables the caller has not set, before the command line (and so numpy) loads."""
+    import jou_lib.cli as cli
+    from jou_lib import entry
+
+    pinned = pinned_environment()
+    for k in pinned:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Haswell")  # a caller's own choice is kept
+    seen = {}
+    monkeypatch.setattr(cli, "main", lambda argv=None: seen.update({k: os.environ.get(k) for k in pinned}) or 0)
+    assert entry.main() == 0
+    assert seen == {**pinned, "OPENBLAS_CORETYPE": "Haswell"}
+
+
+def test_jou_extract_writes_the_pinned_bytes_from_an_unpinned_shell(tmp_path):
+    """A user's shell sets none of the variables: `jou extract` still writes what it writes under the pin (on a CPU
+    with AVX-512 NumPy's own exp/arctan2 moved the legs' last digits before the command pinned them)."""
+    from jou_lib.io.formats.legs import write_legs
+    from jou_lib.pipeline.extract import extract_legs
+
+    bl = os.path.join("data", "sim", "uncertainty", "straight.baglist")
+    env = {k: v for k, v in os.environ.items() if k not in pinned_environment()}
+    subprocess.run([sys.executable, "-m", "jou_lib", "extract", bl, "--out", str(tmp_path / "cli.csv")], env=env,
+                   check=True, capture_output=True)  # fmt: skip
+    assert os.environ.get("NPY_DISABLE_CPU_FEATURES") == pinned_environment().get("NPY_DISABLE_CPU_FEATURES")  # conftest
+    write_legs(extract_legs([bl]), tmp_path / "here.csv")
+    assert (tmp_path / "cli.csv").read_bytes() == (tmp_path / "here.csv").read_bytes()
+
+
 _PROBE = textwrap.dedent(
     """
     import hashlib, sys

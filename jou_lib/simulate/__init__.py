@@ -19,7 +19,7 @@ __all__ = ["SimulationResult", "simulate_uncertainty", "simulate_sensors", "simu
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 #: Parts of jou_lib that cannot change what a simulator or an importer writes.
-_NOT_DATA = ("plotting/", "report.py", "fpenv.py", "cli/", "__main__.py")
+_NOT_DATA = ("plotting/", "report.py", "fpenv.py", "cli/", "__main__.py", "entry.py")
 
 
 def source_fingerprint() -> str:
