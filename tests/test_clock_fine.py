@@ -72,3 +72,20 @@ def test_the_fast_path_is_taken_between_knots_and_on_them(fine):
         counted.values("speed", tau)
     assert Counting.calls == 0
     assert split > 0  # some offsets did split the points between pieces
+
+
+def test_a_block_of_a_block_and_its_scores_equal_a_comparison_made_afresh(fine):
+    """A jackknife block takes the whole comparison's values (and knot variances' values) at its points: the
+    same bits as scipy's at those points and the same objective as a comparison built from them alone."""
+    n = len(fine.t_eval)
+    first, second = np.zeros(n, dtype=bool), np.zeros(n - 300, dtype=bool)
+    first[100:400] = True
+    second[-700:-200] = True
+    nested = fine.without(first).without(second)
+    keep = np.flatnonzero(~first)[~second]
+    afresh = _Fine(fine.t_eval[keep], {"speed": fine.a["speed"][keep]}, fine.splines, fine.objective, fine.h, fine.phase,
+                   fine.grid_index[keep])  # fmt: skip
+    assert np.array_equal(nested.t_eval, afresh.t_eval)
+    for tau in _taus(fine):
+        assert np.array_equal(nested.values("speed", tau), fine.splines["speed"](afresh.t_eval - tau)), tau
+        assert nested.score("speed", tau) == afresh.score("speed", tau), tau

@@ -73,6 +73,8 @@ class _Fine:
     _var: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, k) -> variance
     _pieces: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, shift) -> _pieces_at
     _centred: dict = field(default_factory=dict, compare=False, repr=False)  # signal -> (a − ā, var a)
+    _knot_values: dict = field(default_factory=dict, compare=False, repr=False)  # (signal, k) -> values at the knot
+    _of: tuple | None = field(default=None, compare=False, repr=False)  # (whole comparison, kept points): a block's
 
     def values(self, name: str, tau: float) -> NDArray[np.float64]:
         """The reference's spline at ``t_eval − τ``: the values of ``splines[name](t_eval − tau)``, bit
@@ -85,6 +87,9 @@ class _Fine:
         shift`` — a slice of them where the points are consecutive — instead of a search of every
         point's interval (about 9× faster). A point that rounding puts in the piece before or after
         (τ on a knot) is evaluated in that one; beyond the spline's ends scipy evaluates."""
+        if self._of is not None:  # a jackknife block: the whole comparison's values at its points (the same bits)
+            whole, keep = self._of
+            return whole.values(name, tau)[keep]
         spline = self.splines[name]
         tq = self.t_eval - tau
         if self.grid_index is None or len(tq) == 0:
@@ -121,8 +126,19 @@ class _Fine:
     def _knot_var(self, name: str, k: int) -> float:
         key = (name, k)
         if key not in self._var:
-            self._var[key] = float(np.var(self.values(name, self.phase + k * self.h)))
+            self._var[key] = float(np.var(self._at_knot(name, k)))
         return self._var[key]
+
+    def _at_knot(self, name: str, k: int) -> NDArray[np.float64]:
+        """The values at the reference's knot ``k`` (``phase + k h``), kept by the whole comparison for its
+        blocks: at a knot the points fall on both sides of it, the costly case of :meth:`values`."""
+        if self._of is not None:
+            whole, keep = self._of
+            return whole._at_knot(name, k)[keep]
+        key = (name, k)
+        if key not in self._knot_values:
+            self._knot_values[key] = self.values(name, self.phase + k * self.h)
+        return self._knot_values[key]
 
     def compensated(self, name: str, tau: float) -> float:
         if name not in self._centred:
@@ -142,10 +158,16 @@ class _Fine:
         return self.compensated(name, tau) if self.objective == "compensated" else self.pearson(name, tau)
 
     def without(self, drop: NDArray[np.bool_]) -> _Fine:
-        """The same comparison without the points where ``drop`` is True (a jackknife block)."""
+        """The same comparison without the points where ``drop`` is True (a jackknife block). Its values
+        are this comparison's at the points it keeps: a spline's value at a point does not depend on the
+        other points, so they are the same bits, and the blocks share the pieces and the knots' values."""
         keep = ~drop
+        whole, kept = self._of if self._of is not None else (self, np.flatnonzero(keep))
+        if self._of is not None:
+            kept = kept[keep]
         return _Fine(self.t_eval[keep], {k: v[keep] for k, v in self.a.items()}, self.splines, self.objective,
-                     self.h, self.phase, None if self.grid_index is None else self.grid_index[keep])  # fmt: skip
+                     self.h, self.phase, None if self.grid_index is None else self.grid_index[keep],
+                     _of=(whole, kept))  # fmt: skip
 
 
 def _power_sum(s: NDArray[np.float64], piece: tuple[NDArray[np.float64], ...]) -> NDArray[np.float64]:
