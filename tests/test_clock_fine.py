@@ -89,3 +89,22 @@ def test_a_block_of_a_block_and_its_scores_equal_a_comparison_made_afresh(fine):
     for tau in _taus(fine):
         assert np.array_equal(nested.values("speed", tau), fine.splines["speed"](afresh.t_eval - tau)), tau
         assert nested.score("speed", tau) == afresh.score("speed", tau), tau
+
+
+@pytest.mark.parametrize("n1, n2", [(7, 5), (40, 33), (300, 280), (4000, 3900), (30001, 29000)])
+def test_shared_transforms_correlate_as_scipy_bit_for_bit(n1, n2):
+    """The coarse stage's correlations, each input transformed once, against scipy.signal.correlate (its
+    direct path for short inputs, its FFT path for long ones)."""
+    from scipy import signal
+
+    from jou_lib.pipeline.clock.correlation import _Correlations
+
+    rng = np.random.default_rng(n1)
+    xs = [rng.normal(size=n1), (rng.random(n1) > 0.1).astype(float)]
+    ys = [rng.normal(size=n2).cumsum(), (rng.random(n2) > 0.2).astype(float)]
+    c = _Correlations(xs[1], ys[1])
+    assert c.fft == (n1 > 1000)  # both of scipy's paths are exercised
+    for i, x in enumerate(xs):
+        for j, y in enumerate(ys):
+            got = c.correlate(c.first(x, f"x{i}"), c.second(y, f"y{j}"))
+            assert np.array_equal(got, signal.correlate(x, y, mode="full")), (i, j)

@@ -21,7 +21,7 @@ from scipy.interpolate import CubicSpline
 from scipy.special import ndtri, stdtrit
 
 from ...errors import JouError
-from .correlation import _effective_n, _Fine, _hac, _jackknife_sd, _lag_roughness, _lagged_pearson, _refine
+from .correlation import _acfs, _Correlations, _effective_n, _Fine, _hac, _jackknife_sd, _lag_roughness, _lagged_pearson, _refine
 from .search import (
     DEFAULT_WEIGHTS,
     FINE_HALF_WIDTH,
@@ -135,8 +135,10 @@ def _coarse(
     tau_lag = base_s + lags * h
     combined = np.zeros(len(lags))
     count = None
+    corr = _Correlations(ma, mb)  # the masks' transforms and overlap count, shared by the signals
     for k in names:
-        r, N = _lagged_pearson(np.where(odo.valid, odo.values[k], 0.0), ma, np.where(ref.valid, ref.values[k], 0.0), mb)
+        r, N = _lagged_pearson(np.where(odo.valid, odo.values[k], 0.0), ma, np.where(ref.valid, ref.values[k], 0.0), mb,
+                               corr)  # fmt: skip
         combined += wts[k] * r
         count = N
     combined /= wsum
@@ -349,8 +351,9 @@ def _significance(fine: _Fine, per: tuple[SignalAgreement, ...], tau: float, lag
     rough: dict[str, float] = {}
     for s in per:
         b = fine.values(s.name, tau)
-        n_eff[s.name] = _effective_n(fine.a[s.name], b)
-        rough[s.name] = _lag_roughness(fine.a[s.name], b)
+        acfs = _acfs(fine.a[s.name], b)
+        n_eff[s.name] = _effective_n(fine.a[s.name], b, acfs)
+        rough[s.name] = _lag_roughness(fine.a[s.name], b, acfs)
         r = min(max(s.correlation, -0.999999), 0.999999) if math.isfinite(s.correlation) else 0.0
         z[s.name] = math.atanh(r) * math.sqrt(max(n_eff[s.name] - 3.0, 0.0))
     S, L = len(per), max(lags, 1)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import fft as _sp_fft
 from scipy import signal as _sig
 from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
@@ -20,25 +21,69 @@ from scipy.optimize import minimize_scalar
 __all__: list[str] = []  # package-private: the search's internals (jou_lib.pipeline.clock.align)
 
 
+class _Correlations:
+    """``scipy.signal.correlate(x, y, mode='full')`` of many x of one length with many y of another, each
+    input transformed once: the same bits as scipy's, which transforms both inputs of every call.
+
+    Written by hand because the coarse stage's six correlations per signal share their inputs (the two
+    masks with every signal, each signal with its square's partner): scipy's FFT path (``fftconvolve``:
+    ``irfftn(rfftn(x, L) · rfftn(y reversed, L), L)`` over the next fast length ``L``) is followed step for
+    step, with its transforms kept. Where scipy would correlate directly (short inputs), each call is
+    scipy's. ``tests/test_clock_fine.py`` compares them."""
+
+    def __init__(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> None:
+        self.n = len(x) + len(y) - 1
+        self.fft = _sig.choose_conv_method(x, y[::-1], mode="full") == "fft"
+        self.shape = [_sp_fft.next_fast_len(self.n, True)]
+        self._kept: dict[str, object] = {}
+
+    def first(self, x: NDArray[np.float64], key: str | None = None):
+        """``x`` ready as a first argument (kept under ``key``)."""
+        if key is not None and key in self._kept:
+            return self._kept[key]
+        out = _sp_fft.rfftn(x, self.shape, axes=[0]) if self.fft else x
+        if key is not None:
+            self._kept[key] = out
+        return out
+
+    def second(self, y: NDArray[np.float64], key: str | None = None):
+        """``y`` ready as a second argument (kept under ``key``)."""
+        if key is not None and key in self._kept:
+            return self._kept[key]
+        out = _sp_fft.rfftn(y[::-1], self.shape, axes=[0]) if self.fft else y
+        if key is not None:
+            self._kept[key] = out
+        return out
+
+    def correlate(self, fx, fy) -> NDArray[np.float64]:
+        """The full correlation of the inputs of :meth:`first` and :meth:`second`."""
+        if not self.fft:
+            return _sig.correlate(fx, fy, mode="full")
+        return _sp_fft.irfftn(fx * fy, self.shape, axes=[0])[: self.n].copy()
+
+
 def _lagged_pearson(
-    a: NDArray[np.float64], ma: NDArray[np.float64], b: NDArray[np.float64], mb: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    a: NDArray[np.float64], ma: NDArray[np.float64], b: NDArray[np.float64], mb: NDArray[np.float64],
+    corr: _Correlations | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
     """Pearson correlation of ``a[n + k]`` with ``b[n]`` over the valid overlap, for every lag k.
 
     Returns (correlation, overlap count) per lag in :func:`scipy.signal.correlation_lags` order.
     Exact per-lag sums (not the usual normalisation by the whole records' norms), so the value at
-    a lag with a short overlap is a true correlation.
+    a lag with a short overlap is a true correlation. ``corr``: the correlations of these masks, shared
+    by the signals of one search (their transforms and the overlap count kept there).
     """
     # centre first: the FFT path then loses no digits in the variance terms
     a = (a - np.sum(a * ma) / max(ma.sum(), 1.0)) * ma
     b = (b - np.sum(b * mb) / max(mb.sum(), 1.0)) * mb
-
-    def corr(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return _sig.correlate(x, y, mode="full")
-
-    N = np.rint(corr(ma, mb))
-    Sa, Sb = corr(a, mb), corr(ma, b)
-    Saa, Sbb, Sab = corr(a * a, mb), corr(ma, b * b), corr(a, b)
+    c = _Correlations(ma, mb) if corr is None else corr
+    fma, fmb = c.first(ma, "ma"), c.second(mb, "mb")
+    if "N" not in c._kept:
+        c._kept["N"] = np.rint(c.correlate(fma, fmb))
+    N = c._kept["N"]
+    fa, fb = c.first(a), c.second(b)
+    Sa, Sb = c.correlate(fa, fmb), c.correlate(fma, fb)
+    Saa, Sbb, Sab = c.correlate(c.first(a * a), fmb), c.correlate(fma, c.second(b * b)), c.correlate(fa, fb)
     with np.errstate(divide="ignore", invalid="ignore"):
         cov = Sab - Sa * Sb / N
         va = Saa - Sa * Sa / N
@@ -258,7 +303,14 @@ def _acf(x: NDArray[np.float64], J: int) -> NDArray[np.float64]:
     return c / c[0] if c[0] > 0 else np.r_[1.0, np.zeros(J)]
 
 
-def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+def _acfs(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Both series' autocorrelations at lags 0 … n/5 (None below 8 samples): what :func:`_effective_n`
+    and :func:`_lag_roughness` of one pair share."""
+    n = len(a)
+    return None if n < 8 else (_acf(a, n // 5), _acf(b, n // 5))
+
+
+def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64], acfs: tuple | None = None) -> float:
     """The effective number of independent pairs of two autocorrelated series, for their correlation.
 
     Bartlett's large-sample variance of the correlation of two *independent* series,
@@ -266,19 +318,21 @@ def _effective_n(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     Can. J. Fish. Aquat. Sci. 55, eq. 1): ``1/n_eff = 1/n + (2/n) Σ_{j=1}^{n/5} ((n − j)/n) ρ_a(j) ρ_b(j)``,
     ρ the sample autocorrelations (lags up to n/5: further ones are mostly noise). Smoothing and slow
     motion make neighbouring samples alike, so ``n_eff`` is far below ``n``: a speed profile with three
-    stops has a few tens of independent samples, not thousands. Clipped to ``[1, n]``.
+    stops has a few tens of independent samples, not thousands. Clipped to ``[1, n]``. ``acfs``: the
+    pair's :func:`_acfs`, when already made.
     """
     n = len(a)
     if n < 8:
         return float(max(n, 1))
     J = n // 5
     j = np.arange(1, J + 1)
-    s = float(np.sum((n - j) / n * _acf(a, J)[1:] * _acf(b, J)[1:]))
+    ra, rb = _acfs(a, b) if acfs is None else acfs
+    s = float(np.sum((n - j) / n * ra[1:] * rb[1:]))
     inv = 1.0 / n + 2.0 / n * s
     return float(min(max(1.0 / inv, 1.0), n)) if inv > 0 else float(n)
 
 
-def _lag_roughness(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+def _lag_roughness(a: NDArray[np.float64], b: NDArray[np.float64], acfs: tuple | None = None) -> float:
     """How fast the correlation of two *independent* series changes with the lag: ``√λ₂`` per sample.
 
     Under the null, Bartlett's covariance of the correlations at lags ℓ and ℓ + d is proportional to
@@ -286,13 +340,12 @@ def _lag_roughness(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     ``λ₂ = −C''(0)/C(0) = 2 (C(0) − C(1)) / C(0)`` (one-sample differences, C symmetric), which
     sets the rate at which the correlation, searched over lags, crosses a high level (Rice's
     formula): :func:`~jou_lib.pipeline.clock.align._significance` uses it for the search's
-    multiplicity (Davies 1987, Biometrika 74, 33–43).
+    multiplicity (Davies 1987, Biometrika 74, 33–43). ``acfs``: the pair's :func:`_acfs`, when already made.
     """
     n = len(a)
     if n < 8:
         return 1.0
-    J = n // 5
-    ra, rb = _acf(a, J), _acf(b, J)
+    ra, rb = _acfs(a, b) if acfs is None else acfs
     full_a = np.r_[ra[:0:-1], ra]  # lags −J … J
     full_b = np.r_[rb[:0:-1], rb]
     c0 = float(full_a @ full_b)
