@@ -273,10 +273,10 @@ def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float6
     :func:`path_length`); with ``noise`` σ (white, per axis) each chord c counts ``c − σ²/c`` (the
     noise across it lengthens it by that on average).
 
-    Written by hand: a running anchor (the last chord's end) is a sequential scan that numpy has no
-    primitive for. The scan finds the chord ends alone, on Python floats; then every sample's
-    distance from its anchor, sign and path are computed with numpy at once — the numbers of a
-    sample-by-sample scan with numpy scalars, to the bit (``tests/test_chord_path.py``), ~20× faster.
+    A running anchor (the last chord's end) is a sequential scan that numpy has no primitive for:
+    :func:`_chord_ends` finds the chord ends alone; then every sample's distance from its anchor, sign
+    and path are computed with numpy at once — the numbers of a sample-by-sample scan with numpy
+    scalars, to the bit (``tests/test_chord_path.py``).
     """
     xy = np.asarray(xy, dtype=float)
     n = len(xy)
@@ -284,18 +284,7 @@ def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float6
     signed = np.zeros(n) if heading is not None else None
     if n < 2:
         return out, signed
-    x, y = xy[:, 0].tolist(), xy[:, 1].tolist()
-    hypot = math.hypot  # within an ulp of numpy's hypot; numpy decides at the threshold itself
-    near_lo, near_hi = step * (1 - 1e-12), step * (1 + 1e-12)
-    ends = []
-    ax, ay = x[0], y[0]
-    for k in range(1, n):
-        d = hypot(x[k] - ax, y[k] - ay)
-        if d >= near_lo:
-            if d < near_hi and float(np.hypot(np.float64(x[k] - ax), np.float64(y[k] - ay))) < step:
-                continue
-            ends.append(k)
-            ax, ay = x[k], y[k]
+    ends = _chord_ends(xy, step)
     idx = np.arange(n)
     is_end = np.zeros(n, dtype=bool)
     is_end[ends] = True
@@ -319,6 +308,121 @@ def _chord_path(xy: NDArray[np.float64], step: float, heading: NDArray[np.float6
         signed_at[np.asarray(ends, dtype=np.int64)] = np.cumsum(sgn[end] * chord)
         signed[1:] = np.where(end, signed_at[1:], signed_at[ref] + sgn * d)
     return np.maximum.accumulate(out), signed
+
+
+#: :func:`_chord_ends` looks this many samples ahead of every sample at once; an anchor whose chord is
+#: longer (a standstill) is scanned on one sample at a time.
+_CHORD_LOOKAHEAD = 8
+
+
+def _chord_ends(xy: NDArray[np.float64], step: float) -> NDArray[np.int64]:
+    """The chord ends of the running-anchor scan of :func:`_chord_path`: from the first sample, the first
+    later sample at least ``step`` from the anchor (numpy's ``hypot``) becomes the next anchor.
+
+    Every sample's own chord end as a would-be anchor (:func:`_chord_candidates`) is found for all
+    samples at once; the chain of anchors from the first sample then follows these ends, four at a
+    time where the four are known. An anchor without an end within the look-ahead scans on sample by
+    sample (:func:`_chord_end_scan`). The same ends as the scan of every sample, to the bit
+    (``tests/test_chord_path.py``).
+    """
+    n = len(xy)
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    end, reach = _chord_candidates(x, y, step)
+    ext = np.append(end, n)  # the end n (none) stays there
+    known = ext >= 0
+    one = np.where(known, ext, n)
+    two, two_ok = one[one], known & known[one]
+    four = np.where(two_ok & two_ok[two], two[two], -1)
+    f4, f1 = four.tolist(), end.tolist()
+    jumped, ends = [], []
+    a = 0
+    while True:
+        k = f4[a]
+        if k >= 0:  # four anchors on, all known
+            jumped.append(a)
+            if k >= n:
+                break
+            a = k
+            continue
+        k = f1[a]
+        if k < 0:
+            k = _chord_end_scan(x, y, a, a + reach + 1, step)
+        if k >= n:
+            break
+        ends.append(k)
+        a = k
+    j = np.asarray(jumped, dtype=np.int64)
+    out = np.concatenate([np.asarray(ends, dtype=np.int64), one[j], two[j], one[two[j]], four[j]])
+    return np.sort(out[out < n])  # each anchor once; the chain rises: in order
+
+
+def _chord_candidates(x: NDArray[np.float64], y: NDArray[np.float64], step: float) -> tuple[NDArray[np.int64], int]:
+    """For every sample, the first of the next :data:`_CHORD_LOOKAHEAD` samples at least ``step`` from
+    it (``len(x)`` if none is left, −1 if none within the look-ahead), and the look-ahead reached.
+
+    One offset per pass, over the samples still without an end: numpy's ``hypot`` decides, computed
+    only where the squared distance does not (farther than 1e-9 of ``step²`` from it)."""
+    n = len(x)
+    end = np.full(n, -1, dtype=np.int64)
+    end[-1] = n
+    open_ = np.ones(n - 1, dtype=bool)  # samples 0 … n-2 still without an end (the passes over slices)
+    active = None  # the same as indices, once few are left
+    reach = 0
+    for j in range(1, min(_CHORD_LOOKAHEAD, n - 1) + 1):
+        reach = j
+        if active is None:
+            m = n - j
+            hit = _at_least(x[j:] - x[:m], y[j:] - y[:m], step)
+            new = open_[:m] & hit
+            end[:m][new] = np.flatnonzero(new) + j
+            open_[:m] &= ~hit
+            if open_[m - 1]:  # sample m-1's last candidate was sample n-1
+                end[m - 1] = n
+                open_[m - 1] = False
+            if 4 * np.count_nonzero(open_) < n:
+                active = np.flatnonzero(open_)
+        else:
+            active = active[active + j < n]
+            if not len(active):
+                break
+            k = active + j
+            hit = _at_least(x[k] - x[active], y[k] - y[active], step)
+            end[active[hit]] = k[hit]
+            active = active[~hit]
+            end[active[active + j == n - 1]] = n  # no candidate left
+    return end, reach
+
+
+def _at_least(dx: NDArray[np.float64], dy: NDArray[np.float64], step: float) -> NDArray[np.bool_]:
+    """``np.hypot(dx, dy) >= step``, with ``hypot`` evaluated only where ``dx² + dy²`` (within a few ulps
+    of hypot's square) is within 1e-9 of ``step²`` or not finite."""
+    if not 1e-100 < step < 1e100:
+        return np.hypot(dx, dy) >= step
+    d2 = dx * dx + dy * dy
+    hit = d2 >= step * step * (1 + 1e-9)
+    unsure = np.flatnonzero(~hit & ~(d2 < step * step * (1 - 1e-9)))
+    if len(unsure):
+        hit[unsure] = np.hypot(dx[unsure], dy[unsure]) >= step
+    return hit
+
+
+def _chord_end_scan(x: NDArray[np.float64], y: NDArray[np.float64], a: int, start: int, step: float) -> int:
+    """The first sample from ``start`` at least ``step`` from sample ``a`` (``len(x)`` if none), one at a time."""
+    n = len(x)
+    ax, ay = float(x[a]), float(y[a])
+    hypot = math.hypot  # within an ulp of numpy's hypot; numpy decides at the threshold itself
+    near_lo, near_hi = step * (1 - 1e-12), step * (1 + 1e-12)
+    c0, size = start, 16
+    while c0 < n:  # in growing chunks: most such chords are short, a standstill's long
+        xs, ys = x[c0 : c0 + size].tolist(), y[c0 : c0 + size].tolist()
+        for i, (xk, yk) in enumerate(zip(xs, ys)):
+            d = hypot(xk - ax, yk - ay)
+            if d >= near_lo:
+                if d < near_hi and float(np.hypot(np.float64(xk - ax), np.float64(yk - ay))) < step:
+                    continue
+                return c0 + i
+        c0, size = c0 + size, min(4 * size, 4096)
+    return n
 
 
 def path_length(xy: NDArray[np.float64], min_step: float = 0.0) -> NDArray[np.float64]:
