@@ -136,16 +136,21 @@ def _imu_state(raw_xy: NDArray, raw_ts: NDArray, filt_xy: NDArray, filt_ts: NDAr
     return imu_initialised(raw_xy[inside], f_at) if inside.any() else None
 
 
-def _columns(vel: tuple[float, float], imu_ok: bool, distance: float, d0: float, T_L: NDArray[np.float64], motions: tuple) -> dict:
-    """The per-leg columns of :data:`LEG_COLUMNS` from the leg's (vx, vθ) and motions: the reference's
-    ``T_L`` and ``(T_filt, T_raw or None, the Vive's [x, y, θ])``."""
+def _poses(T_L: NDArray[np.float64], T_filt: NDArray[np.float64], T_raw: NDArray[np.float64] | None) -> tuple:
+    """The leg's poses [x, y, θ] (or stacks of legs'): the reference's motion ``p(T_L)`` (4.51)–(4.52),
+    the filtered odometry's error ``p(T_L⁻¹ T_filt)`` (4.54), the raw one's, the filtered and the raw
+    final poses (NaN without a raw odometry)."""
+    no_raw = np.full(np.shape(T_L)[:-2] + (3,), np.nan)
+    inv = se2_inv(T_L)
+    e_raw = p(compose(inv, T_raw)) if T_raw is not None else no_raw
+    return p(T_L), p(compose(inv, T_filt)), e_raw, p(T_filt), p(T_raw) if T_raw is not None else no_raw.copy()
+
+
+def _columns(vel: tuple[float, float], imu_ok: bool, distance: float, d0: float, poses: tuple) -> dict:
+    """The per-leg columns of :data:`LEG_COLUMNS` from the leg's (vx, vθ) and poses: those of
+    :func:`_poses` and the Vive's [x, y, θ]."""
     vx, vth = vel
-    T_filt, T_raw, vive_pose = motions
-    ref = p(T_L)  # p(T_L), (4.51)–(4.52)
-    e = p(compose(se2_inv(T_L), T_filt))  # (4.54)
-    e_raw = p(compose(se2_inv(T_L), T_raw)) if T_raw is not None else np.full(3, np.nan)
-    f = p(T_filt)
-    rw = p(T_raw) if T_raw is not None else np.full(3, np.nan)
+    ref, e, e_raw, f, rw, vive_pose = poses
     return {
         "direction": "forward" if vx > 0 else "backward",
         "vx": vx,
@@ -198,42 +203,102 @@ def _triplet_leg(odo: _Odometries, vel: tuple[float, float], T_L: NDArray[np.flo
     T_raw = raw.relative(i0, i1) if raw is not None else None  # the odometries reset at the leg start
     T_filt = filt.relative(j0, j1)
     distance = float(np.sum(np.hypot(*np.diff(track.xy[i0 : i1 + 1], axis=0).T)))
-    return _columns(vel, imu_ok, distance, d0, T_L, (T_filt, T_raw, _vive_pose(odo.vive, t0, t1)))
+    return _columns(vel, imu_ok, distance, d0, (*_poses(T_L, T_filt, T_raw), _vive_pose(odo.vive, t0, t1)))
 
 
-def _pose_leg(odo: _Odometries, vel: tuple[float, float], T_L: NDArray[np.float64], t0: int, t1: int, d0: float) -> dict | str:
-    """One leg of a pose reference: the odometries interpolated by header stamp to the leg ends."""
-    raw, filt = odo.raw, odo.filt
-    F = filt.interp(np.array([t0, t1]))
-    if not np.all(np.isfinite(F)):
-        return "the filtered odometry does not cover the leg (its stamps end before or start after it)"
-    T_filt = compose(se2_inv(F[0]), F[1])
-    T_raw = None
-    track = filt
-    imu_ok = True
-    if raw is not None:
-        R = raw.interp(np.array([t0, t1]))
-        if not np.all(np.isfinite(R)):
-            return "the raw odometry does not cover the leg (its stamps end before or start after it)"
-        T_raw = compose(se2_inv(R[0]), R[1])
-        track = raw
-        ts = raw.stamp_ns
-        sel = (ts > t0) & (ts < t1)
-        raw_xy = np.vstack([[0.0, 0.0], compose(se2_inv(R[0]), raw.T[sel])[:, :2, 2], T_raw[:2, 2]])
-        raw_ts = np.concatenate([[t0], ts[sel], [t1]])
-        fs = filt.stamp_ns
-        fsel = (fs > t0) & (fs < t1)
-        f_xy = np.vstack([[0.0, 0.0], compose(se2_inv(F[0]), filt.T[fsel])[:, :2, 2], T_filt[:2, 2]])
-        f_ts = np.concatenate([[t0], fs[fsel], [t1]])
-        imu_ok = _imu_state(raw_xy, raw_ts, f_xy, f_ts)
-        if imu_ok is None:
-            return "IMU state undecided: the raw odometry drove less than 5 cm during the leg"
-    ts = track.stamp_ns
-    sel = (ts > t0) & (ts < t1)
-    ends = track.interp(np.array([t0, t1]))[:, :2, 2]
-    xy = np.vstack([ends[:1], track.xy[sel], ends[1:]])
-    distance = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-    return _columns(vel, imu_ok, distance, d0, T_L, (T_filt, T_raw, _vive_pose(odo.vive, t0, t1)))
+class _PoseLegs:
+    """The legs of a pose reference, computed for all intervals at once where a leg's numbers do not
+    depend on the others' (the same operations, elementwise, as leg by leg: the same bits,
+    ``tests/test_legs_batch.py``): the odometries interpolated by header stamp to the leg ends, their
+    motions reset at the start and the poses of :func:`_poses`. The samples strictly inside a leg are
+    a slice of a track whose stamps are sorted (``inner``: per role, each leg's [i, j), or None: the
+    stamps are not sorted, and each leg selects them by a mask)."""
+
+    def __init__(self, odo: _Odometries, reference: ReferenceTrack, intervals: list[tuple[int, int]]) -> None:
+        ab = np.array(intervals, dtype=np.int64).reshape(-1, 2)
+        n = len(ab)
+        self.odo, self.t = odo, reference.t_ns[ab]  # (legs, 2): t0, t1
+        ends = self.t.T.reshape(-1)  # every leg's t0, then every t1
+        tracks = {"filt": odo.filt} | ({"raw": odo.raw} if odo.raw is not None else {})
+        self.start, self.motion, self.covered = {}, {}, {}
+        for role, track in tracks.items():
+            P = track.interp(ends)
+            self.start[role], self.motion[role] = P[:n], compose(se2_inv(P[:n]), P[n:])
+            self.covered[role] = np.isfinite(P).all(axis=(1, 2)).reshape(2, n).all(axis=0)
+            if role == "raw" or odo.raw is None:  # the distance's track: the raw one, else the filtered
+                self.track, self.ends_xy = track, P[:, :2, 2]
+        T_L = compose(se2_inv(reference.T[ab[:, 0]]), reference.T[ab[:, 1]])  # (4.51)
+        self.poses = _poses(T_L, self.motion["filt"], self.motion.get("raw"))
+        self.inner = {role: _inner(track.stamp_ns, self.t) for role, track in tracks.items()}
+        self.steps = self._steps()
+
+    def _steps(self) -> tuple | None:
+        """The distance's steps (hypot) of every leg at once: from its start to its first inner sample,
+        between consecutive samples (the whole track's), from its last inner sample to its end, and
+        from start to end (a leg without an inner sample); None when the legs select their samples."""
+        inner = self.inner["raw" if self.odo.raw is not None else "filt"]
+        xy, e, n = self.track.xy, self.ends_xy, len(self.t)
+        if inner is None or not len(xy):
+            return None
+        first, last = np.minimum(inner[0], len(xy) - 1), np.maximum(inner[1] - 1, 0)
+        return (np.hypot(xy[first, 0] - e[:n, 0], xy[first, 1] - e[:n, 1]),
+                np.hypot(xy[1:, 0] - xy[:-1, 0], xy[1:, 1] - xy[:-1, 1]),
+                np.hypot(e[n:, 0] - xy[last, 0], e[n:, 1] - xy[last, 1]),
+                np.hypot(e[n:, 0] - e[:n, 0], e[n:, 1] - e[:n, 1]))  # fmt: skip
+
+    def _sel(self, role: str, k: int) -> slice | NDArray[np.bool_]:
+        """The samples of the ``role`` odometry whose stamps lie strictly inside leg k."""
+        inner = self.inner[role]
+        if inner is None:
+            ts = (self.odo.raw if role == "raw" else self.odo.filt).stamp_ns
+            return (ts > self.t[k, 0]) & (ts < self.t[k, 1])
+        return slice(int(inner[0][k]), int(inner[1][k]))
+
+    def _distance(self, k: int) -> float:
+        """The path length of the distance's track over leg k: its ends interpolated, the samples
+        inside, summed as one array (numpy's pairwise sum) as leg by leg."""
+        if self.steps is None:
+            xy = np.vstack([self.ends_xy[k : k + 1], self.track.xy[self._sel("raw" if self.odo.raw is not None else "filt", k)],
+                            self.ends_xy[len(self.t) + k :][:1]])  # fmt: skip
+            return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        first, between, last, direct = self.steps
+        inner = self.inner["raw" if self.odo.raw is not None else "filt"]
+        i, j = int(inner[0][k]), int(inner[1][k])
+        if j <= i:
+            return float(np.sum(direct[k : k + 1]))
+        return float(np.sum(np.concatenate([first[k : k + 1], between[i : j - 1], last[k : k + 1]])))
+
+    def _reset(self, role: str, k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The positions of the ``role`` odometry over leg k reset at its start (the interpolated ends,
+        the samples inside) and their stamps: the IMU rule's input."""
+        track = self.odo.raw if role == "raw" else self.odo.filt
+        sel = self._sel(role, k)
+        xy = np.vstack([[0.0, 0.0], compose(se2_inv(self.start[role][k]), track.T[sel])[:, :2, 2], self.motion[role][k, :2, 2]])
+        return xy, np.concatenate([self.t[k, :1], track.stamp_ns[sel], self.t[k, 1:]])
+
+    def leg(self, k: int, vel: tuple[float, float], d0: float) -> dict | str:
+        """Leg k (the k-th interval): its columns (:func:`_columns`), or why it cannot be used."""
+        if not self.covered["filt"][k]:
+            return "the filtered odometry does not cover the leg (its stamps end before or start after it)"
+        imu_ok = True
+        if self.odo.raw is not None:
+            if not self.covered["raw"][k]:
+                return "the raw odometry does not cover the leg (its stamps end before or start after it)"
+            imu_ok = _imu_state(*self._reset("raw", k), *self._reset("filt", k))  # the IMU state (§7)
+            if imu_ok is None:
+                return "IMU state undecided: the raw odometry drove less than 5 cm during the leg"
+        poses = tuple(q[k] for q in self.poses)
+        t0, t1 = (int(t) for t in self.t[k])
+        return _columns(vel, imu_ok, self._distance(k), d0, (*poses, _vive_pose(self.odo.vive, t0, t1)))
+
+
+def _inner(stamp_ns: NDArray[np.int64], t: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """Per leg (``t``: its (t0, t1) rows), the slice [i, j) of the samples with t0 < stamp < t1 when the
+    stamps are sorted (None when they are not: the legs then select them one by one)."""
+    if len(stamp_ns) and not np.all(stamp_ns[1:] >= stamp_ns[:-1]):
+        return None
+    i = np.searchsorted(stamp_ns, t[:, 0], side="right")
+    return i, np.maximum(np.searchsorted(stamp_ns, t[:, 1], side="left"), i)
 
 
 #: Leg values that must be finite for a leg to be used.
@@ -326,12 +391,14 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
     bag, raw, cmd = recording.bag, recording.raw, recording.command
     odo = _Odometries(raw, recording.filtered, recording.vive)
     what = "Leica triplet" if reference.by_receive_time else "reference pose"
-    leg_fn = _triplet_leg if reference.by_receive_time else _pose_leg
     legs: list[dict] = []
     skipped: list[dict] = []
     seq = 0  # index among the intervals with motion (a re-measurement at a standstill is none)
     path = reference_path(reference, setup) if reference.step_m > 0 and setup.legs.split == "distance" else None
-    for k, (a, b) in enumerate(_intervals(reference, setup), start=1):
+    intervals = _intervals(reference, setup)
+    pose = _PoseLegs(odo, reference, intervals) if intervals and not reference.by_receive_time else None
+    turns = _Turns(reference)
+    for k, (a, b) in enumerate(intervals, start=1):
         t0, t1 = int(reference.t_ns[a]), int(reference.t_ns[b])
         base = {"bag": bag.name, "leg": k, "t_start_ns": t0, "t_end_ns": t1}
         if cmd is not None:
@@ -340,19 +407,22 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
                 skipped.append({**base, "reason": _NO_MOTION})
                 continue
             seq += 1
-        reason = _unusable(reference, a, b, t0, t1, what)
+        reason = _unusable(reference, a, b, t0, t1, what, turns)
         if reason is None:
             if cmd is not None:
                 vel = _command(cmd[1][sel], cmd[2][sel], cmd_decimals)
             else:
-                vel = _measured_velocity(reference, a, b, setup, path)
+                vel = _measured_velocity(reference, a, b, setup, path, turns)
                 seq += not isinstance(vel, str)
             reason = vel if isinstance(vel, str) else None
         if reason is None and reference.heading_sd is not None:
             reason = _start_heading(reference, a, setup.d0)
         if reason is None:
-            T_L = compose(se2_inv(reference.T[a]), reference.T[b])  # (4.51)
-            res = leg_fn(odo, vel, T_L, t0, t1, setup.d0)
+            if pose is not None:
+                res = pose.leg(k - 1, vel, setup.d0)
+            else:
+                T_L = compose(se2_inv(reference.T[a]), reference.T[b])  # (4.51)
+                res = _triplet_leg(odo, vel, T_L, t0, t1, setup.d0)
             if reference.heading_sd is not None and not isinstance(res, str):
                 _heading_observed(res, reference, a, b)
             reason = res if isinstance(res, str) else _not_finite(res, raw is not None)
@@ -390,7 +460,7 @@ def _heading_observed(res: dict, reference: ReferenceTrack, a: int, b: int) -> N
         res["e_theta"] = res["raw_e_theta"] = math.nan
 
 
-def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what: str) -> str | None:
+def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what: str, turns: _Turns) -> str | None:
     """Why the leg between reference samples a and b cannot be used (an unusable sample at an end, a break
     across it, a turn with an undetermined body position), or None."""
     pa, pb = reference.problems[a], reference.problems[b]
@@ -405,23 +475,57 @@ def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what:
         if cross:
             return f"{cross[0]}: no leg across it"
     if reference.undetermined:
-        th = np.unwrap(np.arctan2(reference.T[a : b + 1, 1, 0], reference.T[a : b + 1, 0, 0]))
-        if abs(th[-1] - th[0]) > BODY_MAX_TURN:
-            return (f"the leg turns {abs(th[-1] - th[0]):.2f} rad and body_in_base's "
+        turn = turns.change(a, b)
+        if abs(turn) > BODY_MAX_TURN:
+            return (f"the leg turns {abs(turn):.2f} rad and body_in_base's "
                     f"{' and '.join(reference.undetermined)} {'are' if len(reference.undetermined) > 1 else 'is'} undetermined by this bag's motion: "
                     "its error would depend on it (give body_in_base in the setup)")  # fmt: skip
     return None
 
 
-def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, path) -> tuple[float, float] | str:
+def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, path, turns: _Turns) -> tuple[float, float] | str:
     """The leg's measured (vx, vθ) binned (:func:`_measured`): with a pose reference's path
     (:func:`reference_path`) its signed part per second, else sample by sample."""
     if path is None:
         return _measured(reference.T[a : b + 1], reference.t_ns[a : b + 1], setup)
     ia, ib = int(np.searchsorted(path[0], a)), int(np.searchsorted(path[0], b))
     return _measured(reference.T[[a, b]], reference.t_ns[[a, b]], setup, signed=float(path[2][ib] - path[2][ia]),
-                     heading=float(np.unwrap(np.arctan2(reference.T[a : b + 1, 1, 0], reference.T[a : b + 1, 0, 0]))[-1]
-                                   - np.arctan2(reference.T[a, 1, 0], reference.T[a, 0, 0])))  # fmt: skip
+                     heading=turns.change(a, b))
+
+
+class _Turns:
+    """The reference's heading change over samples a … b, ``unwrap(θ[a : b + 1])[-1] − θ[a]`` with
+    ``np.unwrap``'s numbers for each leg alone: its per-step corrections (elementwise: the same for
+    every leg) are made once; a leg adds those within it in order, sequentially as ``cumsum`` does (the
+    zero corrections, +0.0, change no sum and are skipped)."""
+
+    def __init__(self, reference: ReferenceTrack) -> None:
+        self._T = reference.T
+        self._made = False
+
+    def _make(self) -> None:
+        T = self._T
+        self.theta = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+        dd = np.diff(self.theta)
+        period = 2 * np.pi  # np.unwrap's defaults: period 2π, discont π, float64
+        high = period / 2
+        ddmod = np.mod(dd + high, period) - high  # np.unwrap: mod(dd - interval_low, period) + interval_low
+        np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
+        correct = ddmod - dd
+        np.copyto(correct, 0, where=abs(dd) < high)
+        self.at = np.flatnonzero(correct != 0)  # NaN included
+        self.value = correct[self.at].tolist()
+        self._made = True
+
+    def change(self, a: int, b: int) -> float:
+        """The heading change (rad) from sample a to sample b > a along the samples between."""
+        if not self._made:
+            self._make()
+        lo, hi = np.searchsorted(self.at, (a, b))
+        total = 0.0
+        for v in self.value[lo:hi]:
+            total += v
+        return float((self.theta[b] + total) - self.theta[a])
 
 
 def _not_finite(res: dict, with_raw: bool) -> str | None:
