@@ -1,5 +1,5 @@
 """A pose reference's legs computed for all intervals at once (:class:`jou_lib.pipeline.legs._PoseLegs`)
-and the legs' heading changes (:class:`jou_lib.pipeline.legs._Turns`) against the leg-by-leg
+and the legs' heading changes (:class:`jou_lib.core.geometry.HeadingChanges`) against the leg-by-leg
 computation they replace (written out here as the oracle: the odometries interpolated at each leg's
 two ends, the samples inside it selected by a mask over the whole track, ``np.unwrap`` over the leg's
 own samples): the same numbers to the bit, on random tracks with and without a raw odometry, stamps
@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jou_lib.core.geometry import compose, p, quaternion_from_yaw, se2, se2_inv
-from jou_lib.pipeline.legs import _imu_state, _Odometries, _PoseLegs, _Turns
+from jou_lib.core.geometry import HeadingChanges, compose, p, quaternion_from_yaw, se2, se2_inv
+from jou_lib.pipeline.legs import _imu_state, _Odometries, _PoseLegs
 from jou_lib.pipeline.recording import Track
 from jou_lib.pipeline.track import ReferenceTrack
 
@@ -146,7 +146,7 @@ def test_the_heading_changes_equal_unwrap_over_each_leg_to_the_bit(seed):
         th[: n // 2] = 0.0
         th[1 : n // 2 : 2] = math.pi
     T = se2(np.zeros(n), np.zeros(n), th)
-    turns = _Turns(ReferenceTrack(np.arange(n, dtype=np.int64), T, [None] * n, False, "", []))
+    turns = HeadingChanges(T)
     for a in rng.integers(0, n - 1, 200):
         b = int(rng.integers(a + 1, min(n, a + 400) + 1)) if a + 1 < n else a + 1
         b = min(b, n - 1)

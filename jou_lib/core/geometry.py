@@ -38,6 +38,7 @@ __all__ = [
     "triplet_problem",
     "layout_mismatch",
     "pair_distances",
+    "HeadingChanges",
 ]
 
 
@@ -340,3 +341,41 @@ def layout_mismatch(measured: NDArray[np.float64], layout: NDArray[np.float64]) 
     setup's layout (both 3 × 3). A rigid body keeps its distances, so a measured triplet that is
     the facing one differs only by the tracker's noise (±(14 µm + 6 µm/m), §3.2.2)."""
     return float(np.max(np.abs(pair_distances(np.asarray(measured, float)) - pair_distances(np.asarray(layout, float)))))
+
+
+class HeadingChanges:
+    """The heading changes along a stack of SE(2) poses (n, 3, 3) over index ranges:
+    ``change(a, b)`` is ``np.unwrap(θ[a : b + 1])[-1] − θ[a]`` (θ = ``arctan2(T21, T11)``), the same bits.
+
+    ``np.unwrap``'s per-step corrections are elementwise (each step's alone), so they are made once for
+    the whole stack (on first use); a range adds those within it in order, sequentially as unwrap's
+    ``cumsum`` does (its zero corrections, +0.0, change no sum and are skipped; a NaN step is kept).
+    """
+
+    def __init__(self, T: ArrayLike) -> None:
+        self._T = T
+        self._made = False
+
+    def _make(self) -> None:
+        T = np.asarray(self._T, dtype=float)
+        self.theta = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+        dd = np.diff(self.theta)
+        period = 2 * np.pi  # np.unwrap's defaults: period 2π, discont π (float64)
+        high = period / 2
+        ddmod = np.mod(dd + high, period) - high  # unwrap's mod(dd − interval_low, period) + interval_low
+        np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
+        correct = ddmod - dd
+        np.copyto(correct, 0, where=abs(dd) < high)
+        self._at = np.flatnonzero(correct != 0)  # NaN included
+        self._value = correct[self._at].tolist()
+        self._made = True
+
+    def change(self, a: int, b: int) -> float:
+        """The heading change (rad) from pose a to pose b > a along the poses between."""
+        if not self._made:
+            self._make()
+        lo, hi = np.searchsorted(self._at, (a, b))
+        total = 0.0
+        for v in self._value[lo:hi]:
+            total += v
+        return float((self.theta[b] + total) - self.theta[a])

@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..core.geometry import compose, p, se2_inv
+from ..core.geometry import HeadingChanges, compose, p, se2_inv
 from ..errors import JouError
 from ..io.setup import Setup, as_setup
 from ..models.accumulator import imu_initialised
@@ -229,7 +229,7 @@ class _PoseLegs:
                 self.track, self.ends_xy = track, P[:, :2, 2]
         T_L = compose(se2_inv(reference.T[ab[:, 0]]), reference.T[ab[:, 1]])  # (4.51)
         self.poses = _poses(T_L, self.motion["filt"], self.motion.get("raw"))
-        self.inner = {role: _inner(track.stamp_ns, self.t) for role, track in tracks.items()}
+        self.inner = {role: track.inner_slices(self.t) for role, track in tracks.items()}
         self.steps = self._steps()
 
     def _steps(self) -> tuple | None:
@@ -290,15 +290,6 @@ class _PoseLegs:
         poses = tuple(q[k] for q in self.poses)
         t0, t1 = (int(t) for t in self.t[k])
         return _columns(vel, imu_ok, self._distance(k), d0, (*poses, _vive_pose(self.odo.vive, t0, t1)))
-
-
-def _inner(stamp_ns: NDArray[np.int64], t: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
-    """Per leg (``t``: its (t0, t1) rows), the slice [i, j) of the samples with t0 < stamp < t1 when the
-    stamps are sorted (None when they are not: the legs then select them one by one)."""
-    if len(stamp_ns) and not np.all(stamp_ns[1:] >= stamp_ns[:-1]):
-        return None
-    i = np.searchsorted(stamp_ns, t[:, 0], side="right")
-    return i, np.maximum(np.searchsorted(stamp_ns, t[:, 1], side="left"), i)
 
 
 #: Leg values that must be finite for a leg to be used.
@@ -397,7 +388,7 @@ def bag_legs(recording: Recording, reference: ReferenceTrack, setup: Setup, cmd_
     path = reference_path(reference, setup) if reference.step_m > 0 and setup.legs.split == "distance" else None
     intervals = _intervals(reference, setup)
     pose = _PoseLegs(odo, reference, intervals) if intervals and not reference.by_receive_time else None
-    turns = _Turns(reference)
+    turns = HeadingChanges(reference.T)
     for k, (a, b) in enumerate(intervals, start=1):
         t0, t1 = int(reference.t_ns[a]), int(reference.t_ns[b])
         base = {"bag": bag.name, "leg": k, "t_start_ns": t0, "t_end_ns": t1}
@@ -460,7 +451,7 @@ def _heading_observed(res: dict, reference: ReferenceTrack, a: int, b: int) -> N
         res["e_theta"] = res["raw_e_theta"] = math.nan
 
 
-def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what: str, turns: _Turns) -> str | None:
+def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what: str, turns: HeadingChanges) -> str | None:
     """Why the leg between reference samples a and b cannot be used (an unusable sample at an end, a break
     across it, a turn with an undetermined body position), or None."""
     pa, pb = reference.problems[a], reference.problems[b]
@@ -483,7 +474,7 @@ def _unusable(reference: ReferenceTrack, a: int, b: int, t0: int, t1: int, what:
     return None
 
 
-def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, path, turns: _Turns) -> tuple[float, float] | str:
+def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, path, turns: HeadingChanges) -> tuple[float, float] | str:
     """The leg's measured (vx, vθ) binned (:func:`_measured`): with a pose reference's path
     (:func:`reference_path`) its signed part per second, else sample by sample."""
     if path is None:
@@ -491,41 +482,6 @@ def _measured_velocity(reference: ReferenceTrack, a: int, b: int, setup: Setup, 
     ia, ib = int(np.searchsorted(path[0], a)), int(np.searchsorted(path[0], b))
     return _measured(reference.T[[a, b]], reference.t_ns[[a, b]], setup, signed=float(path[2][ib] - path[2][ia]),
                      heading=turns.change(a, b))
-
-
-class _Turns:
-    """The reference's heading change over samples a … b, ``unwrap(θ[a : b + 1])[-1] − θ[a]`` with
-    ``np.unwrap``'s numbers for each leg alone: its per-step corrections (elementwise: the same for
-    every leg) are made once; a leg adds those within it in order, sequentially as ``cumsum`` does (the
-    zero corrections, +0.0, change no sum and are skipped)."""
-
-    def __init__(self, reference: ReferenceTrack) -> None:
-        self._T = reference.T
-        self._made = False
-
-    def _make(self) -> None:
-        T = self._T
-        self.theta = np.arctan2(T[:, 1, 0], T[:, 0, 0])
-        dd = np.diff(self.theta)
-        period = 2 * np.pi  # np.unwrap's defaults: period 2π, discont π, float64
-        high = period / 2
-        ddmod = np.mod(dd + high, period) - high  # np.unwrap: mod(dd - interval_low, period) + interval_low
-        np.copyto(ddmod, high, where=(ddmod == -high) & (dd > 0))
-        correct = ddmod - dd
-        np.copyto(correct, 0, where=abs(dd) < high)
-        self.at = np.flatnonzero(correct != 0)  # NaN included
-        self.value = correct[self.at].tolist()
-        self._made = True
-
-    def change(self, a: int, b: int) -> float:
-        """The heading change (rad) from sample a to sample b > a along the samples between."""
-        if not self._made:
-            self._make()
-        lo, hi = np.searchsorted(self.at, (a, b))
-        total = 0.0
-        for v in self.value[lo:hi]:
-            total += v
-        return float((self.theta[b] + total) - self.theta[a])
 
 
 def _not_finite(res: dict, with_raw: bool) -> str | None:

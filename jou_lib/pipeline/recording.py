@@ -341,6 +341,15 @@ class Track:
         """Positions of samples i0 … i1 in the frame of sample i0."""
         return compose(se2_inv(self.T[i0]), self.T[i0 : i1 + 1])[:, :2, 2]
 
+    def inner_slices(self, t_ns: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+        """Per row (t0, t1) of ``t_ns``, the slice [i, j) of the samples with t0 < stamp < t1, when the
+        header stamps are sorted (None when they are not: a mask must then select them)."""
+        s = self.stamp_ns
+        if len(s) and not np.all(s[1:] >= s[:-1]):
+            return None
+        i = np.searchsorted(s, t_ns[:, 0], side="right")
+        return i, np.maximum(np.searchsorted(s, t_ns[:, 1], side="left"), i)
+
     def by_stamp(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """Header stamps (sorted, stable; repeats dropped) and [x, y, continuous θ] at them."""
         if self._by_stamp is None:
