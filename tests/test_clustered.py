@@ -33,7 +33,8 @@ def test_equal_cluster_sizes_give_the_t_test_of_the_cluster_means():
     assert res["t"] == pytest.approx(ref.statistic, rel=1e-12) and res["p"] == pytest.approx(ref.pvalue, rel=1e-10)
     ci = stats.t.interval(0.95, 5, loc=means.mean(), scale=res["se"])
     assert (res["lo"], res["hi"]) == pytest.approx(ci, rel=1e-12)
-    assert res["clusters"] == 6 and res["dof"] == 5 and res["n"] == 42
+    assert res["clusters"] == 6 and res["n"] == 42
+    assert res["dof"] == pytest.approx(5, rel=1e-12)  # G − 1 in closed form; Bell–McCaffrey's eigenvalues round (BLAS kernels differ)
     assert res["se_naive"] == pytest.approx(x.std(ddof=1) / math.sqrt(42))
 
 
