@@ -57,3 +57,28 @@ def test_a_subset_is_the_legs_built_from_scratch(legs, pick):
         assert np.array_equal(getattr(sub, name), getattr(own, name)), name
     theta = (1.01, 0.005, 0.98)
     assert np.array_equal(sub.errors_jacobian(theta, B)[1], own.errors_jacobian(theta, B)[1])
+
+
+def test_a_memo_reuses_the_last_re_integration_and_gives_the_same_numbers(legs, monkeypatch):
+    """A fit's memo: a call at the parameters of the one before takes its cosines from it (no new
+    np.cos), the same bits as without a memo; other parameters, another track width or −0.0 for +0.0
+    re-integrate; the errors handed out are copies (changing one leaves the memo's)."""
+    _, _, wl = legs
+    memo: dict = {}
+    theta = (1.01, 0.0, 0.98)
+    calls = []
+    cos = np.cos
+    monkeypatch.setattr(np, "cos", lambda x: calls.append(np.size(x) == len(wl.ds)) or cos(x))
+    e1 = wl.errors(theta, B, memo)
+    e2, J2 = wl.errors_jacobian(theta, B, columns=(True, False, True), memo=memo)
+    assert sum(calls) == 1  # the samples' cosines once (se2 takes the legs' own)
+    e2[:] = 0.0  # a copy: the memo keeps its own
+    e3, J3 = wl.errors_jacobian(theta, B, memo=memo)
+    assert sum(calls) == 1
+    monkeypatch.setattr(np, "cos", cos)
+    e0, J0 = wl.errors_jacobian(theta, B)  # without a memo
+    assert np.array_equal(e1, e0) and np.array_equal(e3, e0) and np.array_equal(J3, J0)
+    assert np.array_equal(J2[:, :, [0, 2]], J0[:, :, [0, 2]])
+    for other, width in (((1.01, 1e-3, 0.98), B), (theta, B * 1.1), ((1.01, -0.0, 0.98), B)):
+        assert np.array_equal(wl.errors(other, width, memo), wl.errors(other, width))
+        assert memo["key"] == np.array((*other, width**2 / 4)).tobytes()

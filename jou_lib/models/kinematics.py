@@ -237,12 +237,13 @@ class WheelLegs:
         e = self.errors((c.scale, c.heading_per_m, c.heading_scale), c.track_width)
         return e, np.add.reduceat(np.abs(ds), self.starts), np.add.reduceat(dth, self.starts)
 
-    def errors(self, theta: ArrayLike, track_width: float | None) -> NDArray[np.float64]:
-        """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``."""
-        return self.errors_jacobian(theta, track_width, jacobian=False)[0]
+    def errors(self, theta: ArrayLike, track_width: float | None, memo: dict | None = None) -> NDArray[np.float64]:
+        """e = p(T_ref⁻¹ T_odo') (4.54) of every leg (legs, 3) with the correction ``theta``
+        (``memo``: as for :meth:`errors_jacobian`)."""
+        return self.errors_jacobian(theta, track_width, jacobian=False, memo=memo)[0]
 
     def errors_jacobian(self, theta: ArrayLike, track_width: float | None, jacobian: bool = True,
-                        columns: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
+                        columns: ArrayLike | None = None, memo: dict | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:  # fmt: skip
         """The errors (legs, 3) and their exact derivatives (legs, 3, 3) with respect to (σ, κ, ψ).
 
         The re-integration is ``X = Σ Δs'ᵢ cos mᵢ``, ``Y = Σ Δs'ᵢ sin mᵢ``, ``Θ = Σ Δθ'ᵢ`` with the
@@ -250,19 +251,34 @@ class WheelLegs:
         ``∂X/∂k = Σ (∂Δs'ᵢ cos mᵢ − Δs'ᵢ sin mᵢ ∂mᵢ)`` (and alike for Y), ``∂mᵢ`` the same running sum
         of ``∂Δθ'ⱼ``, and e = p(T_ref⁻¹ T') turns (∂X, ∂Y) by T_ref⁻¹'s rotation. ``columns`` (3 bools):
         the derivatives computed (a fit's free parameters; the others' columns are left 0).
+
+        ``memo``: a dict of the caller's (one fit's) that keeps the last re-integration (its Δs', cos m,
+        sin m and errors); a call at the same (σ, κ, ψ) and track width takes them from it instead of
+        re-integrating (the same numbers: the cosines and sines are most of a call's time). The caller
+        drops it with the fit, so the long arrays live no longer than the fit.
         """
         sg, ka, ps = (float(v) for v in theta)
         c2 = (track_width or 0.0) ** 2 / 4
         ds, dth = self.ds, self.dth
-        dsp = sg * ds + ka * (sg / ps) * c2 * dth  # (K1)
-        dthp = ka * ds + ps * dth  # (K2)
-        mid = self._before(dthp) + dthp / 2
-        cm, sm = np.cos(mid), np.sin(mid)
-        dsp_cm, dsp_sm = dsp * cm, dsp * sm
-        x = np.add.reduceat(dsp_cm, self.starts)
-        y = np.add.reduceat(dsp_sm, self.starts)
-        th = np.add.reduceat(dthp, self.starts)
-        e = p(self.T_ref_inv @ se2(x, y, th))
+        key = np.array((sg, ka, ps, c2)).tobytes()  # by the bits (+0.0 and −0.0 differ)
+        if memo is not None and memo.get("key") == key:
+            dsp, cm, sm, e = memo["forward"]
+            dsp_cm, dsp_sm = (dsp * cm, dsp * sm) if jacobian else (None, None)
+        else:
+            dsp = sg * ds + ka * (sg / ps) * c2 * dth  # (K1)
+            dthp = ka * ds + ps * dth  # (K2)
+            mid = self._before(dthp) + dthp / 2
+            cm, sm = np.cos(mid), np.sin(mid)
+            dsp_cm, dsp_sm = dsp * cm, dsp * sm
+            x = np.add.reduceat(dsp_cm, self.starts)
+            y = np.add.reduceat(dsp_sm, self.starts)
+            th = np.add.reduceat(dthp, self.starts)
+            e = p(self.T_ref_inv @ se2(x, y, th))
+            if memo is not None:
+                memo.clear()
+                memo.update(key=key, forward=(dsp, cm, sm, e))
+        if memo is not None:
+            e = e.copy()  # the memo's own stays as computed
         if not jacobian:
             return e, None
         R = self.T_ref_inv[:, :2, :2]
@@ -348,7 +364,8 @@ def fit_wheel_correction(
         free[:2] = False
         notes.append(f"scale and heading drift not determined (the legs drive {dist.sum():.2f} m in all): kept nominal")
     theta0 = np.array([1.0, 0.0, 1.0])
-    e0 = legs.errors(theta0, track_width) if (standard_errors or q_per_m is None) else None  # a fold's refit needs neither
+    memo: dict = {}  # the last re-integration, for the calls at the same parameters (errors_jacobian)
+    e0 = legs.errors(theta0, track_width, memo) if (standard_errors or q_per_m is None) else None  # a fold's refit needs neither
     theta = theta0.copy()
     if start is not None:
         theta[free] = np.array([start.scale, start.heading_per_m, start.heading_scale])[free]
@@ -368,7 +385,7 @@ def fit_wheel_correction(
         if key not in cache:
             full = theta0.copy()
             full[free] = x
-            e, J = legs.errors_jacobian(full, track_width, columns=free)
+            e, J = legs.errors_jacobian(full, track_width, columns=free, memo=memo)
             r = (e / sq) @ L
             Jw = np.einsum("lci,cd->ldi", J[:, :, free] / sq[:, :, None], L)
             cache.clear()
@@ -393,7 +410,7 @@ def fit_wheel_correction(
         if e0 is None:  # a fold's refit with fixed weights: no residual covariance, no RMS
             Q = np.asarray(q_per_m, float)
             continue
-        e = legs.errors(theta, track_width)
+        e = legs.errors(theta, track_width, memo)
         Q = (e / sq).T @ (e / sq) / max(len(e) - k, 1)
         W = np.linalg.inv(Q + 1e-18 * np.eye(3))
     cov = np.zeros((3, 3))
@@ -421,6 +438,6 @@ def fit_wheel_correction(
         rms_before = rms_after = np.full(3, np.nan)
     else:
         rms_before = np.sqrt(np.mean(e0**2, axis=0))
-        rms_after = np.sqrt(np.mean(legs.errors(theta, track_width) ** 2, axis=0))
+        rms_after = np.sqrt(np.mean(legs.errors(theta, track_width, memo) ** 2, axis=0))
     corr = WheelCorrection(*theta, track_width=track_width)
     return WheelCalibration(corr, cov, tuple(bool(f) for f in free), len(dist), G, Q, rms_before, rms_after, notes)
