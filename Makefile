@@ -37,7 +37,7 @@ report: data  ## run every notebook (two at a time, a fresh kernel each), write 
 	$(PY) tools/report.py
 
 test: data  ## unit tests, notebook checks (nbval, lax) and structure checks
-	$(PY) -m pytest -q -n auto --dist loadfile notebooks tests --nbval-lax --nbval-sanitize-with tests/nbval_sanitize.cfg -p no:cacheprovider
+	$(PY) -m pytest -q -n auto --dist loadfile tests notebooks --nbval-lax --nbval-sanitize-with tests/nbval_sanitize.cfg -p no:cacheprovider
 
 docs: $(STAMP)  ## build the documentation site into build/docs (MkDocs, --strict: a warning is an error; about 3 s)
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --quiet

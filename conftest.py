@@ -5,7 +5,7 @@ import signal
 
 from jou_lib.fpenv import apply_pinned_environment
 
-apply_pinned_environment()
+apply_pinned_environment(override=True)  # the caller's values replaced, as make report does
 
 # The signal tests send SIGINT and SIGHUP to the commands they start, which inherit this process's
 # dispositions: run in the background of a script (``make test &``, nohup), both arrive ignored, and
@@ -22,19 +22,25 @@ if signal.getsignal(signal.SIGHUP) is signal.SIG_IGN:
 #: notebook's cells, keep theirs).
 SLOW_FIRST = (
     "notebooks/05_model_validation.ipynb",
-    "tests/test_detlinalg.py",
-    "notebooks/03_error_statistics.ipynb",
+    "tests/test_session_coverage.py",
+    "tests/test_position_coverage.py",
     "tests/test_notebook03_own_data.py",
+    "tests/test_examples.py",
+    "notebooks/03_error_statistics.ipynb",
+    "tests/test_calibrate_referee.py",
+    "tests/test_detlinalg.py",
+    "notebooks/01_sensor_characterization.ipynb",
+    "tests/test_docs.py",
+    "notebooks/02_vive_vs_leica.ipynb",
     "tests/test_faults.py",
     "tests/test_calibrate.py",
-    "notebooks/01_sensor_characterization.ipynb",
+    "tests/test_topic_names.py",
     "tests/test_validation.py",
     "notebooks/06_real_robots.ipynb",
     "tests/test_determinism.py",
     "tests/test_annotate.py",
-    "notebooks/02_vive_vs_leica.ipynb",
-    "tests/test_groups.py",
     "tests/test_validation_fair.py",
+    "tests/test_groups.py",
     "notebooks/04_quadratic_fit.ipynb",
 )
 

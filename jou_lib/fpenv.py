@@ -18,8 +18,10 @@ code paths: OpenBLAS's Prescott kernels (SSE3, which every CPU that runs numpy 2
 has; slower than the AVX2 ones for large products, which the report does not have) on one thread,
 and NumPy's AVX-512 targets off. ``tools/make_data.py`` and ``tools/report.py`` apply it to
 themselves (before numpy is imported) and so to every notebook kernel they start; ``conftest.py``
-applies it for ``make test``. A variable the caller has set is kept (so an experiment can override
-it). What this cannot pin — another architecture (arm64: other wheels), another libm — is listed in
+applies it for ``make test``. These three replace a value the caller has set (``override``): the
+committed outputs must not depend on the shell they were made from (a machine whose image set
+``OPENBLAS_CORETYPE=Haswell`` for every process made notebook 05's physical fit differ at 1e-9 from the
+pin's). The ``jou`` command keeps a caller's value (an experiment can choose its kernels). What this cannot pin — another architecture (arm64: other wheels), another libm — is listed in
 docs/reproducibility.md. The simulators do not rely on it: what they write is
 computed without BLAS/LAPACK (:mod:`jou_lib.core.detlinalg`).
 
@@ -53,12 +55,13 @@ def pinned_environment(machine: str | None = None) -> dict[str, str]:
     return env
 
 
-def apply_pinned_environment(environ: MutableMapping[str, str] | None = None) -> dict[str, str]:
-    """Set the pinned variables in ``environ`` (default ``os.environ``) where they are not set yet.
+def apply_pinned_environment(environ: MutableMapping[str, str] | None = None, *, override: bool = False) -> dict[str, str]:
+    """Set the pinned variables in ``environ`` (default ``os.environ``) where they are not set yet, or,
+    with ``override``, wherever they differ (the report's runs).
 
     Call it before numpy is imported: OpenBLAS and NumPy read them once, at load. Returns what was set.
     """
     environ = os.environ if environ is None else environ
-    set_now = {k: v for k, v in pinned_environment().items() if k not in environ}
+    set_now = {k: v for k, v in pinned_environment().items() if (environ.get(k) != v if override else k not in environ)}
     environ.update(set_now)
     return set_now

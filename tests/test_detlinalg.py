@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -86,6 +87,22 @@ def test_pinned_environment():
     set_now = apply_pinned_environment(env)
     assert env["OPENBLAS_CORETYPE"] == "Zen" and "OPENBLAS_CORETYPE" not in set_now  # the caller's setting wins
     assert env["OPENBLAS_NUM_THREADS"] == "1" and set_now["OPENBLAS_NUM_THREADS"] == "1"
+    env = {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_NUM_THREADS": "1"}  # the report's runs replace a caller's kernels
+    set_now = apply_pinned_environment(env, override=True)
+    assert env == pinned_environment() and set_now == {k: v for k, v in pinned_environment().items() if k != "OPENBLAS_NUM_THREADS"}
+
+
+def test_the_suite_runs_under_the_pinned_kernels_whatever_the_shell_set():
+    """conftest replaces a shell's OpenBLAS kernels, as make report does, so nbval's kernels compute what the committed
+    notebooks hold (a machine whose image set OPENBLAS_CORETYPE=Haswell made notebook 05 differ at 1e-9)."""
+    code = "import conftest, os; print(os.environ['OPENBLAS_CORETYPE'], os.environ['NPY_DISABLE_CPU_FEATURES'])"
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": ""}
+    pinned = pinned_environment()
+    if "OPENBLAS_CORETYPE" not in pinned:
+        pytest.skip("not an x86-64 machine: no kernels to pin")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1]).stdout.split(maxsplit=1)  # fmt: skip
+    assert out == [pinned["OPENBLAS_CORETYPE"], pinned["NPY_DISABLE_CPU_FEATURES"] + "\n"]
 
 
 def test_the_jou_command_pins_the_environment_before_numpy_loads(monkeypatch):

@@ -22,7 +22,7 @@ SIM = ROOT / "data" / "sim"
 sys.path.insert(0, str(ROOT))  # jou_lib from this checkout
 from jou_lib.fpenv import apply_pinned_environment  # noqa: E402
 
-apply_pinned_environment()  # before numpy loads: the same floating-point paths on every machine (docs/reproducibility.md)
+apply_pinned_environment(override=True)  # before numpy loads: the same floating-point paths on every machine (docs/reproducibility.md)
 
 #: (folder, module, function, keyword arguments): the default datasets, with their seeds.
 DATASETS = [

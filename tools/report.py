@@ -27,9 +27,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # jou_lib from this checkout, also without the editable install
-from jou_lib.fpenv import apply_pinned_environment  # noqa: E402
+from jou_lib.fpenv import apply_pinned_environment, pinned_environment  # noqa: E402
 
-PINNED = apply_pinned_environment()  # before numpy loads anywhere; every kernel started below inherits it
+REPLACED = {k: os.environ[k] for k in pinned_environment() if k in os.environ and os.environ[k] != pinned_environment()[k]}
+PINNED = apply_pinned_environment(override=True)  # before numpy loads anywhere; every kernel started below inherits it
 
 import nbformat  # noqa: E402
 from nbclient import NotebookClient  # noqa: E402
@@ -140,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     paths = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
     if not args.no_execute:
-        print(f"report: floating-point environment pinned: {' '.join(f'{k}={v!r}' for k, v in PINNED.items()) or 'as set by the caller'}", flush=True)
+        replaced = f" (replacing the caller's {' '.join(f'{k}={v!r}' for k, v in REPLACED.items())})" if REPLACED else ""
+        print(f"report: floating-point environment pinned: {' '.join(f'{k}={v!r}' for k, v in PINNED.items()) or 'already set'}{replaced}", flush=True)
         run = [p for p in paths if args.only is None or p.name[:2] in args.only]
         t0 = time.perf_counter()
         execute_all(run, args.jobs)
