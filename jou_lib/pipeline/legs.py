@@ -219,14 +219,16 @@ class _PoseLegs:
         n = len(ab)
         self.odo, self.t = odo, reference.t_ns[ab]  # (legs, 2): t0, t1
         ends = self.t.T.reshape(-1)  # every leg's t0, then every t1
-        tracks = {"filt": odo.filt} | ({"raw": odo.raw} if odo.raw is not None else {})
+        self.tracks = tracks = {"filt": odo.filt} | ({"raw": odo.raw} if odo.raw is not None else {})
+        self.along = "raw" if odo.raw is not None else "filt"  # the distance's track: the raw one, else the filtered
+        self.track = tracks[self.along]
         self.start, self.motion, self.covered = {}, {}, {}
         for role, track in tracks.items():
             P = track.interp(ends)
             self.start[role], self.motion[role] = P[:n], compose(se2_inv(P[:n]), P[n:])
             self.covered[role] = np.isfinite(P).all(axis=(1, 2)).reshape(2, n).all(axis=0)
-            if role == "raw" or odo.raw is None:  # the distance's track: the raw one, else the filtered
-                self.track, self.ends_xy = track, P[:, :2, 2]
+            if role == self.along:
+                self.ends_xy = P[:, :2, 2]
         T_L = compose(se2_inv(reference.T[ab[:, 0]]), reference.T[ab[:, 1]])  # (4.51)
         self.poses = _poses(T_L, self.motion["filt"], self.motion.get("raw"))
         self.inner = {role: track.inner_slices(self.t) for role, track in tracks.items()}
@@ -236,7 +238,7 @@ class _PoseLegs:
         """The distance's steps (hypot) of every leg at once: from its start to its first inner sample,
         between consecutive samples (the whole track's), from its last inner sample to its end, and
         from start to end (a leg without an inner sample); None when the legs select their samples."""
-        inner = self.inner["raw" if self.odo.raw is not None else "filt"]
+        inner = self.inner[self.along]
         xy, e, n = self.track.xy, self.ends_xy, len(self.t)
         if inner is None or not len(xy):
             return None
@@ -250,7 +252,7 @@ class _PoseLegs:
         """The samples of the ``role`` odometry whose stamps lie strictly inside leg k."""
         inner = self.inner[role]
         if inner is None:
-            ts = (self.odo.raw if role == "raw" else self.odo.filt).stamp_ns
+            ts = self.tracks[role].stamp_ns
             return (ts > self.t[k, 0]) & (ts < self.t[k, 1])
         return slice(int(inner[0][k]), int(inner[1][k]))
 
@@ -258,11 +260,11 @@ class _PoseLegs:
         """The path length of the distance's track over leg k: its ends interpolated, the samples
         inside, summed as one array (numpy's pairwise sum) as leg by leg."""
         if self.steps is None:
-            xy = np.vstack([self.ends_xy[k : k + 1], self.track.xy[self._sel("raw" if self.odo.raw is not None else "filt", k)],
+            xy = np.vstack([self.ends_xy[k : k + 1], self.track.xy[self._sel(self.along, k)],
                             self.ends_xy[len(self.t) + k :][:1]])  # fmt: skip
             return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
         first, between, last, direct = self.steps
-        inner = self.inner["raw" if self.odo.raw is not None else "filt"]
+        inner = self.inner[self.along]
         i, j = int(inner[0][k]), int(inner[1][k])
         if j <= i:
             return float(np.sum(direct[k : k + 1]))
@@ -271,10 +273,9 @@ class _PoseLegs:
     def _reset(self, role: str, k: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """The positions of the ``role`` odometry over leg k reset at its start (the interpolated ends,
         the samples inside) and their stamps: the IMU rule's input."""
-        track = self.odo.raw if role == "raw" else self.odo.filt
         sel = self._sel(role, k)
-        xy = np.vstack([[0.0, 0.0], compose(se2_inv(self.start[role][k]), track.T[sel])[:, :2, 2], self.motion[role][k, :2, 2]])
-        return xy, np.concatenate([self.t[k, :1], track.stamp_ns[sel], self.t[k, 1:]])
+        xy = np.vstack([[0.0, 0.0], compose(se2_inv(self.start[role][k]), self.tracks[role].T[sel])[:, :2, 2], self.motion[role][k, :2, 2]])
+        return xy, np.concatenate([self.t[k, :1], self.tracks[role].stamp_ns[sel], self.t[k, 1:]])
 
     def leg(self, k: int, vel: tuple[float, float], d0: float) -> dict | str:
         """Leg k (the k-th interval): its columns (:func:`_columns`), or why it cannot be used."""
