@@ -1,5 +1,5 @@
 """The chord ends of the path over chords (:func:`jou_lib.pipeline.track._chord_ends`: every sample's
-end found at once over a few samples ahead, the chain of anchors followed four at a time, a long
+end found at once over a few samples ahead, the chain of anchors followed from them, a long
 chord scanned on one sample at a time) against the running anchor scanned sample by sample with
 numpy's ``hypot``: the same ends, on paths that mix fast driving, chords near the look-ahead, creeping
 and exact standstills in every order, and on distances exactly at the chord length or one ulp off."""

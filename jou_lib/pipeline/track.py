@@ -320,40 +320,25 @@ def _chord_ends(xy: NDArray[np.float64], step: float) -> NDArray[np.int64]:
     later sample at least ``step`` from the anchor (numpy's ``hypot``) becomes the next anchor.
 
     Every sample's own chord end as a would-be anchor (:func:`_chord_candidates`) is found for all
-    samples at once; the chain of anchors from the first sample then follows these ends, four at a
-    time where the four are known. An anchor without an end within the look-ahead scans on sample by
-    sample (:func:`_chord_end_scan`). The same ends as the scan of every sample, to the bit
-    (``tests/test_chord_path.py``).
+    samples at once; the chain of anchors from the first sample then follows these ends. An anchor
+    without an end within the look-ahead scans on sample by sample (:func:`_chord_end_scan`). The same
+    ends as the scan of every sample, to the bit (``tests/test_chord_ends.py``).
     """
     n = len(xy)
     x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     end, reach = _chord_candidates(x, y, step)
-    ext = np.append(end, n)  # the end n (none) stays there
-    known = ext >= 0
-    one = np.where(known, ext, n)
-    two, two_ok = one[one], known & known[one]
-    four = np.where(two_ok & two_ok[two], two[two], -1)
-    f4, f1 = four.tolist(), end.tolist()
-    jumped, ends = [], []
+    following = end.tolist()
+    ends = []
     a = 0
     while True:
-        k = f4[a]
-        if k >= 0:  # four anchors on, all known
-            jumped.append(a)
-            if k >= n:
-                break
-            a = k
-            continue
-        k = f1[a]
+        k = following[a]
         if k < 0:
             k = _chord_end_scan(x, y, a, a + reach + 1, step)
         if k >= n:
             break
         ends.append(k)
         a = k
-    j = np.asarray(jumped, dtype=np.int64)
-    out = np.concatenate([np.asarray(ends, dtype=np.int64), one[j], two[j], one[two[j]], four[j]])
-    return np.sort(out[out < n])  # each anchor once; the chain rises: in order
+    return np.asarray(ends, dtype=np.int64)
 
 
 def _chord_candidates(x: NDArray[np.float64], y: NDArray[np.float64], step: float) -> tuple[NDArray[np.int64], int]:
