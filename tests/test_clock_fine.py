@@ -104,7 +104,10 @@ def test_shared_transforms_correlate_as_scipy_bit_for_bit(n1, n2):
     ys = [rng.normal(size=n2).cumsum(), (rng.random(n2) > 0.2).astype(float)]
     c = _Correlations(xs[1], ys[1])
     assert c.fft == (n1 > 1000)  # both of scipy's paths are exercised
+    firsts, seconds = [c.first(x) for x in xs], [c.second(y) for y in ys]
     for i, x in enumerate(xs):
         for j, y in enumerate(ys):
-            got = c.correlate(c.first(x, f"x{i}"), c.second(y, f"y{j}"))
+            got = c.correlate(firsts[i], seconds[j])
             assert np.array_equal(got, signal.correlate(x, y, mode="full")), (i, j)
+    fma, fmb, N = c.masks()
+    assert c.masks()[2] is N and np.array_equal(N, np.rint(signal.correlate(xs[1], ys[1], mode="full")))

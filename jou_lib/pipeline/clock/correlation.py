@@ -29,37 +29,36 @@ class _Correlations:
     masks with every signal, each signal with its square's partner): scipy's FFT path (``fftconvolve``:
     ``irfftn(rfftn(x, L) · rfftn(y reversed, L), L)`` over the next fast length ``L``) is followed step for
     step, with its transforms kept. Where scipy would correlate directly (short inputs), each call is
-    scipy's. ``tests/test_clock_fine.py`` compares them."""
+    scipy's. Built on the two masks (``ma``, ``mb``), whose transforms and overlap count :meth:`masks`
+    makes once. ``tests/test_clock_fine.py`` compares them."""
 
-    def __init__(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> None:
-        self.n = len(x) + len(y) - 1
-        self.fft = _sig.choose_conv_method(x, y[::-1], mode="full") == "fft"
+    def __init__(self, ma: NDArray[np.float64], mb: NDArray[np.float64]) -> None:
+        self.n = len(ma) + len(mb) - 1
+        self.fft = _sig.choose_conv_method(ma, mb[::-1], mode="full") == "fft"
         self.shape = [_sp_fft.next_fast_len(self.n, True)]
-        self._kept: dict[str, object] = {}
+        self._ma, self._mb = ma, mb
+        self._masks: tuple | None = None
 
-    def first(self, x: NDArray[np.float64], key: str | None = None):
-        """``x`` ready as a first argument (kept under ``key``)."""
-        if key is not None and key in self._kept:
-            return self._kept[key]
-        out = _sp_fft.rfftn(x, self.shape, axes=[0]) if self.fft else x
-        if key is not None:
-            self._kept[key] = out
-        return out
+    def first(self, x: NDArray[np.float64]):
+        """``x`` ready as a first argument."""
+        return _sp_fft.rfftn(x, self.shape, axes=[0]) if self.fft else x
 
-    def second(self, y: NDArray[np.float64], key: str | None = None):
-        """``y`` ready as a second argument (kept under ``key``)."""
-        if key is not None and key in self._kept:
-            return self._kept[key]
-        out = _sp_fft.rfftn(y[::-1], self.shape, axes=[0]) if self.fft else y
-        if key is not None:
-            self._kept[key] = out
-        return out
+    def second(self, y: NDArray[np.float64]):
+        """``y`` ready as a second argument."""
+        return _sp_fft.rfftn(y[::-1], self.shape, axes=[0]) if self.fft else y
 
     def correlate(self, fx, fy) -> NDArray[np.float64]:
         """The full correlation of the inputs of :meth:`first` and :meth:`second`."""
         if not self.fft:
             return _sig.correlate(fx, fy, mode="full")
         return _sp_fft.irfftn(fx * fy, self.shape, axes=[0])[: self.n].copy()
+
+    def masks(self) -> tuple:
+        """The masks ready as first and second arguments and their overlap count per lag (made once)."""
+        if self._masks is None:
+            fma, fmb = self.first(self._ma), self.second(self._mb)
+            self._masks = (fma, fmb, np.rint(self.correlate(fma, fmb)))
+        return self._masks
 
 
 def _lagged_pearson(
@@ -70,17 +69,14 @@ def _lagged_pearson(
 
     Returns (correlation, overlap count) per lag in :func:`scipy.signal.correlation_lags` order.
     Exact per-lag sums (not the usual normalisation by the whole records' norms), so the value at
-    a lag with a short overlap is a true correlation. ``corr``: the correlations of these masks, shared
-    by the signals of one search (their transforms and the overlap count kept there).
+    a lag with a short overlap is a true correlation. ``corr``: the correlations built on these masks,
+    shared by the signals of one search (the masks' transforms and overlap count kept there).
     """
     # centre first: the FFT path then loses no digits in the variance terms
     a = (a - np.sum(a * ma) / max(ma.sum(), 1.0)) * ma
     b = (b - np.sum(b * mb) / max(mb.sum(), 1.0)) * mb
     c = _Correlations(ma, mb) if corr is None else corr
-    fma, fmb = c.first(ma, "ma"), c.second(mb, "mb")
-    if "N" not in c._kept:
-        c._kept["N"] = np.rint(c.correlate(fma, fmb))
-    N = c._kept["N"]
+    fma, fmb, N = c.masks()
     fa, fb = c.first(a), c.second(b)
     Sa, Sb = c.correlate(fa, fmb), c.correlate(fma, fb)
     Saa, Sbb, Sab = c.correlate(c.first(a * a), fmb), c.correlate(fma, c.second(b * b)), c.correlate(fa, fb)
