@@ -203,12 +203,10 @@ class _Fine:
         are this comparison's at the points it keeps: a spline's value at a point does not depend on the
         other points, so they are the same bits, and the blocks share the pieces and the knots' values."""
         keep = ~drop
-        whole, kept = self._of if self._of is not None else (self, np.flatnonzero(keep))
-        if self._of is not None:
-            kept = kept[keep]
+        whole, kept = self._of if self._of is not None else (self, np.arange(len(keep)))
         return _Fine(self.t_eval[keep], {k: v[keep] for k, v in self.a.items()}, self.splines, self.objective,
                      self.h, self.phase, None if self.grid_index is None else self.grid_index[keep],
-                     _of=(whole, kept))  # fmt: skip
+                     _of=(whole, kept[keep]))  # fmt: skip
 
 
 def _power_sum(s: NDArray[np.float64], piece: tuple[NDArray[np.float64], ...]) -> NDArray[np.float64]:
