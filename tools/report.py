@@ -27,10 +27,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # jou_lib from this checkout, also without the editable install
-from jou_lib.fpenv import apply_pinned_environment, pinned_environment  # noqa: E402
+from jou_lib.fpenv import apply_pinned_environment  # noqa: E402
 
-REPLACED = {k: os.environ[k] for k in pinned_environment() if k in os.environ and os.environ[k] != pinned_environment()[k]}
+_CALLERS = dict(os.environ)
 PINNED = apply_pinned_environment(override=True)  # before numpy loads anywhere; every kernel started below inherits it
+REPLACED = {k: _CALLERS[k] for k in PINNED if k in _CALLERS}  # the caller's values the pin replaced
 
 import nbformat  # noqa: E402
 from nbclient import NotebookClient  # noqa: E402
