@@ -47,6 +47,15 @@ def _frame(rows) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["side", "component", "term", "estimate", "se", "lower", "upper", "method"])
 
 
+def _side_fit(groups: Sequence[GroupStats], side: str) -> tuple:
+    """One side's IMU-initialised groups, their vθ, the quadratic fit X (4.58) with its residuals, and
+    the design matrix A: what the intervals of the coefficients and of the values start from."""
+    used = _side_groups(groups, side)
+    v = np.array([g.vtheta for g in used])
+    X, res = fit_quadratic(v, np.array([g.b_row for g in used]))
+    return used, v, X, res, design_matrix(v)
+
+
 def coefficient_intervals(groups: Sequence[GroupStats], method: str = "sampling", level: float = 0.95) -> pd.DataFrame:
     """Confidence intervals for every coefficient a, b, c of the quadratic fit, per side.
 
@@ -63,10 +72,7 @@ def coefficient_intervals(groups: Sequence[GroupStats], method: str = "sampling"
         raise ValueError(f"method must be 'sampling' or 'ols', got {method!r}")
     rows = []
     for side in SIDES:
-        used = _side_groups(groups, side)
-        v = np.array([g.vtheta for g in used])
-        X, res = fit_quadratic(v, np.array([g.b_row for g in used]))
-        A = design_matrix(v)
+        used, v, X, res, A = _side_fit(groups, side)
         P = np.linalg.pinv(A)
         N = len(used)
         if method == "sampling":
@@ -193,10 +199,7 @@ def fitted_value_intervals(
         raise ValueError(f"method must be 'sampling' or 'ols', got {method!r}")
     rows = []
     for side in SIDES:
-        used = _side_groups(groups, side)
-        v = np.array([g.vtheta for g in used])
-        X, res = fit_quadratic(v, np.array([g.b_row for g in used]))
-        A = design_matrix(v)
+        used, v, X, res, A = _side_fit(groups, side)
         ve = v if vtheta is None else np.atleast_1d(np.asarray(vtheta, dtype=float))
         a = design_matrix(ve)
         y = a @ X  # (k, 9)
