@@ -138,6 +138,15 @@ def _wrap(t: float) -> float:
     return math.atan2(math.sin(t), math.cos(t))
 
 
+def _curvature_of(vx: float, vtheta: float) -> float:
+    """:func:`jou_lib.models.quadratic.curvature` of one motion as a Python float: the same IEEE
+    division, without numpy's per-call cost (a step makes its cache key per message: numpy's was a
+    quarter of a step)."""
+    if vx == 0:
+        return float(curvature(vx, vtheta))
+    return float(vtheta) / float(vx) + 0.0
+
+
 class UncertaintyAccumulator:
     """Accumulate the model's mean-error correction and covariance between SLAM updates (§7).
 
@@ -200,8 +209,11 @@ class UncertaintyAccumulator:
 
     def _key(self, kind: str, vx: float, vtheta: float) -> tuple:
         """A cache key: the side, the model's variable and the path's curvature (all a step depends on)."""
-        x = self.model.argument(vx, vtheta) if hasattr(self.model, "argument") else vtheta
-        return (kind, vx >= 0, float(x), float(curvature(vx if vx != 0 else 1.0, vtheta)))
+        if getattr(self.model, "variable", "vtheta") == "curvature":  # QuadraticModel.argument, per message
+            x = _curvature_of(vx, vtheta)
+        else:
+            x = float(vtheta)
+        return (kind, vx >= 0, x, _curvature_of(vx if vx != 0 else 1.0, vtheta))
 
     def _per_metre(self, vx: float, vtheta: float):
         """The model's nine components per metre at (vx, vθ), cached: (mean (3,), Σ per m (3, 3), projected)."""
@@ -269,7 +281,7 @@ class UncertaintyAccumulator:
                 self._fresh = False
             self._compound(step, pm.Q * d_true)
         else:  # linear in the distance: the model's whole covariance over d0 times Δd/d0 (4.68)
-            key = ("lin", vx >= 0, float(curvature(vx if vx != 0 else 1.0, vtheta)))  # Σ(d0) depends on the arc only
+            key = ("lin", vx >= 0, _curvature_of(vx if vx != 0 else 1.0, vtheta))  # Σ(d0) depends on the arc only
             if key not in self._cache:
                 self._cache[key] = predict_cov(pm, vx if vx != 0 else 1.0, vtheta, self.model.d0) / self.model.d0
             self.cov = self.cov + self._cache[key] * d_true

@@ -273,27 +273,26 @@ def predict(params: PhysicsParams, vx: float, vtheta: float, d: float, side: str
 # --- simulating legs from the physics -------------------------------------------------------
 
 
-def odometry_paths(
-    params: PhysicsParams,
-    vx: ArrayLike,
-    vtheta: ArrayLike,
-    d: ArrayLike,
-    rng: np.random.Generator,
-    n_steps: int = 300,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """True and odometry paths of K legs on a grid of ``n_steps`` equal steps of driven distance.
+def _compose_into(out: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64], tmp: NDArray[np.float64]) -> None:
+    """``matmul(a, b)`` of stacks laid out (3, 3, K), the K matrices last, into ``out``: the terms of
+    :func:`jou_lib.core.detlinalg.matmul` in its order. Written out for a path's per-step products:
+    with the stack's axis innermost and no temporaries, numpy's loops run over K, not over 3."""
+    np.multiply(a[:, 0, None], b[None, 0], out=out)
+    for k in (1, 2):
+        np.multiply(a[:, k, None], b[None, k], out=tmp)
+        out += tmp
 
-    Per step of length Δ = d/n_steps the true base moves ``arc(κ, ±Δ)``; the odometry's increment is
-    ``arc(κ_o, ±(1 + ε)Δ) · se2(n)`` with ``n ~ N(0, Q Δ)``, compounded from the leg start (the noise
-    is drawn here, so the s³ growth of the lateral variance is real, not modelled).
 
-    Returns
-    -------
-    A, T_O : ndarray, shape (K, n_steps + 1, 3, 3)
-        Poses relative to the leg start at s = 0, Δ, 2Δ, …, d.
-    """
-    vx, vtheta, d = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (vx, vtheta, d)))
-    K = vx.shape[0]
+def _blocks(K: int, blocks: Sequence[int] | None) -> list[int]:
+    sizes = [K] if blocks is None else [int(b) for b in blocks]
+    if sum(sizes) != K or min(sizes, default=0) < 0:
+        raise ValueError(f"blocks: {sizes} do not add up to the {K} legs")
+    return sizes
+
+
+def _integrate_paths(params: PhysicsParams, vx, vtheta, d, z: NDArray[np.float64]):
+    """:func:`odometry_paths` from the standard normal draws ``z`` (n_steps, K, 3) of its noise."""
+    n_steps, K = z.shape[:2]
     sg = np.sign(vx)
     kappa = _curvature(vx, vtheta, params.turn_bias)
     k_o = (kappa + params.drift * sg) / (1.0 + params.scale)
@@ -301,14 +300,47 @@ def odometry_paths(
     step_true = arc(kappa, sg * delta)  # (K, 3, 3)
     step_odo = arc(k_o, (1.0 + params.scale) * sg * delta)
     sd = np.sqrt(np.array([params.q_long, params.q_lat, params.q_theta]))
-    noise = rng.standard_normal((n_steps, K, 3)) * sd * np.sqrt(delta)[:, None]
-    A = np.empty((K, n_steps + 1, 3, 3))
-    T = np.empty((K, n_steps + 1, 3, 3))
-    A[:, 0] = T[:, 0] = np.eye(3)
+    noise = z * sd * np.sqrt(delta)[:, None]
+    # the stacks laid out (step, 3, 3, leg); the noise's transforms made at once (elementwise, as per step)
+    N = np.ascontiguousarray(se2(noise[..., 0], noise[..., 1], noise[..., 2]).transpose(0, 2, 3, 1))
+    S_true, S_odo = (np.ascontiguousarray(S.transpose(1, 2, 0)) for S in (step_true, step_odo))
+    A = np.empty((n_steps + 1, 3, 3, K))
+    T = np.empty((n_steps + 1, 3, 3, K))
+    A[0] = T[0] = np.eye(3)[:, :, None]
+    mid, tmp = np.empty((3, 3, K)), np.empty((3, 3, K))
     for k in range(n_steps):
-        A[:, k + 1] = compose(A[:, k], step_true)
-        T[:, k + 1] = compose(T[:, k], step_odo, se2(noise[k, :, 0], noise[k, :, 1], noise[k, :, 2]))
-    return A, T
+        _compose_into(A[k + 1], A[k], S_true, tmp)
+        _compose_into(mid, T[k], S_odo, tmp)
+        _compose_into(T[k + 1], mid, N[k], tmp)
+    return np.ascontiguousarray(A.transpose(3, 0, 1, 2)), np.ascontiguousarray(T.transpose(3, 0, 1, 2))
+
+
+def odometry_paths(
+    params: PhysicsParams,
+    vx: ArrayLike,
+    vtheta: ArrayLike,
+    d: ArrayLike,
+    rng: np.random.Generator,
+    n_steps: int = 300,
+    blocks: Sequence[int] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """True and odometry paths of K legs on a grid of ``n_steps`` equal steps of driven distance.
+
+    Per step of length Δ = d/n_steps the true base moves ``arc(κ, ±Δ)``; the odometry's increment is
+    ``arc(κ_o, ±(1 + ε)Δ) · se2(n)`` with ``n ~ N(0, Q Δ)``, compounded from the leg start (the noise
+    is drawn here, so the s³ growth of the lateral variance is real, not modelled).
+
+    ``blocks``: sizes of consecutive blocks of the legs whose noise is drawn as one call per block
+    would draw it, so that one call for many groups gives their paths bit for bit.
+
+    Returns
+    -------
+    A, T_O : ndarray, shape (K, n_steps + 1, 3, 3)
+        Poses relative to the leg start at s = 0, Δ, 2Δ, …, d.
+    """
+    vx, vtheta, d = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (vx, vtheta, d)))
+    z = np.concatenate([rng.standard_normal((n_steps, b, 3)) for b in _blocks(vx.shape[0], blocks)], axis=1)
+    return _integrate_paths(params, vx, vtheta, d, z)
 
 
 def simulate_leg_errors(
@@ -320,11 +352,15 @@ def simulate_leg_errors(
     rng: np.random.Generator,
     checkpoints: ArrayLike = (),
     n_steps: int = 300,
+    blocks: Sequence[int] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Leg errors ``e = p(T_L⁻¹ T_O)`` of K simulated legs, without bags (the simulator's physics).
 
     The reference is noise-free (the Leica's noise, ≤ 0.05 mm, is left out). ``checkpoints``: the
     fractions of each leg (0 < f ≤ 1) at which the error is also returned, e.g. (1/3, 2/3).
+    ``blocks``: sizes of consecutive blocks of the legs (e.g. groups) drawn as one call per block
+    would draw them (its path noise, then its readout noise): the same errors, bit for bit, for a
+    fraction of the cost of the calls.
 
     Returns
     -------
@@ -335,15 +371,21 @@ def simulate_leg_errors(
     """
     vx, vtheta, d = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (vx, vtheta, d)))
     sides = np.broadcast_to(np.asarray(side), vx.shape)
-    A, T = odometry_paths(params, vx, vtheta, d, rng, n_steps)
+    idx = [int(round(f * n_steps)) for f in np.atleast_1d(np.asarray(checkpoints, dtype=float))] + [n_steps]
+    readout = bool(params.r_x or params.r_y or params.r_theta)
+    z, r = [], []
+    for b in _blocks(vx.shape[0], blocks):
+        z.append(rng.standard_normal((n_steps, b, 3)))
+        if readout:
+            r.append(rng.standard_normal((b, len(idx), 3)))
+    A, T = _integrate_paths(params, vx, vtheta, d, np.concatenate(z, axis=1))
     lev = np.array([params.lever(s) for s in sides])
     G = se2(lev[:, 0], lev[:, 1], 0.0)[:, None]
     Gi = se2_inv(G)
-    idx = [int(round(f * n_steps)) for f in np.atleast_1d(np.asarray(checkpoints, dtype=float))] + [n_steps]
     sel_A, sel_T = A[:, idx], T[:, idx]
     e_all = p(compose(Gi, se2_inv(sel_A), G, sel_T))
-    if params.r_x or params.r_y or params.r_theta:
-        e_all = e_all + rng.standard_normal(e_all.shape) * np.sqrt([params.r_x, params.r_y, params.r_theta])
+    if readout:
+        e_all = e_all + np.concatenate(r, axis=0) * np.sqrt([params.r_x, params.r_y, params.r_theta])
     return e_all[:, -1], e_all[:, :-1]
 
 

@@ -63,10 +63,17 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = THESIS_D0_M
     physics, without the Leica's noise). ``design``: as :func:`model_groups`.
     """
     rows, groups = [], []
-    for g in model_groups(truth, n, d0, design):
+    truths = model_groups(truth, n, d0, design)
+    if isinstance(truth, PhysicsParams):  # every group in one call, drawn as one call per group
+        sizes = [g.n for g in truths]
+        vx, vtheta = (np.repeat([getattr(g, c) for g in truths], sizes) for c in ("vx", "vtheta"))
+        side = np.repeat([side_of_group(g.vx, g.vtheta) for g in truths], sizes)
+        E_all, _ = simulate_leg_errors(truth, vx, vtheta, d0, side, rng, blocks=sizes)
+        ends = np.cumsum(sizes)
+    for i, g in enumerate(truths):
         n = g.n
         if isinstance(truth, PhysicsParams):
-            E, _ = simulate_leg_errors(truth, np.full(n, g.vx), np.full(n, g.vtheta), d0, side_of_group(g.vx, g.vtheta), rng)
+            E = E_all[ends[i] - n:ends[i]]
         else:
             L = np.linalg.cholesky(g.cov + 1e-18 * np.eye(3))
             E = g.mean + rng.standard_normal((n, 3)) @ L.T

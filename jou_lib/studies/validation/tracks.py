@@ -137,18 +137,20 @@ def simulate_tracks(
     reference; the odometry on ``n_steps`` equal steps instead of 50 Hz samples)."""
     from ...simulate.uncertainty import MODEL_TRAJECTORIES
 
+    runs = [(name, "LEFT" if vt >= 0 else "RIGHT", vx, v) for name, vt in MODEL_TRAJECTORIES for vx, v in ((0.5, vt), (-0.5, -vt))]
+    # every run's loops in one call, drawn as one call per run
+    vx_all, v_all = (np.repeat([r[i] for r in runs], loops) for i in (2, 3))
+    A_all, T_all = odometry_paths(params, vx_all, v_all, d, rng, n_steps, blocks=[loops] * len(runs))
+    idx = np.array([int(round(c / d * n_steps)) for c in checkpoints if 0 < c < d] + [n_steps])
     out = []
-    for name, vt in MODEL_TRAJECTORIES:
-        side = "LEFT" if vt >= 0 else "RIGHT"
-        for vx, v in ((0.5, vt), (-0.5, -vt)):
-            A, T = odometry_paths(params, np.full(loops, vx), np.full(loops, v), d, rng, n_steps)
-            lv = params.lever(side)
-            G = se2(lv[0], lv[1], 0.0)
-            idx = np.array([int(round(c / d * n_steps)) for c in checkpoints if 0 < c < d] + [n_steps])
-            for k in range(loops):
-                T_ref = se2_inv(G) @ A[k, idx] @ G
-                path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T[k, :, :2, 2], axis=0).T))])
-                out.append(CheckpointTrack(name, side, vx, v, True, T[k], idx, T_ref, path[idx], "", 0, k + 1))
+    for i, (name, side, vx, v) in enumerate(runs):
+        A, T = A_all[i * loops:(i + 1) * loops], T_all[i * loops:(i + 1) * loops]
+        lv = params.lever(side)
+        G = se2(lv[0], lv[1], 0.0)
+        for k in range(loops):
+            T_ref = se2_inv(G) @ A[k, idx] @ G
+            path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(T[k, :, :2, 2], axis=0).T))])
+            out.append(CheckpointTrack(name, side, vx, v, True, T[k], idx, T_ref, path[idx], "", 0, k + 1))
     return out
 
 
