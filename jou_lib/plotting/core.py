@@ -13,7 +13,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["STYLE", "SIDE_COLOURS", "style", "use_style", "save_figure", "axes_or_new", "legend_entries"]
+__all__ = ["STYLE", "SIDE_COLOURS", "style", "use_style", "lay_out_once", "save_figure", "axes_or_new", "legend_entries"]
 
 #: The report's matplotlib style (rcParams), applied by :func:`use_style` or :func:`style`.
 STYLE = {
@@ -57,18 +57,44 @@ def style() -> Iterator[None]:
         yield
 
 
+def lay_out_once(fig, renderer):
+    """Run the figure's layout engine (constrained) once with ``renderer`` and remove it, so that the
+    draws that follow keep these positions; return the tight box that ``savefig(bbox_inches='tight')``
+    measures (padded by ``savefig.pad_inches``), or None when the style does not ask for it.
+
+    ``savefig`` with ``bbox_inches='tight'`` lays the figure out and draws it once to measure the box,
+    then lays it out and draws it again: a figure saved as PDF and PNG and shown inline was laid out
+    six times."""
+    import matplotlib as mpl
+
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)  # laid out: no engine, so later draws keep these positions
+    if mpl.rcParams["savefig.bbox"] != "tight":
+        return None
+    pad = mpl.rcParams["savefig.pad_inches"]
+    return fig.get_tightbbox(renderer).padded(0.1 if pad == "layout" else pad)
+
+
 def save_figure(fig, name: str, folder: str | os.PathLike = "figures") -> tuple[Path, Path]:
     """Save a figure once as ``<folder>/<name>.pdf`` and ``.png`` with fixed metadata.
 
     The PNG carries no ``Software`` entry and the PDF no creator, producer or creation date,
     so the same figure gives the same bytes on every run. ``name`` should start with the
-    notebook's number (``04_…``).
+    notebook's number (``04_…``). The figure is laid out once (:func:`lay_out_once`, at its own
+    dpi), and both files (and a notebook's inline image after them) are drawn in that layout.
     """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     pdf, png = folder / f"{name}.pdf", folder / f"{name}.png"
-    fig.savefig(pdf, metadata={"Creator": None, "Producer": None, "CreationDate": None})
-    fig.savefig(png, metadata={"Software": None})
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    bbox = lay_out_once(fig, canvas.get_renderer())
+    fig.savefig(pdf, bbox_inches=bbox, metadata={"Creator": None, "Producer": None, "CreationDate": None})
+    fig.savefig(png, bbox_inches=bbox, metadata={"Software": None})
     return pdf, png
 
 

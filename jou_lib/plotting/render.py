@@ -32,18 +32,11 @@ def figure_png(fig, dpi: float = DPI) -> str:
     import matplotlib as mpl
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    from .core import lay_out_once
+
     fig.set_dpi(dpi)
     canvas = FigureCanvasAgg(fig)
-    bbox = None
-    if mpl.rcParams["savefig.bbox"] == "tight":
-        renderer = canvas.get_renderer()
-        engine = fig.get_layout_engine()
-        if engine is not None:
-            engine.execute(fig)
-            with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
-                fig.set_layout_engine(None)  # laid out: no engine, so the draw below keeps these positions
-        pad = mpl.rcParams["savefig.pad_inches"]
-        bbox = fig.get_tightbbox(renderer).padded(0.1 if pad == "layout" else pad)
+    bbox = lay_out_once(fig, canvas.get_renderer()) if mpl.rcParams["savefig.bbox"] == "tight" else None
     buf = io.BytesIO()
     canvas.print_figure(buf, format="png", dpi=dpi, bbox_inches=bbox, metadata={"Software": None})
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
