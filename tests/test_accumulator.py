@@ -65,3 +65,25 @@ def test_backward_driving_uses_the_backward_fit():
     for x in np.linspace(0, -3.0, 31):
         r = acc.step([x, 0.0, 0.0], -0.5, 0.0)
     np.testing.assert_allclose(np.diag(r.cov), [4e-6] * 3, rtol=1e-12)
+
+
+@pytest.mark.parametrize("scaling", ["linear", "compounded"])
+@pytest.mark.parametrize("physical", [False, True])
+def test_advance_leaves_the_state_that_step_reports(scaling, physical):
+    """advance() is step() without building its result: fed the same poses, the two accumulators hold
+    the same pose and covariance, bit for bit, and report the same (applied, distance)."""
+    from jou_lib.models.physical import PhysicalModel, PhysicsParams
+
+    if physical:
+        model = PhysicalModel(PhysicsParams(scale=0.01, drift=0.002, r_x=1e-6, r_y=2e-6, r_theta=3e-6), 3.0)
+    else:
+        model = constant_model([0.03, 0.01, -0.002, 4e-6, 1e-6, 0.0, 9e-6, 2e-6, 1e-6])
+    a, b = UncertaintyAccumulator(model, scaling=scaling), UncertaintyAccumulator(model, scaling=scaling)
+    s = np.linspace(0.0, 3.0, 121)
+    poses = np.c_[2.0 * np.sin(s / 2.0), 2.0 * (1 - np.cos(s / 2.0)), s / 2.0]
+    for k, pose in enumerate(poses):
+        imu = k < 60 or k > 80
+        r = a.step(pose, 0.5, 0.25, imu)
+        assert b.advance(pose, 0.5, 0.25, imu) == (r.applied, r.distance)
+        assert b.pose.tobytes() == r.pose.tobytes() and b.cov.tobytes() == r.cov.tobytes()
+    assert np.any(b.cov != 0)

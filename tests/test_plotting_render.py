@@ -114,3 +114,22 @@ def test_a_killed_worker_is_one_error_naming_its_figure():
     with pytest.raises(JouError) as err:
         figure_uris(draw, ["a", "b", "c"], jobs=2, style=style)
     assert str(err.value) == "the report's figure b: the worker process drawing it died (killed by SIGKILL); nothing written"
+
+
+@pytest.mark.parametrize("kind", ["map", "folds"])
+def test_save_figure_writes_savefigs_png_and_keeps_the_canvas(kind, tmp_path):
+    """jou_lib.plotting.core.save_figure lays the figure out once: its PNG is savefig's tight PNG
+    bytes (the oracle), the PDF is drawn in that layout, and the figure keeps its canvas and dpi."""
+    from matplotlib.backends.backend_pdf import FigureCanvasPdf
+
+    from jou_lib.plotting.core import save_figure
+
+    with style():
+        want = io.BytesIO()
+        _figure(kind).savefig(want, format="png", metadata={"Software": None})
+        fig = _figure(kind)
+        canvas, dpi = FigureCanvasPdf(fig), fig.dpi
+        pdf, png = save_figure(fig, "t", tmp_path)
+    assert png.read_bytes() == want.getvalue()
+    assert pdf.read_bytes().startswith(b"%PDF") and fig.canvas is canvas and fig.dpi == dpi
+    assert fig.get_layout_engine() is None  # laid out: later draws (a notebook's inline image) keep it

@@ -231,10 +231,16 @@ class UncertaintyAccumulator:
 
     def step(self, ekf_pose: ArrayLike, vx: float, vtheta: float, imu_ok: bool = True) -> StepResult:
         """Feed one EKF pose [x, y, θ] with the commanded velocities (from /cmd_vel)."""
-        new = tuple(float(v) for v in np.asarray(ekf_pose, dtype=float))
+        applied, dd = self.advance(ekf_pose, vx, vtheta, imu_ok)
+        return StepResult(self.pose, self.cov.copy(), applied, dd)
+
+    def advance(self, ekf_pose: ArrayLike, vx: float, vtheta: float, imu_ok: bool = True) -> tuple[bool, float]:
+        """:meth:`step` without its result: whether the model applied and the distance (m); the state
+        (:attr:`pose`, :attr:`cov`) is read when wanted, e.g. at a leg's checkpoints only."""
+        new = tuple(np.asarray(ekf_pose, dtype=float).tolist())
         if self._ekf is None:
             self._ekf = self._ekf_anchor = new
-            return StepResult(self.pose, self.cov.copy(), False, 0.0)
+            return False, 0.0
         delta = _compose(_inverse(self._ekf), new)
         delta = (delta[0], delta[1], _wrap(delta[2]))
         self._ekf = new
@@ -242,9 +248,10 @@ class UncertaintyAccumulator:
         dd = math.hypot(delta[0], delta[1])  # (7.1): the rotation does not change the norm
         if not imu_ok:
             self._corr = _compose(self._corr, delta)  # pass through: the uncorrected increment
-            return StepResult(self.pose, self.cov.copy(), False, dd)
+            return False, dd
         if self.physics is not None:
-            return self._step_physical(delta, dd, vx, vtheta)
+            self._step_physical(delta, dd, vx, vtheta)
+            return True, dd
         mean, S, projected = self._per_metre(vx, vtheta)  # (4.68) per metre
         for j in range(3):
             self._sum_e[j] += mean[j] * dd  # (7.2), the accumulated mean error
@@ -256,7 +263,7 @@ class UncertaintyAccumulator:
             if key not in self._cache:
                 self._cache[key] = per_metre_noise(self.model, vx, vtheta)
             self._compound(delta, self._cache[key] * dd)
-        return StepResult(self.pose, self.cov.copy(), True, dd)
+        return True, dd
 
     def _compound(self, step, Q: NDArray[np.float64]) -> None:
         """Σ := Ad(δ⁻¹) Σ Ad(δ⁻¹)ᵀ + Q (δ = (x, y, θ) the increment)."""
@@ -266,23 +273,25 @@ class UncertaintyAccumulator:
         C = J @ self.cov @ J.T + Q
         self.cov = (C + C.T) / 2
 
-    def _step_physical(self, delta, dd, vx, vtheta) -> StepResult:
+    def _step_physical(self, delta, dd, vx, vtheta) -> None:
         """A physical model: undo the scale error and the heading drift of the increment."""
         from .physical import predict_cov
 
         pm = self.physics
+        if "QR" not in self._cache:  # its noise matrices, made once
+            self._cache["QR"] = (pm.Q, pm.R)
+        Q, R = self._cache["QR"]
         k = 1.0 + pm.scale
         d_true = dd / k
         step = (delta[0] / k, delta[1] / k, delta[2] - pm.drift * d_true)
         self._corr = _compose(self._corr, step)
         if self.scaling == "compounded":
             if self._fresh and d_true > 0:  # the distance-independent (readout) part, once per update
-                self.cov = self.cov + pm.R
+                self.cov = self.cov + R
                 self._fresh = False
-            self._compound(step, pm.Q * d_true)
+            self._compound(step, Q * d_true)
         else:  # linear in the distance: the model's whole covariance over d0 times Δd/d0 (4.68)
             key = ("lin", vx >= 0, _curvature_of(vx if vx != 0 else 1.0, vtheta))  # Σ(d0) depends on the arc only
             if key not in self._cache:
                 self._cache[key] = predict_cov(pm, vx if vx != 0 else 1.0, vtheta, self.model.d0) / self.model.d0
             self.cov = self.cov + self._cache[key] * d_true
-        return StepResult(self.pose, self.cov.copy(), True, dd)

@@ -284,6 +284,7 @@ def _compose_into(out: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[n
 
 
 def _blocks(K: int, blocks: Sequence[int] | None) -> list[int]:
+    """The sizes of the blocks of K legs drawn as one call each (one block when None)."""
     sizes = [K] if blocks is None else [int(b) for b in blocks]
     if sum(sizes) != K or min(sizes, default=0) < 0:
         raise ValueError(f"blocks: {sizes} do not add up to the {K} legs")

@@ -83,18 +83,26 @@ def save_figure(fig, name: str, folder: str | os.PathLike = "figures") -> tuple[
 
     The PNG carries no ``Software`` entry and the PDF no creator, producer or creation date,
     so the same figure gives the same bytes on every run. ``name`` should start with the
-    notebook's number (``04_…``). The figure is laid out once (:func:`lay_out_once`, at its own
-    dpi), and both files (and a notebook's inline image after them) are drawn in that layout.
+    notebook's number (``04_…``). The figure is laid out once, at the PNG's resolution
+    (:func:`lay_out_once`: the PNG is the bytes ``savefig`` writes), and the PDF (and a notebook's
+    inline image after them) is drawn in that layout.
     """
+    import matplotlib as mpl
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     pdf, png = folder / f"{name}.pdf", folder / f"{name}.png"
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    bbox = lay_out_once(fig, canvas.get_renderer())
-    fig.savefig(pdf, bbox_inches=bbox, metadata={"Creator": None, "Producer": None, "CreationDate": None})
-    fig.savefig(png, bbox_inches=bbox, metadata={"Software": None})
+    own_canvas, own_dpi = fig.canvas, fig.dpi
+    dpi = mpl.rcParams["savefig.dpi"]
+    fig.set_dpi(own_dpi if dpi == "figure" else dpi)
+    bbox = lay_out_once(fig, FigureCanvasAgg(fig).get_renderer())
+    fig.set_canvas(own_canvas)  # the figure keeps its canvas (pyplot's, a notebook's) and its dpi
+    fig.set_dpi(own_dpi)
+    # savefig puts the figure's engine back as it found it, and "no engine" is read from the style's rcParams
+    with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.savefig(pdf, bbox_inches=bbox, metadata={"Creator": None, "Producer": None, "CreationDate": None})
+        fig.savefig(png, bbox_inches=bbox, metadata={"Software": None})
     return pdf, png
 
 

@@ -129,12 +129,11 @@ def leg_covariances(
     pose_cov, mean, T_hat = {}, {}, {}
     want = set(int(i) for i in idx)
     for i, pose in enumerate(poses):
-        st = acc.step(pose, track.vx, track.vtheta, track.imu_ok)
+        acc.advance(pose, track.vx, track.vtheta, track.imu_ok)
         if i in want:
-            pose_cov[i] = st.cov
-            E = se2_inv(se2(*st.pose)) @ T[i]  # the odometry seen from the corrected pose: ē
-            mean[i] = p(E)
-            T_hat[i] = se2(*st.pose)
+            pose_cov[i] = acc.cov.copy()
+            T_hat[i] = se2(*acc.pose)
+            mean[i] = p(se2_inv(T_hat[i]) @ T[i])  # the odometry seen from the corrected pose: ē
     P = np.array([pose_cov[int(i)] for i in idx])
     e = np.array([mean[int(i)] for i in idx])
     Q = per_metre_twist_noise(model, track.vx, track.vtheta)

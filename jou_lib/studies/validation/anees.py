@@ -89,9 +89,9 @@ def accumulate_tracks(model, tracks: Sequence[CheckpointTrack], scaling: str = "
         want = {int(i): c for c, i in enumerate(tr.index)}
         res = {}
         for i, pose in enumerate(poses):
-            st = acc.step(pose, tr.vx, tr.vtheta, tr.imu_ok)
+            acc.advance(pose, tr.vx, tr.vtheta, tr.imu_ok)
             if i in want:
-                res[want[i]] = (st.pose, st.cov)
+                res[want[i]] = (acc.pose, acc.cov.copy())
         for c in range(len(tr.index)):
             pose, S = res[c]
             T_hat = se2(*pose)
