@@ -56,9 +56,9 @@ def execute(path: Path) -> float:
     client.execute()
     nbformat.write(nb, path)
     # normalise as committed: outputs and counts kept, volatile metadata stripped, and the kernel's
-    # Python patch version (3.11.7 here, 3.11.9 on the next machine) is no part of the report
+    # Python patch version (3.11.7 here, 3.11.9 on the next machine) and an earlier papermill run's timings are no part of it
     subprocess.run([sys.executable, "-m", "nbstripout", "--keep-output", "--keep-count",
-                    "--extra-keys", "metadata.language_info.version", str(path)], check=True)
+                    "--extra-keys", "metadata.language_info.version metadata.papermill cell.metadata.papermill", str(path)], check=True)
     return time.perf_counter() - t0
 
 
