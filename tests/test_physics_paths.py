@@ -7,32 +7,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jou_lib.core.geometry import compose, p, se2, se2_inv
-from jou_lib.models.physical import PhysicsParams, arc, odometry_paths, side_of_group, simulate_leg_errors
+from _bench import load_benchmark
+from jou_lib.core.geometry import p, se2, se2_inv
+from jou_lib.models.physical import PhysicsParams, odometry_paths, side_of_group, simulate_leg_errors
 
 PARAMS = PhysicsParams(scale=0.004, drift=-0.003, turn_bias=0.01, r_x=1e-6, r_y=4e-6, r_theta=1e-5)
 GROUPS = [(0.5, 0.0, 5), (-0.5, 0.0, 3), (0.5, 0.2, 4), (-0.5, -0.1, 6), (0.5, -0.2, 1)]
 
 
-def _step_by_step(params, vx, vtheta, d, rng, n_steps):
-    """The definition: per step A ← A·arc(κ, ±Δ), T ← T·arc(κ_o, ±(1 + ε)Δ)·se2(n), n ~ N(0, QΔ)."""
-    K = len(vx)
-    sg = np.sign(vx)
-    kappa = (vtheta / np.abs(vx) + params.turn_bias) * sg
-    k_o = (kappa + params.drift * sg) / (1.0 + params.scale)
-    delta = np.full(K, d / n_steps)
-    noise = rng.standard_normal((n_steps, K, 3)) * np.sqrt([params.q_long, params.q_lat, params.q_theta]) * np.sqrt(delta)[:, None]
-    A = [np.broadcast_to(np.eye(3), (K, 3, 3))]
-    T = [np.broadcast_to(np.eye(3), (K, 3, 3))]
-    for k in range(n_steps):
-        A.append(compose(A[-1], arc(kappa, sg * delta)))
-        T.append(compose(T[-1], arc(k_o, (1.0 + params.scale) * sg * delta), se2(*noise[k].T)))
-    return np.stack(A, axis=1), np.stack(T, axis=1)
-
-
 @pytest.mark.parametrize("vx, vtheta", [(0.5, 0.0), (-0.5, 0.0), (0.5, 0.2), (-0.5, -0.1)])
 def test_the_paths_are_the_step_by_step_products_bit_for_bit(vx, vtheta):
-    want = _step_by_step(PARAMS, np.full(6, vx), np.full(6, vtheta), 3.0, np.random.default_rng(2), 40)
+    # the definition, per step A ← A·arc(κ, ±Δ), T ← T·arc(κ_o, ±(1 + ε)Δ)·se2(n) with n ~ N(0, QΔ), by compose
+    definition = load_benchmark("bench_physics_paths").definition
+    want = definition(PARAMS, np.full(6, vx), np.full(6, vtheta), 3.0, np.random.default_rng(2), 40)
     got = odometry_paths(PARAMS, np.full(6, vx), np.full(6, vtheta), 3.0, np.random.default_rng(2), 40)
     for g, w in zip(got, want):
         assert g.shape == w.shape == (6, 41, 3, 3)
