@@ -183,6 +183,27 @@ def test_bootstrap_over_legs_and_coverage_of_a_quadratic_truth(published):
     assert (cov["rate"] > 0.85).all() and (cov["rate"] <= 1.0).all()
 
 
+def test_the_bootstrap_of_a_draws_groups_is_the_bootstrap_of_its_table(published):
+    """A coverage study hands the bootstrap each group's legs as arrays, not as a table: the same
+    intervals and draws bit for bit, a group given in two pieces joined as the table's groupby joins it.
+    The point estimates agree to rounding only: a table's column is column-major, and numpy sums a
+    contiguous column pairwise (a coverage study uses the intervals, not the estimates)."""
+    from jou_lib.studies.validation.coverage import _draw
+
+    truth = fit_model(published)
+    groups, pieces = _draw(truth, 12, np.random.default_rng(3), 3.0, None)
+    _, table = V.draw_groups(truth, 12, np.random.default_rng(3))
+    (key, E), rest = pieces[0], pieces[1:]
+    split = [(key, E[:5]), *rest, (key, E[5:])]  # the first group's legs in two places
+    for legs in (pieces, split):
+        got = V.bootstrap_intervals(legs, n_boot=50, seed=2, return_draws=True)
+        want = V.bootstrap_intervals(table, n_boot=50, seed=2, return_draws=True)
+        exact = ["side", "component", "term", "se", "lower", "upper", "method"]
+        pd.testing.assert_frame_equal(got[0][exact], want[0][exact], check_exact=True)
+        np.testing.assert_allclose(got[0]["estimate"], want[0]["estimate"], rtol=1e-13, atol=1e-300)
+        assert all(got[1][s].tobytes() == want[1][s].tobytes() for s in want[1])
+
+
 def test_physical_coverage_small():
     cov = V.physical_coverage(PhysicsParams(), n_legs=30, reps=12, seed=5)
     assert set(cov["parameter"]) >= {"lever_x", "lever_y", "scale", "drift", "q_theta"}

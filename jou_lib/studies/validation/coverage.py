@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 from scipy import stats as _sps
 
 from ...models.accumulator import nearest_psd
@@ -62,7 +63,16 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = THESIS_D0_M
     :class:`PhysicsParams` truth: :func:`jou_lib.models.physical.simulate_leg_errors` (the simulator's
     physics, without the Leica's noise). ``design``: as :func:`model_groups`.
     """
-    rows, groups = [], []
+    groups, legs = _draw(truth, n, rng, d0, design)
+    rows = [pd.DataFrame({"trajectory": traj, "vx": vx, "vtheta": vt, "imu_ok": ok, "e_x": E[:, 0], "e_y": E[:, 1], "e_theta": E[:, 2],
+                          "distance": d0}) for (traj, vx, vt, ok), E in legs]  # fmt: skip
+    return groups, pd.concat(rows, ignore_index=True)
+
+
+def _draw(truth, n: int, rng: np.random.Generator, d0: float, design) -> tuple[list[GroupStats], list[tuple[tuple, NDArray]]]:
+    """:func:`draw_groups` with each group's legs as ((trajectory, vx, vθ, imu_ok), errors (n, 3)): a
+    coverage study's replicates need no table."""
+    legs, groups = [], []
     truths = model_groups(truth, n, d0, design)
     if isinstance(truth, PhysicsParams):  # every group in one call, drawn as one call per group
         sizes = [g.n for g in truths]
@@ -79,9 +89,8 @@ def draw_groups(truth, n: int, rng: np.random.Generator, d0: float = THESIS_D0_M
             E = g.mean + rng.standard_normal((n, 3)) @ L.T
         mu, S = mean_and_covariance(E)
         groups.append(replace(g, **dict(zip(_E, mu)), **dict(zip(COV_KEYS, cov_to_vec(S))), source="drawn"))
-        rows.append(pd.DataFrame({"trajectory": g.trajectory, "vx": g.vx, "vtheta": g.vtheta, "imu_ok": True,
-                                  "e_x": E[:, 0], "e_y": E[:, 1], "e_theta": E[:, 2], "distance": d0}))  # fmt: skip
-    return groups, pd.concat(rows, ignore_index=True)
+        legs.append(((g.trajectory, g.vx, g.vtheta, True), E))
+    return groups, legs
 
 
 def true_coefficients(truth, d0: float = THESIS_D0_M, design: Sequence[GroupStats] | None = None) -> dict:
@@ -156,7 +165,7 @@ def coverage_study(
     hits = {m: [] for m in methods}
     comp_of = None
     for r in range(reps):
-        groups, legs = draw_groups(truth, n_legs, rng, d0, design)
+        groups, legs = _draw(truth, n_legs, rng, d0, design)
         for m in methods:
             if target == "coefficients":
                 if m == "bootstrap":
@@ -233,7 +242,7 @@ def physical_coverage(
     z = _sps.norm.ppf(0.5 + level / 2)
     est, se = [], []
     for _ in range(reps):
-        groups, _ = draw_groups(params, n_legs, rng, design=design)
+        groups, _ = _draw(params, n_legs, rng, THESIS_D0_M, design)
         f = fit_physical_model(groups, lever=lever)
         est.append(f.estimate)
         se.append(f.stderr)

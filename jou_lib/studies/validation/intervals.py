@@ -112,19 +112,25 @@ def _intervals_from_draws(X_hat: dict, draws: dict, level: float, method: str) -
     return _frame(rows)
 
 
-def _groups_of_legs(legs: pd.DataFrame) -> list[tuple[tuple, NDArray[np.float64]]]:
-    out = []
-    for key, grp in legs.groupby(["trajectory", "vx", "vtheta", "imu_ok"], sort=False):
-        out.append((key, grp[list(_E)].to_numpy(float)))
-    return out
+def _groups_of_legs(legs) -> list[tuple[tuple, NDArray[np.float64]]]:
+    """((trajectory, vx, vθ, imu_ok), the group's errors (n, 3)) per group, in order of appearance:
+    of a legs table, or of such pairs already split (a draw's, :func:`.coverage._draw`), whose equal keys
+    are joined as the table's groupby would join them."""
+    if isinstance(legs, pd.DataFrame):
+        return [(key, grp[list(_E)].to_numpy(float)) for key, grp in legs.groupby(["trajectory", "vx", "vtheta", "imu_ok"], sort=False)]
+    joined: dict[tuple, list] = {}
+    for key, E in legs:
+        joined.setdefault(key, []).append(E)
+    return [(key, E[0] if len(E) == 1 else np.concatenate(E)) for key, E in joined.items()]
 
 
-def bootstrap_intervals(legs: pd.DataFrame, n_boot: int = 1000, seed: int = 0, level: float = 0.95, return_draws: bool = False):
+def bootstrap_intervals(legs, n_boot: int = 1000, seed: int = 0, level: float = 0.95, return_draws: bool = False):
     """Percentile bootstrap intervals of the quadratic coefficients: legs resampled within each group.
 
     ``legs``: one row per leg with trajectory, vx, vtheta, imu_ok, e_x, e_y, e_theta (a LEGS.csv
-    table, outliers already removed). Each replicate resamples every IMU-initialised group's legs
-    with replacement, recomputes its mean and covariance (ddof = 1) and refits (4.58).
+    table, outliers already removed), or its groups as ((trajectory, vx, vtheta, imu_ok), errors
+    (n, 3)) pairs. Each replicate resamples every IMU-initialised group's legs with replacement,
+    recomputes its mean and covariance (ddof = 1) and refits (4.58).
     With ``return_draws``: ``(df, {side: draws (n_boot, 3, 9)})``.
     """
     rng = np.random.default_rng(seed)
