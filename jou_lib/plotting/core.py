@@ -42,10 +42,18 @@ SIDE_COLOURS = {"forward": "#1f77b4", "backward": "#d62728"}
 
 
 def use_style() -> None:
-    """Apply :data:`STYLE` to matplotlib's rcParams (call once at the top of a notebook)."""
+    """Apply :data:`STYLE` to matplotlib's rcParams (call once at the top of a notebook). In a notebook
+    the inline images are written, like :func:`save_figure`'s PNGs, without the ``Software`` entry
+    (matplotlib's version), so that a committed notebook's images do not change with it."""
+    import sys
+
     import matplotlib as mpl
 
     mpl.rcParams.update(STYLE)
+    if "IPython" in sys.modules and sys.modules["IPython"].get_ipython() is not None:
+        from matplotlib_inline.backend_inline import set_matplotlib_formats
+
+        set_matplotlib_formats("png", bbox_inches="tight", metadata={"Software": None})
 
 
 @contextlib.contextmanager
