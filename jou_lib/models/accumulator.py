@@ -184,6 +184,7 @@ class UncertaintyAccumulator:
         self.project_psd = project_psd  # clip a non-PSD covariance increment (linear scaling) to PSD
         self.n_projected = 0
         self.physics = getattr(model, "params", None)
+        self._Q, self._R = (self.physics.Q, self.physics.R) if self.physics is not None else (None, None)  # made once
         self._cache: dict = {}
         self.reset(pose)
 
@@ -277,10 +278,7 @@ class UncertaintyAccumulator:
         """A physical model: undo the scale error and the heading drift of the increment."""
         from .physical import predict_cov
 
-        pm = self.physics
-        if "QR" not in self._cache:  # its noise matrices, made once
-            self._cache["QR"] = (pm.Q, pm.R)
-        Q, R = self._cache["QR"]
+        pm, Q, R = self.physics, self._Q, self._R
         k = 1.0 + pm.scale
         d_true = dd / k
         step = (delta[0] / k, delta[1] / k, delta[2] - pm.drift * d_true)
